@@ -1,0 +1,105 @@
+"""The leg-level tier: encoders, velocity filter, leg-level control law, torque–speed
+envelope and electrical power, fused into one numba kernel run every physics step.
+
+The current loop (400 Hz first-order lag) and gear friction/damping live in the MuJoCo
+model (``filterexact`` actuator dynamics, joint ``frictionloss`` and ``damping``); this
+kernel computes what the ARM leg controllers compute (paper Sec. II-C) and what the motor
+drives allow.
+
+Per leg (paper eq. 8 with feedforward, plus the joint-PD mode):
+
+    τ_cmd = Jᵀ [K_p (p_des − p) + K_d (v_des − v) + f_ff] + K_pj (q_des − q)
+            + K_dj (q̇_des − q̇) + τ_ff + τ_res
+
+with p, v = J q̇ from the encoders (closed-form kinematics, ``controllers.kinematics``),
+then clipped to the torque–speed envelope of ``Cheetah3Params``.
+
+Electrical power (per motor; i = τ / (K_t N) the motor current):
+    P = i² R + τ ω        (copper loss + mechanical power)
+summed over the twelve motors on the shared DC bus: a braking motor's negative mechanical
+power feeds the others; the bus total is clipped at zero (no energy credited back into
+the battery). The computer's 85 W is not included (paper Sec. IV-A).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from controllers.kinematics import leg_fk_jacobian
+
+# Indices into the packed constants vector of ``leg_kernel``.
+K_L1, K_L2, K_D, K_DT, K_ENC_RES, K_VEL_ALPHA, K_KT, K_RES = range(8)
+N_CONST = 8
+
+
+@njit(cache=True)
+def encoder_update(qpos_joints, enc_res, vel_alpha, inv_dt, state, q_enc, qd_filt):
+    """Quantise the joint angles and update the filtered velocity (state: last q_enc)."""
+    for j in range(12):
+        q = qpos_joints[j]
+        qe = math.floor(q / enc_res + 0.5) * enc_res if enc_res > 0.0 else q
+        raw = (qe - state[j]) * inv_dt
+        qd_filt[j] += vel_alpha * (raw - qd_filt[j])
+        state[j] = qe
+        q_enc[j] = qe
+
+
+@njit(cache=True)
+def leg_kernel(qpos, qvel, act_torque, cmd, hips, sides, const, tau_max, w_max, w_corner, gears,
+               enc_state, q_enc, qd_filt, ctrl_out, energy):
+    """One physics step of the leg controllers and drives.
+
+    qpos/qvel: MuJoCo state (joints from index 7 / 6). act_torque: actuator output torque
+    at the start of the step (12,). cmd: packed LegCommand (11, 4, 3). Writes ctrl_out (12,)
+    and accumulates ``energy[0]`` (battery energy, J) and ``energy[1]`` (last bus power, W).
+    """
+    l1 = const[K_L1]
+    l2 = const[K_L2]
+    d = const[K_D]
+    dt = const[K_DT]
+    encoder_update(qpos[7:19], const[K_ENC_RES], const[K_VEL_ALPHA], 1.0 / dt, enc_state,
+                   q_enc, qd_filt)
+    p = np.empty(3)
+    jac = np.empty((3, 3))
+    f = np.empty(3)
+    for leg in range(4):
+        b = 3 * leg
+        leg_fk_jacobian(q_enc[b], q_enc[b + 1], q_enc[b + 2], hips[leg, 0], hips[leg, 1],
+                        sides[leg], d, l1, l2, p, jac)
+        for a in range(3):
+            v = jac[a, 0] * qd_filt[b] + jac[a, 1] * qd_filt[b + 1] + jac[a, 2] * qd_filt[b + 2]
+            f[a] = (cmd[2, leg, a] * (cmd[0, leg, a] - p[a]) + cmd[3, leg, a] * (cmd[1, leg, a] - v)
+                    + cmd[4, leg, a])
+        for k in range(3):
+            j = b + k
+            tau = jac[0, k] * f[0] + jac[1, k] * f[1] + jac[2, k] * f[2]
+            tau += cmd[7, leg, k] * (cmd[5, leg, k] - q_enc[j]) + cmd[8, leg, k] * (cmd[6, leg, k] - qd_filt[j])
+            tau += cmd[9, leg, k] + cmd[10, leg, k]
+            # Torque–speed envelope: full torque when braking; in the motoring quadrant a
+            # voltage line from the corner speed down to zero torque at the max speed.
+            w = qvel[6 + j]
+            lim = tau_max[k]
+            if tau * w > 0.0:
+                aw = abs(w)
+                if aw > w_corner[k]:
+                    lim = tau_max[k] * max(0.0, (w_max[k] - aw) / (w_max[k] - w_corner[k]))
+            if tau > lim:
+                tau = lim
+            elif tau < -lim:
+                tau = -lim
+            ctrl_out[j] = tau
+    # Electrical power of the actual actuator torques (copper loss + mechanical).
+    kt = const[K_KT]
+    res = const[K_RES]
+    bus = 0.0
+    for j in range(12):
+        tq = act_torque[j]
+        cur = tq / (kt * gears[j % 3])
+        bus += cur * cur * res + tq * qvel[6 + j]
+    if bus < 0.0:
+        bus = 0.0
+    energy[0] += bus * dt
+    energy[1] = bus

@@ -1,0 +1,217 @@
+"""MuJoCo and Pinocchio models of the Cheetah 3, both built from one ``Cheetah3Params``.
+
+The MuJoCo model is built with ``mujoco.MjSpec`` (no hand-written XML), the Pinocchio
+model with its Python API; ``tests/plant/test_models.py`` holds the two equal (mass, foot
+positions, foot Jacobians, joint-space mass matrix).
+
+Names: legs ``FR, FL, HR, HL``; joints and actuators ``{leg}_abad``, ``{leg}_hip``,
+``{leg}_knee``; bodies ``trunk``, ``{leg}_abad_link``, ``{leg}_thigh``, ``{leg}_shank``;
+sites ``{leg}_foot`` (centre of the foot sphere) and ``imu`` (trunk origin).
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import mujoco
+import numpy as np
+
+from cheetah3_gym.params import JOINT_KINDS, LEG_NAMES, SIDE_SIGN, Cheetah3Params
+
+#: Collision groups: the robot collides with the world, never with itself.
+ROBOT_CONTYPE, ROBOT_CONAFFINITY = 2, 1
+WORLD_CONTYPE, WORLD_CONAFFINITY = 1, 2
+
+PHYSICS_TIMESTEP = 1.0 / 4500.0
+
+_RGBA_TRUNK = [0.55, 0.57, 0.6, 1.0]
+_RGBA_LINK = [0.85, 0.3, 0.15, 1.0]
+_RGBA_FOOT = [0.1, 0.1, 0.1, 1.0]
+
+
+def _leg_link_frames(p: Cheetah3Params, leg: int) -> dict[str, np.ndarray]:
+    side = SIDE_SIGN[leg]
+    return {
+        "abad_pos": p.hip_position(leg),
+        "abad_com": np.array([0.0, side * p.abad_link_com, 0.0]),
+        "thigh_pos": np.array([0.0, side * p.abad_offset, 0.0]),
+        "thigh_com": np.array([0.0, 0.0, -p.thigh_com_fraction * p.thigh_length]),
+        "shank_pos": np.array([0.0, 0.0, -p.thigh_length]),
+        "shank_com": np.array([0.0, 0.0, -p.shank_com_fraction * p.shank_length]),
+        "foot_pos": np.array([0.0, 0.0, -p.shank_length]),
+    }
+
+
+def robot_spec(params: Cheetah3Params | None = None, *, floor: bool = True,
+               timestep: float = PHYSICS_TIMESTEP,
+               terrain: Callable[[mujoco.MjSpec], None] | None = None) -> mujoco.MjSpec:
+    """The robot as an editable ``mujoco.MjSpec`` (tasks add terrain before compiling)."""
+    p = params or Cheetah3Params()
+    spec = mujoco.MjSpec()
+    spec.modelname = "cheetah3"
+    spec.compiler.degree = False  # MJCF defaults to degrees: our ranges are radians.
+    spec.compiler.autolimits = True
+    spec.option.timestep = timestep
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    spec.option.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL
+    spec.visual.global_.offwidth = 1280
+    spec.visual.global_.offheight = 720
+    friction = [p.ground_friction, 0.005, 0.0001]
+    solref = list(p.contact_solref)
+
+    world = spec.worldbody
+    if floor:
+        world.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05],
+                       friction=friction, solref=solref, contype=WORLD_CONTYPE,
+                       conaffinity=WORLD_CONAFFINITY, rgba=[0.75, 0.8, 0.85, 1.0])
+    world.add_light(name="sun", pos=[0, 0, 4], dir=[0, 0, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
+
+    trunk = world.add_body(name="trunk", pos=[0, 0, 0.45])
+    trunk.add_freejoint(name="root")
+    trunk.explicitinertial = True
+    trunk.mass = p.trunk_mass
+    trunk.inertia = list(p.body_inertia)
+    trunk.ipos = [0, 0, 0]
+    trunk.add_geom(name="trunk", type=mujoco.mjtGeom.mjGEOM_BOX,
+                   size=[p.body_length / 2, p.body_width / 2, p.body_height / 2],
+                   rgba=_RGBA_TRUNK, contype=ROBOT_CONTYPE, conaffinity=ROBOT_CONAFFINITY,
+                   friction=friction, solref=solref, mass=0.0, density=0.0)
+    trunk.add_site(name="imu", pos=[0, 0, 0], size=[0.01, 0.01, 0.01])
+    trunk.add_site(name="rope_attach", pos=[0, 0, p.body_height / 2], size=[0.01, 0.01, 0.01])
+    trunk.add_camera(name="tracking", pos=[0.0, -2.6, 0.6], xyaxes=[1, 0, 0, 0, 0.25, 1],
+                     mode=mujoco.mjtCamLight.mjCAMLIGHT_TRACKCOM)
+
+    max_torque = p.joint_max_torque
+    armature = p.joint_armature
+    tau_lag = p.current_loop_time_constant
+    for leg, name in enumerate(LEG_NAMES):
+        f = _leg_link_frames(p, leg)
+        abad = trunk.add_body(name=f"{name}_abad_link", pos=f["abad_pos"].tolist())
+        abad.explicitinertial = True
+        abad.mass = p.abad_link_mass
+        abad.ipos = f["abad_com"].tolist()
+        abad.inertia = list(p.abad_link_inertia)
+        abad.add_joint(name=f"{name}_abad", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[1, 0, 0],
+                       range=list(p.abad_range), limited=mujoco.mjtLimited.mjLIMITED_TRUE,
+                       armature=armature[0], damping=p.joint_damping, frictionloss=p.joint_friction)
+        abad.add_geom(type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.055, 0.04, 0],
+                      pos=f["thigh_pos"].tolist(), quat=[0.7071068, 0.7071068, 0, 0],
+                      rgba=_RGBA_TRUNK, contype=0, conaffinity=0, mass=0.0, density=0.0)
+
+        thigh = abad.add_body(name=f"{name}_thigh", pos=f["thigh_pos"].tolist())
+        thigh.explicitinertial = True
+        thigh.mass = p.thigh_mass
+        thigh.ipos = f["thigh_com"].tolist()
+        thigh.inertia = list(p.thigh_inertia)
+        hip_kw = {}
+        if p.hip_range is not None:
+            hip_kw = dict(range=list(p.hip_range), limited=mujoco.mjtLimited.mjLIMITED_TRUE)
+        thigh.add_joint(name=f"{name}_hip", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 1, 0],
+                        armature=armature[1], damping=p.joint_damping,
+                        frictionloss=p.joint_friction, **hip_kw)
+        thigh.add_geom(type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[0.025, 0, 0],
+                       fromto=[0, 0, 0, 0, 0, -p.thigh_length], rgba=_RGBA_LINK,
+                       contype=ROBOT_CONTYPE, conaffinity=ROBOT_CONAFFINITY, friction=friction,
+                       solref=solref, mass=0.0, density=0.0)
+
+        shank = thigh.add_body(name=f"{name}_shank", pos=f["shank_pos"].tolist())
+        shank.explicitinertial = True
+        shank.mass = p.shank_mass
+        shank.ipos = f["shank_com"].tolist()
+        shank.inertia = list(p.shank_inertia)
+        shank.add_joint(name=f"{name}_knee", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 1, 0],
+                        range=list(p.knee_range), limited=mujoco.mjtLimited.mjLIMITED_TRUE,
+                        armature=armature[2], damping=p.joint_damping, frictionloss=p.joint_friction)
+        shank.add_geom(type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[0.016, 0, 0],
+                       fromto=[0, 0, 0, 0, 0, -p.shank_length + p.foot_radius], rgba=_RGBA_LINK,
+                       contype=ROBOT_CONTYPE, conaffinity=ROBOT_CONAFFINITY, friction=friction,
+                       solref=solref, mass=0.0, density=0.0)
+        shank.add_geom(name=f"{name}_foot", type=mujoco.mjtGeom.mjGEOM_SPHERE,
+                       size=[p.foot_radius, 0, 0], pos=f["foot_pos"].tolist(), rgba=_RGBA_FOOT,
+                       contype=ROBOT_CONTYPE, conaffinity=ROBOT_CONAFFINITY, friction=friction,
+                       solref=solref, condim=3, mass=0.0, density=0.0)
+        shank.add_site(name=f"{name}_foot", pos=f["foot_pos"].tolist(), size=[0.005, 0.005, 0.005])
+
+    # Actuators: joint torque motors behind the current loop (400 Hz first-order lag,
+    # MuJoCo's exact filter), limited to the peak joint torque.
+    for leg, name in enumerate(LEG_NAMES):
+        for k, kind in enumerate(JOINT_KINDS):
+            act = spec.add_actuator(name=f"{name}_{kind}", target=f"{name}_{kind}",
+                                    trntype=mujoco.mjtTrn.mjTRN_JOINT)
+            act.dyntype = mujoco.mjtDyn.mjDYN_FILTEREXACT
+            act.dynprm[0] = tau_lag
+            act.gaintype = mujoco.mjtGain.mjGAIN_FIXED
+            act.gainprm[0] = 1.0
+            act.biastype = mujoco.mjtBias.mjBIAS_NONE
+            act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+            act.ctrlrange = [-max_torque[k], max_torque[k]]
+            act.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+            # Randomised torque gains up to +10 % must not be clipped away.
+            act.forcerange = [-1.25 * max_torque[k], 1.25 * max_torque[k]]
+
+    spec.add_sensor(name="imu_gyro", type=mujoco.mjtSensor.mjSENS_GYRO,
+                    objtype=mujoco.mjtObj.mjOBJ_SITE, objname="imu")
+    spec.add_sensor(name="imu_accel", type=mujoco.mjtSensor.mjSENS_ACCELEROMETER,
+                    objtype=mujoco.mjtObj.mjOBJ_SITE, objname="imu")
+    if terrain is not None:
+        terrain(spec)
+    return spec
+
+
+def mujoco_model(params: Cheetah3Params | None = None, *, floor: bool = True,
+                 timestep: float = PHYSICS_TIMESTEP,
+                 terrain: Callable[[mujoco.MjSpec], None] | None = None) -> mujoco.MjModel:
+    """Compiled MuJoCo model of the robot on flat ground (``floor=True``).
+
+    ``terrain`` is called with the ``MjSpec`` before compiling, to add stairs, belts, ropes.
+    """
+    return robot_spec(params, floor=floor, timestep=timestep, terrain=terrain).compile()
+
+
+def pinocchio_model(params: Cheetah3Params | None = None):
+    """Floating-base ``pinocchio.Model`` of the same robot (joints in MuJoCo's order).
+
+    The free-flyer configuration is (x, y, z, qx, qy, qz, qw) – Pinocchio's quaternion
+    order – followed by the 12 joint angles; velocities are (v_body, ω_body, q̇). Rotor
+    inertia is carried in ``model.armature`` as in the MuJoCo model. Each foot has a frame
+    ``{leg}_foot``.
+    """
+    import pinocchio as pin
+
+    p = params or Cheetah3Params()
+    model = pin.Model()
+    model.name = "cheetah3"
+    root = model.addJoint(0, pin.JointModelFreeFlyer(), pin.SE3.Identity(), "root")
+    model.appendBodyToJoint(root, pin.Inertia(p.trunk_mass, np.zeros(3), np.diag(p.body_inertia)),
+                            pin.SE3.Identity())
+    model.addFrame(pin.Frame("trunk", root, 0, pin.SE3.Identity(), pin.FrameType.BODY))
+    model.addFrame(pin.Frame("imu", root, 0, pin.SE3.Identity(), pin.FrameType.OP_FRAME))
+    armature = p.joint_armature
+    arm = []
+    for leg, name in enumerate(LEG_NAMES):
+        f = _leg_link_frames(p, leg)
+        j_abad = model.addJoint(root, pin.JointModelRX(), pin.SE3(np.eye(3), f["abad_pos"]),
+                                f"{name}_abad")
+        model.appendBodyToJoint(j_abad, pin.Inertia(p.abad_link_mass, f["abad_com"],
+                                                    np.diag(p.abad_link_inertia)), pin.SE3.Identity())
+        j_hip = model.addJoint(j_abad, pin.JointModelRY(), pin.SE3(np.eye(3), f["thigh_pos"]),
+                               f"{name}_hip")
+        model.appendBodyToJoint(j_hip, pin.Inertia(p.thigh_mass, f["thigh_com"],
+                                                   np.diag(p.thigh_inertia)), pin.SE3.Identity())
+        j_knee = model.addJoint(j_hip, pin.JointModelRY(), pin.SE3(np.eye(3), f["shank_pos"]),
+                                f"{name}_knee")
+        model.appendBodyToJoint(j_knee, pin.Inertia(p.shank_mass, f["shank_com"],
+                                                    np.diag(p.shank_inertia)), pin.SE3.Identity())
+        model.addFrame(pin.Frame(f"{name}_foot", j_knee, 0, pin.SE3(np.eye(3), f["foot_pos"]),
+                                 pin.FrameType.OP_FRAME))
+        arm.extend(armature.tolist())
+        lo = [p.abad_range[0], -1e3 if p.hip_range is None else p.hip_range[0], p.knee_range[0]]
+        hi = [p.abad_range[1], 1e3 if p.hip_range is None else p.hip_range[1], p.knee_range[1]]
+        iq = model.joints[j_abad].idx_q
+        model.lowerPositionLimit[iq:iq + 3] = lo
+        model.upperPositionLimit[iq:iq + 3] = hi
+        model.effortLimit[model.joints[j_abad].idx_v:model.joints[j_abad].idx_v + 3] = p.joint_max_torque
+        model.velocityLimit[model.joints[j_abad].idx_v:model.joints[j_abad].idx_v + 3] = p.joint_max_speed
+    model.armature = np.concatenate([np.zeros(6), np.array(arm)])
+    model.gravity = pin.Motion(np.array([0, 0, -9.81]), np.zeros(3))
+    return model

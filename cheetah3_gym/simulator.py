@@ -1,0 +1,396 @@
+"""The multi-rate Cheetah 3 simulator (paper Sec. II-C).
+
+Tiers:
+
+* physics and the leg-level controllers at 4.5 kHz (``SimConfig.physics_rate``): each
+  physics step runs the leg kernel (encoders, velocity filter, eq. 8 / joint PD,
+  torque–speed envelope, electrical power) and one ``mj_step``; the current loop's 400 Hz
+  lag and gear friction are in the MuJoCo model;
+* the locomotion tick at 1 kHz (``SimConfig.control_rate``): ``Simulator.step(command)``
+  takes one ``LegCommand`` (zero-order held by the leg controllers until the next tick,
+  optionally delayed by one tick on the 1 kHz link) and returns the ``SensorReading``
+  at the end of the tick.
+
+4500 / 1000 is not an integer: tick k ends at physics step ⌊k · 4.5⌋, so ticks alternate
+between 4 and 5 physics steps, as two free-running clocks would. Rates must form a ratio
+≥ 1 with a denominator of at most 10.
+
+Sensors are the only thing a controller may read: IMU (gyro, accelerometer; white noise
+plus a per-episode bias), encoders (quantised), leg-filtered joint velocities, and the
+drives' torque estimate. Noise and randomisation draw only from generators seeded by
+``reset(seed=...)``; ``reset`` restores everything (filters, noise, model parameters).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+from fractions import Fraction
+from typing import Callable
+
+import mujoco
+import numpy as np
+
+from cheetah3_gym.actuators import (K_D, K_DT, K_ENC_RES, K_KT, K_L1, K_L2, K_RES, K_VEL_ALPHA,
+                                    N_CONST, leg_kernel)
+from cheetah3_gym.models import robot_spec
+from cheetah3_gym.params import LEG_NAMES, SIDE_SIGN, Cheetah3Params, nominal_joint_angles
+from cheetah3_gym.records import GroundTruth, LegCommand, SensorReading
+
+
+class SimulationDiverged(RuntimeError):
+    """Raised only by ``Simulator.step`` when asked to continue a diverged simulation with
+    ``raise_on_divergence=True``; by default divergence is reported in ``diverged``."""
+
+
+@dataclass(frozen=True)
+class SensorNoise:
+    """Sensor noise model. Standard deviations per sample; biases drawn once per episode."""
+
+    gyro_std: float = 0.005
+    """rad/s white noise per 1 kHz sample (MIT simulator: uniform ±0.005)."""
+    accel_std: float = 0.05
+    """m/s² white noise per sample (our choice: a MEMS accelerometer at 1 kHz)."""
+    gyro_bias_std: float = 0.002
+    """rad/s, per-episode constant bias."""
+    accel_bias_std: float = 0.02
+    """m/s², per-episode constant bias."""
+    encoder_counts: int = 16384
+    """Counts per motor revolution (14-bit). Joint resolution 2π / (counts · N)."""
+    velocity_filter_hz: float = 500.0
+    """First-order filter on finite-differenced encoder angles at the leg rate."""
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"SensorNoise.{f.name} = {v!r}: expected a finite number >= 0")
+
+
+@dataclass(frozen=True)
+class Randomization:
+    """Per-episode randomisation hooks, all off (None) by default; ranges are (low, high)."""
+
+    friction: tuple[float, float] | None = None
+    payload_mass: tuple[float, float] | None = None
+    """kg, added at a point on the trunk drawn from ``payload_offset``."""
+    payload_offset: tuple[float, float] = (-0.1, 0.1)
+    """m, uniform in x and y (z at the trunk top)."""
+    torque_gain: tuple[float, float] | None = None
+    """Per-actuator static torque gain (paper Sec. II-B: about ±10 %), e.g. (0.9, 1.1)."""
+    noise_scale: tuple[float, float] | None = None
+    """Scale on every sensor noise standard deviation."""
+    link_delay: tuple[int, ...] | None = None
+    """Choices of 1 kHz link delay in ticks, e.g. (0, 1)."""
+
+    def __post_init__(self) -> None:
+        for name in ("friction", "payload_mass", "torque_gain", "noise_scale", "payload_offset"):
+            r = getattr(self, name)
+            if r is None:
+                continue
+            if len(r) != 2 or not all(math.isfinite(x) for x in r) or r[0] > r[1]:
+                raise ValueError(f"Randomization.{name} = {r!r}: expected (low, high) finite with low <= high")
+            if name != "payload_offset" and r[0] < 0:
+                raise ValueError(f"Randomization.{name} = {r!r}: expected non-negative values")
+        if self.link_delay is not None and (not self.link_delay or any(d not in (0, 1) for d in self.link_delay)):
+            raise ValueError(f"Randomization.link_delay = {self.link_delay!r}: expected choices from (0, 1)")
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    physics_rate: float = 4500.0
+    """Hz, physics and leg controllers (paper Sec. II-C)."""
+    control_rate: float = 1000.0
+    """Hz, locomotion computer and the EtherCAT link."""
+    link_delay: int = 0
+    """Ticks of delay on the 1 kHz link (0 or 1)."""
+    noise: SensorNoise = field(default_factory=SensorNoise)
+    sensor_noise: bool = True
+    randomization: Randomization = field(default_factory=Randomization)
+
+    def __post_init__(self) -> None:
+        for name in ("physics_rate", "control_rate"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"SimConfig.{name} = {v!r}: expected a positive number of Hz")
+        ratio = Fraction(self.physics_rate / self.control_rate).limit_denominator(1000)
+        if ratio < 1 or ratio.denominator > 10 or abs(float(ratio) - self.physics_rate / self.control_rate) > 1e-9:
+            raise ValueError(f"physics_rate / control_rate = {self.physics_rate}/{self.control_rate}: "
+                             "expected a ratio >= 1 that is a fraction with denominator <= 10")
+        if self.link_delay not in (0, 1):
+            raise ValueError(f"SimConfig.link_delay = {self.link_delay!r}: expected 0 or 1")
+
+
+class Simulator:
+    """The plant: MuJoCo physics, leg controllers, drives and sensors at their rates.
+
+    ``spec_fn`` may add terrain to the ``MjSpec`` before it is compiled (tasks use it).
+    """
+
+    def __init__(self, params: Cheetah3Params | None = None, config: SimConfig | None = None,
+                 spec_fn: Callable[[mujoco.MjSpec], None] | None = None,
+                 raise_on_divergence: bool = False):
+        self.params = params or Cheetah3Params()
+        self.config = config or SimConfig()
+        cfg = self.config
+        p = self.params
+        self.spec = robot_spec(p, timestep=1.0 / cfg.physics_rate, terrain=spec_fn)
+        self._add_payload(self.spec)
+        self.model = self.spec.compile()
+        self.data = mujoco.MjData(self.model)
+        self.raise_on_divergence = raise_on_divergence
+        m = self.model
+        self.physics_dt = 1.0 / cfg.physics_rate
+        self.control_dt = 1.0 / cfg.control_rate
+        self._ratio = Fraction(cfg.physics_rate / cfg.control_rate).limit_denominator(10)
+
+        # Ids, computed once.
+        self.trunk_id = m.body("trunk").id
+        self.payload_id = m.body("payload").id
+        self.foot_site_ids = np.array([m.site(f"{leg}_foot").id for leg in LEG_NAMES])
+        self.foot_geom_ids = np.array([m.geom(f"{leg}_foot").id for leg in LEG_NAMES])
+        self.trunk_geom_id = m.geom("trunk").id
+        self._gyro_adr = m.sensor_adr[m.sensor("imu_gyro").id]
+        self._accel_adr = m.sensor_adr[m.sensor("imu_accel").id]
+        self._geom_id_to_foot = {int(g): i for i, g in enumerate(self.foot_geom_ids)}
+
+        # Nominal model values that randomisation changes.
+        self._nominal_friction = m.geom_friction.copy()
+        self._nominal_gain = m.actuator_gainprm[:, 0].copy()
+        self._nominal_body_mass = m.body_mass.copy()
+        self._nominal_body_ipos = m.body_ipos.copy()
+
+        # Leg kernel constants and state.
+        self._hips = np.ascontiguousarray(p.hip_positions)
+        self._sides = np.ascontiguousarray(SIDE_SIGN, dtype=float)
+        self._tau_max = p.joint_max_torque.copy()
+        self._w_max = p.joint_max_speed.copy()
+        self._w_corner = p.corner_speed_fraction * self._w_max
+        self._gears = p.joint_gear_ratios.copy()
+        self._const = np.zeros(N_CONST)
+        self._const[K_L1] = p.thigh_length
+        self._const[K_L2] = p.shank_length
+        self._const[K_D] = p.abad_offset
+        self._const[K_DT] = self.physics_dt
+        self._const[K_KT] = p.motor_kt
+        self._const[K_RES] = p.motor_resistance
+        self._enc_state = np.zeros(12)
+        self._q_enc = np.zeros(12)
+        self._qd_filt = np.zeros(12)
+        self._energy = np.zeros(2)
+        self._ctrl = np.zeros(12)
+        self._cmd = LegCommand()
+        self._cmd_delayed = LegCommand()
+        self._gyro_bias = np.zeros(3)
+        self._accel_bias = np.zeros(3)
+        self._rng = np.random.default_rng()
+        self.reset()
+
+    @staticmethod
+    def _add_payload(spec: mujoco.MjSpec) -> None:
+        trunk = spec.body("trunk")
+        body = trunk.add_body(name="payload", pos=[0, 0, 0.1])
+        body.explicitinertial = True
+        body.mass = 0.0
+        body.inertia = [0.0, 0.0, 0.0]
+
+    # ------------------------------------------------------------------------------------
+    def reset(self, seed: int | None = None, *, height: float = 0.45, knees: str = "forward",
+              position_xy=(0.0, 0.0), yaw: float = 0.0, joint_angles: np.ndarray | None = None,
+              drop: float = 0.0) -> SensorReading:
+        """Reset everything and place the robot standing at ``height`` (trunk origin above
+        the ground, feet on the ground) or with the given ``joint_angles``."""
+        if seed is not None and (not isinstance(seed, (int, np.integer)) or seed < 0):
+            raise ValueError(f"seed = {seed!r}: expected a non-negative int or None")
+        self.seed = seed
+        self._rng = np.random.default_rng(seed)
+        rng = self._rng
+        cfg = self.config
+        m, d = self.model, self.data
+        r = cfg.randomization
+        # Restore nominal model values, then draw this episode's.
+        m.geom_friction[:] = self._nominal_friction
+        m.actuator_gainprm[:, 0] = self._nominal_gain
+        m.body_mass[:] = self._nominal_body_mass
+        m.body_ipos[:] = self._nominal_body_ipos
+        self.friction = self.params.ground_friction
+        if r.friction is not None:
+            self.friction = float(rng.uniform(*r.friction))
+            m.geom_friction[:, 0] = self.friction
+        self.torque_gain = np.ones(12)
+        if r.torque_gain is not None:
+            self.torque_gain = rng.uniform(*r.torque_gain, size=12)
+            m.actuator_gainprm[:, 0] = self.torque_gain
+        self.payload_mass = 0.0
+        if r.payload_mass is not None:
+            self.payload_mass = float(rng.uniform(*r.payload_mass))
+            m.body_mass[self.payload_id] = self.payload_mass
+            m.body_ipos[self.payload_id, :2] = rng.uniform(*r.payload_offset, size=2)
+        mujoco.mj_setConst(m, d)
+        self.noise_scale = 1.0 if r.noise_scale is None else float(rng.uniform(*r.noise_scale))
+        self.link_delay = cfg.link_delay if r.link_delay is None else int(rng.choice(r.link_delay))
+        n = cfg.noise
+        scale = self.noise_scale if cfg.sensor_noise else 0.0
+        self._gyro_std = n.gyro_std * scale
+        self._accel_std = n.accel_std * scale
+        self._gyro_bias[:] = rng.normal(0.0, n.gyro_bias_std * scale, 3) if scale > 0 else 0.0
+        self._accel_bias[:] = rng.normal(0.0, n.accel_bias_std * scale, 3) if scale > 0 else 0.0
+        gear = self.params.joint_gear_ratios
+        enc_res = 2 * math.pi / (n.encoder_counts * gear.mean()) if (cfg.sensor_noise and n.encoder_counts) else 0.0
+        self._const[K_ENC_RES] = enc_res
+        self._const[K_VEL_ALPHA] = 1.0 - math.exp(-2 * math.pi * n.velocity_filter_hz * self.physics_dt)
+
+        mujoco.mj_resetData(m, d)
+        q = nominal_joint_angles(self.params, height, knees) if joint_angles is None else np.asarray(joint_angles, float)
+        if q.shape != (12,) or not np.all(np.isfinite(q)):
+            raise ValueError(f"joint_angles has shape {q.shape}: expected 12 finite angles")
+        d.qpos[0:2] = position_xy
+        d.qpos[2] = height + drop
+        d.qpos[3:7] = [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+        d.qpos[7:19] = q
+        if joint_angles is not None:
+            # Put the lowest foot on the ground.
+            mujoco.mj_kinematics(m, d)
+            lowest = d.site_xpos[self.foot_site_ids, 2].min() - self.params.foot_radius
+            d.qpos[2] -= lowest - drop
+        mujoco.mj_forward(m, d)
+        self._enc_state[:] = d.qpos[7:19]
+        self._q_enc[:] = d.qpos[7:19]
+        self._qd_filt[:] = 0.0
+        self._energy[:] = 0.0
+        self._ctrl[:] = 0.0
+        self._cmd.clear()
+        self._cmd_delayed.clear()
+        self.tick = 0
+        self.physics_steps = 0
+        self.diverged = False
+        self.divergence_count = 0
+        self._warnings_seen = self._warning_total()
+        self.distance_travelled = 0.0
+        self._reading = SensorReading(0.0, np.zeros(3), np.zeros(3), np.zeros(12), np.zeros(12), np.zeros(12))
+        self._update_reading()
+        return self._reading
+
+    # ------------------------------------------------------------------------------------
+    def step(self, command: LegCommand) -> SensorReading:
+        """Advance one locomotion tick under ``command`` and return the sensor reading."""
+        if not isinstance(command, LegCommand):
+            raise TypeError(f"command is {type(command).__name__}: expected a LegCommand")
+        data = command.data
+        if not np.isfinite(data).all():
+            command.validate()
+        if self.diverged:
+            if self.raise_on_divergence:
+                raise SimulationDiverged(f"simulation diverged at t = {self.data.time:.4f} s")
+            self.tick += 1
+            return self._reading
+        if self.link_delay:
+            self._cmd.data[:] = self._cmd_delayed.data
+            self._cmd_delayed.data[:] = data
+        else:
+            self._cmd.data[:] = data
+        self.tick += 1
+        target = (self.tick * self._ratio.numerator) // self._ratio.denominator
+        m, d = self.model, self.data
+        cmd = self._cmd.data
+        ctrl = self._ctrl
+        qpos, qvel, act_force = d.qpos, d.qvel, d.actuator_force
+        while self.physics_steps < target:
+            leg_kernel(qpos, qvel, act_force, cmd, self._hips, self._sides, self._const,
+                       self._tau_max, self._w_max, self._w_corner, self._gears,
+                       self._enc_state, self._q_enc, self._qd_filt, ctrl, self._energy)
+            d.ctrl[:] = ctrl
+            mujoco.mj_step(m, d)
+            self.physics_steps += 1
+        self._check_divergence()
+        self._update_reading()
+        return self._reading
+
+    def _warning_total(self) -> int:
+        w = self.data.warning
+        return int(w[mujoco.mjtWarning.mjWARN_BADQACC].number + w[mujoco.mjtWarning.mjWARN_BADQPOS].number
+                   + w[mujoco.mjtWarning.mjWARN_BADQVEL].number)
+
+    def _check_divergence(self) -> None:
+        total = self._warning_total()
+        d = self.data
+        bad = total != self._warnings_seen or not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all())
+        if not bad and np.abs(d.qvel).max() > 1e3:
+            bad = True
+        if bad:
+            self._warnings_seen = total
+            self.diverged = True
+            self.divergence_count += 1
+
+    def _update_reading(self) -> None:
+        d = self.data
+        rd = self._reading
+        rng = self._rng
+        sd = d.sensordata
+        rd.time = self.tick * self.control_dt
+        rd.gyro[:] = sd[self._gyro_adr:self._gyro_adr + 3] + self._gyro_bias
+        rd.accel[:] = sd[self._accel_adr:self._accel_adr + 3] + self._accel_bias
+        if self._gyro_std > 0:
+            noise = rng.standard_normal(6)
+            rd.gyro += self._gyro_std * noise[:3]
+            rd.accel += self._accel_std * noise[3:]
+        rd.q[:] = self._q_enc
+        rd.qd[:] = self._qd_filt
+        rd.tau[:] = d.act[:12] if self.model.na >= 12 else d.actuator_force
+
+    # ------------------------------------------------------------------------------------
+    @property
+    def time(self) -> float:
+        return self.tick * self.control_dt
+
+    @property
+    def energy_j(self) -> float:
+        """Battery energy drawn by the twelve motors since reset (computer excluded)."""
+        return float(self._energy[0])
+
+    @property
+    def power_w(self) -> float:
+        """Battery power of the motors at the last physics step."""
+        return float(self._energy[1])
+
+    @property
+    def reading(self) -> SensorReading:
+        return self._reading
+
+    def ground_truth(self) -> GroundTruth:
+        m, d = self.model, self.data
+        mujoco.mj_kinematics(m, d)
+        quat = d.qpos[3:7].copy()
+        rot = d.xmat[self.trunk_id].reshape(3, 3).copy()
+        forces = np.zeros((4, 3))
+        contact = np.zeros(4, dtype=bool)
+        buf = np.zeros(6)
+        for i in range(d.ncon):
+            c = d.contact[i]
+            for gid, sign in ((c.geom1, -1.0), (c.geom2, 1.0)):
+                leg = self._geom_id_to_foot.get(int(gid))
+                if leg is None:
+                    continue
+                mujoco.mj_contactForce(m, d, i, buf)
+                frame = c.frame.reshape(3, 3)
+                f_world = frame.T @ buf[:3]
+                # The contact force acts on geom2 along +normal (normal points 1 → 2).
+                forces[leg] += sign * f_world
+                contact[leg] = True
+        return GroundTruth(time=self.time, position=d.qpos[0:3].copy(), quaternion=quat,
+                           rotation=rot, velocity_world=d.qvel[0:3].copy(),
+                           omega_body=d.qvel[3:6].copy(), q=d.qpos[7:19].copy(),
+                           qd=d.qvel[6:18].copy(),
+                           foot_positions_world=d.site_xpos[self.foot_site_ids].copy(),
+                           foot_forces_world=forces, foot_contact=contact,
+                           tau=d.actuator_force.copy())
+
+    def trunk_touches_ground(self) -> bool:
+        """True when the trunk box touches any world geom (a fall)."""
+        d = self.data
+        tg = self.trunk_geom_id
+        for i in range(d.ncon):
+            c = d.contact[i]
+            if c.geom1 == tg or c.geom2 == tg:
+                return True
+        return False

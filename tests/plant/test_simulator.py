@@ -1,0 +1,260 @@
+"""The simulated hardware: tiers, actuators, sensors, power, randomisation, bad input."""
+
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from cheetah3_gym.params import Cheetah3Params, nominal_joint_angles
+from cheetah3_gym.records import LegCommand
+from cheetah3_gym.simulator import Randomization, SensorNoise, SimConfig, Simulator
+
+
+@pytest.fixture(scope="module")
+def sim():
+    return Simulator()
+
+
+def _stand_command(knees="forward"):
+    return LegCommand.joint_pd(nominal_joint_angles(height=0.45, knees=knees), kp=400.0, kd=10.0)
+
+
+@pytest.mark.parametrize("knees", ["forward", "backward"])
+def test_joint_pd_stands_for_ten_seconds_without_drifting(sim, knees):
+    sim.reset(seed=1, knees=knees)
+    cmd = _stand_command(knees)
+    for _ in range(1000):
+        sim.step(cmd)
+    start = sim.ground_truth()
+    for _ in range(9000):
+        sim.step(cmd)
+    end = sim.ground_truth()
+    assert not sim.diverged
+    assert end.position[2] > 0.40
+    assert np.linalg.norm(end.position[:2] - start.position[:2]) < 0.005
+    assert abs(end.position[2] - start.position[2]) < 0.003
+    assert np.abs(end.quaternion[1:]).max() < 0.01
+    assert end.foot_contact.all()
+    # Feet carry the weight: 45 kg · g split over the four feet.
+    assert end.foot_forces_world[:, 2].sum() == pytest.approx(45 * 9.81, rel=0.02)
+    assert sim.time == pytest.approx(10.0)
+
+
+def test_ticks_alternate_four_and_five_physics_steps(sim):
+    sim.reset(seed=0)
+    cmd = _stand_command()
+    counts = []
+    for _ in range(10):
+        before = sim.physics_steps
+        sim.step(cmd)
+        counts.append(sim.physics_steps - before)
+    assert counts == [4, 5] * 5
+    assert sim.data.time == pytest.approx(sim.time, abs=1 / 4500)
+
+
+def test_same_seed_same_trajectory_bit_for_bit():
+    cfg = SimConfig(randomization=Randomization(friction=(0.5, 1.0), torque_gain=(0.9, 1.1),
+                                                payload_mass=(0.0, 5.0)))
+    a, b = Simulator(config=cfg), Simulator(config=cfg)
+    out = []
+    for s in (a, b):
+        s.reset(seed=42)
+        cmd = _stand_command()
+        readings = [s.step(cmd).copy() for _ in range(300)]
+        out.append((np.concatenate([np.concatenate([r.gyro, r.accel, r.q, r.qd]) for r in readings]),
+                    s.data.qpos.copy(), s.energy_j))
+    np.testing.assert_array_equal(out[0][0], out[1][0])
+    np.testing.assert_array_equal(out[0][1], out[1][1])
+    assert out[0][2] == out[1][2]
+
+
+def test_reset_restores_everything(sim):
+    sim.reset(seed=7)
+    cmd = _stand_command()
+    first = [sim.step(cmd).copy() for _ in range(200)]
+    push = _stand_command()
+    push["tau_ff"] = 50.0
+    for _ in range(100):
+        sim.step(push)
+    sim.reset(seed=7)
+    second = [sim.step(cmd).copy() for _ in range(200)]
+    for r1, r2 in zip(first, second):
+        np.testing.assert_array_equal(r1.accel, r2.accel)
+        np.testing.assert_array_equal(r1.qd, r2.qd)
+    assert sim.energy_j > 0
+
+
+def test_different_seeds_give_different_noise(sim):
+    sim.reset(seed=1)
+    a = sim.step(_stand_command()).gyro.copy()
+    sim.reset(seed=2)
+    b = sim.step(_stand_command()).gyro.copy()
+    assert not np.array_equal(a, b)
+
+
+def test_sensors_are_noisy_but_honest():
+    sim = Simulator()
+    sim.reset(seed=3)
+    cmd = _stand_command()
+    for _ in range(500):
+        sim.step(cmd)
+    acc, gyro = [], []
+    for _ in range(500):
+        r = sim.step(cmd)
+        acc.append(r.accel.copy())
+        gyro.append(r.gyro - sim.data.qvel[3:6])
+    acc, gyro = np.array(acc), np.array(gyro)
+    # Standing: the accelerometer reads +g along body z; gyro error = bias + white noise.
+    assert acc.mean(0)[2] == pytest.approx(9.81, abs=0.1)
+    assert np.abs(gyro.mean(0)).max() < 0.01
+    assert 0.003 < gyro.std(0).mean() < 0.008  # the configured 0.005 rad/s
+    # Encoders are quantised and match the truth to the resolution.
+    truth = sim.ground_truth().q
+    res = 2 * math.pi / (16384 * Cheetah3Params().joint_gear_ratios.mean())
+    assert np.abs(r.q - truth).max() <= res
+    quiet = Simulator(config=SimConfig(sensor_noise=False))
+    quiet.reset(seed=3)
+    r = quiet.reset(seed=3)
+    np.testing.assert_array_equal(r.q, quiet.ground_truth().q)  # no quantisation when quiet
+
+
+def test_current_loop_lags_the_command():
+    """First-order 400 Hz lag: after one time constant the torque reaches 63 %."""
+    sim = Simulator(config=SimConfig(sensor_noise=False))
+    sim.reset(seed=0)
+    cmd = LegCommand(tau_ff=[0.0, 0.0, 0.0] * 4)
+    cmd["tau_ff"] = np.tile([0.0, 0.0, 100.0], 4)
+    tau_c = 1 / (2 * math.pi * 400)
+    sim.step(cmd)  # 4 physics steps = 0.889 ms = 2.2 time constants
+    expected = 100 * (1 - math.exp(-4 / 4500 / tau_c))
+    assert sim.data.act[2] == pytest.approx(expected, rel=0.05)
+    assert sim.reading.tau[2] == pytest.approx(expected, rel=0.05)
+
+
+def test_torque_speed_envelope():
+    """No motoring torque past the max joint speed; full torque up to the corner speed."""
+    sim = Simulator(config=SimConfig(sensor_noise=False))
+    p = sim.params
+    sim.reset(seed=0)
+    d = sim.data
+    from cheetah3_gym.actuators import leg_kernel
+    cmd = LegCommand(tau_ff=np.tile([200.0, 200.0, 200.0], 4)).data
+    for speed, expect in ((0.0, 200.0), (5.0, 200.0), (21.0, 0.0), (-21.0, 200.0),
+                          (0.75 * 21, 230 * 0.5)):
+        d.qvel[6:18] = speed
+        ctrl = np.zeros(12)
+        leg_kernel(d.qpos, d.qvel, d.actuator_force, cmd, sim._hips, sim._sides, sim._const,
+                   sim._tau_max, sim._w_max, sim._w_corner, sim._gears, sim._enc_state.copy(),
+                   np.zeros(12), np.zeros(12), ctrl, np.zeros(2))
+        assert ctrl[0] == pytest.approx(expect, abs=1e-9), speed
+    assert p.corner_speed_fraction == 0.5
+
+
+def test_energy_integrates_power():
+    sim = Simulator(config=SimConfig(sensor_noise=False))
+    sim.reset(seed=0)
+    cmd = _stand_command()
+    powers = []
+    for _ in range(1000):
+        sim.step(cmd)
+        powers.append(sim.power_w)
+    assert sim.energy_j == pytest.approx(np.mean(powers) * 1.0, rel=0.05)
+    # Standing in a crouch costs copper loss: i = τ / (Kt N), P = i² R per motor.
+    tau = sim.ground_truth().tau
+    gears = np.tile(sim.params.joint_gear_ratios, 4)
+    copper = np.sum((tau / (sim.params.motor_kt * gears)) ** 2 * sim.params.motor_resistance)
+    assert sim.power_w == pytest.approx(copper, rel=0.1)
+
+
+def test_cartesian_pd_holds_a_foot_target():
+    """Eq. 8: with the robot hanging in the air, Cartesian PD puts the foot where asked."""
+    sim = Simulator(config=SimConfig(sensor_noise=False))
+    sim.reset(seed=0, drop=1.0)
+    sim.model.opt.gravity[:] = 0.0
+    target = sim.params.hip_positions + [0.05, 0.0, -0.40]
+    target[:, 1] += np.array([-1, 1, -1, 1]) * sim.params.abad_offset
+    cmd = LegCommand(p_des=target, kp_cart=[2000.0, 2000.0, 2000.0], kd_cart=[40.0, 40.0, 40.0])
+    for _ in range(500):
+        sim.step(cmd)
+    from controllers.kinematics import LegKinematics
+    p, _ = LegKinematics().forward(sim.ground_truth().q)
+    np.testing.assert_allclose(p, target, atol=5e-3)
+    sim.model.opt.gravity[:] = [0, 0, -9.81]
+
+
+def test_bad_commands_raise_clear_errors(sim):
+    sim.reset(seed=0)
+    with pytest.raises(ValueError, match="finite"):
+        LegCommand(q_des=[float("nan")] * 12)
+    with pytest.raises(ValueError, match="shape"):
+        LegCommand(q_des=np.zeros(5))
+    with pytest.raises(KeyError, match="unknown LegCommand fields \\['torque'\\]"):
+        LegCommand.from_dict({"torque": np.zeros(12)})
+    cmd = LegCommand()
+    cmd.data[5, 0, 0] = np.inf
+    with pytest.raises(ValueError, match="q_des"):
+        sim.step(cmd)
+    with pytest.raises(TypeError, match="LegCommand"):
+        sim.step(np.zeros(12))
+
+
+def test_rates_and_configs_are_validated():
+    with pytest.raises(ValueError, match="ratio"):
+        SimConfig(physics_rate=1000.0 * math.pi)
+    with pytest.raises(ValueError, match="ratio"):
+        SimConfig(physics_rate=500.0, control_rate=1000.0)
+    with pytest.raises(ValueError, match="link_delay"):
+        SimConfig(link_delay=3)
+    with pytest.raises(ValueError, match="gyro_std"):
+        SensorNoise(gyro_std=-1.0)
+    with pytest.raises(ValueError, match="friction"):
+        Randomization(friction=(1.0, 0.5))
+    s = Simulator(config=SimConfig(physics_rate=2000.0, control_rate=1000.0))
+    s.reset(seed=0)
+    s.step(_stand_command())
+    assert s.physics_steps == 2
+    with pytest.raises(ValueError, match="seed"):
+        s.reset(seed=-3)
+
+
+def test_link_delay_holds_the_command_one_tick():
+    sims = [Simulator(config=SimConfig(link_delay=k, sensor_noise=False)) for k in (0, 1)]
+    cmd = LegCommand(tau_ff=np.tile([0.0, 0.0, 50.0], 4))
+    for s in sims:
+        s.reset(seed=0)
+        s.step(cmd)
+    assert sims[0].data.act[2] > 10.0
+    assert sims[1].data.act[2] == 0.0
+
+
+def test_randomisation_draws_from_the_seed():
+    cfg = SimConfig(randomization=Randomization(friction=(0.4, 1.2), payload_mass=(1.0, 10.0),
+                                                torque_gain=(0.9, 1.1), noise_scale=(0.5, 2.0),
+                                                link_delay=(0, 1)))
+    s = Simulator(config=cfg)
+    s.reset(seed=5)
+    draw = (s.friction, s.payload_mass, s.torque_gain.copy(), s.noise_scale)
+    assert 0.4 <= s.friction <= 1.2 and 1.0 <= s.payload_mass <= 10.0
+    assert np.all((0.9 <= s.torque_gain) & (s.torque_gain <= 1.1))
+    assert sum(s.model.body_mass) == pytest.approx(45.0 + s.payload_mass)
+    s.reset(seed=6)
+    assert s.friction != draw[0]
+    s.reset(seed=5)
+    assert (s.friction, s.payload_mass, s.noise_scale) == (draw[0], draw[1], draw[3])
+    # Off by default: the nominal robot.
+    plain = Simulator()
+    plain.reset(seed=5)
+    assert plain.friction == 0.8 and plain.payload_mass == 0.0 and plain.link_delay == 0
+
+
+def test_divergence_is_reported_not_continued():
+    sim = Simulator(config=SimConfig(sensor_noise=False))
+    sim.reset(seed=0)
+    sim.data.qvel[6:] = 1e12
+    sim.step(_stand_command())
+    assert sim.diverged and sim.divergence_count == 1
+    r = sim.step(_stand_command())  # does not raise, returns the last reading
+    assert r is sim.reading
+    sim.reset(seed=0)
+    assert not sim.diverged
