@@ -1,0 +1,730 @@
+"""Balance controller: PD on the body and a force-distribution QP, paper Sec. III-B/C, eq. (1)–(4).
+
+The controller model (paper eq. 1) relates the ground reaction forces on the four feet,
+``F = (F_1, F_2, F_3, F_4)`` (world frame, N), to the centroidal dynamics:
+
+    A F = b,   A = [ I_3        …  I_3          ]     b = [ m (p̈_c + g) ]
+                   [ [r_1]×     …  [r_4]×       ],        [ I_G ω̇_b     ]
+
+with ``r_i = p_i − p_c`` the foot positions relative to the centre of mass in the world
+frame and ``g = (0, 0, 9.81)`` m/s² (the paper's "gravity vector", entering with a plus
+sign: standing still needs ``ΣF_z = m·9.81``).
+
+Eq. (2), PD control of the body (all quantities in the world frame)::
+
+    p̈_c,d = K_p,p (p_c,d − p_c) + K_d,p (ṗ_c,d − ṗ_c)
+    ω̇_b,d = K_p,ω log(R_d Rᵀ) + K_d,ω (ω_d − ω)
+
+``log`` is the SO(3) logarithm (``so3_log``): ``e = log(R_d Rᵀ)`` is the rotation vector,
+in the world frame, that takes ``R`` to ``R_d`` (``R_d = exp([e]×) R``). The orientation
+gains of REFERENCE.md are roll / pitch / yaw gains, i.e. body-frame gains. They are applied
+in the body frame: the world-frame error is rotated into the body frame, scaled per axis and
+rotated back, ``K_p,ω e = R diag(kp_base) Rᵀ e`` (and the same for the damping term). Since
+``Rᵀ log(R_d Rᵀ) = log(Rᵀ R_d)`` this is PD on the body-frame error. For a level robot and
+diagonal gains it coincides with the world-frame law of the MIT code.
+
+Eq. (3): ``b_d = [m (p̈_c,d + g); I_G ω̇_b,d]`` with the world-frame inertia
+``I_G = R I_body Rᵀ``.
+
+Eq. (4), the QP over ``F ∈ R¹²``::
+
+    min  (A F − b_d)ᵀ S (A F − b_d) + α ‖F‖² + β ‖F − F*_prev‖²
+    s.t. |f_x|, |f_y| ≤ μ f_z,  f_min ≤ f_z ≤ f_max    (scheduled-contact feet)
+         f = 0                                         (swing feet)
+
+In OSQP's form ``½ Fᵀ P F + qᵀ F`` this is ``P = 2 (Aᵀ S A + (α + β) I)`` and
+``q = −2 (Aᵀ S b_d + β F*_prev)``. The problem is built once with a dense, explicit
+upper-triangular pattern for ``P`` (78 entries, exact zeros kept) and a constant constraint
+matrix (12 bound rows and 16 friction-pyramid rows); each call updates ``Px`` and ``q``, and
+``l``/``u`` only when the contact pattern changes, and warm-starts from the last solution.
+
+Choice of β (the paper requires β > 0 and gives no value; the MIT code leaves the term out):
+the tracked wrench channels have weights ``S_k σ²`` (σ a singular value of ``A``) of about
+2 or more for this robot (the smallest is roll from the vertical forces, 20 · 4 · 0.17² ≈ 2.4),
+so β = 0.1 delays them by at most β / (S_k σ² + α + β) ≈ 4 % of one 1 ms tick: no visible
+lag. In the null space of ``A`` (internal forces that squeeze the ground), which only α
+otherwise fixes, β / (α + β) = 0.91 per tick low-passes the distribution with a ≈ 10 ms time
+constant, which removes tick-to-tick chatter of the internal forces (from state-estimate
+noise and the solver's tolerance) without affecting the body motion. At steady state the
+term vanishes.
+
+Check of the REFERENCE.md weights on a 45 kg robot: with four feet and α = 0.01, the α-term
+shortens the vertical force by α / (S_z σ²) = 0.01 / (10 · 4) = 0.025 % (0.11 N of 441 N),
+which the height loop (m·kp_com = 2250 N/m) turns into a 0.05 mm sag; the other channels are
+affected even less. So S and α are kept as they are. The PD gains give damping ratios of
+0.71 (CoM, ω_n = 7.1 rad/s), 0.58 (roll), 0.35 (pitch) and 0.5 (yaw).
+
+Returned forces are projected onto the constraint set (swing feet exactly zero, normal force
+clipped to the bounds, tangential forces to the pyramid): OSQP meets the constraints only to
+its tolerance, and the projection moves the solution by that tolerance at most.
+
+If OSQP does not converge (iteration cap, non-finite iterate, an exception), ``solve``
+returns ``success=False`` with the status, and the fallback forces "desired net force split
+evenly over the stance feet", projected onto the constraints; the solver is warm-started from
+them next time. Bad input (wrong shape, NaN/inf) raises ``ValueError``.
+
+Implementation: the assembly of ``A``, ``Px``, ``q`` and the projection are small numba
+kernels; OSQP's extension object is called directly (saving ≈ 10 µs of Python bookkeeping in
+the ``osqp.OSQP`` wrapper per call), with the public API as a fallback. ρ adaptation runs on a
+fixed iteration interval, so equal inputs give bitwise-equal forces. Measured on this
+project's 2-core machine (OPENBLAS_NUM_THREADS=1): update + solve + projection ≈ 22–26 µs
+median (p99 ≈ 50–60 µs), ``compute`` (eq. 2–4 with input checks) ≈ 32–36 µs median.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+from numba import njit
+
+from cheetah3_gym.params import GRAVITY
+
+__all__ = ["BalanceConfig", "BalanceSolution", "BalanceController", "so3_log", "so3_exp", "skew",
+           "wrench_matrix"]
+
+_INF = 1e30  # OSQP_INFTY: OSQP treats bounds beyond this as infinite.
+
+
+# --------------------------------------------------------------------------------------------
+# SO(3) helpers
+# --------------------------------------------------------------------------------------------
+
+def skew(v) -> np.ndarray:
+    """The 3×3 skew-symmetric matrix ``[v]×`` with ``[v]× w = v × w``."""
+    v = _as_finite_array(v, (3,), "v")
+    return np.array([[0.0, -v[2], v[1]],
+                     [v[2], 0.0, -v[0]],
+                     [-v[1], v[0], 0.0]])
+
+
+def so3_exp(w) -> np.ndarray:
+    """Rotation matrix ``exp([w]×)`` (3, 3) of a rotation vector ``w`` (3,) in rad.
+
+    Rodrigues' formula, with Taylor series of ``sin θ / θ`` and ``(1 − cos θ) / θ²`` below
+    θ = 1e-4 rad.
+    """
+    w = _as_finite_array(w, (3,), "w")
+    out = np.empty((3, 3))
+    _so3_exp_kernel(w[0], w[1], w[2], out)
+    return out
+
+
+def so3_log(R) -> np.ndarray:
+    """Rotation vector ``w`` (3,) with ``exp([w]×) = R``: the vee of the matrix logarithm.
+
+    The angle is ``θ = atan2(‖v‖, (tr R − 1) / 2)`` with ``v = vee(R − Rᵀ) / 2 = sin θ · k``,
+    accurate over the whole range [0, π]. Near θ = π, where ``v`` vanishes and its direction
+    is lost, the axis is read from the symmetric part ``(R + Rᵀ)/2 − cos θ I = (1 − cos θ) k kᵀ``
+    instead, its sign taken from ``v``. At exactly θ = π both ``±π k`` are logarithms; one of
+    them is returned. ``R`` should be a rotation matrix; a slightly non-orthonormal one (as
+    from an integrator) gives a nearby answer, never NaN.
+    """
+    R = _as_finite_array(R, (3, 3), "R")
+    out = np.empty(3)
+    _so3_log_kernel(R, out)
+    return out
+
+
+@njit(cache=True)
+def _so3_exp_kernel(x, y, z, out):
+    t2 = x * x + y * y + z * z
+    if t2 < 1e-8:
+        a = 1.0 - t2 / 6.0 + t2 * t2 / 120.0
+        b = 0.5 - t2 / 24.0 + t2 * t2 / 720.0
+    else:
+        t = math.sqrt(t2)
+        a = math.sin(t) / t
+        b = (1.0 - math.cos(t)) / t2
+    out[0, 0] = 1.0 - b * (y * y + z * z)
+    out[0, 1] = b * x * y - a * z
+    out[0, 2] = b * x * z + a * y
+    out[1, 0] = b * x * y + a * z
+    out[1, 1] = 1.0 - b * (x * x + z * z)
+    out[1, 2] = b * y * z - a * x
+    out[2, 0] = b * x * z - a * y
+    out[2, 1] = b * y * z + a * x
+    out[2, 2] = 1.0 - b * (x * x + y * y)
+
+
+@njit(cache=True)
+def _so3_log_kernel(R, out):
+    r00, r01, r02 = R[0, 0], R[0, 1], R[0, 2]
+    r10, r11, r12 = R[1, 0], R[1, 1], R[1, 2]
+    r20, r21, r22 = R[2, 0], R[2, 1], R[2, 2]
+    vx = 0.5 * (r21 - r12)
+    vy = 0.5 * (r02 - r20)
+    vz = 0.5 * (r10 - r01)
+    s = math.sqrt(vx * vx + vy * vy + vz * vz)
+    c = 0.5 * (r00 + r11 + r22 - 1.0)
+    theta = math.atan2(s, c)
+    if c > 0.0 or s > 1e-3:
+        # Away from π: w = θ k = (θ / sin θ) v, with θ / sin θ → 1 as θ → 0.
+        scale = theta / s if s > 1e-300 else 1.0
+        out[0] = scale * vx
+        out[1] = scale * vy
+        out[2] = scale * vz
+        return
+    # Near π: k kᵀ = (sym(R) − c I) / (1 − c); use the column with the largest diagonal.
+    d = 1.0 - c
+    kxx = (r00 - c) / d
+    kyy = (r11 - c) / d
+    kzz = (r22 - c) / d
+    if kxx >= kyy and kxx >= kzz:
+        kx = math.sqrt(max(kxx, 1e-300))
+        ky = 0.5 * (r01 + r10) / d / kx
+        kz = 0.5 * (r02 + r20) / d / kx
+    elif kyy >= kzz:
+        ky = math.sqrt(max(kyy, 1e-300))
+        kx = 0.5 * (r01 + r10) / d / ky
+        kz = 0.5 * (r12 + r21) / d / ky
+    else:
+        kz = math.sqrt(max(kzz, 1e-300))
+        kx = 0.5 * (r02 + r20) / d / kz
+        ky = 0.5 * (r12 + r21) / d / kz
+    n = math.sqrt(kx * kx + ky * ky + kz * kz)
+    if kx * vx + ky * vy + kz * vz < 0.0:
+        n = -n
+    scale = theta / n
+    out[0] = scale * kx
+    out[1] = scale * ky
+    out[2] = scale * kz
+
+
+# --------------------------------------------------------------------------------------------
+# Configuration and result records
+# --------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class BalanceConfig:
+    """Parameters of the balance controller (paper eq. 2–4). SI units.
+
+    Defaults: REFERENCE.md ("Balance controller QP", the MIT code's values), except the mass
+    (the project's 45 kg robot, paper Table I; the MIT code says 46 kg) and β (our choice,
+    see the module docstring). The solver settings are our choices for a 1 kHz loop.
+    """
+
+    mass: float = 45.0
+    """Total mass m, kg (paper Table I)."""
+    inertia: tuple[float, float, float] = (0.35, 2.1, 2.1)
+    """Body-frame centroidal inertia diag(Ixx, Iyy, Izz), kg·m² (paper Table I)."""
+    S: tuple[float, float, float, float, float, float] = (1.0, 1.0, 10.0, 20.0, 10.0, 10.0)
+    """Diagonal weights of the wrench residual (fx, fy, fz, τx, τy, τz), world frame (MIT code)."""
+    alpha: float = 0.01
+    """Force-norm weight α (MIT code), relative to ``S``."""
+    beta: float = 0.1
+    """Solution-filtering weight β (paper: β > 0; our choice, see the module docstring)."""
+    mu: float = 0.5
+    """Friction coefficient of the pyramid (MIT code; below the plant's floor friction 0.8)."""
+    f_min: float = 25.0
+    """Minimum normal force of a stance foot, N (MIT code)."""
+    f_max: float = 500.0
+    """Maximum normal force of a stance foot, N (MIT code)."""
+    kp_com: tuple[float, float, float] = (50.0, 50.0, 50.0)
+    """K_p,p, 1/s² (MIT code kp_COM 50), world x, y, z."""
+    kd_com: tuple[float, float, float] = (10.0, 10.0, 10.0)
+    """K_d,p, 1/s (MIT code kd_COM 10), world x, y, z."""
+    kp_base: tuple[float, float, float] = (300.0, 200.0, 100.0)
+    """K_p,ω roll / pitch / yaw, body frame, 1/s² (MIT code)."""
+    kd_base: tuple[float, float, float] = (20.0, 10.0, 10.0)
+    """K_d,ω roll / pitch / yaw, body frame, 1/s (MIT code)."""
+    gravity: float = GRAVITY
+    """|g|, m/s²."""
+    eps_abs: float = 1e-4
+    """OSQP absolute tolerance (our choice: OSQP's 1e-3 default leaves ≈ 0.1 N errors)."""
+    eps_rel: float = 1e-4
+    """OSQP relative tolerance (our choice)."""
+    max_iter: int = 500
+    """OSQP iteration cap, bounding the time per tick (our choice; warm-started solves
+    take 10–100 iterations)."""
+    check_termination: int = 10
+    """Test convergence every this many iterations (OSQP default 25; our choice, since
+    warm-started solves often converge in about 10)."""
+
+    def __post_init__(self) -> None:
+        shapes = {"inertia": 3, "S": 6, "kp_com": 3, "kd_com": 3, "kp_base": 3, "kd_base": 3}
+        for name, n in shapes.items():
+            value = getattr(self, name)
+            try:
+                arr = np.asarray(value, dtype=float)
+            except (TypeError, ValueError):
+                arr = np.full(n + 1, np.nan)
+            if arr.shape != (n,) or not np.all(np.isfinite(arr)) or np.any(arr < 0):
+                raise ValueError(f"BalanceConfig.{name} = {value!r}: expected {n} finite, "
+                                 "non-negative numbers")
+            object.__setattr__(self, name, tuple(float(v) for v in arr))
+        for name in ("mass", "alpha", "beta", "mu", "f_min", "f_max", "gravity", "eps_abs", "eps_rel"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) \
+                    or not math.isfinite(v):
+                raise ValueError(f"BalanceConfig.{name} = {v!r}: expected a finite number")
+        if self.mass <= 0:
+            raise ValueError(f"BalanceConfig.mass = {self.mass!r}: expected > 0")
+        if min(self.inertia) <= 0:
+            raise ValueError(f"BalanceConfig.inertia = {self.inertia!r}: expected positive values")
+        if self.alpha <= 0:
+            raise ValueError(f"BalanceConfig.alpha = {self.alpha!r}: expected > 0 (paper eq. 4)")
+        if self.beta < 0:
+            raise ValueError(f"BalanceConfig.beta = {self.beta!r}: expected >= 0")
+        if self.mu <= 0:
+            raise ValueError(f"BalanceConfig.mu = {self.mu!r}: expected > 0")
+        if not 0 <= self.f_min <= self.f_max:
+            raise ValueError(f"BalanceConfig.f_min = {self.f_min!r}, f_max = {self.f_max!r}: "
+                             "expected 0 <= f_min <= f_max")
+        if self.eps_abs <= 0 or self.eps_rel < 0:
+            raise ValueError(f"BalanceConfig.eps_abs = {self.eps_abs!r}, eps_rel = {self.eps_rel!r}: "
+                             "expected eps_abs > 0 and eps_rel >= 0")
+        for name in ("max_iter", "check_termination"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+                raise ValueError(f"BalanceConfig.{name} = {v!r}: expected an integer >= 1")
+
+
+@dataclass
+class BalanceSolution:
+    """Result of one balance-QP solve (paper eq. 4)."""
+
+    forces: np.ndarray
+    """(4, 3) ground reaction forces on the feet FR, FL, HR, HL, world frame, N."""
+    success: bool
+    """True when OSQP converged (status ``solved`` or ``solved inaccurate``)."""
+    status: str
+    """OSQP's status string, or why no solution was found."""
+    solve_time_s: float
+    """Wall time of the QP update, solve and projection, s."""
+    wrench_residual: np.ndarray
+    """(6,) ``A F − b_d`` of the returned forces: force (N) and torque (N·m) error, world."""
+    wrench_des: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    """(6,) the desired wrench b_d of eq. (3)."""
+    iterations: int = 0
+    """OSQP iterations used."""
+
+
+# --------------------------------------------------------------------------------------------
+# Kernels (numba): assembly of eq. (1)/(4) and projection of the solution
+# --------------------------------------------------------------------------------------------
+
+def wrench_matrix(r_feet) -> np.ndarray:
+    """The 6×12 matrix ``A`` of paper eq. (1) for foot positions ``r_feet`` (4, 3) relative to
+    the CoM, world frame: columns ``3i:3i+3`` are ``[I_3; [r_i]×]``."""
+    r = _as_finite_array(r_feet, (4, 3), "r_feet")
+    A = np.zeros((6, 12))
+    for i in range(4):
+        A[0:3, 3 * i:3 * i + 3] = np.eye(3)
+    _fill_torque_rows(r, A)
+    return A
+
+
+@njit(cache=True)
+def _fill_torque_rows(r, A):
+    for i in range(4):
+        rx, ry, rz = r[i, 0], r[i, 1], r[i, 2]
+        j = 3 * i
+        A[3, j + 1] = -rz
+        A[3, j + 2] = ry
+        A[4, j] = rz
+        A[4, j + 2] = -rx
+        A[5, j] = -ry
+        A[5, j + 1] = rx
+
+
+@njit(cache=True)
+def _all_finite(a):
+    for v in a.flat:
+        if not math.isfinite(v):
+            return False
+    return True
+
+
+@njit(cache=True)
+def _assemble_qp(r, b, S, reg2, beta, f_prev, A, Px, q):
+    """A ← eq. (1); Px ← upper triangle (CSC order) of P = 2 AᵀSA + reg2·I; q = −2(AᵀS b + β F_prev).
+
+    Returns 0, or 1 when ``r`` and 2 when ``b`` holds a non-finite value.
+    """
+    if not _all_finite(r):
+        return 1
+    if not _all_finite(b):
+        return 2
+    _fill_torque_rows(r, A)
+    k = 0
+    for j in range(12):
+        for i in range(j + 1):
+            acc = 0.0
+            for m in range(6):
+                acc += S[m] * A[m, i] * A[m, j]
+            acc *= 2.0
+            if i == j:
+                acc += reg2
+            Px[k] = acc
+            k += 1
+        acc = 0.0
+        for m in range(6):
+            acc += S[m] * A[m, j] * b[m]
+        q[j] = -2.0 * (acc + beta * f_prev[j])
+    return 0
+
+
+@njit(cache=True)
+def _finish(x, use_x, stance, mu, f_min, f_max, A, b, forces, f_prev, residual):
+    """Copy (or, without a solution, build the fallback) forces, project them onto the
+    constraints, store them as F_prev and compute the wrench residual A F − b."""
+    n = 0
+    for i in range(4):
+        if stance[i]:
+            n += 1
+    for i in range(4):
+        for k in range(3):
+            if not stance[i]:
+                forces[i, k] = 0.0
+            elif use_x:
+                forces[i, k] = x[3 * i + k]
+            else:
+                forces[i, k] = b[k] / n
+        if stance[i]:
+            fz = min(max(forces[i, 2], f_min), f_max)
+            lim = mu * fz
+            forces[i, 0] = min(max(forces[i, 0], -lim), lim)
+            forces[i, 1] = min(max(forces[i, 1], -lim), lim)
+            forces[i, 2] = fz
+    for i in range(4):
+        for k in range(3):
+            f_prev[3 * i + k] = forces[i, k]
+    for m in range(6):
+        acc = -b[m]
+        for j in range(12):
+            acc += A[m, j] * f_prev[j]
+        residual[m] = acc
+
+
+@njit(cache=True)
+def _pd_kernel(p_c, v_c, R, w, p_d, v_d, R_d, w_d, kp_com, kd_com, kp_base, kd_base, out):
+    """Eq. (2) into ``out`` (6,). Returns 0, or the 1-based index of a non-finite input."""
+    if not _all_finite(p_c):
+        return 1
+    if not _all_finite(v_c):
+        return 2
+    if not _all_finite(R):
+        return 3
+    if not _all_finite(w):
+        return 4
+    if not _all_finite(p_d):
+        return 5
+    if not _all_finite(v_d):
+        return 6
+    if not _all_finite(R_d):
+        return 7
+    if not _all_finite(w_d):
+        return 8
+    for k in range(3):
+        out[k] = kp_com[k] * (p_d[k] - p_c[k]) + kd_com[k] * (v_d[k] - v_c[k])
+    E = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            acc = 0.0
+            for k in range(3):
+                acc += R_d[i, k] * R[j, k]
+            E[i, j] = acc
+    e = np.empty(3)
+    _so3_log_kernel(E, e)
+    # Body-frame gains: a_body = kp ⊙ (Rᵀ e) + kd ⊙ (Rᵀ (w_d − w)); out = R a_body.
+    a_body = np.empty(3)
+    for k in range(3):
+        eb = 0.0
+        wb = 0.0
+        for m in range(3):
+            eb += R[m, k] * e[m]
+            wb += R[m, k] * (w_d[m] - w[m])
+        a_body[k] = kp_base[k] * eb + kd_base[k] * wb
+    for k in range(3):
+        acc = 0.0
+        for m in range(3):
+            acc += R[k, m] * a_body[m]
+        out[3 + k] = acc
+    return 0
+
+
+@njit(cache=True)
+def _wrench_kernel(acc, R, mass, g, I_body, out):
+    """Eq. (3): out = [m (p̈ + g e_z); R I Rᵀ ω̇]. Returns False on non-finite input."""
+    if not _all_finite(acc) or not _all_finite(R):
+        return False
+    out[0] = mass * acc[0]
+    out[1] = mass * acc[1]
+    out[2] = mass * (acc[2] + g)
+    for m in range(3):
+        out[3 + m] = 0.0
+    for k in range(3):
+        ab = 0.0
+        for m in range(3):
+            ab += R[m, k] * acc[3 + m]
+        ab *= I_body[k]
+        for m in range(3):
+            out[3 + m] += R[m, k] * ab
+    return True
+
+
+# --------------------------------------------------------------------------------------------
+# Controller
+# --------------------------------------------------------------------------------------------
+
+_SOLVED = (int(osqp.SolverStatus.OSQP_SOLVED), int(osqp.SolverStatus.OSQP_SOLVED_INACCURATE))
+_PD_NAMES = ("p_c", "v_c", "R", "omega_world", "p_c_des", "v_c_des", "R_des", "omega_des")
+
+
+class BalanceController:
+    """Balance controller of paper Sec. III-C: PD on the body (eq. 2) and the QP (eq. 3–4).
+
+    One instance holds one OSQP problem (12 variables, 28 constraints) built once; every
+    ``solve`` updates ``Px`` and ``q`` in place (``l``, ``u`` when the contact pattern
+    changes) and warm-starts from the previous solution. Not thread-safe.
+    """
+
+    def __init__(self, config: BalanceConfig = BalanceConfig()):
+        if not isinstance(config, BalanceConfig):
+            raise ValueError(f"config = {config!r}: expected a BalanceConfig")
+        self.config = c = config
+        self._mass = float(c.mass)
+        self._g = float(c.gravity)
+        self._I_body = np.array(c.inertia, dtype=float)
+        self._S = np.array(c.S, dtype=float)
+        self._kp_com = np.array(c.kp_com, dtype=float)
+        self._kd_com = np.array(c.kd_com, dtype=float)
+        self._kp_base = np.array(c.kp_base, dtype=float)
+        self._kd_base = np.array(c.kd_base, dtype=float)
+        self._reg2 = 2.0 * float(c.alpha + c.beta)
+        self._beta = float(c.beta)
+        self._mu, self._f_min, self._f_max = float(c.mu), float(c.f_min), float(c.f_max)
+
+        # Work buffers (no allocation in the hot path beyond the returned arrays).
+        self._A = np.zeros((6, 12))
+        for i in range(4):
+            self._A[0:3, 3 * i:3 * i + 3] = np.eye(3)
+        self._Px = np.zeros(78)
+        self._q = np.zeros(12)
+        self._b = np.zeros(6)
+        self._f_prev = np.zeros(12)
+        self._y_zero = np.zeros(28)
+
+        # P: dense upper triangle in CSC order (column j holds rows 0..j), 78 explicit entries.
+        p_rows = np.concatenate([np.arange(j + 1) for j in range(12)])
+        p_indptr = np.concatenate([[0], np.cumsum(np.arange(1, 13))])
+        P0 = sp.csc_matrix((np.ones(78), p_rows, p_indptr), shape=(12, 12))
+
+        # Constraints: rows 0..11 bound each force component; rows 12..27 the pyramid
+        # (fx − μ fz ≤ 0, fx + μ fz ≥ 0, fy − μ fz ≤ 0, fy + μ fz ≥ 0 for each foot).
+        mu = self._mu
+        Cd = np.zeros((28, 12))
+        Cd[:12, :12] = np.eye(12)
+        for i in range(4):
+            r0, x, y, z = 12 + 4 * i, 3 * i, 3 * i + 1, 3 * i + 2
+            Cd[r0, x], Cd[r0, z] = 1.0, -mu
+            Cd[r0 + 1, x], Cd[r0 + 1, z] = 1.0, mu
+            Cd[r0 + 2, y], Cd[r0 + 2, z] = 1.0, -mu
+            Cd[r0 + 3, y], Cd[r0 + 3, z] = 1.0, mu
+        self.constraint_matrix = Cd
+        """(28, 12) the constant constraint matrix C (dense copy, for checks)."""
+        # Bounds for each of the 16 contact patterns (bit i = foot i in stance); swing feet
+        # get 0 ≤ f ≤ 0 on all three components.
+        self._bounds: list[tuple[np.ndarray, np.ndarray]] = []
+        self._stance: list[np.ndarray] = []
+        for mask in range(16):
+            lo, hi = np.zeros(28), np.zeros(28)
+            for i in range(4):
+                r0 = 12 + 4 * i
+                lo[r0:r0 + 4] = (-_INF, 0.0, -_INF, 0.0)
+                hi[r0:r0 + 4] = (0.0, _INF, 0.0, _INF)
+                if mask >> i & 1:
+                    lo[3 * i:3 * i + 3] = (-_INF, -_INF, c.f_min)
+                    hi[3 * i:3 * i + 3] = (_INF, _INF, c.f_max)
+            self._bounds.append((lo, hi))
+            self._stance.append(np.array([bool(mask >> i & 1) for i in range(4)]))
+
+        settings = dict(verbose=False, polishing=False, warm_starting=True,
+                        eps_abs=float(c.eps_abs), eps_rel=float(c.eps_rel),
+                        max_iter=int(c.max_iter), check_termination=int(c.check_termination),
+                        # A fixed ρ-adaptation interval keeps results deterministic (OSQP's
+                        # default, 0, adapts on a wall-clock schedule).
+                        adaptive_rho_interval=5 * int(c.check_termination))
+        self._osqp = osqp.OSQP()
+        lo, hi = self._bounds[0]
+        self._osqp.setup(P0, np.zeros(12), sp.csc_matrix(Cd), lo, hi, **settings)
+        self._mask = 0
+        # The extension object behind osqp.OSQP: calling it directly saves ≈ 10 µs per tick of
+        # Python bookkeeping in the wrapper (namespace building, derivative caches). Fall back
+        # to the public API if a future osqp release hides it.
+        raw = getattr(self._osqp, "_solver", None)
+        self._raw = raw if all(hasattr(raw, a) for a in
+                               ("update_data_vec", "update_data_mat", "solve", "info", "solution")) else None
+
+    # ---- eq. (2) -------------------------------------------------------------------------
+    def desired_dynamics(self, p_c, v_c, R, omega_world, p_c_des, v_c_des, R_des, omega_des,
+                         acc_ff=None) -> np.ndarray:
+        """Desired accelerations ``[p̈_c,d; ω̇_b,d]`` (6,), world frame, paper eq. (2).
+
+        Args: CoM position ``p_c`` (m) and velocity ``v_c`` (m/s), body orientation ``R``
+        (body → world), angular velocity ``omega_world`` (rad/s, world frame), and their
+        desired values. ``acc_ff``: optional feedforward added to the result, (3,) linear
+        acceleration (m/s²) or (6,) linear and angular acceleration, world frame.
+        """
+        args = (_as_array(p_c, (3,), "p_c"), _as_array(v_c, (3,), "v_c"), _as_array(R, (3, 3), "R"),
+                _as_array(omega_world, (3,), "omega_world"), _as_array(p_c_des, (3,), "p_c_des"),
+                _as_array(v_c_des, (3,), "v_c_des"), _as_array(R_des, (3, 3), "R_des"),
+                _as_array(omega_des, (3,), "omega_des"))
+        out = np.empty(6)
+        code = _pd_kernel(*args, self._kp_com, self._kd_com, self._kp_base, self._kd_base, out)
+        if code:
+            name = _PD_NAMES[code - 1]
+            raise ValueError(f"{name} = {args[code - 1]!r}: expected finite values (no NaN or inf)")
+        if acc_ff is not None:
+            ff = np.asarray(acc_ff, dtype=float)
+            if ff.shape not in ((3,), (6,)):
+                raise ValueError(f"acc_ff has shape {ff.shape}: expected (3,) or (6,)")
+            if not np.isfinite(ff).all():
+                raise ValueError(f"acc_ff = {ff!r}: expected finite values (no NaN or inf)")
+            out[:ff.shape[0]] += ff
+        return out
+
+    # ---- eq. (3) -------------------------------------------------------------------------
+    def desired_wrench(self, acc_des, R) -> np.ndarray:
+        """``b_d = [m (p̈_c,d + g); I_G ω̇_b,d]`` (6,), paper eq. (3), with ``I_G = R I Rᵀ``."""
+        acc = _as_array(acc_des, (6,), "acc_des")
+        R = _as_array(R, (3, 3), "R")
+        out = np.empty(6)
+        if not _wrench_kernel(acc, R, self._mass, self._g, self._I_body, out):
+            bad = ("acc_des", acc) if not np.isfinite(acc).all() else ("R", R)
+            raise ValueError(f"{bad[0]} = {bad[1]!r}: expected finite values (no NaN or inf)")
+        return out
+
+    # ---- eq. (4) -------------------------------------------------------------------------
+    def solve(self, acc_des, r_feet, contacts, R) -> BalanceSolution:
+        """Optimal foot forces for desired accelerations, paper eq. (3)–(4).
+
+        Args:
+            acc_des: (6,) ``[p̈_c,d; ω̇_b,d]`` from eq. (2) (``desired_dynamics``), world frame.
+            r_feet: (4, 3) foot positions minus the CoM position, world frame, m.
+            contacts: (4,) scheduled contact per foot FR, FL, HR, HL (bool, or 0/1).
+            R: (3, 3) body orientation (body → world), for ``I_G = R I Rᵀ``.
+        """
+        return self.solve_wrench(self.desired_wrench(acc_des, R), r_feet, contacts)
+
+    def solve_wrench(self, b_d, r_feet, contacts) -> BalanceSolution:
+        """The QP of eq. (4) for a given desired wrench ``b_d`` (6,): force (N) and torque
+        (N·m) about the CoM, world frame. Same ``r_feet`` and ``contacts`` as ``solve``."""
+        b = _as_array(b_d, (6,), "b_d")
+        r = _as_array(r_feet, (4, 3), "r_feet")
+        mask = _contact_mask(contacts)
+        t0 = time.perf_counter()
+        code = _assemble_qp(r, b, self._S, self._reg2, self._beta, self._f_prev, self._A,
+                            self._Px, self._q)
+        if code:
+            name, val = ("r_feet", r) if code == 1 else ("b_d", b)
+            raise ValueError(f"{name} = {val!r}: expected finite values (no NaN or inf)")
+        x, ok, status, iterations = self._run_osqp(mask)
+        forces = np.empty((4, 3))
+        residual = np.empty(6)
+        _finish(x if ok else self._q, ok, self._stance[mask], self._mu, self._f_min, self._f_max,
+                self._A, b, forces, self._f_prev, residual)
+        if not ok:
+            try:  # restart the solver from the fallback next time
+                self._osqp.warm_start(x=self._f_prev.copy(), y=self._y_zero)
+            except Exception:  # pragma: no cover - defensive
+                pass
+        return BalanceSolution(forces=forces, success=ok, status=status,
+                               solve_time_s=time.perf_counter() - t0, wrench_residual=residual,
+                               wrench_des=b.copy(), iterations=iterations)
+
+    def _run_osqp(self, mask: int):
+        """Update and solve; never raises. Returns (x, ok, status, iterations)."""
+        try:
+            raw = self._raw
+            if raw is not None:
+                if mask != self._mask:
+                    lo, hi = self._bounds[mask]
+                    raw.update_data_vec(q=self._q, l=lo, u=hi)
+                else:
+                    raw.update_data_vec(q=self._q, l=None, u=None)
+                raw.update_data_mat(P_x=self._Px, P_i=None, A_x=None, A_i=None)
+                self._mask = mask
+                raw.solve()
+                info = raw.info
+                status_val, status, iterations = int(info.status_val), str(info.status), int(info.iter)
+                x = raw.solution.x
+            else:
+                if mask != self._mask:
+                    lo, hi = self._bounds[mask]
+                    self._osqp.update(q=self._q, l=lo, u=hi, Px=self._Px)
+                else:
+                    self._osqp.update(q=self._q, Px=self._Px)
+                self._mask = mask
+                res = self._osqp.solve(raise_error=False)
+                status_val, status, iterations = int(res.info.status_val), str(res.info.status), \
+                    int(res.info.iter)
+                x = res.x
+            if status_val not in _SOLVED:
+                return None, False, status, iterations
+            x = np.asarray(x, dtype=float)
+            if x.shape != (12,) or not _all_finite(x):
+                return None, False, f"{status} (non-finite solution)", iterations
+            return x, True, status, iterations
+        except Exception as exc:  # numerical trouble must never raise inside an episode
+            self._mask = -1  # force a bounds update next time
+            return None, False, f"solver error: {type(exc).__name__}: {exc}", 0
+
+    def compute(self, p_c, v_c, R, omega_world, p_c_des, v_c_des, R_des, omega_des, r_feet,
+                contacts, acc_ff=None) -> BalanceSolution:
+        """Eq. (2) then eq. (3)–(4): ``solve(desired_dynamics(...), r_feet, contacts, R)``."""
+        acc = self.desired_dynamics(p_c, v_c, R, omega_world, p_c_des, v_c_des, R_des, omega_des,
+                                    acc_ff)
+        return self.solve(acc, r_feet, contacts, R)
+
+    def reset(self) -> None:
+        """Forget the previous solution (the β term's F_prev and the warm start)."""
+        self._f_prev[:] = 0.0
+        self._osqp.warm_start(x=np.zeros(12), y=np.zeros(28))
+
+    @property
+    def previous_forces(self) -> np.ndarray:
+        """(4, 3) the last returned forces F*_prev (a copy), world frame, N."""
+        return self._f_prev.reshape(4, 3).copy()
+
+
+# --------------------------------------------------------------------------------------------
+# Input checks
+# --------------------------------------------------------------------------------------------
+
+def _as_array(value, shape: tuple[int, ...], name: str) -> np.ndarray:
+    """A C-contiguous float64 array of ``shape`` (finiteness is checked by the kernels)."""
+    if type(value) is np.ndarray and value.dtype == np.float64 and value.flags.c_contiguous:
+        arr = value
+    else:
+        try:
+            arr = np.ascontiguousarray(value, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{name} = {value!r}: expected a numeric array of shape {shape}") from exc
+    if arr.shape != shape:
+        raise ValueError(f"{name} has shape {arr.shape}: expected {shape}")
+    return arr
+
+
+def _as_finite_array(value, shape: tuple[int, ...], name: str) -> np.ndarray:
+    arr = _as_array(value, shape, name)
+    if not np.isfinite(arr).all():
+        raise ValueError(f"{name} = {arr!r}: expected finite values (no NaN or inf)")
+    return arr
+
+
+def _contact_mask(contacts) -> int:
+    """Bit mask of the scheduled contacts (bit i = foot i in stance)."""
+    arr = contacts if type(contacts) is np.ndarray else np.asarray(contacts)
+    if arr.shape != (4,):
+        raise ValueError(f"contacts has shape {arr.shape}: expected (4,) booleans (FR, FL, HR, HL)")
+    if arr.dtype != np.bool_:
+        if arr.dtype.kind not in "iuf" or not np.all((arr == 0) | (arr == 1)):
+            raise ValueError(f"contacts = {contacts!r}: expected 4 booleans or 0/1 values")
+    a = arr.tolist()
+    return (1 if a[0] else 0) | (2 if a[1] else 0) | (4 if a[2] else 0) | (8 if a[3] else 0)

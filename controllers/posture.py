@@ -1,0 +1,127 @@
+"""Posture adjustment on sloped terrain, paper Sec. III-G, eq. (16)–(18).
+
+The walking surface is modelled as the plane
+
+    z(x, y) = a_0 + a_1 x + a_2 y                                   (16)
+
+fitted to the most recent contact point of each leg by least squares,
+
+    a = (Wᵀ W)† Wᵀ p_z,   W = [1  p_x  p_y]  (4 × 3)                (17), (18)
+
+with † the Moore–Penrose pseudoinverse. ``fit_ground_plane`` solves the same problem after
+subtracting the mean x and y of the footholds (and maps the result back): this leaves the
+answer unchanged whenever the footholds span a plane (W of full rank, the unique
+least-squares solution) and keeps the normal matrix well conditioned far from the world
+origin (at x ≈ 100 m the uncentred WᵀW has a condition number near 1e10). When the footholds
+do not span a plane (collinear or coincident), the pseudoinverse in centred coordinates
+gives the minimum-norm slope: no tilt across the missing direction, a horizontal plane for
+coincident points. Directions along which the footholds spread less than ``min_spread``
+(RMS, 1 mm by default) count as missing, so near-duplicate footholds cannot yield huge
+slopes from millimetre noise.
+
+Sign convention of ``plane_posture``: ZYX Euler angles, ``R = Rz(yaw) Ry(pitch) Rx(roll)``
+(body → world). Positive roll lifts the left side (rotation about +x); positive pitch
+lowers the nose (rotation about +y). The returned roll and pitch make the body z axis equal
+to the plane's upward normal ``n ∝ (−a_1, −a_2, 1)`` for the given heading, so the trunk is
+parallel to the plane: on a plane rising along the heading, ``pitch = −atan(slope)`` (nose
+up); on a plane rising to the robot's right, ``roll < 0``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["fit_ground_plane", "plane_posture", "plane_height", "plane_normal"]
+
+
+def _as_coeffs(a) -> np.ndarray:
+    try:
+        arr = np.asarray(a, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"a = {a!r}: expected 3 plane coefficients (a0, a1, a2)") from exc
+    if arr.shape != (3,):
+        raise ValueError(f"a has shape {arr.shape}: expected (3,) plane coefficients (a0, a1, a2)")
+    if not np.isfinite(arr).all():
+        raise ValueError(f"a = {arr!r}: expected finite values (no NaN or inf)")
+    return arr
+
+
+def fit_ground_plane(footholds, min_spread: float = 1e-3) -> np.ndarray:
+    """Plane coefficients ``a = (a_0, a_1, a_2)`` of eq. (16) fitted to ``footholds``, eq. (17)–(18).
+
+    Args:
+        footholds: (N, 3) contact points in the world frame, m (N = 4 in the paper: the most
+            recent contact of each leg FR, FL, HR, HL; any N ≥ 1 works).
+        min_spread: RMS spread (m) below which a horizontal direction counts as degenerate.
+
+    Returns:
+        (3,) coefficients; ``z = a_0 + a_1 x + a_2 y``. Never NaN for finite input.
+    """
+    try:
+        p = np.asarray(footholds, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"footholds = {footholds!r}: expected an (N, 3) array of numbers") from exc
+    if p.ndim != 2 or p.shape[1] != 3 or p.shape[0] < 1:
+        raise ValueError(f"footholds has shape {p.shape}: expected (N, 3) with N >= 1, e.g. (4, 3)")
+    if not np.isfinite(p).all():
+        raise ValueError(f"footholds = {p!r}: expected finite values (no NaN or inf)")
+    if not (isinstance(min_spread, (int, float, np.floating)) and math.isfinite(min_spread)
+            and min_spread >= 0):
+        raise ValueError(f"min_spread = {min_spread!r}: expected a finite number >= 0")
+    n = p.shape[0]
+    mean = p.mean(axis=0)
+    d = p - mean
+    # Centred normal equations: WcᵀWc = diag(N, M) with M the 2×2 scatter of (x, y), since
+    # the centred columns are orthogonal to the column of ones.
+    M = d[:, :2].T @ d[:, :2]
+    rhs = d[:, :2].T @ d[:, 2]
+    evals, evecs = np.linalg.eigh(M)
+    cutoff = max(n * min_spread**2, 1e-12 * max(float(evals[-1]), 0.0), 1e-300)
+    inv = np.where(evals > cutoff, 1.0 / np.where(evals > cutoff, evals, 1.0), 0.0)
+    slope = evecs @ (inv * (evecs.T @ rhs))          # (M)† rhs: a_1, a_2
+    a0 = mean[2] - slope[0] * mean[0] - slope[1] * mean[1]
+    return np.array([a0, slope[0], slope[1]])
+
+
+def plane_height(a, x, y):
+    """Height ``z = a_0 + a_1 x + a_2 y`` of the plane, eq. (16); ``x``, ``y`` broadcast."""
+    a = _as_coeffs(a)
+    x = np.asarray(x, dtype=float)
+    y = np.asarray(y, dtype=float)
+    z = a[0] + a[1] * x + a[2] * y
+    return float(z) if np.ndim(z) == 0 else z
+
+
+def plane_normal(a) -> np.ndarray:
+    """Unit upward normal (3,) of the plane ``z = a_0 + a_1 x + a_2 y``: ∝ (−a_1, −a_2, 1)."""
+    a = _as_coeffs(a)
+    n = np.array([-a[1], -a[2], 1.0])
+    return n / np.linalg.norm(n)
+
+
+def plane_posture(a, yaw: float) -> tuple[float, float]:
+    """Body ``(roll_des, pitch_des)`` (rad) that align the trunk with the plane ``a`` at ``yaw``.
+
+    ZYX Euler convention ``R = Rz(yaw) Ry(pitch) Rx(roll)``; positive pitch is nose-down,
+    positive roll lifts the left side. With ``n' = Rz(−yaw) n`` the normal in the heading
+    frame, ``R e_z = n`` gives ``pitch = atan2(n'_x, n'_z)`` and
+    ``roll = atan2(−n'_y, √(n'_x² + n'_z²))``. At yaw 0 on a plane rising 0.3 per m in x:
+    pitch = −atan(0.3) (nose up), roll = 0; at yaw 90° the same plane gives a roll of
+    −atan(0.3) (right side up) and no pitch.
+    """
+    n = plane_normal(a)
+    try:
+        psi = float(yaw)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"yaw = {yaw!r}: expected a finite angle in rad") from exc
+    if not math.isfinite(psi):
+        raise ValueError(f"yaw = {yaw!r}: expected a finite angle in rad")
+    c, s = math.cos(psi), math.sin(psi)
+    nx = c * n[0] + s * n[1]
+    ny = -s * n[0] + c * n[1]
+    nz = n[2]
+    pitch = math.atan2(nx, nz)
+    roll = math.atan2(-ny, math.hypot(nx, nz))
+    return roll, pitch
