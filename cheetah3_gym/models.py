@@ -168,8 +168,11 @@ def mujoco_model(params: Cheetah3Params | None = None, *, floor: bool = True,
     return robot_spec(params, floor=floor, timestep=timestep, terrain=terrain).compile()
 
 
-def pinocchio_model(params: Cheetah3Params | None = None):
+def pinocchio_model(params: Cheetah3Params | None = None, *, fixed_base: bool = False):
     """Floating-base ``pinocchio.Model`` of the same robot (joints in MuJoCo's order).
+
+    With ``fixed_base=True`` the trunk is the world frame and only the twelve leg joints
+    remain (the leg dynamics of paper eq. 7, expressed in the body frame).
 
     The free-flyer configuration is (x, y, z, qx, qy, qz, qw) – Pinocchio's quaternion
     order – followed by the 12 joint angles; velocities are (v_body, ω_body, q̇). Rotor
@@ -181,9 +184,12 @@ def pinocchio_model(params: Cheetah3Params | None = None):
     p = params or Cheetah3Params()
     model = pin.Model()
     model.name = "cheetah3"
-    root = model.addJoint(0, pin.JointModelFreeFlyer(), pin.SE3.Identity(), "root")
-    model.appendBodyToJoint(root, pin.Inertia(p.trunk_mass, np.zeros(3), np.diag(p.body_inertia)),
-                            pin.SE3.Identity())
+    if fixed_base:
+        root = 0
+    else:
+        root = model.addJoint(0, pin.JointModelFreeFlyer(), pin.SE3.Identity(), "root")
+        model.appendBodyToJoint(root, pin.Inertia(p.trunk_mass, np.zeros(3), np.diag(p.body_inertia)),
+                                pin.SE3.Identity())
     model.addFrame(pin.Frame("trunk", root, 0, pin.SE3.Identity(), pin.FrameType.BODY))
     model.addFrame(pin.Frame("imu", root, 0, pin.SE3.Identity(), pin.FrameType.OP_FRAME))
     armature = p.joint_armature
@@ -212,6 +218,6 @@ def pinocchio_model(params: Cheetah3Params | None = None):
         model.upperPositionLimit[iq:iq + 3] = hi
         model.effortLimit[model.joints[j_abad].idx_v:model.joints[j_abad].idx_v + 3] = p.joint_max_torque
         model.velocityLimit[model.joints[j_abad].idx_v:model.joints[j_abad].idx_v + 3] = p.joint_max_speed
-    model.armature = np.concatenate([np.zeros(6), np.array(arm)])
+    model.armature = np.concatenate([np.zeros(0 if fixed_base else 6), np.array(arm)])
     model.gravity = pin.Motion(np.array([0, 0, -9.81]), np.zeros(3))
     return model

@@ -197,9 +197,14 @@ class Simulator:
     # ------------------------------------------------------------------------------------
     def reset(self, seed: int | None = None, *, height: float = 0.45, knees: str = "forward",
               position_xy=(0.0, 0.0), yaw: float = 0.0, joint_angles: np.ndarray | None = None,
-              drop: float = 0.0) -> SensorReading:
+              drop: float = 0.0, settle: float = 0.6) -> SensorReading:
         """Reset everything and place the robot standing at ``height`` (trunk origin above
-        the ground, feet on the ground) or with the given ``joint_angles``."""
+        the ground, feet on the ground) or with the given ``joint_angles``.
+
+        ``settle`` seconds of joint PD (the leg controllers holding the initial pose) run
+        before time zero, so that the episode starts from a robot standing at rest on its
+        feet, loaded, with realistic sensor readings (an IMU in free fall reads nothing).
+        The settling is deterministic and does not count in ``time`` or ``energy_j``."""
         if seed is not None and (not isinstance(seed, (int, np.integer)) or seed < 0):
             raise ValueError(f"seed = {seed!r}: expected a non-negative int or None")
         self.seed = seed
@@ -255,8 +260,18 @@ class Simulator:
             d.qpos[2] -= lowest - drop
         mujoco.mj_forward(m, d)
         self._enc_state[:] = d.qpos[7:19]
-        self._q_enc[:] = d.qpos[7:19]
         self._qd_filt[:] = 0.0
+        if settle > 0:
+            hold = LegCommand.joint_pd(d.qpos[7:19].copy(), kp=1000.0, kd=25.0).data
+            for _ in range(int(round(settle / self.physics_dt))):
+                leg_kernel(d.qpos, d.qvel, d.actuator_force, hold, self._hips, self._sides,
+                           self._const, self._tau_max, self._w_max, self._w_corner, self._gears,
+                           self._enc_state, self._q_enc, self._qd_filt, self._ctrl, self._energy)
+                d.ctrl[:12] = self._ctrl
+                mujoco.mj_step(m, d)
+            d.time = 0.0
+        if settle <= 0:
+            self._q_enc[:] = d.qpos[7:19]
         self._energy[:] = 0.0
         self._ctrl[:] = 0.0
         self._cmd.clear()
@@ -299,7 +314,7 @@ class Simulator:
             leg_kernel(qpos, qvel, act_force, cmd, self._hips, self._sides, self._const,
                        self._tau_max, self._w_max, self._w_corner, self._gears,
                        self._enc_state, self._q_enc, self._qd_filt, ctrl, self._energy)
-            d.ctrl[:] = ctrl
+            d.ctrl[:12] = ctrl
             mujoco.mj_step(m, d)
             self.physics_steps += 1
         self._check_divergence()
@@ -336,7 +351,7 @@ class Simulator:
             rd.accel += self._accel_std * noise[3:]
         rd.q[:] = self._q_enc
         rd.qd[:] = self._qd_filt
-        rd.tau[:] = d.act[:12] if self.model.na >= 12 else d.actuator_force
+        rd.tau[:] = d.act[:12]
 
     # ------------------------------------------------------------------------------------
     @property

@@ -1,0 +1,134 @@
+"""The ``cheetah3`` command.
+
+    cheetah3 run --task flat --controller mpc --gait trot --speed 1.0 [--lateral V]
+                 [--yaw-rate W] [--duration S] [--seed N] [--estimator kalman|ground-truth]
+                 [--knees forward|backward] [--push NEWTONS] [--video out.mp4] [--json]
+
+Heavy imports happen inside the subcommands, so ``cheetah3 --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+
+TASKS = ("flat",)
+
+
+def _positive_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a number") from None
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a positive number")
+    return v
+
+
+def _finite_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a number") from None
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a finite number")
+    return v
+
+
+def _gait_switches(text: str) -> tuple[tuple[float, str], ...]:
+    """``6:bound,12:trot`` → ((6.0, 'bound'), (12.0, 'trot'))."""
+    out = []
+    for item in text.split(","):
+        try:
+            t, name = item.split(":")
+            out.append((float(t), name.strip()))
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{item!r}: expected TIME:GAIT, e.g. 6:bound") from None
+    return tuple(out)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="cheetah3", description="MIT Cheetah 3 simulation and benchmark")
+    sub = ap.add_subparsers(dest="command", required=False)
+    run = sub.add_parser("run", help="simulate the reference controller and report what happened")
+    run.add_argument("--task", default="flat", choices=TASKS)
+    run.add_argument("--controller", default="mpc", choices=("mpc", "qp"))
+    run.add_argument("--gait", default="trot")
+    run.add_argument("--speed", type=_finite_float, default=1.0, help="forward velocity, m/s")
+    run.add_argument("--lateral", type=_finite_float, default=0.0, help="lateral velocity, m/s")
+    run.add_argument("--yaw-rate", type=_finite_float, default=0.0, help="turning rate, rad/s")
+    run.add_argument("--duration", type=_positive_float, default=10.0, help="simulated seconds")
+    run.add_argument("--seed", type=int, default=0)
+    run.add_argument("--estimator", default="kalman", choices=("kalman", "ground-truth"))
+    run.add_argument("--knees", default="forward", choices=("forward", "backward"))
+    run.add_argument("--no-contact-detection", action="store_true",
+                     help="take the gait schedule as the contact state (ablation)")
+    run.add_argument("--no-noise", action="store_true", help="turn sensor noise off")
+    run.add_argument("--push", type=_finite_float, default=0.0,
+                     help="lateral push on the trunk for 0.2 s at --push-time, N")
+    run.add_argument("--push-time", type=_positive_float, default=5.0)
+    run.add_argument("--gait-switch", type=_gait_switches, default=(),
+                     help="gait changes while running, e.g. 6:bound,12:trot")
+    run.add_argument("--video", default=None, help="write an mp4 of the run here")
+    run.add_argument("--json", action="store_true", help="print the result as JSON")
+    return ap
+
+
+def _cmd_run(args) -> int:
+    from controllers.gait import GAITS
+
+    if args.gait not in GAITS:
+        print(f"cheetah3 run: --gait {args.gait!r}: expected one of {sorted(GAITS)}", file=sys.stderr)
+        return 2
+    for _, name in args.gait_switch:
+        if name not in GAITS:
+            print(f"cheetah3 run: --gait-switch gait {name!r}: expected one of {sorted(GAITS)}", file=sys.stderr)
+            return 2
+    if args.seed < 0:
+        print(f"cheetah3 run: --seed {args.seed}: expected a non-negative integer", file=sys.stderr)
+        return 2
+    from cheetah3_gym.runner import RunSpec, run_flat
+
+    spec = RunSpec(controller=args.controller, gait=args.gait, speed=args.speed, lateral=args.lateral,
+                   yaw_rate=args.yaw_rate, duration=args.duration, seed=args.seed,
+                   estimator=args.estimator, knees=args.knees,
+                   contact_detection=not args.no_contact_detection, push_n=args.push,
+                   push_time=args.push_time, gait_schedule=args.gait_switch,
+                   sensor_noise=not args.no_noise, video=args.video,
+                   progress=not args.json and sys.stderr.isatty())
+    result = run_flat(spec).as_dict()
+    result.update(task=args.task, controller=args.controller, gait=args.gait, seed=args.seed,
+                  commanded_speed_mps=args.speed)
+    if args.json:
+        print(json.dumps(result, indent=2, sort_keys=True))
+    else:
+        keys = ("fell", "duration_s", "distance_m", "mean_speed_mps", "velocity_rmse_mps",
+                "yaw_rate_rmse_radps", "cot", "energy_j", "solver_failures", "realtime_factor")
+        print(f"cheetah3 run: task={args.task} controller={args.controller} gait={args.gait} "
+              f"speed={args.speed} seed={args.seed}")
+        for k in keys:
+            v = result[k]
+            print(f"  {k:22s} {v:.4g}" if isinstance(v, float) else f"  {k:22s} {v}")
+        if args.video:
+            print(f"  video written to {args.video}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    ap = build_parser()
+    args = ap.parse_args(argv)
+    if args.command is None:
+        # Built-in defaults: the README's main job.
+        args = ap.parse_args(["run", "--duration", "10"])
+    if args.command == "run":
+        return _cmd_run(args)
+    ap.print_help()
+    return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1190 @@
+"""Convex model-predictive force planner, paper Sec. III-D, eq. (5).
+
+The formulation is Di Carlo et al., "Dynamic Locomotion in the MIT Cheetah 3 Through Convex
+Model-Predictive Control" (IROS 2018; the paper's ref. [17]).
+
+Model (single rigid body, 13 states)::
+
+    x = [Θ, p, ω, v, g] = [roll, pitch, yaw, px, py, pz, wx, wy, wz, vx, vy, vz, g]
+
+with ω the angular velocity in the world frame and the constant gravity state g = 9.81 m/s²,
+so the dynamics are linear without an affine term. Linearised about yaw only (small roll and
+pitch), the continuous dynamics of horizon step k are
+
+    dΘ/dt = Rz(ψ_k)ᵀ ω                        (a)
+    dp/dt = v                                  (b)
+    dω/dt = I_w,k⁻¹ Σ_i r_k,i × f_k,i,   I_w,k = Rz(ψ_k) I_body Rz(ψ_k)ᵀ      (c)
+    dv/dt = Σ_i f_k,i / m − [0, 0, g]          (d)
+
+i.e. ``ẋ = A_k x + B_k u`` with u = the 12 ground reaction forces (world frame, exerted by the
+ground on the robot) of feet FR, FL, HR, HL and r_k,i the foot position minus the centre of mass
+(world frame; it may change per horizon step for planned footholds). A_k is nilpotent
+(A_k³ = 0), so the exact zero-order-hold discretisation is the finite series
+
+    A_d = I + A dt + A² dt²/2,    B_d = (I dt + A dt²/2 + A² dt³/6) B.      (e)
+
+The cost is the paper's eq. (5),
+
+    J = Σ_{i=1..N} (x_i − x_i^ref)ᵀ Q (x_i − x_i^ref) + Σ_{k=0..N-1} u_kᵀ R u_k,   R = α I,
+
+over horizon N with the friction pyramid |fx| ≤ μ fz, |fy| ≤ μ fz and f_min ≤ fz ≤ f_max for
+feet in scheduled contact, and zero force for the others. Forces of swing feet are removed
+from the problem, as in the MIT code.
+
+Condensed QP. The predicted states are affine in the stacked stance forces U. Because every
+A_k is nilpotent with the simple structure above, the response of x_i to the force f of a
+stance foot at step j < i is known in closed form::
+
+    Θ_i : dt² T_ij G_j f,   T_ij = Rz(ψ_j)ᵀ/2 + Σ_{k=j+1}^{i-1} Rz(ψ_k)ᵀ
+    p_i : dt²/m (i − j − ½) f
+    ω_i : dt G_j f,         G_j = I_w,j⁻¹ [r_j ×]
+    v_i : dt/m f
+
+so the Hessian H = Ψᵀ Q̄ Ψ + α I and the gradient are assembled block by block from 3 × 3
+products (no 130 × 60 matrices are formed). ``ConvexMPC.condensed_dynamics`` builds the plain
+stacked matrices (x = A_qp x0 + B_qp U) from ``discrete_dynamics`` for reference; a test holds
+the two equal.
+
+The QP (n = 3 × number of stance foot-steps; 60 for a 10-step trot) is solved by default with
+a dense dual active-set method (Goldfarb and Idnani, Math. Programming 27, 1983; the algorithm
+of the ``quadprog`` package), compiled with numba. It starts from the unconstrained optimum,
+which is often feasible in steady gaits, and returns the exact optimum (no tolerance), in
+about 0.03 ms for a trot here (benchmarks/bench_mpc.py). OSQP is the alternative backend
+(``MPCConfig(solver="osqp")``): one solver cached per problem size, updated and warm-started
+from the previous plan shifted by one step; about 0.25 ms, dominated by its refactorisation.
+
+Yaw linearisation: ``yaw_linearization="reference"`` (default) linearises step k about the
+reference yaw at its start (ψ_0 = yaw of x0, ψ_k = x_ref[k-1] yaw), which predicts turning
+better than a constant yaw; ``"initial"`` uses the yaw of x0 for every step, as the MIT code
+does. Reference yaws are unwrapped (shifted by multiples of 2π) into a continuous sequence that
+starts next to x0's yaw, so a wrapped heading never yields a 2π error.
+
+Conventions: ``x_ref[k]`` is the desired state x_{k+1} at time (k + 1)·dt; ``contacts[k]``,
+``r_feet[k]`` and ``force_plan[k]`` belong to step k, from k·dt to (k + 1)·dt, so
+``force_plan[0]`` (``MPCSolution.forces``) is what to apply now.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, fields
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+from numba import njit
+
+from cheetah3_gym.params import GRAVITY, Cheetah3Params
+
+STATE_DIM = 13
+"""Length of the MPC state: roll, pitch, yaw, p (3), ω world (3), v (3), gravity."""
+REF_DIM = 12
+"""Tracked states (the gravity state is not tracked)."""
+N_FEET = 4
+
+_PARAMS = Cheetah3Params()
+
+# Status codes shared by the numba kernels.
+_OK = 0
+_MAX_ITER = 1
+_INFEASIBLE = 2
+_NOT_PD = 3
+_BAD_X0 = -1
+_BAD_XREF = -2
+_BAD_RFEET = -3
+_BAD_CONTACTS = -4
+
+_STATUS_TEXT = {
+    _OK: "solved",
+    _MAX_ITER: "maximum iterations reached",
+    _INFEASIBLE: "primal infeasible",
+    _NOT_PD: "Hessian not positive definite",
+}
+
+_OSQP_SOLVED = int(osqp.SolverStatus.OSQP_SOLVED)
+_YAW_MODES = ("reference", "initial")
+_SOLVERS = ("active_set", "osqp")
+
+
+@dataclass(frozen=True)
+class MPCConfig:
+    """Convex MPC settings. Numbers from REFERENCE.md unless said otherwise."""
+
+    horizon: int = 10
+    """Steps in the horizon (MPC paper: one gait cycle, 10–16; MIT code 10)."""
+    dt: float = 0.033
+    """Step length, s: the Cheetah 3 re-plans every 33 ticks of 1 ms (MIT code, ≈ 30 Hz)."""
+    mass: float = _PARAMS.total_mass
+    """45 kg, the project's robot (paper Table I; the MPC paper's robot weighed 43 kg)."""
+    inertia: tuple[float, float, float] = _PARAMS.body_inertia
+    """Body inertia Ixx, Iyy, Izz in the body frame, kg·m²: diag(0.35, 2.1, 2.1), the project's
+    robot (paper Table I; the MPC paper used diag(0.41, 2.1, 2.1))."""
+    q_weights: tuple[float, ...] = (5.0, 5.0, 10.0, 5.0, 5.0, 100.0, 0.01, 0.01, 0.3, 1.0, 1.0, 0.5)
+    """Diagonal of Q for (roll, pitch, yaw, x, y, z, wx, wy, wz, vx, vy, vz). Our tuning for a
+    45 kg robot with α = 1e-6, starting from the MPC paper (Θ 1, z 50, yaw rate 1, v 1) and the
+    MIT code (0.25, 0.25, 10, 2, 2, 50, 0, 0, 0.3, 0.2, 0.2, 0.1), on a nonlinear single rigid
+    body under this planner: roll/pitch 5 and z 100 settle a 5 cm / 5° offset in about 0.2 s
+    and cut the trot's nose-down pitch at 1 m/s to about 0.6° (MIT Q: 2.2°); a small roll/pitch
+    rate weight 0.01 halves the bound's pitch swing (MIT Q: ±9.7°, this Q: ±4.8°) without the
+    height sag that larger rate weights cause; v 1 (MPC paper) tracks velocity commands to
+    about 1 %. Retune in the full simulation if needed."""
+    alpha: float = 1e-6
+    """Force weight R = α I (MPC paper, Cheetah 3). The Mini Cheetah's 4e-5 is far too heavy for
+    45 kg: the weight scales with mass²."""
+    mu: float = 0.6
+    """Friction coefficient of the 4-sided pyramid (MPC paper)."""
+    f_min: float = 10.0
+    """Least normal force of a stance foot, N (MPC paper)."""
+    f_max: float = 666.0
+    """Largest normal force of a stance foot, N (MPC paper)."""
+    gravity: float = GRAVITY
+    """Value of the constant gravity state, m/s²."""
+    yaw_linearization: str = "reference"
+    """``"reference"``: step k is linearised about the reference yaw at its start (better for
+    turning; our choice). ``"initial"``: every step about x0's yaw (MIT code)."""
+    solver: str = "active_set"
+    """``"active_set"``: dense Goldfarb–Idnani dual active-set QP in numba (exact optimum; the
+    fastest here, see benchmarks/bench_mpc.py). ``"osqp"``: OSQP 1.x with cached solvers."""
+    max_iter: int = 4000
+    """Iteration cap: OSQP ADMM iterations (OSQP's default), or active-set changes (a regular
+    MPC QP takes 0–40; the cap only stops runaways)."""
+    eps_abs: float = 1e-6
+    """OSQP absolute tolerance (our choice). The QP reaches OSQP scaled by 1/α (unit force
+    weight); measured against the exact optimum, 1e-6 gives first-step forces within about
+    0.15 N (1e-5: 2 N, 1e-4: 15 N when constraints bind), see benchmarks/bench_mpc.py."""
+    eps_rel: float = 1e-6
+    """OSQP relative tolerance (our choice, see ``eps_abs``)."""
+    check_termination: int = 10
+    """OSQP: check termination every this many iterations (OSQP default 25; 10 measured faster
+    with warm starts here)."""
+    adaptive_rho_interval: int = 0
+    """OSQP: iterations between ρ updates; 0 lets OSQP pick from the setup time (its default)."""
+    osqp_cache_size: int = 16
+    """OSQP only: solvers kept, one per number of stance foot-steps (least recently used out)."""
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.name in ("yaw_linearization", "solver"):
+                continue
+            try:
+                arr = np.asarray(value, dtype=float)
+            except (TypeError, ValueError):
+                arr = np.array(np.nan)
+            if not np.all(np.isfinite(arr)):
+                raise ValueError(f"MPCConfig.{f.name} = {value!r}: expected finite numbers")
+        if not (isinstance(self.horizon, (int, np.integer)) and self.horizon >= 1):
+            raise ValueError(f"MPCConfig.horizon = {self.horizon!r}: expected an integer >= 1")
+        for name in ("dt", "mass", "alpha", "mu", "f_max", "gravity", "eps_abs", "eps_rel"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"MPCConfig.{name} = {getattr(self, name)!r}: expected > 0")
+        if np.shape(self.inertia) != (3,) or not all(i > 0 for i in self.inertia):
+            raise ValueError(f"MPCConfig.inertia = {self.inertia!r}: expected 3 positive numbers")
+        if np.shape(self.q_weights) != (REF_DIM,) or not all(q >= 0 for q in self.q_weights):
+            raise ValueError(f"MPCConfig.q_weights = {self.q_weights!r}: expected 12 numbers >= 0 "
+                             "(roll, pitch, yaw, x, y, z, wx, wy, wz, vx, vy, vz)")
+        if not 0 <= self.f_min <= self.f_max:
+            raise ValueError(f"MPCConfig.f_min = {self.f_min!r}, f_max = {self.f_max!r}: expected "
+                             "0 <= f_min <= f_max")
+        if self.yaw_linearization not in _YAW_MODES:
+            raise ValueError(f"MPCConfig.yaw_linearization = {self.yaw_linearization!r}: expected "
+                             f"one of {_YAW_MODES}")
+        if self.solver not in _SOLVERS:
+            raise ValueError(f"MPCConfig.solver = {self.solver!r}: expected one of {_SOLVERS}")
+        for name in ("max_iter", "check_termination", "osqp_cache_size"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, np.integer)) and v >= 1):
+                raise ValueError(f"MPCConfig.{name} = {v!r}: expected an integer >= 1")
+        v = self.adaptive_rho_interval
+        if not (isinstance(v, (int, np.integer)) and v >= 0):
+            raise ValueError(f"MPCConfig.adaptive_rho_interval = {v!r}: expected an integer >= 0")
+
+
+@dataclass
+class MPCSolution:
+    """Result of one MPC solve."""
+
+    forces: np.ndarray
+    """(4, 3) ground reaction forces to apply now (first step of the plan), world frame, N."""
+    force_plan: np.ndarray
+    """(horizon, 4, 3) planned forces per step; zero for feet not in contact."""
+    success: bool
+    """False when the QP solver failed; ``force_plan`` then holds a safe fallback (see
+    ``ConvexMPC.solve``)."""
+    status: str
+    solve_time_s: float
+    """Wall time of the whole ``solve`` call (validation, QP build and solve), s."""
+    iterations: int
+    """Active-set changes, or OSQP ADMM iterations."""
+    n_variables: int = 0
+    """Force variables in the QP (3 per stance foot-step)."""
+
+
+# --------------------------------------------------------------------------------------------
+# numba kernels
+# --------------------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def _check_inputs(x0, x_ref, r_feet, contacts):
+    """0 if all inputs are finite (x_ref in its first 12 columns) and contacts are 0/1."""
+    for i in range(x0.shape[0]):
+        if not math.isfinite(x0[i]):
+            return _BAD_X0
+    for k in range(x_ref.shape[0]):
+        for j in range(REF_DIM):
+            if not math.isfinite(x_ref[k, j]):
+                return _BAD_XREF
+    for k in range(r_feet.shape[0]):
+        for f in range(N_FEET):
+            for j in range(3):
+                if not math.isfinite(r_feet[k, f, j]):
+                    return _BAD_RFEET
+    for k in range(contacts.shape[0]):
+        for f in range(N_FEET):
+            c = contacts[k, f]
+            if c != 0.0 and c != 1.0:
+                return _BAD_CONTACTS
+    return 0
+
+
+@njit(cache=True)
+def _yaws(x0, x_ref, reference_mode, yaw_lin, yaw_ref):
+    """Unwrapped reference yaws ``yaw_ref`` (N,) and linearisation yaws ``yaw_lin`` (N,)."""
+    n = x_ref.shape[0]
+    two_pi = 2.0 * math.pi
+    prev = x0[2]
+    for k in range(n):
+        y = x_ref[k, 2]
+        y += two_pi * math.floor((prev - y) / two_pi + 0.5)
+        yaw_ref[k] = y
+        prev = y
+    yaw_lin[0] = x0[2]
+    for k in range(1, n):
+        yaw_lin[k] = yaw_ref[k - 1] if reference_mode else x0[2]
+
+
+@njit(cache=True)
+def _build_qp(x0, x_ref, r_feet, contacts, reference_mode, prm):
+    """Condensed QP of eq. (5): min ½ Uᵀ H U + gᵀ U over the stance forces U.
+
+    ``prm`` = [mass, dt, gravity, alpha, 1/Ixx, 1/Iyy, 1/Izz, q (12)]. Returns
+    (H (n, n), g (n,), blk_step (nb,), blk_foot (nb,)): H = Ψᵀ Q̄ Ψ + α I and
+    g = Ψᵀ Q̄ (x_free − x_ref) with Ψ the map from U to the stacked states x_1..x_N (module
+    docstring), blocks ordered by step, then foot.
+    """
+    N = x_ref.shape[0]
+    mass = prm[0]
+    dt = prm[1]
+    grav = prm[2]
+    alpha = prm[3]
+    d0 = prm[4]
+    d1 = prm[5]
+    d2 = prm[6]
+    q = prm[7:19]
+
+    nb = 0
+    for k in range(N):
+        for f in range(N_FEET):
+            if contacts[k, f] != 0.0:
+                nb += 1
+    blk_step = np.empty(nb, np.int64)
+    blk_foot = np.empty(nb, np.int64)
+    b = 0
+    for k in range(N):
+        for f in range(N_FEET):
+            if contacts[k, f] != 0.0:
+                blk_step[b] = k
+                blk_foot[b] = f
+                b += 1
+    n = 3 * nb
+
+    yaw_lin = np.empty(N)
+    yaw_ref = np.empty(N)
+    _yaws(x0, x_ref, reference_mode, yaw_lin, yaw_ref)
+    cs = np.empty(N)
+    sn = np.empty(N)
+    pc = np.zeros(N + 1)
+    ps = np.zeros(N + 1)
+    for k in range(N):
+        cs[k] = math.cos(yaw_lin[k])
+        sn[k] = math.sin(yaw_lin[k])
+        pc[k + 1] = pc[k] + cs[k]
+        ps[k + 1] = ps[k] + sn[k]
+
+    dt2 = dt * dt
+    dt4 = dt2 * dt2
+    inv_m2 = 1.0 / (mass * mass)
+
+    # M[j, k] = dt⁴ Σ_{i>k} T_ijᵀ Q_Θ T_ik + dt² (N − k) Q_ω  (j <= k), and the scalar
+    # position sums sp[j, k] = Σ_{i>k} (i − j − ½)(i − k − ½).  T = [[C, S, 0], [−S, C, 0],
+    # [0, 0, Z]] with C, S the (weighted) sums of cos, sin of the yaws and Z = i − j − ½.
+    M = np.zeros((N, N, 3, 3))
+    spos = np.zeros((N, N))
+    for j in range(N):
+        for k in range(j, N):
+            m00 = 0.0
+            m01 = 0.0
+            m10 = 0.0
+            m11 = 0.0
+            m22 = 0.0
+            s_p = 0.0
+            for i in range(k + 1, N + 1):
+                cj = 0.5 * cs[j] + pc[i] - pc[j + 1]
+                sj = 0.5 * sn[j] + ps[i] - ps[j + 1]
+                zj = i - j - 0.5
+                ck = 0.5 * cs[k] + pc[i] - pc[k + 1]
+                sk = 0.5 * sn[k] + ps[i] - ps[k + 1]
+                zk = i - k - 0.5
+                m00 += q[0] * cj * ck + q[1] * sj * sk
+                m01 += q[0] * cj * sk - q[1] * sj * ck
+                m10 += q[0] * sj * ck - q[1] * cj * sk
+                m11 += q[0] * sj * sk + q[1] * cj * ck
+                m22 += q[2] * zj * zk
+                s_p += zj * zk
+            cnt = N - k
+            M[j, k, 0, 0] = dt4 * m00 + dt2 * cnt * q[6]
+            M[j, k, 0, 1] = dt4 * m01
+            M[j, k, 1, 0] = dt4 * m10
+            M[j, k, 1, 1] = dt4 * m11 + dt2 * cnt * q[7]
+            M[j, k, 2, 2] = dt4 * m22 + dt2 * cnt * q[8]
+            spos[j, k] = s_p
+
+    # G_b = I_w⁻¹ [r ×] per stance block, I_w⁻¹ = Rz diag(d) Rzᵀ.
+    G = np.empty((nb, 3, 3))
+    for b in range(nb):
+        k = blk_step[b]
+        f = blk_foot[b]
+        c = cs[k]
+        s = sn[k]
+        a00 = c * c * d0 + s * s * d1
+        a01 = c * s * (d0 - d1)
+        a11 = s * s * d0 + c * c * d1
+        rx = r_feet[k, f, 0]
+        ry = r_feet[k, f, 1]
+        rz = r_feet[k, f, 2]
+        # [r×] = [[0, −rz, ry], [rz, 0, −rx], [−ry, rx, 0]]
+        G[b, 0, 0] = a01 * rz
+        G[b, 0, 1] = -a00 * rz
+        G[b, 0, 2] = a00 * ry - a01 * rx
+        G[b, 1, 0] = a11 * rz
+        G[b, 1, 1] = -a01 * rz
+        G[b, 1, 2] = a01 * ry - a11 * rx
+        G[b, 2, 0] = -d2 * ry
+        G[b, 2, 1] = d2 * rx
+        G[b, 2, 2] = 0.0
+
+    H = np.empty((n, n))
+    tmp = np.empty((3, 3))
+    for b in range(nb):
+        j = blk_step[b]
+        for c_ in range(b, nb):
+            k = blk_step[c_]
+            # tmp = M[j, k] @ G_c
+            for r in range(3):
+                for col in range(3):
+                    acc = 0.0
+                    for t in range(3):
+                        acc += M[j, k, r, t] * G[c_, t, col]
+                    tmp[r, col] = acc
+            cnt = N - k
+            s_p = spos[j, k]
+            for r in range(3):
+                for col in range(3):
+                    acc = 0.0
+                    for t in range(3):
+                        acc += G[b, t, r] * tmp[t, col]
+                    if r == col:
+                        acc += (dt4 * s_p * q[3 + r] + dt2 * cnt * q[9 + r]) * inv_m2
+                        if b == c_:
+                            acc += alpha
+                    H[3 * b + r, 3 * c_ + col] = acc
+                    H[3 * c_ + col, 3 * b + r] = acc
+
+    # Free response errors e_i = x_free,i − x_ref,i (i = 1..N, row i − 1).
+    e = np.empty((N, REF_DIM))
+    th0 = x0[0]
+    th1 = x0[1]
+    th2 = x0[2]
+    for i in range(1, N + 1):
+        k = i - 1
+        c = cs[k]
+        s = sn[k]
+        th0 += dt * (c * x0[6] + s * x0[7])
+        th1 += dt * (-s * x0[6] + c * x0[7])
+        th2 += dt * x0[8]
+        t = i * dt
+        e[k, 0] = th0 - x_ref[k, 0]
+        e[k, 1] = th1 - x_ref[k, 1]
+        e[k, 2] = th2 - yaw_ref[k]
+        e[k, 3] = x0[3] + x0[9] * t - x_ref[k, 3]
+        e[k, 4] = x0[4] + x0[10] * t - x_ref[k, 4]
+        e[k, 5] = x0[5] + x0[11] * t - 0.5 * x0[12] * t * t - x_ref[k, 5]
+        e[k, 6] = x0[6] - x_ref[k, 6]
+        e[k, 7] = x0[7] - x_ref[k, 7]
+        e[k, 8] = x0[8] - x_ref[k, 8]
+        e[k, 9] = x0[9] - x_ref[k, 9]
+        e[k, 10] = x0[10] - x_ref[k, 10]
+        e[k, 11] = x0[11] - x0[12] * t - x_ref[k, 11]
+
+    # Per step j: aG_j (multiplies G_bᵀ) and aL_j (linear part) of the gradient.
+    aG = np.zeros((N, 3))
+    aL = np.zeros((N, 3))
+    for j in range(N):
+        g0 = 0.0
+        g1 = 0.0
+        g2 = 0.0
+        l0 = 0.0
+        l1 = 0.0
+        l2 = 0.0
+        for i in range(j + 1, N + 1):
+            row = i - 1
+            cj = 0.5 * cs[j] + pc[i] - pc[j + 1]
+            sj = 0.5 * sn[j] + ps[i] - ps[j + 1]
+            zj = i - j - 0.5
+            w0 = q[0] * e[row, 0]
+            w1 = q[1] * e[row, 1]
+            w2 = q[2] * e[row, 2]
+            g0 += dt2 * (cj * w0 - sj * w1) + dt * q[6] * e[row, 6]
+            g1 += dt2 * (sj * w0 + cj * w1) + dt * q[7] * e[row, 7]
+            g2 += dt2 * zj * w2 + dt * q[8] * e[row, 8]
+            l0 += (dt2 * zj * q[3] * e[row, 3] + dt * q[9] * e[row, 9]) / mass
+            l1 += (dt2 * zj * q[4] * e[row, 4] + dt * q[10] * e[row, 10]) / mass
+            l2 += (dt2 * zj * q[5] * e[row, 5] + dt * q[11] * e[row, 11]) / mass
+        aG[j, 0] = g0
+        aG[j, 1] = g1
+        aG[j, 2] = g2
+        aL[j, 0] = l0
+        aL[j, 1] = l1
+        aL[j, 2] = l2
+
+    g = np.empty(n)
+    for b in range(nb):
+        j = blk_step[b]
+        for r in range(3):
+            g[3 * b + r] = (G[b, 0, r] * aG[j, 0] + G[b, 1, r] * aG[j, 1] + G[b, 2, r] * aG[j, 2]
+                            + aL[j, r])
+    return H, g, blk_step, blk_foot
+
+
+@njit(cache=True)
+def _constraint(t, mu, f_min, f_max):
+    """Normal (n0, n1, n2) and offset c of constraint type t of a block: nᵀ f + c >= 0."""
+    if t == 0:
+        return 0.0, 0.0, 1.0, -f_min
+    if t == 1:
+        return 0.0, 0.0, -1.0, f_max
+    if t == 2:
+        return -1.0, 0.0, mu, 0.0
+    if t == 3:
+        return 1.0, 0.0, mu, 0.0
+    if t == 4:
+        return 0.0, -1.0, mu, 0.0
+    return 0.0, 1.0, mu, 0.0
+
+
+@njit(cache=True)
+def _slacks(x, nb, mu, f_min, f_max, s):
+    """s[6b + t] = nᵀ f_b + c for every constraint; returns the most negative value."""
+    worst = 0.0
+    for b in range(nb):
+        fx = x[3 * b]
+        fy = x[3 * b + 1]
+        fz = x[3 * b + 2]
+        mfz = mu * fz
+        v0 = fz - f_min
+        v1 = f_max - fz
+        v2 = mfz - fx
+        v3 = mfz + fx
+        v4 = mfz - fy
+        v5 = mfz + fy
+        s[6 * b] = v0
+        s[6 * b + 1] = v1
+        s[6 * b + 2] = v2
+        s[6 * b + 3] = v3
+        s[6 * b + 4] = v4
+        s[6 * b + 5] = v5
+        worst = min(worst, v0, v1, v2, v3, v4, v5)
+    return worst
+
+
+@njit(cache=True)
+def _delete_constraint(R, Jt, A, u, n, iq, l):
+    """Drop active constraint ``l`` and restore R's triangularity (Givens). Returns new iq."""
+    qq = -1
+    for i in range(iq):
+        if A[i] == l:
+            qq = i
+            break
+    for i in range(qq, iq - 1):
+        A[i] = A[i + 1]
+        u[i] = u[i + 1]
+        for j in range(n):
+            R[j, i] = R[j, i + 1]
+    A[iq - 1] = A[iq]
+    u[iq - 1] = u[iq]
+    A[iq] = 0
+    u[iq] = 0.0
+    for j in range(iq):
+        R[j, iq - 1] = 0.0
+    iq -= 1
+    if iq == 0:
+        return iq
+    for j in range(qq, iq):
+        cc = R[j, j]
+        ss = R[j + 1, j]
+        h = math.hypot(cc, ss)
+        if h == 0.0:
+            continue
+        cc /= h
+        ss /= h
+        R[j + 1, j] = 0.0
+        if cc < 0.0:
+            R[j, j] = -h
+            cc = -cc
+            ss = -ss
+        else:
+            R[j, j] = h
+        xny = ss / (1.0 + cc)
+        for k in range(j + 1, iq):
+            t1 = R[j, k]
+            t2 = R[j + 1, k]
+            R[j, k] = t1 * cc + t2 * ss
+            R[j + 1, k] = xny * (t1 + R[j, k]) - t2
+        for k in range(n):
+            t1 = Jt[j, k]
+            t2 = Jt[j + 1, k]
+            Jt[j, k] = t1 * cc + t2 * ss
+            Jt[j + 1, k] = xny * (Jt[j, k] + t1) - t2
+    return iq
+
+
+@njit(cache=True)
+def _active_set_qp(H, g, mu, f_min, f_max, max_iter, x):
+    """Goldfarb–Idnani dual active-set solve of min ½ xᵀHx + gᵀx s.t. the stance-foot
+    constraints of eq. (5) (friction pyramid and normal-force bounds, 6 rows per block).
+
+    H must be positive definite. Writes the optimum into ``x``; returns (status, changes).
+    The code follows Goldfarb & Idnani (1983) in the form of Di Gaspero's QuadProg++, with the
+    sparsity of the constraints (3 nonzeros each) exploited and a scale-free test for linearly
+    dependent constraints.
+    """
+    n = H.shape[0]
+    nb = n // 3
+    m = 6 * nb
+    tol = 1e-9 * max(1.0, f_max)
+
+    # Cholesky H = L Lᵀ.
+    L = np.zeros((n, n))
+    for j in range(n):
+        s = H[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if not s > 0.0:
+            return _NOT_PD, 0
+        ljj = math.sqrt(s)
+        L[j, j] = ljj
+        inv = 1.0 / ljj
+        for i in range(j + 1, n):
+            s = H[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            L[i, j] = s * inv
+    # Unconstrained optimum x = −H⁻¹ g.
+    y = np.empty(n)
+    for i in range(n):
+        s = -g[i]
+        for k in range(i):
+            s -= L[i, k] * y[k]
+        y[i] = s / L[i, i]
+    for i in range(n - 1, -1, -1):
+        s = y[i]
+        for k in range(i + 1, n):
+            s -= L[k, i] * x[k]
+        x[i] = s / L[i, i]
+    slack = np.empty(m)
+    if _slacks(x, nb, mu, f_min, f_max, slack) >= -tol:
+        return _OK, 0
+
+    # Jt = Jᵀ = L⁻¹ (rows of Jt are the columns of J = L⁻ᵀ).
+    Jt = np.zeros((n, n))
+    for i in range(n):
+        inv = 1.0 / L[i, i]
+        for k in range(i):
+            lik = L[i, k]
+            if lik != 0.0:
+                for jj in range(k + 1):
+                    Jt[i, jj] -= lik * Jt[k, jj]
+        Jt[i, i] = 1.0
+        for jj in range(i + 1):
+            Jt[i, jj] *= inv
+
+    R = np.zeros((n, n))
+    d = np.empty(n)
+    z = np.empty(n)
+    r = np.empty(n + 1)
+    u = np.zeros(n + 1)
+    A = np.zeros(n + 1, np.int64)
+    active = np.zeros(m, np.bool_)
+    iq = 0
+    changes = 0
+
+    while True:
+        # Step 1: choose the most violated constraint.
+        _slacks(x, nb, mu, f_min, f_max, slack)
+        ip = -1
+        worst = -tol
+        for i in range(m):
+            if not active[i] and slack[i] < worst:
+                worst = slack[i]
+                ip = i
+        if ip < 0:
+            return _OK, changes
+        blk = ip // 6
+        o = 3 * blk
+        n0, n1, n2, _c = _constraint(ip % 6, mu, f_min, f_max)
+        u[iq] = 0.0
+        A[iq] = ip
+        # Step 2: step directions, until ip is added.
+        while True:
+            if changes >= max_iter:
+                return _MAX_ITER, changes
+            # d = Jᵀ n_p
+            dn2 = 0.0
+            for k in range(n):
+                dk = Jt[k, o] * n0 + Jt[k, o + 1] * n1 + Jt[k, o + 2] * n2
+                d[k] = dk
+                dn2 += dk * dk
+            # z = J₂ d₂ (primal direction), r = R⁻¹ d₁ (negative dual direction)
+            for i in range(n):
+                z[i] = 0.0
+            zn = 0.0
+            for k in range(iq, n):
+                dk = d[k]
+                zn += dk * dk
+                if dk != 0.0:
+                    for i in range(n):
+                        z[i] += dk * Jt[k, i]
+            for i in range(iq - 1, -1, -1):
+                s = d[i]
+                for jj in range(i + 1, iq):
+                    s -= R[i, jj] * r[jj]
+                r[i] = s / R[i, i]
+            # Step lengths: t1 keeps the duals >= 0, t2 makes ip active.
+            t1 = math.inf
+            l_drop = -1
+            for k in range(iq):
+                if r[k] > 0.0:
+                    ratio = u[k] / r[k]
+                    if ratio < t1:
+                        t1 = ratio
+                        l_drop = A[k]
+            t2 = math.inf
+            if zn > 1e-12 * dn2:
+                # zᵀ n_p = |d₂|² (= zn) > 0
+                t2 = -slack[ip] / zn
+                if t2 < 0.0:
+                    t2 = math.inf
+            t = min(t1, t2)
+            if t == math.inf:
+                return _INFEASIBLE, changes
+            changes += 1
+            for k in range(iq):
+                u[k] -= t * r[k]
+            u[iq] += t
+            if t2 == math.inf:
+                # Dual step only: drop l_drop.
+                active[l_drop] = False
+                iq = _delete_constraint(R, Jt, A, u, n, iq, l_drop)
+                continue
+            for i in range(n):
+                x[i] += t * z[i]
+            if t2 <= t1:
+                # Full step: add ip (Givens rotations zero d[iq+1:], applied to J).
+                for jj in range(n - 1, iq, -1):
+                    cc = d[jj - 1]
+                    ss = d[jj]
+                    h = math.hypot(cc, ss)
+                    if h == 0.0:
+                        continue
+                    d[jj] = 0.0
+                    ss /= h
+                    cc /= h
+                    if cc < 0.0:
+                        cc = -cc
+                        ss = -ss
+                        d[jj - 1] = -h
+                    else:
+                        d[jj - 1] = h
+                    xny = ss / (1.0 + cc)
+                    for k in range(n):
+                        a1 = Jt[jj - 1, k]
+                        a2 = Jt[jj, k]
+                        Jt[jj - 1, k] = a1 * cc + a2 * ss
+                        Jt[jj, k] = xny * (a1 + Jt[jj - 1, k]) - a2
+                iq += 1
+                for i in range(iq):
+                    R[i, iq - 1] = d[i]
+                active[ip] = True
+                break
+            # Partial step: drop l_drop, recompute the slack of ip and try again.
+            active[l_drop] = False
+            iq = _delete_constraint(R, Jt, A, u, n, iq, l_drop)
+            slack[ip] = n0 * x[o] + n1 * x[o + 1] + n2 * x[o + 2] + _c
+
+
+@njit(cache=True)
+def _fallback(x, blk_step, contacts, mu, f_min, f_max, weight):
+    """Make a failed iterate admissible: non-finite → equal share of the weight; fz clipped to
+    [f_min, f_max], fx and fy to the friction pyramid."""
+    nb = blk_step.shape[0]
+    for b in range(nb):
+        ok = True
+        for r in range(3):
+            if not math.isfinite(x[3 * b + r]):
+                ok = False
+        if not ok:
+            k = blk_step[b]
+            cnt = 0.0
+            for f in range(N_FEET):
+                cnt += contacts[k, f]
+            x[3 * b] = 0.0
+            x[3 * b + 1] = 0.0
+            x[3 * b + 2] = weight / cnt
+        fz = min(max(x[3 * b + 2], f_min), f_max)
+        lim = mu * fz
+        x[3 * b] = min(max(x[3 * b], -lim), lim)
+        x[3 * b + 1] = min(max(x[3 * b + 1], -lim), lim)
+        x[3 * b + 2] = fz
+
+
+@njit(cache=True)
+def _scatter(x, blk_step, blk_foot, plan):
+    plan[:] = 0.0
+    for b in range(blk_step.shape[0]):
+        k = blk_step[b]
+        f = blk_foot[b]
+        plan[k, f, 0] = x[3 * b]
+        plan[k, f, 1] = x[3 * b + 1]
+        plan[k, f, 2] = x[3 * b + 2]
+
+
+@njit(cache=True)
+def _scatter_y(y, blk_step, blk_foot, out):
+    for b in range(blk_step.shape[0]):
+        for r in range(5):
+            out[blk_step[b], blk_foot[b], r] = y[5 * b + r]
+
+
+@njit(cache=True)
+def _shift_guess(prev_plan, prev_y, prev_contacts, blk_step, blk_foot, contacts, weight, x, y):
+    """OSQP warm start: the previous plan and duals shifted by one step; a foot-step without a
+    predecessor gets an equal share of the weight and zero duals."""
+    N = contacts.shape[0]
+    for b in range(blk_step.shape[0]):
+        k = blk_step[b]
+        f = blk_foot[b]
+        if k + 1 < N and prev_contacts[k + 1, f] != 0.0:
+            for r in range(3):
+                x[3 * b + r] = prev_plan[k + 1, f, r]
+            for r in range(5):
+                y[5 * b + r] = prev_y[k + 1, f, r]
+        else:
+            cnt = 0.0
+            for ff in range(N_FEET):
+                cnt += contacts[k, ff]
+            x[3 * b] = 0.0
+            x[3 * b + 1] = 0.0
+            x[3 * b + 2] = weight / cnt
+            for r in range(5):
+                y[5 * b + r] = 0.0
+
+
+@njit(cache=True)
+def _plan_active_set(x0, x_ref, r_feet, contacts, reference_mode, prm, mu, f_min, f_max, max_iter,
+                     plan):
+    """Build (eq. 5) and solve with the active-set method; writes ``plan`` (N, 4, 3).
+    Returns (status, changes, n_variables); a negative status names a bad input."""
+    code = _check_inputs(x0, x_ref, r_feet, contacts)
+    if code != 0:
+        return code, 0, 0
+    H, g, blk_step, blk_foot = _build_qp(x0, x_ref, r_feet, contacts, reference_mode, prm)
+    n = g.shape[0]
+    if n == 0:
+        plan[:] = 0.0
+        return _OK, 0, 0
+    # Scale the objective to a unit mean diagonal (no effect on the optimum).
+    tr = 0.0
+    for i in range(n):
+        tr += H[i, i]
+    scale = n / tr
+    for i in range(n):
+        g[i] *= scale
+        for j in range(n):
+            H[i, j] *= scale
+    x = np.empty(n)
+    status, changes = _active_set_qp(H, g, mu, f_min, f_max, max_iter, x)
+    if status != _OK:
+        _fallback(x, blk_step, contacts, mu, f_min, f_max, prm[0] * prm[2])
+    _scatter(x, blk_step, blk_foot, plan)
+    return status, changes, n
+
+
+# --------------------------------------------------------------------------------------------
+# Planner
+# --------------------------------------------------------------------------------------------
+
+
+def _rz(yaw: float) -> np.ndarray:
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _skew(r: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])
+
+
+class ConvexMPC:
+    """Convex MPC force planner, paper Sec. III-D, eq. (5) (Di Carlo et al. 2018).
+
+    Typical use at 30 Hz::
+
+        mpc = ConvexMPC()
+        sol = mpc.solve(x0, x_ref, r_feet, contacts)
+        if sol.success:
+            forces_world = sol.forces          # (4, 3), ground on robot, N
+    """
+
+    def __init__(self, config: MPCConfig = MPCConfig()) -> None:
+        if not isinstance(config, MPCConfig):
+            raise ValueError(f"config = {config!r}: expected an MPCConfig")
+        self.config = config
+        c = config
+        self._N = int(c.horizon)
+        self._prm = np.array([c.mass, c.dt, c.gravity, c.alpha, 1.0 / c.inertia[0],
+                              1.0 / c.inertia[1], 1.0 / c.inertia[2], *c.q_weights], dtype=float)
+        self._ref_mode = c.yaw_linearization == "reference"
+        self._r_buf = np.empty((self._N, N_FEET, 3))
+        # OSQP backend state: LRU of solvers keyed by the number of stance blocks.
+        self._osqp: dict[int, tuple] = {}
+        self._prev_plan: np.ndarray | None = None
+        self._prev_contacts: np.ndarray | None = None
+        self._prev_y: np.ndarray | None = None
+
+    # ---------------------------------------------------------------------------- model ---
+    def continuous_dynamics(self, yaw: float, r_feet: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Continuous (A (13, 13), B (13, 12)) of the model (a)–(d) (module docstring),
+        linearised about ``yaw``;
+        ``r_feet`` (4, 3) foot positions minus CoM, world frame."""
+        yaw = self._check_scalar(yaw, "yaw")
+        r = self._check_array(r_feet, (N_FEET, 3), "r_feet")
+        c = self.config
+        rz = _rz(yaw)
+        A = np.zeros((STATE_DIM, STATE_DIM))
+        A[0:3, 6:9] = rz.T
+        A[3:6, 9:12] = np.eye(3)
+        A[11, 12] = -1.0
+        iw_inv = rz @ np.diag(1.0 / np.asarray(c.inertia)) @ rz.T
+        B = np.zeros((STATE_DIM, 3 * N_FEET))
+        for i in range(N_FEET):
+            B[6:9, 3 * i:3 * i + 3] = iw_inv @ _skew(r[i])
+            B[9:12, 3 * i:3 * i + 3] = np.eye(3) / c.mass
+        return A, B
+
+    def discrete_dynamics(self, yaw: float, r_feet: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Exact zero-order-hold discretisation (e), (Ad (13, 13), Bd (13, 12)) over ``dt``.
+
+        A³ = 0, so exp(A dt) = I + A dt + A² dt²/2 and ∫₀^dt exp(A s) ds B =
+        (I dt + A dt²/2 + A² dt³/6) B exactly."""
+        A, B = self.continuous_dynamics(yaw, r_feet)
+        dt = self.config.dt
+        A2 = A @ A
+        Ad = np.eye(STATE_DIM) + A * dt + A2 * (dt * dt / 2.0)
+        Bd = (np.eye(STATE_DIM) * dt + A * (dt * dt / 2.0) + A2 * (dt ** 3 / 6.0)) @ B
+        return Ad, Bd
+
+    def linearization_yaws(self, x0: np.ndarray,
+                           x_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(yaws used to linearise each step (N,), unwrapped reference yaws (N,))."""
+        x0, x_ref, _, _ = self._validate(x0, x_ref, np.zeros((N_FEET, 3)),
+                                         np.ones((self._N, N_FEET)))
+        yaw_lin = np.empty(self._N)
+        yaw_ref = np.empty(self._N)
+        _yaws(x0, x_ref, self._ref_mode, yaw_lin, yaw_ref)
+        return yaw_lin, yaw_ref
+
+    def condensed_dynamics(self, yaws: np.ndarray,
+                           r_feet: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Stacked prediction x_{1..N} = A_qp x0 + B_qp u_{0..N-1}, built step by step from
+        ``discrete_dynamics``: A_qp (13N, 13), B_qp (13N, 12N) with all 12 forces per step.
+        A plain reference construction (tests, analysis); ``solve`` uses the structured one."""
+        N = self._N
+        yaws = self._check_array(yaws, (N,), "yaws")
+        r = self._broadcast_r(r_feet)
+        Aqp = np.zeros((STATE_DIM * N, STATE_DIM))
+        Bqp = np.zeros((STATE_DIM * N, 3 * N_FEET * N))
+        phi = np.eye(STATE_DIM)
+        prev_rows = None
+        for k in range(N):
+            Ad, Bd = self.discrete_dynamics(float(yaws[k]), r[k])
+            phi = Ad @ phi
+            rows = slice(STATE_DIM * k, STATE_DIM * (k + 1))
+            Aqp[rows] = phi
+            if prev_rows is not None:
+                Bqp[rows, :12 * k] = Ad @ Bqp[prev_rows, :12 * k]
+            Bqp[rows, 12 * k:12 * (k + 1)] = Bd
+            prev_rows = rows
+        return Aqp, Bqp
+
+    def qp_matrices(self, x0: np.ndarray, x_ref: np.ndarray, r_feet: np.ndarray,
+                    contacts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The condensed QP of eq. (5) that ``solve`` builds: (H (n, n), g (n,), stance (nb, 2))
+        with J = UᵀHU + 2gᵀU + const over the stance forces U (blocks of 3, ordered as the
+        (step, foot) rows of ``stance``)."""
+        x0, x_ref, r, ct = self._validate(x0, x_ref, r_feet, contacts)
+        H, g, bs, bf = _build_qp(x0, x_ref, r, ct, self._ref_mode, self._prm)
+        return H, g, np.stack([bs, bf], axis=1)
+
+    def predict(self, x0: np.ndarray, force_plan: np.ndarray, r_feet: np.ndarray,
+                yaws: np.ndarray | None = None) -> np.ndarray:
+        """Roll the discrete model forward under ``force_plan`` (N, 4, 3): states x_1..x_N
+        (N, 13). ``yaws`` (N,) are the linearisation yaws (default: x0's yaw for all steps)."""
+        x = self._check_array(x0, (STATE_DIM,), "x0").copy()
+        u = self._check_array(force_plan, (self._N, N_FEET, 3), "force_plan")
+        r = self._broadcast_r(r_feet)
+        if yaws is None:
+            yaws = np.full(self._N, x[2])
+        yaws = self._check_array(yaws, (self._N,), "yaws")
+        out = np.empty((self._N, STATE_DIM))
+        for k in range(self._N):
+            Ad, Bd = self.discrete_dynamics(float(yaws[k]), r[k])
+            x = Ad @ x + Bd @ u[k].reshape(-1)
+            out[k] = x
+        return out
+
+    # ---------------------------------------------------------------------------- solve ---
+    def solve(self, x0: np.ndarray, x_ref: np.ndarray, r_feet: np.ndarray,
+              contacts: np.ndarray) -> MPCSolution:
+        """Plan ground reaction forces over the horizon, paper eq. (5).
+
+        Args:
+            x0: (13,) current state [rpy, p, ω world, v, g] (g must equal ``config.gravity``),
+                or (12,) without the gravity state.
+            x_ref: (horizon, 12) or (horizon, 13) desired states x_1..x_N (a 13th column is
+                ignored).
+            r_feet: (4, 3) foot positions minus CoM in the world frame, the same for every
+                step, or (horizon, 4, 3) per step (planned footholds).
+            contacts: (horizon, 4) scheduled contact per step and foot, 0 or 1.
+
+        Returns:
+            MPCSolution. On a solver failure (``success`` False) ``force_plan`` is the
+            solver's last iterate made admissible (normal forces clipped to [f_min, f_max],
+            tangential ones to the pyramid; non-finite values replaced by an equal share of the
+            weight), so that it is safe to apply while the caller falls back.
+
+        Raises:
+            ValueError: on wrong shapes, non-finite values, contacts not 0/1, or a gravity
+                state that differs from ``config.gravity``.
+        """
+        t0 = time.perf_counter()
+        N = self._N
+        x0 = self._fast_array(x0, "x0")
+        if x0.shape == (REF_DIM,):
+            x0 = np.append(x0, self.config.gravity)
+        elif x0.shape != (STATE_DIM,):
+            raise ValueError(f"x0 has shape {x0.shape}: expected (13,) or (12,)")
+        x_ref = self._fast_array(x_ref, "x_ref")
+        if x_ref.ndim != 2 or x_ref.shape[0] != N or x_ref.shape[1] not in (REF_DIM, STATE_DIM):
+            raise ValueError(f"x_ref has shape {x_ref.shape}: expected ({N}, 12) or ({N}, 13)")
+        r_feet = self._fast_array(r_feet, "r_feet")
+        if r_feet.shape == (N_FEET, 3):
+            self._r_buf[:] = r_feet
+            r_feet = self._r_buf
+        elif r_feet.shape != (N, N_FEET, 3):
+            raise ValueError(f"r_feet has shape {r_feet.shape}: expected (4, 3) or ({N}, 4, 3)")
+        contacts = self._fast_array(contacts, "contacts")
+        if contacts.shape != (N, N_FEET):
+            raise ValueError(f"contacts has shape {contacts.shape}: expected ({N}, 4)")
+        c = self.config
+        self._check_gravity(x0)
+        if c.solver == "active_set":
+            plan = np.empty((N, N_FEET, 3))
+            status, iters, n = _plan_active_set(x0, x_ref, r_feet, contacts, self._ref_mode,
+                                                self._prm, c.mu, c.f_min, c.f_max, c.max_iter,
+                                                plan)
+            if status < 0:
+                self._raise_input(status, x0, contacts)
+            success = status == _OK
+            text = _STATUS_TEXT[status]
+        else:
+            code = _check_inputs(x0, x_ref, r_feet, contacts)
+            if code != 0:
+                self._raise_input(code, x0, contacts)
+            plan, success, text, iters, n = self._solve_osqp(x0, x_ref, r_feet, contacts)
+        if n == 0:
+            text = "no foot in contact"
+        return MPCSolution(forces=plan[0].copy(), force_plan=plan, success=success, status=text,
+                           solve_time_s=time.perf_counter() - t0, iterations=int(iters),
+                           n_variables=int(n))
+
+    def reset(self) -> None:
+        """Forget everything carried between solves (OSQP warm start, cached OSQP solvers and
+        their adapted step sizes), so that the next solves match a fresh planner exactly. The
+        active-set method keeps no state between solves."""
+        self._osqp.clear()
+        self._prev_plan = None
+        self._prev_contacts = None
+        self._prev_y = None
+
+    # ---------------------------------------------------------------------------- OSQP ----
+    def _osqp_solve_setup(self, H: np.ndarray, g: np.ndarray):
+        """The cached OSQP solver for this size with P, q set (set up on first use, with the
+        actual P so OSQP's scaling fits the problem; later updated in place)."""
+        c = self.config
+        n = g.size
+        nb = n // 3
+        # Objective scaled by 1/α so that the force weight is a unit identity (no effect on
+        # the optimum; puts OSQP's tolerances on a newton scale).
+        s = 1.0 / c.alpha
+        entry = self._osqp.pop(nb, None)
+        if entry is None:
+            rows, cols = np.tril_indices(n)   # row-major lower = column-major upper
+            # Upper-triangular CSC pattern with every entry kept (exact zeros included).
+            indptr = np.concatenate([[0], np.cumsum(np.arange(1, n + 1))])
+            P = sp.csc_matrix((H[rows, cols] * s, cols, indptr), shape=(n, n))
+            blk = np.array([[1.0, 0.0, -c.mu], [1.0, 0.0, c.mu], [0.0, 1.0, -c.mu],
+                            [0.0, 1.0, c.mu], [0.0, 0.0, 1.0]])
+            A = sp.block_diag([sp.csc_matrix(blk)] * nb, format="csc")
+            inf = np.inf
+            lo = np.tile([-inf, 0.0, -inf, 0.0, c.f_min], nb)
+            hi = np.tile([0.0, inf, 0.0, inf, c.f_max], nb)
+            solver = osqp.OSQP()
+            solver.setup(P=P, q=g * s, A=A, l=lo, u=hi, verbose=False, polishing=False,
+                         warm_starting=True, eps_abs=c.eps_abs, eps_rel=c.eps_rel,
+                         max_iter=int(c.max_iter), check_termination=int(c.check_termination),
+                         adaptive_rho_interval=int(c.adaptive_rho_interval))
+            entry = (solver, rows, cols)
+            if len(self._osqp) >= c.osqp_cache_size:
+                self._osqp.pop(next(iter(self._osqp)))
+        else:
+            solver, rows, cols = entry
+            solver.update(Px=H[rows, cols] * s, q=g * s)
+        self._osqp[nb] = entry   # most recently used last
+        return solver
+
+    def _solve_osqp(self, x0, x_ref, r_feet, contacts):
+        c = self.config
+        N = self._N
+        H, g, bs, bf = _build_qp(x0, x_ref, r_feet, contacts, self._ref_mode, self._prm)
+        n = g.size
+        plan = np.zeros((N, N_FEET, 3))
+        if n == 0:
+            self._prev_plan = plan
+            self._prev_contacts = contacts.copy()
+            self._prev_y = np.zeros((N, N_FEET, 5))
+            return plan, True, "solved", 0, 0
+        solver = self._osqp_solve_setup(H, g)
+        if self._prev_plan is None:
+            solver.warm_start(x=np.zeros(n), y=np.zeros(5 * (n // 3)))
+        else:
+            x_ws = np.empty(n)
+            y_ws = np.empty(5 * (n // 3))
+            _shift_guess(self._prev_plan, self._prev_y, self._prev_contacts, bs, bf, contacts,
+                         c.mass * c.gravity, x_ws, y_ws)
+            solver.warm_start(x=x_ws, y=y_ws)
+        res = solver.solve(raise_error=False)
+        x = res.x
+        ok = res.info.status_val == _OSQP_SOLVED and x is not None and np.all(np.isfinite(x))
+        x = np.array(x, dtype=float) if x is not None else np.full(n, np.nan)
+        if not ok:
+            _fallback(x, bs, contacts, c.mu, c.f_min, c.f_max, c.mass * c.gravity)
+        _scatter(x, bs, bf, plan)
+        if ok:
+            self._prev_plan = plan
+            self._prev_contacts = contacts.copy()
+            self._prev_y = np.zeros((N, N_FEET, 5))
+            _scatter_y(res.y, bs, bf, self._prev_y)
+        else:
+            self._prev_plan = None
+        return plan, bool(ok), str(res.info.status), int(res.info.iter), n
+
+    # ---------------------------------------------------------------------------- checks --
+    @staticmethod
+    def _fast_array(value, name: str) -> np.ndarray:
+        if type(value) is np.ndarray and value.dtype == np.float64 and value.flags.c_contiguous:
+            return value
+        try:
+            return np.ascontiguousarray(value, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{name} = {value!r}: expected an array of numbers") from exc
+
+    def _check_gravity(self, x0: np.ndarray) -> None:
+        g = self.config.gravity
+        if abs(x0[12] - g) > 1e-6 * g:
+            raise ValueError(f"x0[12] = {x0[12]!r}: expected the gravity state {g!r} "
+                             "(MPCConfig.gravity; positive, as dv/dt = Σf/m − [0, 0, g])")
+
+    def _raise_input(self, code: int, x0: np.ndarray, contacts: np.ndarray) -> None:
+        if code == _BAD_X0:
+            text = np.array2string(x0, precision=4, max_line_width=100000)
+            raise ValueError(f"x0 = {text}: expected finite numbers")
+        if code == _BAD_XREF:
+            raise ValueError("x_ref: expected finite numbers in its first 12 columns")
+        if code == _BAD_RFEET:
+            raise ValueError("r_feet: expected finite numbers")
+        bad = contacts[(contacts != 0) & (contacts != 1)]
+        raise ValueError(f"contacts contain {bad[:3]!r}: expected 0 or 1")
+
+    def _validate(self, x0, x_ref, r_feet, contacts):
+        """Shape and value checks shared by the helper methods (not the hot path)."""
+        N = self._N
+        x0 = self._fast_array(x0, "x0")
+        if x0.shape == (REF_DIM,):
+            x0 = np.append(x0, self.config.gravity)
+        if x0.shape != (STATE_DIM,):
+            raise ValueError(f"x0 has shape {x0.shape}: expected (13,) or (12,)")
+        x_ref = self._fast_array(x_ref, "x_ref")
+        if x_ref.ndim != 2 or x_ref.shape[0] != N or x_ref.shape[1] not in (REF_DIM, STATE_DIM):
+            raise ValueError(f"x_ref has shape {x_ref.shape}: expected ({N}, 12) or ({N}, 13)")
+        r = np.ascontiguousarray(self._broadcast_r(r_feet))
+        contacts = self._fast_array(contacts, "contacts")
+        if contacts.shape != (N, N_FEET):
+            raise ValueError(f"contacts has shape {contacts.shape}: expected ({N}, 4)")
+        code = _check_inputs(x0, x_ref, r, contacts)
+        if code != 0:
+            self._raise_input(code, x0, contacts)
+        self._check_gravity(x0)
+        return x0, x_ref, r, contacts
+
+    def _broadcast_r(self, r_feet) -> np.ndarray:
+        N = self._N
+        r = self._fast_array(r_feet, "r_feet")
+        if r.shape == (N_FEET, 3):
+            r = np.broadcast_to(r, (N, N_FEET, 3))
+        elif r.shape != (N, N_FEET, 3):
+            raise ValueError(f"r_feet has shape {r.shape}: expected (4, 3) or ({N}, 4, 3)")
+        if not np.all(np.isfinite(r)):
+            raise ValueError("r_feet: expected finite numbers")
+        return r
+
+    @staticmethod
+    def _check_scalar(value, name: str) -> float:
+        try:
+            v = float(value)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{name} = {value!r}: expected a number") from exc
+        if not math.isfinite(v):
+            raise ValueError(f"{name} = {value!r}: expected a finite number")
+        return v
+
+    def _check_array(self, value, shape: tuple, name: str) -> np.ndarray:
+        a = self._fast_array(value, name)
+        if a.shape != shape:
+            raise ValueError(f"{name} has shape {a.shape}: expected {shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"{name}: expected finite numbers")
+        return a
+
+
+__all__ = ["MPCConfig", "MPCSolution", "ConvexMPC", "STATE_DIM", "REF_DIM"]

@@ -1,0 +1,478 @@
+"""The reference locomotion controller: the paper's architecture (Sec. III, Fig. 3).
+
+One ``LocomotionController.step(reading)`` is one 1 kHz tick of the locomotion computer:
+
+1. leg kinematics of the encoder readings (``controllers.kinematics``);
+2. state estimation, Sec. III-H, eq. (19)–(23) (``controllers.estimation``), or ground
+   truth for ablations;
+3. contact detection, Sec. III-A / ref. [11] (``controllers.contact``): gait-phase prior,
+   foot height and the foot force from joint torques (F = −J⁻ᵀ τ);
+4. the event-based gait scheduler, Sec. III-A (``controllers.gait``);
+5. the command filter: desired velocity and turning rate → smooth CoM and yaw reference;
+6. posture adjustment, Sec. III-G, eq. (16)–(18): the plane through the latest footholds
+   sets the desired roll, pitch and height;
+7. ground-force control: the convex MPC, Sec. III-D, eq. (5) (``controllers.convex_mpc``),
+   re-planned at 30 Hz and on contact events, or the balance QP, Sec. III-C, eq. (1)–(4)
+   (``controllers.balance_qp``) every tick, whose desired CoM comes from the virtual
+   predictive support polygon, Sec. III-F, eq. (10)–(15);
+8. swing legs, Sec. III-E, eq. (6)–(9) (``controllers.swing``);
+9. leg commands (Fig. 3): forces for stance legs, position targets and feedforward
+   torques for swing legs, sent to the leg controllers (which run eq. 8 at 4.5 kHz).
+
+Numerical trouble never raises: an MPC failure falls back to the previous plan, then to
+the balance QP, then to a safe joint-PD stand; every such event is counted in
+``counters``.
+
+Residual hooks (for learned policies on top of this controller): ``residual_forces``
+(4, 3) N added to the planned ground reaction forces of stance feet, ``residual_footholds``
+(4, 2) m added to the planned footholds, ``residual_apex`` (4,) m added to the swing apex,
+``residual_torques`` (12,) N·m added at the leg level. All zero by default; zero residuals
+leave every command bit for bit as without them.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+
+from cheetah3_gym.params import GRAVITY, SIDE_SIGN, Cheetah3Params, nominal_joint_angles
+from cheetah3_gym.records import GroundTruth, LegCommand, SensorReading
+from controllers.balance_qp import BalanceConfig, BalanceController, so3_exp
+from controllers.command import CommandConfig, CommandFilter
+from controllers.contact import ContactDetector, ContactDetectorConfig, estimate_foot_forces
+from controllers.convex_mpc import ConvexMPC, MPCConfig
+from controllers.estimation import EstimatorConfig, GroundTruthEstimator, StateEstimate, StateEstimator
+from controllers.gait import GAITS, GaitScheduler
+from controllers.kinematics import LegKinematics
+from controllers.posture import fit_ground_plane, plane_height, plane_posture
+from controllers.support_polygon import SupportPolygonConfig, predictive_support_polygon
+from controllers.swing import LegDynamics, SwingConfig, SwingTrajectory, raibert_foothold
+
+CONTROLLERS = ("mpc", "qp")
+ESTIMATORS = ("kalman", "ground-truth")
+KNEES = ("forward", "backward")
+
+
+def _rot_z(yaw: float) -> np.ndarray:
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _rpy_to_rot(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    return np.array([
+        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+        [-sp, cp * sr, cp * cr],
+    ])
+
+
+@dataclass(frozen=True)
+class LocomotionConfig:
+    """Options of the reference controller (ablations included)."""
+
+    controller: str = "mpc"
+    """``mpc`` (convex MPC, Sec. III-D) or ``qp`` (balance controller, Sec. III-C)."""
+    estimator: str = "kalman"
+    """``kalman`` (two-stage estimator, Sec. III-H) or ``ground-truth`` (ablation)."""
+    contact_detection: bool = True
+    """Probabilistic contact detection (Sec. III-A); off: the schedule is taken as truth."""
+    knees: str = "forward"
+    """Knee direction (paper Fig. 6a): the same controllers either way."""
+    gait: str = "trot"
+    height: float = 0.45
+    """Nominal trunk height z0 above the ground, m."""
+    mpc_interval: int = 33
+    """Ticks between MPC solves: 33 at 1 kHz ≈ 30 Hz (paper Sec. III-D)."""
+    replan_on_contact_change: bool = True
+    """Also re-plan when the set of stance legs changes (touchdown, lift-off)."""
+    stance_kd: float = 10.0
+    """Cartesian damping of stance legs about the planted-foot velocity, N·s/m."""
+    mpc: MPCConfig = field(default_factory=MPCConfig)
+    balance: BalanceConfig = field(default_factory=BalanceConfig)
+    swing: SwingConfig = field(default_factory=SwingConfig)
+    estimation: EstimatorConfig = field(default_factory=EstimatorConfig)
+    contact: ContactDetectorConfig = field(default_factory=ContactDetectorConfig)
+    command: CommandConfig = field(default_factory=CommandConfig)
+    support_polygon: SupportPolygonConfig = field(default_factory=SupportPolygonConfig)
+    stand_kp: float = 400.0
+    """Joint PD of the safe stand (last fallback), N·m/rad."""
+    stand_kd: float = 10.0
+    plane_interval: int = 10
+    """Ticks between refits of the ground plane through the planted feet (eq. 17)."""
+    max_plan_age: int = 100
+    """Ticks an old MPC plan may be reused after failures before falling back to the QP."""
+
+    def __post_init__(self) -> None:
+        if self.controller not in CONTROLLERS:
+            raise ValueError(f"controller = {self.controller!r}: expected one of {CONTROLLERS}")
+        if self.estimator not in ESTIMATORS:
+            raise ValueError(f"estimator = {self.estimator!r}: expected one of {ESTIMATORS}")
+        if self.knees not in KNEES:
+            raise ValueError(f"knees = {self.knees!r}: expected one of {KNEES}")
+        if self.gait not in GAITS:
+            raise ValueError(f"gait = {self.gait!r}: expected one of {sorted(GAITS)}")
+        if not 0.25 <= self.height <= 0.6:
+            raise ValueError(f"height = {self.height!r}: expected 0.25–0.6 m")
+        if not (isinstance(self.mpc_interval, int) and self.mpc_interval >= 1):
+            raise ValueError(f"mpc_interval = {self.mpc_interval!r}: expected an int >= 1")
+
+    def replace(self, **changes) -> "LocomotionConfig":
+        names = {f.name for f in fields(self)}
+        unknown = sorted(set(changes) - names)
+        if unknown:
+            raise ValueError(f"unknown LocomotionConfig options {unknown}: expected names from {sorted(names)}")
+        from dataclasses import replace
+        return replace(self, **changes)
+
+
+class LocomotionController:
+    """The blind Cheetah 3 control stack. Reads ``SensorReading``, writes ``LegCommand``."""
+
+    def __init__(self, config: LocomotionConfig | None = None, params: Cheetah3Params | None = None):
+        self.config = cfg = config or LocomotionConfig()
+        self.params = p = params or Cheetah3Params()
+        self.dt = cfg.estimation.dt
+        self.kin = LegKinematics(p)
+        self.dyn = LegDynamics(p)
+        self.estimator = StateEstimator(cfg.estimation) if cfg.estimator == "kalman" else GroundTruthEstimator(cfg.estimation)
+        self.contact = ContactDetector(cfg.contact if cfg.contact_detection else
+                                       _replace(cfg.contact, enabled=False))
+        self.gait = GaitScheduler(cfg.gait, dt=self.dt)
+        self.command_filter = CommandFilter(cfg.command)
+        self.mpc = ConvexMPC(cfg.mpc)
+        self.balance = BalanceController(cfg.balance)
+        self.swing_traj = [SwingTrajectory() for _ in range(4)]
+        self.command = LegCommand()
+        self.stand_angles = nominal_joint_angles(p, cfg.height, cfg.knees)
+        self.mass = p.total_mass
+        self.hips = p.hip_positions.copy()
+        # Nominal foot positions under the hips (with the ab/ad offset), body frame.
+        self.nominal_feet = self.hips.copy()
+        self.nominal_feet[:, 1] += SIDE_SIGN * p.abad_offset
+        self.residual_forces = np.zeros((4, 3))
+        self.residual_footholds = np.zeros((4, 2))
+        self.residual_apex = np.zeros(4)
+        self.residual_torques = np.zeros(12)
+        self._truth: GroundTruth | None = None
+        self.reset()
+
+    # ------------------------------------------------------------------------------------
+    def reset(self, reading: SensorReading | None = None, truth: GroundTruth | None = None) -> None:
+        cfg = self.config
+        self.tick = 0
+        self.counters = {"mpc_solves": 0, "mpc_failures": 0, "qp_solves": 0, "qp_failures": 0,
+                         "plan_reuses": 0, "qp_fallbacks": 0, "stand_fallbacks": 0,
+                         "estimator_resets": 0, "early_touchdowns": 0, "late_touchdowns": 0}
+        self.mpc_solve_times: list[float] = []
+        self.qp_solve_times: list[float] = []
+        self.gait.reset(cfg.gait)
+        self.command_filter.reset()
+        self.mpc.reset()
+        self.balance.reset()
+        self.contact.reset()
+        self.forces = np.zeros((4, 3))
+        self._plan = None
+        self._plan_age = 0
+        self._last_stance = np.ones(4, dtype=bool)
+        self._prev_swing = np.zeros(4, dtype=bool)
+        self.footholds = np.zeros((4, 3))
+        self.touchdown_positions = np.zeros((4, 3))
+        self.plane = np.zeros(3)
+        self.user_command = (0.0, 0.0, 0.0)
+        self.residual_forces[:] = 0.0
+        self.residual_footholds[:] = 0.0
+        self.residual_apex[:] = 0.0
+        self.residual_torques[:] = 0.0
+        self._est_ready = False
+        self._truth = truth
+        self.estimate: StateEstimate | None = None
+        if reading is not None:
+            self._initialise(reading)
+
+    def _initialise(self, reading: SensorReading) -> None:
+        p_rel, _ = self.kin.forward(reading.q)
+        if self.config.estimator == "kalman":
+            z0 = -p_rel[:, 2].mean() + self.params.foot_radius
+            if abs(np.linalg.norm(reading.accel) - GRAVITY) < 0.2 * GRAVITY:
+                self.estimator.reset(accel=reading.accel, p_rel_body=p_rel.copy(),
+                                     position=np.array([0.0, 0.0, z0]))
+            else:  # not at rest (e.g. dropped): assume level until the filter de-drifts
+                self.estimator.reset(quaternion=np.array([1.0, 0.0, 0.0, 0.0]),
+                                     p_rel_body=p_rel.copy(), position=np.array([0.0, 0.0, z0]))
+        else:
+            self.estimator.reset()
+        # Foothold memory for the posture plane: the feet where they stand now.
+        self.touchdown_positions[:, :2] = p_rel[:, :2]
+        self.touchdown_positions[:, 2] = 0.0
+        self._est_ready = True
+
+    def set_command(self, vx: float = 0.0, vy: float = 0.0, yaw_rate: float = 0.0) -> None:
+        """Operator command: body-frame forward and lateral velocity (m/s), turning rate (rad/s)."""
+        for name, v in (("vx", vx), ("vy", vy), ("yaw_rate", yaw_rate)):
+            if not math.isfinite(v):
+                raise ValueError(f"{name} = {v!r}: expected a finite number")
+        self.user_command = (float(vx), float(vy), float(yaw_rate))
+
+    def set_gait(self, name: str) -> None:
+        if name not in GAITS:
+            raise ValueError(f"gait = {name!r}: expected one of {sorted(GAITS)}")
+        self.gait.set_gait(name)
+
+    def set_truth(self, truth: GroundTruth) -> None:
+        """Ground truth for ``estimator='ground-truth'`` (ablation only)."""
+        self._truth = truth
+
+    # ------------------------------------------------------------------------------------
+    def step(self, reading: SensorReading) -> LegCommand:
+        """One 1 kHz tick: sensors in, leg commands out. Never raises on numerics."""
+        if not self._est_ready:
+            self._initialise(reading)
+        cfg = self.config
+        p = self.params
+        q, qd = reading.q, reading.qd
+        p_rel, jac = self.kin.forward(q)
+        v_rel = np.einsum("lij,lj->li", jac, qd.reshape(4, 3))
+        gait = self.gait
+
+        # --- 2. state estimation ------------------------------------------------------------
+        trust = self._foot_trust()
+        contact_height = self._contact_heights()
+        if cfg.estimator == "ground-truth":
+            t = self._truth
+            if t is None:
+                raise RuntimeError("estimator='ground-truth' needs set_truth(...) every tick")
+            self.estimator.set_truth(t.position, t.velocity_world, t.quaternion, t.omega_body,
+                                     foot_positions=t.foot_positions_world)
+        est = self.estimator.update(reading.gyro, reading.accel, p_rel, v_rel, trust, contact_height)
+        resets = getattr(self.estimator, "numerical_resets", 0)
+        self.counters["estimator_resets"] = resets
+        self.estimate = est
+        R = est.rotation
+        yaw = est.rpy[2]
+
+        # --- 3. contact detection --------------------------------------------------------
+        foot_world = est.position + p_rel @ R.T
+        ground_z = plane_height(self.plane, foot_world[:, 0], foot_world[:, 1]) + p.foot_radius
+        heights = foot_world[:, 2] - ground_z
+        grf = estimate_foot_forces(jac, reading.tau, R)
+        ce = self.contact.update_from_scheduler(gait, heights, grf[:, 2])
+        self.contact_estimate = ce
+
+        # --- 4. gait scheduler -------------------------------------------------------------
+        gait.step(ce.contact if cfg.contact_detection else None)
+        stance = gait.control_contact.copy()
+        swing = ~stance
+        self.counters["early_touchdowns"] += int(np.sum(ce.early_touchdown))
+        self.counters["late_touchdowns"] += int(np.sum(ce.late_touchdown))
+
+        # Planted feet (in stance and detected in contact) update the foothold memory of
+        # the posture plane (eq. 16–18); the plane is refit every ``plane_interval`` ticks.
+        planted = stance & ce.contact
+        if planted.any():
+            self.touchdown_positions[planted] = foot_world[planted]
+            self.touchdown_positions[planted, 2] -= p.foot_radius  # contact points
+            if self.tick % cfg.plane_interval == 0:
+                self.plane = fit_ground_plane(self.touchdown_positions)
+        liftoff = swing & ~self._prev_swing
+
+        # --- 5. command and reference ----------------------------------------------------
+        vx, vy, wz = self.user_command
+        ref = self.command_filter.update(vx, vy, wz, self.dt, yaw, est.position)
+        self.reference = ref
+        roll_d, pitch_d = plane_posture(self.plane, ref.yaw)
+        self.posture_des = (roll_d, pitch_d)
+        z_ground = float(plane_height(self.plane, est.position[0], est.position[1]))
+        z_des = z_ground + cfg.height
+
+        # --- 7. ground-force control ----------------------------------------------------
+        com = est.position  # trunk origin = CoM of the controller model (legs are light)
+        r_feet = foot_world - com
+        if cfg.controller == "mpc":
+            forces = self._mpc_forces(est, ref, r_feet, stance, roll_d, pitch_d, z_des)
+        else:
+            forces = self._qp_forces(est, ref, r_feet, stance, roll_d, pitch_d, z_des, foot_world)
+        if forces is None:
+            return self._safe_stand(reading)
+        forces = forces + self.residual_forces * stance[:, None]
+        self.forces = forces
+
+        # --- 8. swing legs and 9. leg commands --------------------------------------------
+        cmd = self.command
+        cmd.clear()
+        g_body = R.T @ np.array([0.0, 0.0, -GRAVITY])
+        self.dyn.update(q, qd, g_body)
+        v_body = R.T @ est.velocity
+        w_body = est.omega_body
+        for leg in range(4):
+            if stance[leg]:
+                cmd.f_ff[leg] = -(R.T @ forces[leg])
+                # Damping about the velocity a planted foot has relative to the body.
+                cmd.v_des[leg] = -v_body - np.cross(w_body, p_rel[leg])
+                cmd.kd_cart[leg] = cfg.stance_kd
+                cmd.p_des[leg] = p_rel[leg]
+            else:
+                self._swing_command(leg, est, ref, foot_world, liftoff[leg], R, p_rel, z_ground, cmd)
+        cmd.tau_residual[:] = self.residual_torques.reshape(4, 3)
+        self._last_stance = stance
+        self._prev_swing = swing
+        self.tick += 1
+        return cmd
+
+    # ------------------------------------------------------------------------------------
+    def _foot_trust(self) -> np.ndarray:
+        """KF trust per foot: 1 in mid-stance, ramped over the first and last 20 % of the
+        stance (MIT code), 0 in swing."""
+        g = self.gait
+        trust = np.zeros(4)
+        for leg in range(4):
+            if g.control_contact[leg]:
+                ph = g.phase[leg] if g.scheduled_contact[leg] else 0.5
+                trust[leg] = min(1.0, ph / 0.2, (1.0 - ph) / 0.2)
+                trust[leg] = max(trust[leg], 0.0)
+        if g.gait.is_standing:
+            trust[:] = g.control_contact
+        return trust
+
+    def _contact_heights(self) -> np.ndarray:
+        """Assumed contact height (world z of the foot centres) per foot: the foothold
+        memory where a foot touched down, else the estimated ground plane."""
+        return np.full(4, self.params.foot_radius)
+
+    def _mpc_forces(self, est, ref, r_feet, stance, roll_d, pitch_d, z_des):
+        cfg = self.config
+        mcfg = cfg.mpc
+        replan = (self._plan is None or self.tick % cfg.mpc_interval == 0 or
+                  (cfg.replan_on_contact_change and np.any(stance != self._last_stance)))
+        if replan:
+            x0 = np.concatenate([est.rpy, est.position, est.omega_world, est.velocity, [GRAVITY]])
+            x_ref = self.command_filter.trajectory(mcfg.horizon, mcfg.dt, z_des, roll_d, pitch_d)
+            table = self.gait.contact_table(mcfg.horizon, mcfg.dt).astype(float)
+            table[0] = stance
+            # Lever arms per horizon step: stance feet where they stand, swing feet at their
+            # planned footholds, both relative to the CoM predicted from where it is now
+            # moving at the reference velocity (not to the reference position itself).
+            steps = (np.arange(mcfg.horizon) * mcfg.dt)[:, None]
+            com_pred = est.position[None, :] + steps * ref.velocity_world[None, :]
+            feet = np.where(stance[:, None], est.position + r_feet, self.footholds)
+            r_h = feet[None, :, :] - com_pred[:, None, :]
+            sol = self.mpc.solve(x0, x_ref, r_h, table)
+            self.counters["mpc_solves"] += 1
+            self.mpc_solve_times.append(sol.solve_time_s)
+            if sol.success and np.all(np.isfinite(sol.forces)):
+                self._plan = sol.force_plan.copy()
+                self._plan_start = self.tick
+                self._plan_age = 0
+            else:
+                self.counters["mpc_failures"] += 1
+        if self._plan is None:
+            return self._fallback_qp(est, ref, r_feet, stance, roll_d, pitch_d, z_des)
+        age = self.tick - self._plan_start
+        if age > cfg.max_plan_age:
+            return self._fallback_qp(est, ref, r_feet, stance, roll_d, pitch_d, z_des)
+        if age >= cfg.mpc_interval:
+            self.counters["plan_reuses"] += 1
+        k = min(int(age * self.dt / mcfg.dt), mcfg.horizon - 1)
+        forces = self._plan[k] * stance[:, None]
+        return forces
+
+    def _fallback_qp(self, est, ref, r_feet, stance, roll_d, pitch_d, z_des):
+        self.counters["qp_fallbacks"] += 1
+        return self._qp_forces(est, ref, r_feet, stance, roll_d, pitch_d, z_des,
+                               est.position + r_feet)
+
+    def _qp_forces(self, est, ref, r_feet, stance, roll_d, pitch_d, z_des, foot_world):
+        gait = self.gait
+        com_xy, _ = predictive_support_polygon(foot_world[:, :2], gait.phase, gait.scheduled_contact,
+                                               self.config.support_polygon)
+        # The support polygon sets the CoM target in the direction of travel only when the
+        # robot is not commanded to move; with a velocity command, the reference position
+        # leads and the polygon biases it (paper Sec. III-F).
+        p_des = np.array([ref.position_xy[0], ref.position_xy[1], z_des])
+        moving = math.hypot(ref.velocity_world[0], ref.velocity_world[1]) > 1e-3
+        p_des[:2] = 0.5 * (p_des[:2] + com_xy) if moving else com_xy
+        R_des = _rpy_to_rot(roll_d, pitch_d, ref.yaw)
+        omega_des = np.array([0.0, 0.0, ref.yaw_rate])
+        sol = self.balance.compute(est.position, est.velocity, est.rotation, est.omega_world,
+                                   p_des, ref.velocity_world, R_des, omega_des, r_feet, stance)
+        self.counters["qp_solves"] += 1
+        self.qp_solve_times.append(sol.solve_time_s)
+        if not sol.success:
+            self.counters["qp_failures"] += 1
+            if not np.all(np.isfinite(sol.forces)):
+                return None
+        return sol.forces
+
+    def _safe_stand(self, reading: SensorReading) -> LegCommand:
+        self.counters["stand_fallbacks"] += 1
+        cmd = self.command
+        cmd.clear()
+        cmd.q_des[:] = self.stand_angles.reshape(4, 3)
+        cmd.kp_joint[:] = self.config.stand_kp
+        cmd.kd_joint[:] = self.config.stand_kd
+        self.tick += 1
+        return cmd
+
+    def _swing_command(self, leg, est, ref, foot_world, liftoff, R, p_rel, z_ground, cmd) -> None:
+        cfg = self.config
+        g = self.gait
+        sc = cfg.swing
+        swing_T = float(g.swing_duration[leg])
+        stance_T = float(g.stance_duration[leg])
+        phase = float(g.phase[leg]) if not g.scheduled_contact[leg] else 1.0
+        remaining = max(0.0, (1.0 - phase) * swing_T)
+        # Eq. (6): hip position at touchdown, then the Raibert and capture-point terms.
+        yaw_now = est.rpy[2]
+        Rz = _rot_z(yaw_now + ref.yaw_rate * remaining)
+        hip_offset = Rz @ self.nominal_feet[leg]
+        hip_td = est.position + ref.velocity_world * remaining + hip_offset
+        xy = raibert_foothold(hip_td, est.velocity, ref.velocity_world, stance_T, cfg.height,
+                              ref.yaw_rate, hip_offset, sc.capture_gain, sc.max_step)
+        xy = xy + self.residual_footholds[leg]
+        z = float(plane_height(self.plane, xy[0], xy[1])) + self.params.foot_radius
+        self.footholds[leg] = (xy[0], xy[1], z)
+        traj = self.swing_traj[leg]
+        if liftoff:
+            traj.set(foot_world[leg], self.footholds[leg], swing_T, sc.apex + self.residual_apex[leg])
+        else:
+            traj.end[:] = self.footholds[leg]
+            traj.duration = max(swing_T, 1e-3)
+            traj.apex = sc.apex + self.residual_apex[leg]
+        pw = np.empty(3)
+        vw = np.empty(3)
+        aw = np.empty(3)
+        traj.evaluate(phase, pw, vw, aw)
+        if g.scheduled_contact[leg]:
+            # Late touchdown (missed contact): keep searching downwards (ref. [11]).
+            late_t = float(g.stance_phase[leg] * g.stance_duration[leg])
+            depth = min(sc.search_depth, sc.search_speed * late_t)
+            pw[:] = self.footholds[leg]
+            pw[2] -= depth
+            vw[:] = 0.0
+            vw[2] = -sc.search_speed if depth < sc.search_depth else 0.0
+            aw[:] = 0.0
+        # World → body frame for the leg controller.
+        p_body = R.T @ (pw - est.position)
+        v_body = R.T @ (vw - est.velocity) - np.cross(est.omega_body, p_body)
+        a_body = R.T @ aw
+        kp, kd = self.dyn.gains(leg, sc)
+        cmd.p_des[leg] = p_body
+        cmd.v_des[leg] = v_body
+        cmd.kp_cart[leg] = kp
+        cmd.kd_cart[leg] = kd
+        cmd.tau_ff[leg] = self.dyn.feedforward(leg, None, a_body)
+
+    # ------------------------------------------------------------------------------------
+    @property
+    def solver_failures(self) -> int:
+        c = self.counters
+        return c["mpc_failures"] + c["qp_failures"]
+
+
+def _replace(cfg, **changes):
+    from dataclasses import replace
+    return replace(cfg, **changes)

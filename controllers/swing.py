@@ -1,0 +1,232 @@
+"""Swing-leg control (paper Sec. III-E, eq. 6–9).
+
+* Footholds, eq. (6): p_step,i = p_h,i + (T_c / 2) ṗ_c,d + √(z0 / ‖g‖) (ṗ_c − ṗ_c,d),
+  projected onto the assumed ground plane (the robot is blind). A yaw-rate term rotates
+  the hip location by the yaw expected over half the stance, as turning requires.
+* Swing trajectory: cubic blend 3φ² − 2φ³ in x–y from lift-off to the foothold; z rises
+  to ``apex`` over the first half of the swing and descends over the second, with matched
+  velocity and acceleration (analytic derivatives, so eq. 7 gets a true reference
+  acceleration).
+* Feedforward, eq. (7): τ_ff = Jᵀ Λ (a_ref − J̇ q̇) + C q̇ + G, from Pinocchio's leg
+  dynamics (the trunk held fixed, gravity rotated into the body frame).
+* Gains, eq. (9): K_p,j = ω_des² Λ_jj(q), K_d,j = 2 ζ ω_des Λ_jj(q), so every direction of
+  every leg keeps the same natural frequency whatever its apparent mass.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from cheetah3_gym.params import GRAVITY, LEG_NAMES, Cheetah3Params
+
+
+@dataclass(frozen=True)
+class SwingConfig:
+    apex: float = 0.10
+    """Swing apex above the lift-off/touch-down line, m. The MIT code uses 0.06 m for Mini
+    Cheetah; Cheetah 3 climbs 17.8 cm stairs blind, so 0.10 m by default."""
+    omega_des: float = 2 * math.pi * 6.0
+    """Desired natural frequency of the swing PD, eq. (9), rad/s. 6 Hz gives, for a
+    ~0.5 kg apparent mass, about the MIT code's K_p ≈ 700 N/m."""
+    zeta: float = 0.7
+    """Damping ratio of the swing PD (K_d = 2 ζ ω Λ_jj)."""
+    kp_max: float = 3000.0
+    """Cap on the eq. (9) stiffness, N/m: near singular postures Λ_jj grows without bound."""
+    capture_gain: float = 1.0
+    """Scale on the capture-point term of eq. (6) (1 = the paper)."""
+    max_step: float = 0.30
+    """Foothold offset from the hip is clipped to this radius in x–y, m (kinematic reach)."""
+    search_speed: float = 0.4
+    """Late touchdown (missed contact): the foot keeps descending at this speed, m/s."""
+    search_depth: float = 0.15
+    """... down to this depth below the planned foothold, m."""
+
+    def __post_init__(self) -> None:
+        for name in ("apex", "omega_des", "zeta", "kp_max", "max_step", "search_speed", "search_depth"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"SwingConfig.{name} = {v!r}: expected a positive finite number")
+
+
+def raibert_foothold(hip_world: np.ndarray, v_world: np.ndarray, v_des_world: np.ndarray,
+                     stance_time: float, z0: float, yaw_rate_des: float = 0.0,
+                     hip_from_com_world: np.ndarray | None = None, capture_gain: float = 1.0,
+                     max_step: float = 0.3) -> np.ndarray:
+    """Eq. (6) in x–y for one foot: the hip location plus the Raibert and capture-point
+    terms. Returns an (x, y) foothold in the world frame.
+
+    ``hip_world`` is the hip's predicted x–y at touchdown. With a turning command the hip
+    rotates about the CoM by yaw_rate · T_c / 2 over half of the stance (added to the
+    Raibert term, as the MIT code does).
+    """
+    step = 0.5 * stance_time * v_des_world[:2] + capture_gain * math.sqrt(z0 / GRAVITY) * (
+        v_world[:2] - v_des_world[:2])
+    if hip_from_com_world is not None and yaw_rate_des != 0.0:
+        ang = 0.5 * stance_time * yaw_rate_des
+        c, s = math.cos(ang), math.sin(ang)
+        r = hip_from_com_world[:2]
+        step = step + np.array([c * r[0] - s * r[1], s * r[0] + c * r[1]]) - r
+    norm = math.hypot(step[0], step[1])
+    if norm > max_step:
+        step = step * (max_step / norm)
+    return hip_world[:2] + step
+
+
+class SwingTrajectory:
+    """Foot swing from ``start`` to ``end`` (world frame) over ``duration`` seconds."""
+
+    __slots__ = ("start", "end", "duration", "apex")
+
+    def __init__(self) -> None:
+        self.start = np.zeros(3)
+        self.end = np.zeros(3)
+        self.duration = 0.2
+        self.apex = 0.1
+
+    def set(self, start: np.ndarray, end: np.ndarray, duration: float, apex: float) -> None:
+        self.start[:] = start
+        self.end[:] = end
+        self.duration = max(float(duration), 1e-3)
+        self.apex = apex
+
+    def evaluate(self, phase: float, p_out: np.ndarray, v_out: np.ndarray, a_out: np.ndarray) -> None:
+        """Position, velocity, acceleration at swing phase ∈ [0, 1] (world frame)."""
+        t = min(max(phase, 0.0), 1.0)
+        T = self.duration
+        s = t * t * (3.0 - 2.0 * t)
+        ds = 6.0 * t * (1.0 - t) / T
+        dds = (6.0 - 12.0 * t) / (T * T)
+        for k in range(2):
+            delta = self.end[k] - self.start[k]
+            p_out[k] = self.start[k] + s * delta
+            v_out[k] = ds * delta
+            a_out[k] = dds * delta
+        # z: up to the apex (relative to the higher end point) in the first half, then down.
+        z0, z1 = self.start[2], self.end[2]
+        top = max(z0, z1) + self.apex
+        if t < 0.5:
+            u = 2.0 * t
+            lo, hi = z0, top
+        else:
+            u = 2.0 * t - 1.0
+            lo, hi = top, z1
+        su = u * u * (3.0 - 2.0 * u)
+        dsu = 6.0 * u * (1.0 - u) * 2.0 / T
+        ddsu = (6.0 - 12.0 * u) * 4.0 / (T * T)
+        p_out[2] = lo + su * (hi - lo)
+        v_out[2] = dsu * (hi - lo)
+        a_out[2] = ddsu * (hi - lo)
+
+
+@njit(cache=True)
+def _inv3(a, out):
+    """Inverse of a 3×3 matrix by cofactors; returns False when (near) singular."""
+    c00 = a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1]
+    c01 = a[1, 2] * a[2, 0] - a[1, 0] * a[2, 2]
+    c02 = a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0]
+    det = a[0, 0] * c00 + a[0, 1] * c01 + a[0, 2] * c02
+    scale = np.abs(a).max() ** 3
+    if abs(det) <= 1e-12 * max(scale, 1e-300):
+        return False
+    inv = 1.0 / det
+    out[0, 0] = c00 * inv
+    out[1, 0] = c01 * inv
+    out[2, 0] = c02 * inv
+    out[0, 1] = (a[0, 2] * a[2, 1] - a[0, 1] * a[2, 2]) * inv
+    out[1, 1] = (a[0, 0] * a[2, 2] - a[0, 2] * a[2, 0]) * inv
+    out[2, 1] = (a[0, 1] * a[2, 0] - a[0, 0] * a[2, 1]) * inv
+    out[0, 2] = (a[0, 1] * a[1, 2] - a[0, 2] * a[1, 1]) * inv
+    out[1, 2] = (a[0, 2] * a[1, 0] - a[0, 0] * a[1, 2]) * inv
+    out[2, 2] = (a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]) * inv
+    return True
+
+
+@njit(cache=True)
+def operational_space_inertia(mass, jac, lam_out):
+    """Λ_i = (J_i M_i⁻¹ J_iᵀ)⁻¹ per leg from the 12×12 (block-diagonal, upper-filled)
+    joint-space inertia and the (4, 3, 3) foot Jacobians. Near a singularity Λ is
+    regularised (a 1e-6 floor on J M⁻¹ Jᵀ) instead of blowing up."""
+    m_leg = np.empty((3, 3))
+    m_inv = np.empty((3, 3))
+    op = np.empty((3, 3))
+    for leg in range(4):
+        b = 3 * leg
+        for r in range(3):
+            for c in range(3):
+                if r <= c:
+                    m_leg[r, c] = mass[b + r, b + c]
+                else:
+                    m_leg[r, c] = mass[b + c, b + r]
+        _inv3(m_leg, m_inv)
+        j = jac[leg]
+        for r in range(3):
+            for c in range(3):
+                acc = 0.0
+                for k in range(3):
+                    for l in range(3):
+                        acc += j[r, k] * m_inv[k, l] * j[c, l]
+                op[r, c] = acc
+            op[r, r] += 1e-6
+        if not _inv3(op, lam_out[leg]):
+            for r in range(3):
+                for c in range(3):
+                    lam_out[leg, r, c] = 0.0
+                lam_out[leg, r, r] = 1.0 / op[r, r]
+
+
+class LegDynamics:
+    """Leg dynamics for eq. (7) and (9) from Pinocchio, the trunk held fixed.
+
+    ``update(q, qd, gravity_body)`` computes, for every leg, J (3×3, body frame), J̇ q̇,
+    the operational-space inertia Λ = (J M⁻¹ Jᵀ)⁻¹, and C q̇ + G.
+    """
+
+    def __init__(self, params: Cheetah3Params | None = None):
+        import pinocchio as pin
+
+        from cheetah3_gym.models import pinocchio_model
+
+        self._pin = pin
+        self.model = pinocchio_model(params, fixed_base=True)
+        self.data = self.model.createData()
+        self.frame_ids = [self.model.getFrameId(f"{leg}_foot") for leg in LEG_NAMES]
+        self.jacobian = np.zeros((4, 3, 3))
+        self.jdot_qdot = np.zeros((4, 3))
+        self.lambda_ = np.zeros((4, 3, 3))
+        self.nle = np.zeros(12)
+        self._gravity = self.model.gravity
+        self._zero = np.zeros(12)
+        self._frame = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+    def update(self, q: np.ndarray, qd: np.ndarray, gravity_body: np.ndarray) -> None:
+        pin = self._pin
+        m, d = self.model, self.data
+        self._gravity.linear = gravity_body
+        m.gravity = self._gravity
+        pin.forwardKinematics(m, d, q, qd, self._zero)
+        pin.computeJointJacobians(m, d, q)
+        pin.updateFramePlacements(m, d)
+        mass = pin.crba(m, d, q)
+        self.nle[:] = pin.nonLinearEffects(m, d, q, qd)
+        frame = self._frame
+        for i, fid in enumerate(self.frame_ids):
+            self.jacobian[i] = pin.getFrameJacobian(m, d, fid, frame)[:3, 3 * i:3 * i + 3]
+            self.jdot_qdot[i] = pin.getFrameClassicalAcceleration(m, d, fid, frame).linear
+        operational_space_inertia(mass, self.jacobian, self.lambda_)
+
+    def feedforward(self, leg: int, qd_leg: np.ndarray, acc_ref_body: np.ndarray) -> np.ndarray:
+        """Eq. (7): τ_ff = Jᵀ Λ (a_ref − J̇ q̇) + C q̇ + G for one leg (after ``update``)."""
+        del qd_leg  # J̇ q̇ was computed in ``update`` with the same q̇
+        jac = self.jacobian[leg]
+        return jac.T @ (self.lambda_[leg] @ (acc_ref_body - self.jdot_qdot[leg])) + self.nle[3 * leg:3 * leg + 3]
+
+    def gains(self, leg: int, config: SwingConfig) -> tuple[np.ndarray, np.ndarray]:
+        """Eq. (9): diagonal K_p = ω² Λ_jj and K_d = 2 ζ ω Λ_jj (capped)."""
+        lam = np.clip(np.diag(self.lambda_[leg]), 0.05, None)
+        kp = np.minimum(config.omega_des**2 * lam, config.kp_max)
+        kd = 2.0 * config.zeta * np.sqrt(kp * lam)
+        return kp, kd
