@@ -4,8 +4,10 @@
 * ``velocity_rmse_mps``: RMSE between the commanded horizontal velocity (body frame: forward,
   lateral) and the true horizontal trunk velocity in the heading frame, over the steady
   state (after ``settle_s``), sampled at 1 kHz after a moving average over
-  ``smoothing_s`` (one stride's oscillation is not a tracking error).
+  ``smoothing_s`` (the runner uses one period of the gait: the surge within a stride is
+  not a tracking error).
 * ``yaw_rate_rmse_radps``: the same for the yaw rate.
+* ``distance_m``: horizontal path length of the trunk (``displacement_m``: start to end).
 * ``cot``: cost of transport E / (m g d): battery energy of the motors (computer's 85 W
   excluded, paper Sec. IV-A) over the distance travelled, equal to mean P / (m g v).
 """
@@ -115,7 +117,8 @@ class MetricsRecorder:
         cmd = np.asarray(self._cmd)
         m.fell = self.fell
         m.duration_s = float(t[-1])
-        m.distance_m = float(np.hypot(*(self._last[:2] - self._start[:2])))
+        m.distance_m = float(self._path)
+        m.extra["displacement_m"] = float(np.hypot(*(self._last[:2] - self._start[:2])))
         m.mean_speed_mps = m.distance_m / max(m.duration_s, 1e-9)
         steady = t >= self.settle_s
         if steady.sum() > self.window:

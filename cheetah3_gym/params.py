@@ -240,5 +240,19 @@ def nominal_joint_angles(params: Cheetah3Params | None = None, height: float = 0
     return np.tile([0.0, hip, knee], 4)
 
 
+def leg_link_frames(p: Cheetah3Params, leg: int) -> dict[str, np.ndarray]:
+    """Joint origins and link COMs of one leg, each in its parent body's frame."""
+    side = SIDE_SIGN[leg]
+    return {
+        "abad_pos": p.hip_position(leg),
+        "abad_com": np.array([0.0, side * p.abad_link_com, 0.0]),
+        "thigh_pos": np.array([0.0, side * p.abad_offset, 0.0]),
+        "thigh_com": np.array([0.0, 0.0, -p.thigh_com_fraction * p.thigh_length]),
+        "shank_pos": np.array([0.0, 0.0, -p.thigh_length]),
+        "shank_com": np.array([0.0, 0.0, -p.shank_com_fraction * p.shank_length]),
+        "foot_pos": np.array([0.0, 0.0, -p.shank_length]),
+    }
+
+
 __all__ = ["Cheetah3Params", "LEG_NAMES", "JOINT_KINDS", "JOINT_NAMES", "FRONT_SIGN", "SIDE_SIGN",
-           "GRAVITY", "nominal_joint_angles"]
+           "GRAVITY", "nominal_joint_angles", "leg_link_frames"]

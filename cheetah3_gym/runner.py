@@ -75,7 +75,11 @@ def run_flat(spec: RunSpec, sim: Simulator | None = None, controller=None) -> Ep
     reading = sim.reset(seed=spec.seed, height=ctrl.config.height, knees=spec.knees)
     truth = sim.ground_truth()
     ctrl.reset(reading, truth)
-    rec = MetricsRecorder(sim.params.total_mass, settle_s=spec.settle_s, control_dt=sim.control_dt)
+    from controllers.gait import GAITS
+
+    # Velocity is compared stride-averaged: over one period of the commanded gait.
+    rec = MetricsRecorder(sim.params.total_mass, settle_s=spec.settle_s,
+                          smoothing_s=GAITS[spec.gait].period, control_dt=sim.control_dt)
     n = int(round(spec.duration / sim.control_dt))
     push_start = int(round(spec.push_time / sim.control_dt))
     push_end = push_start + int(round(spec.push_duration / sim.control_dt))

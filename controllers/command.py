@@ -130,6 +130,21 @@ class CommandFilter:
         self._yaw = 0.0
         self._p = [0.0, 0.0]
 
+    def track(self, velocity_world, yaw: float, position) -> None:
+        """Re-anchor the reference at the robot's current motion: filtered velocity = the
+        given world velocity (in the heading frame), yaw and position as given. The next
+        updates then ramp from there to the command within the acceleration limits (used
+        after a push: the reference does not demand an instant stop)."""
+        vx, vy = float(velocity_world[0]), float(velocity_world[1])
+        yaw = _finite(yaw, "yaw")
+        if not (math.isfinite(vx) and math.isfinite(vy)):
+            raise ValueError(f"velocity_world = {velocity_world!r}: expected finite values")
+        c, s = math.cos(yaw), math.sin(yaw)
+        self._initialised = True
+        self._v = [c * vx + s * vy, -s * vx + c * vy]
+        self._yaw = yaw
+        self._p = [float(position[0]), float(position[1])]
+
     # --- the filter law, shared by update and trajectory ----------------------------------
     def _filter(self, v, w, cmd, dt):
         """One filter step from (v, w) toward cmd over dt; returns new (vx, vy, w)."""

@@ -177,7 +177,11 @@ for _g in (
     _gait("trot", 0.5, 0.5, (0.0, 0.5, 0.5, 0.0)),
     _gait("trot-run", 0.4, 0.4, (0.0, 0.5, 0.5, 0.0)),
     _gait("pace", 0.35, 0.5, (0.0, 0.5, 0.0, 0.5)),
-    _gait("bound", 0.4, 0.4, (0.0, 0.0, 0.5, 0.5)),
+    # Bound: 0.3 s period, 0.4 stance fraction (120 ms stance, 30 ms flights), between the
+    # MIT table's 0.4 s / 0.4 and the MPC paper's 90 ms stance / 210 ms swing. On this plant
+    # the 0.4 s bound pitches ±20° and falls within seconds at 1.5 m/s; 0.3 s holds it
+    # (benchmarks/stack_cases.py).
+    _gait("bound", 0.3, 0.4, (0.0, 0.0, 0.5, 0.5)),
     _gait("pronk", 0.5, 0.5, (0.0, 0.0, 0.0, 0.0)),
     _gait("gallop", 0.4, 0.2, (0.0, 0.857, 0.357, 0.5)),
     _gait("walk", 1.25, 0.8, (0.25, 0.0, 0.75, 0.5)),

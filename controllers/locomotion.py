@@ -46,9 +46,9 @@ from controllers.convex_mpc import ConvexMPC, MPCConfig
 from controllers.estimation import EstimatorConfig, GroundTruthEstimator, StateEstimate, StateEstimator
 from controllers.gait import GAITS, GaitScheduler
 from controllers.kinematics import LegKinematics
-from controllers.posture import fit_ground_plane, plane_height, plane_posture
+from controllers.posture import fit_ground_plane, plane_posture
 from controllers.support_polygon import SupportPolygonConfig, predictive_support_polygon
-from controllers.swing import LegDynamics, SwingConfig, SwingTrajectory, raibert_foothold
+from controllers.swing import LegDynamics, SwingConfig, leg_commands_kernel
 
 CONTROLLERS = ("mpc", "qp")
 ESTIMATORS = ("kalman", "ground-truth")
@@ -87,6 +87,8 @@ class LocomotionConfig:
     height: float = 0.45
     """Nominal trunk height z0 above the ground, m."""
     mpc_interval: int = 33
+    mpc_dt_max: float = 0.04
+    """Longest MPC step: the horizon covers about one gait cycle (bound: 10 × 0.04 s)."""
     """Ticks between MPC solves: 33 at 1 kHz ≈ 30 Hz (paper Sec. III-D)."""
     replan_on_contact_change: bool = True
     """Also re-plan when the set of stance legs changes (touchdown, lift-off)."""
@@ -102,6 +104,20 @@ class LocomotionConfig:
     stand_kp: float = 400.0
     """Joint PD of the safe stand (last fallback), N·m/rad."""
     stand_kd: float = 10.0
+    step_to_recover: bool = True
+    """In a standing gait, a push that sets the body moving faster than ``recover_speed``
+    (estimated, relative to the command) or tilts it past ``recover_tilt`` starts stepping
+    (``recover_gait``) with capture-point footholds (eq. 6) until the body has been slow for
+    ``recover_settle`` s: four planted feet cannot resist a push whose tipping moment
+    exceeds m g times half the stance width (300 N at the trunk: 135 N·m against 76 N·m)."""
+    recover_speed: float = 0.25
+    recover_tilt: float = 0.17
+    recover_gait: str = "trot"
+    recover_settle: float = 1.0
+    recover_with_mpc: bool = True
+    """Plan the recovery steps with the convex MPC even when ``controller='qp'``: stepping
+    out of a push needs the prediction of the coming flight and stance phases (the paper:
+    gaits other than a slow trot need the MPC)."""
     plane_interval: int = 10
     """Ticks between refits of the ground plane through the planted feet (eq. 17)."""
     max_plan_age: int = 100
@@ -144,9 +160,13 @@ class LocomotionController:
                                        _replace(cfg.contact, enabled=False))
         self.gait = GaitScheduler(cfg.gait, dt=self.dt)
         self.command_filter = CommandFilter(cfg.command)
-        self.mpc = ConvexMPC(cfg.mpc)
+        self._mpcs: dict[float, ConvexMPC] = {}
+        self.mpc = self._mpc_for(cfg.gait)
         self.balance = BalanceController(cfg.balance)
-        self.swing_traj = [SwingTrajectory() for _ in range(4)]
+        self.swing_start = np.zeros((4, 3))
+        self._g_body = np.zeros(3)
+        self._zero4 = np.zeros(4)
+        self._R_prev = np.eye(3)
         self.command = LegCommand()
         self.stand_angles = nominal_joint_angles(p, cfg.height, cfg.knees)
         self.mass = p.total_mass
@@ -167,12 +187,15 @@ class LocomotionController:
         self.tick = 0
         self.counters = {"mpc_solves": 0, "mpc_failures": 0, "qp_solves": 0, "qp_failures": 0,
                          "plan_reuses": 0, "qp_fallbacks": 0, "stand_fallbacks": 0,
-                         "estimator_resets": 0, "early_touchdowns": 0, "late_touchdowns": 0}
+                         "estimator_resets": 0, "early_touchdowns": 0, "late_touchdowns": 0,
+                         "push_recoveries": 0}
         self.mpc_solve_times: list[float] = []
         self.qp_solve_times: list[float] = []
         self.gait.reset(cfg.gait)
         self.command_filter.reset()
-        self.mpc.reset()
+        for mpc in self._mpcs.values():
+            mpc.reset()
+        self.mpc = self._mpc_for(cfg.gait)
         self.balance.reset()
         self.contact.reset()
         self.forces = np.zeros((4, 3))
@@ -184,6 +207,9 @@ class LocomotionController:
         self.touchdown_positions = np.zeros((4, 3))
         self.plane = np.zeros(3)
         self.user_command = (0.0, 0.0, 0.0)
+        self.requested_gait = cfg.gait
+        self.recovering = False
+        self._slow_ticks = 0
         self.residual_forces[:] = 0.0
         self.residual_footholds[:] = 0.0
         self.residual_apex[:] = 0.0
@@ -197,7 +223,8 @@ class LocomotionController:
     def _initialise(self, reading: SensorReading) -> None:
         p_rel, _ = self.kin.forward(reading.q)
         if self.config.estimator == "kalman":
-            z0 = -p_rel[:, 2].mean() + self.params.foot_radius
+            p_rel = p_rel - np.array([0.0, 0.0, self.params.foot_radius])
+            z0 = -p_rel[:, 2].mean()
             if abs(np.linalg.norm(reading.accel) - GRAVITY) < 0.2 * GRAVITY:
                 self.estimator.reset(accel=reading.accel, p_rel_body=p_rel.copy(),
                                      position=np.array([0.0, 0.0, z0]))
@@ -221,7 +248,51 @@ class LocomotionController:
     def set_gait(self, name: str) -> None:
         if name not in GAITS:
             raise ValueError(f"gait = {name!r}: expected one of {sorted(GAITS)}")
+        self.requested_gait = name
+        self.recovering = False
         self.gait.set_gait(name)
+        self.mpc = self._mpc_for(name)
+        self._plan = None
+
+    def _push_recovery(self, est: StateEstimate, ref) -> None:
+        """Event-based reaction to pushes while standing (see ``step_to_recover``)."""
+        cfg = self.config
+        if not cfg.step_to_recover or not GAITS[self.requested_gait].is_standing:
+            return
+        dv = math.hypot(est.velocity[0] - ref.velocity_world[0], est.velocity[1] - ref.velocity_world[1])
+        tilt = max(abs(est.rpy[0] - self.posture_des[0]), abs(est.rpy[1] - self.posture_des[1]))
+        if not self.recovering:
+            if dv > cfg.recover_speed or tilt > cfg.recover_tilt:
+                self.recovering = True
+                self._slow_ticks = 0
+                self.counters["push_recoveries"] += 1
+                self.gait.set_gait(cfg.recover_gait, transition_time=0.0)
+                self.mpc = self._mpc_for(cfg.recover_gait)
+                self._plan = None
+                # Go with the push: the reference starts at the current velocity and
+                # ramps down within the command filter's acceleration limit (a hard stop
+                # would tip the robot over its feet).
+                self.command_filter.track(est.velocity, est.rpy[2], est.position)
+            return
+        if dv > cfg.recover_speed:
+            # Still being pushed (or not yet caught): keep going with it.
+            self.command_filter.track(est.velocity, est.rpy[2], est.position)
+        self._slow_ticks = self._slow_ticks + 1 if dv < 0.3 * cfg.recover_speed and tilt < 0.05 else 0
+        if self._slow_ticks * self.dt >= cfg.recover_settle:
+            self.recovering = False
+            self.gait.set_gait(self.requested_gait, transition_time=0.0)
+            self.mpc = self._mpc_for(self.requested_gait)
+
+    def _mpc_for(self, gait_name: str) -> ConvexMPC:
+        """The MPC whose horizon spans about one gait cycle (MPC paper): step length
+        period / horizon, kept within [``mpc.dt``, ``mpc_dt_max``]."""
+        cfg = self.config
+        period = GAITS[gait_name].period
+        dt = min(max(cfg.mpc.dt, period / cfg.mpc.horizon), cfg.mpc_dt_max)
+        dt = round(dt, 4)
+        if dt not in self._mpcs:
+            self._mpcs[dt] = ConvexMPC(_replace(cfg.mpc, dt=dt))
+        return self._mpcs[dt]
 
     def set_truth(self, truth: GroundTruth) -> None:
         """Ground truth for ``estimator='ground-truth'`` (ablation only)."""
@@ -248,7 +319,19 @@ class LocomotionController:
                 raise RuntimeError("estimator='ground-truth' needs set_truth(...) every tick")
             self.estimator.set_truth(t.position, t.velocity_world, t.quaternion, t.omega_body,
                                      foot_positions=t.foot_positions_world)
-        est = self.estimator.update(reading.gyro, reading.accel, p_rel, v_rel, trust, contact_height)
+        # The kinematic measurements refer to the foot's material contact point, which is
+        # at rest in rolling contact, not to the sphere centre, which rolls forward at
+        # r·ω_shank (≈ 7 cm/s at a 1.5 m/s trot): p_c = p + d, ṗ_c = ṗ + ω_shank × d with
+        # d = −r Rᵀ e_z, using the previous tick's orientation.
+        d = -p.foot_radius * self._R_prev[2]
+        qd4 = qd.reshape(4, 3)
+        q4 = q.reshape(4, 3)
+        w_knee = qd4[:, 1] + qd4[:, 2]
+        w_rel = np.stack([qd4[:, 0], w_knee * np.cos(q4[:, 0]), w_knee * np.sin(q4[:, 0])], axis=1)
+        v_contact = v_rel + np.cross(w_rel, d)
+        p_contact = p_rel + d
+        est = self.estimator.update(reading.gyro, reading.accel, p_contact, v_contact, trust, contact_height)
+        self._R_prev = est.rotation
         resets = getattr(self.estimator, "numerical_resets", 0)
         self.counters["estimator_resets"] = resets
         self.estimate = est
@@ -257,7 +340,8 @@ class LocomotionController:
 
         # --- 3. contact detection --------------------------------------------------------
         foot_world = est.position + p_rel @ R.T
-        ground_z = plane_height(self.plane, foot_world[:, 0], foot_world[:, 1]) + p.foot_radius
+        a0, a1, a2 = self.plane
+        ground_z = a0 + a1 * foot_world[:, 0] + a2 * foot_world[:, 1] + p.foot_radius
         heights = foot_world[:, 2] - ground_z
         grf = estimate_foot_forces(jac, reading.tau, R)
         ce = self.contact.update_from_scheduler(gait, heights, grf[:, 2])
@@ -286,13 +370,16 @@ class LocomotionController:
         self.reference = ref
         roll_d, pitch_d = plane_posture(self.plane, ref.yaw)
         self.posture_des = (roll_d, pitch_d)
-        z_ground = float(plane_height(self.plane, est.position[0], est.position[1]))
+        z_ground = float(a0 + a1 * est.position[0] + a2 * est.position[1])
         z_des = z_ground + cfg.height
+        self._push_recovery(est, ref)
+        stance = gait.control_contact.copy()
+        swing = ~stance
 
         # --- 7. ground-force control ----------------------------------------------------
         com = est.position  # trunk origin = CoM of the controller model (legs are light)
         r_feet = foot_world - com
-        if cfg.controller == "mpc":
+        if cfg.controller == "mpc" or (self.recovering and cfg.recover_with_mpc):
             forces = self._mpc_forces(est, ref, r_feet, stance, roll_d, pitch_d, z_des)
         else:
             forces = self._qp_forces(est, ref, r_feet, stance, roll_d, pitch_d, z_des, foot_world)
@@ -303,21 +390,23 @@ class LocomotionController:
 
         # --- 8. swing legs and 9. leg commands --------------------------------------------
         cmd = self.command
-        cmd.clear()
-        g_body = R.T @ np.array([0.0, 0.0, -GRAVITY])
-        self.dyn.update(q, qd, g_body)
-        v_body = R.T @ est.velocity
-        w_body = est.omega_body
-        for leg in range(4):
-            if stance[leg]:
-                cmd.f_ff[leg] = -(R.T @ forces[leg])
-                # Damping about the velocity a planted foot has relative to the body.
-                cmd.v_des[leg] = -v_body - np.cross(w_body, p_rel[leg])
-                cmd.kd_cart[leg] = cfg.stance_kd
-                cmd.p_des[leg] = p_rel[leg]
-            else:
-                self._swing_command(leg, est, ref, foot_world, liftoff[leg], R, p_rel, z_ground, cmd)
-        cmd.tau_residual[:] = self.residual_torques.reshape(4, 3)
+        data = cmd.data
+        data[:] = 0.0
+        self._g_body[:] = -GRAVITY * R[2]  # Rᵀ (0, 0, −g)
+        self.dyn.update(q, qd, self._g_body)
+        sc = cfg.swing
+        late = ~stance & gait.scheduled_contact
+        late_time = gait.stance_phase * gait.stance_duration
+        apex = sc.apex + self.residual_apex
+        leg_commands_kernel(stance, liftoff, late, late_time, gait.swing_phase, gait.swing_duration,
+                            gait.stance_duration, R, est.position, est.velocity, est.omega_body,
+                            float(yaw), p_rel, foot_world, ref.velocity_world, float(ref.yaw_rate),
+                            self.nominal_feet, cfg.height, self.plane, p.foot_radius, sc.capture_gain,
+                            sc.max_step, apex, self.residual_footholds, sc.search_speed,
+                            sc.search_depth, self.swing_start, self.footholds, forces,
+                            self.dyn.lambda_, self.dyn.jacobian, self.dyn.jdot_qdot, self.dyn.nle,
+                            sc.omega_des, sc.zeta, sc.kp_max, cfg.stance_kd, data)
+        data[10] = self.residual_torques.reshape(4, 3)
         self._last_stance = stance
         self._prev_swing = swing
         self.tick += 1
@@ -328,20 +417,16 @@ class LocomotionController:
         """KF trust per foot: 1 in mid-stance, ramped over the first and last 20 % of the
         stance (MIT code), 0 in swing."""
         g = self.gait
-        trust = np.zeros(4)
-        for leg in range(4):
-            if g.control_contact[leg]:
-                ph = g.phase[leg] if g.scheduled_contact[leg] else 0.5
-                trust[leg] = min(1.0, ph / 0.2, (1.0 - ph) / 0.2)
-                trust[leg] = max(trust[leg], 0.0)
         if g.gait.is_standing:
-            trust[:] = g.control_contact
-        return trust
+            return g.control_contact.astype(float)
+        ph = np.where(g.scheduled_contact, g.phase, 0.5)
+        trust = np.clip(np.minimum(ph, 1.0 - ph) / 0.2, 0.0, 1.0)
+        return trust * g.control_contact
 
     def _contact_heights(self) -> np.ndarray:
-        """Assumed contact height (world z of the foot centres) per foot: the foothold
-        memory where a foot touched down, else the estimated ground plane."""
-        return np.full(4, self.params.foot_radius)
+        """Assumed contact height h_i of eq. (23)'s residual: the blind robot's flat-ground
+        assumption, z = 0 for the contact points (stairs are left to the de-weighting)."""
+        return self._zero4
 
     def _mpc_forces(self, est, ref, r_feet, stance, roll_d, pitch_d, z_des):
         cfg = self.config
@@ -416,55 +501,6 @@ class LocomotionController:
         cmd.kd_joint[:] = self.config.stand_kd
         self.tick += 1
         return cmd
-
-    def _swing_command(self, leg, est, ref, foot_world, liftoff, R, p_rel, z_ground, cmd) -> None:
-        cfg = self.config
-        g = self.gait
-        sc = cfg.swing
-        swing_T = float(g.swing_duration[leg])
-        stance_T = float(g.stance_duration[leg])
-        phase = float(g.phase[leg]) if not g.scheduled_contact[leg] else 1.0
-        remaining = max(0.0, (1.0 - phase) * swing_T)
-        # Eq. (6): hip position at touchdown, then the Raibert and capture-point terms.
-        yaw_now = est.rpy[2]
-        Rz = _rot_z(yaw_now + ref.yaw_rate * remaining)
-        hip_offset = Rz @ self.nominal_feet[leg]
-        hip_td = est.position + ref.velocity_world * remaining + hip_offset
-        xy = raibert_foothold(hip_td, est.velocity, ref.velocity_world, stance_T, cfg.height,
-                              ref.yaw_rate, hip_offset, sc.capture_gain, sc.max_step)
-        xy = xy + self.residual_footholds[leg]
-        z = float(plane_height(self.plane, xy[0], xy[1])) + self.params.foot_radius
-        self.footholds[leg] = (xy[0], xy[1], z)
-        traj = self.swing_traj[leg]
-        if liftoff:
-            traj.set(foot_world[leg], self.footholds[leg], swing_T, sc.apex + self.residual_apex[leg])
-        else:
-            traj.end[:] = self.footholds[leg]
-            traj.duration = max(swing_T, 1e-3)
-            traj.apex = sc.apex + self.residual_apex[leg]
-        pw = np.empty(3)
-        vw = np.empty(3)
-        aw = np.empty(3)
-        traj.evaluate(phase, pw, vw, aw)
-        if g.scheduled_contact[leg]:
-            # Late touchdown (missed contact): keep searching downwards (ref. [11]).
-            late_t = float(g.stance_phase[leg] * g.stance_duration[leg])
-            depth = min(sc.search_depth, sc.search_speed * late_t)
-            pw[:] = self.footholds[leg]
-            pw[2] -= depth
-            vw[:] = 0.0
-            vw[2] = -sc.search_speed if depth < sc.search_depth else 0.0
-            aw[:] = 0.0
-        # World → body frame for the leg controller.
-        p_body = R.T @ (pw - est.position)
-        v_body = R.T @ (vw - est.velocity) - np.cross(est.omega_body, p_body)
-        a_body = R.T @ aw
-        kp, kd = self.dyn.gains(leg, sc)
-        cmd.p_des[leg] = p_body
-        cmd.v_des[leg] = v_body
-        cmd.kp_cart[leg] = kp
-        cmd.kd_cart[leg] = kd
-        cmd.tau_ff[leg] = self.dyn.feedforward(leg, None, a_body)
 
     # ------------------------------------------------------------------------------------
     @property

@@ -188,7 +188,7 @@ class LegDynamics:
     def __init__(self, params: Cheetah3Params | None = None):
         import pinocchio as pin
 
-        from cheetah3_gym.models import pinocchio_model
+        from cheetah3_gym.pin_model import pinocchio_model
 
         self._pin = pin
         self.model = pinocchio_model(params, fixed_base=True)
@@ -230,3 +230,143 @@ class LegDynamics:
         kp = np.minimum(config.omega_des**2 * lam, config.kp_max)
         kd = 2.0 * config.zeta * np.sqrt(kp * lam)
         return kp, kd
+
+
+@njit(cache=True)
+def _swing_reference(start, end, T, apex, phase, p_out, v_out, a_out):
+    """``SwingTrajectory.evaluate`` as a kernel (same formulas)."""
+    t = min(max(phase, 0.0), 1.0)
+    T = max(T, 1e-3)
+    s = t * t * (3.0 - 2.0 * t)
+    ds = 6.0 * t * (1.0 - t) / T
+    dds = (6.0 - 12.0 * t) / (T * T)
+    for k in range(2):
+        delta = end[k] - start[k]
+        p_out[k] = start[k] + s * delta
+        v_out[k] = ds * delta
+        a_out[k] = dds * delta
+    top = max(start[2], end[2]) + apex
+    if t < 0.5:
+        u = 2.0 * t
+        lo = start[2]
+        hi = top
+    else:
+        u = 2.0 * t - 1.0
+        lo = top
+        hi = end[2]
+    p_out[2] = lo + u * u * (3.0 - 2.0 * u) * (hi - lo)
+    v_out[2] = 6.0 * u * (1.0 - u) * 2.0 / T * (hi - lo)
+    a_out[2] = (6.0 - 12.0 * u) * 4.0 / (T * T) * (hi - lo)
+
+
+@njit(cache=True)
+def leg_commands_kernel(stance, liftoff, late, late_time, swing_phase, swing_T, stance_T,
+                        R, p_b, v_b, w_body, yaw, p_rel, foot_world, v_ref, yaw_rate_ref,
+                        nominal_feet, z0, plane, foot_radius, capture_gain, max_step, apex,
+                        res_footholds, search_speed, search_depth, traj_start, footholds,
+                        forces, lam, jac, jdot_qdot, nle, omega_des, zeta, kp_max, stance_kd,
+                        cmd):
+    """All four legs' commands for one tick (Fig. 3: forces for stance legs, Cartesian
+    swing tracking with feedforward for swing legs), written into the packed ``cmd``
+    (11, 4, 3) of a ``LegCommand`` (which must be zero on entry).
+
+    Swing legs: foothold by eq. (6) (hip at touchdown rotated by the expected yaw, Raibert
+    term T_c/2 · v_d, capture-point term √(z0/g)(v − v_d)), projected onto the ground plane
+    a of eq. (16); swing reference from lift-off to the foothold; world → body frame;
+    gains of eq. (9); feedforward of eq. (7). Legs late to touch down search downwards.
+    Stance legs: f_ff = −Rᵀ F and damping about the planted-foot velocity −v_b − ω × p.
+    """
+    pw = np.empty(3)
+    vw = np.empty(3)
+    aw = np.empty(3)
+    tmp = np.empty(3)
+    acc = np.empty(3)
+    vbody = np.empty(3)
+    for a in range(3):
+        vbody[a] = R[0, a] * v_b[0] + R[1, a] * v_b[1] + R[2, a] * v_b[2]
+    sq = math.sqrt(z0 / GRAVITY)
+    for leg in range(4):
+        pr = p_rel[leg]
+        if stance[leg]:
+            for a in range(3):
+                cmd[4, leg, a] = -(R[0, a] * forces[leg, 0] + R[1, a] * forces[leg, 1] + R[2, a] * forces[leg, 2])
+                cmd[0, leg, a] = pr[a]
+                cmd[3, leg, a] = stance_kd
+            # −v_b − ω × p_rel
+            cmd[1, leg, 0] = -vbody[0] - (w_body[1] * pr[2] - w_body[2] * pr[1])
+            cmd[1, leg, 1] = -vbody[1] - (w_body[2] * pr[0] - w_body[0] * pr[2])
+            cmd[1, leg, 2] = -vbody[2] - (w_body[0] * pr[1] - w_body[1] * pr[0])
+            continue
+        # --- foothold, eq. (6) ---------------------------------------------------------
+        remaining = max(0.0, (1.0 - swing_phase[leg]) * swing_T[leg])
+        if late[leg]:
+            remaining = 0.0
+        ang = yaw + yaw_rate_ref * remaining
+        c = math.cos(ang)
+        s = math.sin(ang)
+        nf = nominal_feet[leg]
+        hx = c * nf[0] - s * nf[1]
+        hy = s * nf[0] + c * nf[1]
+        ang2 = 0.5 * stance_T[leg] * yaw_rate_ref
+        c2 = math.cos(ang2)
+        s2 = math.sin(ang2)
+        stepx = 0.5 * stance_T[leg] * v_ref[0] + capture_gain * sq * (v_b[0] - v_ref[0])
+        stepy = 0.5 * stance_T[leg] * v_ref[1] + capture_gain * sq * (v_b[1] - v_ref[1])
+        stepx += c2 * hx - s2 * hy - hx
+        stepy += s2 * hx + c2 * hy - hy
+        norm = math.sqrt(stepx * stepx + stepy * stepy)
+        if norm > max_step:
+            stepx *= max_step / norm
+            stepy *= max_step / norm
+        fx = p_b[0] + v_ref[0] * remaining + hx + stepx + res_footholds[leg, 0]
+        fy = p_b[1] + v_ref[1] * remaining + hy + stepy + res_footholds[leg, 1]
+        fz = plane[0] + plane[1] * fx + plane[2] * fy + foot_radius
+        footholds[leg, 0] = fx
+        footholds[leg, 1] = fy
+        footholds[leg, 2] = fz
+        if liftoff[leg]:
+            for a in range(3):
+                traj_start[leg, a] = foot_world[leg, a]
+        # --- swing reference (world) ----------------------------------------------------
+        if late[leg]:
+            depth = min(search_depth, search_speed * late_time[leg])
+            pw[0] = fx
+            pw[1] = fy
+            pw[2] = fz - depth
+            vw[0] = 0.0
+            vw[1] = 0.0
+            vw[2] = -search_speed if depth < search_depth else 0.0
+            aw[0] = 0.0
+            aw[1] = 0.0
+            aw[2] = 0.0
+        else:
+            _swing_reference(traj_start[leg], footholds[leg], swing_T[leg], apex[leg],
+                             swing_phase[leg], pw, vw, aw)
+        # --- world → body ------------------------------------------------------------
+        for a in range(3):
+            tmp[a] = pw[a] - p_b[a]
+        for a in range(3):
+            cmd[0, leg, a] = R[0, a] * tmp[0] + R[1, a] * tmp[1] + R[2, a] * tmp[2]
+        for a in range(3):
+            tmp[a] = vw[a] - v_b[a]
+        pb = cmd[0, leg]
+        for a in range(3):
+            cmd[1, leg, a] = R[0, a] * tmp[0] + R[1, a] * tmp[1] + R[2, a] * tmp[2]
+        cmd[1, leg, 0] -= w_body[1] * pb[2] - w_body[2] * pb[1]
+        cmd[1, leg, 1] -= w_body[2] * pb[0] - w_body[0] * pb[2]
+        cmd[1, leg, 2] -= w_body[0] * pb[1] - w_body[1] * pb[0]
+        for a in range(3):
+            acc[a] = R[0, a] * aw[0] + R[1, a] * aw[1] + R[2, a] * aw[2] - jdot_qdot[leg, a]
+        # --- gains, eq. (9) ----------------------------------------------------------
+        L = lam[leg]
+        for a in range(3):
+            lj = max(L[a, a], 0.05)
+            kp = min(omega_des * omega_des * lj, kp_max)
+            cmd[2, leg, a] = kp
+            cmd[3, leg, a] = 2.0 * zeta * math.sqrt(kp * lj)
+        # --- feedforward, eq. (7): Jᵀ Λ (a_ref − J̇ q̇) + C q̇ + G --------------------------
+        for a in range(3):
+            tmp[a] = L[a, 0] * acc[0] + L[a, 1] * acc[1] + L[a, 2] * acc[2]
+        J = jac[leg]
+        for k in range(3):
+            cmd[9, leg, k] = J[0, k] * tmp[0] + J[1, k] * tmp[1] + J[2, k] * tmp[2] + nle[3 * leg + k]

@@ -116,7 +116,9 @@ def test_sensors_are_noisy_but_honest():
     quiet = Simulator(config=SimConfig(sensor_noise=False))
     quiet.reset(seed=3)
     r = quiet.reset(seed=3)
-    np.testing.assert_array_equal(r.q, quiet.ground_truth().q)  # no quantisation when quiet
+    # No quantisation when quiet: the reading lags the truth by one 4.5 kHz step only.
+    np.testing.assert_allclose(r.q, quiet.ground_truth().q, atol=1e-5)
+    assert not np.array_equal(r.q / res, np.round(r.q / res))
 
 
 def test_current_loop_lags_the_command():
@@ -221,11 +223,13 @@ def test_rates_and_configs_are_validated():
 def test_link_delay_holds_the_command_one_tick():
     sims = [Simulator(config=SimConfig(link_delay=k, sensor_noise=False)) for k in (0, 1)]
     cmd = LegCommand(tau_ff=np.tile([0.0, 0.0, 50.0], 4))
+    before = []
     for s in sims:
-        s.reset(seed=0)
+        s.reset(seed=0, settle=0.0)
+        before.append(s.data.act[2])
         s.step(cmd)
-    assert sims[0].data.act[2] > 10.0
-    assert sims[1].data.act[2] == 0.0
+    assert sims[0].data.act[2] - before[0] > 10.0
+    assert sims[1].data.act[2] == before[1] == 0.0  # the delayed link still holds zero torque
 
 
 def test_randomisation_draws_from_the_seed():

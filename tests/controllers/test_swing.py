@@ -1,0 +1,102 @@
+"""Swing legs: trajectory, footholds (eq. 6), feedforward (eq. 7) and gains (eq. 9)."""
+
+import math
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from cheetah3_gym.params import nominal_joint_angles
+from controllers.swing import (LegDynamics, SwingConfig, SwingTrajectory, _swing_reference,
+                               raibert_foothold)
+
+
+def test_swing_trajectory_ends_apex_and_derivatives():
+    traj = SwingTrajectory()
+    start, end = np.array([0.0, 0.0, 0.02]), np.array([0.2, 0.05, 0.10])
+    traj.set(start, end, 0.25, 0.1)
+    p, v, a = np.zeros(3), np.zeros(3), np.zeros(3)
+    traj.evaluate(0.0, p, v, a)
+    np.testing.assert_allclose(p, start)
+    np.testing.assert_allclose(v, 0.0, atol=1e-12)
+    traj.evaluate(1.0, p, v, a)
+    np.testing.assert_allclose(p, end)
+    np.testing.assert_allclose(v, 0.0, atol=1e-12)
+    traj.evaluate(0.5, p, v, a)
+    assert p[2] == pytest.approx(0.10 + 0.1)  # apex above the higher end point
+    # Finite differences in time: v = dp/dt, a = dv/dt (phase = t / T).
+    T, h = 0.25, 1e-6
+    for phase in (0.1, 0.3, 0.7, 0.9):
+        p0, v0, a0 = np.zeros(3), np.zeros(3), np.zeros(3)
+        p1, v1, a1 = np.zeros(3), np.zeros(3), np.zeros(3)
+        traj.evaluate(phase, p0, v0, a0)
+        traj.evaluate(phase + h / T, p1, v1, a1)
+        np.testing.assert_allclose((p1 - p0) / h, v0, rtol=1e-4, atol=1e-4)
+        np.testing.assert_allclose((v1 - v0) / h, a0, rtol=1e-3, atol=1e-2)
+    # The kernel used by the controller is the same function.
+    k_p, k_v, k_a = np.zeros(3), np.zeros(3), np.zeros(3)
+    _swing_reference(start, end, 0.25, 0.1, 0.3, k_p, k_v, k_a)
+    traj.evaluate(0.3, p, v, a)
+    np.testing.assert_allclose(k_p, p)
+    np.testing.assert_allclose(k_a, a)
+
+
+def test_raibert_and_capture_point_terms_of_eq6():
+    hip = np.array([0.3, -0.17, 0.0])
+    xy = raibert_foothold(hip, v_world=np.array([1.0, 0.0, 0.0]), v_des_world=np.array([1.0, 0.0, 0.0]),
+                          stance_time=0.25, z0=0.45)
+    np.testing.assert_allclose(xy, [0.3 + 0.125, -0.17])  # T_c / 2 · v_d
+    xy = raibert_foothold(hip, v_world=np.array([0.0, 0.5, 0.0]), v_des_world=np.zeros(3),
+                          stance_time=0.25, z0=0.45)
+    np.testing.assert_allclose(xy, [0.3, -0.17 + math.sqrt(0.45 / 9.81) * 0.5])  # capture point
+    xy = raibert_foothold(hip, v_world=np.array([5.0, 0.0, 0.0]), v_des_world=np.zeros(3),
+                          stance_time=0.25, z0=0.45, max_step=0.3)
+    assert np.hypot(*(xy - hip[:2])) == pytest.approx(0.3)
+
+
+@pytest.fixture(scope="module")
+def dyn():
+    return LegDynamics()
+
+
+def test_feedforward_of_eq7_produces_the_reference_acceleration(dyn):
+    """Apply τ_ff to the fixed-base legs (Pinocchio ABA): the foot accelerates at a_ref."""
+    rng = np.random.default_rng(0)
+    q = nominal_joint_angles() + rng.normal(0, 0.2, 12)
+    qd = rng.normal(0, 2.0, 12)
+    g_body = np.array([0.0, 0.0, -9.81])
+    dyn.update(q, qd, g_body)
+    a_ref = np.array([[3.0, -1.0, 5.0], [0.0, 2.0, -4.0], [-6.0, 0.0, 1.0], [1.0, 1.0, 1.0]])
+    tau = np.concatenate([dyn.feedforward(i, None, a_ref[i]) for i in range(4)])
+    model, data = dyn.model, dyn.data
+    model.gravity = pin.Motion(g_body, np.zeros(3))
+    qdd = pin.aba(model, data, q, qd, tau)
+    for i in range(4):
+        acc = dyn.jacobian[i] @ qdd[3 * i:3 * i + 3] + dyn.jdot_qdot[i]
+        np.testing.assert_allclose(acc, a_ref[i], rtol=1e-4, atol=1e-4)
+
+
+def test_operational_space_inertia_and_gains_of_eq9(dyn):
+    q = nominal_joint_angles()
+    dyn.update(q, np.zeros(12), np.array([0.0, 0.0, -9.81]))
+    mass = pin.crba(dyn.model, dyn.data, q)
+    mass = np.triu(mass) + np.triu(mass, 1).T
+    for i in range(4):
+        jac = dyn.jacobian[i]
+        lam = np.linalg.inv(jac @ np.linalg.inv(mass[3 * i:3 * i + 3, 3 * i:3 * i + 3]) @ jac.T)
+        np.testing.assert_allclose(dyn.lambda_[i], lam, rtol=1e-4)
+    cfg = SwingConfig()
+    kp, kd = dyn.gains(0, cfg)
+    lam = np.diag(dyn.lambda_[0])
+    np.testing.assert_allclose(kp, cfg.omega_des**2 * lam)
+    # Same natural frequency and damping ratio in every direction.
+    np.testing.assert_allclose(np.sqrt(kp / lam), cfg.omega_des)
+    np.testing.assert_allclose(kd / (2 * np.sqrt(kp * lam)), cfg.zeta)
+    # Gravity compensation: at rest, τ_ff = G only (the legs are held up).
+    tau = dyn.feedforward(0, None, np.zeros(3))
+    assert np.abs(tau).max() > 0.5
+
+
+def test_swing_config_validates():
+    with pytest.raises(ValueError, match="apex"):
+        SwingConfig(apex=-0.1)

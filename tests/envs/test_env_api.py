@@ -1,0 +1,331 @@
+"""The policy interface shared by every task: the reference policy is the controller itself,
+zero residuals change nothing, rollouts are reproducible, rewards add up, and bad input
+fails clearly."""
+
+import math
+import subprocess
+import sys
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import cheetah3_gym.registration as registration
+from cheetah3_gym.simulator import Simulator
+from controllers.locomotion import LocomotionController
+from envs import ENV_IDS
+from envs.base import OBSERVATION_BLOCKS, REWARD_TERMS, RESIDUAL_MODES, observation_slices
+from envs.rope_pull import RopePullEnv
+from envs.stairs import StairsEnv
+from envs.treadmill import TreadmillEnv
+
+N_OBS = sum(n for _, n, _ in OBSERVATION_BLOCKS)
+
+
+def _rollout(env, seed, steps, action_fn):
+    obs, _ = env.reset(seed=seed)
+    out = [obs]
+    qpos = []
+    for k in range(steps):
+        obs, reward, terminated, truncated, info = env.step(action_fn(k))
+        out.append(obs)
+        qpos.append(env.data.qpos.copy())
+        assert not terminated
+    return np.array(out), np.array(qpos)
+
+
+# --- the reference policy --------------------------------------------------------------
+
+def test_reference_policy_is_the_controller_on_the_simulator_bit_for_bit():
+    """residual=None reproduces a plain loop of the controller and simulator exactly."""
+    env = StairsEnv()
+    steps = 40
+    _, qpos_env = _rollout(env, 7, steps, lambda k: None)
+    sim_seed = env.sim.seed
+
+    sim = Simulator(env.params, env.sim.config, spec_fn=env._build_world)
+    ctrl = LocomotionController(env.loco_config, env.params)
+    reading = sim.reset(seed=sim_seed, height=ctrl.config.height, knees="forward")
+    ctrl.reset(reading, sim.ground_truth())
+    walking = False
+    qpos_ref = []
+    for k in range(steps * env.ticks_per_step):
+        t = sim.time
+        if not walking and t >= env.stand_s:
+            ctrl.set_gait("trot")
+            walking = True
+        scale = min(1.0, (t - env.stand_s) / env.ramp_s) if walking else 0.0
+        ctrl.set_command(env.speed * scale, 0.0, 0.0)
+        reading = sim.step(ctrl.step(reading))
+        if (k + 1) % env.ticks_per_step == 0:
+            qpos_ref.append(sim.data.qpos.copy())
+    assert np.array_equal(qpos_env, np.array(qpos_ref))
+
+
+@pytest.mark.parametrize("residual", [r for r in RESIDUAL_MODES if r is not None])
+def test_zero_residual_is_bit_identical_to_the_reference(residual):
+    steps = 60  # 1.2 s: standing, the gait start and the first swings of both leg pairs
+    ref_obs, ref_q = _rollout(RopePullEnv(first_pull_s=0.3), 3, steps, lambda k: None)
+    env = RopePullEnv(first_pull_s=0.3, residual=residual)
+    zero = np.zeros(12, dtype=np.float32)
+    obs, q = _rollout(env, 3, steps, lambda k: zero)
+    assert np.array_equal(q, ref_q)
+    assert np.array_equal(obs[:, :N_OBS], ref_obs)
+    assert np.all(obs[:, N_OBS:] == 0.0)
+
+
+@pytest.mark.parametrize("residual, attribute, expected", [
+    ("forces", "residual_forces", None),
+    ("footholds", "residual_apex", np.full(4, 0.5 * 0.05)),
+    ("joint_torques", "residual_torques", 0.5 * 0.1 * np.tile([230.0, 230.0, 264.5], 4)),
+])
+def test_residual_actions_reach_the_controller_scaled_and_change_the_motion(residual, attribute, expected):
+    env = StairsEnv(residual=residual)
+    ref = StairsEnv()
+    half = np.full(12, 0.5, dtype=np.float32)
+    _, q = _rollout(env, 1, 42, lambda k: half)   # the first swing starts at ~0.74 s
+    _, q_ref = _rollout(ref, 1, 42, lambda k: None)
+    value = getattr(env.controller, attribute)
+    if expected is not None:
+        assert np.allclose(value, expected)
+    else:
+        # Heading frame → world: the vector's norm is kept, z untouched.
+        assert np.allclose(np.linalg.norm(value[:, :2], axis=1), 0.5 * math.hypot(30, 30))
+        assert np.allclose(value[:, 2], 0.5 * 60)
+    assert not np.array_equal(q, q_ref)
+    # The last action is observed.
+    obs = env._observation()
+    assert np.allclose(obs[observation_slices(12)["last_action"]], 0.5)
+
+
+def test_actions_outside_the_box_are_clipped():
+    env = StairsEnv(residual="joint_torques")
+    env.reset(seed=0)
+    env.step(np.full(12, 5.0, dtype=np.float32))
+    assert np.allclose(env.controller.residual_torques, 0.1 * np.tile([230.0, 230.0, 264.5], 4))
+
+
+def test_residual_scale_multiplies_the_bounds():
+    env = StairsEnv(residual="joint_torques", residual_scale=2.0)
+    env.reset(seed=0)
+    env.step(np.ones(12, dtype=np.float32))
+    assert np.allclose(env.controller.residual_torques, 0.2 * np.tile([230.0, 230.0, 264.5], 4))
+
+
+# --- reproducibility ---------------------------------------------------------------------
+
+def _random_actions(seed):
+    rng = np.random.default_rng(seed)
+    return lambda k: rng.uniform(-1, 1, 12).astype(np.float32)
+
+
+def test_same_seed_same_rollout_and_different_seed_differs():
+    a = RopePullEnv(residual="forces", first_pull_s=0.4, duration=(0.3, 0.3))
+    b = RopePullEnv(residual="forces", first_pull_s=0.4, duration=(0.3, 0.3))
+    oa, qa = _rollout(a, 5, 35, _random_actions(0))
+    ob, qb = _rollout(b, 5, 35, _random_actions(0))
+    assert np.array_equal(oa, ob) and np.array_equal(qa, qb)
+    oc, _ = _rollout(b, 6, 35, _random_actions(0))
+    assert not np.array_equal(oa, oc)  # noise, bias and the pulls follow the seed
+
+
+def test_reset_leaks_nothing_from_the_previous_episode():
+    used = RopePullEnv(residual="forces", first_pull_s=0.4, duration=(0.3, 0.3))
+    _rollout(used, 1, 45, _random_actions(1))   # an episode with a pull and residuals
+    o1, q1 = _rollout(used, 2, 30, _random_actions(2))
+    fresh = RopePullEnv(residual="forces", first_pull_s=0.4, duration=(0.3, 0.3))
+    o2, q2 = _rollout(fresh, 2, 30, _random_actions(2))
+    assert np.array_equal(o1, o2) and np.array_equal(q1, q2)
+
+
+def test_unseeded_resets_follow_the_first_seed():
+    env = StairsEnv()
+    env.reset(seed=11)
+    o1, _ = env.reset()
+    env2 = StairsEnv()
+    env2.reset(seed=11)
+    o2, _ = env2.reset()
+    assert np.array_equal(o1, o2)
+
+
+# --- observations, rewards, info ----------------------------------------------------------
+
+def test_observation_layout_matches_the_documented_table():
+    import envs.base as base
+
+    sl = observation_slices(12)
+    assert sl["last_action"] == slice(N_OBS, N_OBS + 12)
+    lines = base.__doc__.splitlines()
+    for name, n, bound in OBSERVATION_BLOCKS:
+        s = sl[name]
+        span = f"{s.start}" if n == 1 else f"{s.start}–{s.stop - 1}"
+        row = [ln.split() for ln in lines if f"``{name}``" in ln and ln.startswith(span + " ")]
+        assert row and row[0][2] == str(n), name  # index range, name and size as documented
+    env = StairsEnv()
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (N_OBS,) and env.observation_space.contains(obs)
+    for _ in range(30):
+        obs, *_ = env.step(None)
+    assert env.observation_space.contains(obs)
+    # Standing level: gravity straight down in the body frame, height near 0.45 m.
+    g = obs[sl["est_gravity_body"]]
+    assert g[2] == pytest.approx(-1.0, abs=0.02)
+    assert obs[sl["est_height"]][0] == pytest.approx(0.45, abs=0.05)
+    assert np.all(obs[sl["control_contact"]] >= 0) and np.all(obs[sl["control_contact"]] <= 1)
+
+
+def test_reward_is_the_sum_of_its_named_terms_and_info_has_ground_truth():
+    env = RopePullEnv(residual="forces", first_pull_s=0.3)
+    env.reset(seed=0)
+    act = _random_actions(3)
+    for k in range(30):
+        _, reward, _, _, info = env.step(act(k))
+        terms = [info[f"reward_{t}"] for t in REWARD_TERMS]
+        assert reward == pytest.approx(sum(terms), abs=1e-12)
+        assert info["reward_survival"] == pytest.approx(0.5 * 0.02)
+        assert info["reward_energy"] <= 0.0
+    assert info["x_position"] == env.data.qpos[0]
+    assert info["time"] == pytest.approx(0.6)
+
+
+def test_reward_weights_keyword_changes_the_terms():
+    env = StairsEnv(reward_weights={"survival": 2.0, "energy": 0.0})
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(None)
+    assert info["reward_survival"] == pytest.approx(2.0 * 0.02)
+    assert info["reward_energy"] == 0.0
+    with pytest.raises(ValueError, match="reward_weights keys \\['survive'\\]"):
+        StairsEnv(reward_weights={"survive": 1.0})
+
+
+# --- episode ends --------------------------------------------------------------------------
+
+def test_a_fall_terminates_with_the_penalty_and_metrics():
+    env = StairsEnv()
+    env.reset(seed=0)
+    env.step(None)
+    # Tip the robot over by 90° about x.
+    env.data.qpos[3:7] = [math.cos(math.pi / 4), math.sin(math.pi / 4), 0.0, 0.0]
+    _, reward, terminated, truncated, info = env.step(None)
+    assert terminated and not truncated
+    assert info["fell"] and info["termination"] == "fall"
+    assert info["reward_fall"] == -10.0 and info["reward_survival"] == 0.0
+    assert info["metrics"]["fell"] and not info["metrics"]["success"]
+    with pytest.raises(RuntimeError, match="call reset"):
+        env.step(None)
+
+
+def test_a_diverged_simulation_ends_the_episode_with_a_flag():
+    env = RopePullEnv(residual="joint_torques")
+    env.reset(seed=0)
+    env.step(np.zeros(12, dtype=np.float32))
+    env.data.qvel[:] = 1e5  # blow the state up
+    obs, reward, terminated, _, info = env.step(np.zeros(12, dtype=np.float32))
+    assert terminated and info["diverged"] and info["termination"] == "diverged"
+    assert info["metrics"]["diverged"]
+    assert np.all(np.isfinite(obs)) and env.observation_space.contains(obs)
+    assert math.isfinite(reward)
+
+
+def test_time_limit_truncates_and_the_wrapper_adds_metrics():
+    env = gym.make("Cheetah3/Stairs-v0", max_episode_steps=3)
+    env.reset(seed=0)
+    for k in range(3):
+        _, _, terminated, truncated, info = env.step(env.action_space.sample())
+    assert truncated and not terminated
+    m = info["metrics"]
+    assert m["termination"] == "time_limit" and m["steps"] == 3 and not m["fell"]
+    assert m["duration_s"] == pytest.approx(0.06)
+
+
+# --- registration -------------------------------------------------------------------------
+
+def test_registered_time_limits_match_the_default_episode_lengths():
+    for env_id in ENV_IDS:
+        spec = gym.spec(env_id)
+        env = gym.make(env_id).unwrapped
+        assert spec.max_episode_steps == math.ceil(env.episode_duration_s * 50 - 1e-9), env_id
+        assert registration.ENVIRONMENTS[env_id][1] == spec.max_episode_steps
+
+
+def test_module_qualified_make_needs_no_import():
+    code = ("import gymnasium as gym\n"
+            "env = gym.make('cheetah3_gym:Cheetah3/Stairs-v0')\n"
+            "print(type(env.unwrapped).__name__, env.spec.max_episode_steps)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["StairsEnv", "650"]
+
+
+# --- bad input ---------------------------------------------------------------------------
+
+@pytest.mark.parametrize("kwargs, message", [
+    (dict(gait="gallopp"), r"gait = 'gallopp': expected one of \[.*'trot'"),
+    (dict(controller="lqr"), r"controller = 'lqr': expected one of \['mpc', 'qp'\]"),
+    (dict(estimator="vicon"), r"estimator = 'vicon': expected one of \['kalman', 'ground-truth'\]"),
+    (dict(residual="torques"), r"residual = 'torques': expected one of \[None, 'forces', 'footholds', 'joint_torques'\]"),
+    (dict(policy_rate=30.0), r"policy_rate = 30.0: expected a rate that divides"),
+    (dict(render_mode="video"), r"render_mode = 'video': expected one of \[None, 'human', 'rgb_array'\]"),
+    (dict(rize=0.15), r"unknown keyword\(s\) \['rize'\] for StairsEnv: expected names from \[.*'rise'"),
+    (dict(rise=0.4), r"rise = 0.4: expected a number in \(0, 0.25\] m"),
+    (dict(steps=0), r"steps = 0: expected an int in \[1, 30\]"),
+    (dict(knees="sideways"), r"knees = 'sideways': expected one of \['forward', 'backward'\]"),
+])
+def test_bad_keywords_fail_at_construction_naming_the_choices(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        StairsEnv(**kwargs)
+
+
+def test_bad_task_keywords_of_the_other_tasks():
+    with pytest.raises(ValueError, match=r"terrain = 'ice': expected one of \['flat', 'stairs'\]"):
+        RopePullEnv(terrain="ice")
+    with pytest.raises(ValueError, match=r"strength = \(200, 100\): expected \(low, high\)"):
+        RopePullEnv(strength=(200, 100))
+    with pytest.raises(ValueError, match=r"speeds = \(\): expected a non-empty sequence"):
+        TreadmillEnv(speeds=())
+    with pytest.raises(ValueError, match=r"belt_width = 0.3: expected"):
+        TreadmillEnv(belt_width=0.3)
+
+
+def test_bad_actions_raise_clear_errors():
+    env = StairsEnv(residual="forces")
+    with pytest.raises(RuntimeError, match="call reset"):
+        env.step(np.zeros(12))
+    env.reset(seed=0)
+    bad = np.zeros(12)
+    bad[4] = np.nan
+    with pytest.raises(ValueError, match="NaN or infinite"):
+        env.step(bad)
+    with pytest.raises(ValueError, match=r"action has shape \(3,\): expected \(12,\)"):
+        env.step(np.zeros(3))
+    ref = StairsEnv()
+    ref.reset(seed=0)
+    with pytest.raises(ValueError, match="residual=None takes no action"):
+        ref.step(np.zeros(12))
+    ref.step(np.zeros(0))  # empty actions and None are fine
+    ref.step(None)
+
+
+def test_policy_rate_sets_the_ticks_per_step():
+    env = StairsEnv(policy_rate=100.0)
+    assert env.ticks_per_step == 10 and env.dt == pytest.approx(0.01)
+    assert env.metadata["render_fps"] == 100
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(None)
+    assert info["time"] == pytest.approx(0.01)
+
+
+@pytest.mark.parametrize("kwargs", [
+    dict(controller="qp"),
+    dict(estimator="ground-truth"),
+    dict(knees="backward", contact_detection=False),
+    dict(gait="bound", sensor_noise=False),
+])
+def test_controller_options_run(kwargs):
+    env = RopePullEnv(residual="forces", **kwargs)
+    obs, _ = env.reset(seed=0)
+    for _ in range(5):
+        obs, reward, terminated, _, info = env.step(np.zeros(12, dtype=np.float32))
+        assert not terminated and math.isfinite(reward)
+    assert env.observation_space.contains(obs)
+    assert env.controller.config.controller == kwargs.get("controller", "mpc")

@@ -1,0 +1,52 @@
+"""Gymnasium's and stable-baselines3's environment checkers on every id and residual mode,
+with no warnings at all."""
+
+import warnings
+
+import gymnasium as gym
+import pytest
+from gymnasium.utils.env_checker import check_env
+from gymnasium.utils.passive_env_checker import env_render_passive_checker
+
+import cheetah3_gym.registration  # noqa: F401
+from envs import ENV_IDS
+from envs.base import RESIDUAL_MODES
+from envs.rendering import has_display
+
+sb3_env_checker = pytest.importorskip("stable_baselines3.common.env_checker")
+
+
+@pytest.mark.parametrize("residual", RESIDUAL_MODES)
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_gymnasium_and_sb3_checkers_pass_without_warnings(env_id, residual):
+    env = gym.make(env_id, residual=residual)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        # Without a display the "human" mode cannot open a window: the render modes are
+        # checked separately below (rgb_array) and where a display exists.
+        check_env(env.unwrapped, skip_render_check=not has_display())
+        sb3_env_checker.check_env(env.unwrapped, warn=True)
+    env.close()
+    assert [str(w.message) for w in caught] == []
+
+
+def test_rope_pull_on_stairs_passes_the_checkers():
+    env = gym.make("Cheetah3/RopePull-v0", terrain="stairs", residual="footholds")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env.unwrapped, skip_render_check=True)
+        sb3_env_checker.check_env(env.unwrapped, warn=True)
+    env.close()
+    assert [str(w.message) for w in caught] == []
+
+
+def test_rgb_array_render_passes_the_passive_checker():
+    env = gym.make("Cheetah3/RopePull-v0", render_mode="rgb_array", width=160, height=120)
+    env.reset(seed=0)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        frame = env_render_passive_checker(env.unwrapped)
+    env.close()
+    assert [str(w.message) for w in caught] == []
+    assert frame.shape == (120, 160, 3) and frame.dtype.name == "uint8"
+    assert frame.std() > 5.0  # a picture, not a blank buffer

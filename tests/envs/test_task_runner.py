@@ -1,0 +1,67 @@
+"""``run_task``: the reference controller on a task over consecutive seeds, summarised."""
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+from envs.rendering import has_display
+from envs.runner import TASKS, run_task
+
+
+def test_run_task_summarises_episodes_over_consecutive_seeds():
+    out = run_task("rope-pull", episodes=2, seed=5, max_episode_steps=4, first_pull_s=0.02,
+                   strength=(80.0, 80.0))
+    json.dumps(out)  # JSON-ready (no NaN, no numpy types)
+    assert out["env_id"] == "Cheetah3/RopePull-v0" and out["n_episodes"] == 2
+    assert [e["seed"] for e in out["episodes"]] == [5, 6]
+    assert out["success_rate"] == 1.0
+    for e in out["episodes"]:
+        assert e["termination"] == "time_limit" and e["steps"] == 4 and e["pulls"] == 1
+    assert out["energy_j"] == pytest.approx(np.mean([e["energy_j"] for e in out["episodes"]]))
+    assert out["fell"] == 0.0
+    assert out["settings"]["strength"] == [80.0, 80.0]
+
+
+def test_run_task_time_limit_follows_the_task_settings():
+    from envs.runner import make_task_env
+
+    env, env_id = make_task_env("treadmill", speeds=(0.5,), hold_s=1.0)
+    assert env_id == "Cheetah3/Treadmill-v0"
+    assert env.env._max_episode_steps == int(np.ceil(env.unwrapped.episode_duration_s * 50))
+    env.close()
+
+
+def test_run_task_rejects_bad_input():
+    with pytest.raises(ValueError, match=r"task = 'ice': expected one of \['rope-pull', 'stairs', 'treadmill'\]"):
+        run_task("ice")
+    with pytest.raises(ValueError, match="unknown keyword"):
+        run_task("stairs", rize=0.1, max_episode_steps=1)
+    with pytest.raises(ValueError, match="episodes = 0"):
+        run_task("stairs", episodes=0)
+    with pytest.raises(ValueError, match="run_task runs the reference controller alone"):
+        run_task("stairs", residual="forces")
+    assert set(TASKS) == {"treadmill", "stairs", "rope-pull"}
+
+
+def test_run_task_writes_a_video(tmp_path):
+    path = tmp_path / "stairs.mp4"
+    out = run_task("stairs", episodes=1, max_episode_steps=3, video=str(path))
+    assert out["n_episodes"] == 1
+    assert path.exists() and os.path.getsize(path) > 1000
+    import imageio.v2 as imageio
+
+    reader = imageio.get_reader(str(path))
+    frames = [f for f in reader.iter_data()]
+    reader.close()
+    assert len(frames) == 4 and frames[0].shape == (480, 640, 3)  # the reset frame and one per step
+
+
+def test_human_mode_needs_a_display():
+    from envs.stairs import StairsEnv
+
+    if has_display():
+        pytest.skip("a display exists here")
+    with pytest.raises(RuntimeError, match="needs a display"):
+        StairsEnv(render_mode="human")

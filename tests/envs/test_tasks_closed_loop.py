@@ -1,0 +1,31 @@
+"""Whole episodes of the reference controller on the default tasks (slow: run with
+``pytest -m slow tests/envs``). The stairs threshold is the issue's acceptance criterion;
+the others are floors until the defaults are calibrated (benchmarks/calibrate_tasks.py)."""
+
+import pytest
+
+from envs.runner import run_task
+
+pytestmark = pytest.mark.slow
+
+
+def test_reference_controller_climbs_the_default_stairs_in_8_of_10_seeds():
+    out = run_task("stairs", episodes=10, seed=0)
+    assert out["success_rate"] >= 0.8, [e["termination"] for e in out["episodes"]]
+
+
+def test_reference_controller_survives_the_default_treadmill_sweep():
+    out = run_task("treadmill", episodes=3, seed=0)
+    assert out["success_rate"] >= 2 / 3, [e["termination"] for e in out["episodes"]]
+    assert out["velocity_rmse_mps"] < 0.3
+
+
+def test_reference_controller_survives_most_rope_pulls_on_flat_ground():
+    out = run_task("rope-pull", episodes=5, seed=0)
+    assert out["success_rate"] >= 0.6, [e["termination"] for e in out["episodes"]]
+    assert out["pulls"] >= 3
+
+
+def test_reference_controller_climbs_while_pulled():
+    out = run_task("rope-pull", episodes=5, seed=0, terrain="stairs")
+    assert out["success_rate"] >= 0.6, [e["termination"] for e in out["episodes"]]
