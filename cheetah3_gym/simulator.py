@@ -321,17 +321,21 @@ class Simulator:
         self._update_reading()
         return self._reading
 
+    _DIVERGENCE_WARNINGS = (int(mujoco.mjtWarning.mjWARN_BADQACC), int(mujoco.mjtWarning.mjWARN_BADQPOS),
+                            int(mujoco.mjtWarning.mjWARN_BADQVEL))
+
     def _warning_total(self) -> int:
-        w = self.data.warning
-        return int(w[mujoco.mjtWarning.mjWARN_BADQACC].number + w[mujoco.mjtWarning.mjWARN_BADQPOS].number
-                   + w[mujoco.mjtWarning.mjWARN_BADQVEL].number)
+        n = self.data.warning.number
+        i, j, k = self._DIVERGENCE_WARNINGS
+        return int(n[i] + n[j] + n[k])
 
     def _check_divergence(self) -> None:
+        """MuJoCo's bad-state warnings (it resets the state itself when they fire), or
+        non-finite or absurd velocities, mark the simulation as diverged."""
         total = self._warning_total()
         d = self.data
-        bad = total != self._warnings_seen or not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all())
-        if not bad and np.abs(d.qvel).max() > 1e3:
-            bad = True
+        vmax = np.abs(d.qvel).max()
+        bad = total != self._warnings_seen or not vmax < 1e3 or not np.isfinite(d.qpos[2])
         if bad:
             self._warnings_seen = total
             self.diverged = True

@@ -108,3 +108,54 @@ class LegKinematics:
         # a = -l1 s1 - l2 s12, c = -l1 c1 - l2 c12  →  angle of the foot vector
         q1 = math.atan2(-a, -c_len) - math.atan2(l2 * math.sin(q2), l1 + l2 * math.cos(q2))
         return np.array([q0, q1, q2])
+
+
+@njit(cache=True)
+def all_legs_jdot_qdot(q, qd, hips, sides, d, l1, l2, out):
+    """J̇ q̇ per leg (4, 3), body frame: the foot acceleration at zero joint acceleration,
+    by a central difference of J along q̇ (error O(h²) with h·|q̇| = 1e-5 rad)."""
+    p = np.empty(3)
+    jp = np.empty((3, 3))
+    jm = np.empty((3, 3))
+    for i in range(4):
+        b = 3 * i
+        w0, w1, w2 = qd[b], qd[b + 1], qd[b + 2]
+        n = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+        if n < 1e-12:
+            out[i, 0] = 0.0
+            out[i, 1] = 0.0
+            out[i, 2] = 0.0
+            continue
+        h = 1e-5 / n
+        leg_fk_jacobian(q[b] + h * w0, q[b + 1] + h * w1, q[b + 2] + h * w2, hips[i, 0], hips[i, 1],
+                        sides[i], d, l1, l2, p, jp)
+        leg_fk_jacobian(q[b] - h * w0, q[b + 1] - h * w1, q[b + 2] - h * w2, hips[i, 0], hips[i, 1],
+                        sides[i], d, l1, l2, p, jm)
+        for a in range(3):
+            out[i, a] = ((jp[a, 0] - jm[a, 0]) * w0 + (jp[a, 1] - jm[a, 1]) * w1
+                         + (jp[a, 2] - jm[a, 2]) * w2) / (2.0 * h)
+
+
+@njit(cache=True)
+def contact_point_measurements(q, qd, p_rel, jac, r_world_z_in_body, radius, p_c, v_rel, v_c):
+    """Leg-kinematic measurements of the state estimator (paper Sec. III-H), per leg:
+    ṗ_rel = J q̇, and the material contact point of the foot sphere, p_c = p + d,
+    ṗ_c = ṗ + ω_shank × d, d = −r · (Rᵀ e_z): at rest in rolling contact, unlike the
+    sphere centre."""
+    dx = -radius * r_world_z_in_body[0]
+    dy = -radius * r_world_z_in_body[1]
+    dz = -radius * r_world_z_in_body[2]
+    for i in range(4):
+        b = 3 * i
+        for a in range(3):
+            v_rel[i, a] = jac[i, a, 0] * qd[b] + jac[i, a, 1] * qd[b + 1] + jac[i, a, 2] * qd[b + 2]
+        wk = qd[b + 1] + qd[b + 2]
+        wx = qd[b]
+        wy = wk * math.cos(q[b])
+        wz = wk * math.sin(q[b])
+        p_c[i, 0] = p_rel[i, 0] + dx
+        p_c[i, 1] = p_rel[i, 1] + dy
+        p_c[i, 2] = p_rel[i, 2] + dz
+        v_c[i, 0] = v_rel[i, 0] + wy * dz - wz * dy
+        v_c[i, 1] = v_rel[i, 1] + wz * dx - wx * dz
+        v_c[i, 2] = v_rel[i, 2] + wx * dy - wy * dx

@@ -36,6 +36,7 @@ import math
 from dataclasses import dataclass, field, fields
 
 import numpy as np
+from numba import njit
 
 from cheetah3_gym.params import GRAVITY, SIDE_SIGN, Cheetah3Params, nominal_joint_angles
 from cheetah3_gym.records import GroundTruth, LegCommand, SensorReading
@@ -45,7 +46,7 @@ from controllers.contact import ContactDetector, ContactDetectorConfig, estimate
 from controllers.convex_mpc import ConvexMPC, MPCConfig
 from controllers.estimation import EstimatorConfig, GroundTruthEstimator, StateEstimate, StateEstimator
 from controllers.gait import GAITS, GaitScheduler
-from controllers.kinematics import LegKinematics
+from controllers.kinematics import LegKinematics, contact_point_measurements
 from controllers.posture import fit_ground_plane, plane_posture
 from controllers.support_polygon import SupportPolygonConfig, predictive_support_polygon
 from controllers.swing import LegDynamics, SwingConfig, leg_commands_kernel
@@ -166,7 +167,11 @@ class LocomotionController:
         self.swing_start = np.zeros((4, 3))
         self._g_body = np.zeros(3)
         self._zero4 = np.zeros(4)
+        self._trust = np.zeros(4)
         self._R_prev = np.eye(3)
+        self._p_contact = np.zeros((4, 3))
+        self._v_rel = np.zeros((4, 3))
+        self._v_contact = np.zeros((4, 3))
         self.command = LegCommand()
         self.stand_angles = nominal_joint_angles(p, cfg.height, cfg.knees)
         self.mass = p.total_mass
@@ -208,6 +213,9 @@ class LocomotionController:
         self.plane = np.zeros(3)
         self.user_command = (0.0, 0.0, 0.0)
         self.requested_gait = cfg.gait
+        self._early_prev = np.zeros(4, dtype=bool)
+        self._late_prev = np.zeros(4, dtype=bool)
+        self._posture_key = None
         self.recovering = False
         self._slow_ticks = 0
         self.residual_forces[:] = 0.0
@@ -307,7 +315,6 @@ class LocomotionController:
         p = self.params
         q, qd = reading.q, reading.qd
         p_rel, jac = self.kin.forward(q)
-        v_rel = np.einsum("lij,lj->li", jac, qd.reshape(4, 3))
         gait = self.gait
 
         # --- 2. state estimation ------------------------------------------------------------
@@ -323,14 +330,10 @@ class LocomotionController:
         # at rest in rolling contact, not to the sphere centre, which rolls forward at
         # r·ω_shank (≈ 7 cm/s at a 1.5 m/s trot): p_c = p + d, ṗ_c = ṗ + ω_shank × d with
         # d = −r Rᵀ e_z, using the previous tick's orientation.
-        d = -p.foot_radius * self._R_prev[2]
-        qd4 = qd.reshape(4, 3)
-        q4 = q.reshape(4, 3)
-        w_knee = qd4[:, 1] + qd4[:, 2]
-        w_rel = np.stack([qd4[:, 0], w_knee * np.cos(q4[:, 0]), w_knee * np.sin(q4[:, 0])], axis=1)
-        v_contact = v_rel + np.cross(w_rel, d)
-        p_contact = p_rel + d
-        est = self.estimator.update(reading.gyro, reading.accel, p_contact, v_contact, trust, contact_height)
+        contact_point_measurements(q, qd, p_rel, jac, self._R_prev[2], p.foot_radius,
+                                   self._p_contact, self._v_rel, self._v_contact)
+        est = self.estimator.update(reading.gyro, reading.accel, self._p_contact, self._v_contact,
+                                    trust, contact_height)
         self._R_prev = est.rotation
         resets = getattr(self.estimator, "numerical_resets", 0)
         self.counters["estimator_resets"] = resets
@@ -351,8 +354,15 @@ class LocomotionController:
         gait.step(ce.contact if cfg.contact_detection else None)
         stance = gait.control_contact.copy()
         swing = ~stance
-        self.counters["early_touchdowns"] += int(np.sum(ce.early_touchdown))
-        self.counters["late_touchdowns"] += int(np.sum(ce.late_touchdown))
+        # Count events (rising edges), not ticks.
+        early = ce.early_touchdown
+        late_ev = ce.late_touchdown
+        if early.any() or self._early_prev.any():
+            self.counters["early_touchdowns"] += int(np.sum(early & ~self._early_prev))
+            self._early_prev = early
+        if late_ev.any() or self._late_prev.any():
+            self.counters["late_touchdowns"] += int(np.sum(late_ev & ~self._late_prev))
+            self._late_prev = late_ev
 
         # Planted feet (in stance and detected in contact) update the foothold memory of
         # the posture plane (eq. 16–18); the plane is refit every ``plane_interval`` ticks.
@@ -368,8 +378,11 @@ class LocomotionController:
         vx, vy, wz = self.user_command
         ref = self.command_filter.update(vx, vy, wz, self.dt, yaw, est.position)
         self.reference = ref
-        roll_d, pitch_d = plane_posture(self.plane, ref.yaw)
-        self.posture_des = (roll_d, pitch_d)
+        key = (self.plane[1], self.plane[2], round(ref.yaw, 3))
+        if key != self._posture_key:  # eq. (16)–(18) posture, recomputed when it changes
+            self._posture_key = key
+            self.posture_des = plane_posture(self.plane, ref.yaw)
+        roll_d, pitch_d = self.posture_des
         z_ground = float(a0 + a1 * est.position[0] + a2 * est.position[1])
         z_des = z_ground + cfg.height
         self._push_recovery(est, ref)
@@ -417,11 +430,9 @@ class LocomotionController:
         """KF trust per foot: 1 in mid-stance, ramped over the first and last 20 % of the
         stance (MIT code), 0 in swing."""
         g = self.gait
-        if g.gait.is_standing:
-            return g.control_contact.astype(float)
-        ph = np.where(g.scheduled_contact, g.phase, 0.5)
-        trust = np.clip(np.minimum(ph, 1.0 - ph) / 0.2, 0.0, 1.0)
-        return trust * g.control_contact
+        trust = self._trust
+        _foot_trust_kernel(g.gait.is_standing, g.scheduled_contact, g.control_contact, g.phase, trust)
+        return trust
 
     def _contact_heights(self) -> np.ndarray:
         """Assumed contact height h_i of eq. (23)'s residual: the blind robot's flat-ground
@@ -507,6 +518,18 @@ class LocomotionController:
     def solver_failures(self) -> int:
         c = self.counters
         return c["mpc_failures"] + c["qp_failures"]
+
+
+@njit(cache=True)
+def _foot_trust_kernel(standing, scheduled, control, phase, out):
+    for i in range(4):
+        if not control[i]:
+            out[i] = 0.0
+        elif standing or not scheduled[i]:
+            out[i] = 1.0
+        else:
+            ph = phase[i]
+            out[i] = min(1.0, max(0.0, min(ph, 1.0 - ph) / 0.2))
 
 
 def _replace(cfg, **changes):

@@ -22,6 +22,7 @@ import numpy as np
 from numba import njit
 
 from cheetah3_gym.params import GRAVITY, LEG_NAMES, Cheetah3Params
+from controllers.kinematics import all_legs_fk_jacobian, all_legs_jdot_qdot
 
 
 @dataclass(frozen=True)
@@ -201,21 +202,24 @@ class LegDynamics:
         self._gravity = self.model.gravity
         self._zero = np.zeros(12)
         self._frame = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        from controllers.kinematics import LegKinematics
+
+        self._kin = LegKinematics(params)
+        self._p = np.zeros((4, 3))
 
     def update(self, q: np.ndarray, qd: np.ndarray, gravity_body: np.ndarray) -> None:
         pin = self._pin
         m, d = self.model, self.data
         self._gravity.linear = gravity_body
         m.gravity = self._gravity
-        pin.forwardKinematics(m, d, q, qd, self._zero)
-        pin.computeJointJacobians(m, d, q)
-        pin.updateFramePlacements(m, d)
+        # Pinocchio: joint-space inertia M (CRBA) and C q̇ + G (RNEA at zero acceleration).
         mass = pin.crba(m, d, q)
         self.nle[:] = pin.nonLinearEffects(m, d, q, qd)
-        frame = self._frame
-        for i, fid in enumerate(self.frame_ids):
-            self.jacobian[i] = pin.getFrameJacobian(m, d, fid, frame)[:3, 3 * i:3 * i + 3]
-            self.jdot_qdot[i] = pin.getFrameClassicalAcceleration(m, d, fid, frame).linear
+        # The foot Jacobian and J̇ q̇ in closed form (``controllers.kinematics``; a test
+        # holds them equal to Pinocchio's frame Jacobian and classical acceleration).
+        k = self._kin
+        all_legs_fk_jacobian(q, k.hips, k.sides, k.d, k.l1, k.l2, self._p, self.jacobian)
+        all_legs_jdot_qdot(q, qd, k.hips, k.sides, k.d, k.l1, k.l2, self.jdot_qdot)
         operational_space_inertia(mass, self.jacobian, self.lambda_)
 
     def feedforward(self, leg: int, qd_leg: np.ndarray, acc_ref_body: np.ndarray) -> np.ndarray:

@@ -100,3 +100,20 @@ def test_operational_space_inertia_and_gains_of_eq9(dyn):
 def test_swing_config_validates():
     with pytest.raises(ValueError, match="apex"):
         SwingConfig(apex=-0.1)
+
+
+def test_closed_form_jacobian_and_jdot_qdot_match_pinocchio(dyn):
+    rng = np.random.default_rng(5)
+    q = nominal_joint_angles() + rng.normal(0, 0.3, 12)
+    qd = rng.normal(0, 3.0, 12)
+    dyn.update(q, qd, np.array([0.0, 0.0, -9.81]))
+    model, data = dyn.model, dyn.data
+    pin.forwardKinematics(model, data, q, qd, np.zeros(12))
+    pin.computeJointJacobians(model, data, q)
+    pin.updateFramePlacements(model, data)
+    frame = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+    for i, fid in enumerate(dyn.frame_ids):
+        jac = pin.getFrameJacobian(model, data, fid, frame)[:3, 3 * i:3 * i + 3]
+        np.testing.assert_allclose(dyn.jacobian[i], jac, atol=1e-12)
+        acc = pin.getFrameClassicalAcceleration(model, data, fid, frame).linear
+        np.testing.assert_allclose(dyn.jdot_qdot[i], acc, rtol=1e-6, atol=1e-6)

@@ -329,3 +329,17 @@ def test_controller_options_run(kwargs):
         assert not terminated and math.isfinite(reward)
     assert env.observation_space.contains(obs)
     assert env.controller.config.controller == kwargs.get("controller", "mpc")
+
+
+def test_domain_randomisation_follows_the_seed():
+    from cheetah3_gym.simulator import Randomization
+
+    env = StairsEnv(randomization=Randomization(friction=(0.5, 1.0), payload_mass=(0.0, 5.0)))
+    env.reset(seed=1)
+    f1, m1 = env.sim.friction, env.sim.payload_mass
+    env.reset(seed=1)
+    assert (env.sim.friction, env.sim.payload_mass) == (f1, m1)
+    env.reset(seed=2)
+    assert env.sim.friction != f1 and 0.5 <= env.sim.friction <= 1.0
+    with pytest.raises(ValueError, match="expected a cheetah3_gym.simulator.Randomization"):
+        StairsEnv(randomization={"friction": (0.5, 1.0)})

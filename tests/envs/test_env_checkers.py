@@ -50,3 +50,22 @@ def test_rgb_array_render_passes_the_passive_checker():
     assert [str(w.message) for w in caught] == []
     assert frame.shape == (120, 160, 3) and frame.dtype.name == "uint8"
     assert frame.std() > 5.0  # a picture, not a blank buffer
+
+
+def test_rendering_does_not_change_the_rollout():
+    import numpy as np
+
+    from envs.rope_pull import RopePullEnv
+
+    seen = RopePullEnv(render_mode="rgb_array", width=64, height=48, first_pull_s=0.2)
+    blind = RopePullEnv(first_pull_s=0.2)
+    seen.reset(seed=3)
+    blind.reset(seed=3)
+    for _ in range(15):
+        seen.step(None)
+        seen.render()
+        blind.step(None)
+    assert np.array_equal(seen.data.qpos, blind.data.qpos)
+    assert np.array_equal(seen.data.qvel, blind.data.qvel)
+    seen.close()
+    seen.close()  # closing twice is fine
