@@ -47,10 +47,19 @@ def robot_spec(params: Cheetah3Params | None = None, *, floor: bool = True,
     solref = list(p.contact_solref)
 
     world = spec.worldbody
+    # Renders: a checker floor (so that motion shows) and a gradient sky.
+    spec.add_texture(name="grid", type=mujoco.mjtTexture.mjTEXTURE_2D,
+                     builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER, rgb1=[0.78, 0.8, 0.84],
+                     rgb2=[0.62, 0.65, 0.7], width=256, height=256)
+    spec.add_material(name="grid", textures=["", "grid"], texrepeat=[1, 1], texuniform=True,
+                      reflectance=0.05)
+    spec.add_texture(name="skybox", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
+                     builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT, rgb1=[0.55, 0.7, 0.9],
+                     rgb2=[0.95, 0.97, 1.0], width=256, height=256)
     if floor:
         world.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05],
                        friction=friction, solref=solref, contype=WORLD_CONTYPE,
-                       conaffinity=WORLD_CONAFFINITY, rgba=[0.75, 0.8, 0.85, 1.0])
+                       conaffinity=WORLD_CONAFFINITY, material="grid")
     world.add_light(name="sun", pos=[0, 0, 4], dir=[0, 0, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
 
     trunk = world.add_body(name="trunk", pos=[0, 0, 0.45])

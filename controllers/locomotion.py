@@ -119,6 +119,19 @@ class LocomotionConfig:
     """Plan the recovery steps with the convex MPC even when ``controller='qp'``: stepping
     out of a push needs the prediction of the coming flight and stance phases (the paper:
     gaits other than a slow trot need the MPC)."""
+    posture_gain: float = 0.6
+    """Fraction of the fitted plane's tilt (eq. 16–18) taken as the desired roll and pitch:
+    following 32° stairs fully leaves the hind legs no reach."""
+    posture_max: float = 0.35
+    """Largest posture roll/pitch, rad (20°)."""
+    step_detect_height: float = 0.03
+    """A foot planted this far off the ground plane (or touching down early) reveals a
+    step: the swing apex rises to ``swing.rough_apex`` and the contact-height residual of
+    eq. (23) is switched off for ``rough_hold`` s."""
+    slip_speed: float = 0.25
+    """m/s: stance feet moving faster than this are left out of the state estimate."""
+    rough_hold: float = 3.0
+    rough_height_trust: float = 0.02
     plane_interval: int = 10
     """Ticks between refits of the ground plane through the planted feet (eq. 17)."""
     max_plan_age: int = 100
@@ -193,7 +206,7 @@ class LocomotionController:
         self.counters = {"mpc_solves": 0, "mpc_failures": 0, "qp_solves": 0, "qp_failures": 0,
                          "plan_reuses": 0, "qp_fallbacks": 0, "stand_fallbacks": 0,
                          "estimator_resets": 0, "early_touchdowns": 0, "late_touchdowns": 0,
-                         "push_recoveries": 0}
+                         "push_recoveries": 0, "steps_detected": 0}
         self.mpc_solve_times: list[float] = []
         self.qp_solve_times: list[float] = []
         self.gait.reset(cfg.gait)
@@ -216,6 +229,8 @@ class LocomotionController:
         self._early_prev = np.zeros(4, dtype=bool)
         self._late_prev = np.zeros(4, dtype=bool)
         self._posture_key = None
+        self._planted_prev = np.zeros(4, dtype=bool)
+        self._rough_until = 0
         self.recovering = False
         self._slow_ticks = 0
         self.residual_forces[:] = 0.0
@@ -332,8 +347,23 @@ class LocomotionController:
         # d = −r Rᵀ e_z, using the previous tick's orientation.
         contact_point_measurements(q, qd, p_rel, jac, self._R_prev[2], p.foot_radius,
                                    self._p_contact, self._v_rel, self._v_contact)
+        # Slip guard: a stance foot whose contact point moves (by the last estimate) faster
+        # than ``slip_speed`` is sliding (on a riser, an edge): not a fixed point for eq. (21)–(23).
+        if self.estimate is not None:
+            v_foot = self.estimate.velocity + (np.cross(reading.gyro, self._p_contact) + self._v_contact) @ self._R_prev.T
+            slipping = np.sqrt(np.sum(v_foot * v_foot, axis=1)) > cfg.slip_speed
+            trust = np.where(slipping, 0.0, trust)
+        if self.tick < self._rough_until:
+            # Over steps the flat-ground assumption is wrong: the contact height is the
+            # ground plane through the footholds, weakly trusted (it only stops drift).
+            a0, a1, a2 = self.plane
+            fw = self.touchdown_positions
+            contact_height = a0 + a1 * fw[:, 0] + a2 * fw[:, 1]
+            height_trust = trust * cfg.rough_height_trust
+        else:
+            height_trust = trust
         est = self.estimator.update(reading.gyro, reading.accel, self._p_contact, self._v_contact,
-                                    trust, contact_height)
+                                    trust, contact_height, height_trust)
         self._R_prev = est.rotation
         resets = getattr(self.estimator, "numerical_resets", 0)
         self.counters["estimator_resets"] = resets
@@ -367,6 +397,18 @@ class LocomotionController:
         # Planted feet (in stance and detected in contact) update the foothold memory of
         # the posture plane (eq. 16–18); the plane is refit every ``plane_interval`` ticks.
         planted = stance & ce.contact
+        new = planted & ~self._planted_prev
+        if new.any():
+            # Blind step detection (Sec. IV-C): a foot that lands off the assumed ground
+            # plane, or touches down early, means stairs or an obstacle: swing higher and
+            # stop trusting the flat-ground contact height for a while.
+            a0, a1, a2 = self.plane
+            off = foot_world[:, 2] - p.foot_radius - (a0 + a1 * foot_world[:, 0] + a2 * foot_world[:, 1])
+            if np.any(new & (np.abs(off) > cfg.step_detect_height)) or np.any(new & ce.early_touchdown):
+                if self.tick >= self._rough_until:
+                    self.counters["steps_detected"] += 1
+                self._rough_until = self.tick + int(cfg.rough_hold / self.dt)
+        self._planted_prev = planted
         if planted.any():
             self.touchdown_positions[planted] = foot_world[planted]
             self.touchdown_positions[planted, 2] -= p.foot_radius  # contact points
@@ -381,7 +423,10 @@ class LocomotionController:
         key = (self.plane[1], self.plane[2], round(ref.yaw, 3))
         if key != self._posture_key:  # eq. (16)–(18) posture, recomputed when it changes
             self._posture_key = key
-            self.posture_des = plane_posture(self.plane, ref.yaw)
+            roll_p, pitch_p = plane_posture(self.plane, ref.yaw)
+            lim = cfg.posture_max
+            self.posture_des = (min(max(cfg.posture_gain * roll_p, -lim), lim),
+                                min(max(cfg.posture_gain * pitch_p, -lim), lim))
         roll_d, pitch_d = self.posture_des
         z_ground = float(a0 + a1 * est.position[0] + a2 * est.position[1])
         z_des = z_ground + cfg.height
@@ -410,7 +455,8 @@ class LocomotionController:
         sc = cfg.swing
         late = ~stance & gait.scheduled_contact
         late_time = gait.stance_phase * gait.stance_duration
-        apex = sc.apex + self.residual_apex
+        rough = self.tick < self._rough_until
+        apex = (sc.rough_apex if rough else sc.apex) + self.residual_apex
         leg_commands_kernel(stance, liftoff, late, late_time, gait.swing_phase, gait.swing_duration,
                             gait.stance_duration, R, est.position, est.velocity, est.omega_body,
                             float(yaw), p_rel, foot_world, ref.velocity_world, float(ref.yaw_rate),
@@ -418,7 +464,8 @@ class LocomotionController:
                             sc.max_step, apex, self.residual_footholds, sc.search_speed,
                             sc.search_depth, self.swing_start, self.footholds, forces,
                             self.dyn.lambda_, self.dyn.jacobian, self.dyn.jdot_qdot, self.dyn.nle,
-                            sc.omega_des, sc.zeta, sc.kp_max, cfg.stance_kd, data)
+                            sc.omega_des, sc.zeta, sc.kp_max, cfg.stance_kd,
+                            sc.rough_lift_delay if rough else 0.0, sc.rough_up if rough else 0.5, data)
         data[10] = self.residual_torques.reshape(4, 3)
         self._last_stance = stance
         self._prev_swing = swing
@@ -525,8 +572,10 @@ def _foot_trust_kernel(standing, scheduled, control, phase, out):
     for i in range(4):
         if not control[i]:
             out[i] = 0.0
-        elif standing or not scheduled[i]:
+        elif standing:
             out[i] = 1.0
+        elif not scheduled[i]:
+            out[i] = 0.0  # early (unexpected) contact: an obstacle, not a foothold yet
         else:
             ph = phase[i]
             out[i] = min(1.0, max(0.0, min(ph, 1.0 - ph) / 0.2))

@@ -41,6 +41,13 @@ class SwingConfig:
     """Scale on the capture-point term of eq. (6) (1 = the paper)."""
     max_step: float = 0.30
     """Foothold offset from the hip is clipped to this radius in x–y, m (kinematic reach)."""
+    rough_apex: float = 0.26
+    """Apex over stairs and obstacles (after a step is detected), m: above a 17.8 cm rise
+    plus margin (paper Sec. IV-C)."""
+    rough_lift_delay: float = 0.25
+    """Over obstacles the foot rises for this fraction of the swing before it moves."""
+    rough_up: float = 0.4
+    """Over obstacles the apex is reached at this fraction of the swing."""
     search_speed: float = 0.4
     """Late touchdown (missed contact): the foot keeps descending at this speed, m/s."""
     search_depth: float = 0.15
@@ -237,30 +244,39 @@ class LegDynamics:
 
 
 @njit(cache=True)
-def _swing_reference(start, end, T, apex, phase, p_out, v_out, a_out):
-    """``SwingTrajectory.evaluate`` as a kernel (same formulas)."""
+def _swing_reference(start, end, T, apex, phase, p_out, v_out, a_out, lift_delay=0.0, up=0.5):
+    """``SwingTrajectory.evaluate`` as a kernel (same formulas).
+
+    ``lift_delay`` holds the horizontal motion back for that fraction of the swing and
+    ``up`` is the fraction spent rising to the apex: (0, 0.5) is the flat-ground swing;
+    over obstacles (stairs) the foot lifts first, then moves (0.25, 0.4)."""
     t = min(max(phase, 0.0), 1.0)
     T = max(T, 1e-3)
-    s = t * t * (3.0 - 2.0 * t)
-    ds = 6.0 * t * (1.0 - t) / T
-    dds = (6.0 - 12.0 * t) / (T * T)
+    span = 1.0 - lift_delay
+    th = min(max((t - lift_delay) / span, 0.0), 1.0)
+    Th = T * span
+    s = th * th * (3.0 - 2.0 * th)
+    ds = 6.0 * th * (1.0 - th) / Th
+    dds = (6.0 - 12.0 * th) / (Th * Th) if 0.0 < th < 1.0 else 0.0
     for k in range(2):
         delta = end[k] - start[k]
         p_out[k] = start[k] + s * delta
         v_out[k] = ds * delta
         a_out[k] = dds * delta
     top = max(start[2], end[2]) + apex
-    if t < 0.5:
-        u = 2.0 * t
+    if t < up:
+        u = t / up
+        Tz = T * up
         lo = start[2]
         hi = top
     else:
-        u = 2.0 * t - 1.0
+        u = (t - up) / (1.0 - up)
+        Tz = T * (1.0 - up)
         lo = top
         hi = end[2]
     p_out[2] = lo + u * u * (3.0 - 2.0 * u) * (hi - lo)
-    v_out[2] = 6.0 * u * (1.0 - u) * 2.0 / T * (hi - lo)
-    a_out[2] = (6.0 - 12.0 * u) * 4.0 / (T * T) * (hi - lo)
+    v_out[2] = 6.0 * u * (1.0 - u) / Tz * (hi - lo)
+    a_out[2] = (6.0 - 12.0 * u) / (Tz * Tz) * (hi - lo)
 
 
 @njit(cache=True)
@@ -269,7 +285,7 @@ def leg_commands_kernel(stance, liftoff, late, late_time, swing_phase, swing_T, 
                         nominal_feet, z0, plane, foot_radius, capture_gain, max_step, apex,
                         res_footholds, search_speed, search_depth, traj_start, footholds,
                         forces, lam, jac, jdot_qdot, nle, omega_des, zeta, kp_max, stance_kd,
-                        cmd):
+                        lift_delay, up, cmd):
     """All four legs' commands for one tick (Fig. 3: forces for stance legs, Cartesian
     swing tracking with feedforward for swing legs), written into the packed ``cmd``
     (11, 4, 3) of a ``LegCommand`` (which must be zero on entry).
@@ -345,7 +361,7 @@ def leg_commands_kernel(stance, liftoff, late, late_time, swing_phase, swing_T, 
             aw[2] = 0.0
         else:
             _swing_reference(traj_start[leg], footholds[leg], swing_T[leg], apex[leg],
-                             swing_phase[leg], pw, vw, aw)
+                             swing_phase[leg], pw, vw, aw, lift_delay, up)
         # --- world → body ------------------------------------------------------------
         for a in range(3):
             tmp[a] = pw[a] - p_b[a]

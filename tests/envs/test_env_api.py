@@ -120,8 +120,8 @@ def _random_actions(seed):
 
 
 def test_same_seed_same_rollout_and_different_seed_differs():
-    a = RopePullEnv(residual="forces", first_pull_s=0.4, duration=(0.3, 0.3))
-    b = RopePullEnv(residual="forces", first_pull_s=0.4, duration=(0.3, 0.3))
+    a = RopePullEnv(residual="forces", first_pull_s=0.4, pull_duration=(0.3, 0.3))
+    b = RopePullEnv(residual="forces", first_pull_s=0.4, pull_duration=(0.3, 0.3))
     oa, qa = _rollout(a, 5, 35, _random_actions(0))
     ob, qb = _rollout(b, 5, 35, _random_actions(0))
     assert np.array_equal(oa, ob) and np.array_equal(qa, qb)
@@ -130,10 +130,10 @@ def test_same_seed_same_rollout_and_different_seed_differs():
 
 
 def test_reset_leaks_nothing_from_the_previous_episode():
-    used = RopePullEnv(residual="forces", first_pull_s=0.4, duration=(0.3, 0.3))
+    used = RopePullEnv(residual="forces", first_pull_s=0.4, pull_duration=(0.3, 0.3))
     _rollout(used, 1, 45, _random_actions(1))   # an episode with a pull and residuals
     o1, q1 = _rollout(used, 2, 30, _random_actions(2))
-    fresh = RopePullEnv(residual="forces", first_pull_s=0.4, duration=(0.3, 0.3))
+    fresh = RopePullEnv(residual="forces", first_pull_s=0.4, pull_duration=(0.3, 0.3))
     o2, q2 = _rollout(fresh, 2, 30, _random_actions(2))
     assert np.array_equal(o1, o2) and np.array_equal(q1, q2)
 
@@ -153,6 +153,10 @@ def test_unseeded_resets_follow_the_first_seed():
 def test_observation_layout_matches_the_documented_table():
     import envs.base as base
 
+    def env_low(name):
+        return 0.0 if name in ("gait_phase", "scheduled_contact", "control_contact",
+                               "contact_probability") else -1.0
+
     sl = observation_slices(12)
     assert sl["last_action"] == slice(N_OBS, N_OBS + 12)
     lines = base.__doc__.splitlines()
@@ -161,7 +165,12 @@ def test_observation_layout_matches_the_documented_table():
         span = f"{s.start}" if n == 1 else f"{s.start}–{s.stop - 1}"
         row = [ln.split() for ln in lines if f"``{name}``" in ln and ln.startswith(span + " ")]
         assert row and row[0][2] == str(n), name  # index range, name and size as documented
+        documented_bound = "0–1" if env_low(name) == 0.0 else f"±{bound:g}"
+        assert row[0][-1] == documented_bound, name
     env = StairsEnv()
+    for name, _, bound in OBSERVATION_BLOCKS:
+        assert np.all(env.observation_space.high[sl[name]] == bound)
+        assert np.all(env.observation_space.low[sl[name]] == env_low(name) * (bound if env_low(name) else 1))
     obs, _ = env.reset(seed=0)
     assert obs.shape == (N_OBS,) and env.observation_space.contains(obs)
     for _ in range(30):
@@ -230,7 +239,7 @@ def test_a_diverged_simulation_ends_the_episode_with_a_flag():
 def test_time_limit_truncates_and_the_wrapper_adds_metrics():
     env = gym.make("Cheetah3/Stairs-v0", max_episode_steps=3)
     env.reset(seed=0)
-    for k in range(3):
+    for _ in range(3):
         _, _, terminated, truncated, info = env.step(env.action_space.sample())
     assert truncated and not terminated
     m = info["metrics"]
@@ -263,7 +272,8 @@ def test_module_qualified_make_needs_no_import():
     (dict(gait="gallopp"), r"gait = 'gallopp': expected one of \[.*'trot'"),
     (dict(controller="lqr"), r"controller = 'lqr': expected one of \['mpc', 'qp'\]"),
     (dict(estimator="vicon"), r"estimator = 'vicon': expected one of \['kalman', 'ground-truth'\]"),
-    (dict(residual="torques"), r"residual = 'torques': expected one of \[None, 'forces', 'footholds', 'joint_torques'\]"),
+    (dict(residual="torques"),
+     r"residual = 'torques': expected one of \[None, 'forces', 'footholds', 'joint_torques'\]"),
     (dict(policy_rate=30.0), r"policy_rate = 30.0: expected a rate that divides"),
     (dict(render_mode="video"), r"render_mode = 'video': expected one of \[None, 'human', 'rgb_array'\]"),
     (dict(rize=0.15), r"unknown keyword\(s\) \['rize'\] for StairsEnv: expected names from \[.*'rise'"),
@@ -343,3 +353,15 @@ def test_domain_randomisation_follows_the_seed():
     assert env.sim.friction != f1 and 0.5 <= env.sim.friction <= 1.0
     with pytest.raises(ValueError, match="expected a cheetah3_gym.simulator.Randomization"):
         StairsEnv(randomization={"friction": (0.5, 1.0)})
+
+
+@pytest.mark.parametrize("cls", [TreadmillEnv, StairsEnv, RopePullEnv])
+def test_every_task_resets_without_leaks(cls):
+    """A used environment (an episode that moved the belt, pulled the rope, stepped up)
+    starts the next episode exactly like a fresh one."""
+    kw = dict(first_pull_s=0.3) if cls is RopePullEnv else {}
+    used = cls(**kw)
+    _rollout(used, 0, 70, lambda k: None)
+    _, q1 = _rollout(used, 1, 10, lambda k: None)
+    _, q2 = _rollout(cls(**kw), 1, 10, lambda k: None)
+    assert np.array_equal(q1, q2)

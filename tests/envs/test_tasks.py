@@ -138,7 +138,7 @@ def test_stairs_geometry_rejects_bad_values():
 # --- rope -----------------------------------------------------------------------------------
 
 def test_rope_tension_profile_rises_holds_and_falls():
-    env = RopePullEnv(first_pull_s=1.0, strength=(100.0, 100.0), duration=(0.6, 0.6))
+    env = RopePullEnv(first_pull_s=1.0, strength=(100.0, 100.0), pull_duration=(0.6, 0.6))
     env.reset(seed=0)
     assert env.tension_profile(0.99) == 0.0
     assert env.tension_profile(1.05) == pytest.approx(50.0)
@@ -149,14 +149,17 @@ def test_rope_tension_profile_rises_holds_and_falls():
 
 def test_rope_pulls_the_trunk_toward_the_anchor():
     env = RopePullEnv(gait="stand", speed=0.0, first_pull_s=0.3, strength=(150.0, 150.0),
-                      duration=(0.5, 0.5), elevation_deg=(0.0, 0.0))
+                      pull_duration=(0.5, 0.5), elevation_deg=(0.0, 0.0))
     env.reset(seed=4)
     m, d = env.model, env.data
-    assert m.tendon_rgba[env._tendon_id, 3] == 0.0  # hidden while slack
+    opt = mujoco.MjvOption()
+    env._render_option(opt)
+    assert not opt.tendongroup[3] and not opt.geomgroup[3]  # hidden while slack
     for _ in range(25):  # to t = 0.5 s, inside the pull
         env.step(None)
     _, _, az, _ = env._pull[1:]
-    assert m.tendon_rgba[env._tendon_id, 3] == 1.0  # drawn while it pulls
+    env._render_option(opt)
+    assert opt.tendongroup[3] and opt.geomgroup[3]  # drawn while it pulls
     assert d.ctrl[env._act_id] == pytest.approx(150.0)
     # The tendon actuator pulls: negative force, along the rope from the trunk to the anchor.
     assert d.actuator_force[env._act_id] == pytest.approx(-150.0)
@@ -169,7 +172,8 @@ def test_rope_pulls_the_trunk_toward_the_anchor():
     assert shift @ np.array([math.cos(az), math.sin(az)]) > 0.01  # moved toward the anchor
     for _ in range(20):  # past the pull's end
         _, _, _, _, info = env.step(None)
-    assert d.ctrl[env._act_id] == 0.0 and m.tendon_rgba[env._tendon_id, 3] == 0.0
+    env._render_option(opt)
+    assert d.ctrl[env._act_id] == 0.0 and not opt.tendongroup[3]
     met = env.episode_metrics()
     assert met["pulls"] == 1 and met["pulls_completed"] == 1
     assert met["impulse_ns"] == pytest.approx(150.0 * (0.5 - 0.1), rel=0.02)  # the raised-cosine edges
