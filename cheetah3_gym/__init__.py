@@ -26,3 +26,6 @@ def __getattr__(name):
 
 __all__ = ["Cheetah3Params", "LEG_NAMES", "JOINT_NAMES", "GRAVITY", "nominal_joint_angles",
            "__version__", *_LAZY]
+
+# Registers the Gymnasium ids (imports only gymnasium's registry, not the environments).
+from cheetah3_gym import registration as _registration  # noqa: E402,F401

@@ -125,6 +125,9 @@ def main(argv: list[str] | None = None) -> int:
         # Built-in defaults: the README's main job.
         args = ap.parse_args(["run", "--duration", "10"])
     if args.command == "run":
+        if args.video:
+            # Offscreen rendering on the CPU; must be chosen before MuJoCo is imported.
+            os.environ.setdefault("MUJOCO_GL", "egl")
         return _cmd_run(args)
     ap.print_help()
     return 2

@@ -225,7 +225,7 @@ class Simulator:
         self.torque_gain = np.ones(12)
         if r.torque_gain is not None:
             self.torque_gain = rng.uniform(*r.torque_gain, size=12)
-            m.actuator_gainprm[:, 0] = self.torque_gain
+            m.actuator_gainprm[:12, 0] = self.torque_gain
         self.payload_mass = 0.0
         if r.payload_mass is not None:
             self.payload_mass = float(rng.uniform(*r.payload_mass))

@@ -241,6 +241,13 @@ class LocomotionController:
         self.residual_footholds[:] = 0.0
         self.residual_apex[:] = 0.0
         self.residual_torques[:] = 0.0
+        self._R_prev[:] = np.eye(3)
+        self.posture_des = (0.0, 0.0)
+        self.swing_start[:] = 0.0
+        self._plan_start = 0
+        self.reference = None
+        self.contact_estimate = None
+        self.command.clear()
         self._est_ready = False
         self._truth = truth
         self.estimate: StateEstimate | None = None

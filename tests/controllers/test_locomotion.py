@@ -12,11 +12,28 @@ from controllers.locomotion import LocomotionConfig, LocomotionController
 
 
 def test_controllers_import_neither_mujoco_nor_gymnasium():
+    """No controllers module imports MuJoCo or Gymnasium; at run time, importing all of
+    them loads no MuJoCo (``import cheetah3_gym`` itself registers the Gymnasium ids, so
+    gymnasium's registry is the one thing the package brings along)."""
+    import ast
+    import pathlib
+
+    import controllers
+
+    for path in pathlib.Path(controllers.__file__).parent.glob("*.py"):
+        tree = ast.parse(path.read_text())
+        for node in ast.walk(tree):
+            names = []
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module:
+                names = [node.module]
+            for name in names:
+                assert name.split(".")[0] not in ("mujoco", "gymnasium"), (path.name, name)
     code = ("import sys, importlib, pkgutil, controllers\n"
             "for m in pkgutil.iter_modules(controllers.__path__):\n"
             "    importlib.import_module('controllers.' + m.name)\n"
-            "bad = [n for n in ('mujoco', 'gymnasium') if n in sys.modules]\n"
-            "print(','.join(bad))\n")
+            "print(','.join(n for n in ('mujoco', 'envs') if n in sys.modules))\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == ""
 
@@ -101,3 +118,24 @@ def test_zero_residuals_change_nothing():
             reading = sim.step(ctrl.step(reading))
         runs.append(sim.data.qpos.copy())
     np.testing.assert_array_equal(runs[0], runs[1])
+
+
+def test_reset_leaks_nothing_from_the_previous_episode():
+    """A reused controller reproduces a fresh one exactly after reset."""
+    def run(ctrl, sim, ticks=600):
+        reading = sim.reset(seed=6)
+        ctrl.reset(reading)
+        ctrl.set_command(0.8)
+        out = []
+        for _ in range(ticks):
+            cmd = ctrl.step(reading)
+            out.append(cmd.data.copy())
+            reading = sim.step(cmd)
+        return np.array(out)
+
+    sim = Simulator()
+    used = LocomotionController(LocomotionConfig(controller="mpc", gait="trot"))
+    run(used, sim, 900)  # a first, different episode
+    again = run(used, sim)
+    fresh = run(LocomotionController(LocomotionConfig(controller="mpc", gait="trot")), sim)
+    np.testing.assert_array_equal(again, fresh)

@@ -13,31 +13,37 @@ from envs import ENV_IDS
 from envs.base import RESIDUAL_MODES
 from envs.rendering import has_display
 
-sb3_env_checker = pytest.importorskip("stable_baselines3.common.env_checker")
+try:
+    from stable_baselines3.common import env_checker as sb3_env_checker
+except ImportError:  # the "test" extra installs it
+    sb3_env_checker = None
+
+
+def _checked(env):
+    """Gymnasium's check_env, then stable-baselines3's; the warnings both raised."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        # Without a display the "human" mode cannot open a window: the render modes are
+        # checked separately (rgb_array below) and where a display exists.
+        check_env(env.unwrapped, skip_render_check=not has_display())
+        if sb3_env_checker is not None:
+            sb3_env_checker.check_env(env.unwrapped, warn=True)
+    env.close()
+    return [str(w.message) for w in caught]
 
 
 @pytest.mark.parametrize("residual", RESIDUAL_MODES)
 @pytest.mark.parametrize("env_id", ENV_IDS)
 def test_gymnasium_and_sb3_checkers_pass_without_warnings(env_id, residual):
-    env = gym.make(env_id, residual=residual)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        # Without a display the "human" mode cannot open a window: the render modes are
-        # checked separately below (rgb_array) and where a display exists.
-        check_env(env.unwrapped, skip_render_check=not has_display())
-        sb3_env_checker.check_env(env.unwrapped, warn=True)
-    env.close()
-    assert [str(w.message) for w in caught] == []
+    assert _checked(gym.make(env_id, residual=residual)) == []
+    if sb3_env_checker is None:
+        pytest.skip("stable-baselines3 is not installed: only Gymnasium's checker ran")
 
 
 def test_rope_pull_on_stairs_passes_the_checkers():
-    env = gym.make("Cheetah3/RopePull-v0", terrain="stairs", residual="footholds")
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        check_env(env.unwrapped, skip_render_check=True)
-        sb3_env_checker.check_env(env.unwrapped, warn=True)
-    env.close()
-    assert [str(w.message) for w in caught] == []
+    assert _checked(gym.make("Cheetah3/RopePull-v0", terrain="stairs", residual="footholds")) == []
+    if sb3_env_checker is None:
+        pytest.skip("stable-baselines3 is not installed: only Gymnasium's checker ran")
 
 
 def test_rgb_array_render_passes_the_passive_checker():

@@ -1,0 +1,225 @@
+"""``Cheetah3/RopePull-v0``: a rope pulls the robot at random times, directions and
+strengths while it stands, walks or climbs (paper Sec. IV-C and its video: "pulled with a
+rope off of the steps").
+
+The rope is a MuJoCo spatial tendon from a mocap anchor to the trunk's ``rope_attach``
+site (on top of the trunk), pulled by a tendon actuator (``envs.terrain.add_rope``): the
+force acts along the rope, at the attachment point, and the rope is drawn in renders
+while it pulls (hidden while slack). At each pull the anchor is placed ``rope_length``
+from the attachment point in the pull's direction; the tension rises with a raised cosine
+over ``min(0.1 s, pull_duration / 3)``, holds, and falls the same way.
+
+Pull schedule (drawn from the episode's generator, so a seed fixes it): the first pull
+starts at ``first_pull_s``; each next pull starts ``interval`` after the previous one
+ended; strength (peak tension, N), duration (s), azimuth (uniform over the circle, world
+frame) and elevation (above the horizontal) are uniform in their ranges.
+
+Task arguments (with the common ones of ``envs.base``)
+======================================================
+
+====================  ===============  ===================================================
+keyword               default          meaning
+====================  ===============  ===================================================
+``terrain``           ``"flat"``       ``flat`` or ``stairs`` (the Stairs-v0 staircase)
+``speed``             0.5 / 0.4        m/s forward command (flat / stairs); 0 on flat:
+                                       the gait steps in place (``gait="stand"``: stands)
+``strength``          (60, 160)        N, peak tension range
+``pull_duration``     (0.2, 0.6)       s, pull length range
+``interval``          (1.5, 3.0)       s, from the end of one pull to the next
+``first_pull_s``      2.5              s, start of the first pull
+``elevation_deg``     (0, 30)          degrees above the horizontal
+``rope_length``       1.5              m, drawn rope length at the pull's start
+``rise``, ``run``,    stairs defaults  the staircase (``terrain="stairs"`` only)
+``steps``
+``episode_s``         15.0 (flat)      s, nominal episode length (flat only; on stairs the
+                                       climb's time limit plus 3 s)
+====================  ===============  ===================================================
+
+Defaults are placeholders until the reference controller's survival rate is measured
+(``benchmarks/calibrate_tasks.py``): about 0.15–0.35 mg of pull for a fraction of a
+second. Easier: weaker or shorter pulls; harder: stronger, longer, more frequent ones.
+
+Episode end and success
+=======================
+A fall ends the episode. Flat: success is not falling before the time limit. Stairs:
+success is standing on the platform without a fall (the episode ends there, as in
+Stairs-v0).
+
+Metrics added to ``info["metrics"]``: ``pulls`` (pulls started), ``pulls_completed`` (pulls
+that ended before a fall), ``max_tension_n``, ``impulse_ns`` (total rope impulse), and on
+stairs the Stairs-v0 metrics.
+
+Version history
+===============
+* v0: initial version.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from envs.base import Cheetah3Env, _check_choice, _check_number, _check_range
+from envs.stairs import StairsProgress, stairs_duration_s
+from envs.terrain import (ROPE_ACTUATOR, ROPE_ANCHOR_BODY, ROPE_ATTACH_SITE, ROPE_GROUP, ROPE_TENDON,
+                          StairsGeometry, add_rope, add_stairs)
+
+TERRAINS = ("flat", "stairs")
+MAX_TENSION_N = 2000.0
+
+
+class RopePullEnv(Cheetah3Env):
+    """Random rope pulls on flat ground or on the stairs (module docstring)."""
+
+    def __init__(self, *, terrain: str = "flat", speed: float | None = None,
+                 strength=(60.0, 160.0), pull_duration=(0.2, 0.6), interval=(1.5, 3.0),
+                 first_pull_s: float = 2.5, elevation_deg=(0.0, 30.0), rope_length: float = 1.5,
+                 rise: float = 0.178, run: float = 0.279, steps: int = 4, episode_s: float = 15.0,
+                 **kwargs: Any):
+        _check_choice("terrain", terrain, TERRAINS)
+        self.terrain = terrain
+        if speed is None:
+            speed = 0.5 if terrain == "flat" else 0.4
+        self.speed = _check_number("speed", speed, 0.0 if terrain == "flat" else 0.05, 2.0)
+        self.strength = _check_range("strength", strength, 0.0, MAX_TENSION_N)
+        self.pull_duration = _check_range("pull_duration", pull_duration, 0.01, 10.0)
+        self.interval = _check_range("interval", interval, 0.0, 100.0)
+        self.first_pull_s = _check_number("first_pull_s", first_pull_s, 0.0, 1000.0)
+        el = _check_range("elevation_deg", elevation_deg, -60.0, 89.0)
+        self.elevation = (math.radians(el[0]), math.radians(el[1]))
+        self.rope_length = _check_number("rope_length", rope_length, 0.3, 10.0)
+        self._episode_s = _check_number("episode_s", episode_s, 0.0, 3600.0, lo_open=True)
+        self.geometry = StairsGeometry(rise=rise, run=run, steps=steps) if terrain == "stairs" else None
+        try:
+            super().__init__(**kwargs)
+        except ValueError as e:
+            if "broadcast" not in str(e):
+                raise
+            # The rope adds a 13th actuator; a simulator that randomises every actuator's
+            # gain with 12 values cannot build this model.
+            raise ValueError("randomization.torque_gain is not supported with the rope yet: the "
+                             "simulator draws 12 gains for all 13 actuators (the rope's is the "
+                             "13th); leave torque_gain=None") from e
+
+    # ------------------------------------------------------------------------------------
+    def _build_terrain(self, spec: mujoco.MjSpec) -> None:
+        if self.geometry is not None:
+            add_stairs(spec, self.geometry, self.params)
+        add_rope(spec, MAX_TENSION_N)
+
+    def _setup_task(self) -> None:
+        m = self.model
+        self._act_id = m.actuator(ROPE_ACTUATOR).id
+        self._tendon_id = m.tendon(ROPE_TENDON).id
+        self._anchor_mocap = m.body_mocapid[m.body(ROPE_ANCHOR_BODY).id]
+        self._attach_site = m.site(ROPE_ATTACH_SITE).id
+        self._rope_visible = False
+        self.climb = (StairsProgress(self.geometry, self.sim.foot_site_ids, self.params.foot_radius)
+                      if self.geometry is not None else None)
+
+    @property
+    def episode_duration_s(self) -> float:
+        if self.geometry is None:
+            return self._episode_s
+        return stairs_duration_s(self.geometry, self.speed, self.stand_s, self.ramp_s) + 3.0
+
+    def _show_rope(self, visible: bool) -> None:
+        self._rope_visible = visible
+
+    def _render_option(self, option: mujoco.MjvOption) -> None:
+        option.tendongroup[ROPE_GROUP] = self._rope_visible
+        option.geomgroup[ROPE_GROUP] = self._rope_visible
+
+    def _draw_pull(self, start: float) -> None:
+        rng = self._rng
+        self._pull = (start,
+                      float(rng.uniform(*self.pull_duration)),
+                      float(rng.uniform(*self.strength)),
+                      float(rng.uniform(-math.pi, math.pi)),
+                      float(rng.uniform(*self.elevation)))
+        self._pull_active = False
+
+    def _reset_task(self, rng: np.random.Generator) -> None:
+        self._rng = rng
+        self._draw_pull(self.first_pull_s)
+        self._pulls = 0
+        self._pulls_completed = 0
+        self._max_tension = 0.0
+        self._impulse = 0.0
+        self._tension = 0.0
+        self._show_rope(False)
+        self.data.ctrl[self._act_id] = 0.0
+        self.data.mocap_pos[self._anchor_mocap] = self.model.body_pos[self.model.body(ROPE_ANCHOR_BODY).id]
+        if self.climb is not None:
+            self.climb.reset(self.data)
+
+    def tension_profile(self, t: float) -> float:
+        """Rope tension (N) of the current pull at time t."""
+        start, dur, peak, _, _ = self._pull
+        s = t - start
+        if s < 0.0 or s >= dur:
+            return 0.0
+        r = min(0.1, dur / 3.0)
+        if s < r:
+            return peak * 0.5 * (1.0 - math.cos(math.pi * s / r))
+        if s > dur - r:
+            return peak * 0.5 * (1.0 - math.cos(math.pi * (dur - s) / r))
+        return peak
+
+    def _pre_tick(self, t: float) -> None:
+        start, dur, peak, az, el = self._pull
+        if not self._pull_active and t >= start:
+            # Place the anchor along the pull's direction and show the rope.
+            self._pull_active = True
+            self._pulls += 1
+            mujoco.mj_kinematics(self.model, self.data)
+            p = self.data.site_xpos[self._attach_site]
+            ce = math.cos(el)
+            self.data.mocap_pos[self._anchor_mocap] = p + self.rope_length * np.array(
+                [ce * math.cos(az), ce * math.sin(az), math.sin(el)])
+            self._show_rope(True)
+        if self._pull_active:
+            tension = self.tension_profile(t)
+            self.data.ctrl[self._act_id] = tension
+            self._tension = tension
+            self._max_tension = max(self._max_tension, tension)
+            self._impulse += tension * self.sim.control_dt
+            if t >= start + dur:
+                self.data.ctrl[self._act_id] = 0.0
+                self._tension = 0.0
+                self._pulls_completed += 1
+                self._show_rope(False)
+                self._draw_pull(start + dur + float(self._rng.uniform(*self.interval)))
+
+    def _command(self, t: float) -> tuple[float, float, float]:
+        return (self.speed * self._ramp(t), 0.0, 0.0)
+
+    def _task_termination(self) -> str | None:
+        if self.climb is not None and self.climb.update(self.data, self.sim.time):
+            return "success"
+        return None
+
+    def _task_rewards(self) -> dict[str, float]:
+        if self.climb is None:
+            return {}
+        w = self.reward_weights
+        out = {}
+        if not self.sim.diverged:
+            out["progress"] = w.progress * self.climb.progress(self.data)
+        if self._termination == "success":
+            out["success"] = w.success
+        return out
+
+    def _success(self) -> bool:
+        ok = not (self._fell or self.sim.diverged)
+        return ok and (self.climb is None or self.climb.on_platform)
+
+    def _task_metrics(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"pulls": self._pulls, "pulls_completed": self._pulls_completed,
+                               "max_tension_n": self._max_tension, "impulse_ns": self._impulse}
+        if self.climb is not None:
+            out.update(self.climb.metrics())
+        return out

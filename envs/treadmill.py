@@ -1,0 +1,201 @@
+"""``Cheetah3/Treadmill-v0``: walk on a moving belt at the speeds of a schedule (paper Sec. IV-A).
+
+The paper's steady-state trials ran the robot on a treadmill at several speeds per gait
+and measured the cost of transport, CoT = P / (m g v) with P the battery power of the
+motors (the computer's 85 W excluded). Here a belt (a static box with a MuJoCo surface
+velocity, ``envs.terrain.add_treadmill``) moves toward −x at the scheduled speed; the
+robot is commanded to walk forward at the belt speed, so that it stays in place, and must
+stay on the belt. Like any robot on a treadmill it senses nothing of the belt: its leg
+odometry measures its velocity relative to the belt surface.
+
+Belt schedule
+=============
+The belt stands still while the robot stands (``stand_s``), then accelerates at
+``belt_acceleration`` to each speed of ``speeds`` in turn and holds it for ``hold_s``.
+The command is the belt speed at every tick (the ramps replace the base class's command
+ramp, so ``ramp_s`` is not used). Defaults: a sweep 0.5 → 1.5 m/s in 0.25 m/s steps, 4 s
+each, like the paper's trials across speeds (Fig. 5). Optional ``operator_gain`` (1/s)
+adds what a treadmill operator's joystick would: a correction of the command toward the
+belt's centre line and heading, from the true pose, clipped to ±0.3 m/s and ±0.3 rad/s.
+It is off by default: the reference controller must hold its place by itself.
+
+Task arguments (with the common ones of ``envs.base``)
+======================================================
+
+======================  ================================  ==========================================
+keyword                 default                           meaning
+======================  ================================  ==========================================
+``speeds``              (0.5, 0.75, 1.0, 1.25, 1.5)       belt speeds, m/s, each in [0, 3]
+``hold_s``              4.0                               s at each speed
+``belt_acceleration``   0.5                               m/s² between speeds
+``belt_length``         4.0                               m (the robot starts at the centre)
+``belt_width``          1.2                               m
+``operator_gain``       0.0                               1/s, steering toward the centre (off)
+======================  ================================  ==========================================
+
+The difficulty defaults are placeholders until the reference controller's success rate is
+measured (``benchmarks/calibrate_tasks.py``); easier: lower ``speeds``, a wider belt, or
+``operator_gain`` > 0; harder: faster speeds, ``bound`` or ``pace``, a narrower belt.
+
+Episode end: a fall, a divergence, or the trunk leaving the belt (``termination =
+"off_belt"``) ends it; the time limit is the schedule's length
+(``episode_duration_s``). Success: on the belt and upright at the time limit.
+
+Metrics added to ``info["metrics"]``: ``belt_distance_m`` (distance walked relative to the
+belt), per speed held ``cot_at_<v>`` (CoT over that hold) and ``speed_error_at_<v>``
+(mean forward velocity relative to the belt minus the belt speed, m/s), ``max_offset_m``
+(largest horizontal distance of the trunk from its start). CoT and ``velocity_rmse_mps``
+are relative to the belt.
+
+Version history
+===============
+* v0: initial version.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from cheetah3_gym.params import GRAVITY
+from envs.base import Cheetah3Env, _check_number
+from envs.terrain import BELT_GEOM, TreadmillGeometry, add_treadmill
+
+DEFAULT_SPEEDS = (0.5, 0.75, 1.0, 1.25, 1.5)
+
+
+class TreadmillEnv(Cheetah3Env):
+    """The robot walks on a moving belt at the speeds of a schedule (module docstring)."""
+
+    def __init__(self, *, speeds=DEFAULT_SPEEDS, hold_s: float = 4.0, belt_acceleration: float = 0.5,
+                 belt_length: float = 4.0, belt_width: float = 1.2, operator_gain: float = 0.0,
+                 **kwargs: Any):
+        if isinstance(speeds, (int, float)) and not isinstance(speeds, bool):
+            speeds = (speeds,)
+        try:
+            speeds = tuple(float(v) for v in speeds)
+        except (TypeError, ValueError):
+            raise ValueError(f"speeds = {speeds!r}: expected a sequence of belt speeds in [0, 3] m/s") from None
+        if not speeds or not all(math.isfinite(v) and 0.0 <= v <= 3.0 for v in speeds):
+            raise ValueError(f"speeds = {speeds!r}: expected a non-empty sequence of belt speeds in [0, 3] m/s")
+        self.speeds = speeds
+        self.hold_s = _check_number("hold_s", hold_s, 0.0, 600.0, lo_open=True)
+        self.belt_acceleration = _check_number("belt_acceleration", belt_acceleration, 0.0, 10.0, lo_open=True)
+        self.operator_gain = _check_number("operator_gain", operator_gain, 0.0, 10.0)
+        self.geometry = TreadmillGeometry(length=_check_number("belt_length", belt_length, 1.0, 100.0),
+                                          width=_check_number("belt_width", belt_width, 0.6, 20.0))
+        super().__init__(**kwargs)
+        self._build_schedule()
+
+    # ------------------------------------------------------------------------------------
+    def _build_terrain(self, spec: mujoco.MjSpec) -> None:
+        add_treadmill(spec, self.geometry, self.params)
+
+    def _setup_task(self) -> None:
+        self._belt_id = self.model.geom(BELT_GEOM).id
+        self._belt_velocity = np.zeros(3)
+        self._belt_offset = np.zeros(3)
+
+    def _build_schedule(self) -> None:
+        """Piecewise-linear belt speed: breakpoints (t, v) and the hold windows."""
+        t, v = self.stand_s, 0.0
+        times, values, holds = [0.0, t], [0.0, 0.0], []
+        for s in self.speeds:
+            t += abs(s - v) / self.belt_acceleration
+            times.append(t)
+            values.append(s)
+            holds.append((t, t + self.hold_s, s))
+            t += self.hold_s
+            times.append(t)
+            values.append(s)
+            v = s
+        self._sched_t = np.array(times)
+        self._sched_v = np.array(values)
+        self._holds = holds
+        self._duration = t
+
+    @property
+    def episode_duration_s(self) -> float:
+        return self._duration
+
+    def belt_speed(self, t: float) -> float:
+        """Scheduled belt speed at time t, m/s (the last speed after the schedule)."""
+        return float(np.interp(t, self._sched_t, self._sched_v))
+
+    def _before_sim_reset(self) -> None:
+        # The belt is at rest while the simulator places and settles the robot.
+        self.model.geom_surfacevel[self._belt_id, :] = 0.0
+
+    def _reset_task(self, rng: np.random.Generator) -> None:
+        self._belt_velocity[:] = 0.0
+        self._belt_offset[:] = 0.0
+        self.model.geom_surfacevel[self._belt_id, :] = 0.0
+        # MuJoCo enables surface velocities only when a geom had a non-zero one at compile
+        # time or at mj_setConst (which Simulator.reset calls); ours changes at run time.
+        self.model.flg_surfacevel = True
+        self._speed_now = 0.0
+        self._hold_index = -1
+        # Per speed held: energy, distance relative to the belt, sum of speed errors, ticks.
+        self._hold_acc = {v: [0.0, 0.0, 0.0, 0] for _, _, v in self._holds}
+        self._hold_e0 = 0.0
+        self._start_xy = self.data.qpos[0:2].copy()
+        self._max_offset = 0.0
+
+    def _pre_tick(self, t: float) -> None:
+        v = self.belt_speed(t)
+        self._speed_now = v
+        self.model.geom_surfacevel[self._belt_id, 0] = -v
+        self._belt_velocity[0] = -v
+        self._belt_offset[0] += v * self.sim.control_dt
+        # Per-speed accounting over each hold window.
+        k = self._hold_index
+        if k + 1 < len(self._holds) and t >= self._holds[k + 1][0]:
+            self._hold_index = k = k + 1
+            self._hold_e0 = self.sim.energy_j
+        if k >= 0 and t < self._holds[k][1]:
+            acc = self._hold_acc[self._holds[k][2]]
+            v_rel = float(self.data.qvel[0]) + v
+            e = self.sim.energy_j
+            acc[0] += e - self._hold_e0
+            self._hold_e0 = e
+            acc[1] += v_rel * self.sim.control_dt
+            acc[2] += v_rel - v
+            acc[3] += 1
+
+    def _frame_velocity(self) -> np.ndarray:
+        return self._belt_velocity
+
+    def _frame_offset(self) -> np.ndarray:
+        return self._belt_offset
+
+    def _command(self, t: float) -> tuple[float, float, float]:
+        v = self.belt_speed(t)
+        k = self.operator_gain
+        if k <= 0.0:
+            return (v, 0.0, 0.0)
+        d = self.data
+        q = d.qpos[3:7]
+        yaw = math.atan2(2 * (q[0] * q[3] + q[1] * q[2]), 1 - 2 * (q[2] ** 2 + q[3] ** 2))
+        ex, ey = self._start_xy[0] - d.qpos[0], self._start_xy[1] - d.qpos[1]
+        c, s = math.cos(yaw), math.sin(yaw)
+        clip = lambda x, m: max(-m, min(m, x))  # noqa: E731
+        return (v + clip(k * (c * ex + s * ey), 0.3), clip(k * (-s * ex + c * ey), 0.3), clip(-k * yaw, 0.3))
+
+    def _task_termination(self) -> str | None:
+        x, y = float(self.data.qpos[0]), float(self.data.qpos[1])
+        self._max_offset = max(self._max_offset, math.hypot(x - self._start_xy[0], y - self._start_xy[1]))
+        if not self.geometry.contains(x, y):
+            return "off_belt"
+        return None
+
+    def _task_metrics(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"belt_distance_m": float(self._belt_offset[0]),
+                               "max_offset_m": float(self._max_offset)}
+        for v, (energy, dist, err, n) in self._hold_acc.items():
+            key = f"{v:g}"
+            out[f"cot_at_{key}"] = float(energy / (self._mass * GRAVITY * dist)) if dist > 0.05 and n else float("nan")
+            out[f"speed_error_at_{key}"] = float(err / n) if n else float("nan")
+        return out
