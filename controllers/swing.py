@@ -101,33 +101,13 @@ class SwingTrajectory:
         self.duration = max(float(duration), 1e-3)
         self.apex = apex
 
-    def evaluate(self, phase: float, p_out: np.ndarray, v_out: np.ndarray, a_out: np.ndarray) -> None:
-        """Position, velocity, acceleration at swing phase ∈ [0, 1] (world frame)."""
-        t = min(max(phase, 0.0), 1.0)
-        T = self.duration
-        s = t * t * (3.0 - 2.0 * t)
-        ds = 6.0 * t * (1.0 - t) / T
-        dds = (6.0 - 12.0 * t) / (T * T)
-        for k in range(2):
-            delta = self.end[k] - self.start[k]
-            p_out[k] = self.start[k] + s * delta
-            v_out[k] = ds * delta
-            a_out[k] = dds * delta
-        # z: up to the apex (relative to the higher end point) in the first half, then down.
-        z0, z1 = self.start[2], self.end[2]
-        top = max(z0, z1) + self.apex
-        if t < 0.5:
-            u = 2.0 * t
-            lo, hi = z0, top
-        else:
-            u = 2.0 * t - 1.0
-            lo, hi = top, z1
-        su = u * u * (3.0 - 2.0 * u)
-        dsu = 6.0 * u * (1.0 - u) * 2.0 / T
-        ddsu = (6.0 - 12.0 * u) * 4.0 / (T * T)
-        p_out[2] = lo + su * (hi - lo)
-        v_out[2] = dsu * (hi - lo)
-        a_out[2] = ddsu * (hi - lo)
+    def evaluate(self, phase: float, p_out: np.ndarray, v_out: np.ndarray, a_out: np.ndarray,
+                 lift_delay: float = 0.0, up: float = 0.5) -> None:
+        """Position, velocity, acceleration at swing phase ∈ [0, 1] (world frame): cubic
+        blend 3φ² − 2φ³ in x–y; z up to ``apex`` above the higher end point, then down
+        (``lift_delay``/``up``: the obstacle swing, see ``_swing_reference``)."""
+        _swing_reference(self.start, self.end, self.duration, self.apex, float(phase),
+                         p_out, v_out, a_out, lift_delay, up)
 
 
 @njit(cache=True)

@@ -117,3 +117,15 @@ def test_closed_form_jacobian_and_jdot_qdot_match_pinocchio(dyn):
         np.testing.assert_allclose(dyn.jacobian[i], jac, atol=1e-12)
         acc = pin.getFrameClassicalAcceleration(model, data, fid, frame).linear
         np.testing.assert_allclose(dyn.jdot_qdot[i], acc, rtol=1e-6, atol=1e-6)
+
+
+def test_obstacle_swing_lifts_before_it_moves():
+    traj = SwingTrajectory()
+    traj.set(np.array([0.0, 0.0, 0.02]), np.array([0.3, 0.0, 0.2]), 0.3, 0.26)
+    p, v, a = np.zeros(3), np.zeros(3), np.zeros(3)
+    traj.evaluate(0.2, p, v, a, lift_delay=0.25, up=0.4)
+    assert p[0] == pytest.approx(0.0) and p[2] > 0.15  # rising, not moving forward yet
+    traj.evaluate(0.4, p, v, a, lift_delay=0.25, up=0.4)
+    assert p[2] == pytest.approx(0.2 + 0.26)  # apex above the step
+    traj.evaluate(1.0, p, v, a, lift_delay=0.25, up=0.4)
+    np.testing.assert_allclose(p, [0.3, 0.0, 0.2])
