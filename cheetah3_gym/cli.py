@@ -70,6 +70,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--seed", type=int, default=0)
     run.add_argument("--estimator", default="kalman", choices=("kalman", "ground-truth"))
     run.add_argument("--knees", default="forward", choices=("forward", "backward"))
+    run.add_argument("--mpc-solver", default="active_set", choices=("active_set", "osqp"),
+                     help="QP solver of the convex MPC")
     run.add_argument("--no-contact-detection", action="store_true",
                      help="take the gait schedule as the contact state (ablation)")
     run.add_argument("--no-noise", action="store_true", help="turn sensor noise off")
@@ -116,7 +118,8 @@ def _cmd_run(args) -> int:
     spec = RunSpec(controller=args.controller, gait=args.gait, speed=args.speed, lateral=args.lateral,
                    yaw_rate=args.yaw_rate, duration=args.duration, seed=args.seed,
                    estimator=args.estimator, knees=args.knees,
-                   contact_detection=not args.no_contact_detection, push_n=args.push,
+                   contact_detection=not args.no_contact_detection, mpc_solver=args.mpc_solver,
+                   push_n=args.push,
                    push_time=args.push_time, gait_schedule=args.gait_switch,
                    sensor_noise=not args.no_noise, video=args.video,
                    progress=not args.json and sys.stderr.isatty())

@@ -31,6 +31,8 @@ class RunSpec:
     estimator: str = "kalman"
     knees: str = "forward"
     contact_detection: bool = True
+    mpc_solver: str = "active_set"
+    """The convex MPC's QP solver: ``active_set`` (dense dual active set, numba) or ``osqp``."""
     push_n: float = 0.0
     """Lateral push on the trunk, N, for ``push_duration`` s starting at ``push_time``."""
     push_time: float = 5.0
@@ -59,9 +61,13 @@ class RunSpec:
 def make_controller(spec: RunSpec, params=None):
     from controllers.locomotion import LocomotionConfig, LocomotionController
 
+    from dataclasses import replace
+
+    base = LocomotionConfig()
     cfg = LocomotionConfig(controller=spec.controller, estimator=spec.estimator,
                            contact_detection=spec.contact_detection, knees=spec.knees,
-                           gait="stand" if spec.ramp_s > 0 else spec.gait)
+                           gait="stand" if spec.ramp_s > 0 else spec.gait,
+                           mpc=replace(base.mpc, solver=spec.mpc_solver))
     return LocomotionController(cfg, params)
 
 
