@@ -123,17 +123,51 @@ class LocomotionConfig:
     """Plan the recovery steps with the convex MPC even when ``controller='qp'``: stepping
     out of a push needs the prediction of the coming flight and stance phases (the paper:
     gaits other than a slow trot need the MPC)."""
-    posture_gain: float = 0.6
-    """Fraction of the fitted plane's tilt (eq. 16–18) taken as the desired roll and pitch:
-    following 32° stairs fully leaves the hind legs no reach."""
-    posture_max: float = 0.35
-    """Largest posture roll/pitch, rad (20°)."""
+    posture_gain: float = 1.0
+    """Fraction of the fitted plane's tilt (eq. 16–18) taken as the desired roll and pitch.
+    The paper follows the plane fully. With the raised trunk over steps
+    (``rough_height``) the hind legs keep their reach at the full 32° of US stairs, and
+    pitching with the stairs lifts the front knees clear of the next riser: on
+    Stairs-v0 at 0.25 m/s a gain of 0.6 (cap 0.35 rad) climbed 17 of 24 seeds, 0.9
+    (0.55 rad) 21 of 24, 1.0 (0.6 rad) 44 of 48."""
+    posture_max: float = 0.6
+    """Largest posture pitch, rad (34°: above the 32.5° of US stairs)."""
+    posture_roll_max: float = 0.05
+    """Largest posture roll, rad (3°). The plane of eq. (16)–(18) through four footholds
+    on different steps (a foot on a tread, one still below the riser, a shank resting on
+    an edge) tilts sideways by 15–20° although stairs have no cross slope, and a desired
+    roll that large tips the trot over its diagonal support line: on Stairs-v0 a 0.35 rad
+    cap climbed 4 of 8 seeds, 0.05 rad 8 of 8 (with the other stair settings)."""
+    rough_height: float = 0.60
+    """Trunk height above the ground plane while a step is detected (``rough_hold``), m
+    (nominal ``height`` elsewhere). With forward-pointing knees the shank leans about
+    50° forward of the foot at 0.45 m, so at 17.8 cm above the foot it is 0.23 m ahead:
+    a foot anywhere in the front 0.23 m of a 0.279 m tread has its shank on the next
+    step's edge, and a raised foot drives the knee into the next riser. Straighter legs
+    shrink that (0.6 m: about 0.1 m): on Stairs-v0 at 0.25 m/s 0.45 m climbed 1 of 8
+    seeds, 0.57 m 7 of 8, 0.60 m 7–8 of 8."""
     step_detect_height: float = 0.03
     """A foot planted this far off the ground plane (or touching down early) reveals a
     step: the swing apex rises to ``swing.rough_apex`` and the contact-height residual of
     eq. (23) is switched off for ``rough_hold`` s."""
     slip_speed: float = 0.25
     """m/s: stance feet moving faster than this are left out of the state estimate."""
+    rough_speed_max: float = 0.25
+    """m/s: largest commanded speed while a step is detected and the ground plane of
+    eq. (16) slopes by more than ``rough_speed_slope`` (a careful stair trot, Sec.
+    IV-C): at 0.4 m/s the feet reach the risers too fast to clear them. Blind
+    Stairs-v0 at its 0.4 m/s command: 5 of seeds 0–9 climbed without the cap, 8 of 0–9
+    and 36 of 0–39 with it (a 0.2 m/s cap: 7 of 0–9)."""
+    rough_speed_gate: float = 0.6
+    """m/s: the cap applies only to commands up to this speed (a walk that meets stairs);
+    faster commands are left alone: a 1.5 m/s bound on flat ground sets the rough mode
+    too and its plane through the footholds tilts by up to 0.46 (estimator drift), and
+    capping it there doubled its velocity error."""
+    rough_speed_slope: float = 0.05
+    """Gradient |∇z| of the fitted ground plane above which ``rough_speed_max`` applies:
+    above the ≤ 0.035 the plane shows on flat ground in a trot without steps, below
+    the first footholds on a step (US stairs are 0.64); 0.15 let the robot reach the
+    first riser at full speed (7 of 10 seeds)."""
     rough_hold: float = 3.0
     rough_height_trust: float = 0.02
     plane_interval: int = 10
@@ -431,18 +465,24 @@ class LocomotionController:
 
         # --- 5. command and reference ----------------------------------------------------
         vx, vy, wz = self.user_command
+        if self.tick < self._rough_until and math.hypot(self.plane[1], self.plane[2]) > cfg.rough_speed_slope:
+            # Careful stair mode (Sec. IV-C): over detected steps on a tilted plane the
+            # forward speed of a walking command is capped; the command filter ramps to it.
+            v = math.hypot(vx, vy)
+            if cfg.rough_speed_max < v <= cfg.rough_speed_gate:
+                vx, vy = vx * cfg.rough_speed_max / v, vy * cfg.rough_speed_max / v
         ref = self.command_filter.update(vx, vy, wz, self.dt, yaw, est.position)
         self.reference = ref
         key = (self.plane[1], self.plane[2], round(ref.yaw, 3))
         if key != self._posture_key:  # eq. (16)–(18) posture, recomputed when it changes
             self._posture_key = key
             roll_p, pitch_p = plane_posture(self.plane, ref.yaw)
-            lim = cfg.posture_max
-            self.posture_des = (min(max(cfg.posture_gain * roll_p, -lim), lim),
+            lim, rlim = cfg.posture_max, cfg.posture_roll_max
+            self.posture_des = (min(max(cfg.posture_gain * roll_p, -rlim), rlim),
                                 min(max(cfg.posture_gain * pitch_p, -lim), lim))
         roll_d, pitch_d = self.posture_des
         z_ground = float(a0 + a1 * est.position[0] + a2 * est.position[1])
-        z_des = z_ground + cfg.height
+        z_des = z_ground + (cfg.rough_height if self.tick < self._rough_until else cfg.height)
         self._push_recovery(est, ref)
         stance = gait.control_contact.copy()
         swing = ~stance

@@ -41,11 +41,18 @@ class SwingConfig:
     """Scale on the capture-point term of eq. (6) (1 = the paper)."""
     max_step: float = 0.30
     """Foothold offset from the hip is clipped to this radius in x–y, m (kinematic reach)."""
-    rough_apex: float = 0.26
+    rough_apex: float = 0.20
     """Apex over stairs and obstacles (after a step is detected), m: above a 17.8 cm rise
-    plus margin (paper Sec. IV-C)."""
-    rough_lift_delay: float = 0.25
-    """Over obstacles the foot rises for this fraction of the swing before it moves."""
+    plus margin (paper Sec. IV-C). Not higher: with forward-pointing knees a foot drawn
+    up towards the hip swings the knee forward (0.33 m ahead of the hip at a 0.15 m
+    hip-foot distance) into the next riser; on ``Cheetah3/Stairs-v0`` 0.26 m climbed
+    in 1–2 of 8 seeds at 0.25 m/s, 0.20 m in 7–8 of 8 (0.17 m: 1 of 8, the toe catches
+    the tread edge)."""
+    rough_lift_delay: float = 0.10
+    """Over obstacles the foot rises for this fraction of the swing before it moves.
+    Short: a long vertical lift folds the leg (knee forward, see ``rough_apex``) while
+    the foot is still in front of the riser; 0.10 climbed in 15 of 16 seeds, 0.05 and
+    0.15 in 6 of 8, 0.25 in 5 of 8 (Stairs-v0 at 0.25 m/s)."""
     rough_up: float = 0.4
     """Over obstacles the apex is reached at this fraction of the swing."""
     search_speed: float = 0.4

@@ -17,7 +17,12 @@ keyword             default   meaning
 ``run``             0.279     m per step, in [0.15, 1.0] (US standard)
 ``steps``           4         steps below the platform, 1–30 (our choice)
 ``stairs_width``    1.5       m (our choice)
-``speed``           0.4       m/s forward command (our choice: a careful trot)
+``speed``           0.4       m/s forward command (our choice: a careful trot). Once
+                              it detects the stairs the reference controller caps
+                              its speed at 0.25 m/s (``LocomotionConfig.
+                              rough_speed_max``) and climbs 8 of seeds 0–9, 36 of
+                              0–39; at ``speed=0.25`` 10 of 0–9, 44 of 0–47 (Kalman
+                              estimator, sensor noise on)
 ``start_x``         0.8       m from the start to the first riser
 ==================  ========  ==============================================================
 
@@ -33,7 +38,7 @@ Success is standing on the platform: all four feet (ground truth) past its front
 ``termination = "success"`` and the ``success`` reward. A fall ends it too. The time limit
 (``episode_duration_s``) is the time to walk to 1 m past the platform's edge at ``speed``
 times 1.5, plus ``stand_s`` and ``ramp_s``, rounded up to a whole second (13 s at the
-defaults).
+defaults, 19 s at ``speed=0.25``).
 
 Rewards: the common terms, plus ``progress``: ``w ·`` the forward distance gained by the
 trunk this step, counted between the start and the platform's front edge + 0.5 m.
