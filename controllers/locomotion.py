@@ -159,8 +159,9 @@ class LocomotionConfig:
     Stairs-v0 at its 0.4 m/s command: 5 of seeds 0–9 climbed without the cap, 8 of 0–9
     and 36 of 0–39 with it (a 0.2 m/s cap: 7 of 0–9)."""
     rough_speed_gate: float = 0.6
-    """m/s: the cap applies only to commands up to this speed (a walk that meets stairs);
-    faster commands are left alone: a 1.5 m/s bound on flat ground sets the rough mode
+    """m/s: the stair mode (cap, raised trunk, obstacle swing, weak height trust) applies
+    only to commands up to this speed (a walk that meets stairs); faster commands are left
+    alone: a 1.5 m/s bound on flat ground sets the rough mode
     too and its plane through the footholds tilts by up to 0.46 (estimator drift), and
     capping it there doubled its velocity error."""
     rough_speed_slope: float = 0.05
@@ -364,6 +365,15 @@ class LocomotionController:
             self._mpcs[key] = ConvexMPC(_replace(cfg.mpc, dt=dt, q_weights=tuple(q)))
         return self._mpcs[key]
 
+    def _rough(self) -> bool:
+        """Careful stair mode: a step was detected recently and the operator asks for a
+        walking speed (up to ``rough_speed_gate``). A fast gait that trips the detector on
+        flat ground (a bound's hard, early touchdowns) keeps its flat-ground settings."""
+        if self.tick >= self._rough_until:
+            return False
+        vx, vy, _ = self.user_command
+        return math.hypot(vx, vy) <= self.config.rough_speed_gate
+
     def set_truth(self, truth: GroundTruth) -> None:
         """Ground truth for ``estimator='ground-truth'`` (ablation only)."""
         self._truth = truth
@@ -400,7 +410,7 @@ class LocomotionController:
             v_foot = self.estimate.velocity + (np.cross(reading.gyro, self._p_contact) + self._v_contact) @ self._R_prev.T
             slipping = np.sqrt(np.sum(v_foot * v_foot, axis=1)) > cfg.slip_speed
             trust = np.where(slipping, 0.0, trust)
-        if self.tick < self._rough_until:
+        if self._rough():
             # Over steps the flat-ground assumption is wrong: the contact height is the
             # ground plane through the footholds, weakly trusted (it only stops drift).
             a0, a1, a2 = self.plane
@@ -465,7 +475,7 @@ class LocomotionController:
 
         # --- 5. command and reference ----------------------------------------------------
         vx, vy, wz = self.user_command
-        if self.tick < self._rough_until and math.hypot(self.plane[1], self.plane[2]) > cfg.rough_speed_slope:
+        if self._rough() and math.hypot(self.plane[1], self.plane[2]) > cfg.rough_speed_slope:
             # Careful stair mode (Sec. IV-C): over detected steps on a tilted plane the
             # forward speed of a walking command is capped; the command filter ramps to it.
             v = math.hypot(vx, vy)
@@ -482,7 +492,7 @@ class LocomotionController:
                                 min(max(cfg.posture_gain * pitch_p, -lim), lim))
         roll_d, pitch_d = self.posture_des
         z_ground = float(a0 + a1 * est.position[0] + a2 * est.position[1])
-        z_des = z_ground + (cfg.rough_height if self.tick < self._rough_until else cfg.height)
+        z_des = z_ground + (cfg.rough_height if self._rough() else cfg.height)
         self._push_recovery(est, ref)
         stance = gait.control_contact.copy()
         swing = ~stance
@@ -508,7 +518,7 @@ class LocomotionController:
         sc = cfg.swing
         late = ~stance & gait.scheduled_contact
         late_time = gait.stance_phase * gait.stance_duration
-        rough = self.tick < self._rough_until
+        rough = self._rough()
         apex = (sc.rough_apex if rough else sc.apex) + self.residual_apex
         leg_commands_kernel(stance, liftoff, late, late_time, gait.swing_phase, gait.swing_duration,
                             gait.stance_duration, R, est.position, est.velocity, est.omega_body,
