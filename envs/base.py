@@ -338,6 +338,9 @@ class Cheetah3Env(gym.Env):
         self.params = params or Cheetah3Params()
         self.sim = Simulator(self.params, sim_cfg, spec_fn=self._build_world)
         self.model, self.data = self.sim.model, self.sim.data
+        from envs.rendering import setup_scene_model
+
+        setup_scene_model(self.model)
         self.dt = self.ticks_per_step * self.sim.control_dt
         self.loco_config = LocomotionConfig(controller=controller, estimator=estimator,
                                             contact_detection=contact_detection, knees=knees,
@@ -387,9 +390,11 @@ class Cheetah3Env(gym.Env):
         self._reset_state()
 
     def _build_world(self, spec: mujoco.MjSpec) -> None:
+        from envs.rendering import setup_scene_spec
         from envs.terrain import add_sky
 
         add_sky(spec)
+        setup_scene_spec(spec)
         self._build_terrain(spec)
 
     # ------------------------------------------------------------------------------------
@@ -419,6 +424,10 @@ class Cheetah3Env(gym.Env):
 
     def _render_option(self, option: mujoco.MjvOption) -> None:
         """Adjust what renderers show (visual groups) before a frame."""
+
+    def _decorate_scene(self, scene: mujoco.MjvScene) -> None:
+        """Add decoration geoms (``envs.rendering.add_box``) to a frame's scene, after the
+        model's geoms (renders only)."""
 
     def _pre_tick(self, t: float) -> None:
         """Act on the world before the tick starting at t (external forces, belt, rope)."""
@@ -742,12 +751,12 @@ class Cheetah3Env(gym.Env):
 
                 self._renderer = OffscreenRenderer(self.model, self._width, self._height)
             self._render_option(self._renderer.option)
-            return self._renderer.render(self.data, self._camera_id)
+            return self._renderer.render(self.data, self._camera_id, self._decorate_scene)
         if self._viewer is None:
             from envs.rendering import HumanViewer
 
             self._viewer = HumanViewer(self.model, self.data, self._camera_id)
-        self._viewer.sync(self.sim.time, self._render_option)
+        self._viewer.sync(self.sim.time, self._render_option, self._decorate_scene)
         return None
 
     def close(self) -> None:

@@ -5,6 +5,17 @@
 ``mujoco.Renderer`` always uses that choice. Offscreen frames here create their own context
 instead: the backend named by ``MUJOCO_GL`` when the user chose one, else EGL (headless,
 GPU or Mesa), and ``MUJOCO_GL`` is then set to ``egl`` so that later renderers agree.
+
+The task worlds change three things of the robot model's look (renders only; nothing here
+touches the physics): :func:`setup_scene_spec` replaces the world-fixed overhead sun by a
+slanted one that follows the trunk, and turns the floor's reflection off;
+:func:`setup_scene_model` shrinks the sun's shadow map to a box around the robot. With the
+sun fixed at the origin, straight overhead, and its shadow map spanning ±``stat.extent``
+(about ±5.5 m), renders showed dark wedges and stripes on the floor behind the robot
+(samples outside or at the edge of the shadow map), shadow acne on the trunk's top, black
+stair risers (vertical faces got no sunlight), and a pale mirror image of the robot in the
+floor. Tasks can add decorations to the scene after it is built (``decorate``: the
+treadmill's belt marks, which move with the belt surface).
 """
 
 from __future__ import annotations
@@ -30,6 +41,46 @@ def _gl_context_class():
     return GLContext
 
 
+SUN_LIGHT = "sun"
+"""The robot model's world-fixed light (switched off in task worlds)."""
+TRACKING_SUN_LIGHT = "tracking_sun"
+"""The task worlds' sun, on the trunk."""
+SUN_DIRECTION = (0.3, 0.45, -1.0)
+"""World direction the sunlight travels: down, toward +x (so that stair risers, which face
+−x, are lit) and toward +y (so that faces seen by the tracking camera, at −y, are lit)."""
+SUN_DISTANCE_M = 3.0
+"""Distance of the sun (the eye of its shadow map) from the trunk, against its direction."""
+SHADOW_HALF_SIZE_M = 2.5
+"""Half size of the sun's shadow map, m: the robot, its shadow and what is near it."""
+
+
+def setup_scene_spec(spec: mujoco.MjSpec) -> None:
+    """Lighting of a task world (module docstring): the robot model's world-fixed ``sun``
+    is switched off and ``tracking_sun``, a directional light on the trunk with ``mode =
+    trackcom`` (it keeps its offset from the robot's centre of mass; its direction stays
+    fixed in the world), takes its place; the floor material's reflectance is set to 0."""
+    sun = spec.light(SUN_LIGHT)
+    if sun is not None:
+        # (Switched off rather than deleted: MjSpec.delete of a light crashes MuJoCo 4.0.1.)
+        sun.active = False
+        sun.castshadow = False
+    trunk = spec.body("trunk")
+    d = np.asarray(SUN_DIRECTION, dtype=float)
+    d /= np.linalg.norm(d)
+    trunk.add_light(name=TRACKING_SUN_LIGHT, type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, dir=d,
+                    pos=-SUN_DISTANCE_M * d, mode=mujoco.mjtCamLight.mjCAMLIGHT_TRACKCOM, castshadow=True)
+    grid = spec.material("grid")
+    if grid is not None:
+        grid.reflectance = 0.0
+
+
+def setup_scene_model(model: mujoco.MjModel) -> None:
+    """After compiling: the sun's shadow map covers ±``SHADOW_HALF_SIZE_M`` around the
+    sun's axis (MuJoCo sizes it ``vis.map.shadowclip × stat.extent`` when a rendering
+    context is made)."""
+    model.vis.map.shadowclip = SHADOW_HALF_SIZE_M / max(float(model.stat.extent), 1e-6)
+
+
 class OffscreenRenderer:
     """RGB frames of one model from a fixed camera (by id), through an offscreen buffer."""
 
@@ -51,10 +102,11 @@ class OffscreenRenderer:
         self._rect = mujoco.MjrRect(0, 0, self.width, self.height)
         self._rgb = np.zeros((self.height, self.width, 3), dtype=np.uint8)
 
-    def render(self, data: mujoco.MjData, camera_id: int) -> np.ndarray:
+    def render(self, data: mujoco.MjData, camera_id: int, decorate=None) -> np.ndarray:
         """A fresh (height, width, 3) uint8 frame. Refreshes positions first (after
         ``mj_step`` the frames in ``data`` belong to the start of the last substep); that
-        touches only derived quantities, never the state the next step starts from."""
+        touches only derived quantities, never the state the next step starts from.
+        ``decorate(scene)``, when given, adds geoms to the scene before it is drawn."""
         m = self.model
         mujoco.mj_kinematics(m, data)
         mujoco.mj_camlight(m, data)
@@ -64,6 +116,8 @@ class OffscreenRenderer:
         self._camera.fixedcamid = camera_id
         mujoco.mjv_updateScene(m, data, self.option, None, self._camera,
                                mujoco.mjtCatBit.mjCAT_ALL, self._scene)
+        if decorate is not None:
+            decorate(self._scene)
         mujoco.mjr_render(self._rect, self._scene, self._con)
         mujoco.mjr_readPixels(self._rgb, None, self._rect, self._con)
         return np.flipud(self._rgb).copy()
@@ -73,6 +127,18 @@ class OffscreenRenderer:
             self._con.free()
             self._ctx.free()
             self._ctx = None
+
+
+def add_box(scene: mujoco.MjvScene, pos, half_size, rgba) -> bool:
+    """Append an axis-aligned box decoration to ``scene``; False when the scene is full."""
+    if scene.ngeom >= scene.maxgeom:
+        return False
+    g = scene.geoms[scene.ngeom]
+    mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_BOX, np.asarray(half_size, dtype=float),
+                        np.asarray(pos, dtype=float), np.eye(3).ravel(), np.asarray(rgba, dtype=np.float32))
+    g.category = mujoco.mjtCatBit.mjCAT_DECOR
+    scene.ngeom += 1
+    return True
 
 
 def has_display() -> bool:
@@ -93,7 +159,7 @@ class HumanViewer:
         self._viewer.cam.fixedcamid = camera_id
         self._wall = None
 
-    def sync(self, sim_time: float, set_option=None) -> None:
+    def sync(self, sim_time: float, set_option=None, decorate=None) -> None:
         import time
 
         now = time.perf_counter()
@@ -105,9 +171,12 @@ class HumanViewer:
             if lag > 0:
                 time.sleep(min(lag, 0.1))
         if self._viewer.is_running():
-            if set_option is not None:
-                with self._viewer.lock():
+            with self._viewer.lock():
+                if set_option is not None:
                     set_option(self._viewer.opt)
+                if decorate is not None:
+                    self._viewer.user_scn.ngeom = 0
+                    decorate(self._viewer.user_scn)
             self._viewer.sync()
 
     def close(self) -> None:

@@ -23,7 +23,8 @@ keyword               default          meaning
 ``terrain``           ``"flat"``       ``flat`` or ``stairs`` (the Stairs-v0 staircase)
 ``speed``             0.5 / 0.4        m/s forward command (flat / stairs); 0 on flat:
                                        the gait steps in place (``gait="stand"``: stands)
-``strength``          (60, 160)        N, peak tension range
+``strength``          (105, 205) /     N, peak tension range (flat / stairs)
+                      (60, 160)
 ``pull_duration``     (0.2, 0.6)       s, pull length range
 ``interval``          (1.5, 3.0)       s, from the end of one pull to the next
 ``first_pull_s``      2.5              s, start of the first pull
@@ -35,9 +36,33 @@ keyword               default          meaning
                                        climb's time limit plus 3 s)
 ====================  ===============  ===================================================
 
-Defaults are placeholders until the reference controller's survival rate is measured
-(``benchmarks/calibrate_tasks.py``): about 0.15–0.35 mg of pull for a fraction of a
-second. Easier: weaker or shorter pulls; harder: stronger, longer, more frequent ones.
+Difficulty
+==========
+On flat ground the default strength was chosen so that the reference controller (``mpc``,
+``trot``, Kalman estimator, contact detection, sensor noise, 0.5 m/s) survives most but
+not all episodes: about 0.25–0.45 mg of pull (m g ≈ 440 N) for 0.2–0.6 s, about five
+pulls in 15 s. Measured with ``benchmarks/calibrate_tasks.py --task rope-pull`` (seeds 0,
+1, …; other keywords at their defaults; the rates move with the controller: measure again
+after changing it):
+
+=====================  =====  ============  ===============================================
+``strength``, N        seeds  success       failures
+=====================  =====  ============  ===============================================
+(105, 205) (default)   40     35 (88 %)     falls, 0.7–1.1 s after a pull's start
+(60, 160) (easier)     10     10 (100 %)    —
+(100, 200)             40     37 (93 %)     falls
+(110, 210)             20     12 (60 %)     falls
+(150, 250) (harder)    10     6 (60 %)      falls, 0.5–0.8 s after a pull's start
+=====================  =====  ============  ===============================================
+
+The fatal pulls are mostly long (0.4–0.6 s), in the upper half of the range and within
+±70° of the robot's heading (pulled forward or forward and sideways while it walks
+forward); the robot falls 0.15–0.5 s after the pull ends. The rate is steep in strength:
+every episode has about five pulls, so the strongest one decides. Longer pulls weigh as
+much: ``pull_duration=(0.2, 0.7)`` with (100, 200) N gave 12 of 20. On the stairs the
+strength stays (60, 160) N (not calibrated: the climb under pulls already fails often at
+that strength). Easier: weaker or shorter pulls, a longer ``interval``; harder: stronger,
+longer, more frequent pulls.
 
 Episode end and success
 =======================
@@ -68,6 +93,8 @@ from envs.terrain import (ROPE_ACTUATOR, ROPE_ANCHOR_BODY, ROPE_ATTACH_SITE, ROP
                           StairsGeometry, add_rope, add_stairs)
 
 TERRAINS = ("flat", "stairs")
+DEFAULT_STRENGTH = {"flat": (105.0, 205.0), "stairs": (60.0, 160.0)}
+"""N, peak tension range per terrain (module docstring: flat is calibrated)."""
 MAX_TENSION_N = 2000.0
 
 
@@ -75,7 +102,7 @@ class RopePullEnv(Cheetah3Env):
     """Random rope pulls on flat ground or on the stairs (module docstring)."""
 
     def __init__(self, *, terrain: str = "flat", speed: float | None = None,
-                 strength=(60.0, 160.0), pull_duration=(0.2, 0.6), interval=(1.5, 3.0),
+                 strength=None, pull_duration=(0.2, 0.6), interval=(1.5, 3.0),
                  first_pull_s: float = 2.5, elevation_deg=(0.0, 30.0), rope_length: float = 1.5,
                  rise: float = 0.178, run: float = 0.279, steps: int = 4, episode_s: float = 15.0,
                  **kwargs: Any):
@@ -84,6 +111,8 @@ class RopePullEnv(Cheetah3Env):
         if speed is None:
             speed = 0.5 if terrain == "flat" else 0.4
         self.speed = _check_number("speed", speed, 0.0 if terrain == "flat" else 0.05, 2.0)
+        if strength is None:
+            strength = DEFAULT_STRENGTH[terrain]
         self.strength = _check_range("strength", strength, 0.0, MAX_TENSION_N)
         self.pull_duration = _check_range("pull_duration", pull_duration, 0.01, 10.0)
         self.interval = _check_range("interval", interval, 0.0, 100.0)

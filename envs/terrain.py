@@ -16,8 +16,9 @@ Pieces (frames: world x forward, z up; the robot starts at the origin facing +x)
 * :func:`add_rope` — a mocap anchor, a spatial tendon from the anchor to the trunk's
   ``rope_attach`` site (drawn in renders), and a tendon actuator whose control is the rope
   tension in N (it can only pull). The simulator writes ``data.ctrl[:12]`` only, so the
-  rope's control is ``data.ctrl[12]``. Rope and anchor are in visual group
-  ``ROPE_GROUP`` (3), which renderers show only while the rope pulls.
+  rope's control is ``data.ctrl[12]``. Rope and anchor (geom and site) are in visual group
+  ``ROPE_GROUP`` (3), which renderers show only while the rope pulls (sites of group 3 are
+  never drawn: the anchor's sphere geom marks it).
 """
 
 from __future__ import annotations
@@ -192,7 +193,9 @@ def add_rope(spec: mujoco.MjSpec, max_tension: float) -> None:
     a tendon actuator's generalised force is (∂L/∂q)ᵀ · force, and a negative force pulls
     the two ends together."""
     anchor = spec.worldbody.add_body(name=ROPE_ANCHOR_BODY, mocap=True, pos=[-1.0, 0.0, 0.6])
-    anchor.add_site(name=ROPE_ANCHOR_SITE, size=[0.02, 0.02, 0.02])
+    # The site in the rope's group too: in group 0 (the default) renders drew it, as a grey
+    # dot, where the last pull had left the anchor, also while the rope was slack.
+    anchor.add_site(name=ROPE_ANCHOR_SITE, size=[0.02, 0.02, 0.02], group=ROPE_GROUP)
     anchor.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.04, 0, 0], rgba=[0.3, 0.2, 0.1, 1.0],
                     contype=0, conaffinity=0, mass=0.0, density=0.0, group=ROPE_GROUP)
     tendon = spec.add_tendon(name=ROPE_TENDON)

@@ -29,13 +29,36 @@ keyword                 default                           meaning
 ``hold_s``              4.0                               s at each speed
 ``belt_acceleration``   0.5                               m/s² between speeds
 ``belt_length``         4.0                               m (the robot starts at the centre)
-``belt_width``          1.2                               m
+``belt_width``          2.0                               m (the difficulty knob: see below)
 ``operator_gain``       0.0                               1/s, steering toward the centre (off)
 ======================  ================================  ==========================================
 
-The difficulty defaults are placeholders until the reference controller's success rate is
-measured (``benchmarks/calibrate_tasks.py``); easier: lower ``speeds``, a wider belt, or
-``operator_gain`` > 0; harder: faster speeds, ``bound`` or ``pace``, a narrower belt.
+Difficulty
+==========
+The default belt width was chosen so that the reference controller (``mpc``, ``trot``,
+Kalman estimator, contact detection, sensor noise) succeeds on most but not all episodes.
+Measured with ``benchmarks/calibrate_tasks.py --task treadmill`` (seeds 0, 1, …; the
+rates move with the controller: measure again after changing it):
+
+==============================  =====  ============  =======================================
+setting                         seeds  success       failures
+==============================  =====  ============  =======================================
+defaults (belt 2.0 m)           20     15 (75 %)     off the belt sideways at 18.7–22 s
+``belt_width=1.2`` (harder)     8      4 (50 %)      off the belt sideways from 15 s
+``operator_gain=0.5`` (easier)  6      6 (100 %)     —
+==============================  =====  ============  =======================================
+
+The failures are heading drift, not falls: the estimator's yaw integrates the gyro's
+per-episode bias (``cheetah3_gym.simulator``, σ = 0.002 rad/s), so the true heading turns
+by 2–4° over the sweep while the estimated one holds still, and walking at the belt speed
+with that heading error carries the robot sideways, fastest in the 1.25 and 1.5 m/s
+holds. The drift is invisible to proprioception (the observation holds no absolute
+heading), so the belt width, the schedule's length and ``operator_gain`` set the rate.
+Easier: a wider belt, lower or fewer ``speeds``, a shorter ``hold_s``, ``operator_gain`` >
+0; harder: a narrower belt, faster speeds, ``bound`` or ``pace``.
+
+Renders draw marks across the belt every 0.25 m that move with its surface (the belt geom
+itself is static).
 
 Episode end: a fall, a divergence, or the trunk leaving the belt (``termination =
 "off_belt"``) ends it; the time limit is the schedule's length
@@ -65,13 +88,19 @@ from envs.base import Cheetah3Env, _check_number
 from envs.terrain import BELT_GEOM, TreadmillGeometry, add_treadmill
 
 DEFAULT_SPEEDS = (0.5, 0.75, 1.0, 1.25, 1.5)
+DEFAULT_BELT_WIDTH = 2.0
+"""m: calibrated so that the reference controller stays on the belt in about 3 episodes
+out of 4 (module docstring)."""
+BELT_MARK_SPACING_M = 0.25
+"""Spacing of the marks drawn across the belt in renders (they move with its surface)."""
+_RGBA_BELT_MARK = (0.55, 0.57, 0.6, 1.0)
 
 
 class TreadmillEnv(Cheetah3Env):
     """The robot walks on a moving belt at the speeds of a schedule (module docstring)."""
 
     def __init__(self, *, speeds=DEFAULT_SPEEDS, hold_s: float = 4.0, belt_acceleration: float = 0.5,
-                 belt_length: float = 4.0, belt_width: float = 1.2, operator_gain: float = 0.0,
+                 belt_length: float = 4.0, belt_width: float = DEFAULT_BELT_WIDTH, operator_gain: float = 0.0,
                  **kwargs: Any):
         if isinstance(speeds, (int, float)) and not isinstance(speeds, bool):
             speeds = (speeds,)
@@ -167,6 +196,24 @@ class TreadmillEnv(Cheetah3Env):
 
     def _frame_velocity(self) -> np.ndarray:
         return self._belt_velocity
+
+    def _decorate_scene(self, scene: mujoco.MjvScene) -> None:
+        # The belt geom is static (only its surface velocity moves the feet), so renders
+        # draw marks across it that travel with the belt surface.
+        from envs.rendering import add_box
+
+        g = self.geometry
+        n = max(1, round(g.length / BELT_MARK_SPACING_M))
+        spacing = g.length / n
+        x_min = g.center_x - g.length / 2
+        half = (0.015, g.width / 2 - 0.03, 0.0015)
+        shift = float(self._belt_offset[0]) % g.length
+        for i in range(n):
+            x = x_min + (i * spacing - shift) % g.length
+            if x - half[0] < x_min or x + half[0] > x_min + g.length:
+                continue
+            if not add_box(scene, (x, 0.0, half[2]), half, _RGBA_BELT_MARK):
+                break
 
     def _frame_offset(self) -> np.ndarray:
         return self._belt_offset

@@ -188,7 +188,8 @@ def test_pull_schedule_follows_the_seed():
     assert env._pull == p1
     env.reset(seed=2)
     assert env._pull != p1
-    assert 60.0 <= p1[2] <= 160.0 and 0.2 <= p1[1] <= 0.6 and p1[0] == 2.5
+    assert 105.0 <= p1[2] <= 205.0 and 0.2 <= p1[1] <= 0.6 and p1[0] == 2.5
+    assert RopePullEnv(terrain="stairs").strength == (60.0, 160.0)
 
 
 def test_rope_on_stairs_keeps_the_stairs_success_rule():
