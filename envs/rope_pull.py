@@ -60,8 +60,10 @@ The fatal pulls are mostly long (0.4–0.6 s), in the upper half of the range an
 forward); the robot falls 0.15–0.5 s after the pull ends. The rate is steep in strength:
 every episode has about five pulls, so the strongest one decides. Longer pulls weigh as
 much: ``pull_duration=(0.2, 0.7)`` with (100, 200) N gave 12 of 20. On the stairs the
-strength stays (60, 160) N (not calibrated: the climb under pulls already fails often at
-that strength). Easier: weaker or shorter pulls, a longer ``interval``; harder: stronger,
+strength stays (60, 160) N, and it is not yet a calibrated default: the reference climbs
+under those pulls in 5 of 10 seeds (seeds 0–9; falls 5.8–8.3 s in, after the second or
+third pull), and weaker (40, 120) N pulls also give 5 of 10, so the climb itself, not the
+pull strength, sets the rate (the stairs alone: 8 of 10). Easier: weaker or shorter pulls, a longer ``interval``; harder: stronger,
 longer, more frequent pulls.
 
 Episode end and success
