@@ -90,7 +90,7 @@ import mujoco
 import numpy as np
 
 from envs.base import Cheetah3Env, _check_choice, _check_number, _check_range
-from envs.stairs import StairsProgress, stairs_duration_s
+from envs.stairs import StairsProgress, climb_rewards, stairs_duration_s
 from envs.terrain import (ROPE_ACTUATOR, ROPE_ANCHOR_BODY, ROPE_ATTACH_SITE, ROPE_GROUP, ROPE_TENDON,
                           StairsGeometry, add_rope, add_stairs)
 
@@ -234,15 +234,7 @@ class RopePullEnv(Cheetah3Env):
         return None
 
     def _task_rewards(self) -> dict[str, float]:
-        if self.climb is None:
-            return {}
-        w = self.reward_weights
-        out = {}
-        if not self.sim.diverged:
-            out["progress"] = w.progress * self.climb.progress(self.data)
-        if self._termination == "success":
-            out["success"] = w.success
-        return out
+        return {} if self.climb is None else climb_rewards(self)
 
     def _success(self) -> bool:
         ok = not (self._fell or self.sim.diverged)

@@ -121,6 +121,18 @@ class StairsProgress:
                 "time_to_success_s": self.success_time, "platform_x_m": g.platform_x}
 
 
+def climb_rewards(env) -> dict[str, float]:
+    """Reward terms of a climb (stairs, rope pulls on stairs): progress up the staircase
+    and the bonus on reaching the platform."""
+    w = env.reward_weights
+    out = {}
+    if not env.sim.diverged:
+        out["progress"] = w.progress * env.climb.progress(env.data)
+    if env._termination == "success":
+        out["success"] = w.success
+    return out
+
+
 class StairsEnv(Cheetah3Env):
     """Blind stair climbing to a platform (module docstring)."""
 
@@ -150,13 +162,7 @@ class StairsEnv(Cheetah3Env):
         return "success" if self.climb.update(self.data, self.sim.time) else None
 
     def _task_rewards(self) -> dict[str, float]:
-        w = self.reward_weights
-        out = {}
-        if not self.sim.diverged:
-            out["progress"] = w.progress * self.climb.progress(self.data)
-        if self._termination == "success":
-            out["success"] = w.success
-        return out
+        return climb_rewards(self)
 
     def _success(self) -> bool:
         return self.climb.on_platform and not self._fell and not self.sim.diverged
