@@ -407,9 +407,8 @@ class LocomotionController:
         # Slip guard: a stance foot whose contact point moves (by the last estimate) faster
         # than ``slip_speed`` is sliding (on a riser, an edge): not a fixed point for eq. (21)–(23).
         if self.estimate is not None:
-            v_foot = self.estimate.velocity + (np.cross(reading.gyro, self._p_contact) + self._v_contact) @ self._R_prev.T
-            slipping = np.sqrt(np.sum(v_foot * v_foot, axis=1)) > cfg.slip_speed
-            trust = np.where(slipping, 0.0, trust)
+            _slip_guard(self.estimate.velocity, reading.gyro, self._p_contact, self._v_contact,
+                        self._R_prev, cfg.slip_speed, trust)
         if self._rough():
             # Over steps the flat-ground assumption is wrong: the contact height is the
             # ground plane through the footholds, weakly trusted (it only stops drift).
@@ -628,6 +627,21 @@ class LocomotionController:
     def solver_failures(self) -> int:
         c = self.counters
         return c["mpc_failures"] + c["qp_failures"]
+
+
+@njit(cache=True)
+def _slip_guard(v_body_world, w_body, p_c, v_c, R, slip_speed, trust):
+    """Zero the trust of feet whose contact point moves: v_b + R (ω × p_c + ṗ_c)."""
+    for i in range(4):
+        rx = w_body[1] * p_c[i, 2] - w_body[2] * p_c[i, 1] + v_c[i, 0]
+        ry = w_body[2] * p_c[i, 0] - w_body[0] * p_c[i, 2] + v_c[i, 1]
+        rz = w_body[0] * p_c[i, 1] - w_body[1] * p_c[i, 0] + v_c[i, 2]
+        s = 0.0
+        for a in range(3):
+            v = v_body_world[a] + R[a, 0] * rx + R[a, 1] * ry + R[a, 2] * rz
+            s += v * v
+        if s > slip_speed * slip_speed:
+            trust[i] = 0.0
 
 
 @njit(cache=True)
