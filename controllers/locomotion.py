@@ -257,7 +257,6 @@ class LocomotionController:
         self.contact.reset()
         self.forces = np.zeros((4, 3))
         self._plan = None
-        self._plan_age = 0
         self._last_stance = np.ones(4, dtype=bool)
         self._prev_swing = np.zeros(4, dtype=bool)
         self.footholds = np.zeros((4, 3))
@@ -571,7 +570,6 @@ class LocomotionController:
             if sol.success and np.all(np.isfinite(sol.forces)):
                 self._plan = sol.force_plan.copy()
                 self._plan_start = self.tick
-                self._plan_age = 0
             else:
                 self.counters["mpc_failures"] += 1
         if self._plan is None:
