@@ -8,15 +8,25 @@ Model (single rigid body, 13 states)::
     x = [Θ, p, ω, v, g] = [roll, pitch, yaw, px, py, pz, wx, wy, wz, vx, vy, vz, g]
 
 with ω the angular velocity in the world frame and the constant gravity state g = 9.81 m/s²,
-so the dynamics are linear without an affine term. Linearised about yaw only (small roll and
-pitch), the continuous dynamics of horizon step k are
+so the dynamics are linear without an affine term. Horizon step k is linearised about an
+attitude Θ_k = (φ_k, θ_k, ψ_k) (Z-Y-X Euler angles, R = Rz Ry Rx) held over the step:
 
-    dΘ/dt = Rz(ψ_k)ᵀ ω                        (a)
+    dΘ/dt = E(θ_k, ψ_k)⁻¹ ω                   (a)
     dp/dt = v                                  (b)
-    dω/dt = I_w,k⁻¹ Σ_i r_k,i × f_k,i,   I_w,k = Rz(ψ_k) I_body Rz(ψ_k)ᵀ      (c)
+    dω/dt = I_w,k⁻¹ Σ_i r_k,i × f_k,i,   I_w,k = R(Θ_k) I_body R(Θ_k)ᵀ      (c)
     dv/dt = Σ_i f_k,i / m − [0, 0, g]          (d)
 
-i.e. ``ẋ = A_k x + B_k u`` with u = the 12 ground reaction forces (world frame, exerted by the
+with E the Euler-rate map ω = E Θ̇, E⁻¹ = [[cψ/cθ, sψ/cθ, 0], [−sψ, cψ, 0], [cψ tθ, sψ tθ, 1]].
+The MPC paper assumes small roll and pitch, so that E⁻¹ = Rz(ψ)ᵀ and I_w = Rz I Rzᵀ
+(``MPCConfig(linearize_roll_pitch=False)``). We linearise about the roll and pitch too
+(default), because the stair posture of eq. (16)–(18) pitches the trunk by up to 33°: there
+the small-angle model takes the world inertia about x as the body's 0.35 kg·m² instead of
+I_xx cos²θ + I_zz sin²θ ≈ 0.88, and drops the yaw component of a roll rate (sin 33° = 0.54);
+its predicted attitude was off by 13° over a horizon where ours is off by 0.13°
+(``tests/controllers/test_convex_mpc.py``), and Stairs-v0 went from 8 to 10 of seeds 0–9.
+At zero roll and pitch both models are the same.
+
+In short ``ẋ = A_k x + B_k u`` with u = the 12 ground reaction forces (world frame, exerted by the
 ground on the robot) of feet FR, FL, HR, HL and r_k,i the foot position minus the centre of mass
 (world frame; it may change per horizon step for planned footholds). A_k is nilpotent
 (A_k³ = 0), so the exact zero-order-hold discretisation is the finite series
@@ -35,7 +45,7 @@ Condensed QP. The predicted states are affine in the stacked stance forces U. Be
 A_k is nilpotent with the simple structure above, the response of x_i to the force f of a
 stance foot at step j < i is known in closed form::
 
-    Θ_i : dt² T_ij G_j f,   T_ij = Rz(ψ_j)ᵀ/2 + Σ_{k=j+1}^{i-1} Rz(ψ_k)ᵀ
+    Θ_i : dt² T_ij G_j f,   T_ij = E_j⁻¹/2 + Σ_{k=j+1}^{i-1} E_k⁻¹
     p_i : dt²/m (i − j − ½) f
     ω_i : dt G_j f,         G_j = I_w,j⁻¹ [r_j ×]
     v_i : dt/m f
@@ -53,10 +63,10 @@ about 0.03 ms for a trot here (benchmarks/bench_mpc.py). OSQP is the alternative
 (``MPCConfig(solver="osqp")``): one solver cached per problem size, updated and warm-started
 from the previous plan shifted by one step; about 0.25 ms, dominated by its refactorisation.
 
-Yaw linearisation: ``yaw_linearization="reference"`` (default) linearises step k about the
-reference yaw at its start (ψ_0 = yaw of x0, ψ_k = x_ref[k-1] yaw), which predicts turning
-better than a constant yaw; ``"initial"`` uses the yaw of x0 for every step, as the MIT code
-does. Reference yaws are unwrapped (shifted by multiples of 2π) into a continuous sequence that
+Linearisation attitudes: ``yaw_linearization="reference"`` (default) linearises step k about
+the reference attitude at its start (Θ_0 = attitude of x0, Θ_k = x_ref[k-1]), which predicts
+turning better than a constant yaw; ``"initial"`` uses x0's attitude for every step, as the
+MIT code does (with yaw only). Reference yaws are unwrapped (shifted by multiples of 2π) into a continuous sequence that
 starts next to x0's yaw, so a wrapped heading never yields a 2π error.
 
 Conventions: ``x_ref[k]`` is the desired state x_{k+1} at time (k + 1)·dt; ``contacts[k]``,
@@ -143,6 +153,9 @@ class MPCConfig:
     yaw_linearization: str = "reference"
     """``"reference"``: step k is linearised about the reference yaw at its start (better for
     turning; our choice). ``"initial"``: every step about x0's yaw (MIT code)."""
+    linearize_roll_pitch: bool = True
+    """Linearise each step about the roll and pitch of its attitude as well as the yaw (our
+    choice; module docstring). ``False``: the MPC paper's small-angle model (Rz(ψ) only)."""
     solver: str = "active_set"
     """``"active_set"``: dense Goldfarb–Idnani dual active-set QP in numba (exact optimum; the
     fastest here, see benchmarks/bench_mpc.py). ``"osqp"``: OSQP 1.x with cached solvers."""
@@ -167,6 +180,10 @@ class MPCConfig:
         for f in fields(self):
             value = getattr(self, f.name)
             if f.name in ("yaw_linearization", "solver"):
+                continue
+            if f.name == "linearize_roll_pitch":
+                if not isinstance(value, (bool, np.bool_)):
+                    raise ValueError(f"MPCConfig.linearize_roll_pitch = {value!r}: expected True or False")
                 continue
             try:
                 arr = np.asarray(value, dtype=float)
@@ -250,8 +267,13 @@ def _check_inputs(x0, x_ref, r_feet, contacts):
 
 
 @njit(cache=True)
-def _yaws(x0, x_ref, reference_mode, yaw_lin, yaw_ref):
-    """Unwrapped reference yaws ``yaw_ref`` (N,) and linearisation yaws ``yaw_lin`` (N,)."""
+def _attitudes(x0, x_ref, reference_mode, roll_pitch, att, yaw_ref):
+    """Linearisation attitudes ``att`` (N, 3) = (roll, pitch, yaw) per step, and the
+    unwrapped reference yaws ``yaw_ref`` (N,).
+
+    Step 0 is linearised about x0's attitude; step k ≥ 1 about the reference at its start
+    (x_ref[k − 1]) in ``reference_mode``, else about x0's again. Without ``roll_pitch`` roll
+    and pitch are taken as zero (the MPC paper's small-angle model)."""
     n = x_ref.shape[0]
     two_pi = 2.0 * math.pi
     prev = x0[2]
@@ -260,13 +282,69 @@ def _yaws(x0, x_ref, reference_mode, yaw_lin, yaw_ref):
         y += two_pi * math.floor((prev - y) / two_pi + 0.5)
         yaw_ref[k] = y
         prev = y
-    yaw_lin[0] = x0[2]
-    for k in range(1, n):
-        yaw_lin[k] = yaw_ref[k - 1] if reference_mode else x0[2]
+    for k in range(n):
+        src_ref = reference_mode and k > 0
+        att[k, 2] = yaw_ref[k - 1] if src_ref else x0[2]
+        if not roll_pitch:
+            att[k, 0] = 0.0
+            att[k, 1] = 0.0
+        elif src_ref:
+            att[k, 0] = x_ref[k - 1, 0]
+            att[k, 1] = x_ref[k - 1, 1]
+        else:
+            att[k, 0] = x0[0]
+            att[k, 1] = x0[1]
 
 
 @njit(cache=True)
-def _build_qp(x0, x_ref, r_feet, contacts, reference_mode, prm):
+def _step_maps(att, d0, d1, d2, T, W):
+    """Per step k, at the attitude att[k] = (φ, θ, ψ) (Z-Y-X Euler angles, R = Rz Ry Rx):
+
+    T[k] = E(θ, ψ)⁻¹, the map from the world angular velocity to the Euler-angle rates,
+           [[cψ/cθ, sψ/cθ, 0], [−sψ, cψ, 0], [cψ tθ, sψ tθ, 1]]  (Rz(ψ)ᵀ at θ = 0);
+    W[k] = R I_body⁻¹ Rᵀ, the inverse world-frame inertia (Rz diag(d) Rzᵀ at φ = θ = 0).
+
+    cos θ is kept ≥ 0.1 (pitch within ±84°) so that T stays finite."""
+    n = att.shape[0]
+    for k in range(n):
+        cr = math.cos(att[k, 0])
+        sr = math.sin(att[k, 0])
+        cp = math.cos(att[k, 1])
+        sp = math.sin(att[k, 1])
+        cy = math.cos(att[k, 2])
+        sy = math.sin(att[k, 2])
+        cpi = 1.0 / max(cp, 0.1)
+        T[k, 0, 0] = cy * cpi
+        T[k, 0, 1] = sy * cpi
+        T[k, 0, 2] = 0.0
+        T[k, 1, 0] = -sy
+        T[k, 1, 1] = cy
+        T[k, 1, 2] = 0.0
+        T[k, 2, 0] = cy * sp * cpi
+        T[k, 2, 1] = sy * sp * cpi
+        T[k, 2, 2] = 1.0
+        r00 = cy * cp
+        r01 = cy * sp * sr - sy * cr
+        r02 = cy * sp * cr + sy * sr
+        r10 = sy * cp
+        r11 = sy * sp * sr + cy * cr
+        r12 = sy * sp * cr - cy * sr
+        r20 = -sp
+        r21 = cp * sr
+        r22 = cp * cr
+        W[k, 0, 0] = r00 * r00 * d0 + r01 * r01 * d1 + r02 * r02 * d2
+        W[k, 0, 1] = r00 * r10 * d0 + r01 * r11 * d1 + r02 * r12 * d2
+        W[k, 0, 2] = r00 * r20 * d0 + r01 * r21 * d1 + r02 * r22 * d2
+        W[k, 1, 1] = r10 * r10 * d0 + r11 * r11 * d1 + r12 * r12 * d2
+        W[k, 1, 2] = r10 * r20 * d0 + r11 * r21 * d1 + r12 * r22 * d2
+        W[k, 2, 2] = r20 * r20 * d0 + r21 * r21 * d1 + r22 * r22 * d2
+        W[k, 1, 0] = W[k, 0, 1]
+        W[k, 2, 0] = W[k, 0, 2]
+        W[k, 2, 1] = W[k, 1, 2]
+
+
+@njit(cache=True)
+def _build_qp(x0, x_ref, r_feet, contacts, reference_mode, roll_pitch, prm):
     """Condensed QP of eq. (5): min ½ Uᵀ H U + gᵀ U over the stance forces U.
 
     ``prm`` = [mass, dt, gravity, alpha, 1/Ixx, 1/Iyy, 1/Izz, q (12)]. Returns
@@ -277,11 +355,7 @@ def _build_qp(x0, x_ref, r_feet, contacts, reference_mode, prm):
     N = x_ref.shape[0]
     mass = prm[0]
     dt = prm[1]
-    grav = prm[2]
     alpha = prm[3]
-    d0 = prm[4]
-    d1 = prm[5]
-    d2 = prm[6]
     q = prm[7:19]
 
     nb = 0
@@ -300,80 +374,67 @@ def _build_qp(x0, x_ref, r_feet, contacts, reference_mode, prm):
                 b += 1
     n = 3 * nb
 
-    yaw_lin = np.empty(N)
+    att = np.empty((N, 3))
     yaw_ref = np.empty(N)
-    _yaws(x0, x_ref, reference_mode, yaw_lin, yaw_ref)
-    cs = np.empty(N)
-    sn = np.empty(N)
-    pc = np.zeros(N + 1)
-    ps = np.zeros(N + 1)
-    for k in range(N):
-        cs[k] = math.cos(yaw_lin[k])
-        sn[k] = math.sin(yaw_lin[k])
-        pc[k + 1] = pc[k] + cs[k]
-        ps[k + 1] = ps[k] + sn[k]
+    _attitudes(x0, x_ref, reference_mode, roll_pitch, att, yaw_ref)
+    T = np.empty((N, 3, 3))
+    W = np.empty((N, 3, 3))
+    _step_maps(att, prm[4], prm[5], prm[6], T, W)
+
+    # Tij[i, j] = T_j/2 + Σ_{k=j+1}^{i-1} T_k (j < i): the Euler-angle response at step i to
+    # a unit angular-velocity change at step j, per dt².
+    Tij = np.zeros((N + 1, N, 3, 3))
+    for j in range(N):
+        for a in range(3):
+            for c in range(3):
+                acc = 0.5 * T[j, a, c]
+                Tij[j + 1, j, a, c] = acc
+                for i in range(j + 2, N + 1):
+                    acc += T[i - 1, a, c]
+                    Tij[i, j, a, c] = acc
 
     dt2 = dt * dt
     dt4 = dt2 * dt2
     inv_m2 = 1.0 / (mass * mass)
 
     # M[j, k] = dt⁴ Σ_{i>k} T_ijᵀ Q_Θ T_ik + dt² (N − k) Q_ω  (j <= k), and the scalar
-    # position sums sp[j, k] = Σ_{i>k} (i − j − ½)(i − k − ½).  T = [[C, S, 0], [−S, C, 0],
-    # [0, 0, Z]] with C, S the (weighted) sums of cos, sin of the yaws and Z = i − j − ½.
+    # position sums sp[j, k] = Σ_{i>k} (i − j − ½)(i − k − ½).
     M = np.zeros((N, N, 3, 3))
     spos = np.zeros((N, N))
     for j in range(N):
         for k in range(j, N):
-            m00 = 0.0
-            m01 = 0.0
-            m10 = 0.0
-            m11 = 0.0
-            m22 = 0.0
             s_p = 0.0
             for i in range(k + 1, N + 1):
-                cj = 0.5 * cs[j] + pc[i] - pc[j + 1]
-                sj = 0.5 * sn[j] + ps[i] - ps[j + 1]
-                zj = i - j - 0.5
-                ck = 0.5 * cs[k] + pc[i] - pc[k + 1]
-                sk = 0.5 * sn[k] + ps[i] - ps[k + 1]
-                zk = i - k - 0.5
-                m00 += q[0] * cj * ck + q[1] * sj * sk
-                m01 += q[0] * cj * sk - q[1] * sj * ck
-                m10 += q[0] * sj * ck - q[1] * cj * sk
-                m11 += q[0] * sj * sk + q[1] * cj * ck
-                m22 += q[2] * zj * zk
-                s_p += zj * zk
+                s_p += (i - j - 0.5) * (i - k - 0.5)
+                for a in range(3):
+                    for c in range(3):
+                        acc = 0.0
+                        for t in range(3):
+                            acc += q[t] * Tij[i, j, t, a] * Tij[i, k, t, c]
+                        M[j, k, a, c] += acc
             cnt = N - k
-            M[j, k, 0, 0] = dt4 * m00 + dt2 * cnt * q[6]
-            M[j, k, 0, 1] = dt4 * m01
-            M[j, k, 1, 0] = dt4 * m10
-            M[j, k, 1, 1] = dt4 * m11 + dt2 * cnt * q[7]
-            M[j, k, 2, 2] = dt4 * m22 + dt2 * cnt * q[8]
+            for a in range(3):
+                for c in range(3):
+                    M[j, k, a, c] *= dt4
+                M[j, k, a, a] += dt2 * cnt * q[6 + a]
             spos[j, k] = s_p
 
-    # G_b = I_w⁻¹ [r ×] per stance block, I_w⁻¹ = Rz diag(d) Rzᵀ.
+    # G_b = I_w⁻¹ [r ×] per stance block.
     G = np.empty((nb, 3, 3))
     for b in range(nb):
         k = blk_step[b]
         f = blk_foot[b]
-        c = cs[k]
-        s = sn[k]
-        a00 = c * c * d0 + s * s * d1
-        a01 = c * s * (d0 - d1)
-        a11 = s * s * d0 + c * c * d1
         rx = r_feet[k, f, 0]
         ry = r_feet[k, f, 1]
         rz = r_feet[k, f, 2]
         # [r×] = [[0, −rz, ry], [rz, 0, −rx], [−ry, rx, 0]]
-        G[b, 0, 0] = a01 * rz
-        G[b, 0, 1] = -a00 * rz
-        G[b, 0, 2] = a00 * ry - a01 * rx
-        G[b, 1, 0] = a11 * rz
-        G[b, 1, 1] = -a01 * rz
-        G[b, 1, 2] = a01 * ry - a11 * rx
-        G[b, 2, 0] = -d2 * ry
-        G[b, 2, 1] = d2 * rx
-        G[b, 2, 2] = 0.0
+        for a in range(3):
+            w0 = W[k, a, 0]
+            w1 = W[k, a, 1]
+            w2 = W[k, a, 2]
+            G[b, a, 0] = w1 * rz - w2 * ry
+            G[b, a, 1] = -w0 * rz + w2 * rx
+            G[b, a, 2] = w0 * ry - w1 * rx
 
     H = np.empty((n, n))
     tmp = np.empty((3, 3))
@@ -407,13 +468,14 @@ def _build_qp(x0, x_ref, r_feet, contacts, reference_mode, prm):
     th0 = x0[0]
     th1 = x0[1]
     th2 = x0[2]
+    w0 = x0[6]
+    w1 = x0[7]
+    w2 = x0[8]
     for i in range(1, N + 1):
         k = i - 1
-        c = cs[k]
-        s = sn[k]
-        th0 += dt * (c * x0[6] + s * x0[7])
-        th1 += dt * (-s * x0[6] + c * x0[7])
-        th2 += dt * x0[8]
+        th0 += dt * (T[k, 0, 0] * w0 + T[k, 0, 1] * w1 + T[k, 0, 2] * w2)
+        th1 += dt * (T[k, 1, 0] * w0 + T[k, 1, 1] * w1 + T[k, 1, 2] * w2)
+        th2 += dt * (T[k, 2, 0] * w0 + T[k, 2, 1] * w1 + T[k, 2, 2] * w2)
         t = i * dt
         e[k, 0] = th0 - x_ref[k, 0]
         e[k, 1] = th1 - x_ref[k, 1]
@@ -432,32 +494,15 @@ def _build_qp(x0, x_ref, r_feet, contacts, reference_mode, prm):
     aG = np.zeros((N, 3))
     aL = np.zeros((N, 3))
     for j in range(N):
-        g0 = 0.0
-        g1 = 0.0
-        g2 = 0.0
-        l0 = 0.0
-        l1 = 0.0
-        l2 = 0.0
         for i in range(j + 1, N + 1):
             row = i - 1
-            cj = 0.5 * cs[j] + pc[i] - pc[j + 1]
-            sj = 0.5 * sn[j] + ps[i] - ps[j + 1]
             zj = i - j - 0.5
-            w0 = q[0] * e[row, 0]
-            w1 = q[1] * e[row, 1]
-            w2 = q[2] * e[row, 2]
-            g0 += dt2 * (cj * w0 - sj * w1) + dt * q[6] * e[row, 6]
-            g1 += dt2 * (sj * w0 + cj * w1) + dt * q[7] * e[row, 7]
-            g2 += dt2 * zj * w2 + dt * q[8] * e[row, 8]
-            l0 += (dt2 * zj * q[3] * e[row, 3] + dt * q[9] * e[row, 9]) / mass
-            l1 += (dt2 * zj * q[4] * e[row, 4] + dt * q[10] * e[row, 10]) / mass
-            l2 += (dt2 * zj * q[5] * e[row, 5] + dt * q[11] * e[row, 11]) / mass
-        aG[j, 0] = g0
-        aG[j, 1] = g1
-        aG[j, 2] = g2
-        aL[j, 0] = l0
-        aL[j, 1] = l1
-        aL[j, 2] = l2
+            for a in range(3):
+                acc = 0.0
+                for t in range(3):
+                    acc += Tij[i, j, t, a] * q[t] * e[row, t]
+                aG[j, a] += dt2 * acc + dt * q[6 + a] * e[row, 6 + a]
+                aL[j, a] += (dt2 * zj * q[3 + a] * e[row, 3 + a] + dt * q[9 + a] * e[row, 9 + a]) / mass
 
     g = np.empty(n)
     for b in range(nb):
@@ -802,14 +847,14 @@ def _shift_guess(prev_plan, prev_y, prev_contacts, blk_step, blk_foot, contacts,
 
 
 @njit(cache=True)
-def _plan_active_set(x0, x_ref, r_feet, contacts, reference_mode, prm, mu, f_min, f_max, max_iter,
-                     plan):
+def _plan_active_set(x0, x_ref, r_feet, contacts, reference_mode, roll_pitch, prm, mu, f_min, f_max,
+                     max_iter, plan):
     """Build (eq. 5) and solve with the active-set method; writes ``plan`` (N, 4, 3).
     Returns (status, changes, n_variables); a negative status names a bad input."""
     code = _check_inputs(x0, x_ref, r_feet, contacts)
     if code != 0:
         return code, 0, 0
-    H, g, blk_step, blk_foot = _build_qp(x0, x_ref, r_feet, contacts, reference_mode, prm)
+    H, g, blk_step, blk_foot = _build_qp(x0, x_ref, r_feet, contacts, reference_mode, roll_pitch, prm)
     n = g.shape[0]
     if n == 0:
         plan[:] = 0.0
@@ -865,6 +910,7 @@ class ConvexMPC:
         self._prm = np.array([c.mass, c.dt, c.gravity, c.alpha, 1.0 / c.inertia[0],
                               1.0 / c.inertia[1], 1.0 / c.inertia[2], *c.q_weights], dtype=float)
         self._ref_mode = c.yaw_linearization == "reference"
+        self._roll_pitch = bool(c.linearize_roll_pitch)
         self._r_buf = np.empty((self._N, N_FEET, 3))
         # OSQP backend state: LRU of solvers keyed by the number of stance blocks.
         self._osqp: dict[int, tuple] = {}
@@ -873,61 +919,80 @@ class ConvexMPC:
         self._prev_y: np.ndarray | None = None
 
     # ---------------------------------------------------------------------------- model ---
-    def continuous_dynamics(self, yaw: float, r_feet: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def continuous_dynamics(self, yaw: float, r_feet: np.ndarray, roll: float = 0.0,
+                            pitch: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """Continuous (A (13, 13), B (13, 12)) of the model (a)–(d) (module docstring),
-        linearised about ``yaw``;
+        linearised about the attitude (``roll``, ``pitch``, ``yaw``);
         ``r_feet`` (4, 3) foot positions minus CoM, world frame."""
-        yaw = self._check_scalar(yaw, "yaw")
+        att = np.array([[self._check_scalar(roll, "roll"), self._check_scalar(pitch, "pitch"),
+                         self._check_scalar(yaw, "yaw")]])
         r = self._check_array(r_feet, (N_FEET, 3), "r_feet")
         c = self.config
-        rz = _rz(yaw)
+        T = np.empty((1, 3, 3))
+        W = np.empty((1, 3, 3))
+        _step_maps(att, 1.0 / c.inertia[0], 1.0 / c.inertia[1], 1.0 / c.inertia[2], T, W)
         A = np.zeros((STATE_DIM, STATE_DIM))
-        A[0:3, 6:9] = rz.T
+        A[0:3, 6:9] = T[0]
         A[3:6, 9:12] = np.eye(3)
         A[11, 12] = -1.0
-        iw_inv = rz @ np.diag(1.0 / np.asarray(c.inertia)) @ rz.T
         B = np.zeros((STATE_DIM, 3 * N_FEET))
         for i in range(N_FEET):
-            B[6:9, 3 * i:3 * i + 3] = iw_inv @ _skew(r[i])
+            B[6:9, 3 * i:3 * i + 3] = W[0] @ _skew(r[i])
             B[9:12, 3 * i:3 * i + 3] = np.eye(3) / c.mass
         return A, B
 
-    def discrete_dynamics(self, yaw: float, r_feet: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def discrete_dynamics(self, yaw: float, r_feet: np.ndarray, roll: float = 0.0,
+                          pitch: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """Exact zero-order-hold discretisation (e), (Ad (13, 13), Bd (13, 12)) over ``dt``.
 
         A³ = 0, so exp(A dt) = I + A dt + A² dt²/2 and ∫₀^dt exp(A s) ds B =
         (I dt + A dt²/2 + A² dt³/6) B exactly."""
-        A, B = self.continuous_dynamics(yaw, r_feet)
+        A, B = self.continuous_dynamics(yaw, r_feet, roll, pitch)
         dt = self.config.dt
         A2 = A @ A
         Ad = np.eye(STATE_DIM) + A * dt + A2 * (dt * dt / 2.0)
         Bd = (np.eye(STATE_DIM) * dt + A * (dt * dt / 2.0) + A2 * (dt ** 3 / 6.0)) @ B
         return Ad, Bd
 
+    def linearization_attitudes(self, x0: np.ndarray,
+                                x_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(attitudes (roll, pitch, yaw) used to linearise each step (N, 3), unwrapped
+        reference yaws (N,)). Roll and pitch are zero with ``linearize_roll_pitch=False``."""
+        x0, x_ref, _, _ = self._validate(x0, x_ref, np.zeros((N_FEET, 3)),
+                                         np.ones((self._N, N_FEET)))
+        att = np.empty((self._N, 3))
+        yaw_ref = np.empty(self._N)
+        _attitudes(x0, x_ref, self._ref_mode, self._roll_pitch, att, yaw_ref)
+        return att, yaw_ref
+
     def linearization_yaws(self, x0: np.ndarray,
                            x_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(yaws used to linearise each step (N,), unwrapped reference yaws (N,))."""
-        x0, x_ref, _, _ = self._validate(x0, x_ref, np.zeros((N_FEET, 3)),
-                                         np.ones((self._N, N_FEET)))
-        yaw_lin = np.empty(self._N)
-        yaw_ref = np.empty(self._N)
-        _yaws(x0, x_ref, self._ref_mode, yaw_lin, yaw_ref)
-        return yaw_lin, yaw_ref
+        att, yaw_ref = self.linearization_attitudes(x0, x_ref)
+        return att[:, 2].copy(), yaw_ref
 
-    def condensed_dynamics(self, yaws: np.ndarray,
+    def _attitude_rows(self, attitudes: np.ndarray) -> np.ndarray:
+        """(N, 3) attitudes from (N,) yaws (zero roll and pitch) or (N, 3) rows."""
+        a = np.asarray(attitudes, dtype=float)
+        if a.shape == (self._N,):
+            a = np.stack([np.zeros(self._N), np.zeros(self._N), a], axis=1)
+        return self._check_array(a, (self._N, 3), "attitudes")
+
+    def condensed_dynamics(self, attitudes: np.ndarray,
                            r_feet: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Stacked prediction x_{1..N} = A_qp x0 + B_qp u_{0..N-1}, built step by step from
         ``discrete_dynamics``: A_qp (13N, 13), B_qp (13N, 12N) with all 12 forces per step.
+        ``attitudes``: per-step linearisation yaws (N,) or (roll, pitch, yaw) rows (N, 3).
         A plain reference construction (tests, analysis); ``solve`` uses the structured one."""
         N = self._N
-        yaws = self._check_array(yaws, (N,), "yaws")
+        att = self._attitude_rows(attitudes)
         r = self._broadcast_r(r_feet)
         Aqp = np.zeros((STATE_DIM * N, STATE_DIM))
         Bqp = np.zeros((STATE_DIM * N, 3 * N_FEET * N))
         phi = np.eye(STATE_DIM)
         prev_rows = None
         for k in range(N):
-            Ad, Bd = self.discrete_dynamics(float(yaws[k]), r[k])
+            Ad, Bd = self.discrete_dynamics(float(att[k, 2]), r[k], float(att[k, 0]), float(att[k, 1]))
             phi = Ad @ phi
             rows = slice(STATE_DIM * k, STATE_DIM * (k + 1))
             Aqp[rows] = phi
@@ -943,22 +1008,23 @@ class ConvexMPC:
         with J = UᵀHU + 2gᵀU + const over the stance forces U (blocks of 3, ordered as the
         (step, foot) rows of ``stance``)."""
         x0, x_ref, r, ct = self._validate(x0, x_ref, r_feet, contacts)
-        H, g, bs, bf = _build_qp(x0, x_ref, r, ct, self._ref_mode, self._prm)
+        H, g, bs, bf = _build_qp(x0, x_ref, r, ct, self._ref_mode, self._roll_pitch, self._prm)
         return H, g, np.stack([bs, bf], axis=1)
 
     def predict(self, x0: np.ndarray, force_plan: np.ndarray, r_feet: np.ndarray,
-                yaws: np.ndarray | None = None) -> np.ndarray:
+                attitudes: np.ndarray | None = None) -> np.ndarray:
         """Roll the discrete model forward under ``force_plan`` (N, 4, 3): states x_1..x_N
-        (N, 13). ``yaws`` (N,) are the linearisation yaws (default: x0's yaw for all steps)."""
+        (N, 13). ``attitudes``: linearisation yaws (N,) or (roll, pitch, yaw) rows (N, 3)
+        (default: x0's yaw, zero roll and pitch, for all steps)."""
         x = self._check_array(x0, (STATE_DIM,), "x0").copy()
         u = self._check_array(force_plan, (self._N, N_FEET, 3), "force_plan")
         r = self._broadcast_r(r_feet)
-        if yaws is None:
-            yaws = np.full(self._N, x[2])
-        yaws = self._check_array(yaws, (self._N,), "yaws")
+        if attitudes is None:
+            attitudes = np.full(self._N, x[2])
+        att = self._attitude_rows(attitudes)
         out = np.empty((self._N, STATE_DIM))
         for k in range(self._N):
-            Ad, Bd = self.discrete_dynamics(float(yaws[k]), r[k])
+            Ad, Bd = self.discrete_dynamics(float(att[k, 2]), r[k], float(att[k, 0]), float(att[k, 1]))
             x = Ad @ x + Bd @ u[k].reshape(-1)
             out[k] = x
         return out
@@ -1010,7 +1076,7 @@ class ConvexMPC:
         self._check_gravity(x0)
         if c.solver == "active_set":
             plan = np.empty((N, N_FEET, 3))
-            status, iters, n = _plan_active_set(x0, x_ref, r_feet, contacts, self._ref_mode,
+            status, iters, n = _plan_active_set(x0, x_ref, r_feet, contacts, self._ref_mode, self._roll_pitch,
                                                 self._prm, c.mu, c.f_min, c.f_max, c.max_iter,
                                                 plan)
             if status < 0:
@@ -1076,7 +1142,8 @@ class ConvexMPC:
     def _solve_osqp(self, x0, x_ref, r_feet, contacts):
         c = self.config
         N = self._N
-        H, g, bs, bf = _build_qp(x0, x_ref, r_feet, contacts, self._ref_mode, self._prm)
+        H, g, bs, bf = _build_qp(x0, x_ref, r_feet, contacts, self._ref_mode, self._roll_pitch,
+                                   self._prm)
         n = g.size
         plan = np.zeros((N, N_FEET, 3))
         if n == 0:

@@ -118,6 +118,10 @@ keyword                 default      meaning
 ``policy_rate``         ``50.0``     Hz; must divide the 1 kHz control rate
 ``stand_s``             ``0.5``      s standing before the gait starts
 ``ramp_s``              ``1.0``      s over which the command ramps up after ``stand_s``
+``operator_gain``       per task     1/s: a joystick operator who steers the robot back to
+                                     the task's centre line and heading from its true pose
+                                     (``_operator``); 0 = off. Treadmill 0.5, rope pulls on
+                                     stairs 0.5, others 0
 ``sensor_noise``        ``True``     IMU noise and bias, encoder quantisation
 ``randomization``       ``None``     ``cheetah3_gym.simulator.Randomization`` (kept apart
                                      from the tasks: friction, payload, torque gains, ...)
@@ -277,7 +281,8 @@ class Cheetah3Env(gym.Env):
                  contact_detection: bool = True, knees: str = "forward",
                  residual: str | None = None, residual_scale: float = 1.0,
                  policy_rate: float = 50.0, stand_s: float = 0.5, ramp_s: float = 1.0,
-                 sensor_noise: bool = True, randomization: Randomization | None = None,
+                 operator_gain: float | None = None, sensor_noise: bool = True,
+                 randomization: Randomization | None = None,
                  reward_weights: RewardWeights | dict | None = None,
                  render_mode: str | None = None, width: int = 640, height: int = 480,
                  params: Cheetah3Params | None = None, **unknown: Any):
@@ -302,6 +307,9 @@ class Cheetah3Env(gym.Env):
         self.residual_scale = _check_number("residual_scale", residual_scale, 0.0, 10.0, lo_open=True)
         self.stand_s = _check_number("stand_s", stand_s, 0.0, 10.0)
         self.ramp_s = _check_number("ramp_s", ramp_s, 0.0, 10.0)
+        if operator_gain is None:
+            operator_gain = self.default_operator_gain
+        self.operator_gain = _check_number("operator_gain", operator_gain, 0.0, 10.0)
         policy_rate = _check_number("policy_rate", policy_rate, 0.0, lo_open=True)
         if randomization is not None and not isinstance(randomization, Randomization):
             raise ValueError(f"randomization = {randomization!r}: expected a "
@@ -415,6 +423,35 @@ class Cheetah3Env(gym.Env):
     def _command(self, t: float) -> tuple[float, float, float]:
         """Operator command at time t (after ``stand_s``): vx, vy, yaw rate."""
         return (0.0, 0.0, 0.0)
+
+    default_operator_gain: float = 0.0
+    """The task's default ``operator_gain`` (1/s); 0 leaves the command uncorrected."""
+    operator_clip = (0.3, 0.3)
+    """Largest operator correction: (m/s, rad/s)."""
+
+    def _operator(self, vx: float, x_target: float | None = None,
+                  y_line: float = 0.0) -> tuple[float, float, float]:
+        """The operator's joystick: the forward command ``vx`` plus corrections, from the
+        true trunk pose, toward heading 0, the line y = ``y_line`` and (if given) the point
+        x = ``x_target``: gain ``operator_gain`` (1/s) on each error, in the heading frame,
+        clipped to ``operator_clip``. The paper's experiments were driven by a person
+        with a joystick who kept the robot on the treadmill and the stairs; a blind robot
+        cannot see its heading drift (the gyro bias) or a rope's sideways shove, so without
+        this the robot walks off the belt or the side of the stairs. The corrections are
+        part of ``command`` in the observation, like any operator input; the true pose
+        itself is not."""
+        k = self.operator_gain
+        if k <= 0.0:
+            return (vx, 0.0, 0.0)
+        d = self.data
+        yaw = yaw_from_quaternion(d.qpos[3:7])
+        ex = 0.0 if x_target is None else x_target - float(d.qpos[0])
+        ey = y_line - float(d.qpos[1])
+        c, s = math.cos(yaw), math.sin(yaw)
+        vmax, wmax = self.operator_clip
+        return (vx + min(max(k * (c * ex + s * ey), -vmax), vmax),
+                min(max(k * (-s * ex + c * ey), -vmax), vmax),
+                min(max(-k * yaw, -wmax), wmax))
 
     def _ramp(self, t: float) -> float:
         """Command scale in [0, 1]: 0 until ``stand_s``, then a linear ramp over ``ramp_s``."""

@@ -24,9 +24,13 @@ keyword               default          meaning
 ``speed``             0.5 / 0.4        m/s forward command (flat / stairs); 0 on flat:
                                        the gait steps in place (``gait="stand"``: stands)
 ``strength``          (105, 205) /     N, peak tension range (flat / stairs)
-                      (60, 160)
+                      (40, 120)
 ``pull_duration``     (0.2, 0.6)       s, pull length range
-``interval``          (1.5, 3.0)       s, from the end of one pull to the next
+``interval``          (1.5, 3.0) /     s, from the end of one pull to the next (flat /
+                      (2.5, 4.0)       stairs)
+``operator_gain``     0 / 0.5          1/s, the joystick operator (``envs.base``; flat /
+                                       stairs): on the stairs it steers the robot back to
+                                       the staircase's centre line and heading
 ``first_pull_s``      2.5              s, start of the first pull
 ``elevation_deg``     (0, 30)          degrees above the horizontal
 ``rope_length``       1.5              m, drawn rope length at the pull's start
@@ -59,12 +63,27 @@ The fatal pulls are mostly long (0.4–0.6 s), in the upper half of the range an
 ±70° of the robot's heading (pulled forward or forward and sideways while it walks
 forward); the robot falls 0.15–0.5 s after the pull ends. The rate is steep in strength:
 every episode has about five pulls, so the strongest one decides. Longer pulls weigh as
-much: ``pull_duration=(0.2, 0.7)`` with (100, 200) N gave 12 of 20. On the stairs the
-strength stays (60, 160) N, and it is not yet a calibrated default: the reference climbs
-under those pulls in 5 of 10 seeds (seeds 0–9; falls 5.8–8.3 s in, after the second or
-third pull), and weaker (40, 120) N pulls also give 5 of 10, so the climb itself, not the
-pull strength, sets the rate (the stairs alone: 8 of 10). Easier: weaker or shorter pulls, a longer ``interval``; harder: stronger,
-longer, more frequent pulls.
+much: ``pull_duration=(0.2, 0.7)`` with (100, 200) N gave 12 of 20.
+
+On the stairs the climb itself is what pulls put at risk, more than their strength: a pull
+shifts where the feet land against the nosings, and a front shank that catches the next
+riser stalls the climb (falls come 0.5–2 s after a pull, 1–3 steps up). Weak pulls
+already cost episodes, so the default pulls are weaker and rarer than on flat ground, and
+the operator keeps the robot on the staircase (without it, pulls push some episodes off
+its 1.5 m wide side). Measured on seeds 0, 1, … (Kalman estimator, noise on):
+
+===========================  ==============  =====  ============  ==========================
+``strength``, N              ``interval``, s seeds  success       failures
+===========================  ==============  =====  ============  ==========================
+(40, 120) (default)          (2.5, 4.0)      30     23 (77 %)     falls on steps 1–3
+(40, 120)                    (1.5, 3.0)      30     20 (67 %)     falls
+(60, 160) (harder)           (1.5, 3.0)      30     15 (50 %)     falls
+(20, 60)                     (1.5, 3.0)      10     7 (70 %)      falls
+(0, 1) (no pull)             (1.5, 3.0)      10     10 (100 %)    —
+===========================  ==============  =====  ============  ==========================
+
+Easier: weaker or shorter pulls, a longer ``interval``; harder: stronger, longer, more
+frequent pulls, ``operator_gain=0``.
 
 Episode end and success
 =======================
@@ -95,16 +114,21 @@ from envs.terrain import (ROPE_ACTUATOR, ROPE_ANCHOR_BODY, ROPE_ATTACH_SITE, ROP
                           StairsGeometry, add_rope, add_stairs)
 
 TERRAINS = ("flat", "stairs")
-DEFAULT_STRENGTH = {"flat": (105.0, 205.0), "stairs": (60.0, 160.0)}
-"""N, peak tension range per terrain (module docstring: flat is calibrated)."""
+DEFAULT_STRENGTH = {"flat": (105.0, 205.0), "stairs": (40.0, 120.0)}
+"""N, peak tension range per terrain (calibrated: module docstring)."""
+DEFAULT_INTERVAL = {"flat": (1.5, 3.0), "stairs": (2.5, 4.0)}
+"""s, from the end of one pull to the next, per terrain (calibrated: module docstring)."""
 MAX_TENSION_N = 2000.0
+DEFAULT_OPERATOR_GAIN_STAIRS = 0.5
+"""1/s: on the stairs the operator steers the robot back to the staircase's centre line
+and heading after pulls (module docstring)."""
 
 
 class RopePullEnv(Cheetah3Env):
     """Random rope pulls on flat ground or on the stairs (module docstring)."""
 
     def __init__(self, *, terrain: str = "flat", speed: float | None = None,
-                 strength=None, pull_duration=(0.2, 0.6), interval=(1.5, 3.0),
+                 strength=None, pull_duration=(0.2, 0.6), interval=None,
                  first_pull_s: float = 2.5, elevation_deg=(0.0, 30.0), rope_length: float = 1.5,
                  rise: float = 0.178, run: float = 0.279, steps: int = 4, episode_s: float = 15.0,
                  **kwargs: Any):
@@ -117,6 +141,8 @@ class RopePullEnv(Cheetah3Env):
             strength = DEFAULT_STRENGTH[terrain]
         self.strength = _check_range("strength", strength, 0.0, MAX_TENSION_N)
         self.pull_duration = _check_range("pull_duration", pull_duration, 0.01, 10.0)
+        if interval is None:
+            interval = DEFAULT_INTERVAL[terrain]
         self.interval = _check_range("interval", interval, 0.0, 100.0)
         self.first_pull_s = _check_number("first_pull_s", first_pull_s, 0.0, 1000.0)
         el = _check_range("elevation_deg", elevation_deg, -60.0, 89.0)
@@ -225,8 +251,12 @@ class RopePullEnv(Cheetah3Env):
                 self._show_rope(False)
                 self._draw_pull(start + dur + float(self._rng.uniform(*self.interval)))
 
+    @property
+    def default_operator_gain(self) -> float:
+        return 0.0 if self.terrain == "flat" else DEFAULT_OPERATOR_GAIN_STAIRS
+
     def _command(self, t: float) -> tuple[float, float, float]:
-        return (self.speed * self._ramp(t), 0.0, 0.0)
+        return self._operator(self.speed * self._ramp(t))
 
     def _task_termination(self) -> str | None:
         if self.climb is not None and self.climb.update(self.data, self.sim.time):

@@ -156,7 +156,7 @@ class StairsEnv(Cheetah3Env):
         self.climb.reset(self.data)
 
     def _command(self, t: float) -> tuple[float, float, float]:
-        return (self.speed * self._ramp(t), 0.0, 0.0)
+        return self._operator(self.speed * self._ramp(t))
 
     def _task_termination(self) -> str | None:
         return "success" if self.climb.update(self.data, self.sim.time) else None

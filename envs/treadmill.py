@@ -13,11 +13,19 @@ Belt schedule
 The belt stands still while the robot stands (``stand_s``), then accelerates at
 ``belt_acceleration`` to each speed of ``speeds`` in turn and holds it for ``hold_s``.
 The command is the belt speed at every tick (the ramps replace the base class's command
-ramp, so ``ramp_s`` is not used). Defaults: a sweep 0.5 → 1.5 m/s in 0.25 m/s steps, 4 s
-each, like the paper's trials across speeds (Fig. 5). Optional ``operator_gain`` (1/s)
-adds what a treadmill operator's joystick would: a correction of the command toward the
-belt's centre line and heading, from the true pose, clipped to ±0.3 m/s and ±0.3 rad/s.
-It is off by default: the reference controller must hold its place by itself.
+ramp, so ``ramp_s`` is not used), plus the operator's corrections. Defaults: a sweep
+0.5 → 2.5 m/s in 0.5 m/s steps, 4 s each, like the paper's trials across speeds (Fig. 5),
+extended to the speeds where the reference trot starts to fall.
+
+The operator (``operator_gain``, default 0.5 1/s; ``envs.base.Cheetah3Env._operator``)
+does what the person with the joystick at a treadmill does: corrects the command toward
+the belt's centre (fore-aft and sideways) and heading 0, from the true pose, clipped to
+±0.3 m/s and ±0.3 rad/s. Without it the robot cannot stay on the belt for long, and not
+for a reason a policy could learn: the estimator's yaw integrates the gyro's per-episode
+bias (``cheetah3_gym.simulator``, σ = 0.002 rad/s), so the true heading turns by 2–4° over
+the sweep while the estimated one holds still, and walking at the belt speed with that
+heading error carries the robot sideways; nothing in the (proprioceptive) observation
+shows it.
 
 Task arguments (with the common ones of ``envs.base``)
 ======================================================
@@ -25,37 +33,34 @@ Task arguments (with the common ones of ``envs.base``)
 ======================  ================================  ==========================================
 keyword                 default                           meaning
 ======================  ================================  ==========================================
-``speeds``              (0.5, 0.75, 1.0, 1.25, 1.5)       belt speeds, m/s, each in [0, 3]
+``speeds``              (0.5, 1.0, 1.5, 2.0, 2.5)         belt speeds, m/s, each in [0, 3]
 ``hold_s``              4.0                               s at each speed
 ``belt_acceleration``   0.5                               m/s² between speeds
 ``belt_length``         4.0                               m (the robot starts at the centre)
-``belt_width``          2.0                               m (the difficulty knob: see below)
-``operator_gain``       0.0                               1/s, steering toward the centre (off)
+``belt_width``          2.0                               m
+``operator_gain``       0.5                               1/s, steering toward the centre (0: off)
 ======================  ================================  ==========================================
 
 Difficulty
 ==========
-The default belt width was chosen so that the reference controller (``mpc``, ``trot``,
-Kalman estimator, contact detection, sensor noise) succeeds on most but not all episodes.
-Measured with ``benchmarks/calibrate_tasks.py --task treadmill`` (seeds 0, 1, …; the
-rates move with the controller: measure again after changing it):
+The default sweep's top speed was chosen so that the reference controller (``mpc``,
+``trot``, Kalman estimator, contact detection, sensor noise) succeeds on most but not all
+episodes; its failures are falls in the fastest hold, which a residual policy can learn
+to avoid. Measured with ``benchmarks/calibrate_tasks.py --task treadmill`` (seeds 0, 1,
+…; the rates move with the controller: measure again after changing it):
 
-==============================  =====  ============  =======================================
-setting                         seeds  success       failures
-==============================  =====  ============  =======================================
-defaults (belt 2.0 m)           20     15 (75 %)     off the belt sideways at 18.7–22 s
-``belt_width=1.2`` (harder)     8      4 (50 %)      off the belt sideways from 15 s
-``operator_gain=0.5`` (easier)  6      6 (100 %)     —
-==============================  =====  ============  =======================================
+==========================================  =====  ============  ================================
+setting                                     seeds  success       failures
+==========================================  =====  ============  ================================
+defaults (0.5 → 2.5 m/s, operator 0.5)      20     16 (80 %)     3 falls at 2.5 m/s (21.9–22.9 s),
+                                                                 1 off the belt at 2.5 m/s
+``speeds=(0.5, 1.0, 1.5, 2.0)`` (easier)    10     @EASY@
+``operator_gain=0`` (harder)                10     @HARD@
+==========================================  =====  ============  ================================
 
-The failures are heading drift, not falls: the estimator's yaw integrates the gyro's
-per-episode bias (``cheetah3_gym.simulator``, σ = 0.002 rad/s), so the true heading turns
-by 2–4° over the sweep while the estimated one holds still, and walking at the belt speed
-with that heading error carries the robot sideways, fastest in the 1.25 and 1.5 m/s
-holds. The drift is invisible to proprioception (the observation holds no absolute
-heading), so the belt width, the schedule's length and ``operator_gain`` set the rate.
-Easier: a wider belt, lower or fewer ``speeds``, a shorter ``hold_s``, ``operator_gain`` >
-0; harder: a narrower belt, faster speeds, ``bound`` or ``pace``.
+Easier: lower or fewer ``speeds``, a shorter ``hold_s``, a wider belt; harder: faster
+speeds (the trot falls within seconds at 3 m/s on flat ground), ``bound`` or ``pace``,
+``operator_gain=0``, a narrower belt.
 
 Renders draw marks across the belt every 0.25 m that move with its surface (the belt geom
 itself is static).
@@ -87,10 +92,9 @@ from cheetah3_gym.params import GRAVITY
 from envs.base import Cheetah3Env, _check_number
 from envs.terrain import BELT_GEOM, TreadmillGeometry, add_treadmill
 
-DEFAULT_SPEEDS = (0.5, 0.75, 1.0, 1.25, 1.5)
+DEFAULT_SPEEDS = (0.5, 1.0, 1.5, 2.0, 2.5)
 DEFAULT_BELT_WIDTH = 2.0
-"""m: calibrated so that the reference controller stays on the belt in about 3 episodes
-out of 4 (module docstring)."""
+"""m: 1 m each side of the centre line the operator steers the robot back to (our choice)."""
 BELT_MARK_SPACING_M = 0.25
 """Spacing of the marks drawn across the belt in renders (they move with its surface)."""
 _RGBA_BELT_MARK = (0.55, 0.57, 0.6, 1.0)
@@ -99,8 +103,10 @@ _RGBA_BELT_MARK = (0.55, 0.57, 0.6, 1.0)
 class TreadmillEnv(Cheetah3Env):
     """The robot walks on a moving belt at the speeds of a schedule (module docstring)."""
 
+    default_operator_gain = 0.5
+
     def __init__(self, *, speeds=DEFAULT_SPEEDS, hold_s: float = 4.0, belt_acceleration: float = 0.5,
-                 belt_length: float = 4.0, belt_width: float = DEFAULT_BELT_WIDTH, operator_gain: float = 0.0,
+                 belt_length: float = 4.0, belt_width: float = DEFAULT_BELT_WIDTH,
                  **kwargs: Any):
         if isinstance(speeds, (int, float)) and not isinstance(speeds, bool):
             speeds = (speeds,)
@@ -113,7 +119,6 @@ class TreadmillEnv(Cheetah3Env):
         self.speeds = speeds
         self.hold_s = _check_number("hold_s", hold_s, 0.0, 600.0, lo_open=True)
         self.belt_acceleration = _check_number("belt_acceleration", belt_acceleration, 0.0, 10.0, lo_open=True)
-        self.operator_gain = _check_number("operator_gain", operator_gain, 0.0, 10.0)
         self.geometry = TreadmillGeometry(length=_check_number("belt_length", belt_length, 1.0, 100.0),
                                           width=_check_number("belt_width", belt_width, 0.6, 20.0))
         super().__init__(**kwargs)
@@ -219,17 +224,8 @@ class TreadmillEnv(Cheetah3Env):
         return self._belt_offset
 
     def _command(self, t: float) -> tuple[float, float, float]:
-        v = self.belt_speed(t)
-        k = self.operator_gain
-        if k <= 0.0:
-            return (v, 0.0, 0.0)
-        d = self.data
-        q = d.qpos[3:7]
-        yaw = math.atan2(2 * (q[0] * q[3] + q[1] * q[2]), 1 - 2 * (q[2] ** 2 + q[3] ** 2))
-        ex, ey = self._start_xy[0] - d.qpos[0], self._start_xy[1] - d.qpos[1]
-        c, s = math.cos(yaw), math.sin(yaw)
-        clip = lambda x, m: max(-m, min(m, x))  # noqa: E731
-        return (v + clip(k * (c * ex + s * ey), 0.3), clip(k * (-s * ex + c * ey), 0.3), clip(-k * yaw, 0.3))
+        return self._operator(self.belt_speed(t), x_target=float(self._start_xy[0]),
+                              y_line=float(self._start_xy[1]))
 
     def _task_termination(self) -> str | None:
         x, y = float(self.data.qpos[0]), float(self.data.qpos[1])

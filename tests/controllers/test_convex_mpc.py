@@ -95,10 +95,12 @@ def test_condensed_prediction_equals_step_by_step_rollout():
     np.testing.assert_allclose(mpc.predict(x0, U, r, yaws), stacked, rtol=1e-12, atol=1e-10)
 
 
+@pytest.mark.parametrize("roll_pitch", [True, False])
 @pytest.mark.parametrize("mode", ["reference", "initial"])
-def test_structured_qp_equals_dense_condensed_qp(mode):
-    """H = B̄ᵀQ̄B̄ + αI and g = B̄ᵀQ̄(Ā x0 − X_ref) over the stance columns (eq. 5)."""
-    mpc = ConvexMPC(MPCConfig(yaw_linearization=mode))
+def test_structured_qp_equals_dense_condensed_qp(mode, roll_pitch):
+    """H = B̄ᵀQ̄B̄ + αI and g = B̄ᵀQ̄(Ā x0 − X_ref) over the stance columns (eq. 5), with the
+    steps linearised about their full attitudes or (MPC paper) about yaw only."""
+    mpc = ConvexMPC(MPCConfig(yaw_linearization=mode, linearize_roll_pitch=roll_pitch))
     rng = np.random.default_rng(2)
     x0 = np.r_[rng.normal(0.0, 0.5, 12), G]
     x0[2] = 3.0
@@ -107,13 +109,21 @@ def test_structured_qp_equals_dense_condensed_qp(mode):
     r = rng.normal(0.0, 0.3, (N, 4, 3))
     contacts = (rng.random((N, 4)) > 0.4).astype(float)
     H, g, stance = mpc.qp_matrices(x0, x_ref, r, contacts)
-    yaw_lin, yaw_ref = mpc.linearization_yaws(x0, x_ref)
+    att, yaw_ref = mpc.linearization_attitudes(x0, x_ref)
+    yaw_lin = att[:, 2]
+    np.testing.assert_array_equal(yaw_lin, mpc.linearization_yaws(x0, x_ref)[0])
     assert np.all(np.abs(np.diff(np.r_[x0[2], yaw_ref])) < 0.2)   # unwrapped
     if mode == "initial":
         assert np.all(yaw_lin == x0[2])
     else:
         np.testing.assert_allclose(yaw_lin, np.r_[x0[2], yaw_ref[:-1]])
-    Aqp, Bqp = mpc.condensed_dynamics(yaw_lin, r)
+    if not roll_pitch:
+        assert np.all(att[:, :2] == 0.0)
+    elif mode == "initial":
+        assert np.all(att[:, :2] == x0[:2])
+    else:
+        np.testing.assert_array_equal(att[:, :2], np.vstack([x0[:2], x_ref[:-1, :2]]))
+    Aqp, Bqp = mpc.condensed_dynamics(att, r)
     assert [tuple(s) for s in stance] == [tuple(s) for s in np.argwhere(contacts)]
     cols = np.concatenate([np.arange(12 * k + 3 * f, 12 * k + 3 * f + 3) for k, f in stance])
     B = Bqp[:, cols]
@@ -496,3 +506,68 @@ def test_reference_yaw_linearisation_predicts_turns_better():
         err[mode] = np.mean(worst)
     assert err["reference"] < 0.5 * err["initial"]
     assert np.degrees(err["reference"]) < 3.0
+
+
+def test_roll_pitch_linearisation_predicts_a_pitched_trunk_better():
+    """Trunk pitched 33° nose-up (the posture on US stairs, eq. 16–18) and rolling: the
+    plan's predicted attitude vs a nonlinear rotation under the same forces. Linearising
+    about the reference roll and pitch (our default) beats the MPC paper's yaw-only model,
+    which takes the world inertia about x as the body's 0.35 kg·m² and drops the roll
+    rate's yaw component (sin 33° = 0.54)."""
+    rng = np.random.default_rng(13)
+    err = {}
+    pitch0 = -0.58
+    for roll_pitch in (True, False):
+        mpc = ConvexMPC(MPCConfig(linearize_roll_pitch=roll_pitch))
+        Ib = np.diag(mpc.config.inertia)
+        worst = []
+        for trial in range(6):
+            yaw0 = rng.uniform(-3, 3)
+            rpy0 = np.r_[rng.normal(0, 0.05), pitch0, yaw0]
+            w0 = _rotation_rpy(*rpy0) @ np.r_[rng.normal(0, 1.0), rng.normal(0, 0.3, 2)]
+            x0 = np.r_[rpy0, 0, 0, HEIGHT, w0, 0, 0, 0, G]
+            x_ref = np.zeros((N, 12))
+            x_ref[:, 1] = pitch0
+            x_ref[:, 2] = yaw0
+            x_ref[:, 5] = HEIGHT
+            r = np.array([HIPS @ _rotation_rpy(0, pitch0, yaw0).T for _ in range(N)])
+            r[:, :, 2] -= HEIGHT
+            sol = mpc.solve(x0, x_ref, r, table(TROT, trial))
+            assert sol.success
+            pred = mpc.predict(x0, sol.force_plan, r, mpc.linearization_attitudes(x0, x_ref)[0])
+            R, w = _rotation_rpy(*rpy0), w0.copy()
+            e = 0.0
+            for k in range(N):
+                tau = np.cross(r[k], sol.force_plan[k]).sum(axis=0)
+                for _ in range(11):
+                    Iw = R @ Ib @ R.T
+                    w = w + np.linalg.solve(Iw, tau - np.cross(w, Iw @ w)) * 0.003
+                    R = _rotate(R, w, 0.003)
+                d = pred[k, :3] - _rpy(R)
+                d[2] = (d[2] + math.pi) % (2 * math.pi) - math.pi
+                e = max(e, np.abs(d).max())
+            worst.append(e)
+        err[roll_pitch] = np.mean(worst)
+    assert err[True] < 0.2 * err[False]   # measured: 0.13° against 13°
+    assert np.degrees(err[True]) < 1.0
+
+
+def test_roll_pitch_maps_at_a_pitched_attitude():
+    """The model's Euler-rate map inverts ω = E(θ, ψ) Θ̇ and its world inertia is R I Rᵀ."""
+    mpc = ConvexMPC()
+    roll, pitch, yaw = 0.1, -0.58, 0.7
+    A, B = mpc.continuous_dynamics(yaw, standing_feet(), roll, pitch)
+    cp, sp, cy, sy = math.cos(pitch), math.sin(pitch), math.cos(yaw), math.sin(yaw)
+    E = np.array([[cy * cp, -sy, 0.0], [sy * cp, cy, 0.0], [-sp, 0.0, 1.0]])
+    np.testing.assert_allclose(A[0:3, 6:9] @ E, np.eye(3), atol=1e-12)
+    R = _rotation_rpy(roll, pitch, yaw)
+    Iw = R @ np.diag(mpc.config.inertia) @ R.T
+    r0 = standing_feet()[0]
+    skew = np.array([[0, -r0[2], r0[1]], [r0[2], 0, -r0[0]], [-r0[1], r0[0], 0]])
+    np.testing.assert_allclose(B[6:9, 0:3], np.linalg.solve(Iw, skew), atol=1e-12)
+    # The MPC paper's model is the same at zero roll and pitch.
+    A0, B0 = mpc.continuous_dynamics(yaw, standing_feet())
+    flat = ConvexMPC(MPCConfig(linearize_roll_pitch=False))
+    np.testing.assert_allclose(A0, flat.continuous_dynamics(yaw, standing_feet())[0])
+    with pytest.raises(ValueError, match="linearize_roll_pitch"):
+        MPCConfig(linearize_roll_pitch="yes")

@@ -189,7 +189,35 @@ def test_pull_schedule_follows_the_seed():
     env.reset(seed=2)
     assert env._pull != p1
     assert 105.0 <= p1[2] <= 205.0 and 0.2 <= p1[1] <= 0.6 and p1[0] == 2.5
-    assert RopePullEnv(terrain="stairs").strength == (60.0, 160.0)
+    stairs = RopePullEnv(terrain="stairs")
+    assert stairs.strength == (40.0, 120.0) and stairs.interval == (2.5, 4.0)
+    assert stairs.operator_gain == 0.5 and env.operator_gain == 0.0 and env.interval == (1.5, 3.0)
+
+
+def test_operator_steers_back_to_the_centre_line_from_the_true_pose():
+    """The joystick operator (envs.base._operator): off (gain 0) the command is the task's
+    own; on, a trunk displaced to y = +0.5 m and turned by +0.2 rad gets a rightward and a
+    clockwise correction, each clipped to 0.3, and nothing changes at the centre line."""
+    env = StairsEnv()
+    assert env.operator_gain == 0.0
+    env.reset(seed=0)
+    assert env._operator(0.4) == (0.4, 0.0, 0.0)
+    env = StairsEnv(operator_gain=0.5)
+    env.reset(seed=0)
+    d = env.data
+    d.qpos[1] = 0.0
+    d.qpos[3:7] = (1.0, 0.0, 0.0, 0.0)
+    assert env._operator(0.4) == pytest.approx((0.4, 0.0, 0.0))
+    d.qpos[1] = 0.5
+    d.qpos[3:7] = (math.cos(0.1), 0.0, 0.0, math.sin(0.1))   # yaw +0.2 rad
+    vx, vy, wz = env._operator(0.4)
+    assert wz == pytest.approx(-0.1)
+    assert vy == pytest.approx(-0.25 * math.cos(0.2))
+    assert vx == pytest.approx(0.4 - 0.25 * math.sin(0.2))
+    d.qpos[1] = 5.0
+    assert env._operator(0.4)[1] == pytest.approx(-0.3)
+    with pytest.raises(ValueError, match="operator_gain"):
+        StairsEnv(operator_gain=-1.0)
 
 
 def test_rope_on_stairs_keeps_the_stairs_success_rule():
