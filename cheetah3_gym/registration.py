@@ -15,7 +15,7 @@ from gymnasium.envs.registration import WrapperSpec, register, registry
 
 #: id → (entry point, max_episode_steps at 50 Hz).
 ENVIRONMENTS: dict[str, tuple[str, int]] = {
-    "Cheetah3/Treadmill-v0": ("envs.treadmill:TreadmillEnv", 1175),  # 23.5 s schedule
+    "Cheetah3/Treadmill-v0": ("envs.treadmill:TreadmillEnv", 1275),  # 25.5 s schedule
     "Cheetah3/Stairs-v0": ("envs.stairs:StairsEnv", 650),            # 13 s climb
     "Cheetah3/RopePull-v0": ("envs.rope_pull:RopePullEnv", 750),     # 15 s on flat ground
 }

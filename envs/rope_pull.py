@@ -52,12 +52,15 @@ after changing it):
 =====================  =====  ============  ===============================================
 ``strength``, N        seeds  success       failures
 =====================  =====  ============  ===============================================
-(105, 205) (default)   40     35 (88 %)     falls, 0.7–1.1 s after a pull's start
+(105, 205) (default)   40     34 (85 %)     falls, 0.7–1.1 s after a pull's start
 (60, 160) (easier)     10     10 (100 %)    —
 (100, 200)             40     37 (93 %)     falls
 (110, 210)             20     12 (60 %)     falls
 (150, 250) (harder)    10     6 (60 %)      falls, 0.5–0.8 s after a pull's start
 =====================  =====  ============  ===============================================
+
+(The default row was measured with the current controller; the others before the MPC
+was linearised about roll and pitch, when the default gave 35 of 40.)
 
 The fatal pulls are mostly long (0.4–0.6 s), in the upper half of the range and within
 ±70° of the robot's heading (pulled forward or forward and sideways while it walks

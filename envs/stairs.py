@@ -20,16 +20,30 @@ keyword             default   meaning
 ``speed``           0.4       m/s forward command (our choice: a careful trot). Once
                               it detects the stairs the reference controller caps
                               its speed at 0.25 m/s (``LocomotionConfig.
-                              rough_speed_max``) and climbs 8 of seeds 0–9, 36 of
-                              0–39; at ``speed=0.25`` 10 of 0–9, 44 of 0–47 (Kalman
-                              estimator, sensor noise on)
+                              rough_speed_max``)
 ``start_x``         0.8       m from the start to the first riser
 ==================  ========  ==============================================================
 
-The difficulty defaults are placeholders until the reference controller's success rate is
-measured (``benchmarks/calibrate_tasks.py``). Easier: a lower ``rise``, fewer ``steps``;
-harder: a higher rise, more steps, a faster ``speed``, ``estimator="kalman"`` with
-``contact_detection=False``.
+Difficulty
+==========
+Measured with ``benchmarks/calibrate_tasks.py --task stairs`` (reference controller:
+``mpc``, ``trot``, Kalman estimator, contact detection, sensor noise; seeds 0, 1, …; the
+rates move with the controller: measure again after changing it):
+
+=========================  =====  ============  ==========================================
+setting                    seeds  success       failures
+=========================  =====  ============  ==========================================
+defaults (4 steps)         40     39 (98 %)     1 fall (seed 0–9: 10 of 10)
+``steps=6`` (harder)       20     18 (90 %)     2 falls
+=========================  =====  ============  ==========================================
+
+The default climb succeeds almost always; the headroom a learned policy has here is in the
+time to the platform and the energy (rewards ``progress``, ``energy``), and in the harder
+settings. Before the convex MPC was linearised about the trunk's roll and pitch
+(``controllers.convex_mpc``), the defaults climbed 8 of seeds 0–9 and 36 of 0–39: at
+the 33° stair pitch the small-angle model misjudges the roll dynamics. ``RopePull-v0``
+with ``terrain="stairs"`` is this climb under rope pulls (77 %). Easier: a lower ``rise``,
+fewer ``steps``; harder: a higher rise, more steps, ``contact_detection=False``.
 
 Episode end and success
 =======================

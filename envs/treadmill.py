@@ -54,8 +54,8 @@ setting                                     seeds  success       failures
 ==========================================  =====  ============  ================================
 defaults (0.5 → 2.5 m/s, operator 0.5)      20     16 (80 %)     3 falls at 2.5 m/s (21.9–22.9 s),
                                                                  1 off the belt at 2.5 m/s
-``speeds=(0.5, 1.0, 1.5, 2.0)`` (easier)    10     @EASY@
-``operator_gain=0`` (harder)                10     @HARD@
+``speeds=(0.5, 1.0, 1.5, 2.0)`` (easier)    10     10 (100 %)    —
+``operator_gain=0`` (harder)                10     4 (40 %)      4 off the belt sideways, 2 falls
 ==========================================  =====  ============  ================================
 
 Easier: lower or fewer ``speeds``, a shorter ``hold_s``, a wider belt; harder: faster

@@ -1,6 +1,8 @@
 """Whole episodes of the reference controller on the default tasks (slow: run with
-``pytest -m slow tests/envs``). The stairs threshold is the issue's acceptance criterion;
-the others are floors until the defaults are calibrated (benchmarks/calibrate_tasks.py)."""
+``pytest -m slow tests/envs``). The stairs threshold is the acceptance criterion of the
+task; the others are floors below the rates the defaults were calibrated to
+(benchmarks/calibrate_tasks.py; treadmill 80 %, rope pulls 85 % flat and 77 % on stairs),
+so that a controller change that costs a task its calibration shows here."""
 
 import pytest
 
@@ -15,8 +17,8 @@ def test_reference_controller_climbs_the_default_stairs_in_8_of_10_seeds():
 
 
 def test_reference_controller_survives_the_default_treadmill_sweep():
-    out = run_task("treadmill", episodes=3, seed=0)
-    assert out["success_rate"] >= 2 / 3, [e["termination"] for e in out["episodes"]]
+    out = run_task("treadmill", episodes=4, seed=0)
+    assert out["success_rate"] >= 0.75, [e["termination"] for e in out["episodes"]]
     assert out["velocity_rmse_mps"] < 0.3
 
 
