@@ -86,6 +86,7 @@ import scipy.sparse as sp
 from numba import njit
 
 from cheetah3_gym.params import GRAVITY, Cheetah3Params
+from controllers.linalg import cholesky_lower
 
 STATE_DIM = 13
 """Length of the MPC state: roll, pitch, yaw, p (3), ω world (3), v (3), gravity."""
@@ -622,20 +623,8 @@ def _active_set_qp(H, g, mu, f_min, f_max, max_iter, x):
 
     # Cholesky H = L Lᵀ.
     L = np.zeros((n, n))
-    for j in range(n):
-        s = H[j, j]
-        for k in range(j):
-            s -= L[j, k] * L[j, k]
-        if not s > 0.0:
-            return _NOT_PD, 0
-        ljj = math.sqrt(s)
-        L[j, j] = ljj
-        inv = 1.0 / ljj
-        for i in range(j + 1, n):
-            s = H[i, j]
-            for k in range(j):
-                s -= L[i, k] * L[j, k]
-            L[i, j] = s * inv
+    if not cholesky_lower(H, L, n):
+        return _NOT_PD, 0
     # Unconstrained optimum x = −H⁻¹ g.
     y = np.empty(n)
     for i in range(n):
@@ -879,11 +868,6 @@ def _plan_active_set(x0, x_ref, r_feet, contacts, reference_mode, roll_pitch, pr
 # --------------------------------------------------------------------------------------------
 # Planner
 # --------------------------------------------------------------------------------------------
-
-
-def _rz(yaw: float) -> np.ndarray:
-    c, s = math.cos(yaw), math.sin(yaw)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 def _skew(r: np.ndarray) -> np.ndarray:

@@ -70,6 +70,7 @@ import numpy as np
 from numba import njit
 
 from cheetah3_gym.params import GRAVITY, Cheetah3Params
+from controllers.linalg import cholesky_lower
 
 __all__ = [
     "EstimatorConfig",
@@ -629,20 +630,8 @@ def _kf_step(x, P, rot, u, omega, p_rel, v_rel, trust, htrust, height, prm, ia, 
             S[a, b] = s
         S[a, a] += r[a]
     # ---- Cholesky S = L Lᵀ (lower triangle, in place) -------------------------------------
-    for j in range(m):
-        d = S[j, j]
-        for k in range(j):
-            d -= S[j, k] * S[j, k]
-        if not d > 0.0 or not math.isfinite(d):
-            return 2, m
-        d = math.sqrt(d)
-        S[j, j] = d
-        inv = 1.0 / d
-        for i in range(j + 1, m):
-            s = S[i, j]
-            for k in range(j):
-                s -= S[i, k] * S[j, k]
-            S[i, j] = s * inv
+    if not cholesky_lower(S, S, m):
+        return 2, m
     # ---- W = L⁻¹ C P⁻ (in place in CP), e ← L⁻¹ e ------------------------------------------
     for a in range(m):
         inv = 1.0 / S[a, a]
