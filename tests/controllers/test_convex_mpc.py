@@ -471,6 +471,22 @@ def _rotate(R, w, dt):
     return (np.eye(3) + math.sin(angle) * K + (1 - math.cos(angle)) * K @ K) @ R
 
 
+def _nonlinear_attitudes(Ib, rpy0, w0, r, force_plan):
+    """Roll, pitch, yaw (N, 3) at the end of each MPC step of a free rigid body with body
+    inertia ``Ib`` under the torques of ``force_plan`` about lever arms ``r`` (3 ms Euler
+    steps of the full Euler equations, 11 per 33 ms MPC step)."""
+    R, w = _rotation_rpy(*rpy0), np.array(w0, dtype=float)
+    out = np.empty((N, 3))
+    for k in range(N):
+        tau = np.cross(r[k], force_plan[k]).sum(axis=0)
+        for _ in range(11):
+            Iw = R @ Ib @ R.T
+            w = w + np.linalg.solve(Iw, tau - np.cross(w, Iw @ w)) * 0.003
+            R = _rotate(R, w, 0.003)
+        out[k] = _rpy(R)
+    return out
+
+
 def test_reference_yaw_linearisation_predicts_turns_better():
     """At 3 rad/s yaw rate, the plan's predicted roll/pitch vs a nonlinear rotation under the
     same forces: per-step reference yaws beat one constant yaw (the MIT choice)."""
@@ -493,16 +509,8 @@ def test_reference_yaw_linearisation_predicts_turns_better():
             r[:, :, 2] = -HEIGHT
             sol = mpc.solve(x0, x_ref, r, table(TROT, trial))
             pred = mpc.predict(x0, sol.force_plan, r, mpc.linearization_yaws(x0, x_ref)[0])
-            R, w = _rotation_rpy(*rpy0), w0.copy()
-            e = 0.0
-            for k in range(N):
-                tau = np.cross(r[k], sol.force_plan[k]).sum(axis=0)
-                for _ in range(11):
-                    Iw = R @ Ib @ R.T
-                    w = w + np.linalg.solve(Iw, tau - np.cross(w, Iw @ w)) * 0.003
-                    R = _rotate(R, w, 0.003)
-                e = max(e, np.abs(pred[k, :2] - _rpy(R)[:2]).max())
-            worst.append(e)
+            true = _nonlinear_attitudes(Ib, rpy0, w0, r, sol.force_plan)
+            worst.append(np.abs(pred[:, :2] - true[:, :2]).max())
         err[mode] = np.mean(worst)
     assert err["reference"] < 0.5 * err["initial"]
     assert np.degrees(err["reference"]) < 3.0
@@ -535,18 +543,9 @@ def test_roll_pitch_linearisation_predicts_a_pitched_trunk_better():
             sol = mpc.solve(x0, x_ref, r, table(TROT, trial))
             assert sol.success
             pred = mpc.predict(x0, sol.force_plan, r, mpc.linearization_attitudes(x0, x_ref)[0])
-            R, w = _rotation_rpy(*rpy0), w0.copy()
-            e = 0.0
-            for k in range(N):
-                tau = np.cross(r[k], sol.force_plan[k]).sum(axis=0)
-                for _ in range(11):
-                    Iw = R @ Ib @ R.T
-                    w = w + np.linalg.solve(Iw, tau - np.cross(w, Iw @ w)) * 0.003
-                    R = _rotate(R, w, 0.003)
-                d = pred[k, :3] - _rpy(R)
-                d[2] = (d[2] + math.pi) % (2 * math.pi) - math.pi
-                e = max(e, np.abs(d).max())
-            worst.append(e)
+            d = pred[:, :3] - _nonlinear_attitudes(Ib, rpy0, w0, r, sol.force_plan)
+            d[:, 2] = (d[:, 2] + math.pi) % (2 * math.pi) - math.pi
+            worst.append(np.abs(d).max())
         err[roll_pitch] = np.mean(worst)
     assert err[True] < 0.2 * err[False]   # measured: 0.13° against 13°
     assert np.degrees(err[True]) < 1.0
