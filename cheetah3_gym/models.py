@@ -29,6 +29,24 @@ _RGBA_LINK = [0.85, 0.3, 0.15, 1.0]
 _RGBA_FOOT = [0.1, 0.1, 0.1, 1.0]
 
 
+def _add_link(parent, name: str, pos, mass: float, com, inertia):
+    """A child body with explicit mass, centre of mass and diagonal inertia."""
+    body = parent.add_body(name=name, pos=np.asarray(pos).tolist())
+    body.explicitinertial = True
+    body.mass = mass
+    body.ipos = np.asarray(com).tolist()
+    body.inertia = list(inertia)
+    return body
+
+
+def _add_hinge(body, name: str, axis, armature: float, p: Cheetah3Params, limits) -> None:
+    """A leg joint with the drive's reflected rotor inertia and gear friction and damping;
+    ``limits`` (low, high) rad, or None for a continuous joint."""
+    kw = {} if limits is None else dict(range=list(limits), limited=mujoco.mjtLimited.mjLIMITED_TRUE)
+    body.add_joint(name=name, type=mujoco.mjtJoint.mjJNT_HINGE, axis=axis, armature=armature,
+                   damping=p.joint_damping, frictionloss=p.joint_friction, **kw)
+
+
 def robot_spec(params: Cheetah3Params | None = None, *, floor: bool = True,
                timestep: float = PHYSICS_TIMESTEP,
                terrain: Callable[[mujoco.MjSpec], None] | None = None) -> mujoco.MjSpec:
@@ -82,42 +100,24 @@ def robot_spec(params: Cheetah3Params | None = None, *, floor: bool = True,
     tau_lag = p.current_loop_time_constant
     for leg, name in enumerate(LEG_NAMES):
         f = leg_link_frames(p, leg)
-        abad = trunk.add_body(name=f"{name}_abad_link", pos=f["abad_pos"].tolist())
-        abad.explicitinertial = True
-        abad.mass = p.abad_link_mass
-        abad.ipos = f["abad_com"].tolist()
-        abad.inertia = list(p.abad_link_inertia)
-        abad.add_joint(name=f"{name}_abad", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[1, 0, 0],
-                       range=list(p.abad_range), limited=mujoco.mjtLimited.mjLIMITED_TRUE,
-                       armature=armature[0], damping=p.joint_damping, frictionloss=p.joint_friction)
+        abad = _add_link(trunk, f"{name}_abad_link", f["abad_pos"], p.abad_link_mass,
+                         f["abad_com"], p.abad_link_inertia)
+        _add_hinge(abad, f"{name}_abad", [1, 0, 0], armature[0], p, p.abad_range)
         abad.add_geom(type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.055, 0.04, 0],
                       pos=f["thigh_pos"].tolist(), quat=[0.7071068, 0.7071068, 0, 0],
                       rgba=_RGBA_TRUNK, contype=0, conaffinity=0, mass=0.0, density=0.0)
 
-        thigh = abad.add_body(name=f"{name}_thigh", pos=f["thigh_pos"].tolist())
-        thigh.explicitinertial = True
-        thigh.mass = p.thigh_mass
-        thigh.ipos = f["thigh_com"].tolist()
-        thigh.inertia = list(p.thigh_inertia)
-        hip_kw = {}
-        if p.hip_range is not None:
-            hip_kw = dict(range=list(p.hip_range), limited=mujoco.mjtLimited.mjLIMITED_TRUE)
-        thigh.add_joint(name=f"{name}_hip", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 1, 0],
-                        armature=armature[1], damping=p.joint_damping,
-                        frictionloss=p.joint_friction, **hip_kw)
+        thigh = _add_link(abad, f"{name}_thigh", f["thigh_pos"], p.thigh_mass, f["thigh_com"],
+                          p.thigh_inertia)
+        _add_hinge(thigh, f"{name}_hip", [0, 1, 0], armature[1], p, p.hip_range)
         thigh.add_geom(type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[0.025, 0, 0],
                        fromto=[0, 0, 0, 0, 0, -p.thigh_length], rgba=_RGBA_LINK,
                        contype=ROBOT_CONTYPE, conaffinity=ROBOT_CONAFFINITY, friction=friction,
                        solref=solref, mass=0.0, density=0.0)
 
-        shank = thigh.add_body(name=f"{name}_shank", pos=f["shank_pos"].tolist())
-        shank.explicitinertial = True
-        shank.mass = p.shank_mass
-        shank.ipos = f["shank_com"].tolist()
-        shank.inertia = list(p.shank_inertia)
-        shank.add_joint(name=f"{name}_knee", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 1, 0],
-                        range=list(p.knee_range), limited=mujoco.mjtLimited.mjLIMITED_TRUE,
-                        armature=armature[2], damping=p.joint_damping, frictionloss=p.joint_friction)
+        shank = _add_link(thigh, f"{name}_shank", f["shank_pos"], p.shank_mass, f["shank_com"],
+                          p.shank_inertia)
+        _add_hinge(shank, f"{name}_knee", [0, 1, 0], armature[2], p, p.knee_range)
         shank.add_geom(type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[0.016, 0, 0],
                        fromto=[0, 0, 0, 0, 0, -p.shank_length + p.foot_radius], rgba=_RGBA_LINK,
                        contype=ROBOT_CONTYPE, conaffinity=ROBOT_CONAFFINITY, friction=friction,
