@@ -281,7 +281,7 @@ class Cheetah3Env(gym.Env):
                  contact_detection: bool = True, knees: str = "forward",
                  residual: str | None = None, residual_scale: float = 1.0,
                  policy_rate: float = 50.0, stand_s: float = 0.5, ramp_s: float = 1.0,
-                 operator_gain: float | None = None, sensor_noise: bool = True,
+                 operator_gain: float = 0.0, sensor_noise: bool = True,
                  randomization: Randomization | None = None,
                  reward_weights: RewardWeights | dict | None = None,
                  render_mode: str | None = None, width: int = 640, height: int = 480,
@@ -307,8 +307,6 @@ class Cheetah3Env(gym.Env):
         self.residual_scale = _check_number("residual_scale", residual_scale, 0.0, 10.0, lo_open=True)
         self.stand_s = _check_number("stand_s", stand_s, 0.0, 10.0)
         self.ramp_s = _check_number("ramp_s", ramp_s, 0.0, 10.0)
-        if operator_gain is None:
-            operator_gain = self.default_operator_gain
         self.operator_gain = _check_number("operator_gain", operator_gain, 0.0, 10.0)
         policy_rate = _check_number("policy_rate", policy_rate, 0.0, lo_open=True)
         if randomization is not None and not isinstance(randomization, Randomization):
@@ -424,8 +422,6 @@ class Cheetah3Env(gym.Env):
         """Operator command at time t (after ``stand_s``): vx, vy, yaw rate."""
         return (0.0, 0.0, 0.0)
 
-    default_operator_gain: float = 0.0
-    """The task's default ``operator_gain`` (1/s); 0 leaves the command uncorrected."""
     operator_clip = (0.3, 0.3)
     """Largest operator correction: (m/s, rad/s)."""
 

@@ -153,6 +153,7 @@ class RopePullEnv(Cheetah3Env):
         self.rope_length = _check_number("rope_length", rope_length, 0.3, 10.0)
         self._episode_s = _check_number("episode_s", episode_s, 0.0, 3600.0, lo_open=True)
         self.geometry = StairsGeometry(rise=rise, run=run, steps=steps) if terrain == "stairs" else None
+        kwargs.setdefault("operator_gain", 0.0 if terrain == "flat" else DEFAULT_OPERATOR_GAIN_STAIRS)
         try:
             super().__init__(**kwargs)
         except ValueError as e:
@@ -253,10 +254,6 @@ class RopePullEnv(Cheetah3Env):
                 self._pulls_completed += 1
                 self._show_rope(False)
                 self._draw_pull(start + dur + float(self._rng.uniform(*self.interval)))
-
-    @property
-    def default_operator_gain(self) -> float:
-        return 0.0 if self.terrain == "flat" else DEFAULT_OPERATOR_GAIN_STAIRS
 
     def _command(self, t: float) -> tuple[float, float, float]:
         return self._operator(self.speed * self._ramp(t))

@@ -95,6 +95,8 @@ from envs.terrain import BELT_GEOM, TreadmillGeometry, add_treadmill
 DEFAULT_SPEEDS = (0.5, 1.0, 1.5, 2.0, 2.5)
 DEFAULT_BELT_WIDTH = 2.0
 """m: 1 m each side of the centre line the operator steers the robot back to (our choice)."""
+DEFAULT_OPERATOR_GAIN = 0.5
+"""1/s: the operator keeps the robot on the belt's centre (module docstring)."""
 BELT_MARK_SPACING_M = 0.25
 """Spacing of the marks drawn across the belt in renders (they move with its surface)."""
 _RGBA_BELT_MARK = (0.55, 0.57, 0.6, 1.0)
@@ -102,8 +104,6 @@ _RGBA_BELT_MARK = (0.55, 0.57, 0.6, 1.0)
 
 class TreadmillEnv(Cheetah3Env):
     """The robot walks on a moving belt at the speeds of a schedule (module docstring)."""
-
-    default_operator_gain = 0.5
 
     def __init__(self, *, speeds=DEFAULT_SPEEDS, hold_s: float = 4.0, belt_acceleration: float = 0.5,
                  belt_length: float = 4.0, belt_width: float = DEFAULT_BELT_WIDTH,
@@ -121,6 +121,7 @@ class TreadmillEnv(Cheetah3Env):
         self.belt_acceleration = _check_number("belt_acceleration", belt_acceleration, 0.0, 10.0, lo_open=True)
         self.geometry = TreadmillGeometry(length=_check_number("belt_length", belt_length, 1.0, 100.0),
                                           width=_check_number("belt_width", belt_width, 0.6, 20.0))
+        kwargs.setdefault("operator_gain", DEFAULT_OPERATOR_GAIN)
         super().__init__(**kwargs)
         self._build_schedule()
 
