@@ -20,20 +20,9 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from cheetah3_gym.params import GRAVITY
+from cheetah3_gym.rotations import roll_pitch_from_quaternion, yaw_from_quaternion  # noqa: F401
 
 FALL_TILT_RAD = math.radians(60.0)
-
-
-def roll_pitch_from_quaternion(q: np.ndarray) -> tuple[float, float]:
-    w, x, y, z = q
-    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
-    return roll, pitch
-
-
-def yaw_from_quaternion(q: np.ndarray) -> float:
-    w, x, y, z = q
-    return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
 
 
 @dataclass

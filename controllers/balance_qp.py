@@ -82,7 +82,8 @@ import osqp
 import scipy.sparse as sp
 from numba import njit
 
-from cheetah3_gym.params import GRAVITY
+from cheetah3_gym.params import GRAVITY, Cheetah3Params
+from cheetah3_gym.rotations import skew_unchecked
 
 __all__ = ["BalanceConfig", "BalanceSolution", "BalanceController", "so3_log", "so3_exp", "skew",
            "wrench_matrix"]
@@ -96,10 +97,7 @@ _INF = 1e30  # OSQP_INFTY: OSQP treats bounds beyond this as infinite.
 
 def skew(v) -> np.ndarray:
     """The 3×3 skew-symmetric matrix ``[v]×`` with ``[v]× w = v × w``."""
-    v = _as_finite_array(v, (3,), "v")
-    return np.array([[0.0, -v[2], v[1]],
-                     [v[2], 0.0, -v[0]],
-                     [-v[1], v[0], 0.0]])
+    return skew_unchecked(_as_finite_array(v, (3,), "v"))
 
 
 def so3_exp(w) -> np.ndarray:
@@ -208,10 +206,12 @@ class BalanceConfig:
     see the module docstring). The solver settings are our choices for a 1 kHz loop.
     """
 
-    mass: float = 45.0
-    """Total mass m, kg (paper Table I)."""
-    inertia: tuple[float, float, float] = (0.35, 2.1, 2.1)
-    """Body-frame centroidal inertia diag(Ixx, Iyy, Izz), kg·m² (paper Table I)."""
+    mass: float | None = None
+    """Total mass m, kg; ``None``: the robot's (``Cheetah3Params.total_mass``, 45 kg, paper
+    Table I)."""
+    inertia: tuple[float, float, float] | None = None
+    """Body-frame centroidal inertia diag(Ixx, Iyy, Izz), kg·m²; ``None``: the robot's
+    (``Cheetah3Params.body_inertia``, diag(0.35, 2.1, 2.1), paper Table I)."""
     S: tuple[float, float, float, float, float, float] = (1.0, 1.0, 10.0, 20.0, 10.0, 10.0)
     """Diagonal weights of the wrench residual (fx, fy, fz, τx, τy, τz), world frame (MIT code)."""
     alpha: float = 0.01
@@ -249,6 +249,8 @@ class BalanceConfig:
         shapes = {"inertia": 3, "S": 6, "kp_com": 3, "kd_com": 3, "kp_base": 3, "kd_base": 3}
         for name, n in shapes.items():
             value = getattr(self, name)
+            if value is None and name == "inertia":
+                continue
             try:
                 arr = np.asarray(value, dtype=float)
             except (TypeError, ValueError):
@@ -259,12 +261,14 @@ class BalanceConfig:
             object.__setattr__(self, name, tuple(float(v) for v in arr))
         for name in ("mass", "alpha", "beta", "mu", "f_min", "f_max", "gravity", "eps_abs", "eps_rel"):
             v = getattr(self, name)
+            if v is None and name == "mass":
+                continue
             if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) \
                     or not math.isfinite(v):
                 raise ValueError(f"BalanceConfig.{name} = {v!r}: expected a finite number")
-        if self.mass <= 0:
+        if self.mass is not None and self.mass <= 0:
             raise ValueError(f"BalanceConfig.mass = {self.mass!r}: expected > 0")
-        if min(self.inertia) <= 0:
+        if self.inertia is not None and min(self.inertia) <= 0:
             raise ValueError(f"BalanceConfig.inertia = {self.inertia!r}: expected positive values")
         if self.alpha <= 0:
             raise ValueError(f"BalanceConfig.alpha = {self.alpha!r}: expected > 0 (paper eq. 4)")
@@ -282,6 +286,13 @@ class BalanceConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
                 raise ValueError(f"BalanceConfig.{name} = {v!r}: expected an integer >= 1")
+
+    def for_robot(self, params: Cheetah3Params) -> "BalanceConfig":
+        """This config with the robot's mass and inertia where they are ``None``."""
+        from dataclasses import replace
+
+        return replace(self, mass=float(params.total_mass) if self.mass is None else self.mass,
+                       inertia=tuple(params.body_inertia) if self.inertia is None else self.inertia)
 
 
 @dataclass
@@ -484,10 +495,10 @@ class BalanceController:
     changes) and warm-starts from the previous solution. Not thread-safe.
     """
 
-    def __init__(self, config: BalanceConfig = BalanceConfig()):
+    def __init__(self, config: BalanceConfig = BalanceConfig(), params: Cheetah3Params | None = None):
         if not isinstance(config, BalanceConfig):
             raise ValueError(f"config = {config!r}: expected a BalanceConfig")
-        self.config = c = config
+        self.config = c = config.for_robot(params or Cheetah3Params())
         self._mass = float(c.mass)
         self._g = float(c.gravity)
         self._I_body = np.array(c.inertia, dtype=float)

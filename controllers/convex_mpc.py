@@ -86,6 +86,7 @@ import scipy.sparse as sp
 from numba import njit
 
 from cheetah3_gym.params import GRAVITY, Cheetah3Params
+from cheetah3_gym.rotations import skew_unchecked
 from controllers.linalg import cholesky_lower
 
 STATE_DIM = 13
@@ -93,8 +94,6 @@ STATE_DIM = 13
 REF_DIM = 12
 """Tracked states (the gravity state is not tracked)."""
 N_FEET = 4
-
-_PARAMS = Cheetah3Params()
 
 # Status codes shared by the numba kernels.
 _OK = 0
@@ -126,11 +125,13 @@ class MPCConfig:
     """Steps in the horizon (MPC paper: one gait cycle, 10–16; MIT code 10)."""
     dt: float = 0.033
     """Step length, s: the Cheetah 3 re-plans every 33 ticks of 1 ms (MIT code, ≈ 30 Hz)."""
-    mass: float = _PARAMS.total_mass
-    """45 kg, the project's robot (paper Table I; the MPC paper's robot weighed 43 kg)."""
-    inertia: tuple[float, float, float] = _PARAMS.body_inertia
-    """Body inertia Ixx, Iyy, Izz in the body frame, kg·m²: diag(0.35, 2.1, 2.1), the project's
-    robot (paper Table I; the MPC paper used diag(0.41, 2.1, 2.1))."""
+    mass: float | None = None
+    """Total mass, kg; ``None``: the robot's (``Cheetah3Params.total_mass``, 45 kg for the
+    project's robot, paper Table I; the MPC paper's robot weighed 43 kg)."""
+    inertia: tuple[float, float, float] | None = None
+    """Body inertia Ixx, Iyy, Izz in the body frame, kg·m²; ``None``: the robot's
+    (``Cheetah3Params.body_inertia``, diag(0.35, 2.1, 2.1), paper Table I; the MPC paper
+    used diag(0.41, 2.1, 2.1))."""
     q_weights: tuple[float, ...] = (5.0, 5.0, 10.0, 5.0, 5.0, 100.0, 0.01, 0.01, 0.3, 1.0, 1.0, 0.5)
     """Diagonal of Q for (roll, pitch, yaw, x, y, z, wx, wy, wz, vx, vy, vz). Our tuning for a
     45 kg robot with α = 1e-6, starting from the MPC paper (Θ 1, z 50, yaw rate 1, v 1) and the
@@ -186,6 +187,8 @@ class MPCConfig:
                 if not isinstance(value, (bool, np.bool_)):
                     raise ValueError(f"MPCConfig.linearize_roll_pitch = {value!r}: expected True or False")
                 continue
+            if value is None and f.name in ("mass", "inertia"):
+                continue  # the robot's (``for_robot``)
             try:
                 arr = np.asarray(value, dtype=float)
             except (TypeError, ValueError):
@@ -195,9 +198,11 @@ class MPCConfig:
         if not (isinstance(self.horizon, (int, np.integer)) and self.horizon >= 1):
             raise ValueError(f"MPCConfig.horizon = {self.horizon!r}: expected an integer >= 1")
         for name in ("dt", "mass", "alpha", "mu", "f_max", "gravity", "eps_abs", "eps_rel"):
+            if name == "mass" and self.mass is None:
+                continue
             if not getattr(self, name) > 0:
                 raise ValueError(f"MPCConfig.{name} = {getattr(self, name)!r}: expected > 0")
-        if np.shape(self.inertia) != (3,) or not all(i > 0 for i in self.inertia):
+        if self.inertia is not None and (np.shape(self.inertia) != (3,) or not all(i > 0 for i in self.inertia)):
             raise ValueError(f"MPCConfig.inertia = {self.inertia!r}: expected 3 positive numbers")
         if np.shape(self.q_weights) != (REF_DIM,) or not all(q >= 0 for q in self.q_weights):
             raise ValueError(f"MPCConfig.q_weights = {self.q_weights!r}: expected 12 numbers >= 0 "
@@ -217,6 +222,13 @@ class MPCConfig:
         v = self.adaptive_rho_interval
         if not (isinstance(v, (int, np.integer)) and v >= 0):
             raise ValueError(f"MPCConfig.adaptive_rho_interval = {v!r}: expected an integer >= 0")
+
+    def for_robot(self, params: Cheetah3Params) -> "MPCConfig":
+        """This config with the robot's mass and inertia where they are ``None``."""
+        from dataclasses import replace
+
+        return replace(self, mass=float(params.total_mass) if self.mass is None else self.mass,
+                       inertia=tuple(params.body_inertia) if self.inertia is None else self.inertia)
 
 
 @dataclass
@@ -870,10 +882,6 @@ def _plan_active_set(x0, x_ref, r_feet, contacts, reference_mode, roll_pitch, pr
 # --------------------------------------------------------------------------------------------
 
 
-def _skew(r: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])
-
-
 class ConvexMPC:
     """Convex MPC force planner, paper Sec. III-D, eq. (5) (Di Carlo et al. 2018).
 
@@ -885,10 +893,10 @@ class ConvexMPC:
             forces_world = sol.forces          # (4, 3), ground on robot, N
     """
 
-    def __init__(self, config: MPCConfig = MPCConfig()) -> None:
+    def __init__(self, config: MPCConfig = MPCConfig(), params: Cheetah3Params | None = None) -> None:
         if not isinstance(config, MPCConfig):
             raise ValueError(f"config = {config!r}: expected an MPCConfig")
-        self.config = config
+        self.config = config = config.for_robot(params or Cheetah3Params())
         c = config
         self._N = int(c.horizon)
         self._prm = np.array([c.mass, c.dt, c.gravity, c.alpha, 1.0 / c.inertia[0],
@@ -921,7 +929,7 @@ class ConvexMPC:
         A[11, 12] = -1.0
         B = np.zeros((STATE_DIM, 3 * N_FEET))
         for i in range(N_FEET):
-            B[6:9, 3 * i:3 * i + 3] = W[0] @ _skew(r[i])
+            B[6:9, 3 * i:3 * i + 3] = W[0] @ skew_unchecked(r[i])
             B[9:12, 3 * i:3 * i + 3] = np.eye(3) / c.mass
         return A, B
 

@@ -86,8 +86,6 @@ __all__ = [
     "quaternion_from_rotation",
 ]
 
-_FOOT_RADIUS_DEFAULT = Cheetah3Params().foot_radius
-
 
 # ----------------------------------------------------------------------------------------
 # Configuration and result records
@@ -137,13 +135,24 @@ class EstimatorConfig:
     untrusted_position_inflation: float = 0.0
     """k for the position residual's noise. 0 as in the MIT code (the position residual is
     never inflated there): the swing foot's state keeps tracking the kinematics."""
-    foot_radius: float = _FOOT_RADIUS_DEFAULT
-    """Foot sphere radius, m (``Cheetah3Params.foot_radius``). Foot kinematics refer to the
-    sphere's centre, so on flat ground at z = 0 the default contact height is h_i = r."""
+    foot_radius: float | None = None
+    """Foot sphere radius, m; ``None``: the robot's (``Cheetah3Params.foot_radius``). Foot
+    kinematics refer to the sphere's centre, so on flat ground at z = 0 the default contact
+    height is h_i = r."""
+
+    def for_robot(self, params: Cheetah3Params) -> "EstimatorConfig":
+        """This config with the robot's foot radius where it is ``None``."""
+        if self.foot_radius is not None:
+            return self
+        from dataclasses import replace
+
+        return replace(self, foot_radius=float(params.foot_radius))
 
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
+            if f.name == "foot_radius" and value is None:
+                continue
             if not isinstance(value, (int, float)) or not math.isfinite(value):
                 raise ValueError(f"EstimatorConfig.{f.name} must be a finite number, got {value!r}")
         positive = ("dt", "gravity", "imu_process_noise_position", "imu_process_noise_velocity",
@@ -155,7 +164,7 @@ class EstimatorConfig:
                 raise ValueError(f"EstimatorConfig.{name} must be > 0, got {getattr(self, name)!r}")
         for name in ("kappa_ref", "untrusted_process_inflation", "untrusted_velocity_inflation",
                      "untrusted_height_inflation", "untrusted_position_inflation", "foot_radius"):
-            if getattr(self, name) < 0.0:
+            if getattr(self, name) is not None and getattr(self, name) < 0.0:
                 raise ValueError(f"EstimatorConfig.{name} must be >= 0, got {getattr(self, name)!r}")
         if self.kappa_ref * self.dt >= 1.0:
             raise ValueError(f"EstimatorConfig.kappa_ref * dt must be < 1, got {self.kappa_ref * self.dt!r}")
@@ -684,8 +693,8 @@ class LinearKalmanFilter:
     de-weighting of untrusted feet.
     """
 
-    def __init__(self, config: EstimatorConfig | None = None):
-        self.config = c = config or EstimatorConfig()
+    def __init__(self, config: EstimatorConfig | None = None, params: Cheetah3Params | None = None):
+        self.config = c = (config or EstimatorConfig()).for_robot(params or Cheetah3Params())
         self._prm = np.array([
             c.dt,
             c.imu_process_noise_position * c.dt / 20.0,
@@ -874,8 +883,8 @@ def _check_all(gyro, accel, p_rel_body, v_rel_body, trust, contact_height, heigh
 class StateEstimator:
     """Two-stage estimator of paper Sec. III-H: orientation filter, then the linear KF."""
 
-    def __init__(self, config: EstimatorConfig | None = None):
-        self.config = config or EstimatorConfig()
+    def __init__(self, config: EstimatorConfig | None = None, params: Cheetah3Params | None = None):
+        self.config = (config or EstimatorConfig()).for_robot(params or Cheetah3Params())
         self.orientation = OrientationFilter(self.config)
         self.kf = LinearKalmanFilter(self.config)
         self._default_height = np.full(4, self.config.foot_radius)
@@ -938,8 +947,8 @@ class GroundTruthEstimator:
     :class:`StateEstimator`; the sensor inputs are checked but ignored, except that foot
     positions are p_b + R p_rel_body unless the truth gives them."""
 
-    def __init__(self, config: EstimatorConfig | None = None):
-        self.config = config or EstimatorConfig()
+    def __init__(self, config: EstimatorConfig | None = None, params: Cheetah3Params | None = None):
+        self.config = (config or EstimatorConfig()).for_robot(params or Cheetah3Params())
         self._default_height = np.full(4, self.config.foot_radius)
         self.numerical_resets = 0
         self._clear()

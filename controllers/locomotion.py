@@ -2,7 +2,7 @@
 
 One ``LocomotionController.step(reading)`` is one 1 kHz tick of the locomotion computer:
 
-1. leg kinematics of the encoder readings (``controllers.kinematics``);
+1. leg kinematics of the encoder readings (``cheetah3_gym.kinematics``);
 2. state estimation, Sec. III-H, eq. (19)–(23) (``controllers.estimation``), or ground
    truth for ablations;
 3. contact detection, Sec. III-A / ref. [11] (``controllers.contact``): gait-phase prior,
@@ -19,15 +19,24 @@ One ``LocomotionController.step(reading)`` is one 1 kHz tick of the locomotion c
 9. leg commands (Fig. 3): forces for stance legs, position targets and feedforward
    torques for swing legs, sent to the leg controllers (which run eq. 8 at 4.5 kHz).
 
+The controller's whole interface to the world is one call (``controllers.interface``)::
+
+    out = controller.step(reading, StackCommand(vx, vy, yaw_rate, gait), residual)
+
+with ``out.command`` the ``LegCommand`` for the leg controllers and the rest of ``out``
+the state estimate, gait and contact state, planned forces and footholds, and the
+``Diagnostics``. Every part takes its robot numbers (mass, inertia, leg geometry, foot
+radius) from the ``Cheetah3Params`` the controller is given.
+
 Numerical trouble never raises: an MPC failure falls back to the previous plan, then to
 the balance QP, then to a safe joint-PD stand; every such event is counted in
-``counters``.
+``out.diagnostics``.
 
-Residual hooks (for learned policies on top of this controller): ``residual_forces``
-(4, 3) N added to the planned ground reaction forces of stance feet, ``residual_footholds``
-(4, 2) m added to the planned footholds, ``residual_apex`` (4,) m added to the swing apex,
-``residual_torques`` (12,) N·m added at the leg level. All zero by default; zero residuals
-leave every command bit for bit as without them.
+Residuals (for learned policies on top of this controller, ``controllers.interface.Residual``):
+forces (4, 3) N added to the planned ground reaction forces of stance feet, footholds
+(4, 2) m added to the planned footholds, apex (4,) m added to the swing apex, torques
+(12,) N·m added at the leg level. A zero residual leaves every command bit for bit as
+without one.
 """
 
 from __future__ import annotations
@@ -38,15 +47,18 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 from numba import njit
 
+from cheetah3_gym.kinematics import LegKinematics, contact_point_measurements
 from cheetah3_gym.params import GRAVITY, SIDE_SIGN, Cheetah3Params, nominal_joint_angles
 from cheetah3_gym.records import GroundTruth, LegCommand, SensorReading
-from controllers.balance_qp import BalanceConfig, BalanceController, so3_exp
+from cheetah3_gym.rotations import rotation_from_rpy, rotation_from_up
+from controllers.balance_qp import BalanceConfig, BalanceController
 from controllers.command import CommandConfig, CommandFilter
 from controllers.contact import ContactDetector, ContactDetectorConfig, estimate_foot_forces
 from controllers.convex_mpc import ConvexMPC, MPCConfig
-from controllers.estimation import EstimatorConfig, GroundTruthEstimator, StateEstimate, StateEstimator
+from controllers.estimation import (EstimatorConfig, GroundTruthEstimator, StateEstimate, StateEstimator,
+                                    quaternion_from_rotation)
 from controllers.gait import GAITS, GaitScheduler
-from controllers.kinematics import LegKinematics, contact_point_measurements
+from controllers.interface import ZERO_RESIDUAL, Diagnostics, Residual, StackCommand, StackOutput
 from controllers.posture import fit_ground_plane, plane_posture
 from controllers.support_polygon import SupportPolygonConfig, predictive_support_polygon
 from controllers.swing import LegDynamics, SwingConfig, leg_commands_kernel
@@ -54,22 +66,7 @@ from controllers.swing import LegDynamics, SwingConfig, leg_commands_kernel
 CONTROLLERS = ("mpc", "qp")
 ESTIMATORS = ("kalman", "ground-truth")
 KNEES = ("forward", "backward")
-
-
-def _rot_z(yaw: float) -> np.ndarray:
-    c, s = math.cos(yaw), math.sin(yaw)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def _rpy_to_rot(roll: float, pitch: float, yaw: float) -> np.ndarray:
-    cr, sr = math.cos(roll), math.sin(roll)
-    cp, sp = math.cos(pitch), math.sin(pitch)
-    cy, sy = math.cos(yaw), math.sin(yaw)
-    return np.array([
-        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-        [-sp, cp * sr, cp * cr],
-    ])
+_NO_COMMAND = StackCommand()
 
 
 @dataclass(frozen=True)
@@ -200,7 +197,7 @@ class LocomotionConfig:
 
 
 class LocomotionController:
-    """The blind Cheetah 3 control stack. Reads ``SensorReading``, writes ``LegCommand``."""
+    """The blind Cheetah 3 control stack: ``step(reading, command, residual) -> StackOutput``."""
 
     def __init__(self, config: LocomotionConfig | None = None, params: Cheetah3Params | None = None):
         self.config = cfg = config or LocomotionConfig()
@@ -208,14 +205,15 @@ class LocomotionController:
         self.dt = cfg.estimation.dt
         self.kin = LegKinematics(p)
         self.dyn = LegDynamics(p)
-        self.estimator = StateEstimator(cfg.estimation) if cfg.estimator == "kalman" else GroundTruthEstimator(cfg.estimation)
+        self.estimator = (StateEstimator(cfg.estimation, p) if cfg.estimator == "kalman"
+                          else GroundTruthEstimator(cfg.estimation, p))
         self.contact = ContactDetector(cfg.contact if cfg.contact_detection else
                                        _replace(cfg.contact, enabled=False))
         self.gait = GaitScheduler(cfg.gait, dt=self.dt)
         self.command_filter = CommandFilter(cfg.command)
         self._mpcs: dict[tuple, ConvexMPC] = {}
         self.mpc = self._mpc_for(cfg.gait)
-        self.balance = BalanceController(cfg.balance)
+        self.balance = BalanceController(cfg.balance, p)
         self.swing_start = np.zeros((4, 3))
         self._g_body = np.zeros(3)
         self._zero4 = np.zeros(4)
@@ -231,23 +229,17 @@ class LocomotionController:
         # Nominal foot positions under the hips (with the ab/ad offset), body frame.
         self.nominal_feet = self.hips.copy()
         self.nominal_feet[:, 1] += SIDE_SIGN * p.abad_offset
-        self.residual_forces = np.zeros((4, 3))
-        self.residual_footholds = np.zeros((4, 2))
-        self.residual_apex = np.zeros(4)
-        self.residual_torques = np.zeros(12)
+        self._residual = ZERO_RESIDUAL
         self._truth: GroundTruth | None = None
         self.reset()
 
     # ------------------------------------------------------------------------------------
-    def reset(self, reading: SensorReading | None = None, truth: GroundTruth | None = None) -> None:
+    def reset(self, reading: SensorReading | None = None, truth: GroundTruth | None = None) -> StackOutput:
+        """Start an episode (nothing of the last one is kept); with ``reading``, initialise
+        the estimator from it. Returns the output before the first tick."""
         cfg = self.config
         self.tick = 0
-        self.counters = {"mpc_solves": 0, "mpc_failures": 0, "qp_solves": 0, "qp_failures": 0,
-                         "plan_reuses": 0, "qp_fallbacks": 0, "stand_fallbacks": 0,
-                         "estimator_resets": 0, "early_touchdowns": 0, "late_touchdowns": 0,
-                         "push_recoveries": 0, "steps_detected": 0}
-        self.mpc_solve_times: list[float] = []
-        self.qp_solve_times: list[float] = []
+        self.diagnostics = Diagnostics()
         self.gait.reset(cfg.gait)
         self.command_filter.reset()
         for mpc in self._mpcs.values():
@@ -271,10 +263,8 @@ class LocomotionController:
         self._rough_until = 0
         self.recovering = False
         self._slow_ticks = 0
-        self.residual_forces[:] = 0.0
-        self.residual_footholds[:] = 0.0
-        self.residual_apex[:] = 0.0
-        self.residual_torques[:] = 0.0
+        self._residual = ZERO_RESIDUAL
+        self._command_gait = None
         self._R_prev[:] = np.eye(3)
         self.posture_des = (0.0, 0.0)
         self.swing_start[:] = 0.0
@@ -285,8 +275,32 @@ class LocomotionController:
         self._est_ready = False
         self._truth = truth
         self.estimate: StateEstimate | None = None
+        standing = None
         if reading is not None:
             self._initialise(reading)
+            standing = self._standing_estimate(reading)
+        g = self.gait
+        self.output = StackOutput(command=self.command, estimate=standing, gait_phase=g.phase,
+                                  scheduled_contact=g.scheduled_contact, control_contact=g.control_contact,
+                                  contact_probability=np.asarray(g.scheduled_contact, dtype=float),
+                                  planned_forces=self.forces, footholds=self.footholds,
+                                  diagnostics=self.diagnostics, ticks=0)
+        return self.output
+
+    def _standing_estimate(self, reading: SensorReading) -> StateEstimate:
+        """The state before the first tick: level by the accelerometer (zero yaw), at the
+        height the leg kinematics give, at rest."""
+        acc = reading.accel
+        n = float(np.linalg.norm(acc))
+        up = acc / n if n > 1e-6 else np.array([0.0, 0.0, 1.0])
+        R = rotation_from_up(up)
+        p_rel, _ = self.kin.forward(reading.q)
+        pos = np.array([0.0, 0.0, -p_rel[:, 2].mean() + self.params.foot_radius])
+        roll, pitch = math.atan2(R[2, 1], R[2, 2]), math.asin(max(-1.0, min(1.0, -R[2, 0])))
+        return StateEstimate(position=pos, velocity=np.zeros(3), rotation=R,
+                             quaternion=quaternion_from_rotation(R), rpy=np.array([roll, pitch, 0.0]),
+                             omega_world=R @ reading.gyro, omega_body=reading.gyro.copy(),
+                             foot_positions=pos + p_rel @ R.T, acceleration_world=np.zeros(3))
 
     def _initialise(self, reading: SensorReading) -> None:
         p_rel, _ = self.kin.forward(reading.q)
@@ -306,14 +320,7 @@ class LocomotionController:
         self.touchdown_positions[:, 2] = 0.0
         self._est_ready = True
 
-    def set_command(self, vx: float = 0.0, vy: float = 0.0, yaw_rate: float = 0.0) -> None:
-        """Operator command: body-frame forward and lateral velocity (m/s), turning rate (rad/s)."""
-        for name, v in (("vx", vx), ("vy", vy), ("yaw_rate", yaw_rate)):
-            if not math.isfinite(v):
-                raise ValueError(f"{name} = {v!r}: expected a finite number")
-        self.user_command = (float(vx), float(vy), float(yaw_rate))
-
-    def set_gait(self, name: str) -> None:
+    def _set_gait(self, name: str) -> None:
         if name not in GAITS:
             raise ValueError(f"gait = {name!r}: expected one of {sorted(GAITS)}")
         self.requested_gait = name
@@ -333,7 +340,7 @@ class LocomotionController:
             if dv > cfg.recover_speed or tilt > cfg.recover_tilt:
                 self.recovering = True
                 self._slow_ticks = 0
-                self.counters["push_recoveries"] += 1
+                self.diagnostics.push_recoveries += 1
                 self.gait.set_gait(cfg.recover_gait, transition_time=0.0)
                 self.mpc = self._mpc_for(cfg.recover_gait)
                 self._plan = None
@@ -361,7 +368,7 @@ class LocomotionController:
         q = dict(cfg.mpc_gait_q_weights).get(gait_name, cfg.mpc.q_weights)
         key = (dt, tuple(q))
         if key not in self._mpcs:
-            self._mpcs[key] = ConvexMPC(_replace(cfg.mpc, dt=dt, q_weights=tuple(q)))
+            self._mpcs[key] = ConvexMPC(_replace(cfg.mpc, dt=dt, q_weights=tuple(q)), self.params)
         return self._mpcs[key]
 
     def _rough(self) -> bool:
@@ -373,13 +380,50 @@ class LocomotionController:
         vx, vy, _ = self.user_command
         return math.hypot(vx, vy) <= self.config.rough_speed_gate
 
-    def set_truth(self, truth: GroundTruth) -> None:
-        """Ground truth for ``estimator='ground-truth'`` (ablation only)."""
-        self._truth = truth
-
     # ------------------------------------------------------------------------------------
-    def step(self, reading: SensorReading) -> LegCommand:
-        """One 1 kHz tick: sensors in, leg commands out. Never raises on numerics."""
+    def step(self, reading: SensorReading, command: StackCommand | None = None,
+             residual: Residual | None = None, *, truth: GroundTruth | None = None) -> StackOutput:
+        """One 1 kHz tick: sensors, the operator's command and a residual in; leg commands,
+        the estimate, gait and contact state, plans and diagnostics out. ``truth`` is read
+        only with ``estimator='ground-truth'`` (an ablation) and is needed every tick then.
+        Raises only on bad input (a non-finite command, an unknown gait, no truth for the
+        ground-truth estimator); never on numerics."""
+        if command is None:
+            command = _NO_COMMAND
+        elif not isinstance(command, StackCommand):
+            raise ValueError(f"command = {command!r}: expected a StackCommand or None")
+        command.check()
+        if command.gait != self._command_gait:
+            if command.gait is not None:
+                if command.gait not in GAITS:
+                    raise ValueError(f"gait = {command.gait!r}: expected one of {sorted(GAITS)}")
+                self._set_gait(command.gait)
+            self._command_gait = command.gait
+        self.user_command = (float(command.vx), float(command.vy), float(command.yaw_rate))
+        if residual is None:
+            residual = ZERO_RESIDUAL
+        elif not isinstance(residual, Residual):
+            raise ValueError(f"residual = {residual!r}: expected a controllers.interface.Residual or None")
+        self._residual = residual
+        if truth is not None:
+            self._truth = truth
+        cmd = self._tick(reading)
+        out = self.output
+        g = self.gait
+        out.command = cmd
+        out.estimate = self.estimate
+        out.gait_phase = g.phase
+        out.scheduled_contact = g.scheduled_contact
+        out.control_contact = g.control_contact
+        out.contact_probability = self.contact_estimate.probability
+        out.planned_forces = self.forces
+        out.footholds = self.footholds
+        out.ticks = self.tick
+        return out
+
+    def _tick(self, reading: SensorReading) -> LegCommand:
+        d = self.diagnostics
+        d.mpc_status = d.qp_status = d.force_source = ""
         if not self._est_ready:
             self._initialise(reading)
         cfg = self.config
@@ -394,7 +438,7 @@ class LocomotionController:
         if cfg.estimator == "ground-truth":
             t = self._truth
             if t is None:
-                raise RuntimeError("estimator='ground-truth' needs set_truth(...) every tick")
+                raise RuntimeError("estimator='ground-truth' needs step(..., truth=...) every tick")
             self.estimator.set_truth(t.position, t.velocity_world, t.quaternion, t.omega_body,
                                      foot_positions=t.foot_positions_world)
         # The kinematic measurements refer to the foot's material contact point, which is
@@ -420,8 +464,7 @@ class LocomotionController:
         est = self.estimator.update(reading.gyro, reading.accel, self._p_contact, self._v_contact,
                                     trust, contact_height, height_trust)
         self._R_prev = est.rotation
-        resets = getattr(self.estimator, "numerical_resets", 0)
-        self.counters["estimator_resets"] = resets
+        self.diagnostics.estimator_resets = self.estimator.numerical_resets
         self.estimate = est
         R = est.rotation
         yaw = est.rpy[2]
@@ -443,10 +486,10 @@ class LocomotionController:
         early = ce.early_touchdown
         late_ev = ce.late_touchdown
         if early.any() or self._early_prev.any():
-            self.counters["early_touchdowns"] += int(np.sum(early & ~self._early_prev))
+            self.diagnostics.early_touchdowns += int(np.sum(early & ~self._early_prev))
             self._early_prev = early
         if late_ev.any() or self._late_prev.any():
-            self.counters["late_touchdowns"] += int(np.sum(late_ev & ~self._late_prev))
+            self.diagnostics.late_touchdowns += int(np.sum(late_ev & ~self._late_prev))
             self._late_prev = late_ev
 
         # Planted feet (in stance and detected in contact) update the foothold memory of
@@ -461,7 +504,7 @@ class LocomotionController:
             off = foot_world[:, 2] - p.foot_radius - (a0 + a1 * foot_world[:, 0] + a2 * foot_world[:, 1])
             if np.any(new & (np.abs(off) > cfg.step_detect_height)) or np.any(new & ce.early_touchdown):
                 if self.tick >= self._rough_until:
-                    self.counters["steps_detected"] += 1
+                    self.diagnostics.steps_detected += 1
                 self._rough_until = self.tick + int(cfg.rough_hold / self.dt)
         self._planted_prev = planted
         if planted.any():
@@ -504,7 +547,8 @@ class LocomotionController:
             forces = self._qp_forces(est, ref, r_feet, stance, roll_d, pitch_d, z_des, foot_world)
         if forces is None:
             return self._safe_stand(reading)
-        forces = forces + self.residual_forces * stance[:, None]
+        res = self._residual
+        forces = forces + res.forces * stance[:, None]
         self.forces = forces
 
         # --- 8. swing legs and 9. leg commands --------------------------------------------
@@ -517,17 +561,17 @@ class LocomotionController:
         late = ~stance & gait.scheduled_contact
         late_time = gait.stance_phase * gait.stance_duration
         rough = self._rough()
-        apex = (sc.rough_apex if rough else sc.apex) + self.residual_apex
+        apex = (sc.rough_apex if rough else sc.apex) + res.apex
         leg_commands_kernel(stance, liftoff, late, late_time, gait.swing_phase, gait.swing_duration,
                             gait.stance_duration, R, est.position, est.velocity, est.omega_body,
                             float(yaw), p_rel, foot_world, ref.velocity_world, float(ref.yaw_rate),
                             self.nominal_feet, cfg.height, self.plane, p.foot_radius, sc.capture_gain,
-                            sc.max_step, apex, self.residual_footholds, sc.search_speed,
+                            sc.max_step, apex, res.footholds, sc.search_speed,
                             sc.search_depth, self.swing_start, self.footholds, forces,
                             self.dyn.lambda_, self.dyn.jacobian, self.dyn.jdot_qdot, self.dyn.nle,
                             sc.omega_des, sc.zeta, sc.kp_max, cfg.stance_kd,
                             sc.rough_lift_delay if rough else 0.0, sc.rough_up if rough else 0.5, data)
-        data[10] = self.residual_torques.reshape(4, 3)
+        data[10] = res.torques.reshape(4, 3)
         self._last_stance = stance
         self._prev_swing = swing
         self.tick += 1
@@ -565,28 +609,35 @@ class LocomotionController:
             feet = np.where(stance[:, None], est.position + r_feet, self.footholds)
             r_h = feet[None, :, :] - com_pred[:, None, :]
             sol = self.mpc.solve(x0, x_ref, r_h, table)
-            self.counters["mpc_solves"] += 1
-            self.mpc_solve_times.append(sol.solve_time_s)
+            d = self.diagnostics
+            d.mpc_solves += 1
+            d.mpc_solve_times_s.append(sol.solve_time_s)
+            d.mpc_status = sol.status
             if sol.success and np.all(np.isfinite(sol.forces)):
                 self._plan = sol.force_plan.copy()
                 self._plan_start = self.tick
             else:
-                self.counters["mpc_failures"] += 1
+                d.mpc_failures += 1
         if self._plan is None:
             return self._fallback_qp(est, ref, r_feet, stance, roll_d, pitch_d, z_des)
         age = self.tick - self._plan_start
         if age > cfg.max_plan_age:
             return self._fallback_qp(est, ref, r_feet, stance, roll_d, pitch_d, z_des)
         if age >= cfg.mpc_interval:
-            self.counters["plan_reuses"] += 1
+            self.diagnostics.plan_reuses += 1
+            self.diagnostics.force_source = "mpc_reused"
+        else:
+            self.diagnostics.force_source = "mpc"
         k = min(int(age * self.dt / mcfg.dt), mcfg.horizon - 1)
         forces = self._plan[k] * stance[:, None]
         return forces
 
     def _fallback_qp(self, est, ref, r_feet, stance, roll_d, pitch_d, z_des):
-        self.counters["qp_fallbacks"] += 1
-        return self._qp_forces(est, ref, r_feet, stance, roll_d, pitch_d, z_des,
-                               est.position + r_feet)
+        self.diagnostics.qp_fallbacks += 1
+        forces = self._qp_forces(est, ref, r_feet, stance, roll_d, pitch_d, z_des,
+                                 est.position + r_feet)
+        self.diagnostics.force_source = "qp_fallback"
+        return forces
 
     def _qp_forces(self, est, ref, r_feet, stance, roll_d, pitch_d, z_des, foot_world):
         gait = self.gait
@@ -598,20 +649,24 @@ class LocomotionController:
         p_des = np.array([ref.position_xy[0], ref.position_xy[1], z_des])
         moving = math.hypot(ref.velocity_world[0], ref.velocity_world[1]) > 1e-3
         p_des[:2] = 0.5 * (p_des[:2] + com_xy) if moving else com_xy
-        R_des = _rpy_to_rot(roll_d, pitch_d, ref.yaw)
+        R_des = rotation_from_rpy(roll_d, pitch_d, ref.yaw)
         omega_des = np.array([0.0, 0.0, ref.yaw_rate])
         sol = self.balance.compute(est.position, est.velocity, est.rotation, est.omega_world,
                                    p_des, ref.velocity_world, R_des, omega_des, r_feet, stance)
-        self.counters["qp_solves"] += 1
-        self.qp_solve_times.append(sol.solve_time_s)
+        d = self.diagnostics
+        d.qp_solves += 1
+        d.qp_solve_times_s.append(sol.solve_time_s)
+        d.qp_status = sol.status
+        d.force_source = "qp"
         if not sol.success:
-            self.counters["qp_failures"] += 1
+            d.qp_failures += 1
             if not np.all(np.isfinite(sol.forces)):
                 return None
         return sol.forces
 
     def _safe_stand(self, reading: SensorReading) -> LegCommand:
-        self.counters["stand_fallbacks"] += 1
+        self.diagnostics.stand_fallbacks += 1
+        self.diagnostics.force_source = "stand"
         cmd = self.command
         cmd.clear()
         cmd.q_des[:] = self.stand_angles.reshape(4, 3)
@@ -619,12 +674,6 @@ class LocomotionController:
         cmd.kd_joint[:] = self.config.stand_kd
         self.tick += 1
         return cmd
-
-    # ------------------------------------------------------------------------------------
-    @property
-    def solver_failures(self) -> int:
-        c = self.counters
-        return c["mpc_failures"] + c["qp_failures"]
 
 
 @njit(cache=True)

@@ -22,7 +22,7 @@ import numpy as np
 from numba import njit
 
 from cheetah3_gym.params import GRAVITY, LEG_NAMES, Cheetah3Params
-from controllers.kinematics import all_legs_fk_jacobian, all_legs_jdot_qdot
+from cheetah3_gym.kinematics import all_legs_fk_jacobian, all_legs_jdot_qdot
 
 
 @dataclass(frozen=True)
@@ -196,7 +196,7 @@ class LegDynamics:
         self._gravity = self.model.gravity
         self._zero = np.zeros(12)
         self._frame = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-        from controllers.kinematics import LegKinematics
+        from cheetah3_gym.kinematics import LegKinematics
 
         self._kin = LegKinematics(params)
         self._p = np.zeros((4, 3))
@@ -209,7 +209,7 @@ class LegDynamics:
         # Pinocchio: joint-space inertia M (CRBA) and C q̇ + G (RNEA at zero acceleration).
         mass = pin.crba(m, d, q)
         self.nle[:] = pin.nonLinearEffects(m, d, q, qd)
-        # The foot Jacobian and J̇ q̇ in closed form (``controllers.kinematics``; a test
+        # The foot Jacobian and J̇ q̇ in closed form (``cheetah3_gym.kinematics``; a test
         # holds them equal to Pinocchio's frame Jacobian and classical acceleration).
         k = self._kin
         all_legs_fk_jacobian(q, k.hips, k.sides, k.d, k.l1, k.l2, self._p, self.jacobian)

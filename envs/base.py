@@ -128,7 +128,12 @@ keyword                 default      meaning
 ``reward_weights``      defaults     ``RewardWeights`` or a dict of its fields
 ``render_mode``         ``None``     ``rgb_array`` (offscreen, tracking camera) or ``human``
 ``width``, ``height``   640, 480     frame size for ``rgb_array``
-``params``              ``None``     ``Cheetah3Params`` of the robot (default parameters)
+``params``              ``None``     ``Cheetah3Params`` of the robot (default parameters);
+                                     the controller plans with the same numbers
+``locomotion_config``   ``None``     ``controllers.locomotion.LocomotionConfig``: the
+                                     reference stack's options (ablations); the keywords
+                                     above left at their defaults take its values, others
+                                     must agree with it
 ======================  ===========  ======================================================
 
 Unknown keywords and bad values raise ``ValueError`` at construction, naming the valid
@@ -147,9 +152,11 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
-from cheetah3_gym.metrics import MetricsRecorder, roll_pitch_from_quaternion, yaw_from_quaternion
+from cheetah3_gym.metrics import MetricsRecorder
 from cheetah3_gym.params import Cheetah3Params
+from cheetah3_gym.rotations import roll_pitch_from_quaternion, rot_z, yaw_from_quaternion
 from cheetah3_gym.simulator import Randomization, SimConfig, Simulator
+from controllers.interface import Residual, StackCommand
 
 RESIDUAL_MODES: tuple[str | None, ...] = (None, "forces", "footholds", "joint_torques")
 CONTROLLERS = ("mpc", "qp")
@@ -234,11 +241,6 @@ _ZERO_COMMAND = (0.0, 0.0, 0.0)
 REWARD_TERMS = ("tracking", "yaw_tracking", "survival", "energy", "progress", "fall", "success")
 
 
-def _rot_z(yaw: float) -> np.ndarray:
-    c, s = math.cos(yaw), math.sin(yaw)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
 def _check_choice(name: str, value, choices) -> None:
     if value not in choices:
         raise ValueError(f"{name} = {value!r}: expected one of {list(choices)}")
@@ -285,7 +287,7 @@ class Cheetah3Env(gym.Env):
                  randomization: Randomization | None = None,
                  reward_weights: RewardWeights | dict | None = None,
                  render_mode: str | None = None, width: int = 640, height: int = 480,
-                 params: Cheetah3Params | None = None, **unknown: Any):
+                 params: Cheetah3Params | None = None, locomotion_config=None, **unknown: Any):
         if unknown:
             valid = sorted(self.valid_keywords())
             raise ValueError(f"unknown keyword(s) {sorted(unknown)} for {type(self).__name__}: "
@@ -338,6 +340,10 @@ class Cheetah3Env(gym.Env):
         self.metadata["render_fps"] = (int(self.policy_rate) if float(self.policy_rate).is_integer()
                                        else self.policy_rate)
 
+        if locomotion_config is not None:
+            controller, estimator, contact_detection, knees = _merge_locomotion_config(
+                locomotion_config, controller=controller, estimator=estimator,
+                contact_detection=contact_detection, knees=knees)
         self.controller_name, self.gait_name, self.estimator_name = controller, gait, estimator
         self.contact_detection, self.knees = contact_detection, knees
         self.residual = residual
@@ -348,11 +354,14 @@ class Cheetah3Env(gym.Env):
 
         setup_scene_model(self.model)
         self.dt = self.ticks_per_step * self.sim.control_dt
-        self.loco_config = LocomotionConfig(controller=controller, estimator=estimator,
-                                            contact_detection=contact_detection, knees=knees,
-                                            gait="stand")
+        base_config = locomotion_config if locomotion_config is not None else LocomotionConfig()
+        self.loco_config = base_config.replace(controller=controller, estimator=estimator,
+                                               contact_detection=contact_detection, knees=knees,
+                                               gait="stand")
         self._controller_cls = LocomotionController
         self.controller = LocomotionController(self.loco_config, self.params)
+        self._out = self.controller.output
+        self._residual: Residual | None = None
         self._needs_truth = estimator == "ground-truth"
 
         # Ids, computed once.
@@ -465,6 +474,16 @@ class Cheetah3Env(gym.Env):
     def _pre_tick(self, t: float) -> None:
         """Act on the world before the tick starting at t (external forces, belt, rope)."""
 
+    def _gait_command(self, t: float) -> str | None:
+        """The gait in the controller's command at time t: ``None`` (stand) until
+        ``stand_s``, the task's gait after."""
+        return self.gait_name if self._walking else None
+
+    def _extra_metrics(self, diagnostics) -> dict[str, Any]:
+        """More keyword arguments for ``MetricsRecorder.finish`` (from the stack's
+        ``Diagnostics``)."""
+        return {}
+
     def _frame_velocity(self) -> np.ndarray:
         """World velocity of the surface the robot walks on (the belt); zero elsewhere."""
         return self._zero3
@@ -538,7 +557,8 @@ class Cheetah3Env(gym.Env):
         # A fresh controller every episode (about 2 ms): nothing of the last episode's
         # internal state (filters, plans, warm starts) can reach this one.
         self.controller = self._controller_cls(self.loco_config, self.params)
-        self.controller.reset(self._reading, truth)
+        self._out = self.controller.reset(self._reading, truth)
+        self._residual = None
         self._episode_started = True
         obs = self._observation()
         info = self._info(self._empty_terms())
@@ -566,20 +586,22 @@ class Cheetah3Env(gym.Env):
             raise ValueError(f"action = {a!r} holds NaN or infinite values: expected finite values in [-1, 1]")
         a = np.clip(a, -1.0, 1.0)
         self._action[:] = a
-        ctrl = self.controller
-        est = ctrl.estimate
+        est = self._out.estimate
         yaw = float(est.rpy[2]) if est is not None else 0.0
+        # Heading frame (estimated yaw) → the controller's world frame; + 0.0 turns −0.0 into
+        # 0.0, so that a zero action is exactly the zero residual.
         if self.residual == "forces":
             f = a.reshape(4, 3) * self._force_scale
-            ctrl.residual_forces[:] = f @ _rot_z(yaw).T + 0.0
+            self._residual = Residual(forces=f @ rot_z(yaw).T + 0.0)
         elif self.residual == "footholds":
             c, s = math.cos(yaw), math.sin(yaw)
             xy = a[:8].reshape(4, 2) * self._foothold_scale
-            ctrl.residual_footholds[:, 0] = c * xy[:, 0] - s * xy[:, 1] + 0.0
-            ctrl.residual_footholds[:, 1] = s * xy[:, 0] + c * xy[:, 1] + 0.0
-            ctrl.residual_apex[:] = a[8:] * self._apex_scale + 0.0
+            fh = np.empty((4, 2))
+            fh[:, 0] = c * xy[:, 0] - s * xy[:, 1] + 0.0
+            fh[:, 1] = s * xy[:, 0] + c * xy[:, 1] + 0.0
+            self._residual = Residual(footholds=fh, apex=a[8:] * self._apex_scale + 0.0)
         else:
-            ctrl.residual_torques[:] = a * self._torque_scale + 0.0
+            self._residual = Residual(torques=a * self._torque_scale + 0.0)
 
     def step(self, action):
         if not self._episode_started:
@@ -590,20 +612,20 @@ class Cheetah3Env(gym.Env):
         sim, ctrl, d = self.sim, self.controller, self.data
         rec = self._recorder
         reading = self._reading
+        residual = self._residual
+        out = self._out
         t_wall = time.perf_counter()
         for _ in range(self.ticks_per_step):
             t = sim.time
             if not self._walking and t >= self.stand_s:
-                ctrl.set_gait(self.gait_name)
                 self._walking = True
             cmd = self._command(t) if self._walking else _ZERO_COMMAND
             self._cmd = cmd
-            ctrl.set_command(*cmd)
             self._pre_tick(t)
-            if self._needs_truth:
-                ctrl.set_truth(sim.ground_truth())
-            leg_cmd = ctrl.step(reading)
-            reading = sim.step(leg_cmd)
+            truth = sim.ground_truth() if self._needs_truth else None
+            out = ctrl.step(reading, StackCommand(cmd[0], cmd[1], cmd[2], self._gait_command(t)),
+                            residual, truth=truth)
+            reading = sim.step(out.command)
             offset = self._frame_offset()
             v_frame = self._frame_velocity()
             pos = d.qpos[0:3] + offset if offset is not self._zero3 else d.qpos[0:3]
@@ -614,6 +636,7 @@ class Cheetah3Env(gym.Env):
             if sim.diverged or self._fell:
                 break
         self._reading = reading
+        self._out = out
         self._wall += time.perf_counter() - t_wall
         self._step_count += 1
 
@@ -675,7 +698,7 @@ class Cheetah3Env(gym.Env):
         return terms
 
     def _observation(self) -> np.ndarray:
-        ctrl = self.controller
+        out = self._out
         rd = self._reading
         obs = np.empty(self._obs_high.shape[0])
         sl = self._obs_slices
@@ -684,43 +707,28 @@ class Cheetah3Env(gym.Env):
         obs[sl["joint_angle"]] = rd.q
         obs[sl["joint_velocity"]] = rd.qd
         obs[sl["joint_torque"]] = rd.tau
-        est = ctrl.estimate
-        if est is not None:
-            R = est.rotation
-            pos = est.position
-            vel = est.velocity
-            omega = est.omega_body
-            yaw = float(est.rpy[2])
-            foot_world = est.foot_positions
-        else:
-            # Before the first tick: the standing state the estimator starts from.
-            acc = rd.accel
-            n = float(np.linalg.norm(acc))
-            up = acc / n if n > 1e-6 else np.array([0.0, 0.0, 1.0])
-            R = _rotation_from_up(up)
-            p_rel, _ = ctrl.kin.forward(rd.q)
-            pos = np.array([0.0, 0.0, -p_rel[:, 2].mean() + self.params.foot_radius])
-            vel = self._zero3
-            omega = rd.gyro
-            yaw = 0.0
-            foot_world = pos + p_rel @ R.T
+        # (Before the first tick the controller's output holds the standing state the
+        # estimator starts from.)
+        est = out.estimate
+        R = est.rotation
+        pos = est.position
+        vel = est.velocity
+        omega = est.omega_body
+        yaw = float(est.rpy[2])
+        foot_world = est.foot_positions
         obs[sl["est_height"]] = pos[2]
         obs[sl["est_velocity_body"]] = R.T @ vel
         obs[sl["est_gravity_body"]] = -R[2, :]
         obs[sl["est_omega_body"]] = omega
-        g = ctrl.gait
-        obs[sl["gait_phase"]] = g.phase
-        obs[sl["scheduled_contact"]] = g.scheduled_contact
-        stance = np.asarray(g.control_contact, dtype=bool)
+        obs[sl["gait_phase"]] = out.gait_phase
+        obs[sl["scheduled_contact"]] = out.scheduled_contact
+        stance = np.asarray(out.control_contact, dtype=bool)
         obs[sl["control_contact"]] = stance
-        # (The controller sets its estimate and contact estimate in the same tick; after a
-        # reset only the estimate is cleared, so the estimate tells whether a tick has run.)
-        ce = getattr(ctrl, "contact_estimate", None) if est is not None else None
-        obs[sl["contact_probability"]] = ce.probability if ce is not None else g.scheduled_contact
+        obs[sl["contact_probability"]] = out.contact_probability
         obs[sl["command"]] = self._cmd
-        Rz = _rot_z(yaw)
-        obs[sl["planned_force"]] = (np.asarray(ctrl.forces) @ Rz).ravel()
-        target = np.where(stance[:, None], foot_world, ctrl.footholds)
+        Rz = rot_z(yaw)
+        obs[sl["planned_force"]] = (np.asarray(out.planned_forces) @ Rz).ravel()
+        target = np.where(stance[:, None], foot_world, out.footholds)
         obs[sl["planned_foothold"]] = ((target - pos) @ Rz).ravel()
         obs[sl["last_action"]] = self._action
         np.nan_to_num(obs, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
@@ -743,7 +751,7 @@ class Cheetah3Env(gym.Env):
             "diverged": bool(self.sim.diverged),
             "termination": self._termination or "",
             "success": bool(self._success()),
-            "solver_failures": int(self.controller.solver_failures),
+            "solver_failures": int(self._out.diagnostics.solver_failures),
             "energy_j": float(self.sim.energy_j),
         }
         for k in REWARD_TERMS:
@@ -754,14 +762,13 @@ class Cheetah3Env(gym.Env):
         """Scoring metrics of the episode so far (all ground truth): success, fell,
         distance_m, cot, velocity_rmse_mps, solver_failures, diverged, termination, return,
         reward terms' sums, and the task's extras."""
-        ctrl = self.controller
-        c = ctrl.counters
-        m = self._recorder.finish(self.sim.energy_j, self._wall, solver_failures=ctrl.solver_failures,
-                                  fallbacks=c.get("qp_fallbacks", 0) + c.get("stand_fallbacks", 0),
-                                  estimator_resets=c.get("estimator_resets", 0),
+        dg = self._out.diagnostics
+        m = self._recorder.finish(self.sim.energy_j, self._wall, solver_failures=dg.solver_failures,
+                                  fallbacks=dg.fallbacks, estimator_resets=dg.estimator_resets,
                                   diverged=bool(self.sim.diverged),
-                                  early_touchdowns=c.get("early_touchdowns", 0),
-                                  late_touchdowns=c.get("late_touchdowns", 0)).as_dict()
+                                  early_touchdowns=dg.early_touchdowns,
+                                  late_touchdowns=dg.late_touchdowns,
+                                  **self._extra_metrics(dg)).as_dict()
         m["fell"] = bool(self._fell)
         m["success"] = bool(self._success())
         m["termination"] = self._termination or ("time_limit" if self._step_count else "")
@@ -801,10 +808,21 @@ class Cheetah3Env(gym.Env):
             self._viewer = None
 
 
-def _rotation_from_up(up: np.ndarray) -> np.ndarray:
-    """A body → world rotation with zero yaw whose body-frame world-up vector is ``up``."""
-    ux, uy, uz = up
-    pitch = math.atan2(-ux, math.hypot(uy, uz))
-    roll = math.atan2(uy, uz)
-    cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
-    return np.array([[cp, sp * sr, sp * cr], [0.0, cr, -sr], [-sp, cp * sr, cp * cr]])
+def _merge_locomotion_config(config, **keywords) -> tuple:
+    """The stack keywords (controller, estimator, contact_detection, knees) with a given
+    ``LocomotionConfig``: a keyword left at its default takes the config's value; one set
+    otherwise must agree with the config."""
+    from controllers.locomotion import LocomotionConfig
+
+    if not isinstance(config, LocomotionConfig):
+        raise ValueError(f"locomotion_config = {config!r}: expected a "
+                         "controllers.locomotion.LocomotionConfig or None")
+    default = LocomotionConfig()
+    out = []
+    for name, value in keywords.items():
+        own = getattr(config, name)
+        if value != getattr(default, name) and value != own:
+            raise ValueError(f"{name} = {value!r} but locomotion_config.{name} = {own!r}: "
+                             "give the choice once (or the same in both)")
+        out.append(own)
+    return tuple(out)

@@ -11,7 +11,7 @@ from cheetah3_gym.params import nominal_joint_angles
 from controllers.contact import (ContactDetector, ContactDetectorConfig, ContactEstimate,
                                  estimate_foot_forces, phase_contact_prior)
 from controllers.gait import ContactState, GaitScheduler
-from controllers.kinematics import LegKinematics
+from cheetah3_gym.kinematics import LegKinematics
 
 DT = 0.001
 APEX = 0.08

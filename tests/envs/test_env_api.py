@@ -12,7 +12,8 @@ import pytest
 
 import cheetah3_gym.registration as registration
 from cheetah3_gym.simulator import Simulator
-from controllers.locomotion import LocomotionController
+from controllers.interface import StackCommand
+from controllers.locomotion import LocomotionConfig, LocomotionController
 from envs import ENV_IDS
 from envs.base import OBSERVATION_BLOCKS, REWARD_TERMS, RESIDUAL_MODES, observation_slices
 from envs.rope_pull import RopePullEnv
@@ -51,12 +52,10 @@ def test_reference_policy_is_the_controller_on_the_simulator_bit_for_bit():
     qpos_ref = []
     for k in range(steps * env.ticks_per_step):
         t = sim.time
-        if not walking and t >= env.stand_s:
-            ctrl.set_gait("trot")
-            walking = True
+        walking = walking or t >= env.stand_s
         scale = min(1.0, (t - env.stand_s) / env.ramp_s) if walking else 0.0
-        ctrl.set_command(env.speed * scale, 0.0, 0.0)
-        reading = sim.step(ctrl.step(reading))
+        command = StackCommand(env.speed * scale, 0.0, 0.0, "trot" if walking else None)
+        reading = sim.step(ctrl.step(reading, command).command)
         if (k + 1) % env.ticks_per_step == 0:
             qpos_ref.append(sim.data.qpos.copy())
     assert np.array_equal(qpos_env, np.array(qpos_ref))
@@ -75,9 +74,9 @@ def test_zero_residual_is_bit_identical_to_the_reference(residual):
 
 
 @pytest.mark.parametrize("residual, attribute, expected", [
-    ("forces", "residual_forces", None),
-    ("footholds", "residual_apex", np.full(4, 0.5 * 0.05)),
-    ("joint_torques", "residual_torques", 0.5 * 0.1 * np.tile([230.0, 230.0, 264.5], 4)),
+    ("forces", "forces", None),
+    ("footholds", "apex", np.full(4, 0.5 * 0.05)),
+    ("joint_torques", "torques", 0.5 * 0.1 * np.tile([230.0, 230.0, 264.5], 4)),
 ])
 def test_residual_actions_reach_the_controller_scaled_and_change_the_motion(residual, attribute, expected):
     env = StairsEnv(residual=residual)
@@ -85,7 +84,7 @@ def test_residual_actions_reach_the_controller_scaled_and_change_the_motion(resi
     half = np.full(12, 0.5, dtype=np.float32)
     _, q = _rollout(env, 1, 42, lambda k: half)   # the first swing starts at ~0.74 s
     _, q_ref = _rollout(ref, 1, 42, lambda k: None)
-    value = getattr(env.controller, attribute)
+    value = getattr(env.controller._residual, attribute)  # the residual the controller used
     if expected is not None:
         assert np.allclose(value, expected)
     else:
@@ -102,14 +101,14 @@ def test_actions_outside_the_box_are_clipped():
     env = StairsEnv(residual="joint_torques")
     env.reset(seed=0)
     env.step(np.full(12, 5.0, dtype=np.float32))
-    assert np.allclose(env.controller.residual_torques, 0.1 * np.tile([230.0, 230.0, 264.5], 4))
+    assert np.allclose(env.controller._residual.torques, 0.1 * np.tile([230.0, 230.0, 264.5], 4))
 
 
 def test_residual_scale_multiplies_the_bounds():
     env = StairsEnv(residual="joint_torques", residual_scale=2.0)
     env.reset(seed=0)
     env.step(np.ones(12, dtype=np.float32))
-    assert np.allclose(env.controller.residual_torques, 0.2 * np.tile([230.0, 230.0, 264.5], 4))
+    assert np.allclose(env.controller._residual.torques, 0.2 * np.tile([230.0, 230.0, 264.5], 4))
 
 
 # --- reproducibility ---------------------------------------------------------------------
@@ -339,6 +338,26 @@ def test_controller_options_run(kwargs):
         assert not terminated and math.isfinite(reward)
     assert env.observation_space.contains(obs)
     assert env.controller.config.controller == kwargs.get("controller", "mpc")
+
+
+def test_an_env_takes_a_locomotion_config_for_ablations():
+    cfg = LocomotionConfig(controller="qp", stance_kd=0.0, plane_interval=5)
+    env = RopePullEnv(locomotion_config=cfg)
+    assert env.controller_name == "qp"
+    c = env.controller.config
+    assert (c.controller, c.stance_kd, c.plane_interval, c.gait) == ("qp", 0.0, 5, "stand")
+    env.reset(seed=0)
+    for _ in range(40):
+        env.step(None)
+    ref = RopePullEnv(controller="qp")
+    ref.reset(seed=0)
+    for _ in range(40):
+        ref.step(None)
+    assert not np.array_equal(env.data.qpos, ref.data.qpos)  # the ablation acts
+    with pytest.raises(ValueError, match="estimator = 'ground-truth' but locomotion_config.estimator = 'kalman'"):
+        RopePullEnv(estimator="ground-truth", locomotion_config=cfg)
+    with pytest.raises(ValueError, match="locomotion_config = .*expected a controllers.locomotion.LocomotionConfig"):
+        RopePullEnv(locomotion_config={"controller": "qp"})
 
 
 def test_domain_randomisation_follows_the_seed():

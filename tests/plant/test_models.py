@@ -9,7 +9,7 @@ import pytest
 
 from cheetah3_gym import Cheetah3Params, JOINT_NAMES, LEG_NAMES, mujoco_model, pinocchio_model
 from cheetah3_gym.params import nominal_joint_angles
-from controllers.kinematics import LegKinematics
+from cheetah3_gym.kinematics import LegKinematics
 
 
 @pytest.fixture(scope="module")

@@ -179,7 +179,7 @@ def test_cartesian_pd_holds_a_foot_target():
     cmd = LegCommand(p_des=target, kp_cart=[2000.0, 2000.0, 2000.0], kd_cart=[40.0, 40.0, 40.0])
     for _ in range(500):
         sim.step(cmd)
-    from controllers.kinematics import LegKinematics
+    from cheetah3_gym.kinematics import LegKinematics
     p, _ = LegKinematics().forward(sim.ground_truth().q)
     np.testing.assert_allclose(p, target, atol=5e-3)
     sim.model.opt.gravity[:] = [0, 0, -9.81]

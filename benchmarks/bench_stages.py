@@ -1,0 +1,169 @@
+"""Per-stage cost of one 1 kHz tick of the full MPC trot stack, µs per tick.
+
+Runs the blind stack (Kalman estimator, contact detection, sensor noise on) trotting at
+1.0 m/s and times each stage by wrapping it with a timer; ``controller glue`` and
+``simulator glue`` are what the tick costs outside the named stages. The wrappers add
+their own cost (printed as ``timer overhead`` per call, included in the stage times); the
+unwrapped tick is timed in a separate run of the same motion and printed as the total.
+Stages that the code does not have are left out.
+
+    python benchmarks/bench_stages.py [--seconds 3] [--repeats 3]
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import time  # noqa: E402
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+
+import cheetah3_gym.simulator as simmod  # noqa: E402
+import controllers.locomotion as locmod  # noqa: E402
+from cheetah3_gym.simulator import Simulator  # noqa: E402
+from controllers.locomotion import LocomotionConfig, LocomotionController  # noqa: E402
+
+_perf = time.perf_counter
+
+
+class _Timer:
+    def __init__(self):
+        self.total = {}
+
+    def wrap(self, label, fn):
+        tot = self.total
+        tot.setdefault(label, 0.0)
+
+        def timed(*a, **k):
+            t0 = _perf()
+            r = fn(*a, **k)
+            tot[label] += _perf() - t0
+            return r
+        return timed
+
+
+def _patch(obj, name, label, timer, undo):
+    if obj is None or not hasattr(obj, name):
+        return
+    orig = getattr(obj, name)
+    setattr(obj, name, timer.wrap(label, orig))
+    if isinstance(obj, type(time)):  # a module: put the original back after the run
+        undo.append((obj, name, orig))
+
+
+def _controller_stages(ctrl):
+    """(owner, attribute, label) of the stages inside the controller tick."""
+    kin = getattr(ctrl, "kin", None)
+    return [
+        (kin, "forward", "leg kinematics"),
+        (locmod, "leg_forward", "leg kinematics"),
+        (locmod, "contact_point_measurements", "contact-point measurements"),
+        (locmod, "_slip_guard", "slip guard"),
+        (ctrl.estimator, "update", "state estimator (eq. 19-23)"),
+        (locmod, "estimate_foot_forces", "foot forces (J^-T tau)"),
+        (ctrl.contact, "update_from_scheduler", "contact fusion"),
+        (ctrl.gait, "step", "gait scheduler"),
+        (locmod, "fit_ground_plane", "ground plane (eq. 16-17)"),
+        (ctrl.command_filter, "update", "command filter"),
+        (ctrl.command_filter, "trajectory", "MPC reference trajectory"),
+        (ctrl.gait, "contact_table", "MPC contact table"),
+        (ctrl, "_solve_mpc", "MPC solve (30 Hz)"),
+        (getattr(ctrl, "dyn", None), "update", "leg dynamics (Pinocchio CRBA/RNEA)"),
+        (locmod, "leg_commands_kernel", "swing + leg commands kernel"),
+    ]
+
+
+def _run(seconds, timed, seed=0):
+    sim = Simulator()
+    ctrl = LocomotionController(LocomotionConfig(controller="mpc", gait="trot"))
+    reading = sim.reset(seed=seed)
+    ctrl.reset(reading)
+    timer = _Timer()
+    undo = []
+    if timed:
+        for mpc in list(ctrl._mpcs.values()):
+            _patch(mpc, "solve", "MPC solve (30 Hz)", timer, undo)
+        for owner, name, label in _controller_stages(ctrl):
+            _patch(owner, name, label, timer, undo)
+        _patch(simmod, "leg_kernel", "leg kernel (4.5 kHz)", timer, undo)
+        _patch(mujoco, "mj_step", "mj_step (4-5 per tick)", timer, undo)
+        _patch(sim, "_update_reading", "sensors", timer, undo)
+        _patch(sim, "_check_divergence", "divergence check", timer, undo)
+    n = int(seconds * 1000)
+    t_ctrl = t_sim = 0.0
+    step = getattr(ctrl, "tick", None)
+    boundary = callable(step)
+    cmd_in = (1.0, 0.0, 0.0)
+    if not boundary:
+        ctrl.set_command(*cmd_in)
+    else:
+        from controllers.locomotion import StackCommand
+        command = StackCommand(*cmd_in)
+    for _ in range(n):
+        t0 = _perf()
+        if boundary:
+            leg = ctrl.tick(reading, command).command
+        else:
+            leg = ctrl.step(reading)
+        t1 = _perf()
+        reading = sim.step(leg)
+        t2 = _perf()
+        t_ctrl += t1 - t0
+        t_sim += t2 - t1
+    for obj, name, orig in reversed(undo):
+        setattr(obj, name, orig)
+    return {k: v / n * 1e6 for k, v in timer.total.items()}, t_ctrl / n * 1e6, t_sim / n * 1e6
+
+
+def _overhead_us() -> float:
+    t = _Timer()
+    f = t.wrap("x", lambda: None)
+    n = 200000
+    t0 = _perf()
+    for _ in range(n):
+        f()
+    t1 = _perf()
+    for _ in range(n):
+        (lambda: None)()
+    t2 = _perf()
+    return ((t1 - t0) - (t2 - t1)) / n * 1e6
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--seconds", type=float, default=3.0)
+    ap.add_argument("--repeats", type=int, default=3)
+    args = ap.parse_args()
+    _run(0.3, False)  # compile / warm up
+    stages, totals = [], []
+    for _ in range(args.repeats):
+        stages.append(_run(args.seconds, True))
+        _, c, s = _run(args.seconds, False)
+        totals.append((c, s))
+    over = _overhead_us()
+    sim_labels = ("leg kernel (4.5 kHz)", "mj_step (4-5 per tick)", "sensors", "divergence check")
+    labels = list(stages[0][0])
+    ctrl_tot = np.array([t[0] for t in totals])
+    sim_tot = np.array([t[1] for t in totals])
+    print(f"per-stage cost of one tick, MPC trot 1.0 m/s, {args.seconds:g} s x {args.repeats} repeats "
+          f"(mean ± std, µs per tick; timer overhead {over:.2f} µs per wrapped call)")
+    for group, total_arr, own in (("controller", ctrl_tot, [lb for lb in labels if lb not in sim_labels]),
+                                  ("simulator", sim_tot, [lb for lb in labels if lb in sim_labels])):
+        print(f"  {group}: {total_arr.mean():7.1f} ± {total_arr.std():5.1f}  (unwrapped run)")
+        named = 0.0
+        for lb in own:
+            v = np.array([s[0][lb] for s in stages])
+            named += v.mean()
+            print(f"    {lb:38s} {v.mean():7.1f} ± {v.std():5.1f}")
+        wrapped_total = np.mean([s[1] if group == "controller" else s[2] for s in stages])
+        print(f"    {'glue (the rest, wrapped run)':38s} {wrapped_total - named:7.1f}")
+    print(f"  tick total: {(ctrl_tot + sim_tot).mean():7.1f} µs  ->  "
+          f"{1e3 / (ctrl_tot + sim_tot).mean():5.2f} x real time")
+
+
+if __name__ == "__main__":
+    main()
