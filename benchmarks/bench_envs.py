@@ -1,11 +1,14 @@
-"""Environment speed: env steps per second for each task and residual mode, next to bare
-physics, the simulator's leg loop and the reference controller alone, in one run.
+"""Environment speed: env steps per second for each task and residual mode, next to
+physics alone on the same motion, plus the first ``gym.make`` + ``reset`` in a new
+process, a ``render()`` frame, and (``--vector``) one against two processes.
 
 Each environment runs ``--steps`` steps (50 Hz: 20 controller ticks a step) after a reset
-and a warm-up; episodes that end are reset and the reset time is counted. Real-time factor
-= simulated seconds / wall seconds.
+and a warm-up; episodes that end are reset and the reset time is counted. "Physics alone"
+is the wall time of the same run's ``mj_step`` calls (``Simulator.physics_timer``), and the
+ratio is the env's real-time factor over physics alone's. Real-time factor = simulated
+seconds / wall seconds.
 
-Run: python benchmarks/bench_envs.py [--steps 200] [--json]
+Run: python benchmarks/bench_envs.py [--steps 200] [--vector] [--json]
 """
 
 import os
@@ -24,6 +27,7 @@ from cheetah3_gym.records import LegCommand  # noqa: E402
 from cheetah3_gym.simulator import Simulator  # noqa: E402
 
 TASKS = {
+    "flat": ("envs.flat", "FlatEnv", {}),
     "treadmill": ("envs.treadmill", "TreadmillEnv", {}),
     "stairs": ("envs.stairs", "StairsEnv", {}),
     "rope-pull": ("envs.rope_pull", "RopePullEnv", {}),
@@ -61,64 +65,144 @@ def simulator_loop(seconds: float) -> float:
 
 def controller_loop(seconds: float) -> float:
     """The reference controller trotting on the simulator, no environment around it."""
+    from controllers.interface import StackCommand
     from controllers.locomotion import LocomotionConfig, LocomotionController
 
     sim = Simulator()
     ctrl = LocomotionController(LocomotionConfig(gait="trot"))
     reading = sim.reset(seed=0)
     ctrl.reset(reading, sim.ground_truth())
-    ctrl.set_command(0.5, 0.0, 0.0)
+    command = StackCommand(0.5)
     for _ in range(300):
-        reading = sim.step(ctrl.step(reading))
+        reading = sim.step(ctrl.step(reading, command).command)
     n = int(seconds * sim.config.control_rate)
     t0 = time.perf_counter()
     for _ in range(n):
-        reading = sim.step(ctrl.step(reading))
+        reading = sim.step(ctrl.step(reading, command).command)
     return seconds / (time.perf_counter() - t0)
 
 
-def env_rate(module: str, cls: str, kwargs: dict, residual, steps: int) -> tuple[float, float]:
+def _make(module: str, cls: str, kwargs: dict, residual, **extra):
     import importlib
 
-    env = getattr(importlib.import_module(module), cls)(residual=residual, **kwargs)
+    return getattr(importlib.import_module(module), cls)(residual=residual, **kwargs, **extra)
+
+
+def env_rate(module: str, cls: str, kwargs: dict, residual, steps: int) -> dict:
+    """Env steps per second after a warm-up, and the same run's physics alone: the wall
+    time of its ``mj_step`` calls (``Simulator.physics_timer``), as simulated s per wall s."""
+    env = _make(module, cls, kwargs, residual)
     rng = np.random.default_rng(0)
     env.reset(seed=0)
     act = (lambda: None) if residual is None else (lambda: rng.uniform(-0.3, 0.3, 12).astype(np.float32))
     for _ in range(20):
         env.step(act())
+    env.sim.physics_timer = True
+    env.sim.physics_wall_s = 0.0
+    steps0 = env.sim.physics_steps
     t0 = time.perf_counter()
+    phys_steps = 0
     for _ in range(steps):
         _, _, terminated, _, _ = env.step(act())
         if terminated:
+            phys_steps += env.sim.physics_steps - steps0
             env.reset()
+            steps0 = env.sim.physics_steps
     wall = time.perf_counter() - t0
+    phys_steps += env.sim.physics_steps - steps0
+    physics_rtf = phys_steps * env.sim.physics_dt / env.sim.physics_wall_s
     env.close()
-    return steps / wall, steps * env.dt / wall
+    sps = steps / wall
+    return {"steps_per_s": sps, "rtf": steps * env.dt / wall, "physics_rtf": physics_rtf,
+            "ratio": steps * env.dt / wall / physics_rtf}
+
+
+def _vector_rate(n_envs: int, steps: int) -> float:
+    """Env steps per second (all sub-environments together) of ``AsyncVectorEnv`` with
+    ``n_envs`` processes of ``Cheetah3/Flat-v0``."""
+    import gymnasium as gym
+
+    import cheetah3_gym  # noqa: F401
+
+    vec = gym.vector.AsyncVectorEnv([lambda: gym.make("Cheetah3/Flat-v0") for _ in range(n_envs)])
+    vec.reset(seed=0)
+    for _ in range(10):
+        vec.step(np.zeros((n_envs, 0), dtype=np.float32))
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        vec.step(np.zeros((n_envs, 0), dtype=np.float32))
+    wall = time.perf_counter() - t0
+    vec.close()
+    return n_envs * steps / wall
+
+
+def first_make_and_reset_s() -> float:
+    """``gym.make`` + ``reset`` of ``Cheetah3/Flat-v0`` in a new process (imports included)."""
+    import subprocess
+    import sys
+
+    code = ("import time; t = time.perf_counter()\n"
+            "import gymnasium as gym, cheetah3_gym\n"
+            "env = gym.make('Cheetah3/Flat-v0'); env.reset(seed=0); env.step(None)\n"
+            "print(time.perf_counter() - t)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    return float(out.stdout.strip().splitlines()[-1])
+
+
+def render_ms(frames: int = 20) -> float:
+    """ms per ``render()`` frame at 640 × 360 (``rgb_array``), trotting on the stairs task."""
+    env = _make("envs.stairs", "StairsEnv", {}, None, render_mode="rgb_array", width=640, height=360)
+    env.reset(seed=0)
+    env.render()
+    wall = 0.0
+    for _ in range(frames):
+        env.step(None)
+        t0 = time.perf_counter()
+        env.render()
+        wall += time.perf_counter() - t0
+    env.close()
+    return wall / frames * 1e3
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--steps", type=int, default=200, help="env steps per measurement")
     ap.add_argument("--seconds", type=float, default=3.0, help="simulated s for the plant baselines")
+    ap.add_argument("--vector", action="store_true", help="also AsyncVectorEnv with 1 and 2 processes")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
-    rows = {"bare_physics_rtf": bare_physics(args.seconds),
+    rows = {"first_make_reset_s": first_make_and_reset_s(),
+            "warm_make_reset_s": first_make_and_reset_s(),
+            "bare_physics_standing_rtf": bare_physics(args.seconds),
             "simulator_rtf": simulator_loop(args.seconds),
-            "controller_on_simulator_rtf": controller_loop(args.seconds)}
+            "controller_on_simulator_rtf": controller_loop(args.seconds),
+            "render_ms_640x360": render_ms()}
     envs = []
     for task, (module, cls, kw) in TASKS.items():
         for residual in RESIDUALS:
-            sps, rtf = env_rate(module, cls, kw, residual, args.steps)
-            envs.append({"task": task, "residual": residual or "none", "steps_per_s": sps, "rtf": rtf})
+            r = env_rate(module, cls, kw, residual, args.steps)
+            envs.append({"task": task, "residual": residual or "none", **r})
+    if args.vector:
+        one = _vector_rate(1, args.steps)
+        two = _vector_rate(2, args.steps)
+        rows.update(vector_1_steps_per_s=one, vector_2_steps_per_s=two, vector_scaling=two / one)
     if args.json:
         print(json.dumps({**rows, "envs": envs}, indent=2))
         return
-    print(f"bare MuJoCo (4.5 kHz physics)          : {rows['bare_physics_rtf']:6.1f} x real time")
+    print(f"first make + reset in a new process    : {rows['first_make_reset_s']:6.2f} s "
+          f"(again, warm cache: {rows['warm_make_reset_s']:.2f} s)")
+    print(f"bare MuJoCo, standing still            : {rows['bare_physics_standing_rtf']:6.1f} x real time")
     print(f"simulator (leg loop + sensors)         : {rows['simulator_rtf']:6.1f} x real time")
     print(f"reference controller on the simulator  : {rows['controller_on_simulator_rtf']:6.2f} x real time")
-    print(f"{'task':18s} {'residual':14s} {'env steps/s':>12s} {'x real time':>12s}")
+    print(f"render() 640 x 360                     : {rows['render_ms_640x360']:6.1f} ms per frame")
+    if args.vector:
+        print(f"AsyncVectorEnv Flat-v0: 1 process {rows['vector_1_steps_per_s']:.0f} steps/s, "
+              f"2 processes {rows['vector_2_steps_per_s']:.0f} steps/s ({rows['vector_scaling']:.2f}x)")
+    print(f"{'task':18s} {'residual':14s} {'env steps/s':>12s} {'x real time':>12s} "
+          f"{'physics alone x':>16s} {'ratio':>7s}")
     for r in envs:
-        print(f"{r['task']:18s} {r['residual']:14s} {r['steps_per_s']:12.1f} {r['rtf']:12.2f}")
+        print(f"{r['task']:18s} {r['residual']:14s} {r['steps_per_s']:12.1f} {r['rtf']:12.2f} "
+              f"{r['physics_rtf']:16.2f} {r['ratio']:7.3f}")
 
 
 if __name__ == "__main__":

@@ -1,8 +1,14 @@
-"""Full-stack speed: MPC trot and QP trot (estimator, contact detection, noise on) next to
-bare physics, measured in one run, plus MPC and balance-QP solve-time percentiles and a
-per-stage breakdown of the 1 kHz tick.
+"""Full-stack speed against physics alone on the same motion.
 
-    python benchmarks/bench_stack.py [--seconds 5]
+Each case trots the blind stack (Kalman estimator, contact detection, sensor noise on,
+4.5 kHz physics) on flat ground through its one boundary (``controller.step`` then
+``simulator.step``), after 0.5 s of warm-up. A recording run logs every physics step's
+controls; "physics alone" replays them with bare ``mj_step`` from the same state, which
+retraces the same trajectory (the final state is checked: ``replay |Δq|``). Stack and
+replay are each timed ``--repeats`` times (mean ± std); the ratio is the stack's speed
+over physics alone's. MPC and QP trot at the same speed (0.5 m/s); MPC also at 1.0 m/s.
+
+    python benchmarks/bench_stack.py [--seconds 4] [--repeats 3] [--json]
 """
 
 from __future__ import annotations
@@ -12,78 +18,108 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
+import json  # noqa: E402
 import time  # noqa: E402
 
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-from cheetah3_gym.runner import RunSpec, run_flat  # noqa: E402
 from cheetah3_gym.simulator import Simulator  # noqa: E402
+from controllers.interface import StackCommand  # noqa: E402
 from controllers.locomotion import LocomotionConfig, LocomotionController  # noqa: E402
 
+CASES = (("mpc", 1.0), ("mpc", 0.5), ("qp", 0.5))
+WARMUP_TICKS = 500
 
-def bare_physics(seconds: float) -> float:
+
+def stack_run(controller: str, speed: float, seconds: float, record: bool = False, seed: int = 0) -> dict:
     sim = Simulator()
-    sim.reset(seed=0)
-    m, d = sim.model, sim.data
-    n = int(seconds / m.opt.timestep)
+    ctrl = LocomotionController(LocomotionConfig(controller=controller, gait="trot"))
+    reading = sim.reset(seed=seed)
+    ctrl.reset(reading)
+    command = StackCommand(speed)
+    for _ in range(WARMUP_TICKS):
+        reading = sim.step(ctrl.step(reading, command).command)
+    state = sim.physics_state()
+    if record:
+        sim.control_log = []
+    n = int(round(seconds * sim.config.control_rate))
     t0 = time.perf_counter()
     for _ in range(n):
-        mujoco.mj_step(m, d)
-    return seconds / (time.perf_counter() - t0)
+        out = ctrl.step(reading, command)
+        reading = sim.step(out.command)
+    wall = time.perf_counter() - t0
+    return {"sim": sim, "wall": wall, "rtf": seconds / wall, "state": state,
+            "controls": np.array(sim.control_log) if record else None,
+            "qpos_end": sim.data.qpos.copy(), "diagnostics": out.diagnostics,
+            "fell": sim.trunk_touches_ground()}
 
 
-def stack(controller: str, seconds: float):
-    spec = RunSpec(controller=controller, gait="trot", speed=1.0 if controller == "mpc" else 0.5,
-                   duration=seconds + 2.0, seed=0)
-    sim = Simulator()
-    ctrl = LocomotionController(LocomotionConfig(controller=controller, gait="stand"))
-    m = run_flat(spec, sim=sim, controller=ctrl)
-    return m, ctrl
+def replay(model: mujoco.MjModel, state: dict, controls: np.ndarray) -> tuple[float, np.ndarray]:
+    """Bare mj_step over the recorded controls from ``state``: (simulated s per wall s, final qpos)."""
+    d = mujoco.MjData(model)
+    for key in ("qpos", "qvel", "act", "qacc_warmstart", "xfrc_applied"):
+        getattr(d, key)[:] = state[key]
+    d.time = state["time"]
+    ctrl = d.ctrl
+    step = mujoco.mj_step
+    t0 = time.perf_counter()
+    for u in controls:
+        ctrl[:] = u
+        step(model, d)
+    wall = time.perf_counter() - t0
+    return len(controls) * model.opt.timestep / wall, d.qpos.copy()
 
 
-def breakdown(seconds: float) -> dict[str, float]:
-    """Mean µs per 1 ms tick spent in physics+leg loop vs the locomotion controller."""
-    sim = Simulator()
-    ctrl = LocomotionController(LocomotionConfig(controller="mpc", gait="trot"))
-    r = sim.reset(seed=0)
-    ctrl.reset(r)
-    ctrl.set_command(1.0)
-    n = int(seconds * 1000)
-    t_ctrl = t_sim = 0.0
-    for _ in range(n):
-        t0 = time.perf_counter()
-        cmd = ctrl.step(r)
-        t1 = time.perf_counter()
-        r = sim.step(cmd)
-        t2 = time.perf_counter()
-        t_ctrl += t1 - t0
-        t_sim += t2 - t1
-    return {"controller_us": t_ctrl / n * 1e6, "simulator_us": t_sim / n * 1e6}
+def _ms(x) -> str:
+    x = np.asarray(x, dtype=float)
+    return f"{x.mean():6.2f} ± {x.std():4.2f}"
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--seconds", type=float, default=5.0)
+    ap.add_argument("--seconds", type=float, default=4.0)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
-    stack("mpc", 0.5)  # compile the numba kernels
-    bare = bare_physics(args.seconds)
-    m_mpc, c_mpc = stack("mpc", args.seconds)
-    m_qp, c_qp = stack("qp", args.seconds)
-    parts = breakdown(min(args.seconds, 3.0))
-    print(f"bare MuJoCo physics (4.5 kHz)         : {bare:6.2f} x real time")
-    print(f"full stack, MPC trot 1.0 m/s          : {m_mpc.realtime_factor:6.2f} x real time "
-          f"({m_mpc.realtime_factor / bare:5.1%} of bare physics)")
-    print(f"full stack, QP trot 0.5 m/s           : {m_qp.realtime_factor:6.2f} x real time "
-          f"({m_qp.realtime_factor / bare:5.1%} of bare physics)")
-    mpc_t = np.array(c_mpc.mpc_solve_times) * 1e3
-    qp_t = np.array(c_qp.qp_solve_times) * 1e3
-    print(f"MPC solve ms  median {np.median(mpc_t):.3f}  p90 {np.percentile(mpc_t, 90):.3f}  "
-          f"p99 {np.percentile(mpc_t, 99):.3f}  (n = {mpc_t.size})")
-    print(f"QP solve ms   median {np.median(qp_t):.3f}  p90 {np.percentile(qp_t, 90):.3f}  "
-          f"p99 {np.percentile(qp_t, 99):.3f}  (n = {qp_t.size})")
-    print(f"per tick: controller {parts['controller_us']:.0f} us, simulator (4-5 physics steps + "
-          f"leg kernel + sensors) {parts['simulator_us']:.0f} us")
+    t0 = time.perf_counter()
+    stack_run("mpc", 1.0, 0.2)  # load the compiled kernels
+    rows = []
+    for controller, speed in CASES:
+        rec = stack_run(controller, speed, args.seconds, record=True)
+        model = rec["sim"].model
+        stack, phys, drift = [], [], []
+        for _ in range(args.repeats):
+            run = stack_run(controller, speed, args.seconds)
+            assert np.array_equal(run["qpos_end"], rec["qpos_end"]), "the stack is not deterministic"
+            stack.append(run["rtf"])
+            rtf, q = replay(model, rec["state"], rec["controls"])
+            phys.append(rtf)
+            drift.append(float(np.abs(q - rec["qpos_end"]).max()))
+        dg = rec["diagnostics"]
+        mpc_t = np.array(dg.mpc_solve_times_s) * 1e3
+        qp_t = np.array(dg.qp_solve_times_s) * 1e3
+        rows.append({"case": f"{controller} trot {speed:.1f} m/s", "stack_rtf": stack, "physics_rtf": phys,
+                     "ratio": [s / p for s, p in zip(stack, phys)], "replay_max_dq": max(drift),
+                     "fell": rec["fell"],
+                     "mpc_ms_median": float(np.median(mpc_t)) if mpc_t.size else None,
+                     "mpc_ms_p99": float(np.percentile(mpc_t, 99)) if mpc_t.size else None,
+                     "qp_ms_median": float(np.median(qp_t)) if qp_t.size else None,
+                     "qp_ms_p99": float(np.percentile(qp_t, 99)) if qp_t.size else None})
+    if args.json:
+        print(json.dumps(rows, indent=1))
+        return
+    print(f"{args.seconds:g} s of trot after {WARMUP_TICKS / 1000:g} s warm-up, {args.repeats} repeats "
+          f"(x real time, mean ± std); physics alone = bare mj_step replaying the stack's controls")
+    print(f"{'case':18s} {'full stack':>15s} {'physics alone':>15s} {'ratio':>15s} {'replay |dq|':>12s} "
+          f"{'MPC ms p50/p99':>15s} {'QP ms p50/p99':>15s}")
+    for r in rows:
+        mpc = f"{r['mpc_ms_median']:.3f}/{r['mpc_ms_p99']:.3f}" if r["mpc_ms_median"] is not None else "-"
+        qp = f"{r['qp_ms_median']:.3f}/{r['qp_ms_p99']:.3f}" if r["qp_ms_median"] is not None else "-"
+        print(f"{r['case']:18s} {_ms(r['stack_rtf']):>15s} {_ms(r['physics_rtf']):>15s} "
+              f"{_ms(r['ratio']):>15s} {r['replay_max_dq']:12.1e} {mpc:>15s} {qp:>15s}"
+              + ("  (fell)" if r["fell"] else ""))
+    print(f"({time.perf_counter() - t0:.0f} s)")
 
 
 if __name__ == "__main__":

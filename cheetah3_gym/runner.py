@@ -1,7 +1,8 @@
-"""Closed-loop runs of the reference controller on the simulator (the ``cheetah3 run`` job).
+"""Closed-loop runs of the reference controller on flat ground (the ``cheetah3 run`` job).
 
-``run_flat(RunSpec(...))`` simulates the blind stack on flat ground: the controller sees
-only sensor readings; ground truth goes to the metrics (and to the controller only with
+``run_flat(RunSpec(...))`` runs the ``Cheetah3/Flat-v0`` task (``envs.flat``) with the
+reference policy: the same closed loop as every task. The controller sees only sensor
+readings; ground truth goes to the metrics (and to the controller only with
 ``estimator="ground-truth"``). Numerical trouble never raises: a diverged simulation ends
 the run with ``diverged=True`` and the metrics so far.
 """
@@ -10,13 +11,10 @@ from __future__ import annotations
 
 import math
 import sys
-import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
-import numpy as np
-
-from cheetah3_gym.metrics import EpisodeMetrics, MetricsRecorder
-from cheetah3_gym.simulator import SimConfig, Simulator
+from cheetah3_gym.metrics import EpisodeMetrics
+from cheetah3_gym.simulator import Randomization
 
 
 @dataclass(frozen=True)
@@ -45,7 +43,7 @@ class RunSpec:
     sensor_noise: bool = True
     video: str | None = None
     progress: bool = False
-    sim: SimConfig = field(default_factory=SimConfig)
+    randomization: Randomization | None = None
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.duration) and self.duration > 0):
@@ -58,121 +56,68 @@ class RunSpec:
             raise ValueError(f"seed = {self.seed!r}: expected a non-negative int")
 
 
-def make_controller(spec: RunSpec, params=None):
-    from controllers.locomotion import LocomotionConfig, LocomotionController
-
+def make_env(spec: RunSpec, render_mode: str | None = None):
+    """The ``Cheetah3/Flat-v0`` environment (``envs.flat.FlatEnv``) for a run: stand and
+    ramp the command over ``ramp_s`` each, then hold it, with the spec's push, gait
+    switches and stack options. The command line may reach up to the envs; the plant's
+    modules import neither the envs nor the controllers."""
     from dataclasses import replace
+
+    from controllers.locomotion import LocomotionConfig
+    from envs.flat import FlatEnv
 
     base = LocomotionConfig()
-    cfg = LocomotionConfig(controller=spec.controller, estimator=spec.estimator,
-                           contact_detection=spec.contact_detection, knees=spec.knees,
-                           gait="stand" if spec.ramp_s > 0 else spec.gait,
-                           mpc=replace(base.mpc, solver=spec.mpc_solver))
-    return LocomotionController(cfg, params)
+    config = base.replace(controller=spec.controller, estimator=spec.estimator, knees=spec.knees,
+                          contact_detection=spec.contact_detection,
+                          mpc=replace(base.mpc, solver=spec.mpc_solver))
+    kw = dict(controller=spec.controller, gait=spec.gait, estimator=spec.estimator, knees=spec.knees,
+              contact_detection=spec.contact_detection, sensor_noise=spec.sensor_noise,
+              speed=spec.speed, lateral=spec.lateral, yaw_rate=spec.yaw_rate,
+              duration_s=spec.duration, push_n=spec.push_n, push_time=spec.push_time,
+              push_duration=spec.push_duration, gait_schedule=spec.gait_schedule,
+              stand_s=spec.ramp_s, ramp_s=spec.ramp_s, settle_s=spec.settle_s,
+              locomotion_config=config, randomization=spec.randomization)
+    if render_mode is not None:
+        kw.update(render_mode=render_mode, width=640, height=360)
+    return FlatEnv(**kw)
 
 
-def run_flat(spec: RunSpec, sim: Simulator | None = None, controller=None) -> EpisodeMetrics:
-    """Run one episode on flat ground and return its metrics."""
-    from dataclasses import replace
-
-    sim_cfg = spec.sim if spec.sensor_noise else replace(spec.sim, sensor_noise=False)
-    sim = sim or Simulator(config=sim_cfg)
-    ctrl = controller or make_controller(spec, sim.params)
-    reading = sim.reset(seed=spec.seed, height=ctrl.config.height, knees=spec.knees)
-    truth = sim.ground_truth()
-    ctrl.reset(reading, truth)
-    from controllers.gait import GAITS
-
-    # Velocity is compared stride-averaged: over one period of the commanded gait.
-    rec = MetricsRecorder(sim.params.total_mass, settle_s=spec.settle_s,
-                          smoothing_s=GAITS[spec.gait].period, control_dt=sim.control_dt)
-    n = int(round(spec.duration / sim.control_dt))
-    push_start = int(round(spec.push_time / sim.control_dt))
-    push_end = push_start + int(round(spec.push_duration / sim.control_dt))
-    trunk = sim.trunk_id
-    schedule = sorted(spec.gait_schedule)
-    next_switch = 0
-    renderer = _VideoWriter(sim, spec.video) if spec.video else None
-    gt_needed = spec.estimator == "ground-truth"
-    walking = spec.ramp_s <= 0
-    t0 = time.perf_counter()
-    fell = False
-    for k in range(n):
-        t = k * sim.control_dt
-        if not walking and t >= spec.ramp_s:
-            ctrl.set_gait(spec.gait)
-            walking = True
-        if next_switch < len(schedule) and t >= schedule[next_switch][0]:
-            ctrl.set_gait(schedule[next_switch][1])
-            next_switch += 1
-        scale = min(1.0, max(0.0, (t - spec.ramp_s) / spec.ramp_s)) if spec.ramp_s > 0 else 1.0
-        command = (spec.speed * scale, spec.lateral * scale, spec.yaw_rate * scale)
-        ctrl.set_command(*command)
-        if gt_needed:
-            ctrl.set_truth(sim.ground_truth())
-        leg_cmd = ctrl.step(reading)
-        sim.data.xfrc_applied[trunk, :] = 0.0
-        if spec.push_n and push_start <= k < push_end:
-            sim.data.xfrc_applied[trunk, 1] = spec.push_n
-        reading = sim.step(leg_cmd)
-        d = sim.data
-        full_cmd = command if walking else (0.0, 0.0, 0.0)
-        if rec.record(reading.time, d.qpos[0:3], d.qpos[3:7], d.qvel[0:3], d.qvel[3:6], full_cmd,
-                      sim.trunk_touches_ground()):
-            fell = True
-        if renderer is not None:
-            renderer.maybe_capture(k)
-        if sim.diverged or fell:
-            break
-        if spec.progress and k % 1000 == 0 and k:
-            print(f"\r  t = {t:5.1f} / {spec.duration:.1f} s", end="", file=sys.stderr, flush=True)
-    wall = time.perf_counter() - t0
-    if spec.progress:
-        print("", file=sys.stderr)
-    if renderer is not None:
-        renderer.close()
-    c = ctrl.counters
-    metrics = rec.finish(sim.energy_j, wall, solver_failures=ctrl.solver_failures,
-                         fallbacks=c["qp_fallbacks"] + c["stand_fallbacks"],
-                         estimator_resets=c["estimator_resets"], diverged=sim.diverged,
-                         mpc_solve_ms_median=_pct(ctrl.mpc_solve_times, 50),
-                         mpc_solve_ms_p99=_pct(ctrl.mpc_solve_times, 99),
-                         qp_solve_ms_median=_pct(ctrl.qp_solve_times, 50),
-                         early_touchdowns=c["early_touchdowns"], late_touchdowns=c["late_touchdowns"])
-    return metrics
-
-
-def _pct(samples, q):
-    return float(np.percentile(samples, q) * 1e3) if samples else float("nan")
+def run_flat(spec: RunSpec) -> EpisodeMetrics:
+    """Run one episode of the flat task with the reference policy; its metrics."""
+    env = make_env(spec, render_mode="rgb_array" if spec.video else None)
+    writer = _VideoWriter(spec.video, env.metadata["render_fps"]) if spec.video else None
+    try:
+        env.reset(seed=spec.seed)
+        if writer is not None:
+            writer.append(env.render())
+        steps = int(round(spec.duration * env.policy_rate))
+        for k in range(steps):
+            _, _, terminated, _, _ = env.step(None)
+            if writer is not None:
+                writer.append(env.render())
+            if terminated:
+                break
+            if spec.progress and k % int(env.policy_rate) == 0 and k:
+                print(f"\r  t = {env.sim.time:5.1f} / {spec.duration:.1f} s", end="", file=sys.stderr, flush=True)
+        if spec.progress:
+            print("", file=sys.stderr)
+        return env.episode_record()
+    finally:
+        if writer is not None:
+            writer.close()
+        env.close()
 
 
 class _VideoWriter:
-    """Offscreen mp4 from the tracking camera at 30 fps."""
+    """mp4 of the environment's frames (tracking camera, one frame per environment step)."""
 
-    def __init__(self, sim: Simulator, path: str, fps: int = 30, width: int = 640, height: int = 360):
-        import os
-
-        os.environ.setdefault("MUJOCO_GL", "egl")
+    def __init__(self, path: str, fps: float):
         import imageio.v2 as imageio
-        import mujoco
 
-        self.sim = sim
-        self.every = max(1, int(round(1.0 / (fps * sim.control_dt))))
-        self.renderer = mujoco.Renderer(sim.model, height=height, width=width)
-        self.camera = sim.model.camera("tracking").id
-        self.writer = imageio.get_writer(path, fps=fps, codec="libx264", quality=7,
-                                         macro_block_size=8)
+        self.writer = imageio.get_writer(path, fps=fps, codec="libx264", quality=7, macro_block_size=8)
 
-    def maybe_capture(self, k: int) -> None:
-        if k % self.every:
-            return
-        import mujoco
-
-        mujoco.mj_kinematics(self.sim.model, self.sim.data)
-        mujoco.mj_camlight(self.sim.model, self.sim.data)
-        self.renderer.update_scene(self.sim.data, camera=self.camera)
-        self.writer.append_data(self.renderer.render())
+    def append(self, frame) -> None:
+        self.writer.append_data(frame)
 
     def close(self) -> None:
         self.writer.close()
-        self.renderer.close()

@@ -24,6 +24,7 @@ drives' torque estimate. Noise and randomisation draw only from generators seede
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field, fields
 from fractions import Fraction
 from typing import Callable
@@ -184,6 +185,13 @@ class Simulator:
         self._gyro_bias = np.zeros(3)
         self._accel_bias = np.zeros(3)
         self._rng = np.random.default_rng()
+        self.physics_timer = False
+        """Benchmarks: when True, ``physics_wall_s`` sums the wall time of the ``mj_step``
+        calls (physics alone, on the motion being run)."""
+        self.physics_wall_s = 0.0
+        self.control_log: list | None = None
+        """Benchmarks: a list to append every physics step's ``data.ctrl`` to (to replay
+        the same motion on bare physics), or None."""
         self.reset()
 
     @staticmethod
@@ -310,16 +318,35 @@ class Simulator:
         cmd = self._cmd.data
         ctrl = self._ctrl
         qpos, qvel, act_force = d.qpos, d.qvel, d.actuator_force
+        timed = self.physics_timer or self.control_log is not None
         while self.physics_steps < target:
             leg_kernel(qpos, qvel, act_force, cmd, self._hips, self._sides, self._const,
                        self._tau_max, self._w_max, self._w_corner, self._gears,
                        self._enc_state, self._q_enc, self._qd_filt, ctrl, self._energy)
             d.ctrl[:12] = ctrl
-            mujoco.mj_step(m, d)
+            if timed:
+                self._timed_mj_step()
+            else:
+                mujoco.mj_step(m, d)
             self.physics_steps += 1
         self._check_divergence()
         self._update_reading()
         return self._reading
+
+    def _timed_mj_step(self) -> None:
+        if self.control_log is not None:
+            self.control_log.append(self.data.ctrl.copy())
+        t0 = time.perf_counter()
+        mujoco.mj_step(self.model, self.data)
+        self.physics_wall_s += time.perf_counter() - t0
+
+    def physics_state(self) -> dict[str, np.ndarray]:
+        """A copy of the MuJoCo state that ``mj_step`` continues from (benchmarks replay
+        recorded controls from it)."""
+        d = self.data
+        return {"qpos": d.qpos.copy(), "qvel": d.qvel.copy(), "act": d.act.copy(),
+                "qacc_warmstart": d.qacc_warmstart.copy(), "time": float(d.time),
+                "xfrc_applied": d.xfrc_applied.copy()}
 
     _DIVERGENCE_WARNINGS = (int(mujoco.mjtWarning.mjWARN_BADQACC), int(mujoco.mjtWarning.mjWARN_BADQPOS),
                             int(mujoco.mjtWarning.mjWARN_BADQVEL))

@@ -15,6 +15,6 @@ conventions shared by all tasks; ``envs.runner.run_task`` runs the reference con
 a task for a number of seeds. This package imports nothing heavy by itself.
 """
 
-ENV_IDS = ("Cheetah3/Treadmill-v0", "Cheetah3/Stairs-v0", "Cheetah3/RopePull-v0")
+ENV_IDS = ("Cheetah3/Treadmill-v0", "Cheetah3/Stairs-v0", "Cheetah3/RopePull-v0", "Cheetah3/Flat-v0")
 
 __all__ = ["ENV_IDS"]

@@ -474,6 +474,11 @@ class Cheetah3Env(gym.Env):
     def _pre_tick(self, t: float) -> None:
         """Act on the world before the tick starting at t (external forces, belt, rope)."""
 
+    def _make_recorder(self) -> MetricsRecorder:
+        """The episode's metrics recorder (tracking errors count from 1 s after the ramp)."""
+        return MetricsRecorder(self._mass, settle_s=self.stand_s + self.ramp_s + 1.0,
+                               control_dt=self.sim.control_dt)
+
     def _gait_command(self, t: float) -> str | None:
         """The gait in the controller's command at time t: ``None`` (stand) until
         ``stand_s``, the task's gait after."""
@@ -534,8 +539,7 @@ class Cheetah3Env(gym.Env):
         self._termination: str | None = None
         self._walking = False
         self._cmd = (0.0, 0.0, 0.0)
-        self._recorder = MetricsRecorder(self._mass, settle_s=self.stand_s + self.ramp_s + 1.0,
-                                         control_dt=self.sim.control_dt)
+        self._recorder = self._make_recorder()
         self._energy_prev = 0.0
         self._wall = 0.0
         self._action[:] = 0.0
@@ -758,17 +762,22 @@ class Cheetah3Env(gym.Env):
             info[f"reward_{k}"] = float(terms[k])
         return info
 
+    def episode_record(self):
+        """The recorder's ``cheetah3_gym.metrics.EpisodeMetrics`` of the episode so far (the
+        stack's counters included; without the env's termination, return and task extras)."""
+        dg = self._out.diagnostics
+        return self._recorder.finish(self.sim.energy_j, self._wall, solver_failures=dg.solver_failures,
+                                     fallbacks=dg.fallbacks, estimator_resets=dg.estimator_resets,
+                                     diverged=bool(self.sim.diverged),
+                                     early_touchdowns=dg.early_touchdowns,
+                                     late_touchdowns=dg.late_touchdowns,
+                                     **self._extra_metrics(dg))
+
     def episode_metrics(self) -> dict[str, Any]:
         """Scoring metrics of the episode so far (all ground truth): success, fell,
         distance_m, cot, velocity_rmse_mps, solver_failures, diverged, termination, return,
         reward terms' sums, and the task's extras."""
-        dg = self._out.diagnostics
-        m = self._recorder.finish(self.sim.energy_j, self._wall, solver_failures=dg.solver_failures,
-                                  fallbacks=dg.fallbacks, estimator_resets=dg.estimator_resets,
-                                  diverged=bool(self.sim.diverged),
-                                  early_touchdowns=dg.early_touchdowns,
-                                  late_touchdowns=dg.late_touchdowns,
-                                  **self._extra_metrics(dg)).as_dict()
+        m = self.episode_record().as_dict()
         m["fell"] = bool(self._fell)
         m["success"] = bool(self._success())
         m["termination"] = self._termination or ("time_limit" if self._step_count else "")

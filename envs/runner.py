@@ -29,6 +29,7 @@ TASKS: dict[str, str] = {
     "treadmill": "Cheetah3/Treadmill-v0",
     "stairs": "Cheetah3/Stairs-v0",
     "rope-pull": "Cheetah3/RopePull-v0",
+    "flat": "Cheetah3/Flat-v0",
 }
 
 

@@ -60,7 +60,15 @@ def kinematics(rot, p_body, v_body, omega_body, feet_world, feet_vel_world=None)
 
 def test_config_defaults_and_validation():
     c = EstimatorConfig()
-    assert (c.dt, c.kappa_ref, c.foot_radius, c.initial_covariance) == (0.001, 0.1, 0.02, 100.0)
+    assert (c.dt, c.kappa_ref, c.foot_radius, c.initial_covariance) == (0.001, 0.1, None, 100.0)
+    # The foot radius is the robot's unless given.
+    from dataclasses import replace
+
+    from cheetah3_gym.params import Cheetah3Params
+
+    assert StateEstimator().config.foot_radius == 0.02
+    assert StateEstimator(params=replace(Cheetah3Params(), foot_radius=0.03)).config.foot_radius == 0.03
+    assert StateEstimator(EstimatorConfig(foot_radius=0.025)).config.foot_radius == 0.025
     assert (c.imu_process_noise_position, c.imu_process_noise_velocity) == (0.02, 0.02)
     assert (c.foot_process_noise_position, c.foot_sensor_noise_position) == (0.002, 0.001)
     assert (c.foot_sensor_noise_velocity, c.foot_height_sensor_noise) == (0.1, 0.001)

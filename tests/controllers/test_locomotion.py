@@ -1,41 +1,85 @@
-"""The reference stack in closed loop, on its own estimates with sensor noise on."""
+"""The reference stack in closed loop, on its own estimates with sensor noise on, and its
+one boundary: ``step(reading, command, residual) -> StackOutput``."""
 
+import ast
+import pathlib
 import subprocess
 import sys
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
+import cheetah3_gym
+from cheetah3_gym.params import GRAVITY, Cheetah3Params
 from cheetah3_gym.runner import RunSpec, run_flat
 from cheetah3_gym.simulator import Simulator
+from controllers.balance_qp import BalanceController
+from controllers.convex_mpc import ConvexMPC, MPCConfig
+from controllers.interface import Residual, StackCommand, StackOutput
 from controllers.locomotion import LocomotionConfig, LocomotionController
 
 
-def test_controllers_import_neither_mujoco_nor_gymnasium():
-    """No controllers module imports MuJoCo or Gymnasium; at run time, importing all of
-    them loads no MuJoCo (``import cheetah3_gym`` itself registers the Gymnasium ids, so
-    gymnasium's registry is the one thing the package brings along)."""
-    import ast
-    import pathlib
+def _top_level_imports(path: pathlib.Path) -> list[str]:
+    names = []
+    for node in ast.parse(path.read_text()).body:
+        if isinstance(node, ast.Import):
+            names += [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            names.append(node.module)
+    return names
 
+
+def test_controllers_import_neither_mujoco_nor_gymnasium():
+    """No controllers module imports MuJoCo, Gymnasium or the envs, and importing all of
+    them in a fresh interpreter loads none of them (nor Pinocchio, which the leg dynamics
+    load when first built)."""
     import controllers
 
     for path in pathlib.Path(controllers.__file__).parent.glob("*.py"):
-        tree = ast.parse(path.read_text())
-        for node in ast.walk(tree):
+        for node in ast.walk(ast.parse(path.read_text())):
             names = []
             if isinstance(node, ast.Import):
                 names = [a.name for a in node.names]
             elif isinstance(node, ast.ImportFrom) and node.module:
                 names = [node.module]
             for name in names:
-                assert name.split(".")[0] not in ("mujoco", "gymnasium"), (path.name, name)
+                assert name.split(".")[0] not in ("mujoco", "gymnasium", "envs"), (path.name, name)
     code = ("import sys, importlib, pkgutil, controllers\n"
             "for m in pkgutil.iter_modules(controllers.__path__):\n"
             "    importlib.import_module('controllers.' + m.name)\n"
-            "print(','.join(n for n in ('mujoco', 'envs') if n in sys.modules))\n")
+            "assert 'controllers.locomotion' in sys.modules\n"
+            "print(','.join(n for n in ('mujoco', 'gymnasium', 'envs', 'pinocchio') if n in sys.modules))\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == ""
+
+
+def test_the_plant_package_does_not_import_the_controllers():
+    """cheetah3_gym (the plant) sits below controllers and envs: no module of it imports
+    them at module level (the command line and its run job reach up lazily)."""
+    pkg = pathlib.Path(cheetah3_gym.__file__).parent
+    for path in pkg.glob("*.py"):
+        for name in _top_level_imports(path):
+            assert name.split(".")[0] not in ("controllers", "envs", "training", "scores"), (path.name, name)
+    code = ("import sys, importlib, pkgutil, cheetah3_gym\n"
+            "for m in pkgutil.iter_modules(cheetah3_gym.__path__):\n"
+            "    importlib.import_module('cheetah3_gym.' + m.name)\n"
+            "print(','.join(n for n in ('controllers', 'envs') if n in sys.modules))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == ""
+
+
+def test_importing_the_package_registers_the_ids_once_gymnasium_loads():
+    """Without Gymnasium loaded, ``import cheetah3_gym`` does not load it, and the ids are
+    registered as soon as it is imported (and at once when it is already loaded)."""
+    code = ("import sys, cheetah3_gym\n"
+            "assert 'gymnasium' not in sys.modules\n"
+            "import gymnasium as gym\n"
+            "print(sorted(k for k in gym.registry if k.startswith('Cheetah3/')))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    from cheetah3_gym.registration import ENVIRONMENTS
+
+    assert out.stdout.strip() == str(sorted(ENVIRONMENTS))
 
 
 def test_bad_options_name_the_valid_choices():
@@ -47,9 +91,77 @@ def test_bad_options_name_the_valid_choices():
         LocomotionConfig(gait="canter")
     with pytest.raises(ValueError, match="knees"):
         LocomotionConfig(knees="up")
+    sim = Simulator()
     ctrl = LocomotionController()
-    with pytest.raises(ValueError, match="vx"):
-        ctrl.set_command(float("nan"))
+    reading = sim.reset(seed=0)
+    ctrl.reset(reading)
+    with pytest.raises(ValueError, match="vx = nan: expected a finite number"):
+        ctrl.step(reading, StackCommand(float("nan")))
+    with pytest.raises(ValueError, match="gait = 'canter'"):
+        ctrl.step(reading, StackCommand(gait="canter"))
+    with pytest.raises(ValueError, match="command = .*expected a StackCommand"):
+        ctrl.step(reading, (1.0, 0.0, 0.0))
+    with pytest.raises(ValueError, match="residual = .*expected a controllers.interface.Residual"):
+        ctrl.step(reading, StackCommand(), np.zeros(12))
+    with pytest.raises(ValueError, match=r"Residual.forces has shape \(12,\): expected \(4, 3\)"):
+        Residual(forces=np.zeros(12))
+    with pytest.raises(ValueError, match="Residual.torques .* NaN or infinite"):
+        Residual(torques=np.full(12, np.inf))
+    gt = LocomotionController(LocomotionConfig(estimator="ground-truth"))
+    gt.reset(reading)
+    with pytest.raises(RuntimeError, match="ground-truth.*truth="):
+        gt.step(reading, StackCommand())
+
+
+def test_the_output_carries_what_the_world_needs():
+    sim = Simulator()
+    ctrl = LocomotionController(LocomotionConfig(controller="mpc", gait="stand"))
+    reading = sim.reset(seed=0)
+    out = ctrl.reset(reading)
+    assert isinstance(out, StackOutput) and out.ticks == 0
+    # Before the first tick: the standing state, level by the accelerometer, at rest.
+    assert out.estimate.rpy[2] == 0.0 and np.all(out.estimate.velocity == 0.0)
+    assert abs(out.estimate.position[2] - sim.ground_truth().position[2]) < 0.02
+    for k in range(600):
+        out = ctrl.step(reading, StackCommand(0.5, gait="trot" if k >= 100 else None))
+        reading = sim.step(out.command)
+    assert out.ticks == 600
+    truth = sim.ground_truth()
+    assert np.abs(out.estimate.position[:2] - truth.position[:2]).max() < 0.05
+    stance = out.control_contact
+    assert 1 <= stance.sum() <= 3  # trotting
+    assert np.all(out.planned_forces[~stance] == 0.0)
+    assert out.planned_forces[stance, 2].sum() > 0.5 * 45.0 * GRAVITY
+    d = out.diagnostics
+    assert d.mpc_solves >= 600 // 33 and d.mpc_failures == 0 and len(d.mpc_solve_times_s) == d.mpc_solves
+    assert d.force_source in ("mpc", "mpc_reused")
+    assert set(d.counters()) == set(d.COUNTERS)
+
+
+@pytest.mark.parametrize("controller", ["mpc", "qp"])
+def test_every_part_plans_for_the_robot_it_is_given(controller):
+    """A stack built for a 12 kg heavier robot carries that robot's weight (MPC and QP),
+    standing on the simulator of the same robot."""
+    heavy = replace(Cheetah3Params(), total_mass=57.0)
+    assert ConvexMPC(MPCConfig(), heavy).config.mass == 57.0
+    assert BalanceController(params=heavy).config.mass == 57.0
+    weights = {}
+    for params in (Cheetah3Params(), heavy):
+        sim = Simulator(params)
+        ctrl = LocomotionController(LocomotionConfig(controller=controller, gait="stand"), params)
+        assert ctrl.mpc.config.mass == params.total_mass == ctrl.balance.config.mass
+        reading = sim.reset(seed=0)
+        ctrl.reset(reading)
+        fz = []
+        for k in range(800):
+            out = ctrl.step(reading, StackCommand())
+            reading = sim.step(out.command)
+            if k >= 400:
+                fz.append(out.planned_forces[:, 2].sum())
+        weights[params.total_mass] = float(np.mean(fz))
+        assert not sim.trunk_touches_ground()
+    for mass, fz in weights.items():
+        assert fz == pytest.approx(mass * GRAVITY, rel=0.03), (mass, fz)
 
 
 def test_balance_qp_stands_on_its_estimates():
@@ -71,10 +183,16 @@ def test_trot_tracks_the_commanded_speed(controller, speed):
 
 
 def test_the_same_seed_gives_the_same_run():
-    a = run_flat(RunSpec(duration=1.5, seed=4)).as_dict()
-    b = run_flat(RunSpec(duration=1.5, seed=4)).as_dict()
-    for key in ("distance_m", "energy_j", "velocity_rmse_mps"):
-        assert a[key] == b[key] or (np.isnan(a[key]) and np.isnan(b[key]))
+    """Past the settling time (so that the tracking errors are numbers), the same seed
+    repeats every metric exactly, and another seed does not."""
+    spec = RunSpec(duration=3.0, settle_s=2.2, seed=4)
+    a = run_flat(spec).as_dict()
+    b = run_flat(spec).as_dict()
+    c = run_flat(replace(spec, seed=5)).as_dict()
+    for key in ("distance_m", "energy_j", "velocity_rmse_mps", "yaw_rate_rmse_radps"):
+        assert np.isfinite(a[key]), key
+        assert a[key] == b[key], key
+        assert a[key] != c[key], key
 
 
 def test_mpc_failure_falls_back_and_is_counted():
@@ -91,33 +209,40 @@ def test_mpc_failure_falls_back_and_is_counted():
         sol.force_plan[:] = np.nan
         return sol
 
+    sources = set()
     for k in range(2500):
         if k == 500:
             ctrl.mpc.solve = broken
-        reading = sim.step(ctrl.step(reading))
-    c = ctrl.counters
-    assert c["mpc_failures"] > 10
-    assert c["qp_fallbacks"] > 1000
+        out = ctrl.step(reading)
+        sources.add(out.diagnostics.force_source)
+        reading = sim.step(out.command)
+    d = out.diagnostics
+    assert d.mpc_failures > 10 and d.solver_failures == d.mpc_failures + d.qp_failures
+    assert d.qp_fallbacks > 1000 and d.fallbacks >= d.qp_fallbacks
+    assert {"mpc", "mpc_reused", "qp_fallback"} <= sources
     assert not sim.trunk_touches_ground() and sim.ground_truth().position[2] > 0.35
 
 
-def test_zero_residuals_change_nothing():
-    runs = []
-    for touch in (False, True):
-        sim = Simulator()
-        ctrl = LocomotionController(LocomotionConfig(controller="mpc", gait="trot"))
-        reading = sim.reset(seed=3)
-        ctrl.reset(reading)
-        ctrl.set_command(0.5)
-        for _ in range(400):
-            if touch:
-                ctrl.residual_forces[:] = 0.0
-                ctrl.residual_footholds[:] = 0.0
-                ctrl.residual_apex[:] = 0.0
-                ctrl.residual_torques[:] = 0.0
-            reading = sim.step(ctrl.step(reading))
-        runs.append(sim.data.qpos.copy())
-    np.testing.assert_array_equal(runs[0], runs[1])
+def _trot(residual_fn, ticks=400, seed=3):
+    sim = Simulator()
+    ctrl = LocomotionController(LocomotionConfig(controller="mpc", gait="trot"))
+    reading = sim.reset(seed=seed)
+    ctrl.reset(reading)
+    for k in range(ticks):
+        reading = sim.step(ctrl.step(reading, StackCommand(0.5), residual_fn(k)).command)
+    return sim.data.qpos.copy()
+
+
+@pytest.mark.parametrize("name, shape", [("forces", (4, 3)), ("footholds", (4, 2)), ("apex", (4,)),
+                                         ("torques", (12,))])
+def test_a_zero_residual_changes_nothing_and_a_tiny_one_does(name, shape):
+    """A zero residual (fresh zero arrays every tick) reproduces no residual bit for bit,
+    while a residual of 1e-6 in the same place changes the motion: the residual is used."""
+    ref = _trot(lambda k: None)
+    zero = _trot(lambda k: Residual(**{name: np.zeros(shape)}))
+    tiny = _trot(lambda k: Residual(**{name: np.full(shape, 1e-6)}))
+    np.testing.assert_array_equal(zero, ref)
+    assert not np.array_equal(tiny, ref)
 
 
 def test_reset_leaks_nothing_from_the_previous_episode():
@@ -125,10 +250,9 @@ def test_reset_leaks_nothing_from_the_previous_episode():
     def run(ctrl, sim, ticks=600):
         reading = sim.reset(seed=6)
         ctrl.reset(reading)
-        ctrl.set_command(0.8)
         out = []
         for _ in range(ticks):
-            cmd = ctrl.step(reading)
+            cmd = ctrl.step(reading, StackCommand(0.8)).command
             out.append(cmd.data.copy())
             reading = sim.step(cmd)
         return np.array(out)

@@ -34,7 +34,7 @@ def test_run_task_time_limit_follows_the_task_settings():
 
 
 def test_run_task_rejects_bad_input():
-    with pytest.raises(ValueError, match=r"task = 'ice': expected one of \['rope-pull', 'stairs', 'treadmill'\]"):
+    with pytest.raises(ValueError, match=r"task = 'ice': expected one of \['flat', 'rope-pull', 'stairs', 'treadmill'\]"):
         run_task("ice")
     with pytest.raises(ValueError, match="unknown keyword"):
         run_task("stairs", rize=0.1, max_episode_steps=1)
@@ -42,7 +42,7 @@ def test_run_task_rejects_bad_input():
         run_task("stairs", episodes=0)
     with pytest.raises(ValueError, match="run_task runs the reference controller alone"):
         run_task("stairs", residual="forces")
-    assert set(TASKS) == {"treadmill", "stairs", "rope-pull"}
+    assert set(TASKS) == {"treadmill", "stairs", "rope-pull", "flat"}
 
 
 def test_run_task_writes_a_video(tmp_path):

@@ -1,0 +1,119 @@
+"""``Cheetah3/Flat-v0``: walk on flat ground at a constant command (the ``cheetah3 run`` job).
+
+The reference stack's own acceptance runs (``benchmarks/stack_cases.py``): stand for
+``stand_s``, ramp the command up over ``ramp_s``, then hold it to the time limit; a lateral
+push on the trunk and gait switches can be scheduled. ``cheetah3_gym.runner.run_flat``
+runs this task with the reference policy.
+
+Task arguments (with the common ones of ``envs.base``)
+======================================================
+
+======================  ===========  ======================================================
+keyword                 default      meaning
+======================  ===========  ======================================================
+``speed``               1.0          forward command, m/s (body frame), in [-3, 3]
+``lateral``             0.0          lateral command, m/s, in [-2, 2]
+``yaw_rate``            0.0          turning rate, rad/s, in [-3, 3]
+``duration_s``          10.0         episode length (the registered time limit: 10 s)
+``push_n``              0.0          lateral push on the trunk (world y), N, in [-1000, 1000]
+``push_time``           5.0          s, start of the push
+``push_duration``       0.2          s
+``gait_schedule``       ()           ((time s, gait), ...): gait switches after ``stand_s``
+``settle_s``            3.0          s before the tracking errors count (``velocity_rmse_mps``,
+                                     ``yaw_rate_rmse_radps``, stride-averaged over one
+                                     period of ``gait``)
+======================  ===========  ======================================================
+
+Episode end: a fall or a divergence; the time limit. Success: upright at the time limit.
+Metrics added to ``info["metrics"]``: ``mpc_solve_ms_median``, ``mpc_solve_ms_p99``,
+``qp_solve_ms_median`` (wall time of the stack's solves, NaN when none ran).
+
+Version history
+===============
+* v0: initial version.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from envs.base import Cheetah3Env, _check_number
+
+
+class FlatEnv(Cheetah3Env):
+    """Flat ground, a constant command, optional push and gait switches (module docstring)."""
+
+    def __init__(self, *, speed: float = 1.0, lateral: float = 0.0, yaw_rate: float = 0.0,
+                 duration_s: float = 10.0, push_n: float = 0.0, push_time: float = 5.0,
+                 push_duration: float = 0.2, gait_schedule=(), settle_s: float = 3.0, **kwargs: Any):
+        from controllers.gait import GAITS
+
+        self.speed = _check_number("speed", speed, -3.0, 3.0)
+        self.lateral = _check_number("lateral", lateral, -2.0, 2.0)
+        self.yaw_rate_command = _check_number("yaw_rate", yaw_rate, -3.0, 3.0)
+        self.duration_s = _check_number("duration_s", duration_s, 0.0, 3600.0, lo_open=True)
+        self.push_n = _check_number("push_n", push_n, -1000.0, 1000.0)
+        self.push_time = _check_number("push_time", push_time, 0.0)
+        self.push_duration = _check_number("push_duration", push_duration, 0.0)
+        self.settle_s = _check_number("settle_s", settle_s, 0.0)
+        try:
+            schedule = tuple(sorted((float(t), str(g)) for t, g in gait_schedule))
+        except (TypeError, ValueError):
+            raise ValueError(f"gait_schedule = {gait_schedule!r}: expected ((time s, gait), ...)") from None
+        for t, g in schedule:
+            if g not in GAITS:
+                raise ValueError(f"gait_schedule gait {g!r}: expected one of {sorted(GAITS)}")
+            if not math.isfinite(t):
+                raise ValueError(f"gait_schedule time {t!r}: expected a finite number of seconds")
+        self.gait_schedule = schedule
+        gait = kwargs.get("gait", "trot")
+        self._smoothing_s = GAITS[gait].period if gait in GAITS else 0.25  # (a bad gait raises below)
+        super().__init__(**kwargs)
+
+    @property
+    def episode_duration_s(self) -> float:
+        return self.duration_s
+
+    def _setup_task(self) -> None:
+        dt = self.sim.control_dt
+        self._push_ticks = (int(round(self.push_time / dt)),
+                            int(round(self.push_time / dt)) + int(round(self.push_duration / dt)))
+
+    def _make_recorder(self):
+        from cheetah3_gym.metrics import MetricsRecorder
+
+        # Velocity is compared stride-averaged: over one period of the commanded gait.
+        return MetricsRecorder(self._mass, settle_s=self.settle_s, smoothing_s=self._smoothing_s,
+                               control_dt=self.sim.control_dt)
+
+    def _command(self, t: float) -> tuple[float, float, float]:
+        s = self._ramp(t)
+        return (self.speed * s, self.lateral * s, self.yaw_rate_command * s)
+
+    def _gait_command(self, t: float) -> str | None:
+        if not self._walking:
+            return None
+        gait = self.gait_name
+        for t_switch, g in self.gait_schedule:
+            if t >= t_switch:
+                gait = g
+        return gait
+
+    def _pre_tick(self, t: float) -> None:
+        if not self.push_n:
+            return
+        k = int(round(t / self.sim.control_dt))
+        start, end = self._push_ticks
+        self.data.xfrc_applied[self._trunk_id, 1] = self.push_n if start <= k < end else 0.0
+
+    def _extra_metrics(self, diagnostics) -> dict[str, Any]:
+        return {"mpc_solve_ms_median": _pct(diagnostics.mpc_solve_times_s, 50),
+                "mpc_solve_ms_p99": _pct(diagnostics.mpc_solve_times_s, 99),
+                "qp_solve_ms_median": _pct(diagnostics.qp_solve_times_s, 50)}
+
+
+def _pct(samples, q) -> float:
+    return float(np.percentile(samples, q) * 1e3) if samples else float("nan")
