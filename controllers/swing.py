@@ -21,8 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from cheetah3_gym.params import GRAVITY, LEG_NAMES, Cheetah3Params
 from cheetah3_gym.kinematics import all_legs_fk_jacobian, all_legs_jdot_qdot
+from cheetah3_gym.params import GRAVITY, LEG_NAMES, Cheetah3Params
 
 
 @dataclass(frozen=True)
