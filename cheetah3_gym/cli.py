@@ -93,6 +93,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="any other task keyword (numbers parsed), e.g. --set rise=0.15")
     run.add_argument("--video", default=None, help="write an mp4 of the run here")
     run.add_argument("--json", action="store_true", help="print the result as JSON")
+    from scores.cli import add_parser as add_score_parsers  # light: its handlers import lazily
+
+    add_score_parsers(sub)
     return ap
 
 
@@ -217,6 +220,8 @@ def main(argv: list[str] | None = None) -> int:
             # Offscreen rendering on the CPU; must be chosen before MuJoCo is imported.
             os.environ.setdefault("MUJOCO_GL", "egl")
         return _cmd_run(args)
+    if getattr(args, "handler", None) is not None:
+        return args.handler(args)
     ap.print_help()
     return 2
 

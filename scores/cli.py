@@ -1,0 +1,161 @@
+"""``cheetah3 score`` and ``cheetah3 leaderboard``.
+
+    cheetah3 score reference|qp|ENTRY.json|POLICY.onnx [--protocol v1|smoke] [--workers N]
+                   [--backend process|ray] [--address ADDR] [--submit NAME] [--db PATH]
+                   [--json] [--out CARD.json]
+    cheetah3 leaderboard [--protocol v1|smoke] [--db PATH | --cards DIR] [--markdown]
+                   [--html DIR]
+
+``score`` validates the entry against the protocol before any episode runs, runs every
+episode (progress bar with ETA on a terminal), prints the score card (``--json``: one
+JSON object), appends it to the store with ``--submit NAME`` and writes it with
+``--out``. ``leaderboard`` shows each submitted name's latest card under the protocol.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+
+
+def _workers(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a positive integer") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a positive integer")
+    return v
+
+
+def add_parser(subparsers) -> None:
+    """Register ``score`` and ``leaderboard`` on the ``cheetah3`` command's subparsers."""
+    sc = subparsers.add_parser("score", help="score an entry or an ONNX policy under a protocol")
+    sc.add_argument("entry", help="reference, qp, another name in scores/entries, ENTRY.json or POLICY.onnx")
+    sc.add_argument("--protocol", default="v1", help="protocol name (v1, smoke) or a protocol JSON path")
+    sc.add_argument("--workers", type=_workers, default=max(1, min(2, os.cpu_count() or 1)),
+                    help="parallel episodes (default: 2, or 1 on a one-core machine)")
+    sc.add_argument("--backend", default="process", choices=("process", "ray"))
+    sc.add_argument("--address", default=None, help="Ray cluster address (--backend ray)")
+    sc.add_argument("--submit", default=None, metavar="NAME", help="append the result to the store as NAME")
+    sc.add_argument("--db", default=None, help="results store (SQLite); default $CHEETAH3_SCORES_DB or "
+                                               "~/.local/share/cheetah3-gym/scores.sqlite")
+    sc.add_argument("--json", action="store_true", help="print the card as one JSON object")
+    sc.add_argument("--out", default=None, metavar="CARD.json", help="also write the card here")
+    sc.set_defaults(handler=cmd_score)
+    lb = subparsers.add_parser("leaderboard", help="the latest score of every submitted entry")
+    lb.add_argument("--protocol", default="v1", help="protocol name or path")
+    lb.add_argument("--db", default=None, help="results store (default as for score)")
+    lb.add_argument("--cards", default=None, metavar="DIR", help="read score cards (*.json) from DIR "
+                                                                  "instead of the store")
+    lb.add_argument("--markdown", action="store_true", help="print a Markdown table")
+    lb.add_argument("--html", default=None, metavar="DIR", help="write a static page with figures to DIR")
+    lb.set_defaults(handler=cmd_leaderboard)
+
+
+def _err(cmd: str, msg: str) -> int:
+    print(f"cheetah3 {cmd}: {msg}", file=sys.stderr)
+    return 2
+
+
+def _reference_for(protocol, entry, episodes, db_path):
+    """(reference episodes, info) for the probability of improvement, or (None, None)."""
+    from scores.card import committed_reference
+    from scores.entries import REFERENCE
+
+    if entry.kind == "controller" and entry.name == REFERENCE and not entry.env_kwargs:
+        return episodes, {"source": "this run", "name": REFERENCE}
+    from scores.store import Store, default_db_path
+
+    path = db_path or default_db_path()
+    if os.path.exists(path):
+        with Store(path) as store:
+            cards = store.latest(protocol.hash, REFERENCE)
+        if cards:
+            c = cards[-1]
+            return c["episodes"], {"source": f"store {path}", "name": REFERENCE, "id": c["submission"]["id"]}
+    c = committed_reference(protocol)
+    if c is not None:
+        return c["episodes"], {"source": "scores/entries/cards", "name": REFERENCE}
+    return None, None
+
+
+def cmd_score(args) -> int:
+    from scores.card import build_card, format_card, git_revision, machine, package_version
+    from scores.entries import check_name, load_entry
+    from scores.evaluate import evaluate
+    from scores.protocol import load_protocol
+
+    try:
+        protocol = load_protocol(args.protocol)
+        entry = load_entry(args.entry, protocol)
+        if args.submit is not None:
+            check_name(args.submit)
+    except ValueError as e:
+        return _err("score", str(e))
+    if args.address is not None and args.backend != "ray":
+        return _err("score", f"--address {args.address!r}: only --backend ray joins a cluster")
+
+    bar = None
+    try:
+        from tqdm import tqdm
+
+        bar = tqdm(total=protocol.n_episodes, unit="episode", file=sys.stderr, disable=None,
+                   desc=f"{entry.name} on {protocol.name}")
+    except ImportError:
+        pass
+
+    def progress(result, done, total):
+        if bar is not None:
+            bar.set_postfix_str(f"{result['task']} #{result['index']}: {result['score']:.0f}")
+            bar.update(1)
+
+    try:
+        episodes, run = evaluate(protocol, entry, workers=args.workers, backend=args.backend,
+                                 address=args.address, progress=progress)
+    except (RuntimeError, ValueError) as e:
+        return _err("score", str(e))
+    finally:
+        if bar is not None:
+            bar.close()
+    run.update(package_version=package_version(), git_revision=git_revision(), machine=machine())
+    ref_eps, ref_info = _reference_for(protocol, entry, episodes, args.db)
+    card = build_card(protocol, entry, episodes, run, ref_eps, ref_info)
+    if args.submit is not None:
+        from scores.store import Store
+
+        with Store(args.db) as store:
+            entry_id = store.add(args.submit, card)
+        card["run"]["stored"] = {"db": str(store.path), "id": entry_id}
+    if args.out:
+        from scores.card import write_json_atomic
+
+        write_json_atomic(args.out, card)
+    if args.json:
+        print(json.dumps(card, sort_keys=True))
+    else:
+        print(format_card(card))
+        if args.submit is not None:
+            print(f"  stored as {args.submit!r} (id {entry_id}) in {store.path}")
+    return 0
+
+
+def cmd_leaderboard(args) -> int:
+    from scores import report
+    from scores.protocol import load_protocol
+
+    try:
+        protocol = load_protocol(args.protocol)
+        cards = report.collect_cards(protocol, db=args.db, cards_dir=args.cards)
+    except ValueError as e:
+        return _err("leaderboard", str(e))
+    if args.html:
+        path = report.write_html(cards, protocol, args.html)
+        print(f"leaderboard page written to {path}", file=sys.stderr)
+    if args.markdown:
+        print(report.markdown_table(cards, protocol))
+    elif not args.html:
+        print(report.terminal_table(cards, protocol))
+    return 0

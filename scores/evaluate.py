@@ -1,0 +1,252 @@
+"""Running a protocol's episodes for an entry, in parallel processes or on Ray.
+
+Every episode is an :class:`EpisodeJob`, plain data (the env id and keywords, the seed,
+and for a learned entry the ONNX bytes and the sidecar's normalisation), so that any
+worker can run it and the result depends on nothing but the job: the environment is
+reset with the protocol's seed, and the policy (the reference controller alone, or the
+ONNX residual) is deterministic. The same entry therefore gives bit-identical
+per-episode metrics whatever the backend and the number of workers
+(``tests/scores/test_evaluate.py`` holds it). Wall-clock figures (``realtime_factor``,
+per-episode wall time) are kept apart from the metrics.
+
+Backends:
+
+* ``process`` (default): ``workers`` processes (``spawn``), each keeping one environment
+  per task; ``workers=1`` runs in this process.
+* ``ray``: one Ray task per episode (``ray`` extra). ``address`` joins a running
+  cluster (its nodes need this package installed); without it a local Ray instance is
+  started with ``workers`` CPUs and shut down afterwards.
+
+A policy that outputs NaN or inf fails that episode (``failure`` says why; the metrics
+up to that step are kept and ``metrics["policy_failure"]`` is set, which scores 0); an
+exception inside an episode fails that episode the same way. Neither stops the
+evaluation.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from scores.protocol import canonical_json
+
+TIMING_METRICS = ("realtime_factor",)
+"""Metrics that measure the machine, not the episode: kept out of the compared metrics."""
+BACKENDS = ("process", "ray")
+
+
+@dataclass(frozen=True)
+class EpisodeJob:
+    task: str
+    index: int
+    seed: int
+    env_id: str
+    env_kwargs_json: str
+    """The environment's keywords as canonical JSON (tuples as lists)."""
+    policy_bytes: bytes | None = None
+    policy_sha256: str | None = None
+    normalization: dict | None = None
+
+
+def make_jobs(protocol, entry) -> list[EpisodeJob]:
+    """Every episode of ``protocol`` for ``entry``, round-robin over tasks (so that
+    progress and ETA mix long and short tasks)."""
+    sub = entry.submission
+    policy_bytes = sub.onnx_path.read_bytes() if sub is not None else None
+    norm = sub.sidecar.normalization if sub is not None else None
+    jobs = []
+    most = max(t.episodes for t in protocol.tasks)
+    for i in range(most):
+        for t in protocol.tasks:
+            if i >= t.episodes:
+                continue
+            kw = t.env_kwargs(entry.env_kwargs, protocol.policy_rate)
+            jobs.append(EpisodeJob(t.name, i, t.seeds[i], t.env_id, canonical_json(kw), policy_bytes,
+                                   sub.sha256 if sub is not None else None, norm))
+    return jobs
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        v = float(value)
+        return v if math.isfinite(v) else None
+    if isinstance(value, np.ndarray):
+        return [_jsonable(v) for v in value.tolist()]
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    return value
+
+
+# Per-process caches: one environment per (env id, keywords), one session per policy.
+_ENVS: dict[tuple, Any] = {}
+_POLICIES: dict[str, Any] = {}
+
+
+def _env_for(job: EpisodeJob):
+    key = (job.env_id, job.env_kwargs_json)
+    env = _ENVS.get(key)
+    if env is None:
+        import gymnasium as gym
+        from gymnasium.envs.registration import load_env_creator
+
+        import cheetah3_gym.registration  # noqa: F401  (registers the ids)
+        from envs.wrappers import EpisodeMetricsInfo
+
+        kwargs = {k: tuple(v) if isinstance(v, list) else v for k, v in json.loads(job.env_kwargs_json).items()}
+        base = load_env_creator(gym.spec(job.env_id).entry_point)(**kwargs)
+        steps = int(math.ceil(base.episode_duration_s * base.policy_rate - 1e-9))
+        env = EpisodeMetricsInfo(gym.wrappers.TimeLimit(base, steps))
+        _ENVS[key] = env
+    return env
+
+
+def _policy_for(job: EpisodeJob):
+    if job.policy_bytes is None:
+        return None
+    pol = _POLICIES.get(job.policy_sha256)
+    if pol is None:
+        from scores.policy import OnnxPolicy
+
+        pol = OnnxPolicy(job.policy_bytes, job.normalization, name=f"policy {job.policy_sha256[:12]}")
+        _POLICIES[job.policy_sha256] = pol
+    return pol
+
+
+def run_episode(job: EpisodeJob) -> dict[str, Any]:
+    """Run one episode; returns ``task``, ``index``, ``seed``, ``metrics`` (JSON-ready,
+    timing left out), ``score``, ``success``, ``failure`` (None or the reason) and
+    ``timing`` (``wall_s``, ``realtime_factor``)."""
+    from scores.scoring import episode_score
+
+    t0 = time.perf_counter()
+    failure = None
+    metrics: dict[str, Any] = {}
+    env = None
+    try:
+        env = _env_for(job)
+        policy = _policy_for(job)
+        if policy is not None:
+            policy.set_bounds(env.action_space.low, env.action_space.high)
+        obs, info = env.reset(seed=job.seed)
+        while True:
+            if policy is None:
+                action = None
+            else:
+                action = policy(obs)
+                if not np.isfinite(action).all():
+                    bad = int((~np.isfinite(action)).sum())
+                    failure = (f"policy output {bad} non-finite value(s) at step "
+                               f"{env.unwrapped._step_count}: the episode fails")
+                    metrics = env.unwrapped.episode_metrics()
+                    break
+            obs, _, terminated, truncated, info = env.step(action)
+            if terminated or truncated:
+                metrics = info.get("metrics") or env.unwrapped.episode_metrics()
+                break
+    except Exception as e:  # an episode's failure never stops the evaluation
+        failure = f"{type(e).__name__}: {e}"
+        try:
+            metrics = env.unwrapped.episode_metrics() if env is not None else {}
+        except Exception:
+            metrics = {}
+        _ENVS.pop((job.env_id, job.env_kwargs_json), None)
+    metrics = _jsonable(dict(metrics))
+    timing = {"wall_s": time.perf_counter() - t0}
+    for k in TIMING_METRICS:
+        if k in metrics:
+            timing[k] = metrics.pop(k)
+    if failure is not None:
+        metrics["policy_failure"] = failure
+        metrics["success"] = False
+    score = episode_score(job.task, metrics)
+    return {"task": job.task, "index": job.index, "seed": job.seed, "score": score,
+            "success": bool(metrics.get("success")), "failure": failure, "metrics": metrics, "timing": timing}
+
+
+def _worker_init() -> None:
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+
+def _run_process(jobs: list[EpisodeJob], workers: int) -> Iterator[dict]:
+    if workers == 1:
+        for job in jobs:
+            yield run_episode(job)
+        return
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    ctx = mp.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init) as pool:
+        futures = [pool.submit(run_episode, job) for job in jobs]
+        try:
+            for fut in as_completed(futures):
+                yield fut.result()
+        except BaseException:
+            for fut in futures:
+                fut.cancel()
+            raise
+
+
+def _run_ray(jobs: list[EpisodeJob], workers: int, address: str | None) -> Iterator[dict]:
+    try:
+        import ray
+    except ImportError:
+        raise RuntimeError("--backend ray needs Ray: pip install 'cheetah3-gym[ray]'") from None
+    started = False
+    if not ray.is_initialized():
+        root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+        env_vars = {"OPENBLAS_NUM_THREADS": "1"}
+        if address is None:
+            env_vars["PYTHONPATH"] = os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p)
+            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False,
+                     runtime_env={"env_vars": env_vars})
+        else:
+            ray.init(address=address, runtime_env={"env_vars": env_vars}, log_to_driver=False)
+        started = True
+    try:
+        remote = ray.remote(num_cpus=1, max_retries=0)(run_episode)
+        pending = [remote.remote(job) for job in jobs]
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            for ref in done:
+                yield ray.get(ref)
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def evaluate(protocol, entry, *, workers: int = 1, backend: str = "process", address: str | None = None,
+             progress: Callable[[dict, int, int], None] | None = None) -> tuple[list[dict], dict]:
+    """Run every episode of ``protocol`` for ``entry``; returns (episodes in protocol
+    order, run info: backend, workers, wall_s)."""
+    if backend not in BACKENDS:
+        raise ValueError(f"backend = {backend!r}: expected one of {list(BACKENDS)}")
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers = {workers!r}: expected an int >= 1")
+    if address is not None and backend != "ray":
+        raise ValueError(f"address = {address!r}: only the ray backend joins a cluster (--backend ray)")
+    jobs = make_jobs(protocol, entry)
+    t0 = time.perf_counter()
+    it = _run_process(jobs, workers) if backend == "process" else _run_ray(jobs, workers, address)
+    results = []
+    for r in it:
+        results.append(r)
+        if progress is not None:
+            progress(r, len(results), len(jobs))
+    order = {name: k for k, name in enumerate(protocol.task_names)}
+    results.sort(key=lambda r: (order[r["task"]], r["index"]))
+    return results, {"backend": backend, "workers": workers, "wall_s": time.perf_counter() - t0}

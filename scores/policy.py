@@ -1,0 +1,359 @@
+"""Code-free policy submissions: an ONNX graph plus a JSON sidecar, validated before use.
+
+A learned submission is two files with one stem in one folder:
+
+* ``NAME.onnx``: one input named ``obs`` (float32, shape ``[batch, obs_dim]``, batch
+  dynamic or 1) and one output named ``action`` (float32, ``[batch, action_dim]``): the
+  residual action in ``Box(-1, 1)`` units. Observation normalisation is folded into the
+  graph, or described in the sidecar.
+* ``NAME.json``, the sidecar::
+
+    {"format": "cheetah3-policy/1",
+     "residual": "forces" | "footholds" | "joint_torques",
+     "residual_scale": 1.0,
+     "env_kwargs": {...},                 # controller keywords the protocol allows (gait, ...)
+     "obs_dim": 107, "action_dim": 12,
+     "observation_normalization": null | {"mean": [...], "var": [...],
+                                          "clip_obs": 10.0, "epsilon": 1e-8},
+     "author": "...", "description": "...",
+     "trained_on": {"env_id": "...", "kwargs": {...}},   # informational
+     "onnx_sha256": "<hex of NAME.onnx>"}
+
+Running an ONNX graph executes no Python; pickles, stable-baselines3 ``.zip`` files,
+``torch`` checkpoints and the like would, so they are refused with a message that says
+how to export (``cheetah3 export RUN_DIR --out POLICY.onnx``). Everything is checked before
+any episode runs: file size, the sidecar's keys and values (against the protocol and the
+environment's spaces), the file's hash, the graph (``onnx.checker``, opset, standard
+operators only, no external data), the input and output names, dtypes and shapes, and
+one run on a zero observation. At run time the scorer feeds the env's float64 observation
+(normalised in float64 as stable-baselines3's ``VecNormalize`` does, when the sidecar
+describes it) cast to float32, and clips the action to the action space's bounds (as
+stable-baselines3 does); a non-finite action fails that episode (``scores.evaluate``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+POLICY_FORMAT = "cheetah3-policy/1"
+MAX_ONNX_BYTES = 64 * 1024 * 1024
+"""Largest ONNX file accepted (a residual MLP is well under 1 MiB)."""
+MAX_SIDECAR_BYTES = 1024 * 1024
+MIN_OPSET = 7
+EXPORT_HINT = ("export the trained policy to ONNX with `cheetah3 export RUN_DIR --out POLICY.onnx`, "
+               "which writes POLICY.onnx and its sidecar POLICY.json")
+CODE_RUNNING_SUFFIXES = {".zip": "a stable-baselines3 model archive (it holds pickled objects)",
+                         ".pkl": "a pickle", ".pickle": "a pickle", ".joblib": "a joblib pickle",
+                         ".pt": "a torch checkpoint (pickle-based)", ".pth": "a torch checkpoint (pickle-based)",
+                         ".ckpt": "a checkpoint (pickle-based)", ".npy": "a numpy array file (may hold pickles)",
+                         ".npz": "a numpy archive (may hold pickles)", ".py": "Python source",
+                         ".dill": "a dill pickle", ".cloudpickle": "a cloudpickle", ".h5": "a Keras/HDF5 model",
+                         ".keras": "a Keras model", ".safetensors": "weights without a graph",
+                         ".pb": "a TensorFlow graph", ".tflite": "a TensorFlow Lite model"}
+SIDECAR_KEYS = {"format", "residual", "residual_scale", "env_kwargs", "obs_dim", "action_dim",
+                "observation_normalization", "author", "description", "trained_on", "onnx_sha256"}
+_SHA256 = re.compile(r"^[0-9a-f]{64}$")
+
+
+class SubmissionError(ValueError):
+    """A submission that cannot be scored, with what was expected."""
+
+
+def sha256_file(path: str | Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def refuse_code_files(path: Path) -> None:
+    """Refuse every file kind but ``.onnx`` with a message on how to export."""
+    suffix = path.suffix.lower()
+    if suffix == ".onnx":
+        return
+    kind = CODE_RUNNING_SUFFIXES.get(suffix)
+    if kind is not None:
+        raise SubmissionError(f"{path}: {kind} is refused: loading it could run code. Submissions are "
+                              f"code-free ONNX files: {EXPORT_HINT}")
+    raise SubmissionError(f"{path}: expected an ONNX policy (NAME.onnx with a NAME.json sidecar) or an "
+                          f"entry JSON, got a '{suffix or 'file without extension'}': {EXPORT_HINT}")
+
+
+def _sniff(path: Path) -> None:
+    """Refuse files that are a pickle or a zip archive whatever their name."""
+    with open(path, "rb") as f:
+        head = f.read(4)
+    if head[:2] in (b"PK",) and head[2:4] in (b"\x03\x04", b"\x05\x06"):
+        raise SubmissionError(f"{path}: the file is a zip archive (a stable-baselines3 or torch file?), not "
+                              f"an ONNX graph: {EXPORT_HINT}")
+    if head[:1] == b"\x80" and head[1:2] in (b"\x02", b"\x03", b"\x04", b"\x05"):
+        raise SubmissionError(f"{path}: the file is a pickle, not an ONNX graph: {EXPORT_HINT}")
+
+
+@dataclass(frozen=True)
+class Sidecar:
+    residual: str
+    residual_scale: float
+    env_kwargs: dict[str, Any]
+    obs_dim: int
+    action_dim: int
+    normalization: dict[str, Any] | None
+    author: str
+    description: str
+    trained_on: dict[str, Any]
+    onnx_sha256: str
+    data: dict[str, Any]
+
+
+def _fail(path: Path, msg: str):
+    raise SubmissionError(f"{path}: {msg}")
+
+
+def load_sidecar(path: Path, protocol) -> Sidecar:
+    """Read and validate ``path`` (the sidecar JSON) against ``protocol``."""
+    if not path.exists():
+        _fail(path, "missing sidecar: an ONNX policy comes with NAME.json beside NAME.onnx (format "
+                    f"{POLICY_FORMAT!r}); {EXPORT_HINT}")
+    if path.stat().st_size > MAX_SIDECAR_BYTES:
+        _fail(path, f"sidecar of {path.stat().st_size} bytes: expected at most {MAX_SIDECAR_BYTES}")
+    try:
+        d = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        _fail(path, f"sidecar is not valid JSON ({e})")
+    if not isinstance(d, dict):
+        _fail(path, f"sidecar holds a {type(d).__name__}: expected a JSON object")
+    if d.get("format") != POLICY_FORMAT:
+        _fail(path, f"format = {d.get('format')!r}: expected {POLICY_FORMAT!r}")
+    missing, unknown = sorted(SIDECAR_KEYS - set(d)), sorted(set(d) - SIDECAR_KEYS)
+    if missing:
+        _fail(path, f"sidecar misses keys {missing}")
+    if unknown:
+        _fail(path, f"sidecar has unknown keys {unknown}: expected names from {sorted(SIDECAR_KEYS)}")
+    residual = d["residual"]
+    if residual not in protocol.residual_modes:
+        _fail(path, f"residual = {residual!r}: expected one of {list(protocol.residual_modes)}")
+    scale = d["residual_scale"]
+    if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not (
+            math.isfinite(scale) and 0 < scale <= protocol.residual_scale_max):
+        _fail(path, f"residual_scale = {scale!r}: expected a number in (0, {protocol.residual_scale_max:g}]")
+    env_kwargs = d["env_kwargs"]
+    if not isinstance(env_kwargs, dict):
+        _fail(path, f"env_kwargs = {env_kwargs!r}: expected an object of controller keywords")
+    for key in ("residual", "residual_scale", "policy_rate"):
+        if key in env_kwargs:
+            _fail(path, f"env_kwargs sets {key!r}: give residual and residual_scale at the sidecar's top "
+                        "level; the policy rate is the protocol's")
+    try:
+        protocol.check_entry_kwargs(env_kwargs, where="env_kwargs")
+    except ValueError as e:
+        _fail(path, str(e))
+    for key in ("obs_dim", "action_dim"):
+        v = d[key]
+        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            _fail(path, f"{key} = {v!r}: expected a positive int")
+    norm = d["observation_normalization"]
+    if norm is not None:
+        if not isinstance(norm, dict) or set(norm) != {"mean", "var", "clip_obs", "epsilon"}:
+            _fail(path, "observation_normalization: expected null or an object with keys clip_obs, epsilon, "
+                        f"mean, var, got {norm!r}"[:300])
+        for key in ("mean", "var"):
+            arr = norm[key]
+            if not isinstance(arr, list) or len(arr) != d["obs_dim"] or not all(
+                    isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in arr):
+                _fail(path, f"observation_normalization.{key}: expected {d['obs_dim']} finite numbers (obs_dim)")
+        if any(x < 0 for x in norm["var"]):
+            _fail(path, "observation_normalization.var: expected variances >= 0")
+        for key in ("clip_obs", "epsilon"):
+            v = norm[key]
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
+                _fail(path, f"observation_normalization.{key} = {v!r}: expected a positive number")
+    for key in ("author", "description"):
+        if not isinstance(d[key], str) or not d[key].strip():
+            _fail(path, f"{key} = {d[key]!r}: expected a non-empty string")
+    if not isinstance(d["trained_on"], dict):
+        _fail(path, f"trained_on = {d['trained_on']!r}: expected an object (env_id, kwargs)")
+    digest = d["onnx_sha256"]
+    if not isinstance(digest, str) or not _SHA256.match(digest):
+        _fail(path, f"onnx_sha256 = {digest!r}: expected 64 lowercase hex digits")
+    return Sidecar(residual=residual, residual_scale=float(scale), env_kwargs=dict(env_kwargs),
+                   obs_dim=d["obs_dim"], action_dim=d["action_dim"], normalization=norm, author=d["author"],
+                   description=d["description"], trained_on=d["trained_on"], onnx_sha256=digest, data=d)
+
+
+def _dims(value_info) -> list:
+    t = value_info.type
+    if not t.HasField("tensor_type"):
+        return []
+    return [d.dim_value if d.HasField("dim_value") else (d.dim_param or None)
+            for d in t.tensor_type.shape.dim]
+
+
+def check_onnx_model(path: Path, obs_dim: int, action_dim: int) -> None:
+    """Check the graph before any session is made (module docstring)."""
+    import onnx
+    from onnx import TensorProto
+
+    size = path.stat().st_size
+    if size > MAX_ONNX_BYTES:
+        _fail(path, f"{size} bytes: expected an ONNX file of at most {MAX_ONNX_BYTES} bytes")
+    if size == 0:
+        _fail(path, "empty file: expected an ONNX graph")
+    try:
+        model = onnx.load(str(path), load_external_data=False)
+    except Exception as e:  # protobuf decode errors have no common public type
+        _fail(path, f"not a readable ONNX model ({type(e).__name__}: {e}); {EXPORT_HINT}")
+    for init in model.graph.initializer:
+        if init.data_location == TensorProto.EXTERNAL:
+            _fail(path, f"initializer {init.name!r} keeps its data in an external file: expected one "
+                        "self-contained .onnx file")
+    try:
+        onnx.checker.check_model(model)
+    except Exception as e:
+        _fail(path, f"the ONNX checker refuses the graph: {e}")
+    max_opset = onnx.defs.onnx_opset_version()
+    opsets = {o.domain or "ai.onnx": o.version for o in model.opset_import}
+    for domain, version in opsets.items():
+        if domain != "ai.onnx":
+            _fail(path, f"opset domain {domain!r}: expected only the standard ONNX operators (domain ai.onnx)")
+        if not MIN_OPSET <= version <= max_opset:
+            _fail(path, f"opset {version}: expected an opset in [{MIN_OPSET}, {max_opset}]")
+    if "ai.onnx" not in opsets:
+        _fail(path, "no standard opset imported: expected the ai.onnx domain")
+    for node in model.graph.node:
+        if node.domain not in ("", "ai.onnx"):
+            _fail(path, f"node {node.name or node.op_type!r} uses operator domain {node.domain!r}: expected "
+                        "standard ONNX operators only")
+    init_names = {i.name for i in model.graph.initializer}
+    inputs = [i for i in model.graph.input if i.name not in init_names]
+    outputs = list(model.graph.output)
+    if [i.name for i in inputs] != ["obs"]:
+        _fail(path, f"graph inputs {[i.name for i in inputs]}: expected exactly one input named 'obs'")
+    if [o.name for o in outputs] != ["action"]:
+        _fail(path, f"graph outputs {[o.name for o in outputs]}: expected exactly one output named 'action'")
+    for vi, name, dim in ((inputs[0], "obs", obs_dim), (outputs[0], "action", action_dim)):
+        elem = vi.type.tensor_type.elem_type
+        if elem != TensorProto.FLOAT:
+            _fail(path, f"{name} has element type {TensorProto.DataType.Name(elem)}: expected FLOAT (float32)")
+        dims = _dims(vi)
+        if len(dims) != 2:
+            _fail(path, f"{name} has shape {dims}: expected [batch, {dim}] (rank 2)")
+        if isinstance(dims[0], int) and dims[0] not in (0, 1):
+            _fail(path, f"{name} has batch dimension {dims[0]}: expected a dynamic batch or 1")
+        if dims[1] != dim:
+            _fail(path, f"{name} has shape {dims}: expected [batch, {dim}] (the environment's "
+                        f"{'observation' if name == 'obs' else 'action'} size)")
+
+
+class OnnxPolicy:
+    """A validated ONNX residual policy: ``policy(obs_float64) -> action`` (float64, in the
+    action space's bounds, or non-finite values passed through for the caller to refuse)."""
+
+    def __init__(self, model: bytes | Path, normalization: dict[str, Any] | None, name: str = "policy"):
+        import onnxruntime as ort
+
+        opts = ort.SessionOptions()
+        opts.intra_op_num_threads = 1
+        opts.inter_op_num_threads = 1
+        opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+        opts.log_severity_level = 3
+        self.name = name
+        source = model if isinstance(model, bytes) else str(model)
+        try:
+            self.session = ort.InferenceSession(source, sess_options=opts, providers=["CPUExecutionProvider"])
+        except Exception as e:
+            raise SubmissionError(f"{name}: onnxruntime cannot load the graph: {e}") from None
+        norm = normalization
+        if norm is not None:
+            self._mean = np.asarray(norm["mean"], dtype=np.float64)
+            self._std = np.sqrt(np.asarray(norm["var"], dtype=np.float64) + float(norm["epsilon"]))
+            self._clip = float(norm["clip_obs"])
+        else:
+            self._mean = None
+        self._low = -1.0
+        self._high = 1.0
+
+    def set_bounds(self, low: np.ndarray, high: np.ndarray) -> None:
+        self._low, self._high = np.asarray(low, dtype=np.float64), np.asarray(high, dtype=np.float64)
+
+    def raw(self, obs: np.ndarray) -> np.ndarray:
+        """The graph's output for one float64 observation (shape (action_dim,), float32)."""
+        x = np.asarray(obs, dtype=np.float64)
+        if self._mean is not None:
+            x = np.clip((x - self._mean) / self._std, -self._clip, self._clip)
+        out = self.session.run(["action"], {"obs": x.astype(np.float32).reshape(1, -1)})[0]
+        return np.asarray(out).reshape(-1)
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        a = self.raw(obs).astype(np.float64)
+        if not np.isfinite(a).all():
+            return a
+        return np.clip(a, self._low, self._high)
+
+
+@dataclass(frozen=True)
+class Submission:
+    """A validated ONNX submission: its files, hash and the keywords it runs with."""
+
+    onnx_path: Path
+    sidecar_path: Path
+    sidecar: Sidecar
+    sha256: str
+
+    @property
+    def env_kwargs(self) -> dict[str, Any]:
+        return {**self.sidecar.env_kwargs, "residual": self.sidecar.residual,
+                "residual_scale": self.sidecar.residual_scale}
+
+    def make_policy(self) -> OnnxPolicy:
+        return OnnxPolicy(self.onnx_path, self.sidecar.normalization, str(self.onnx_path))
+
+
+def expected_dims(protocol, env_kwargs: dict[str, Any]) -> tuple[int, int]:
+    """(obs_dim, action_dim) of the protocol's environments with these keywords."""
+    from envs.base import OBSERVATION_BLOCKS
+
+    action_dim = 0 if env_kwargs.get("residual") is None else 12
+    return sum(n for _, n, _ in OBSERVATION_BLOCKS) + action_dim, action_dim
+
+
+def load_submission(path: str | Path, protocol) -> Submission:
+    """Validate an ONNX submission and its sidecar against ``protocol`` (module docstring)
+    without running any episode; raise :class:`SubmissionError` naming what is wrong."""
+    path = Path(path)
+    refuse_code_files(path)
+    if not path.is_file():
+        _fail(path, "no such file")
+    _sniff(path)
+    sidecar_path = path.with_suffix(".json")
+    sidecar = load_sidecar(sidecar_path, protocol)
+    digest = sha256_file(path)
+    if digest != sidecar.onnx_sha256:
+        _fail(path, f"SHA-256 {digest} does not match the sidecar's onnx_sha256 {sidecar.onnx_sha256}: "
+                    "the sidecar belongs to another export")
+    sub = Submission(path, sidecar_path, sidecar, digest)
+    obs_dim, action_dim = expected_dims(protocol, sub.env_kwargs)
+    if sidecar.obs_dim != obs_dim:
+        _fail(sidecar_path, f"obs_dim = {sidecar.obs_dim}: the environment's observation has {obs_dim} values")
+    if sidecar.action_dim != action_dim:
+        _fail(sidecar_path, f"action_dim = {sidecar.action_dim}: residual={sidecar.residual!r} takes "
+                            f"{action_dim} values")
+    check_onnx_model(path, obs_dim, action_dim)
+    policy = sub.make_policy()
+    try:
+        out = policy.session.run(["action"], {"obs": np.zeros((1, obs_dim), dtype=np.float32)})[0]
+    except Exception as e:
+        _fail(path, f"the graph fails on a zero observation of shape (1, {obs_dim}): {e}")
+    out = np.asarray(out)
+    if out.dtype != np.float32 or out.shape != (1, action_dim):
+        _fail(path, f"on an observation of shape (1, {obs_dim}) the graph returns {out.dtype} of shape "
+                    f"{out.shape}: expected float32 of shape (1, {action_dim})")
+    return sub

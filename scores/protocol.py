@@ -1,0 +1,224 @@
+"""Scoring protocols: versioned, hashed data (``scores/protocols/NAME.json``).
+
+A protocol names the tasks of the benchmark (each an env id with its keywords, the number
+of episodes and the episode seeds), the policy rate, the keywords an entry may choose
+(controller, gait, estimator, ...), the residual modes a learned policy may use and the
+bootstrap settings of the score card. Its content hash (SHA-256 of the canonical JSON of
+everything but the hash itself) identifies it in every stored result. A protocol marked
+``frozen`` records its hash in its file and refuses to load if its content no longer
+matches it: changing a released protocol means writing a new version (``v2``), while the
+old one still loads and still scores.
+
+========  ========  ==============================================================
+name      frozen    use
+========  ========  ==============================================================
+``v1``    yes       the benchmark: the four tasks at their calibrated defaults
+                    (README), 64 episodes each (sizing below)
+``smoke`` no        development and tests: short versions of the four tasks, two
+                    episodes each (a few seconds per episode)
+========  ========  ==============================================================
+
+Sizing of ``v1``
+================
+The episodes per task are chosen so that the 95 % intervals of two entries' success rates
+separate a 10-point difference near the reference's rates. The reference's rates at the
+defaults are 80 % (treadmill), 98 % (stairs), 85 % (rope pulls) and 77 % (rope pulls on
+stairs), pooled p ≈ 0.85. Two entries at 0.85 and 0.75 over N pooled episodes have
+non-overlapping 95 % intervals when 1.96 (√(0.85·0.15/N) + √(0.75·0.25/N)) ≤ 0.10 (normal
+approximation), i.e. N ≥ (1.96 · 0.790 / 0.10)² ≈ 240; with the Wilson intervals the
+cards report, from N = 248 on. ``v1`` runs 64 episodes on each of the four tasks
+(N = 256; ``tests/scores/test_protocol.py`` checks the separation). Per task the interval
+half-width at p = 0.8 is then about 10 points (20-point differences separate per task);
+separating 10 points within one task would need about 250 episodes per task, 4× the
+budget of about 30 minutes per entry on two cores. One round of the four tasks costs the
+reference about 24 s of one core (treadmill 10 s, stairs 3.5 s, rope pulls 5.5 s, rope
+pulls on stairs 5 s), so ``v1`` takes about 26 minutes with one worker and 13 with two on
+an otherwise idle 2-core machine (README, Leaderboard, for the measured figures).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+PROTOCOL_DIR = Path(__file__).resolve().parent / "protocols"
+PROTOCOL_FORMAT = "cheetah3-protocol/1"
+TASK_NAMES = ("treadmill", "stairs", "rope_pull", "rope_pull_stairs")
+"""Every task a protocol may name (``scores.scoring`` has a score for each)."""
+
+
+class ProtocolError(ValueError):
+    """A protocol file that is missing, malformed, or no longer matches its frozen hash."""
+
+
+@dataclass(frozen=True)
+class Task:
+    """One task of a protocol: ``episodes`` episodes of ``env_id`` made with ``kwargs``,
+    reset with ``seeds[i]``."""
+
+    name: str
+    env_id: str
+    kwargs: dict[str, Any]
+    episodes: int
+    seeds: tuple[int, ...]
+
+    def env_kwargs(self, entry_kwargs: dict[str, Any] | None = None, policy_rate: float = 50.0) -> dict[str, Any]:
+        """Keywords for the environment: the task's, the entry's and the policy rate."""
+        kw = dict(self.kwargs)
+        kw.update(entry_kwargs or {})
+        kw["policy_rate"] = policy_rate
+        return {k: tuple(v) if isinstance(v, list) else v for k, v in kw.items()}
+
+
+@dataclass(frozen=True)
+class Protocol:
+    """A scoring protocol (module docstring). ``hash`` is the SHA-256 of its content."""
+
+    name: str
+    version: int
+    frozen: bool
+    description: str
+    policy_rate: float
+    tasks: tuple[Task, ...]
+    entry_keywords: dict[str, tuple]
+    residual_modes: tuple[str, ...]
+    residual_scale_max: float
+    bootstrap: dict[str, Any]
+    hash: str
+    data: dict[str, Any] = field(repr=False, compare=False, default_factory=dict)
+
+    @property
+    def task_names(self) -> tuple[str, ...]:
+        return tuple(t.name for t in self.tasks)
+
+    def task(self, name: str) -> Task:
+        for t in self.tasks:
+            if t.name == name:
+                return t
+        raise KeyError(f"task {name!r} is not in protocol {self.name!r}: expected one of {list(self.task_names)}")
+
+    @property
+    def n_episodes(self) -> int:
+        return sum(t.episodes for t in self.tasks)
+
+    def check_entry_kwargs(self, kwargs: dict[str, Any], *, where: str = "entry") -> None:
+        """Raise ``ValueError`` unless every keyword is one the protocol lets an entry
+        choose, with an allowed value."""
+        for key, value in kwargs.items():
+            if key not in self.entry_keywords:
+                raise ValueError(f"{where}: keyword {key!r} is not one an entry may set under protocol "
+                                 f"{self.name!r}: expected names from {sorted(self.entry_keywords)}")
+            allowed = self.entry_keywords[key]
+            if value not in allowed or type(value) is not type(allowed[allowed.index(value)]):
+                raise ValueError(f"{where}: {key} = {value!r} is not allowed under protocol "
+                                 f"{self.name!r}: expected one of {list(allowed)}")
+
+
+def canonical_json(obj: Any) -> str:
+    """The JSON text a hash is taken of: sorted keys, no spaces, floats as Python prints them."""
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), ensure_ascii=True, allow_nan=False)
+
+
+def protocol_hash(data: dict[str, Any]) -> str:
+    """SHA-256 (hex) of a protocol's canonical JSON, its ``hash`` field left out."""
+    content = {k: v for k, v in data.items() if k != "hash"}
+    return hashlib.sha256(canonical_json(content).encode()).hexdigest()
+
+
+def _need(data: dict, key: str, kind, where: str):
+    if key not in data:
+        raise ProtocolError(f"{where}: missing key {key!r}")
+    value = data[key]
+    if not isinstance(value, kind) or (kind is not bool and isinstance(value, bool)):
+        raise ProtocolError(f"{where}: {key} = {value!r}: expected {getattr(kind, '__name__', kind)}")
+    return value
+
+
+def protocol_from_dict(data: dict[str, Any], *, source: str = "<dict>", check_frozen: bool = True) -> Protocol:
+    """Build and validate a :class:`Protocol` from its JSON data.
+
+    A frozen protocol must carry the hash of its content; others get their hash computed."""
+    where = f"protocol {source}"
+    if not isinstance(data, dict):
+        raise ProtocolError(f"{where}: expected a JSON object, got {type(data).__name__}")
+    if data.get("format") != PROTOCOL_FORMAT:
+        raise ProtocolError(f"{where}: format = {data.get('format')!r}: expected {PROTOCOL_FORMAT!r}")
+    known = {"format", "name", "version", "frozen", "description", "policy_rate", "tasks", "entry_keywords",
+             "residual_modes", "residual_scale_max", "bootstrap", "hash"}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise ProtocolError(f"{where}: unknown keys {unknown}: expected names from {sorted(known)}")
+    name = _need(data, "name", str, where)
+    version = _need(data, "version", int, where)
+    frozen = _need(data, "frozen", bool, where)
+    rate = float(_need(data, "policy_rate", (int, float), where))
+    if not (math.isfinite(rate) and rate > 0):
+        raise ProtocolError(f"{where}: policy_rate = {rate!r}: expected a positive number (Hz)")
+    tasks = []
+    for i, td in enumerate(_need(data, "tasks", list, where)):
+        tw = f"{where}, task {i}"
+        if not isinstance(td, dict) or set(td) != {"name", "env_id", "kwargs", "episodes", "seeds"}:
+            raise ProtocolError(f"{tw}: expected an object with keys env_id, episodes, kwargs, name, seeds")
+        tname = _need(td, "name", str, tw)
+        if tname not in TASK_NAMES:
+            raise ProtocolError(f"{tw}: name = {tname!r}: expected one of {list(TASK_NAMES)}")
+        episodes = _need(td, "episodes", int, tw)
+        seeds = _need(td, "seeds", list, tw)
+        if episodes < 1 or len(seeds) != episodes or not all(isinstance(s, int) and not isinstance(s, bool)
+                                                             and s >= 0 for s in seeds):
+            raise ProtocolError(f"{tw}: expected episodes >= 1 and that many non-negative int seeds "
+                                f"(episodes = {episodes}, {len(seeds)} seeds)")
+        if len(set(seeds)) != len(seeds):
+            raise ProtocolError(f"{tw}: seeds repeat: expected distinct seeds")
+        tasks.append(Task(tname, _need(td, "env_id", str, tw), dict(_need(td, "kwargs", dict, tw)), episodes,
+                          tuple(seeds)))
+    names = [t.name for t in tasks]
+    if not tasks or len(set(names)) != len(names):
+        raise ProtocolError(f"{where}: tasks {names}: expected at least one task, each name once")
+    ek = _need(data, "entry_keywords", dict, where)
+    entry_keywords = {}
+    for k, v in ek.items():
+        if not isinstance(v, list) or not v:
+            raise ProtocolError(f"{where}: entry_keywords[{k!r}] = {v!r}: expected a non-empty list of values")
+        entry_keywords[k] = tuple(v)
+    modes = tuple(_need(data, "residual_modes", list, where))
+    scale_max = float(_need(data, "residual_scale_max", (int, float), where))
+    bootstrap = dict(_need(data, "bootstrap", dict, where))
+    if set(bootstrap) != {"reps", "seed", "confidence"}:
+        raise ProtocolError(f"{where}: bootstrap = {bootstrap!r}: expected keys confidence, reps, seed")
+    computed = protocol_hash(data)
+    recorded = data.get("hash")
+    if frozen and check_frozen:
+        if recorded is None:
+            raise ProtocolError(f"{where}: a frozen protocol records its hash: add \"hash\": \"{computed}\"")
+        if recorded != computed:
+            raise ProtocolError(f"{where}: frozen protocol {name!r} changed: its content hashes to "
+                                f"{computed}, not the recorded {recorded}. A released protocol never "
+                                "changes: write the change as a new version")
+    return Protocol(name=name, version=version, frozen=frozen, description=str(data.get("description", "")),
+                    policy_rate=rate, tasks=tuple(tasks), entry_keywords=entry_keywords, residual_modes=modes,
+                    residual_scale_max=scale_max, bootstrap=bootstrap, hash=computed, data=data)
+
+
+def available_protocols() -> list[str]:
+    """Names of the protocols shipped in ``scores/protocols``."""
+    return sorted(p.stem for p in PROTOCOL_DIR.glob("*.json"))
+
+
+def load_protocol(name: str) -> Protocol:
+    """The protocol called ``name`` (``v1``, ``smoke``) or stored at the path ``name``."""
+    path = Path(name)
+    if path.suffix != ".json" or not path.exists():
+        path = PROTOCOL_DIR / f"{name}.json"
+    if not path.exists():
+        raise ProtocolError(f"protocol {name!r}: no such protocol: expected one of {available_protocols()} "
+                            "or a path to a protocol JSON file")
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise ProtocolError(f"protocol {path}: not valid JSON ({e})") from None
+    return protocol_from_dict(data, source=str(path.name))
