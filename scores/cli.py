@@ -83,7 +83,13 @@ def _reference_for(protocol, entry, episodes, db_path):
 
 
 def cmd_score(args) -> int:
-    from scores.card import build_card, format_card, git_revision, machine, package_version
+    from scores.card import (
+        build_card,
+        format_card,
+        git_revision,
+        machine,
+        package_version,
+    )
     from scores.entries import check_name, load_entry
     from scores.evaluate import evaluate
     from scores.protocol import load_protocol

@@ -32,7 +32,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from scores.policy import Submission, SubmissionError, load_submission, refuse_code_files
+from scores.policy import (
+    Submission,
+    SubmissionError,
+    load_submission,
+    refuse_code_files,
+)
 
 ENTRY_DIR = Path(__file__).resolve().parent / "entries"
 ENTRY_FORMAT = "cheetah3-entry/1"
@@ -114,4 +119,4 @@ def load_entry(spec: str | Path, protocol) -> Entry:
                  submission=sub)
 
 
-__all__ = ["BASELINES", "Entry", "REFERENCE", "SubmissionError", "load_entry"]
+__all__ = ["BASELINES", "REFERENCE", "Entry", "SubmissionError", "load_entry"]

@@ -3,8 +3,14 @@ import json
 
 import pytest
 
-from scores.protocol import (TASK_NAMES, ProtocolError, available_protocols, load_protocol, protocol_from_dict,
-                             protocol_hash)
+from scores.protocol import (
+    TASK_NAMES,
+    ProtocolError,
+    available_protocols,
+    load_protocol,
+    protocol_from_dict,
+    protocol_hash,
+)
 
 
 def test_shipped_protocols_load_with_their_tasks():
