@@ -61,15 +61,16 @@ def write_policy(folder: Path, name: str = "policy", model=None, sidecar_over: d
 
 def tiny_protocol_data() -> dict:
     """Two short tasks from the smoke protocol: 2 rope-pull episodes of 2.5 s (the first
-    pull at 1 s) and one stairs climb of a single step."""
+    pull at 1 s) and one treadmill episode at one belt speed (2.5 s)."""
     from scores.protocol import load_protocol
 
     data = copy.deepcopy(load_protocol("smoke").data)
     data["name"] = "tiny"
     rope = next(t for t in data["tasks"] if t["name"] == "rope_pull")
     rope["kwargs"].update(episode_s=2.5, first_pull_s=1.0)
-    stairs = next(t for t in data["tasks"] if t["name"] == "stairs")
-    stairs["episodes"], stairs["seeds"] = 1, [0]
-    data["tasks"] = [rope, stairs]
+    tread = next(t for t in data["tasks"] if t["name"] == "treadmill")
+    tread["kwargs"].update(speeds=[0.5], hold_s=1.0)
+    tread["episodes"], tread["seeds"] = 1, [0]
+    data["tasks"] = [rope, tread]
     data["bootstrap"]["reps"] = 500
     return data

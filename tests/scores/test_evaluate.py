@@ -1,0 +1,162 @@
+"""Evaluation: identical per-episode metrics across runs, worker counts and backends;
+the score command end to end; ONNX policies that act, emit NaN, or reproduce the reference."""
+
+import json
+import math
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from scores_helpers import ACT_DIM, OBS_DIM, onnx_model, write_policy
+
+from scores.card import build_card, comparable
+from scores.entries import load_entry
+from scores.evaluate import evaluate
+from scores.protocol import load_protocol
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+
+def _cli(*args, timeout=600):
+    env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""),
+               OPENBLAS_NUM_THREADS="1")
+    return subprocess.run([sys.executable, "-m", "cheetah3_gym.cli", *args], capture_output=True, text=True,
+                          env=env, cwd=ROOT, timeout=timeout)
+
+
+def _strip(card):
+    c = comparable(card)
+    c["entry"] = {k: v for k, v in c["entry"].items() if k != "file_sha256"}
+    return c
+
+
+def test_same_cards_across_runs_and_worker_counts(tiny_protocol):
+    protocol, path = tiny_protocol
+    entry = load_entry("reference", protocol)
+    eps1, run1 = evaluate(protocol, entry, workers=1)
+    assert run1["workers"] == 1 and len(eps1) == protocol.n_episodes
+    eps1b, _ = evaluate(protocol, entry, workers=1)    # the same process, environments reused
+    assert eps1b == eps1 or [e["metrics"] for e in eps1b] == [e["metrics"] for e in eps1]
+    card1 = build_card(protocol, entry, eps1, run1, eps1, {"source": "this run", "name": "reference"})
+    # Two worker processes, through the command line.
+    out = _cli("score", "reference", "--protocol", str(path), "--workers", "2", "--json")
+    assert out.returncode == 0, out.stderr
+    card2 = json.loads(out.stdout)
+    assert card2["run"]["workers"] == 2
+    assert json.dumps(comparable(card2), sort_keys=True) == json.dumps(comparable(card1), sort_keys=True)
+    assert [e["metrics"] for e in card2["episodes"]] == [e["metrics"] for e in eps1]
+    assert all("realtime_factor" not in e["metrics"] for e in eps1)
+    # The seeds are the protocol's and the episodes differ from one another.
+    assert [(e["task"], e["seed"]) for e in eps1] == [("rope_pull", 0), ("rope_pull", 1), ("treadmill", 0)]
+    assert eps1[0]["metrics"] != eps1[1]["metrics"]
+
+
+def test_a_zero_onnx_residual_reproduces_the_reference(tmp_path, tiny_protocol):
+    protocol, _ = tiny_protocol
+    ref, _ = evaluate(protocol, load_entry("reference", protocol))
+    for residual in ("joint_torques",):
+        path = write_policy(tmp_path, name=f"zero_{residual}", sidecar_over={"residual": residual})
+        eps, _ = evaluate(protocol, load_entry(path, protocol))
+        assert [e["metrics"] for e in eps] == [e["metrics"] for e in ref], residual
+        assert [e["score"] for e in eps] == [e["score"] for e in ref]
+
+
+def test_a_nan_policy_fails_its_episodes_and_the_evaluation_goes_on(tmp_path, tiny_protocol):
+    protocol, _ = tiny_protocol
+    bias = np.zeros(ACT_DIM)
+    bias[3] = np.nan
+    path = write_policy(tmp_path, name="nan", model=onnx_model(bias=bias))
+    entry = load_entry(path, protocol)   # validation passes: NaN is a run-time failure
+    eps, _ = evaluate(protocol, entry, workers=1)
+    assert len(eps) == protocol.n_episodes
+    for e in eps:
+        assert e["score"] == 0.0 and not e["success"]
+        assert e["failure"] == "policy output 1 non-finite value(s) at step 0: the episode fails"
+        assert e["metrics"]["policy_failure"] == e["failure"]
+    card = build_card(protocol, entry, eps, {})
+    assert card["overall"]["failures"] == protocol.n_episodes and card["overall"]["iqm"] == 0.0
+
+
+def test_an_acting_policy_changes_the_episodes(tmp_path, tiny_protocol):
+    """A constant residual force (+30 N forward on every stance foot) is applied: the
+    rope-pull walk goes faster than the reference's."""
+    protocol, _ = tiny_protocol
+    w = np.zeros((OBS_DIM, ACT_DIM))
+    bias = np.zeros(ACT_DIM)
+    bias[0::3] = 1.0
+    path = write_policy(tmp_path, name="push", model=onnx_model(w, bias))
+    eps, _ = evaluate(protocol, load_entry(path, protocol))
+    ref, _ = evaluate(protocol, load_entry("reference", protocol))
+    assert eps[0]["metrics"]["distance_m"] > ref[0]["metrics"]["distance_m"] + 0.05
+
+
+def test_score_command_on_smoke_stores_and_prints_the_card(tmp_path):
+    db = tmp_path / "scores.sqlite"
+    out = _cli("score", "reference", "--protocol", "smoke", "--workers", "2", "--json", "--submit", "reference",
+               "--db", str(db), "--out", str(tmp_path / "card.json"))
+    assert out.returncode == 0, out.stderr
+    card = json.loads(out.stdout)
+    smoke = load_protocol("smoke")
+    assert card["protocol"] == {"name": "smoke", "version": smoke.version, "hash": smoke.hash}
+    assert card["entry"]["name"] == "reference" and card["entry"]["kind"] == "controller"
+    o = card["overall"]
+    assert o["ci_low"] <= o["iqm"] <= o["ci_high"] and o["episodes"] == 8
+    poi = o["probability_of_improvement"]
+    assert poi["value"] == 0.5 and poi["ci_low"] <= 0.5 <= poi["ci_high"]
+    assert set(card["tasks"]) == set(smoke.task_names)
+    for t in card["tasks"].values():
+        assert {"iqm", "ci_low", "ci_high", "success_rate", "episodes"} <= set(t)
+        assert "wall_s" not in t
+    assert card["run"]["stored"]["id"] == 1
+    assert json.loads((tmp_path / "card.json").read_text())["overall"] == o
+    from scores.store import Store
+
+    with Store(db) as store:
+        (stored,) = store.latest(smoke.hash, "reference")
+        assert stored["overall"] == o
+        assert [e["metrics"] for e in store.episodes(1)] == [
+            e["metrics"] for e in sorted(card["episodes"], key=lambda e: (e["task"], e["index"]))]
+
+
+def test_probability_of_improvement_uses_the_stored_reference(tmp_path, tiny_protocol):
+    _, path = tiny_protocol
+    db = tmp_path / "scores.sqlite"
+    out = _cli("score", "null", "--protocol", str(path), "--workers", "1", "--db", str(db))
+    assert out.returncode == 0, out.stderr
+    assert "probability of improvement over the reference: — (no reference result" in out.stdout
+    out = _cli("score", "reference", "--protocol", str(path), "--workers", "1", "--db", str(db), "--submit",
+               "reference")
+    assert out.returncode == 0, out.stderr
+    out = _cli("score", "null", "--protocol", str(path), "--workers", "1", "--db", str(db), "--json")
+    assert out.returncode == 0, out.stderr
+    poi = json.loads(out.stdout)["overall"]["probability_of_improvement"]
+    assert poi["reference"]["source"].startswith("store") and poi["reference"]["id"] == 1
+    assert poi["ci_low"] <= poi["value"] <= poi["ci_high"] and poi["value"] < 0.3
+
+
+def test_score_command_errors():
+    out = _cli("score", "model.zip", "--protocol", "smoke")
+    assert out.returncode == 2 and "refused" in out.stderr and "cheetah3 export RUN_DIR" in out.stderr
+    out = _cli("score", "reference", "--protocol", "v7")
+    assert out.returncode == 2 and "no such protocol" in out.stderr
+    out = _cli("score", "reference", "--protocol", "smoke", "--address", "ray://x:1")
+    assert out.returncode == 2 and "only --backend ray joins a cluster" in out.stderr
+
+
+def test_ray_backend_gives_the_same_episodes(tiny_protocol):
+    ray = pytest.importorskip("ray")
+    protocol, _ = tiny_protocol
+    entry = load_entry("reference", protocol)
+    ref, _ = evaluate(protocol, entry, workers=1)
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
+             runtime_env={"env_vars": {"PYTHONPATH": ROOT, "OPENBLAS_NUM_THREADS": "1"}})
+    try:
+        eps, run = evaluate(protocol, entry, workers=2, backend="ray")
+    finally:
+        ray.shutdown()
+    assert run["backend"] == "ray"
+    assert [e["metrics"] for e in eps] == [e["metrics"] for e in ref]
+    assert [e["score"] for e in eps] == [e["score"] for e in ref]
+    assert all(math.isfinite(e["score"]) for e in eps)
