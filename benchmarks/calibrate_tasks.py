@@ -6,9 +6,11 @@
     python benchmarks/calibrate_tasks.py --task rope-pull --seeds 20 --grid strength=60:120,100:200
     python benchmarks/calibrate_tasks.py --task treadmill --seeds 5 --set gait=bound --json
 
-``--set KEY=VALUE`` passes a keyword to the environment (numbers, booleans, ``none``,
-and ``a:b`` for a (low, high) range or a tuple such as ``speeds=0.5:1.0:1.5``);
-``--grid KEY=V1,V2,...`` repeats the measurement for each value. Each line reports the
+``--set KEY=VALUE`` passes a keyword to the environment, read as ``cheetah3 run --set``
+reads it (``cheetah3_gym.keywords``: numbers, ``true``/``false``, ``none``, and tuples
+such as a (low, high) range written ``a,b`` or ``a:b``); ``--grid KEY=V1,V2,...`` repeats
+the measurement for each value (commas separate the values there, so tuples inside a grid
+are written ``a:b``). Each line reports the
 success rate with a Wilson 95 % interval, the termination reasons and the mean episode
 length; ``--json`` prints every run_task result.
 """
@@ -23,36 +25,20 @@ import json  # noqa: E402
 import math  # noqa: E402
 import sys  # noqa: E402
 
+from cheetah3_gym.keywords import parse_grid, parse_setting  # noqa: E402
 from envs.runner import TASKS, run_task  # noqa: E402
 
 
-def parse_value(text: str):
-    low = text.strip().lower()
-    if low in ("true", "false"):
-        return low == "true"
-    if low == "none":
-        return None
-    if ":" in text:
-        return tuple(parse_value(p) for p in text.split(":"))
-    try:
-        v = float(text)
-        return int(v) if v.is_integer() and "." not in text and "e" not in low else v
-    except ValueError:
-        return text
+def _typed(parse):
+    """An argparse type from one of ``cheetah3_gym.keywords``' parsers (one-line errors)."""
 
+    def convert(text: str):
+        try:
+            return parse(text)
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
 
-def parse_setting(text: str) -> tuple[str, object]:
-    if "=" not in text:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected KEY=VALUE")
-    k, v = text.split("=", 1)
-    return k.strip().replace("-", "_"), parse_value(v)
-
-
-def parse_grid(text: str) -> tuple[str, list]:
-    if "=" not in text:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected KEY=V1,V2,...")
-    k, v = text.split("=", 1)
-    return k.strip().replace("-", "_"), [parse_value(x) for x in v.split(",")]
+    return convert
 
 
 def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -74,17 +60,21 @@ def main(argv=None) -> int:
     ap.add_argument("--gait", default="trot")
     ap.add_argument("--estimator", default="kalman", choices=("kalman", "ground-truth"))
     ap.add_argument("--knees", default="forward", choices=("forward", "backward"))
-    ap.add_argument("--set", dest="settings", type=parse_setting, action="append", default=[])
-    ap.add_argument("--grid", type=parse_grid, default=None)
+    ap.add_argument("--set", dest="settings", type=_typed(parse_setting), action="append", default=[])
+    ap.add_argument("--grid", type=_typed(parse_grid), default=None)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
     base = dict(args.settings)
     variants = [dict(base)] if args.grid is None else [{**base, args.grid[0]: v} for v in args.grid[1]]
     results = []
     for kw in variants:
-        out = run_task(args.task, episodes=args.seeds, seed=args.seed0, controller=args.controller,
-                       gait=args.gait, estimator=args.estimator, knees=args.knees,
-                       progress=not args.json and sys.stderr.isatty(), **kw)
+        try:
+            out = run_task(args.task, episodes=args.seeds, seed=args.seed0, controller=args.controller,
+                           gait=args.gait, estimator=args.estimator, knees=args.knees,
+                           progress=not args.json and sys.stderr.isatty(), **kw)
+        except ValueError as exc:  # a keyword the task refuses: its message names it
+            print(f"calibrate_tasks.py: error: {exc}", file=sys.stderr)
+            return 2
         results.append(out)
         if not args.json:
             n = out["n_episodes"]

@@ -6,9 +6,9 @@ One environment step is ``ticks_per_step`` locomotion ticks (1 kHz) of the blind
 20 ticks a step). With ``residual=None`` the reference controller acts alone; the residual
 modes add a learned correction at one declared injection point, held for the whole step:
 
-=================  ======  ======================================================  ============================
+=================  ======  ======================================================  ===========================
 ``residual``       shape   what one action unit adds                               injection point
-=================  ======  ======================================================  ============================
+=================  ======  ======================================================  ===========================
 ``None``           (0,)    nothing: the reference policy                           —
 ``forces``         (12,)   per leg (x, y, z): (30, 30, 60) N to the planned        ``residual_forces`` (stance
                            ground reaction force, heading frame (estimated yaw)    feet only)
@@ -17,13 +17,17 @@ modes add a learned correction at one declared injection point, held for the who
                            to the swing apex (FR, FL, HR, HL)
 ``joint_torques``  (12,)   0.1 × the peak joint torque, (23, 23, 26.45) N·m per    ``residual_torques`` (leg
                            (ab/ad, hip, knee), legs FR, FL, HR, HL                 level, every 4.5 kHz step)
-=================  ======  ======================================================  ============================
+=================  ======  ======================================================  ===========================
 
 Actions are ``Box(-1, 1)`` (float32), clipped to it; ``residual_scale`` multiplies every
 bound. Bounds are our choice: a correction of about 15 % of a trotting stance foot's load
 (mg/2 ≈ 220 N), a foothold shift of about a third of a trotting step, a tenth of the joint
 torque envelope. A zero action leaves the reference controller bit for bit as without a
-residual (``tests/envs/test_env_api.py`` holds it). Non-finite actions raise ``ValueError``.
+residual (``tests/envs/test_env_api.py`` holds it). An action must be real numbers (ints or
+floats; not bools, complex numbers or strings) of the declared shape, and finite (large
+values are clipped); anything else raises ``ValueError`` naming the action, and the
+environment is left as it was, ready for the next step. With ``residual=None`` the action
+is ``None`` or an empty array of shape (0,).
 
 Observation (proprioceptive only, as on the robot; float64, clipped to the bounds given)
 =====================================================================================
@@ -93,13 +97,16 @@ Episode end
 * terminated on a fall (trunk touches anything, or |roll| or |pitch| > 60°,
   ``cheetah3_gym.metrics``), on a diverged simulation (``info["diverged"] = True``), and on
   task events (leaving the treadmill belt; reaching the stairs' platform);
-* truncated by Gymnasium's ``TimeLimit`` (``max_episode_steps`` at registration: the task's
-  ``episode_duration_s × policy_rate``; pass ``max_episode_steps`` to ``gym.make`` when
-  you change the policy rate or the task's duration);
+* truncated by Gymnasium's ``TimeLimit`` at the task's ``episode_duration_s ×
+  policy_rate`` (registration's ``max_episode_steps`` is that of the default settings;
+  ``envs.wrappers.EpisodeMetricsInfo`` moves the limit with settings that change the
+  episode's length, such as a policy rate, a treadmill schedule or rope pulls on the
+  stairs; a ``max_episode_steps`` passed to ``gym.make`` overrides it);
 * at the end of an episode ``info["metrics"]`` holds the scoring metrics (success,
   fell, distance, CoT, tracking errors, solver failures, diverged, task extras); the env
   adds it on termination, the ``EpisodeMetricsInfo`` wrapper that registration puts
-  after ``TimeLimit`` adds it on truncation. ``episode_metrics()`` gives it at any time.
+  after ``TimeLimit`` adds it on truncation. ``episode_metrics()`` gives it at any time
+  after the first ``reset()``.
 
 Arguments common to every task
 ==============================
@@ -115,7 +122,7 @@ keyword                 default      meaning
 ``knees``               ``"forward"`` knee direction (Fig. 6a)
 ``residual``            ``None``     ``None``, ``forces``, ``footholds``, ``joint_torques``
 ``residual_scale``      ``1.0``      multiplier on the residual bounds
-``policy_rate``         ``50.0``     Hz; must divide the 1 kHz control rate
+``policy_rate``         ``50.0``     Hz, in [1, 1000]; must divide the 1 kHz control rate
 ``stand_s``             ``0.5``      s standing before the gait starts
 ``ramp_s``              ``1.0``      s over which the command ramps up after ``stand_s``
 ``operator_gain``       per task     1/s: a joystick operator who steers the robot back to
@@ -127,9 +134,10 @@ keyword                 default      meaning
                                      from the tasks: friction, payload, torque gains, ...)
 ``reward_weights``      defaults     ``RewardWeights`` or a dict of its fields
 ``render_mode``         ``None``     ``rgb_array`` (offscreen, tracking camera) or ``human``
-``width``, ``height``   640, 480     frame size for ``rgb_array``
-``params``              ``None``     ``Cheetah3Params`` of the robot (default parameters);
-                                     the controller plans with the same numbers
+``width``, ``height``   640, 480     frame size for ``rgb_array``, at most 1280 × 720
+                                     (the model's offscreen buffer)
+``params``              ``None``     ``Cheetah3Params`` of the robot (``None``: the default
+                                     parameters); the controller plans with the same numbers
 ``locomotion_config``   ``None``     ``controllers.locomotion.LocomotionConfig``: the
                                      reference stack's options (ablations); the keywords
                                      above left at their defaults take its values, others
@@ -242,14 +250,20 @@ REWARD_TERMS = ("tracking", "yaw_tracking", "survival", "energy", "progress", "f
 
 
 def _check_choice(name: str, value, choices) -> None:
-    if value not in choices:
+    """``value`` must be one of ``choices`` (names, or None)."""
+    if not ((value is None or isinstance(value, str)) and value in choices):
         raise ValueError(f"{name} = {value!r}: expected one of {list(choices)}")
+
+
+def _is_real(value) -> bool:
+    """A real number: Python or numpy int or float, not a bool."""
+    return (isinstance(value, (int, float, np.integer, np.floating))
+            and not isinstance(value, (bool, np.bool_)))
 
 
 def _check_number(name: str, value, lo: float | None = None, hi: float | None = None,
                   lo_open: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) \
-            or not math.isfinite(value):
+    if not _is_real(value) or not math.isfinite(value):
         raise ValueError(f"{name} = {value!r}: expected a finite number")
     v = float(value)
     if lo is not None and (v < lo or (lo_open and v <= lo)):
@@ -260,10 +274,15 @@ def _check_number(name: str, value, lo: float | None = None, hi: float | None = 
 
 
 def _check_range(name: str, value, lo: float, hi: float) -> tuple[float, float]:
+    if isinstance(value, (str, bytes)):
+        raise ValueError(f"{name} = {value!r}: expected (low, high), two numbers")
     try:
-        a, b = (float(x) for x in value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} = {value!r}: expected (low, high)") from None
+        items = list(value)
+    except TypeError:
+        raise ValueError(f"{name} = {value!r}: expected (low, high), two numbers") from None
+    if len(items) != 2 or not all(_is_real(x) for x in items):
+        raise ValueError(f"{name} = {value!r}: expected (low, high), two numbers")
+    a, b = float(items[0]), float(items[1])
     if not (math.isfinite(a) and math.isfinite(b) and lo <= a <= b <= hi):
         raise ValueError(f"{name} = {value!r}: expected (low, high) with {lo} <= low <= high <= {hi}")
     return a, b
@@ -299,7 +318,7 @@ class Cheetah3Env(gym.Env):
         _check_choice("estimator", estimator, ESTIMATORS)
         _check_choice("knees", knees, KNEES)
         _check_choice("residual", residual, RESIDUAL_MODES)
-        if gait not in GAITS:
+        if not isinstance(gait, str) or gait not in GAITS:
             raise ValueError(f"gait = {gait!r}: expected one of {sorted(GAITS)}")
         _check_choice("render_mode", render_mode, (None, *self.metadata["render_modes"]))
         if not isinstance(contact_detection, bool):
@@ -310,7 +329,8 @@ class Cheetah3Env(gym.Env):
         self.stand_s = _check_number("stand_s", stand_s, 0.0, 10.0)
         self.ramp_s = _check_number("ramp_s", ramp_s, 0.0, 10.0)
         self.operator_gain = _check_number("operator_gain", operator_gain, 0.0, 10.0)
-        policy_rate = _check_number("policy_rate", policy_rate, 0.0, lo_open=True)
+        # At most 1000 control ticks (1 s) per step: a slower policy is not a locomotion policy.
+        policy_rate = _check_number("policy_rate", policy_rate, 1.0, 1000.0)
         if randomization is not None and not isinstance(randomization, Randomization):
             raise ValueError(f"randomization = {randomization!r}: expected a "
                              "cheetah3_gym.simulator.Randomization or None")
@@ -318,16 +338,22 @@ class Cheetah3Env(gym.Env):
             reward_weights = RewardWeights()
         elif isinstance(reward_weights, dict):
             names = {f.name for f in fields(RewardWeights)}
-            bad = sorted(set(reward_weights) - names)
+            bad = sorted(set(reward_weights) - names, key=repr)
             if bad:
                 raise ValueError(f"reward_weights keys {bad}: expected names from {sorted(names)}")
-            reward_weights = replace(RewardWeights(), **reward_weights)
+            try:
+                reward_weights = replace(RewardWeights(), **reward_weights)
+            except ValueError as exc:
+                raise ValueError(f"reward_weights = {reward_weights!r}: {exc}") from None
         elif not isinstance(reward_weights, RewardWeights):
             raise ValueError(f"reward_weights = {reward_weights!r}: expected a RewardWeights or a dict")
         self.reward_weights = reward_weights
         for name, v in (("width", width), ("height", height)):
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not 16 <= v <= 4096:
                 raise ValueError(f"{name} = {v!r}: expected an int in [16, 4096] pixels")
+        if params is not None and not isinstance(params, Cheetah3Params):
+            raise ValueError(f"params = {params!r}: expected a cheetah3_gym.params.Cheetah3Params "
+                             "or None (the default parameters)")
 
         sim_cfg = SimConfig(sensor_noise=sensor_noise, randomization=randomization or Randomization())
         ratio = sim_cfg.control_rate / policy_rate
@@ -353,6 +379,11 @@ class Cheetah3Env(gym.Env):
         from envs.rendering import setup_scene_model
 
         setup_scene_model(self.model)
+        vis = self.model.vis.global_
+        for name, v, most in (("width", width, vis.offwidth), ("height", height, vis.offheight)):
+            if v > most:
+                raise ValueError(f"{name} = {v!r}: expected at most {most} pixels (the model's "
+                                 f"offscreen buffer is {vis.offwidth}x{vis.offheight})")
         self.dt = self.ticks_per_step * self.sim.control_dt
         base_config = locomotion_config if locomotion_config is not None else LocomotionConfig()
         self.loco_config = base_config.replace(controller=controller, estimator=estimator,
@@ -574,20 +605,42 @@ class Cheetah3Env(gym.Env):
         return {k: 0.0 for k in REWARD_TERMS}
 
     # ------------------------------------------------------------------------------------
-    def _apply_action(self, action) -> None:
+    def _action_array(self, action) -> np.ndarray | None:
+        """The action as a float64 array of the declared shape, or ``ValueError`` naming it:
+        real numbers only (no bools, complex numbers, strings or objects); ``None`` or an
+        empty array of shape (0,) where the residual is ``None``."""
+        if action is None:
+            if self.residual is None:
+                return None
+            raise ValueError(f"action = None: expected an array of shape ({self.action_size},) "
+                             f"for residual={self.residual!r}")
+        text = " ".join(repr(action).split())
+        text = text if len(text) <= 80 else text[:77] + "..."
+        try:
+            a = np.asarray(action)
+        except (TypeError, ValueError):  # ragged nested sequences
+            raise ValueError(f"action = {text}: expected an array of real numbers of shape "
+                             f"({self.action_size},)") from None
+        if a.dtype.kind not in "iuf":
+            raise ValueError(f"action = {text}: expected real numbers (int or float), got dtype "
+                             f"{a.dtype}")
         if self.residual is None:
-            if action is not None:
-                a = np.asarray(action, dtype=float)
-                if a.size:
-                    raise ValueError(f"action has shape {a.shape}: residual=None takes no action "
-                                     "(an empty array or None)")
-            return
-        a = np.asarray(action, dtype=np.float64)
-        if a.shape != (12,):
+            if a.shape != (0,):
+                raise ValueError(f"action has shape {a.shape}: residual=None takes no action "
+                                 "(None or an empty array of shape (0,))")
+            return None
+        if a.shape != (self.action_size,):
             raise ValueError(f"action has shape {a.shape}: expected ({self.action_size},) for "
                              f"residual={self.residual!r}")
+        return a.astype(np.float64)
+
+    def _apply_action(self, action) -> None:
+        a = self._action_array(action)
+        if a is None:
+            return
         if not np.isfinite(a).all():
-            raise ValueError(f"action = {a!r} holds NaN or infinite values: expected finite values in [-1, 1]")
+            raise ValueError(f"action = {a!r} holds NaN or infinite values: expected finite values "
+                             "in [-1, 1]")
         a = np.clip(a, -1.0, 1.0)
         self._action[:] = a
         est = self._out.estimate
@@ -775,13 +828,17 @@ class Cheetah3Env(gym.Env):
 
     def episode_metrics(self) -> dict[str, Any]:
         """Scoring metrics of the episode so far (all ground truth): success, fell,
-        distance_m, cot, velocity_rmse_mps, solver_failures, diverged, termination, return,
-        reward terms' sums, and the task's extras."""
+        distance_m, cot, velocity_rmse_mps, solver_failures, diverged, termination,
+        env_steps (environment steps taken), return, reward terms' sums, and the task's
+        extras. Raises ``RuntimeError`` before the first ``reset()`` (no episode yet)."""
+        if not self._episode_started:
+            raise RuntimeError("episode_metrics() before the first reset(): no episode has started; "
+                               "call reset() first")
         m = self.episode_record().as_dict()
         m["fell"] = bool(self._fell)
         m["success"] = bool(self._success())
         m["termination"] = self._termination or ("time_limit" if self._step_count else "")
-        m["steps"] = self._step_count
+        m["env_steps"] = self._step_count
         m["return"] = float(sum(self._returns.values()))
         for k in REWARD_TERMS:
             m[f"return_{k}"] = float(self._returns[k])

@@ -25,20 +25,63 @@ import os
 import mujoco
 import numpy as np
 
+_WINDOW_BACKENDS = ("glfw", "glx", "enable", "enabled", "on", "true", "1")
+SYSTEM_LIBRARIES = ("Mesa's EGL and GL (Debian/Ubuntu: libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri; "
+                    "or a GPU driver's EGL)")
+"""What offscreen rendering with the default ``MUJOCO_GL=egl`` needs on the system."""
+
+
+class RenderingError(RuntimeError):
+    """Offscreen rendering cannot work here (backend, display or system libraries); the
+    message says what to install or set."""
+
 
 def _gl_context_class():
     backend = os.environ.get("MUJOCO_GL", "").strip().lower()
     if not backend:
         os.environ["MUJOCO_GL"] = backend = "egl"
-    if backend == "egl":
-        from mujoco.egl import GLContext
-    elif backend == "osmesa":
-        from mujoco.osmesa import GLContext
-    elif backend in ("glfw", "glx", "enable", "enabled", "on", "true", "1"):
-        from mujoco.glfw import GLContext
-    else:
-        raise ValueError(f"MUJOCO_GL = {backend!r}: expected egl, osmesa or glfw for offscreen rendering")
+    if backend in _WINDOW_BACKENDS and not has_display():
+        raise RenderingError(f"MUJOCO_GL={backend} renders through a window and needs a display "
+                             "(DISPLAY and WAYLAND_DISPLAY are unset): set MUJOCO_GL=egl (or osmesa) "
+                             "for offscreen rendering")
+    try:
+        if backend == "egl":
+            from mujoco.egl import GLContext
+        elif backend == "osmesa":
+            from mujoco.osmesa import GLContext
+        elif backend in _WINDOW_BACKENDS:
+            from mujoco.glfw import GLContext
+        else:
+            raise RenderingError(f"MUJOCO_GL={backend}: expected egl, osmesa or glfw for offscreen "
+                                 "rendering")
+    except (ImportError, OSError, AttributeError) as exc:
+        raise RenderingError(_missing_library_message(backend, exc)) from exc
     return GLContext
+
+
+def _missing_library_message(backend: str, exc: BaseException) -> str:
+    need = {"egl": SYSTEM_LIBRARIES, "osmesa": "the OSMesa library (Debian/Ubuntu: libosmesa6)"}.get(
+        backend, "GLFW and a display")
+    detail = " ".join(str(exc).split()) or type(exc).__name__
+    return f"offscreen rendering with MUJOCO_GL={backend} failed ({detail}): it needs {need}"
+
+
+def check_offscreen_rendering() -> None:
+    """Make and free a small offscreen context (about 50 ms), so that a run that will render
+    fails before it starts, with a ``RenderingError`` that says what is missing."""
+    import mujoco
+
+    backend = os.environ.get("MUJOCO_GL", "egl").strip().lower() or "egl"
+    ctx = _gl_context_class()
+    try:
+        gl = ctx(16, 16)
+        gl.make_current()
+        model = mujoco.MjModel.from_xml_string("<mujoco/>")
+        con = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_100)
+        con.free()
+        gl.free()
+    except (mujoco.FatalError, RuntimeError, OSError, AttributeError, ImportError) as exc:
+        raise RenderingError(_missing_library_message(backend, exc)) from exc
 
 
 SUN_LIGHT = "sun"
@@ -91,13 +134,18 @@ class OffscreenRenderer:
                              f"buffer {vis.offwidth}x{vis.offheight}")
         self.model = model
         self.width, self.height = int(width), int(height)
-        self._ctx = _gl_context_class()(self.width, self.height)
-        self._ctx.make_current()
+        backend = os.environ.get("MUJOCO_GL", "egl").strip().lower() or "egl"
+        ctx_class = _gl_context_class()
+        try:
+            self._ctx = ctx_class(self.width, self.height)
+            self._ctx.make_current()
+            self._con = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
+        except (mujoco.FatalError, RuntimeError, OSError, AttributeError, ImportError) as exc:
+            raise RenderingError(_missing_library_message(backend, exc)) from exc
         self._scene = mujoco.MjvScene(model, maxgeom=max_geom)
         self.option = mujoco.MjvOption()
         """Visual options (groups shown); tasks adjust them before each frame."""
         self._camera = mujoco.MjvCamera()
-        self._con = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._con)
         self._rect = mujoco.MjrRect(0, 0, self.width, self.height)
         self._rgb = np.zeros((self.height, self.width, 3), dtype=np.uint8)

@@ -34,10 +34,10 @@ keyword               default          meaning
 ``first_pull_s``      2.5              s, start of the first pull
 ``elevation_deg``     (0, 30)          degrees above the horizontal
 ``rope_length``       1.5              m, drawn rope length at the pull's start
-``rise``, ``run``,    stairs defaults  the staircase (``terrain="stairs"`` only)
-``steps``
-``episode_s``         15.0 (flat)      s, nominal episode length (flat only; on stairs the
-                                       climb's time limit plus 3 s)
+``rise``, ``run``,    stairs defaults  the staircase (``terrain="stairs"`` only: refused
+``steps``                              on flat ground)
+``episode_s``         15.0 (flat)      s, nominal episode length (flat only, refused on
+                                       stairs: there the climb's time limit plus 3 s)
 ====================  ===============  ===================================================
 
 Difficulty
@@ -113,8 +113,16 @@ import numpy as np
 
 from envs.base import Cheetah3Env, _check_choice, _check_number, _check_range
 from envs.stairs import StairsProgress, climb_rewards, stairs_duration_s
-from envs.terrain import (ROPE_ACTUATOR, ROPE_ANCHOR_BODY, ROPE_ATTACH_SITE, ROPE_GROUP, ROPE_TENDON,
-                          StairsGeometry, add_rope, add_stairs)
+from envs.terrain import (
+    ROPE_ACTUATOR,
+    ROPE_ANCHOR_BODY,
+    ROPE_ATTACH_SITE,
+    ROPE_GROUP,
+    ROPE_TENDON,
+    StairsGeometry,
+    add_rope,
+    add_stairs,
+)
 
 TERRAINS = ("flat", "stairs")
 DEFAULT_STRENGTH = {"flat": (105.0, 205.0), "stairs": (40.0, 120.0)}
@@ -133,9 +141,18 @@ class RopePullEnv(Cheetah3Env):
     def __init__(self, *, terrain: str = "flat", speed: float | None = None,
                  strength=None, pull_duration=(0.2, 0.6), interval=None,
                  first_pull_s: float = 2.5, elevation_deg=(0.0, 30.0), rope_length: float = 1.5,
-                 rise: float = 0.178, run: float = 0.279, steps: int = 4, episode_s: float = 15.0,
-                 **kwargs: Any):
+                 rise: float | None = None, run: float | None = None, steps: int | None = None,
+                 episode_s: float | None = None, **kwargs: Any):
         _check_choice("terrain", terrain, TERRAINS)
+        # Keywords of one terrain are refused on the other (none is ignored in silence).
+        stair_kw = {k: v for k, v in (("rise", rise), ("run", run), ("steps", steps)) if v is not None}
+        if terrain == "flat" and stair_kw:
+            k = next(iter(stair_kw))
+            raise ValueError(f"{k} = {stair_kw[k]!r}: applies to terrain='stairs' only (the staircase); "
+                             "this rope pull is on flat ground")
+        if terrain == "stairs" and episode_s is not None:
+            raise ValueError(f"episode_s = {episode_s!r}: applies to terrain='flat' only (on the stairs "
+                             "the episode length follows the climb)")
         self.terrain = terrain
         if speed is None:
             speed = 0.5 if terrain == "flat" else 0.4
@@ -151,8 +168,9 @@ class RopePullEnv(Cheetah3Env):
         el = _check_range("elevation_deg", elevation_deg, -60.0, 89.0)
         self.elevation = (math.radians(el[0]), math.radians(el[1]))
         self.rope_length = _check_number("rope_length", rope_length, 0.3, 10.0)
-        self._episode_s = _check_number("episode_s", episode_s, 0.0, 3600.0, lo_open=True)
-        self.geometry = StairsGeometry(rise=rise, run=run, steps=steps) if terrain == "stairs" else None
+        self.episode_s = (_check_number("episode_s", 15.0 if episode_s is None else episode_s, 0.0, 3600.0,
+                                        lo_open=True) if terrain == "flat" else None)
+        self.geometry = StairsGeometry(**stair_kw) if terrain == "stairs" else None
         kwargs.setdefault("operator_gain", 0.0 if terrain == "flat" else DEFAULT_OPERATOR_GAIN_STAIRS)
         try:
             super().__init__(**kwargs)
@@ -184,7 +202,7 @@ class RopePullEnv(Cheetah3Env):
     @property
     def episode_duration_s(self) -> float:
         if self.geometry is None:
-            return self._episode_s
+            return self.episode_s
         return stairs_duration_s(self.geometry, self.speed, self.stand_s, self.ramp_s) + 3.0
 
     def _show_rope(self, visible: bool) -> None:

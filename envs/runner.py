@@ -6,11 +6,15 @@ their episodes (termination, or the time limit of ``episode_duration_s``), and r
 JSON-ready dict:
 
 * ``success_rate``: the fraction of successful episodes;
-* the mean over episodes of every numeric metric, under its own name (booleans as the
-  fraction of episodes where they hold, NaNs skipped);
-* ``episodes``: one record per episode (``seed`` and every metric of ``info["metrics"]``);
-* ``task``, ``env_id``, ``settings`` (the keywords given to the environment),
-  ``wall_s``.
+* the mean over episodes of every numeric metric, under its own name (NaNs skipped; a
+  metric that is NaN in every episode is left out); a boolean metric gives, as
+  ``<name>_rate``, the fraction of episodes where it holds (``fell_rate``,
+  ``diverged_rate``);
+* ``episodes``: one record per episode (``seed`` and every metric of ``info["metrics"]``,
+  NaN written as ``None``);
+* ``task``, ``env_id``, ``settings`` (every keyword of the task with the value the
+  environment ran with: the ones given and the defaults), ``max_episode_steps`` (the
+  time limit), ``wall_s``.
 
 ``video`` writes an mp4 of the first episode (the tracking camera, one frame per
 environment step).
@@ -43,38 +47,85 @@ def make_task_env(task: str, *, render_mode: str | None = None, max_episode_step
     from gymnasium.envs.registration import load_env_creator
 
     import cheetah3_gym.registration  # noqa: F401  (registers the ids)
-    from envs.wrappers import EpisodeMetricsInfo
+    from envs.wrappers import EpisodeMetricsInfo, nominal_episode_steps
 
     if task not in TASKS:
         raise ValueError(f"task = {task!r}: expected one of {sorted(TASKS)}")
     env_id = TASKS[task]
     base = load_env_creator(gym.spec(env_id).entry_point)(render_mode=render_mode, **env_kwargs)
-    steps = max_episode_steps or int(math.ceil(base.episode_duration_s * base.policy_rate - 1e-9))
+    steps = max_episode_steps or nominal_episode_steps(base)
     return EpisodeMetricsInfo(gym.wrappers.TimeLimit(base, steps)), env_id
 
 
 def _mean(values: list) -> float | None:
-    vals = []
-    for v in values:
-        if isinstance(v, (bool, np.bool_)):
-            vals.append(float(v))
-        elif isinstance(v, (int, float, np.integer, np.floating)) and math.isfinite(float(v)):
-            vals.append(float(v))
+    """Mean of the finite numbers among ``values`` (None when there are none)."""
+    vals = [float(v) for v in values
+            if isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
+            and math.isfinite(float(v))]
     return float(np.mean(vals)) if vals else None
 
 
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, (np.bool_,)):
+def jsonable(value: Any) -> Any:
+    """``value`` as plain JSON data: numpy scalars and arrays to Python, tuples to lists,
+    dataclasses to dicts, NaN and infinities to None."""
+    import dataclasses
+
+    if isinstance(value, (bool, np.bool_)):
         return bool(value)
-    if isinstance(value, np.integer):
+    if isinstance(value, (int, np.integer)):
         return int(value)
-    if isinstance(value, np.floating):
+    if isinstance(value, (float, np.floating)):
         value = float(value)
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
+        return value if math.isfinite(value) else None
     if isinstance(value, np.ndarray):
-        return [_jsonable(v) for v in value.tolist()]
-    return value
+        return [jsonable(v) for v in value.tolist()]
+    if isinstance(value, (tuple, list)):
+        return [jsonable(v) for v in value]
+    if isinstance(value, dict):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: jsonable(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if value is None or isinstance(value, str):
+        return value
+    return repr(value)
+
+
+def _plain(value: Any) -> bool:
+    if value is None or isinstance(value, (bool, int, float, str, np.integer, np.floating)):
+        return True
+    return isinstance(value, tuple) and all(_plain(v) for v in value)
+
+
+def task_settings(env, given: dict[str, Any]) -> dict[str, Any]:
+    """Every keyword of ``env``'s task with the value it runs with (JSON-ready): the given
+    value; else the environment's attribute of that name where that is plain data
+    (defaults that depend on other keywords, such as a rope pull's ``strength`` per
+    terrain, resolve this way); else, for a ``None`` default, its geometry's (a rope
+    pull's staircase); else the signature's default."""
+    import inspect
+
+    base = env.unwrapped
+    defaults: dict[str, Any] = {}
+    for klass in reversed(type(base).__mro__):
+        init = klass.__dict__.get("__init__")
+        if init is None:
+            continue
+        for p in inspect.signature(init).parameters.values():
+            if p.kind == p.KEYWORD_ONLY:
+                defaults[p.name] = p.default
+    out: dict[str, Any] = {}
+    geometry = getattr(base, "geometry", None)
+    for name in sorted(defaults):
+        if name in given:
+            value = given[name]
+        elif _plain(getattr(base, name, [])):
+            value = getattr(base, name)
+        elif defaults[name] is None and geometry is not None and _plain(getattr(geometry, name, [])):
+            value = getattr(geometry, name)
+        else:
+            value = defaults[name]
+        out[name] = jsonable(value)
+    return out
 
 
 def run_task(task: str, episodes: int = 1, seed: int = 0, controller: str = "mpc", gait: str = "trot",
@@ -102,6 +153,8 @@ def run_task(task: str, episodes: int = 1, seed: int = 0, controller: str = "mpc
     t0 = time.perf_counter()
     env, env_id = make_task_env(task, render_mode="rgb_array" if video else None,
                                 max_episode_steps=max_episode_steps, **settings)
+    resolved = task_settings(env, settings)
+    limit = getattr(env.env, "_max_episode_steps", None)
     records = []
     try:
         for i in range(episodes):
@@ -121,7 +174,7 @@ def run_task(task: str, episodes: int = 1, seed: int = 0, controller: str = "mpc
                 writer.close()
             metrics = info.get("metrics") or env.unwrapped.episode_metrics()
             record = {"seed": ep_seed}
-            record.update({k: _jsonable(v) for k, v in metrics.items()})
+            record.update({k: jsonable(v) for k, v in metrics.items()})
             records.append(record)
             if progress:
                 import sys
@@ -131,15 +184,18 @@ def run_task(task: str, episodes: int = 1, seed: int = 0, controller: str = "mpc
                       file=sys.stderr, flush=True)
     finally:
         env.close()
-    out: dict[str, Any] = {"task": task, "env_id": env_id,
-                           "settings": {k: _jsonable(v) if not isinstance(v, (tuple, list)) else list(v)
-                                        for k, v in settings.items()},
-                           "n_episodes": len(records), "seed": int(seed)}
+    out: dict[str, Any] = {"task": task, "env_id": env_id, "settings": resolved,
+                           "max_episode_steps": limit, "n_episodes": len(records), "seed": int(seed)}
     out["success_rate"] = float(np.mean([bool(r["success"]) for r in records]))
-    keys = [k for k in records[0] if k not in ("seed", "termination")]
-    for k in keys:
-        m = _mean([r.get(k) for r in records])
-        if m is not None and k != "success":
+    for k in records[0]:
+        if k in ("seed", "termination", "success"):
+            continue
+        values = [r.get(k) for r in records]
+        if all(isinstance(v, (bool, np.bool_)) for v in values):
+            out[f"{k}_rate"] = float(np.mean([bool(v) for v in values]))
+            continue
+        m = _mean(values)
+        if m is not None:
             out[k] = m
     out["episodes"] = records
     out["wall_s"] = time.perf_counter() - t0

@@ -27,6 +27,7 @@ import math
 from dataclasses import dataclass
 
 import mujoco
+import numpy as np
 
 from cheetah3_gym.models import WORLD_CONAFFINITY, WORLD_CONTYPE
 from cheetah3_gym.params import Cheetah3Params
@@ -46,6 +47,10 @@ _RGBA_DECK = [0.45, 0.47, 0.5, 1.0]
 _RGBA_STEP = [0.72, 0.62, 0.48, 1.0]
 _RGBA_PLATFORM = [0.55, 0.7, 0.55, 1.0]
 _RGBA_ROPE = [0.95, 0.75, 0.1, 1.0]
+
+
+def _is_real(v) -> bool:
+    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
 
 
 def add_sky(spec: mujoco.MjSpec) -> None:
@@ -133,18 +138,21 @@ class StairsGeometry:
     """m, the landing at the top: more than a body and legs' length (about 1 m)."""
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.rise, (int, float)) and math.isfinite(self.rise) and 0.0 < self.rise <= 0.25):
-            raise ValueError(f"rise = {self.rise!r}: expected a number in (0, 0.25] m")
-        if not (isinstance(self.run, (int, float)) and math.isfinite(self.run) and 0.15 <= self.run <= 1.0):
-            raise ValueError(f"run = {self.run!r}: expected a number in [0.15, 1.0] m")
-        if not (isinstance(self.steps, (int,)) and not isinstance(self.steps, bool) and 1 <= self.steps <= 30):
-            raise ValueError(f"steps = {self.steps!r}: expected an int in [1, 30]")
-        if not (math.isfinite(self.width) and 0.6 <= self.width <= 10.0):
-            raise ValueError(f"stairs width = {self.width!r}: expected a number in [0.6, 10] m")
-        if not (math.isfinite(self.start_x) and 0.5 <= self.start_x <= 10.0):
-            raise ValueError(f"start_x = {self.start_x!r}: expected a number in [0.5, 10] m")
-        if not (math.isfinite(self.platform_length) and 1.0 <= self.platform_length <= 20.0):
-            raise ValueError(f"platform_length = {self.platform_length!r}: expected a number in [1, 20] m")
+        # (Messages name the task keywords: ``stairs_width`` is the width's.)
+        for name, key, lo, hi, interval in (("rise", "rise", 0.0, 0.25, "(0, 0.25]"),
+                                            ("run", "run", 0.15, 1.0, "[0.15, 1.0]"),
+                                            ("width", "stairs_width", 0.6, 10.0, "[0.6, 10]"),
+                                            ("start_x", "start_x", 0.5, 10.0, "[0.5, 10]"),
+                                            ("platform_length", "platform_length", 1.0, 20.0, "[1, 20]")):
+            v = getattr(self, name)
+            lo_open = interval.startswith("(")
+            if not (_is_real(v) and math.isfinite(v) and (v > lo if lo_open else v >= lo) and v <= hi):
+                raise ValueError(f"{key} = {v!r}: expected a number in {interval} m")
+            object.__setattr__(self, name, float(v))
+        v = self.steps
+        if not (isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_)) and 1 <= v <= 30):
+            raise ValueError(f"steps = {v!r}: expected an int in [1, 30]")
+        object.__setattr__(self, "steps", int(v))
 
     @property
     def platform_x(self) -> float:

@@ -89,7 +89,7 @@ import mujoco
 import numpy as np
 
 from cheetah3_gym.params import GRAVITY
-from envs.base import Cheetah3Env, _check_number
+from envs.base import Cheetah3Env, _check_number, _is_real
 from envs.terrain import BELT_GEOM, TreadmillGeometry, add_treadmill
 
 DEFAULT_SPEEDS = (0.5, 1.0, 1.5, 2.0, 2.5)
@@ -108,17 +108,22 @@ class TreadmillEnv(Cheetah3Env):
     def __init__(self, *, speeds=DEFAULT_SPEEDS, hold_s: float = 4.0, belt_acceleration: float = 0.5,
                  belt_length: float = 4.0, belt_width: float = DEFAULT_BELT_WIDTH,
                  **kwargs: Any):
-        if isinstance(speeds, (int, float)) and not isinstance(speeds, bool):
+        given = speeds
+        if _is_real(speeds):
             speeds = (speeds,)
+        expected = f"speeds = {given!r}: expected a non-empty sequence of belt speeds in [0, 3] m/s"
+        if isinstance(speeds, (str, bytes)):
+            raise ValueError(expected)
         try:
-            speeds = tuple(float(v) for v in speeds)
-        except (TypeError, ValueError):
-            raise ValueError(f"speeds = {speeds!r}: expected a sequence of belt speeds in [0, 3] m/s") from None
-        if not speeds or not all(math.isfinite(v) and 0.0 <= v <= 3.0 for v in speeds):
-            raise ValueError(f"speeds = {speeds!r}: expected a non-empty sequence of belt speeds in [0, 3] m/s")
-        self.speeds = speeds
+            items = list(speeds)
+        except TypeError:
+            raise ValueError(expected) from None
+        if not items or not all(_is_real(v) and math.isfinite(v) and 0.0 <= v <= 3.0 for v in items):
+            raise ValueError(expected)
+        self.speeds = tuple(float(v) for v in items)
         self.hold_s = _check_number("hold_s", hold_s, 0.0, 600.0, lo_open=True)
-        self.belt_acceleration = _check_number("belt_acceleration", belt_acceleration, 0.0, 10.0, lo_open=True)
+        self.belt_acceleration = _check_number("belt_acceleration", belt_acceleration, 0.0, 10.0,
+                                               lo_open=True)
         self.geometry = TreadmillGeometry(length=_check_number("belt_length", belt_length, 1.0, 100.0),
                                           width=_check_number("belt_width", belt_width, 0.6, 20.0))
         kwargs.setdefault("operator_gain", DEFAULT_OPERATOR_GAIN)
@@ -240,6 +245,7 @@ class TreadmillEnv(Cheetah3Env):
                                "max_offset_m": float(self._max_offset)}
         for v, (energy, dist, err, n) in self._hold_acc.items():
             key = f"{v:g}"
-            out[f"cot_at_{key}"] = float(energy / (self._mass * GRAVITY * dist)) if dist > 0.05 and n else float("nan")
+            cot = energy / (self._mass * GRAVITY * dist) if dist > 0.05 and n else math.nan
+            out[f"cot_at_{key}"] = float(cot)
             out[f"speed_error_at_{key}"] = float(err / n) if n else float("nan")
         return out

@@ -15,7 +15,7 @@ from cheetah3_gym.simulator import Simulator
 from controllers.interface import StackCommand
 from controllers.locomotion import LocomotionConfig, LocomotionController
 from envs import ENV_IDS
-from envs.base import OBSERVATION_BLOCKS, REWARD_TERMS, RESIDUAL_MODES, observation_slices
+from envs.base import OBSERVATION_BLOCKS, RESIDUAL_MODES, REWARD_TERMS, observation_slices
 from envs.rope_pull import RopePullEnv
 from envs.stairs import StairsEnv
 from envs.treadmill import TreadmillEnv
@@ -242,7 +242,7 @@ def test_time_limit_truncates_and_the_wrapper_adds_metrics():
         _, _, terminated, truncated, info = env.step(env.action_space.sample())
     assert truncated and not terminated
     m = info["metrics"]
-    assert m["termination"] == "time_limit" and m["steps"] == 3 and not m["fell"]
+    assert m["termination"] == "time_limit" and m["env_steps"] == 3 and not m["fell"]
     assert m["duration_s"] == pytest.approx(0.06)
 
 
@@ -279,10 +279,86 @@ def test_module_qualified_make_needs_no_import():
     (dict(rise=0.4), r"rise = 0.4: expected a number in \(0, 0.25\] m"),
     (dict(steps=0), r"steps = 0: expected an int in \[1, 30\]"),
     (dict(knees="sideways"), r"knees = 'sideways': expected one of \['forward', 'backward'\]"),
+    (dict(gait=["trot"]), r"gait = \['trot'\]: expected one of \[.*'trot'"),
+    (dict(stairs_width="wide"), r"stairs_width = 'wide': expected a number in \[0.6, 10\] m"),
+    (dict(start_x="a"), r"start_x = 'a': expected a number in \[0.5, 10\] m"),
+    (dict(steps=2.0), r"steps = 2.0: expected an int in \[1, 30\]"),
+    (dict(params={}), r"params = \{\}: expected a cheetah3_gym.params.Cheetah3Params or None"),
+    (dict(params=0), r"params = 0: expected a cheetah3_gym.params.Cheetah3Params or None"),
+    (dict(params="abc"), r"params = 'abc': expected a cheetah3_gym.params.Cheetah3Params or None"),
+    (dict(policy_rate=0.001), r"policy_rate = 0.001: expected a number >= 1.0"),
+    (dict(width=1920, height=1080), r"width = 1920: expected at most 1280 pixels \(the model's offscreen"),
+    (dict(height=721), r"height = 721: expected at most 720 pixels"),
 ])
 def test_bad_keywords_fail_at_construction_naming_the_choices(kwargs, message):
     with pytest.raises(ValueError, match=message):
         StairsEnv(**kwargs)
+
+
+def test_numpy_scalars_are_numbers_everywhere():
+    env = StairsEnv(rise=np.float32(0.15), steps=np.int64(3), run=np.float64(0.3), speed=np.float32(0.4))
+    assert env.geometry.rise == pytest.approx(0.15) and env.geometry.steps == 3
+    assert type(env.geometry.rise) is float and type(env.geometry.steps) is int
+    tm = TreadmillEnv(speeds=np.array([0.5, 1.0]), hold_s=np.float32(1.0))
+    assert tm.speeds == (0.5, 1.0)
+    rp = RopePullEnv(strength=np.array([50.0, 80.0]), speed=np.float32(0.5))
+    assert rp.strength == (50.0, 80.0)
+
+
+def test_stair_keywords_are_checked_and_refused_on_flat_rope_pulls():
+    for kw in (dict(rise=float("nan")), dict(steps=-1), dict(run="x"), dict(rise=0.15)):
+        name = next(iter(kw))
+        with pytest.raises(ValueError, match=rf"^{name} = .*: applies to terrain='stairs' only"):
+            RopePullEnv(**kw)
+    with pytest.raises(ValueError, match=r"rise = nan: expected a number in \(0, 0.25\] m"):
+        RopePullEnv(terrain="stairs", rise=float("nan"))
+    with pytest.raises(ValueError, match=r"run = 'x': expected a number"):
+        RopePullEnv(terrain="stairs", run="x")
+    with pytest.raises(ValueError, match=r"episode_s = 20: applies to terrain='flat' only"):
+        RopePullEnv(terrain="stairs", episode_s=20)
+    assert RopePullEnv(terrain="stairs", rise=0.15, steps=3).geometry.steps == 3
+
+
+def test_text_is_not_a_sequence_of_numbers():
+    # "12" would read as (1.0, 2.0) if iterated.
+    with pytest.raises(ValueError, match=r"speeds = '12': expected a non-empty sequence of belt speeds"):
+        TreadmillEnv(speeds="12")
+    with pytest.raises(ValueError, match=r"strength = '12': expected \(low, high\), two numbers"):
+        RopePullEnv(strength="12")
+    with pytest.raises(ValueError, match=r"pull_duration = \(True, 0.5\): expected \(low, high\), two"):
+        RopePullEnv(pull_duration=(True, 0.5))
+    with pytest.raises(ValueError, match=r"interval = \(1.0, 2.0, 3.0\): expected \(low, high\)"):
+        RopePullEnv(interval=(1.0, 2.0, 3.0))
+
+
+def test_episode_metrics_before_the_first_reset_says_so():
+    for cls in (TreadmillEnv, StairsEnv, RopePullEnv):
+        env = cls()
+        with pytest.raises(RuntimeError, match=r"episode_metrics\(\) before the first reset\(\)"):
+            env.episode_metrics()
+        env.reset(seed=0)
+        assert env.episode_metrics()["env_steps"] == 0
+
+
+def test_time_limit_follows_the_task_settings_under_gym_make():
+    # The rope pull on the stairs lasts the climb's limit plus 3 s: 16 s, 800 steps.
+    env = gym.make("Cheetah3/RopePull-v0", terrain="stairs")
+    assert env.unwrapped.episode_duration_s == 16.0
+    assert env.spec.max_episode_steps == 800
+    env.reset(seed=0)
+    env.env._elapsed_steps = 799  # (skip the walk) the next step is the last
+    _, _, terminated, truncated, info = env.step(None)
+    assert truncated and not terminated and info["metrics"]["termination"] == "time_limit"
+    assert gym.make("Cheetah3/RopePull-v0").spec.max_episode_steps == 750
+    assert gym.make("Cheetah3/Treadmill-v0", speeds=(0.5,), hold_s=1.0).spec.max_episode_steps == 125
+    assert gym.make("Cheetah3/Stairs-v0", policy_rate=100.0).spec.max_episode_steps == 1300
+    # An explicit limit stays, and so does "no limit".
+    def limit(**kw):
+        return gym.make("Cheetah3/RopePull-v0", terrain="stairs", **kw).spec.max_episode_steps
+
+    assert limit(max_episode_steps=300) == 300 and limit(max_episode_steps=-1) is None
+    # The spec remakes the same limit.
+    assert gym.make(env.spec).spec.max_episode_steps == 800
 
 
 def test_bad_task_keywords_of_the_other_tasks():
@@ -313,6 +389,38 @@ def test_bad_actions_raise_clear_errors():
         ref.step(np.zeros(12))
     ref.step(np.zeros(0))  # empty actions and None are fine
     ref.step(None)
+    ref.step([])
+
+
+@pytest.mark.parametrize("action, message", [
+    (np.zeros(12) + 0.5j, r"action = array\(\[0\.\+0\.5j.*expected real numbers .*, got dtype complex128"),
+    (["a"] * 12, r"action = \['a', 'a'.*expected real numbers \(int or float\), got dtype <U1"),
+    ([True] * 12, r"action = \[True, True.*expected real numbers \(int or float\), got dtype bool"),
+    ("0.1", r"action = '0.1': expected real numbers"),
+    (None, r"action = None: expected an array of shape \(12,\) for residual='forces'"),
+    ([[0.0] * 6, [0.0] * 5], r"action = \[\[0.0, .*: expected an array of real numbers of shape \(12,\)"),
+    (np.zeros((12, 1)), r"action has shape \(12, 1\): expected \(12,\) for residual='forces'"),
+    (np.zeros(12, dtype=object), r"expected real numbers \(int or float\), got dtype object"),
+])
+def test_actions_must_be_real_numbers_of_the_declared_shape(action, message):
+    env = StairsEnv(residual="forces")
+    env.reset(seed=0)
+    env.step(np.zeros(12, dtype=np.float32))
+    q = env.data.qpos.copy()
+    with pytest.raises(ValueError, match=message):
+        env.step(action)
+    assert np.array_equal(env.data.qpos, q)  # refused before anything moved
+    obs, reward, *_ = env.step(np.zeros(12, dtype=np.int64))  # ints are numbers; still usable
+    assert np.isfinite(obs).all() and math.isfinite(reward)
+
+
+@pytest.mark.parametrize("action", [[[]], np.zeros((0, 5)), 0.0, np.zeros(1), np.zeros(0, dtype=complex)])
+def test_the_reference_policy_takes_no_action(action):
+    env = StairsEnv()
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"action.*residual=None takes no action|expected real numbers"):
+        env.step(action)
+    env.step(None)
 
 
 def test_policy_rate_sets_the_ticks_per_step():

@@ -1,5 +1,6 @@
-"""Gymnasium's and stable-baselines3's environment checkers on every id and residual mode,
-with no warnings at all."""
+"""Gymnasium's environment checker on every id and residual mode, with no warnings at all;
+stable-baselines3's checker too where it is installed (the ``train`` extra: the test extra
+stays free of torch)."""
 
 import warnings
 
@@ -13,37 +14,39 @@ from envs import ENV_IDS
 from envs.base import RESIDUAL_MODES
 from envs.rendering import has_display
 
-try:
-    from stable_baselines3.common import env_checker as sb3_env_checker
-except ImportError:  # the "test" extra installs it
-    sb3_env_checker = None
 
-
-def _checked(env):
-    """Gymnasium's check_env, then stable-baselines3's; the warnings both raised."""
+def _caught(check, env):
+    """The warnings ``check(env)`` raised."""
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        # Without a display the "human" mode cannot open a window: the render modes are
-        # checked separately (rgb_array below) and where a display exists.
-        check_env(env.unwrapped, skip_render_check=not has_display())
-        if sb3_env_checker is not None:
-            sb3_env_checker.check_env(env.unwrapped, warn=True)
+        check(env)
     env.close()
     return [str(w.message) for w in caught]
 
 
+def _gymnasium_check(env):
+    # Without a display the "human" mode cannot open a window: the render modes are
+    # checked separately (rgb_array below) and where a display exists.
+    check_env(env.unwrapped, skip_render_check=not has_display())
+
+
 @pytest.mark.parametrize("residual", RESIDUAL_MODES)
 @pytest.mark.parametrize("env_id", ENV_IDS)
-def test_gymnasium_and_sb3_checkers_pass_without_warnings(env_id, residual):
-    assert _checked(gym.make(env_id, residual=residual)) == []
-    if sb3_env_checker is None:
-        pytest.skip("stable-baselines3 is not installed: only Gymnasium's checker ran")
+def test_gymnasium_checker_passes_without_warnings(env_id, residual):
+    assert _caught(_gymnasium_check, gym.make(env_id, residual=residual)) == []
 
 
-def test_rope_pull_on_stairs_passes_the_checkers():
-    assert _checked(gym.make("Cheetah3/RopePull-v0", terrain="stairs", residual="footholds")) == []
-    if sb3_env_checker is None:
-        pytest.skip("stable-baselines3 is not installed: only Gymnasium's checker ran")
+def test_rope_pull_on_stairs_passes_the_checker():
+    env = gym.make("Cheetah3/RopePull-v0", terrain="stairs", residual="footholds")
+    assert _caught(_gymnasium_check, env) == []
+
+
+@pytest.mark.parametrize("residual", RESIDUAL_MODES)
+def test_stable_baselines3_checker_passes_without_warnings(residual):
+    env_checker = pytest.importorskip("stable_baselines3.common.env_checker")
+    for env_id in ENV_IDS:
+        env = gym.make(env_id, residual=residual)
+        assert _caught(lambda e: env_checker.check_env(e.unwrapped, warn=True), env) == [], env_id
 
 
 def test_rgb_array_render_passes_the_passive_checker():

@@ -18,10 +18,19 @@ def test_run_task_summarises_episodes_over_consecutive_seeds():
     assert [e["seed"] for e in out["episodes"]] == [5, 6]
     assert out["success_rate"] == 1.0
     for e in out["episodes"]:
-        assert e["termination"] == "time_limit" and e["steps"] == 4 and e["pulls"] == 1
+        assert e["termination"] == "time_limit" and e["env_steps"] == 4 and e["pulls"] == 1
     assert out["energy_j"] == pytest.approx(np.mean([e["energy_j"] for e in out["episodes"]]))
-    assert out["fell"] == 0.0
-    assert out["settings"]["strength"] == [80.0, 80.0]
+    # Booleans are counted as rates (never averaged under their own name); NaN never printed.
+    assert out["fell_rate"] == 0.0 and out["diverged_rate"] == 0.0 and "fell" not in out
+    assert out["env_steps"] == 4.0 and out["max_episode_steps"] == 4
+    # Settings: every keyword of the task as it ran, the given and the defaults.
+    s = out["settings"]
+    assert s["strength"] == [80.0, 80.0] and s["first_pull_s"] == 0.02
+    assert s["interval"] == [1.5, 3.0] and s["speed"] == 0.5 and s["terrain"] == "flat"
+    assert s["sensor_noise"] is True and s["operator_gain"] == 0.0 and s["width"] == 640
+    from envs.rope_pull import RopePullEnv
+
+    assert set(s) == RopePullEnv.valid_keywords()
 
 
 def test_run_task_time_limit_follows_the_task_settings():
@@ -31,10 +40,15 @@ def test_run_task_time_limit_follows_the_task_settings():
     assert env_id == "Cheetah3/Treadmill-v0"
     assert env.env._max_episode_steps == int(np.ceil(env.unwrapped.episode_duration_s * 50))
     env.close()
+    stairs = run_task("stairs", episodes=1, max_episode_steps=2, rise=0.15, sensor_noise=False)
+    assert stairs["settings"]["rise"] == 0.15 and stairs["settings"]["sensor_noise"] is False
+    assert stairs["settings"]["steps"] == 4 and stairs["settings"]["operator_gain"] == 0.0
+    treadmill = run_task("treadmill", episodes=1, max_episode_steps=1)
+    assert treadmill["settings"]["operator_gain"] == 0.5  # the treadmill's own default
 
 
 def test_run_task_rejects_bad_input():
-    with pytest.raises(ValueError, match=r"task = 'ice': expected one of \['flat', 'rope-pull', 'stairs', 'treadmill'\]"):
+    with pytest.raises(ValueError, match=r"task = 'ice': expected one of \['flat', 'rope-pull', 'stairs', 'tre"):
         run_task("ice")
     with pytest.raises(ValueError, match="unknown keyword"):
         run_task("stairs", rize=0.1, max_episode_steps=1)

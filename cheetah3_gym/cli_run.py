@@ -1,0 +1,413 @@
+"""``cheetah3 run``: the reference controller on flat ground (``--task flat``, the default) or
+on a Gymnasium task, and what it measured.
+
+    cheetah3 run [--task flat] [--controller mpc|qp] [--gait trot] [--speed 1.0] [--lateral V]
+                 [--yaw-rate W] [--duration S] [--seed N] [--push NEWTONS --push-time S]
+                 [--gait-switch 6:bound,12:trot] [--no-noise] [--video out.mp4] [--json]
+    cheetah3 run --task stairs|treadmill|rope-pull [--episodes N] [--rise 0.15] [--set KEY=VALUE]
+
+Every option either acts where it is given or is refused there (exit code 2): the flat-run
+options (``--lateral``, ``--yaw-rate``, ``--push``, ``--push-time``, ``--gait-switch``,
+``--mpc-solver``) on the tasks, the task options on the flat run. Commands beyond what the
+controller follows (its command limits, ``controllers.command.CommandConfig``) are refused
+rather than clipped in silence, so a run is always scored against what it was commanded.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+
+from cheetah3_gym.cli import CommandError
+
+TASKS = ("flat", "treadmill", "stairs", "rope-pull")
+
+#: Gaits ready to use: in the locomotion acceptance table (``benchmarks/stack_cases.py``).
+READY_GAITS: dict[str, str] = {
+    "stand": "every run starts in it; QP holds a 300 N push",
+    "trot": "MPC 0.5-1.5 m/s, turning, sideways, both knee directions; QP 0.5 m/s; every task",
+    "bound": "MPC, 1.5 m/s",
+    "pace": "MPC, 0.8 m/s",
+}
+#: Registered (``controllers.gait.GAITS``) but not tuned on this plant, with what one 10 s
+#: flat run (MPC, seed 0) did: ``cheetah3 run --gait G --speed V --duration 10``.
+UNTUNED_GAITS: dict[str, str] = {
+    "trot-run": "walked at 1.5 m/s",
+    "walk": "walked at 0.3 m/s",
+    "pronk": "fell at 0.5 m/s",
+    "gallop": "fell at 1.5 m/s",
+}
+GAIT_NAMES: tuple[str, ...] = (*READY_GAITS, *UNTUNED_GAITS)
+
+PUSH_MAX_N = 1000.0
+"""Largest ``--push``: about 2.3 m g; for its 0.2 s a change of trunk velocity of ≈ 4.4 m/s,
+far past what any gait recovers from (a larger one only throws the robot)."""
+PUSH_DURATION_S = 0.2
+
+FLAT_ONLY = ("lateral", "yaw_rate", "push", "push_time", "gait_switch", "mpc_solver")
+
+#: Task keywords reachable as options: name → (kind, help). Kinds: float, int, range (two
+#: numbers), floats (one or more), or a tuple of choices.
+TASK_OPTIONS: dict[str, tuple[object, str]] = {
+    "rise": ("float", "stairs, rope-pull on stairs: step rise, m (default 0.178)"),
+    "run": ("float", "stairs, rope-pull on stairs: step run, m (default 0.279)"),
+    "steps": ("int", "stairs, rope-pull on stairs: number of steps (default 4)"),
+    "stairs_width": ("float", "stairs: staircase width, m (default 1.5)"),
+    "start_x": ("float", "stairs: distance to the first riser, m (default 0.8)"),
+    "speeds": ("floats", "treadmill: belt speeds, m/s, comma separated (default 0.5,1,1.5,2,2.5)"),
+    "hold_s": ("float", "treadmill: s at each speed (default 4)"),
+    "belt_acceleration": ("float", "treadmill: m/s^2 between speeds (default 0.5)"),
+    "belt_length": ("float", "treadmill: belt length, m (default 4)"),
+    "belt_width": ("float", "treadmill: belt width, m (default 2)"),
+    "terrain": (("flat", "stairs"), "rope-pull: flat ground or the stairs (default flat)"),
+    "strength": ("range", "rope-pull: peak tension range LOW,HIGH, N (default 105,205 flat; 40,120 stairs)"),
+    "pull_duration": ("range", "rope-pull: pull length range LOW,HIGH, s (default 0.2,0.6)"),
+    "interval": ("range", "rope-pull: time between pulls LOW,HIGH, s (default 1.5,3 flat; 2.5,4 stairs)"),
+    "first_pull_s": ("float", "rope-pull: start of the first pull, s (default 2.5)"),
+    "elevation_deg": ("range", "rope-pull: pull elevation range LOW,HIGH, degrees (default 0,30)"),
+    "rope_length": ("float", "rope-pull: drawn rope length, m (default 1.5)"),
+    "episode_s": ("float", "rope-pull on flat ground: episode length, s (default 15)"),
+}
+
+#: Keywords that have their own option (``--set`` refuses them, naming the option).
+DEDICATED = {"controller": "--controller", "gait": "--gait", "estimator": "--estimator",
+             "knees": "--knees", "seed": "--seed", "episodes": "--episodes", "video": "--video",
+             "render_mode": "--video", "max_episode_steps": "--duration", "progress": "--json"}
+
+
+def _number(text: str, what: str = "a number") -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected {what}") from None
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected {what} (finite)")
+    return v
+
+
+def _positive_float(text: str) -> float:
+    v = _number(text, "a positive number")
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a positive number")
+    return v
+
+
+def _non_negative_float(text: str) -> float:
+    v = _number(text, "a number >= 0")
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a number >= 0")
+    return v
+
+
+def _int(text: str, lo: int, what: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected {what}") from None
+    if v < lo:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected {what}")
+    return v
+
+
+def _seed(text: str) -> int:
+    return _int(text, 0, "a non-negative integer")
+
+
+def _positive_int(text: str) -> int:
+    return _int(text, 1, "a positive integer")
+
+
+def _numbers(count: int | None):
+    from cheetah3_gym.keywords import parse_numbers
+
+    def parse(text: str) -> tuple[float, ...]:
+        try:
+            if count is None:
+                return parse_numbers(text, "", min_count=1)
+            return parse_numbers(text, "", min_count=count, max_count=count)
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(str(exc).strip()) from None
+
+    return parse
+
+
+def _gait_switches(text: str) -> tuple[tuple[float, str], ...]:
+    """``6:bound,12:trot`` → ((6.0, 'bound'), (12.0, 'trot'))."""
+    out = []
+    for item in text.split(","):
+        parts = item.split(":")
+        if len(parts) != 2:
+            raise argparse.ArgumentTypeError(f"{item!r}: expected TIME:GAIT, e.g. 6:bound")
+        t = _non_negative_float(parts[0])
+        name = parts[1].strip()
+        if name not in GAIT_NAMES:
+            raise argparse.ArgumentTypeError(f"gait {name!r}: expected one of {sorted(GAIT_NAMES)}")
+        out.append((t, name))
+    return tuple(out)
+
+
+def _setting(text: str) -> tuple[str, object]:
+    from cheetah3_gym.keywords import parse_setting
+
+    try:
+        return parse_setting(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _gaits_epilog() -> str:
+    lines = ["gaits ready to use (benchmarks/stack_cases.py):"]
+    lines += [f"  {name:10s} {what}" for name, what in READY_GAITS.items()]
+    lines.append("registered but not tuned on this plant (one 10 s run each, MPC, seed 0): "
+                 + "; ".join(f"{name} {what}" for name, what in UNTUNED_GAITS.items()))
+    lines.append("")
+    lines.append("`cheetah3 envs` lists the Gymnasium ids and every keyword (any of them: --set KEY=VALUE).")
+    return "\n".join(lines)
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    run = subparsers.add_parser(
+        "run", help="simulate the reference controller (flat ground or a task) and report what happened",
+        description=("Simulate the blind reference controller on flat ground (--task flat, one episode "
+                     "of --duration s) or on a Gymnasium task (episodes of the task's length, seeds "
+                     "--seed, --seed+1, ...), and print what it measured. Options are refused where "
+                     "they do not apply."),
+        epilog=_gaits_epilog(), formatter_class=argparse.RawDescriptionHelpFormatter)
+    g = run.add_argument_group("common options")
+    g.add_argument("--task", default="flat", choices=TASKS, help="flat ground or a task (default flat)")
+    g.add_argument("--controller", default="mpc", choices=("mpc", "qp"),
+                   help="convex MPC (paper Sec. III-D) or balance QP (Sec. III-C) (default mpc)")
+    g.add_argument("--gait", default="trot", choices=GAIT_NAMES, metavar="GAIT",
+                   help="one of " + ", ".join(GAIT_NAMES) + " (default trot; tuned ones below)")
+    g.add_argument("--speed", type=_number, default=None,
+                   help="forward command, m/s (flat: default 1.0, within [-1, 3]; stairs and rope-pull: "
+                        "their default; the treadmill follows its belt, see --speeds)")
+    g.add_argument("--duration", type=_positive_float, default=None,
+                   help="simulated seconds (flat: default 10; tasks: a time limit in place of the "
+                        "task's episode length)")
+    g.add_argument("--seed", type=_seed, default=0,
+                   help="seed of everything random in a run (sensor noise and bias, the tasks' draws "
+                        "such as rope pulls); the same seed gives the same run bit for bit (default 0)")
+    g.add_argument("--episodes", type=_positive_int, default=None,
+                   help="tasks: episodes on seeds --seed, --seed+1, ... (default 1; the flat run is one)")
+    g.add_argument("--estimator", default="kalman", choices=("kalman", "ground-truth"),
+                   help="state estimator (Sec. III-H) or ground truth (ablation) (default kalman)")
+    g.add_argument("--knees", default="forward", choices=("forward", "backward"))
+    g.add_argument("--no-contact-detection", action="store_true", default=None,
+                   help="take the gait schedule as the contact state (ablation)")
+    g.add_argument("--no-noise", action="store_true", default=None,
+                   help="turn the IMU and encoder noise off")
+    g.add_argument("--video", default=None, metavar="OUT.mp4",
+                   help="write an mp4 of the run (tasks: of the first episode); the folder must exist. "
+                        "Renders offscreen with MUJOCO_GL=egl (Mesa's EGL, or a GPU's)")
+    g.add_argument("--json", action="store_true", help="print the result as JSON")
+
+    f = run.add_argument_group("flat-run options (--task flat only)")
+    f.add_argument("--lateral", type=_number, default=None, help="lateral velocity, m/s, within [-1, 1]")
+    f.add_argument("--yaw-rate", type=_number, default=None, help="turning rate, rad/s, within [-pi, pi]")
+    f.add_argument("--push", type=_number, default=None, metavar="NEWTONS",
+                   help=f"a sideways push on the trunk for {PUSH_DURATION_S} s, N (+y: to the left), "
+                        f"|push| <= {PUSH_MAX_N:g}")
+    f.add_argument("--push-time", type=_non_negative_float, default=None, metavar="S",
+                   help="when the push starts, s after the start of the run (default 5); it must end "
+                        "before --duration")
+    f.add_argument("--gait-switch", type=_gait_switches, default=None, metavar="T:GAIT,...",
+                   help="gait changes while running, e.g. 6:bound,12:trot (times within --duration)")
+    f.add_argument("--mpc-solver", default=None, choices=("active_set", "osqp"),
+                   help="QP solver of the convex MPC (default active_set)")
+
+    t = run.add_argument_group("task options (the task keywords; refused on the flat run and on tasks "
+                               "without the keyword)")
+    for name, (kind, text) in TASK_OPTIONS.items():
+        flag = "--" + name.replace("_", "-")
+        if isinstance(kind, tuple):
+            t.add_argument(flag, dest=name, default=None, choices=kind, help=text)
+        elif kind == "int":
+            t.add_argument(flag, dest=name, type=_positive_int, default=None, metavar="N", help=text)
+        elif kind == "float":
+            t.add_argument(flag, dest=name, type=_number, default=None, metavar="X", help=text)
+        else:
+            t.add_argument(flag, dest=name, type=_numbers(2 if kind == "range" else None), default=None,
+                           metavar="LOW,HIGH" if kind == "range" else "V1,V2,...", help=text)
+    t.add_argument("--set", dest="settings", type=_setting, action="append", default=[],
+                   metavar="KEY=VALUE",
+                   help="any task keyword (`cheetah3 envs` lists them): numbers, true/false, none, "
+                        "tuples as a,b; e.g. --set operator_gain=0 --set sensor_noise=false")
+    run.set_defaults(handler=handle)
+    return run
+
+
+# ------------------------------------------------------------------------------------------
+def _flag(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def _video_path(path: str) -> str:
+    """Refuse a video path that cannot be written, before the run starts."""
+    if os.path.isdir(path):
+        raise CommandError(f"--video {path!r}: is a folder: expected a file name ending in .mp4")
+    if not path.lower().endswith(".mp4"):
+        raise CommandError(f"--video {path!r}: expected a file name ending in .mp4")
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise CommandError(f"--video {path!r}: the folder {folder!r} does not exist")
+    if not os.access(folder, os.W_OK):
+        raise CommandError(f"--video {path!r}: the folder {folder!r} is not writable")
+    return path
+
+
+def _check_gl_backend(rendering: bool) -> None:
+    """``import mujoco`` itself fails on some ``MUJOCO_GL`` values: say so in one line."""
+    if rendering:
+        # Offscreen rendering on the CPU; chosen before MuJoCo is imported.
+        os.environ.setdefault("MUJOCO_GL", "egl")
+    try:
+        import mujoco  # noqa: F401
+    except (RuntimeError, ImportError, OSError, AttributeError) as exc:
+        backend = os.environ.get("MUJOCO_GL", "")
+        raise CommandError(f"import mujoco failed with MUJOCO_GL={backend!r} ({' '.join(str(exc).split())}): "
+                           "unset it or set MUJOCO_GL=egl (needs Mesa's EGL or a GPU's)") from None
+    if rendering:
+        from envs.rendering import check_offscreen_rendering
+
+        check_offscreen_rendering()
+
+
+def handle(args) -> int:
+    given = {k for k, v in vars(args).items() if v is not None and k not in ("settings",)}
+    if args.task == "flat":
+        refused = [name for name in TASK_OPTIONS if getattr(args, name) is not None]
+        if refused:
+            raise CommandError(f"{_flag(refused[0])} is a task option: it does not apply to --task flat "
+                               "(choose --task stairs, treadmill or rope-pull)")
+        if args.settings:
+            raise CommandError(f"--set {args.settings[0][0]}=...: task keywords do not apply to --task flat")
+        if args.episodes not in (None, 1):
+            raise CommandError(f"--episodes {args.episodes}: the flat run is one episode (use --seed)")
+    else:
+        refused = [name for name in FLAT_ONLY if name in given]
+        if refused:
+            raise CommandError(f"{_flag(refused[0])} applies to --task flat only: the tasks give their own "
+                               f"command and disturbances (see cheetah3 run --help)")
+    if args.video is not None:
+        _video_path(args.video)
+    _check_gl_backend(args.video is not None)
+    return _run_flat(args) if args.task == "flat" else _run_task(args)
+
+
+def _run_flat(args) -> int:
+    from cheetah3_gym.runner import RunSpec, run_flat
+    from controllers.command import CommandConfig
+
+    speed = 1.0 if args.speed is None else args.speed
+    lateral = args.lateral or 0.0
+    yaw_rate = args.yaw_rate or 0.0
+    duration = 10.0 if args.duration is None else args.duration
+    c = CommandConfig()
+    for flag, v, lo, hi, unit in (("--speed", speed, -c.max_backward_speed, c.max_forward_speed, "m/s"),
+                                  ("--lateral", lateral, -c.max_lateral_speed, c.max_lateral_speed, "m/s"),
+                                  ("--yaw-rate", yaw_rate, -c.max_yaw_rate, c.max_yaw_rate, "rad/s")):
+        if not lo <= v <= hi:
+            raise CommandError(f"{flag} {v:g}: expected a value in [{lo:.4g}, {hi:.4g}] {unit} (the "
+                               "controller's command limits, controllers.command.CommandConfig)")
+    push = args.push or 0.0
+    if abs(push) > PUSH_MAX_N:
+        raise CommandError(f"--push {push:g}: expected at most {PUSH_MAX_N:g} N either way")
+    if args.push_time is not None and args.push is None:
+        raise CommandError("--push-time without --push: give the push's force with --push NEWTONS")
+    push_time = 5.0 if args.push_time is None else args.push_time
+    if push and push_time + PUSH_DURATION_S > duration:
+        raise CommandError(f"--push-time {push_time:g}: the {PUSH_DURATION_S} s push must end within the "
+                           f"run (--duration {duration:g} s)")
+    switches = args.gait_switch or ()
+    for t, name in switches:
+        if t >= duration:
+            raise CommandError(f"--gait-switch {t:g}:{name}: expected a time within the run "
+                               f"(--duration {duration:g} s)")
+    spec = RunSpec(controller=args.controller, gait=args.gait, speed=speed, lateral=lateral,
+                   yaw_rate=yaw_rate, duration=duration, seed=args.seed, estimator=args.estimator,
+                   knees=args.knees, contact_detection=not args.no_contact_detection,
+                   mpc_solver=args.mpc_solver or "active_set", push_n=push, push_time=push_time,
+                   gait_schedule=switches, sensor_noise=not args.no_noise, video=args.video,
+                   progress=not args.json and sys.stderr.isatty())
+    result = run_flat(spec).as_dict()
+    result.update(task="flat", controller=args.controller, gait=args.gait, seed=args.seed,
+                  commanded_speed_mps=speed, commanded_lateral_mps=lateral, commanded_yaw_rate_radps=yaw_rate,
+                  settings=dict(estimator=args.estimator, knees=args.knees, duration_s=duration,
+                                contact_detection=spec.contact_detection, sensor_noise=spec.sensor_noise,
+                                mpc_solver=spec.mpc_solver, push_n=push, push_time_s=push_time,
+                                gait_switch=[list(s) for s in switches]))
+    if args.json:
+        _print_json(result)
+        return 0
+    keys = ("fell", "duration_s", "distance_m", "mean_speed_mps", "velocity_rmse_mps",
+            "yaw_rate_rmse_radps", "cot", "energy_j", "solver_failures", "realtime_factor")
+    print(f"cheetah3 run: task=flat controller={args.controller} gait={args.gait} "
+          f"speed={speed:g} seed={args.seed}")
+    for k in keys:
+        v = result[k]
+        print(f"  {k:22s} {v:.4g}" if isinstance(v, float) else f"  {k:22s} {v}")
+    if args.video:
+        print(f"  video written to {args.video}")
+    return 0
+
+
+def _run_task(args) -> int:
+    from envs.runner import run_task
+
+    kw: dict = {}
+    for name in TASK_OPTIONS:
+        if getattr(args, name) is not None:
+            kw[name] = getattr(args, name)
+    if args.speed is not None:
+        if args.task == "treadmill":
+            raise CommandError("--speed does not apply to --task treadmill: the robot follows the belt "
+                               "(give the belt speeds with --speeds)")
+        kw["speed"] = args.speed
+    if args.no_noise:
+        kw["sensor_noise"] = False
+    if args.no_contact_detection:
+        kw["contact_detection"] = False
+    for key, value in args.settings:
+        if key in DEDICATED:
+            raise CommandError(f"--set {key}=...: use {DEDICATED[key]}")
+        if key in kw:
+            also = {"sensor_noise": "--no-noise",
+                    "contact_detection": "--no-contact-detection"}.get(key, _flag(key))
+            raise CommandError(f"--set {key}=...: {key} is given twice (also as {also})")
+        kw[key] = value
+    max_steps = None
+    if args.duration is not None:
+        rate = kw.get("policy_rate", 50.0)
+        if isinstance(rate, (int, float)) and not isinstance(rate, bool) and rate > 0:
+            max_steps = max(1, int(round(args.duration * rate)))
+    episodes = args.episodes or 1
+    try:
+        result = run_task(args.task, episodes=episodes, seed=args.seed, controller=args.controller,
+                          gait=args.gait, estimator=args.estimator, knees=args.knees, video=args.video,
+                          max_episode_steps=max_steps, progress=not args.json and sys.stderr.isatty(), **kw)
+    except ValueError as exc:
+        raise CommandError(str(exc)) from None
+    if args.json:
+        _print_json(result)
+        return 0
+    print(f"cheetah3 run: task={args.task} episodes={episodes} seed={args.seed} "
+          f"success_rate={result['success_rate']:.2f}")
+    for rec in result["episodes"]:
+        keys = [k for k in ("seed", "success", "fell", "termination", "duration_s", "distance_m",
+                            "velocity_rmse_mps", "cot") if k in rec]
+        print("  " + "  ".join(f"{k}={rec[k]:.3g}" if isinstance(rec[k], float) else f"{k}={rec[k]}"
+                               for k in keys))
+    if args.video:
+        print(f"  video written to {args.video}")
+    return 0
+
+
+def _print_json(result: dict) -> None:
+    """Strict JSON: NaN and infinities (a metric with nothing to measure) become null."""
+    from envs.runner import jsonable
+
+    print(json.dumps(jsonable(result), indent=2, sort_keys=True, allow_nan=False))
