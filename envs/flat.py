@@ -11,14 +11,18 @@ Task arguments (with the common ones of ``envs.base``)
 ======================  ===========  ======================================================
 keyword                 default      meaning
 ======================  ===========  ======================================================
-``speed``               1.0          forward command, m/s (body frame), in [-3, 3]
-``lateral``             0.0          lateral command, m/s, in [-2, 2]
-``yaw_rate``            0.0          turning rate, rad/s, in [-3, 3]
+``speed``               1.0          forward command, m/s (body frame), in [-1, 3]
+``lateral``             0.0          lateral command, m/s, in [-1, 1]
+``yaw_rate``            0.0          turning rate, rad/s, in [-π, π] (the three bounds are the
+                                     controller's command limits, ``locomotion_config.
+                                     command``: beyond them it would clip in silence)
 ``duration_s``          10.0         episode length (the registered time limit: 10 s)
 ``push_n``              0.0          lateral push on the trunk (world y), N, in [-1000, 1000]
-``push_time``           5.0          s, start of the push
+``push_time``           5.0          s, start of the push; the push must end within
+                                     ``duration_s``
 ``push_duration``       0.2          s
-``gait_schedule``       ()           ((time s, gait), ...): gait switches after ``stand_s``
+``gait_schedule``       ()           ((time s, gait), ...): gait switches after ``stand_s``,
+                                     times within ``duration_s``
 ``settle_s``            3.0          s before the tracking errors count (``velocity_rmse_mps``,
                                      ``yaw_rate_rmse_radps``, stride-averaged over one
                                      period of ``gait``)
@@ -35,12 +39,11 @@ Version history
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
 
-from envs.base import Cheetah3Env, _check_number
+from envs.base import Cheetah3Env, _check_number, _is_real
 
 
 class FlatEnv(Cheetah3Env):
@@ -50,25 +53,36 @@ class FlatEnv(Cheetah3Env):
                  duration_s: float = 10.0, push_n: float = 0.0, push_time: float = 5.0,
                  push_duration: float = 0.2, gait_schedule=(), settle_s: float = 3.0, **kwargs: Any):
         from controllers.gait import GAITS
+        from controllers.locomotion import LocomotionConfig
 
-        self.speed = _check_number("speed", speed, -3.0, 3.0)
-        self.lateral = _check_number("lateral", lateral, -2.0, 2.0)
-        self.yaw_rate_command = _check_number("yaw_rate", yaw_rate, -3.0, 3.0)
+        # Commands within what the controller follows (its command filter clips the rest, and
+        # the run would be scored against a command it never got).
+        config = kwargs.get("locomotion_config")
+        c = (config if isinstance(config, LocomotionConfig) else LocomotionConfig()).command
+        self.speed = _check_number("speed", speed, -c.max_backward_speed, c.max_forward_speed)
+        self.lateral = _check_number("lateral", lateral, -c.max_lateral_speed, c.max_lateral_speed)
+        self.yaw_rate_command = _check_number("yaw_rate", yaw_rate, -c.max_yaw_rate, c.max_yaw_rate)
         self.duration_s = _check_number("duration_s", duration_s, 0.0, 3600.0, lo_open=True)
         self.push_n = _check_number("push_n", push_n, -1000.0, 1000.0)
         self.push_time = _check_number("push_time", push_time, 0.0)
-        self.push_duration = _check_number("push_duration", push_duration, 0.0)
-        self.settle_s = _check_number("settle_s", settle_s, 0.0)
+        self.push_duration = _check_number("push_duration", push_duration, 0.0, 10.0)
+        if self.push_n and self.push_time + self.push_duration > self.duration_s:
+            raise ValueError(f"push_time = {push_time!r}: the {self.push_duration:g} s push must end within "
+                             f"the episode (duration_s = {self.duration_s:g})")
+        self.settle_s = _check_number("settle_s", settle_s, 0.0, 3600.0)
+        bad = ValueError(f"gait_schedule = {gait_schedule!r}: expected ((time s, gait), ...) with times "
+                         f"in [0, duration_s) and gaits from {sorted(GAITS)}")
+        if isinstance(gait_schedule, (str, bytes)):
+            raise bad
         try:
-            schedule = tuple(sorted((float(t), str(g)) for t, g in gait_schedule))
-        except (TypeError, ValueError):
-            raise ValueError(f"gait_schedule = {gait_schedule!r}: expected ((time s, gait), ...)") from None
-        for t, g in schedule:
-            if g not in GAITS:
-                raise ValueError(f"gait_schedule gait {g!r}: expected one of {sorted(GAITS)}")
-            if not math.isfinite(t):
-                raise ValueError(f"gait_schedule time {t!r}: expected a finite number of seconds")
-        self.gait_schedule = schedule
+            items = [tuple(item) for item in gait_schedule]
+        except TypeError:
+            raise bad from None
+        for item in items:
+            if (len(item) != 2 or not _is_real(item[0]) or not isinstance(item[1], str)
+                    or item[1] not in GAITS or not 0.0 <= float(item[0]) < self.duration_s):
+                raise bad
+        self.gait_schedule = tuple(sorted((float(t), g) for t, g in items))
         gait = kwargs.get("gait", "trot")
         self._smoothing_s = GAITS[gait].period if gait in GAITS else 0.25  # (a bad gait raises below)
         super().__init__(**kwargs)

@@ -179,7 +179,7 @@ def test_envs_lists_every_id_and_keyword(capsys):
     assert code == 0
     records = _strict_json(out)
     assert [r["id"] for r in records] == list(ENV_IDS)
-    rope = records[-1]
+    rope = next(r for r in records if r["id"] == "Cheetah3/RopePull-v0")
     assert set(rope["keywords"]) == RopePullEnv.valid_keywords()
     assert rope["keywords"]["strength"] == [105.0, 205.0]  # the defaults the env runs with
     assert records[0]["keywords"]["operator_gain"] == 0.5

@@ -319,6 +319,27 @@ def test_stair_keywords_are_checked_and_refused_on_flat_rope_pulls():
     assert RopePullEnv(terrain="stairs", rise=0.15, steps=3).geometry.steps == 3
 
 
+def test_flat_commands_stay_within_what_the_controller_follows():
+    from envs.flat import FlatEnv
+
+    for kw, message in [
+        (dict(speed=100.0), r"speed = 100.0: expected a number <= 3.0"),
+        (dict(speed=-2.0), r"speed = -2.0: expected a number >= -1.0"),
+        (dict(lateral=1.5), r"lateral = 1.5: expected a number <= 1.0"),
+        (dict(yaw_rate=-3.5), r"yaw_rate = -3.5: expected a number >= -3.14"),
+        (dict(push_n=1e9), r"push_n = 1000000000.0: expected a number <= 1000.0"),
+        (dict(push_n=50.0, push_time=50.0, duration_s=5.0), r"push_time = 50.0: the 0.2 s push must end within"),
+        (dict(gait_schedule=((20.0, "bound"),), duration_s=10.0), r"gait_schedule = .*times in \[0, duration_s\)"),
+        (dict(gait_schedule="trot"), r"gait_schedule = 'trot': expected \(\(time s, gait\), ...\)"),
+        (dict(gait_schedule=((1.0, "galop"),)), r"gait_schedule = .*gaits from \["),
+    ]:
+        with pytest.raises(ValueError, match=message):
+            FlatEnv(**kw)
+    env = FlatEnv(speed=-1.0, lateral=1.0, yaw_rate=math.pi, push_n=80.0, push_time=4.0, duration_s=5.0,
+                  gait_schedule=[(2.0, "pace"), (1.0, "bound")])
+    assert env.gait_schedule == ((1.0, "bound"), (2.0, "pace"))
+
+
 def test_text_is_not_a_sequence_of_numbers():
     # "12" would read as (1.0, 2.0) if iterated.
     with pytest.raises(ValueError, match=r"speeds = '12': expected a non-empty sequence of belt speeds"):

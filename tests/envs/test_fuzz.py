@@ -24,12 +24,14 @@ from hypothesis.extra import numpy as hnp
 
 from cheetah3_gym.params import Cheetah3Params
 from cheetah3_gym.simulator import Randomization
+from controllers.locomotion import LocomotionConfig
 from envs.base import RESIDUAL_MODES, RewardWeights
+from envs.flat import FlatEnv
 from envs.rope_pull import RopePullEnv
 from envs.stairs import StairsEnv
 from envs.treadmill import TreadmillEnv
 
-TASKS = {"treadmill": TreadmillEnv, "stairs": StairsEnv, "rope-pull": RopePullEnv}
+TASKS = {"treadmill": TreadmillEnv, "stairs": StairsEnv, "rope-pull": RopePullEnv, "flat": FlatEnv}
 FUZZ = dict(deadline=None, derandomize=True, database=None,
             suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 
@@ -76,6 +78,17 @@ VALUES: dict[str, tuple[list, list]] = {
     "elevation_deg": ([(-60.0, 89.0), (0.0, 30.0)], [(0.0, 90.0)]),
     "rope_length": ([0.3, 10.0], [0.2]),
     "episode_s": ([1.0, 3600.0], [0.0, 3601.0]),
+    "lateral": ([0.0, 0.5, -1.0], [1.5, -2.0]),
+    "yaw_rate": ([0.0, 1.0, -3.0], [3.5]),
+    "duration_s": ([0.5, 10.0, 3600.0], [0.0, -1.0, 3601.0]),
+    "push_n": ([0.0, 300.0, -1000.0], [1001.0, 1e9]),
+    "push_time": ([0.0, 0.1, 5.0], [-1.0, 50.0]),
+    "push_duration": ([0.0, 0.2, 10.0], [-0.1, 11.0]),
+    "gait_schedule": ([(), ((1.0, "bound"),), [(0.5, "pace"), (2.0, "trot")]],
+                      ["trot", ((1.0, "galop"),), ((20.0, "bound"),), ((True, "bound"),), ((1.0,),)]),
+    "settle_s": ([0.0, 3.0], [-1.0]),
+    "locomotion_config": ([None, LocomotionConfig(), LocomotionConfig(controller="qp")],
+                          ["mpc", {}, LocomotionConfig(estimator="ground-truth")]),
     **_STAIRS,
 }
 
