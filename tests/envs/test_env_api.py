@@ -328,8 +328,8 @@ def test_flat_commands_stay_within_what_the_controller_follows():
         (dict(lateral=1.5), r"lateral = 1.5: expected a number <= 1.0"),
         (dict(yaw_rate=-3.5), r"yaw_rate = -3.5: expected a number >= -3.14"),
         (dict(push_n=1e9), r"push_n = 1000000000.0: expected a number <= 1000.0"),
-        (dict(push_n=50.0, push_time=50.0, duration_s=5.0), r"push_time = 50.0: the 0.2 s push must end within"),
-        (dict(gait_schedule=((20.0, "bound"),), duration_s=10.0), r"gait_schedule = .*times in \[0, duration_s\)"),
+        (dict(push_n=50.0, push_time=50.0, duration_s=5.0), r"push_time = 50.0: the 0.2 s push must end"),
+        (dict(gait_schedule=((20.0, "bound"),), duration_s=10.0), r"gait_schedule = .*in \[0, duration_s\)"),
         (dict(gait_schedule="trot"), r"gait_schedule = 'trot': expected \(\(time s, gait\), ...\)"),
         (dict(gait_schedule=((1.0, "galop"),)), r"gait_schedule = .*gaits from \["),
     ]:

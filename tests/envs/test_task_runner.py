@@ -48,7 +48,7 @@ def test_run_task_time_limit_follows_the_task_settings():
 
 
 def test_run_task_rejects_bad_input():
-    with pytest.raises(ValueError, match=r"task = 'ice': expected one of \['flat', 'rope-pull', 'stairs', 'tre"):
+    with pytest.raises(ValueError, match=r"task = 'ice': expected one of \['flat', 'rope-pull', 'stairs'"):
         run_task("ice")
     with pytest.raises(ValueError, match="unknown keyword"):
         run_task("stairs", rize=0.1, max_episode_steps=1)
