@@ -348,8 +348,7 @@ def _run_flat(args) -> int:
     print(f"cheetah3 run: task=flat controller={args.controller} gait={args.gait} "
           f"speed={speed:g} seed={args.seed}")
     for k in keys:
-        v = result[k]
-        print(f"  {k:22s} {v:.4g}" if isinstance(v, float) else f"  {k:22s} {v}")
+        print(f"  {k:22s} {_text(result[k])}")
     if args.video:
         print(f"  video written to {args.video}")
     return 0
@@ -399,11 +398,18 @@ def _run_task(args) -> int:
     for rec in result["episodes"]:
         keys = [k for k in ("seed", "success", "fell", "termination", "duration_s", "distance_m",
                             "velocity_rmse_mps", "cot") if k in rec]
-        print("  " + "  ".join(f"{k}={rec[k]:.3g}" if isinstance(rec[k], float) else f"{k}={rec[k]}"
-                               for k in keys))
+        print("  " + "  ".join(f"{k}={_text(rec[k], 3)}" for k in keys))
     if args.video:
         print(f"  video written to {args.video}")
     return 0
+
+
+def _text(value, digits: int = 4) -> str:
+    """A metric for people: ``n/a`` where there was nothing to measure (NaN or None, e.g.
+    tracking errors of a run shorter than the settling time)."""
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "n/a"
+    return f"{value:.{digits}g}" if isinstance(value, float) else str(value)
 
 
 def _print_json(result: dict) -> None:
