@@ -614,16 +614,14 @@ class Cheetah3Env(gym.Env):
                 return None
             raise ValueError(f"action = None: expected an array of shape ({self.action_size},) "
                              f"for residual={self.residual!r}")
-        text = " ".join(repr(action).split())
-        text = text if len(text) <= 80 else text[:77] + "..."
         try:
             a = np.asarray(action)
         except (TypeError, ValueError):  # ragged nested sequences
-            raise ValueError(f"action = {text}: expected an array of real numbers of shape "
-                             f"({self.action_size},)") from None
+            raise ValueError(f"action = {_short_repr(action)}: expected an array of real numbers of "
+                             f"shape ({self.action_size},)") from None
         if a.dtype.kind not in "iuf":
-            raise ValueError(f"action = {text}: expected real numbers (int or float), got dtype "
-                             f"{a.dtype}")
+            raise ValueError(f"action = {_short_repr(action)}: expected real numbers (int or float), "
+                             f"got dtype {a.dtype}")
         if self.residual is None:
             if a.shape != (0,):
                 raise ValueError(f"action has shape {a.shape}: residual=None takes no action "
@@ -892,3 +890,9 @@ def _merge_locomotion_config(config, **keywords) -> tuple:
                              "give the choice once (or the same in both)")
         out.append(own)
     return tuple(out)
+
+
+def _short_repr(value, limit: int = 80) -> str:
+    """``repr(value)`` on one line, cut to ``limit`` characters (for error messages)."""
+    text = " ".join(repr(value).split())
+    return text if len(text) <= limit else text[:limit - 3] + "..."
