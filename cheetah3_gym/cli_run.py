@@ -284,7 +284,8 @@ def handle(args) -> int:
             raise CommandError(f"{_flag(refused[0])} is a task option: it does not apply to --task flat "
                                "(choose --task stairs, treadmill or rope-pull)")
         if args.settings:
-            raise CommandError(f"--set {args.settings[0][0]}=...: task keywords do not apply to --task flat")
+            raise CommandError(f"--set {args.settings[0][0]}=...: --set does not apply to --task flat, "
+                               "whose options are the flags above (cheetah3 run --help)")
         if args.episodes not in (None, 1):
             raise CommandError(f"--episodes {args.episodes}: the flat run is one episode (use --seed)")
     else:

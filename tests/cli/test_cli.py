@@ -47,7 +47,7 @@ MALFORMED = [
     (["run", "--task", "stairs", "--set", "seed=3"], r"--set seed=...: use --seed"),
     (["run", "--task", "stairs", "--set", "render_mode=human"], r"--set render_mode=...: use --video"),
     (["run", "--rise", "0.15"], r"--rise is a task option: it does not apply to --task flat"),
-    (["run", "--set", "foo=1"], r"--set foo=...: task keywords do not apply to --task flat"),
+    (["run", "--set", "foo=1"], r"--set foo=...: --set does not apply to --task flat"),
     (["run", "--episodes", "3"], r"--episodes 3: the flat run is one episode"),
     (["run", "--episodes", "0"], r"--episodes: '0': expected a positive integer"),
     (["run", "--task", "stairs", "--episodes", "-2"], r"--episodes: '-2': expected a positive integer"),
