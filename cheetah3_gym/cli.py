@@ -95,6 +95,28 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
 
+def __getattr__(name: str):
+    """``cheetah3 run``'s task options and value readers, for other subcommands' parsers
+    (``TASK_FLOATS``, ``TASK_INTS``, ``_finite_float``, ``_parse_value``);
+    ``cheetah3_gym.cli_run.add_task_options`` / ``task_keywords`` add and read them all,
+    and ``cheetah3_gym.keywords`` reads KEY=VALUE text. Resolved on use: ``cli_run``
+    imports this module."""
+    if name in ("TASK_FLOATS", "TASK_INTS"):
+        from cheetah3_gym.cli_run import TASK_OPTIONS
+
+        kind = "float" if name == "TASK_FLOATS" else "int"
+        return tuple(n for n, (k, _) in TASK_OPTIONS.items() if k == kind)
+    if name == "_finite_float":
+        from cheetah3_gym.cli_run import _number
+
+        return _number
+    if name == "_parse_value":
+        from cheetah3_gym.keywords import parse_value
+
+        return parse_value
+    raise AttributeError(f"module 'cheetah3_gym.cli' has no attribute {name!r}")
+
+
 if __name__ == "__main__":
     # ``python -m cheetah3_gym.cli``: run the importable module's main, so that the
     # subcommands' CommandError is the class main catches.

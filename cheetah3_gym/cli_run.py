@@ -219,8 +219,17 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     f.add_argument("--mpc-solver", default=None, choices=("active_set", "osqp"),
                    help="QP solver of the convex MPC (default active_set)")
 
-    t = run.add_argument_group("task options (the task keywords; refused on the flat run and on tasks "
-                               "without the keyword)")
+    add_task_options(run.add_argument_group("task options (the task keywords; refused on the flat run and "
+                                            "on tasks without the keyword)"))
+    run.set_defaults(handler=handle)
+    return run
+
+
+def add_task_options(t) -> None:
+    """Add the task keywords of :data:`TASK_OPTIONS` as options (``--rise 0.15``) and
+    ``--set KEY=VALUE`` (dest ``settings``) to a parser or argument group; other
+    subcommands that make a task environment use the same options, and
+    :func:`task_keywords` reads them back."""
     for name, (kind, text) in TASK_OPTIONS.items():
         flag = "--" + name.replace("_", "-")
         if isinstance(kind, tuple):
@@ -236,8 +245,25 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    metavar="KEY=VALUE",
                    help="any task keyword (`cheetah3 envs` lists them): numbers, true/false, none, "
                         "tuples as a,b; e.g. --set operator_gain=0 --set sensor_noise=false")
-    run.set_defaults(handler=handle)
-    return run
+
+
+def task_keywords(args, kw: dict | None = None) -> dict:
+    """The task keywords given by :func:`add_task_options`' options, added to ``kw``:
+    ``--set`` refuses keywords that have an option of their own here (:data:`DEDICATED`)
+    and keywords given twice, with :class:`CommandError`."""
+    kw = {} if kw is None else kw
+    for name in TASK_OPTIONS:
+        if getattr(args, name, None) is not None:
+            kw[name] = getattr(args, name)
+    for key, value in getattr(args, "settings", ()):
+        if key in DEDICATED:
+            raise CommandError(f"--set {key}=...: use {DEDICATED[key]}")
+        if key in kw:
+            also = {"sensor_noise": "--no-noise",
+                    "contact_detection": "--no-contact-detection"}.get(key, _flag(key))
+            raise CommandError(f"--set {key}=...: {key} is given twice (also as {also})")
+        kw[key] = value
+    return kw
 
 
 # ------------------------------------------------------------------------------------------
@@ -359,9 +385,6 @@ def _run_task(args) -> int:
     from envs.runner import run_task
 
     kw: dict = {}
-    for name in TASK_OPTIONS:
-        if getattr(args, name) is not None:
-            kw[name] = getattr(args, name)
     if args.speed is not None:
         if args.task == "treadmill":
             raise CommandError("--speed does not apply to --task treadmill: the robot follows the belt "
@@ -371,14 +394,7 @@ def _run_task(args) -> int:
         kw["sensor_noise"] = False
     if args.no_contact_detection:
         kw["contact_detection"] = False
-    for key, value in args.settings:
-        if key in DEDICATED:
-            raise CommandError(f"--set {key}=...: use {DEDICATED[key]}")
-        if key in kw:
-            also = {"sensor_noise": "--no-noise",
-                    "contact_detection": "--no-contact-detection"}.get(key, _flag(key))
-            raise CommandError(f"--set {key}=...: {key} is given twice (also as {also})")
-        kw[key] = value
+    kw = task_keywords(args, kw)
     max_steps = None
     if args.duration is not None:
         rate = kw.get("policy_rate", 50.0)

@@ -192,3 +192,16 @@ def test_subcommands_come_from_the_registry():
     sub = next(a for a in ap._actions if a.dest == "command")
     assert list(sub.choices)[:2] == ["run", "envs"] and {"score", "leaderboard"} <= set(sub.choices)
     assert all(hasattr(__import__(m, fromlist=["add_parser"]), "add_parser") for m in cli.SUBCOMMANDS)
+
+
+def test_other_subcommands_can_share_the_task_options():
+    import argparse
+
+    p = cli.Parser(prog="cheetah3 other")
+    cli_run.add_task_options(p)
+    args = p.parse_args(["--rise", "0.15", "--strength", "10,20", "--set", "sensor_noise=false"])
+    assert cli_run.task_keywords(args) == {"rise": 0.15, "strength": (10.0, 20.0), "sensor_noise": False}
+    with pytest.raises(cli.CommandError, match="rise is given twice"):
+        cli_run.task_keywords(p.parse_args(["--rise", "0.1", "--set", "rise=0.2"]))
+    assert isinstance(p, argparse.ArgumentParser) and "steps" in cli.TASK_INTS
+    assert cli._parse_value("true") is True  # the same reader as --set
