@@ -19,7 +19,9 @@ entry                      what it is
 ``ground_truth``           the reference fed the true state (``estimator="ground-truth"``):
                            an oracle upper reference for the estimator
 ``no_contact_detection``   the reference with contact detection off (schedule as truth)
-``null``                   standing in place (``gait="stand"``): anchors the low end
+``null``                   the stand gait (``gait="stand"``, all feet planted) under the
+                           task's command: it cannot step, and falls within seconds on
+                           the treadmill and the stairs; anchors the low end
 =========================  ===============================================================
 """
 
