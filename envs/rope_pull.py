@@ -98,6 +98,15 @@ Metrics added to ``info["metrics"]``: ``pulls`` (pulls started), ``pulls_complet
 that ended before a fall), ``max_tension_n``, ``impulse_ns`` (total rope impulse), and on
 stairs the Stairs-v0 metrics.
 
+Score (``scores.scoring``: tasks ``rope_pull`` and ``rope_pull_stairs``)
+======================================================================
+Per episode, in [0, 100], from ``info["metrics"]``. Flat (``score_rope_pull``): 50 for not
+falling; tracking of the commanded walk (0.4: exp(−(velocity_rmse_mps / 0.3 m/s)²)), the
+course's straightness (0.3: displacement_m / distance_m, 0 under 1 m of path) and energy
+(0.3: 1 − cot / 6) share the other 50, scaled by half the fraction of pulls withstood on a
+fall. Stairs (``score_rope_pull_stairs``): the ``Stairs-v0`` score of the climb. A
+diverged simulation scores 0. The reference scores about 85 on both.
+
 Version history
 ===============
 * v0: initial version.

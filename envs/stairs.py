@@ -61,6 +61,14 @@ Metrics added to ``info["metrics"]``: ``max_x_m`` (furthest trunk x), ``steps_cl
 (risers the trunk origin has passed, capped at ``steps``), ``height_gained_m`` (highest
 trunk z minus the start), ``time_to_success_s`` (NaN without success), ``platform_x_m``.
 
+Score (``scores.scoring.score_stairs``, task ``stairs`` of the scoring protocols)
+================================================================================
+Per episode, in [0, 100], from ``info["metrics"]``: 60 for reaching the platform; then
+progress (0.3: max_x_m / platform_x_m), the time to the platform (0.4: (platform_x_m /
+time_to_success_s) / 0.5 m/s) and energy (0.3: 1 − cot / 10) share the other 40, scaled
+by half the progress when the climb fails; a diverged simulation scores 0. The reference
+scores about 85.
+
 Version history
 ===============
 * v0: initial version.

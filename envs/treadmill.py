@@ -75,6 +75,13 @@ belt), per speed held ``cot_at_<v>`` (CoT over that hold) and ``speed_error_at_<
 (largest horizontal distance of the trunk from its start). CoT and ``velocity_rmse_mps``
 are relative to the belt.
 
+Score (``scores.scoring.score_treadmill``, task ``treadmill`` of the scoring protocols)
+======================================================================================
+Per episode, in [0, 100], from ``info["metrics"]``: 50 for success; then tracking (0.5:
+exp(−(velocity_rmse_mps / 0.3 m/s)²)), centring (0.2: 1 − max_offset_m / 1 m) and energy
+(0.3: 1 − cot / 3) share the other 50, scaled by half the fraction of speed holds reached
+when the episode fails; a diverged simulation scores 0. The reference scores about 80.
+
 Version history
 ===============
 * v0: initial version.

@@ -171,7 +171,7 @@ def _figures(cards: list[dict], protocol, out: Path) -> list[tuple[str, str]]:
     ax.set_xticks(np.arange(len(tasks)), tasks)
     ax.set_ylim(0, 100)
     ax.set_ylabel("episode score IQM (95% CI)")
-    ax.legend(fontsize=8, ncol=min(len(cards), 3), loc="lower right")
+    ax.legend(fontsize=8, ncol=min(len(cards), 5), loc="upper center", bbox_to_anchor=(0.5, -0.1), frameon=False)
     ax.set_title(f"Per-task IQM, protocol {protocol.name}")
     _save(fig, out / "tasks.png")
     plt.close(fig)
@@ -206,7 +206,7 @@ def _figures(cards: list[dict], protocol, out: Path) -> list[tuple[str, str]]:
     ax.set_xlabel("episode score τ")
     ax.set_ylabel("fraction of episodes with score > τ")
     ax.set_ylim(0, 1.02)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="center left", bbox_to_anchor=(1.02, 0.5), frameon=False)
     ax.set_title("Performance profiles (95% bands)")
     _save(fig, out / "profile.png")
     plt.close(fig)
@@ -236,7 +236,8 @@ _PAGE = """<!DOCTYPE html>
 <style>
 body {{ font-family: sans-serif; margin: 2em; color: #222; }}
 table {{ border-collapse: collapse; font-size: 0.9em; }}
-th, td {{ border: 1px solid #bbb; padding: 0.3em 0.6em; text-align: right; }}
+th, td {{ border: 1px solid #bbb; padding: 0.3em 0.6em; text-align: right; white-space: nowrap; }}
+td.desc {{ white-space: normal; min-width: 20em; }}
 td.name, td.kind, td.desc {{ text-align: left; }}
 th {{ background: #eee; }}
 figure {{ display: inline-block; margin: 1em; vertical-align: top; }}
