@@ -176,9 +176,10 @@ def load_sidecar(path: Path, protocol) -> Sidecar:
             v = norm[key]
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
                 _fail(path, f"observation_normalization.{key} = {v!r}: expected a positive number")
-    for key in ("author", "description"):
-        if not isinstance(d[key], str) or not d[key].strip():
-            _fail(path, f"{key} = {d[key]!r}: expected a non-empty string")
+    if not isinstance(d["author"], str):
+        _fail(path, f"author = {d['author']!r}: expected a string")
+    if not isinstance(d["description"], str) or not d["description"].strip():
+        _fail(path, f"description = {d['description']!r}: expected a non-empty string")
     if not isinstance(d["trained_on"], dict):
         _fail(path, f"trained_on = {d['trained_on']!r}: expected an object (env_id, kwargs)")
     digest = d["onnx_sha256"]

@@ -122,7 +122,8 @@ def test_a_graph_whose_runtime_shape_is_wrong_is_refused(tmp_path, protocol):
     ({"onnx_sha256": "0" * 64}, "does not match the sidecar's onnx_sha256"),
     ({"observation_normalization": {"mean": [0.0] * 3, "var": [1.0] * 3, "clip_obs": 10.0, "epsilon": 1e-8}},
      r"observation_normalization.mean: expected 107 finite numbers"),
-    ({"author": ""}, "author = '': expected a non-empty string"),
+    ({"author": None}, "author = None: expected a string"),
+    ({"description": " "}, "description = ' ': expected a non-empty string"),
     ({"colour": "red"}, r"unknown keys \['colour'\]"),
 ])
 def test_bad_sidecars_are_refused(tmp_path, protocol, over, message):
