@@ -1,1 +1,23 @@
-"""scores package."""
+"""Scores of the benchmark: versioned protocols, per-episode task scores, robust aggregates,
+code-free submissions, evaluation backends, the results store and leaderboard reports.
+
+=================  ==================================================================
+module             contents
+=================  ==================================================================
+``protocol``       protocols as hashed data (``protocols/v1.json``, ``smoke.json``);
+                   ``load_protocol(name)``
+``scoring``        ``episode_score(task_name, metrics)``: a score in [0, 100] per task
+``stats``          IQM, stratified-bootstrap intervals, probability of improvement,
+                   Wilson intervals, performance profiles (rliable's definitions)
+``policy``         ONNX submissions with JSON sidecars, validated before use
+``entries``        controller entries (``entries/*.json``) and ``load_entry``
+``evaluate``       episodes in parallel processes or on Ray, bit-identical either way
+``card``           score cards
+``store``          the append-only SQLite store
+``report``         terminal, Markdown and HTML leaderboards
+``cli``            ``cheetah3 score`` and ``cheetah3 leaderboard``
+``baselines``      ``python -m scores.baselines``: every baseline card of a protocol
+=================  ==================================================================
+
+Nothing here imports ``training``: a submission is a file that runs no code.
+"""

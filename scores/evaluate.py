@@ -141,6 +141,7 @@ def run_episode(job: EpisodeJob) -> dict[str, Any]:
         if policy is not None:
             policy.set_bounds(env.action_space.low, env.action_space.high)
         obs, info = env.reset(seed=job.seed)
+        step = 0
         while True:
             if policy is None:
                 action = None
@@ -148,11 +149,11 @@ def run_episode(job: EpisodeJob) -> dict[str, Any]:
                 action = policy(obs)
                 if not np.isfinite(action).all():
                     bad = int((~np.isfinite(action)).sum())
-                    failure = (f"policy output {bad} non-finite value(s) at step "
-                               f"{env.unwrapped._step_count}: the episode fails")
+                    failure = f"policy output {bad} non-finite value(s) at step {step}: the episode fails"
                     metrics = env.unwrapped.episode_metrics()
                     break
             obs, _, terminated, truncated, info = env.step(action)
+            step += 1
             if terminated or truncated:
                 metrics = info.get("metrics") or env.unwrapped.episode_metrics()
                 break

@@ -33,7 +33,9 @@ separating 10 points within one task would need about 250 episodes per task, 4×
 budget of about 30 minutes per entry on two cores. One round of the four tasks costs the
 reference about 24 s of one core (treadmill 10 s, stairs 3.5 s, rope pulls 5.5 s, rope
 pulls on stairs 5 s), so ``v1`` takes about 26 minutes with one worker and 13 with two on
-an otherwise idle 2-core machine (README, Leaderboard, for the measured figures).
+an otherwise idle 2-core machine; ``benchmarks/bench_scores.py`` measures it (with the
+machine loaded by other jobs to a load average of 5 it projected 42 minutes with one
+worker and 41 with two).
 """
 
 from __future__ import annotations

@@ -26,19 +26,14 @@ def _cli(*args, timeout=600):
                           env=env, cwd=ROOT, timeout=timeout)
 
 
-def _strip(card):
-    c = comparable(card)
-    c["entry"] = {k: v for k, v in c["entry"].items() if k != "file_sha256"}
-    return c
-
-
 def test_same_cards_across_runs_and_worker_counts(tiny_protocol):
     protocol, path = tiny_protocol
     entry = load_entry("reference", protocol)
     eps1, run1 = evaluate(protocol, entry, workers=1)
     assert run1["workers"] == 1 and len(eps1) == protocol.n_episodes
     eps1b, _ = evaluate(protocol, entry, workers=1)    # the same process, environments reused
-    assert eps1b == eps1 or [e["metrics"] for e in eps1b] == [e["metrics"] for e in eps1]
+    assert [{k: v for k, v in e.items() if k != "timing"} for e in eps1b] == [
+        {k: v for k, v in e.items() if k != "timing"} for e in eps1]
     card1 = build_card(protocol, entry, eps1, run1, eps1, {"source": "this run", "name": "reference"})
     # Two worker processes, through the command line.
     out = _cli("score", "reference", "--protocol", str(path), "--workers", "2", "--json")

@@ -67,7 +67,12 @@ def test_leaderboard_errors(tmp_path, capsys):
 
     assert main(["leaderboard", "--protocol", "smoke", "--db", str(tmp_path / "none.sqlite")]) == 2
     assert "no results store at" in capsys.readouterr().err
-    assert main(["leaderboard", "--protocol", "v1", "--cards", "scores/entries/cards/smoke"]) in (0, 2)
+    from scores.card import CARD_DIR
+
+    assert main(["leaderboard", "--protocol", "v1", "--cards", str(CARD_DIR / "smoke")]) == 2
+    assert "scored under protocol smoke hash" in capsys.readouterr().err
+    assert main(["leaderboard", "--protocol", "smoke", "--cards", str(tmp_path / "nowhere")]) == 2
+    assert "not a folder" in capsys.readouterr().err
 
 
 def _chromium():
