@@ -34,8 +34,8 @@ budget of about 30 minutes per entry on two cores. One round of the four tasks c
 reference about 24 s of one core (treadmill 10 s, stairs 3.5 s, rope pulls 5.5 s, rope
 pulls on stairs 5 s), so ``v1`` takes about 26 minutes with one worker and 13 with two on
 an otherwise idle 2-core machine; ``benchmarks/bench_scores.py`` measures it (with the
-machine loaded by other jobs to a load average of 5 it projected 42 minutes with one
-worker and 41 with two).
+machine loaded by other jobs to a load average of 5–7 it projected 34–42 minutes with
+one worker and 41 with two, the cores being taken).
 """
 
 from __future__ import annotations
