@@ -42,8 +42,10 @@ def main() -> int:
         t["episodes"] = len(t["seeds"])
     sub = protocol_from_dict(data)
     entry = load_entry(args.entry, full)
-    print(f"{args.entry} on the first {args.episodes} seeds of each {full.name} task; "
-          f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cpus")
+    print(
+        f"{args.entry} on the first {args.episodes} seeds of each {full.name} task; "
+        f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cpus"
+    )
     if args.workers[0] != 1:
         ap.error(f"--workers {args.workers}: the first count must be 1 (it measures each task's cost)")
     per_episode = {}
@@ -57,14 +59,18 @@ def main() -> int:
                 w = sum(e["timing"]["wall_s"] for e in mine) / len(mine)
                 sim = sum(e["metrics"]["duration_s"] for e in mine) / len(mine)
                 per_episode[t.name] = w
-                print(f"  {t.name:18s} {w:6.2f} s/episode  {sim / w:5.2f}x real time  "
-                      f"x {t.episodes} episodes = {w * t.episodes / 60:5.1f} min")
+                print(
+                    f"  {t.name:18s} {w:6.2f} s/episode  {sim / w:5.2f}x real time  "
+                    f"x {t.episodes} episodes = {w * t.episodes / 60:5.1f} min"
+                )
         # The whole protocol costs this run's wall time times the ratio of its serial work
         # (per-task seconds per episode of the one-worker run) to the subset's.
         full_work = sum(per_episode[t.name] * t.episodes for t in full.tasks)
         sub_work = sum(per_episode[t.name] * t.episodes for t in sub.tasks)
-        print(f"  workers={workers}: {len(eps)} episodes in {wall:.1f} s; projected {full.name}: "
-              f"{wall * full_work / sub_work / 60:.1f} min")
+        print(
+            f"  workers={workers}: {len(eps)} episodes in {wall:.1f} s; projected {full.name}: "
+            f"{wall * full_work / sub_work / 60:.1f} min"
+        )
     return 0
 
 

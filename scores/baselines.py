@@ -16,7 +16,15 @@ import argparse
 import sys
 import time
 
-from scores.card import CARD_DIR, build_card, format_card, git_revision, machine, package_version, write_json_atomic
+from scores.card import (
+    CARD_DIR,
+    build_card,
+    format_card,
+    git_revision,
+    machine,
+    package_version,
+    write_json_atomic,
+)
 from scores.entries import BASELINES, REFERENCE, load_entry
 from scores.evaluate import evaluate
 from scores.protocol import load_protocol
@@ -51,8 +59,10 @@ def main(argv: list[str] | None = None) -> int:
         run.update(package_version=package_version(), git_revision=git_revision(), machine=machine())
         if name == REFERENCE:
             ref_eps = episodes
-        info = {"source": "this run" if name == REFERENCE else f"scores/entries/cards/{protocol.name}",
-                "name": REFERENCE}
+        info = {
+            "source": "this run" if name == REFERENCE else f"scores/entries/cards/{protocol.name}",
+            "name": REFERENCE,
+        }
         card = build_card(protocol, entry, episodes, run, ref_eps, info if ref_eps is not None else None)
         write_json_atomic(out_dir / f"{name}.json", card)
         if args.submit:
@@ -61,7 +71,11 @@ def main(argv: list[str] | None = None) -> int:
             with Store(args.db) as store:
                 store.add(name, card)
         print(format_card(card), flush=True)
-        print(f"  -> {out_dir / (name + '.json')} ({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
+        print(
+            f"  -> {out_dir / (name + '.json')} ({time.perf_counter() - t0:.0f} s)",
+            file=sys.stderr,
+            flush=True,
+        )
     return 0
 
 

@@ -35,29 +35,41 @@ def add_parser(subparsers) -> None:
     sc = subparsers.add_parser("score", help="score an entry or an ONNX policy under a protocol")
     sc.add_argument("entry", help="reference, qp, another name in scores/entries, ENTRY.json or POLICY.onnx")
     sc.add_argument("--protocol", default="v1", help="protocol name (v1, smoke) or a protocol JSON path")
-    sc.add_argument("--workers", type=_workers, default=max(1, min(2, os.cpu_count() or 1)),
-                    help="parallel episodes (default: 2, or 1 on a one-core machine)")
+    sc.add_argument(
+        "--workers",
+        type=_workers,
+        default=max(1, min(2, os.cpu_count() or 1)),
+        help="parallel episodes (default: 2, or 1 on a one-core machine)",
+    )
     sc.add_argument("--backend", default="process", choices=("process", "ray"))
     sc.add_argument("--address", default=None, help="Ray cluster address (--backend ray)")
     sc.add_argument("--submit", default=None, metavar="NAME", help="append the result to the store as NAME")
-    sc.add_argument("--db", default=None, help="results store (SQLite); default $CHEETAH3_SCORES_DB or "
-                                               "~/.local/share/cheetah3-gym/scores.sqlite")
+    sc.add_argument(
+        "--db",
+        default=None,
+        help="results store (SQLite); default $CHEETAH3_SCORES_DB or "
+        "~/.local/share/cheetah3-gym/scores.sqlite",
+    )
     sc.add_argument("--json", action="store_true", help="print the card as one JSON object")
     sc.add_argument("--out", default=None, metavar="CARD.json", help="also write the card here")
     sc.set_defaults(handler=cmd_score)
     lb = subparsers.add_parser("leaderboard", help="the latest score of every submitted entry")
     lb.add_argument("--protocol", default="v1", help="protocol name or path")
     lb.add_argument("--db", default=None, help="results store (default as for score)")
-    lb.add_argument("--cards", default=None, metavar="DIR", help="read score cards (*.json) from DIR "
-                                                                  "instead of the store")
+    lb.add_argument(
+        "--cards", default=None, metavar="DIR", help="read score cards (*.json) from DIR instead of the store"
+    )
     lb.add_argument("--markdown", action="store_true", help="print a Markdown table")
     lb.add_argument("--html", default=None, metavar="DIR", help="write a static page with figures to DIR")
     lb.set_defaults(handler=cmd_leaderboard)
 
 
 def _err(cmd: str, msg: str) -> int:
-    print(f"cheetah3 {cmd}: {msg}", file=sys.stderr)
-    return 2
+    """Bad input: ``cheetah3 CMD: error: MSG`` on stderr and exit code 2 (the front door's
+    ``CommandError``)."""
+    from cheetah3_gym.cli import CommandError
+
+    raise CommandError(msg)
 
 
 def _reference_for(protocol, entry, episodes, db_path):
@@ -108,8 +120,13 @@ def cmd_score(args) -> int:
     try:
         from tqdm import tqdm
 
-        bar = tqdm(total=protocol.n_episodes, unit="episode", file=sys.stderr, disable=None,
-                   desc=f"{entry.name} on {protocol.name}")
+        bar = tqdm(
+            total=protocol.n_episodes,
+            unit="episode",
+            file=sys.stderr,
+            disable=None,
+            desc=f"{entry.name} on {protocol.name}",
+        )
     except ImportError:
         pass
 
@@ -119,8 +136,14 @@ def cmd_score(args) -> int:
             bar.update(1)
 
     try:
-        episodes, run = evaluate(protocol, entry, workers=args.workers, backend=args.backend,
-                                 address=args.address, progress=progress)
+        episodes, run = evaluate(
+            protocol,
+            entry,
+            workers=args.workers,
+            backend=args.backend,
+            address=args.address,
+            progress=progress,
+        )
     except (RuntimeError, ValueError) as e:
         return _err("score", str(e))
     finally:

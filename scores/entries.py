@@ -63,8 +63,14 @@ class Entry:
     submission: Submission | None = field(default=None, repr=False)
 
     def as_dict(self) -> dict[str, Any]:
-        out = {"name": self.name, "kind": self.kind, "env_kwargs": self.env_kwargs,
-               "description": self.description, "file_sha256": self.file_sha256, "author": self.author}
+        out = {
+            "name": self.name,
+            "kind": self.kind,
+            "env_kwargs": self.env_kwargs,
+            "description": self.description,
+            "file_sha256": self.file_sha256,
+            "author": self.author,
+        }
         if self.submission is not None:
             out["sidecar"] = self.submission.sidecar.data
         return out
@@ -72,8 +78,10 @@ class Entry:
 
 def check_name(name: str) -> str:
     if not isinstance(name, str) or not _NAME.match(name):
-        raise ValueError(f"entry name {name!r}: expected 1-64 letters, digits, '_', '-' or '.', "
-                         "starting with a letter or digit")
+        raise ValueError(
+            f"entry name {name!r}: expected 1-64 letters, digits, '_', '-' or '.', "
+            "starting with a letter or digit"
+        )
     return name
 
 
@@ -85,8 +93,11 @@ def load_controller_entry(path: Path, protocol) -> Entry:
         raise ValueError(f"{path}: not a readable entry JSON ({e})") from None
     if not isinstance(d, dict) or d.get("format") != ENTRY_FORMAT:
         got = d.get("format") if isinstance(d, dict) else type(d).__name__
-        hint = (" (this looks like an ONNX policy sidecar: score the .onnx file beside it)"
-                if isinstance(d, dict) and d.get("format") == "cheetah3-policy/1" else "")
+        hint = (
+            " (this looks like an ONNX policy sidecar: score the .onnx file beside it)"
+            if isinstance(d, dict) and d.get("format") == "cheetah3-policy/1"
+            else ""
+        )
         raise ValueError(f"{path}: format = {got!r}: expected {ENTRY_FORMAT!r}{hint}")
     keys = {"format", "name", "description", "env_kwargs"}
     if set(d) != keys:
@@ -94,8 +105,13 @@ def load_controller_entry(path: Path, protocol) -> Entry:
     if not isinstance(d["env_kwargs"], dict):
         raise ValueError(f"{path}: env_kwargs = {d['env_kwargs']!r}: expected an object")
     protocol.check_entry_kwargs(d["env_kwargs"], where=str(path))
-    return Entry(name=check_name(d["name"]), kind="controller", env_kwargs=dict(d["env_kwargs"]),
-                 description=str(d["description"]), file_sha256=hashlib.sha256(text.encode()).hexdigest())
+    return Entry(
+        name=check_name(d["name"]),
+        kind="controller",
+        env_kwargs=dict(d["env_kwargs"]),
+        description=str(d["description"]),
+        file_sha256=hashlib.sha256(text.encode()).hexdigest(),
+    )
 
 
 def load_entry(spec: str | Path, protocol) -> Entry:
@@ -107,8 +123,9 @@ def load_entry(spec: str | Path, protocol) -> Entry:
         candidate = ENTRY_DIR / f"{spec_s}.json"
         if not candidate.exists():
             names = sorted(p.stem for p in ENTRY_DIR.glob("*.json"))
-            raise ValueError(f"entry {spec_s!r}: no such entry: expected one of {names}, an ENTRY.json or "
-                             "a POLICY.onnx")
+            raise ValueError(
+                f"entry {spec_s!r}: no such entry: expected one of {names}, an ENTRY.json or a POLICY.onnx"
+            )
         return load_controller_entry(candidate, protocol)
     if path.suffix.lower() == ".json":
         if not path.exists():
@@ -116,9 +133,15 @@ def load_entry(spec: str | Path, protocol) -> Entry:
         return load_controller_entry(path, protocol)
     refuse_code_files(path)
     sub = load_submission(path, protocol)
-    return Entry(name=check_name(path.stem), kind="onnx", env_kwargs=sub.env_kwargs,
-                 description=sub.sidecar.description, file_sha256=sub.sha256, author=sub.sidecar.author,
-                 submission=sub)
+    return Entry(
+        name=check_name(path.stem),
+        kind="onnx",
+        env_kwargs=sub.env_kwargs,
+        description=sub.sidecar.description,
+        file_sha256=sub.sha256,
+        author=sub.sidecar.author,
+        submission=sub,
+    )
 
 
 __all__ = ["BASELINES", "REFERENCE", "Entry", "SubmissionError", "load_entry"]

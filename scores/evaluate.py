@@ -68,8 +68,18 @@ def make_jobs(protocol, entry) -> list[EpisodeJob]:
             if i >= t.episodes:
                 continue
             kw = t.env_kwargs(entry.env_kwargs, protocol.policy_rate)
-            jobs.append(EpisodeJob(t.name, i, t.seeds[i], t.env_id, canonical_json(kw), policy_bytes,
-                                   sub.sha256 if sub is not None else None, norm))
+            jobs.append(
+                EpisodeJob(
+                    t.name,
+                    i,
+                    t.seeds[i],
+                    t.env_id,
+                    canonical_json(kw),
+                    policy_bytes,
+                    sub.sha256 if sub is not None else None,
+                    norm,
+                )
+            )
     return jobs
 
 
@@ -105,7 +115,9 @@ def _env_for(job: EpisodeJob):
         import cheetah3_gym.registration  # noqa: F401  (registers the ids)
         from envs.wrappers import EpisodeMetricsInfo
 
-        kwargs = {k: tuple(v) if isinstance(v, list) else v for k, v in json.loads(job.env_kwargs_json).items()}
+        kwargs = {
+            k: tuple(v) if isinstance(v, list) else v for k, v in json.loads(job.env_kwargs_json).items()
+        }
         base = load_env_creator(gym.spec(job.env_id).entry_point)(**kwargs)
         steps = int(math.ceil(base.episode_duration_s * base.policy_rate - 1e-9))
         env = EpisodeMetricsInfo(gym.wrappers.TimeLimit(base, steps))
@@ -173,8 +185,16 @@ def run_episode(job: EpisodeJob) -> dict[str, Any]:
         metrics["policy_failure"] = failure
         metrics["success"] = False
     score = episode_score(job.task, metrics)
-    return {"task": job.task, "index": job.index, "seed": job.seed, "score": score,
-            "success": bool(metrics.get("success")), "failure": failure, "metrics": metrics, "timing": timing}
+    return {
+        "task": job.task,
+        "index": job.index,
+        "seed": job.seed,
+        "score": score,
+        "success": bool(metrics.get("success")),
+        "failure": failure,
+        "metrics": metrics,
+        "timing": timing,
+    }
 
 
 def _worker_init() -> None:
@@ -213,8 +233,12 @@ def _run_ray(jobs: list[EpisodeJob], workers: int, address: str | None) -> Itera
         env_vars = {"OPENBLAS_NUM_THREADS": "1"}
         if address is None:
             env_vars["PYTHONPATH"] = os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p)
-            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False,
-                     runtime_env={"env_vars": env_vars})
+            ray.init(
+                num_cpus=workers,
+                include_dashboard=False,
+                log_to_driver=False,
+                runtime_env={"env_vars": env_vars},
+            )
         else:
             ray.init(address=address, runtime_env={"env_vars": env_vars}, log_to_driver=False)
         started = True
@@ -230,8 +254,15 @@ def _run_ray(jobs: list[EpisodeJob], workers: int, address: str | None) -> Itera
             ray.shutdown()
 
 
-def evaluate(protocol, entry, *, workers: int = 1, backend: str = "process", address: str | None = None,
-             progress: Callable[[dict, int, int], None] | None = None) -> tuple[list[dict], dict]:
+def evaluate(
+    protocol,
+    entry,
+    *,
+    workers: int = 1,
+    backend: str = "process",
+    address: str | None = None,
+    progress: Callable[[dict, int, int], None] | None = None,
+) -> tuple[list[dict], dict]:
     """Run every episode of ``protocol`` for ``entry``; returns (episodes in protocol
     order, run info: backend, workers, wall_s)."""
     if backend not in BACKENDS:

@@ -48,18 +48,42 @@ MAX_ONNX_BYTES = 64 * 1024 * 1024
 """Largest ONNX file accepted (a residual MLP is well under 1 MiB)."""
 MAX_SIDECAR_BYTES = 1024 * 1024
 MIN_OPSET = 7
-EXPORT_HINT = ("export the trained policy to ONNX with `cheetah3 export RUN_DIR --out POLICY.onnx`, "
-               "which writes POLICY.onnx and its sidecar POLICY.json")
-CODE_RUNNING_SUFFIXES = {".zip": "a stable-baselines3 model archive (it holds pickled objects)",
-                         ".pkl": "a pickle", ".pickle": "a pickle", ".joblib": "a joblib pickle",
-                         ".pt": "a torch checkpoint (pickle-based)", ".pth": "a torch checkpoint (pickle-based)",
-                         ".ckpt": "a checkpoint (pickle-based)", ".npy": "a numpy array file (may hold pickles)",
-                         ".npz": "a numpy archive (may hold pickles)", ".py": "Python source",
-                         ".dill": "a dill pickle", ".cloudpickle": "a cloudpickle", ".h5": "a Keras/HDF5 model",
-                         ".keras": "a Keras model", ".safetensors": "weights without a graph",
-                         ".pb": "a TensorFlow graph", ".tflite": "a TensorFlow Lite model"}
-SIDECAR_KEYS = {"format", "residual", "residual_scale", "env_kwargs", "obs_dim", "action_dim",
-                "observation_normalization", "author", "description", "trained_on", "onnx_sha256"}
+EXPORT_HINT = (
+    "export the trained policy to ONNX with `cheetah3 export RUN_DIR --out POLICY.onnx`, "
+    "which writes POLICY.onnx and its sidecar POLICY.json"
+)
+CODE_RUNNING_SUFFIXES = {
+    ".zip": "a stable-baselines3 model archive (it holds pickled objects)",
+    ".pkl": "a pickle",
+    ".pickle": "a pickle",
+    ".joblib": "a joblib pickle",
+    ".pt": "a torch checkpoint (pickle-based)",
+    ".pth": "a torch checkpoint (pickle-based)",
+    ".ckpt": "a checkpoint (pickle-based)",
+    ".npy": "a numpy array file (may hold pickles)",
+    ".npz": "a numpy archive (may hold pickles)",
+    ".py": "Python source",
+    ".dill": "a dill pickle",
+    ".cloudpickle": "a cloudpickle",
+    ".h5": "a Keras/HDF5 model",
+    ".keras": "a Keras model",
+    ".safetensors": "weights without a graph",
+    ".pb": "a TensorFlow graph",
+    ".tflite": "a TensorFlow Lite model",
+}
+SIDECAR_KEYS = {
+    "format",
+    "residual",
+    "residual_scale",
+    "env_kwargs",
+    "obs_dim",
+    "action_dim",
+    "observation_normalization",
+    "author",
+    "description",
+    "trained_on",
+    "onnx_sha256",
+}
 _SHA256 = re.compile(r"^[0-9a-f]{64}$")
 
 
@@ -82,10 +106,14 @@ def refuse_code_files(path: Path) -> None:
         return
     kind = CODE_RUNNING_SUFFIXES.get(suffix)
     if kind is not None:
-        raise SubmissionError(f"{path}: {kind} is refused: loading it could run code. Submissions are "
-                              f"code-free ONNX files: {EXPORT_HINT}")
-    raise SubmissionError(f"{path}: expected an ONNX policy (NAME.onnx with a NAME.json sidecar) or an "
-                          f"entry JSON, got a '{suffix or 'file without extension'}': {EXPORT_HINT}")
+        raise SubmissionError(
+            f"{path}: {kind} is refused: loading it could run code. Submissions are "
+            f"code-free ONNX files: {EXPORT_HINT}"
+        )
+    raise SubmissionError(
+        f"{path}: expected an ONNX policy (NAME.onnx with a NAME.json sidecar) or an "
+        f"entry JSON, got a '{suffix or 'file without extension'}': {EXPORT_HINT}"
+    )
 
 
 def _sniff(path: Path) -> None:
@@ -93,8 +121,10 @@ def _sniff(path: Path) -> None:
     with open(path, "rb") as f:
         head = f.read(4)
     if head[:2] in (b"PK",) and head[2:4] in (b"\x03\x04", b"\x05\x06"):
-        raise SubmissionError(f"{path}: the file is a zip archive (a stable-baselines3 or torch file?), not "
-                              f"an ONNX graph: {EXPORT_HINT}")
+        raise SubmissionError(
+            f"{path}: the file is a zip archive (a stable-baselines3 or torch file?), not "
+            f"an ONNX graph: {EXPORT_HINT}"
+        )
     if head[:1] == b"\x80" and head[1:2] in (b"\x02", b"\x03", b"\x04", b"\x05"):
         raise SubmissionError(f"{path}: the file is a pickle, not an ONNX graph: {EXPORT_HINT}")
 
@@ -121,8 +151,11 @@ def _fail(path: Path, msg: str):
 def load_sidecar(path: Path, protocol) -> Sidecar:
     """Read and validate ``path`` (the sidecar JSON) against ``protocol``."""
     if not path.exists():
-        _fail(path, "missing sidecar: an ONNX policy comes with NAME.json beside NAME.onnx (format "
-                    f"{POLICY_FORMAT!r}); {EXPORT_HINT}")
+        _fail(
+            path,
+            "missing sidecar: an ONNX policy comes with NAME.json beside NAME.onnx (format "
+            f"{POLICY_FORMAT!r}); {EXPORT_HINT}",
+        )
     if path.stat().st_size > MAX_SIDECAR_BYTES:
         _fail(path, f"sidecar of {path.stat().st_size} bytes: expected at most {MAX_SIDECAR_BYTES}")
     try:
@@ -142,16 +175,22 @@ def load_sidecar(path: Path, protocol) -> Sidecar:
     if residual not in protocol.residual_modes:
         _fail(path, f"residual = {residual!r}: expected one of {list(protocol.residual_modes)}")
     scale = d["residual_scale"]
-    if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not (
-            math.isfinite(scale) and 0 < scale <= protocol.residual_scale_max):
+    if (
+        isinstance(scale, bool)
+        or not isinstance(scale, (int, float))
+        or not (math.isfinite(scale) and 0 < scale <= protocol.residual_scale_max)
+    ):
         _fail(path, f"residual_scale = {scale!r}: expected a number in (0, {protocol.residual_scale_max:g}]")
     env_kwargs = d["env_kwargs"]
     if not isinstance(env_kwargs, dict):
         _fail(path, f"env_kwargs = {env_kwargs!r}: expected an object of controller keywords")
     for key in ("residual", "residual_scale", "policy_rate"):
         if key in env_kwargs:
-            _fail(path, f"env_kwargs sets {key!r}: give residual and residual_scale at the sidecar's top "
-                        "level; the policy rate is the protocol's")
+            _fail(
+                path,
+                f"env_kwargs sets {key!r}: give residual and residual_scale at the sidecar's top "
+                "level; the policy rate is the protocol's",
+            )
     try:
         protocol.check_entry_kwargs(env_kwargs, where="env_kwargs")
     except ValueError as e:
@@ -163,13 +202,23 @@ def load_sidecar(path: Path, protocol) -> Sidecar:
     norm = d["observation_normalization"]
     if norm is not None:
         if not isinstance(norm, dict) or set(norm) != {"mean", "var", "clip_obs", "epsilon"}:
-            _fail(path, "observation_normalization: expected null or an object with keys clip_obs, epsilon, "
-                        f"mean, var, got {norm!r}"[:300])
+            _fail(
+                path,
+                "observation_normalization: expected null or an object with keys clip_obs, epsilon, "
+                f"mean, var, got {norm!r}"[:300],
+            )
         for key in ("mean", "var"):
             arr = norm[key]
-            if not isinstance(arr, list) or len(arr) != d["obs_dim"] or not all(
-                    isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in arr):
-                _fail(path, f"observation_normalization.{key}: expected {d['obs_dim']} finite numbers (obs_dim)")
+            if (
+                not isinstance(arr, list)
+                or len(arr) != d["obs_dim"]
+                or not all(
+                    isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in arr
+                )
+            ):
+                _fail(
+                    path, f"observation_normalization.{key}: expected {d['obs_dim']} finite numbers (obs_dim)"
+                )
         if any(x < 0 for x in norm["var"]):
             _fail(path, "observation_normalization.var: expected variances >= 0")
         for key in ("clip_obs", "epsilon"):
@@ -185,17 +234,28 @@ def load_sidecar(path: Path, protocol) -> Sidecar:
     digest = d["onnx_sha256"]
     if not isinstance(digest, str) or not _SHA256.match(digest):
         _fail(path, f"onnx_sha256 = {digest!r}: expected 64 lowercase hex digits")
-    return Sidecar(residual=residual, residual_scale=float(scale), env_kwargs=dict(env_kwargs),
-                   obs_dim=d["obs_dim"], action_dim=d["action_dim"], normalization=norm, author=d["author"],
-                   description=d["description"], trained_on=d["trained_on"], onnx_sha256=digest, data=d)
+    return Sidecar(
+        residual=residual,
+        residual_scale=float(scale),
+        env_kwargs=dict(env_kwargs),
+        obs_dim=d["obs_dim"],
+        action_dim=d["action_dim"],
+        normalization=norm,
+        author=d["author"],
+        description=d["description"],
+        trained_on=d["trained_on"],
+        onnx_sha256=digest,
+        data=d,
+    )
 
 
 def _dims(value_info) -> list:
     t = value_info.type
     if not t.HasField("tensor_type"):
         return []
-    return [d.dim_value if d.HasField("dim_value") else (d.dim_param or None)
-            for d in t.tensor_type.shape.dim]
+    return [
+        d.dim_value if d.HasField("dim_value") else (d.dim_param or None) for d in t.tensor_type.shape.dim
+    ]
 
 
 def check_onnx_model(path: Path, obs_dim: int, action_dim: int) -> None:
@@ -214,8 +274,11 @@ def check_onnx_model(path: Path, obs_dim: int, action_dim: int) -> None:
         _fail(path, f"not a readable ONNX model ({type(e).__name__}: {e}); {EXPORT_HINT}")
     for init in model.graph.initializer:
         if init.data_location == TensorProto.EXTERNAL:
-            _fail(path, f"initializer {init.name!r} keeps its data in an external file: expected one "
-                        "self-contained .onnx file")
+            _fail(
+                path,
+                f"initializer {init.name!r} keeps its data in an external file: expected one "
+                "self-contained .onnx file",
+            )
     try:
         onnx.checker.check_model(model)
     except Exception as e:
@@ -224,15 +287,20 @@ def check_onnx_model(path: Path, obs_dim: int, action_dim: int) -> None:
     opsets = {o.domain or "ai.onnx": o.version for o in model.opset_import}
     for domain, version in opsets.items():
         if domain != "ai.onnx":
-            _fail(path, f"opset domain {domain!r}: expected only the standard ONNX operators (domain ai.onnx)")
+            _fail(
+                path, f"opset domain {domain!r}: expected only the standard ONNX operators (domain ai.onnx)"
+            )
         if not MIN_OPSET <= version <= max_opset:
             _fail(path, f"opset {version}: expected an opset in [{MIN_OPSET}, {max_opset}]")
     if "ai.onnx" not in opsets:
         _fail(path, "no standard opset imported: expected the ai.onnx domain")
     for node in model.graph.node:
         if node.domain not in ("", "ai.onnx"):
-            _fail(path, f"node {node.name or node.op_type!r} uses operator domain {node.domain!r}: expected "
-                        "standard ONNX operators only")
+            _fail(
+                path,
+                f"node {node.name or node.op_type!r} uses operator domain {node.domain!r}: expected "
+                "standard ONNX operators only",
+            )
     init_names = {i.name for i in model.graph.initializer}
     inputs = [i for i in model.graph.input if i.name not in init_names]
     outputs = list(model.graph.output)
@@ -243,15 +311,20 @@ def check_onnx_model(path: Path, obs_dim: int, action_dim: int) -> None:
     for vi, name, dim in ((inputs[0], "obs", obs_dim), (outputs[0], "action", action_dim)):
         elem = vi.type.tensor_type.elem_type
         if elem != TensorProto.FLOAT:
-            _fail(path, f"{name} has element type {TensorProto.DataType.Name(elem)}: expected FLOAT (float32)")
+            _fail(
+                path, f"{name} has element type {TensorProto.DataType.Name(elem)}: expected FLOAT (float32)"
+            )
         dims = _dims(vi)
         if len(dims) != 2:
             _fail(path, f"{name} has shape {dims}: expected [batch, {dim}] (rank 2)")
         if isinstance(dims[0], int) and dims[0] not in (0, 1):
             _fail(path, f"{name} has batch dimension {dims[0]}: expected a dynamic batch or 1")
         if dims[1] != dim:
-            _fail(path, f"{name} has shape {dims}: expected [batch, {dim}] (the environment's "
-                        f"{'observation' if name == 'obs' else 'action'} size)")
+            _fail(
+                path,
+                f"{name} has shape {dims}: expected [batch, {dim}] (the environment's "
+                f"{'observation' if name == 'obs' else 'action'} size)",
+            )
 
 
 class OnnxPolicy:
@@ -311,8 +384,11 @@ class Submission:
 
     @property
     def env_kwargs(self) -> dict[str, Any]:
-        return {**self.sidecar.env_kwargs, "residual": self.sidecar.residual,
-                "residual_scale": self.sidecar.residual_scale}
+        return {
+            **self.sidecar.env_kwargs,
+            "residual": self.sidecar.residual,
+            "residual_scale": self.sidecar.residual_scale,
+        }
 
     def make_policy(self) -> OnnxPolicy:
         return OnnxPolicy(self.onnx_path, self.sidecar.normalization, str(self.onnx_path))
@@ -338,15 +414,22 @@ def load_submission(path: str | Path, protocol) -> Submission:
     sidecar = load_sidecar(sidecar_path, protocol)
     digest = sha256_file(path)
     if digest != sidecar.onnx_sha256:
-        _fail(path, f"SHA-256 {digest} does not match the sidecar's onnx_sha256 {sidecar.onnx_sha256}: "
-                    "the sidecar belongs to another export")
+        _fail(
+            path,
+            f"SHA-256 {digest} does not match the sidecar's onnx_sha256 {sidecar.onnx_sha256}: "
+            "the sidecar belongs to another export",
+        )
     sub = Submission(path, sidecar_path, sidecar, digest)
     obs_dim, action_dim = expected_dims(protocol, sub.env_kwargs)
     if sidecar.obs_dim != obs_dim:
-        _fail(sidecar_path, f"obs_dim = {sidecar.obs_dim}: the environment's observation has {obs_dim} values")
+        _fail(
+            sidecar_path, f"obs_dim = {sidecar.obs_dim}: the environment's observation has {obs_dim} values"
+        )
     if sidecar.action_dim != action_dim:
-        _fail(sidecar_path, f"action_dim = {sidecar.action_dim}: residual={sidecar.residual!r} takes "
-                            f"{action_dim} values")
+        _fail(
+            sidecar_path,
+            f"action_dim = {sidecar.action_dim}: residual={sidecar.residual!r} takes {action_dim} values",
+        )
     check_onnx_model(path, obs_dim, action_dim)
     policy = sub.make_policy()
     try:
@@ -355,6 +438,9 @@ def load_submission(path: str | Path, protocol) -> Submission:
         _fail(path, f"the graph fails on a zero observation of shape (1, {obs_dim}): {e}")
     out = np.asarray(out)
     if out.dtype != np.float32 or out.shape != (1, action_dim):
-        _fail(path, f"on an observation of shape (1, {obs_dim}) the graph returns {out.dtype} of shape "
-                    f"{out.shape}: expected float32 of shape (1, {action_dim})")
+        _fail(
+            path,
+            f"on an observation of shape (1, {obs_dim}) the graph returns {out.dtype} of shape "
+            f"{out.shape}: expected float32 of shape (1, {action_dim})",
+        )
     return sub

@@ -68,7 +68,9 @@ class Task:
     episodes: int
     seeds: tuple[int, ...]
 
-    def env_kwargs(self, entry_kwargs: dict[str, Any] | None = None, policy_rate: float = 50.0) -> dict[str, Any]:
+    def env_kwargs(
+        self, entry_kwargs: dict[str, Any] | None = None, policy_rate: float = 50.0
+    ) -> dict[str, Any]:
         """Keywords for the environment: the task's, the entry's and the policy rate."""
         kw = dict(self.kwargs)
         kw.update(entry_kwargs or {})
@@ -101,7 +103,9 @@ class Protocol:
         for t in self.tasks:
             if t.name == name:
                 return t
-        raise KeyError(f"task {name!r} is not in protocol {self.name!r}: expected one of {list(self.task_names)}")
+        raise KeyError(
+            f"task {name!r} is not in protocol {self.name!r}: expected one of {list(self.task_names)}"
+        )
 
     @property
     def n_episodes(self) -> int:
@@ -112,12 +116,16 @@ class Protocol:
         choose, with an allowed value."""
         for key, value in kwargs.items():
             if key not in self.entry_keywords:
-                raise ValueError(f"{where}: keyword {key!r} is not one an entry may set under protocol "
-                                 f"{self.name!r}: expected names from {sorted(self.entry_keywords)}")
+                raise ValueError(
+                    f"{where}: keyword {key!r} is not one an entry may set under protocol "
+                    f"{self.name!r}: expected names from {sorted(self.entry_keywords)}"
+                )
             allowed = self.entry_keywords[key]
             if value not in allowed or type(value) is not type(allowed[allowed.index(value)]):
-                raise ValueError(f"{where}: {key} = {value!r} is not allowed under protocol "
-                                 f"{self.name!r}: expected one of {list(allowed)}")
+                raise ValueError(
+                    f"{where}: {key} = {value!r} is not allowed under protocol "
+                    f"{self.name!r}: expected one of {list(allowed)}"
+                )
 
 
 def canonical_json(obj: Any) -> str:
@@ -140,7 +148,9 @@ def _need(data: dict, key: str, kind, where: str):
     return value
 
 
-def protocol_from_dict(data: dict[str, Any], *, source: str = "<dict>", check_frozen: bool = True) -> Protocol:
+def protocol_from_dict(
+    data: dict[str, Any], *, source: str = "<dict>", check_frozen: bool = True
+) -> Protocol:
     """Build and validate a :class:`Protocol` from its JSON data.
 
     A frozen protocol must carry the hash of its content; others get their hash computed."""
@@ -149,8 +159,20 @@ def protocol_from_dict(data: dict[str, Any], *, source: str = "<dict>", check_fr
         raise ProtocolError(f"{where}: expected a JSON object, got {type(data).__name__}")
     if data.get("format") != PROTOCOL_FORMAT:
         raise ProtocolError(f"{where}: format = {data.get('format')!r}: expected {PROTOCOL_FORMAT!r}")
-    known = {"format", "name", "version", "frozen", "description", "policy_rate", "tasks", "entry_keywords",
-             "residual_modes", "residual_scale_max", "bootstrap", "hash"}
+    known = {
+        "format",
+        "name",
+        "version",
+        "frozen",
+        "description",
+        "policy_rate",
+        "tasks",
+        "entry_keywords",
+        "residual_modes",
+        "residual_scale_max",
+        "bootstrap",
+        "hash",
+    }
     unknown = sorted(set(data) - known)
     if unknown:
         raise ProtocolError(f"{where}: unknown keys {unknown}: expected names from {sorted(known)}")
@@ -170,14 +192,26 @@ def protocol_from_dict(data: dict[str, Any], *, source: str = "<dict>", check_fr
             raise ProtocolError(f"{tw}: name = {tname!r}: expected one of {list(TASK_NAMES)}")
         episodes = _need(td, "episodes", int, tw)
         seeds = _need(td, "seeds", list, tw)
-        if episodes < 1 or len(seeds) != episodes or not all(isinstance(s, int) and not isinstance(s, bool)
-                                                             and s >= 0 for s in seeds):
-            raise ProtocolError(f"{tw}: expected episodes >= 1 and that many non-negative int seeds "
-                                f"(episodes = {episodes}, {len(seeds)} seeds)")
+        if (
+            episodes < 1
+            or len(seeds) != episodes
+            or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds)
+        ):
+            raise ProtocolError(
+                f"{tw}: expected episodes >= 1 and that many non-negative int seeds "
+                f"(episodes = {episodes}, {len(seeds)} seeds)"
+            )
         if len(set(seeds)) != len(seeds):
             raise ProtocolError(f"{tw}: seeds repeat: expected distinct seeds")
-        tasks.append(Task(tname, _need(td, "env_id", str, tw), dict(_need(td, "kwargs", dict, tw)), episodes,
-                          tuple(seeds)))
+        tasks.append(
+            Task(
+                tname,
+                _need(td, "env_id", str, tw),
+                dict(_need(td, "kwargs", dict, tw)),
+                episodes,
+                tuple(seeds),
+            )
+        )
     names = [t.name for t in tasks]
     if not tasks or len(set(names)) != len(names):
         raise ProtocolError(f"{where}: tasks {names}: expected at least one task, each name once")
@@ -185,7 +219,9 @@ def protocol_from_dict(data: dict[str, Any], *, source: str = "<dict>", check_fr
     entry_keywords = {}
     for k, v in ek.items():
         if not isinstance(v, list) or not v:
-            raise ProtocolError(f"{where}: entry_keywords[{k!r}] = {v!r}: expected a non-empty list of values")
+            raise ProtocolError(
+                f"{where}: entry_keywords[{k!r}] = {v!r}: expected a non-empty list of values"
+            )
         entry_keywords[k] = tuple(v)
     modes = tuple(_need(data, "residual_modes", list, where))
     scale_max = float(_need(data, "residual_scale_max", (int, float), where))
@@ -196,14 +232,27 @@ def protocol_from_dict(data: dict[str, Any], *, source: str = "<dict>", check_fr
     recorded = data.get("hash")
     if frozen and check_frozen:
         if recorded is None:
-            raise ProtocolError(f"{where}: a frozen protocol records its hash: add \"hash\": \"{computed}\"")
+            raise ProtocolError(f'{where}: a frozen protocol records its hash: add "hash": "{computed}"')
         if recorded != computed:
-            raise ProtocolError(f"{where}: frozen protocol {name!r} changed: its content hashes to "
-                                f"{computed}, not the recorded {recorded}. A released protocol never "
-                                "changes: write the change as a new version")
-    return Protocol(name=name, version=version, frozen=frozen, description=str(data.get("description", "")),
-                    policy_rate=rate, tasks=tuple(tasks), entry_keywords=entry_keywords, residual_modes=modes,
-                    residual_scale_max=scale_max, bootstrap=bootstrap, hash=computed, data=data)
+            raise ProtocolError(
+                f"{where}: frozen protocol {name!r} changed: its content hashes to "
+                f"{computed}, not the recorded {recorded}. A released protocol never "
+                "changes: write the change as a new version"
+            )
+    return Protocol(
+        name=name,
+        version=version,
+        frozen=frozen,
+        description=str(data.get("description", "")),
+        policy_rate=rate,
+        tasks=tuple(tasks),
+        entry_keywords=entry_keywords,
+        residual_modes=modes,
+        residual_scale_max=scale_max,
+        bootstrap=bootstrap,
+        hash=computed,
+        data=data,
+    )
 
 
 def available_protocols() -> list[str]:
@@ -217,8 +266,10 @@ def load_protocol(name: str) -> Protocol:
     if path.suffix != ".json" or not path.exists():
         path = PROTOCOL_DIR / f"{name}.json"
     if not path.exists():
-        raise ProtocolError(f"protocol {name!r}: no such protocol: expected one of {available_protocols()} "
-                            "or a path to a protocol JSON file")
+        raise ProtocolError(
+            f"protocol {name!r}: no such protocol: expected one of {available_protocols()} "
+            "or a path to a protocol JSON file"
+        )
     try:
         data = json.loads(path.read_text())
     except json.JSONDecodeError as e:

@@ -41,8 +41,10 @@ def collect_cards(protocol, db: str | None = None, cards_dir: str | None = None)
         for p in sorted(folder.glob("*.json")):
             c = load_card(p)
             if c["protocol"]["hash"] != protocol.hash:
-                raise ValueError(f"{p}: scored under protocol {c['protocol']['name']} hash "
-                                 f"{c['protocol']['hash'][:12]}, not {protocol.name} {protocol.hash[:12]}")
+                raise ValueError(
+                    f"{p}: scored under protocol {c['protocol']['name']} hash "
+                    f"{c['protocol']['hash'][:12]}, not {protocol.name} {protocol.hash[:12]}"
+                )
             c.setdefault("submission", {"name": c["entry"]["name"], "submitted_at": "", "id": None})
             cards.append(c)
     else:
@@ -50,8 +52,10 @@ def collect_cards(protocol, db: str | None = None, cards_dir: str | None = None)
 
         path = Path(db) if db is not None else default_db_path()
         if not path.exists():
-            raise ValueError(f"no results store at {path}: score entries with `cheetah3 score ENTRY --submit "
-                             "NAME` first, or give --db PATH or --cards DIR")
+            raise ValueError(
+                f"no results store at {path}: score entries with `cheetah3 score ENTRY --submit "
+                "NAME` first, or give --db PATH or --cards DIR"
+            )
         with Store(path) as store:
             cards = store.latest(protocol.hash)
     _recompute_improvement(cards, protocol)
@@ -68,15 +72,23 @@ def _recompute_improvement(cards: list[dict], protocol) -> None:
     y = scores_by_task(ref["episodes"], names)
     for c in cards:
         x = scores_by_task(c["episodes"], names)
-        v, lo, hi = stats.probability_of_improvement_ci(x, y, reps=int(b["reps"]), seed=int(b["seed"]),
-                                                        confidence=float(b["confidence"]))
-        c["overall"]["probability_of_improvement"] = {"value": v, "ci_low": lo, "ci_high": hi,
-                                                      "reference": {"name": REFERENCE,
-                                                                    "id": ref["submission"].get("id")}}
+        v, lo, hi = stats.probability_of_improvement_ci(
+            x, y, reps=int(b["reps"]), seed=int(b["seed"]), confidence=float(b["confidence"])
+        )
+        c["overall"]["probability_of_improvement"] = {
+            "value": v,
+            "ci_low": lo,
+            "ci_high": hi,
+            "reference": {"name": REFERENCE, "id": ref["submission"].get("id")},
+        }
 
 
 def _f(x, nd=1) -> str:
     return "—" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.{nd}f}"
+
+
+def _interval(t: dict) -> str:
+    return f"{_f(t['iqm'])} [{_f(t['ci_low'])}, {_f(t['ci_high'])}]"
 
 
 def _rows(cards: list[dict], protocol) -> list[dict[str, Any]]:
@@ -84,35 +96,58 @@ def _rows(cards: list[dict], protocol) -> list[dict[str, Any]]:
     for rank, c in enumerate(cards, 1):
         o = c["overall"]
         poi = o.get("probability_of_improvement")
-        rows.append({
-            "rank": rank, "name": c["submission"]["name"], "kind": c["entry"]["kind"],
-            "iqm": f"{_f(o['iqm'])} [{_f(o['ci_low'])}, {_f(o['ci_high'])}]",
-            "success": f"{100 * o['success_rate']:.0f}% [{100 * o['success_ci_low']:.0f}, "
-                       f"{100 * o['success_ci_high']:.0f}]",
-            "tasks": [f"{_f(c['tasks'][t]['iqm'])} [{_f(c['tasks'][t]['ci_low'])}, {_f(c['tasks'][t]['ci_high'])}]"
-                      for t in protocol.task_names],
-            "poi": "—" if poi is None else f"{poi['value']:.2f} [{poi['ci_low']:.2f}, {poi['ci_high']:.2f}]",
-            "episodes": o["episodes"], "description": c["entry"].get("description", "")})
+        rows.append(
+            {
+                "rank": rank,
+                "name": c["submission"]["name"],
+                "kind": c["entry"]["kind"],
+                "iqm": f"{_f(o['iqm'])} [{_f(o['ci_low'])}, {_f(o['ci_high'])}]",
+                "success": f"{100 * o['success_rate']:.0f}% [{100 * o['success_ci_low']:.0f}, "
+                f"{100 * o['success_ci_high']:.0f}]",
+                "tasks": [_interval(c["tasks"][t]) for t in protocol.task_names],
+                "poi": "—"
+                if poi is None
+                else f"{poi['value']:.2f} [{poi['ci_low']:.2f}, {poi['ci_high']:.2f}]",
+                "episodes": o["episodes"],
+                "description": c["entry"].get("description", ""),
+            }
+        )
     return rows
 
 
 def _header(protocol) -> list[str]:
-    return (["#", "entry", "kind", "IQM [95% CI]", "success [95% CI]"] + [f"{t}" for t in protocol.task_names]
-            + ["P(better than reference)", "episodes"])
+    return (
+        ["#", "entry", "kind", "IQM [95% CI]", "success [95% CI]"]
+        + [f"{t}" for t in protocol.task_names]
+        + ["P(better than reference)", "episodes"]
+    )
 
 
 def _cells(r) -> list[str]:
-    return [str(r["rank"]), r["name"], r["kind"], r["iqm"], r["success"], *r["tasks"], r["poi"], str(r["episodes"])]
+    return [
+        str(r["rank"]),
+        r["name"],
+        r["kind"],
+        r["iqm"],
+        r["success"],
+        *r["tasks"],
+        r["poi"],
+        str(r["episodes"]),
+    ]
 
 
 def terminal_table(cards: list[dict], protocol) -> str:
     head = _header(protocol)
     body = [_cells(r) for r in _rows(cards, protocol)]
     widths = [max(len(h), *(len(b[i]) for b in body)) if body else len(h) for i, h in enumerate(head)]
-    line = "  ".join(h.ljust(w) for h, w in zip(head, widths))
-    out = [f"leaderboard: protocol {protocol.name} (hash {protocol.hash[:12]}), {len(cards)} entries; "
-           "task columns: IQM [95% CI]", line, "-" * len(line)]
-    out += ["  ".join(c.ljust(w) for c, w in zip(b, widths)) for b in body]
+    line = "  ".join(h.ljust(w) for h, w in zip(head, widths, strict=False))
+    out = [
+        f"leaderboard: protocol {protocol.name} (hash {protocol.hash[:12]}), {len(cards)} entries; "
+        "task columns: IQM [95% CI]",
+        line,
+        "-" * len(line),
+    ]
+    out += ["  ".join(c.ljust(w) for c, w in zip(b, widths, strict=False)) for b in body]
     return "\n".join(out)
 
 
@@ -171,21 +206,37 @@ def _figures(cards: list[dict], protocol, out: Path) -> list[tuple[str, str]]:
     ax.set_xticks(np.arange(len(tasks)), tasks)
     ax.set_ylim(0, 100)
     ax.set_ylabel("episode score IQM (95% CI)")
-    ax.legend(fontsize=8, ncol=min(len(cards), 5), loc="upper center", bbox_to_anchor=(0.5, -0.1), frameon=False)
+    ax.legend(
+        fontsize=8, ncol=min(len(cards), 5), loc="upper center", bbox_to_anchor=(0.5, -0.1), frameon=False
+    )
     ax.set_title(f"Per-task IQM, protocol {protocol.name}")
     _save(fig, out / "tasks.png")
     plt.close(fig)
-    figs.append(("tasks.png", "Per-task interquartile mean of episode scores with 95% stratified-bootstrap CIs"))
+    figs.append(
+        ("tasks.png", "Per-task interquartile mean of episode scores with 95% stratified-bootstrap CIs")
+    )
 
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(9, 0.6 + 0.45 * len(cards)), sharey=True)
     y = np.arange(len(cards))[::-1]
     for k, c in enumerate(cards):
         o = c["overall"]
-        a1.errorbar(o["iqm"], y[k], xerr=[[o["iqm"] - o["ci_low"]], [o["ci_high"] - o["iqm"]]], fmt="o",
-                    color=colours[k], capsize=4)
+        a1.errorbar(
+            o["iqm"],
+            y[k],
+            xerr=[[o["iqm"] - o["ci_low"]], [o["ci_high"] - o["iqm"]]],
+            fmt="o",
+            color=colours[k],
+            capsize=4,
+        )
         sr = 100 * o["success_rate"]
-        a2.errorbar(sr, y[k], xerr=[[sr - 100 * o["success_ci_low"]], [100 * o["success_ci_high"] - sr]], fmt="s",
-                    color=colours[k], capsize=4)
+        a2.errorbar(
+            sr,
+            y[k],
+            xerr=[[sr - 100 * o["success_ci_low"]], [100 * o["success_ci_high"] - sr]],
+            fmt="s",
+            color=colours[k],
+            capsize=4,
+        )
     a1.set_yticks(y, names)
     a1.set_xlim(0, 100)
     a2.set_xlim(0, 100)
@@ -199,8 +250,9 @@ def _figures(cards: list[dict], protocol, out: Path) -> list[tuple[str, str]]:
     taus = np.linspace(0, 100, 101)
     b = protocol.bootstrap
     for k, c in enumerate(cards):
-        prof, lo, hi = stats.performance_profile(scores_by_task(c["episodes"], tasks), taus,
-                                                 reps=min(int(b["reps"]), 1000), seed=int(b["seed"]))
+        prof, lo, hi = stats.performance_profile(
+            scores_by_task(c["episodes"], tasks), taus, reps=min(int(b["reps"]), 1000), seed=int(b["seed"])
+        )
         ax.plot(taus, prof, color=colours[k], label=names[k])
         ax.fill_between(taus, lo, hi, color=colours[k], alpha=0.2)
     ax.set_xlabel("episode score τ")
@@ -217,8 +269,14 @@ def _figures(cards: list[dict], protocol, out: Path) -> list[tuple[str, str]]:
         poi = c["overall"].get("probability_of_improvement")
         if poi is None:
             continue
-        ax.errorbar(poi["value"], y[k], xerr=[[poi["value"] - poi["ci_low"]], [poi["ci_high"] - poi["value"]]],
-                    fmt="o", color=colours[k], capsize=4)
+        ax.errorbar(
+            poi["value"],
+            y[k],
+            xerr=[[poi["value"] - poi["ci_low"]], [poi["ci_high"] - poi["value"]]],
+            fmt="o",
+            color=colours[k],
+            capsize=4,
+        )
     ax.axvline(0.5, color="grey", ls="--", lw=1)
     ax.set_yticks(y, names)
     ax.set_xlim(0, 1)
@@ -278,18 +336,39 @@ def write_html(cards: list[dict], protocol, folder: str | Path) -> Path:
     rows = []
     for r in _rows(cards, protocol):
         cells = _cells(r)
-        tds = [f"<td>{html.escape(cells[0])}</td>", f'<td class="name">{html.escape(cells[1])}</td>',
-               f'<td class="kind">{html.escape(cells[2])}</td>']
+        tds = [
+            f"<td>{html.escape(cells[0])}</td>",
+            f'<td class="name">{html.escape(cells[1])}</td>',
+            f'<td class="kind">{html.escape(cells[2])}</td>',
+        ]
         tds += [f"<td>{html.escape(c)}</td>" for c in cells[3:]]
         tds.append(f'<td class="desc">{html.escape(r["description"])}</td>')
         rows.append(f'<tr class="entry" data-entry="{html.escape(r["name"])}">' + "".join(tds) + "</tr>")
-    figures = "\n".join(f'<figure><img src="{f}" alt="{html.escape(cap)}"><figcaption>{html.escape(cap)}'
-                        "</figcaption></figure>" for f, cap in figs)
-    page = _PAGE.format(protocol=html.escape(protocol.name), version=protocol.version, hash=protocol.hash,
-                        n=len(cards), head=head, rows="\n".join(rows), figures=figures)
+    figures = "\n".join(
+        f'<figure><img src="{f}" alt="{html.escape(cap)}"><figcaption>{html.escape(cap)}'
+        "</figcaption></figure>"
+        for f, cap in figs
+    )
+    page = _PAGE.format(
+        protocol=html.escape(protocol.name),
+        version=protocol.version,
+        hash=protocol.hash,
+        n=len(cards),
+        head=head,
+        rows="\n".join(rows),
+        figures=figures,
+    )
     path = out / "index.html"
     _atomic_bytes(path, page.encode())
-    _atomic_bytes(out / "leaderboard.json", json.dumps(
-        [{"name": r["name"], "kind": r["kind"], "overall": c["overall"], "tasks": c["tasks"]}
-         for r, c in zip(_rows(cards, protocol), cards)], indent=1, sort_keys=True).encode())
+    _atomic_bytes(
+        out / "leaderboard.json",
+        json.dumps(
+            [
+                {"name": r["name"], "kind": r["kind"], "overall": c["overall"], "tasks": c["tasks"]}
+                for r, c in zip(_rows(cards, protocol), cards, strict=False)
+            ],
+            indent=1,
+            sort_keys=True,
+        ).encode(),
+    )
     return path

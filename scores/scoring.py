@@ -64,8 +64,9 @@ def _gaussian(err: float, sigma: float) -> float:
     return math.exp(-((err / sigma) ** 2)) if math.isfinite(err) else 0.0
 
 
-def _combine(metrics: Mapping[str, Any], success_weight: float, terms: dict[str, tuple[float, float]],
-             progress: float) -> float:
+def _combine(
+    metrics: Mapping[str, Any], success_weight: float, terms: dict[str, tuple[float, float]], progress: float
+) -> float:
     if bool(metrics.get("diverged")) or metrics.get("policy_failure"):
         return 0.0
     success = bool(metrics.get("success"))
@@ -93,9 +94,11 @@ def score_treadmill(metrics: Mapping[str, Any]) -> float:
     holds = [k for k in metrics if k.startswith("speed_error_at_")]
     reached = sum(1 for k in holds if math.isfinite(_num(metrics, k)))
     progress = reached / len(holds) if holds else 0.0
-    terms = {"tracking": (0.5, _gaussian(_num(metrics, "velocity_rmse_mps"), TREADMILL_TRACKING_SIGMA_MPS)),
-             "centring": (0.2, 1.0 - _num(metrics, "max_offset_m") / TREADMILL_OFFSET_M),
-             "energy": (0.3, _energy_term("treadmill", metrics))}
+    terms = {
+        "tracking": (0.5, _gaussian(_num(metrics, "velocity_rmse_mps"), TREADMILL_TRACKING_SIGMA_MPS)),
+        "centring": (0.2, 1.0 - _num(metrics, "max_offset_m") / TREADMILL_OFFSET_M),
+        "energy": (0.3, _energy_term("treadmill", metrics)),
+    }
     return _combine(metrics, 50.0, terms, progress)
 
 
@@ -142,8 +145,11 @@ def score_rope_pull(metrics: Mapping[str, Any]) -> float:
     course = _num(metrics, "displacement_m") / distance if distance >= MIN_COURSE_DISTANCE_M else 0.0
     pulls = _num(metrics, "pulls")
     progress = _num(metrics, "pulls_completed") / pulls if pulls > 0 else 0.0
-    terms = {"tracking": (0.4, _gaussian(_num(metrics, "velocity_rmse_mps"), ROPE_TRACKING_SIGMA_MPS)),
-             "course": (0.3, course), "energy": (0.3, _energy_term("rope_pull", metrics))}
+    terms = {
+        "tracking": (0.4, _gaussian(_num(metrics, "velocity_rmse_mps"), ROPE_TRACKING_SIGMA_MPS)),
+        "course": (0.3, course),
+        "energy": (0.3, _energy_term("rope_pull", metrics)),
+    }
     return _combine(metrics, 50.0, terms, progress)
 
 

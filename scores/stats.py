@@ -62,8 +62,9 @@ def _percentile(values: np.ndarray, confidence: float) -> tuple[float, float]:
     return float(lo), float(hi)
 
 
-def iqm_ci(per_task: Sequence[np.ndarray], *, reps: int = 2000, seed: int = 0,
-           confidence: float = 0.95) -> tuple[float, float, float]:
+def iqm_ci(
+    per_task: Sequence[np.ndarray], *, reps: int = 2000, seed: int = 0, confidence: float = 0.95
+) -> tuple[float, float, float]:
     """(IQM, low, high): the pooled IQM of ``per_task`` score arrays and its stratified
     bootstrap percentile interval."""
     data = _check(per_task)
@@ -98,28 +99,39 @@ def probability_of_improvement(x_per_task: Sequence[np.ndarray], y_per_task: Seq
     xs, ys = _check(x_per_task), _check(y_per_task)
     if len(xs) != len(ys):
         raise ValueError(f"{len(xs)} tasks against {len(ys)}: expected the same tasks")
-    return float(np.mean([_poi_task(x[None], y[None])[0] for x, y in zip(xs, ys)]))
+    return float(np.mean([_poi_task(x[None], y[None])[0] for x, y in zip(xs, ys, strict=False)]))
 
 
-def probability_of_improvement_ci(x_per_task: Sequence[np.ndarray], y_per_task: Sequence[np.ndarray], *,
-                                  reps: int = 2000, seed: int = 0,
-                                  confidence: float = 0.95) -> tuple[float, float, float]:
+def probability_of_improvement_ci(
+    x_per_task: Sequence[np.ndarray],
+    y_per_task: Sequence[np.ndarray],
+    *,
+    reps: int = 2000,
+    seed: int = 0,
+    confidence: float = 0.95,
+) -> tuple[float, float, float]:
     """(P(X > Y), low, high) with X and Y resampled independently, stratified by task."""
     xs, ys = _check(x_per_task), _check(y_per_task)
     point = probability_of_improvement(xs, ys)
     rng = np.random.default_rng(seed)
     total = np.zeros(reps)
-    for x, y in zip(xs, ys):
+    for x, y in zip(xs, ys, strict=False):
         bx = x[rng.integers(0, x.size, size=(reps, x.size))]
         by = y[rng.integers(0, y.size, size=(reps, y.size))]
         for start in range(0, reps, 250):  # chunks bound the (r, nx, ny) comparison arrays
-            total[start:start + 250] += _poi_task(bx[start:start + 250], by[start:start + 250])
+            total[start : start + 250] += _poi_task(bx[start : start + 250], by[start : start + 250])
     lo, hi = _percentile(total / len(xs), confidence)
     return point, lo, hi
 
 
-def performance_profile(per_task: Sequence[np.ndarray], taus: np.ndarray, *, reps: int = 2000, seed: int = 0,
-                        confidence: float = 0.95) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def performance_profile(
+    per_task: Sequence[np.ndarray],
+    taus: np.ndarray,
+    *,
+    reps: int = 2000,
+    seed: int = 0,
+    confidence: float = 0.95,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(profile, low, high) at thresholds ``taus``: the fraction of all episodes (tasks
     weighted by their episodes) scoring above τ, with stratified-bootstrap bands."""
     data = _check(per_task)

@@ -110,20 +110,45 @@ class Store:
         try:
             cur = c.execute(
                 "INSERT INTO entries (name, submitted_at, protocol_name, protocol_version, protocol_hash, "
-                "package_version, git_revision, entry_kind, entry_json, file_sha256, card_json, wall_s, backend, "
-                "workers, machine) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                (name, time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), p["name"], int(p["version"]), p["hash"],
-                 str(run.get("package_version", "unknown")), str(run.get("git_revision", "unknown")), e["kind"],
-                 json.dumps(e, sort_keys=True), e["file_sha256"], json.dumps(card, sort_keys=True),
-                 float(run.get("wall_s", 0.0)), str(run.get("backend", "")), int(run.get("workers", 0)),
-                 str(run.get("machine", ""))))
+                "package_version, git_revision, entry_kind, entry_json, file_sha256, card_json, wall_s, "
+                "backend, workers, machine) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                (
+                    name,
+                    time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+                    p["name"],
+                    int(p["version"]),
+                    p["hash"],
+                    str(run.get("package_version", "unknown")),
+                    str(run.get("git_revision", "unknown")),
+                    e["kind"],
+                    json.dumps(e, sort_keys=True),
+                    e["file_sha256"],
+                    json.dumps(card, sort_keys=True),
+                    float(run.get("wall_s", 0.0)),
+                    str(run.get("backend", "")),
+                    int(run.get("workers", 0)),
+                    str(run.get("machine", "")),
+                ),
+            )
             entry_id = int(cur.lastrowid)
             if _after_entry_row is not None:
                 _after_entry_row()
             c.executemany(
                 "INSERT INTO episodes VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
-                [(entry_id, ep["task"], int(ep["index"]), int(ep["seed"]), float(ep["score"]), int(bool(ep["success"])),
-                  ep["failure"], json.dumps(ep["metrics"], sort_keys=True)) for ep in card["episodes"]])
+                [
+                    (
+                        entry_id,
+                        ep["task"],
+                        int(ep["index"]),
+                        int(ep["seed"]),
+                        float(ep["score"]),
+                        int(bool(ep["success"])),
+                        ep["failure"],
+                        json.dumps(ep["metrics"], sort_keys=True),
+                    )
+                    for ep in card["episodes"]
+                ],
+            )
             c.execute("COMMIT")
         except BaseException:
             c.execute("ROLLBACK")
@@ -135,8 +160,10 @@ class Store:
 
     def latest(self, protocol_hash: str, name: str | None = None) -> list[dict[str, Any]]:
         """The latest card of each name (or of ``name``) under ``protocol_hash``."""
-        q = ("SELECT e.id, e.name, e.card_json, e.submitted_at FROM entries e JOIN "
-             "(SELECT name, MAX(id) AS id FROM entries WHERE protocol_hash = ? GROUP BY name) m ON e.id = m.id")
+        q = (
+            "SELECT e.id, e.name, e.card_json, e.submitted_at FROM entries e JOIN "
+            "(SELECT name, MAX(id) AS id FROM entries WHERE protocol_hash = ? GROUP BY name) m ON e.id = m.id"
+        )
         args: tuple = (protocol_hash,)
         if name is not None:
             q += " WHERE e.name = ?"
@@ -150,7 +177,20 @@ class Store:
         return out
 
     def episodes(self, entry_id: int) -> list[dict[str, Any]]:
-        rows = self.conn.execute("SELECT task, idx, seed, score, success, failure, metrics_json FROM episodes "
-                                 "WHERE entry_id = ? ORDER BY task, idx", (entry_id,)).fetchall()
-        return [{"task": t, "index": i, "seed": s, "score": sc, "success": bool(ok), "failure": f,
-                 "metrics": json.loads(m)} for t, i, s, sc, ok, f, m in rows]
+        rows = self.conn.execute(
+            "SELECT task, idx, seed, score, success, failure, metrics_json FROM episodes "
+            "WHERE entry_id = ? ORDER BY task, idx",
+            (entry_id,),
+        ).fetchall()
+        return [
+            {
+                "task": t,
+                "index": i,
+                "seed": s,
+                "score": sc,
+                "success": bool(ok),
+                "failure": f,
+                "metrics": json.loads(m),
+            }
+            for t, i, s, sc, ok, f, m in rows
+        ]

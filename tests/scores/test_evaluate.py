@@ -20,10 +20,17 @@ ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 
 
 def _cli(*args, timeout=600):
-    env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""),
-               OPENBLAS_NUM_THREADS="1")
-    return subprocess.run([sys.executable, "-m", "cheetah3_gym.cli", *args], capture_output=True, text=True,
-                          env=env, cwd=ROOT, timeout=timeout)
+    env = dict(
+        os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""), OPENBLAS_NUM_THREADS="1"
+    )
+    return subprocess.run(
+        [sys.executable, "-m", "cheetah3_gym.cli", *args],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=ROOT,
+        timeout=timeout,
+    )
 
 
 def test_same_cards_across_runs_and_worker_counts(tiny_protocol):
@@ -31,9 +38,10 @@ def test_same_cards_across_runs_and_worker_counts(tiny_protocol):
     entry = load_entry("reference", protocol)
     eps1, run1 = evaluate(protocol, entry, workers=1)
     assert run1["workers"] == 1 and len(eps1) == protocol.n_episodes
-    eps1b, _ = evaluate(protocol, entry, workers=1)    # the same process, environments reused
+    eps1b, _ = evaluate(protocol, entry, workers=1)  # the same process, environments reused
     assert [{k: v for k, v in e.items() if k != "timing"} for e in eps1b] == [
-        {k: v for k, v in e.items() if k != "timing"} for e in eps1]
+        {k: v for k, v in e.items() if k != "timing"} for e in eps1
+    ]
     card1 = build_card(protocol, entry, eps1, run1, eps1, {"source": "this run", "name": "reference"})
     # Two worker processes, through the command line.
     out = _cli("score", "reference", "--protocol", str(path), "--workers", "2", "--json")
@@ -63,7 +71,7 @@ def test_a_nan_policy_fails_its_episodes_and_the_evaluation_goes_on(tmp_path, ti
     bias = np.zeros(ACT_DIM)
     bias[3] = np.nan
     path = write_policy(tmp_path, name="nan", model=onnx_model(bias=bias))
-    entry = load_entry(path, protocol)   # validation passes: NaN is a run-time failure
+    entry = load_entry(path, protocol)  # validation passes: NaN is a run-time failure
     eps, _ = evaluate(protocol, entry, workers=1)
     assert len(eps) == protocol.n_episodes
     for e in eps:
@@ -89,8 +97,21 @@ def test_an_acting_policy_changes_the_episodes(tmp_path, tiny_protocol):
 
 def test_score_command_on_smoke_stores_and_prints_the_card(tmp_path):
     db = tmp_path / "scores.sqlite"
-    out = _cli("score", "reference", "--protocol", "smoke", "--workers", "2", "--json", "--submit", "reference",
-               "--db", str(db), "--out", str(tmp_path / "card.json"))
+    out = _cli(
+        "score",
+        "reference",
+        "--protocol",
+        "smoke",
+        "--workers",
+        "2",
+        "--json",
+        "--submit",
+        "reference",
+        "--db",
+        str(db),
+        "--out",
+        str(tmp_path / "card.json"),
+    )
     assert out.returncode == 0, out.stderr
     card = json.loads(out.stdout)
     smoke = load_protocol("smoke")
@@ -112,7 +133,8 @@ def test_score_command_on_smoke_stores_and_prints_the_card(tmp_path):
         (stored,) = store.latest(smoke.hash, "reference")
         assert stored["overall"] == o
         assert [e["metrics"] for e in store.episodes(1)] == [
-            e["metrics"] for e in sorted(card["episodes"], key=lambda e: (e["task"], e["index"]))]
+            e["metrics"] for e in sorted(card["episodes"], key=lambda e: (e["task"], e["index"]))
+        ]
 
 
 def test_probability_of_improvement_uses_the_stored_reference(tmp_path, tiny_protocol):
@@ -121,8 +143,18 @@ def test_probability_of_improvement_uses_the_stored_reference(tmp_path, tiny_pro
     out = _cli("score", "null", "--protocol", str(path), "--workers", "1", "--db", str(db))
     assert out.returncode == 0, out.stderr
     assert "probability of improvement over the reference: — (no reference result" in out.stdout
-    out = _cli("score", "reference", "--protocol", str(path), "--workers", "1", "--db", str(db), "--submit",
-               "reference")
+    out = _cli(
+        "score",
+        "reference",
+        "--protocol",
+        str(path),
+        "--workers",
+        "1",
+        "--db",
+        str(db),
+        "--submit",
+        "reference",
+    )
     assert out.returncode == 0, out.stderr
     out = _cli("score", "null", "--protocol", str(path), "--workers", "1", "--db", str(db), "--json")
     assert out.returncode == 0, out.stderr
@@ -145,8 +177,12 @@ def test_ray_backend_gives_the_same_episodes(tiny_protocol):
     protocol, _ = tiny_protocol
     entry = load_entry("reference", protocol)
     ref, _ = evaluate(protocol, entry, workers=1)
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
-             runtime_env={"env_vars": {"PYTHONPATH": ROOT, "OPENBLAS_NUM_THREADS": "1"}})
+    ray.init(
+        num_cpus=2,
+        include_dashboard=False,
+        log_to_driver=False,
+        runtime_env={"env_vars": {"PYTHONPATH": ROOT, "OPENBLAS_NUM_THREADS": "1"}},
+    )
     try:
         eps, run = evaluate(protocol, entry, workers=2, backend="ray")
     finally:

@@ -24,8 +24,11 @@ def protocol():
 def test_a_valid_submission_loads_and_runs(tmp_path, protocol):
     w = np.zeros((OBS_DIM, ACT_DIM))
     w[0, 0] = 1.0
-    path = write_policy(tmp_path, model=onnx_model(w, np.full(ACT_DIM, 0.5)),
-                        sidecar_over={"env_kwargs": {"gait": "trot"}, "residual_scale": 0.5})
+    path = write_policy(
+        tmp_path,
+        model=onnx_model(w, np.full(ACT_DIM, 0.5)),
+        sidecar_over={"env_kwargs": {"gait": "trot"}, "residual_scale": 0.5},
+    )
     entry = load_entry(path, protocol)
     assert entry.kind == "onnx" and entry.name == "policy"
     assert entry.env_kwargs == {"gait": "trot", "residual": "forces", "residual_scale": 0.5}
@@ -47,9 +50,18 @@ def test_sidecar_normalisation_is_applied(tmp_path, protocol):
     assert pol.raw(obs)[0] == pytest.approx((3.0 - 2.0) / 2.0, rel=1e-6)
 
 
-@pytest.mark.parametrize("suffix, kind", [(".zip", "stable-baselines3 model archive"), (".pkl", "a pickle"),
-                                          (".pt", "torch checkpoint"), (".pth", "torch checkpoint"),
-                                          (".pickle", "a pickle"), (".joblib", "joblib"), (".npz", "numpy")])
+@pytest.mark.parametrize(
+    "suffix, kind",
+    [
+        (".zip", "stable-baselines3 model archive"),
+        (".pkl", "a pickle"),
+        (".pt", "torch checkpoint"),
+        (".pth", "torch checkpoint"),
+        (".pickle", "a pickle"),
+        (".joblib", "joblib"),
+        (".npz", "numpy"),
+    ],
+)
 def test_code_running_files_are_refused_with_how_to_export(tmp_path, protocol, suffix, kind):
     path = tmp_path / f"model{suffix}"
     path.write_bytes(pickle.dumps({"x": 1}))
@@ -76,16 +88,22 @@ def test_other_suffixes_are_refused(tmp_path, protocol):
         load_entry(p, protocol)
 
 
-@pytest.mark.parametrize("model_kw, message", [
-    (dict(out_dim=11), r"action has shape \['batch', 11\]: expected \[batch, 12\]"),
-    (dict(in_dim=95), r"obs has shape \['batch', 95\]: expected \[batch, 107\]"),
-    (dict(in_name="observation"), r"graph inputs \['observation'\]: expected exactly one input named 'obs'"),
-    (dict(out_name="act"), r"graph outputs \['act'\]: expected exactly one output named 'action'"),
-    (dict(elem="double"), "obs has element type DOUBLE: expected FLOAT"),
-    (dict(batch=4), "obs has batch dimension 4: expected a dynamic batch or 1"),
-    (dict(opset=6), r"opset 6: expected an opset in \[7, "),
-    (dict(domain_op="Evil"), "domain 'com.example'"),
-])
+@pytest.mark.parametrize(
+    "model_kw, message",
+    [
+        (dict(out_dim=11), r"action has shape \['batch', 11\]: expected \[batch, 12\]"),
+        (dict(in_dim=95), r"obs has shape \['batch', 95\]: expected \[batch, 107\]"),
+        (
+            dict(in_name="observation"),
+            r"graph inputs \['observation'\]: expected exactly one input named 'obs'",
+        ),
+        (dict(out_name="act"), r"graph outputs \['act'\]: expected exactly one output named 'action'"),
+        (dict(elem="double"), "obs has element type DOUBLE: expected FLOAT"),
+        (dict(batch=4), "obs has batch dimension 4: expected a dynamic batch or 1"),
+        (dict(opset=6), r"opset 6: expected an opset in \[7, "),
+        (dict(domain_op="Evil"), "domain 'com.example'"),
+    ],
+)
 def test_wrong_graphs_are_refused_before_any_episode(tmp_path, protocol, model_kw, message):
     from onnx import TensorProto
 
@@ -106,26 +124,40 @@ def test_a_graph_whose_runtime_shape_is_wrong_is_refused(tmp_path, protocol):
     model = onnx_model(out_dim=11)
     model.graph.output[0].type.tensor_type.shape.dim[1].dim_value = 12
     path = write_policy(tmp_path, model=model)
-    with pytest.raises(SubmissionError, match=r"returns float32 of shape \(1, 11\): expected float32 of shape \(1, 12\)"):
+    with pytest.raises(
+        SubmissionError, match=r"returns float32 of shape \(1, 11\): expected float32 of shape \(1, 12\)"
+    ):
         load_submission(path, protocol)
     assert onnx  # (imported for the model edit above)
 
 
-@pytest.mark.parametrize("over, message", [
-    ({"residual": "wings"}, "residual = 'wings': expected one of"),
-    ({"residual_scale": 0}, r"residual_scale = 0: expected a number in \(0, 10\]"),
-    ({"env_kwargs": {"sensor_noise": False}}, "keyword 'sensor_noise' is not one an entry may set"),
-    ({"env_kwargs": {"residual": "forces"}}, "env_kwargs sets 'residual'"),
-    ({"obs_dim": 95}, "obs_dim = 95: the environment's observation has 107 values"),
-    ({"action_dim": 8}, "action_dim = 8: residual='forces' takes 12 values"),
-    ({"format": "sb3"}, "format = 'sb3': expected 'cheetah3-policy/1'"),
-    ({"onnx_sha256": "0" * 64}, "does not match the sidecar's onnx_sha256"),
-    ({"observation_normalization": {"mean": [0.0] * 3, "var": [1.0] * 3, "clip_obs": 10.0, "epsilon": 1e-8}},
-     r"observation_normalization.mean: expected 107 finite numbers"),
-    ({"author": None}, "author = None: expected a string"),
-    ({"description": " "}, "description = ' ': expected a non-empty string"),
-    ({"colour": "red"}, r"unknown keys \['colour'\]"),
-])
+@pytest.mark.parametrize(
+    "over, message",
+    [
+        ({"residual": "wings"}, "residual = 'wings': expected one of"),
+        ({"residual_scale": 0}, r"residual_scale = 0: expected a number in \(0, 10\]"),
+        ({"env_kwargs": {"sensor_noise": False}}, "keyword 'sensor_noise' is not one an entry may set"),
+        ({"env_kwargs": {"residual": "forces"}}, "env_kwargs sets 'residual'"),
+        ({"obs_dim": 95}, "obs_dim = 95: the environment's observation has 107 values"),
+        ({"action_dim": 8}, "action_dim = 8: residual='forces' takes 12 values"),
+        ({"format": "sb3"}, "format = 'sb3': expected 'cheetah3-policy/1'"),
+        ({"onnx_sha256": "0" * 64}, "does not match the sidecar's onnx_sha256"),
+        (
+            {
+                "observation_normalization": {
+                    "mean": [0.0] * 3,
+                    "var": [1.0] * 3,
+                    "clip_obs": 10.0,
+                    "epsilon": 1e-8,
+                }
+            },
+            r"observation_normalization.mean: expected 107 finite numbers",
+        ),
+        ({"author": None}, "author = None: expected a string"),
+        ({"description": " "}, "description = ' ': expected a non-empty string"),
+        ({"colour": "red"}, r"unknown keys \['colour'\]"),
+    ],
+)
 def test_bad_sidecars_are_refused(tmp_path, protocol, over, message):
     path = write_policy(tmp_path, sidecar_over=over)
     with pytest.raises(SubmissionError, match=message):
@@ -168,8 +200,11 @@ def test_controller_entries(tmp_path, protocol):
     for name in ("reference", "ground_truth", "no_contact_detection", "null"):
         assert load_entry(name, protocol).name == name
     bad = tmp_path / "mine.json"
-    bad.write_text(json.dumps({"format": "cheetah3-entry/1", "name": "mine", "description": "",
-                               "env_kwargs": {"stand_s": 0.0}}))
+    bad.write_text(
+        json.dumps(
+            {"format": "cheetah3-entry/1", "name": "mine", "description": "", "env_kwargs": {"stand_s": 0.0}}
+        )
+    )
     with pytest.raises(ValueError, match="keyword 'stand_s' is not one an entry may set"):
         load_entry(bad, protocol)
     with pytest.raises(ValueError, match="no such entry: expected one of \\[.*'qp'.*\\]"):

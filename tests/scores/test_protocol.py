@@ -18,8 +18,12 @@ def test_shipped_protocols_load_with_their_tasks():
     v1 = load_protocol("v1")
     assert v1.frozen and v1.version == 1 and v1.policy_rate == 50.0
     assert v1.task_names == TASK_NAMES
-    assert [t.env_id for t in v1.tasks] == ["Cheetah3/Treadmill-v0", "Cheetah3/Stairs-v0",
-                                            "Cheetah3/RopePull-v0", "Cheetah3/RopePull-v0"]
+    assert [t.env_id for t in v1.tasks] == [
+        "Cheetah3/Treadmill-v0",
+        "Cheetah3/Stairs-v0",
+        "Cheetah3/RopePull-v0",
+        "Cheetah3/RopePull-v0",
+    ]
     assert v1.task("rope_pull_stairs").kwargs["terrain"] == "stairs"
     assert all(t.episodes == 64 and len(set(t.seeds)) == 64 for t in v1.tasks)
     # v1 seeds are apart from the calibration seeds 0-39 of the task docstrings.
@@ -95,17 +99,20 @@ def test_frozen_protocol_refuses_changed_content(tmp_path):
     data["name"], data["version"] = "v2", 2
     data["hash"] = protocol_hash(data)
     assert protocol_from_dict(data).task("stairs").kwargs["rise"] == 0.15
-    assert load_protocol("v1").task("stairs").kwargs["rise"] == 0.178   # the old one still loads
+    assert load_protocol("v1").task("stairs").kwargs["rise"] == 0.178  # the old one still loads
 
 
-@pytest.mark.parametrize("change, message", [
-    (lambda d: d["tasks"][0].update(name="swim"), "name = 'swim': expected one of"),
-    (lambda d: d["tasks"][0].update(episodes=3), "episodes >= 1 and that many"),
-    (lambda d: d["tasks"][0].update(seeds=[0, 0]), "seeds repeat"),
-    (lambda d: d.update(policy_rate=-5), "policy_rate = -5.0"),
-    (lambda d: d.update(colour="red"), "unknown keys \\['colour'\\]"),
-    (lambda d: d.update(format="x"), "format = 'x'"),
-])
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        (lambda d: d["tasks"][0].update(name="swim"), "name = 'swim': expected one of"),
+        (lambda d: d["tasks"][0].update(episodes=3), "episodes >= 1 and that many"),
+        (lambda d: d["tasks"][0].update(seeds=[0, 0]), "seeds repeat"),
+        (lambda d: d.update(policy_rate=-5), "policy_rate = -5.0"),
+        (lambda d: d.update(colour="red"), "unknown keys \\['colour'\\]"),
+        (lambda d: d.update(format="x"), "format = 'x'"),
+    ],
+)
 def test_bad_protocols_are_refused_with_the_reason(change, message):
     d = copy.deepcopy(load_protocol("smoke").data)
     change(d)

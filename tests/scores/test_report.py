@@ -15,7 +15,9 @@ from scores.store import Store
 
 
 def _entry(name):
-    return Entry(name=name, kind="controller", env_kwargs={}, description=f"the {name} entry", file_sha256="0" * 64)
+    return Entry(
+        name=name, kind="controller", env_kwargs={}, description=f"the {name} entry", file_sha256="0" * 64
+    )
 
 
 def _episodes(protocol, level, spread, seed):
@@ -24,8 +26,17 @@ def _episodes(protocol, level, spread, seed):
     for t in protocol.tasks:
         for i, s in enumerate(t.seeds):
             score = float(np.clip(rng.normal(level, spread), 0, 100))
-            eps.append({"task": t.name, "index": i, "seed": s, "score": score, "success": score > 50,
-                        "failure": None, "metrics": {"success": score > 50}})
+            eps.append(
+                {
+                    "task": t.name,
+                    "index": i,
+                    "seed": s,
+                    "score": score,
+                    "success": score > 50,
+                    "failure": None,
+                    "metrics": {"success": score > 50},
+                }
+            )
     return eps
 
 
@@ -54,7 +65,7 @@ def test_tables_rank_by_iqm_with_intervals(board, capsys):
     rows = md[2:]
     assert [re.search(r"`(\w+)`", r).group(1) for r in rows] == ["better", "reference", "null"]
     ref_row = rows[1]
-    assert "| 0.50 [" in ref_row    # the reference against itself
+    assert "| 0.50 [" in ref_row  # the reference against itself
     poi = [float(r.split("|")[-3].split()[0]) for r in rows]
     assert poi[0] > 0.75 and poi[1] == 0.5 and poi[2] == 0.0
     assert main(["leaderboard", "--protocol", "smoke", "--db", str(db)]) == 0
@@ -84,11 +95,21 @@ def _chromium():
 
 
 def _browser(args, profile, timeout=120):
-    flags = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-             "--disable-component-update", "--disable-sync", "--no-first-run", f"--user-data-dir={profile}",
-             "--disable-dev-shm-usage", "--hide-scrollbars"]
-    return subprocess.run([_chromium(), *flags, *args], capture_output=True, text=True, timeout=timeout,
-                          check=False)
+    flags = [
+        "--headless",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-background-networking",
+        "--disable-component-update",
+        "--disable-sync",
+        "--no-first-run",
+        f"--user-data-dir={profile}",
+        "--disable-dev-shm-usage",
+        "--hide-scrollbars",
+    ]
+    return subprocess.run(
+        [_chromium(), *flags, *args], capture_output=True, text=True, timeout=timeout, check=False
+    )
 
 
 def test_html_page_in_headless_chromium(board, tmp_path):
@@ -114,7 +135,7 @@ def test_html_page_in_headless_chromium(board, tmp_path):
 
     img = iio.imread(shot)
     assert img.shape[0] == 2000 and img.shape[1] == 1400
-    assert img[..., :3].std() > 10     # not a blank page
+    assert img[..., :3].std() > 10  # not a blank page
     r = _browser(["--dump-dom", "--virtual-time-budget=5000", url], tmp_path / "profile2")
     dom = r.stdout
     assert r.returncode == 0, r.stderr[-2000:]

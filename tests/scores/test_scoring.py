@@ -48,7 +48,9 @@ def test_the_worse_controllers_fail_where_the_reference_succeeds():
     off falls on the stairs under pulls: their scores there are far below the reference's."""
     ref = {e["task"]: episode_score(e["task"], e["metrics"]) for e in _episodes(entry="reference")}
     qp = episode_score("treadmill", _episodes("treadmill", "qp")[0]["metrics"])
-    ncd = episode_score("rope_pull_stairs", _episodes("rope_pull_stairs", "no_contact_detection")[0]["metrics"])
+    ncd = episode_score(
+        "rope_pull_stairs", _episodes("rope_pull_stairs", "no_contact_detection")[0]["metrics"]
+    )
     assert qp < ref["treadmill"] - 50 and ncd < ref["rope_pull_stairs"] - 50
 
 
@@ -84,15 +86,35 @@ def test_missing_metrics_count_as_worst(task):
     assert episode_score(task, {}) == 0.0
 
 
-metric_values = st.one_of(st.none(), st.floats(allow_nan=True, allow_infinity=True), st.integers(-5, 100),
-                          st.booleans())
+metric_values = st.one_of(
+    st.none(), st.floats(allow_nan=True, allow_infinity=True), st.integers(-5, 100), st.booleans()
+)
 
 
 @settings(max_examples=200, deadline=None)
-@given(task=st.sampled_from(TASK_NAMES), over=st.dictionaries(
-    st.sampled_from(["cot", "velocity_rmse_mps", "max_offset_m", "time_to_success_s", "max_x_m", "platform_x_m",
-                     "pulls", "pulls_completed", "distance_m", "displacement_m", "success", "diverged",
-                     "speed_error_at_2.5"]), metric_values))
+@given(
+    task=st.sampled_from(TASK_NAMES),
+    over=st.dictionaries(
+        st.sampled_from(
+            [
+                "cot",
+                "velocity_rmse_mps",
+                "max_offset_m",
+                "time_to_success_s",
+                "max_x_m",
+                "platform_x_m",
+                "pulls",
+                "pulls_completed",
+                "distance_m",
+                "displacement_m",
+                "success",
+                "diverged",
+                "speed_error_at_2.5",
+            ]
+        ),
+        metric_values,
+    ),
+)
 def test_scores_stay_in_range_for_any_metrics(task, over):
     (ep,) = _episodes(task, "reference")
     s = episode_score(task, {**ep["metrics"], **over})

@@ -25,7 +25,8 @@ def test_iqm_matches_rliable():
 def test_probability_of_improvement_matches_rliable():
     rm = pytest.importorskip("rliable.metrics")
     assert stats.probability_of_improvement(_cols(X), _cols(Y)) == pytest.approx(
-        rm.probability_of_improvement(X, Y), abs=1e-12)
+        rm.probability_of_improvement(X, Y), abs=1e-12
+    )
     assert stats.probability_of_improvement(_cols(X), _cols(X)) == 0.5
     assert stats.probability_of_improvement(_cols(X + 200), _cols(X)) == 1.0
 
@@ -40,8 +41,9 @@ def _rliable_interval_estimates(fn, *arrays, reps):
     try:
         import rliable.library as lib
 
-        _, cis = lib.get_interval_estimates({"a": arrays if len(arrays) > 1 else arrays[0]},
-                                            lambda *a: np.array([fn(*a)]), reps=reps)
+        _, cis = lib.get_interval_estimates(
+            {"a": arrays if len(arrays) > 1 else arrays[0]}, lambda *a: np.array([fn(*a)]), reps=reps
+        )
         return float(cis["a"][0, 0]), float(cis["a"][1, 0])
     except Exception:  # rliable.library needs arch < 8, which fails to import under pandas 3
         pass

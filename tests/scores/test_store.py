@@ -16,14 +16,41 @@ ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 
 
 def _card(name="reference", n=3, score=50.0):
-    eps = [{"task": "stairs", "index": i, "seed": i, "score": score + i, "success": True, "failure": None,
-            "metrics": {"success": True, "cot": 4.0 + i}} for i in range(n)]
-    return {"format": "cheetah3-card/1", "protocol": {"name": "smoke", "version": 0, "hash": "h" * 64},
-            "entry": {"name": name, "kind": "controller", "env_kwargs": {}, "description": "",
-                      "file_sha256": "f" * 64, "author": ""},
-            "overall": {"iqm": score}, "tasks": {}, "episodes": eps,
-            "run": {"wall_s": 1.5, "backend": "process", "workers": 2, "machine": "m", "package_version": "0.1.0",
-                    "git_revision": "abc"}}
+    eps = [
+        {
+            "task": "stairs",
+            "index": i,
+            "seed": i,
+            "score": score + i,
+            "success": True,
+            "failure": None,
+            "metrics": {"success": True, "cot": 4.0 + i},
+        }
+        for i in range(n)
+    ]
+    return {
+        "format": "cheetah3-card/1",
+        "protocol": {"name": "smoke", "version": 0, "hash": "h" * 64},
+        "entry": {
+            "name": name,
+            "kind": "controller",
+            "env_kwargs": {},
+            "description": "",
+            "file_sha256": "f" * 64,
+            "author": "",
+        },
+        "overall": {"iqm": score},
+        "tasks": {},
+        "episodes": eps,
+        "run": {
+            "wall_s": 1.5,
+            "backend": "process",
+            "workers": 2,
+            "machine": "m",
+            "package_version": "0.1.0",
+            "git_revision": "abc",
+        },
+    }
 
 
 def test_add_and_read_back(tmp_path):
@@ -38,8 +65,9 @@ def test_add_and_read_back(tmp_path):
         assert s.latest("x" * 64) == []
         eps = s.episodes(b)
         assert [e["score"] for e in eps] == [60.0, 61.0, 62.0] and eps[1]["metrics"]["cot"] == 5.0
-        row = s.conn.execute("SELECT protocol_hash, git_revision, file_sha256, wall_s, machine FROM entries "
-                             "WHERE id = 1").fetchone()
+        row = s.conn.execute(
+            "SELECT protocol_hash, git_revision, file_sha256, wall_s, machine FROM entries WHERE id = 1"
+        ).fetchone()
         assert row == ("h" * 64, "abc", "f" * 64, 1.5, "m")
 
 
@@ -57,7 +85,7 @@ def test_a_failed_write_leaves_nothing(tmp_path):
     with Store(tmp_path / "s.sqlite") as s:
         s.add("reference", _card())
         bad = _card()
-        bad["episodes"].append(dict(bad["episodes"][0]))   # a duplicate (task, index): the insert fails
+        bad["episodes"].append(dict(bad["episodes"][0]))  # a duplicate (task, index): the insert fails
         with pytest.raises(sqlite3.IntegrityError):
             s.add("reference", bad)
         assert s.count() == 1
@@ -102,7 +130,7 @@ def test_a_process_killed_during_a_write_leaves_the_database_as_it_was(tmp_path)
         assert s.count() == 1
         assert [c["submission"]["name"] for c in s.latest("h" * 64)] == ["reference"]
         assert s.conn.execute("SELECT COUNT(*) FROM episodes").fetchone()[0] == 3
-        assert s.add("after", _card("after")) == 2    # and it takes new entries
+        assert s.add("after", _card("after")) == 2  # and it takes new entries
 
 
 def test_default_path(monkeypatch, tmp_path):
