@@ -14,11 +14,18 @@ Per leg (paper eq. 8 with feedforward, plus the joint-PD mode):
 with p, v = J q̇ from the encoders (closed-form kinematics, ``cheetah3_gym.kinematics``),
 then clipped to the torque–speed envelope of ``Cheetah3Params``.
 
-Electrical power (per motor; i = τ / (K_t N) the motor current):
-    P = i² R + τ ω        (copper loss + mechanical power)
+Electrical power per motor, in the convention of the MIT actuator model (the constants'
+documentation in ``Cheetah3Params``: ``motor_kt``, ``motor_resistance``, ``copper_loss_factor``):
+
+    i_q = τ / (1.5 K_t N)            q-axis (peak phase) current, τ the joint torque
+    P   = 1.5 R i_q² + τ ω           copper loss of three phases + mechanical power
+
 summed over the twelve motors on the shared DC bus: a braking motor's negative mechanical
 power feeds the others; the bus total is clipped at zero (no energy credited back into
-the battery). The computer's 85 W is not included (paper Sec. IV-A).
+the battery). The drives are lossless and the computer's 85 W is not included (paper
+Sec. IV-A), so the bus power is the battery power the paper's CoT uses. The kernel takes
+1.5 K_t (``K_KT``: ``Cheetah3Params.motor_torque_per_amp``) and 1.5 R (``K_RES``:
+``Cheetah3Params.motor_loss_resistance``) from its constants vector.
 """
 
 from __future__ import annotations
@@ -92,14 +99,30 @@ def leg_kernel(qpos, qvel, act_torque, cmd, hips, sides, const, tau_max, w_max, 
                 tau = -lim
             ctrl_out[j] = tau
     # Electrical power of the actual actuator torques (copper loss + mechanical).
-    kt = const[K_KT]
-    res = const[K_RES]
-    bus = 0.0
-    for j in range(12):
-        tq = act_torque[j]
-        cur = tq / (kt * gears[j % 3])
-        bus += cur * cur * res + tq * qvel[6 + j]
-    if bus < 0.0:
-        bus = 0.0
+    bus = bus_power(act_torque, qvel[6:18], gears, const[K_KT], const[K_RES])
     energy[0] += bus * dt
     energy[1] = bus
+
+
+@njit(cache=True)
+def bus_power(joint_torque, joint_speed, gears, torque_per_amp, loss_resistance):
+    """Battery power of the twelve motors, W (module docstring): Σ (R_loss i_q² + τ ω) with
+    i_q = τ / (torque_per_amp · N), clipped at zero. ``gears``: (3,) per joint kind."""
+    bus = 0.0
+    for j in range(12):
+        tq = joint_torque[j]
+        cur = tq / (torque_per_amp * gears[j % 3])
+        bus += cur * cur * loss_resistance + tq * joint_speed[j]
+    if bus < 0.0:
+        bus = 0.0
+    return bus
+
+
+def motor_power_terms(params, joint_torque, joint_speed) -> tuple[np.ndarray, np.ndarray]:
+    """Per joint (12,): copper loss and mechanical power, W, of joint torques (N·m) at joint
+    speeds (rad/s), legs FR, FL, HR, HL × (abad, hip, knee). Their sum, clipped at zero, is
+    :func:`bus_power`; the split is for reports."""
+    tau = np.asarray(joint_torque, dtype=float).reshape(12)
+    w = np.asarray(joint_speed, dtype=float).reshape(12)
+    cur = tau / (params.motor_torque_per_amp * np.tile(params.joint_gear_ratios, 4))
+    return params.motor_loss_resistance * cur**2, tau * w

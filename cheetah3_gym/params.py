@@ -121,12 +121,40 @@ class Cheetah3Params:
     torque_error: float = 0.10
     """Static torque error bound (Sec. II-B: about ±10 %). Used by randomisation only."""
     motor_kt: float = 0.266
-    """Motor torque constant, N·m/A (MIT ActuatorModel)."""
+    """Motor constant K_t, N·m/A (MIT ActuatorModel), in that model's convention: the
+    per-phase constant (flux linkage × pole pairs), so that the motor torque is
+    τ_m = 1.5 K_t i_q, with i_q the q-axis current of the amplitude-invariant dq transform
+    (the peak phase current). The MIT code writes ``iDes = tauDesMotor / (_kt * 1.5)`` and
+    ``tau = 1.5 * _kt * (v - bemf) / _R``; the MIT motor-drive firmware states the same
+    constant as "KT = WB·NPP·3/2, N·m per peak phase amp". The factor 1.5 is
+    ``motor_torque_current_factor``; ``motor_torque_per_amp`` = 1.5 K_t = 0.399 N·m/A."""
+    motor_torque_current_factor: float = 1.5
+    """τ_m = factor · K_t · i_q (see ``motor_kt``): 3/2 of the amplitude-invariant dq
+    transform (MIT ActuatorModel)."""
     motor_resistance: float = 0.45
-    """Winding resistance, Ω (MIT ActuatorModel)."""
+    """Winding resistance per phase, Ω (MIT ActuatorModel: the R of its q-axis voltage
+    equation v_q = R i_q + e, which is the phase resistance in the amplitude-invariant dq
+    frame). Check (derived): at the Table II stall torque, 230 N·m / 7.67 = 30.0 N·m at the
+    motor, i_q = 30.0 / 0.399 = 75 A needs v_q = R i_q = 34 V, within the 65 V bus's
+    sinusoidal limit 65 / √3 = 37.5 V; reading K_t as torque per amp (i = τ / K_t, 113 A)
+    would need 51 V, so the 230 N·m of Table II could not be reached at stall."""
+    copper_loss_factor: float = 1.5
+    """Copper loss of the three phase windings at peak phase current i_q: 3 · R (i_q/√2)²
+    = 1.5 R i_q² (= 3/2 R (i_d² + i_q²) with i_d = 0, as the drives command). Together:
+    P_cu = 1.5 R (τ_m / (1.5 K_t))² = R τ_m² / (1.5 K_t²) per motor, 2/3 of the
+    i = τ / K_t, P = i² R reading (``motor_loss_resistance`` = 1.5 R = 0.675 Ω)."""
     battery_voltage: float = 65.0
+    """Bus voltage, V (MIT ActuatorModel). Used only in the derivations above: the drives
+    are modelled lossless (battery power = the motors' electrical power, ``actuators``), and
+    the speed envelope is Table II's (``corner_speed_fraction``)."""
     computer_power: float = 85.0
-    """W drawn by the locomotion computer, excluded from CoT (Sec. IV-A)."""
+    """W drawn by the locomotion computer, excluded from CoT (Sec. IV-A: "power consumption
+    was logged by measuring battery current, and does not include ... the computer").
+    The simulated battery power is what the twelve motors draw: copper loss plus mechanical
+    power, with braking motors feeding the others on the shared bus and nothing charged back
+    into the battery (``cheetah3_gym.actuators``). Not modelled, because the paper gives no
+    number for them: drive switching and conduction losses and the leg controllers' own
+    electronics, which the hardware's battery current includes."""
 
     # --- Joint ranges (Sec. II-A, II-B) ----------------------------------------------------
     abad_range: tuple[float, float] = (-math.radians(50.0), math.radians(50.0))
@@ -153,10 +181,13 @@ class Cheetah3Params:
                 raise ValueError(f"Cheetah3Params.{f.name} = {value!r}: expected finite numbers")
         positive = ("total_mass", "thigh_length", "shank_length", "gear_ratio", "knee_chain_ratio",
                     "actuator_max_torque", "actuator_max_speed", "foot_radius", "motor_kt",
-                    "current_loop_bandwidth_hz")
+                    "motor_torque_current_factor", "current_loop_bandwidth_hz")
         for name in positive:
             if getattr(self, name) <= 0:
                 raise ValueError(f"Cheetah3Params.{name} = {getattr(self, name)!r}: expected > 0")
+        for name in ("motor_resistance", "copper_loss_factor"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"Cheetah3Params.{name} = {getattr(self, name)!r}: expected >= 0")
         if self.trunk_mass <= 0:
             raise ValueError(f"legs weigh {self.leg_mass * 4:.3f} kg, more than total_mass = "
                              f"{self.total_mass!r}: expected legs lighter than the robot")
@@ -200,6 +231,16 @@ class Cheetah3Params:
     def joint_armature(self) -> np.ndarray:
         """Reflected rotor inertia per joint kind, I_r · N², kg·m²."""
         return self.rotor_inertia * self.joint_gear_ratios**2
+
+    @property
+    def motor_torque_per_amp(self) -> float:
+        """N·m of motor torque per A of q-axis (peak phase) current: 1.5 K_t (``motor_kt``)."""
+        return self.motor_torque_current_factor * self.motor_kt
+
+    @property
+    def motor_loss_resistance(self) -> float:
+        """Ω such that the copper loss is this times i_q²: 1.5 R (``copper_loss_factor``)."""
+        return self.copper_loss_factor * self.motor_resistance
 
     @property
     def current_loop_time_constant(self) -> float:

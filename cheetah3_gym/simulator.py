@@ -173,8 +173,8 @@ class Simulator:
         self._const[K_L2] = p.shank_length
         self._const[K_D] = p.abad_offset
         self._const[K_DT] = self.physics_dt
-        self._const[K_KT] = p.motor_kt
-        self._const[K_RES] = p.motor_resistance
+        self._const[K_KT] = p.motor_torque_per_amp      # 1.5 K_t (actuators: power)
+        self._const[K_RES] = p.motor_loss_resistance    # 1.5 R
         self._enc_state = np.zeros(12)
         self._q_enc = np.zeros(12)
         self._qd_filt = np.zeros(12)

@@ -162,11 +162,60 @@ def test_energy_integrates_power():
         sim.step(cmd)
         powers.append(sim.power_w)
     assert sim.energy_j == pytest.approx(np.mean(powers) * 1.0, rel=0.05)
-    # Standing in a crouch costs copper loss: i = τ / (Kt N), P = i² R per motor.
+    # Standing in a crouch costs copper loss: i_q = τ / (1.5 Kt N), P = 1.5 R i_q² per motor.
     tau = sim.ground_truth().tau
     gears = np.tile(sim.params.joint_gear_ratios, 4)
-    copper = np.sum((tau / (sim.params.motor_kt * gears)) ** 2 * sim.params.motor_resistance)
+    p = sim.params
+    copper = np.sum(1.5 * p.motor_resistance * (tau / (1.5 * p.motor_kt * gears)) ** 2)
     assert sim.power_w == pytest.approx(copper, rel=0.1)
+
+
+def test_power_convention_at_a_hand_computed_operating_point():
+    """The MIT actuator model's convention (params.motor_kt): a knee holding 29 N·m at rest
+    and a hip driving 10 N·m at 2 rad/s, worked by hand:
+
+    knee: N = 7.67 · 1.15 = 8.8205, τ_m = 3.2878 N·m, i_q = τ_m / (1.5 · 0.266) = 8.2401 A,
+          P = 1.5 · 0.45 · i_q² = 45.832 W;
+    hip:  τ_m = 10 / 7.67 = 1.30378 N·m, i_q = 3.26762 A, P = 7.2073 W + 10 · 2 = 27.2073 W.
+    """
+    from cheetah3_gym.actuators import bus_power, motor_power_terms
+
+    p = Cheetah3Params()
+    tau = np.zeros(12)
+    w = np.zeros(12)
+    tau[2], tau[4], w[4] = 29.0, 10.0, 2.0          # FR knee, FL hip
+    total = bus_power(tau, w, p.joint_gear_ratios, p.motor_torque_per_amp, p.motor_loss_resistance)
+    assert total == pytest.approx(45.832 + 27.2073, abs=2e-3)
+    copper, mech = motor_power_terms(p, tau, w)
+    assert copper[2] == pytest.approx(45.832, abs=1e-3) and copper[4] == pytest.approx(7.2073, abs=1e-3)
+    assert mech[4] == 20.0 and mech[2] == 0.0
+    # The simulator's kernel integrates exactly this power (the constants come from params).
+    sim = Simulator(config=SimConfig(sensor_noise=False))
+    sim.reset(seed=0)
+    d = sim.data
+    from cheetah3_gym.actuators import leg_kernel
+    energy = np.zeros(2)
+    qvel = d.qvel.copy()
+    qvel[6:18] = w
+    leg_kernel(d.qpos, qvel, tau, LegCommand().data, sim._hips, sim._sides, sim._const,
+               sim._tau_max, sim._w_max, sim._w_corner, sim._gears, sim._enc_state.copy(),
+               np.zeros(12), np.zeros(12), np.zeros(12), energy)
+    assert energy[1] == pytest.approx(total, rel=1e-12)
+    assert energy[0] == pytest.approx(total * sim.physics_dt, rel=1e-12)
+    # A braking motor feeds the bus, but nothing is charged back into the battery.
+    w[4] = -50.0
+    assert bus_power(tau, w, p.joint_gear_ratios, p.motor_torque_per_amp, p.motor_loss_resistance) == 0.0
+
+
+def test_power_convention_constants_are_documented_in_params():
+    p = Cheetah3Params()
+    assert p.motor_torque_per_amp == pytest.approx(0.399)
+    assert p.motor_loss_resistance == pytest.approx(0.675)
+    # Stall at the Table II torque fits the bus's sinusoidal voltage limit in this convention.
+    i_q = p.actuator_max_torque / p.gear_ratio / p.motor_torque_per_amp
+    assert p.motor_resistance * i_q < p.battery_voltage / math.sqrt(3)
+    with pytest.raises(ValueError, match="copper_loss_factor = -1"):
+        Cheetah3Params(copper_loss_factor=-1.0)
 
 
 def test_cartesian_pd_holds_a_foot_target():
