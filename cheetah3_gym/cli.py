@@ -30,6 +30,7 @@ SUBCOMMANDS: tuple[str, ...] = (
     "cheetah3_gym.cli_run",
     "envs.cli",
     "scores.cli",  # score, leaderboard
+    "cheetah3_gym.reproduce",
 )
 
 #: What ``cheetah3`` with no arguments runs.

@@ -376,6 +376,11 @@ def _run_flat(args) -> int:
           f"speed={speed:g} seed={args.seed}")
     for k in keys:
         print(f"  {k:22s} {_text(result[k])}")
+    perc = result.get("perception", {})
+    print("  perception (estimate - truth): " + "  ".join(
+        f"{k}={_text(perc[k])}" for k in ("velocity_rmse_mps", "height_rmse_m", "roll_rmse_deg",
+                                          "pitch_rmse_deg", "contact_precision", "contact_recall",
+                                          "touchdown_delay_ms") if k in perc))
     if args.video:
         print(f"  video written to {args.video}")
     return 0

@@ -82,12 +82,49 @@ def make_env(spec: RunSpec, render_mode: str | None = None):
     return FlatEnv(**kw)
 
 
-def run_flat(spec: RunSpec) -> EpisodeMetrics:
-    """Run one episode of the flat task with the reference policy; its metrics."""
+def tap_stack(env, fn) -> None:
+    """Call ``fn(reading, output)`` after every tick of ``env``'s reference stack, while the
+    simulator is still at the instant of ``reading`` (so the stack's estimate and the truth
+    refer to the same state). For measurements only: ``fn`` must change nothing. Install it
+    after ``env.reset``."""
+    stack = env.unwrapped.controller
+    inner = stack.step
+
+    def step(reading, *args, **kwargs):
+        out = inner(reading, *args, **kwargs)
+        fn(reading, out)
+        return out
+
+    stack.step = step
+
+
+def tap_perception(env, settle_s: float):
+    """A :class:`cheetah3_gym.perception.PerceptionRecorder` fed every tick of ``env``'s
+    stack (:func:`tap_stack`): its estimate and its contact detector's ŝ against the
+    simulator's truth."""
+    from cheetah3_gym.perception import PerceptionRecorder
+
+    sim = env.unwrapped.sim
+    stack = env.unwrapped.controller
+    rec = PerceptionRecorder(sim.foot_geom_ids, sim.control_dt, settle_s=settle_s, model=sim.model)
+    tap_stack(env, lambda reading, out: rec.record(reading.time, sim.data, out.estimate,
+                                                   stack.contact_estimate))
+    return rec
+
+
+def run_flat(spec: RunSpec, observer=None) -> EpisodeMetrics:
+    """Run one episode of the flat task with the reference policy; its metrics, with
+    ``extra["perception"]``: the estimator and the contact detector against ground truth
+    (``cheetah3_gym.perception``). ``observer(sim, stack)``, if given, is called after every
+    tick of the stack (:func:`tap_stack`; reports sample energy and state with it)."""
     env = make_env(spec, render_mode="rgb_array" if spec.video else None)
     writer = _VideoWriter(spec.video, env.metadata["render_fps"]) if spec.video else None
     try:
         env.reset(seed=spec.seed)
+        perception = tap_perception(env, spec.settle_s)
+        if observer is not None:
+            sim, stack = env.sim, env.controller
+            tap_stack(env, lambda reading, out: observer(sim, stack))
         if writer is not None:
             writer.append(env.render())
         steps = int(round(spec.duration * env.policy_rate))
@@ -101,7 +138,9 @@ def run_flat(spec: RunSpec) -> EpisodeMetrics:
                 print(f"\r  t = {env.sim.time:5.1f} / {spec.duration:.1f} s", end="", file=sys.stderr, flush=True)
         if spec.progress:
             print("", file=sys.stderr)
-        return env.episode_record()
+        record = env.episode_record()
+        record.extra["perception"] = perception.finish()
+        return record
     finally:
         if writer is not None:
             writer.close()
