@@ -182,8 +182,14 @@ for _g in (
     # the 0.4 s bound pitches ±20° and falls within seconds at 1.5 m/s; 0.3 s holds it
     # (benchmarks/stack_cases.py).
     _gait("bound", 0.3, 0.4, (0.0, 0.0, 0.5, 0.5)),
-    _gait("pronk", 0.5, 0.5, (0.0, 0.0, 0.0, 0.0)),
-    _gait("gallop", 0.4, 0.2, (0.0, 0.857, 0.357, 0.5)),
+    # Pronk and rotary gallop: the MIT code's MPC gait table (offsets and stance in 10 MPC
+    # steps: pronk (0,0,0,0)/4, gallop (0,2,7,9)/4), at 0.3 s like the bound. Tried in
+    # closed loop (Kalman estimator, contact detection, noise; 8 s, seed 0): the phase-based
+    # timings fall within 1 s of the switch (pronk 0.5 s / 0.5 and the MPC paper's 150 ms
+    # stance / 350 ms flight; gallop 0.4 s / 0.2, 80 ms stances), the 0.3 s ones hold
+    # (pronk 0.5 m/s within 4°, gallop 2 m/s within 7° of roll and pitch).
+    _gait("pronk", 0.3, 0.4, (0.0, 0.0, 0.0, 0.0)),
+    _gait("gallop", 0.3, 0.4, (0.0, 0.2, 0.7, 0.9)),
     _gait("walk", 1.25, 0.8, (0.25, 0.0, 0.75, 0.5)),
 ):
     register_gait(_g)

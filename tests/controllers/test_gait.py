@@ -45,7 +45,7 @@ def test_registry_has_the_reference_gaits_with_reference_numbers():
     for name in ("stand", "trot", "trot-run", "bound", "pace", "pronk", "gallop", "walk"):
         assert name in GAITS
     assert GAITS["trot"] == Gait("trot", 0.5, (0.5,) * 4, (0, 0.5, 0.5, 0))
-    assert GAITS["gallop"].offsets == (0.0, 0.857, 0.357, 0.5)
+    assert GAITS["gallop"].offsets == (0.0, 0.2, 0.7, 0.9)
     assert GAITS["walk"].period == 1.25 and GAITS["walk"].stance_fraction == (0.8,) * 4
     assert GAITS["stand"].is_standing and not GAITS["trot"].is_standing
 

@@ -1,0 +1,947 @@
+"""``cheetah3 reproduce``: the paper's experiments re-run in simulation, written as a report.
+
+    cheetah3 reproduce [--out DIR] [--quick] [--workers N]
+
+Runs the experiments of the Cheetah 3 paper (Bledt et al., IROS 2018, Sec. II-B, III-A,
+III-H, IV) and of its companion MPC paper (Di Carlo et al., IROS 2018) on the simulated
+robot with the blind reference controller (Kalman estimator, contact detection, sensor
+noise), and writes ``DIR/report.md``, ``DIR/report.html`` (static, the same content),
+``DIR/results.json`` (every number) and ``DIR/figures/*.png``. Every simulated figure
+stands beside the paper's, with the ratio simulated / paper.
+
+Experiments (``Settings`` gives their sizes; ``--quick`` uses fewer points and seeds):
+
+* **Fig. 5**: battery power and CoT against speed for the trot (balance QP and convex MPC),
+  the bound and the pace, as 1 s averages of steady-state running, with a linear fit of
+  power to speed per gait. The paper ran on a treadmill; a belt at constant speed is an
+  inertial frame, so the runs here are on flat ground at the commanded speed (the same
+  physics, without the belt's edges).
+* **Sec. II-B**: vertical force capability of one leg against leg extension, the foot
+  straight below the hip: the largest |f_z| with every joint torque ``|Jᵀ f| ≤ τ_max``
+  (``Cheetah3Params.joint_max_torque``), from the closed-form leg kinematics.
+* **Power budget**: where the battery power goes (copper loss per joint kind, mechanical
+  power) standing and trotting, for the CoT comparison.
+* **Gaits** (MPC paper): each registered gait over a speed ladder; the top speed is the
+  highest rung held for ``hold_s`` without a fall, on every seed, at a steady speed
+  within 15 % of the command; lateral trot and turning in place; kick recovery.
+* **Sec. IV-C, Fig. 7**: blind stairs (``Cheetah3/Stairs-v0`` defaults) over seeds with a
+  strip of frames; rope pulls on the stairs (``Cheetah3/RopePull-v0``, ``terrain="stairs"``).
+* **Fig. 6**: postures with the same controllers: knees backward while trotting, an
+  exaggerated yaw of the trunk over planted feet.
+* **Sec. III-A, III-H**: perception, per gait and on the stairs
+  (``cheetah3_gym.perception``).
+
+This module belongs to the command-line layer: it imports ``envs`` and ``controllers``
+(lazily, inside the experiment functions) and matplotlib (``pip install matplotlib``).
+"""
+
+from __future__ import annotations
+
+import html
+import json
+import math
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+# --------------------------------------------------------------------------------------
+# The papers' numbers (each with where it comes from)
+# --------------------------------------------------------------------------------------
+
+PAPER = {
+    "lowest_cot_trot": (0.45, "Paper Sec. IV-A and abstract: lowest CoT 0.45, trotting"),
+    "force_min_extension_n": (700.0, "Paper Sec. II-B: over 700 N per leg, leg minimally extended"),
+    "force_70pct_extension_n": (1000.0, "Paper Sec. II-B: over 1000 N per leg at 70 % extension"),
+    "trot": (1.2, "MPC paper: trot to 1.2 m/s"),
+    "trot-run": (1.7, "MPC paper: flying trot 1.7 m/s"),
+    "bound": (2.5, "MPC paper: bound 2.5 m/s"),
+    "gallop": (3.0, "MPC paper: rotary gallop 3.0 m/s"),
+    "lateral_mps": (1.0, "MPC paper: 1 m/s lateral"),
+    "yaw_rate_radps": (math.pi, "MPC paper: 180°/s yaw"),
+    "kick_mps": (1.0, "MPC paper: recovers from kicks over 1 m/s sideways"),
+    "kick_tilt_deg": (10.0, "MPC paper: within about 10° of roll and pitch"),
+}
+
+#: Gaits whose hardware speed the MPC paper gives (the others have no paper number).
+GAIT_NAMES_PAPER = {"trot": "trot", "trot-run": "flying trot", "bound": "bound", "gallop": "rotary gallop",
+                    "pace": "pace", "pronk": "pronk", "walk": "walk"}
+
+
+@dataclass(frozen=True)
+class Settings:
+    """How much of each experiment to run."""
+
+    name: str
+    fig5: dict = field(default_factory=dict)
+    """(gait, controller) label → commanded speeds, m/s."""
+    fig5_points_s: float = 8.0
+    """Seconds of 1 s points per run, after ``settle_s``."""
+    settle_s: float = 3.0
+    ladders: dict = field(default_factory=dict)
+    """Gait → speed ladder, m/s."""
+    hold_s: float = 10.0
+    seeds: int = 3
+    stairs_seeds: int = 10
+    rope_seeds: int = 10
+    task_max_steps: int | None = None
+    """Cap on a task episode's policy steps (50 Hz), for tests; None: the task's own limit."""
+    frames: bool = True
+
+
+FULL = Settings(
+    name="full",
+    fig5={"trot-qp": (0.25, 0.5, 0.75, 1.0, 1.25), "trot-mpc": (0.5, 0.75, 1.0, 1.25, 1.5, 2.0),
+          "bound-mpc": (1.0, 1.5, 2.0), "pace-mpc": (0.5, 0.75, 1.0, 1.25)},
+    ladders={"trot": (1.0, 1.5, 2.0, 2.5), "trot-run": (1.5, 2.0, 2.5, 3.0), "bound": (1.5, 2.0, 2.5),
+             "gallop": (2.0, 2.5, 3.0, 3.5), "pace": (1.0, 1.5, 2.0), "pronk": (0.5, 1.0, 1.5),
+             "walk": (0.3, 0.5, 0.8)},
+    hold_s=10.0, seeds=3, stairs_seeds=10, rope_seeds=10)
+
+QUICK = Settings(
+    name="quick",
+    fig5={"trot-qp": (0.5, 1.0), "trot-mpc": (0.5, 1.0, 1.5), "bound-mpc": (1.5,), "pace-mpc": (0.75,)},
+    fig5_points_s=4.0,
+    ladders={"trot": (1.5, 2.5), "trot-run": (2.0, 3.0), "bound": (2.0, 2.5), "gallop": (2.5, 3.0),
+             "pace": (1.0, 1.5), "pronk": (0.5, 1.0), "walk": (0.5,)},
+    hold_s=5.0, seeds=1, stairs_seeds=2, rope_seeds=2)
+
+#: Smallest setting: every experiment and figure, seconds of simulation each (tests).
+SMOKE = Settings(
+    name="smoke",
+    fig5={"trot-qp": (0.5,), "trot-mpc": (1.0,), "bound-mpc": (1.5,), "pace-mpc": (0.75,)},
+    fig5_points_s=1.0, settle_s=2.2,
+    ladders={"trot": (1.0,), "trot-run": (1.5,), "bound": (1.5,), "gallop": (2.0,), "pace": (1.0,),
+             "pronk": (0.5,), "walk": (0.3,)},
+    hold_s=1.0, seeds=1, stairs_seeds=1, rope_seeds=1, task_max_steps=150)
+
+SETTINGS = {"full": FULL, "quick": QUICK, "smoke": SMOKE}
+
+
+# --------------------------------------------------------------------------------------
+# Tick observers (run inside ``run_flat``; they read, never change, the simulation)
+# --------------------------------------------------------------------------------------
+
+class _Sampler:
+    """1 s averages of battery power and speed after ``settle_s``, the power split by joint
+    kind, tilt after ``watch_from`` and frames at given times."""
+
+    def __init__(self, params, settle_s: float, frames_at=(), watch_from: float = math.inf,
+                 frame_size=(240, 320)):
+        from cheetah3_gym.actuators import motor_power_terms
+
+        self._terms = motor_power_terms
+        self.params = params
+        self.settle_s = settle_s
+        self.points: list[tuple[float, float]] = []     # (speed m/s, power W)
+        self._t0 = None
+        self._path = 0.0
+        self._last_xy = None
+        self._win = None                                 # (t, path, energy) at window start
+        self.copper = np.zeros(3)
+        self.mech_pos = np.zeros(3)
+        self.mech_neg = np.zeros(3)
+        self._n_split = 0
+        self.frames_at = sorted(frames_at)
+        self.frames: list[np.ndarray] = []
+        self._renderer = None
+        self._frame_size = frame_size
+        self.watch_from = watch_from
+        self.max_tilt_after = 0.0
+        self.peak_lateral_after = 0.0
+        self.steady_path = 0.0
+        self.steady_t = 0.0
+        self._yaw_last = None
+        self.steady_yaw = 0.0                            # unwrapped yaw change after settle_s
+
+    def __call__(self, sim, ctrl) -> None:
+        d = sim.data
+        t = sim.time
+        xy = (float(d.qpos[0]), float(d.qpos[1]))
+        if self._last_xy is not None:
+            step = math.hypot(xy[0] - self._last_xy[0], xy[1] - self._last_xy[1])
+            self._path += step
+            if t > self.settle_s:
+                self.steady_path += step
+                self.steady_t += sim.control_dt
+        self._last_xy = xy
+        if t >= self.settle_s:
+            from cheetah3_gym.metrics import yaw_from_quaternion
+
+            yaw = yaw_from_quaternion(d.qpos[3:7])
+            if self._yaw_last is not None:
+                self.steady_yaw += math.remainder(yaw - self._yaw_last, 2 * math.pi)
+            self._yaw_last = yaw
+            if self._win is None:
+                self._win = (t, self._path, sim.energy_j)
+            elif t - self._win[0] >= 1.0 - 1e-9:
+                dt = t - self._win[0]
+                self.points.append(((self._path - self._win[1]) / dt, (sim.energy_j - self._win[2]) / dt))
+                self._win = (t, self._path, sim.energy_j)
+            cu, me = self._terms(self.params, d.actuator_force, d.qvel[6:18])
+            self.copper += cu.reshape(4, 3).sum(0)
+            self.mech_pos += np.clip(me, 0, None).reshape(4, 3).sum(0)
+            self.mech_neg += np.clip(me, None, 0).reshape(4, 3).sum(0)
+            self._n_split += 1
+        if t >= self.watch_from:
+            from cheetah3_gym.metrics import roll_pitch_from_quaternion, yaw_from_quaternion
+
+            roll, pitch = roll_pitch_from_quaternion(d.qpos[3:7])
+            self.max_tilt_after = max(self.max_tilt_after, math.degrees(max(abs(roll), abs(pitch))))
+            yaw = yaw_from_quaternion(d.qpos[3:7])
+            vy = -math.sin(yaw) * d.qvel[0] + math.cos(yaw) * d.qvel[1]
+            self.peak_lateral_after = max(self.peak_lateral_after, abs(vy))
+        if self.frames_at and t >= self.frames_at[0] - 1e-9:
+            self.frames_at.pop(0)
+            self.frames.append(_render(sim, self))
+
+    def power_split(self) -> dict:
+        n = max(self._n_split, 1)
+        return {"copper_w": (self.copper / n).tolist(), "mech_positive_w": (self.mech_pos / n).tolist(),
+                "mech_negative_w": (self.mech_neg / n).tolist()}
+
+
+def _render(sim, holder) -> np.ndarray:
+    import mujoco
+
+    if holder._renderer is None:
+        h, w = holder._frame_size
+        holder._renderer = mujoco.Renderer(sim.model, height=h, width=w)
+    mujoco.mj_kinematics(sim.model, sim.data)
+    mujoco.mj_camlight(sim.model, sim.data)
+    holder._renderer.update_scene(sim.data, camera=sim.model.camera("tracking").id)
+    return holder._renderer.render().copy()
+
+
+# --------------------------------------------------------------------------------------
+# Experiments (top-level functions: they run in worker processes)
+# --------------------------------------------------------------------------------------
+
+def exp_flat(controller: str = "mpc", gait: str = "trot", speed: float = 0.0, lateral: float = 0.0,
+             yaw_rate: float = 0.0, seed: int = 0, duration: float = 10.0, settle_s: float = 3.0,
+             knees: str = "forward", push_n: float = 0.0, push_time: float = 5.0,
+             frames_at=(), ramp_s: float = 1.0) -> dict:
+    """One ``run_flat`` episode with a :class:`_Sampler`: metrics, perception, 1 s power
+    points, power split, tilt and lateral speed after ``push_time`` (when pushed), frames."""
+    from cheetah3_gym.runner import RunSpec, run_flat
+    from cheetah3_gym.simulator import Simulator
+
+    spec = RunSpec(controller=controller, gait=gait, speed=speed, lateral=lateral, yaw_rate=yaw_rate,
+                   seed=seed, duration=duration, settle_s=settle_s, knees=knees, push_n=push_n,
+                   push_time=push_time, ramp_s=ramp_s)
+    sim = Simulator(config=spec.sim)
+    sampler = _Sampler(sim.params, settle_s, frames_at=frames_at,
+                       watch_from=push_time if push_n else math.inf)
+    m = run_flat(spec, sim=sim, observer=sampler).as_dict()
+    if sampler._renderer is not None:
+        sampler._renderer.close()
+    return {"metrics": _jsonable(m), "points": sampler.points, "split": sampler.power_split(),
+            "steady_speed_mps": sampler.steady_path / sampler.steady_t if sampler.steady_t else float("nan"),
+            "steady_yaw_rate_radps": sampler.steady_yaw / sampler.steady_t if sampler.steady_t else float("nan"),
+            "max_tilt_after_deg": sampler.max_tilt_after, "peak_lateral_after_mps": sampler.peak_lateral_after,
+            "frames": sampler.frames}
+
+
+def exp_task(task: str, seed: int, frames_every_s: float = 0.0, max_steps: int | None = None,
+             **task_kwargs) -> dict:
+    """One episode of a task environment with the reference controller: its metrics,
+    perception (a probe on the controller's tick) and frames every ``frames_every_s``."""
+    from cheetah3_gym.perception import PerceptionRecorder
+    from envs.runner import make_task_env
+
+    env, _ = make_task_env(task, render_mode="rgb_array" if frames_every_s else None,
+                           max_episode_steps=max_steps, **task_kwargs)
+    base = env.unwrapped
+    env.reset(seed=seed)
+    sim, ctrl = base.sim, base.controller
+    perception = PerceptionRecorder(sim.foot_geom_ids, sim.control_dt, settle_s=base.stand_s + 1.0,
+                                    model=sim.model)
+    inner = ctrl.step
+
+    def probed_step(reading, *args, **kwargs):
+        out = inner(reading, *args, **kwargs)
+        perception.record(reading.time, sim.data, ctrl.estimate, ctrl.contact_estimate)
+        return out
+
+    ctrl.step = probed_step
+    frames, next_frame = [], 0.0
+    info: dict = {}
+    try:
+        while True:
+            if frames_every_s and sim.time >= next_frame - 1e-9:
+                frames.append(env.render()[::2, ::2].copy())
+                next_frame += frames_every_s
+            _, _, terminated, truncated, info = env.step(None)
+            if terminated or truncated:
+                break
+        if frames_every_s:
+            frames.append(env.render()[::2, ::2].copy())
+        metrics = info.get("metrics") or base.episode_metrics()
+    finally:
+        env.close()
+    return {"metrics": _jsonable(metrics), "perception": perception.finish(), "frames": frames,
+            "seed": seed}
+
+
+def force_capability(params=None, extensions=None) -> dict:
+    """Sec. II-B: the largest vertical ground force of one leg, foot straight below the hip,
+    against extension (hip-to-foot-contact distance / (l1 + l2)), limited by every joint's
+    peak torque through ``τ = Jᵀ f``. Knee forward; sagittal plane (ab/ad at zero)."""
+    from controllers.kinematics import leg_fk_jacobian
+
+    from cheetah3_gym.params import SIDE_SIGN, Cheetah3Params, nominal_joint_angles
+
+    p = params or Cheetah3Params()
+    ext = np.linspace(0.30, 0.95, 27) if extensions is None else np.asarray(extensions, dtype=float)
+    tau_max = p.joint_max_torque
+    hip = p.hip_position(0)
+    leg_len = p.thigh_length + p.shank_length
+    force, limiting = [], []
+    for e in ext:
+        q = nominal_joint_angles(p, height=e * leg_len + p.foot_radius)[0:3]
+        pos, jac = np.empty(3), np.empty((3, 3))
+        leg_fk_jacobian(q[0], q[1], q[2], hip[0], hip[1], SIDE_SIGN[0], p.abad_offset, p.thigh_length,
+                        p.shank_length, pos, jac)
+        per_unit = np.abs(jac.T @ np.array([0.0, 0.0, 1.0]))   # joint torque per N of f_z
+        with np.errstate(divide="ignore"):
+            caps = np.where(per_unit > 1e-9, tau_max / per_unit, np.inf)
+        force.append(float(caps.min()))
+        limiting.append(["abad", "hip", "knee"][int(np.argmin(caps))])
+    return {"extension": ext.tolist(), "force_n": force, "limiting_joint": limiting,
+            "body_weight_n": p.total_mass * 9.81,
+            # Foot under the hip: τ_knee = f l2 √(1 − e²) for l1 = l2, so the folded leg's limit.
+            "folded_limit_n": float(tau_max[2] / p.shank_length)}
+
+
+# --------------------------------------------------------------------------------------
+# The plan: every job of a report
+# --------------------------------------------------------------------------------------
+
+def plan(s: Settings) -> list[tuple[str, str, dict]]:
+    """(key, experiment function name, keyword arguments) of every job."""
+    jobs: list[tuple[str, str, dict]] = []
+    for label, speeds in s.fig5.items():
+        gait, controller = label.rsplit("-", 1)
+        for v in speeds:
+            jobs.append((f"fig5/{label}/{v}", "exp_flat",
+                         dict(controller=controller, gait=gait, speed=v, seed=0, settle_s=s.settle_s,
+                              duration=s.settle_s + s.fig5_points_s + 1e-3)))
+    ramp_end = 2.0
+    for gait, speeds in s.ladders.items():
+        for v in speeds:
+            for seed in range(s.seeds):
+                jobs.append((f"ladder/{gait}/{v}/{seed}", "exp_flat",
+                             dict(gait=gait, speed=v, seed=seed, settle_s=ramp_end + min(1.0, 0.5 * s.hold_s),
+                                  duration=ramp_end + s.hold_s)))
+    hold = ramp_end + s.hold_s
+    jobs.append(("command/lateral", "exp_flat", dict(gait="trot", lateral=1.0, settle_s=3.0, duration=max(hold, 3.5))))
+    jobs.append(("command/yaw", "exp_flat", dict(gait="trot", yaw_rate=math.pi, settle_s=3.0, duration=max(hold, 3.5))))
+    for label, gait, v, push in (("stand-300", "stand", 0.0, 300.0), ("trot-1.0-200", "trot", 1.0, 200.0),
+                                 ("trot-1.0-300", "trot", 1.0, 300.0)):
+        jobs.append((f"kick/{label}", "exp_flat",
+                     dict(gait=gait, speed=v, push_n=push, push_time=4.0, settle_s=3.0,
+                          duration=4.0 + (3.0 if s.name != "smoke" else 0.5))))
+    jobs.append(("power/stand", "exp_flat", dict(gait="stand", settle_s=s.settle_s,
+                                                  duration=s.settle_s + s.fig5_points_s)))
+    f = s.frames
+    jobs.append(("posture/knees-backward", "exp_flat",
+                 dict(gait="trot", speed=1.0, knees="backward", settle_s=2.5, duration=4.0,
+                      frames_at=(3.0, 3.15) if f else ())))
+    jobs.append(("posture/yaw", "exp_flat",
+                 dict(gait="stand", yaw_rate=0.4, settle_s=2.5, duration=3.0 if s.name != "smoke" else 2.6,
+                      frames_at=((2.5,) if s.name == "smoke" else (2.99,)) if f else ())))
+    for seed in range(s.stairs_seeds):
+        jobs.append((f"stairs/{seed}", "exp_task", dict(task="stairs", seed=seed, max_steps=s.task_max_steps,
+                                                         frames_every_s=2.0 if (f and seed == 0) else 0.0)))
+    for seed in range(s.rope_seeds):
+        jobs.append((f"rope-stairs/{seed}", "exp_task", dict(task="rope-pull", terrain="stairs", seed=seed,
+                                                              max_steps=s.task_max_steps)))
+    return jobs
+
+
+def _run_job(job):
+    key, fn, kw = job
+    t0 = time.perf_counter()
+    out = globals()[fn](**kw)
+    out["wall_s"] = time.perf_counter() - t0
+    return key, out
+
+
+def run_all(s: Settings, workers: int = 1, progress: bool = True) -> dict:
+    """Run every job of ``plan(s)`` (in ``workers`` processes) and return {key: result}."""
+    jobs = plan(s)
+    results: dict = {}
+    t0 = time.perf_counter()
+    bar = _Progress(len(jobs), enabled=progress)
+    if workers <= 1:
+        for job in jobs:
+            key, out = _run_job(job)
+            results[key] = out
+            bar.update(key)
+    else:
+        with ProcessPoolExecutor(workers) as pool:
+            futures = [pool.submit(_run_job, job) for job in jobs]
+            for fut in as_completed(futures):
+                key, out = fut.result()
+                results[key] = out
+                bar.update(key)
+    bar.close()
+    results["_wall_s"] = time.perf_counter() - t0
+    return results
+
+
+class _Progress:
+    """A one-line progress bar on stderr (jobs done / total, elapsed, last job)."""
+
+    def __init__(self, total: int, enabled: bool = True):
+        self.total, self.done, self.enabled = total, 0, enabled
+        self.t0 = time.perf_counter()
+        self.update("")
+
+    def update(self, key: str) -> None:
+        if key:
+            self.done += 1
+        if not self.enabled:
+            return
+        width = 30
+        filled = int(width * self.done / max(self.total, 1))
+        el = time.perf_counter() - self.t0
+        print(f"\r  [{'#' * filled}{'.' * (width - filled)}] {self.done}/{self.total} jobs, "
+              f"{el:5.0f} s  {key[:40]:40s}", end="", file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        if self.enabled:
+            print("", file=sys.stderr)
+
+
+# --------------------------------------------------------------------------------------
+# Analysis: results → tables
+# --------------------------------------------------------------------------------------
+
+def analyse(s: Settings, results: dict, params=None) -> dict:
+    """The report's numbers from the raw results (JSON-ready)."""
+    from cheetah3_gym.params import GRAVITY, Cheetah3Params
+
+    p = params or Cheetah3Params()
+    mg = p.total_mass * GRAVITY
+    out: dict = {"settings": _settings_dict(s), "wall_s": results.get("_wall_s")}
+    # Fig. 5 --------------------------------------------------------------------------
+    fig5 = {}
+    for label, speeds in s.fig5.items():
+        pts, falls, runs = [], 0, []
+        for v in speeds:
+            r = results[f"fig5/{label}/{v}"]
+            fell = bool(r["metrics"]["fell"] or r["metrics"]["diverged"])
+            falls += fell
+            if not fell:
+                pts += [(sp, pw, v) for sp, pw in r["points"] if sp > 0.05]
+            runs.append({"command_mps": v, "fell": fell, "split": r["split"],
+                         "perception": r["metrics"].get("perception", {})})
+        arr = np.array([(a, b) for a, b, _ in pts]) if pts else np.zeros((0, 2))
+        fit = np.polyfit(arr[:, 0], arr[:, 1], 1).tolist() if len(arr) >= 2 and np.ptp(arr[:, 0]) > 0.05 else None
+        cot = (arr[:, 1] / (mg * arr[:, 0])).tolist() if len(arr) else []
+        fig5[label] = {"points": [(a, b, c) for a, b, c in pts], "cot": cot, "fit_w": fit, "falls": falls,
+                       "runs": runs, "min_cot": float(min(cot)) if cot else float("nan")}
+    out["fig5"] = fig5
+    # Power budget: standing (the kick experiment's stand before its push) and trotting.
+    out["force"] = force_capability(p)
+    # Gaits ---------------------------------------------------------------------------
+    table = {}
+    for gait, speeds in s.ladders.items():
+        top, top_speed, rungs = None, float("nan"), []
+        for v in speeds:
+            recs = [results[f"ladder/{gait}/{v}/{seed}"] for seed in range(s.seeds)]
+            fell = sum(bool(r["metrics"]["fell"] or r["metrics"]["diverged"]) for r in recs)
+            speed = float(np.nanmean([r["steady_speed_mps"] for r in recs]))
+            tilt = float(np.nanmax([r["metrics"]["max_tilt_deg"] for r in recs]))
+            held = fell == 0 and speed >= 0.85 * v
+            rungs.append({"command_mps": v, "falls": fell, "seeds": len(recs), "steady_speed_mps": speed,
+                          "max_tilt_deg": tilt, "held": held,
+                          "perception": _mean_dicts([r["metrics"].get("perception", {}) for r in recs])})
+            if held and all(x["held"] for x in rungs):
+                top, top_speed = v, speed
+        paper = PAPER.get(gait, (float("nan"), ""))[0]
+        table[gait] = {"rungs": rungs, "top_command_mps": top, "top_speed_mps": top_speed,
+                       "paper_mps": paper}
+    out["gaits"] = table
+    lat, yaw = results["command/lateral"], results["command/yaw"]
+    out["commands"] = {
+        "lateral": {"command": 1.0, "fell": lat["metrics"]["fell"], "steady_mps": lat["steady_speed_mps"],
+                    "rmse_mps": lat["metrics"]["velocity_rmse_mps"], "paper": PAPER["lateral_mps"][0]},
+        "yaw": {"command": math.pi, "fell": yaw["metrics"]["fell"],
+                "rmse_radps": yaw["metrics"]["yaw_rate_rmse_radps"], "paper": PAPER["yaw_rate_radps"][0],
+                "steady_radps": yaw["steady_yaw_rate_radps"]},
+    }
+    kicks = {}
+    for key, r in results.items():
+        if key.startswith("kick/"):
+            kicks[key[5:]] = {"fell": bool(r["metrics"]["fell"]), "peak_lateral_mps": r["peak_lateral_after_mps"],
+                              "max_tilt_deg": r["max_tilt_after_deg"]}
+    out["kicks"] = kicks
+    stand = results.get("power/stand")
+    trot = results.get(f"fig5/trot-mpc/{s.fig5['trot-mpc'][-1]}") if "trot-mpc" in s.fig5 else None
+    out["power_budget"] = {"stand": stand["split"] if stand else None,
+                           "trot": trot["split"] if trot else None,
+                           "trot_speed_mps": s.fig5["trot-mpc"][-1] if trot else None}
+    # Stairs and rope pulls -------------------------------------------------------------
+    for name in ("stairs", "rope-stairs"):
+        recs = [results[k] for k in sorted(results) if k.startswith(name + "/")]
+        out[name] = {"episodes": len(recs), "success": int(sum(bool(r["metrics"].get("success")) for r in recs)),
+                     "terminations": [r["metrics"].get("termination") for r in recs],
+                     "perception": _mean_dicts([r["perception"] for r in recs]),
+                     "pulls": [r["metrics"].get("pulls") for r in recs]}
+    # Perception per gait (the lowest rung of each ladder, the steadiest run) -----------
+    perc = {}
+    for gait in s.ladders:
+        perc[gait] = table[gait]["rungs"][0]["perception"]
+    perc["stairs"] = out["stairs"]["perception"]
+    out["perception"] = perc
+    return out
+
+
+def _mean_dicts(dicts: list[dict]) -> dict:
+    keys = set().union(*dicts) if dicts else set()
+    out = {}
+    for k in sorted(keys):
+        vals = [float(d[k]) for d in dicts if d.get(k) is not None and math.isfinite(float(d[k]))]
+        out[k] = float(np.mean(vals)) if vals else float("nan")
+    return out
+
+
+def _settings_dict(s: Settings) -> dict:
+    d = asdict(s)
+    d["fig5"] = {k: list(v) for k, v in s.fig5.items()}
+    d["ladders"] = {k: list(v) for k, v in s.ladders.items()}
+    return d
+
+
+def _jsonable(v):
+    if isinstance(v, dict):
+        return {k: _jsonable(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, (np.bool_,)):
+        return bool(v)
+    if isinstance(v, np.integer):
+        return int(v)
+    if isinstance(v, (float, np.floating)):
+        v = float(v)
+        return v if math.isfinite(v) else None
+    return v
+
+
+# --------------------------------------------------------------------------------------
+# Writing: figures, Markdown, HTML
+# --------------------------------------------------------------------------------------
+
+FIGURES = ("fig5_power_cot.png", "force_capability.png", "power_budget.png", "gait_speeds.png",
+           "stairs_strip.png", "postures.png", "perception.png")
+
+
+def write_figures(a: dict, results: dict, figdir: str) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    os.makedirs(figdir, exist_ok=True)
+    written = []
+
+    def save(fig, name):
+        path = os.path.join(figdir, name)
+        fig.savefig(path, dpi=80)
+        plt.close(fig)
+        written.append(name)
+
+    # Fig. 5: power and CoT against speed.
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4))
+    colours = {"trot-qp": "tab:blue", "trot-mpc": "tab:orange", "bound-mpc": "tab:green", "pace-mpc": "tab:red"}
+    for label, f in a["fig5"].items():
+        pts = np.array([(x, y) for x, y, _ in f["points"]]) if f["points"] else np.zeros((0, 2))
+        c = colours.get(label, None)
+        if len(pts):
+            ax1.scatter(pts[:, 0], pts[:, 1], s=10, color=c, label=label)
+            ax2.scatter(pts[:, 0], f["cot"], s=10, color=c, label=label)
+        if f["fit_w"] is not None and len(pts):
+            xs = np.linspace(pts[:, 0].min(), pts[:, 0].max(), 10)
+            ax1.plot(xs, np.polyval(f["fit_w"], xs), color=c)
+    ax2.axhline(PAPER["lowest_cot_trot"][0], color="k", ls="--", lw=1, label="paper: lowest trot CoT 0.45")
+    ax1.set(xlabel="speed, m/s", ylabel="battery power, W", title="power (1 s averages, linear fits)")
+    ax2.set(xlabel="speed, m/s", ylabel="CoT = P / (m g v)", title="cost of transport")
+    ax1.legend(fontsize=7)
+    ax2.legend(fontsize=7)
+    fig.tight_layout()
+    save(fig, "fig5_power_cot.png")
+
+    # Sec. II-B: force capability.
+    fc = a["force"]
+    fig, ax = plt.subplots(figsize=(5, 3.5))
+    ax.plot(np.array(fc["extension"]) * 100, fc["force_n"], label="simulated leg (Jᵀ f ≤ τ_max)")
+    ax.scatter([30, 70], [PAPER["force_min_extension_n"][0], PAPER["force_70pct_extension_n"][0]], color="k",
+               marker="v", label="paper: over 700 N / over 1000 N")
+    ax.axhline(fc["body_weight_n"], color="grey", ls=":", label="body weight")
+    ax.set(xlabel="leg extension, % of l1 + l2", ylabel="vertical force capability, N", ylim=(0, 3000))
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    save(fig, "force_capability.png")
+
+    # Power budget.
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    kinds = ["abad", "hip", "knee"]
+    pb = a["power_budget"]
+    width = 0.35
+    for i, (name, split) in enumerate((("stand", pb["stand"]), (f"trot {pb['trot_speed_mps']} m/s", pb["trot"]))):
+        if split is None:
+            continue
+        x = np.arange(3) + i * width
+        ax.bar(x, split["copper_w"], width, label=f"{name}: copper loss", alpha=0.8)
+        ax.bar(x, split["mech_positive_w"], width, bottom=split["copper_w"], label=f"{name}: positive mech.",
+               alpha=0.5, hatch="//")
+    ax.set_xticks(np.arange(3) + width / 2, kinds)
+    ax.set(ylabel="W, four legs", title="where the battery power goes")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    save(fig, "power_budget.png")
+
+    # Gait speeds.
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    names = list(a["gaits"])
+    sim_v = [a["gaits"][g]["top_speed_mps"] if a["gaits"][g]["top_command_mps"] else 0.0 for g in names]
+    paper_v = [a["gaits"][g]["paper_mps"] for g in names]
+    x = np.arange(len(names))
+    ax.bar(x - 0.2, sim_v, 0.4, label="simulated top speed")
+    ax.bar(x + 0.2, [v if math.isfinite(v) else 0.0 for v in paper_v], 0.4, label="MPC paper (hardware)")
+    ax.set_xticks(x, names, fontsize=8)
+    ax.set(ylabel="m/s")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    save(fig, "gait_speeds.png")
+
+    # Frame strips.
+    stairs0 = results.get("stairs/0", {}).get("frames") or []
+    _strip(plt, stairs0, os.path.join(figdir, "stairs_strip.png"), "blind stairs, seed 0 (every 2 s)")
+    written.append("stairs_strip.png")
+    post = (results.get("posture/knees-backward", {}).get("frames") or [])[:1] + \
+        (results.get("posture/yaw", {}).get("frames") or [])[:1]
+    _strip(plt, post, os.path.join(figdir, "postures.png"), "knees backward, trotting 1 m/s | trunk yawed over planted feet")
+    written.append("postures.png")
+
+    # Perception.
+    perc = a["perception"]
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 3.5))
+    names = list(perc)
+    x = np.arange(len(names))
+    ax1.bar(x - 0.2, [_nz(perc[n].get("velocity_rmse_mps")) for n in names], 0.4, label="velocity RMSE, m/s")
+    ax1.bar(x + 0.2, [_nz(perc[n].get("height_rmse_m")) * 10 for n in names], 0.4, label="height RMSE, dm")
+    ax1.set_xticks(x, names, fontsize=8)
+    ax1.legend(fontsize=7)
+    ax1.set(title="state estimator against truth")
+    ax2.bar(x - 0.2, [_nz(perc[n].get("contact_precision")) for n in names], 0.4, label="precision")
+    ax2.bar(x + 0.2, [_nz(perc[n].get("contact_recall")) for n in names], 0.4, label="recall")
+    ax2.set_xticks(x, names, fontsize=8)
+    ax2.set(ylim=(0.5, 1.0), title="contact detection against true contacts")
+    ax2.legend(fontsize=7)
+    fig.tight_layout()
+    save(fig, "perception.png")
+    return written
+
+
+def _nz(v) -> float:
+    return 0.0 if v is None or not math.isfinite(float(v)) else float(v)
+
+
+def _strip(plt, frames, path, title) -> None:
+    n = max(len(frames), 1)
+    fig, axes = plt.subplots(1, n, figsize=(3.2 * n, 2.6))
+    axes = np.atleast_1d(axes)
+    for ax in axes:
+        ax.axis("off")
+    if not frames:
+        axes[0].text(0.5, 0.5, "no frames rendered", ha="center", va="center")
+    for ax, img in zip(axes, frames):
+        ax.imshow(img)
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+
+
+def _fmt(v, spec=".2f") -> str:
+    if v is None:
+        return "–"
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        return str(v)
+    return "–" if not math.isfinite(f) else format(f, spec)
+
+
+def _ratio(sim, paper) -> str:
+    try:
+        s, p = float(sim), float(paper)
+    except (TypeError, ValueError):
+        return "–"
+    if not (math.isfinite(s) and math.isfinite(p)) or p == 0:
+        return "–"
+    return f"{s / p:.2f}"
+
+
+def markdown(a: dict) -> str:
+    """The report as Markdown."""
+    s = a["settings"]
+    L: list[str] = []
+    L.append("# The Cheetah 3 paper, reproduced in simulation\n")
+    L.append(f"Generated by `cheetah3 reproduce` ({s['name']} settings, {_fmt(a.get('wall_s'), '.0f')} s "
+             "of wall time). The blind reference controller throughout: Kalman estimator, contact "
+             "detection, sensor noise. \"Paper\" is Bledt et al., IROS 2018; \"MPC paper\" Di Carlo et al., "
+             "IROS 2018 (hardware figures). Ratio = simulated / paper.\n")
+    # Fig. 5
+    L.append("## Fig. 5: power and cost of transport against speed\n")
+    L.append("![Fig. 5](figures/fig5_power_cot.png)\n")
+    L.append("Points: 1 s averages of battery power (motors only; the computer's 85 W excluded, as in "
+             "the paper) over steady running on flat ground at the commanded speed. Lines: linear fits "
+             "of power to speed.\n")
+    L.append("| gait | speeds run, m/s | falls | power fit P = a + b v | lowest CoT | paper | ratio |")
+    L.append("|---|---|---|---|---|---|---|")
+    for label, f in a["fig5"].items():
+        speeds = ", ".join(_fmt(r["command_mps"], "g") for r in f["runs"])
+        fit = f"{_fmt(f['fit_w'][1], '.0f')} W + {_fmt(f['fit_w'][0], '.0f')} W·s/m · v" if f["fit_w"] else "–"
+        paper = PAPER["lowest_cot_trot"][0] if label.startswith("trot") else None
+        L.append(f"| {label} | {speeds} | {f['falls']} | {fit} | {_fmt(f['min_cot'])} | "
+                 f"{_fmt(paper) if paper else 'not stated'} | {_ratio(f['min_cot'], paper) if paper else '–'} |")
+    L.append("")
+    L.append("### Where the power goes\n")
+    L.append("![power budget](figures/power_budget.png)\n")
+    pb = a["power_budget"]
+    for name, split in (("standing", pb["stand"]), (f"trotting at {pb['trot_speed_mps']} m/s (MPC)", pb["trot"])):
+        if split is None:
+            continue
+        cu, mp, mn = (np.sum(split[k]) for k in ("copper_w", "mech_positive_w", "mech_negative_w"))
+        L.append(f"- {name}: copper loss {cu:.0f} W (abad {split['copper_w'][0]:.0f}, hip "
+                 f"{split['copper_w'][1]:.0f}, knee {split['copper_w'][2]:.0f}), positive mechanical power "
+                 f"{mp:.0f} W, braking {mn:.0f} W (fed back to the bus).")
+    L.append("\nThe power model (``cheetah3_gym.actuators``, constants and derivation in "
+             "``Cheetah3Params``): i_q = τ / (1.5 K_t N), P = 1.5 R i_q² + τ ω per motor, the MIT actuator "
+             "model's convention. Copper loss of force production dominates, as the paper says of the "
+             "hardware (\"dominated by force production cost rather than the mechanical CoT\"). The "
+             "simulated battery power leaves out what the hardware's battery current includes beyond "
+             "the motors' copper and mechanical power: the drives' switching and conduction losses and "
+             "the leg controllers' electronics (the paper gives no figure for them). The stance "
+             "height 0.45 m is the MIT code's Cheetah 3 body height; the legs then work at 66 % "
+             "extension (hip to ground), near the paper's \"typical\" 70 %.\n")
+    # Force capability
+    fc = a["force"]
+    ext = np.array(fc["extension"])
+    f_min = fc["force_n"][0]
+    f70 = float(np.interp(0.70, ext, fc["force_n"]))
+    L.append("## Sec. II-B: vertical force capability per leg\n")
+    L.append("![force capability](figures/force_capability.png)\n")
+    L.append("Largest vertical ground force with every joint within its peak torque (Table II, knee "
+             "×1.15), foot straight below the hip, from the leg Jacobian.\n")
+    L.append("| extension | simulated, N | limiting joint | paper | ratio |")
+    L.append("|---|---|---|---|---|")
+    L.append(f"| {ext[0] * 100:.0f} % (least computed) | {f_min:.0f} | {fc['limiting_joint'][0]} | over 700 N | "
+             f"{_ratio(f_min, 700.0)} |")
+    L.append(f"| 70 % | {f70:.0f} | knee | over 1000 N | {_ratio(f70, 1000.0)} |")
+    L.append(f"| → 0 (folded; τ_knee / l2) | {fc['folded_limit_n']:.0f} | knee | over 700 N | "
+             f"{_ratio(fc['folded_limit_n'], 700.0)} |")
+    L.append("")
+    # Gaits
+    L.append("## Gaits and speeds (MPC paper)\n")
+    L.append("![gait speeds](figures/gait_speeds.png)\n")
+    st = a["settings"]
+    L.append(f"Top speed: the highest rung of the ladder held {st['hold_s']:g} s after the 2 s stand and "
+             f"ramp without a fall on each of {st['seeds']} seed(s), at a steady speed of at least 85 % of "
+             "the command (the steady speed is what the table reports).\n")
+    L.append("| gait | ladder, m/s (falls/seeds) | top command | steady speed | hardware | ratio |")
+    L.append("|---|---|---|---|---|---|")
+    for g, row in a["gaits"].items():
+        lad = ", ".join(f"{r['command_mps']:g} ({r['falls']}/{r['seeds']}{'' if r['held'] else ', not held'})"
+                        for r in row["rungs"])
+        paper = row["paper_mps"]
+        L.append(f"| {GAIT_NAMES_PAPER.get(g, g)} (`{g}`) | {lad} | {_fmt(row['top_command_mps'], 'g')} | "
+                 f"{_fmt(row['top_speed_mps']) if row['top_command_mps'] else '–'} | "
+                 f"{_fmt(paper) if math.isfinite(paper) else 'not stated'} | "
+                 f"{_ratio(row['top_speed_mps'], paper) if row['top_command_mps'] else '–'} |")
+    c = a["commands"]
+    cl, cy = c["lateral"], c["yaw"]
+    L.append(f"| lateral trot, m/s | 1.0 sideways: {'fell' if cl['fell'] else 'held'}, RMSE "
+             f"{_fmt(cl['rmse_mps'])} m/s | 1.0 | {_fmt(cl['steady_mps'])} | 1.00 | "
+             f"{_ratio(cl['steady_mps'], cl['paper'])} |")
+    L.append(f"| trot turning in place, rad/s | π: {'fell' if cy['fell'] else 'held'}, yaw-rate RMSE "
+             f"{_fmt(cy['rmse_radps'])} rad/s | 3.14 | {_fmt(cy['steady_radps'])} | 3.14 | "
+             f"{_ratio(cy['steady_radps'], cy['paper'])} |")
+    L.append("")
+    L.append("### Kick recovery\n")
+    L.append("A lateral force on the trunk for 0.2 s; peak true sideways speed and largest roll or pitch "
+             "after it. MPC paper: kicks over 1 m/s sideways recovered within about 10°.\n")
+    L.append("| case | peak sideways speed, m/s | max tilt, ° | fell | paper |")
+    L.append("|---|---|---|---|---|")
+    for k, r in a["kicks"].items():
+        L.append(f"| {k} N | {_fmt(r['peak_lateral_mps'])} | {_fmt(r['max_tilt_deg'], '.1f')} | {r['fell']} | "
+                 "> 1 m/s within 10° |")
+    L.append("")
+    # Stairs
+    L.append("## Sec. IV-C, Fig. 7: blind stairs and rope pulls\n")
+    L.append("![stairs](figures/stairs_strip.png)\n")
+    sa, ra = a["stairs"], a["rope-stairs"]
+    L.append("| experiment | success | terminations | paper |")
+    L.append("|---|---|---|---|")
+    L.append(f"| stairs, 17.8 cm rise, 27.9 cm run, 4 steps to a platform | {sa['success']}/{sa['episodes']} | "
+             f"{', '.join(str(t) for t in sa['terminations'])} | climbed blind (hardware, no success rate) |")
+    L.append(f"| rope pulls on the stairs | {ra['success']}/{ra['episodes']} | "
+             f"{', '.join(str(t) for t in ra['terminations'])} | pulled off the steps, kept climbing |")
+    L.append("")
+    # Postures
+    L.append("## Fig. 6: postures\n")
+    L.append("![postures](figures/postures.png)\n")
+    L.append("Knees backward: the same controllers trot with the knees pointing backward (Fig. 6a). "
+             "Exaggerated yaw: the trunk turned over planted feet by a yaw-rate command in the "
+             "standing gait (Fig. 6b). Not reproduced: the legs above the body (Fig. 6c) and a "
+             "commanded roll posture, which need a joint-space or body-pose command the reference "
+             "stack does not have.\n")
+    # Perception
+    L.append("## Sec. III-A, III-H: blind perception\n")
+    L.append("![perception](figures/perception.png)\n")
+    L.append("Estimator against ground truth over the steady state; the contact detector's output ŝ "
+             "against the simulator's true foot contacts, per leg and tick; touchdown and lift-off "
+             "events matched within 50 ms (delay: detected minus true, negative = early). The paper "
+             "and ref. [11] give no numbers for the hardware's estimator here; the table stands alone.\n")
+    L.append("| run | velocity RMSE, m/s | height RMSE, mm | roll / pitch RMSE, ° | contact precision / recall | "
+             "touchdowns found, delay ms | lift-offs found, delay ms |")
+    L.append("|---|---|---|---|---|---|---|")
+    for n, pc in a["perception"].items():
+        L.append(f"| {n} | {_fmt(pc.get('velocity_rmse_mps'), '.3f')} | {_fmt(_mm(pc.get('height_rmse_m')), '.1f')} | "
+                 f"{_fmt(pc.get('roll_rmse_deg'))} / {_fmt(pc.get('pitch_rmse_deg'))} | "
+                 f"{_fmt(pc.get('contact_precision'), '.3f')} / {_fmt(pc.get('contact_recall'), '.3f')} | "
+                 f"{_fmt(_pct(pc.get('touchdown_detected')), '.0f')} %, {_fmt(pc.get('touchdown_delay_ms'), '.1f')} | "
+                 f"{_fmt(_pct(pc.get('liftoff_detected')), '.0f')} %, {_fmt(pc.get('liftoff_delay_ms'), '.1f')} |")
+    L.append("")
+    L.append("Every number of this report is in `results.json` beside it.\n")
+    return "\n".join(L)
+
+
+def _mm(v):
+    return None if v is None else float(v) * 1e3
+
+
+def _pct(v):
+    return None if v is None else float(v) * 100
+
+
+def to_html(md: str, title: str = "Cheetah 3 reproduced") -> str:
+    """A static page of the report: the Markdown subset ``markdown`` writes (headings, tables,
+    images, paragraphs, lists), no external resources."""
+    import re
+
+    def inline(text: str) -> str:
+        t = html.escape(text)
+        t = re.sub(r"!\[([^\]]*)\]\(([^)]+)\)", r'<img alt="\1" src="\2">', t)
+        t = re.sub(r"``([^`]+)``|`([^`]+)`", lambda m: f"<code>{m.group(1) or m.group(2)}</code>", t)
+        return t
+
+    out = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>",
+           "<style>body{font-family:sans-serif;max-width:1100px;margin:auto;padding:1em}"
+           "table{border-collapse:collapse}td,th{border:1px solid #bbb;padding:3px 6px;font-size:90%}"
+           "img{max-width:100%}</style></head><body>"]
+    lines = md.split("\n")
+    i = 0
+    while i < len(lines):
+        line = lines[i]
+        if line.startswith("#"):
+            level = len(line) - len(line.lstrip("#"))
+            out.append(f"<h{level}>{inline(line[level:].strip())}</h{level}>")
+        elif line.startswith("|"):
+            rows = []
+            while i < len(lines) and lines[i].startswith("|"):
+                rows.append([c.strip() for c in lines[i].strip().strip("|").split("|")])
+                i += 1
+            out.append("<table>")
+            for j, r in enumerate(rows):
+                if j == 1 and all(set(c) <= set("-: ") for c in r):
+                    continue
+                tag = "th" if j == 0 else "td"
+                out.append("<tr>" + "".join(f"<{tag}>{inline(c)}</{tag}>" for c in r) + "</tr>")
+            out.append("</table>")
+            continue
+        elif line.startswith("- "):
+            out.append("<ul>")
+            while i < len(lines) and lines[i].startswith("- "):
+                out.append(f"<li>{inline(lines[i][2:])}</li>")
+                i += 1
+            out.append("</ul>")
+            continue
+        elif line.strip():
+            out.append(f"<p>{inline(line)}</p>")
+        i += 1
+    out.append("</body></html>")
+    return "\n".join(out)
+
+
+def _write_atomic(path: str, text: str) -> None:
+    tmp = path + ".tmp"
+    with open(tmp, "w", encoding="utf-8") as fh:
+        fh.write(text)
+    os.replace(tmp, path)
+
+
+def reproduce(out_dir: str, settings: Settings, workers: int = 1, progress: bool = True) -> dict:
+    """Run everything and write the report into ``out_dir``; returns the analysis."""
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        raise RuntimeError("cheetah3 reproduce draws its figures with matplotlib: pip install matplotlib") from None
+    os.makedirs(out_dir, exist_ok=True)
+    results = run_all(settings, workers=workers, progress=progress)
+    a = analyse(settings, results)
+    a["figures"] = write_figures(a, results, os.path.join(out_dir, "figures"))
+    md = markdown(a)
+    _write_atomic(os.path.join(out_dir, "report.md"), md)
+    _write_atomic(os.path.join(out_dir, "report.html"), to_html(md))
+    _write_atomic(os.path.join(out_dir, "results.json"), json.dumps(_jsonable(a), indent=1, sort_keys=True))
+    return a
+
+
+# --------------------------------------------------------------------------------------
+# Command line
+# --------------------------------------------------------------------------------------
+
+def add_parser(subparsers) -> None:
+    ap = subparsers.add_parser("reproduce", help="re-run the paper's experiments and write a report")
+    ap.set_defaults(handler=main)
+    ap.add_argument("--out", default="reproduce_report", help="output folder (default: reproduce_report)")
+    ap.add_argument("--quick", action="store_true", help="few points and seeds (about 5 minutes)")
+    ap.add_argument("--settings", choices=sorted(SETTINGS), default=None, help=argparse_suppress())
+    ap.add_argument("--workers", type=int, default=max(1, min(4, (os.cpu_count() or 1))),
+                    help="worker processes (default: CPU count, at most 4)")
+
+
+def argparse_suppress():
+    import argparse
+
+    return argparse.SUPPRESS
+
+
+def main(args) -> int:
+    if args.workers < 1:
+        print(f"cheetah3 reproduce: --workers {args.workers}: expected a positive integer", file=sys.stderr)
+        return 2
+    os.environ.setdefault("MUJOCO_GL", "egl")       # offscreen frames, before MuJoCo loads
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    settings = SETTINGS[args.settings] if args.settings else (QUICK if args.quick else FULL)
+    t0 = time.perf_counter()
+    try:
+        reproduce(args.out, settings, workers=args.workers, progress=sys.stderr.isatty())
+    except RuntimeError as exc:
+        print(f"cheetah3 reproduce: {exc}", file=sys.stderr)
+        return 2
+    print(f"cheetah3 reproduce: report written to {os.path.join(args.out, 'report.md')} "
+          f"(and report.html, results.json, figures/) in {time.perf_counter() - t0:.0f} s")
+    return 0
+
+
+__all__ = ["Settings", "FULL", "QUICK", "SMOKE", "PAPER", "plan", "run_all", "analyse", "force_capability",
+           "markdown", "to_html", "reproduce", "add_parser", "main"]
