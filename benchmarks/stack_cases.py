@@ -5,6 +5,12 @@ prints one row per case: mean speed, steady-state velocity RMSE, yaw-rate RMSE, 
 and real-time factor (mean ± std over seeds).
 
     python benchmarks/stack_cases.py [--seeds 3] [--duration 20] [--jobs 2] [--only trot]
+    python benchmarks/stack_cases.py --top-speed [--seeds 3] [--jobs 2] [--only gallop]
+
+``--top-speed`` runs the top-speed protocol of ``cheetah3 reproduce`` instead: each gait
+over its speed ladder (``cheetah3_gym.reproduce.FULL.ladders``), 10 s held after the stand
+and ramp, on every seed; a gait's top speed is the highest rung that it and every lower
+rung held without a fall at a steady speed within 15 % of the command.
 """
 
 from __future__ import annotations
@@ -32,6 +38,19 @@ CASES: dict[str, dict] = {
     "mpc-trot-bound-trot": dict(controller="mpc", gait="trot", speed=1.0,
                                 gait_schedule=((7.0, "bound"), (14.0, "trot"))),
     "mpc-trot-1.0-knees-back": dict(controller="mpc", gait="trot", speed=1.0, knees="backward"),
+    # Every registered gait, and the MPC paper's hardware figures (trot 1.2, flying trot 1.7,
+    # bound 2.5, gallop 3.0, lateral 1 m/s, 180°/s yaw, kicks over 1 m/s sideways).
+    "mpc-trot-run-1.7": dict(controller="mpc", gait="trot-run", speed=1.7),
+    "mpc-bound-2.5": dict(controller="mpc", gait="bound", speed=2.5),
+    "mpc-gallop-3.0": dict(controller="mpc", gait="gallop", speed=3.0),
+    "mpc-pace-1.5": dict(controller="mpc", gait="pace", speed=1.5),
+    "mpc-pronk-1.0": dict(controller="mpc", gait="pronk", speed=1.0),
+    "mpc-walk-0.5": dict(controller="mpc", gait="walk", speed=0.5),
+    "mpc-trot-lateral-1.0": dict(controller="mpc", gait="trot", speed=0.0, lateral=1.0),
+    "mpc-trot-yaw-pi": dict(controller="mpc", gait="trot", speed=0.0, yaw_rate=3.141592653589793),
+    "mpc-trot-1.0-kick300": dict(controller="mpc", gait="trot", speed=1.0, push_n=300.0, push_time=10.0),
+    "mpc-trot-gallop-trot": dict(controller="mpc", gait="trot", speed=2.0,
+                                 gait_schedule=((7.0, "gallop"), (14.0, "trot-run"))),
 }
 
 
@@ -52,7 +71,10 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--only", default=None, help="substring of the case names to run")
     ap.add_argument("--json", default=None, help="also write all records to this file")
+    ap.add_argument("--top-speed", action="store_true", help="top speed per gait (module docstring)")
     args = ap.parse_args()
+    if args.top_speed:
+        return top_speed(args)
     names = [n for n in CASES if args.only is None or args.only in n]
     work = [(n, s, args.duration) for n in names for s in range(args.seeds)]
     with ProcessPoolExecutor(args.jobs) as pool:
@@ -77,6 +99,27 @@ def main() -> None:
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(rows, fh, indent=1)
+
+
+def top_speed(args) -> None:
+    from cheetah3_gym import reproduce as rp
+
+    ladders = {g: v for g, v in rp.FULL.ladders.items() if args.only is None or args.only in g}
+    jobs = rp.ladder_jobs(ladders, args.seeds, hold_s=10.0)
+    with ProcessPoolExecutor(args.jobs) as pool:
+        results = dict(pool.map(rp._run_job, jobs))
+    table = rp.gait_table(results, ladders, args.seeds)
+    print(f"{'gait':10s} {'top cmd':>8s} {'steady':>7s} {'hardware':>9s} {'ratio':>6s}   rungs: cmd (falls/seeds, steady m/s, max tilt °)")
+    for gait, row in table.items():
+        top = row["top_command_mps"]
+        ratio = row["top_speed_mps"] / row["paper_mps"] if top and np.isfinite(row["paper_mps"]) else float("nan")
+        rungs = "  ".join(f"{r['command_mps']:g} ({r['falls']}/{r['seeds']}, {r['steady_speed_mps']:.2f}, "
+                          f"{r['max_tilt_deg']:.0f})" for r in row["rungs"])
+        print(f"{gait:10s} {top if top else float('nan'):8.2f} {row['top_speed_mps'] if top else float('nan'):7.2f} "
+              f"{row['paper_mps']:9.2f} {ratio:6.2f}   {rungs}")
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump({"gaits": table}, fh, indent=1, default=float)
 
 
 if __name__ == "__main__":

@@ -121,8 +121,8 @@ class PerceptionRecorder:
             raise ValueError(f"foot_geom_ids = {foot_geom_ids!r}: expected four geom ids")
         self.control_dt = control_dt
         self.settle_s = settle_s
-        self.debounce = max(1, int(round(debounce_s / control_dt)))
-        self.window = max(1, int(round(match_window_s / control_dt)))
+        self.debounce = max(1, round(debounce_s / control_dt))
+        self.window = max(1, round(match_window_s / control_dt))
         self._lut = None
         if model is not None:
             self._lut = np.full(model.ngeom, -1, dtype=np.int64)
@@ -159,7 +159,7 @@ class PerceptionRecorder:
         roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
         pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
         yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-        wrap = lambda a: np.remainder(a + np.pi, 2 * np.pi) - np.pi  # noqa: E731
+        wrap = lambda a: np.remainder(a + np.pi, 2 * np.pi) - np.pi
         return np.column_stack((est_v - pose[:, 7:10], est_p[:, 2] - pose[:, 2],
                                 wrap(est_rpy[:, 0] - roll), wrap(est_rpy[:, 1] - pitch),
                                 wrap(est_rpy[:, 2] - yaw)))
@@ -216,4 +216,4 @@ class PerceptionRecorder:
         return out
 
 
-__all__ = ["PerceptionRecorder", "PERCEPTION_KEYS", "true_foot_contacts", "contact_events", "match_events"]
+__all__ = ["PERCEPTION_KEYS", "PerceptionRecorder", "contact_events", "match_events", "true_foot_contacts"]

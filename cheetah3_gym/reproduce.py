@@ -97,7 +97,7 @@ FULL = Settings(
     fig5={"trot-qp": (0.25, 0.5, 0.75, 1.0, 1.25), "trot-mpc": (0.5, 0.75, 1.0, 1.25, 1.5, 2.0),
           "bound-mpc": (1.0, 1.5, 2.0), "pace-mpc": (0.5, 0.75, 1.0, 1.25)},
     ladders={"trot": (1.0, 1.5, 2.0, 2.5), "trot-run": (1.5, 2.0, 2.5, 3.0), "bound": (1.5, 2.0, 2.5),
-             "gallop": (2.0, 2.5, 3.0, 3.5), "pace": (1.0, 1.5, 2.0), "pronk": (0.5, 1.0, 1.5),
+             "gallop": (2.0, 2.5, 3.0), "pace": (1.0, 1.5, 2.0), "pronk": (0.5, 1.0, 1.5),
              "walk": (0.3, 0.5, 0.8)},
     hold_s=10.0, seeds=3, stairs_seeds=10, rope_seeds=10)
 
@@ -320,6 +320,46 @@ def force_capability(params=None, extensions=None) -> dict:
 # The plan: every job of a report
 # --------------------------------------------------------------------------------------
 
+#: s: the runner stands 1 s, then ramps the command over 1 s.
+RAMP_END_S = 2.0
+
+
+def ladder_jobs(ladders: dict, seeds: int, hold_s: float) -> list[tuple[str, str, dict]]:
+    """Top-speed protocol: every rung of every gait's ladder on seeds 0..seeds-1, held
+    ``hold_s`` after the stand and ramp; the steady speed is measured from 1 s after the
+    ramp (or half the hold, if shorter)."""
+    return [(f"ladder/{gait}/{v}/{seed}", "exp_flat",
+             dict(gait=gait, speed=v, seed=seed, settle_s=RAMP_END_S + min(1.0, 0.5 * hold_s),
+                  duration=RAMP_END_S + hold_s))
+            for gait, speeds in ladders.items() for v in speeds for seed in range(seeds)]
+
+
+def gait_table(results: dict, ladders: dict, seeds: int) -> dict:
+    """Per gait: each rung (falls over seeds, steady speed, largest tilt, held or not, mean
+    perception) and the top speed: the highest rung such that it and every rung below it
+    were held (no fall on any seed, steady speed ≥ 85 % of the command)."""
+    table = {}
+    for gait, speeds in ladders.items():
+        top, top_speed, rungs = None, float("nan"), []
+        for v in speeds:
+            recs = [results[f"ladder/{gait}/{v}/{seed}"] for seed in range(seeds)]
+            fell = sum(bool(r["metrics"]["fell"] or r["metrics"]["diverged"]) for r in recs)
+            speeds_ok = [r["steady_speed_mps"] for r in recs if r["steady_speed_mps"] is not None
+                         and math.isfinite(r["steady_speed_mps"])]
+            speed = float(np.mean(speeds_ok)) if speeds_ok else float("nan")
+            tilt = float(max(r["metrics"]["max_tilt_deg"] for r in recs))
+            held = fell == 0 and speed >= 0.85 * v
+            rungs.append({"command_mps": v, "falls": fell, "seeds": len(recs), "steady_speed_mps": speed,
+                          "max_tilt_deg": tilt, "held": held,
+                          "perception": _mean_dicts([r["metrics"].get("perception", {}) for r in recs])})
+            if held and all(x["held"] for x in rungs):
+                top, top_speed = v, speed
+        paper = PAPER.get(gait, (float("nan"), ""))[0]
+        table[gait] = {"rungs": rungs, "top_command_mps": top, "top_speed_mps": top_speed,
+                       "paper_mps": paper}
+    return table
+
+
 def plan(s: Settings) -> list[tuple[str, str, dict]]:
     """(key, experiment function name, keyword arguments) of every job."""
     jobs: list[tuple[str, str, dict]] = []
@@ -329,14 +369,8 @@ def plan(s: Settings) -> list[tuple[str, str, dict]]:
             jobs.append((f"fig5/{label}/{v}", "exp_flat",
                          dict(controller=controller, gait=gait, speed=v, seed=0, settle_s=s.settle_s,
                               duration=s.settle_s + s.fig5_points_s + 1e-3)))
-    ramp_end = 2.0
-    for gait, speeds in s.ladders.items():
-        for v in speeds:
-            for seed in range(s.seeds):
-                jobs.append((f"ladder/{gait}/{v}/{seed}", "exp_flat",
-                             dict(gait=gait, speed=v, seed=seed, settle_s=ramp_end + min(1.0, 0.5 * s.hold_s),
-                                  duration=ramp_end + s.hold_s)))
-    hold = ramp_end + s.hold_s
+    jobs += ladder_jobs(s.ladders, s.seeds, s.hold_s)
+    hold = RAMP_END_S + s.hold_s
     jobs.append(("command/lateral", "exp_flat", dict(gait="trot", lateral=1.0, settle_s=3.0, duration=max(hold, 3.5))))
     jobs.append(("command/yaw", "exp_flat", dict(gait="trot", yaw_rate=math.pi, settle_s=3.0, duration=max(hold, 3.5))))
     for label, gait, v, push in (("stand-300", "stand", 0.0, 300.0), ("trot-1.0-200", "trot", 1.0, 200.0),
@@ -414,7 +448,7 @@ class _Progress:
 
     def close(self) -> None:
         if self.enabled:
-            print("", file=sys.stderr)
+            print(file=sys.stderr)
 
 
 # --------------------------------------------------------------------------------------
@@ -441,31 +475,19 @@ def analyse(s: Settings, results: dict, params=None) -> dict:
             runs.append({"command_mps": v, "fell": fell, "split": r["split"],
                          "perception": r["metrics"].get("perception", {})})
         arr = np.array([(a, b) for a, b, _ in pts]) if pts else np.zeros((0, 2))
-        fit = np.polyfit(arr[:, 0], arr[:, 1], 1).tolist() if len(arr) >= 2 and np.ptp(arr[:, 0]) > 0.05 else None
+        # A line through the points of one commanded speed only says how the speed wobbles.
+        distinct = len({c for _, _, c in pts})
+        fit = np.polyfit(arr[:, 0], arr[:, 1], 1).tolist() if distinct >= 2 else None
         cot = (arr[:, 1] / (mg * arr[:, 0])).tolist() if len(arr) else []
+        best = int(np.argmin(cot)) if cot else None
         fig5[label] = {"points": [(a, b, c) for a, b, c in pts], "cot": cot, "fit_w": fit, "falls": falls,
-                       "runs": runs, "min_cot": float(min(cot)) if cot else float("nan")}
+                       "runs": runs, "min_cot": float(cot[best]) if cot else float("nan"),
+                       "min_cot_point": list(pts[best]) if cot else None}
     out["fig5"] = fig5
     # Power budget: standing (the kick experiment's stand before its push) and trotting.
     out["force"] = force_capability(p)
     # Gaits ---------------------------------------------------------------------------
-    table = {}
-    for gait, speeds in s.ladders.items():
-        top, top_speed, rungs = None, float("nan"), []
-        for v in speeds:
-            recs = [results[f"ladder/{gait}/{v}/{seed}"] for seed in range(s.seeds)]
-            fell = sum(bool(r["metrics"]["fell"] or r["metrics"]["diverged"]) for r in recs)
-            speed = float(np.nanmean([r["steady_speed_mps"] for r in recs]))
-            tilt = float(np.nanmax([r["metrics"]["max_tilt_deg"] for r in recs]))
-            held = fell == 0 and speed >= 0.85 * v
-            rungs.append({"command_mps": v, "falls": fell, "seeds": len(recs), "steady_speed_mps": speed,
-                          "max_tilt_deg": tilt, "held": held,
-                          "perception": _mean_dicts([r["metrics"].get("perception", {}) for r in recs])})
-            if held and all(x["held"] for x in rungs):
-                top, top_speed = v, speed
-        paper = PAPER.get(gait, (float("nan"), ""))[0]
-        table[gait] = {"rungs": rungs, "top_command_mps": top, "top_speed_mps": top_speed,
-                       "paper_mps": paper}
+    table = gait_table(results, s.ladders, s.seeds)
     out["gaits"] = table
     lat, yaw = results["command/lateral"], results["command/yaw"]
     out["commands"] = {
@@ -694,7 +716,8 @@ def markdown(a: dict) -> str:
     s = a["settings"]
     L: list[str] = []
     L.append("# The Cheetah 3 paper, reproduced in simulation\n")
-    L.append(f"Generated by `cheetah3 reproduce` ({s['name']} settings, {_fmt(a.get('wall_s'), '.0f')} s "
+    flag = {"full": "", "quick": " --quick"}.get(s["name"], f" --settings {s['name']}")
+    L.append(f"Generated by `cheetah3 reproduce{flag}` ({s['name']} settings, {_fmt(a.get('wall_s'), '.0f')} s "
              "of wall time). The blind reference controller throughout: Kalman estimator, contact "
              "detection, sensor noise. \"Paper\" is Bledt et al., IROS 2018; \"MPC paper\" Di Carlo et al., "
              "IROS 2018 (hardware figures). Ratio = simulated / paper.\n")
@@ -722,7 +745,25 @@ def markdown(a: dict) -> str:
         cu, mp, mn = (np.sum(split[k]) for k in ("copper_w", "mech_positive_w", "mech_negative_w"))
         L.append(f"- {name}: copper loss {cu:.0f} W (abad {split['copper_w'][0]:.0f}, hip "
                  f"{split['copper_w'][1]:.0f}, knee {split['copper_w'][2]:.0f}), positive mechanical power "
-                 f"{mp:.0f} W, braking {mn:.0f} W (fed back to the bus).")
+                 f"{mp:.0f} W, braking {abs(mn):.0f} W (fed back to the bus, averaged over the run).")
+    tm = a["fig5"].get("trot-mpc")
+    if tm and tm["min_cot_point"]:
+        v, pw, cmd = tm["min_cot_point"]
+        run = next(r for r in tm["runs"] if r["command_mps"] == cmd)
+        cu = float(np.sum(run["split"]["copper_w"]))
+        knee = run["split"]["copper_w"][2]
+        net = float(np.sum(run["split"]["mech_positive_w"]) + np.sum(run["split"]["mech_negative_w"]))
+        mg = a["force"]["body_weight_n"]
+        paper_w = PAPER["lowest_cot_trot"][0] * mg * v
+        stand_cu = float(np.sum(pb["stand"]["copper_w"])) if pb["stand"] else float("nan")
+        L.append(f"\nAt its lowest CoT ({tm['min_cot']:.2f}, {v:.2f} m/s, the {cmd:g} m/s run) the MPC trot "
+                 f"draws {pw:.0f} W; the paper's 0.45 at that speed would be {paper_w:.0f} W (the "
+                 f"simulation draws {pw / paper_w:.2f}× that). Of the {pw:.0f} W, copper loss is "
+                 f"{cu:.0f} W, {knee:.0f} W of it in the knees, and the net mechanical power {net:.0f} W. "
+                 f"Standing alone costs {stand_cu:.0f} W of copper loss, as much as the paper's lowest "
+                 f"CoT (0.45) at {stand_cu / (0.45 * mg):.2f} m/s: with the foot under the hip the knee carries the "
+                 "whole vertical load (the hip's moment arm is zero). In the other reading of the MIT "
+                 "constants (i = τ / (K_t N), P = i² R) every copper loss here would be 1.5× larger.")
     L.append("\nThe power model (``cheetah3_gym.actuators``, constants and derivation in "
              "``Cheetah3Params``): i_q = τ / (1.5 K_t N), P = 1.5 R i_q² + τ ω per motor, the MIT actuator "
              "model's convention. Copper loss of force production dominates, as the paper says of the "
@@ -755,13 +796,15 @@ def markdown(a: dict) -> str:
     st = a["settings"]
     L.append(f"Top speed: the highest rung of the ladder held {st['hold_s']:g} s after the 2 s stand and "
              f"ramp without a fall on each of {st['seeds']} seed(s), at a steady speed of at least 85 % of "
-             "the command (the steady speed is what the table reports).\n")
+             "the command, with every lower rung held too (the steady speed is what the table reports). "
+             "The command filter caps the forward speed at 3.0 m/s (`CommandConfig.max_forward_speed`, "
+             "the MPC paper's fastest gait), so no ladder goes higher.\n")
     L.append("| gait | ladder, m/s (falls/seeds) | top command | steady speed | hardware | ratio |")
     L.append("|---|---|---|---|---|---|")
     for g, row in a["gaits"].items():
         lad = ", ".join(f"{r['command_mps']:g} ({r['falls']}/{r['seeds']}{'' if r['held'] else ', not held'})"
                         for r in row["rungs"])
-        paper = row["paper_mps"]
+        paper = row["paper_mps"] if row["paper_mps"] is not None else float("nan")
         L.append(f"| {GAIT_NAMES_PAPER.get(g, g)} (`{g}`) | {lad} | {_fmt(row['top_command_mps'], 'g')} | "
                  f"{_fmt(row['top_speed_mps']) if row['top_command_mps'] else '–'} | "
                  f"{_fmt(paper) if math.isfinite(paper) else 'not stated'} | "
@@ -844,9 +887,9 @@ def to_html(md: str, title: str = "Cheetah 3 reproduced") -> str:
         return t
 
     out = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>",
-           "<style>body{font-family:sans-serif;max-width:1100px;margin:auto;padding:1em}"
-           "table{border-collapse:collapse}td,th{border:1px solid #bbb;padding:3px 6px;font-size:90%}"
-           "img{max-width:100%}</style></head><body>"]
+           ("<style>body{font-family:sans-serif;max-width:1100px;margin:auto;padding:1em}"
+            "table{border-collapse:collapse}td,th{border:1px solid #bbb;padding:3px 6px;font-size:90%}"
+            "img{max-width:100%}</style></head><body>")]
     lines = md.split("\n")
     i = 0
     while i < len(lines):
@@ -914,12 +957,12 @@ def add_parser(subparsers) -> None:
     ap.set_defaults(handler=main)
     ap.add_argument("--out", default="reproduce_report", help="output folder (default: reproduce_report)")
     ap.add_argument("--quick", action="store_true", help="few points and seeds (about 5 minutes)")
-    ap.add_argument("--settings", choices=sorted(SETTINGS), default=None, help=argparse_suppress())
+    ap.add_argument("--settings", choices=sorted(SETTINGS), default=None, help=_suppress())
     ap.add_argument("--workers", type=int, default=max(1, min(4, (os.cpu_count() or 1))),
                     help="worker processes (default: CPU count, at most 4)")
 
 
-def argparse_suppress():
+def _suppress():
     import argparse
 
     return argparse.SUPPRESS
@@ -943,5 +986,19 @@ def main(args) -> int:
     return 0
 
 
-__all__ = ["Settings", "FULL", "QUICK", "SMOKE", "PAPER", "plan", "run_all", "analyse", "force_capability",
-           "markdown", "to_html", "reproduce", "add_parser", "main"]
+__all__ = [
+    "FULL",
+    "PAPER",
+    "QUICK",
+    "SMOKE",
+    "Settings",
+    "add_parser",
+    "analyse",
+    "force_capability",
+    "main",
+    "markdown",
+    "plan",
+    "reproduce",
+    "run_all",
+    "to_html",
+]

@@ -11,7 +11,6 @@ import subprocess
 import sys
 
 import numpy as np
-import pytest
 
 from cheetah3_gym import reproduce as rp
 
@@ -67,5 +66,5 @@ def test_the_report_has_every_figure_and_table(tmp_path):
 def test_bad_workers_are_refused():
     env = dict(os.environ)
     out = subprocess.run([sys.executable, "-m", "cheetah3_gym.cli", "reproduce", "--workers", "0"],
-                         capture_output=True, text=True, env=env)
+                         check=False, capture_output=True, text=True, env=env)
     assert out.returncode == 2 and "--workers 0: expected a positive integer" in out.stderr

@@ -1,0 +1,54 @@
+"""Every registered gait in closed loop on the blind stack (Kalman estimator, contact
+detection, sensor noise): short runs that fall, or miss the speed, if the gait is broken.
+
+The speeds are inside each gait's measured range (``cheetah3 reproduce``'s gait table and
+``benchmarks/stack_cases.py``), not at its top."""
+
+import math
+
+import pytest
+
+from cheetah3_gym.runner import RunSpec, run_flat
+from controllers.gait import GAITS
+
+#: gait → (speed m/s, largest roll/pitch allowed, °)
+CASES = {
+    "trot": (1.0, 10.0),
+    "trot-run": (1.7, 10.0),
+    "bound": (1.5, 25.0),
+    "gallop": (2.0, 15.0),
+    "pace": (1.0, 15.0),
+    "pronk": (1.0, 12.0),
+    "walk": (0.4, 8.0),
+}
+
+
+def test_every_moving_gait_has_a_case():
+    assert set(CASES) == {n for n, g in GAITS.items() if not g.is_standing}
+
+
+@pytest.mark.parametrize("gait", sorted(CASES))
+def test_gait_holds_its_speed_on_the_blind_stack(gait):
+    speed, tilt = CASES[gait]
+    m = run_flat(RunSpec(gait=gait, speed=speed, duration=6.0, settle_s=3.5, seed=1))
+    assert not m.fell and not m.diverged
+    assert m.max_tilt_deg < tilt
+    assert m.velocity_rmse_mps < 0.1 + 0.1 * speed
+    assert m.solver_failures == 0
+    p = m.extra["perception"]
+    assert p["velocity_rmse_mps"] < 0.15
+    assert p["touchdown_detected"] > 0.9 and p["liftoff_detected"] > 0.9
+    assert abs(p["touchdown_delay_ms"]) < 20.0
+    # Precision is lowest in the gallop (0.83-0.86 measured: with 120 ms stances the
+    # detector's phase prior calls touchdown a few ms early); 0.96-0.99 in the others.
+    assert p["contact_precision"] > 0.8 and p["contact_recall"] > 0.9
+
+
+@pytest.mark.parametrize("schedule,speed", [((("gallop", 4.0), ("trot-run", 6.5)), 2.0),
+                                            ((("pronk", 4.0), ("pace", 6.5)), 1.0)])
+def test_gait_transitions_at_a_shared_speed(schedule, speed):
+    m = run_flat(RunSpec(gait="trot", speed=speed, duration=8.5, settle_s=3.0, seed=2,
+                         gait_schedule=tuple((t, g) for g, t in schedule)))
+    assert not m.fell and not m.diverged
+    assert m.max_tilt_deg < 20.0
+    assert math.isfinite(m.velocity_rmse_mps) and m.velocity_rmse_mps < 0.35
