@@ -948,6 +948,20 @@ def reproduce(out_dir: str, settings: Settings, workers: int = 1, progress: bool
     return a
 
 
+def rerender(out_dir: str) -> dict:
+    """Write ``report.md`` and ``report.html`` again from ``out_dir/results.json`` (the
+    figures stay as they are): for a change of the report's text without re-running."""
+    path = os.path.join(out_dir, "results.json")
+    if not os.path.exists(path):
+        raise RuntimeError(f"{path}: no results to render (run cheetah3 reproduce --out {out_dir} first)")
+    with open(path, encoding="utf-8") as fh:
+        a = json.load(fh)
+    md = markdown(a)
+    _write_atomic(os.path.join(out_dir, "report.md"), md)
+    _write_atomic(os.path.join(out_dir, "report.html"), to_html(md))
+    return a
+
+
 # --------------------------------------------------------------------------------------
 # Command line
 # --------------------------------------------------------------------------------------
@@ -958,6 +972,7 @@ def add_parser(subparsers) -> None:
     ap.add_argument("--out", default="reproduce_report", help="output folder (default: reproduce_report)")
     ap.add_argument("--quick", action="store_true", help="few points and seeds (about 5 minutes)")
     ap.add_argument("--settings", choices=sorted(SETTINGS), default=None, help=_suppress())
+    ap.add_argument("--rerender", action="store_true", help=_suppress())
     ap.add_argument("--workers", type=int, default=max(1, min(4, (os.cpu_count() or 1))),
                     help="worker processes (default: CPU count, at most 4)")
 
@@ -977,7 +992,10 @@ def main(args) -> int:
     settings = SETTINGS[args.settings] if args.settings else (QUICK if args.quick else FULL)
     t0 = time.perf_counter()
     try:
-        reproduce(args.out, settings, workers=args.workers, progress=sys.stderr.isatty())
+        if args.rerender:
+            rerender(args.out)
+        else:
+            reproduce(args.out, settings, workers=args.workers, progress=sys.stderr.isatty())
     except RuntimeError as exc:
         print(f"cheetah3 reproduce: {exc}", file=sys.stderr)
         return 2

@@ -11,6 +11,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 from cheetah3_gym import reproduce as rp
 
@@ -39,6 +40,7 @@ def test_the_plan_covers_every_experiment():
 
 
 def test_the_report_has_every_figure_and_table(tmp_path):
+    pytest.importorskip("matplotlib")
     a = rp.reproduce(str(tmp_path), rp.SMOKE, workers=1, progress=False)
     for name in rp.FIGURES:
         path = tmp_path / "figures" / name
