@@ -129,12 +129,12 @@ class _Sampler:
     """1 s averages of battery power and speed after ``settle_s``, the power split by joint
     kind, tilt after ``watch_from`` and frames at given times."""
 
-    def __init__(self, params, settle_s: float, frames_at=(), watch_from: float = math.inf,
+    def __init__(self, settle_s: float, frames_at=(), watch_from: float = math.inf,
                  frame_size=(240, 320)):
         from cheetah3_gym.actuators import motor_power_terms
 
         self._terms = motor_power_terms
-        self.params = params
+        self.params = None                               # the simulator's, at the first tick
         self.settle_s = settle_s
         self.points: list[tuple[float, float]] = []     # (speed m/s, power W)
         self._t0 = None
@@ -159,6 +159,8 @@ class _Sampler:
 
     def __call__(self, sim, ctrl) -> None:
         d = sim.data
+        if self.params is None:
+            self.params = sim.params
         t = sim.time
         xy = (float(d.qpos[0]), float(d.qpos[1]))
         if self._last_xy is not None:
@@ -227,15 +229,12 @@ def exp_flat(controller: str = "mpc", gait: str = "trot", speed: float = 0.0, la
     """One ``run_flat`` episode with a :class:`_Sampler`: metrics, perception, 1 s power
     points, power split, tilt and lateral speed after ``push_time`` (when pushed), frames."""
     from cheetah3_gym.runner import RunSpec, run_flat
-    from cheetah3_gym.simulator import Simulator
 
     spec = RunSpec(controller=controller, gait=gait, speed=speed, lateral=lateral, yaw_rate=yaw_rate,
                    seed=seed, duration=duration, settle_s=settle_s, knees=knees, push_n=push_n,
                    push_time=push_time, ramp_s=ramp_s)
-    sim = Simulator(config=spec.sim)
-    sampler = _Sampler(sim.params, settle_s, frames_at=frames_at,
-                       watch_from=push_time if push_n else math.inf)
-    m = run_flat(spec, sim=sim, observer=sampler).as_dict()
+    sampler = _Sampler(settle_s, frames_at=frames_at, watch_from=push_time if push_n else math.inf)
+    m = run_flat(spec, observer=sampler).as_dict()
     if sampler._renderer is not None:
         sampler._renderer.close()
     return {"metrics": _jsonable(m), "points": sampler.points, "split": sampler.power_split(),
@@ -249,24 +248,15 @@ def exp_task(task: str, seed: int, frames_every_s: float = 0.0, max_steps: int |
              **task_kwargs) -> dict:
     """One episode of a task environment with the reference controller: its metrics,
     perception (a probe on the controller's tick) and frames every ``frames_every_s``."""
-    from cheetah3_gym.perception import PerceptionRecorder
+    from cheetah3_gym.runner import tap_perception
     from envs.runner import make_task_env
 
     env, _ = make_task_env(task, render_mode="rgb_array" if frames_every_s else None,
                            max_episode_steps=max_steps, **task_kwargs)
     base = env.unwrapped
     env.reset(seed=seed)
-    sim, ctrl = base.sim, base.controller
-    perception = PerceptionRecorder(sim.foot_geom_ids, sim.control_dt, settle_s=base.stand_s + 1.0,
-                                    model=sim.model)
-    inner = ctrl.step
-
-    def probed_step(reading, *args, **kwargs):
-        out = inner(reading, *args, **kwargs)
-        perception.record(reading.time, sim.data, ctrl.estimate, ctrl.contact_estimate)
-        return out
-
-    ctrl.step = probed_step
+    sim = base.sim
+    perception = tap_perception(env, settle_s=base.stand_s + 1.0)
     frames, next_frame = [], 0.0
     info: dict = {}
     try:
@@ -290,8 +280,7 @@ def force_capability(params=None, extensions=None) -> dict:
     """Sec. II-B: the largest vertical ground force of one leg, foot straight below the hip,
     against extension (hip-to-foot-contact distance / (l1 + l2)), limited by every joint's
     peak torque through ``τ = Jᵀ f``. Knee forward; sagittal plane (ab/ad at zero)."""
-    from controllers.kinematics import leg_fk_jacobian
-
+    from cheetah3_gym.kinematics import leg_fk_jacobian
     from cheetah3_gym.params import SIDE_SIGN, Cheetah3Params, nominal_joint_angles
 
     p = params or Cheetah3Params()
@@ -368,7 +357,7 @@ def plan(s: Settings) -> list[tuple[str, str, dict]]:
         for v in speeds:
             jobs.append((f"fig5/{label}/{v}", "exp_flat",
                          dict(controller=controller, gait=gait, speed=v, seed=0, settle_s=s.settle_s,
-                              duration=s.settle_s + s.fig5_points_s + 1e-3)))
+                              duration=s.settle_s + s.fig5_points_s + 0.05)))
     jobs += ladder_jobs(s.ladders, s.seeds, s.hold_s)
     hold = RAMP_END_S + s.hold_s
     jobs.append(("command/lateral", "exp_flat", dict(gait="trot", lateral=1.0, settle_s=3.0, duration=max(hold, 3.5))))

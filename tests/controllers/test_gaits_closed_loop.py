@@ -45,7 +45,7 @@ def test_gait_holds_its_speed_on_the_blind_stack(gait):
 
 
 @pytest.mark.parametrize("schedule,speed", [((("gallop", 4.0), ("trot-run", 6.5)), 2.0),
-                                            ((("pronk", 4.0), ("pace", 6.5)), 1.0)])
+                                            ((("pronk", 4.0), ("trot", 6.5)), 1.0)])
 def test_gait_transitions_at_a_shared_speed(schedule, speed):
     m = run_flat(RunSpec(gait="trot", speed=speed, duration=8.5, settle_s=3.0, seed=2,
                          gait_schedule=tuple((t, g) for g, t in schedule)))
