@@ -20,6 +20,16 @@ Conventions used throughout the project (written down once, here):
 * Foot kinematics refer to the centre of the foot sphere (the ``{leg}_foot`` site). On
   flat ground the contact point lies ``foot_radius`` below it.
 * Forces on feet are ground reaction forces: exerted by the ground on the robot, in N.
+
+Stance posture (used by the controllers' nominal height and ``nominal_joint_angles``): the
+trunk 0.45 m above the ground with each foot straight below its hip, knees forward: the MIT
+code's Cheetah 3 body height (``_body_height = 0.45`` in its convex-MPC locomotion). The
+hip-to-ground distance is then 66 % of l1 + l2 (the foot centre at 63 %), near the "70 %
+extension, a typical configuration during operation" of Sec. II-B; the knee bends 101.6°.
+Derived: with the foot under the hip the hip's moment arm is zero and the knee carries each
+leg's 110 N alone, 110 N · l1 · 0.775 = 29.1 N·m at the joint, 3.30 N·m at the motor, so
+standing costs 4 × 46 W = 184 W of copper loss (power model below); at 70 % extension it
+would be 156 W (knee torque ∝ √(1 − e²)).
 """
 
 from __future__ import annotations

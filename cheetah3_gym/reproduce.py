@@ -752,7 +752,15 @@ def markdown(a: dict) -> str:
                  f"Standing alone costs {stand_cu:.0f} W of copper loss, as much as the paper's lowest "
                  f"CoT (0.45) at {stand_cu / (0.45 * mg):.2f} m/s: with the foot under the hip the knee carries the "
                  "whole vertical load (the hip's moment arm is zero). In the other reading of the MIT "
-                 "constants (i = τ / (K_t N), P = i² R) every copper loss here would be 1.5× larger.")
+                 "constants (i = τ / (K_t N), P = i² R) every copper loss here would be 1.5× larger. "
+                 "Hand-derived for the nominal stance (``cheetah3_gym.params``, module docstring): "
+                 f"184 W; simulated {stand_cu:.0f} W.")
+        if tm["fit_w"] is not None:
+            b, a0 = tm["fit_w"]
+            slack = PAPER["lowest_cot_trot"][0] * mg - b
+            where = (f"at {a0 / slack:.1f} m/s" if slack > 0 and a0 > 0 else "at no speed")
+            L.append(f"By its linear power fit ({a0:.0f} W + {b:.0f} W·s/m · v), the MPC trot would reach "
+                     f"the paper's CoT 0.45 {where}.")
     L.append("\nThe power model (``cheetah3_gym.actuators``, constants and derivation in "
              "``Cheetah3Params``): i_q = τ / (1.5 K_t N), P = 1.5 R i_q² + τ ω per motor, the MIT actuator "
              "model's convention. Copper loss of force production dominates, as the paper says of the "
@@ -840,8 +848,13 @@ def markdown(a: dict) -> str:
     L.append("![perception](figures/perception.png)\n")
     L.append("Estimator against ground truth over the steady state; the contact detector's output ŝ "
              "against the simulator's true foot contacts, per leg and tick; touchdown and lift-off "
-             "events matched within 50 ms (delay: detected minus true, negative = early). The paper "
-             "and ref. [11] give no numbers for the hardware's estimator here; the table stands alone.\n")
+             "events matched within 50 ms (delay: detected minus true, negative = early). A true "
+             "contact is any contact of the foot, so on the stairs a swing foot brushing a riser or a "
+             "tread's edge counts as one, which the detector (rightly, for the gait) does not report: "
+             "its recall and the touchdowns found there are lower bounds. Flat-ground height errors are "
+             "small because the estimator's contact-height measurement (eq. 23) is exact on flat "
+             "ground. The paper and ref. [11] give no numbers for the hardware's estimator here; the "
+             "table stands alone.\n")
     L.append("| run | velocity RMSE, m/s | height RMSE, mm | roll / pitch RMSE, ° | contact precision / recall | "
              "touchdowns found, delay ms | lift-offs found, delay ms |")
     L.append("|---|---|---|---|---|---|---|")

@@ -85,17 +85,31 @@ def make_env(spec: RunSpec, render_mode: str | None = None):
 def tap_stack(env, fn) -> None:
     """Call ``fn(reading, output)`` after every tick of ``env``'s reference stack, while the
     simulator is still at the instant of ``reading`` (so the stack's estimate and the truth
-    refer to the same state). For measurements only: ``fn`` must change nothing. Install it
-    after ``env.reset``."""
+    refer to the same state). For measurements only: ``fn`` must change nothing. Taps
+    accumulate until :func:`untap_stack`."""
     stack = env.unwrapped.controller
-    inner = stack.step
+    taps = stack.__dict__.get("_taps")
+    if taps is None:
+        inner = stack.step
+        taps = []
 
-    def step(reading, *args, **kwargs):
-        out = inner(reading, *args, **kwargs)
-        fn(reading, out)
-        return out
+        def step(reading, *args, **kwargs):
+            out = inner(reading, *args, **kwargs)
+            for tap in taps:
+                tap(reading, out)
+            return out
 
-    stack.step = step
+        stack.step = step
+        stack._taps = taps
+    taps.append(fn)
+
+
+def untap_stack(env) -> None:
+    """Remove every tap of :func:`tap_stack` from ``env``'s stack."""
+    stack = env.unwrapped.controller
+    if "_taps" in stack.__dict__:
+        del stack.__dict__["step"]
+        del stack.__dict__["_taps"]
 
 
 def tap_perception(env, settle_s: float):

@@ -11,7 +11,9 @@ JSON-ready dict:
   ``<name>_rate``, the fraction of episodes where it holds (``fell_rate``,
   ``diverged_rate``);
 * ``episodes``: one record per episode (``seed`` and every metric of ``info["metrics"]``,
-  NaN written as ``None``);
+  NaN written as ``None``; ``perception``: the stack's estimator and contact detector
+  against the simulator's truth, ``cheetah3_gym.perception``); ``perception``: its means
+  over the episodes;
 * ``task``, ``env_id``, ``settings`` (every keyword of the task with the value the
   environment ran with: the ones given and the defaults), ``max_episode_steps`` (the
   time limit), ``wall_s``.
@@ -137,6 +139,8 @@ def run_task(task: str, episodes: int = 1, seed: int = 0, controller: str = "mpc
     ones such as ``contact_detection=False``); bad names or values raise ``ValueError``.
     ``max_episode_steps`` overrides the time limit (default: the task's
     ``episode_duration_s`` at its policy rate)."""
+    from cheetah3_gym.runner import tap_perception, untap_stack
+
     if task not in TASKS:
         raise ValueError(f"task = {task!r}: expected one of {sorted(TASKS)}")
     if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
@@ -161,6 +165,7 @@ def run_task(task: str, episodes: int = 1, seed: int = 0, controller: str = "mpc
             ep_seed = int(seed) + i
             writer = _open_video(video, env.unwrapped.metadata["render_fps"]) if (video and i == 0) else None
             env.reset(seed=ep_seed)
+            perception = tap_perception(env, settle_s=env.unwrapped.stand_s + 1.0)
             if writer is not None:
                 writer.append_data(env.render())
             info: dict = {}
@@ -175,6 +180,8 @@ def run_task(task: str, episodes: int = 1, seed: int = 0, controller: str = "mpc
             metrics = info.get("metrics") or env.unwrapped.episode_metrics()
             record = {"seed": ep_seed}
             record.update({k: jsonable(v) for k, v in metrics.items()})
+            untap_stack(env)
+            record["perception"] = {k: jsonable(v) for k, v in perception.finish().items()}
             records.append(record)
             if progress:
                 import sys
@@ -197,6 +204,7 @@ def run_task(task: str, episodes: int = 1, seed: int = 0, controller: str = "mpc
         m = _mean(values)
         if m is not None:
             out[k] = m
+    out["perception"] = {k: _mean([r["perception"].get(k) for r in records]) for k in records[0]["perception"]}
     out["episodes"] = records
     out["wall_s"] = time.perf_counter() - t0
     return out

@@ -31,6 +31,10 @@ def test_run_task_summarises_episodes_over_consecutive_seeds():
     from envs.rope_pull import RopePullEnv
 
     assert set(s) == RopePullEnv.valid_keywords()
+    # Perception is reported per episode (too short here for a steady state: no figures).
+    from cheetah3_gym.perception import PERCEPTION_KEYS
+    assert set(out["perception"]) == set(PERCEPTION_KEYS)
+    assert all(set(e["perception"]) == set(PERCEPTION_KEYS) for e in out["episodes"])
 
 
 def test_run_task_time_limit_follows_the_task_settings():

@@ -69,3 +69,27 @@ def test_bad_settings_are_named():
         PerceptionRecorder(np.arange(4), debounce_s=-1.0)
     with pytest.raises(ValueError, match="foot_geom_ids"):
         PerceptionRecorder(np.arange(3))
+
+
+def test_tapping_the_stack_changes_nothing():
+    """The perception tap reads the stack's output every tick; the run stays bit-identical,
+    and untapping restores the stack's own step."""
+    from cheetah3_gym.runner import RunSpec, make_env, tap_perception, untap_stack
+
+    def run(tap: bool):
+        env = make_env(RunSpec(gait="trot", speed=1.0, duration=2.5, seed=3))
+        env.reset(seed=3)
+        rec = tap_perception(env, settle_s=0.5) if tap else None
+        for _ in range(100):
+            env.step(None)
+        state = env.sim.data.qpos.copy(), env.sim.energy_j
+        if tap:
+            assert "step" in env.controller.__dict__
+            untap_stack(env)
+            assert "step" not in env.controller.__dict__
+            assert rec.finish()["touchdown_events"] > 0
+        env.close()
+        return state
+
+    (q_a, e_a), (q_b, e_b) = run(True), run(False)
+    assert np.array_equal(q_a, q_b) and e_a == e_b
