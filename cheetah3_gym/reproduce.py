@@ -700,8 +700,17 @@ def _ratio(sim, paper) -> str:
     return f"{s / p:.2f}"
 
 
+def _ordered(d: dict, order) -> dict:
+    """``d`` with the keys of ``order`` first, in that order (JSON round trips sort keys)."""
+    return {**{k: d[k] for k in order if k in d}, **{k: v for k, v in d.items() if k not in order}}
+
+
 def markdown(a: dict) -> str:
     """The report as Markdown."""
+    a = dict(a)
+    a["fig5"] = _ordered(a["fig5"], ("trot-qp", "trot-mpc", "bound-mpc", "pace-mpc"))
+    a["gaits"] = _ordered(a["gaits"], tuple(GAIT_NAMES_PAPER))
+    a["perception"] = _ordered(a["perception"], (*GAIT_NAMES_PAPER, "stairs"))
     s = a["settings"]
     L: list[str] = []
     L.append("# The Cheetah 3 paper, reproduced in simulation\n")
@@ -745,22 +754,36 @@ def markdown(a: dict) -> str:
         mg = a["force"]["body_weight_n"]
         paper_w = PAPER["lowest_cot_trot"][0] * mg * v
         stand_cu = float(np.sum(pb["stand"]["copper_w"])) if pb["stand"] else float("nan")
-        L.append(f"\nAt its lowest CoT ({tm['min_cot']:.2f}, {v:.2f} m/s, the {cmd:g} m/s run) the MPC trot "
-                 f"draws {pw:.0f} W; the paper's 0.45 at that speed would be {paper_w:.0f} W (the "
-                 f"simulation draws {pw / paper_w:.2f}× that). Of the {pw:.0f} W, copper loss is "
-                 f"{cu:.0f} W, {knee:.0f} W of it in the knees, and the net mechanical power {net:.0f} W. "
-                 f"Standing alone costs {stand_cu:.0f} W of copper loss, as much as the paper's lowest "
-                 f"CoT (0.45) at {stand_cu / (0.45 * mg):.2f} m/s: with the foot under the hip the knee carries the "
-                 "whole vertical load (the hip's moment arm is zero). In the other reading of the MIT "
-                 "constants (i = τ / (K_t N), P = i² R) every copper loss here would be 1.5× larger. "
-                 "Hand-derived for the nominal stance (``cheetah3_gym.params``, module docstring): "
-                 f"184 W; simulated {stand_cu:.0f} W.")
+        run_pts = [q for q in tm["points"] if q[2] == cmd]
+        run_p = float(np.mean([q[1] for q in run_pts]))
+        run_v = float(np.mean([q[0] for q in run_pts]))
+        L.append(f"\nThe MPC trot's lowest 1 s CoT is {tm['min_cot']:.2f} ({pw:.0f} W at {v:.2f} m/s, in "
+                 f"the {cmd:g} m/s run); the paper's 0.45 at that speed would be {paper_w:.0f} W "
+                 f"(the simulation draws {pw / paper_w:.2f}× that). The 1 s points scatter: averaged over the whole "
+                 f"{cmd:g} m/s run the trot draws {run_p:.0f} W (CoT {run_p / (mg * run_v):.2f}), "
+                 f"{cu:.0f} W of it copper loss ({knee:.0f} W in the knees) and {net:.0f} W net "
+                 "mechanical power. Standing alone costs "
+                 f"{stand_cu:.0f} W of copper loss, as much as the paper's lowest CoT (0.45) at "
+                 f"{stand_cu / (0.45 * mg):.2f} m/s: with the foot under the hip the knee carries the "
+                 "whole vertical load (the hip's moment arm is zero); hand-derived for the nominal "
+                 "stance (``cheetah3_gym.params``, module docstring): 184 W. In the other reading of "
+                 "the MIT constants (i = τ / (K_t N), P = i² R) every copper loss here would be 1.5× "
+                 "larger.")
         if tm["fit_w"] is not None:
             b, a0 = tm["fit_w"]
             slack = PAPER["lowest_cot_trot"][0] * mg - b
-            where = (f"at {a0 / slack:.1f} m/s" if slack > 0 and a0 > 0 else "at no speed")
-            L.append(f"By its linear power fit ({a0:.0f} W + {b:.0f} W·s/m · v), the MPC trot would reach "
+            where = (f"at {a0 / slack:.1f} m/s" if slack > 0 and a0 > 0 else
+                     f"at no speed (its CoT tends to {b / mg:.2f} at high speed)")
+            L.append(f"By its linear power fit ({a0:.0f} W + {b:.0f} W·s/m · v) the MPC trot would reach "
                      f"the paper's CoT 0.45 {where}.")
+        per = []
+        for r in tm["runs"]:
+            q = [x for x in tm["points"] if x[2] == r["command_mps"]]
+            if q:
+                pm, vm = float(np.mean([x[1] for x in q])), float(np.mean([x[0] for x in q]))
+                per.append(f"{r['command_mps']:g} m/s: {pm:.0f} W, CoT {pm / (mg * vm):.2f}")
+        if per:
+            L.append("Mean power and CoT of the MPC trot per commanded speed: " + "; ".join(per) + ".")
     L.append("\nThe power model (``cheetah3_gym.actuators``, constants and derivation in "
              "``Cheetah3Params``): i_q = τ / (1.5 K_t N), P = 1.5 R i_q² + τ ω per motor, the MIT actuator "
              "model's convention. Copper loss of force production dominates, as the paper says of the "
@@ -946,7 +969,7 @@ def reproduce(out_dir: str, settings: Settings, workers: int = 1, progress: bool
     md = markdown(a)
     _write_atomic(os.path.join(out_dir, "report.md"), md)
     _write_atomic(os.path.join(out_dir, "report.html"), to_html(md))
-    _write_atomic(os.path.join(out_dir, "results.json"), json.dumps(_jsonable(a), indent=1, sort_keys=True))
+    _write_atomic(os.path.join(out_dir, "results.json"), json.dumps(_jsonable(a), indent=1))
     return a
 
 
