@@ -60,9 +60,9 @@ def build_parser() -> Parser:
     ap = Parser(prog="cheetah3", description="MIT Cheetah 3 simulation and Gymnasium benchmark. "
                 "Without a subcommand: `cheetah3 " + " ".join(DEFAULT_ARGS) + "` (the blind MPC trot at "
                 "1 m/s on flat ground).",
-                epilog=f"gaits ready to use: {', '.join(READY_GAITS)}\n"
-                       f"registered but not tuned: {', '.join(UNTUNED_GAITS)} (cheetah3 run --help)\n"
-                       "cheetah3 envs lists the Gymnasium ids and their keywords.",
+                epilog=f"gaits ready to use: {', '.join(READY_GAITS)} (cheetah3 run --help)\n"
+                       + (f"registered but not tuned: {', '.join(UNTUNED_GAITS)}\n" if UNTUNED_GAITS else "")
+                       + "cheetah3 envs lists the Gymnasium ids and their keywords.",
                 formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
     for name in SUBCOMMANDS:

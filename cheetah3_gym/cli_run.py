@@ -25,21 +25,21 @@ from cheetah3_gym.cli import CommandError
 
 TASKS = ("flat", "treadmill", "stairs", "rope-pull")
 
-#: Gaits ready to use: in the locomotion acceptance table (``benchmarks/stack_cases.py``).
+#: Gaits ready to use, with what the blind stack holds (``benchmarks/stack_cases.py``; top
+#: speeds from ``cheetah3 reproduce``: 10 s without a fall on each of 3 seeds, MPC).
 READY_GAITS: dict[str, str] = {
     "stand": "every run starts in it; QP holds a 300 N push",
-    "trot": "MPC 0.5-1.5 m/s, turning, sideways, both knee directions; QP 0.5 m/s; every task",
-    "bound": "MPC, 1.5 m/s",
-    "pace": "MPC, 0.8 m/s",
+    "trot": "MPC to 2 m/s, turning (π rad/s), sideways (1 m/s), both knee directions; QP 0.5 m/s; every task",
+    "trot-run": "flying trot, MPC to 3 m/s",
+    "bound": "MPC to 2 m/s (2.5 m/s: 1 fall in 3)",
+    "pace": "MPC to 2 m/s",
+    "pronk": "MPC to 1.5 m/s",
+    "gallop": "rotary gallop, MPC to 3 m/s",
+    "walk": "MPC to 0.5 m/s",
 }
-#: Registered (``controllers.gait.GAITS``) but not tuned on this plant, with what one 10 s
-#: flat run (MPC, seed 0) did: ``cheetah3 run --gait G --speed V --duration 10``.
-UNTUNED_GAITS: dict[str, str] = {
-    "trot-run": "walked at 1.5 m/s",
-    "walk": "walked at 0.3 m/s",
-    "pronk": "fell at 0.5 m/s",
-    "gallop": "fell at 1.5 m/s",
-}
+#: Registered (``controllers.gait.GAITS``) but not tuned on this plant, with what a flat run
+#: did (none at present: every registered gait is in ``READY_GAITS``).
+UNTUNED_GAITS: dict[str, str] = {}
 GAIT_NAMES: tuple[str, ...] = (*READY_GAITS, *UNTUNED_GAITS)
 
 PUSH_MAX_N = 1000.0
@@ -161,8 +161,9 @@ def _setting(text: str) -> tuple[str, object]:
 def _gaits_epilog() -> str:
     lines = ["gaits ready to use (benchmarks/stack_cases.py):"]
     lines += [f"  {name:10s} {what}" for name, what in READY_GAITS.items()]
-    lines.append("registered but not tuned on this plant (one 10 s run each, MPC, seed 0): "
-                 + "; ".join(f"{name} {what}" for name, what in UNTUNED_GAITS.items()))
+    if UNTUNED_GAITS:
+        lines.append("registered but not tuned on this plant (one 10 s run each, MPC, seed 0): "
+                     + "; ".join(f"{name} {what}" for name, what in UNTUNED_GAITS.items()))
     lines.append("")
     lines.append("`cheetah3 envs` lists the Gymnasium ids and every keyword (any of them: --set KEY=VALUE).")
     return "\n".join(lines)

@@ -150,7 +150,8 @@ def test_help_lists_gaits_task_options_and_explains_seed_and_push_time(capsys):
         cli.main(["run", "--help"])
     text = " ".join(capsys.readouterr().out.split())
     assert "gaits ready to use" in text
-    assert "not tuned on this plant" in text
+    # Every registered gait is tuned now (tests/controllers/test_gaits_closed_loop.py).
+    assert ("not tuned on this plant" in text) == bool(cli_run.UNTUNED_GAITS)
     for name in cli_run.UNTUNED_GAITS:
         assert f" {name} " in text
     for name in cli_run.READY_GAITS:
@@ -166,9 +167,9 @@ def test_top_level_help_names_the_gaits_and_subcommands(capsys):
     with pytest.raises(SystemExit):
         cli.main(["--help"])
     text = " ".join(capsys.readouterr().out.split())
-    assert "gaits ready to use: stand, trot, bound, pace" in text
-    assert "registered but not tuned: trot-run, walk, pronk, gallop" in text
-    assert " run " in text and " envs " in text
+    assert "gaits ready to use: stand, trot, trot-run, bound, pace, pronk, gallop, walk" in text
+    assert "not tuned" not in text
+    assert " run " in text and " envs " in text and " reproduce " in text
 
 
 def test_envs_lists_every_id_and_keyword(capsys):
