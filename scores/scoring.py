@@ -61,7 +61,11 @@ def _energy_term(task: str, metrics: Mapping[str, Any]) -> float:
 
 
 def _gaussian(err: float, sigma: float) -> float:
-    return math.exp(-((err / sigma) ** 2)) if math.isfinite(err) else 0.0
+    """exp(−(err/σ)²); a non-finite or huge error earns nothing (no overflow)."""
+    if not math.isfinite(err):
+        return 0.0
+    z = abs(err / sigma)
+    return math.exp(-(z * z)) if z < 40.0 else 0.0
 
 
 def _combine(

@@ -3,7 +3,7 @@ import math
 from pathlib import Path
 
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from scores.protocol import TASK_NAMES
@@ -92,6 +92,7 @@ metric_values = st.one_of(
 
 
 @settings(max_examples=200, deadline=None)
+@example(task="treadmill", over={"velocity_rmse_mps": 4e153})  # once overflowed (err/σ)²
 @given(
     task=st.sampled_from(TASK_NAMES),
     over=st.dictionaries(
