@@ -72,7 +72,7 @@ def _controller_stages(ctrl):
         (ctrl.command_filter, "trajectory", "MPC reference trajectory"),
         (ctrl.gait, "contact_table", "MPC contact table"),
         (ctrl, "_solve_mpc", "MPC solve (30 Hz)"),
-        (getattr(ctrl, "dyn", None), "update", "leg dynamics (Pinocchio CRBA/RNEA)"),
+        (getattr(ctrl, "dyn", None), "update", "leg dynamics (eq. 7: M, C qd + G, Lambda)"),
         (locmod, "leg_commands_kernel", "swing + leg commands kernel"),
     ]
 
@@ -90,25 +90,20 @@ def _run(seconds, timed, seed=0):
         for owner, name, label in _controller_stages(ctrl):
             _patch(owner, name, label, timer, undo)
         _patch(simmod, "leg_kernel", "leg kernel (4.5 kHz)", timer, undo)
+        _patch(simmod, "_physics_steps", "leg kernel + mj_step, compiled (4-5 per tick)", timer, undo)
         _patch(mujoco, "mj_step", "mj_step (4-5 per tick)", timer, undo)
         _patch(sim, "_update_reading", "sensors", timer, undo)
         _patch(sim, "_check_divergence", "divergence check", timer, undo)
     n = int(seconds * 1000)
     t_ctrl = t_sim = 0.0
-    step = getattr(ctrl, "tick", None)
-    boundary = callable(step)
-    cmd_in = (1.0, 0.0, 0.0)
-    if not boundary:
-        ctrl.set_command(*cmd_in)
-    else:
-        from controllers.locomotion import StackCommand
-        command = StackCommand(*cmd_in)
+    boundary = hasattr(locmod, "StackCommand")
+    if boundary:
+        command = locmod.StackCommand(1.0)
+    else:  # the controller before its one boundary (for a before/after table)
+        ctrl.set_command(1.0)
     for _ in range(n):
         t0 = _perf()
-        if boundary:
-            leg = ctrl.tick(reading, command).command
-        else:
-            leg = ctrl.step(reading)
+        leg = ctrl.step(reading, command).command if boundary else ctrl.step(reading)
         t1 = _perf()
         reading = sim.step(leg)
         t2 = _perf()
@@ -145,7 +140,8 @@ def main() -> None:
         _, c, s = _run(args.seconds, False)
         totals.append((c, s))
     over = _overhead_us()
-    sim_labels = ("leg kernel (4.5 kHz)", "mj_step (4-5 per tick)", "sensors", "divergence check")
+    sim_labels = ("leg kernel (4.5 kHz)", "mj_step (4-5 per tick)", "sensors", "divergence check",
+                  "leg kernel + mj_step, compiled (4-5 per tick)")
     labels = list(stages[0][0])
     ctrl_tot = np.array([t[0] for t in totals])
     sim_tot = np.array([t[1] for t in totals])

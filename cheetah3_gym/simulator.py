@@ -31,12 +31,18 @@ from typing import Callable
 
 import mujoco
 import numpy as np
+from numba import njit
 
 from cheetah3_gym.actuators import (K_D, K_DT, K_ENC_RES, K_KT, K_L1, K_L2, K_RES, K_VEL_ALPHA,
                                     N_CONST, leg_kernel)
+from cheetah3_gym.mjc import MJ_STEP, c_call2
 from cheetah3_gym.models import robot_spec
 from cheetah3_gym.params import LEG_NAMES, SIDE_SIGN, Cheetah3Params, nominal_joint_angles
 from cheetah3_gym.records import GroundTruth, LegCommand, SensorReading
+
+_NOISE_BLOCK = 1024
+"""Sensor-noise samples drawn at once (the generator's stream is the same as drawing them
+one reading at a time)."""
 
 
 class SimulationDiverged(RuntimeError):
@@ -185,13 +191,19 @@ class Simulator:
         self._gyro_bias = np.zeros(3)
         self._accel_bias = np.zeros(3)
         self._rng = np.random.default_rng()
+        self._noise = np.zeros((0, 6))
+        self._noise_i = 0
+        self._warnings = self.data.warning.number  # a view of the warning counters
+        self._addr = (int(MJ_STEP), int(self.model._address), int(self.data._address)) if MJ_STEP else None
+        self._d_ctrl = self.data.ctrl
         self.physics_timer = False
         """Benchmarks: when True, ``physics_wall_s`` sums the wall time of the ``mj_step``
         calls (physics alone, on the motion being run)."""
         self.physics_wall_s = 0.0
         self.control_log: list | None = None
-        """Benchmarks: a list to append every physics step's ``data.ctrl`` to (to replay
-        the same motion on bare physics), or None."""
+        """Benchmarks: a list to append, every tick, the applied forces, surface velocities
+        and every physics step's ``data.ctrl`` to (``replay_physics`` replays the same
+        motion on bare physics), or None."""
         self.reset()
 
     @staticmethod
@@ -290,6 +302,8 @@ class Simulator:
         self.divergence_count = 0
         self._warnings_seen = self._warning_total()
         self.distance_travelled = 0.0
+        self._noise = np.zeros((0, 6))
+        self._noise_i = 0
         self._reading = SensorReading(0.0, np.zeros(3), np.zeros(3), np.zeros(12), np.zeros(12), np.zeros(12))
         self._update_reading()
         return self._reading
@@ -319,6 +333,19 @@ class Simulator:
         ctrl = self._ctrl
         qpos, qvel, act_force = d.qpos, d.qvel, d.actuator_force
         timed = self.physics_timer or self.control_log is not None
+        if self._addr is not None and not timed:
+            # The leg loop and mj_step in one compiled call (``cheetah3_gym.mjc``).
+            fn, m_addr, d_addr = self._addr
+            vmax = _physics_steps(target - self.physics_steps, fn, m_addr, d_addr, qpos, qvel, act_force,
+                                  self._d_ctrl, cmd, self._hips, self._sides, self._const, self._tau_max,
+                                  self._w_max, self._w_corner, self._gears, self._enc_state, self._q_enc,
+                                  self._qd_filt, ctrl, self._energy)
+            self.physics_steps = target
+            self._check_divergence(vmax)
+            self._update_reading()
+            return self._reading
+        if self.control_log is not None:
+            self.control_log.append((d.xfrc_applied.copy(), m.geom_surfacevel.copy(), []))
         while self.physics_steps < target:
             leg_kernel(qpos, qvel, act_force, cmd, self._hips, self._sides, self._const,
                        self._tau_max, self._w_max, self._w_corner, self._gears,
@@ -335,7 +362,7 @@ class Simulator:
 
     def _timed_mj_step(self) -> None:
         if self.control_log is not None:
-            self.control_log.append(self.data.ctrl.copy())
+            self.control_log[-1][2].append(self.data.ctrl.copy())
         t0 = time.perf_counter()
         mujoco.mj_step(self.model, self.data)
         self.physics_wall_s += time.perf_counter() - t0
@@ -352,17 +379,18 @@ class Simulator:
                             int(mujoco.mjtWarning.mjWARN_BADQVEL))
 
     def _warning_total(self) -> int:
-        n = self.data.warning.number
+        n = self._warnings
         i, j, k = self._DIVERGENCE_WARNINGS
         return int(n[i] + n[j] + n[k])
 
-    def _check_divergence(self) -> None:
+    def _check_divergence(self, vmax: float | None = None) -> None:
         """MuJoCo's bad-state warnings (it resets the state itself when they fire), or
         non-finite or absurd velocities, mark the simulation as diverged."""
         total = self._warning_total()
         d = self.data
-        vmax = np.abs(d.qvel).max()
-        bad = total != self._warnings_seen or not vmax < 1e3 or not np.isfinite(d.qpos[2])
+        if vmax is None:
+            vmax = np.abs(d.qvel).max()
+        bad = total != self._warnings_seen or not vmax < 1e3 or not math.isfinite(d.qpos[2])
         if bad:
             self._warnings_seen = total
             self.diverged = True
@@ -371,18 +399,18 @@ class Simulator:
     def _update_reading(self) -> None:
         d = self.data
         rd = self._reading
-        rng = self._rng
-        sd = d.sensordata
         rd.time = self.tick * self.control_dt
-        rd.gyro[:] = sd[self._gyro_adr:self._gyro_adr + 3] + self._gyro_bias
-        rd.accel[:] = sd[self._accel_adr:self._accel_adr + 3] + self._accel_bias
         if self._gyro_std > 0:
-            noise = rng.standard_normal(6)
-            rd.gyro += self._gyro_std * noise[:3]
-            rd.accel += self._accel_std * noise[3:]
-        rd.q[:] = self._q_enc
-        rd.qd[:] = self._qd_filt
-        rd.tau[:] = d.act[:12]
+            if self._noise_i == len(self._noise):
+                self._noise = self._rng.standard_normal((_NOISE_BLOCK, 6))
+                self._noise_i = 0
+            noise = self._noise[self._noise_i]
+            self._noise_i += 1
+        else:
+            noise = _NO_NOISE
+        _read_sensors(d.sensordata, self._gyro_adr, self._accel_adr, self._gyro_bias, self._accel_bias,
+                      self._gyro_std, self._accel_std, noise, self._q_enc, self._qd_filt, d.act,
+                      rd.gyro, rd.accel, rd.q, rd.qd, rd.tau)
 
     # ------------------------------------------------------------------------------------
     @property
@@ -440,3 +468,43 @@ class Simulator:
             if c.geom1 == tg or c.geom2 == tg:
                 return True
         return False
+
+
+_NO_NOISE = np.zeros(6)
+
+
+@njit(cache=True)
+def _physics_steps(n, fn, m_addr, d_addr, qpos, qvel, act_force, d_ctrl, cmd, hips, sides, const,
+                   tau_max, w_max, w_corner, gears, enc_state, q_enc, qd_filt, ctrl, energy):
+    """``n`` physics steps: the leg kernel, then ``mj_step`` through MuJoCo's C API (as the
+    Python loop does, in the same order). Returns max |qvel| after the last step."""
+    for _ in range(n):
+        leg_kernel(qpos, qvel, act_force, cmd, hips, sides, const, tau_max, w_max, w_corner, gears,
+                   enc_state, q_enc, qd_filt, ctrl, energy)
+        for j in range(12):
+            d_ctrl[j] = ctrl[j]
+        c_call2(fn, m_addr, d_addr)
+    vmax = 0.0
+    for j in range(qvel.shape[0]):
+        v = abs(qvel[j])
+        if not v <= vmax:  # NaN propagates
+            vmax = v
+    return vmax
+
+
+@njit(cache=True)
+def _read_sensors(sd, gyro_adr, accel_adr, gyro_bias, accel_bias, gyro_std, accel_std, noise,
+                  q_enc, qd_filt, act, gyro, accel, q, qd, tau):
+    """The sensor reading at the end of a tick (noise drawn by the caller)."""
+    for a in range(3):
+        g = sd[gyro_adr + a] + gyro_bias[a]
+        f = sd[accel_adr + a] + accel_bias[a]
+        if gyro_std > 0.0:
+            g += gyro_std * noise[a]
+            f += accel_std * noise[3 + a]
+        gyro[a] = g
+        accel[a] = f
+    for j in range(12):
+        q[j] = q_enc[j]
+        qd[j] = qd_filt[j]
+        tau[j] = act[j]

@@ -173,12 +173,141 @@ def operational_space_inertia(mass, jac, lam_out):
                 lam_out[leg, r, r] = 1.0 / op[r, r]
 
 
-class LegDynamics:
-    """Leg dynamics for eq. (7) and (9) from Pinocchio, the trunk held fixed.
+@njit(cache=True)
+def _rot_axis(axis, q, R):
+    """Rotation by q about body axis 0 (x) or 1 (y)."""
+    c, s = math.cos(q), math.sin(q)
+    for r in range(3):
+        for k in range(3):
+            R[r, k] = 0.0
+    if axis == 0:
+        R[0, 0] = 1.0
+        R[1, 1] = c
+        R[1, 2] = -s
+        R[2, 1] = s
+        R[2, 2] = c
+    else:
+        R[1, 1] = 1.0
+        R[0, 0] = c
+        R[0, 2] = s
+        R[2, 0] = -s
+        R[2, 2] = c
 
-    ``update(q, qd, gravity_body)`` computes, for every leg, J (3×3, body frame), J̇ q̇,
-    the operational-space inertia Λ = (J M⁻¹ Jᵀ)⁻¹, and C q̇ + G.
-    """
+
+@njit(cache=True)
+def _cross(a, b, out):
+    out[0] = a[1] * b[2] - a[2] * b[1]
+    out[1] = a[2] * b[0] - a[0] * b[2]
+    out[2] = a[0] * b[1] - a[1] * b[0]
+
+
+@njit(cache=True)
+def _leg_rnea(q, qd, qdd, base_acc, offsets, axes, masses, coms, inertias, R, w, dw, acc, f, n, tau):
+    """Recursive Newton–Euler for one 3-joint leg on a fixed trunk (eq. 7's C q̇ + G and
+    M q̈): joint i turns about ``axes[i]`` (0: x, 1: y) at ``offsets[i]`` in its parent's
+    frame; link i has mass ``masses[i]``, centre of mass ``coms[i]`` and diagonal inertia
+    ``inertias[i]`` about it, in its own frame. ``base_acc`` is the trunk frame's linear
+    acceleration (minus gravity, body frame). Writes ``tau`` (3,)."""
+    tmp = np.empty(3)
+    tmp2 = np.empty(3)
+    w_p = np.zeros(3)
+    dw_p = np.zeros(3)
+    a_p = base_acc.copy()
+    for i in range(3):
+        _rot_axis(axes[i], q[i], R[i])
+        t = offsets[i]
+        # parent-frame quantities at the joint origin
+        _cross(w_p, t, tmp)
+        _cross(w_p, tmp, tmp2)
+        _cross(dw_p, t, tmp)
+        ap = np.empty(3)
+        for k in range(3):
+            ap[k] = a_p[k] + tmp[k] + tmp2[k]
+        Ri = R[i]
+        for k in range(3):  # child frame: x_i = Rᵢᵀ x_parent
+            w[i, k] = Ri[0, k] * w_p[0] + Ri[1, k] * w_p[1] + Ri[2, k] * w_p[2]
+            dw[i, k] = Ri[0, k] * dw_p[0] + Ri[1, k] * dw_p[1] + Ri[2, k] * dw_p[2]
+            acc[i, k] = Ri[0, k] * ap[0] + Ri[1, k] * ap[1] + Ri[2, k] * ap[2]
+        ax = axes[i]
+        # ω × (axis q̇): the axis is a body axis of the child frame
+        e = np.zeros(3)
+        e[ax] = qd[i]
+        _cross(w[i], e, tmp)
+        w[i, ax] += qd[i]
+        for k in range(3):
+            dw[i, k] += tmp[k]
+        dw[i, ax] += qdd[i]
+        for k in range(3):
+            w_p[k] = w[i, k]
+            dw_p[k] = dw[i, k]
+            a_p[k] = acc[i, k]
+    for i in range(3):
+        c = coms[i]
+        m = masses[i]
+        _cross(w[i], c, tmp)
+        _cross(w[i], tmp, tmp2)
+        _cross(dw[i], c, tmp)
+        for k in range(3):
+            f[i, k] = m * (acc[i, k] + tmp[k] + tmp2[k])
+        I = inertias[i]
+        for k in range(3):
+            tmp[k] = I[k] * w[i, k]
+        _cross(w[i], tmp, tmp2)
+        _cross(c, f[i], tmp)
+        for k in range(3):
+            n[i, k] = I[k] * dw[i, k] + tmp2[k] + tmp[k]
+    for i in range(2, -1, -1):
+        if i < 2:
+            Rc = R[i + 1]
+            fc = np.empty(3)
+            nc = np.empty(3)
+            for k in range(3):
+                fc[k] = Rc[k, 0] * f[i + 1, 0] + Rc[k, 1] * f[i + 1, 1] + Rc[k, 2] * f[i + 1, 2]
+                nc[k] = Rc[k, 0] * n[i + 1, 0] + Rc[k, 1] * n[i + 1, 1] + Rc[k, 2] * n[i + 1, 2]
+            _cross(offsets[i + 1], fc, tmp)
+            for k in range(3):
+                f[i, k] += fc[k]
+                n[i, k] += nc[k] + tmp[k]
+        tau[i] = n[i, axes[i]]
+
+
+@njit(cache=True)
+def leg_dynamics_kernel(q, qd, gravity_body, offsets, axes, masses, coms, inertias, armature,
+                        mass_out, nle_out):
+    """Joint-space inertia (12×12, block-diagonal) and C q̇ + G (12,) of the four legs on
+    a fixed trunk, in closed form (Pinocchio's CRBA and RNEA are the tested reference)."""
+    R = np.empty((3, 3, 3))
+    w = np.empty((3, 3))
+    dw = np.empty((3, 3))
+    acc = np.empty((3, 3))
+    f = np.empty((3, 3))
+    n = np.empty((3, 3))
+    tau = np.empty(3)
+    zero = np.zeros(3)
+    base = np.empty(3)
+    for k in range(3):
+        base[k] = -gravity_body[k]
+    unit = np.zeros(3)
+    for leg in range(4):
+        b = 3 * leg
+        ql = q[b:b + 3]
+        _leg_rnea(ql, qd[b:b + 3], zero, base, offsets[leg], axes, masses, coms[leg], inertias,
+                  R, w, dw, acc, f, n, tau)
+        for i in range(3):
+            nle_out[b + i] = tau[i]
+        for j in range(3):
+            unit[:] = 0.0
+            unit[j] = 1.0
+            _leg_rnea(ql, zero, unit, zero, offsets[leg], axes, masses, coms[leg], inertias,
+                      R, w, dw, acc, f, n, tau)
+            for i in range(3):
+                mass_out[b + i, b + j] = tau[i]
+            mass_out[b + j, b + j] += armature[j]
+
+
+class PinocchioLegDynamics:
+    """The leg dynamics of eq. (7) and (9) from Pinocchio (CRBA and RNEA), the trunk held
+    fixed: the reference that :class:`LegDynamics`' closed form is tested against."""
 
     def __init__(self, params: Cheetah3Params | None = None):
         import pinocchio as pin
@@ -189,32 +318,60 @@ class LegDynamics:
         self.model = pinocchio_model(params, fixed_base=True)
         self.data = self.model.createData()
         self.frame_ids = [self.model.getFrameId(f"{leg}_foot") for leg in LEG_NAMES]
-        self.jacobian = np.zeros((4, 3, 3))
-        self.jdot_qdot = np.zeros((4, 3))
-        self.lambda_ = np.zeros((4, 3, 3))
-        self.nle = np.zeros(12)
         self._gravity = self.model.gravity
-        self._zero = np.zeros(12)
-        self._frame = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-        from cheetah3_gym.kinematics import LegKinematics
 
-        self._kin = LegKinematics(params)
-        self._p = np.zeros((4, 3))
-
-    def update(self, q: np.ndarray, qd: np.ndarray, gravity_body: np.ndarray) -> None:
+    def mass_and_nle(self, q: np.ndarray, qd: np.ndarray, gravity_body: np.ndarray):
+        """(M (12, 12) upper triangle filled, C q̇ + G (12,))."""
         pin = self._pin
         m, d = self.model, self.data
         self._gravity.linear = gravity_body
         m.gravity = self._gravity
-        # Pinocchio: joint-space inertia M (CRBA) and C q̇ + G (RNEA at zero acceleration).
-        mass = pin.crba(m, d, q)
-        self.nle[:] = pin.nonLinearEffects(m, d, q, qd)
+        mass = pin.crba(m, d, q).copy()
+        return mass, pin.nonLinearEffects(m, d, q, qd).copy()
+
+
+class LegDynamics:
+    """Leg dynamics for eq. (7) and (9), the trunk held fixed, in closed form.
+
+    ``update(q, qd, gravity_body)`` computes, for every leg, J (3×3, body frame), J̇ q̇,
+    the joint-space inertia M (rotor inertia included), the operational-space inertia
+    Λ = (J M⁻¹ Jᵀ)⁻¹, and C q̇ + G (``leg_dynamics_kernel``: recursive Newton–Euler over
+    the links of ``cheetah3_gym.params.leg_link_frames``; a test holds it equal to
+    Pinocchio's CRBA and RNEA, :class:`PinocchioLegDynamics`).
+    """
+
+    def __init__(self, params: Cheetah3Params | None = None):
+        from cheetah3_gym.kinematics import LegKinematics
+        from cheetah3_gym.params import leg_link_frames
+
+        p = params or Cheetah3Params()
+        self.jacobian = np.zeros((4, 3, 3))
+        self.jdot_qdot = np.zeros((4, 3))
+        self.lambda_ = np.zeros((4, 3, 3))
+        self.nle = np.zeros(12)
+        self.mass = np.zeros((12, 12))
+        self._kin = LegKinematics(p)
+        self._p = np.zeros((4, 3))
+        self._offsets = np.zeros((4, 3, 3))
+        self._coms = np.zeros((4, 3, 3))
+        for leg in range(4):
+            fr = leg_link_frames(p, leg)
+            self._offsets[leg] = [fr["abad_pos"], fr["thigh_pos"], fr["shank_pos"]]
+            self._coms[leg] = [fr["abad_com"], fr["thigh_com"], fr["shank_com"]]
+        self._axes = np.array([0, 1, 1], dtype=np.int64)  # ab/ad about x, hip and knee about y
+        self._masses = np.array([p.abad_link_mass, p.thigh_mass, p.shank_mass], dtype=float)
+        self._inertias = np.array([p.abad_link_inertia, p.thigh_inertia, p.shank_inertia], dtype=float)
+        self._armature = np.asarray(p.joint_armature, dtype=float).copy()
+
+    def update(self, q: np.ndarray, qd: np.ndarray, gravity_body: np.ndarray) -> None:
+        leg_dynamics_kernel(q, qd, gravity_body, self._offsets, self._axes, self._masses, self._coms,
+                            self._inertias, self._armature, self.mass, self.nle)
         # The foot Jacobian and J̇ q̇ in closed form (``cheetah3_gym.kinematics``; a test
         # holds them equal to Pinocchio's frame Jacobian and classical acceleration).
         k = self._kin
         all_legs_fk_jacobian(q, k.hips, k.sides, k.d, k.l1, k.l2, self._p, self.jacobian)
         all_legs_jdot_qdot(q, qd, k.hips, k.sides, k.d, k.l1, k.l2, self.jdot_qdot)
-        operational_space_inertia(mass, self.jacobian, self.lambda_)
+        operational_space_inertia(self.mass, self.jacobian, self.lambda_)
 
     def feedforward(self, leg: int, qd_leg: np.ndarray, acc_ref_body: np.ndarray) -> np.ndarray:
         """Eq. (7): τ_ff = Jᵀ Λ (a_ref − J̇ q̇) + C q̇ + G for one leg (after ``update``)."""

@@ -7,7 +7,7 @@ import pinocchio as pin
 import pytest
 
 from cheetah3_gym.params import nominal_joint_angles
-from controllers.swing import (LegDynamics, SwingConfig, SwingTrajectory, _swing_reference,
+from controllers.swing import (LegDynamics, PinocchioLegDynamics, SwingConfig, SwingTrajectory, _swing_reference,
                                raibert_foothold)
 
 
@@ -59,7 +59,34 @@ def dyn():
     return LegDynamics()
 
 
-def test_feedforward_of_eq7_produces_the_reference_acceleration(dyn):
+@pytest.fixture(scope="module")
+def ref():
+    return PinocchioLegDynamics()
+
+
+def test_closed_form_leg_dynamics_equal_pinocchio(dyn, ref):
+    """M (CRBA, rotor inertia included) and C q̇ + G (RNEA) in closed form equal
+    Pinocchio's, at random poses, rates and trunk attitudes, for two robots."""
+    from dataclasses import replace
+
+    from cheetah3_gym.params import Cheetah3Params
+
+    rng = np.random.default_rng(1)
+    other = replace(Cheetah3Params(), thigh_length=0.38, shank_mass=0.9)
+    for d, r in ((dyn, ref), (LegDynamics(other), PinocchioLegDynamics(other))):
+        for _ in range(20):
+            q = nominal_joint_angles() + rng.normal(0, 0.6, 12)
+            qd = rng.normal(0, 15.0, 12)
+            g = rng.normal(0, 1, 3)
+            g *= 9.81 / np.linalg.norm(g)
+            d.update(q, qd, g)
+            mass, nle = r.mass_and_nle(q, qd, g)
+            np.testing.assert_allclose(np.triu(d.mass), np.triu(mass), rtol=0, atol=1e-12)
+            np.testing.assert_allclose(d.nle, nle, rtol=0, atol=1e-10)
+            assert np.abs(nle).max() > 1.0  # gravity and rates load the joints
+
+
+def test_feedforward_of_eq7_produces_the_reference_acceleration(dyn, ref):
     """Apply τ_ff to the fixed-base legs (Pinocchio ABA): the foot accelerates at a_ref."""
     rng = np.random.default_rng(0)
     q = nominal_joint_angles() + rng.normal(0, 0.2, 12)
@@ -68,7 +95,7 @@ def test_feedforward_of_eq7_produces_the_reference_acceleration(dyn):
     dyn.update(q, qd, g_body)
     a_ref = np.array([[3.0, -1.0, 5.0], [0.0, 2.0, -4.0], [-6.0, 0.0, 1.0], [1.0, 1.0, 1.0]])
     tau = np.concatenate([dyn.feedforward(i, None, a_ref[i]) for i in range(4)])
-    model, data = dyn.model, dyn.data
+    model, data = ref.model, ref.data
     model.gravity = pin.Motion(g_body, np.zeros(3))
     qdd = pin.aba(model, data, q, qd, tau)
     for i in range(4):
@@ -76,10 +103,10 @@ def test_feedforward_of_eq7_produces_the_reference_acceleration(dyn):
         np.testing.assert_allclose(acc, a_ref[i], rtol=1e-4, atol=1e-4)
 
 
-def test_operational_space_inertia_and_gains_of_eq9(dyn):
+def test_operational_space_inertia_and_gains_of_eq9(dyn, ref):
     q = nominal_joint_angles()
     dyn.update(q, np.zeros(12), np.array([0.0, 0.0, -9.81]))
-    mass = pin.crba(dyn.model, dyn.data, q)
+    mass = pin.crba(ref.model, ref.data, q)
     mass = np.triu(mass) + np.triu(mass, 1).T
     for i in range(4):
         jac = dyn.jacobian[i]
@@ -102,17 +129,17 @@ def test_swing_config_validates():
         SwingConfig(apex=-0.1)
 
 
-def test_closed_form_jacobian_and_jdot_qdot_match_pinocchio(dyn):
+def test_closed_form_jacobian_and_jdot_qdot_match_pinocchio(dyn, ref):
     rng = np.random.default_rng(5)
     q = nominal_joint_angles() + rng.normal(0, 0.3, 12)
     qd = rng.normal(0, 3.0, 12)
     dyn.update(q, qd, np.array([0.0, 0.0, -9.81]))
-    model, data = dyn.model, dyn.data
+    model, data = ref.model, ref.data
     pin.forwardKinematics(model, data, q, qd, np.zeros(12))
     pin.computeJointJacobians(model, data, q)
     pin.updateFramePlacements(model, data)
     frame = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-    for i, fid in enumerate(dyn.frame_ids):
+    for i, fid in enumerate(ref.frame_ids):
         jac = pin.getFrameJacobian(model, data, fid, frame)[:3, 3 * i:3 * i + 3]
         np.testing.assert_allclose(dyn.jacobian[i], jac, atol=1e-12)
         acc = pin.getFrameClassicalAcceleration(model, data, fid, frame).linear
