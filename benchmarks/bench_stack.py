@@ -50,25 +50,40 @@ def stack_run(controller: str, speed: float, seconds: float, record: bool = Fals
         reading = sim.step(out.command)
     wall = time.perf_counter() - t0
     return {"sim": sim, "wall": wall, "rtf": seconds / wall, "state": state,
-            "controls": np.array(sim.control_log) if record else None,
+            "controls": sim.control_log if record else None,
             "qpos_end": sim.data.qpos.copy(), "diagnostics": out.diagnostics,
             "fell": sim.trunk_touches_ground()}
 
 
-def replay(model: mujoco.MjModel, state: dict, controls: np.ndarray) -> tuple[float, np.ndarray]:
-    """Bare mj_step over the recorded controls from ``state``: (simulated s per wall s, final qpos)."""
+def replay(model: mujoco.MjModel, state: dict, log: list) -> tuple[float, np.ndarray]:
+    """Bare mj_step over a ``Simulator.control_log`` from ``state``: per tick the applied
+    forces and surface velocities, per physics step the controls. Returns (simulated s per
+    wall s, final qpos)."""
     d = mujoco.MjData(model)
     for key in ("qpos", "qvel", "act", "qacc_warmstart", "xfrc_applied"):
         getattr(d, key)[:] = state[key]
     d.time = state["time"]
-    ctrl = d.ctrl
+    ctrl, xfrc, surf = d.ctrl, d.xfrc_applied, model.geom_surfacevel
+    surf0 = surf.copy()
     step = mujoco.mj_step
+    n = 0
     t0 = time.perf_counter()
-    for u in controls:
-        ctrl[:] = u
-        step(model, d)
+    opt = model.opt
+    flags = opt.disableflags
+    sensors_off = flags | int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
+    for f, v, controls in log:
+        xfrc[:] = f
+        surf[:] = v
+        last = len(controls) - 1
+        for i, u in enumerate(controls):
+            ctrl[:] = u
+            opt.disableflags = flags if i == last else sensors_off  # sensors once a tick, as the simulator
+            step(model, d)
+        n += len(controls)
     wall = time.perf_counter() - t0
-    return len(controls) * model.opt.timestep / wall, d.qpos.copy()
+    opt.disableflags = flags
+    surf[:] = surf0
+    return n * model.opt.timestep / wall, d.qpos.copy()
 
 
 def _ms(x) -> str:

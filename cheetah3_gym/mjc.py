@@ -56,3 +56,40 @@ def c_call2(typingctx, fn, a, b):
         return context.get_dummy_value()
 
     return sig, codegen
+
+
+def disableflags_view(model: mujoco.MjModel):
+    """A writable (1,) int32 array over ``model.opt.disableflags`` (for compiled code to
+    switch sensors off between readings), or None where it cannot be located.
+
+    The field is found next to ``opt.gravity`` (a numpy view into the model) by writing two
+    marker values through the bindings and reading them back; the original value is kept."""
+    import numpy as np
+
+    opt = model.opt
+    g = opt.gravity
+    if not isinstance(g, np.ndarray) or g.base is None:
+        return None
+    base = g.__array_interface__["data"][0]
+    window = (ctypes.c_int32 * 256).from_address(base - 256)  # 512 bytes before and after
+    saved = opt.disableflags
+    try:
+        found = None
+        for marker in (0x2A5A5A5, 0x1B4B4B4):
+            opt.disableflags = marker
+            hits = [i for i in range(256) if window[i] == marker]
+            hits2 = [i for i in range(256) if (ctypes.c_int32 * 1).from_address(base - 256 + 4 * i)[0] == marker]
+            found = hits if found is None else [i for i in found if i in hits and i in hits2]
+        if not found or len(found) != 1:
+            return None
+        view = np.frombuffer((ctypes.c_int32 * 1).from_address(base - 256 + 4 * found[0]), dtype=np.int32)
+    finally:
+        opt.disableflags = saved
+    view.flags.writeable = True
+    view[0] = saved
+    if opt.disableflags != saved:
+        return None
+    view[0] = saved | 1
+    ok = opt.disableflags == saved | 1
+    view[0] = saved
+    return view if ok else None

@@ -35,7 +35,7 @@ from numba import njit
 
 from cheetah3_gym.actuators import (K_D, K_DT, K_ENC_RES, K_KT, K_L1, K_L2, K_RES, K_VEL_ALPHA,
                                     N_CONST, leg_kernel)
-from cheetah3_gym.mjc import MJ_STEP, c_call2
+from cheetah3_gym.mjc import MJ_STEP, c_call2, disableflags_view
 from cheetah3_gym.models import robot_spec
 from cheetah3_gym.params import LEG_NAMES, SIDE_SIGN, Cheetah3Params, nominal_joint_angles
 from cheetah3_gym.records import GroundTruth, LegCommand, SensorReading
@@ -196,6 +196,14 @@ class Simulator:
         self._warnings = self.data.warning.number  # a view of the warning counters
         self._addr = (int(MJ_STEP), int(self.model._address), int(self.data._address)) if MJ_STEP else None
         self._d_ctrl = self.data.ctrl
+        # Sensors are read once a tick, after its last physics step: the steps before it
+        # skip MuJoCo's sensor stage (the accelerometer's post-constraint RNE), which
+        # changes nothing else. A writable view of opt.disableflags lets compiled code
+        # switch it.
+        self._dflags = disableflags_view(self.model)
+        self._sensor_bit = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
+        if self._dflags is None:
+            self._addr = None
         self.physics_timer = False
         """Benchmarks: when True, ``physics_wall_s`` sums the wall time of the ``mj_step``
         calls (physics alone, on the motion being run)."""
@@ -339,18 +347,21 @@ class Simulator:
             vmax = _physics_steps(target - self.physics_steps, fn, m_addr, d_addr, qpos, qvel, act_force,
                                   self._d_ctrl, cmd, self._hips, self._sides, self._const, self._tau_max,
                                   self._w_max, self._w_corner, self._gears, self._enc_state, self._q_enc,
-                                  self._qd_filt, ctrl, self._energy)
+                                  self._qd_filt, ctrl, self._energy, self._dflags, self._sensor_bit)
             self.physics_steps = target
             self._check_divergence(vmax)
             self._update_reading()
             return self._reading
         if self.control_log is not None:
             self.control_log.append((d.xfrc_applied.copy(), m.geom_surfacevel.copy(), []))
+        opt = m.opt
+        flags = opt.disableflags
         while self.physics_steps < target:
             leg_kernel(qpos, qvel, act_force, cmd, self._hips, self._sides, self._const,
                        self._tau_max, self._w_max, self._w_corner, self._gears,
                        self._enc_state, self._q_enc, self._qd_filt, ctrl, self._energy)
             d.ctrl[:12] = ctrl
+            opt.disableflags = flags if self.physics_steps == target - 1 else flags | self._sensor_bit
             if timed:
                 self._timed_mj_step()
             else:
@@ -475,14 +486,18 @@ _NO_NOISE = np.zeros(6)
 
 @njit(cache=True)
 def _physics_steps(n, fn, m_addr, d_addr, qpos, qvel, act_force, d_ctrl, cmd, hips, sides, const,
-                   tau_max, w_max, w_corner, gears, enc_state, q_enc, qd_filt, ctrl, energy):
+                   tau_max, w_max, w_corner, gears, enc_state, q_enc, qd_filt, ctrl, energy,
+                   dflags, sensor_bit):
     """``n`` physics steps: the leg kernel, then ``mj_step`` through MuJoCo's C API (as the
-    Python loop does, in the same order). Returns max |qvel| after the last step."""
-    for _ in range(n):
+    Python loop does, in the same order), with MuJoCo's sensors on for the last step only.
+    Returns max |qvel| after the last step."""
+    flags = dflags[0]
+    for i in range(n):
         leg_kernel(qpos, qvel, act_force, cmd, hips, sides, const, tau_max, w_max, w_corner, gears,
                    enc_state, q_enc, qd_filt, ctrl, energy)
         for j in range(12):
             d_ctrl[j] = ctrl[j]
+        dflags[0] = flags if i == n - 1 else flags | sensor_bit
         c_call2(fn, m_addr, d_addr)
     vmax = 0.0
     for j in range(qvel.shape[0]):

@@ -311,3 +311,29 @@ def test_divergence_is_reported_not_continued():
     assert r is sim.reading
     sim.reset(seed=0)
     assert not sim.diverged
+
+
+def test_the_compiled_leg_loop_steps_exactly_as_the_python_loop():
+    """The tick's leg loop in one compiled call (mj_step through MuJoCo's C API) gives the
+    same state and readings, bit for bit, as stepping from Python."""
+    from cheetah3_gym.mjc import MJ_STEP
+    from cheetah3_gym.records import LegCommand
+
+    if not MJ_STEP:
+        pytest.skip("mj_step's address is not available on this platform")
+    runs = []
+    for compiled in (True, False):
+        sim = Simulator()
+        if not compiled:
+            sim._addr = None
+        sim.reset(seed=3)
+        q0 = sim.data.qpos[7:19].copy()
+        readings = []
+        for k in range(300):
+            q = q0 + 0.2 * np.sin(0.02 * k + np.arange(12))
+            r = sim.step(LegCommand.joint_pd(q, kp=300.0, kd=8.0))
+            readings.append(np.concatenate([r.gyro, r.accel, r.q, r.qd, r.tau]))
+        runs.append((sim.data.qpos.copy(), sim.data.qvel.copy(), np.array(readings), sim.energy_j))
+    (qa, va, ra, ea), (qb, vb, rb, eb) = runs
+    assert np.array_equal(qa, qb) and np.array_equal(va, vb) and np.array_equal(ra, rb) and ea == eb
+    assert np.abs(qa[7:19] - q0).max() > 0.05  # the legs moved
