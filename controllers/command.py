@@ -174,15 +174,24 @@ class CommandFilter:
                yaw_est: float, p_est: np.ndarray) -> Reference:
         """One tick: command (body frame vx, vy in m/s; yaw rate in rad/s), tick ``dt`` s,
         estimated yaw (rad) and CoM position (world, (2,) or (3,), m)."""
-        vx = _finite(cmd_vx, "cmd_vx")
-        vy = _finite(cmd_vy, "cmd_vy")
-        wz = _finite(cmd_yaw_rate, "cmd_yaw_rate")
-        dt = _finite(dt, "dt")
+        if (isinstance(cmd_vx, float) and isinstance(cmd_vy, float) and isinstance(cmd_yaw_rate, float)
+                and isinstance(dt, float) and isinstance(yaw_est, float)
+                and math.isfinite(cmd_vx + cmd_vy + cmd_yaw_rate + dt + yaw_est)):
+            # The controller's tick: finite floats (np.float64 included).
+            vx, vy, wz, dt, yaw_est = float(cmd_vx), float(cmd_vy), float(cmd_yaw_rate), float(dt), float(yaw_est)
+        else:
+            vx = _finite(cmd_vx, "cmd_vx")
+            vy = _finite(cmd_vy, "cmd_vy")
+            wz = _finite(cmd_yaw_rate, "cmd_yaw_rate")
+            dt = _finite(dt, "dt")
+            yaw_est = _finite(yaw_est, "yaw_est")
         if dt <= 0.0:
             raise ValueError(f"dt = {dt!r}: expected > 0 s")
-        yaw_est = _finite(yaw_est, "yaw_est")
         try:
-            if len(p_est) not in (2, 3) or np.ndim(p_est) != 1:
+            if type(p_est) is np.ndarray:
+                if p_est.ndim != 1 or p_est.shape[0] not in (2, 3):
+                    raise ValueError
+            elif len(p_est) not in (2, 3) or np.ndim(p_est) != 1:
                 raise ValueError
             px, py = float(p_est[0]), float(p_est[1])
             pz = float(p_est[-1])

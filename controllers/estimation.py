@@ -685,6 +685,28 @@ _KF_FAILURES = {
 }
 
 
+@njit(cache=True)
+def _estimator_tick(q, gyro, accel, dt, kappa_ref, g, rot, x, P, u, p_rel, v_rel, trust, htrust,
+                    height, prm, ia, ib, xp, Pp, act, z, r, CP, S, e, rpy, omega_world):
+    """Both stages of one tick in one call (the orientation filter of eq. 19–20, then the
+    KF of eq. 21–23), for inputs already checked. Returns (stage, code, rows, κ): stage 0
+    when the orientation went non-finite (nothing else done: the caller re-initialises it
+    and runs the KF itself), else 1 with the KF's (code, rows) of ``_kf_step``; ``rpy``
+    and ``omega_world`` = R ω_b are written on success."""
+    kappa = _orientation_step(q, gyro, accel, dt, kappa_ref, g, rot)
+    if not math.isfinite(q[0] + q[1] + q[2] + q[3]):
+        return 0, 0, 0, kappa
+    for i in range(3):
+        u[i] = rot[i, 0] * accel[0] + rot[i, 1] * accel[1] + rot[i, 2] * accel[2]
+    u[2] -= g
+    code, m = _kf_step(x, P, rot, u, gyro, p_rel, v_rel, trust, htrust, height, prm, ia, ib,
+                       xp, Pp, act, z, r, CP, S, e)
+    _quat_to_rpy(q, rpy)
+    for i in range(3):
+        omega_world[i] = rot[i, 0] * gyro[0] + rot[i, 1] * gyro[1] + rot[i, 2] * gyro[2]
+    return 1, code, m, kappa
+
+
 class LinearKalmanFilter:
     """Linear Kalman filter for body position, velocity and foot positions, eq. (21)–(23).
 
@@ -916,20 +938,42 @@ class StateEstimator:
         (4,) (None: = trust). Returns the new :class:`StateEstimate`."""
         g, a, pr, vr, tr, h, ht = _check_all(gyro, accel, p_rel_body, v_rel_body, trust,
                                              contact_height, height_trust, self._default_height)
-        self.orientation._update_unchecked(g, a)
-        rot = self.orientation._rot
-        self.kf._update_unchecked(rot, a, g, pr, vr, tr, h, ht)
-        x = self.kf._x
-        q = self.orientation._q
+        o, kf = self.orientation, self.kf
         rpy = np.empty(3)
-        _quat_to_rpy(q, rpy)
+        omega_world = np.empty(3)
+        fused = o._initialised and not kf._feet_pending
+        if fused:
+            # Both stages in one compiled call (the common tick).
+            c = self.config
+            stage, code, rows, o.kappa = _estimator_tick(
+                o._q, g, a, c.dt, c.kappa_ref, c.gravity, o._rot, kf._x, kf._P, kf._u, pr, vr, tr, ht, h,
+                kf._prm, kf._ia, kf._ib, kf._xp, kf._Pp, kf._act, kf._z, kf._r, kf._CP, kf._S, kf._e,
+                rpy, omega_world)
+            if stage == 0:  # only reachable with absurd rates; never raise inside a run
+                fused = False
+                o.numerical_resets += 1
+                o._initialise_from(a)
+                kf._update_unchecked(o._rot, a, g, pr, vr, tr, h, ht)
+            else:
+                kf.measurement_rows = rows
+                if code:
+                    kf._recover(_KF_FAILURES[code], o._rot, pr)
+        else:
+            o._update_unchecked(g, a)
+            kf._update_unchecked(o._rot, a, g, pr, vr, tr, h, ht)
+        rot = o._rot
+        x = kf._x
+        q = o._q
+        if not fused:
+            _quat_to_rpy(q, rpy)
+            np.dot(rot, g, out=omega_world)
         return StateEstimate(
             position=x[0:3].copy(),
             velocity=x[3:6].copy(),
             rotation=rot.copy(),
             quaternion=q.copy(),
             rpy=rpy,
-            omega_world=rot @ g,
+            omega_world=omega_world,
             omega_body=g.copy(),
             foot_positions=x[6:].reshape(4, 3).copy(),
             acceleration_world=self.kf._u.copy(),

@@ -222,6 +222,8 @@ class LocomotionController:
         self._p_contact = np.zeros((4, 3))
         self._v_rel = np.zeros((4, 3))
         self._v_contact = np.zeros((4, 3))
+        self._foot_world = np.zeros((4, 3))
+        self._heights = np.zeros(4)
         self.command = LegCommand()
         self.stand_angles = nominal_joint_angles(p, cfg.height, cfg.knees)
         self.mass = p.total_mass
@@ -470,10 +472,9 @@ class LocomotionController:
         yaw = est.rpy[2]
 
         # --- 3. contact detection --------------------------------------------------------
-        foot_world = est.position + p_rel @ R.T
         a0, a1, a2 = self.plane
-        ground_z = a0 + a1 * foot_world[:, 0] + a2 * foot_world[:, 1] + p.foot_radius
-        heights = foot_world[:, 2] - ground_z
+        foot_world, heights = self._foot_world, self._heights
+        _feet_in_world(est.position, R, p_rel, self.plane, p.foot_radius, foot_world, heights)
         grf = estimate_foot_forces(jac, reading.tau, R)
         ce = self.contact.update_from_scheduler(gait, heights, grf[:, 2])
         self.contact_estimate = ce
@@ -674,6 +675,18 @@ class LocomotionController:
         cmd.kd_joint[:] = self.config.stand_kd
         self.tick += 1
         return cmd
+
+
+@njit(cache=True)
+def _feet_in_world(position, R, p_rel, plane, foot_radius, foot_world, heights):
+    """Foot centres in the world frame (p + R p_rel) and their heights above the ground
+    plane z = a0 + a1 x + a2 y (contact points: less the foot radius)."""
+    for i in range(4):
+        for a in range(3):
+            foot_world[i, a] = position[a] + (R[a, 0] * p_rel[i, 0] + R[a, 1] * p_rel[i, 1]
+                                              + R[a, 2] * p_rel[i, 2])
+        ground = plane[0] + plane[1] * foot_world[i, 0] + plane[2] * foot_world[i, 1] + foot_radius
+        heights[i] = foot_world[i, 2] - ground
 
 
 @njit(cache=True)

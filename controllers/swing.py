@@ -202,40 +202,47 @@ def _cross(a, b, out):
 
 
 @njit(cache=True)
-def _leg_rnea(q, qd, qdd, base_acc, offsets, axes, masses, coms, inertias, R, w, dw, acc, f, n, tau):
+def _leg_rnea(q, qd, qdd, base_acc, offsets, axes, masses, coms, inertias, R, w, dw, acc, f, n, tau, tmp):
     """Recursive Newton–Euler for one 3-joint leg on a fixed trunk (eq. 7's C q̇ + G and
     M q̈): joint i turns about ``axes[i]`` (0: x, 1: y) at ``offsets[i]`` in its parent's
     frame; link i has mass ``masses[i]``, centre of mass ``coms[i]`` and diagonal inertia
     ``inertias[i]`` about it, in its own frame. ``base_acc`` is the trunk frame's linear
-    acceleration (minus gravity, body frame). Writes ``tau`` (3,)."""
-    tmp = np.empty(3)
-    tmp2 = np.empty(3)
-    w_p = np.zeros(3)
-    dw_p = np.zeros(3)
-    a_p = base_acc.copy()
+    acceleration (minus gravity, body frame). Writes ``tau`` (3,); ``tmp`` (8, 3) scratch."""
+    t1 = tmp[0]
+    t2 = tmp[1]
+    w_p = tmp[2]
+    dw_p = tmp[3]
+    a_p = tmp[4]
+    ap = tmp[5]
+    fc = tmp[6]
+    nc = tmp[7]
+    for k in range(3):
+        w_p[k] = 0.0
+        dw_p[k] = 0.0
+        a_p[k] = base_acc[k]
     for i in range(3):
         _rot_axis(axes[i], q[i], R[i])
         t = offsets[i]
-        # parent-frame quantities at the joint origin
-        _cross(w_p, t, tmp)
-        _cross(w_p, tmp, tmp2)
-        _cross(dw_p, t, tmp)
-        ap = np.empty(3)
+        # parent-frame acceleration of the joint origin
+        _cross(w_p, t, t1)
+        _cross(w_p, t1, t2)
+        _cross(dw_p, t, t1)
         for k in range(3):
-            ap[k] = a_p[k] + tmp[k] + tmp2[k]
+            ap[k] = a_p[k] + t1[k] + t2[k]
         Ri = R[i]
         for k in range(3):  # child frame: x_i = Rᵢᵀ x_parent
             w[i, k] = Ri[0, k] * w_p[0] + Ri[1, k] * w_p[1] + Ri[2, k] * w_p[2]
             dw[i, k] = Ri[0, k] * dw_p[0] + Ri[1, k] * dw_p[1] + Ri[2, k] * dw_p[2]
             acc[i, k] = Ri[0, k] * ap[0] + Ri[1, k] * ap[1] + Ri[2, k] * ap[2]
         ax = axes[i]
-        # ω × (axis q̇): the axis is a body axis of the child frame
-        e = np.zeros(3)
-        e[ax] = qd[i]
-        _cross(w[i], e, tmp)
+        # ω_parent × (axis q̇), the axis a body axis of the child frame
+        for k in range(3):
+            t2[k] = 0.0
+        t2[ax] = qd[i]
+        _cross(w[i], t2, t1)
         w[i, ax] += qd[i]
         for k in range(3):
-            dw[i, k] += tmp[k]
+            dw[i, k] += t1[k]
         dw[i, ax] += qdd[i]
         for k in range(3):
             w_p[k] = w[i, k]
@@ -244,62 +251,65 @@ def _leg_rnea(q, qd, qdd, base_acc, offsets, axes, masses, coms, inertias, R, w,
     for i in range(3):
         c = coms[i]
         m = masses[i]
-        _cross(w[i], c, tmp)
-        _cross(w[i], tmp, tmp2)
-        _cross(dw[i], c, tmp)
+        _cross(w[i], c, t1)
+        _cross(w[i], t1, t2)
+        _cross(dw[i], c, t1)
         for k in range(3):
-            f[i, k] = m * (acc[i, k] + tmp[k] + tmp2[k])
+            f[i, k] = m * (acc[i, k] + t1[k] + t2[k])
         I = inertias[i]
         for k in range(3):
-            tmp[k] = I[k] * w[i, k]
-        _cross(w[i], tmp, tmp2)
-        _cross(c, f[i], tmp)
+            t1[k] = I[k] * w[i, k]
+        _cross(w[i], t1, t2)
+        _cross(c, f[i], t1)
         for k in range(3):
-            n[i, k] = I[k] * dw[i, k] + tmp2[k] + tmp[k]
+            n[i, k] = I[k] * dw[i, k] + t2[k] + t1[k]
     for i in range(2, -1, -1):
         if i < 2:
             Rc = R[i + 1]
-            fc = np.empty(3)
-            nc = np.empty(3)
             for k in range(3):
                 fc[k] = Rc[k, 0] * f[i + 1, 0] + Rc[k, 1] * f[i + 1, 1] + Rc[k, 2] * f[i + 1, 2]
                 nc[k] = Rc[k, 0] * n[i + 1, 0] + Rc[k, 1] * n[i + 1, 1] + Rc[k, 2] * n[i + 1, 2]
-            _cross(offsets[i + 1], fc, tmp)
+            _cross(offsets[i + 1], fc, t1)
             for k in range(3):
                 f[i, k] += fc[k]
-                n[i, k] += nc[k] + tmp[k]
+                n[i, k] += nc[k] + t1[k]
         tau[i] = n[i, axes[i]]
 
 
 @njit(cache=True)
 def leg_dynamics_kernel(q, qd, gravity_body, offsets, axes, masses, coms, inertias, armature,
-                        mass_out, nle_out):
+                        mass_out, nle_out, scratch):
     """Joint-space inertia (12×12, block-diagonal) and C q̇ + G (12,) of the four legs on
-    a fixed trunk, in closed form (Pinocchio's CRBA and RNEA are the tested reference)."""
-    R = np.empty((3, 3, 3))
-    w = np.empty((3, 3))
-    dw = np.empty((3, 3))
-    acc = np.empty((3, 3))
-    f = np.empty((3, 3))
-    n = np.empty((3, 3))
-    tau = np.empty(3)
-    zero = np.zeros(3)
-    base = np.empty(3)
+    a fixed trunk, in closed form (Pinocchio's CRBA and RNEA are the tested reference).
+    ``scratch``: (36, 3) work space."""
+    R = scratch[0:9].reshape(3, 3, 3)
+    w = scratch[9:12]
+    dw = scratch[12:15]
+    acc = scratch[15:18]
+    f = scratch[18:21]
+    n = scratch[21:24]
+    tmp = scratch[24:32]
+    v = scratch[32:36]
+    zero = v[0]
+    base = v[1]
+    unit = v[2]
+    tau = v[3]
     for k in range(3):
+        zero[k] = 0.0
         base[k] = -gravity_body[k]
-    unit = np.zeros(3)
     for leg in range(4):
         b = 3 * leg
         ql = q[b:b + 3]
         _leg_rnea(ql, qd[b:b + 3], zero, base, offsets[leg], axes, masses, coms[leg], inertias,
-                  R, w, dw, acc, f, n, tau)
+                  R, w, dw, acc, f, n, tau, tmp)
         for i in range(3):
             nle_out[b + i] = tau[i]
         for j in range(3):
-            unit[:] = 0.0
+            for k in range(3):
+                unit[k] = 0.0
             unit[j] = 1.0
             _leg_rnea(ql, zero, unit, zero, offsets[leg], axes, masses, coms[leg], inertias,
-                      R, w, dw, acc, f, n, tau)
+                      R, w, dw, acc, f, n, tau, tmp)
             for i in range(3):
                 mass_out[b + i, b + j] = tau[i]
             mass_out[b + j, b + j] += armature[j]
@@ -362,10 +372,11 @@ class LegDynamics:
         self._masses = np.array([p.abad_link_mass, p.thigh_mass, p.shank_mass], dtype=float)
         self._inertias = np.array([p.abad_link_inertia, p.thigh_inertia, p.shank_inertia], dtype=float)
         self._armature = np.asarray(p.joint_armature, dtype=float).copy()
+        self._scratch = np.zeros((36, 3))
 
     def update(self, q: np.ndarray, qd: np.ndarray, gravity_body: np.ndarray) -> None:
         leg_dynamics_kernel(q, qd, gravity_body, self._offsets, self._axes, self._masses, self._coms,
-                            self._inertias, self._armature, self.mass, self.nle)
+                            self._inertias, self._armature, self.mass, self.nle, self._scratch)
         # The foot Jacobian and J̇ q̇ in closed form (``cheetah3_gym.kinematics``; a test
         # holds them equal to Pinocchio's frame Jacobian and classical acceleration).
         k = self._kin
