@@ -487,10 +487,10 @@ class LocomotionController:
         early = ce.early_touchdown
         late_ev = ce.late_touchdown
         if early.any() or self._early_prev.any():
-            self.diagnostics.early_touchdowns += int(np.sum(early & ~self._early_prev))
+            self.diagnostics.early_touchdowns += int((early & ~self._early_prev).sum())
             self._early_prev = early
         if late_ev.any() or self._late_prev.any():
-            self.diagnostics.late_touchdowns += int(np.sum(late_ev & ~self._late_prev))
+            self.diagnostics.late_touchdowns += int((late_ev & ~self._late_prev).sum())
             self._late_prev = late_ev
 
         # Planted feet (in stance and detected in contact) update the foothold memory of
@@ -596,7 +596,7 @@ class LocomotionController:
         cfg = self.config
         mcfg = cfg.mpc
         replan = (self._plan is None or self.tick % cfg.mpc_interval == 0 or
-                  (cfg.replan_on_contact_change and np.any(stance != self._last_stance)))
+                  (cfg.replan_on_contact_change and (stance != self._last_stance).any()))
         if replan:
             x0 = np.concatenate([est.rpy, est.position, est.omega_world, est.velocity, [GRAVITY]])
             x_ref = self.command_filter.trajectory(mcfg.horizon, mcfg.dt, z_des, roll_d, pitch_d)
@@ -614,7 +614,7 @@ class LocomotionController:
             d.mpc_solves += 1
             d.mpc_solve_times_s.append(sol.solve_time_s)
             d.mpc_status = sol.status
-            if sol.success and np.all(np.isfinite(sol.forces)):
+            if sol.success and np.isfinite(sol.forces).all():
                 self._plan = sol.force_plan.copy()
                 self._plan_start = self.tick
             else:
@@ -661,7 +661,7 @@ class LocomotionController:
         d.force_source = "qp"
         if not sol.success:
             d.qp_failures += 1
-            if not np.all(np.isfinite(sol.forces)):
+            if not np.isfinite(sol.forces).all():
                 return None
         return sol.forces
 
