@@ -134,6 +134,7 @@ def run_flat(spec: RunSpec, observer=None) -> EpisodeMetrics:
     env = make_env(spec, render_mode="rgb_array" if spec.video else None)
     writer = _VideoWriter(spec.video, env.metadata["render_fps"]) if spec.video else None
     try:
+        warm_up(env, spec.seed)
         env.reset(seed=spec.seed)
         perception = tap_perception(env, spec.settle_s)
         if observer is not None:
@@ -159,6 +160,22 @@ def run_flat(spec: RunSpec, observer=None) -> EpisodeMetrics:
         if writer is not None:
             writer.close()
         env.close()
+
+
+def warm_up(env, seed: int, quiet: bool = False) -> bool:
+    """Compile the tick's numba kernels before a timed run when they are not cached yet
+    (saying so on stderr): one reset and step of ``env``, so that the run's real-time
+    factor measures the run, not the compiler. Returns True when it compiled."""
+    from cheetah3_gym.compile_cache import cold_kernels
+
+    if not cold_kernels():
+        return False
+    if not quiet:
+        print("cheetah3: compiling the numba kernels (once after an install, about 30 s; "
+              "cached for later runs) ...", file=sys.stderr, flush=True)
+    env.reset(seed=seed)
+    env.step(None)
+    return True
 
 
 class _VideoWriter:

@@ -117,11 +117,24 @@ def setup_scene_spec(spec: mujoco.MjSpec) -> None:
         grid.reflectance = 0.0
 
 
+SHADOW_MAP_SIZE = 2048
+"""Shadow map texels per side: 2.4 mm each over the ±2.5 m map (MuJoCo's default 4096
+cost a software renderer a third of a frame more, for the same picture)."""
+OFFSCREEN_SAMPLES = 0
+"""Multisampling of offscreen frames. MuJoCo's default 4 samples multiply the fragment
+work of a software (Mesa llvmpipe) renderer: at 640 × 360 on the CPU, frames of the
+stairs task took 136 ms of CPU time with 4 samples and a 4096 shadow map, 51 ms with
+neither (the same scene, edges not antialiased)."""
+
+
 def setup_scene_model(model: mujoco.MjModel) -> None:
     """After compiling: the sun's shadow map covers ±``SHADOW_HALF_SIZE_M`` around the
     sun's axis (MuJoCo sizes it ``vis.map.shadowclip × stat.extent`` when a rendering
-    context is made)."""
+    context is made), with ``SHADOW_MAP_SIZE`` texels a side; offscreen frames use
+    ``OFFSCREEN_SAMPLES``."""
     model.vis.map.shadowclip = SHADOW_HALF_SIZE_M / max(float(model.stat.extent), 1e-6)
+    model.vis.quality.shadowsize = SHADOW_MAP_SIZE
+    model.vis.quality.offsamples = OFFSCREEN_SAMPLES
 
 
 class OffscreenRenderer:

@@ -161,6 +161,9 @@ def run_task(task: str, episodes: int = 1, seed: int = 0, controller: str = "mpc
     limit = getattr(env.env, "_max_episode_steps", None)
     records = []
     try:
+        from cheetah3_gym.runner import warm_up
+
+        warm_up(env.unwrapped, int(seed))
         for i in range(episodes):
             ep_seed = int(seed) + i
             writer = _open_video(video, env.unwrapped.metadata["render_fps"]) if (video and i == 0) else None

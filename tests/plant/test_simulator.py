@@ -1,6 +1,8 @@
 """The simulated hardware: tiers, actuators, sensors, power, randomisation, bad input."""
 
 import math
+import sys
+import types
 
 import mujoco
 import numpy as np
@@ -337,3 +339,28 @@ def test_the_compiled_leg_loop_steps_exactly_as_the_python_loop():
     (qa, va, ra, ea), (qb, vb, rb, eb) = runs
     assert np.array_equal(qa, qb) and np.array_equal(va, vb) and np.array_equal(ra, rb) and ea == eb
     assert np.abs(qa[7:19] - q0).max() > 0.05  # the legs moved
+
+
+def test_cold_kernels_names_what_is_not_cached(monkeypatch, capsys):
+    """Once the tick has run, every kernel is in numba's cache (nothing to say before a
+    run); a kernel without a cache entry is named, and a run then says it is compiling."""
+    import numba
+
+    import cheetah3_gym.compile_cache as cc
+    from cheetah3_gym.runner import RunSpec, make_env, warm_up
+
+    env = make_env(RunSpec(duration=0.1))
+    env.reset(seed=0)
+    env.step(None)
+    assert cc.cold_kernels() == []
+    assert warm_up(env, 0) is False
+
+    @numba.njit(cache=False)
+    def uncached(x):
+        return x + 1
+
+    monkeypatch.setattr(cc, "KERNELS", cc.KERNELS + (("test_simulator_module", "uncached"),))
+    monkeypatch.setitem(sys.modules, "test_simulator_module", types.SimpleNamespace(uncached=uncached))
+    assert cc.cold_kernels() == ["test_simulator_module.uncached"]
+    assert warm_up(env, 0) is True
+    assert "compiling the numba kernels" in capsys.readouterr().err
