@@ -4,8 +4,9 @@ process, a ``render()`` frame, and (``--vector``) one against two processes.
 
 Each environment runs ``--steps`` steps (50 Hz: 20 controller ticks a step) after a reset
 and a warm-up; episodes that end are reset and the reset time is counted. "Physics alone"
-is the wall time of the same run's ``mj_step`` calls (``Simulator.physics_timer``), and the
-ratio is the env's real-time factor over physics alone's. Real-time factor = simulated
+replays the same motion on bare ``mj_step`` (a second, identical run logs the controls,
+``Simulator.control_log``; ``bench_stack.replay``), and the ratio is the env's real-time
+factor over physics alone's. Real-time factor = simulated
 seconds / wall seconds.
 
 Run: python benchmarks/bench_envs.py [--steps 200] [--vector] [--json]
@@ -89,32 +90,40 @@ def _make(module: str, cls: str, kwargs: dict, residual, **extra):
 
 
 def env_rate(module: str, cls: str, kwargs: dict, residual, steps: int) -> dict:
-    """Env steps per second after a warm-up, and the same run's physics alone: the wall
-    time of its ``mj_step`` calls (``Simulator.physics_timer``), as simulated s per wall s."""
-    env = _make(module, cls, kwargs, residual)
-    rng = np.random.default_rng(0)
-    env.reset(seed=0)
-    act = (lambda: None) if residual is None else (lambda: rng.uniform(-0.3, 0.3, 12).astype(np.float32))
-    for _ in range(20):
-        env.step(act())
-    env.sim.physics_timer = True
-    env.sim.physics_wall_s = 0.0
-    steps0 = env.sim.physics_steps
-    t0 = time.perf_counter()
-    phys_steps = 0
-    for _ in range(steps):
-        _, _, terminated, _, _ = env.step(act())
-        if terminated:
-            phys_steps += env.sim.physics_steps - steps0
-            env.reset()
-            steps0 = env.sim.physics_steps
-    wall = time.perf_counter() - t0
-    phys_steps += env.sim.physics_steps - steps0
-    physics_rtf = phys_steps * env.sim.physics_dt / env.sim.physics_wall_s
-    env.close()
-    sps = steps / wall
-    return {"steps_per_s": sps, "rtf": steps * env.dt / wall, "physics_rtf": physics_rtf,
-            "ratio": steps * env.dt / wall / physics_rtf}
+    """Env steps per second after a warm-up, and physics alone on the same motion: a
+    second, identical run logs the controls of every physics step (and the applied forces
+    and surface velocities of every tick) and bare ``mj_step`` replays them (up to the
+    first episode end, if any)."""
+    from bench_stack import replay
+
+    out = {}
+    for record in (False, True):
+        env = _make(module, cls, kwargs, residual)
+        rng = np.random.default_rng(0)
+        env.reset(seed=0)
+        act = (lambda: None) if residual is None else (lambda: rng.uniform(-0.3, 0.3, 12).astype(np.float32))
+        for _ in range(20):
+            env.step(act())
+        if record:
+            state = env.sim.physics_state()
+            env.sim.control_log = []
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            _, _, terminated, _, _ = env.step(act())
+            if terminated:
+                if record and env.sim.control_log is not None:
+                    log, env.sim.control_log = env.sim.control_log, None
+                env.reset()
+        wall = time.perf_counter() - t0
+        if record:
+            log = env.sim.control_log if env.sim.control_log is not None else log
+            out["physics_rtf"], _ = replay(env.model, state, log)
+        else:
+            out["steps_per_s"] = steps / wall
+            out["rtf"] = steps * env.dt / wall
+        env.close()
+    out["ratio"] = out["rtf"] / out["physics_rtf"]
+    return out
 
 
 def _vector_rate(n_envs: int, steps: int) -> float:

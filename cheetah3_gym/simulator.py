@@ -24,7 +24,6 @@ drives' torque estimate. Noise and randomisation draw only from generators seede
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass, field, fields
 from fractions import Fraction
 from typing import Callable
@@ -204,10 +203,6 @@ class Simulator:
         self._sensor_bit = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
         if self._dflags is None:
             self._addr = None
-        self.physics_timer = False
-        """Benchmarks: when True, ``physics_wall_s`` sums the wall time of the ``mj_step``
-        calls (physics alone, on the motion being run)."""
-        self.physics_wall_s = 0.0
         self.control_log: list | None = None
         """Benchmarks: a list to append, every tick, the applied forces, surface velocities
         and every physics step's ``data.ctrl`` to (``replay_physics`` replays the same
@@ -340,8 +335,8 @@ class Simulator:
         cmd = self._cmd.data
         ctrl = self._ctrl
         qpos, qvel, act_force = d.qpos, d.qvel, d.actuator_force
-        timed = self.physics_timer or self.control_log is not None
-        if self._addr is not None and not timed:
+        logging = self.control_log is not None
+        if self._addr is not None and not logging:
             # The leg loop and mj_step in one compiled call (``cheetah3_gym.mjc``).
             fn, m_addr, d_addr = self._addr
             vmax = _physics_steps(target - self.physics_steps, fn, m_addr, d_addr, qpos, qvel, act_force,
@@ -352,7 +347,7 @@ class Simulator:
             self._check_divergence(vmax)
             self._update_reading()
             return self._reading
-        if self.control_log is not None:
+        if logging:
             self.control_log.append((d.xfrc_applied.copy(), m.geom_surfacevel.copy(), []))
         opt = m.opt
         flags = opt.disableflags
@@ -362,21 +357,13 @@ class Simulator:
                        self._enc_state, self._q_enc, self._qd_filt, ctrl, self._energy)
             d.ctrl[:12] = ctrl
             opt.disableflags = flags if self.physics_steps == target - 1 else flags | self._sensor_bit
-            if timed:
-                self._timed_mj_step()
-            else:
-                mujoco.mj_step(m, d)
+            if logging:
+                self.control_log[-1][2].append(d.ctrl.copy())
+            mujoco.mj_step(m, d)
             self.physics_steps += 1
         self._check_divergence()
         self._update_reading()
         return self._reading
-
-    def _timed_mj_step(self) -> None:
-        if self.control_log is not None:
-            self.control_log[-1][2].append(self.data.ctrl.copy())
-        t0 = time.perf_counter()
-        mujoco.mj_step(self.model, self.data)
-        self.physics_wall_s += time.perf_counter() - t0
 
     def physics_state(self) -> dict[str, np.ndarray]:
         """A copy of the MuJoCo state that ``mj_step`` continues from (benchmarks replay
