@@ -61,7 +61,7 @@ from controllers.gait import GAITS, GaitScheduler
 from controllers.interface import ZERO_RESIDUAL, Diagnostics, Residual, StackCommand, StackOutput
 from controllers.posture import fit_ground_plane, plane_posture
 from controllers.support_polygon import SupportPolygonConfig, predictive_support_polygon
-from controllers.swing import LegDynamics, SwingConfig, leg_commands_kernel
+from controllers.swing import LegDynamics, SwingConfig, leg_command_constants, leg_commands_kernel
 
 CONTROLLERS = ("mpc", "qp")
 ESTIMATORS = ("kalman", "ground-truth")
@@ -231,6 +231,7 @@ class LocomotionController:
         # Nominal foot positions under the hips (with the ab/ad offset), body frame.
         self.nominal_feet = self.hips.copy()
         self.nominal_feet[:, 1] += SIDE_SIGN * p.abad_offset
+        self._leg_constants = leg_command_constants(cfg.swing, cfg.height, p.foot_radius, cfg.stance_kd)
         self._residual = ZERO_RESIDUAL
         self._truth: GroundTruth | None = None
         self.reset()
@@ -563,15 +564,14 @@ class LocomotionController:
         late_time = gait.stance_phase * gait.stance_duration
         rough = self._rough()
         apex = (sc.rough_apex if rough else sc.apex) + res.apex
+        dyn = self.dyn
         leg_commands_kernel(stance, liftoff, late, late_time, gait.swing_phase, gait.swing_duration,
                             gait.stance_duration, R, est.position, est.velocity, est.omega_body,
                             float(yaw), p_rel, foot_world, ref.velocity_world, float(ref.yaw_rate),
-                            self.nominal_feet, cfg.height, self.plane, p.foot_radius, sc.capture_gain,
-                            sc.max_step, apex, res.footholds, sc.search_speed,
-                            sc.search_depth, self.swing_start, self.footholds, forces,
-                            self.dyn.lambda_, self.dyn.jacobian, self.dyn.jdot_qdot, self.dyn.nle,
-                            sc.omega_des, sc.zeta, sc.kp_max, cfg.stance_kd,
-                            sc.rough_lift_delay if rough else 0.0, sc.rough_up if rough else 0.5, data)
+                            self.plane, apex, res.footholds, self.swing_start, self.footholds, forces,
+                            dyn.lambda_, dyn.jacobian, dyn.jdot_qdot, dyn.nle, self.nominal_feet,
+                            sc.rough_lift_delay if rough else 0.0, sc.rough_up if rough else 0.5,
+                            self._leg_constants, data)
         data[10] = res.torques.reshape(4, 3)
         self._last_stance = stance
         self._prev_swing = swing

@@ -32,6 +32,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 __all__ = ["fit_ground_plane", "plane_posture", "plane_height", "plane_normal"]
 
@@ -70,19 +71,57 @@ def fit_ground_plane(footholds, min_spread: float = 1e-3) -> np.ndarray:
     if not (isinstance(min_spread, (int, float, np.floating)) and math.isfinite(min_spread)
             and min_spread >= 0):
         raise ValueError(f"min_spread = {min_spread!r}: expected a finite number >= 0")
+    out = np.empty(3)
+    _fit_plane_kernel(np.ascontiguousarray(p), float(min_spread), out)
+    return out
+
+
+@njit(cache=True)
+def _fit_plane_kernel(p, min_spread, out):
+    """Least squares of eq. (17)–(18) through centred normal equations: WcᵀWc = diag(N, M)
+    with M the 2×2 scatter of (x, y) (the centred columns are orthogonal to the column of
+    ones); the slope is M† rhs with M's eigenvalues at or below ``N min_spread²`` (and
+    1e-12 of the largest) dropped, M's eigen-decomposition in closed form."""
     n = p.shape[0]
-    mean = p.mean(axis=0)
-    d = p - mean
-    # Centred normal equations: WcᵀWc = diag(N, M) with M the 2×2 scatter of (x, y), since
-    # the centred columns are orthogonal to the column of ones.
-    M = d[:, :2].T @ d[:, :2]
-    rhs = d[:, :2].T @ d[:, 2]
-    evals, evecs = np.linalg.eigh(M)
-    cutoff = max(n * min_spread**2, 1e-12 * max(float(evals[-1]), 0.0), 1e-300)
-    inv = np.where(evals > cutoff, 1.0 / np.where(evals > cutoff, evals, 1.0), 0.0)
-    slope = evecs @ (inv * (evecs.T @ rhs))          # (M)† rhs: a_1, a_2
-    a0 = mean[2] - slope[0] * mean[0] - slope[1] * mean[1]
-    return np.array([a0, slope[0], slope[1]])
+    mx = my = mz = 0.0
+    for i in range(n):
+        mx += p[i, 0]
+        my += p[i, 1]
+        mz += p[i, 2]
+    mx /= n
+    my /= n
+    mz /= n
+    a = b = c = rx = ry = 0.0
+    for i in range(n):
+        dx = p[i, 0] - mx
+        dy = p[i, 1] - my
+        dz = p[i, 2] - mz
+        a += dx * dx
+        b += dx * dy
+        c += dy * dy
+        rx += dx * dz
+        ry += dy * dz
+    half = 0.5 * (a - c)
+    disc = math.sqrt(half * half + b * b)
+    mid = 0.5 * (a + c)
+    lam_big = mid + disc
+    lam_small = mid - disc
+    theta = 0.5 * math.atan2(2.0 * b, a - c)
+    ux, uy = math.cos(theta), math.sin(theta)      # eigenvector of lam_big
+    vx, vy = -uy, ux                                # eigenvector of lam_small
+    cutoff = max(n * min_spread * min_spread, 1e-12 * max(lam_big, 0.0), 1e-300)
+    s1 = s2 = 0.0
+    if lam_big > cutoff:
+        k = (ux * rx + uy * ry) / lam_big
+        s1 += k * ux
+        s2 += k * uy
+    if lam_small > cutoff:
+        k = (vx * rx + vy * ry) / lam_small
+        s1 += k * vx
+        s2 += k * vy
+    out[0] = mz - s1 * mx - s2 * my
+    out[1] = s1
+    out[2] = s2
 
 
 def plane_height(a, x, y):

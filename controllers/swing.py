@@ -434,16 +434,27 @@ def _swing_reference(start, end, T, apex, phase, p_out, v_out, a_out, lift_delay
     a_out[2] = (6.0 - 12.0 * u) / (Tz * Tz) * (hi - lo)
 
 
+LEG_COMMAND_CONSTANTS = ("z0", "foot_radius", "capture_gain", "max_step", "search_speed", "search_depth",
+                         "omega_des", "zeta", "kp_max", "stance_kd")
+"""Order of ``leg_commands_kernel``'s ``prm``: the controller's constants (``leg_command_constants``)."""
+
+
+def leg_command_constants(config: SwingConfig, z0: float, foot_radius: float, stance_kd: float) -> np.ndarray:
+    """``prm`` of ``leg_commands_kernel`` (``LEG_COMMAND_CONSTANTS``), built once per controller."""
+    c = config
+    return np.array([z0, foot_radius, c.capture_gain, c.max_step, c.search_speed, c.search_depth,
+                     c.omega_des, c.zeta, c.kp_max, stance_kd], dtype=float)
+
+
 @njit(cache=True)
 def leg_commands_kernel(stance, liftoff, late, late_time, swing_phase, swing_T, stance_T,
                         R, p_b, v_b, w_body, yaw, p_rel, foot_world, v_ref, yaw_rate_ref,
-                        nominal_feet, z0, plane, foot_radius, capture_gain, max_step, apex,
-                        res_footholds, search_speed, search_depth, traj_start, footholds,
-                        forces, lam, jac, jdot_qdot, nle, omega_des, zeta, kp_max, stance_kd,
-                        lift_delay, up, cmd):
+                        plane, apex, res_footholds, traj_start, footholds, forces, lam, jac,
+                        jdot_qdot, nle, nominal_feet, lift_delay, up, prm, cmd):
     """All four legs' commands for one tick (Fig. 3: forces for stance legs, Cartesian
     swing tracking with feedforward for swing legs), written into the packed ``cmd``
-    (11, 4, 3) of a ``LegCommand`` (which must be zero on entry).
+    (11, 4, 3) of a ``LegCommand`` (which must be zero on entry). ``prm``: the constants
+    of ``LEG_COMMAND_CONSTANTS``.
 
     Swing legs: foothold by eq. (6) (hip at touchdown rotated by the expected yaw, Raibert
     term T_c/2 · v_d, capture-point term √(z0/g)(v − v_d)), projected onto the ground plane
@@ -451,6 +462,9 @@ def leg_commands_kernel(stance, liftoff, late, late_time, swing_phase, swing_T, 
     gains of eq. (9); feedforward of eq. (7). Legs late to touch down search downwards.
     Stance legs: f_ff = −Rᵀ F and damping about the planted-foot velocity −v_b − ω × p.
     """
+    z0, foot_radius, capture_gain, max_step = prm[0], prm[1], prm[2], prm[3]
+    search_speed, search_depth, omega_des, zeta = prm[4], prm[5], prm[6], prm[7]
+    kp_max, stance_kd = prm[8], prm[9]
     pw = np.empty(3)
     vw = np.empty(3)
     aw = np.empty(3)
