@@ -71,7 +71,7 @@ def disableflags_view(model: mujoco.MjModel):
     if not isinstance(g, np.ndarray) or g.base is None:
         return None
     base = g.__array_interface__["data"][0]
-    window = (ctypes.c_int32 * 256).from_address(base - 256)  # 512 bytes before and after
+    window = (ctypes.c_int32 * 256).from_address(base - 256)  # 256 bytes before it, 768 after
     saved = opt.disableflags
     try:
         found = None
