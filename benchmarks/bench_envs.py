@@ -101,7 +101,10 @@ def env_rate(module: str, cls: str, kwargs: dict, residual, steps: int) -> dict:
         env = _make(module, cls, kwargs, residual)
         rng = np.random.default_rng(0)
         env.reset(seed=0)
-        act = (lambda: None) if residual is None else (lambda: rng.uniform(-0.3, 0.3, 12).astype(np.float32))
+        if residual is None:
+            act = lambda: None  # noqa: E731
+        else:
+            act = lambda rng=rng: rng.uniform(-0.3, 0.3, 12).astype(np.float32)  # noqa: E731
         for _ in range(20):
             env.step(act())
         if record:
@@ -150,10 +153,12 @@ def first_make_and_reset_s() -> float:
     import subprocess
     import sys
 
-    code = ("import time; t = time.perf_counter()\n"
-            "import gymnasium as gym, cheetah3_gym\n"
-            "env = gym.make('Cheetah3/Flat-v0'); env.reset(seed=0); env.step(None)\n"
-            "print(time.perf_counter() - t)\n")
+    code = (
+        "import time; t = time.perf_counter()\n"
+        "import gymnasium as gym, cheetah3_gym\n"
+        "env = gym.make('Cheetah3/Flat-v0'); env.reset(seed=0); env.step(None)\n"
+        "print(time.perf_counter() - t)\n"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     return float(out.stdout.strip().splitlines()[-1])
 
@@ -180,12 +185,14 @@ def main() -> None:
     ap.add_argument("--vector", action="store_true", help="also AsyncVectorEnv with 1 and 2 processes")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
-    rows = {"first_make_reset_s": first_make_and_reset_s(),
-            "warm_make_reset_s": first_make_and_reset_s(),
-            "bare_physics_standing_rtf": bare_physics(args.seconds),
-            "simulator_rtf": simulator_loop(args.seconds),
-            "controller_on_simulator_rtf": controller_loop(args.seconds),
-            "render_ms_640x360": render_ms()}
+    rows = {
+        "first_make_reset_s": first_make_and_reset_s(),
+        "warm_make_reset_s": first_make_and_reset_s(),
+        "bare_physics_standing_rtf": bare_physics(args.seconds),
+        "simulator_rtf": simulator_loop(args.seconds),
+        "controller_on_simulator_rtf": controller_loop(args.seconds),
+        "render_ms_640x360": render_ms(),
+    }
     envs = []
     for task, (module, cls, kw) in TASKS.items():
         for residual in RESIDUALS:
@@ -198,20 +205,28 @@ def main() -> None:
     if args.json:
         print(json.dumps({**rows, "envs": envs}, indent=2))
         return
-    print(f"first make + reset in a new process    : {rows['first_make_reset_s']:6.2f} s "
-          f"(again, warm cache: {rows['warm_make_reset_s']:.2f} s)")
+    print(
+        f"first make + reset in a new process    : {rows['first_make_reset_s']:6.2f} s "
+        f"(again, warm cache: {rows['warm_make_reset_s']:.2f} s)"
+    )
     print(f"bare MuJoCo, standing still            : {rows['bare_physics_standing_rtf']:6.1f} x real time")
     print(f"simulator (leg loop + sensors)         : {rows['simulator_rtf']:6.1f} x real time")
     print(f"reference controller on the simulator  : {rows['controller_on_simulator_rtf']:6.2f} x real time")
     print(f"render() 640 x 360                     : {rows['render_ms_640x360']:6.1f} ms per frame")
     if args.vector:
-        print(f"AsyncVectorEnv Flat-v0: 1 process {rows['vector_1_steps_per_s']:.0f} steps/s, "
-              f"2 processes {rows['vector_2_steps_per_s']:.0f} steps/s ({rows['vector_scaling']:.2f}x)")
-    print(f"{'task':18s} {'residual':14s} {'env steps/s':>12s} {'x real time':>12s} "
-          f"{'physics alone x':>16s} {'ratio':>7s}")
+        print(
+            f"AsyncVectorEnv Flat-v0: 1 process {rows['vector_1_steps_per_s']:.0f} steps/s, "
+            f"2 processes {rows['vector_2_steps_per_s']:.0f} steps/s ({rows['vector_scaling']:.2f}x)"
+        )
+    print(
+        f"{'task':18s} {'residual':14s} {'env steps/s':>12s} {'x real time':>12s} "
+        f"{'physics alone x':>16s} {'ratio':>7s}"
+    )
     for r in envs:
-        print(f"{r['task']:18s} {r['residual']:14s} {r['steps_per_s']:12.1f} {r['rtf']:12.2f} "
-              f"{r['physics_rtf']:16.2f} {r['ratio']:7.3f}")
+        print(
+            f"{r['task']:18s} {r['residual']:14s} {r['steps_per_s']:12.1f} {r['rtf']:12.2f} "
+            f"{r['physics_rtf']:16.2f} {r['ratio']:7.3f}"
+        )
 
 
 if __name__ == "__main__":

@@ -45,8 +45,7 @@ def contact_table(gait: str, phase: int, horizon: int = 10) -> np.ndarray:
     return table
 
 
-def make_sequence(gait: str, solves: int, seed: int = 0, speed: float = 1.0,
-                  noise: float = 1.0):
+def make_sequence(gait: str, solves: int, seed: int = 0, speed: float = 1.0, noise: float = 1.0):
     """(x0, x_ref, r_feet, contacts) per solve, near a steady gait at ``speed`` m/s."""
     rng = np.random.default_rng(seed)
     cfg = MPCConfig()
@@ -92,7 +91,7 @@ def bench(solver: str, scenario: str, solves: int, **config) -> dict:
     for args in seq[:50]:  # compile, fill caches
         mpc.solve(*args)
     mpc.reset()
-    exact = ConvexMPC(MPCConfig(**config))   # active set: the exact optimum, for accuracy
+    exact = ConvexMPC(MPCConfig(**config))  # active set: the exact optimum, for accuracy
     times = np.empty(solves)
     iters = np.empty(solves)
     error = np.empty(solves)
@@ -105,9 +104,15 @@ def bench(solver: str, scenario: str, solves: int, **config) -> dict:
         fails += not sol.success
         error[i] = np.abs(sol.forces - exact.solve(*args).forces).max()
     ms = times * 1e3
-    return {"median": np.median(ms), "p90": np.percentile(ms, 90), "p99": np.percentile(ms, 99),
-            "max": ms.max(), "iters": np.median(iters), "fails": fails,
-            "err": np.percentile(error, 99)}
+    return {
+        "median": np.median(ms),
+        "p90": np.percentile(ms, 90),
+        "p99": np.percentile(ms, 99),
+        "max": ms.max(),
+        "iters": np.median(iters),
+        "fails": fails,
+        "err": np.percentile(error, 99),
+    }
 
 
 def main() -> None:
@@ -115,13 +120,17 @@ def main() -> None:
     ap.add_argument("--solves", type=int, default=3000)
     ap.add_argument("--solver", nargs="+", default=["active_set", "osqp"])
     args = ap.parse_args()
-    print(f"{'solver':<12}{'case':<8}{'median':>9}{'p90':>9}{'p99':>9}{'max':>9}  ms"
-          f"{'iters':>8}{'fails':>7}{'p99 |Δf| N':>13}")
+    print(
+        f"{'solver':<12}{'case':<8}{'median':>9}{'p90':>9}{'p99':>9}{'max':>9}  ms"
+        f"{'iters':>8}{'fails':>7}{'p99 |Δf| N':>13}"
+    )
     for solver in args.solver:
         for case in SCENARIOS:
             r = bench(solver, case, args.solves)
-            print(f"{solver:<12}{case:<8}{r['median']:9.3f}{r['p90']:9.3f}{r['p99']:9.3f}"
-                  f"{r['max']:9.3f}    {r['iters']:6.0f}{r['fails']:7d}{r['err']:13.3f}")
+            print(
+                f"{solver:<12}{case:<8}{r['median']:9.3f}{r['p90']:9.3f}{r['p99']:9.3f}"
+                f"{r['max']:9.3f}    {r['iters']:6.0f}{r['fails']:7d}{r['err']:13.3f}"
+            )
 
 
 if __name__ == "__main__":

@@ -7,7 +7,8 @@ controls; "physics alone" replays them with bare ``mj_step`` from the same state
 retraces the same trajectory (the final state is checked: ``replay |Δq|``). Stack and
 replay are each timed ``--repeats`` times (mean ± std); the ratio is the stack's speed
 over physics alone's, in wall time and in this process's CPU time (the latter is less
-disturbed by other processes on a shared machine). MPC and QP trot at the same speed (0.5 m/s); MPC also at 1.0 m/s.
+disturbed by other processes on a shared machine). MPC and QP trot at the same speed (0.5 m/s);
+MPC also at 1.0 m/s.
 
     python benchmarks/bench_stack.py [--seconds 4] [--repeats 3] [--json]
 """
@@ -52,10 +53,17 @@ def stack_run(controller: str, speed: float, seconds: float, record: bool = Fals
         reading = sim.step(out.command)
     wall = time.perf_counter() - t0
     cpu = time.process_time() - c0
-    return {"sim": sim, "wall": wall, "rtf": seconds / wall, "cpu_rtf": seconds / cpu, "state": state,
-            "controls": sim.control_log if record else None,
-            "qpos_end": sim.data.qpos.copy(), "diagnostics": out.diagnostics,
-            "fell": sim.trunk_touches_ground()}
+    return {
+        "sim": sim,
+        "wall": wall,
+        "rtf": seconds / wall,
+        "cpu_rtf": seconds / cpu,
+        "state": state,
+        "controls": sim.control_log if record else None,
+        "qpos_end": sim.data.qpos.copy(),
+        "diagnostics": out.diagnostics,
+        "fell": sim.trunk_touches_ground(),
+    }
 
 
 def replay(model: mujoco.MjModel, state: dict, log: list, cpu: bool = False) -> tuple[float, np.ndarray]:
@@ -119,28 +127,41 @@ def main() -> None:
         dg = rec["diagnostics"]
         mpc_t = np.array(dg.mpc_solve_times_s) * 1e3
         qp_t = np.array(dg.qp_solve_times_s) * 1e3
-        rows.append({"case": f"{controller} trot {speed:.1f} m/s", "stack_rtf": stack, "physics_rtf": phys,
-                     "ratio": [s / p for s, p in zip(stack, phys)], "cpu_time_ratio": cpu_ratio,
-                     "replay_max_dq": max(drift),
-                     "fell": rec["fell"],
-                     "mpc_ms_median": float(np.median(mpc_t)) if mpc_t.size else None,
-                     "mpc_ms_p99": float(np.percentile(mpc_t, 99)) if mpc_t.size else None,
-                     "qp_ms_median": float(np.median(qp_t)) if qp_t.size else None,
-                     "qp_ms_p99": float(np.percentile(qp_t, 99)) if qp_t.size else None})
+        rows.append(
+            {
+                "case": f"{controller} trot {speed:.1f} m/s",
+                "stack_rtf": stack,
+                "physics_rtf": phys,
+                "ratio": [s / p for s, p in zip(stack, phys, strict=True)],
+                "cpu_time_ratio": cpu_ratio,
+                "replay_max_dq": max(drift),
+                "fell": rec["fell"],
+                "mpc_ms_median": float(np.median(mpc_t)) if mpc_t.size else None,
+                "mpc_ms_p99": float(np.percentile(mpc_t, 99)) if mpc_t.size else None,
+                "qp_ms_median": float(np.median(qp_t)) if qp_t.size else None,
+                "qp_ms_p99": float(np.percentile(qp_t, 99)) if qp_t.size else None,
+            }
+        )
     if args.json:
         print(json.dumps(rows, indent=1))
         return
-    print(f"{args.seconds:g} s of trot after {WARMUP_TICKS / 1000:g} s warm-up, {args.repeats} repeats "
-          f"(x real time, mean ± std); physics alone = bare mj_step replaying the stack's controls")
-    print(f"{'case':18s} {'full stack':>15s} {'physics alone':>15s} {'ratio':>15s} {'CPU-time ratio':>15s} "
-          f"{'replay |dq|':>12s} "
-          f"{'MPC ms p50/p99':>15s} {'QP ms p50/p99':>15s}")
+    print(
+        f"{args.seconds:g} s of trot after {WARMUP_TICKS / 1000:g} s warm-up, {args.repeats} repeats "
+        f"(x real time, mean ± std); physics alone = bare mj_step replaying the stack's controls"
+    )
+    print(
+        f"{'case':18s} {'full stack':>15s} {'physics alone':>15s} {'ratio':>15s} {'CPU-time ratio':>15s} "
+        f"{'replay |dq|':>12s} "
+        f"{'MPC ms p50/p99':>15s} {'QP ms p50/p99':>15s}"
+    )
     for r in rows:
         mpc = f"{r['mpc_ms_median']:.3f}/{r['mpc_ms_p99']:.3f}" if r["mpc_ms_median"] is not None else "-"
         qp = f"{r['qp_ms_median']:.3f}/{r['qp_ms_p99']:.3f}" if r["qp_ms_median"] is not None else "-"
-        print(f"{r['case']:18s} {_ms(r['stack_rtf']):>15s} {_ms(r['physics_rtf']):>15s} "
-              f"{_ms(r['ratio']):>15s} {_ms(r['cpu_time_ratio']):>15s} {r['replay_max_dq']:12.1e} {mpc:>15s} {qp:>15s}"
-              + ("  (fell)" if r["fell"] else ""))
+        print(
+            f"{r['case']:18s} {_ms(r['stack_rtf']):>15s} {_ms(r['physics_rtf']):>15s} "
+            f"{_ms(r['ratio']):>15s} {_ms(r['cpu_time_ratio']):>15s} "
+            f"{r['replay_max_dq']:12.1e} {mpc:>15s} {qp:>15s}" + ("  (fell)" if r["fell"] else "")
+        )
     print(f"({time.perf_counter() - t0:.0f} s)")
 
 

@@ -43,6 +43,7 @@ class _Timer:
             r = fn(*a, **k)
             tot[label] += _perf() - t0
             return r
+
         return timed
 
 
@@ -140,15 +141,24 @@ def main() -> None:
         _, c, s = _run(args.seconds, False)
         totals.append((c, s))
     over = _overhead_us()
-    sim_labels = ("leg kernel (4.5 kHz)", "mj_step (4-5 per tick)", "sensors", "divergence check",
-                  "leg kernel + mj_step, compiled (4-5 per tick)")
+    sim_labels = (
+        "leg kernel (4.5 kHz)",
+        "mj_step (4-5 per tick)",
+        "sensors",
+        "divergence check",
+        "leg kernel + mj_step, compiled (4-5 per tick)",
+    )
     labels = list(stages[0][0])
     ctrl_tot = np.array([t[0] for t in totals])
     sim_tot = np.array([t[1] for t in totals])
-    print(f"per-stage cost of one tick, MPC trot 1.0 m/s, {args.seconds:g} s x {args.repeats} repeats "
-          f"(mean ± std, µs per tick; timer overhead {over:.2f} µs per wrapped call)")
-    for group, total_arr, own in (("controller", ctrl_tot, [lb for lb in labels if lb not in sim_labels]),
-                                  ("simulator", sim_tot, [lb for lb in labels if lb in sim_labels])):
+    print(
+        f"per-stage cost of one tick, MPC trot 1.0 m/s, {args.seconds:g} s x {args.repeats} repeats "
+        f"(mean ± std, µs per tick; timer overhead {over:.2f} µs per wrapped call)"
+    )
+    for group, total_arr, own in (
+        ("controller", ctrl_tot, [lb for lb in labels if lb not in sim_labels]),
+        ("simulator", sim_tot, [lb for lb in labels if lb in sim_labels]),
+    ):
         print(f"  {group}: {total_arr.mean():7.1f} ± {total_arr.std():5.1f}  (unwrapped run)")
         named = 0.0
         for lb in own:
@@ -157,8 +167,10 @@ def main() -> None:
             print(f"    {lb:38s} {v.mean():7.1f} ± {v.std():5.1f}")
         wrapped_total = np.mean([s[1] if group == "controller" else s[2] for s in stages])
         print(f"    {'glue (the rest, wrapped run)':38s} {wrapped_total - named:7.1f}")
-    print(f"  tick total: {(ctrl_tot + sim_tot).mean():7.1f} µs  ->  "
-          f"{1e3 / (ctrl_tot + sim_tot).mean():5.2f} x real time")
+    print(
+        f"  tick total: {(ctrl_tot + sim_tot).mean():7.1f} µs  ->  "
+        f"{1e3 / (ctrl_tot + sim_tot).mean():5.2f} x real time"
+    )
 
 
 if __name__ == "__main__":

@@ -69,9 +69,17 @@ def main(argv=None) -> int:
     results = []
     for kw in variants:
         try:
-            out = run_task(args.task, episodes=args.seeds, seed=args.seed0, controller=args.controller,
-                           gait=args.gait, estimator=args.estimator, knees=args.knees,
-                           progress=not args.json and sys.stderr.isatty(), **kw)
+            out = run_task(
+                args.task,
+                episodes=args.seeds,
+                seed=args.seed0,
+                controller=args.controller,
+                gait=args.gait,
+                estimator=args.estimator,
+                knees=args.knees,
+                progress=not args.json and sys.stderr.isatty(),
+                **kw,
+            )
         except ValueError as exc:  # a keyword the task refuses: its message names it
             print(f"calibrate_tasks.py: error: {exc}", file=sys.stderr)
             return 2
@@ -81,10 +89,12 @@ def main(argv=None) -> int:
             k = sum(bool(e["success"]) for e in out["episodes"])
             lo, hi = wilson(k, n)
             reasons = collections.Counter(e["termination"] for e in out["episodes"])
-            print(f"{args.task} {kw or '(defaults)'}: success {k}/{n} = {k / n:.0%} "
-                  f"[95% {lo:.0%}–{hi:.0%}]  ends {dict(reasons)}  "
-                  f"mean t {out.get('duration_s', float('nan')):.1f} s  wall {out['wall_s']:.0f} s",
-                  flush=True)
+            print(
+                f"{args.task} {kw or '(defaults)'}: success {k}/{n} = {k / n:.0%} "
+                f"[95% {lo:.0%}–{hi:.0%}]  ends {dict(reasons)}  "
+                f"mean t {out.get('duration_s', float('nan')):.1f} s  wall {out['wall_s']:.0f} s",
+                flush=True,
+            )
     if args.json:
         print(json.dumps(results if len(results) > 1 else results[0], indent=2))
     return 0

@@ -26,7 +26,9 @@ from concurrent.futures import ProcessPoolExecutor  # noqa: E402
 import numpy as np  # noqa: E402
 
 CASES: dict[str, dict] = {
-    "stand-qp-push300": dict(controller="qp", gait="stand", speed=0.0, push_n=300.0, push_time=10.0, long=True),
+    "stand-qp-push300": dict(
+        controller="qp", gait="stand", speed=0.0, push_n=300.0, push_time=10.0, long=True
+    ),
     "mpc-trot-0.5": dict(controller="mpc", gait="trot", speed=0.5),
     "mpc-trot-1.0": dict(controller="mpc", gait="trot", speed=1.0),
     "mpc-trot-1.5": dict(controller="mpc", gait="trot", speed=1.5),
@@ -35,8 +37,9 @@ CASES: dict[str, dict] = {
     "mpc-pace-0.8": dict(controller="mpc", gait="pace", speed=0.8),
     "mpc-trot-turn-1.0": dict(controller="mpc", gait="trot", speed=0.5, yaw_rate=1.0),
     "mpc-trot-side-0.4": dict(controller="mpc", gait="trot", speed=0.0, lateral=0.4),
-    "mpc-trot-bound-trot": dict(controller="mpc", gait="trot", speed=1.0,
-                                gait_schedule=((7.0, "bound"), (14.0, "trot"))),
+    "mpc-trot-bound-trot": dict(
+        controller="mpc", gait="trot", speed=1.0, gait_schedule=((7.0, "bound"), (14.0, "trot"))
+    ),
     "mpc-trot-1.0-knees-back": dict(controller="mpc", gait="trot", speed=1.0, knees="backward"),
     # Every registered gait, and the MPC paper's hardware figures (trot 1.2, flying trot 1.7,
     # bound 2.5, gallop 3.0, lateral 1 m/s, 180°/s yaw, kicks over 1 m/s sideways).
@@ -49,8 +52,9 @@ CASES: dict[str, dict] = {
     "mpc-trot-lateral-1.0": dict(controller="mpc", gait="trot", speed=0.0, lateral=1.0),
     "mpc-trot-yaw-pi": dict(controller="mpc", gait="trot", speed=0.0, yaw_rate=3.141592653589793),
     "mpc-trot-1.0-kick300": dict(controller="mpc", gait="trot", speed=1.0, push_n=300.0, push_time=10.0),
-    "mpc-trot-gallop-trot": dict(controller="mpc", gait="trot", speed=2.0,
-                                 gait_schedule=((7.0, "gallop"), (14.0, "trot-run"))),
+    "mpc-trot-gallop-trot": dict(
+        controller="mpc", gait="trot", speed=2.0, gait_schedule=((7.0, "gallop"), (14.0, "trot-run"))
+    ),
 }
 
 
@@ -82,8 +86,10 @@ def main() -> None:
     rows: dict[str, list[dict]] = {}
     for name, _, rec in results:
         rows.setdefault(name, []).append(rec)
-    print(f"{'case':26s} {'speed m/s':>12s} {'vel RMSE':>12s} {'yaw RMSE':>12s} {'CoT':>11s} "
-          f"{'falls':>6s} {'RT x':>6s} {'fail':>5s}")
+    print(
+        f"{'case':26s} {'speed m/s':>12s} {'vel RMSE':>12s} {'yaw RMSE':>12s} {'CoT':>11s} "
+        f"{'falls':>6s} {'RT x':>6s} {'fail':>5s}"
+    )
 
     def ms(key, recs):
         v = np.array([r[key] for r in recs], dtype=float)
@@ -92,10 +98,12 @@ def main() -> None:
     for name in names:
         recs = rows[name]
         falls = sum(r["fell"] or r["diverged"] for r in recs)
-        print(f"{name:26s} {ms('mean_speed_mps', recs):>12s} {ms('velocity_rmse_mps', recs):>12s} "
-              f"{ms('yaw_rate_rmse_radps', recs):>12s} {ms('cot', recs):>11s} {falls:3d}/{len(recs):<2d} "
-              f"{np.mean([r['realtime_factor'] for r in recs]):6.2f} "
-              f"{sum(r['solver_failures'] for r in recs):5d}")
+        print(
+            f"{name:26s} {ms('mean_speed_mps', recs):>12s} {ms('velocity_rmse_mps', recs):>12s} "
+            f"{ms('yaw_rate_rmse_radps', recs):>12s} {ms('cot', recs):>11s} {falls:3d}/{len(recs):<2d} "
+            f"{np.mean([r['realtime_factor'] for r in recs]):6.2f} "
+            f"{sum(r['solver_failures'] for r in recs):5d}"
+        )
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(rows, fh, indent=1)
@@ -109,14 +117,25 @@ def top_speed(args) -> None:
     with ProcessPoolExecutor(args.jobs) as pool:
         results = dict(pool.map(rp._run_job, jobs))
     table = rp.gait_table(results, ladders, args.seeds)
-    print(f"{'gait':10s} {'top cmd':>8s} {'steady':>7s} {'hardware':>9s} {'ratio':>6s}   rungs: cmd (falls/seeds, steady m/s, max tilt °)")
+    print(
+        f"{'gait':10s} {'top cmd':>8s} {'steady':>7s} {'hardware':>9s} {'ratio':>6s}   "
+        "rungs: cmd (falls/seeds, steady m/s, max tilt °)"
+    )
     for gait, row in table.items():
         top = row["top_command_mps"]
-        ratio = row["top_speed_mps"] / row["paper_mps"] if top and np.isfinite(row["paper_mps"]) else float("nan")
-        rungs = "  ".join(f"{r['command_mps']:g} ({r['falls']}/{r['seeds']}, {r['steady_speed_mps']:.2f}, "
-                          f"{r['max_tilt_deg']:.0f})" for r in row["rungs"])
-        print(f"{gait:10s} {top if top else float('nan'):8.2f} {row['top_speed_mps'] if top else float('nan'):7.2f} "
-              f"{row['paper_mps']:9.2f} {ratio:6.2f}   {rungs}")
+        ratio = (
+            row["top_speed_mps"] / row["paper_mps"] if top and np.isfinite(row["paper_mps"]) else float("nan")
+        )
+        rungs = "  ".join(
+            f"{r['command_mps']:g} ({r['falls']}/{r['seeds']}, {r['steady_speed_mps']:.2f}, "
+            f"{r['max_tilt_deg']:.0f})"
+            for r in row["rungs"]
+        )
+        print(
+            f"{gait:10s} {top if top else float('nan'):8.2f} "
+            f"{row['top_speed_mps'] if top else float('nan'):7.2f} "
+            f"{row['paper_mps']:9.2f} {ratio:6.2f}   {rungs}"
+        )
     if args.json:
         with open(args.json, "w") as fh:
             json.dump({"gaits": table}, fh, indent=1, default=float)

@@ -11,15 +11,19 @@ import importlib.abc
 import importlib.util
 import sys
 
-from cheetah3_gym.params import (GRAVITY, JOINT_NAMES, LEG_NAMES, Cheetah3Params,
-                                 nominal_joint_angles)
+from cheetah3_gym.params import GRAVITY, JOINT_NAMES, LEG_NAMES, Cheetah3Params, nominal_joint_angles
 
 __version__ = "0.1.0"
 
-_LAZY = {"mujoco_model": "cheetah3_gym.models", "robot_spec": "cheetah3_gym.models",
-         "pinocchio_model": "cheetah3_gym.pin_model", "Simulator": "cheetah3_gym.simulator",
-         "SimConfig": "cheetah3_gym.simulator", "LegCommand": "cheetah3_gym.records",
-         "SensorReading": "cheetah3_gym.records"}
+_LAZY = {
+    "mujoco_model": "cheetah3_gym.models",
+    "robot_spec": "cheetah3_gym.models",
+    "pinocchio_model": "cheetah3_gym.pin_model",
+    "Simulator": "cheetah3_gym.simulator",
+    "SimConfig": "cheetah3_gym.simulator",
+    "LegCommand": "cheetah3_gym.records",
+    "SensorReading": "cheetah3_gym.records",
+}
 
 
 def __getattr__(name):
@@ -30,8 +34,15 @@ def __getattr__(name):
     raise AttributeError(f"module 'cheetah3_gym' has no attribute {name!r}")
 
 
-__all__ = ["Cheetah3Params", "LEG_NAMES", "JOINT_NAMES", "GRAVITY", "nominal_joint_angles",
-           "__version__", *_LAZY]
+__all__ = [
+    "Cheetah3Params",
+    "LEG_NAMES",
+    "JOINT_NAMES",
+    "GRAVITY",
+    "nominal_joint_angles",
+    "__version__",
+    *_LAZY,
+]
 
 
 class _RegisterAfterGymnasium(importlib.abc.MetaPathFinder):

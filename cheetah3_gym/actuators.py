@@ -55,8 +55,24 @@ def encoder_update(qpos_joints, enc_res, vel_alpha, inv_dt, state, q_enc, qd_fil
 
 
 @njit(cache=True)
-def leg_kernel(qpos, qvel, act_torque, cmd, hips, sides, const, tau_max, w_max, w_corner, gears,
-               enc_state, q_enc, qd_filt, ctrl_out, energy):
+def leg_kernel(
+    qpos,
+    qvel,
+    act_torque,
+    cmd,
+    hips,
+    sides,
+    const,
+    tau_max,
+    w_max,
+    w_corner,
+    gears,
+    enc_state,
+    q_enc,
+    qd_filt,
+    ctrl_out,
+    energy,
+):
     """One physics step of the leg controllers and drives.
 
     qpos/qvel: MuJoCo state (joints from index 7 / 6). act_torque: actuator output torque
@@ -67,23 +83,28 @@ def leg_kernel(qpos, qvel, act_torque, cmd, hips, sides, const, tau_max, w_max, 
     l2 = const[K_L2]
     d = const[K_D]
     dt = const[K_DT]
-    encoder_update(qpos[7:19], const[K_ENC_RES], const[K_VEL_ALPHA], 1.0 / dt, enc_state,
-                   q_enc, qd_filt)
+    encoder_update(qpos[7:19], const[K_ENC_RES], const[K_VEL_ALPHA], 1.0 / dt, enc_state, q_enc, qd_filt)
     p = np.empty(3)
     jac = np.empty((3, 3))
     f = np.empty(3)
     for leg in range(4):
         b = 3 * leg
-        leg_fk_jacobian(q_enc[b], q_enc[b + 1], q_enc[b + 2], hips[leg, 0], hips[leg, 1],
-                        sides[leg], d, l1, l2, p, jac)
+        leg_fk_jacobian(
+            q_enc[b], q_enc[b + 1], q_enc[b + 2], hips[leg, 0], hips[leg, 1], sides[leg], d, l1, l2, p, jac
+        )
         for a in range(3):
             v = jac[a, 0] * qd_filt[b] + jac[a, 1] * qd_filt[b + 1] + jac[a, 2] * qd_filt[b + 2]
-            f[a] = (cmd[2, leg, a] * (cmd[0, leg, a] - p[a]) + cmd[3, leg, a] * (cmd[1, leg, a] - v)
-                    + cmd[4, leg, a])
+            f[a] = (
+                cmd[2, leg, a] * (cmd[0, leg, a] - p[a])
+                + cmd[3, leg, a] * (cmd[1, leg, a] - v)
+                + cmd[4, leg, a]
+            )
         for k in range(3):
             j = b + k
             tau = jac[0, k] * f[0] + jac[1, k] * f[1] + jac[2, k] * f[2]
-            tau += cmd[7, leg, k] * (cmd[5, leg, k] - q_enc[j]) + cmd[8, leg, k] * (cmd[6, leg, k] - qd_filt[j])
+            tau += cmd[7, leg, k] * (cmd[5, leg, k] - q_enc[j]) + cmd[8, leg, k] * (
+                cmd[6, leg, k] - qd_filt[j]
+            )
             tau += cmd[9, leg, k] + cmd[10, leg, k]
             # Torque–speed envelope: full torque when braking; in the motoring quadrant a
             # voltage line from the corner speed down to zero torque at the max speed.

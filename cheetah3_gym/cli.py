@@ -57,13 +57,16 @@ def _one_line(text: str) -> str:
 def build_parser() -> Parser:
     from cheetah3_gym.cli_run import READY_GAITS, UNTUNED_GAITS
 
-    ap = Parser(prog="cheetah3", description="MIT Cheetah 3 simulation and Gymnasium benchmark. "
-                "Without a subcommand: `cheetah3 " + " ".join(DEFAULT_ARGS) + "` (the blind MPC trot at "
-                "1 m/s on flat ground).",
-                epilog=f"gaits ready to use: {', '.join(READY_GAITS)} (cheetah3 run --help)\n"
-                       + (f"registered but not tuned: {', '.join(UNTUNED_GAITS)}\n" if UNTUNED_GAITS else "")
-                       + "cheetah3 envs lists the Gymnasium ids and their keywords.",
-                formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = Parser(
+        prog="cheetah3",
+        description="MIT Cheetah 3 simulation and Gymnasium benchmark. "
+        "Without a subcommand: `cheetah3 " + " ".join(DEFAULT_ARGS) + "` (the blind MPC trot at "
+        "1 m/s on flat ground).",
+        epilog=f"gaits ready to use: {', '.join(READY_GAITS)} (cheetah3 run --help)\n"
+        + (f"registered but not tuned: {', '.join(UNTUNED_GAITS)}\n" if UNTUNED_GAITS else "")
+        + "cheetah3 envs lists the Gymnasium ids and their keywords.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     sub = ap.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
     for name in SUBCOMMANDS:
         importlib.import_module(name).add_parser(sub)

@@ -73,9 +73,18 @@ TASK_OPTIONS: dict[str, tuple[object, str]] = {
 }
 
 #: Keywords that have their own option (``--set`` refuses them, naming the option).
-DEDICATED = {"controller": "--controller", "gait": "--gait", "estimator": "--estimator",
-             "knees": "--knees", "seed": "--seed", "episodes": "--episodes", "video": "--video",
-             "render_mode": "--video", "max_episode_steps": "--duration", "progress": "--json"}
+DEDICATED = {
+    "controller": "--controller",
+    "gait": "--gait",
+    "estimator": "--estimator",
+    "knees": "--knees",
+    "seed": "--seed",
+    "episodes": "--episodes",
+    "video": "--video",
+    "render_mode": "--video",
+    "max_episode_steps": "--duration",
+    "progress": "--json",
+}
 
 
 def _number(text: str, what: str = "a number") -> float:
@@ -162,8 +171,10 @@ def _gaits_epilog() -> str:
     lines = ["gaits ready to use (benchmarks/stack_cases.py):"]
     lines += [f"  {name:10s} {what}" for name, what in READY_GAITS.items()]
     if UNTUNED_GAITS:
-        lines.append("registered but not tuned on this plant (one 10 s run each, MPC, seed 0): "
-                     + "; ".join(f"{name} {what}" for name, what in UNTUNED_GAITS.items()))
+        lines.append(
+            "registered but not tuned on this plant (one 10 s run each, MPC, seed 0): "
+            + "; ".join(f"{name} {what}" for name, what in UNTUNED_GAITS.items())
+        )
     lines.append("")
     lines.append("`cheetah3 envs` lists the Gymnasium ids and every keyword (any of them: --set KEY=VALUE).")
     return "\n".join(lines)
@@ -171,57 +182,119 @@ def _gaits_epilog() -> str:
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     run = subparsers.add_parser(
-        "run", help="simulate the reference controller (flat ground or a task) and report what happened",
-        description=("Simulate the blind reference controller on flat ground (--task flat, one episode "
-                     "of --duration s) or on a Gymnasium task (episodes of the task's length, seeds "
-                     "--seed, --seed+1, ...), and print what it measured. Options are refused where "
-                     "they do not apply."),
-        epilog=_gaits_epilog(), formatter_class=argparse.RawDescriptionHelpFormatter)
+        "run",
+        help="simulate the reference controller (flat ground or a task) and report what happened",
+        description=(
+            "Simulate the blind reference controller on flat ground (--task flat, one episode "
+            "of --duration s) or on a Gymnasium task (episodes of the task's length, seeds "
+            "--seed, --seed+1, ...), and print what it measured. Options are refused where "
+            "they do not apply."
+        ),
+        epilog=_gaits_epilog(),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     g = run.add_argument_group("common options")
     g.add_argument("--task", default="flat", choices=TASKS, help="flat ground or a task (default flat)")
-    g.add_argument("--controller", default="mpc", choices=("mpc", "qp"),
-                   help="convex MPC (paper Sec. III-D) or balance QP (Sec. III-C) (default mpc)")
-    g.add_argument("--gait", default="trot", choices=GAIT_NAMES, metavar="GAIT",
-                   help="one of " + ", ".join(GAIT_NAMES) + " (default trot; tuned ones below)")
-    g.add_argument("--speed", type=_number, default=None,
-                   help="forward command, m/s (flat: default 1.0, within [-1, 3]; stairs and rope-pull: "
-                        "their default; the treadmill follows its belt, see --speeds)")
-    g.add_argument("--duration", type=_positive_float, default=None,
-                   help="simulated seconds (flat: default 10; tasks: a time limit in place of the "
-                        "task's episode length)")
-    g.add_argument("--seed", type=_seed, default=0,
-                   help="seed of everything random in a run (sensor noise and bias, the tasks' draws "
-                        "such as rope pulls); the same seed gives the same run bit for bit (default 0)")
-    g.add_argument("--episodes", type=_positive_int, default=None,
-                   help="tasks: episodes on seeds --seed, --seed+1, ... (default 1; the flat run is one)")
-    g.add_argument("--estimator", default="kalman", choices=("kalman", "ground-truth"),
-                   help="state estimator (Sec. III-H) or ground truth (ablation) (default kalman)")
+    g.add_argument(
+        "--controller",
+        default="mpc",
+        choices=("mpc", "qp"),
+        help="convex MPC (paper Sec. III-D) or balance QP (Sec. III-C) (default mpc)",
+    )
+    g.add_argument(
+        "--gait",
+        default="trot",
+        choices=GAIT_NAMES,
+        metavar="GAIT",
+        help="one of " + ", ".join(GAIT_NAMES) + " (default trot; tuned ones below)",
+    )
+    g.add_argument(
+        "--speed",
+        type=_number,
+        default=None,
+        help="forward command, m/s (flat: default 1.0, within [-1, 3]; stairs and rope-pull: "
+        "their default; the treadmill follows its belt, see --speeds)",
+    )
+    g.add_argument(
+        "--duration",
+        type=_positive_float,
+        default=None,
+        help="simulated seconds (flat: default 10; tasks: a time limit in place of the "
+        "task's episode length)",
+    )
+    g.add_argument(
+        "--seed",
+        type=_seed,
+        default=0,
+        help="seed of everything random in a run (sensor noise and bias, the tasks' draws "
+        "such as rope pulls); the same seed gives the same run bit for bit (default 0)",
+    )
+    g.add_argument(
+        "--episodes",
+        type=_positive_int,
+        default=None,
+        help="tasks: episodes on seeds --seed, --seed+1, ... (default 1; the flat run is one)",
+    )
+    g.add_argument(
+        "--estimator",
+        default="kalman",
+        choices=("kalman", "ground-truth"),
+        help="state estimator (Sec. III-H) or ground truth (ablation) (default kalman)",
+    )
     g.add_argument("--knees", default="forward", choices=("forward", "backward"))
-    g.add_argument("--no-contact-detection", action="store_true", default=None,
-                   help="take the gait schedule as the contact state (ablation)")
-    g.add_argument("--no-noise", action="store_true", default=None,
-                   help="turn the IMU and encoder noise off")
-    g.add_argument("--video", default=None, metavar="OUT.mp4",
-                   help="write an mp4 of the run (tasks: of the first episode); the folder must exist. "
-                        "Renders offscreen with MUJOCO_GL=egl (Mesa's EGL, or a GPU's)")
+    g.add_argument(
+        "--no-contact-detection",
+        action="store_true",
+        default=None,
+        help="take the gait schedule as the contact state (ablation)",
+    )
+    g.add_argument("--no-noise", action="store_true", default=None, help="turn the IMU and encoder noise off")
+    g.add_argument(
+        "--video",
+        default=None,
+        metavar="OUT.mp4",
+        help="write an mp4 of the run (tasks: of the first episode); the folder must exist. "
+        "Renders offscreen with MUJOCO_GL=egl (Mesa's EGL, or a GPU's)",
+    )
     g.add_argument("--json", action="store_true", help="print the result as JSON")
 
     f = run.add_argument_group("flat-run options (--task flat only)")
     f.add_argument("--lateral", type=_number, default=None, help="lateral velocity, m/s, within [-1, 1]")
     f.add_argument("--yaw-rate", type=_number, default=None, help="turning rate, rad/s, within [-pi, pi]")
-    f.add_argument("--push", type=_number, default=None, metavar="NEWTONS",
-                   help=f"a sideways push on the trunk for {PUSH_DURATION_S} s, N (+y: to the left), "
-                        f"|push| <= {PUSH_MAX_N:g}")
-    f.add_argument("--push-time", type=_non_negative_float, default=None, metavar="S",
-                   help="when the push starts, s after the start of the run (default 5); it must end "
-                        "before --duration")
-    f.add_argument("--gait-switch", type=_gait_switches, default=None, metavar="T:GAIT,...",
-                   help="gait changes while running, e.g. 6:bound,12:trot (times within --duration)")
-    f.add_argument("--mpc-solver", default=None, choices=("active_set", "osqp"),
-                   help="QP solver of the convex MPC (default active_set)")
+    f.add_argument(
+        "--push",
+        type=_number,
+        default=None,
+        metavar="NEWTONS",
+        help=f"a sideways push on the trunk for {PUSH_DURATION_S} s, N (+y: to the left), "
+        f"|push| <= {PUSH_MAX_N:g}",
+    )
+    f.add_argument(
+        "--push-time",
+        type=_non_negative_float,
+        default=None,
+        metavar="S",
+        help="when the push starts, s after the start of the run (default 5); it must end before --duration",
+    )
+    f.add_argument(
+        "--gait-switch",
+        type=_gait_switches,
+        default=None,
+        metavar="T:GAIT,...",
+        help="gait changes while running, e.g. 6:bound,12:trot (times within --duration)",
+    )
+    f.add_argument(
+        "--mpc-solver",
+        default=None,
+        choices=("active_set", "osqp"),
+        help="QP solver of the convex MPC (default active_set)",
+    )
 
-    add_task_options(run.add_argument_group("task options (the task keywords; refused on the flat run and "
-                                            "on tasks without the keyword)"))
+    add_task_options(
+        run.add_argument_group(
+            "task options (the task keywords; refused on the flat run and on tasks without the keyword)"
+        )
+    )
     run.set_defaults(handler=handle)
     return run
 
@@ -240,12 +313,24 @@ def add_task_options(t) -> None:
         elif kind == "float":
             t.add_argument(flag, dest=name, type=_number, default=None, metavar="X", help=text)
         else:
-            t.add_argument(flag, dest=name, type=_numbers(2 if kind == "range" else None), default=None,
-                           metavar="LOW,HIGH" if kind == "range" else "V1,V2,...", help=text)
-    t.add_argument("--set", dest="settings", type=_setting, action="append", default=[],
-                   metavar="KEY=VALUE",
-                   help="any task keyword (`cheetah3 envs` lists them): numbers, true/false, none, "
-                        "tuples as a,b; e.g. --set operator_gain=0 --set sensor_noise=false")
+            t.add_argument(
+                flag,
+                dest=name,
+                type=_numbers(2 if kind == "range" else None),
+                default=None,
+                metavar="LOW,HIGH" if kind == "range" else "V1,V2,...",
+                help=text,
+            )
+    t.add_argument(
+        "--set",
+        dest="settings",
+        type=_setting,
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="any task keyword (`cheetah3 envs` lists them): numbers, true/false, none, "
+        "tuples as a,b; e.g. --set operator_gain=0 --set sensor_noise=false",
+    )
 
 
 def task_keywords(args, kw: dict | None = None) -> dict:
@@ -260,8 +345,9 @@ def task_keywords(args, kw: dict | None = None) -> dict:
         if key in DEDICATED:
             raise CommandError(f"--set {key}=...: use {DEDICATED[key]}")
         if key in kw:
-            also = {"sensor_noise": "--no-noise",
-                    "contact_detection": "--no-contact-detection"}.get(key, _flag(key))
+            also = {"sensor_noise": "--no-noise", "contact_detection": "--no-contact-detection"}.get(
+                key, _flag(key)
+            )
             raise CommandError(f"--set {key}=...: {key} is given twice (also as {also})")
         kw[key] = value
     return kw
@@ -295,8 +381,10 @@ def _check_gl_backend(rendering: bool) -> None:
         import mujoco  # noqa: F401
     except (RuntimeError, ImportError, OSError, AttributeError) as exc:
         backend = os.environ.get("MUJOCO_GL", "")
-        raise CommandError(f"import mujoco failed with MUJOCO_GL={backend!r} ({' '.join(str(exc).split())}): "
-                           "unset it or set MUJOCO_GL=egl (needs Mesa's EGL or a GPU's)") from None
+        raise CommandError(
+            f"import mujoco failed with MUJOCO_GL={backend!r} ({' '.join(str(exc).split())}): "
+            "unset it or set MUJOCO_GL=egl (needs Mesa's EGL or a GPU's)"
+        ) from None
     if rendering:
         from envs.rendering import check_offscreen_rendering
 
@@ -308,18 +396,24 @@ def handle(args) -> int:
     if args.task == "flat":
         refused = [name for name in TASK_OPTIONS if getattr(args, name) is not None]
         if refused:
-            raise CommandError(f"{_flag(refused[0])} is a task option: it does not apply to --task flat "
-                               "(choose --task stairs, treadmill or rope-pull)")
+            raise CommandError(
+                f"{_flag(refused[0])} is a task option: it does not apply to --task flat "
+                "(choose --task stairs, treadmill or rope-pull)"
+            )
         if args.settings:
-            raise CommandError(f"--set {args.settings[0][0]}=...: --set does not apply to --task flat, "
-                               "whose options are the flags above (cheetah3 run --help)")
+            raise CommandError(
+                f"--set {args.settings[0][0]}=...: --set does not apply to --task flat, "
+                "whose options are the flags above (cheetah3 run --help)"
+            )
         if args.episodes not in (None, 1):
             raise CommandError(f"--episodes {args.episodes}: the flat run is one episode (use --seed)")
     else:
         refused = [name for name in FLAT_ONLY if name in given]
         if refused:
-            raise CommandError(f"{_flag(refused[0])} applies to --task flat only: the tasks give their own "
-                               f"command and disturbances (see cheetah3 run --help)")
+            raise CommandError(
+                f"{_flag(refused[0])} applies to --task flat only: the tasks give their own "
+                f"command and disturbances (see cheetah3 run --help)"
+            )
     if args.video is not None:
         _video_path(args.video)
     _check_gl_backend(args.video is not None)
@@ -335,12 +429,16 @@ def _run_flat(args) -> int:
     yaw_rate = args.yaw_rate or 0.0
     duration = 10.0 if args.duration is None else args.duration
     c = CommandConfig()
-    for flag, v, lo, hi, unit in (("--speed", speed, -c.max_backward_speed, c.max_forward_speed, "m/s"),
-                                  ("--lateral", lateral, -c.max_lateral_speed, c.max_lateral_speed, "m/s"),
-                                  ("--yaw-rate", yaw_rate, -c.max_yaw_rate, c.max_yaw_rate, "rad/s")):
+    for flag, v, lo, hi, unit in (
+        ("--speed", speed, -c.max_backward_speed, c.max_forward_speed, "m/s"),
+        ("--lateral", lateral, -c.max_lateral_speed, c.max_lateral_speed, "m/s"),
+        ("--yaw-rate", yaw_rate, -c.max_yaw_rate, c.max_yaw_rate, "rad/s"),
+    ):
         if not lo <= v <= hi:
-            raise CommandError(f"{flag} {v:g}: expected a value in [{lo:.4g}, {hi:.4g}] {unit} (the "
-                               "controller's command limits, controllers.command.CommandConfig)")
+            raise CommandError(
+                f"{flag} {v:g}: expected a value in [{lo:.4g}, {hi:.4g}] {unit} (the "
+                "controller's command limits, controllers.command.CommandConfig)"
+            )
     push = args.push or 0.0
     if abs(push) > PUSH_MAX_N:
         raise CommandError(f"--push {push:g}: expected at most {PUSH_MAX_N:g} N either way")
@@ -348,40 +446,94 @@ def _run_flat(args) -> int:
         raise CommandError("--push-time without --push: give the push's force with --push NEWTONS")
     push_time = 5.0 if args.push_time is None else args.push_time
     if push and push_time + PUSH_DURATION_S > duration:
-        raise CommandError(f"--push-time {push_time:g}: the {PUSH_DURATION_S} s push must end within the "
-                           f"run (--duration {duration:g} s)")
+        raise CommandError(
+            f"--push-time {push_time:g}: the {PUSH_DURATION_S} s push must end within the "
+            f"run (--duration {duration:g} s)"
+        )
     switches = args.gait_switch or ()
     for t, name in switches:
         if t >= duration:
-            raise CommandError(f"--gait-switch {t:g}:{name}: expected a time within the run "
-                               f"(--duration {duration:g} s)")
-    spec = RunSpec(controller=args.controller, gait=args.gait, speed=speed, lateral=lateral,
-                   yaw_rate=yaw_rate, duration=duration, seed=args.seed, estimator=args.estimator,
-                   knees=args.knees, contact_detection=not args.no_contact_detection,
-                   mpc_solver=args.mpc_solver or "active_set", push_n=push, push_time=push_time,
-                   gait_schedule=switches, sensor_noise=not args.no_noise, video=args.video,
-                   progress=not args.json and sys.stderr.isatty())
+            raise CommandError(
+                f"--gait-switch {t:g}:{name}: expected a time within the run (--duration {duration:g} s)"
+            )
+    spec = RunSpec(
+        controller=args.controller,
+        gait=args.gait,
+        speed=speed,
+        lateral=lateral,
+        yaw_rate=yaw_rate,
+        duration=duration,
+        seed=args.seed,
+        estimator=args.estimator,
+        knees=args.knees,
+        contact_detection=not args.no_contact_detection,
+        mpc_solver=args.mpc_solver or "active_set",
+        push_n=push,
+        push_time=push_time,
+        gait_schedule=switches,
+        sensor_noise=not args.no_noise,
+        video=args.video,
+        progress=not args.json and sys.stderr.isatty(),
+    )
     result = run_flat(spec).as_dict()
-    result.update(task="flat", controller=args.controller, gait=args.gait, seed=args.seed,
-                  commanded_speed_mps=speed, commanded_lateral_mps=lateral, commanded_yaw_rate_radps=yaw_rate,
-                  settings=dict(estimator=args.estimator, knees=args.knees, duration_s=duration,
-                                contact_detection=spec.contact_detection, sensor_noise=spec.sensor_noise,
-                                mpc_solver=spec.mpc_solver, push_n=push, push_time_s=push_time,
-                                gait_switch=[list(s) for s in switches]))
+    result.update(
+        task="flat",
+        controller=args.controller,
+        gait=args.gait,
+        seed=args.seed,
+        commanded_speed_mps=speed,
+        commanded_lateral_mps=lateral,
+        commanded_yaw_rate_radps=yaw_rate,
+        settings=dict(
+            estimator=args.estimator,
+            knees=args.knees,
+            duration_s=duration,
+            contact_detection=spec.contact_detection,
+            sensor_noise=spec.sensor_noise,
+            mpc_solver=spec.mpc_solver,
+            push_n=push,
+            push_time_s=push_time,
+            gait_switch=[list(s) for s in switches],
+        ),
+    )
     if args.json:
         _print_json(result)
         return 0
-    keys = ("fell", "duration_s", "distance_m", "mean_speed_mps", "velocity_rmse_mps",
-            "yaw_rate_rmse_radps", "cot", "energy_j", "solver_failures", "realtime_factor")
-    print(f"cheetah3 run: task=flat controller={args.controller} gait={args.gait} "
-          f"speed={speed:g} seed={args.seed}")
+    keys = (
+        "fell",
+        "duration_s",
+        "distance_m",
+        "mean_speed_mps",
+        "velocity_rmse_mps",
+        "yaw_rate_rmse_radps",
+        "cot",
+        "energy_j",
+        "solver_failures",
+        "realtime_factor",
+    )
+    print(
+        f"cheetah3 run: task=flat controller={args.controller} gait={args.gait} "
+        f"speed={speed:g} seed={args.seed}"
+    )
     for k in keys:
         print(f"  {k:22s} {_text(result[k])}")
     perc = result.get("perception", {})
-    print("  perception (estimate - truth): " + "  ".join(
-        f"{k}={_text(perc[k])}" for k in ("velocity_rmse_mps", "height_rmse_m", "roll_rmse_deg",
-                                          "pitch_rmse_deg", "contact_precision", "contact_recall",
-                                          "touchdown_delay_ms") if k in perc))
+    print(
+        "  perception (estimate - truth): "
+        + "  ".join(
+            f"{k}={_text(perc[k])}"
+            for k in (
+                "velocity_rmse_mps",
+                "height_rmse_m",
+                "roll_rmse_deg",
+                "pitch_rmse_deg",
+                "contact_precision",
+                "contact_recall",
+                "touchdown_delay_ms",
+            )
+            if k in perc
+        )
+    )
     if args.video:
         print(f"  video written to {args.video}")
     return 0
@@ -393,8 +545,10 @@ def _run_task(args) -> int:
     kw: dict = {}
     if args.speed is not None:
         if args.task == "treadmill":
-            raise CommandError("--speed does not apply to --task treadmill: the robot follows the belt "
-                               "(give the belt speeds with --speeds)")
+            raise CommandError(
+                "--speed does not apply to --task treadmill: the robot follows the belt "
+                "(give the belt speeds with --speeds)"
+            )
         kw["speed"] = args.speed
     if args.no_noise:
         kw["sensor_noise"] = False
@@ -408,19 +562,43 @@ def _run_task(args) -> int:
             max_steps = max(1, int(round(args.duration * rate)))
     episodes = args.episodes or 1
     try:
-        result = run_task(args.task, episodes=episodes, seed=args.seed, controller=args.controller,
-                          gait=args.gait, estimator=args.estimator, knees=args.knees, video=args.video,
-                          max_episode_steps=max_steps, progress=not args.json and sys.stderr.isatty(), **kw)
+        result = run_task(
+            args.task,
+            episodes=episodes,
+            seed=args.seed,
+            controller=args.controller,
+            gait=args.gait,
+            estimator=args.estimator,
+            knees=args.knees,
+            video=args.video,
+            max_episode_steps=max_steps,
+            progress=not args.json and sys.stderr.isatty(),
+            **kw,
+        )
     except ValueError as exc:
         raise CommandError(str(exc)) from None
     if args.json:
         _print_json(result)
         return 0
-    print(f"cheetah3 run: task={args.task} episodes={episodes} seed={args.seed} "
-          f"success_rate={result['success_rate']:.2f}")
+    print(
+        f"cheetah3 run: task={args.task} episodes={episodes} seed={args.seed} "
+        f"success_rate={result['success_rate']:.2f}"
+    )
     for rec in result["episodes"]:
-        keys = [k for k in ("seed", "success", "fell", "termination", "duration_s", "distance_m",
-                            "velocity_rmse_mps", "cot") if k in rec]
+        keys = [
+            k
+            for k in (
+                "seed",
+                "success",
+                "fell",
+                "termination",
+                "duration_s",
+                "distance_m",
+                "velocity_rmse_mps",
+                "cot",
+            )
+            if k in rec
+        ]
         print("  " + "  ".join(f"{k}={_text(rec[k], 3)}" for k in keys))
     if args.video:
         print(f"  video written to {args.video}")

@@ -104,8 +104,9 @@ def parse_grid(text: str) -> tuple[str, list]:
     return key, out
 
 
-def parse_numbers(text: str, name: str, *, min_count: int = 1,
-                  max_count: int | None = None) -> tuple[float, ...]:
+def parse_numbers(
+    text: str, name: str, *, min_count: int = 1, max_count: int | None = None
+) -> tuple[float, ...]:
     """``"0.5,1.0,1.5"`` (or with ``:``) → ``(0.5, 1.0, 1.5)``: finite numbers, for an
     option ``name`` such as ``--speeds``."""
     what = f"{min_count}" if max_count == min_count else f"{min_count} or more"

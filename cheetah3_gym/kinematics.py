@@ -56,8 +56,19 @@ def leg_fk_jacobian(q0, q1, q2, hip_x, hip_y, side, d, l1, l2, p_out, j_out):
 def all_legs_fk_jacobian(q, hips, sides, d, l1, l2, p_out, j_out):
     """All four legs: ``q`` (12,), ``hips`` (4, 3) → ``p_out`` (4, 3), ``j_out`` (4, 3, 3)."""
     for i in range(4):
-        leg_fk_jacobian(q[3 * i], q[3 * i + 1], q[3 * i + 2], hips[i, 0], hips[i, 1], sides[i],
-                        d, l1, l2, p_out[i], j_out[i])
+        leg_fk_jacobian(
+            q[3 * i],
+            q[3 * i + 1],
+            q[3 * i + 2],
+            hips[i, 0],
+            hips[i, 1],
+            sides[i],
+            d,
+            l1,
+            l2,
+            p_out[i],
+            j_out[i],
+        )
 
 
 class LegKinematics:
@@ -79,8 +90,16 @@ class LegKinematics:
         self._j = np.zeros((4, 3, 3))
 
     def forward(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        all_legs_fk_jacobian(np.ascontiguousarray(q, dtype=float), self.hips, self.sides,
-                             self.d, self.l1, self.l2, self._p, self._j)
+        all_legs_fk_jacobian(
+            np.ascontiguousarray(q, dtype=float),
+            self.hips,
+            self.sides,
+            self.d,
+            self.l1,
+            self.l2,
+            self._p,
+            self._j,
+        )
         return self._p, self._j
 
     def foot_positions(self, q: np.ndarray) -> np.ndarray:
@@ -127,13 +146,36 @@ def all_legs_jdot_qdot(q, qd, hips, sides, d, l1, l2, out):
             out[i, 2] = 0.0
             continue
         h = 1e-5 / n
-        leg_fk_jacobian(q[b] + h * w0, q[b + 1] + h * w1, q[b + 2] + h * w2, hips[i, 0], hips[i, 1],
-                        sides[i], d, l1, l2, p, jp)
-        leg_fk_jacobian(q[b] - h * w0, q[b + 1] - h * w1, q[b + 2] - h * w2, hips[i, 0], hips[i, 1],
-                        sides[i], d, l1, l2, p, jm)
+        leg_fk_jacobian(
+            q[b] + h * w0,
+            q[b + 1] + h * w1,
+            q[b + 2] + h * w2,
+            hips[i, 0],
+            hips[i, 1],
+            sides[i],
+            d,
+            l1,
+            l2,
+            p,
+            jp,
+        )
+        leg_fk_jacobian(
+            q[b] - h * w0,
+            q[b + 1] - h * w1,
+            q[b + 2] - h * w2,
+            hips[i, 0],
+            hips[i, 1],
+            sides[i],
+            d,
+            l1,
+            l2,
+            p,
+            jm,
+        )
         for a in range(3):
-            out[i, a] = ((jp[a, 0] - jm[a, 0]) * w0 + (jp[a, 1] - jm[a, 1]) * w1
-                         + (jp[a, 2] - jm[a, 2]) * w2) / (2.0 * h)
+            out[i, a] = (
+                (jp[a, 0] - jm[a, 0]) * w0 + (jp[a, 1] - jm[a, 1]) * w1 + (jp[a, 2] - jm[a, 2]) * w2
+            ) / (2.0 * h)
 
 
 @njit(cache=True)

@@ -53,8 +53,9 @@ class EpisodeMetrics:
 class MetricsRecorder:
     """Accumulates per-tick ground truth into ``EpisodeMetrics``."""
 
-    def __init__(self, mass: float, settle_s: float = 3.0, smoothing_s: float = 0.25,
-                 control_dt: float = 0.001):
+    def __init__(
+        self, mass: float, settle_s: float = 3.0, smoothing_s: float = 0.25, control_dt: float = 0.001
+    ):
         self.mass = mass
         self.settle_s = settle_s
         self.control_dt = control_dt
@@ -63,7 +64,7 @@ class MetricsRecorder:
 
     def reset(self) -> None:
         self._t: list[float] = []
-        self._v: list[tuple[float, float, float]] = []   # vx, vy heading frame, yaw rate
+        self._v: list[tuple[float, float, float]] = []  # vx, vy heading frame, yaw rate
         self._cmd: list[tuple[float, float, float]] = []
         self._start = None
         self._last = None
@@ -71,9 +72,17 @@ class MetricsRecorder:
         self.fell = False
         self.max_tilt = 0.0
 
-    def record(self, time: float, position: np.ndarray, quaternion: np.ndarray,
-               velocity_world: np.ndarray, omega_body: np.ndarray, command: tuple[float, float, float],
-               trunk_contact: bool, reference_velocity: np.ndarray | None = None) -> bool:
+    def record(
+        self,
+        time: float,
+        position: np.ndarray,
+        quaternion: np.ndarray,
+        velocity_world: np.ndarray,
+        omega_body: np.ndarray,
+        command: tuple[float, float, float],
+        trunk_contact: bool,
+        reference_velocity: np.ndarray | None = None,
+    ) -> bool:
         """Record one tick; returns True when this tick is a fall."""
         if self._start is None:
             self._start = position.copy()
@@ -88,7 +97,9 @@ class MetricsRecorder:
         vx = c * velocity_world[0] + s * velocity_world[1]
         vy = -s * velocity_world[0] + c * velocity_world[1]
         # World yaw rate from the body rates: ψ̇ = (sin φ ω_y + cos φ ω_z) / cos θ.
-        yaw_rate = (math.sin(roll) * omega_body[1] + math.cos(roll) * omega_body[2]) / max(math.cos(pitch), 1e-3)
+        yaw_rate = (math.sin(roll) * omega_body[1] + math.cos(roll) * omega_body[2]) / max(
+            math.cos(pitch), 1e-3
+        )
         self._t.append(time)
         self._v.append((vx, vy, yaw_rate))
         self._cmd.append(tuple(command))
@@ -113,8 +124,8 @@ class MetricsRecorder:
         if steady.sum() > self.window:
             kernel = np.ones(self.window) / self.window
             vs = np.stack([np.convolve(v[:, k], kernel, mode="valid") for k in range(3)], axis=1)
-            cs = cmd[self.window - 1:]
-            mask = steady[self.window - 1:]
+            cs = cmd[self.window - 1 :]
+            mask = steady[self.window - 1 :]
             err = vs[mask, :2] - cs[mask, :2]
             m.velocity_rmse_mps = float(np.sqrt(np.mean(np.sum(err**2, axis=1))))
             m.yaw_rate_rmse_radps = float(np.sqrt(np.mean((vs[mask, 2] - cs[mask, 2]) ** 2)))

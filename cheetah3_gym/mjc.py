@@ -25,7 +25,9 @@ def _mj_step_address() -> int:
     if os.environ.get("CHEETAH3_PYTHON_PHYSICS_LOOP"):
         return 0
     here = os.path.dirname(mujoco.__file__)
-    names = sorted(glob.glob(os.path.join(here, "libmujoco.so*")) + glob.glob(os.path.join(here, "libmujoco*.dylib")))
+    names = sorted(
+        glob.glob(os.path.join(here, "libmujoco.so*")) + glob.glob(os.path.join(here, "libmujoco*.dylib"))
+    )
     if not names or not hasattr(mujoco.MjData, "_address"):
         return 0
     try:
@@ -78,7 +80,9 @@ def disableflags_view(model: mujoco.MjModel):
         for marker in (0x2A5A5A5, 0x1B4B4B4):
             opt.disableflags = marker
             hits = [i for i in range(256) if window[i] == marker]
-            hits2 = [i for i in range(256) if (ctypes.c_int32 * 1).from_address(base - 256 + 4 * i)[0] == marker]
+            hits2 = [
+                i for i in range(256) if (ctypes.c_int32 * 1).from_address(base - 256 + 4 * i)[0] == marker
+            ]
             found = hits if found is None else [i for i in found if i in hits and i in hits2]
         if not found or len(found) != 1:
             return None

@@ -189,9 +189,19 @@ class Cheetah3Params:
             arr = np.asarray(value, dtype=float)
             if not np.all(np.isfinite(arr)):
                 raise ValueError(f"Cheetah3Params.{f.name} = {value!r}: expected finite numbers")
-        positive = ("total_mass", "thigh_length", "shank_length", "gear_ratio", "knee_chain_ratio",
-                    "actuator_max_torque", "actuator_max_speed", "foot_radius", "motor_kt",
-                    "motor_torque_current_factor", "current_loop_bandwidth_hz")
+        positive = (
+            "total_mass",
+            "thigh_length",
+            "shank_length",
+            "gear_ratio",
+            "knee_chain_ratio",
+            "actuator_max_torque",
+            "actuator_max_speed",
+            "foot_radius",
+            "motor_kt",
+            "motor_torque_current_factor",
+            "current_loop_bandwidth_hz",
+        )
         for name in positive:
             if getattr(self, name) <= 0:
                 raise ValueError(f"Cheetah3Params.{name} = {getattr(self, name)!r}: expected > 0")
@@ -199,8 +209,10 @@ class Cheetah3Params:
             if getattr(self, name) < 0:
                 raise ValueError(f"Cheetah3Params.{name} = {getattr(self, name)!r}: expected >= 0")
         if self.trunk_mass <= 0:
-            raise ValueError(f"legs weigh {self.leg_mass * 4:.3f} kg, more than total_mass = "
-                             f"{self.total_mass!r}: expected legs lighter than the robot")
+            raise ValueError(
+                f"legs weigh {self.leg_mass * 4:.3f} kg, more than total_mass = "
+                f"{self.total_mass!r}: expected legs lighter than the robot"
+            )
         if not 0.0 < self.corner_speed_fraction < 1.0:
             raise ValueError(f"corner_speed_fraction = {self.corner_speed_fraction!r}: expected in (0, 1)")
 
@@ -265,13 +277,14 @@ class Cheetah3Params:
         """(4, 3) ab/ad axis locations in the body frame, legs FR, FL, HR, HL."""
         return np.stack([self.hip_position(i) for i in range(4)])
 
-    def with_changes(self, **changes) -> "Cheetah3Params":
+    def with_changes(self, **changes) -> Cheetah3Params:
         """A copy with some fields changed; unknown names raise ``TypeError``."""
         return replace(self, **changes)
 
 
-def nominal_joint_angles(params: Cheetah3Params | None = None, height: float = 0.45,
-                         knees: str = "forward") -> np.ndarray:
+def nominal_joint_angles(
+    params: Cheetah3Params | None = None, height: float = 0.45, knees: str = "forward"
+) -> np.ndarray:
     """Joint angles (12,) that put each foot straight below its hip at ``height`` (m,
     trunk origin above the ground, contact point of the foot on the ground)."""
     p = params or Cheetah3Params()
@@ -280,8 +293,10 @@ def nominal_joint_angles(params: Cheetah3Params | None = None, height: float = 0
     l1, l2 = p.thigh_length, p.shank_length
     reach = height - p.foot_radius
     if not 0.05 < reach < l1 + l2 - 1e-3:
-        raise ValueError(f"height = {height!r}: expected between {0.05 + p.foot_radius:.3f} "
-                         f"and {l1 + l2 + p.foot_radius:.3f} m")
+        raise ValueError(
+            f"height = {height!r}: expected between {0.05 + p.foot_radius:.3f} "
+            f"and {l1 + l2 + p.foot_radius:.3f} m"
+        )
     cos_knee = (reach**2 - l1**2 - l2**2) / (2 * l1 * l2)
     knee = math.acos(max(-1.0, min(1.0, cos_knee)))
     sign = 1.0 if knees == "forward" else -1.0
@@ -305,5 +320,14 @@ def leg_link_frames(p: Cheetah3Params, leg: int) -> dict[str, np.ndarray]:
     }
 
 
-__all__ = ["Cheetah3Params", "LEG_NAMES", "JOINT_KINDS", "JOINT_NAMES", "FRONT_SIGN", "SIDE_SIGN",
-           "GRAVITY", "nominal_joint_angles", "leg_link_frames"]
+__all__ = [
+    "Cheetah3Params",
+    "LEG_NAMES",
+    "JOINT_KINDS",
+    "JOINT_NAMES",
+    "FRONT_SIGN",
+    "SIDE_SIGN",
+    "GRAVITY",
+    "nominal_joint_angles",
+    "leg_link_frames",
+]

@@ -36,11 +36,26 @@ import numpy as np
 _NO_CONTACT = np.zeros(4, dtype=bool)
 
 PERCEPTION_KEYS = (
-    "velocity_rmse_mps", "velocity_xy_rmse_mps", "height_rmse_m", "roll_rmse_deg", "pitch_rmse_deg",
-    "yaw_drift_deg", "contact_precision", "contact_recall", "contact_accuracy",
-    "touchdown_events", "touchdown_detected", "touchdown_delay_ms", "touchdown_delay_std_ms",
-    "touchdown_false", "liftoff_events", "liftoff_detected", "liftoff_delay_ms",
-    "liftoff_delay_std_ms", "liftoff_false")
+    "velocity_rmse_mps",
+    "velocity_xy_rmse_mps",
+    "height_rmse_m",
+    "roll_rmse_deg",
+    "pitch_rmse_deg",
+    "yaw_drift_deg",
+    "contact_precision",
+    "contact_recall",
+    "contact_accuracy",
+    "touchdown_events",
+    "touchdown_detected",
+    "touchdown_delay_ms",
+    "touchdown_delay_std_ms",
+    "touchdown_false",
+    "liftoff_events",
+    "liftoff_detected",
+    "liftoff_delay_ms",
+    "liftoff_delay_std_ms",
+    "liftoff_false",
+)
 
 
 def true_foot_contacts(data, foot_geom_ids: np.ndarray, lut: np.ndarray | None = None) -> np.ndarray:
@@ -102,6 +117,11 @@ def match_events(true_ticks: np.ndarray, detected_ticks: np.ndarray, window: int
     return np.asarray(delays, dtype=float), int((~used).sum())
 
 
+def _wrap_angle(a: np.ndarray) -> np.ndarray:
+    """Angles wrapped to [−π, π)."""
+    return np.remainder(a + np.pi, 2 * np.pi) - np.pi
+
+
 class PerceptionRecorder:
     """Per-tick estimator and contact-detector errors against ground truth (module docstring).
 
@@ -109,11 +129,22 @@ class PerceptionRecorder:
     tick's reading and before the simulator steps (so truth and estimate refer to the
     same instant). ``model`` (the MjModel, optional) speeds up the contact look-up."""
 
-    def __init__(self, foot_geom_ids, control_dt: float = 0.001, settle_s: float = 3.0,
-                 debounce_s: float = 0.02, match_window_s: float = 0.05, model=None):
+    def __init__(
+        self,
+        foot_geom_ids,
+        control_dt: float = 0.001,
+        settle_s: float = 3.0,
+        debounce_s: float = 0.02,
+        match_window_s: float = 0.05,
+        model=None,
+    ):
         if not (control_dt > 0 and math.isfinite(control_dt)):
             raise ValueError(f"control_dt = {control_dt!r}: expected a positive number of seconds")
-        for name, v in (("settle_s", settle_s), ("debounce_s", debounce_s), ("match_window_s", match_window_s)):
+        for name, v in (
+            ("settle_s", settle_s),
+            ("debounce_s", debounce_s),
+            ("match_window_s", match_window_s),
+        ):
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} = {v!r}: expected a non-negative number of seconds")
         self.foot_geom_ids = np.asarray(foot_geom_ids, dtype=int)
@@ -131,8 +162,8 @@ class PerceptionRecorder:
 
     def reset(self) -> None:
         self._t: list[float] = []
-        self._pose: list[np.ndarray] = []       # true qpos[0:7], qvel[0:3]
-        self._est: list[np.ndarray] = []        # estimated position, velocity, rpy
+        self._pose: list[np.ndarray] = []  # true qpos[0:7], qvel[0:3]
+        self._est: list[np.ndarray] = []  # estimated position, velocity, rpy
         self._true: list[np.ndarray] = []
         self._det: list[np.ndarray] = []
         self._has_contact = True
@@ -159,10 +190,15 @@ class PerceptionRecorder:
         roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
         pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
         yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-        wrap = lambda a: np.remainder(a + np.pi, 2 * np.pi) - np.pi
-        return np.column_stack((est_v - pose[:, 7:10], est_p[:, 2] - pose[:, 2],
-                                wrap(est_rpy[:, 0] - roll), wrap(est_rpy[:, 1] - pitch),
-                                wrap(est_rpy[:, 2] - yaw)))
+        return np.column_stack(
+            (
+                est_v - pose[:, 7:10],
+                est_p[:, 2] - pose[:, 2],
+                _wrap_angle(est_rpy[:, 0] - roll),
+                _wrap_angle(est_rpy[:, 1] - pitch),
+                _wrap_angle(est_rpy[:, 2] - yaw),
+            )
+        )
 
     def finish(self) -> dict:
         """The perception figures (module docstring); NaN where there is nothing to measure."""

@@ -17,16 +17,16 @@ import numpy as np
 #: per axis (x, y, z) or per joint (abad, hip, knee). Cartesian quantities are in the body
 #: frame, relative to the trunk origin.
 COMMAND_FIELDS: tuple[str, ...] = (
-    "p_des",      # desired foot position, body frame, m
-    "v_des",      # desired foot velocity relative to the body, body frame, m/s
-    "kp_cart",    # Cartesian stiffness, diagonal, N/m
-    "kd_cart",    # Cartesian damping, diagonal, N·s/m
-    "f_ff",       # feedforward force the foot applies to the world, body frame, N
-    "q_des",      # desired joint angles, rad
-    "qd_des",     # desired joint velocities, rad/s
-    "kp_joint",   # joint stiffness, N·m/rad
-    "kd_joint",   # joint damping, N·m·s/rad
-    "tau_ff",     # feedforward joint torque, N·m
+    "p_des",  # desired foot position, body frame, m
+    "v_des",  # desired foot velocity relative to the body, body frame, m/s
+    "kp_cart",  # Cartesian stiffness, diagonal, N/m
+    "kd_cart",  # Cartesian damping, diagonal, N·s/m
+    "f_ff",  # feedforward force the foot applies to the world, body frame, N
+    "q_des",  # desired joint angles, rad
+    "qd_des",  # desired joint velocities, rad/s
+    "kp_joint",  # joint stiffness, N·m/rad
+    "kd_joint",  # joint damping, N·m·s/rad
+    "tau_ff",  # feedforward joint torque, N·m
     "tau_residual",  # extra joint torque added at the leg level (residual policies), N·m
 )
 _FIELD_INDEX = {name: i for i, name in enumerate(COMMAND_FIELDS)}
@@ -64,8 +64,10 @@ class LegCommand:
             raise KeyError(f"unknown LegCommand field {name!r}: expected one of {COMMAND_FIELDS}")
         arr = np.asarray(value, dtype=float)
         if arr.shape not in ((4, 3), (12,), (3,), ()):
-            raise ValueError(f"LegCommand.{name} has shape {arr.shape}: expected (4, 3), (12,), "
-                             "(3,) (same for every leg) or a scalar")
+            raise ValueError(
+                f"LegCommand.{name} has shape {arr.shape}: expected (4, 3), (12,), "
+                "(3,) (same for every leg) or a scalar"
+            )
         if not np.all(np.isfinite(arr)):
             raise ValueError(f"LegCommand.{name} = {arr!r}: expected finite values")
         self.data[_FIELD_INDEX[name]] = arr.reshape(4, 3) if arr.shape == (12,) else arr
@@ -75,7 +77,7 @@ class LegCommand:
             return self.data[_FIELD_INDEX[name]]
         raise AttributeError(name)
 
-    def copy(self) -> "LegCommand":
+    def copy(self) -> LegCommand:
         out = LegCommand()
         out.data[:] = self.data
         return out
@@ -84,22 +86,23 @@ class LegCommand:
         self.data[:] = 0.0
 
     @classmethod
-    def from_dict(cls, fields: dict) -> "LegCommand":
+    def from_dict(cls, fields: dict) -> LegCommand:
         unknown = sorted(set(fields) - set(COMMAND_FIELDS))
         if unknown:
             raise KeyError(f"unknown LegCommand fields {unknown}: expected names from {COMMAND_FIELDS}")
         return cls(**fields)
 
     @classmethod
-    def joint_pd(cls, q_des, kp: float = 300.0, kd: float = 8.0, qd_des=0.0, tau_ff=0.0) -> "LegCommand":
+    def joint_pd(cls, q_des, kp: float = 300.0, kd: float = 8.0, qd_des=0.0, tau_ff=0.0) -> LegCommand:
         """Joint PD on all twelve joints (the leg controllers' joint-PD mode)."""
         return cls(q_des=q_des, qd_des=qd_des, kp_joint=kp, kd_joint=kd, tau_ff=tau_ff)
 
     def validate(self) -> None:
         """Raise ``ValueError`` naming the first non-finite field."""
         if not np.isfinite(self.data).all():
-            bad = [COMMAND_FIELDS[i] for i in range(len(COMMAND_FIELDS))
-                   if not np.isfinite(self.data[i]).all()]
+            bad = [
+                COMMAND_FIELDS[i] for i in range(len(COMMAND_FIELDS)) if not np.isfinite(self.data[i]).all()
+            ]
             raise ValueError(f"LegCommand fields {bad} hold NaN or infinite values: expected finite")
 
     def __repr__(self) -> str:
@@ -125,9 +128,10 @@ class SensorReading:
     qd: np.ndarray
     tau: np.ndarray
 
-    def copy(self) -> "SensorReading":
-        return SensorReading(self.time, self.gyro.copy(), self.accel.copy(), self.q.copy(),
-                             self.qd.copy(), self.tau.copy())
+    def copy(self) -> SensorReading:
+        return SensorReading(
+            self.time, self.gyro.copy(), self.accel.copy(), self.q.copy(), self.qd.copy(), self.tau.copy()
+        )
 
 
 @dataclass
@@ -135,14 +139,14 @@ class GroundTruth:
     """Simulator state for scoring and ablations; never part of a policy's observation."""
 
     time: float
-    position: np.ndarray          # trunk origin, world, m
-    quaternion: np.ndarray        # trunk orientation (w, x, y, z)
-    rotation: np.ndarray          # body → world (3, 3)
-    velocity_world: np.ndarray    # trunk origin velocity, world, m/s
-    omega_body: np.ndarray        # trunk angular velocity, body frame, rad/s
-    q: np.ndarray                 # true joint angles
-    qd: np.ndarray                # true joint velocities
+    position: np.ndarray  # trunk origin, world, m
+    quaternion: np.ndarray  # trunk orientation (w, x, y, z)
+    rotation: np.ndarray  # body → world (3, 3)
+    velocity_world: np.ndarray  # trunk origin velocity, world, m/s
+    omega_body: np.ndarray  # trunk angular velocity, body frame, rad/s
+    q: np.ndarray  # true joint angles
+    qd: np.ndarray  # true joint velocities
     foot_positions_world: np.ndarray  # (4, 3) foot sphere centres
-    foot_forces_world: np.ndarray     # (4, 3) contact forces on the feet
-    foot_contact: np.ndarray          # (4,) bool
-    tau: np.ndarray                   # true joint torques from the actuators
+    foot_forces_world: np.ndarray  # (4, 3) contact forces on the feet
+    foot_contact: np.ndarray  # (4,) bool
+    tau: np.ndarray  # true joint torques from the actuators

@@ -16,13 +16,14 @@ from gymnasium.envs.registration import WrapperSpec, register, registry
 #: id → (entry point, max_episode_steps at 50 Hz).
 ENVIRONMENTS: dict[str, tuple[str, int]] = {
     "Cheetah3/Treadmill-v0": ("envs.treadmill:TreadmillEnv", 1275),  # 25.5 s schedule
-    "Cheetah3/Stairs-v0": ("envs.stairs:StairsEnv", 650),            # 13 s climb
-    "Cheetah3/RopePull-v0": ("envs.rope_pull:RopePullEnv", 750),     # 15 s on flat ground
-    "Cheetah3/Flat-v0": ("envs.flat:FlatEnv", 500),                  # 10 s at a constant command
+    "Cheetah3/Stairs-v0": ("envs.stairs:StairsEnv", 650),  # 13 s climb
+    "Cheetah3/RopePull-v0": ("envs.rope_pull:RopePullEnv", 750),  # 15 s on flat ground
+    "Cheetah3/Flat-v0": ("envs.flat:FlatEnv", 500),  # 10 s at a constant command
 }
 
-METRICS_WRAPPER = WrapperSpec(name="EpisodeMetricsInfo", entry_point="envs.wrappers:EpisodeMetricsInfo",
-                              kwargs={})
+METRICS_WRAPPER = WrapperSpec(
+    name="EpisodeMetricsInfo", entry_point="envs.wrappers:EpisodeMetricsInfo", kwargs={}
+)
 
 
 def register_envs() -> None:
@@ -30,8 +31,12 @@ def register_envs() -> None:
     for env_id, (entry_point, steps) in ENVIRONMENTS.items():
         if env_id in registry:
             continue
-        register(id=env_id, entry_point=entry_point, max_episode_steps=steps,
-                 additional_wrappers=(METRICS_WRAPPER,))
+        register(
+            id=env_id,
+            entry_point=entry_point,
+            max_episode_steps=steps,
+            additional_wrappers=(METRICS_WRAPPER,),
+        )
 
 
 register_envs()

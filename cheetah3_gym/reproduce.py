@@ -67,8 +67,15 @@ PAPER = {
 }
 
 #: Gaits whose hardware speed the MPC paper gives (the others have no paper number).
-GAIT_NAMES_PAPER = {"trot": "trot", "trot-run": "flying trot", "bound": "bound", "gallop": "rotary gallop",
-                    "pace": "pace", "pronk": "pronk", "walk": "walk"}
+GAIT_NAMES_PAPER = {
+    "trot": "trot",
+    "trot-run": "flying trot",
+    "bound": "bound",
+    "gallop": "rotary gallop",
+    "pace": "pace",
+    "pronk": "pronk",
+    "walk": "walk",
+}
 
 
 @dataclass(frozen=True)
@@ -94,29 +101,67 @@ class Settings:
 
 FULL = Settings(
     name="full",
-    fig5={"trot-qp": (0.25, 0.5, 0.75, 1.0, 1.25), "trot-mpc": (0.5, 0.75, 1.0, 1.25, 1.5, 2.0),
-          "bound-mpc": (1.0, 1.5, 2.0), "pace-mpc": (0.5, 0.75, 1.0, 1.25)},
-    ladders={"trot": (1.0, 1.5, 2.0, 2.5), "trot-run": (1.5, 2.0, 2.5, 3.0), "bound": (1.5, 2.0, 2.5),
-             "gallop": (2.0, 2.5, 3.0), "pace": (1.0, 1.5, 2.0), "pronk": (0.5, 1.0, 1.5),
-             "walk": (0.3, 0.5, 0.8)},
-    hold_s=10.0, seeds=3, stairs_seeds=10, rope_seeds=10)
+    fig5={
+        "trot-qp": (0.25, 0.5, 0.75, 1.0, 1.25),
+        "trot-mpc": (0.5, 0.75, 1.0, 1.25, 1.5, 2.0),
+        "bound-mpc": (1.0, 1.5, 2.0),
+        "pace-mpc": (0.5, 0.75, 1.0, 1.25),
+    },
+    ladders={
+        "trot": (1.0, 1.5, 2.0, 2.5),
+        "trot-run": (1.5, 2.0, 2.5, 3.0),
+        "bound": (1.5, 2.0, 2.5),
+        "gallop": (2.0, 2.5, 3.0),
+        "pace": (1.0, 1.5, 2.0),
+        "pronk": (0.5, 1.0, 1.5),
+        "walk": (0.3, 0.5, 0.8),
+    },
+    hold_s=10.0,
+    seeds=3,
+    stairs_seeds=10,
+    rope_seeds=10,
+)
 
 QUICK = Settings(
     name="quick",
     fig5={"trot-qp": (0.5, 1.0), "trot-mpc": (0.5, 1.0, 1.5), "bound-mpc": (1.5,), "pace-mpc": (0.75,)},
     fig5_points_s=4.0,
-    ladders={"trot": (1.5, 2.5), "trot-run": (2.0, 3.0), "bound": (2.0, 2.5), "gallop": (2.5, 3.0),
-             "pace": (1.0, 1.5), "pronk": (0.5, 1.0), "walk": (0.5,)},
-    hold_s=5.0, seeds=1, stairs_seeds=2, rope_seeds=2)
+    ladders={
+        "trot": (1.5, 2.5),
+        "trot-run": (2.0, 3.0),
+        "bound": (2.0, 2.5),
+        "gallop": (2.5, 3.0),
+        "pace": (1.0, 1.5),
+        "pronk": (0.5, 1.0),
+        "walk": (0.5,),
+    },
+    hold_s=5.0,
+    seeds=1,
+    stairs_seeds=2,
+    rope_seeds=2,
+)
 
 #: Smallest setting: every experiment and figure, seconds of simulation each (tests).
 SMOKE = Settings(
     name="smoke",
     fig5={"trot-qp": (0.5,), "trot-mpc": (1.0,), "bound-mpc": (1.5,), "pace-mpc": (0.75,)},
-    fig5_points_s=1.0, settle_s=2.2,
-    ladders={"trot": (1.0,), "trot-run": (1.5,), "bound": (1.5,), "gallop": (2.0,), "pace": (1.0,),
-             "pronk": (0.5,), "walk": (0.3,)},
-    hold_s=1.0, seeds=1, stairs_seeds=1, rope_seeds=1, task_max_steps=150)
+    fig5_points_s=1.0,
+    settle_s=2.2,
+    ladders={
+        "trot": (1.0,),
+        "trot-run": (1.5,),
+        "bound": (1.5,),
+        "gallop": (2.0,),
+        "pace": (1.0,),
+        "pronk": (0.5,),
+        "walk": (0.3,),
+    },
+    hold_s=1.0,
+    seeds=1,
+    stairs_seeds=1,
+    rope_seeds=1,
+    task_max_steps=150,
+)
 
 SETTINGS = {"full": FULL, "quick": QUICK, "smoke": SMOKE}
 
@@ -125,22 +170,22 @@ SETTINGS = {"full": FULL, "quick": QUICK, "smoke": SMOKE}
 # Tick observers (run inside ``run_flat``; they read, never change, the simulation)
 # --------------------------------------------------------------------------------------
 
+
 class _Sampler:
     """1 s averages of battery power and speed after ``settle_s``, the power split by joint
     kind, tilt after ``watch_from`` and frames at given times."""
 
-    def __init__(self, settle_s: float, frames_at=(), watch_from: float = math.inf,
-                 frame_size=(240, 320)):
+    def __init__(self, settle_s: float, frames_at=(), watch_from: float = math.inf, frame_size=(240, 320)):
         from cheetah3_gym.actuators import motor_power_terms
 
         self._terms = motor_power_terms
-        self.params = None                               # the simulator's, at the first tick
+        self.params = None  # the simulator's, at the first tick
         self.settle_s = settle_s
-        self.points: list[tuple[float, float]] = []     # (speed m/s, power W)
+        self.points: list[tuple[float, float]] = []  # (speed m/s, power W)
         self._t0 = None
         self._path = 0.0
         self._last_xy = None
-        self._win = None                                 # (t, path, energy) at window start
+        self._win = None  # (t, path, energy) at window start
         self.copper = np.zeros(3)
         self.mech_pos = np.zeros(3)
         self.mech_neg = np.zeros(3)
@@ -155,7 +200,7 @@ class _Sampler:
         self.steady_path = 0.0
         self.steady_t = 0.0
         self._yaw_last = None
-        self.steady_yaw = 0.0                            # unwrapped yaw change after settle_s
+        self.steady_yaw = 0.0  # unwrapped yaw change after settle_s
 
     def __call__(self, sim, ctrl) -> None:
         d = sim.data
@@ -202,8 +247,11 @@ class _Sampler:
 
     def power_split(self) -> dict:
         n = max(self._n_split, 1)
-        return {"copper_w": (self.copper / n).tolist(), "mech_positive_w": (self.mech_pos / n).tolist(),
-                "mech_negative_w": (self.mech_neg / n).tolist()}
+        return {
+            "copper_w": (self.copper / n).tolist(),
+            "mech_positive_w": (self.mech_pos / n).tolist(),
+            "mech_negative_w": (self.mech_neg / n).tolist(),
+        }
 
 
 def _render(sim, holder) -> np.ndarray:
@@ -222,37 +270,67 @@ def _render(sim, holder) -> np.ndarray:
 # Experiments (top-level functions: they run in worker processes)
 # --------------------------------------------------------------------------------------
 
-def exp_flat(controller: str = "mpc", gait: str = "trot", speed: float = 0.0, lateral: float = 0.0,
-             yaw_rate: float = 0.0, seed: int = 0, duration: float = 10.0, settle_s: float = 3.0,
-             knees: str = "forward", push_n: float = 0.0, push_time: float = 5.0,
-             frames_at=(), ramp_s: float = 1.0) -> dict:
+
+def exp_flat(
+    controller: str = "mpc",
+    gait: str = "trot",
+    speed: float = 0.0,
+    lateral: float = 0.0,
+    yaw_rate: float = 0.0,
+    seed: int = 0,
+    duration: float = 10.0,
+    settle_s: float = 3.0,
+    knees: str = "forward",
+    push_n: float = 0.0,
+    push_time: float = 5.0,
+    frames_at=(),
+    ramp_s: float = 1.0,
+) -> dict:
     """One ``run_flat`` episode with a :class:`_Sampler`: metrics, perception, 1 s power
     points, power split, tilt and lateral speed after ``push_time`` (when pushed), frames."""
     from cheetah3_gym.runner import RunSpec, run_flat
 
-    spec = RunSpec(controller=controller, gait=gait, speed=speed, lateral=lateral, yaw_rate=yaw_rate,
-                   seed=seed, duration=duration, settle_s=settle_s, knees=knees, push_n=push_n,
-                   push_time=push_time, ramp_s=ramp_s)
+    spec = RunSpec(
+        controller=controller,
+        gait=gait,
+        speed=speed,
+        lateral=lateral,
+        yaw_rate=yaw_rate,
+        seed=seed,
+        duration=duration,
+        settle_s=settle_s,
+        knees=knees,
+        push_n=push_n,
+        push_time=push_time,
+        ramp_s=ramp_s,
+    )
     sampler = _Sampler(settle_s, frames_at=frames_at, watch_from=push_time if push_n else math.inf)
     m = run_flat(spec, observer=sampler).as_dict()
     if sampler._renderer is not None:
         sampler._renderer.close()
-    return {"metrics": _jsonable(m), "points": sampler.points, "split": sampler.power_split(),
-            "steady_speed_mps": sampler.steady_path / sampler.steady_t if sampler.steady_t else float("nan"),
-            "steady_yaw_rate_radps": sampler.steady_yaw / sampler.steady_t if sampler.steady_t else float("nan"),
-            "max_tilt_after_deg": sampler.max_tilt_after, "peak_lateral_after_mps": sampler.peak_lateral_after,
-            "frames": sampler.frames}
+    return {
+        "metrics": _jsonable(m),
+        "points": sampler.points,
+        "split": sampler.power_split(),
+        "steady_speed_mps": sampler.steady_path / sampler.steady_t if sampler.steady_t else float("nan"),
+        "steady_yaw_rate_radps": sampler.steady_yaw / sampler.steady_t if sampler.steady_t else float("nan"),
+        "max_tilt_after_deg": sampler.max_tilt_after,
+        "peak_lateral_after_mps": sampler.peak_lateral_after,
+        "frames": sampler.frames,
+    }
 
 
-def exp_task(task: str, seed: int, frames_every_s: float = 0.0, max_steps: int | None = None,
-             **task_kwargs) -> dict:
+def exp_task(
+    task: str, seed: int, frames_every_s: float = 0.0, max_steps: int | None = None, **task_kwargs
+) -> dict:
     """One episode of a task environment with the reference controller: its metrics,
     perception (a probe on the controller's tick) and frames every ``frames_every_s``."""
     from cheetah3_gym.runner import tap_perception
     from envs.runner import make_task_env
 
-    env, _ = make_task_env(task, render_mode="rgb_array" if frames_every_s else None,
-                           max_episode_steps=max_steps, **task_kwargs)
+    env, _ = make_task_env(
+        task, render_mode="rgb_array" if frames_every_s else None, max_episode_steps=max_steps, **task_kwargs
+    )
     base = env.unwrapped
     env.reset(seed=seed)
     sim = base.sim
@@ -272,8 +350,7 @@ def exp_task(task: str, seed: int, frames_every_s: float = 0.0, max_steps: int |
         metrics = info.get("metrics") or base.episode_metrics()
     finally:
         env.close()
-    return {"metrics": _jsonable(metrics), "perception": perception.finish(), "frames": frames,
-            "seed": seed}
+    return {"metrics": _jsonable(metrics), "perception": perception.finish(), "frames": frames, "seed": seed}
 
 
 def force_capability(params=None, extensions=None) -> dict:
@@ -292,17 +369,32 @@ def force_capability(params=None, extensions=None) -> dict:
     for e in ext:
         q = nominal_joint_angles(p, height=e * leg_len + p.foot_radius)[0:3]
         pos, jac = np.empty(3), np.empty((3, 3))
-        leg_fk_jacobian(q[0], q[1], q[2], hip[0], hip[1], SIDE_SIGN[0], p.abad_offset, p.thigh_length,
-                        p.shank_length, pos, jac)
-        per_unit = np.abs(jac.T @ np.array([0.0, 0.0, 1.0]))   # joint torque per N of f_z
+        leg_fk_jacobian(
+            q[0],
+            q[1],
+            q[2],
+            hip[0],
+            hip[1],
+            SIDE_SIGN[0],
+            p.abad_offset,
+            p.thigh_length,
+            p.shank_length,
+            pos,
+            jac,
+        )
+        per_unit = np.abs(jac.T @ np.array([0.0, 0.0, 1.0]))  # joint torque per N of f_z
         with np.errstate(divide="ignore"):
             caps = np.where(per_unit > 1e-9, tau_max / per_unit, np.inf)
         force.append(float(caps.min()))
         limiting.append(["abad", "hip", "knee"][int(np.argmin(caps))])
-    return {"extension": ext.tolist(), "force_n": force, "limiting_joint": limiting,
-            "body_weight_n": p.total_mass * 9.81,
-            # Foot under the hip: τ_knee = f l2 √(1 − e²) for l1 = l2, so the folded leg's limit.
-            "folded_limit_n": float(tau_max[2] / p.shank_length)}
+    return {
+        "extension": ext.tolist(),
+        "force_n": force,
+        "limiting_joint": limiting,
+        "body_weight_n": p.total_mass * 9.81,
+        # Foot under the hip: τ_knee = f l2 √(1 − e²) for l1 = l2, so the folded leg's limit.
+        "folded_limit_n": float(tau_max[2] / p.shank_length),
+    }
 
 
 # --------------------------------------------------------------------------------------
@@ -317,10 +409,22 @@ def ladder_jobs(ladders: dict, seeds: int, hold_s: float) -> list[tuple[str, str
     """Top-speed protocol: every rung of every gait's ladder on seeds 0..seeds-1, held
     ``hold_s`` after the stand and ramp; the steady speed is measured from 1 s after the
     ramp (or half the hold, if shorter)."""
-    return [(f"ladder/{gait}/{v}/{seed}", "exp_flat",
-             dict(gait=gait, speed=v, seed=seed, settle_s=RAMP_END_S + min(1.0, 0.5 * hold_s),
-                  duration=RAMP_END_S + hold_s))
-            for gait, speeds in ladders.items() for v in speeds for seed in range(seeds)]
+    return [
+        (
+            f"ladder/{gait}/{v}/{seed}",
+            "exp_flat",
+            dict(
+                gait=gait,
+                speed=v,
+                seed=seed,
+                settle_s=RAMP_END_S + min(1.0, 0.5 * hold_s),
+                duration=RAMP_END_S + hold_s,
+            ),
+        )
+        for gait, speeds in ladders.items()
+        for v in speeds
+        for seed in range(seeds)
+    ]
 
 
 def gait_table(results: dict, ladders: dict, seeds: int) -> dict:
@@ -333,19 +437,29 @@ def gait_table(results: dict, ladders: dict, seeds: int) -> dict:
         for v in speeds:
             recs = [results[f"ladder/{gait}/{v}/{seed}"] for seed in range(seeds)]
             fell = sum(bool(r["metrics"]["fell"] or r["metrics"]["diverged"]) for r in recs)
-            speeds_ok = [r["steady_speed_mps"] for r in recs if r["steady_speed_mps"] is not None
-                         and math.isfinite(r["steady_speed_mps"])]
+            speeds_ok = [
+                r["steady_speed_mps"]
+                for r in recs
+                if r["steady_speed_mps"] is not None and math.isfinite(r["steady_speed_mps"])
+            ]
             speed = float(np.mean(speeds_ok)) if speeds_ok else float("nan")
             tilt = float(max(r["metrics"]["max_tilt_deg"] for r in recs))
             held = fell == 0 and speed >= 0.85 * v
-            rungs.append({"command_mps": v, "falls": fell, "seeds": len(recs), "steady_speed_mps": speed,
-                          "max_tilt_deg": tilt, "held": held,
-                          "perception": _mean_dicts([r["metrics"].get("perception", {}) for r in recs])})
+            rungs.append(
+                {
+                    "command_mps": v,
+                    "falls": fell,
+                    "seeds": len(recs),
+                    "steady_speed_mps": speed,
+                    "max_tilt_deg": tilt,
+                    "held": held,
+                    "perception": _mean_dicts([r["metrics"].get("perception", {}) for r in recs]),
+                }
+            )
             if held and all(x["held"] for x in rungs):
                 top, top_speed = v, speed
         paper = PAPER.get(gait, (float("nan"), ""))[0]
-        table[gait] = {"rungs": rungs, "top_command_mps": top, "top_speed_mps": top_speed,
-                       "paper_mps": paper}
+        table[gait] = {"rungs": rungs, "top_command_mps": top, "top_speed_mps": top_speed, "paper_mps": paper}
     return table
 
 
@@ -355,33 +469,107 @@ def plan(s: Settings) -> list[tuple[str, str, dict]]:
     for label, speeds in s.fig5.items():
         gait, controller = label.rsplit("-", 1)
         for v in speeds:
-            jobs.append((f"fig5/{label}/{v}", "exp_flat",
-                         dict(controller=controller, gait=gait, speed=v, seed=0, settle_s=s.settle_s,
-                              duration=s.settle_s + s.fig5_points_s + 0.05)))
+            jobs.append(
+                (
+                    f"fig5/{label}/{v}",
+                    "exp_flat",
+                    dict(
+                        controller=controller,
+                        gait=gait,
+                        speed=v,
+                        seed=0,
+                        settle_s=s.settle_s,
+                        duration=s.settle_s + s.fig5_points_s + 0.05,
+                    ),
+                )
+            )
     jobs += ladder_jobs(s.ladders, s.seeds, s.hold_s)
     hold = RAMP_END_S + s.hold_s
-    jobs.append(("command/lateral", "exp_flat", dict(gait="trot", lateral=1.0, settle_s=3.0, duration=max(hold, 3.5))))
-    jobs.append(("command/yaw", "exp_flat", dict(gait="trot", yaw_rate=math.pi, settle_s=3.0, duration=max(hold, 3.5))))
-    for label, gait, v, push in (("stand-300", "stand", 0.0, 300.0), ("trot-1.0-200", "trot", 1.0, 200.0),
-                                 ("trot-1.0-300", "trot", 1.0, 300.0)):
-        jobs.append((f"kick/{label}", "exp_flat",
-                     dict(gait=gait, speed=v, push_n=push, push_time=4.0, settle_s=3.0,
-                          duration=4.0 + (3.0 if s.name != "smoke" else 0.5))))
-    jobs.append(("power/stand", "exp_flat", dict(gait="stand", settle_s=s.settle_s,
-                                                  duration=s.settle_s + s.fig5_points_s)))
+    jobs.append(
+        ("command/lateral", "exp_flat", dict(gait="trot", lateral=1.0, settle_s=3.0, duration=max(hold, 3.5)))
+    )
+    jobs.append(
+        (
+            "command/yaw",
+            "exp_flat",
+            dict(gait="trot", yaw_rate=math.pi, settle_s=3.0, duration=max(hold, 3.5)),
+        )
+    )
+    for label, gait, v, push in (
+        ("stand-300", "stand", 0.0, 300.0),
+        ("trot-1.0-200", "trot", 1.0, 200.0),
+        ("trot-1.0-300", "trot", 1.0, 300.0),
+    ):
+        jobs.append(
+            (
+                f"kick/{label}",
+                "exp_flat",
+                dict(
+                    gait=gait,
+                    speed=v,
+                    push_n=push,
+                    push_time=4.0,
+                    settle_s=3.0,
+                    duration=4.0 + (3.0 if s.name != "smoke" else 0.5),
+                ),
+            )
+        )
+    jobs.append(
+        (
+            "power/stand",
+            "exp_flat",
+            dict(gait="stand", settle_s=s.settle_s, duration=s.settle_s + s.fig5_points_s),
+        )
+    )
     f = s.frames
-    jobs.append(("posture/knees-backward", "exp_flat",
-                 dict(gait="trot", speed=1.0, knees="backward", settle_s=2.5, duration=4.0,
-                      frames_at=(3.0, 3.15) if f else ())))
-    jobs.append(("posture/yaw", "exp_flat",
-                 dict(gait="stand", yaw_rate=0.4, settle_s=2.5, duration=3.0 if s.name != "smoke" else 2.6,
-                      frames_at=((2.5,) if s.name == "smoke" else (2.99,)) if f else ())))
+    jobs.append(
+        (
+            "posture/knees-backward",
+            "exp_flat",
+            dict(
+                gait="trot",
+                speed=1.0,
+                knees="backward",
+                settle_s=2.5,
+                duration=4.0,
+                frames_at=(3.0, 3.15) if f else (),
+            ),
+        )
+    )
+    jobs.append(
+        (
+            "posture/yaw",
+            "exp_flat",
+            dict(
+                gait="stand",
+                yaw_rate=0.4,
+                settle_s=2.5,
+                duration=3.0 if s.name != "smoke" else 2.6,
+                frames_at=((2.5,) if s.name == "smoke" else (2.99,)) if f else (),
+            ),
+        )
+    )
     for seed in range(s.stairs_seeds):
-        jobs.append((f"stairs/{seed}", "exp_task", dict(task="stairs", seed=seed, max_steps=s.task_max_steps,
-                                                         frames_every_s=2.0 if (f and seed == 0) else 0.0)))
+        jobs.append(
+            (
+                f"stairs/{seed}",
+                "exp_task",
+                dict(
+                    task="stairs",
+                    seed=seed,
+                    max_steps=s.task_max_steps,
+                    frames_every_s=2.0 if (f and seed == 0) else 0.0,
+                ),
+            )
+        )
     for seed in range(s.rope_seeds):
-        jobs.append((f"rope-stairs/{seed}", "exp_task", dict(task="rope-pull", terrain="stairs", seed=seed,
-                                                              max_steps=s.task_max_steps)))
+        jobs.append(
+            (
+                f"rope-stairs/{seed}",
+                "exp_task",
+                dict(task="rope-pull", terrain="stairs", seed=seed, max_steps=s.task_max_steps),
+            )
+        )
     return jobs
 
 
@@ -432,8 +620,13 @@ class _Progress:
         width = 30
         filled = int(width * self.done / max(self.total, 1))
         el = time.perf_counter() - self.t0
-        print(f"\r  [{'#' * filled}{'.' * (width - filled)}] {self.done}/{self.total} jobs, "
-              f"{el:5.0f} s  {key[:40]:40s}", end="", file=sys.stderr, flush=True)
+        print(
+            f"\r  [{'#' * filled}{'.' * (width - filled)}] {self.done}/{self.total} jobs, "
+            f"{el:5.0f} s  {key[:40]:40s}",
+            end="",
+            file=sys.stderr,
+            flush=True,
+        )
 
     def close(self) -> None:
         if self.enabled:
@@ -443,6 +636,7 @@ class _Progress:
 # --------------------------------------------------------------------------------------
 # Analysis: results → tables
 # --------------------------------------------------------------------------------------
+
 
 def analyse(s: Settings, results: dict, params=None) -> dict:
     """The report's numbers from the raw results (JSON-ready)."""
@@ -461,17 +655,29 @@ def analyse(s: Settings, results: dict, params=None) -> dict:
             falls += fell
             if not fell:
                 pts += [(sp, pw, v) for sp, pw in r["points"] if sp > 0.05]
-            runs.append({"command_mps": v, "fell": fell, "split": r["split"],
-                         "perception": r["metrics"].get("perception", {})})
+            runs.append(
+                {
+                    "command_mps": v,
+                    "fell": fell,
+                    "split": r["split"],
+                    "perception": r["metrics"].get("perception", {}),
+                }
+            )
         arr = np.array([(a, b) for a, b, _ in pts]) if pts else np.zeros((0, 2))
         # A line through the points of one commanded speed only says how the speed wobbles.
         distinct = len({c for _, _, c in pts})
         fit = np.polyfit(arr[:, 0], arr[:, 1], 1).tolist() if distinct >= 2 else None
         cot = (arr[:, 1] / (mg * arr[:, 0])).tolist() if len(arr) else []
         best = int(np.argmin(cot)) if cot else None
-        fig5[label] = {"points": [(a, b, c) for a, b, c in pts], "cot": cot, "fit_w": fit, "falls": falls,
-                       "runs": runs, "min_cot": float(cot[best]) if cot else float("nan"),
-                       "min_cot_point": list(pts[best]) if cot else None}
+        fig5[label] = {
+            "points": [(a, b, c) for a, b, c in pts],
+            "cot": cot,
+            "fit_w": fit,
+            "falls": falls,
+            "runs": runs,
+            "min_cot": float(cot[best]) if cot else float("nan"),
+            "min_cot_point": list(pts[best]) if cot else None,
+        }
     out["fig5"] = fig5
     # Power budget: standing (the kick experiment's stand before its push) and trotting.
     out["force"] = force_capability(p)
@@ -480,30 +686,47 @@ def analyse(s: Settings, results: dict, params=None) -> dict:
     out["gaits"] = table
     lat, yaw = results["command/lateral"], results["command/yaw"]
     out["commands"] = {
-        "lateral": {"command": 1.0, "fell": lat["metrics"]["fell"], "steady_mps": lat["steady_speed_mps"],
-                    "rmse_mps": lat["metrics"]["velocity_rmse_mps"], "paper": PAPER["lateral_mps"][0]},
-        "yaw": {"command": math.pi, "fell": yaw["metrics"]["fell"],
-                "rmse_radps": yaw["metrics"]["yaw_rate_rmse_radps"], "paper": PAPER["yaw_rate_radps"][0],
-                "steady_radps": yaw["steady_yaw_rate_radps"]},
+        "lateral": {
+            "command": 1.0,
+            "fell": lat["metrics"]["fell"],
+            "steady_mps": lat["steady_speed_mps"],
+            "rmse_mps": lat["metrics"]["velocity_rmse_mps"],
+            "paper": PAPER["lateral_mps"][0],
+        },
+        "yaw": {
+            "command": math.pi,
+            "fell": yaw["metrics"]["fell"],
+            "rmse_radps": yaw["metrics"]["yaw_rate_rmse_radps"],
+            "paper": PAPER["yaw_rate_radps"][0],
+            "steady_radps": yaw["steady_yaw_rate_radps"],
+        },
     }
     kicks = {}
     for key, r in results.items():
         if key.startswith("kick/"):
-            kicks[key[5:]] = {"fell": bool(r["metrics"]["fell"]), "peak_lateral_mps": r["peak_lateral_after_mps"],
-                              "max_tilt_deg": r["max_tilt_after_deg"]}
+            kicks[key[5:]] = {
+                "fell": bool(r["metrics"]["fell"]),
+                "peak_lateral_mps": r["peak_lateral_after_mps"],
+                "max_tilt_deg": r["max_tilt_after_deg"],
+            }
     out["kicks"] = kicks
     stand = results.get("power/stand")
     trot = results.get(f"fig5/trot-mpc/{s.fig5['trot-mpc'][-1]}") if "trot-mpc" in s.fig5 else None
-    out["power_budget"] = {"stand": stand["split"] if stand else None,
-                           "trot": trot["split"] if trot else None,
-                           "trot_speed_mps": s.fig5["trot-mpc"][-1] if trot else None}
+    out["power_budget"] = {
+        "stand": stand["split"] if stand else None,
+        "trot": trot["split"] if trot else None,
+        "trot_speed_mps": s.fig5["trot-mpc"][-1] if trot else None,
+    }
     # Stairs and rope pulls -------------------------------------------------------------
     for name in ("stairs", "rope-stairs"):
         recs = [results[k] for k in sorted(results) if k.startswith(name + "/")]
-        out[name] = {"episodes": len(recs), "success": int(sum(bool(r["metrics"].get("success")) for r in recs)),
-                     "terminations": [r["metrics"].get("termination") for r in recs],
-                     "perception": _mean_dicts([r["perception"] for r in recs]),
-                     "pulls": [r["metrics"].get("pulls") for r in recs]}
+        out[name] = {
+            "episodes": len(recs),
+            "success": int(sum(bool(r["metrics"].get("success")) for r in recs)),
+            "terminations": [r["metrics"].get("termination") for r in recs],
+            "perception": _mean_dicts([r["perception"] for r in recs]),
+            "pulls": [r["metrics"].get("pulls") for r in recs],
+        }
     # Perception per gait (the lowest rung of each ladder, the steadiest run) -----------
     perc = {}
     for gait in s.ladders:
@@ -548,8 +771,15 @@ def _jsonable(v):
 # Writing: figures, Markdown, HTML
 # --------------------------------------------------------------------------------------
 
-FIGURES = ("fig5_power_cot.png", "force_capability.png", "power_budget.png", "gait_speeds.png",
-           "stairs_strip.png", "postures.png", "perception.png")
+FIGURES = (
+    "fig5_power_cot.png",
+    "force_capability.png",
+    "power_budget.png",
+    "gait_speeds.png",
+    "stairs_strip.png",
+    "postures.png",
+    "perception.png",
+)
 
 
 def write_figures(a: dict, results: dict, figdir: str) -> list[str]:
@@ -569,7 +799,12 @@ def write_figures(a: dict, results: dict, figdir: str) -> list[str]:
 
     # Fig. 5: power and CoT against speed.
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4))
-    colours = {"trot-qp": "tab:blue", "trot-mpc": "tab:orange", "bound-mpc": "tab:green", "pace-mpc": "tab:red"}
+    colours = {
+        "trot-qp": "tab:blue",
+        "trot-mpc": "tab:orange",
+        "bound-mpc": "tab:green",
+        "pace-mpc": "tab:red",
+    }
     for label, f in a["fig5"].items():
         pts = np.array([(x, y) for x, y, _ in f["points"]]) if f["points"] else np.zeros((0, 2))
         c = colours.get(label, None)
@@ -591,8 +826,13 @@ def write_figures(a: dict, results: dict, figdir: str) -> list[str]:
     fc = a["force"]
     fig, ax = plt.subplots(figsize=(5, 3.5))
     ax.plot(np.array(fc["extension"]) * 100, fc["force_n"], label="simulated leg (Jᵀ f ≤ τ_max)")
-    ax.scatter([30, 70], [PAPER["force_min_extension_n"][0], PAPER["force_70pct_extension_n"][0]], color="k",
-               marker="v", label="paper: over 700 N / over 1000 N")
+    ax.scatter(
+        [30, 70],
+        [PAPER["force_min_extension_n"][0], PAPER["force_70pct_extension_n"][0]],
+        color="k",
+        marker="v",
+        label="paper: over 700 N / over 1000 N",
+    )
     ax.axhline(fc["body_weight_n"], color="grey", ls=":", label="body weight")
     ax.set(xlabel="leg extension, % of l1 + l2", ylabel="vertical force capability, N", ylim=(0, 3000))
     ax.legend(fontsize=7)
@@ -604,13 +844,22 @@ def write_figures(a: dict, results: dict, figdir: str) -> list[str]:
     kinds = ["abad", "hip", "knee"]
     pb = a["power_budget"]
     width = 0.35
-    for i, (name, split) in enumerate((("stand", pb["stand"]), (f"trot {pb['trot_speed_mps']} m/s", pb["trot"]))):
+    for i, (name, split) in enumerate(
+        (("stand", pb["stand"]), (f"trot {pb['trot_speed_mps']} m/s", pb["trot"]))
+    ):
         if split is None:
             continue
         x = np.arange(3) + i * width
         ax.bar(x, split["copper_w"], width, label=f"{name}: copper loss", alpha=0.8)
-        ax.bar(x, split["mech_positive_w"], width, bottom=split["copper_w"], label=f"{name}: positive mech.",
-               alpha=0.5, hatch="//")
+        ax.bar(
+            x,
+            split["mech_positive_w"],
+            width,
+            bottom=split["copper_w"],
+            label=f"{name}: positive mech.",
+            alpha=0.5,
+            hatch="//",
+        )
     ax.set_xticks(np.arange(3) + width / 2, kinds)
     ax.set(ylabel="W, four legs", title="where the battery power goes")
     ax.legend(fontsize=7)
@@ -635,9 +884,15 @@ def write_figures(a: dict, results: dict, figdir: str) -> list[str]:
     stairs0 = results.get("stairs/0", {}).get("frames") or []
     _strip(plt, stairs0, os.path.join(figdir, "stairs_strip.png"), "blind stairs, seed 0 (every 2 s)")
     written.append("stairs_strip.png")
-    post = (results.get("posture/knees-backward", {}).get("frames") or [])[:1] + \
-        (results.get("posture/yaw", {}).get("frames") or [])[:1]
-    _strip(plt, post, os.path.join(figdir, "postures.png"), "knees backward, trotting 1 m/s | trunk yawed over planted feet")
+    post = (results.get("posture/knees-backward", {}).get("frames") or [])[:1] + (
+        results.get("posture/yaw", {}).get("frames") or []
+    )[:1]
+    _strip(
+        plt,
+        post,
+        os.path.join(figdir, "postures.png"),
+        "knees backward, trotting 1 m/s | trunk yawed over planted feet",
+    )
     written.append("postures.png")
 
     # Perception.
@@ -672,7 +927,7 @@ def _strip(plt, frames, path, title) -> None:
         ax.axis("off")
     if not frames:
         axes[0].text(0.5, 0.5, "no frames rendered", ha="center", va="center")
-    for ax, img in zip(axes, frames):
+    for ax, img in zip(axes, frames, strict=False):
         ax.imshow(img)
     fig.suptitle(title, fontsize=9)
     fig.tight_layout()
@@ -715,35 +970,48 @@ def markdown(a: dict) -> str:
     L: list[str] = []
     L.append("# The Cheetah 3 paper, reproduced in simulation\n")
     flag = {"full": "", "quick": " --quick"}.get(s["name"], f" --settings {s['name']}")
-    L.append(f"Generated by `cheetah3 reproduce{flag}` ({s['name']} settings, {_fmt(a.get('wall_s'), '.0f')} s "
-             "of wall time). The blind reference controller throughout: Kalman estimator, contact "
-             "detection, sensor noise. \"Paper\" is Bledt et al., IROS 2018; \"MPC paper\" Di Carlo et al., "
-             "IROS 2018 (hardware figures). Ratio = simulated / paper.\n")
+    L.append(
+        f"Generated by `cheetah3 reproduce{flag}` ({s['name']} settings, {_fmt(a.get('wall_s'), '.0f')} s "
+        "of wall time). The blind reference controller throughout: Kalman estimator, contact "
+        'detection, sensor noise. "Paper" is Bledt et al., IROS 2018; "MPC paper" Di Carlo et al., '
+        "IROS 2018 (hardware figures). Ratio = simulated / paper.\n"
+    )
     # Fig. 5
     L.append("## Fig. 5: power and cost of transport against speed\n")
     L.append("![Fig. 5](figures/fig5_power_cot.png)\n")
-    L.append("Points: 1 s averages of battery power (motors only; the computer's 85 W excluded, as in "
-             "the paper) over steady running on flat ground at the commanded speed. Lines: linear fits "
-             "of power to speed.\n")
+    L.append(
+        "Points: 1 s averages of battery power (motors only; the computer's 85 W excluded, as in "
+        "the paper) over steady running on flat ground at the commanded speed. Lines: linear fits "
+        "of power to speed.\n"
+    )
     L.append("| gait | speeds run, m/s | falls | power fit P = a + b v | lowest CoT | paper | ratio |")
     L.append("|---|---|---|---|---|---|---|")
     for label, f in a["fig5"].items():
         speeds = ", ".join(_fmt(r["command_mps"], "g") for r in f["runs"])
-        fit = f"{_fmt(f['fit_w'][1], '.0f')} W + {_fmt(f['fit_w'][0], '.0f')} W·s/m · v" if f["fit_w"] else "–"
+        fit = (
+            f"{_fmt(f['fit_w'][1], '.0f')} W + {_fmt(f['fit_w'][0], '.0f')} W·s/m · v" if f["fit_w"] else "–"
+        )
         paper = PAPER["lowest_cot_trot"][0] if label.startswith("trot") else None
-        L.append(f"| {label} | {speeds} | {f['falls']} | {fit} | {_fmt(f['min_cot'])} | "
-                 f"{_fmt(paper) if paper else 'not stated'} | {_ratio(f['min_cot'], paper) if paper else '–'} |")
+        L.append(
+            f"| {label} | {speeds} | {f['falls']} | {fit} | {_fmt(f['min_cot'])} | "
+            f"{_fmt(paper) if paper else 'not stated'} | {_ratio(f['min_cot'], paper) if paper else '–'} |"
+        )
     L.append("")
     L.append("### Where the power goes\n")
     L.append("![power budget](figures/power_budget.png)\n")
     pb = a["power_budget"]
-    for name, split in (("standing", pb["stand"]), (f"trotting at {pb['trot_speed_mps']} m/s (MPC)", pb["trot"])):
+    for name, split in (
+        ("standing", pb["stand"]),
+        (f"trotting at {pb['trot_speed_mps']} m/s (MPC)", pb["trot"]),
+    ):
         if split is None:
             continue
         cu, mp, mn = (np.sum(split[k]) for k in ("copper_w", "mech_positive_w", "mech_negative_w"))
-        L.append(f"- {name}: copper loss {cu:.0f} W (abad {split['copper_w'][0]:.0f}, hip "
-                 f"{split['copper_w'][1]:.0f}, knee {split['copper_w'][2]:.0f}), positive mechanical power "
-                 f"{mp:.0f} W, braking {abs(mn):.0f} W (fed back to the bus, averaged over the run).")
+        L.append(
+            f"- {name}: copper loss {cu:.0f} W (abad {split['copper_w'][0]:.0f}, hip "
+            f"{split['copper_w'][1]:.0f}, knee {split['copper_w'][2]:.0f}), positive mechanical power "
+            f"{mp:.0f} W, braking {abs(mn):.0f} W (fed back to the bus, averaged over the run)."
+        )
     tm = a["fig5"].get("trot-mpc")
     if tm and tm["min_cot_point"]:
         v, pw, cmd = tm["min_cot_point"]
@@ -757,25 +1025,33 @@ def markdown(a: dict) -> str:
         run_pts = [q for q in tm["points"] if q[2] == cmd]
         run_p = float(np.mean([q[1] for q in run_pts]))
         run_v = float(np.mean([q[0] for q in run_pts]))
-        L.append(f"\nThe MPC trot's lowest 1 s CoT is {tm['min_cot']:.2f} ({pw:.0f} W at {v:.2f} m/s, in "
-                 f"the {cmd:g} m/s run); the paper's 0.45 at that speed would be {paper_w:.0f} W "
-                 f"(the simulation draws {pw / paper_w:.2f}× that). The 1 s points scatter: averaged over the whole "
-                 f"{cmd:g} m/s run the trot draws {run_p:.0f} W (CoT {run_p / (mg * run_v):.2f}), "
-                 f"{cu:.0f} W of it copper loss ({knee:.0f} W in the knees) and {net:.0f} W net "
-                 "mechanical power. Standing alone costs "
-                 f"{stand_cu:.0f} W of copper loss, as much as the paper's lowest CoT (0.45) at "
-                 f"{stand_cu / (0.45 * mg):.2f} m/s: with the foot under the hip the knee carries the "
-                 "whole vertical load (the hip's moment arm is zero); hand-derived for the nominal "
-                 "stance (``cheetah3_gym.params``, module docstring): 184 W. In the other reading of "
-                 "the MIT constants (i = τ / (K_t N), P = i² R) every copper loss here would be 1.5× "
-                 "larger.")
+        L.append(
+            f"\nThe MPC trot's lowest 1 s CoT is {tm['min_cot']:.2f} ({pw:.0f} W at {v:.2f} m/s, in "
+            f"the {cmd:g} m/s run); the paper's 0.45 at that speed would be {paper_w:.0f} W "
+            f"(the simulation draws {pw / paper_w:.2f}× that). The 1 s points scatter: "
+            "averaged over the whole "
+            f"{cmd:g} m/s run the trot draws {run_p:.0f} W (CoT {run_p / (mg * run_v):.2f}), "
+            f"{cu:.0f} W of it copper loss ({knee:.0f} W in the knees) and {net:.0f} W net "
+            "mechanical power. Standing alone costs "
+            f"{stand_cu:.0f} W of copper loss, as much as the paper's lowest CoT (0.45) at "
+            f"{stand_cu / (0.45 * mg):.2f} m/s: with the foot under the hip the knee carries the "
+            "whole vertical load (the hip's moment arm is zero); hand-derived for the nominal "
+            "stance (``cheetah3_gym.params``, module docstring): 184 W. In the other reading of "
+            "the MIT constants (i = τ / (K_t N), P = i² R) every copper loss here would be 1.5× "
+            "larger."
+        )
         if tm["fit_w"] is not None:
             b, a0 = tm["fit_w"]
             slack = PAPER["lowest_cot_trot"][0] * mg - b
-            where = (f"at {a0 / slack:.1f} m/s" if slack > 0 and a0 > 0 else
-                     f"at no speed (its CoT tends to {b / mg:.2f} at high speed)")
-            L.append(f"By its linear power fit ({a0:.0f} W + {b:.0f} W·s/m · v) the MPC trot would reach "
-                     f"the paper's CoT 0.45 {where}.")
+            where = (
+                f"at {a0 / slack:.1f} m/s"
+                if slack > 0 and a0 > 0
+                else f"at no speed (its CoT tends to {b / mg:.2f} at high speed)"
+            )
+            L.append(
+                f"By its linear power fit ({a0:.0f} W + {b:.0f} W·s/m · v) the MPC trot would reach "
+                f"the paper's CoT 0.45 {where}."
+            )
         per = []
         for r in tm["runs"]:
             q = [x for x in tm["points"] if x[2] == r["command_mps"]]
@@ -784,15 +1060,17 @@ def markdown(a: dict) -> str:
                 per.append(f"{r['command_mps']:g} m/s: {pm:.0f} W, CoT {pm / (mg * vm):.2f}")
         if per:
             L.append("Mean power and CoT of the MPC trot per commanded speed: " + "; ".join(per) + ".")
-    L.append("\nThe power model (``cheetah3_gym.actuators``, constants and derivation in "
-             "``Cheetah3Params``): i_q = τ / (1.5 K_t N), P = 1.5 R i_q² + τ ω per motor, the MIT actuator "
-             "model's convention. Copper loss of force production dominates, as the paper says of the "
-             "hardware (\"dominated by force production cost rather than the mechanical CoT\"). The "
-             "simulated battery power leaves out what the hardware's battery current includes beyond "
-             "the motors' copper and mechanical power: the drives' switching and conduction losses and "
-             "the leg controllers' electronics (the paper gives no figure for them). The stance "
-             "height 0.45 m is the MIT code's Cheetah 3 body height; the legs then work at 66 % "
-             "extension (hip to ground), near the paper's \"typical\" 70 %.\n")
+    L.append(
+        "\nThe power model (``cheetah3_gym.actuators``, constants and derivation in "
+        "``Cheetah3Params``): i_q = τ / (1.5 K_t N), P = 1.5 R i_q² + τ ω per motor, the MIT actuator "
+        "model's convention. Copper loss of force production dominates, as the paper says of the "
+        'hardware ("dominated by force production cost rather than the mechanical CoT"). The '
+        "simulated battery power leaves out what the hardware's battery current includes beyond "
+        "the motors' copper and mechanical power: the drives' switching and conduction losses and "
+        "the leg controllers' electronics (the paper gives no figure for them). The stance "
+        "height 0.45 m is the MIT code's Cheetah 3 body height; the legs then work at 66 % "
+        'extension (hip to ground), near the paper\'s "typical" 70 %.\n'
+    )
     # Force capability
     fc = a["force"]
     ext = np.array(fc["extension"])
@@ -800,52 +1078,72 @@ def markdown(a: dict) -> str:
     f70 = float(np.interp(0.70, ext, fc["force_n"]))
     L.append("## Sec. II-B: vertical force capability per leg\n")
     L.append("![force capability](figures/force_capability.png)\n")
-    L.append("Largest vertical ground force with every joint within its peak torque (Table II, knee "
-             "×1.15), foot straight below the hip, from the leg Jacobian.\n")
+    L.append(
+        "Largest vertical ground force with every joint within its peak torque (Table II, knee "
+        "×1.15), foot straight below the hip, from the leg Jacobian.\n"
+    )
     L.append("| extension | simulated, N | limiting joint | paper | ratio |")
     L.append("|---|---|---|---|---|")
-    L.append(f"| {ext[0] * 100:.0f} % (least computed) | {f_min:.0f} | {fc['limiting_joint'][0]} | over 700 N | "
-             f"{_ratio(f_min, 700.0)} |")
+    L.append(
+        f"| {ext[0] * 100:.0f} % (least computed) | {f_min:.0f} | {fc['limiting_joint'][0]} | over 700 N | "
+        f"{_ratio(f_min, 700.0)} |"
+    )
     L.append(f"| 70 % | {f70:.0f} | knee | over 1000 N | {_ratio(f70, 1000.0)} |")
-    L.append(f"| → 0 (folded; τ_knee / l2) | {fc['folded_limit_n']:.0f} | knee | over 700 N | "
-             f"{_ratio(fc['folded_limit_n'], 700.0)} |")
+    L.append(
+        f"| → 0 (folded; τ_knee / l2) | {fc['folded_limit_n']:.0f} | knee | over 700 N | "
+        f"{_ratio(fc['folded_limit_n'], 700.0)} |"
+    )
     L.append("")
     # Gaits
     L.append("## Gaits and speeds (MPC paper)\n")
     L.append("![gait speeds](figures/gait_speeds.png)\n")
     st = a["settings"]
-    L.append(f"Top speed: the highest rung of the ladder held {st['hold_s']:g} s after the 2 s stand and "
-             f"ramp without a fall on each of {st['seeds']} seed(s), at a steady speed of at least 85 % of "
-             "the command, with every lower rung held too (the steady speed is what the table reports). "
-             "The command filter caps the forward speed at 3.0 m/s (`CommandConfig.max_forward_speed`, "
-             "the MPC paper's fastest gait), so no ladder goes higher.\n")
+    L.append(
+        f"Top speed: the highest rung of the ladder held {st['hold_s']:g} s after the 2 s stand and "
+        f"ramp without a fall on each of {st['seeds']} seed(s), at a steady speed of at least 85 % of "
+        "the command, with every lower rung held too (the steady speed is what the table reports). "
+        "The command filter caps the forward speed at 3.0 m/s (`CommandConfig.max_forward_speed`, "
+        "the MPC paper's fastest gait), so no ladder goes higher.\n"
+    )
     L.append("| gait | ladder, m/s (falls/seeds) | top command | steady speed | hardware | ratio |")
     L.append("|---|---|---|---|---|---|")
     for g, row in a["gaits"].items():
-        lad = ", ".join(f"{r['command_mps']:g} ({r['falls']}/{r['seeds']}{'' if r['held'] else ', not held'})"
-                        for r in row["rungs"])
+        lad = ", ".join(
+            f"{r['command_mps']:g} ({r['falls']}/{r['seeds']}{'' if r['held'] else ', not held'})"
+            for r in row["rungs"]
+        )
         paper = row["paper_mps"] if row["paper_mps"] is not None else float("nan")
-        L.append(f"| {GAIT_NAMES_PAPER.get(g, g)} (`{g}`) | {lad} | {_fmt(row['top_command_mps'], 'g')} | "
-                 f"{_fmt(row['top_speed_mps']) if row['top_command_mps'] else '–'} | "
-                 f"{_fmt(paper) if math.isfinite(paper) else 'not stated'} | "
-                 f"{_ratio(row['top_speed_mps'], paper) if row['top_command_mps'] else '–'} |")
+        L.append(
+            f"| {GAIT_NAMES_PAPER.get(g, g)} (`{g}`) | {lad} | {_fmt(row['top_command_mps'], 'g')} | "
+            f"{_fmt(row['top_speed_mps']) if row['top_command_mps'] else '–'} | "
+            f"{_fmt(paper) if math.isfinite(paper) else 'not stated'} | "
+            f"{_ratio(row['top_speed_mps'], paper) if row['top_command_mps'] else '–'} |"
+        )
     c = a["commands"]
     cl, cy = c["lateral"], c["yaw"]
-    L.append(f"| lateral trot, m/s | 1.0 sideways: {'fell' if cl['fell'] else 'held'}, RMSE "
-             f"{_fmt(cl['rmse_mps'])} m/s | 1.0 | {_fmt(cl['steady_mps'])} | 1.00 | "
-             f"{_ratio(cl['steady_mps'], cl['paper'])} |")
-    L.append(f"| trot turning in place, rad/s | π: {'fell' if cy['fell'] else 'held'}, yaw-rate RMSE "
-             f"{_fmt(cy['rmse_radps'])} rad/s | 3.14 | {_fmt(cy['steady_radps'])} | 3.14 | "
-             f"{_ratio(cy['steady_radps'], cy['paper'])} |")
+    L.append(
+        f"| lateral trot, m/s | 1.0 sideways: {'fell' if cl['fell'] else 'held'}, RMSE "
+        f"{_fmt(cl['rmse_mps'])} m/s | 1.0 | {_fmt(cl['steady_mps'])} | 1.00 | "
+        f"{_ratio(cl['steady_mps'], cl['paper'])} |"
+    )
+    L.append(
+        f"| trot turning in place, rad/s | π: {'fell' if cy['fell'] else 'held'}, yaw-rate RMSE "
+        f"{_fmt(cy['rmse_radps'])} rad/s | 3.14 | {_fmt(cy['steady_radps'])} | 3.14 | "
+        f"{_ratio(cy['steady_radps'], cy['paper'])} |"
+    )
     L.append("")
     L.append("### Kick recovery\n")
-    L.append("A lateral force on the trunk for 0.2 s; peak true sideways speed and largest roll or pitch "
-             "after it. MPC paper: kicks over 1 m/s sideways recovered within about 10°.\n")
+    L.append(
+        "A lateral force on the trunk for 0.2 s; peak true sideways speed and largest roll or pitch "
+        "after it. MPC paper: kicks over 1 m/s sideways recovered within about 10°.\n"
+    )
     L.append("| case | peak sideways speed, m/s | max tilt, ° | fell | paper |")
     L.append("|---|---|---|---|---|")
     for k, r in a["kicks"].items():
-        L.append(f"| {k} N | {_fmt(r['peak_lateral_mps'])} | {_fmt(r['max_tilt_deg'], '.1f')} | {r['fell']} | "
-                 "> 1 m/s within 10° |")
+        L.append(
+            f"| {k} N | {_fmt(r['peak_lateral_mps'])} | {_fmt(r['max_tilt_deg'], '.1f')} | {r['fell']} | "
+            "> 1 m/s within 10° |"
+        )
     L.append("")
     # Stairs
     L.append("## Sec. IV-C, Fig. 7: blind stairs and rope pulls\n")
@@ -853,40 +1151,54 @@ def markdown(a: dict) -> str:
     sa, ra = a["stairs"], a["rope-stairs"]
     L.append("| experiment | success | terminations | paper |")
     L.append("|---|---|---|---|")
-    L.append(f"| stairs, 17.8 cm rise, 27.9 cm run, 4 steps to a platform | {sa['success']}/{sa['episodes']} | "
-             f"{', '.join(str(t) for t in sa['terminations'])} | climbed blind (hardware, no success rate) |")
-    L.append(f"| rope pulls on the stairs | {ra['success']}/{ra['episodes']} | "
-             f"{', '.join(str(t) for t in ra['terminations'])} | pulled off the steps, kept climbing |")
+    L.append(
+        f"| stairs, 17.8 cm rise, 27.9 cm run, 4 steps to a platform | {sa['success']}/{sa['episodes']} | "
+        f"{', '.join(str(t) for t in sa['terminations'])} | climbed blind (hardware, no success rate) |"
+    )
+    L.append(
+        f"| rope pulls on the stairs | {ra['success']}/{ra['episodes']} | "
+        f"{', '.join(str(t) for t in ra['terminations'])} | pulled off the steps, kept climbing |"
+    )
     L.append("")
     # Postures
     L.append("## Fig. 6: postures\n")
     L.append("![postures](figures/postures.png)\n")
-    L.append("Knees backward: the same controllers trot with the knees pointing backward (Fig. 6a). "
-             "Exaggerated yaw: the trunk turned over planted feet by a yaw-rate command in the "
-             "standing gait (Fig. 6b). Not reproduced: the legs above the body (Fig. 6c) and a "
-             "commanded roll posture, which need a joint-space or body-pose command the reference "
-             "stack does not have.\n")
+    L.append(
+        "Knees backward: the same controllers trot with the knees pointing backward (Fig. 6a). "
+        "Exaggerated yaw: the trunk turned over planted feet by a yaw-rate command in the "
+        "standing gait (Fig. 6b). Not reproduced: the legs above the body (Fig. 6c) and a "
+        "commanded roll posture, which need a joint-space or body-pose command the reference "
+        "stack does not have.\n"
+    )
     # Perception
     L.append("## Sec. III-A, III-H: blind perception\n")
     L.append("![perception](figures/perception.png)\n")
-    L.append("Estimator against ground truth over the steady state; the contact detector's output ŝ "
-             "against the simulator's true foot contacts, per leg and tick; touchdown and lift-off "
-             "events matched within 50 ms (delay: detected minus true, negative = early). A true "
-             "contact is any contact of the foot, so on the stairs a swing foot brushing a riser or a "
-             "tread's edge counts as one, which the detector (rightly, for the gait) does not report: "
-             "its recall and the touchdowns found there are lower bounds. Flat-ground height errors are "
-             "small because the estimator's contact-height measurement (eq. 23) is exact on flat "
-             "ground. The paper and ref. [11] give no numbers for the hardware's estimator here; the "
-             "table stands alone.\n")
-    L.append("| run | velocity RMSE, m/s | height RMSE, mm | roll / pitch RMSE, ° | contact precision / recall | "
-             "touchdowns found, delay ms | lift-offs found, delay ms |")
+    L.append(
+        "Estimator against ground truth over the steady state; the contact detector's output ŝ "
+        "against the simulator's true foot contacts, per leg and tick; touchdown and lift-off "
+        "events matched within 50 ms (delay: detected minus true, negative = early). A true "
+        "contact is any contact of the foot, so on the stairs a swing foot brushing a riser or a "
+        "tread's edge counts as one, which the detector (rightly, for the gait) does not report: "
+        "its recall and the touchdowns found there are lower bounds. Flat-ground height errors are "
+        "small because the estimator's contact-height measurement (eq. 23) is exact on flat "
+        "ground. The paper and ref. [11] give no numbers for the hardware's estimator here; the "
+        "table stands alone.\n"
+    )
+    L.append(
+        "| run | velocity RMSE, m/s | height RMSE, mm | roll / pitch RMSE, ° | contact precision / recall | "
+        "touchdowns found, delay ms | lift-offs found, delay ms |"
+    )
     L.append("|---|---|---|---|---|---|---|")
     for n, pc in a["perception"].items():
-        L.append(f"| {n} | {_fmt(pc.get('velocity_rmse_mps'), '.3f')} | {_fmt(_mm(pc.get('height_rmse_m')), '.1f')} | "
-                 f"{_fmt(pc.get('roll_rmse_deg'))} / {_fmt(pc.get('pitch_rmse_deg'))} | "
-                 f"{_fmt(pc.get('contact_precision'), '.3f')} / {_fmt(pc.get('contact_recall'), '.3f')} | "
-                 f"{_fmt(_pct(pc.get('touchdown_detected')), '.0f')} %, {_fmt(pc.get('touchdown_delay_ms'), '.1f')} | "
-                 f"{_fmt(_pct(pc.get('liftoff_detected')), '.0f')} %, {_fmt(pc.get('liftoff_delay_ms'), '.1f')} |")
+        L.append(
+            f"| {n} | {_fmt(pc.get('velocity_rmse_mps'), '.3f')} | "
+            f"{_fmt(_mm(pc.get('height_rmse_m')), '.1f')} | "
+            f"{_fmt(pc.get('roll_rmse_deg'))} / {_fmt(pc.get('pitch_rmse_deg'))} | "
+            f"{_fmt(pc.get('contact_precision'), '.3f')} / {_fmt(pc.get('contact_recall'), '.3f')} | "
+            f"{_fmt(_pct(pc.get('touchdown_detected')), '.0f')} %, "
+            f"{_fmt(pc.get('touchdown_delay_ms'), '.1f')} | "
+            f"{_fmt(_pct(pc.get('liftoff_detected')), '.0f')} %, {_fmt(pc.get('liftoff_delay_ms'), '.1f')} |"
+        )
     L.append("")
     L.append("Every number of this report is in `results.json` beside it.\n")
     return "\n".join(L)
@@ -911,10 +1223,14 @@ def to_html(md: str, title: str = "Cheetah 3 reproduced") -> str:
         t = re.sub(r"``([^`]+)``|`([^`]+)`", lambda m: f"<code>{m.group(1) or m.group(2)}</code>", t)
         return t
 
-    out = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>",
-           ("<style>body{font-family:sans-serif;max-width:1100px;margin:auto;padding:1em}"
+    out = [
+        f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>",
+        (
+            "<style>body{font-family:sans-serif;max-width:1100px;margin:auto;padding:1em}"
             "table{border-collapse:collapse}td,th{border:1px solid #bbb;padding:3px 6px;font-size:90%}"
-            "img{max-width:100%}</style></head><body>")]
+            "img{max-width:100%}</style></head><body>"
+        ),
+    ]
     lines = md.split("\n")
     i = 0
     while i < len(lines):
@@ -961,7 +1277,9 @@ def reproduce(out_dir: str, settings: Settings, workers: int = 1, progress: bool
     try:
         import matplotlib  # noqa: F401
     except ImportError:
-        raise RuntimeError("cheetah3 reproduce draws its figures with matplotlib: pip install matplotlib") from None
+        raise RuntimeError(
+            "cheetah3 reproduce draws its figures with matplotlib: pip install matplotlib"
+        ) from None
     os.makedirs(out_dir, exist_ok=True)
     results = run_all(settings, workers=workers, progress=progress)
     a = analyse(settings, results)
@@ -991,6 +1309,7 @@ def rerender(out_dir: str) -> dict:
 # Command line
 # --------------------------------------------------------------------------------------
 
+
 def add_parser(subparsers) -> None:
     ap = subparsers.add_parser("reproduce", help="re-run the paper's experiments and write a report")
     ap.set_defaults(handler=main)
@@ -998,8 +1317,12 @@ def add_parser(subparsers) -> None:
     ap.add_argument("--quick", action="store_true", help="few points and seeds (about 5 minutes)")
     ap.add_argument("--settings", choices=sorted(SETTINGS), default=None, help=_suppress())
     ap.add_argument("--rerender", action="store_true", help=_suppress())
-    ap.add_argument("--workers", type=int, default=max(1, min(4, (os.cpu_count() or 1))),
-                    help="worker processes (default: CPU count, at most 4)")
+    ap.add_argument(
+        "--workers",
+        type=int,
+        default=max(1, min(4, (os.cpu_count() or 1))),
+        help="worker processes (default: CPU count, at most 4)",
+    )
 
 
 def _suppress():
@@ -1012,7 +1335,7 @@ def main(args) -> int:
     if args.workers < 1:
         print(f"cheetah3 reproduce: --workers {args.workers}: expected a positive integer", file=sys.stderr)
         return 2
-    os.environ.setdefault("MUJOCO_GL", "egl")       # offscreen frames, before MuJoCo loads
+    os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen frames, before MuJoCo loads
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     settings = SETTINGS[args.settings] if args.settings else (QUICK if args.quick else FULL)
     t0 = time.perf_counter()
@@ -1024,8 +1347,10 @@ def main(args) -> int:
     except RuntimeError as exc:
         print(f"cheetah3 reproduce: {exc}", file=sys.stderr)
         return 2
-    print(f"cheetah3 reproduce: report written to {os.path.join(args.out, 'report.md')} "
-          f"(and report.html, results.json, figures/) in {time.perf_counter() - t0:.0f} s")
+    print(
+        f"cheetah3 reproduce: report written to {os.path.join(args.out, 'report.md')} "
+        f"(and report.html, results.json, figures/) in {time.perf_counter() - t0:.0f} s"
+    )
     return 0
 
 

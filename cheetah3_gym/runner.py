@@ -67,16 +67,34 @@ def make_env(spec: RunSpec, render_mode: str | None = None):
     from envs.flat import FlatEnv
 
     base = LocomotionConfig()
-    config = base.replace(controller=spec.controller, estimator=spec.estimator, knees=spec.knees,
-                          contact_detection=spec.contact_detection,
-                          mpc=replace(base.mpc, solver=spec.mpc_solver))
-    kw = dict(controller=spec.controller, gait=spec.gait, estimator=spec.estimator, knees=spec.knees,
-              contact_detection=spec.contact_detection, sensor_noise=spec.sensor_noise,
-              speed=spec.speed, lateral=spec.lateral, yaw_rate=spec.yaw_rate,
-              duration_s=spec.duration, push_n=spec.push_n, push_time=spec.push_time,
-              push_duration=spec.push_duration, gait_schedule=spec.gait_schedule,
-              stand_s=spec.ramp_s, ramp_s=spec.ramp_s, settle_s=spec.settle_s,
-              locomotion_config=config, randomization=spec.randomization)
+    config = base.replace(
+        controller=spec.controller,
+        estimator=spec.estimator,
+        knees=spec.knees,
+        contact_detection=spec.contact_detection,
+        mpc=replace(base.mpc, solver=spec.mpc_solver),
+    )
+    kw = dict(
+        controller=spec.controller,
+        gait=spec.gait,
+        estimator=spec.estimator,
+        knees=spec.knees,
+        contact_detection=spec.contact_detection,
+        sensor_noise=spec.sensor_noise,
+        speed=spec.speed,
+        lateral=spec.lateral,
+        yaw_rate=spec.yaw_rate,
+        duration_s=spec.duration,
+        push_n=spec.push_n,
+        push_time=spec.push_time,
+        push_duration=spec.push_duration,
+        gait_schedule=spec.gait_schedule,
+        stand_s=spec.ramp_s,
+        ramp_s=spec.ramp_s,
+        settle_s=spec.settle_s,
+        locomotion_config=config,
+        randomization=spec.randomization,
+    )
     if render_mode is not None:
         kw.update(render_mode=render_mode, width=640, height=360)
     return FlatEnv(**kw)
@@ -121,8 +139,9 @@ def tap_perception(env, settle_s: float):
     sim = env.unwrapped.sim
     stack = env.unwrapped.controller
     rec = PerceptionRecorder(sim.foot_geom_ids, sim.control_dt, settle_s=settle_s, model=sim.model)
-    tap_stack(env, lambda reading, out: rec.record(reading.time, sim.data, out.estimate,
-                                                   stack.contact_estimate))
+    tap_stack(
+        env, lambda reading, out: rec.record(reading.time, sim.data, out.estimate, stack.contact_estimate)
+    )
     return rec
 
 
@@ -150,7 +169,12 @@ def run_flat(spec: RunSpec, observer=None) -> EpisodeMetrics:
             if terminated:
                 break
             if spec.progress and k % int(env.policy_rate) == 0 and k:
-                print(f"\r  t = {env.sim.time:5.1f} / {spec.duration:.1f} s", end="", file=sys.stderr, flush=True)
+                print(
+                    f"\r  t = {env.sim.time:5.1f} / {spec.duration:.1f} s",
+                    end="",
+                    file=sys.stderr,
+                    flush=True,
+                )
         if spec.progress:
             print("", file=sys.stderr)
         record = env.episode_record()
@@ -171,8 +195,12 @@ def warm_up(env, seed: int, quiet: bool = False) -> bool:
     if not cold_kernels():
         return False
     if not quiet:
-        print("cheetah3: compiling the numba kernels (once after an install, about 30 s; "
-              "cached for later runs) ...", file=sys.stderr, flush=True)
+        print(
+            "cheetah3: compiling the numba kernels (once after an install, about 30 s; "
+            "cached for later runs) ...",
+            file=sys.stderr,
+            flush=True,
+        )
     env.reset(seed=seed)
     env.step(None)
     return True

@@ -24,16 +24,26 @@ drives' torque estimate. Noise and randomisation draw only from generators seede
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 from fractions import Fraction
-from typing import Callable
 
 import mujoco
 import numpy as np
 from numba import njit
 
-from cheetah3_gym.actuators import (K_D, K_DT, K_ENC_RES, K_KT, K_L1, K_L2, K_RES, K_VEL_ALPHA,
-                                    N_CONST, leg_kernel)
+from cheetah3_gym.actuators import (
+    K_D,
+    K_DT,
+    K_ENC_RES,
+    K_KT,
+    K_L1,
+    K_L2,
+    K_RES,
+    K_VEL_ALPHA,
+    N_CONST,
+    leg_kernel,
+)
 from cheetah3_gym.mjc import MJ_STEP, c_call2, disableflags_view
 from cheetah3_gym.models import robot_spec
 from cheetah3_gym.params import LEG_NAMES, SIDE_SIGN, Cheetah3Params, nominal_joint_angles
@@ -95,10 +105,14 @@ class Randomization:
             if r is None:
                 continue
             if len(r) != 2 or not all(math.isfinite(x) for x in r) or r[0] > r[1]:
-                raise ValueError(f"Randomization.{name} = {r!r}: expected (low, high) finite with low <= high")
+                raise ValueError(
+                    f"Randomization.{name} = {r!r}: expected (low, high) finite with low <= high"
+                )
             if name != "payload_offset" and r[0] < 0:
                 raise ValueError(f"Randomization.{name} = {r!r}: expected non-negative values")
-        if self.link_delay is not None and (not self.link_delay or any(d not in (0, 1) for d in self.link_delay)):
+        if self.link_delay is not None and (
+            not self.link_delay or any(d not in (0, 1) for d in self.link_delay)
+        ):
             raise ValueError(f"Randomization.link_delay = {self.link_delay!r}: expected choices from (0, 1)")
 
 
@@ -120,9 +134,15 @@ class SimConfig:
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"SimConfig.{name} = {v!r}: expected a positive number of Hz")
         ratio = Fraction(self.physics_rate / self.control_rate).limit_denominator(1000)
-        if ratio < 1 or ratio.denominator > 10 or abs(float(ratio) - self.physics_rate / self.control_rate) > 1e-9:
-            raise ValueError(f"physics_rate / control_rate = {self.physics_rate}/{self.control_rate}: "
-                             "expected a ratio >= 1 that is a fraction with denominator <= 10")
+        if (
+            ratio < 1
+            or ratio.denominator > 10
+            or abs(float(ratio) - self.physics_rate / self.control_rate) > 1e-9
+        ):
+            raise ValueError(
+                f"physics_rate / control_rate = {self.physics_rate}/{self.control_rate}: "
+                "expected a ratio >= 1 that is a fraction with denominator <= 10"
+            )
         if self.link_delay not in (0, 1):
             raise ValueError(f"SimConfig.link_delay = {self.link_delay!r}: expected 0 or 1")
 
@@ -133,9 +153,13 @@ class Simulator:
     ``spec_fn`` may add terrain to the ``MjSpec`` before it is compiled (tasks use it).
     """
 
-    def __init__(self, params: Cheetah3Params | None = None, config: SimConfig | None = None,
-                 spec_fn: Callable[[mujoco.MjSpec], None] | None = None,
-                 raise_on_divergence: bool = False):
+    def __init__(
+        self,
+        params: Cheetah3Params | None = None,
+        config: SimConfig | None = None,
+        spec_fn: Callable[[mujoco.MjSpec], None] | None = None,
+        raise_on_divergence: bool = False,
+    ):
         self.params = params or Cheetah3Params()
         self.config = config or SimConfig()
         cfg = self.config
@@ -178,8 +202,8 @@ class Simulator:
         self._const[K_L2] = p.shank_length
         self._const[K_D] = p.abad_offset
         self._const[K_DT] = self.physics_dt
-        self._const[K_KT] = p.motor_torque_per_amp      # 1.5 K_t (actuators: power)
-        self._const[K_RES] = p.motor_loss_resistance    # 1.5 R
+        self._const[K_KT] = p.motor_torque_per_amp  # 1.5 K_t (actuators: power)
+        self._const[K_RES] = p.motor_loss_resistance  # 1.5 R
         self._enc_state = np.zeros(12)
         self._q_enc = np.zeros(12)
         self._qd_filt = np.zeros(12)
@@ -218,9 +242,18 @@ class Simulator:
         body.inertia = [0.0, 0.0, 0.0]
 
     # ------------------------------------------------------------------------------------
-    def reset(self, seed: int | None = None, *, height: float = 0.45, knees: str = "forward",
-              position_xy=(0.0, 0.0), yaw: float = 0.0, joint_angles: np.ndarray | None = None,
-              drop: float = 0.0, settle: float = 0.6) -> SensorReading:
+    def reset(
+        self,
+        seed: int | None = None,
+        *,
+        height: float = 0.45,
+        knees: str = "forward",
+        position_xy=(0.0, 0.0),
+        yaw: float = 0.0,
+        joint_angles: np.ndarray | None = None,
+        drop: float = 0.0,
+        settle: float = 0.6,
+    ) -> SensorReading:
         """Reset everything and place the robot standing at ``height`` (trunk origin above
         the ground, feet on the ground) or with the given ``joint_angles``.
 
@@ -264,12 +297,18 @@ class Simulator:
         self._gyro_bias[:] = rng.normal(0.0, n.gyro_bias_std * scale, 3) if scale > 0 else 0.0
         self._accel_bias[:] = rng.normal(0.0, n.accel_bias_std * scale, 3) if scale > 0 else 0.0
         gear = self.params.joint_gear_ratios
-        enc_res = 2 * math.pi / (n.encoder_counts * gear.mean()) if (cfg.sensor_noise and n.encoder_counts) else 0.0
+        enc_res = (
+            2 * math.pi / (n.encoder_counts * gear.mean()) if (cfg.sensor_noise and n.encoder_counts) else 0.0
+        )
         self._const[K_ENC_RES] = enc_res
         self._const[K_VEL_ALPHA] = 1.0 - math.exp(-2 * math.pi * n.velocity_filter_hz * self.physics_dt)
 
         mujoco.mj_resetData(m, d)
-        q = nominal_joint_angles(self.params, height, knees) if joint_angles is None else np.asarray(joint_angles, float)
+        q = (
+            nominal_joint_angles(self.params, height, knees)
+            if joint_angles is None
+            else np.asarray(joint_angles, float)
+        )
         if q.shape != (12,) or not np.all(np.isfinite(q)):
             raise ValueError(f"joint_angles has shape {q.shape}: expected 12 finite angles")
         d.qpos[0:2] = position_xy
@@ -287,9 +326,24 @@ class Simulator:
         if settle > 0:
             hold = LegCommand.joint_pd(d.qpos[7:19].copy(), kp=1000.0, kd=25.0).data
             for _ in range(int(round(settle / self.physics_dt))):
-                leg_kernel(d.qpos, d.qvel, d.actuator_force, hold, self._hips, self._sides,
-                           self._const, self._tau_max, self._w_max, self._w_corner, self._gears,
-                           self._enc_state, self._q_enc, self._qd_filt, self._ctrl, self._energy)
+                leg_kernel(
+                    d.qpos,
+                    d.qvel,
+                    d.actuator_force,
+                    hold,
+                    self._hips,
+                    self._sides,
+                    self._const,
+                    self._tau_max,
+                    self._w_max,
+                    self._w_corner,
+                    self._gears,
+                    self._enc_state,
+                    self._q_enc,
+                    self._qd_filt,
+                    self._ctrl,
+                    self._energy,
+                )
                 d.ctrl[:12] = self._ctrl
                 mujoco.mj_step(m, d)
             d.time = 0.0
@@ -339,10 +393,31 @@ class Simulator:
         if self._addr is not None and not logging:
             # The leg loop and mj_step in one compiled call (``cheetah3_gym.mjc``).
             fn, m_addr, d_addr = self._addr
-            vmax = _physics_steps(target - self.physics_steps, fn, m_addr, d_addr, qpos, qvel, act_force,
-                                  self._d_ctrl, cmd, self._hips, self._sides, self._const, self._tau_max,
-                                  self._w_max, self._w_corner, self._gears, self._enc_state, self._q_enc,
-                                  self._qd_filt, ctrl, self._energy, self._dflags, self._sensor_bit)
+            vmax = _physics_steps(
+                target - self.physics_steps,
+                fn,
+                m_addr,
+                d_addr,
+                qpos,
+                qvel,
+                act_force,
+                self._d_ctrl,
+                cmd,
+                self._hips,
+                self._sides,
+                self._const,
+                self._tau_max,
+                self._w_max,
+                self._w_corner,
+                self._gears,
+                self._enc_state,
+                self._q_enc,
+                self._qd_filt,
+                ctrl,
+                self._energy,
+                self._dflags,
+                self._sensor_bit,
+            )
             self.physics_steps = target
             self._check_divergence(vmax)
             self._update_reading()
@@ -352,9 +427,24 @@ class Simulator:
         opt = m.opt
         flags = opt.disableflags
         while self.physics_steps < target:
-            leg_kernel(qpos, qvel, act_force, cmd, self._hips, self._sides, self._const,
-                       self._tau_max, self._w_max, self._w_corner, self._gears,
-                       self._enc_state, self._q_enc, self._qd_filt, ctrl, self._energy)
+            leg_kernel(
+                qpos,
+                qvel,
+                act_force,
+                cmd,
+                self._hips,
+                self._sides,
+                self._const,
+                self._tau_max,
+                self._w_max,
+                self._w_corner,
+                self._gears,
+                self._enc_state,
+                self._q_enc,
+                self._qd_filt,
+                ctrl,
+                self._energy,
+            )
             d.ctrl[:12] = ctrl
             opt.disableflags = flags if self.physics_steps == target - 1 else flags | self._sensor_bit
             if logging:
@@ -369,12 +459,20 @@ class Simulator:
         """A copy of the MuJoCo state that ``mj_step`` continues from (benchmarks replay
         recorded controls from it)."""
         d = self.data
-        return {"qpos": d.qpos.copy(), "qvel": d.qvel.copy(), "act": d.act.copy(),
-                "qacc_warmstart": d.qacc_warmstart.copy(), "time": float(d.time),
-                "xfrc_applied": d.xfrc_applied.copy()}
+        return {
+            "qpos": d.qpos.copy(),
+            "qvel": d.qvel.copy(),
+            "act": d.act.copy(),
+            "qacc_warmstart": d.qacc_warmstart.copy(),
+            "time": float(d.time),
+            "xfrc_applied": d.xfrc_applied.copy(),
+        }
 
-    _DIVERGENCE_WARNINGS = (int(mujoco.mjtWarning.mjWARN_BADQACC), int(mujoco.mjtWarning.mjWARN_BADQPOS),
-                            int(mujoco.mjtWarning.mjWARN_BADQVEL))
+    _DIVERGENCE_WARNINGS = (
+        int(mujoco.mjtWarning.mjWARN_BADQACC),
+        int(mujoco.mjtWarning.mjWARN_BADQPOS),
+        int(mujoco.mjtWarning.mjWARN_BADQVEL),
+    )
 
     def _warning_total(self) -> int:
         n = self._warnings
@@ -406,9 +504,24 @@ class Simulator:
             self._noise_i += 1
         else:
             noise = _NO_NOISE
-        _read_sensors(d.sensordata, self._gyro_adr, self._accel_adr, self._gyro_bias, self._accel_bias,
-                      self._gyro_std, self._accel_std, noise, self._q_enc, self._qd_filt, d.act,
-                      rd.gyro, rd.accel, rd.q, rd.qd, rd.tau)
+        _read_sensors(
+            d.sensordata,
+            self._gyro_adr,
+            self._accel_adr,
+            self._gyro_bias,
+            self._accel_bias,
+            self._gyro_std,
+            self._accel_std,
+            noise,
+            self._q_enc,
+            self._qd_filt,
+            d.act,
+            rd.gyro,
+            rd.accel,
+            rd.q,
+            rd.qd,
+            rd.tau,
+        )
 
     # ------------------------------------------------------------------------------------
     @property
@@ -449,13 +562,20 @@ class Simulator:
                 # The contact force acts on geom2 along +normal (normal points 1 → 2).
                 forces[leg] += sign * f_world
                 contact[leg] = True
-        return GroundTruth(time=self.time, position=d.qpos[0:3].copy(), quaternion=quat,
-                           rotation=rot, velocity_world=d.qvel[0:3].copy(),
-                           omega_body=d.qvel[3:6].copy(), q=d.qpos[7:19].copy(),
-                           qd=d.qvel[6:18].copy(),
-                           foot_positions_world=d.site_xpos[self.foot_site_ids].copy(),
-                           foot_forces_world=forces, foot_contact=contact,
-                           tau=d.actuator_force.copy())
+        return GroundTruth(
+            time=self.time,
+            position=d.qpos[0:3].copy(),
+            quaternion=quat,
+            rotation=rot,
+            velocity_world=d.qvel[0:3].copy(),
+            omega_body=d.qvel[3:6].copy(),
+            q=d.qpos[7:19].copy(),
+            qd=d.qvel[6:18].copy(),
+            foot_positions_world=d.site_xpos[self.foot_site_ids].copy(),
+            foot_forces_world=forces,
+            foot_contact=contact,
+            tau=d.actuator_force.copy(),
+        )
 
     def trunk_touches_ground(self) -> bool:
         """True when the trunk box touches any world geom (a fall)."""
@@ -472,16 +592,54 @@ _NO_NOISE = np.zeros(6)
 
 
 @njit(cache=True)
-def _physics_steps(n, fn, m_addr, d_addr, qpos, qvel, act_force, d_ctrl, cmd, hips, sides, const,
-                   tau_max, w_max, w_corner, gears, enc_state, q_enc, qd_filt, ctrl, energy,
-                   dflags, sensor_bit):
+def _physics_steps(
+    n,
+    fn,
+    m_addr,
+    d_addr,
+    qpos,
+    qvel,
+    act_force,
+    d_ctrl,
+    cmd,
+    hips,
+    sides,
+    const,
+    tau_max,
+    w_max,
+    w_corner,
+    gears,
+    enc_state,
+    q_enc,
+    qd_filt,
+    ctrl,
+    energy,
+    dflags,
+    sensor_bit,
+):
     """``n`` physics steps: the leg kernel, then ``mj_step`` through MuJoCo's C API (as the
     Python loop does, in the same order), with MuJoCo's sensors on for the last step only.
     Returns max |qvel| after the last step."""
     flags = dflags[0]
     for i in range(n):
-        leg_kernel(qpos, qvel, act_force, cmd, hips, sides, const, tau_max, w_max, w_corner, gears,
-                   enc_state, q_enc, qd_filt, ctrl, energy)
+        leg_kernel(
+            qpos,
+            qvel,
+            act_force,
+            cmd,
+            hips,
+            sides,
+            const,
+            tau_max,
+            w_max,
+            w_corner,
+            gears,
+            enc_state,
+            q_enc,
+            qd_filt,
+            ctrl,
+            energy,
+        )
         for j in range(12):
             d_ctrl[j] = ctrl[j]
         dflags[0] = flags if i == n - 1 else flags | sensor_bit
@@ -495,8 +653,24 @@ def _physics_steps(n, fn, m_addr, d_addr, qpos, qvel, act_force, d_ctrl, cmd, hi
 
 
 @njit(cache=True)
-def _read_sensors(sd, gyro_adr, accel_adr, gyro_bias, accel_bias, gyro_std, accel_std, noise,
-                  q_enc, qd_filt, act, gyro, accel, q, qd, tau):
+def _read_sensors(
+    sd,
+    gyro_adr,
+    accel_adr,
+    gyro_bias,
+    accel_bias,
+    gyro_std,
+    accel_std,
+    noise,
+    q_enc,
+    qd_filt,
+    act,
+    gyro,
+    accel,
+    q,
+    qd,
+    tau,
+):
     """The sensor reading at the end of a tick (noise drawn by the caller)."""
     for a in range(3):
         g = sd[gyro_adr + a] + gyro_bias[a]

@@ -85,8 +85,15 @@ from numba import njit
 from cheetah3_gym.params import GRAVITY, Cheetah3Params
 from cheetah3_gym.rotations import skew_unchecked
 
-__all__ = ["BalanceConfig", "BalanceSolution", "BalanceController", "so3_log", "so3_exp", "skew",
-           "wrench_matrix"]
+__all__ = [
+    "BalanceConfig",
+    "BalanceSolution",
+    "BalanceController",
+    "so3_log",
+    "so3_exp",
+    "skew",
+    "wrench_matrix",
+]
 
 _INF = 1e30  # OSQP_INFTY: OSQP treats bounds beyond this as infinite.
 
@@ -94,6 +101,7 @@ _INF = 1e30  # OSQP_INFTY: OSQP treats bounds beyond this as infinite.
 # --------------------------------------------------------------------------------------------
 # SO(3) helpers
 # --------------------------------------------------------------------------------------------
+
 
 def skew(v) -> np.ndarray:
     """The 3×3 skew-symmetric matrix ``[v]×`` with ``[v]× w = v × w``."""
@@ -197,6 +205,7 @@ def _so3_log_kernel(R, out):
 # Configuration and result records
 # --------------------------------------------------------------------------------------------
 
+
 @dataclass(frozen=True)
 class BalanceConfig:
     """Parameters of the balance controller (paper eq. 2–4). SI units.
@@ -256,15 +265,19 @@ class BalanceConfig:
             except (TypeError, ValueError):
                 arr = np.full(n + 1, np.nan)
             if arr.shape != (n,) or not np.all(np.isfinite(arr)) or np.any(arr < 0):
-                raise ValueError(f"BalanceConfig.{name} = {value!r}: expected {n} finite, "
-                                 "non-negative numbers")
+                raise ValueError(
+                    f"BalanceConfig.{name} = {value!r}: expected {n} finite, non-negative numbers"
+                )
             object.__setattr__(self, name, tuple(float(v) for v in arr))
         for name in ("mass", "alpha", "beta", "mu", "f_min", "f_max", "gravity", "eps_abs", "eps_rel"):
             v = getattr(self, name)
             if v is None and name == "mass":
                 continue
-            if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) \
-                    or not math.isfinite(v):
+            if (
+                isinstance(v, bool)
+                or not isinstance(v, (int, float, np.floating, np.integer))
+                or not math.isfinite(v)
+            ):
                 raise ValueError(f"BalanceConfig.{name} = {v!r}: expected a finite number")
         if self.mass is not None and self.mass <= 0:
             raise ValueError(f"BalanceConfig.mass = {self.mass!r}: expected > 0")
@@ -277,22 +290,28 @@ class BalanceConfig:
         if self.mu <= 0:
             raise ValueError(f"BalanceConfig.mu = {self.mu!r}: expected > 0")
         if not 0 <= self.f_min <= self.f_max:
-            raise ValueError(f"BalanceConfig.f_min = {self.f_min!r}, f_max = {self.f_max!r}: "
-                             "expected 0 <= f_min <= f_max")
+            raise ValueError(
+                f"BalanceConfig.f_min = {self.f_min!r}, f_max = {self.f_max!r}: expected 0 <= f_min <= f_max"
+            )
         if self.eps_abs <= 0 or self.eps_rel < 0:
-            raise ValueError(f"BalanceConfig.eps_abs = {self.eps_abs!r}, eps_rel = {self.eps_rel!r}: "
-                             "expected eps_abs > 0 and eps_rel >= 0")
+            raise ValueError(
+                f"BalanceConfig.eps_abs = {self.eps_abs!r}, eps_rel = {self.eps_rel!r}: "
+                "expected eps_abs > 0 and eps_rel >= 0"
+            )
         for name in ("max_iter", "check_termination"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
                 raise ValueError(f"BalanceConfig.{name} = {v!r}: expected an integer >= 1")
 
-    def for_robot(self, params: Cheetah3Params) -> "BalanceConfig":
+    def for_robot(self, params: Cheetah3Params) -> BalanceConfig:
         """This config with the robot's mass and inertia where they are ``None``."""
         from dataclasses import replace
 
-        return replace(self, mass=float(params.total_mass) if self.mass is None else self.mass,
-                       inertia=tuple(params.body_inertia) if self.inertia is None else self.inertia)
+        return replace(
+            self,
+            mass=float(params.total_mass) if self.mass is None else self.mass,
+            inertia=tuple(params.body_inertia) if self.inertia is None else self.inertia,
+        )
 
 
 @dataclass
@@ -319,13 +338,14 @@ class BalanceSolution:
 # Kernels (numba): assembly of eq. (1)/(4) and projection of the solution
 # --------------------------------------------------------------------------------------------
 
+
 def wrench_matrix(r_feet) -> np.ndarray:
     """The 6×12 matrix ``A`` of paper eq. (1) for foot positions ``r_feet`` (4, 3) relative to
     the CoM, world frame: columns ``3i:3i+3`` are ``[I_3; [r_i]×]``."""
     r = _as_finite_array(r_feet, (4, 3), "r_feet")
     A = np.zeros((6, 12))
     for i in range(4):
-        A[0:3, 3 * i:3 * i + 3] = np.eye(3)
+        A[0:3, 3 * i : 3 * i + 3] = np.eye(3)
     _fill_torque_rows(r, A)
     return A
 
@@ -514,7 +534,7 @@ class BalanceController:
         # Work buffers (no allocation in the hot path beyond the returned arrays).
         self._A = np.zeros((6, 12))
         for i in range(4):
-            self._A[0:3, 3 * i:3 * i + 3] = np.eye(3)
+            self._A[0:3, 3 * i : 3 * i + 3] = np.eye(3)
         self._Px = np.zeros(78)
         self._q = np.zeros(12)
         self._b = np.zeros(6)
@@ -547,20 +567,26 @@ class BalanceController:
             lo, hi = np.zeros(28), np.zeros(28)
             for i in range(4):
                 r0 = 12 + 4 * i
-                lo[r0:r0 + 4] = (-_INF, 0.0, -_INF, 0.0)
-                hi[r0:r0 + 4] = (0.0, _INF, 0.0, _INF)
+                lo[r0 : r0 + 4] = (-_INF, 0.0, -_INF, 0.0)
+                hi[r0 : r0 + 4] = (0.0, _INF, 0.0, _INF)
                 if mask >> i & 1:
-                    lo[3 * i:3 * i + 3] = (-_INF, -_INF, c.f_min)
-                    hi[3 * i:3 * i + 3] = (_INF, _INF, c.f_max)
+                    lo[3 * i : 3 * i + 3] = (-_INF, -_INF, c.f_min)
+                    hi[3 * i : 3 * i + 3] = (_INF, _INF, c.f_max)
             self._bounds.append((lo, hi))
             self._stance.append(np.array([bool(mask >> i & 1) for i in range(4)]))
 
-        settings = dict(verbose=False, polishing=False, warm_starting=True,
-                        eps_abs=float(c.eps_abs), eps_rel=float(c.eps_rel),
-                        max_iter=int(c.max_iter), check_termination=int(c.check_termination),
-                        # A fixed ρ-adaptation interval keeps results deterministic (OSQP's
-                        # default, 0, adapts on a wall-clock schedule).
-                        adaptive_rho_interval=5 * int(c.check_termination))
+        settings = dict(
+            verbose=False,
+            polishing=False,
+            warm_starting=True,
+            eps_abs=float(c.eps_abs),
+            eps_rel=float(c.eps_rel),
+            max_iter=int(c.max_iter),
+            check_termination=int(c.check_termination),
+            # A fixed ρ-adaptation interval keeps results deterministic (OSQP's
+            # default, 0, adapts on a wall-clock schedule).
+            adaptive_rho_interval=5 * int(c.check_termination),
+        )
         self._osqp = osqp.OSQP()
         lo, hi = self._bounds[0]
         self._osqp.setup(P0, np.zeros(12), sp.csc_matrix(Cd), lo, hi, **settings)
@@ -569,12 +595,18 @@ class BalanceController:
         # Python bookkeeping in the wrapper (namespace building, derivative caches). Fall back
         # to the public API if a future osqp release hides it.
         raw = getattr(self._osqp, "_solver", None)
-        self._raw = raw if all(hasattr(raw, a) for a in
-                               ("update_data_vec", "update_data_mat", "solve", "info", "solution")) else None
+        self._raw = (
+            raw
+            if all(
+                hasattr(raw, a) for a in ("update_data_vec", "update_data_mat", "solve", "info", "solution")
+            )
+            else None
+        )
 
     # ---- eq. (2) -------------------------------------------------------------------------
-    def desired_dynamics(self, p_c, v_c, R, omega_world, p_c_des, v_c_des, R_des, omega_des,
-                         acc_ff=None) -> np.ndarray:
+    def desired_dynamics(
+        self, p_c, v_c, R, omega_world, p_c_des, v_c_des, R_des, omega_des, acc_ff=None
+    ) -> np.ndarray:
         """Desired accelerations ``[p̈_c,d; ω̇_b,d]`` (6,), world frame, paper eq. (2).
 
         Args: CoM position ``p_c`` (m) and velocity ``v_c`` (m/s), body orientation ``R``
@@ -582,10 +614,16 @@ class BalanceController:
         desired values. ``acc_ff``: optional feedforward added to the result, (3,) linear
         acceleration (m/s²) or (6,) linear and angular acceleration, world frame.
         """
-        args = (_as_array(p_c, (3,), "p_c"), _as_array(v_c, (3,), "v_c"), _as_array(R, (3, 3), "R"),
-                _as_array(omega_world, (3,), "omega_world"), _as_array(p_c_des, (3,), "p_c_des"),
-                _as_array(v_c_des, (3,), "v_c_des"), _as_array(R_des, (3, 3), "R_des"),
-                _as_array(omega_des, (3,), "omega_des"))
+        args = (
+            _as_array(p_c, (3,), "p_c"),
+            _as_array(v_c, (3,), "v_c"),
+            _as_array(R, (3, 3), "R"),
+            _as_array(omega_world, (3,), "omega_world"),
+            _as_array(p_c_des, (3,), "p_c_des"),
+            _as_array(v_c_des, (3,), "v_c_des"),
+            _as_array(R_des, (3, 3), "R_des"),
+            _as_array(omega_des, (3,), "omega_des"),
+        )
         out = np.empty(6)
         code = _pd_kernel(*args, self._kp_com, self._kd_com, self._kp_base, self._kd_base, out)
         if code:
@@ -597,7 +635,7 @@ class BalanceController:
                 raise ValueError(f"acc_ff has shape {ff.shape}: expected (3,) or (6,)")
             if not np.isfinite(ff).all():
                 raise ValueError(f"acc_ff = {ff!r}: expected finite values (no NaN or inf)")
-            out[:ff.shape[0]] += ff
+            out[: ff.shape[0]] += ff
         return out
 
     # ---- eq. (3) -------------------------------------------------------------------------
@@ -630,24 +668,40 @@ class BalanceController:
         r = _as_array(r_feet, (4, 3), "r_feet")
         mask = _contact_mask(contacts)
         t0 = time.perf_counter()
-        code = _assemble_qp(r, b, self._S, self._reg2, self._beta, self._f_prev, self._A,
-                            self._Px, self._q)
+        code = _assemble_qp(r, b, self._S, self._reg2, self._beta, self._f_prev, self._A, self._Px, self._q)
         if code:
             name, val = ("r_feet", r) if code == 1 else ("b_d", b)
             raise ValueError(f"{name} = {val!r}: expected finite values (no NaN or inf)")
         x, ok, status, iterations = self._run_osqp(mask)
         forces = np.empty((4, 3))
         residual = np.empty(6)
-        _finish(x if ok else self._q, ok, self._stance[mask], self._mu, self._f_min, self._f_max,
-                self._A, b, forces, self._f_prev, residual)
+        _finish(
+            x if ok else self._q,
+            ok,
+            self._stance[mask],
+            self._mu,
+            self._f_min,
+            self._f_max,
+            self._A,
+            b,
+            forces,
+            self._f_prev,
+            residual,
+        )
         if not ok:
             try:  # restart the solver from the fallback next time
                 self._osqp.warm_start(x=self._f_prev.copy(), y=self._y_zero)
             except Exception:  # pragma: no cover - defensive
                 pass
-        return BalanceSolution(forces=forces, success=ok, status=status,
-                               solve_time_s=time.perf_counter() - t0, wrench_residual=residual,
-                               wrench_des=b.copy(), iterations=iterations)
+        return BalanceSolution(
+            forces=forces,
+            success=ok,
+            status=status,
+            solve_time_s=time.perf_counter() - t0,
+            wrench_residual=residual,
+            wrench_des=b.copy(),
+            iterations=iterations,
+        )
 
     def _run_osqp(self, mask: int):
         """Update and solve; never raises. Returns (x, ok, status, iterations)."""
@@ -673,8 +727,11 @@ class BalanceController:
                     self._osqp.update(q=self._q, Px=self._Px)
                 self._mask = mask
                 res = self._osqp.solve(raise_error=False)
-                status_val, status, iterations = int(res.info.status_val), str(res.info.status), \
-                    int(res.info.iter)
+                status_val, status, iterations = (
+                    int(res.info.status_val),
+                    str(res.info.status),
+                    int(res.info.iter),
+                )
                 x = res.x
             if status_val not in _SOLVED:
                 return None, False, status, iterations
@@ -686,11 +743,11 @@ class BalanceController:
             self._mask = -1  # force a bounds update next time
             return None, False, f"solver error: {type(exc).__name__}: {exc}", 0
 
-    def compute(self, p_c, v_c, R, omega_world, p_c_des, v_c_des, R_des, omega_des, r_feet,
-                contacts, acc_ff=None) -> BalanceSolution:
+    def compute(
+        self, p_c, v_c, R, omega_world, p_c_des, v_c_des, R_des, omega_des, r_feet, contacts, acc_ff=None
+    ) -> BalanceSolution:
         """Eq. (2) then eq. (3)–(4): ``solve(desired_dynamics(...), r_feet, contacts, R)``."""
-        acc = self.desired_dynamics(p_c, v_c, R, omega_world, p_c_des, v_c_des, R_des, omega_des,
-                                    acc_ff)
+        acc = self.desired_dynamics(p_c, v_c, R, omega_world, p_c_des, v_c_des, R_des, omega_des, acc_ff)
         return self.solve(acc, r_feet, contacts, R)
 
     def reset(self) -> None:
@@ -707,6 +764,7 @@ class BalanceController:
 # --------------------------------------------------------------------------------------------
 # Input checks
 # --------------------------------------------------------------------------------------------
+
 
 def _as_array(value, shape: tuple[int, ...], name: str) -> np.ndarray:
     """A C-contiguous float64 array of ``shape`` (finiteness is checked by the kernels)."""

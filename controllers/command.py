@@ -64,10 +64,18 @@ class CommandConfig:
     as the position clamp, for a robot that cannot turn)."""
 
     def __post_init__(self) -> None:
-        for name in ("max_forward_speed", "max_backward_speed", "max_lateral_speed",
-                     "max_yaw_rate", "max_acceleration", "max_lateral_acceleration",
-                     "max_yaw_acceleration", "smoothing_time_constant", "max_position_error",
-                     "max_yaw_error"):
+        for name in (
+            "max_forward_speed",
+            "max_backward_speed",
+            "max_lateral_speed",
+            "max_yaw_rate",
+            "max_acceleration",
+            "max_lateral_acceleration",
+            "max_yaw_acceleration",
+            "smoothing_time_constant",
+            "max_position_error",
+            "max_yaw_error",
+        ):
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0.0:
                 raise ValueError(f"CommandConfig.{name} = {v!r}: expected a finite number >= 0")
@@ -152,9 +160,11 @@ class CommandFilter:
         tau = c.smoothing_time_constant
         alpha = 1.0 if tau <= 0.0 else 1.0 - math.exp(-dt / tau)
         out = []
-        for cur, target, amax in ((v[0], cmd[0], c.max_acceleration),
-                                  (v[1], cmd[1], c.max_lateral_acceleration),
-                                  (w, cmd[2], c.max_yaw_acceleration)):
+        for cur, target, amax in (
+            (v[0], cmd[0], c.max_acceleration),
+            (v[1], cmd[1], c.max_lateral_acceleration),
+            (w, cmd[2], c.max_yaw_acceleration),
+        ):
             step = alpha * (target - cur)
             lim = amax * dt
             if step > lim:
@@ -166,19 +176,33 @@ class CommandFilter:
 
     def _clip_command(self, vx, vy, wz):
         c = self.config
-        return [min(max(vx, -c.max_backward_speed), c.max_forward_speed),
-                min(max(vy, -c.max_lateral_speed), c.max_lateral_speed),
-                min(max(wz, -c.max_yaw_rate), c.max_yaw_rate)]
+        return [
+            min(max(vx, -c.max_backward_speed), c.max_forward_speed),
+            min(max(vy, -c.max_lateral_speed), c.max_lateral_speed),
+            min(max(wz, -c.max_yaw_rate), c.max_yaw_rate),
+        ]
 
-    def update(self, cmd_vx: float, cmd_vy: float, cmd_yaw_rate: float, dt: float,
-               yaw_est: float, p_est: np.ndarray) -> Reference:
+    def update(
+        self, cmd_vx: float, cmd_vy: float, cmd_yaw_rate: float, dt: float, yaw_est: float, p_est: np.ndarray
+    ) -> Reference:
         """One tick: command (body frame vx, vy in m/s; yaw rate in rad/s), tick ``dt`` s,
         estimated yaw (rad) and CoM position (world, (2,) or (3,), m)."""
-        if (isinstance(cmd_vx, float) and isinstance(cmd_vy, float) and isinstance(cmd_yaw_rate, float)
-                and isinstance(dt, float) and isinstance(yaw_est, float)
-                and math.isfinite(cmd_vx + cmd_vy + cmd_yaw_rate + dt + yaw_est)):
+        if (
+            isinstance(cmd_vx, float)
+            and isinstance(cmd_vy, float)
+            and isinstance(cmd_yaw_rate, float)
+            and isinstance(dt, float)
+            and isinstance(yaw_est, float)
+            and math.isfinite(cmd_vx + cmd_vy + cmd_yaw_rate + dt + yaw_est)
+        ):
             # The controller's tick: finite floats (np.float64 included).
-            vx, vy, wz, dt, yaw_est = float(cmd_vx), float(cmd_vy), float(cmd_yaw_rate), float(dt), float(yaw_est)
+            vx, vy, wz, dt, yaw_est = (
+                float(cmd_vx),
+                float(cmd_vy),
+                float(cmd_yaw_rate),
+                float(dt),
+                float(yaw_est),
+            )
         else:
             vx = _finite(cmd_vx, "cmd_vx")
             vy = _finite(cmd_vy, "cmd_vy")
@@ -233,12 +257,20 @@ class CommandFilter:
         self._w = nw
         self._yaw = yaw
         self._p = [x, y]
-        return Reference(np.array([nvx, nvy]), np.array([vwx, vwy, 0.0]), yaw, nw,
-                         np.array([x, y]), np.array(cmd))
+        return Reference(
+            np.array([nvx, nvy]), np.array([vwx, vwy, 0.0]), yaw, nw, np.array([x, y]), np.array(cmd)
+        )
 
-    def trajectory(self, horizon: int, dt_mpc: float, height: float, roll: float = 0.0,
-                   pitch: float = 0.0, first_step: int = 1, out: np.ndarray | None = None
-                   ) -> np.ndarray:
+    def trajectory(
+        self,
+        horizon: int,
+        dt_mpc: float,
+        height: float,
+        roll: float = 0.0,
+        pitch: float = 0.0,
+        first_step: int = 1,
+        out: np.ndarray | None = None,
+    ) -> np.ndarray:
         """MPC reference states (horizon, 12): rows (roll, pitch, yaw, x, y, z, ω_x, ω_y,
         ω_z, v_x, v_y, v_z), world frame, the order of paper eq. (5)'s state (MPC paper).
 
@@ -253,8 +285,7 @@ class CommandFilter:
         """
         if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon < 1:
             raise ValueError(f"horizon = {horizon!r}: expected an integer >= 1")
-        if isinstance(first_step, bool) or not isinstance(first_step, (int, np.integer)) \
-                or first_step < 0:
+        if isinstance(first_step, bool) or not isinstance(first_step, (int, np.integer)) or first_step < 0:
             raise ValueError(f"first_step = {first_step!r}: expected an integer >= 0")
         dt = _finite(dt_mpc, "dt_mpc")
         if dt <= 0.0:
@@ -265,8 +296,7 @@ class CommandFilter:
         if out is None:
             out = np.zeros((horizon, 12))
         elif out.shape != (horizon, 12) or out.dtype != np.float64:
-            raise ValueError(f"out: shape {out.shape} dtype {out.dtype}: expected "
-                             f"({horizon}, 12) float64")
+            raise ValueError(f"out: shape {out.shape} dtype {out.dtype}: expected ({horizon}, 12) float64")
         v = list(self._v)
         w = self._w
         yaw = self._yaw

@@ -66,8 +66,13 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-__all__ = ["ContactDetectorConfig", "ContactEstimate", "ContactDetector", "estimate_foot_forces",
-           "phase_contact_prior"]
+__all__ = [
+    "ContactDetectorConfig",
+    "ContactEstimate",
+    "ContactDetector",
+    "estimate_foot_forces",
+    "phase_contact_prior",
+]
 
 
 @dataclass(frozen=True)
@@ -121,28 +126,43 @@ class ContactDetectorConfig:
     (the same as the scheduler's ``late_contact_grace``)."""
 
     def __post_init__(self) -> None:
-        for name in ("sigma_stance_start", "sigma_stance_end", "sigma_swing_start",
-                     "sigma_swing_end", "height_sigma", "force_sigma", "prior_variance",
-                     "height_variance", "force_variance"):
+        for name in (
+            "sigma_stance_start",
+            "sigma_stance_end",
+            "sigma_swing_start",
+            "sigma_swing_end",
+            "height_sigma",
+            "force_sigma",
+            "prior_variance",
+            "height_variance",
+            "force_variance",
+        ):
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0.0):
-                raise ValueError(f"ContactDetectorConfig.{name} = {v!r}: expected a finite "
-                                 f"number > 0")
+                raise ValueError(f"ContactDetectorConfig.{name} = {v!r}: expected a finite number > 0")
         for name in ("force_mean", "liftoff_blanking", "late_grace"):
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or not math.isfinite(v):
                 raise ValueError(f"ContactDetectorConfig.{name} = {v!r}: expected a finite number")
         if self.liftoff_blanking < 0 or self.late_grace < 0:
-            raise ValueError(f"ContactDetectorConfig: liftoff_blanking = {self.liftoff_blanking!r},"
-                             f" late_grace = {self.late_grace!r}: expected >= 0 s")
+            raise ValueError(
+                f"ContactDetectorConfig: liftoff_blanking = {self.liftoff_blanking!r},"
+                f" late_grace = {self.late_grace!r}: expected >= 0 s"
+            )
         if not 0.0 <= self.contact_off < self.contact_on <= 1.0:
-            raise ValueError(f"ContactDetectorConfig thresholds (contact_off, contact_on) = "
-                             f"({self.contact_off!r}, {self.contact_on!r}): expected "
-                             f"0 <= off < on <= 1")
-        if isinstance(self.confirm_ticks, bool) or not isinstance(self.confirm_ticks, int) \
-                or self.confirm_ticks < 1:
-            raise ValueError(f"ContactDetectorConfig.confirm_ticks = {self.confirm_ticks!r}: "
-                             f"expected an integer >= 1")
+            raise ValueError(
+                f"ContactDetectorConfig thresholds (contact_off, contact_on) = "
+                f"({self.contact_off!r}, {self.contact_on!r}): expected "
+                f"0 <= off < on <= 1"
+            )
+        if (
+            isinstance(self.confirm_ticks, bool)
+            or not isinstance(self.confirm_ticks, int)
+            or self.confirm_ticks < 1
+        ):
+            raise ValueError(
+                f"ContactDetectorConfig.confirm_ticks = {self.confirm_ticks!r}: expected an integer >= 1"
+            )
 
 
 class ContactEstimate(NamedTuple):
@@ -195,8 +215,9 @@ def _check_inputs(sched, phase, t_st, t_sw, height, force):
 
 
 @njit(cache=True)
-def _fuse_kernel(sched_in, phase, t_st, t_sw, height, force, cfg, mem, shat, counter, touched,
-                 prev_sched, out, flags):
+def _fuse_kernel(
+    sched_in, phase, t_st, t_sw, height, force, cfg, mem, shat, counter, touched, prev_sched, out, flags
+):
     """cfg: sc0, sc1, ss0, ss1, σ_z, μ_f, σ_f, 1/Σ_φ, 1/Σ_z, 1/Σ_f, on, off, confirm,
     blanking, grace, enabled. mem[0]: 1 once initialised. out (4, 4): x, π, Pz, Pf;
     flags (3, 4): ŝ, early, late. Returns 0, or 1 + the index of an invalid argument
@@ -267,16 +288,31 @@ def _fuse_kernel(sched_in, phase, t_st, t_sw, height, force, cfg, mem, shat, cou
     return 0
 
 
-_ARG_NAMES = ("scheduled_contact", "phase", "stance_duration", "swing_duration", "foot_height",
-              "normal_force")
-_ARG_EXPECT = ("finite booleans or 0/1", "finite values in [0, 1]", "finite durations >= 0 s",
-               "finite durations >= 0 s", "finite numbers (m)", "finite numbers (N)")
+_ARG_NAMES = (
+    "scheduled_contact",
+    "phase",
+    "stance_duration",
+    "swing_duration",
+    "foot_height",
+    "normal_force",
+)
+_ARG_EXPECT = (
+    "finite booleans or 0/1",
+    "finite values in [0, 1]",
+    "finite durations >= 0 s",
+    "finite durations >= 0 s",
+    "finite numbers (m)",
+    "finite numbers (N)",
+)
 
 
 def _fast4(value, what: str) -> np.ndarray:
     """(4,) float64 or bool array for the kernels (no copy when it already is one)."""
-    if type(value) is np.ndarray and value.shape == (4,) and \
-            (value.dtype == np.float64 or value.dtype == np.bool_):
+    if (
+        type(value) is np.ndarray
+        and value.shape == (4,)
+        and (value.dtype == np.float64 or value.dtype == np.bool_)
+    ):
         return value
     try:
         arr = np.asarray(value)
@@ -289,17 +325,28 @@ def _fast4(value, what: str) -> np.ndarray:
     return arr
 
 
-def phase_contact_prior(scheduled_contact: np.ndarray, phase: np.ndarray,
-                        config: ContactDetectorConfig | None = None) -> np.ndarray:
+def phase_contact_prior(
+    scheduled_contact: np.ndarray, phase: np.ndarray, config: ContactDetectorConfig | None = None
+) -> np.ndarray:
     """Gait-phase contact prior π (4,), eq. (10)–(12) form (module docstring, model a)."""
     c = config or ContactDetectorConfig()
     sched = _fast4(scheduled_contact, "scheduled_contact")
     phi = _fast4(phase, "phase").astype(float)
     if not np.all((phi >= 0.0) & (phi <= 1.0)):
         raise ValueError(f"phase = {phase!r}: expected finite values in [0, 1]")
-    return np.array([_prior(bool(sched[i]), float(phi[i]), c.sigma_stance_start,
-                            c.sigma_stance_end, c.sigma_swing_start, c.sigma_swing_end)
-                     for i in range(4)])
+    return np.array(
+        [
+            _prior(
+                bool(sched[i]),
+                float(phi[i]),
+                c.sigma_stance_start,
+                c.sigma_stance_end,
+                c.sigma_swing_start,
+                c.sigma_swing_end,
+            )
+            for i in range(4)
+        ]
+    )
 
 
 class ContactDetector:
@@ -314,12 +361,26 @@ class ContactDetector:
         if not isinstance(self.config, ContactDetectorConfig):
             raise ValueError(f"config = {config!r}: expected a ContactDetectorConfig")
         c = self.config
-        self._cfg = np.array([c.sigma_stance_start, c.sigma_stance_end, c.sigma_swing_start,
-                              c.sigma_swing_end, c.height_sigma, c.force_mean, c.force_sigma,
-                              1.0 / c.prior_variance, 1.0 / c.height_variance,
-                              1.0 / c.force_variance, c.contact_on, c.contact_off,
-                              float(c.confirm_ticks), c.liftoff_blanking, c.late_grace,
-                              1.0 if c.enabled else 0.0])
+        self._cfg = np.array(
+            [
+                c.sigma_stance_start,
+                c.sigma_stance_end,
+                c.sigma_swing_start,
+                c.sigma_swing_end,
+                c.height_sigma,
+                c.force_mean,
+                c.force_sigma,
+                1.0 / c.prior_variance,
+                1.0 / c.height_variance,
+                1.0 / c.force_variance,
+                c.contact_on,
+                c.contact_off,
+                float(c.confirm_ticks),
+                c.liftoff_blanking,
+                c.late_grace,
+                1.0 if c.enabled else 0.0,
+            ]
+        )
         self._mem = np.zeros(1)
         self._shat = np.zeros(4, dtype=np.bool_)
         self._counter = np.zeros(4, dtype=np.int64)
@@ -342,9 +403,15 @@ class ContactDetector:
         self._touched[:] = False
         self._prev_sched[:] = False
 
-    def update(self, scheduled_contact: np.ndarray, phase: np.ndarray,
-               stance_duration: np.ndarray, swing_duration: np.ndarray,
-               foot_height: np.ndarray, normal_force: np.ndarray) -> ContactEstimate:
+    def update(
+        self,
+        scheduled_contact: np.ndarray,
+        phase: np.ndarray,
+        stance_duration: np.ndarray,
+        swing_duration: np.ndarray,
+        foot_height: np.ndarray,
+        normal_force: np.ndarray,
+    ) -> ContactEstimate:
         """Fuse one tick of measurements.
 
         Args (all (4,), legs FR, FL, HR, HL):
@@ -359,32 +426,49 @@ class ContactDetector:
 
         Returns a :class:`ContactEstimate` of fresh arrays.
         """
-        args = (scheduled_contact, phase, stance_duration, swing_duration, foot_height,
-                normal_force)
-        arrs = [_fast4(a, n) for a, n in zip(args, _ARG_NAMES)]
+        args = (scheduled_contact, phase, stance_duration, swing_duration, foot_height, normal_force)
+        arrs = [_fast4(a, n) for a, n in zip(args, _ARG_NAMES, strict=True)]
         if arrs[0].dtype != np.bool_ and not np.all(np.isfinite(arrs[0])):
-            raise ValueError(f"scheduled_contact = {scheduled_contact!r}: expected finite "
-                             f"booleans or 0/1")
-        bad = _fuse_kernel(arrs[0], arrs[1], arrs[2], arrs[3], arrs[4], arrs[5], self._cfg,
-                           self._mem, self._shat, self._counter, self._touched,
-                           self._prev_sched, self._out, self._flags)
+            raise ValueError(f"scheduled_contact = {scheduled_contact!r}: expected finite booleans or 0/1")
+        bad = _fuse_kernel(
+            arrs[0],
+            arrs[1],
+            arrs[2],
+            arrs[3],
+            arrs[4],
+            arrs[5],
+            self._cfg,
+            self._mem,
+            self._shat,
+            self._counter,
+            self._touched,
+            self._prev_sched,
+            self._out,
+            self._flags,
+        )
         if bad:
             k = bad - 1
-            raise ValueError(f"{_ARG_NAMES[k]} = {args[k]!r}: expected {_ARG_EXPECT[k]} "
-                             f"(no NaN or inf)")
+            raise ValueError(f"{_ARG_NAMES[k]} = {args[k]!r}: expected {_ARG_EXPECT[k]} (no NaN or inf)")
         o = self._out.copy()
         b = self._flags.copy()
         return ContactEstimate(o[0], b[0], b[1], b[2], o[1], o[2], o[3])
 
-    def update_from_scheduler(self, scheduler, foot_height: np.ndarray,
-                              normal_force: np.ndarray) -> ContactEstimate:
+    def update_from_scheduler(
+        self, scheduler, foot_height: np.ndarray, normal_force: np.ndarray
+    ) -> ContactEstimate:
         """:meth:`update` with the prior inputs read from a ``GaitScheduler``."""
-        return self.update(scheduler.scheduled_contact, scheduler.phase,
-                           scheduler.stance_duration, scheduler.swing_duration, foot_height,
-                           normal_force)
+        return self.update(
+            scheduler.scheduled_contact,
+            scheduler.phase,
+            scheduler.stance_duration,
+            scheduler.swing_duration,
+            foot_height,
+            normal_force,
+        )
 
 
 # --- force estimate ---------------------------------------------------------------------------
+
 
 @njit(cache=True)
 def _forces_kernel(jac, tau, rot, lam2, out):
@@ -442,9 +526,14 @@ def _fast(value, shape):
     return value if value.shape == shape else None
 
 
-def estimate_foot_forces(jacobians: np.ndarray, torques: np.ndarray, R_body: np.ndarray,
-                         bias_torques: np.ndarray | None = None, damping: float = 0.01,
-                         out: np.ndarray | None = None) -> np.ndarray:
+def estimate_foot_forces(
+    jacobians: np.ndarray,
+    torques: np.ndarray,
+    R_body: np.ndarray,
+    bias_torques: np.ndarray | None = None,
+    damping: float = 0.01,
+    out: np.ndarray | None = None,
+) -> np.ndarray:
     """Ground reaction forces (4, 3), world frame, N, from joint torques (ref. [11] force
     model input).
 
@@ -483,17 +572,29 @@ def estimate_foot_forces(jacobians: np.ndarray, torques: np.ndarray, R_body: np.
         raise ValueError(f"damping = {damping!r}: expected a finite number >= 0 m")
     if out is None:
         out = np.empty((4, 3))
-    elif type(out) is not np.ndarray or out.shape != (4, 3) or out.dtype != np.float64 \
-            or not out.flags.c_contiguous:
+    elif (
+        type(out) is not np.ndarray
+        or out.shape != (4, 3)
+        or out.dtype != np.float64
+        or not out.flags.c_contiguous
+    ):
         raise ValueError("out: expected a C-contiguous (4, 3) float64 array")
-    bad = 1 if J is None else 2 if tau is None else 3 if R is None else \
-        _forces_kernel(J, tau, R, damping * damping, out)
+    bad = (
+        1
+        if J is None
+        else 2
+        if tau is None
+        else 3
+        if R is None
+        else _forces_kernel(J, tau, R, damping * damping, out)
+    )
     if bad:
         what = ("jacobians", "torques", "R_body")[bad - 1]
-        value = (jacobians, torques if bias_torques is None else (torques, bias_torques),
-                 R_body)[bad - 1]
-        expected = ("a finite (4, 3, 3) array (legs FR, FL, HR, HL, body frame)",
-                    "finite (12,) joint torques, N·m (and bias_torques)",
-                    "a finite (3, 3) rotation matrix")[bad - 1]
+        value = (jacobians, torques if bias_torques is None else (torques, bias_torques), R_body)[bad - 1]
+        expected = (
+            "a finite (4, 3, 3) array (legs FR, FL, HR, HL, body frame)",
+            "finite (12,) joint torques, N·m (and bias_torques)",
+            "a finite (3, 3) rotation matrix",
+        )[bad - 1]
         raise ValueError(f"{what} = {value!r}: expected {expected}")
     return out

@@ -66,7 +66,8 @@ from the previous plan shifted by one step; about 0.25 ms, dominated by its refa
 Linearisation attitudes: ``yaw_linearization="reference"`` (default) linearises step k about
 the reference attitude at its start (Θ_0 = attitude of x0, Θ_k = x_ref[k-1]), which predicts
 turning better than a constant yaw; ``"initial"`` uses x0's attitude for every step, as the
-MIT code does (with yaw only). Reference yaws are unwrapped (shifted by multiples of 2π) into a continuous sequence that
+MIT code does (with yaw only). Reference yaws are unwrapped (shifted by multiples of 2π) into a
+continuous sequence that
 starts next to x0's yaw, so a wrapped heading never yields a 2π error.
 
 Conventions: ``x_ref[k]`` is the desired state x_{k+1} at time (k + 1)·dt; ``contacts[k]``,
@@ -202,17 +203,23 @@ class MPCConfig:
                 continue
             if not getattr(self, name) > 0:
                 raise ValueError(f"MPCConfig.{name} = {getattr(self, name)!r}: expected > 0")
-        if self.inertia is not None and (np.shape(self.inertia) != (3,) or not all(i > 0 for i in self.inertia)):
+        if self.inertia is not None and (
+            np.shape(self.inertia) != (3,) or not all(i > 0 for i in self.inertia)
+        ):
             raise ValueError(f"MPCConfig.inertia = {self.inertia!r}: expected 3 positive numbers")
         if np.shape(self.q_weights) != (REF_DIM,) or not all(q >= 0 for q in self.q_weights):
-            raise ValueError(f"MPCConfig.q_weights = {self.q_weights!r}: expected 12 numbers >= 0 "
-                             "(roll, pitch, yaw, x, y, z, wx, wy, wz, vx, vy, vz)")
+            raise ValueError(
+                f"MPCConfig.q_weights = {self.q_weights!r}: expected 12 numbers >= 0 "
+                "(roll, pitch, yaw, x, y, z, wx, wy, wz, vx, vy, vz)"
+            )
         if not 0 <= self.f_min <= self.f_max:
-            raise ValueError(f"MPCConfig.f_min = {self.f_min!r}, f_max = {self.f_max!r}: expected "
-                             "0 <= f_min <= f_max")
+            raise ValueError(
+                f"MPCConfig.f_min = {self.f_min!r}, f_max = {self.f_max!r}: expected 0 <= f_min <= f_max"
+            )
         if self.yaw_linearization not in _YAW_MODES:
-            raise ValueError(f"MPCConfig.yaw_linearization = {self.yaw_linearization!r}: expected "
-                             f"one of {_YAW_MODES}")
+            raise ValueError(
+                f"MPCConfig.yaw_linearization = {self.yaw_linearization!r}: expected one of {_YAW_MODES}"
+            )
         if self.solver not in _SOLVERS:
             raise ValueError(f"MPCConfig.solver = {self.solver!r}: expected one of {_SOLVERS}")
         for name in ("max_iter", "check_termination", "osqp_cache_size"):
@@ -223,12 +230,15 @@ class MPCConfig:
         if not (isinstance(v, (int, np.integer)) and v >= 0):
             raise ValueError(f"MPCConfig.adaptive_rho_interval = {v!r}: expected an integer >= 0")
 
-    def for_robot(self, params: Cheetah3Params) -> "MPCConfig":
+    def for_robot(self, params: Cheetah3Params) -> MPCConfig:
         """This config with the robot's mass and inertia where they are ``None``."""
         from dataclasses import replace
 
-        return replace(self, mass=float(params.total_mass) if self.mass is None else self.mass,
-                       inertia=tuple(params.body_inertia) if self.inertia is None else self.inertia)
+        return replace(
+            self,
+            mass=float(params.total_mass) if self.mass is None else self.mass,
+            inertia=tuple(params.body_inertia) if self.inertia is None else self.inertia,
+        )
 
 
 @dataclass
@@ -521,8 +531,7 @@ def _build_qp(x0, x_ref, r_feet, contacts, reference_mode, roll_pitch, prm):
     for b in range(nb):
         j = blk_step[b]
         for r in range(3):
-            g[3 * b + r] = (G[b, 0, r] * aG[j, 0] + G[b, 1, r] * aG[j, 1] + G[b, 2, r] * aG[j, 2]
-                            + aL[j, r])
+            g[3 * b + r] = G[b, 0, r] * aG[j, 0] + G[b, 1, r] * aG[j, 1] + G[b, 2, r] * aG[j, 2] + aL[j, r]
     return H, g, blk_step, blk_foot
 
 
@@ -568,11 +577,11 @@ def _slacks(x, nb, mu, f_min, f_max, s):
 
 
 @njit(cache=True)
-def _delete_constraint(R, Jt, A, u, n, iq, l):
-    """Drop active constraint ``l`` and restore R's triangularity (Givens). Returns new iq."""
+def _delete_constraint(R, Jt, A, u, n, iq, drop):
+    """Drop active constraint ``drop`` and restore R's triangularity (Givens). Returns new iq."""
     qq = -1
     for i in range(iq):
-        if A[i] == l:
+        if A[i] == drop:
             qq = i
             break
     for i in range(qq, iq - 1):
@@ -848,8 +857,9 @@ def _shift_guess(prev_plan, prev_y, prev_contacts, blk_step, blk_foot, contacts,
 
 
 @njit(cache=True)
-def _plan_active_set(x0, x_ref, r_feet, contacts, reference_mode, roll_pitch, prm, mu, f_min, f_max,
-                     max_iter, plan):
+def _plan_active_set(
+    x0, x_ref, r_feet, contacts, reference_mode, roll_pitch, prm, mu, f_min, f_max, max_iter, plan
+):
     """Build (eq. 5) and solve with the active-set method; writes ``plan`` (N, 4, 3).
     Returns (status, changes, n_variables); a negative status names a bad input."""
     code = _check_inputs(x0, x_ref, r_feet, contacts)
@@ -899,8 +909,19 @@ class ConvexMPC:
         self.config = config = config.for_robot(params or Cheetah3Params())
         c = config
         self._N = int(c.horizon)
-        self._prm = np.array([c.mass, c.dt, c.gravity, c.alpha, 1.0 / c.inertia[0],
-                              1.0 / c.inertia[1], 1.0 / c.inertia[2], *c.q_weights], dtype=float)
+        self._prm = np.array(
+            [
+                c.mass,
+                c.dt,
+                c.gravity,
+                c.alpha,
+                1.0 / c.inertia[0],
+                1.0 / c.inertia[1],
+                1.0 / c.inertia[2],
+                *c.q_weights,
+            ],
+            dtype=float,
+        )
         self._ref_mode = c.yaw_linearization == "reference"
         self._roll_pitch = bool(c.linearize_roll_pitch)
         self._r_buf = np.empty((self._N, N_FEET, 3))
@@ -911,13 +932,21 @@ class ConvexMPC:
         self._prev_y: np.ndarray | None = None
 
     # ---------------------------------------------------------------------------- model ---
-    def continuous_dynamics(self, yaw: float, r_feet: np.ndarray, roll: float = 0.0,
-                            pitch: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    def continuous_dynamics(
+        self, yaw: float, r_feet: np.ndarray, roll: float = 0.0, pitch: float = 0.0
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Continuous (A (13, 13), B (13, 12)) of the model (a)–(d) (module docstring),
         linearised about the attitude (``roll``, ``pitch``, ``yaw``);
         ``r_feet`` (4, 3) foot positions minus CoM, world frame."""
-        att = np.array([[self._check_scalar(roll, "roll"), self._check_scalar(pitch, "pitch"),
-                         self._check_scalar(yaw, "yaw")]])
+        att = np.array(
+            [
+                [
+                    self._check_scalar(roll, "roll"),
+                    self._check_scalar(pitch, "pitch"),
+                    self._check_scalar(yaw, "yaw"),
+                ]
+            ]
+        )
         r = self._check_array(r_feet, (N_FEET, 3), "r_feet")
         c = self.config
         T = np.empty((1, 3, 3))
@@ -929,12 +958,13 @@ class ConvexMPC:
         A[11, 12] = -1.0
         B = np.zeros((STATE_DIM, 3 * N_FEET))
         for i in range(N_FEET):
-            B[6:9, 3 * i:3 * i + 3] = W[0] @ skew_unchecked(r[i])
-            B[9:12, 3 * i:3 * i + 3] = np.eye(3) / c.mass
+            B[6:9, 3 * i : 3 * i + 3] = W[0] @ skew_unchecked(r[i])
+            B[9:12, 3 * i : 3 * i + 3] = np.eye(3) / c.mass
         return A, B
 
-    def discrete_dynamics(self, yaw: float, r_feet: np.ndarray, roll: float = 0.0,
-                          pitch: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    def discrete_dynamics(
+        self, yaw: float, r_feet: np.ndarray, roll: float = 0.0, pitch: float = 0.0
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Exact zero-order-hold discretisation (e), (Ad (13, 13), Bd (13, 12)) over ``dt``.
 
         A³ = 0, so exp(A dt) = I + A dt + A² dt²/2 and ∫₀^dt exp(A s) ds B =
@@ -943,22 +973,19 @@ class ConvexMPC:
         dt = self.config.dt
         A2 = A @ A
         Ad = np.eye(STATE_DIM) + A * dt + A2 * (dt * dt / 2.0)
-        Bd = (np.eye(STATE_DIM) * dt + A * (dt * dt / 2.0) + A2 * (dt ** 3 / 6.0)) @ B
+        Bd = (np.eye(STATE_DIM) * dt + A * (dt * dt / 2.0) + A2 * (dt**3 / 6.0)) @ B
         return Ad, Bd
 
-    def linearization_attitudes(self, x0: np.ndarray,
-                                x_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def linearization_attitudes(self, x0: np.ndarray, x_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(attitudes (roll, pitch, yaw) used to linearise each step (N, 3), unwrapped
         reference yaws (N,)). Roll and pitch are zero with ``linearize_roll_pitch=False``."""
-        x0, x_ref, _, _ = self._validate(x0, x_ref, np.zeros((N_FEET, 3)),
-                                         np.ones((self._N, N_FEET)))
+        x0, x_ref, _, _ = self._validate(x0, x_ref, np.zeros((N_FEET, 3)), np.ones((self._N, N_FEET)))
         att = np.empty((self._N, 3))
         yaw_ref = np.empty(self._N)
         _attitudes(x0, x_ref, self._ref_mode, self._roll_pitch, att, yaw_ref)
         return att, yaw_ref
 
-    def linearization_yaws(self, x0: np.ndarray,
-                           x_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def linearization_yaws(self, x0: np.ndarray, x_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(yaws used to linearise each step (N,), unwrapped reference yaws (N,))."""
         att, yaw_ref = self.linearization_attitudes(x0, x_ref)
         return att[:, 2].copy(), yaw_ref
@@ -970,8 +997,7 @@ class ConvexMPC:
             a = np.stack([np.zeros(self._N), np.zeros(self._N), a], axis=1)
         return self._check_array(a, (self._N, 3), "attitudes")
 
-    def condensed_dynamics(self, attitudes: np.ndarray,
-                           r_feet: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def condensed_dynamics(self, attitudes: np.ndarray, r_feet: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Stacked prediction x_{1..N} = A_qp x0 + B_qp u_{0..N-1}, built step by step from
         ``discrete_dynamics``: A_qp (13N, 13), B_qp (13N, 12N) with all 12 forces per step.
         ``attitudes``: per-step linearisation yaws (N,) or (roll, pitch, yaw) rows (N, 3).
@@ -989,13 +1015,14 @@ class ConvexMPC:
             rows = slice(STATE_DIM * k, STATE_DIM * (k + 1))
             Aqp[rows] = phi
             if prev_rows is not None:
-                Bqp[rows, :12 * k] = Ad @ Bqp[prev_rows, :12 * k]
-            Bqp[rows, 12 * k:12 * (k + 1)] = Bd
+                Bqp[rows, : 12 * k] = Ad @ Bqp[prev_rows, : 12 * k]
+            Bqp[rows, 12 * k : 12 * (k + 1)] = Bd
             prev_rows = rows
         return Aqp, Bqp
 
-    def qp_matrices(self, x0: np.ndarray, x_ref: np.ndarray, r_feet: np.ndarray,
-                    contacts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def qp_matrices(
+        self, x0: np.ndarray, x_ref: np.ndarray, r_feet: np.ndarray, contacts: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The condensed QP of eq. (5) that ``solve`` builds: (H (n, n), g (n,), stance (nb, 2))
         with J = UᵀHU + 2gᵀU + const over the stance forces U (blocks of 3, ordered as the
         (step, foot) rows of ``stance``)."""
@@ -1003,8 +1030,9 @@ class ConvexMPC:
         H, g, bs, bf = _build_qp(x0, x_ref, r, ct, self._ref_mode, self._roll_pitch, self._prm)
         return H, g, np.stack([bs, bf], axis=1)
 
-    def predict(self, x0: np.ndarray, force_plan: np.ndarray, r_feet: np.ndarray,
-                attitudes: np.ndarray | None = None) -> np.ndarray:
+    def predict(
+        self, x0: np.ndarray, force_plan: np.ndarray, r_feet: np.ndarray, attitudes: np.ndarray | None = None
+    ) -> np.ndarray:
         """Roll the discrete model forward under ``force_plan`` (N, 4, 3): states x_1..x_N
         (N, 13). ``attitudes``: linearisation yaws (N,) or (roll, pitch, yaw) rows (N, 3)
         (default: x0's yaw, zero roll and pitch, for all steps)."""
@@ -1022,8 +1050,9 @@ class ConvexMPC:
         return out
 
     # ---------------------------------------------------------------------------- solve ---
-    def solve(self, x0: np.ndarray, x_ref: np.ndarray, r_feet: np.ndarray,
-              contacts: np.ndarray) -> MPCSolution:
+    def solve(
+        self, x0: np.ndarray, x_ref: np.ndarray, r_feet: np.ndarray, contacts: np.ndarray
+    ) -> MPCSolution:
         """Plan ground reaction forces over the horizon, paper eq. (5).
 
         Args:
@@ -1068,9 +1097,20 @@ class ConvexMPC:
         self._check_gravity(x0)
         if c.solver == "active_set":
             plan = np.empty((N, N_FEET, 3))
-            status, iters, n = _plan_active_set(x0, x_ref, r_feet, contacts, self._ref_mode, self._roll_pitch,
-                                                self._prm, c.mu, c.f_min, c.f_max, c.max_iter,
-                                                plan)
+            status, iters, n = _plan_active_set(
+                x0,
+                x_ref,
+                r_feet,
+                contacts,
+                self._ref_mode,
+                self._roll_pitch,
+                self._prm,
+                c.mu,
+                c.f_min,
+                c.f_max,
+                c.max_iter,
+                plan,
+            )
             if status < 0:
                 self._raise_input(status, x0, contacts)
             success = status == _OK
@@ -1082,9 +1122,15 @@ class ConvexMPC:
             plan, success, text, iters, n = self._solve_osqp(x0, x_ref, r_feet, contacts)
         if n == 0:
             text = "no foot in contact"
-        return MPCSolution(forces=plan[0].copy(), force_plan=plan, success=success, status=text,
-                           solve_time_s=time.perf_counter() - t0, iterations=int(iters),
-                           n_variables=int(n))
+        return MPCSolution(
+            forces=plan[0].copy(),
+            force_plan=plan,
+            success=success,
+            status=text,
+            solve_time_s=time.perf_counter() - t0,
+            iterations=int(iters),
+            n_variables=int(n),
+        )
 
     def reset(self) -> None:
         """Forget everything carried between solves (OSQP warm start, cached OSQP solvers and
@@ -1107,35 +1153,46 @@ class ConvexMPC:
         s = 1.0 / c.alpha
         entry = self._osqp.pop(nb, None)
         if entry is None:
-            rows, cols = np.tril_indices(n)   # row-major lower = column-major upper
+            rows, cols = np.tril_indices(n)  # row-major lower = column-major upper
             # Upper-triangular CSC pattern with every entry kept (exact zeros included).
             indptr = np.concatenate([[0], np.cumsum(np.arange(1, n + 1))])
             P = sp.csc_matrix((H[rows, cols] * s, cols, indptr), shape=(n, n))
-            blk = np.array([[1.0, 0.0, -c.mu], [1.0, 0.0, c.mu], [0.0, 1.0, -c.mu],
-                            [0.0, 1.0, c.mu], [0.0, 0.0, 1.0]])
+            blk = np.array(
+                [[1.0, 0.0, -c.mu], [1.0, 0.0, c.mu], [0.0, 1.0, -c.mu], [0.0, 1.0, c.mu], [0.0, 0.0, 1.0]]
+            )
             A = sp.block_diag([sp.csc_matrix(blk)] * nb, format="csc")
             inf = np.inf
             lo = np.tile([-inf, 0.0, -inf, 0.0, c.f_min], nb)
             hi = np.tile([0.0, inf, 0.0, inf, c.f_max], nb)
             solver = osqp.OSQP()
-            solver.setup(P=P, q=g * s, A=A, l=lo, u=hi, verbose=False, polishing=False,
-                         warm_starting=True, eps_abs=c.eps_abs, eps_rel=c.eps_rel,
-                         max_iter=int(c.max_iter), check_termination=int(c.check_termination),
-                         adaptive_rho_interval=int(c.adaptive_rho_interval))
+            solver.setup(
+                P=P,
+                q=g * s,
+                A=A,
+                l=lo,
+                u=hi,
+                verbose=False,
+                polishing=False,
+                warm_starting=True,
+                eps_abs=c.eps_abs,
+                eps_rel=c.eps_rel,
+                max_iter=int(c.max_iter),
+                check_termination=int(c.check_termination),
+                adaptive_rho_interval=int(c.adaptive_rho_interval),
+            )
             entry = (solver, rows, cols)
             if len(self._osqp) >= c.osqp_cache_size:
                 self._osqp.pop(next(iter(self._osqp)))
         else:
             solver, rows, cols = entry
             solver.update(Px=H[rows, cols] * s, q=g * s)
-        self._osqp[nb] = entry   # most recently used last
+        self._osqp[nb] = entry  # most recently used last
         return solver
 
     def _solve_osqp(self, x0, x_ref, r_feet, contacts):
         c = self.config
         N = self._N
-        H, g, bs, bf = _build_qp(x0, x_ref, r_feet, contacts, self._ref_mode, self._roll_pitch,
-                                   self._prm)
+        H, g, bs, bf = _build_qp(x0, x_ref, r_feet, contacts, self._ref_mode, self._roll_pitch, self._prm)
         n = g.size
         plan = np.zeros((N, N_FEET, 3))
         if n == 0:
@@ -1149,8 +1206,17 @@ class ConvexMPC:
         else:
             x_ws = np.empty(n)
             y_ws = np.empty(5 * (n // 3))
-            _shift_guess(self._prev_plan, self._prev_y, self._prev_contacts, bs, bf, contacts,
-                         c.mass * c.gravity, x_ws, y_ws)
+            _shift_guess(
+                self._prev_plan,
+                self._prev_y,
+                self._prev_contacts,
+                bs,
+                bf,
+                contacts,
+                c.mass * c.gravity,
+                x_ws,
+                y_ws,
+            )
             solver.warm_start(x=x_ws, y=y_ws)
         res = solver.solve(raise_error=False)
         x = res.x
@@ -1181,8 +1247,10 @@ class ConvexMPC:
     def _check_gravity(self, x0: np.ndarray) -> None:
         g = self.config.gravity
         if abs(x0[12] - g) > 1e-6 * g:
-            raise ValueError(f"x0[12] = {x0[12]!r}: expected the gravity state {g!r} "
-                             "(MPCConfig.gravity; positive, as dv/dt = Σf/m − [0, 0, g])")
+            raise ValueError(
+                f"x0[12] = {x0[12]!r}: expected the gravity state {g!r} "
+                "(MPCConfig.gravity; positive, as dv/dt = Σf/m − [0, 0, g])"
+            )
 
     def _raise_input(self, code: int, x0: np.ndarray, contacts: np.ndarray) -> None:
         if code == _BAD_X0:

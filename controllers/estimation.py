@@ -140,7 +140,7 @@ class EstimatorConfig:
     kinematics refer to the sphere's centre, so on flat ground at z = 0 the default contact
     height is h_i = r."""
 
-    def for_robot(self, params: Cheetah3Params) -> "EstimatorConfig":
+    def for_robot(self, params: Cheetah3Params) -> EstimatorConfig:
         """This config with the robot's foot radius where it is ``None``."""
         if self.foot_radius is not None:
             return self
@@ -155,15 +155,28 @@ class EstimatorConfig:
                 continue
             if not isinstance(value, (int, float)) or not math.isfinite(value):
                 raise ValueError(f"EstimatorConfig.{f.name} must be a finite number, got {value!r}")
-        positive = ("dt", "gravity", "imu_process_noise_position", "imu_process_noise_velocity",
-                    "foot_process_noise_position", "foot_sensor_noise_position",
-                    "foot_sensor_noise_velocity", "foot_height_sensor_noise",
-                    "initial_covariance")
+        positive = (
+            "dt",
+            "gravity",
+            "imu_process_noise_position",
+            "imu_process_noise_velocity",
+            "foot_process_noise_position",
+            "foot_sensor_noise_position",
+            "foot_sensor_noise_velocity",
+            "foot_height_sensor_noise",
+            "initial_covariance",
+        )
         for name in positive:
             if getattr(self, name) <= 0.0:
                 raise ValueError(f"EstimatorConfig.{name} must be > 0, got {getattr(self, name)!r}")
-        for name in ("kappa_ref", "untrusted_process_inflation", "untrusted_velocity_inflation",
-                     "untrusted_height_inflation", "untrusted_position_inflation", "foot_radius"):
+        for name in (
+            "kappa_ref",
+            "untrusted_process_inflation",
+            "untrusted_velocity_inflation",
+            "untrusted_height_inflation",
+            "untrusted_position_inflation",
+            "foot_radius",
+        ):
             if getattr(self, name) is not None and getattr(self, name) < 0.0:
                 raise ValueError(f"EstimatorConfig.{name} must be >= 0, got {getattr(self, name)!r}")
         if self.kappa_ref * self.dt >= 1.0:
@@ -258,12 +271,14 @@ def quaternion_from_rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
     cr, sr = math.cos(roll / 2), math.sin(roll / 2)
     cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
     cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return np.array([
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    ])
+    return np.array(
+        [
+            cr * cp * cy + sr * sp * sy,
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+        ]
+    )
 
 
 def quaternion_from_rotation(rotation) -> np.ndarray:
@@ -467,7 +482,9 @@ class OrientationFilter:
         if accel is not None:
             a = _as_array(accel, (3,), "accel")
             if not np.all(np.isfinite(a)) or np.linalg.norm(a) < 1e-9:
-                raise ValueError(f"accel must be finite and non-zero to initialise roll and pitch, got {accel!r}")
+                raise ValueError(
+                    f"accel must be finite and non-zero to initialise roll and pitch, got {accel!r}"
+                )
             self._set(_quaternion_from_accel(a, float(yaw)))
             return
         self._set(quaternion_from_rpy(0.0, 0.0, float(yaw)))
@@ -549,8 +566,9 @@ def _measurement_structure() -> tuple[np.ndarray, np.ndarray]:
 
 
 @njit(cache=True)
-def _kf_step(x, P, rot, u, omega, p_rel, v_rel, trust, htrust, height, prm, ia, ib,
-             xp, Pp, act, z, r, CP, S, e):
+def _kf_step(
+    x, P, rot, u, omega, p_rel, v_rel, trust, htrust, height, prm, ia, ib, xp, Pp, act, z, r, CP, S, e
+):
     """One predict + update tick of the linear KF (eq. 21–23 and the residuals e_p, e_v, e_h).
 
     ``prm`` = (dt, Q_p, Q_v, Q_foot, R_p, R_v, R_h, k_proc, k_pos, k_vel, k_h).
@@ -573,10 +591,10 @@ def _kf_step(x, P, rot, u, omega, p_rel, v_rel, trust, htrust, height, prm, ia, 
     for i in range(n):
         for j in range(n):
             Pp[i, j] = P[i, j]
-    for k in range(3):          # rows: (A P)
+    for k in range(3):  # rows: (A P)
         for j in range(n):
             Pp[k, j] += dt * P[3 + k, j]
-    for k in range(3):          # columns: (A P) Aᵀ
+    for k in range(3):  # columns: (A P) Aᵀ
         for i in range(n):
             Pp[i, k] += dt * Pp[i, 3 + k]
     for k in range(3):
@@ -686,8 +704,36 @@ _KF_FAILURES = {
 
 
 @njit(cache=True)
-def _estimator_tick(q, gyro, accel, dt, kappa_ref, g, rot, x, P, u, p_rel, v_rel, trust, htrust,
-                    height, prm, ia, ib, xp, Pp, act, z, r, CP, S, e, rpy, omega_world):
+def _estimator_tick(
+    q,
+    gyro,
+    accel,
+    dt,
+    kappa_ref,
+    g,
+    rot,
+    x,
+    P,
+    u,
+    p_rel,
+    v_rel,
+    trust,
+    htrust,
+    height,
+    prm,
+    ia,
+    ib,
+    xp,
+    Pp,
+    act,
+    z,
+    r,
+    CP,
+    S,
+    e,
+    rpy,
+    omega_world,
+):
     """Both stages of one tick in one call (the orientation filter of eq. 19–20, then the
     KF of eq. 21–23), for inputs already checked. Returns (stage, code, rows, κ): stage 0
     when the orientation went non-finite (nothing else done: the caller re-initialises it
@@ -699,8 +745,9 @@ def _estimator_tick(q, gyro, accel, dt, kappa_ref, g, rot, x, P, u, p_rel, v_rel
     for i in range(3):
         u[i] = rot[i, 0] * accel[0] + rot[i, 1] * accel[1] + rot[i, 2] * accel[2]
     u[2] -= g
-    code, m = _kf_step(x, P, rot, u, gyro, p_rel, v_rel, trust, htrust, height, prm, ia, ib,
-                       xp, Pp, act, z, r, CP, S, e)
+    code, m = _kf_step(
+        x, P, rot, u, gyro, p_rel, v_rel, trust, htrust, height, prm, ia, ib, xp, Pp, act, z, r, CP, S, e
+    )
     _quat_to_rpy(q, rpy)
     for i in range(3):
         omega_world[i] = rot[i, 0] * gyro[0] + rot[i, 1] * gyro[1] + rot[i, 2] * gyro[2]
@@ -717,19 +764,21 @@ class LinearKalmanFilter:
 
     def __init__(self, config: EstimatorConfig | None = None, params: Cheetah3Params | None = None):
         self.config = c = (config or EstimatorConfig()).for_robot(params or Cheetah3Params())
-        self._prm = np.array([
-            c.dt,
-            c.imu_process_noise_position * c.dt / 20.0,
-            c.imu_process_noise_velocity * c.dt * 9.8 / 20.0,
-            c.foot_process_noise_position * c.dt,
-            c.foot_sensor_noise_position,
-            c.foot_sensor_noise_velocity,
-            c.foot_height_sensor_noise,
-            c.untrusted_process_inflation,
-            c.untrusted_position_inflation,
-            c.untrusted_velocity_inflation,
-            c.untrusted_height_inflation,
-        ])
+        self._prm = np.array(
+            [
+                c.dt,
+                c.imu_process_noise_position * c.dt / 20.0,
+                c.imu_process_noise_velocity * c.dt * 9.8 / 20.0,
+                c.foot_process_noise_position * c.dt,
+                c.foot_sensor_noise_position,
+                c.foot_sensor_noise_velocity,
+                c.foot_height_sensor_noise,
+                c.untrusted_process_inflation,
+                c.untrusted_position_inflation,
+                c.untrusted_velocity_inflation,
+                c.untrusted_height_inflation,
+            ]
+        )
         self._ia, self._ib = _measurement_structure()
         self._x = np.zeros(_NX)
         self._P = np.eye(_NX) * c.initial_covariance
@@ -780,8 +829,9 @@ class LinearKalmanFilter:
         self._P[:] = 0.0
         self._P[np.diag_indices(_NX)] = self.config.initial_covariance
 
-    def update(self, R, accel_body, omega_body, p_rel_body, v_rel_body, trust,
-               contact_height=None, height_trust=None) -> None:
+    def update(
+        self, R, accel_body, omega_body, p_rel_body, v_rel_body, trust, contact_height=None, height_trust=None
+    ) -> None:
         """Predict with the accelerometer and update with the leg kinematics, one tick.
 
         Args:
@@ -802,15 +852,25 @@ class LinearKalmanFilter:
         pr = _as_array(p_rel_body, (4, 3), "p_rel_body")
         vr = _as_array(v_rel_body, (4, 3), "v_rel_body")
         tr = _as_array(trust, (4,), "trust")
-        h = self._default_height if contact_height is None else _as_array(contact_height, (4,), "contact_height")
+        h = (
+            self._default_height
+            if contact_height is None
+            else _as_array(contact_height, (4,), "contact_height")
+        )
         ht = tr if height_trust is None else _as_array(height_trust, (4,), "height_trust")
         if not np.all(np.isfinite(rot)):
             raise ValueError(f"R must be finite, got {R!r}")
         code = _first_bad(w, a, pr, vr, tr, h, ht)
         if code:
-            names = {"gyro": omega_body, "accel": accel_body, "p_rel_body": p_rel_body,
-                     "v_rel_body": v_rel_body, "trust": trust, "contact_height": contact_height,
-                     "height_trust": height_trust}
+            names = {
+                "gyro": omega_body,
+                "accel": accel_body,
+                "p_rel_body": p_rel_body,
+                "v_rel_body": v_rel_body,
+                "trust": trust,
+                "contact_height": contact_height,
+                "height_trust": height_trust,
+            }
             if code == 1:
                 raise ValueError(f"omega_body must be finite, got {omega_body!r}")
             if code == 2:
@@ -826,9 +886,29 @@ class LinearKalmanFilter:
         u[2] -= g
         if self._feet_pending:
             self._place_feet(rot, p_rel)
-        code, m = _kf_step(self._x, self._P, rot, u, omega, p_rel, v_rel, trust, htrust, height,
-                           self._prm, self._ia, self._ib, self._xp, self._Pp, self._act,
-                           self._z, self._r, self._CP, self._S, self._e)
+        code, m = _kf_step(
+            self._x,
+            self._P,
+            rot,
+            u,
+            omega,
+            p_rel,
+            v_rel,
+            trust,
+            htrust,
+            height,
+            self._prm,
+            self._ia,
+            self._ib,
+            self._xp,
+            self._Pp,
+            self._act,
+            self._z,
+            self._r,
+            self._CP,
+            self._S,
+            self._e,
+        )
         self.measurement_rows = m
         if code:
             self._recover(_KF_FAILURES[code], rot, p_rel)
@@ -885,8 +965,7 @@ class LinearKalmanFilter:
 # ----------------------------------------------------------------------------------------
 
 
-def _check_all(gyro, accel, p_rel_body, v_rel_body, trust, contact_height, height_trust,
-               default_height):
+def _check_all(gyro, accel, p_rel_body, v_rel_body, trust, contact_height, height_trust, default_height):
     g = _as_array(gyro, (3,), "gyro")
     a = _as_array(accel, (3,), "accel")
     pr = _as_array(p_rel_body, (4, 3), "p_rel_body")
@@ -896,9 +975,18 @@ def _check_all(gyro, accel, p_rel_body, v_rel_body, trust, contact_height, heigh
     ht = tr if height_trust is None else _as_array(height_trust, (4,), "height_trust")
     code = _first_bad(g, a, pr, vr, tr, h, ht)
     if code:
-        _raise_bad(code, {"gyro": gyro, "accel": accel, "p_rel_body": p_rel_body,
-                          "v_rel_body": v_rel_body, "trust": trust,
-                          "contact_height": contact_height, "height_trust": height_trust})
+        _raise_bad(
+            code,
+            {
+                "gyro": gyro,
+                "accel": accel,
+                "p_rel_body": p_rel_body,
+                "v_rel_body": v_rel_body,
+                "trust": trust,
+                "contact_height": contact_height,
+                "height_trust": height_trust,
+            },
+        )
     return g, a, pr, vr, tr, h, ht
 
 
@@ -911,8 +999,9 @@ class StateEstimator:
         self.kf = LinearKalmanFilter(self.config)
         self._default_height = np.full(4, self.config.foot_radius)
 
-    def reset(self, accel=None, position=None, p_rel_body=None, yaw: float = 0.0,
-              quaternion=None, velocity=None) -> None:
+    def reset(
+        self, accel=None, position=None, p_rel_body=None, yaw: float = 0.0, quaternion=None, velocity=None
+    ) -> None:
         """Re-initialise both stages.
 
         Orientation: ``quaternion`` if given, else roll/pitch from ``accel`` and ``yaw``
@@ -930,14 +1019,16 @@ class StateEstimator:
             feet = p0 + pr @ self.orientation._rot.T
         self.kf.reset(position=position, foot_positions=feet, velocity=velocity)
 
-    def update(self, gyro, accel, p_rel_body, v_rel_body, trust, contact_height=None,
-               height_trust=None) -> StateEstimate:
+    def update(
+        self, gyro, accel, p_rel_body, v_rel_body, trust, contact_height=None, height_trust=None
+    ) -> StateEstimate:
         """One 1 kHz tick: gyro (3,) rad/s, accel (3,) m/s² (body-frame specific force),
         leg kinematics p_rel_body / v_rel_body (4, 3) body frame, trust (4,) in [0, 1],
         contact_height (4,) world z of the foot centres (None: flat ground), height_trust
         (4,) (None: = trust). Returns the new :class:`StateEstimate`."""
-        g, a, pr, vr, tr, h, ht = _check_all(gyro, accel, p_rel_body, v_rel_body, trust,
-                                             contact_height, height_trust, self._default_height)
+        g, a, pr, vr, tr, h, ht = _check_all(
+            gyro, accel, p_rel_body, v_rel_body, trust, contact_height, height_trust, self._default_height
+        )
         o, kf = self.orientation, self.kf
         rpy = np.empty(3)
         omega_world = np.empty(3)
@@ -946,9 +1037,35 @@ class StateEstimator:
             # Both stages in one compiled call (the common tick).
             c = self.config
             stage, code, rows, o.kappa = _estimator_tick(
-                o._q, g, a, c.dt, c.kappa_ref, c.gravity, o._rot, kf._x, kf._P, kf._u, pr, vr, tr, ht, h,
-                kf._prm, kf._ia, kf._ib, kf._xp, kf._Pp, kf._act, kf._z, kf._r, kf._CP, kf._S, kf._e,
-                rpy, omega_world)
+                o._q,
+                g,
+                a,
+                c.dt,
+                c.kappa_ref,
+                c.gravity,
+                o._rot,
+                kf._x,
+                kf._P,
+                kf._u,
+                pr,
+                vr,
+                tr,
+                ht,
+                h,
+                kf._prm,
+                kf._ia,
+                kf._ib,
+                kf._xp,
+                kf._Pp,
+                kf._act,
+                kf._z,
+                kf._r,
+                kf._CP,
+                kf._S,
+                kf._e,
+                rpy,
+                omega_world,
+            )
             if stage == 0:  # only reachable with absurd rates; never raise inside a run
                 fused = False
                 o.numerical_resets += 1
@@ -1008,13 +1125,15 @@ class GroundTruthEstimator:
         self._feet = None
         self._acc = np.zeros(3)
 
-    def reset(self, accel=None, position=None, p_rel_body=None, yaw: float = 0.0,
-              quaternion=None, velocity=None) -> None:
+    def reset(
+        self, accel=None, position=None, p_rel_body=None, yaw: float = 0.0, quaternion=None, velocity=None
+    ) -> None:
         """Forget the truth; ``set_truth`` must be called before the next ``update``."""
         self._clear()
 
-    def set_truth(self, position, velocity, quaternion, omega_body, foot_positions=None,
-                  acceleration_world=None) -> None:
+    def set_truth(
+        self, position, velocity, quaternion, omega_body, foot_positions=None, acceleration_world=None
+    ) -> None:
         """Set the true state: position (3,) world, velocity (3,) world, quaternion (4,)
         (w, x, y, z) body → world, omega_body (3,) body frame; optionally foot_positions
         (4, 3) world and acceleration_world (3,) (default: the difference of successive
@@ -1023,8 +1142,12 @@ class GroundTruthEstimator:
         v = _as_array(velocity, (3,), "velocity")
         q = _as_array(quaternion, (4,), "quaternion")
         w = _as_array(omega_body, (3,), "omega_body")
-        for name, arr, raw in (("position", p, position), ("velocity", v, velocity),
-                               ("quaternion", q, quaternion), ("omega_body", w, omega_body)):
+        for name, arr, raw in (
+            ("position", p, position),
+            ("velocity", v, velocity),
+            ("quaternion", q, quaternion),
+            ("omega_body", w, omega_body),
+        ):
             if not np.all(np.isfinite(arr)):
                 raise ValueError(f"{name} must be finite, got {raw!r}")
         n = float(np.linalg.norm(q))
@@ -1054,11 +1177,13 @@ class GroundTruthEstimator:
         self._v_prev = v.copy()
         self._has_truth = True
 
-    def update(self, gyro, accel, p_rel_body, v_rel_body, trust, contact_height=None,
-               height_trust=None) -> StateEstimate:
+    def update(
+        self, gyro, accel, p_rel_body, v_rel_body, trust, contact_height=None, height_trust=None
+    ) -> StateEstimate:
         """Return the true state last given to ``set_truth`` (inputs checked, then ignored)."""
-        _, _, pr, _, _, _, _ = _check_all(gyro, accel, p_rel_body, v_rel_body, trust,
-                                          contact_height, height_trust, self._default_height)
+        _, _, pr, _, _, _, _ = _check_all(
+            gyro, accel, p_rel_body, v_rel_body, trust, contact_height, height_trust, self._default_height
+        )
         if not self._has_truth:
             raise RuntimeError("GroundTruthEstimator.set_truth must be called before update")
         feet = self._feet if self._feet is not None else self._p + pr @ self._rot.T

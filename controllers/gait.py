@@ -56,8 +56,15 @@ from enum import IntEnum
 import numpy as np
 from numba import njit
 
-__all__ = ["ContactState", "Gait", "GAITS", "register_gait", "get_gait", "GaitSchedulerConfig",
-           "GaitScheduler"]
+__all__ = [
+    "ContactState",
+    "Gait",
+    "GAITS",
+    "register_gait",
+    "get_gait",
+    "GaitSchedulerConfig",
+    "GaitScheduler",
+]
 
 
 class ContactState(IntEnum):
@@ -76,6 +83,7 @@ class ContactState(IntEnum):
 # ---------------------------------------------------------------------------------------
 # Gaits
 # ---------------------------------------------------------------------------------------
+
 
 @dataclass(frozen=True)
 class Gait:
@@ -96,16 +104,18 @@ class Gait:
             raise ValueError(f"Gait.name = {self.name!r}: expected a non-empty string")
         period = float(self.period)
         if not (math.isfinite(period) and period > 0.0):
-            raise ValueError(f"Gait {self.name!r}: period = {self.period!r}: expected a finite "
-                             f"number > 0 s")
+            raise ValueError(f"Gait {self.name!r}: period = {self.period!r}: expected a finite number > 0 s")
         sf = _four_floats(self.stance_fraction, f"Gait {self.name!r}: stance_fraction")
         off = _four_floats(self.offsets, f"Gait {self.name!r}: offsets")
         if any(not (0.0 < v <= 1.0) for v in sf):
-            raise ValueError(f"Gait {self.name!r}: stance_fraction = {self.stance_fraction!r}: "
-                             f"expected four values in (0, 1]")
+            raise ValueError(
+                f"Gait {self.name!r}: stance_fraction = {self.stance_fraction!r}: "
+                f"expected four values in (0, 1]"
+            )
         if any(not (0.0 <= v < 1.0) for v in off):
-            raise ValueError(f"Gait {self.name!r}: offsets = {self.offsets!r}: expected four "
-                             f"values in [0, 1)")
+            raise ValueError(
+                f"Gait {self.name!r}: offsets = {self.offsets!r}: expected four values in [0, 1)"
+            )
         object.__setattr__(self, "period", period)
         object.__setattr__(self, "stance_fraction", sf)
         object.__setattr__(self, "offsets", off)
@@ -156,8 +166,7 @@ def register_gait(gait: Gait, overwrite: bool = False) -> Gait:
     if not isinstance(gait, Gait):
         raise ValueError(f"gait = {gait!r}: expected a Gait")
     if gait.name in GAITS and not overwrite:
-        raise ValueError(f"gait name {gait.name!r} is already registered: pass overwrite=True "
-                         f"to replace it")
+        raise ValueError(f"gait name {gait.name!r} is already registered: pass overwrite=True to replace it")
     GAITS[gait.name] = gait
     return gait
 
@@ -200,6 +209,7 @@ del _g
 # Configuration
 # ---------------------------------------------------------------------------------------
 
+
 @dataclass(frozen=True)
 class GaitSchedulerConfig:
     """Tuning of the event-based scheduler. Every default is our own choice (the paper
@@ -228,26 +238,41 @@ class GaitSchedulerConfig:
     change needs only about 25 % longer segments."""
 
     def __post_init__(self) -> None:
-        for name in ("early_contact_min_phase", "late_contact_grace", "min_segment_scale",
-                     "max_segment_scale", "phase_correction_gain", "default_transition_time"):
+        for name in (
+            "early_contact_min_phase",
+            "late_contact_grace",
+            "min_segment_scale",
+            "max_segment_scale",
+            "phase_correction_gain",
+            "default_transition_time",
+        ):
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or not math.isfinite(v):
                 raise ValueError(f"GaitSchedulerConfig.{name} = {v!r}: expected a finite number")
         if not 0.0 <= self.early_contact_min_phase < 1.0:
-            raise ValueError(f"GaitSchedulerConfig.early_contact_min_phase = "
-                             f"{self.early_contact_min_phase!r}: expected in [0, 1)")
+            raise ValueError(
+                f"GaitSchedulerConfig.early_contact_min_phase = "
+                f"{self.early_contact_min_phase!r}: expected in [0, 1)"
+            )
         if self.late_contact_grace < 0.0:
-            raise ValueError(f"GaitSchedulerConfig.late_contact_grace = "
-                             f"{self.late_contact_grace!r}: expected >= 0 s")
+            raise ValueError(
+                f"GaitSchedulerConfig.late_contact_grace = {self.late_contact_grace!r}: expected >= 0 s"
+            )
         if not 0.0 < self.min_segment_scale <= 1.0 <= self.max_segment_scale:
-            raise ValueError(f"GaitSchedulerConfig segment scales ({self.min_segment_scale!r}, "
-                             f"{self.max_segment_scale!r}): expected 0 < min <= 1 <= max")
+            raise ValueError(
+                f"GaitSchedulerConfig segment scales ({self.min_segment_scale!r}, "
+                f"{self.max_segment_scale!r}): expected 0 < min <= 1 <= max"
+            )
         if not 0.0 <= self.phase_correction_gain <= 1.0:
-            raise ValueError(f"GaitSchedulerConfig.phase_correction_gain = "
-                             f"{self.phase_correction_gain!r}: expected in [0, 1]")
+            raise ValueError(
+                f"GaitSchedulerConfig.phase_correction_gain = "
+                f"{self.phase_correction_gain!r}: expected in [0, 1]"
+            )
         if self.default_transition_time < 0.0:
-            raise ValueError(f"GaitSchedulerConfig.default_transition_time = "
-                             f"{self.default_transition_time!r}: expected >= 0 s")
+            raise ValueError(
+                f"GaitSchedulerConfig.default_transition_time = "
+                f"{self.default_transition_time!r}: expected >= 0 s"
+            )
 
 
 # ---------------------------------------------------------------------------------------
@@ -346,8 +371,7 @@ def _advance(h, clock, fs, bs, st, cfg, shat, mode):
             c = bs[_EXP, i]
         if bs[_FORCED_LATE, i]:
             c = False
-        if (not bs[_SCHED, i]) and (not bs[_EXP, i]) and c and \
-                fs[_EL, i] >= cfg[_EARLY_MIN] * fs[_DUR, i]:
+        if (not bs[_SCHED, i]) and (not bs[_EXP, i]) and c and fs[_EL, i] >= cfg[_EARLY_MIN] * fs[_DUR, i]:
             bs[_EXP, i] = True  # early touchdown
             fs[_EXPT, i] = 0.0
         if bs[_EXP, i] and c:
@@ -424,6 +448,7 @@ def _predict(horizon, n_sub, dt, rem, clock, fs, bs, st, cfg, table):
 # Scheduler
 # ---------------------------------------------------------------------------------------
 
+
 def _readonly(a: np.ndarray) -> np.ndarray:
     v = a.view()
     v.flags.writeable = False
@@ -465,8 +490,9 @@ class GaitScheduler:
     ground).
     """
 
-    def __init__(self, gait: str | Gait = "stand", dt: float = 0.001,
-                 config: GaitSchedulerConfig | None = None):
+    def __init__(
+        self, gait: str | Gait = "stand", dt: float = 0.001, config: GaitSchedulerConfig | None = None
+    ):
         dt = float(dt)
         if not (math.isfinite(dt) and dt > 0.0):
             raise ValueError(f"dt = {dt!r}: expected a finite number > 0 s")
@@ -475,8 +501,15 @@ class GaitScheduler:
         if not isinstance(self.config, GaitSchedulerConfig):
             raise ValueError(f"config = {config!r}: expected a GaitSchedulerConfig")
         c = self.config
-        self._cfg = np.array([c.early_contact_min_phase, c.late_contact_grace,
-                              c.min_segment_scale, c.max_segment_scale, c.phase_correction_gain])
+        self._cfg = np.array(
+            [
+                c.early_contact_min_phase,
+                c.late_contact_grace,
+                c.min_segment_scale,
+                c.max_segment_scale,
+                c.phase_correction_gain,
+            ]
+        )
         self._clock = np.zeros(6)
         self._fs = np.zeros((7, 4))
         self._bs = np.zeros((4, 4), dtype=np.bool_)
@@ -489,10 +522,16 @@ class GaitScheduler:
             "contact_state": _readonly(self._st),
             "control_contact": _readonly(self._control),
         }
-        for name, row in (("phase", _PHASE), ("swing_phase", _SWING_PHASE),
-                          ("stance_phase", _STANCE_PHASE), ("stance_duration", _STANCE_DUR),
-                          ("swing_duration", _SWING_DUR), ("time_in_swing", _T_IN_SWING),
-                          ("time_to_touchdown", _T_TD), ("time_to_liftoff", _T_LO)):
+        for name, row in (
+            ("phase", _PHASE),
+            ("swing_phase", _SWING_PHASE),
+            ("stance_phase", _STANCE_PHASE),
+            ("stance_duration", _STANCE_DUR),
+            ("swing_duration", _SWING_DUR),
+            ("time_in_swing", _T_IN_SWING),
+            ("time_to_touchdown", _T_TD),
+            ("time_to_liftoff", _T_LO),
+        ):
             self._views[name] = _readonly(self._out[row])
         self.reset(gait)
 
@@ -545,21 +584,17 @@ class GaitScheduler:
         bool, legs FR, FL, HR, HL). ``None``: no estimate, contacts follow the schedule
         (the ablation without contact detection)."""
         if contact_estimate is None:
-            _advance(self.dt, self._clock, self._fs, self._bs, self._st, self._cfg,
-                     self._shat, 0)
+            _advance(self.dt, self._clock, self._fs, self._bs, self._st, self._cfg, self._shat, 0)
         else:
             shat = np.asarray(contact_estimate)
             if shat.shape != (4,):
-                raise ValueError(f"contact_estimate shape {shat.shape}: expected (4,) bool "
-                                 f"(FR, FL, HR, HL)")
+                raise ValueError(f"contact_estimate shape {shat.shape}: expected (4,) bool (FR, FL, HR, HL)")
             if shat.dtype != np.bool_:
                 if not np.all(np.isfinite(shat)):
-                    raise ValueError(f"contact_estimate = {contact_estimate!r}: expected "
-                                     f"finite booleans")
+                    raise ValueError(f"contact_estimate = {contact_estimate!r}: expected finite booleans")
                 shat = shat != 0
             self._shat[:] = shat
-            _advance(self.dt, self._clock, self._fs, self._bs, self._st, self._cfg,
-                     self._shat, 1)
+            _advance(self.dt, self._clock, self._fs, self._bs, self._st, self._cfg, self._shat, 1)
         _outputs(self._clock, self._fs, self._bs, self._st, self._out, self._control)
 
     # --- gait changes --------------------------------------------------------------------
@@ -569,13 +604,11 @@ class GaitScheduler:
         re-phase only at their segment boundaries). Setting the current gait again does
         nothing."""
         g = get_gait(gait)
-        tau = self.config.default_transition_time if transition_time is None \
-            else transition_time
+        tau = self.config.default_transition_time if transition_time is None else transition_time
         try:
             tau = float(tau)
         except (TypeError, ValueError):
-            raise ValueError(f"transition_time = {transition_time!r}: expected a number >= 0 s") \
-                from None
+            raise ValueError(f"transition_time = {transition_time!r}: expected a number >= 0 s") from None
         if not (math.isfinite(tau) and tau >= 0.0):
             raise ValueError(f"transition_time = {transition_time!r}: expected a number >= 0 s")
         if g == self._gait:
@@ -609,8 +642,7 @@ class GaitScheduler:
         self._refresh()
 
     # --- MPC contact table -----------------------------------------------------------------
-    def contact_table(self, horizon: int, dt_mpc: float, out: np.ndarray | None = None
-                      ) -> np.ndarray:
+    def contact_table(self, horizon: int, dt_mpc: float, out: np.ndarray | None = None) -> np.ndarray:
         """Predicted ``control_contact`` at ``k · dt_mpc`` ahead, k = 0 … horizon − 1,
         shape (horizon, 4) bool; row 0 is now.
 
@@ -635,12 +667,21 @@ class GaitScheduler:
         if out is None:
             out = np.zeros((horizon, 4), dtype=np.bool_)
         elif out.shape != (horizon, 4) or out.dtype != np.bool_:
-            raise ValueError(f"out: shape {out.shape} dtype {out.dtype}: expected "
-                             f"({horizon}, 4) bool")
+            raise ValueError(f"out: shape {out.shape} dtype {out.dtype}: expected ({horizon}, 4) bool")
         bs = self._bs.copy()
         bs[_FORCED_LATE] = self._st == _LATE
-        _predict(int(horizon), n_sub, self.dt, rem, self._clock.copy(), self._fs.copy(), bs,
-                 self._st.copy(), self._cfg, out)
+        _predict(
+            int(horizon),
+            n_sub,
+            self.dt,
+            rem,
+            self._clock.copy(),
+            self._fs.copy(),
+            bs,
+            self._st.copy(),
+            self._cfg,
+            out,
+        )
         return out
 
     # --- outputs ----------------------------------------------------------------------------

@@ -109,9 +109,20 @@ class Diagnostics:
     """Where this tick's forces came from: ``mpc``, ``mpc_reused``, ``qp``, ``qp_fallback``,
     ``stand``."""
 
-    COUNTERS = ("mpc_solves", "mpc_failures", "qp_solves", "qp_failures", "plan_reuses",
-                "qp_fallbacks", "stand_fallbacks", "estimator_resets", "early_touchdowns",
-                "late_touchdowns", "push_recoveries", "steps_detected")
+    COUNTERS = (
+        "mpc_solves",
+        "mpc_failures",
+        "qp_solves",
+        "qp_failures",
+        "plan_reuses",
+        "qp_fallbacks",
+        "stand_fallbacks",
+        "estimator_resets",
+        "early_touchdowns",
+        "late_touchdowns",
+        "push_recoveries",
+        "steps_detected",
+    )
 
     @property
     def solver_failures(self) -> int:

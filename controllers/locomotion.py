@@ -55,8 +55,13 @@ from controllers.balance_qp import BalanceConfig, BalanceController
 from controllers.command import CommandConfig, CommandFilter
 from controllers.contact import ContactDetector, ContactDetectorConfig, estimate_foot_forces
 from controllers.convex_mpc import ConvexMPC, MPCConfig
-from controllers.estimation import (EstimatorConfig, GroundTruthEstimator, StateEstimate, StateEstimator,
-                                    quaternion_from_rotation)
+from controllers.estimation import (
+    EstimatorConfig,
+    GroundTruthEstimator,
+    StateEstimate,
+    StateEstimator,
+    quaternion_from_rotation,
+)
 from controllers.gait import GAITS, GaitScheduler
 from controllers.interface import ZERO_RESIDUAL, Diagnostics, Residual, StackCommand, StackOutput
 from controllers.posture import fit_ground_plane, plane_posture
@@ -85,7 +90,9 @@ class LocomotionConfig:
     height: float = 0.45
     """Nominal trunk height z0 above the ground, m."""
     mpc_interval: int = 33
-    mpc_gait_q_weights: tuple = (("bound", (5.0, 5.0, 10.0, 5.0, 5.0, 100.0, 0.01, 0.01, 0.3, 3.0, 3.0, 0.5)),)
+    mpc_gait_q_weights: tuple = (
+        ("bound", (5.0, 5.0, 10.0, 5.0, 5.0, 100.0, 0.01, 0.01, 0.3, 3.0, 3.0, 0.5)),
+    )
     """Per-gait MPC state weights replacing ``mpc.q_weights``: the bound's surge within a
     stride needs 3× the velocity weight (stride-averaged velocity RMSE 0.23 → 0.08 m/s at
     1.5 m/s in ``benchmarks/stack_cases.py``)."""
@@ -187,12 +194,15 @@ class LocomotionConfig:
         if not (isinstance(self.mpc_interval, int) and self.mpc_interval >= 1):
             raise ValueError(f"mpc_interval = {self.mpc_interval!r}: expected an int >= 1")
 
-    def replace(self, **changes) -> "LocomotionConfig":
+    def replace(self, **changes) -> LocomotionConfig:
         names = {f.name for f in fields(self)}
         unknown = sorted(set(changes) - names)
         if unknown:
-            raise ValueError(f"unknown LocomotionConfig options {unknown}: expected names from {sorted(names)}")
+            raise ValueError(
+                f"unknown LocomotionConfig options {unknown}: expected names from {sorted(names)}"
+            )
         from dataclasses import replace
+
         return replace(self, **changes)
 
 
@@ -205,10 +215,14 @@ class LocomotionController:
         self.dt = cfg.estimation.dt
         self.kin = LegKinematics(p)
         self.dyn = LegDynamics(p)
-        self.estimator = (StateEstimator(cfg.estimation, p) if cfg.estimator == "kalman"
-                          else GroundTruthEstimator(cfg.estimation, p))
-        self.contact = ContactDetector(cfg.contact if cfg.contact_detection else
-                                       _replace(cfg.contact, enabled=False))
+        self.estimator = (
+            StateEstimator(cfg.estimation, p)
+            if cfg.estimator == "kalman"
+            else GroundTruthEstimator(cfg.estimation, p)
+        )
+        self.contact = ContactDetector(
+            cfg.contact if cfg.contact_detection else _replace(cfg.contact, enabled=False)
+        )
         self.gait = GaitScheduler(cfg.gait, dt=self.dt)
         self.command_filter = CommandFilter(cfg.command)
         self._mpcs: dict[tuple, ConvexMPC] = {}
@@ -283,11 +297,18 @@ class LocomotionController:
             self._initialise(reading)
             standing = self._standing_estimate(reading)
         g = self.gait
-        self.output = StackOutput(command=self.command, estimate=standing, gait_phase=g.phase,
-                                  scheduled_contact=g.scheduled_contact, control_contact=g.control_contact,
-                                  contact_probability=np.asarray(g.scheduled_contact, dtype=float),
-                                  planned_forces=self.forces, footholds=self.footholds,
-                                  diagnostics=self.diagnostics, ticks=0)
+        self.output = StackOutput(
+            command=self.command,
+            estimate=standing,
+            gait_phase=g.phase,
+            scheduled_contact=g.scheduled_contact,
+            control_contact=g.control_contact,
+            contact_probability=np.asarray(g.scheduled_contact, dtype=float),
+            planned_forces=self.forces,
+            footholds=self.footholds,
+            diagnostics=self.diagnostics,
+            ticks=0,
+        )
         return self.output
 
     def _standing_estimate(self, reading: SensorReading) -> StateEstimate:
@@ -300,10 +321,17 @@ class LocomotionController:
         p_rel, _ = self.kin.forward(reading.q)
         pos = np.array([0.0, 0.0, -p_rel[:, 2].mean() + self.params.foot_radius])
         roll, pitch = math.atan2(R[2, 1], R[2, 2]), math.asin(max(-1.0, min(1.0, -R[2, 0])))
-        return StateEstimate(position=pos, velocity=np.zeros(3), rotation=R,
-                             quaternion=quaternion_from_rotation(R), rpy=np.array([roll, pitch, 0.0]),
-                             omega_world=R @ reading.gyro, omega_body=reading.gyro.copy(),
-                             foot_positions=pos + p_rel @ R.T, acceleration_world=np.zeros(3))
+        return StateEstimate(
+            position=pos,
+            velocity=np.zeros(3),
+            rotation=R,
+            quaternion=quaternion_from_rotation(R),
+            rpy=np.array([roll, pitch, 0.0]),
+            omega_world=R @ reading.gyro,
+            omega_body=reading.gyro.copy(),
+            foot_positions=pos + p_rel @ R.T,
+            acceleration_world=np.zeros(3),
+        )
 
     def _initialise(self, reading: SensorReading) -> None:
         p_rel, _ = self.kin.forward(reading.q)
@@ -311,11 +339,15 @@ class LocomotionController:
             p_rel = p_rel - np.array([0.0, 0.0, self.params.foot_radius])
             z0 = -p_rel[:, 2].mean()
             if abs(np.linalg.norm(reading.accel) - GRAVITY) < 0.2 * GRAVITY:
-                self.estimator.reset(accel=reading.accel, p_rel_body=p_rel.copy(),
-                                     position=np.array([0.0, 0.0, z0]))
+                self.estimator.reset(
+                    accel=reading.accel, p_rel_body=p_rel.copy(), position=np.array([0.0, 0.0, z0])
+                )
             else:  # not at rest (e.g. dropped): assume level until the filter de-drifts
-                self.estimator.reset(quaternion=np.array([1.0, 0.0, 0.0, 0.0]),
-                                     p_rel_body=p_rel.copy(), position=np.array([0.0, 0.0, z0]))
+                self.estimator.reset(
+                    quaternion=np.array([1.0, 0.0, 0.0, 0.0]),
+                    p_rel_body=p_rel.copy(),
+                    position=np.array([0.0, 0.0, z0]),
+                )
         else:
             self.estimator.reset()
         # Foothold memory for the posture plane: the feet where they stand now.
@@ -384,8 +416,14 @@ class LocomotionController:
         return math.hypot(vx, vy) <= self.config.rough_speed_gate
 
     # ------------------------------------------------------------------------------------
-    def step(self, reading: SensorReading, command: StackCommand | None = None,
-             residual: Residual | None = None, *, truth: GroundTruth | None = None) -> StackOutput:
+    def step(
+        self,
+        reading: SensorReading,
+        command: StackCommand | None = None,
+        residual: Residual | None = None,
+        *,
+        truth: GroundTruth | None = None,
+    ) -> StackOutput:
         """One 1 kHz tick: sensors, the operator's command and a residual in; leg commands,
         the estimate, gait and contact state, plans and diagnostics out. ``truth`` is read
         only with ``estimator='ground-truth'`` (an ablation) and is needed every tick then.
@@ -442,19 +480,32 @@ class LocomotionController:
             t = self._truth
             if t is None:
                 raise RuntimeError("estimator='ground-truth' needs step(..., truth=...) every tick")
-            self.estimator.set_truth(t.position, t.velocity_world, t.quaternion, t.omega_body,
-                                     foot_positions=t.foot_positions_world)
+            self.estimator.set_truth(
+                t.position,
+                t.velocity_world,
+                t.quaternion,
+                t.omega_body,
+                foot_positions=t.foot_positions_world,
+            )
         # The kinematic measurements refer to the foot's material contact point, which is
         # at rest in rolling contact, not to the sphere centre, which rolls forward at
         # r·ω_shank (≈ 7 cm/s at a 1.5 m/s trot): p_c = p + d, ṗ_c = ṗ + ω_shank × d with
         # d = −r Rᵀ e_z, using the previous tick's orientation.
-        contact_point_measurements(q, qd, p_rel, jac, self._R_prev[2], p.foot_radius,
-                                   self._p_contact, self._v_rel, self._v_contact)
+        contact_point_measurements(
+            q, qd, p_rel, jac, self._R_prev[2], p.foot_radius, self._p_contact, self._v_rel, self._v_contact
+        )
         # Slip guard: a stance foot whose contact point moves (by the last estimate) faster
         # than ``slip_speed`` is sliding (on a riser, an edge): not a fixed point for eq. (21)–(23).
         if self.estimate is not None:
-            _slip_guard(self.estimate.velocity, reading.gyro, self._p_contact, self._v_contact,
-                        self._R_prev, cfg.slip_speed, trust)
+            _slip_guard(
+                self.estimate.velocity,
+                reading.gyro,
+                self._p_contact,
+                self._v_contact,
+                self._R_prev,
+                cfg.slip_speed,
+                trust,
+            )
         if self._rough():
             # Over steps the flat-ground assumption is wrong: the contact height is the
             # ground plane through the footholds, weakly trusted (it only stops drift).
@@ -464,8 +515,9 @@ class LocomotionController:
             height_trust = trust * cfg.rough_height_trust
         else:
             height_trust = trust
-        est = self.estimator.update(reading.gyro, reading.accel, self._p_contact, self._v_contact,
-                                    trust, contact_height, height_trust)
+        est = self.estimator.update(
+            reading.gyro, reading.accel, self._p_contact, self._v_contact, trust, contact_height, height_trust
+        )
         self._R_prev = est.rotation
         self.diagnostics.estimator_resets = self.estimator.numerical_resets
         self.estimate = est
@@ -531,8 +583,10 @@ class LocomotionController:
             self._posture_key = key
             roll_p, pitch_p = plane_posture(self.plane, ref.yaw)
             lim, rlim = cfg.posture_max, cfg.posture_roll_max
-            self.posture_des = (min(max(cfg.posture_gain * roll_p, -rlim), rlim),
-                                min(max(cfg.posture_gain * pitch_p, -lim), lim))
+            self.posture_des = (
+                min(max(cfg.posture_gain * roll_p, -rlim), rlim),
+                min(max(cfg.posture_gain * pitch_p, -lim), lim),
+            )
         roll_d, pitch_d = self.posture_des
         z_ground = float(a0 + a1 * est.position[0] + a2 * est.position[1])
         z_des = z_ground + (cfg.rough_height if self._rough() else cfg.height)
@@ -565,13 +619,39 @@ class LocomotionController:
         rough = self._rough()
         apex = (sc.rough_apex if rough else sc.apex) + res.apex
         dyn = self.dyn
-        leg_commands_kernel(stance, liftoff, late, late_time, gait.swing_phase, gait.swing_duration,
-                            gait.stance_duration, R, est.position, est.velocity, est.omega_body,
-                            float(yaw), p_rel, foot_world, ref.velocity_world, float(ref.yaw_rate),
-                            self.plane, apex, res.footholds, self.swing_start, self.footholds, forces,
-                            dyn.lambda_, dyn.jacobian, dyn.jdot_qdot, dyn.nle, self.nominal_feet,
-                            sc.rough_lift_delay if rough else 0.0, sc.rough_up if rough else 0.5,
-                            self._leg_constants, data)
+        leg_commands_kernel(
+            stance,
+            liftoff,
+            late,
+            late_time,
+            gait.swing_phase,
+            gait.swing_duration,
+            gait.stance_duration,
+            R,
+            est.position,
+            est.velocity,
+            est.omega_body,
+            float(yaw),
+            p_rel,
+            foot_world,
+            ref.velocity_world,
+            float(ref.yaw_rate),
+            self.plane,
+            apex,
+            res.footholds,
+            self.swing_start,
+            self.footholds,
+            forces,
+            dyn.lambda_,
+            dyn.jacobian,
+            dyn.jdot_qdot,
+            dyn.nle,
+            self.nominal_feet,
+            sc.rough_lift_delay if rough else 0.0,
+            sc.rough_up if rough else 0.5,
+            self._leg_constants,
+            data,
+        )
         data[10] = res.torques.reshape(4, 3)
         self._last_stance = stance
         self._prev_swing = swing
@@ -595,8 +675,11 @@ class LocomotionController:
     def _mpc_forces(self, est, ref, r_feet, stance, roll_d, pitch_d, z_des):
         cfg = self.config
         mcfg = cfg.mpc
-        replan = (self._plan is None or self.tick % cfg.mpc_interval == 0 or
-                  (cfg.replan_on_contact_change and (stance != self._last_stance).any()))
+        replan = (
+            self._plan is None
+            or self.tick % cfg.mpc_interval == 0
+            or (cfg.replan_on_contact_change and (stance != self._last_stance).any())
+        )
         if replan:
             x0 = np.concatenate([est.rpy, est.position, est.omega_world, est.velocity, [GRAVITY]])
             x_ref = self.command_filter.trajectory(mcfg.horizon, mcfg.dt, z_des, roll_d, pitch_d)
@@ -635,15 +718,15 @@ class LocomotionController:
 
     def _fallback_qp(self, est, ref, r_feet, stance, roll_d, pitch_d, z_des):
         self.diagnostics.qp_fallbacks += 1
-        forces = self._qp_forces(est, ref, r_feet, stance, roll_d, pitch_d, z_des,
-                                 est.position + r_feet)
+        forces = self._qp_forces(est, ref, r_feet, stance, roll_d, pitch_d, z_des, est.position + r_feet)
         self.diagnostics.force_source = "qp_fallback"
         return forces
 
     def _qp_forces(self, est, ref, r_feet, stance, roll_d, pitch_d, z_des, foot_world):
         gait = self.gait
-        com_xy, _ = predictive_support_polygon(foot_world[:, :2], gait.phase, gait.scheduled_contact,
-                                               self.config.support_polygon)
+        com_xy, _ = predictive_support_polygon(
+            foot_world[:, :2], gait.phase, gait.scheduled_contact, self.config.support_polygon
+        )
         # The support polygon sets the CoM target in the direction of travel only when the
         # robot is not commanded to move; with a velocity command, the reference position
         # leads and the polygon biases it (paper Sec. III-F).
@@ -652,8 +735,18 @@ class LocomotionController:
         p_des[:2] = 0.5 * (p_des[:2] + com_xy) if moving else com_xy
         R_des = rotation_from_rpy(roll_d, pitch_d, ref.yaw)
         omega_des = np.array([0.0, 0.0, ref.yaw_rate])
-        sol = self.balance.compute(est.position, est.velocity, est.rotation, est.omega_world,
-                                   p_des, ref.velocity_world, R_des, omega_des, r_feet, stance)
+        sol = self.balance.compute(
+            est.position,
+            est.velocity,
+            est.rotation,
+            est.omega_world,
+            p_des,
+            ref.velocity_world,
+            R_des,
+            omega_des,
+            r_feet,
+            stance,
+        )
         d = self.diagnostics
         d.qp_solves += 1
         d.qp_solve_times_s.append(sol.solve_time_s)
@@ -683,8 +776,9 @@ def _feet_in_world(position, R, p_rel, plane, foot_radius, foot_world, heights):
     plane z = a0 + a1 x + a2 y (contact points: less the foot radius)."""
     for i in range(4):
         for a in range(3):
-            foot_world[i, a] = position[a] + (R[a, 0] * p_rel[i, 0] + R[a, 1] * p_rel[i, 1]
-                                              + R[a, 2] * p_rel[i, 2])
+            foot_world[i, a] = position[a] + (
+                R[a, 0] * p_rel[i, 0] + R[a, 1] * p_rel[i, 1] + R[a, 2] * p_rel[i, 2]
+            )
         ground = plane[0] + plane[1] * foot_world[i, 0] + plane[2] * foot_world[i, 1] + foot_radius
         heights[i] = foot_world[i, 2] - ground
 
@@ -720,4 +814,5 @@ def _foot_trust_kernel(standing, scheduled, control, phase, out):
 
 def _replace(cfg, **changes):
     from dataclasses import replace
+
     return replace(cfg, **changes)

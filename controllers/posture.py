@@ -68,8 +68,9 @@ def fit_ground_plane(footholds, min_spread: float = 1e-3) -> np.ndarray:
         raise ValueError(f"footholds has shape {p.shape}: expected (N, 3) with N >= 1, e.g. (4, 3)")
     if not np.isfinite(p).all():
         raise ValueError(f"footholds = {p!r}: expected finite values (no NaN or inf)")
-    if not (isinstance(min_spread, (int, float, np.floating)) and math.isfinite(min_spread)
-            and min_spread >= 0):
+    if not (
+        isinstance(min_spread, (int, float, np.floating)) and math.isfinite(min_spread) and min_spread >= 0
+    ):
         raise ValueError(f"min_spread = {min_spread!r}: expected a finite number >= 0")
     out = np.empty(3)
     _fit_plane_kernel(np.ascontiguousarray(p), float(min_spread), out)
@@ -107,8 +108,8 @@ def _fit_plane_kernel(p, min_spread, out):
     lam_big = mid + disc
     lam_small = mid - disc
     theta = 0.5 * math.atan2(2.0 * b, a - c)
-    ux, uy = math.cos(theta), math.sin(theta)      # eigenvector of lam_big
-    vx, vy = -uy, ux                                # eigenvector of lam_small
+    ux, uy = math.cos(theta), math.sin(theta)  # eigenvector of lam_big
+    vx, vy = -uy, ux  # eigenvector of lam_small
     cutoff = max(n * min_spread * min_spread, 1e-12 * max(lam_big, 0.0), 1e-300)
     s1 = s2 = 0.0
     if lam_big > cutoff:

@@ -43,8 +43,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["SupportPolygonConfig", "support_weights", "predictive_support_polygon",
-           "CCW_NEXT", "CW_NEXT"]
+__all__ = ["SupportPolygonConfig", "support_weights", "predictive_support_polygon", "CCW_NEXT", "CW_NEXT"]
 
 #: Counterclockwise (+) neighbour of each leg FR, FL, HR, HL (order FR → FL → HL → HR).
 CCW_NEXT = np.array([1, 3, 0, 2])
@@ -78,8 +77,12 @@ class SupportPolygonConfig:
     def __post_init__(self) -> None:
         for name in ("sigma_c0", "sigma_c1", "sigma_s0", "sigma_s1"):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) \
-                    or not math.isfinite(v) or v <= 0:
+            if (
+                isinstance(v, bool)
+                or not isinstance(v, (int, float, np.floating, np.integer))
+                or not math.isfinite(v)
+                or v <= 0
+            ):
                 raise ValueError(f"SupportPolygonConfig.{name} = {v!r}: expected a finite number > 0")
         v = self.weight_floor
         if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) or not 0 < v < 1e-3:
@@ -110,8 +113,9 @@ def _check_phase_contact(phase, scheduled_contact) -> tuple[list, list]:
     return ph_list, sc_list
 
 
-def support_weights(phase, scheduled_contact, config: SupportPolygonConfig = SupportPolygonConfig()
-                    ) -> np.ndarray:
+def support_weights(
+    phase, scheduled_contact, config: SupportPolygonConfig = SupportPolygonConfig()
+) -> np.ndarray:
     """Weights Φ (4,) of paper eq. (10)–(12), legs FR, FL, HR, HL.
 
     Args:
@@ -133,15 +137,15 @@ def _weights(ph: list, sc: list, c: SupportPolygonConfig) -> list:
     for i in range(4):
         p = ph[i]
         if sc[i]:
-            out[i] = 0.5 * (erf(p * kc0) + erf((1.0 - p) * kc1))                 # eq. (10)
+            out[i] = 0.5 * (erf(p * kc0) + erf((1.0 - p) * kc1))  # eq. (10)
         else:
-            out[i] = 0.5 * (2.0 + erf(-p * ks0) + erf((p - 1.0) * ks1))          # eq. (11)
-    return out                                                                   # eq. (12)
+            out[i] = 0.5 * (2.0 + erf(-p * ks0) + erf((p - 1.0) * ks1))  # eq. (11)
+    return out  # eq. (12)
 
 
-def predictive_support_polygon(foot_xy, phase, scheduled_contact,
-                               config: SupportPolygonConfig = SupportPolygonConfig()
-                               ) -> tuple[np.ndarray, np.ndarray]:
+def predictive_support_polygon(
+    foot_xy, phase, scheduled_contact, config: SupportPolygonConfig = SupportPolygonConfig()
+) -> tuple[np.ndarray, np.ndarray]:
     """Desired CoM position and polygon vertices, paper eq. (13)–(15).
 
     Args:
@@ -177,9 +181,9 @@ def predictive_support_polygon(foot_xy, phase, scheduled_contact,
         vertex = []
         for k in range(2):
             pi = xy[i][k]
-            xi_minus = wi * pi + (1.0 - wi) * xy[m][k]                           # eq. (13)
+            xi_minus = wi * pi + (1.0 - wi) * xy[m][k]  # eq. (13)
             xi_plus = wi * pi + (1.0 - wi) * xy[n][k]
-            vertex.append((wi * pi + wm * xi_minus + wp * xi_plus) / den)        # eq. (14)
+            vertex.append((wi * pi + wm * xi_minus + wp * xi_plus) / den)  # eq. (14)
         verts.append(vertex)
     com_xy = np.array([sum(v[0] for v in verts) / 4.0, sum(v[1] for v in verts) / 4.0])  # eq. (15)
     return com_xy, np.array(verts)

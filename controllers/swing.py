@@ -67,10 +67,17 @@ class SwingConfig:
                 raise ValueError(f"SwingConfig.{name} = {v!r}: expected a positive finite number")
 
 
-def raibert_foothold(hip_world: np.ndarray, v_world: np.ndarray, v_des_world: np.ndarray,
-                     stance_time: float, z0: float, yaw_rate_des: float = 0.0,
-                     hip_from_com_world: np.ndarray | None = None, capture_gain: float = 1.0,
-                     max_step: float = 0.3) -> np.ndarray:
+def raibert_foothold(
+    hip_world: np.ndarray,
+    v_world: np.ndarray,
+    v_des_world: np.ndarray,
+    stance_time: float,
+    z0: float,
+    yaw_rate_des: float = 0.0,
+    hip_from_com_world: np.ndarray | None = None,
+    capture_gain: float = 1.0,
+    max_step: float = 0.3,
+) -> np.ndarray:
     """Eq. (6) in x–y for one foot: the hip location plus the Raibert and capture-point
     terms. Returns an (x, y) foothold in the world frame.
 
@@ -79,7 +86,8 @@ def raibert_foothold(hip_world: np.ndarray, v_world: np.ndarray, v_des_world: np
     Raibert term, as the MIT code does).
     """
     step = 0.5 * stance_time * v_des_world[:2] + capture_gain * math.sqrt(z0 / GRAVITY) * (
-        v_world[:2] - v_des_world[:2])
+        v_world[:2] - v_des_world[:2]
+    )
     if hip_from_com_world is not None and yaw_rate_des != 0.0:
         ang = 0.5 * stance_time * yaw_rate_des
         c, s = math.cos(ang), math.sin(ang)
@@ -108,13 +116,21 @@ class SwingTrajectory:
         self.duration = max(float(duration), 1e-3)
         self.apex = apex
 
-    def evaluate(self, phase: float, p_out: np.ndarray, v_out: np.ndarray, a_out: np.ndarray,
-                 lift_delay: float = 0.0, up: float = 0.5) -> None:
+    def evaluate(
+        self,
+        phase: float,
+        p_out: np.ndarray,
+        v_out: np.ndarray,
+        a_out: np.ndarray,
+        lift_delay: float = 0.0,
+        up: float = 0.5,
+    ) -> None:
         """Position, velocity, acceleration at swing phase ∈ [0, 1] (world frame): cubic
         blend 3φ² − 2φ³ in x–y; z up to ``apex`` above the higher end point, then down
         (``lift_delay``/``up``: the obstacle swing, see ``_swing_reference``)."""
-        _swing_reference(self.start, self.end, self.duration, self.apex, float(phase),
-                         p_out, v_out, a_out, lift_delay, up)
+        _swing_reference(
+            self.start, self.end, self.duration, self.apex, float(phase), p_out, v_out, a_out, lift_delay, up
+        )
 
 
 @njit(cache=True)
@@ -162,8 +178,8 @@ def operational_space_inertia(mass, jac, lam_out):
             for c in range(3):
                 acc = 0.0
                 for k in range(3):
-                    for l in range(3):
-                        acc += j[r, k] * m_inv[k, l] * j[c, l]
+                    for q in range(3):
+                        acc += j[r, k] * m_inv[k, q] * j[c, q]
                 op[r, c] = acc
             op[r, r] += 1e-6
         if not _inv3(op, lam_out[leg]):
@@ -256,13 +272,13 @@ def _leg_rnea(q, qd, qdd, base_acc, offsets, axes, masses, coms, inertias, R, w,
         _cross(dw[i], c, t1)
         for k in range(3):
             f[i, k] = m * (acc[i, k] + t1[k] + t2[k])
-        I = inertias[i]
+        inertia = inertias[i]
         for k in range(3):
-            t1[k] = I[k] * w[i, k]
+            t1[k] = inertia[k] * w[i, k]
         _cross(w[i], t1, t2)
         _cross(c, f[i], t1)
         for k in range(3):
-            n[i, k] = I[k] * dw[i, k] + t2[k] + t1[k]
+            n[i, k] = inertia[k] * dw[i, k] + t2[k] + t1[k]
     for i in range(2, -1, -1):
         if i < 2:
             Rc = R[i + 1]
@@ -277,8 +293,9 @@ def _leg_rnea(q, qd, qdd, base_acc, offsets, axes, masses, coms, inertias, R, w,
 
 
 @njit(cache=True)
-def leg_dynamics_kernel(q, qd, gravity_body, offsets, axes, masses, coms, inertias, armature,
-                        mass_out, nle_out, scratch):
+def leg_dynamics_kernel(
+    q, qd, gravity_body, offsets, axes, masses, coms, inertias, armature, mass_out, nle_out, scratch
+):
     """Joint-space inertia (12×12, block-diagonal) and C q̇ + G (12,) of the four legs on
     a fixed trunk, in closed form (Pinocchio's CRBA and RNEA are the tested reference).
     ``scratch``: (36, 3) work space."""
@@ -299,17 +316,51 @@ def leg_dynamics_kernel(q, qd, gravity_body, offsets, axes, masses, coms, inerti
         base[k] = -gravity_body[k]
     for leg in range(4):
         b = 3 * leg
-        ql = q[b:b + 3]
-        _leg_rnea(ql, qd[b:b + 3], zero, base, offsets[leg], axes, masses, coms[leg], inertias,
-                  R, w, dw, acc, f, n, tau, tmp)
+        ql = q[b : b + 3]
+        _leg_rnea(
+            ql,
+            qd[b : b + 3],
+            zero,
+            base,
+            offsets[leg],
+            axes,
+            masses,
+            coms[leg],
+            inertias,
+            R,
+            w,
+            dw,
+            acc,
+            f,
+            n,
+            tau,
+            tmp,
+        )
         for i in range(3):
             nle_out[b + i] = tau[i]
         for j in range(3):
             for k in range(3):
                 unit[k] = 0.0
             unit[j] = 1.0
-            _leg_rnea(ql, zero, unit, zero, offsets[leg], axes, masses, coms[leg], inertias,
-                      R, w, dw, acc, f, n, tau, tmp)
+            _leg_rnea(
+                ql,
+                zero,
+                unit,
+                zero,
+                offsets[leg],
+                axes,
+                masses,
+                coms[leg],
+                inertias,
+                R,
+                w,
+                dw,
+                acc,
+                f,
+                n,
+                tau,
+                tmp,
+            )
             for i in range(3):
                 mass_out[b + i, b + j] = tau[i]
             mass_out[b + j, b + j] += armature[j]
@@ -375,8 +426,20 @@ class LegDynamics:
         self._scratch = np.zeros((36, 3))
 
     def update(self, q: np.ndarray, qd: np.ndarray, gravity_body: np.ndarray) -> None:
-        leg_dynamics_kernel(q, qd, gravity_body, self._offsets, self._axes, self._masses, self._coms,
-                            self._inertias, self._armature, self.mass, self.nle, self._scratch)
+        leg_dynamics_kernel(
+            q,
+            qd,
+            gravity_body,
+            self._offsets,
+            self._axes,
+            self._masses,
+            self._coms,
+            self._inertias,
+            self._armature,
+            self.mass,
+            self.nle,
+            self._scratch,
+        )
         # The foot Jacobian and J̇ q̇ in closed form (``cheetah3_gym.kinematics``; a test
         # holds them equal to Pinocchio's frame Jacobian and classical acceleration).
         k = self._kin
@@ -388,7 +451,10 @@ class LegDynamics:
         """Eq. (7): τ_ff = Jᵀ Λ (a_ref − J̇ q̇) + C q̇ + G for one leg (after ``update``)."""
         del qd_leg  # J̇ q̇ was computed in ``update`` with the same q̇
         jac = self.jacobian[leg]
-        return jac.T @ (self.lambda_[leg] @ (acc_ref_body - self.jdot_qdot[leg])) + self.nle[3 * leg:3 * leg + 3]
+        return (
+            jac.T @ (self.lambda_[leg] @ (acc_ref_body - self.jdot_qdot[leg]))
+            + self.nle[3 * leg : 3 * leg + 3]
+        )
 
     def gains(self, leg: int, config: SwingConfig) -> tuple[np.ndarray, np.ndarray]:
         """Eq. (9): diagonal K_p = ω² Λ_jj and K_d = 2 ζ ω Λ_jj (capped)."""
@@ -434,23 +500,75 @@ def _swing_reference(start, end, T, apex, phase, p_out, v_out, a_out, lift_delay
     a_out[2] = (6.0 - 12.0 * u) / (Tz * Tz) * (hi - lo)
 
 
-LEG_COMMAND_CONSTANTS = ("z0", "foot_radius", "capture_gain", "max_step", "search_speed", "search_depth",
-                         "omega_des", "zeta", "kp_max", "stance_kd")
+LEG_COMMAND_CONSTANTS = (
+    "z0",
+    "foot_radius",
+    "capture_gain",
+    "max_step",
+    "search_speed",
+    "search_depth",
+    "omega_des",
+    "zeta",
+    "kp_max",
+    "stance_kd",
+)
 """Order of ``leg_commands_kernel``'s ``prm``: the controller's constants (``leg_command_constants``)."""
 
 
 def leg_command_constants(config: SwingConfig, z0: float, foot_radius: float, stance_kd: float) -> np.ndarray:
     """``prm`` of ``leg_commands_kernel`` (``LEG_COMMAND_CONSTANTS``), built once per controller."""
     c = config
-    return np.array([z0, foot_radius, c.capture_gain, c.max_step, c.search_speed, c.search_depth,
-                     c.omega_des, c.zeta, c.kp_max, stance_kd], dtype=float)
+    return np.array(
+        [
+            z0,
+            foot_radius,
+            c.capture_gain,
+            c.max_step,
+            c.search_speed,
+            c.search_depth,
+            c.omega_des,
+            c.zeta,
+            c.kp_max,
+            stance_kd,
+        ],
+        dtype=float,
+    )
 
 
 @njit(cache=True)
-def leg_commands_kernel(stance, liftoff, late, late_time, swing_phase, swing_T, stance_T,
-                        R, p_b, v_b, w_body, yaw, p_rel, foot_world, v_ref, yaw_rate_ref,
-                        plane, apex, res_footholds, traj_start, footholds, forces, lam, jac,
-                        jdot_qdot, nle, nominal_feet, lift_delay, up, prm, cmd):
+def leg_commands_kernel(
+    stance,
+    liftoff,
+    late,
+    late_time,
+    swing_phase,
+    swing_T,
+    stance_T,
+    R,
+    p_b,
+    v_b,
+    w_body,
+    yaw,
+    p_rel,
+    foot_world,
+    v_ref,
+    yaw_rate_ref,
+    plane,
+    apex,
+    res_footholds,
+    traj_start,
+    footholds,
+    forces,
+    lam,
+    jac,
+    jdot_qdot,
+    nle,
+    nominal_feet,
+    lift_delay,
+    up,
+    prm,
+    cmd,
+):
     """All four legs' commands for one tick (Fig. 3: forces for stance legs, Cartesian
     swing tracking with feedforward for swing legs), written into the packed ``cmd``
     (11, 4, 3) of a ``LegCommand`` (which must be zero on entry). ``prm``: the constants
@@ -478,7 +596,9 @@ def leg_commands_kernel(stance, liftoff, late, late_time, swing_phase, swing_T, 
         pr = p_rel[leg]
         if stance[leg]:
             for a in range(3):
-                cmd[4, leg, a] = -(R[0, a] * forces[leg, 0] + R[1, a] * forces[leg, 1] + R[2, a] * forces[leg, 2])
+                cmd[4, leg, a] = -(
+                    R[0, a] * forces[leg, 0] + R[1, a] * forces[leg, 1] + R[2, a] * forces[leg, 2]
+                )
                 cmd[0, leg, a] = pr[a]
                 cmd[3, leg, a] = stance_kd
             # −v_b − ω × p_rel
@@ -529,8 +649,18 @@ def leg_commands_kernel(stance, liftoff, late, late_time, swing_phase, swing_T, 
             aw[1] = 0.0
             aw[2] = 0.0
         else:
-            _swing_reference(traj_start[leg], footholds[leg], swing_T[leg], apex[leg],
-                             swing_phase[leg], pw, vw, aw, lift_delay, up)
+            _swing_reference(
+                traj_start[leg],
+                footholds[leg],
+                swing_T[leg],
+                apex[leg],
+                swing_phase[leg],
+                pw,
+                vw,
+                aw,
+                lift_delay,
+                up,
+            )
         # --- world → body ------------------------------------------------------------
         for a in range(3):
             tmp[a] = pw[a] - p_b[a]

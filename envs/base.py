@@ -257,12 +257,14 @@ def _check_choice(name: str, value, choices) -> None:
 
 def _is_real(value) -> bool:
     """A real number: Python or numpy int or float, not a bool."""
-    return (isinstance(value, (int, float, np.integer, np.floating))
-            and not isinstance(value, (bool, np.bool_)))
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(
+        value, (bool, np.bool_)
+    )
 
 
-def _check_number(name: str, value, lo: float | None = None, hi: float | None = None,
-                  lo_open: bool = False) -> float:
+def _check_number(
+    name: str, value, lo: float | None = None, hi: float | None = None, lo_open: bool = False
+) -> float:
     if not _is_real(value) or not math.isfinite(value):
         raise ValueError(f"{name} = {value!r}: expected a finite number")
     v = float(value)
@@ -298,19 +300,35 @@ class Cheetah3Env(gym.Env):
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
 
-    def __init__(self, *, controller: str = "mpc", gait: str = "trot", estimator: str = "kalman",
-                 contact_detection: bool = True, knees: str = "forward",
-                 residual: str | None = None, residual_scale: float = 1.0,
-                 policy_rate: float = 50.0, stand_s: float = 0.5, ramp_s: float = 1.0,
-                 operator_gain: float = 0.0, sensor_noise: bool = True,
-                 randomization: Randomization | None = None,
-                 reward_weights: RewardWeights | dict | None = None,
-                 render_mode: str | None = None, width: int = 640, height: int = 480,
-                 params: Cheetah3Params | None = None, locomotion_config=None, **unknown: Any):
+    def __init__(
+        self,
+        *,
+        controller: str = "mpc",
+        gait: str = "trot",
+        estimator: str = "kalman",
+        contact_detection: bool = True,
+        knees: str = "forward",
+        residual: str | None = None,
+        residual_scale: float = 1.0,
+        policy_rate: float = 50.0,
+        stand_s: float = 0.5,
+        ramp_s: float = 1.0,
+        operator_gain: float = 0.0,
+        sensor_noise: bool = True,
+        randomization: Randomization | None = None,
+        reward_weights: RewardWeights | dict | None = None,
+        render_mode: str | None = None,
+        width: int = 640,
+        height: int = 480,
+        params: Cheetah3Params | None = None,
+        locomotion_config=None,
+        **unknown: Any,
+    ):
         if unknown:
             valid = sorted(self.valid_keywords())
-            raise ValueError(f"unknown keyword(s) {sorted(unknown)} for {type(self).__name__}: "
-                             f"expected names from {valid}")
+            raise ValueError(
+                f"unknown keyword(s) {sorted(unknown)} for {type(self).__name__}: expected names from {valid}"
+            )
         from controllers.gait import GAITS
         from controllers.locomotion import LocomotionConfig, LocomotionController
 
@@ -332,8 +350,9 @@ class Cheetah3Env(gym.Env):
         # At most 1000 control ticks (1 s) per step: a slower policy is not a locomotion policy.
         policy_rate = _check_number("policy_rate", policy_rate, 1.0, 1000.0)
         if randomization is not None and not isinstance(randomization, Randomization):
-            raise ValueError(f"randomization = {randomization!r}: expected a "
-                             "cheetah3_gym.simulator.Randomization or None")
+            raise ValueError(
+                f"randomization = {randomization!r}: expected a cheetah3_gym.simulator.Randomization or None"
+            )
         if reward_weights is None:
             reward_weights = RewardWeights()
         elif isinstance(reward_weights, dict):
@@ -352,24 +371,33 @@ class Cheetah3Env(gym.Env):
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not 16 <= v <= 4096:
                 raise ValueError(f"{name} = {v!r}: expected an int in [16, 4096] pixels")
         if params is not None and not isinstance(params, Cheetah3Params):
-            raise ValueError(f"params = {params!r}: expected a cheetah3_gym.params.Cheetah3Params "
-                             "or None (the default parameters)")
+            raise ValueError(
+                f"params = {params!r}: expected a cheetah3_gym.params.Cheetah3Params "
+                "or None (the default parameters)"
+            )
 
         sim_cfg = SimConfig(sensor_noise=sensor_noise, randomization=randomization or Randomization())
         ratio = sim_cfg.control_rate / policy_rate
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
-            raise ValueError(f"policy_rate = {policy_rate!r}: expected a rate that divides the "
-                             f"{sim_cfg.control_rate:g} Hz control rate (e.g. 25, 50, 100, 200)")
+            raise ValueError(
+                f"policy_rate = {policy_rate!r}: expected a rate that divides the "
+                f"{sim_cfg.control_rate:g} Hz control rate (e.g. 25, 50, 100, 200)"
+            )
         self.ticks_per_step = int(round(ratio))
         self.policy_rate = sim_cfg.control_rate / self.ticks_per_step
         self.metadata = dict(self.metadata)
-        self.metadata["render_fps"] = (int(self.policy_rate) if float(self.policy_rate).is_integer()
-                                       else self.policy_rate)
+        self.metadata["render_fps"] = (
+            int(self.policy_rate) if float(self.policy_rate).is_integer() else self.policy_rate
+        )
 
         if locomotion_config is not None:
             controller, estimator, contact_detection, knees = _merge_locomotion_config(
-                locomotion_config, controller=controller, estimator=estimator,
-                contact_detection=contact_detection, knees=knees)
+                locomotion_config,
+                controller=controller,
+                estimator=estimator,
+                contact_detection=contact_detection,
+                knees=knees,
+            )
         self.controller_name, self.gait_name, self.estimator_name = controller, gait, estimator
         self.contact_detection, self.knees = contact_detection, knees
         self.residual = residual
@@ -382,13 +410,19 @@ class Cheetah3Env(gym.Env):
         vis = self.model.vis.global_
         for name, v, most in (("width", width, vis.offwidth), ("height", height, vis.offheight)):
             if v > most:
-                raise ValueError(f"{name} = {v!r}: expected at most {most} pixels (the model's "
-                                 f"offscreen buffer is {vis.offwidth}x{vis.offheight})")
+                raise ValueError(
+                    f"{name} = {v!r}: expected at most {most} pixels (the model's "
+                    f"offscreen buffer is {vis.offwidth}x{vis.offheight})"
+                )
         self.dt = self.ticks_per_step * self.sim.control_dt
         base_config = locomotion_config if locomotion_config is not None else LocomotionConfig()
-        self.loco_config = base_config.replace(controller=controller, estimator=estimator,
-                                               contact_detection=contact_detection, knees=knees,
-                                               gait="stand")
+        self.loco_config = base_config.replace(
+            controller=controller,
+            estimator=estimator,
+            contact_detection=contact_detection,
+            knees=knees,
+            gait="stand",
+        )
         self._controller_cls = LocomotionController
         self.controller = LocomotionController(self.loco_config, self.params)
         self._out = self.controller.output
@@ -422,8 +456,10 @@ class Cheetah3Env(gym.Env):
             from envs.rendering import has_display
 
             if not has_display():
-                raise RuntimeError("render_mode='human' needs a display (DISPLAY and WAYLAND_DISPLAY "
-                                   "are unset): use render_mode='rgb_array' for offscreen frames")
+                raise RuntimeError(
+                    "render_mode='human' needs a display (DISPLAY and WAYLAND_DISPLAY "
+                    "are unset): use render_mode='rgb_array' for offscreen frames"
+                )
         self.render_mode = render_mode
         self._width, self._height = int(width), int(height)
         self._renderer = None
@@ -465,8 +501,9 @@ class Cheetah3Env(gym.Env):
     operator_clip = (0.3, 0.3)
     """Largest operator correction: (m/s, rad/s)."""
 
-    def _operator(self, vx: float, x_target: float | None = None,
-                  y_line: float = 0.0) -> tuple[float, float, float]:
+    def _operator(
+        self, vx: float, x_target: float | None = None, y_line: float = 0.0
+    ) -> tuple[float, float, float]:
         """The operator's joystick: the forward command ``vx`` plus corrections, from the
         true trunk pose, toward heading 0, the line y = ``y_line`` and (if given) the point
         x = ``x_target``: gain ``operator_gain`` (1/s) on each error, in the heading frame,
@@ -485,9 +522,11 @@ class Cheetah3Env(gym.Env):
         ey = y_line - float(d.qpos[1])
         c, s = math.cos(yaw), math.sin(yaw)
         vmax, wmax = self.operator_clip
-        return (vx + min(max(k * (c * ex + s * ey), -vmax), vmax),
-                min(max(k * (-s * ex + c * ey), -vmax), vmax),
-                min(max(-k * yaw, -wmax), wmax))
+        return (
+            vx + min(max(k * (c * ex + s * ey), -vmax), vmax),
+            min(max(k * (-s * ex + c * ey), -vmax), vmax),
+            min(max(-k * yaw, -wmax), wmax),
+        )
 
     def _ramp(self, t: float) -> float:
         """Command scale in [0, 1]: 0 until ``stand_s``, then a linear ramp over ``ramp_s``."""
@@ -507,8 +546,9 @@ class Cheetah3Env(gym.Env):
 
     def _make_recorder(self) -> MetricsRecorder:
         """The episode's metrics recorder (tracking errors count from 1 s after the ramp)."""
-        return MetricsRecorder(self._mass, settle_s=self.stand_s + self.ramp_s + 1.0,
-                               control_dt=self.sim.control_dt)
+        return MetricsRecorder(
+            self._mass, settle_s=self.stand_s + self.ramp_s + 1.0, control_dt=self.sim.control_dt
+        )
 
     def _gait_command(self, t: float) -> str | None:
         """The gait in the controller's command at time t: ``None`` (stand) until
@@ -612,24 +652,32 @@ class Cheetah3Env(gym.Env):
         if action is None:
             if self.residual is None:
                 return None
-            raise ValueError(f"action = None: expected an array of shape ({self.action_size},) "
-                             f"for residual={self.residual!r}")
+            raise ValueError(
+                f"action = None: expected an array of shape ({self.action_size},) "
+                f"for residual={self.residual!r}"
+            )
         try:
             a = np.asarray(action)
         except (TypeError, ValueError):  # ragged nested sequences
-            raise ValueError(f"action = {_short_repr(action)}: expected an array of real numbers of "
-                             f"shape ({self.action_size},)") from None
+            raise ValueError(
+                f"action = {_short_repr(action)}: expected an array of real numbers of "
+                f"shape ({self.action_size},)"
+            ) from None
         if a.dtype.kind not in "iuf":
-            raise ValueError(f"action = {_short_repr(action)}: expected real numbers (int or float), "
-                             f"got dtype {a.dtype}")
+            raise ValueError(
+                f"action = {_short_repr(action)}: expected real numbers (int or float), got dtype {a.dtype}"
+            )
         if self.residual is None:
             if a.shape != (0,):
-                raise ValueError(f"action has shape {a.shape}: residual=None takes no action "
-                                 "(None or an empty array of shape (0,))")
+                raise ValueError(
+                    f"action has shape {a.shape}: residual=None takes no action "
+                    "(None or an empty array of shape (0,))"
+                )
             return None
         if a.shape != (self.action_size,):
-            raise ValueError(f"action has shape {a.shape}: expected ({self.action_size},) for "
-                             f"residual={self.residual!r}")
+            raise ValueError(
+                f"action has shape {a.shape}: expected ({self.action_size},) for residual={self.residual!r}"
+            )
         return a.astype(np.float64)
 
     def _apply_action(self, action) -> None:
@@ -637,8 +685,9 @@ class Cheetah3Env(gym.Env):
         if a is None:
             return
         if not np.isfinite(a).all():
-            raise ValueError(f"action = {a!r} holds NaN or infinite values: expected finite values "
-                             "in [-1, 1]")
+            raise ValueError(
+                f"action = {a!r} holds NaN or infinite values: expected finite values in [-1, 1]"
+            )
         a = np.clip(a, -1.0, 1.0)
         self._action[:] = a
         est = self._out.estimate
@@ -678,15 +727,15 @@ class Cheetah3Env(gym.Env):
             self._cmd = cmd
             self._pre_tick(t)
             truth = sim.ground_truth() if self._needs_truth else None
-            out = ctrl.step(reading, StackCommand(cmd[0], cmd[1], cmd[2], self._gait_command(t)),
-                            residual, truth=truth)
+            out = ctrl.step(
+                reading, StackCommand(cmd[0], cmd[1], cmd[2], self._gait_command(t)), residual, truth=truth
+            )
             reading = sim.step(out.command)
             offset = self._frame_offset()
             v_frame = self._frame_velocity()
             pos = d.qpos[0:3] + offset if offset is not self._zero3 else d.qpos[0:3]
             vel = d.qvel[0:3] - v_frame if v_frame is not self._zero3 else d.qvel[0:3]
-            if rec.record(reading.time, pos, d.qpos[3:7], vel, d.qvel[3:6], cmd,
-                          sim.trunk_touches_ground()):
+            if rec.record(reading.time, pos, d.qpos[3:7], vel, d.qvel[3:6], cmd, sim.trunk_touches_ground()):
                 self._fell = True
             if sim.diverged or self._fell:
                 break
@@ -817,12 +866,17 @@ class Cheetah3Env(gym.Env):
         """The recorder's ``cheetah3_gym.metrics.EpisodeMetrics`` of the episode so far (the
         stack's counters included; without the env's termination, return and task extras)."""
         dg = self._out.diagnostics
-        return self._recorder.finish(self.sim.energy_j, self._wall, solver_failures=dg.solver_failures,
-                                     fallbacks=dg.fallbacks, estimator_resets=dg.estimator_resets,
-                                     diverged=bool(self.sim.diverged),
-                                     early_touchdowns=dg.early_touchdowns,
-                                     late_touchdowns=dg.late_touchdowns,
-                                     **self._extra_metrics(dg))
+        return self._recorder.finish(
+            self.sim.energy_j,
+            self._wall,
+            solver_failures=dg.solver_failures,
+            fallbacks=dg.fallbacks,
+            estimator_resets=dg.estimator_resets,
+            diverged=bool(self.sim.diverged),
+            early_touchdowns=dg.early_touchdowns,
+            late_touchdowns=dg.late_touchdowns,
+            **self._extra_metrics(dg),
+        )
 
     def episode_metrics(self) -> dict[str, Any]:
         """Scoring metrics of the episode so far (all ground truth): success, fell,
@@ -830,8 +884,9 @@ class Cheetah3Env(gym.Env):
         env_steps (environment steps taken), return, reward terms' sums, and the task's
         extras. Raises ``RuntimeError`` before the first ``reset()`` (no episode yet)."""
         if not self._episode_started:
-            raise RuntimeError("episode_metrics() before the first reset(): no episode has started; "
-                               "call reset() first")
+            raise RuntimeError(
+                "episode_metrics() before the first reset(): no episode has started; call reset() first"
+            )
         m = self.episode_record().as_dict()
         m["fell"] = bool(self._fell)
         m["success"] = bool(self._success())
@@ -846,8 +901,10 @@ class Cheetah3Env(gym.Env):
     # ------------------------------------------------------------------------------------
     def render(self):
         if self.render_mode is None:
-            gym.logger.warn("render() called without a render_mode: pass render_mode='rgb_array' "
-                            "or 'human' at construction")
+            gym.logger.warn(
+                "render() called without a render_mode: pass render_mode='rgb_array' "
+                "or 'human' at construction"
+            )
             return None
         if self.render_mode == "rgb_array":
             if self._renderer is None:
@@ -879,15 +936,18 @@ def _merge_locomotion_config(config, **keywords) -> tuple:
     from controllers.locomotion import LocomotionConfig
 
     if not isinstance(config, LocomotionConfig):
-        raise ValueError(f"locomotion_config = {config!r}: expected a "
-                         "controllers.locomotion.LocomotionConfig or None")
+        raise ValueError(
+            f"locomotion_config = {config!r}: expected a controllers.locomotion.LocomotionConfig or None"
+        )
     default = LocomotionConfig()
     out = []
     for name, value in keywords.items():
         own = getattr(config, name)
         if value != getattr(default, name) and value != own:
-            raise ValueError(f"{name} = {value!r} but locomotion_config.{name} = {own!r}: "
-                             "give the choice once (or the same in both)")
+            raise ValueError(
+                f"{name} = {value!r} but locomotion_config.{name} = {own!r}: "
+                "give the choice once (or the same in both)"
+            )
         out.append(own)
     return tuple(out)
 
@@ -895,4 +955,4 @@ def _merge_locomotion_config(config, **keywords) -> tuple:
 def _short_repr(value, limit: int = 80) -> str:
     """``repr(value)`` on one line, cut to ``limit`` characters (for error messages)."""
     text = " ".join(repr(value).split())
-    return text if len(text) <= limit else text[:limit - 3] + "..."
+    return text if len(text) <= limit else text[: limit - 3] + "..."

@@ -7,10 +7,13 @@ import argparse
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
-    p = subparsers.add_parser("envs", help="list the Gymnasium ids and their keywords",
-                              description="List the registered Gymnasium ids with their keywords and "
-                                          "defaults (the layouts of observation, action, reward and info "
-                                          "are in envs/base.py's docstring).")
+    p = subparsers.add_parser(
+        "envs",
+        help="list the Gymnasium ids and their keywords",
+        description="List the registered Gymnasium ids with their keywords and "
+        "defaults (the layouts of observation, action, reward and info "
+        "are in envs/base.py's docstring).",
+    )
     p.add_argument("--json", action="store_true", help="print the list as JSON")
     p.set_defaults(handler=handle)
     return p
@@ -37,8 +40,15 @@ def describe() -> list[dict]:
             env.close()
         doc = (sys.modules[cls.__module__].__doc__ or "").strip().split("\n\n")[0]
         summary = " ".join(doc.split()).split(": ", 1)[-1]
-        out.append({"id": env_id, "entry_point": entry_point, "max_episode_steps": steps,
-                    "summary": summary, "keywords": keywords})
+        out.append(
+            {
+                "id": env_id,
+                "entry_point": entry_point,
+                "max_episode_steps": steps,
+                "summary": summary,
+                "keywords": keywords,
+            }
+        )
     return out
 
 
@@ -54,8 +64,16 @@ def handle(args) -> int:
     for rec in records:
         print(f"{rec['id']}  ({rec['entry_point']}, {rec['max_episode_steps']} steps at 50 Hz by default)")
         print(f"  {rec['summary']}")
-        print(textwrap.fill("keywords: " + ", ".join(f"{k}={v!r}" for k, v in rec["keywords"].items()),
-                            width=100, initial_indent="  ", subsequent_indent="    "))
-    print("Make one with gym.make('cheetah3_gym:<id>', key=value, ...) or run the reference controller "
-          "on it with `cheetah3 run --task <name> --set key=value`.")
+        print(
+            textwrap.fill(
+                "keywords: " + ", ".join(f"{k}={v!r}" for k, v in rec["keywords"].items()),
+                width=100,
+                initial_indent="  ",
+                subsequent_indent="    ",
+            )
+        )
+    print(
+        "Make one with gym.make('cheetah3_gym:<id>', key=value, ...) or run the reference controller "
+        "on it with `cheetah3 run --task <name> --set key=value`."
+    )
     return 0

@@ -49,9 +49,20 @@ from envs.base import Cheetah3Env, _check_number, _is_real
 class FlatEnv(Cheetah3Env):
     """Flat ground, a constant command, optional push and gait switches (module docstring)."""
 
-    def __init__(self, *, speed: float = 1.0, lateral: float = 0.0, yaw_rate: float = 0.0,
-                 duration_s: float = 10.0, push_n: float = 0.0, push_time: float = 5.0,
-                 push_duration: float = 0.2, gait_schedule=(), settle_s: float = 3.0, **kwargs: Any):
+    def __init__(
+        self,
+        *,
+        speed: float = 1.0,
+        lateral: float = 0.0,
+        yaw_rate: float = 0.0,
+        duration_s: float = 10.0,
+        push_n: float = 0.0,
+        push_time: float = 5.0,
+        push_duration: float = 0.2,
+        gait_schedule=(),
+        settle_s: float = 3.0,
+        **kwargs: Any,
+    ):
         from controllers.gait import GAITS
         from controllers.locomotion import LocomotionConfig
 
@@ -67,11 +78,15 @@ class FlatEnv(Cheetah3Env):
         self.push_time = _check_number("push_time", push_time, 0.0)
         self.push_duration = _check_number("push_duration", push_duration, 0.0, 10.0)
         if self.push_n and self.push_time + self.push_duration > self.duration_s:
-            raise ValueError(f"push_time = {push_time!r}: the {self.push_duration:g} s push must end within "
-                             f"the episode (duration_s = {self.duration_s:g})")
+            raise ValueError(
+                f"push_time = {push_time!r}: the {self.push_duration:g} s push must end within "
+                f"the episode (duration_s = {self.duration_s:g})"
+            )
         self.settle_s = _check_number("settle_s", settle_s, 0.0, 3600.0)
-        bad = ValueError(f"gait_schedule = {gait_schedule!r}: expected ((time s, gait), ...) with times "
-                         f"in [0, duration_s) and gaits from {sorted(GAITS)}")
+        bad = ValueError(
+            f"gait_schedule = {gait_schedule!r}: expected ((time s, gait), ...) with times "
+            f"in [0, duration_s) and gaits from {sorted(GAITS)}"
+        )
         if isinstance(gait_schedule, (str, bytes)):
             raise bad
         try:
@@ -79,8 +94,13 @@ class FlatEnv(Cheetah3Env):
         except TypeError:
             raise bad from None
         for item in items:
-            if (len(item) != 2 or not _is_real(item[0]) or not isinstance(item[1], str)
-                    or item[1] not in GAITS or not 0.0 <= float(item[0]) < self.duration_s):
+            if (
+                len(item) != 2
+                or not _is_real(item[0])
+                or not isinstance(item[1], str)
+                or item[1] not in GAITS
+                or not 0.0 <= float(item[0]) < self.duration_s
+            ):
                 raise bad
         self.gait_schedule = tuple(sorted((float(t), g) for t, g in items))
         gait = kwargs.get("gait", "trot")
@@ -93,15 +113,18 @@ class FlatEnv(Cheetah3Env):
 
     def _setup_task(self) -> None:
         dt = self.sim.control_dt
-        self._push_ticks = (int(round(self.push_time / dt)),
-                            int(round(self.push_time / dt)) + int(round(self.push_duration / dt)))
+        self._push_ticks = (
+            int(round(self.push_time / dt)),
+            int(round(self.push_time / dt)) + int(round(self.push_duration / dt)),
+        )
 
     def _make_recorder(self):
         from cheetah3_gym.metrics import MetricsRecorder
 
         # Velocity is compared stride-averaged: over one period of the commanded gait.
-        return MetricsRecorder(self._mass, settle_s=self.settle_s, smoothing_s=self._smoothing_s,
-                               control_dt=self.sim.control_dt)
+        return MetricsRecorder(
+            self._mass, settle_s=self.settle_s, smoothing_s=self._smoothing_s, control_dt=self.sim.control_dt
+        )
 
     def _command(self, t: float) -> tuple[float, float, float]:
         s = self._ramp(t)
@@ -124,9 +147,11 @@ class FlatEnv(Cheetah3Env):
         self.data.xfrc_applied[self._trunk_id, 1] = self.push_n if start <= k < end else 0.0
 
     def _extra_metrics(self, diagnostics) -> dict[str, Any]:
-        return {"mpc_solve_ms_median": _pct(diagnostics.mpc_solve_times_s, 50),
-                "mpc_solve_ms_p99": _pct(diagnostics.mpc_solve_times_s, 99),
-                "qp_solve_ms_median": _pct(diagnostics.qp_solve_times_s, 50)}
+        return {
+            "mpc_solve_ms_median": _pct(diagnostics.mpc_solve_times_s, 50),
+            "mpc_solve_ms_p99": _pct(diagnostics.mpc_solve_times_s, 99),
+            "qp_solve_ms_median": _pct(diagnostics.qp_solve_times_s, 50),
+        }
 
 
 def _pct(samples, q) -> float:

@@ -26,8 +26,9 @@ import mujoco
 import numpy as np
 
 _WINDOW_BACKENDS = ("glfw", "glx", "enable", "enabled", "on", "true", "1")
-SYSTEM_LIBRARIES = ("Mesa's EGL and GL (Debian/Ubuntu: libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri; "
-                    "or a GPU driver's EGL)")
+SYSTEM_LIBRARIES = (
+    "Mesa's EGL and GL (Debian/Ubuntu: libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri; or a GPU driver's EGL)"
+)
 """What offscreen rendering with the default ``MUJOCO_GL=egl`` needs on the system."""
 
 
@@ -41,9 +42,11 @@ def _gl_context_class():
     if not backend:
         os.environ["MUJOCO_GL"] = backend = "egl"
     if backend in _WINDOW_BACKENDS and not has_display():
-        raise RenderingError(f"MUJOCO_GL={backend} renders through a window and needs a display "
-                             "(DISPLAY and WAYLAND_DISPLAY are unset): set MUJOCO_GL=egl (or osmesa) "
-                             "for offscreen rendering")
+        raise RenderingError(
+            f"MUJOCO_GL={backend} renders through a window and needs a display "
+            "(DISPLAY and WAYLAND_DISPLAY are unset): set MUJOCO_GL=egl (or osmesa) "
+            "for offscreen rendering"
+        )
     try:
         if backend == "egl":
             from mujoco.egl import GLContext
@@ -52,8 +55,7 @@ def _gl_context_class():
         elif backend in _WINDOW_BACKENDS:
             from mujoco.glfw import GLContext
         else:
-            raise RenderingError(f"MUJOCO_GL={backend}: expected egl, osmesa or glfw for offscreen "
-                                 "rendering")
+            raise RenderingError(f"MUJOCO_GL={backend}: expected egl, osmesa or glfw for offscreen rendering")
     except (ImportError, OSError, AttributeError) as exc:
         raise RenderingError(_missing_library_message(backend, exc)) from exc
     return GLContext
@@ -61,7 +63,8 @@ def _gl_context_class():
 
 def _missing_library_message(backend: str, exc: BaseException) -> str:
     need = {"egl": SYSTEM_LIBRARIES, "osmesa": "the OSMesa library (Debian/Ubuntu: libosmesa6)"}.get(
-        backend, "GLFW and a display")
+        backend, "GLFW and a display"
+    )
     detail = " ".join(str(exc).split()) or type(exc).__name__
     return f"offscreen rendering with MUJOCO_GL={backend} failed ({detail}): it needs {need}"
 
@@ -110,8 +113,14 @@ def setup_scene_spec(spec: mujoco.MjSpec) -> None:
     trunk = spec.body("trunk")
     d = np.asarray(SUN_DIRECTION, dtype=float)
     d /= np.linalg.norm(d)
-    trunk.add_light(name=TRACKING_SUN_LIGHT, type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, dir=d,
-                    pos=-SUN_DISTANCE_M * d, mode=mujoco.mjtCamLight.mjCAMLIGHT_TRACKCOM, castshadow=True)
+    trunk.add_light(
+        name=TRACKING_SUN_LIGHT,
+        type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
+        dir=d,
+        pos=-SUN_DISTANCE_M * d,
+        mode=mujoco.mjtCamLight.mjCAMLIGHT_TRACKCOM,
+        castshadow=True,
+    )
     grid = spec.material("grid")
     if grid is not None:
         grid.reflectance = 0.0
@@ -143,8 +152,10 @@ class OffscreenRenderer:
     def __init__(self, model: mujoco.MjModel, width: int, height: int, max_geom: int = 4000):
         vis = model.vis.global_
         if width > vis.offwidth or height > vis.offheight:
-            raise ValueError(f"render size {width}x{height}: expected at most the model's offscreen "
-                             f"buffer {vis.offwidth}x{vis.offheight}")
+            raise ValueError(
+                f"render size {width}x{height}: expected at most the model's offscreen "
+                f"buffer {vis.offwidth}x{vis.offheight}"
+            )
         self.model = model
         self.width, self.height = int(width), int(height)
         backend = os.environ.get("MUJOCO_GL", "egl").strip().lower() or "egl"
@@ -175,8 +186,9 @@ class OffscreenRenderer:
         self._ctx.make_current()
         self._camera.type = mujoco.mjtCamera.mjCAMERA_FIXED
         self._camera.fixedcamid = camera_id
-        mujoco.mjv_updateScene(m, data, self.option, None, self._camera,
-                               mujoco.mjtCatBit.mjCAT_ALL, self._scene)
+        mujoco.mjv_updateScene(
+            m, data, self.option, None, self._camera, mujoco.mjtCatBit.mjCAT_ALL, self._scene
+        )
         if decorate is not None:
             decorate(self._scene)
         mujoco.mjr_render(self._rect, self._scene, self._con)
@@ -195,8 +207,14 @@ def add_box(scene: mujoco.MjvScene, pos, half_size, rgba) -> bool:
     if scene.ngeom >= scene.maxgeom:
         return False
     g = scene.geoms[scene.ngeom]
-    mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_BOX, np.asarray(half_size, dtype=float),
-                        np.asarray(pos, dtype=float), np.eye(3).ravel(), np.asarray(rgba, dtype=np.float32))
+    mujoco.mjv_initGeom(
+        g,
+        mujoco.mjtGeom.mjGEOM_BOX,
+        np.asarray(half_size, dtype=float),
+        np.asarray(pos, dtype=float),
+        np.eye(3).ravel(),
+        np.asarray(rgba, dtype=np.float32),
+    )
     g.category = mujoco.mjtCatBit.mjCAT_DECOR
     scene.ngeom += 1
     return True
@@ -211,8 +229,10 @@ class HumanViewer:
 
     def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, camera_id: int):
         if not has_display():
-            raise RuntimeError("render_mode='human' needs a display (DISPLAY and WAYLAND_DISPLAY are "
-                               "unset): use render_mode='rgb_array' for offscreen frames")
+            raise RuntimeError(
+                "render_mode='human' needs a display (DISPLAY and WAYLAND_DISPLAY are "
+                "unset): use render_mode='rgb_array' for offscreen frames"
+            )
         import mujoco.viewer
 
         self._viewer = mujoco.viewer.launch_passive(model, data, show_left_ui=False, show_right_ui=False)

@@ -147,21 +147,37 @@ and heading after pulls (module docstring)."""
 class RopePullEnv(Cheetah3Env):
     """Random rope pulls on flat ground or on the stairs (module docstring)."""
 
-    def __init__(self, *, terrain: str = "flat", speed: float | None = None,
-                 strength=None, pull_duration=(0.2, 0.6), interval=None,
-                 first_pull_s: float = 2.5, elevation_deg=(0.0, 30.0), rope_length: float = 1.5,
-                 rise: float | None = None, run: float | None = None, steps: int | None = None,
-                 episode_s: float | None = None, **kwargs: Any):
+    def __init__(
+        self,
+        *,
+        terrain: str = "flat",
+        speed: float | None = None,
+        strength=None,
+        pull_duration=(0.2, 0.6),
+        interval=None,
+        first_pull_s: float = 2.5,
+        elevation_deg=(0.0, 30.0),
+        rope_length: float = 1.5,
+        rise: float | None = None,
+        run: float | None = None,
+        steps: int | None = None,
+        episode_s: float | None = None,
+        **kwargs: Any,
+    ):
         _check_choice("terrain", terrain, TERRAINS)
         # Keywords of one terrain are refused on the other (none is ignored in silence).
         stair_kw = {k: v for k, v in (("rise", rise), ("run", run), ("steps", steps)) if v is not None}
         if terrain == "flat" and stair_kw:
             k = next(iter(stair_kw))
-            raise ValueError(f"{k} = {stair_kw[k]!r}: applies to terrain='stairs' only (the staircase); "
-                             "this rope pull is on flat ground")
+            raise ValueError(
+                f"{k} = {stair_kw[k]!r}: applies to terrain='stairs' only (the staircase); "
+                "this rope pull is on flat ground"
+            )
         if terrain == "stairs" and episode_s is not None:
-            raise ValueError(f"episode_s = {episode_s!r}: applies to terrain='flat' only (on the stairs "
-                             "the episode length follows the climb)")
+            raise ValueError(
+                f"episode_s = {episode_s!r}: applies to terrain='flat' only (on the stairs "
+                "the episode length follows the climb)"
+            )
         self.terrain = terrain
         if speed is None:
             speed = 0.5 if terrain == "flat" else 0.4
@@ -177,8 +193,11 @@ class RopePullEnv(Cheetah3Env):
         el = _check_range("elevation_deg", elevation_deg, -60.0, 89.0)
         self.elevation = (math.radians(el[0]), math.radians(el[1]))
         self.rope_length = _check_number("rope_length", rope_length, 0.3, 10.0)
-        self.episode_s = (_check_number("episode_s", 15.0 if episode_s is None else episode_s, 0.0, 3600.0,
-                                        lo_open=True) if terrain == "flat" else None)
+        self.episode_s = (
+            _check_number("episode_s", 15.0 if episode_s is None else episode_s, 0.0, 3600.0, lo_open=True)
+            if terrain == "flat"
+            else None
+        )
         self.geometry = StairsGeometry(**stair_kw) if terrain == "stairs" else None
         kwargs.setdefault("operator_gain", 0.0 if terrain == "flat" else DEFAULT_OPERATOR_GAIN_STAIRS)
         try:
@@ -188,9 +207,11 @@ class RopePullEnv(Cheetah3Env):
                 raise
             # The rope adds a 13th actuator; a simulator that randomises every actuator's
             # gain with 12 values cannot build this model.
-            raise ValueError("randomization.torque_gain is not supported with the rope yet: the "
-                             "simulator draws 12 gains for all 13 actuators (the rope's is the "
-                             "13th); leave torque_gain=None") from e
+            raise ValueError(
+                "randomization.torque_gain is not supported with the rope yet: the "
+                "simulator draws 12 gains for all 13 actuators (the rope's is the "
+                "13th); leave torque_gain=None"
+            ) from e
 
     # ------------------------------------------------------------------------------------
     def _build_terrain(self, spec: mujoco.MjSpec) -> None:
@@ -205,8 +226,11 @@ class RopePullEnv(Cheetah3Env):
         self._anchor_mocap = m.body_mocapid[m.body(ROPE_ANCHOR_BODY).id]
         self._attach_site = m.site(ROPE_ATTACH_SITE).id
         self._rope_visible = False
-        self.climb = (StairsProgress(self.geometry, self.sim.foot_site_ids, self.params.foot_radius)
-                      if self.geometry is not None else None)
+        self.climb = (
+            StairsProgress(self.geometry, self.sim.foot_site_ids, self.params.foot_radius)
+            if self.geometry is not None
+            else None
+        )
 
     @property
     def episode_duration_s(self) -> float:
@@ -223,11 +247,13 @@ class RopePullEnv(Cheetah3Env):
 
     def _draw_pull(self, start: float) -> None:
         rng = self._rng
-        self._pull = (start,
-                      float(rng.uniform(*self.pull_duration)),
-                      float(rng.uniform(*self.strength)),
-                      float(rng.uniform(-math.pi, math.pi)),
-                      float(rng.uniform(*self.elevation)))
+        self._pull = (
+            start,
+            float(rng.uniform(*self.pull_duration)),
+            float(rng.uniform(*self.strength)),
+            float(rng.uniform(-math.pi, math.pi)),
+            float(rng.uniform(*self.elevation)),
+        )
         self._pull_active = False
 
     def _reset_task(self, rng: np.random.Generator) -> None:
@@ -267,7 +293,8 @@ class RopePullEnv(Cheetah3Env):
             p = self.data.site_xpos[self._attach_site]
             ce = math.cos(el)
             self.data.mocap_pos[self._anchor_mocap] = p + self.rope_length * np.array(
-                [ce * math.cos(az), ce * math.sin(az), math.sin(el)])
+                [ce * math.cos(az), ce * math.sin(az), math.sin(el)]
+            )
             self._show_rope(True)
         if self._pull_active:
             tension = self.tension_profile(t)
@@ -298,8 +325,12 @@ class RopePullEnv(Cheetah3Env):
         return ok and (self.climb is None or self.climb.on_platform)
 
     def _task_metrics(self) -> dict[str, Any]:
-        out: dict[str, Any] = {"pulls": self._pulls, "pulls_completed": self._pulls_completed,
-                               "max_tension_n": self._max_tension, "impulse_ns": self._impulse}
+        out: dict[str, Any] = {
+            "pulls": self._pulls,
+            "pulls_completed": self._pulls_completed,
+            "max_tension_n": self._max_tension,
+            "impulse_ns": self._impulse,
+        }
         if self.climb is not None:
             out.update(self.climb.metrics())
         return out

@@ -39,8 +39,9 @@ TASKS: dict[str, str] = {
 }
 
 
-def make_task_env(task: str, *, render_mode: str | None = None, max_episode_steps: int | None = None,
-                  **env_kwargs: Any):
+def make_task_env(
+    task: str, *, render_mode: str | None = None, max_episode_steps: int | None = None, **env_kwargs: Any
+):
     """``(env, env_id)``: the task's environment (its registered class) wrapped in
     ``TimeLimit`` and ``EpisodeMetricsInfo`` as registration does, with the time limit taken
     from the environment's own ``episode_duration_s`` and policy rate (so a changed
@@ -61,9 +62,13 @@ def make_task_env(task: str, *, render_mode: str | None = None, max_episode_step
 
 def _mean(values: list) -> float | None:
     """Mean of the finite numbers among ``values`` (None when there are none)."""
-    vals = [float(v) for v in values
-            if isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
-            and math.isfinite(float(v))]
+    vals = [
+        float(v)
+        for v in values
+        if isinstance(v, (int, float, np.integer, np.floating))
+        and not isinstance(v, (bool, np.bool_))
+        and math.isfinite(float(v))
+    ]
     return float(np.mean(vals)) if vals else None
 
 
@@ -130,9 +135,20 @@ def task_settings(env, given: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def run_task(task: str, episodes: int = 1, seed: int = 0, controller: str = "mpc", gait: str = "trot",
-             estimator: str = "kalman", knees: str = "forward", video: str | None = None, *,
-             max_episode_steps: int | None = None, progress: bool = False, **task_kwargs: Any) -> dict:
+def run_task(
+    task: str,
+    episodes: int = 1,
+    seed: int = 0,
+    controller: str = "mpc",
+    gait: str = "trot",
+    estimator: str = "kalman",
+    knees: str = "forward",
+    video: str | None = None,
+    *,
+    max_episode_steps: int | None = None,
+    progress: bool = False,
+    **task_kwargs: Any,
+) -> dict:
     """Run the reference controller on ``task`` for ``episodes`` seeds (module docstring).
 
     ``task_kwargs`` go to the environment (task keywords such as ``rise=0.15`` and common
@@ -147,16 +163,20 @@ def run_task(task: str, episodes: int = 1, seed: int = 0, controller: str = "mpc
         raise ValueError(f"episodes = {episodes!r}: expected an int >= 1")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed = {seed!r}: expected a non-negative int")
-    if max_episode_steps is not None and (not isinstance(max_episode_steps, (int, np.integer))
-                                          or max_episode_steps < 1):
+    if max_episode_steps is not None and (
+        not isinstance(max_episode_steps, (int, np.integer)) or max_episode_steps < 1
+    ):
         raise ValueError(f"max_episode_steps = {max_episode_steps!r}: expected an int >= 1 or None")
     settings = dict(controller=controller, gait=gait, estimator=estimator, knees=knees, **task_kwargs)
     if "residual" in settings and settings["residual"] is not None:
-        raise ValueError(f"residual = {settings['residual']!r}: run_task runs the reference controller "
-                         "alone (residual=None)")
+        raise ValueError(
+            f"residual = {settings['residual']!r}: run_task runs the reference controller "
+            "alone (residual=None)"
+        )
     t0 = time.perf_counter()
-    env, env_id = make_task_env(task, render_mode="rgb_array" if video else None,
-                                max_episode_steps=max_episode_steps, **settings)
+    env, env_id = make_task_env(
+        task, render_mode="rgb_array" if video else None, max_episode_steps=max_episode_steps, **settings
+    )
     resolved = task_settings(env, settings)
     limit = getattr(env.env, "_max_episode_steps", None)
     records = []
@@ -189,13 +209,22 @@ def run_task(task: str, episodes: int = 1, seed: int = 0, controller: str = "mpc
             if progress:
                 import sys
 
-                print(f"  {task} seed {ep_seed}: success={record['success']} "
-                      f"termination={record['termination']} t={record['duration_s']:.1f} s",
-                      file=sys.stderr, flush=True)
+                print(
+                    f"  {task} seed {ep_seed}: success={record['success']} "
+                    f"termination={record['termination']} t={record['duration_s']:.1f} s",
+                    file=sys.stderr,
+                    flush=True,
+                )
     finally:
         env.close()
-    out: dict[str, Any] = {"task": task, "env_id": env_id, "settings": resolved,
-                           "max_episode_steps": limit, "n_episodes": len(records), "seed": int(seed)}
+    out: dict[str, Any] = {
+        "task": task,
+        "env_id": env_id,
+        "settings": resolved,
+        "max_episode_steps": limit,
+        "n_episodes": len(records),
+        "seed": int(seed),
+    }
     out["success_rate"] = float(np.mean([bool(r["success"]) for r in records]))
     for k in records[0]:
         if k in ("seed", "termination", "success"):
@@ -207,7 +236,9 @@ def run_task(task: str, episodes: int = 1, seed: int = 0, controller: str = "mpc
         m = _mean(values)
         if m is not None:
             out[k] = m
-    out["perception"] = {k: _mean([r["perception"].get(k) for r in records]) for k in records[0]["perception"]}
+    out["perception"] = {
+        k: _mean([r["perception"].get(k) for r in records]) for k in records[0]["perception"]
+    }
     out["episodes"] = records
     out["wall_s"] = time.perf_counter() - t0
     return out

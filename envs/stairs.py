@@ -114,9 +114,12 @@ class StairsProgress:
         g = self.geometry
         feet = data.site_xpos[self.foot_sites]
         top = g.platform_z + self.foot_radius
-        return bool(np.all(feet[:, 0] > g.platform_x + 0.05) and np.all(feet[:, 0] < g.end_x)
-                    and np.all(np.abs(feet[:, 1]) < g.width / 2)
-                    and np.all(np.abs(feet[:, 2] - top) < 0.05))
+        return bool(
+            np.all(feet[:, 0] > g.platform_x + 0.05)
+            and np.all(feet[:, 0] < g.end_x)
+            and np.all(np.abs(feet[:, 1]) < g.width / 2)
+            and np.all(np.abs(feet[:, 2] - top) < 0.05)
+        )
 
     def update(self, data: mujoco.MjData, time: float) -> bool:
         """Track the climb after an env step; True on reaching the platform."""
@@ -139,8 +142,13 @@ class StairsProgress:
     def metrics(self) -> dict[str, Any]:
         g = self.geometry
         passed = 0 if self.max_x < g.start_x else min(g.steps, int((self.max_x - g.start_x) // g.run) + 1)
-        return {"max_x_m": self.max_x, "steps_climbed": passed, "height_gained_m": self.max_z - self.z0,
-                "time_to_success_s": self.success_time, "platform_x_m": g.platform_x}
+        return {
+            "max_x_m": self.max_x,
+            "steps_climbed": passed,
+            "height_gained_m": self.max_z - self.z0,
+            "time_to_success_s": self.success_time,
+            "platform_x_m": g.platform_x,
+        }
 
 
 def climb_rewards(env) -> dict[str, float]:
@@ -158,8 +166,17 @@ def climb_rewards(env) -> dict[str, float]:
 class StairsEnv(Cheetah3Env):
     """Blind stair climbing to a platform (module docstring)."""
 
-    def __init__(self, *, rise: float = 0.178, run: float = 0.279, steps: int = 4,
-                 stairs_width: float = 1.5, speed: float = 0.4, start_x: float = 0.8, **kwargs: Any):
+    def __init__(
+        self,
+        *,
+        rise: float = 0.178,
+        run: float = 0.279,
+        steps: int = 4,
+        stairs_width: float = 1.5,
+        speed: float = 0.4,
+        start_x: float = 0.8,
+        **kwargs: Any,
+    ):
         self.geometry = StairsGeometry(rise=rise, run=run, steps=steps, width=stairs_width, start_x=start_x)
         self.speed = _check_number("speed", speed, 0.05, 2.0)
         super().__init__(**kwargs)

@@ -55,14 +55,24 @@ def _is_real(v) -> bool:
 
 def add_sky(spec: mujoco.MjSpec) -> None:
     """A gradient skybox (renders only)."""
-    spec.add_texture(name="sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
-                     builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT, rgb1=[0.55, 0.7, 0.9],
-                     rgb2=[0.95, 0.97, 1.0], width=256, height=256)
+    spec.add_texture(
+        name="sky",
+        type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
+        builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
+        rgb1=[0.55, 0.7, 0.9],
+        rgb2=[0.95, 0.97, 1.0],
+        width=256,
+        height=256,
+    )
 
 
 def _world_contact(params: Cheetah3Params) -> dict:
-    return dict(friction=[params.ground_friction, 0.005, 0.0001], solref=list(params.contact_solref),
-                contype=WORLD_CONTYPE, conaffinity=WORLD_CONAFFINITY)
+    return dict(
+        friction=[params.ground_friction, 0.005, 0.0001],
+        solref=list(params.contact_solref),
+        contype=WORLD_CONTYPE,
+        conaffinity=WORLD_CONAFFINITY,
+    )
 
 
 @dataclass(frozen=True)
@@ -101,24 +111,38 @@ def add_treadmill(spec: mujoco.MjSpec, geometry: TreadmillGeometry, params: Chee
         floor.pos = [0.0, 0.0, -g.deck_height]
     contact = _world_contact(params)
     half_h = g.deck_height / 2
-    spec.worldbody.add_geom(name=BELT_GEOM, type=mujoco.mjtGeom.mjGEOM_BOX,
-                            size=[g.length / 2, g.width / 2, half_h],
-                            pos=[g.center_x, 0.0, -half_h], rgba=_RGBA_BELT, **contact)
+    spec.worldbody.add_geom(
+        name=BELT_GEOM,
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[g.length / 2, g.width / 2, half_h],
+        pos=[g.center_x, 0.0, -half_h],
+        rgba=_RGBA_BELT,
+        **contact,
+    )
     # Side rails of the deck (visual only: the belt is the whole walking surface).
     rail_w = 0.08
     for side in (-1.0, 1.0):
-        spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX,
-                                size=[g.length / 2 + 0.1, rail_w / 2, half_h + 0.005],
-                                pos=[g.center_x, side * (g.width / 2 + rail_w / 2), -half_h + 0.005],
-                                rgba=_RGBA_DECK, contype=0, conaffinity=0)
+        spec.worldbody.add_geom(
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=[g.length / 2 + 0.1, rail_w / 2, half_h + 0.005],
+            pos=[g.center_x, side * (g.width / 2 + rail_w / 2), -half_h + 0.005],
+            rgba=_RGBA_DECK,
+            contype=0,
+            conaffinity=0,
+        )
     # Marks on the rails every 0.5 m (the belt itself is static; only its surface moves).
     n = int(g.length / 0.5)
     for i in range(n + 1):
         x = g.center_x - g.length / 2 + i * 0.5
         for side in (-1.0, 1.0):
-            spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.01, rail_w / 2, 0.002],
-                                    pos=[x, side * (g.width / 2 + rail_w / 2), 0.01],
-                                    rgba=[0.9, 0.9, 0.9, 1.0], contype=0, conaffinity=0)
+            spec.worldbody.add_geom(
+                type=mujoco.mjtGeom.mjGEOM_BOX,
+                size=[0.01, rail_w / 2, 0.002],
+                pos=[x, side * (g.width / 2 + rail_w / 2), 0.01],
+                rgba=[0.9, 0.9, 0.9, 1.0],
+                contype=0,
+                conaffinity=0,
+            )
 
 
 @dataclass(frozen=True)
@@ -139,11 +163,13 @@ class StairsGeometry:
 
     def __post_init__(self) -> None:
         # (Messages name the task keywords: ``stairs_width`` is the width's.)
-        for name, key, lo, hi, interval in (("rise", "rise", 0.0, 0.25, "(0, 0.25]"),
-                                            ("run", "run", 0.15, 1.0, "[0.15, 1.0]"),
-                                            ("width", "stairs_width", 0.6, 10.0, "[0.6, 10]"),
-                                            ("start_x", "start_x", 0.5, 10.0, "[0.5, 10]"),
-                                            ("platform_length", "platform_length", 1.0, 20.0, "[1, 20]")):
+        for name, key, lo, hi, interval in (
+            ("rise", "rise", 0.0, 0.25, "(0, 0.25]"),
+            ("run", "run", 0.15, 1.0, "[0.15, 1.0]"),
+            ("width", "stairs_width", 0.6, 10.0, "[0.6, 10]"),
+            ("start_x", "start_x", 0.5, 10.0, "[0.5, 10]"),
+            ("platform_length", "platform_length", 1.0, 20.0, "[1, 20]"),
+        ):
             v = getattr(self, name)
             lo_open = interval.startswith("(")
             if not (_is_real(v) and math.isfinite(v) and (v > lo if lo_open else v >= lo) and v <= hi):
@@ -184,14 +210,23 @@ def add_stairs(spec: mujoco.MjSpec, geometry: StairsGeometry, params: Cheetah3Pa
     for i in range(g.steps):
         top = (i + 1) * g.rise
         x0 = g.start_x + i * g.run
-        spec.worldbody.add_geom(name=f"step_{i}", type=mujoco.mjtGeom.mjGEOM_BOX,
-                                size=[g.run / 2, g.width / 2, top / 2],
-                                pos=[x0 + g.run / 2, 0.0, top / 2], rgba=_RGBA_STEP, **contact)
+        spec.worldbody.add_geom(
+            name=f"step_{i}",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=[g.run / 2, g.width / 2, top / 2],
+            pos=[x0 + g.run / 2, 0.0, top / 2],
+            rgba=_RGBA_STEP,
+            **contact,
+        )
     top = g.platform_z
-    spec.worldbody.add_geom(name="platform", type=mujoco.mjtGeom.mjGEOM_BOX,
-                            size=[g.platform_length / 2, g.width / 2, top / 2],
-                            pos=[g.platform_x + g.platform_length / 2, 0.0, top / 2],
-                            rgba=_RGBA_PLATFORM, **contact)
+    spec.worldbody.add_geom(
+        name="platform",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[g.platform_length / 2, g.width / 2, top / 2],
+        pos=[g.platform_x + g.platform_length / 2, 0.0, top / 2],
+        rgba=_RGBA_PLATFORM,
+        **contact,
+    )
 
 
 def add_rope(spec: mujoco.MjSpec, max_tension: float) -> None:
@@ -204,8 +239,16 @@ def add_rope(spec: mujoco.MjSpec, max_tension: float) -> None:
     # The site in the rope's group too: in group 0 (the default) renders drew it, as a grey
     # dot, where the last pull had left the anchor, also while the rope was slack.
     anchor.add_site(name=ROPE_ANCHOR_SITE, size=[0.02, 0.02, 0.02], group=ROPE_GROUP)
-    anchor.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.04, 0, 0], rgba=[0.3, 0.2, 0.1, 1.0],
-                    contype=0, conaffinity=0, mass=0.0, density=0.0, group=ROPE_GROUP)
+    anchor.add_geom(
+        type=mujoco.mjtGeom.mjGEOM_SPHERE,
+        size=[0.04, 0, 0],
+        rgba=[0.3, 0.2, 0.1, 1.0],
+        contype=0,
+        conaffinity=0,
+        mass=0.0,
+        density=0.0,
+        group=ROPE_GROUP,
+    )
     tendon = spec.add_tendon(name=ROPE_TENDON)
     tendon.group = ROPE_GROUP
     tendon.wrap_site(ROPE_ANCHOR_SITE)

@@ -112,9 +112,16 @@ _RGBA_BELT_MARK = (0.55, 0.57, 0.6, 1.0)
 class TreadmillEnv(Cheetah3Env):
     """The robot walks on a moving belt at the speeds of a schedule (module docstring)."""
 
-    def __init__(self, *, speeds=DEFAULT_SPEEDS, hold_s: float = 4.0, belt_acceleration: float = 0.5,
-                 belt_length: float = 4.0, belt_width: float = DEFAULT_BELT_WIDTH,
-                 **kwargs: Any):
+    def __init__(
+        self,
+        *,
+        speeds=DEFAULT_SPEEDS,
+        hold_s: float = 4.0,
+        belt_acceleration: float = 0.5,
+        belt_length: float = 4.0,
+        belt_width: float = DEFAULT_BELT_WIDTH,
+        **kwargs: Any,
+    ):
         given = speeds
         if _is_real(speeds):
             speeds = (speeds,)
@@ -129,10 +136,13 @@ class TreadmillEnv(Cheetah3Env):
             raise ValueError(expected)
         self.speeds = tuple(float(v) for v in items)
         self.hold_s = _check_number("hold_s", hold_s, 0.0, 600.0, lo_open=True)
-        self.belt_acceleration = _check_number("belt_acceleration", belt_acceleration, 0.0, 10.0,
-                                               lo_open=True)
-        self.geometry = TreadmillGeometry(length=_check_number("belt_length", belt_length, 1.0, 100.0),
-                                          width=_check_number("belt_width", belt_width, 0.6, 20.0))
+        self.belt_acceleration = _check_number(
+            "belt_acceleration", belt_acceleration, 0.0, 10.0, lo_open=True
+        )
+        self.geometry = TreadmillGeometry(
+            length=_check_number("belt_length", belt_length, 1.0, 100.0),
+            width=_check_number("belt_width", belt_width, 0.6, 20.0),
+        )
         kwargs.setdefault("operator_gain", DEFAULT_OPERATOR_GAIN)
         super().__init__(**kwargs)
         self._build_schedule()
@@ -237,8 +247,9 @@ class TreadmillEnv(Cheetah3Env):
         return self._belt_offset
 
     def _command(self, t: float) -> tuple[float, float, float]:
-        return self._operator(self.belt_speed(t), x_target=float(self._start_xy[0]),
-                              y_line=float(self._start_xy[1]))
+        return self._operator(
+            self.belt_speed(t), x_target=float(self._start_xy[0]), y_line=float(self._start_xy[1])
+        )
 
     def _task_termination(self) -> str | None:
         x, y = float(self.data.qpos[0]), float(self.data.qpos[1])
@@ -248,8 +259,10 @@ class TreadmillEnv(Cheetah3Env):
         return None
 
     def _task_metrics(self) -> dict[str, Any]:
-        out: dict[str, Any] = {"belt_distance_m": float(self._belt_offset[0]),
-                               "max_offset_m": float(self._max_offset)}
+        out: dict[str, Any] = {
+            "belt_distance_m": float(self._belt_offset[0]),
+            "max_offset_m": float(self._max_offset),
+        }
         for v, (energy, dist, err, n) in self._hold_acc.items():
             key = f"{v:g}"
             cot = energy / (self._mass * GRAVITY * dist) if dist > 0.05 and n else math.nan

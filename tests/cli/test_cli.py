@@ -42,8 +42,10 @@ MALFORMED = [
     (["run", "--task", "treadmill", "--speed", "1"], r"--speed does not apply to --task treadmill"),
     (["run", "--task", "treadmill", "--rise", "0.1"], r"unknown keyword\(s\) \['rise'\] for TreadmillEnv"),
     (["run", "--task", "stairs", "--rise", "0.15", "--set", "rise=0.1"], r"rise is given twice"),
-    (["run", "--task", "stairs", "--no-noise", "--set", "sensor_noise=true"],
-     r"sensor_noise is given twice \(also as --no-noise\)"),
+    (
+        ["run", "--task", "stairs", "--no-noise", "--set", "sensor_noise=true"],
+        r"sensor_noise is given twice \(also as --no-noise\)",
+    ),
     (["run", "--task", "stairs", "--set", "seed=3"], r"--set seed=...: use --seed"),
     (["run", "--task", "stairs", "--set", "render_mode=human"], r"--set render_mode=...: use --video"),
     (["run", "--rise", "0.15"], r"--rise is a task option: it does not apply to --task flat"),
@@ -59,11 +61,15 @@ MALFORMED = [
     (["run", "--lateral", "2"], r"--lateral 2: expected a value in \[-1, 1\] m/s"),
     (["run", "--yaw-rate", "-4"], r"--yaw-rate -4: expected a value in \[-3.142, 3.142\] rad/s"),
     (["run", "--push", "1e9"], r"--push 1e\+09: expected at most 1000 N"),
-    (["run", "--push", "50", "--push-time", "50", "--duration", "5"],
-     r"--push-time 50: the 0.2 s push must end within the run"),
+    (
+        ["run", "--push", "50", "--push-time", "50", "--duration", "5"],
+        r"--push-time 50: the 0.2 s push must end within the run",
+    ),
     (["run", "--push-time", "2"], r"--push-time without --push"),
-    (["run", "--gait-switch", "20:bound", "--duration", "5"],
-     r"--gait-switch 20:bound: expected a time within the run"),
+    (
+        ["run", "--gait-switch", "20:bound", "--duration", "5"],
+        r"--gait-switch 20:bound: expected a time within the run",
+    ),
     (["run", "--gait-switch", "3:galop"], r"gait 'galop': expected one of"),
     (["run", "--gait", "galop"], r"--gait: invalid choice: 'galop'"),
     (["run", "--task", "ice"], r"--task: invalid choice: 'ice'"),
@@ -87,18 +93,33 @@ def test_malformed_invocations_exit_2_with_one_line(argv, message, capsys):
 def _process(argv, **env):
     environ = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
     environ.update(env)
-    return subprocess.run([sys.executable, "-m", "cheetah3_gym.cli", *argv], capture_output=True,
-                          text=True, timeout=300, env=environ)
+    return subprocess.run(
+        [sys.executable, "-m", "cheetah3_gym.cli", *argv],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=environ,
+    )
 
 
-@pytest.mark.parametrize("argv, env, message", [
-    (["run", "--task", "treadmill", "--speeds", "1,,2"], {}, "empty element"),
-    (["run", "--task", "stairs", "--set", "params=abc"], {}, "params = 'abc'"),
-    (["run", "--task", "stairs", "--duration", "0.1", "--video", "x.mp4"], {"MUJOCO_GL": "glfw"},
-     "MUJOCO_GL=glfw renders through a window and needs a display"),
-    (["run", "--task", "stairs", "--duration", "0.1"], {"MUJOCO_GL": "bogus"},
-     "import mujoco failed with MUJOCO_GL='bogus'"),
-], ids=["parse", "env", "glfw-without-display", "bad-backend"])
+@pytest.mark.parametrize(
+    "argv, env, message",
+    [
+        (["run", "--task", "treadmill", "--speeds", "1,,2"], {}, "empty element"),
+        (["run", "--task", "stairs", "--set", "params=abc"], {}, "params = 'abc'"),
+        (
+            ["run", "--task", "stairs", "--duration", "0.1", "--video", "x.mp4"],
+            {"MUJOCO_GL": "glfw"},
+            "MUJOCO_GL=glfw renders through a window and needs a display",
+        ),
+        (
+            ["run", "--task", "stairs", "--duration", "0.1"],
+            {"MUJOCO_GL": "bogus"},
+            "import mujoco failed with MUJOCO_GL='bogus'",
+        ),
+    ],
+    ids=["parse", "env", "glfw-without-display", "bad-backend"],
+)
 def test_malformed_invocations_in_a_process(argv, env, message, tmp_path):
     p = _process(argv, **env)
     assert p.returncode == 2, p.stderr
@@ -115,9 +136,25 @@ def _strict_json(text):
 
 
 def test_task_options_reach_the_environment(capsys):
-    code, out, err = _main(["run", "--task", "stairs", "--duration", "0.1", "--episodes", "2", "--no-noise",
-                            "--no-contact-detection", "--rise", "0.15", "--set", "operator_gain=0.2",
-                            "--json"], capsys)
+    code, out, err = _main(
+        [
+            "run",
+            "--task",
+            "stairs",
+            "--duration",
+            "0.1",
+            "--episodes",
+            "2",
+            "--no-noise",
+            "--no-contact-detection",
+            "--rise",
+            "0.15",
+            "--set",
+            "operator_gain=0.2",
+            "--json",
+        ],
+        capsys,
+    )
     assert code == 0, err
     result = _strict_json(out)
     s = result["settings"]
@@ -126,8 +163,23 @@ def test_task_options_reach_the_environment(capsys):
     assert result["max_episode_steps"] == 5 and [e["seed"] for e in result["episodes"]] == [0, 1]
     assert result["fell_rate"] == 0.0 and "fell" not in result and result["env_steps"] == 5.0
     # --set takes booleans and ranges.
-    code, out, err = _main(["run", "--task", "rope-pull", "--duration", "0.06", "--set", "sensor_noise=false",
-                            "--set", "strength=10,20", "--set", "terrain=stairs", "--json"], capsys)
+    code, out, err = _main(
+        [
+            "run",
+            "--task",
+            "rope-pull",
+            "--duration",
+            "0.06",
+            "--set",
+            "sensor_noise=false",
+            "--set",
+            "strength=10,20",
+            "--set",
+            "terrain=stairs",
+            "--json",
+        ],
+        capsys,
+    )
     assert code == 0, err
     s = _strict_json(out)["settings"]
     assert s["sensor_noise"] is False and s["strength"] == [10.0, 20.0] and s["terrain"] == "stairs"

@@ -9,28 +9,49 @@ import pytest
 from cheetah3_gym.keywords import parse_grid, parse_numbers, parse_setting, parse_value
 
 
-@pytest.mark.parametrize("text, value", [
-    ("true", True), ("False", False), ("TRUE", True), ("none", None), ("null", None),
-    ("4", 4), ("-2", -2), ("0.15", 0.15), ("1e3", 1000.0), (".5", 0.5), (" 7 ", 7),
-    ("60,120", (60, 120)), ("60:120", (60, 120)), ("0.5,1.0,1.5", (0.5, 1.0, 1.5)),
-    ("bound", "bound"), ("trot-run", "trot-run"), ("stairs", "stairs"), ("abc", "abc"),
-    ("true,false", (True, False)), ("6:bound", (6, "bound")),
-])
+@pytest.mark.parametrize(
+    "text, value",
+    [
+        ("true", True),
+        ("False", False),
+        ("TRUE", True),
+        ("none", None),
+        ("null", None),
+        ("4", 4),
+        ("-2", -2),
+        ("0.15", 0.15),
+        ("1e3", 1000.0),
+        (".5", 0.5),
+        (" 7 ", 7),
+        ("60,120", (60, 120)),
+        ("60:120", (60, 120)),
+        ("0.5,1.0,1.5", (0.5, 1.0, 1.5)),
+        ("bound", "bound"),
+        ("trot-run", "trot-run"),
+        ("stairs", "stairs"),
+        ("abc", "abc"),
+        ("true,false", (True, False)),
+        ("6:bound", (6, "bound")),
+    ],
+)
 def test_values(text, value):
     out = parse_value(text)
     assert out == value and type(out) is type(value)
 
 
-@pytest.mark.parametrize("text, message", [
-    ("1,,2", r"'1,,2': empty element"),
-    ("1,", r"'1,': empty element"),
-    (",", r"',': empty element"),
-    ("", r"expected a value \(empty text\)"),
-    ("1,2:3", r"one separator kind"),
-    ("nan", r"'nan': expected a finite number"),
-    ("-inf", r"'-inf': expected a finite number"),
-    ("1,inf", r"'inf': expected a finite number"),
-])
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("1,,2", r"'1,,2': empty element"),
+        ("1,", r"'1,': empty element"),
+        (",", r"',': empty element"),
+        ("", r"expected a value \(empty text\)"),
+        ("1,2:3", r"one separator kind"),
+        ("nan", r"'nan': expected a finite number"),
+        ("-inf", r"'-inf': expected a finite number"),
+        ("1,inf", r"'inf': expected a finite number"),
+    ],
+)
 def test_bad_values(text, message):
     with pytest.raises(ValueError, match=message):
         parse_value(text)

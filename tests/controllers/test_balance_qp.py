@@ -10,8 +10,15 @@ import pytest
 from scipy.optimize import minimize
 from scipy.spatial.transform import Rotation
 
-from controllers.balance_qp import (BalanceConfig, BalanceController, BalanceSolution, skew,
-                                    so3_exp, so3_log, wrench_matrix)
+from controllers.balance_qp import (
+    BalanceConfig,
+    BalanceController,
+    BalanceSolution,
+    skew,
+    so3_exp,
+    so3_log,
+    wrench_matrix,
+)
 
 G = 9.81
 # Feet below the hips of a standing robot, CoM 0.45 m above the ground (legs FR, FL, HR, HL).
@@ -59,8 +66,9 @@ def test_so3_log_known_answers():
 
 def test_so3_log_exp_round_trip_including_near_pi():
     rng = np.random.default_rng(0)
-    angles = np.concatenate([rng.uniform(0, math.pi, 200), math.pi - np.logspace(-12, -1, 60),
-                             np.logspace(-12, -1, 40)])
+    angles = np.concatenate(
+        [rng.uniform(0, math.pi, 200), math.pi - np.logspace(-12, -1, 60), np.logspace(-12, -1, 40)]
+    )
     for theta in angles:
         axis = rng.normal(size=3)
         axis /= np.linalg.norm(axis)
@@ -98,8 +106,8 @@ def test_wrench_matrix_matches_explicit_cross_products():
     expected = np.concatenate([F.sum(axis=0), np.cross(r, F).sum(axis=0)])
     np.testing.assert_allclose(A @ F.reshape(12), expected, atol=1e-12)
     for i in range(4):
-        np.testing.assert_array_equal(A[:3, 3 * i:3 * i + 3], np.eye(3))
-        np.testing.assert_allclose(A[3:, 3 * i:3 * i + 3], skew(r[i]), atol=0)
+        np.testing.assert_array_equal(A[:3, 3 * i : 3 * i + 3], np.eye(3))
+        np.testing.assert_allclose(A[3:, 3 * i : 3 * i + 3], skew(r[i]), atol=0)
 
 
 def test_desired_wrench_uses_world_frame_inertia():
@@ -116,8 +124,9 @@ def test_desired_wrench_uses_world_frame_inertia():
 def test_desired_dynamics_pd_known_answers():
     ctrl = BalanceController()
     z = np.zeros(3)
-    acc = ctrl.desired_dynamics([0.0, 0.0, 0.44], [0.1, 0, 0], np.eye(3), z, [0.01, 0, 0.45], z,
-                                np.eye(3), [0, 0, 0.2])
+    acc = ctrl.desired_dynamics(
+        [0.0, 0.0, 0.44], [0.1, 0, 0], np.eye(3), z, [0.01, 0, 0.45], z, np.eye(3), [0, 0, 0.2]
+    )
     np.testing.assert_allclose(acc[:3], [50 * 0.01 - 10 * 0.1, 0.0, 50 * 0.01], atol=1e-12)
     np.testing.assert_allclose(acc[3:], [0.0, 0.0, 10 * 0.2], atol=1e-12)
     # Feedforward: (3,) adds to the linear part, (6,) to both.
@@ -166,9 +175,9 @@ def test_standing_at_rest_supports_the_weight():
     np.testing.assert_allclose(sol.forces[:, 2], 45.0 * G / 4, atol=0.2)
     assert np.all(np.abs(sol.wrench_residual[:3]) < 0.3)
     assert np.all(np.abs(sol.wrench_residual[3:]) < 0.05)
-    np.testing.assert_allclose(sol.wrench_residual,
-                               wrench_matrix(R_STAND) @ sol.forces.reshape(12) - sol.wrench_des,
-                               atol=1e-9)
+    np.testing.assert_allclose(
+        sol.wrench_residual, wrench_matrix(R_STAND) @ sol.forces.reshape(12) - sol.wrench_des, atol=1e-9
+    )
 
 
 def _reference_qp(A, b, cfg: BalanceConfig, contacts, f_prev):
@@ -196,8 +205,15 @@ def _reference_qp(A, b, cfg: BalanceConfig, contacts, f_prev):
         else:
             bounds += [(0.0, 0.0)] * 3
     x0 = np.tile([0.0, 0.0, 100.0], 4) * np.repeat(np.asarray(contacts, float), 3)
-    res = minimize(cost, x0, jac=grad, bounds=bounds, constraints=cons, method="SLSQP",
-                   options={"ftol": 1e-14, "maxiter": 500})
+    res = minimize(
+        cost,
+        x0,
+        jac=grad,
+        bounds=bounds,
+        constraints=cons,
+        method="SLSQP",
+        options={"ftol": 1e-14, "maxiter": 500},
+    )
     return res.x, cost(res.x), cost
 
 
@@ -207,7 +223,7 @@ def test_qp_matches_an_independent_solver_and_meets_constraints(contacts):
     ctrl = BalanceController(cfg)
     rng = np.random.default_rng(sum(contacts) + 10 * contacts[0])
     contacts = np.array(contacts, dtype=bool)
-    for trial in range(6):
+    for _trial in range(6):
         r = R_STAND + rng.normal(scale=0.03, size=(4, 3))
         acc = rng.normal(size=6) * np.array([1.0, 1.0, 2.0, 5.0, 5.0, 5.0])
         f_prev = ctrl.previous_forces.reshape(12)
@@ -237,8 +253,14 @@ def test_two_diagonal_feet_give_a_feasible_supporting_solution():
 def test_contact_switching_updates_bounds_both_ways():
     cfg = BalanceConfig()
     ctrl = BalanceController(cfg)
-    sequence = [ALL, np.array([0, 1, 1, 0], bool), np.array([1, 0, 0, 1], bool), ALL,
-                np.array([0, 0, 0, 0], bool), ALL]
+    sequence = [
+        ALL,
+        np.array([0, 1, 1, 0], bool),
+        np.array([1, 0, 0, 1], bool),
+        ALL,
+        np.array([0, 0, 0, 0], bool),
+        ALL,
+    ]
     for contacts in sequence:
         sol = ctrl.solve(np.array([0.2, -0.1, 0.0, 0.5, -0.3, 0.2]), R_STAND, contacts, np.eye(3))
         assert sol.success, sol.status
@@ -261,8 +283,14 @@ def test_friction_and_force_limits_bind_when_asked_for_too_much():
 
 def test_same_inputs_give_bitwise_identical_outputs():
     rng = np.random.default_rng(7)
-    inputs = [(rng.normal(size=6), R_STAND + rng.normal(scale=0.02, size=(4, 3)),
-               rng.integers(0, 2, size=4).astype(bool)) for _ in range(50)]
+    inputs = [
+        (
+            rng.normal(size=6),
+            R_STAND + rng.normal(scale=0.02, size=(4, 3)),
+            rng.integers(0, 2, size=4).astype(bool),
+        )
+        for _ in range(50)
+    ]
     runs = []
     for _ in range(2):
         ctrl = BalanceController()
@@ -285,8 +313,8 @@ def test_reset_forgets_the_previous_solution():
 def _simulate(ctrl, p, R, p_des, R_des, steps, dt=1e-3, contacts=ALL):
     """Single rigid body (m = 45 kg, I = diag(0.35, 2.1, 2.1)), feet pinned at FEET_XY on
     z = 0, nonlinear Newton–Euler dynamics, semi-implicit Euler with the exponential map."""
-    m, I = 45.0, np.diag([0.35, 2.1, 2.1])
-    I_inv = np.linalg.inv(I)
+    m, inertia = 45.0, np.diag([0.35, 2.1, 2.1])
+    I_inv = np.linalg.inv(inertia)
     feet = np.column_stack([FEET_XY, np.zeros(4)])
     v, w_body = np.zeros(3), np.zeros(3)
     z = np.zeros(3)
@@ -297,7 +325,7 @@ def _simulate(ctrl, p, R, p_des, R_des, steps, dt=1e-3, contacts=ALL):
         F = sol.forces
         a = F.sum(axis=0) / m - np.array([0, 0, G])
         tau_body = R.T @ np.cross(feet - p, F).sum(axis=0)
-        w_dot = I_inv @ (tau_body - np.cross(w_body, I @ w_body))
+        w_dot = I_inv @ (tau_body - np.cross(w_body, inertia @ w_body))
         v = v + dt * a
         p = p + dt * v
         w_body = w_body + dt * w_dot
@@ -311,8 +339,8 @@ def test_closed_loop_rigid_body_converges_to_target(yaw):
     ctrl = BalanceController()
     R_des = rot_z(yaw)
     p_des = np.array([0.0, 0.0, 0.45])
-    p0 = p_des + np.array([0.0, 0.02, -0.03])   # 3 cm low, 2 cm sideways
-    R0 = R_des @ rot_x(math.radians(5.0))        # 5° of roll
+    p0 = p_des + np.array([0.0, 0.02, -0.03])  # 3 cm low, 2 cm sideways
+    R0 = R_des @ rot_x(math.radians(5.0))  # 5° of roll
     p, R, v, w, hist = _simulate(ctrl, p0, R0, p_des, R_des, steps=2500)
     # Height sags by α's 0.05 mm at most; everything else converges to the target.
     assert np.linalg.norm(p - p_des) < 2e-4, p - p_des

@@ -60,8 +60,7 @@ def test_limits_clip_the_command():
     f = CommandFilter(cfg)
     refs = follow(f, (10.0, -5.0, -20.0), 6.0)
     r = refs[-1]
-    np.testing.assert_allclose(r.command, [cfg.max_forward_speed, -cfg.max_lateral_speed,
-                                           -cfg.max_yaw_rate])
+    np.testing.assert_allclose(r.command, [cfg.max_forward_speed, -cfg.max_lateral_speed, -cfg.max_yaw_rate])
     assert r.velocity_body[0] == pytest.approx(cfg.max_forward_speed, abs=1e-3)
     assert r.velocity_body[1] == pytest.approx(-cfg.max_lateral_speed, abs=1e-3)
     assert r.yaw_rate == pytest.approx(-cfg.max_yaw_rate, abs=1e-3)
@@ -82,8 +81,9 @@ def test_yaw_integrates_the_yaw_rate_and_velocity_turns_with_it():
     for r in refs[::250]:
         vb = r.velocity_body
         c, s = math.cos(r.yaw), math.sin(r.yaw)
-        np.testing.assert_allclose(r.velocity_world[:2], [c * vb[0] - s * vb[1],
-                                                          s * vb[0] + c * vb[1]], atol=1e-12)
+        np.testing.assert_allclose(
+            r.velocity_world[:2], [c * vb[0] - s * vb[1], s * vb[0] + c * vb[1]], atol=1e-12
+        )
     # positions integrate the world velocity
     p = np.array([r.position_xy for r in refs])
     v = np.array([r.velocity_world[:2] for r in refs])
@@ -125,10 +125,10 @@ def test_trajectory_is_consistent_with_the_velocities():
     np.testing.assert_allclose(traj[0, 2], f.yaw)
     np.testing.assert_allclose(traj[0, 3:5], f.position_xy)
     # yaw and position integrate ω_z and v (trapezoid), ramps respect the limits
-    np.testing.assert_allclose(np.diff(traj[:, 2]), 0.5 * dt_mpc * (traj[1:, 8] + traj[:-1, 8]),
-                               atol=1e-12)
-    np.testing.assert_allclose(np.diff(traj[:, 3:5], axis=0),
-                               0.5 * dt_mpc * (traj[1:, 9:11] + traj[:-1, 9:11]), atol=1e-12)
+    np.testing.assert_allclose(np.diff(traj[:, 2]), 0.5 * dt_mpc * (traj[1:, 8] + traj[:-1, 8]), atol=1e-12)
+    np.testing.assert_allclose(
+        np.diff(traj[:, 3:5], axis=0), 0.5 * dt_mpc * (traj[1:, 9:11] + traj[:-1, 9:11]), atol=1e-12
+    )
     cfg = f.config
     assert np.all(np.abs(np.diff(traj[:, 8])) <= cfg.max_yaw_acceleration * dt_mpc + 1e-12)
     speed_body = np.hypot(traj[:, 9], traj[:, 10])

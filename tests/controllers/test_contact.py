@@ -7,11 +7,16 @@ import math
 import numpy as np
 import pytest
 
-from cheetah3_gym.params import nominal_joint_angles
-from controllers.contact import (ContactDetector, ContactDetectorConfig, ContactEstimate,
-                                 estimate_foot_forces, phase_contact_prior)
-from controllers.gait import ContactState, GaitScheduler
 from cheetah3_gym.kinematics import LegKinematics
+from cheetah3_gym.params import nominal_joint_angles
+from controllers.contact import (
+    ContactDetector,
+    ContactDetectorConfig,
+    ContactEstimate,
+    estimate_foot_forces,
+    phase_contact_prior,
+)
+from controllers.gait import ContactState, GaitScheduler
 
 DT = 0.001
 APEX = 0.08
@@ -57,6 +62,7 @@ def closed_loop(seconds, gait="trot", modify=None, seed=0, detector=None):
 
 # --- models ----------------------------------------------------------------------------
 
+
 def test_phase_prior_follows_eq_10_11():
     sched = np.array([True, True, False, False])
     pr = phase_contact_prior(sched, np.array([0.5, 0.0, 0.5, 0.0]))
@@ -76,8 +82,14 @@ def test_fusion_equals_the_kalman_update():
     rng = np.random.default_rng(3)
     for _ in range(50):
         sched = rng.random(4) < 0.5
-        est = det.update(sched, rng.random(4), np.full(4, 0.25), np.full(4, 0.25),
-                         rng.normal(0, 0.05, 4), rng.normal(80, 80, 4))
+        est = det.update(
+            sched,
+            rng.random(4),
+            np.full(4, 0.25),
+            np.full(4, 0.25),
+            rng.normal(0, 0.05, 4),
+            rng.normal(80, 80, 4),
+        )
         for i in range(4):
             # x̄ = π, P̄ = Σ_φ; y = (Pz, Pf) = C x + v, C = [1, 1]ᵀ, R = diag(Σ_z, Σ_f)
             C = np.ones((2, 1))
@@ -106,20 +118,29 @@ def test_probabilities_stay_in_unit_interval():
     det = ContactDetector()
     rng = np.random.default_rng(1)
     for _ in range(2000):
-        est = det.update(rng.random(4) < 0.5, rng.random(4), rng.random(4) + 0.01,
-                         rng.random(4) + 0.01, rng.normal(0, 1.0, 4) * 10.0 ** rng.integers(-3, 3),
-                         rng.normal(0, 1.0, 4) * 10.0 ** rng.integers(-1, 5))
-        for arr in (est.probability, est.phase_prior, est.height_probability,
-                    est.force_probability):
+        est = det.update(
+            rng.random(4) < 0.5,
+            rng.random(4),
+            rng.random(4) + 0.01,
+            rng.random(4) + 0.01,
+            rng.normal(0, 1.0, 4) * 10.0 ** rng.integers(-3, 3),
+            rng.normal(0, 1.0, 4) * 10.0 ** rng.integers(-1, 5),
+        )
+        for arr in (est.probability, est.phase_prior, est.height_probability, est.force_probability):
             assert np.all((arr >= 0.0) & (arr <= 1.0))
     assert isinstance(est, ContactEstimate) and est.contact.dtype == bool
 
 
 def test_bad_inputs_raise():
     det = ContactDetector()
-    ok = dict(scheduled_contact=np.ones(4, bool), phase=np.full(4, 0.5),
-              stance_duration=np.full(4, 0.25), swing_duration=np.full(4, 0.25),
-              foot_height=np.zeros(4), normal_force=np.full(4, 100.0))
+    ok = dict(
+        scheduled_contact=np.ones(4, bool),
+        phase=np.full(4, 0.5),
+        stance_duration=np.full(4, 0.25),
+        swing_duration=np.full(4, 0.25),
+        foot_height=np.zeros(4),
+        normal_force=np.full(4, 100.0),
+    )
     det.update(**ok)
     for key in ("phase", "foot_height", "normal_force", "stance_duration"):
         bad = dict(ok)
@@ -139,6 +160,7 @@ def test_bad_inputs_raise():
 
 
 # --- behaviour on synthetic gaits ---------------------------------------------------------
+
 
 @pytest.mark.parametrize("gait", ["trot", "bound", "gallop", "walk"])
 def test_nominal_gait_gives_no_false_events(gait):
@@ -162,8 +184,7 @@ def test_obstacle_mid_swing_is_flagged_early_within_a_few_ms():
 
     def obstacle(s, k, h, f):
         # FR's foot meets an obstacle at 60 % of a swing, after the first second
-        if s.time > 1.0 and not s.scheduled_contact[0] and s.swing_phase[0] >= 0.6 \
-                and "k" not in hit:
+        if s.time > 1.0 and not s.scheduled_contact[0] and s.swing_phase[0] >= 0.6 and "k" not in hit:
             hit["k"] = k
         if "k" in hit and s.scheduled_contact[0]:
             hit["stance"] = True
@@ -183,7 +204,7 @@ def test_obstacle_mid_swing_is_flagged_early_within_a_few_ms():
     assert not any(e.early_touchdown[0] for e in ests[:k0])
     # the scheduler took it as an early contact and used the leg for support
     assert states[flagged[0], 0] == ContactState.EARLY_CONTACT
-    assert np.all(states[flagged[0]:flagged[0] + 20, 0] == ContactState.EARLY_CONTACT)
+    assert np.all(states[flagged[0] : flagged[0] + 20, 0] == ContactState.EARLY_CONTACT)
     # other legs saw no events
     assert not any(e.early_touchdown[1:].any() or e.late_touchdown[1:].any() for e in ests)
 
@@ -192,13 +213,24 @@ def test_step_up_onto_a_stair_is_seen_by_force_alone():
     # the foot lands 18 cm above the assumed ground: height says "no contact", force says yes
     det = ContactDetector()
     for _ in range(5):  # mid-swing, in the air
-        det.update(np.zeros(4, bool), np.full(4, 0.4), np.full(4, 0.25), np.full(4, 0.25),
-                   np.full(4, 0.1), np.zeros(4))
+        det.update(
+            np.zeros(4, bool),
+            np.full(4, 0.4),
+            np.full(4, 0.25),
+            np.full(4, 0.25),
+            np.full(4, 0.1),
+            np.zeros(4),
+        )
     flagged = None
     for k in range(20):
-        est = det.update(np.zeros(4, bool), np.full(4, 0.6 + k * 0.004), np.full(4, 0.25),
-                         np.full(4, 0.25), np.array([0.178, 0.1, 0.1, 0.1]),
-                         np.array([min(250.0, 20.0 * (k + 1)), 0, 0, 0]))
+        est = det.update(
+            np.zeros(4, bool),
+            np.full(4, 0.6 + k * 0.004),
+            np.full(4, 0.25),
+            np.full(4, 0.25),
+            np.array([0.178, 0.1, 0.1, 0.1]),
+            np.array([min(250.0, 20.0 * (k + 1)), 0, 0, 0]),
+        )
         if est.early_touchdown[0] and flagged is None:
             flagged = k
     assert flagged is not None and flagged <= 6
@@ -213,8 +245,7 @@ def test_stance_foot_still_in_the_air_is_flagged_late():
         # after 1 s, HL's ground is 10 cm lower: at its scheduled touchdown the foot is
         # still 6 cm above the ground and carries no force, for 40 ms
         h, f = h.copy(), f.copy()
-        if s.time > 1.0 and s.scheduled_contact[3] and "td" not in found and \
-                s.stance_phase[3] < 0.01:
+        if s.time > 1.0 and s.scheduled_contact[3] and "td" not in found and s.stance_phase[3] < 0.01:
             found["td"] = k
         if "td" in found and k - found["td"] < 40:
             h[3] = 0.06
@@ -227,7 +258,7 @@ def test_stance_foot_still_in_the_air_is_flagged_late():
     n_grace = int(round(cfg.late_grace / DT))
     assert late and late[0] - td <= n_grace + 1
     assert all(ests[k].late_touchdown[3] for k in range(td + n_grace + 1, td + 40))
-    assert np.all(states[td + n_grace + 1:td + 40, 3] == ContactState.LATE_CONTACT)
+    assert np.all(states[td + n_grace + 1 : td + 40, 3] == ContactState.LATE_CONTACT)
     # when the ground is found, contact returns and the late flag clears
     assert not ests[td + 50].late_touchdown[3] and ests[td + 50].contact[3]
     assert states[td + 50, 3] == ContactState.STANCE
@@ -237,24 +268,22 @@ def test_stance_foot_still_in_the_air_is_flagged_late():
 def test_foot_on_the_ground_in_stance_keeps_contact_as_force_fades():
     det = ContactDetector()
     ones = np.ones(4, bool)
-    est = det.update(ones, np.full(4, 0.5), np.full(4, 0.25), np.full(4, 0.25), np.zeros(4),
-                     np.full(4, 200.0))
+    est = det.update(
+        ones, np.full(4, 0.5), np.full(4, 0.25), np.full(4, 0.25), np.zeros(4), np.full(4, 200.0)
+    )
     assert est.contact.all()
     for _ in range(10):  # load fades to zero mid-stance, foot still on the ground
-        est = det.update(ones, np.full(4, 0.6), np.full(4, 0.25), np.full(4, 0.25),
-                         np.zeros(4), np.zeros(4))
+        est = det.update(ones, np.full(4, 0.6), np.full(4, 0.25), np.full(4, 0.25), np.zeros(4), np.zeros(4))
     assert est.contact.all() and not est.late_touchdown.any()
     # a swing foot skimming the ground with no force is not a contact
     for _ in range(10):
-        est = det.update(~ones, np.full(4, 0.7), np.full(4, 0.25), np.full(4, 0.25),
-                         np.zeros(4), np.zeros(4))
+        est = det.update(~ones, np.full(4, 0.7), np.full(4, 0.25), np.full(4, 0.25), np.zeros(4), np.zeros(4))
     assert not est.contact.any() and not est.early_touchdown.any()
 
 
 def test_single_sample_force_spike_is_rejected():
     det = ContactDetector()
-    args = (np.zeros(4, bool), np.full(4, 0.7), np.full(4, 0.25), np.full(4, 0.25),
-            np.full(4, 0.03))
+    args = (np.zeros(4, bool), np.full(4, 0.7), np.full(4, 0.25), np.full(4, 0.25), np.full(4, 0.03))
     det.update(*args, np.zeros(4))
     est = det.update(*args, np.full(4, 400.0))  # one 1 ms spike
     assert not est.contact.any()
@@ -268,8 +297,14 @@ def test_single_sample_force_spike_is_rejected():
 def test_disabled_passes_the_schedule_through():
     det = ContactDetector(ContactDetectorConfig(enabled=False))
     sched = np.array([True, False, False, True])
-    est = det.update(sched, np.full(4, 0.5), np.full(4, 0.25), np.full(4, 0.25),
-                     np.array([0.2, 0.0, 0.0, 0.2]), np.array([0.0, 300.0, 300.0, 0.0]))
+    est = det.update(
+        sched,
+        np.full(4, 0.5),
+        np.full(4, 0.25),
+        np.full(4, 0.25),
+        np.array([0.2, 0.0, 0.0, 0.2]),
+        np.array([0.0, 300.0, 300.0, 0.0]),
+    )
     assert np.array_equal(est.contact, sched)
     np.testing.assert_array_equal(est.probability, sched.astype(float))
     assert not est.early_touchdown.any() and not est.late_touchdown.any()
@@ -278,22 +313,29 @@ def test_disabled_passes_the_schedule_through():
 
 def test_estimate_is_fresh_arrays():
     det = ContactDetector()
-    a = det.update(np.ones(4, bool), np.full(4, 0.5), np.full(4, 0.25), np.full(4, 0.25),
-                   np.zeros(4), np.full(4, 200.0))
+    a = det.update(
+        np.ones(4, bool), np.full(4, 0.5), np.full(4, 0.25), np.full(4, 0.25), np.zeros(4), np.full(4, 200.0)
+    )
     p = a.probability.copy()
-    det.update(np.zeros(4, bool), np.full(4, 0.5), np.full(4, 0.25), np.full(4, 0.25),
-               np.full(4, 0.1), np.zeros(4))
+    det.update(
+        np.zeros(4, bool), np.full(4, 0.5), np.full(4, 0.25), np.full(4, 0.25), np.full(4, 0.1), np.zeros(4)
+    )
     np.testing.assert_array_equal(a.probability, p)
 
 
 # --- force estimate ---------------------------------------------------------------------------
 
+
 def _rotation(rng):
     q = rng.normal(size=4)
     w, x, y, z = q / np.linalg.norm(q)
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def test_foot_forces_invert_the_jacobian_transpose():
@@ -309,8 +351,9 @@ def test_foot_forces_invert_the_jacobian_transpose():
     np.testing.assert_allclose(estimate_foot_forces(J, tau, R, damping=0.0), F_world, atol=1e-8)
     np.testing.assert_allclose(estimate_foot_forces(J, tau, R), F_world, rtol=5e-3, atol=0.5)
     bias = rng.normal(0, 2.0, 12)
-    np.testing.assert_allclose(estimate_foot_forces(J, tau + bias, R, bias_torques=bias,
-                                                    damping=0.0), F_world, atol=1e-8)
+    np.testing.assert_allclose(
+        estimate_foot_forces(J, tau + bias, R, bias_torques=bias, damping=0.0), F_world, atol=1e-8
+    )
     out = np.zeros((4, 3))
     assert estimate_foot_forces(J, tau, R, out=out) is out
 

@@ -112,7 +112,7 @@ def test_structured_qp_equals_dense_condensed_qp(mode, roll_pitch):
     att, yaw_ref = mpc.linearization_attitudes(x0, x_ref)
     yaw_lin = att[:, 2]
     np.testing.assert_array_equal(yaw_lin, mpc.linearization_yaws(x0, x_ref)[0])
-    assert np.all(np.abs(np.diff(np.r_[x0[2], yaw_ref])) < 0.2)   # unwrapped
+    assert np.all(np.abs(np.diff(np.r_[x0[2], yaw_ref])) < 0.2)  # unwrapped
     if mode == "initial":
         assert np.all(yaw_lin == x0[2])
     else:
@@ -168,7 +168,7 @@ def test_standing_forces_carry_the_weight_symmetrically():
     assert sol.success and sol.status == "solved" and sol.n_variables == 120
     f = sol.forces
     assert f[:, 2].sum() == pytest.approx(cfg.mass * G, rel=0.03)
-    np.testing.assert_allclose(f[:, 2], f[:, 2].mean(), rtol=1e-6)   # all four alike
+    np.testing.assert_allclose(f[:, 2], f[:, 2].mean(), rtol=1e-6)  # all four alike
     assert np.abs(f[:, :2]).max() < 1e-6 * cfg.mass * G
     # Mirror symmetry in the plan, e.g. left/right feet at every step.
     plan = sol.force_plan
@@ -189,9 +189,10 @@ def test_constraints_hold_for_gaits_and_pushes(solver):
         assert sol.success, sol.status
         assert_admissible(sol, contacts, cfg, tol)
         st = sol.force_plan[contacts == 1]
-        binding += np.any(np.abs(np.abs(st[:, :2]) - cfg.mu * st[:, 2:]) < 1e-3) \
-            or np.any(np.abs(st[:, 2] - cfg.f_min) < 1e-3)
-    assert binding >= 10   # the pushes make the constraints matter
+        binding += np.any(np.abs(np.abs(st[:, :2]) - cfg.mu * st[:, 2:]) < 1e-3) or np.any(
+            np.abs(st[:, 2] - cfg.f_min) < 1e-3
+        )
+    assert binding >= 10  # the pushes make the constraints matter
 
 
 def test_active_set_solution_satisfies_kkt_conditions():
@@ -208,11 +209,11 @@ def test_active_set_solution_satisfies_kkt_conditions():
         U = np.concatenate([sol.force_plan[k, f] for k, f in stance])
         grad = H @ U + g
         normals = []
-        for b, (k, f) in enumerate(stance):
-            slack = rows @ U[3 * b:3 * b + 3] + offs
+        for b, _ in enumerate(stance):
+            slack = rows @ U[3 * b : 3 * b + 3] + offs
             for t in np.flatnonzero(np.abs(slack) < 1e-6):
                 col = np.zeros(U.size)
-                col[3 * b:3 * b + 3] = rows[t]
+                col[3 * b : 3 * b + 3] = rows[t]
                 normals.append(col)
         checked_active += len(normals)
         if normals:
@@ -253,7 +254,7 @@ def test_wrapped_reference_yaw_gives_the_same_plan():
     mpc = ConvexMPC()
     x0, x_ref, r, contacts = random_problem(np.random.default_rng(7))
     x0[2] = math.pi - 0.02
-    x_ref[:, 2] = x0[2] + 0.01 * np.arange(1, N + 1)      # crosses π
+    x_ref[:, 2] = x0[2] + 0.01 * np.arange(1, N + 1)  # crosses π
     wrapped = x_ref.copy()
     wrapped[:, 2] = np.angle(np.exp(1j * x_ref[:, 2]))
     assert np.any(wrapped[:, 2] < 0)
@@ -306,12 +307,19 @@ def test_bad_inputs_raise_value_error(solver):
     assert mpc.solve(x0, x_ref, r, contacts).success
 
 
-@pytest.mark.parametrize("change, match", [
-    ({"horizon": 0}, "horizon"), ({"q_weights": (1.0,) * 11}, "q_weights"),
-    ({"f_min": 700.0}, "f_min"), ({"solver": "qpoases"}, "solver"),
-    ({"yaw_linearization": "mean"}, "yaw_linearization"), ({"dt": float("nan")}, "dt"),
-    ({"inertia": (0.35, 0.0, 2.1)}, "inertia"), ({"max_iter": 0}, "max_iter"),
-])
+@pytest.mark.parametrize(
+    "change, match",
+    [
+        ({"horizon": 0}, "horizon"),
+        ({"q_weights": (1.0,) * 11}, "q_weights"),
+        ({"f_min": 700.0}, "f_min"),
+        ({"solver": "qpoases"}, "solver"),
+        ({"yaw_linearization": "mean"}, "yaw_linearization"),
+        ({"dt": float("nan")}, "dt"),
+        ({"inertia": (0.35, 0.0, 2.1)}, "inertia"),
+        ({"max_iter": 0}, "max_iter"),
+    ],
+)
 def test_bad_config_raises(change, match):
     with pytest.raises(ValueError, match=match):
         MPCConfig(**change)
@@ -339,7 +347,7 @@ def test_osqp_warm_start_and_reset():
     mpc.reset()
     again = [mpc.solve(*a) for a in seq]
     fresh = ConvexMPC(MPCConfig(solver="osqp"))
-    for a, b, i in zip(cold, again, range(len(seq))):
+    for a, b, i in zip(cold, again, range(len(seq)), strict=False):
         assert a.success and b.success
         # reset makes the planner behave exactly like a fresh one
         np.testing.assert_array_equal(a.force_plan, b.force_plan)
@@ -359,16 +367,25 @@ def test_osqp_warm_start_and_reset():
 
 
 def _rotation_rpy(roll, pitch, yaw):
-    cr, sr, cp, sp, cy, sy = (math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch),
-                              math.cos(yaw), math.sin(yaw))
-    return (np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
-            @ np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
-            @ np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]]))
+    cr, sr, cp, sp, cy, sy = (
+        math.cos(roll),
+        math.sin(roll),
+        math.cos(pitch),
+        math.sin(pitch),
+        math.cos(yaw),
+        math.sin(yaw),
+    )
+    return (
+        np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
+        @ np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
+        @ np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
+    )
 
 
 def _rpy(R):
-    return np.array([math.atan2(R[2, 1], R[2, 2]), -math.asin(np.clip(R[2, 0], -1, 1)),
-                     math.atan2(R[1, 0], R[0, 0])])
+    return np.array(
+        [math.atan2(R[2, 1], R[2, 2]), -math.asin(np.clip(R[2, 0], -1, 1)), math.atan2(R[1, 0], R[0, 0])]
+    )
 
 
 def simulate(mpc, gait, seconds, v_cmd=0.0, yaw_rate=0.0, z0=HEIGHT, rpy0=(0.0, 0.0, 0.0)):
@@ -400,8 +417,7 @@ def simulate(mpc, gait, seconds, v_cmd=0.0, yaw_rate=0.0, z0=HEIGHT, rpy0=(0.0, 
         x_ref[:, 8] = yaw_rate
         x_ref[:, 9:11] = v_des[:2]
         for f in np.flatnonzero((contacts[0] == 1) & (prev == 0)):
-            feet[f] = (p + R @ HIPS[f] + v_des * stance_time / 2
-                       + math.sqrt(HEIGHT / G) * (v - v_des))
+            feet[f] = p + R @ HIPS[f] + v_des * stance_time / 2 + math.sqrt(HEIGHT / G) * (v - v_des)
             feet[f, 2] = 0.0
         prev = contacts[0].copy()
         r = np.empty((N, 4, 3))
@@ -412,8 +428,9 @@ def simulate(mpc, gait, seconds, v_cmd=0.0, yaw_rate=0.0, z0=HEIGHT, rpy0=(0.0, 
                 com[2] = HEIGHT
             for f in range(4):
                 if k and contacts[k, f] and not contacts[k - 1, f]:
-                    planned[f] = (com + _rotation_rpy(0, 0, x_ref[k - 1, 2]) @ HIPS[f]
-                                  + v_des * stance_time / 2)
+                    planned[f] = (
+                        com + _rotation_rpy(0, 0, x_ref[k - 1, 2]) @ HIPS[f] + v_des * stance_time / 2
+                    )
                     planned[f, 2] = 0.0
                 r[k, f] = planned[f] - com
         sol = mpc.solve(np.r_[rpy, p, w, v, G], x_ref, r, contacts)
@@ -440,7 +457,7 @@ def test_closed_loop_recovers_from_offset():
     assert np.abs(late[:, 6] - HEIGHT).max() < 0.003
     assert np.degrees(np.abs(late[:, 1:3]).max()) < 0.3
     assert np.abs(late[:, 7:13]).max() < 0.02
-    assert log[:, 6].max() < HEIGHT + 0.01    # little overshoot
+    assert log[:, 6].max() < HEIGHT + 0.01  # little overshoot
 
 
 def test_closed_loop_trot_tracks_velocity():
@@ -547,7 +564,7 @@ def test_roll_pitch_linearisation_predicts_a_pitched_trunk_better():
             d[:, 2] = (d[:, 2] + math.pi) % (2 * math.pi) - math.pi
             worst.append(np.abs(d).max())
         err[roll_pitch] = np.mean(worst)
-    assert err[True] < 0.2 * err[False]   # measured: 0.13° against 13°
+    assert err[True] < 0.2 * err[False]  # measured: 0.13° against 13°
     assert np.degrees(err[True]) < 1.0
 
 

@@ -26,10 +26,9 @@ from controllers.estimation import (
 DT = 0.001
 G_UP = np.array([0.0, 0.0, GRAVITY])
 # Foot centres relative to the body in a nominal stance (body frame), legs FR, FL, HR, HL.
-P_REL_NOMINAL = np.array([[0.30, -0.173, -0.43],
-                          [0.30, 0.173, -0.43],
-                          [-0.30, -0.173, -0.43],
-                          [-0.30, 0.173, -0.43]])
+P_REL_NOMINAL = np.array(
+    [[0.30, -0.173, -0.43], [0.30, 0.173, -0.43], [-0.30, -0.173, -0.43], [-0.30, 0.173, -0.43]]
+)
 BODY_HEIGHT = 0.45
 
 
@@ -89,8 +88,11 @@ def test_rotation_helpers_round_trip():
         q = quaternion_from_rpy(*rpy)
         np.testing.assert_allclose(rpy_from_quaternion(q), rpy, atol=1e-12)
         r = rotation_from_quaternion(q)
-        np.testing.assert_allclose(r, expm(skew([0, 0, rpy[2]])) @ expm(skew([0, rpy[1], 0]))
-                                   @ expm(skew([rpy[0], 0, 0])), atol=1e-12)
+        np.testing.assert_allclose(
+            r,
+            expm(skew([0, 0, rpy[2]])) @ expm(skew([0, rpy[1], 0])) @ expm(skew([rpy[0], 0, 0])),
+            atol=1e-12,
+        )
         q2 = quaternion_from_rotation(r)
         np.testing.assert_allclose(q2, q * np.sign(q[0]), atol=1e-12)
 
@@ -100,8 +102,10 @@ def test_rotation_helpers_round_trip():
 # ------------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("norm_in_g, expected", [(1.0, 0.1), (2.0, 0.0), (0.0, 0.0), (1.5, 0.05),
-                                                 (0.5, 0.05), (3.0, 0.0), (0.9, 0.09)])
+@pytest.mark.parametrize(
+    "norm_in_g, expected",
+    [(1.0, 0.1), (2.0, 0.0), (0.0, 0.0), (1.5, 0.05), (0.5, 0.05), (3.0, 0.0), (0.9, 0.09)],
+)
 def test_kappa_schedule_known_answers(norm_in_g, expected):
     assert kappa_schedule(norm_in_g * GRAVITY, 0.1, GRAVITY) == pytest.approx(expected, abs=1e-12)
     # the filter uses the same schedule
@@ -217,12 +221,17 @@ def _reference_kf_step(x, P, rot, accel, omega, p_rel, v_rel, trust, height, c):
     A = np.eye(18)
     A[0:3, 3:6] = dt * np.eye(3)
     B = np.zeros((18, 3))
-    B[0:3] = 0.5 * dt ** 2 * np.eye(3)
+    B[0:3] = 0.5 * dt**2 * np.eye(3)
     B[3:6] = dt * np.eye(3)
-    q = np.concatenate([np.full(3, c.imu_process_noise_position * dt / 20),
-                        np.full(3, c.imu_process_noise_velocity * dt * 9.8 / 20),
-                        np.repeat(c.foot_process_noise_position * dt
-                                  * (1 + (1 - trust) * c.untrusted_process_inflation), 3)])
+    q = np.concatenate(
+        [
+            np.full(3, c.imu_process_noise_position * dt / 20),
+            np.full(3, c.imu_process_noise_velocity * dt * 9.8 / 20),
+            np.repeat(
+                c.foot_process_noise_position * dt * (1 + (1 - trust) * c.untrusted_process_inflation), 3
+            ),
+        ]
+    )
     u = rot @ accel - np.array([0, 0, c.gravity])
     xm = A @ x + B @ u
     Pm = A @ P @ A.T + np.diag(q)
@@ -230,20 +239,22 @@ def _reference_kf_step(x, P, rot, accel, omega, p_rel, v_rel, trust, height, c):
     z = np.zeros(28)
     r = np.zeros(28)
     for i in range(4):
-        C[3 * i:3 * i + 3, 6 + 3 * i:9 + 3 * i] = np.eye(3)
-        C[3 * i:3 * i + 3, 0:3] = -np.eye(3)
-        z[3 * i:3 * i + 3] = rot @ p_rel[i]
-        r[3 * i:3 * i + 3] = c.foot_sensor_noise_position
-        C[12 + 3 * i:15 + 3 * i, 3:6] = -np.eye(3)
-        z[12 + 3 * i:15 + 3 * i] = rot @ (np.cross(omega, p_rel[i]) + v_rel[i])
-        r[12 + 3 * i:15 + 3 * i] = c.foot_sensor_noise_velocity * (1 + (1 - trust[i]) * c.untrusted_velocity_inflation)
+        C[3 * i : 3 * i + 3, 6 + 3 * i : 9 + 3 * i] = np.eye(3)
+        C[3 * i : 3 * i + 3, 0:3] = -np.eye(3)
+        z[3 * i : 3 * i + 3] = rot @ p_rel[i]
+        r[3 * i : 3 * i + 3] = c.foot_sensor_noise_position
+        C[12 + 3 * i : 15 + 3 * i, 3:6] = -np.eye(3)
+        z[12 + 3 * i : 15 + 3 * i] = rot @ (np.cross(omega, p_rel[i]) + v_rel[i])
+        r[12 + 3 * i : 15 + 3 * i] = c.foot_sensor_noise_velocity * (
+            1 + (1 - trust[i]) * c.untrusted_velocity_inflation
+        )
         C[24 + i, 8 + 3 * i] = 1.0
         z[24 + i] = height[i]
         r[24 + i] = c.foot_height_sensor_noise * (1 + (1 - trust[i]) * c.untrusted_height_inflation)
     keep = np.ones(28, bool)
     for i in range(4):
         if trust[i] == 0.0:
-            keep[12 + 3 * i:15 + 3 * i] = False
+            keep[12 + 3 * i : 15 + 3 * i] = False
             keep[24 + i] = False
     C, z, r = C[keep], z[keep], r[keep]
     S = C @ Pm @ C.T + np.diag(r)
@@ -259,8 +270,9 @@ def test_kf_step_matches_textbook_dense_kalman_filter():
     c = EstimatorConfig()
     kf = LinearKalmanFilter(c)
     rot = rot_rpy(0.1, -0.2, 0.9)
-    x = np.concatenate([[0.1, 0.2, 0.45], [0.3, -0.1, 0.05],
-                        (np.array([0.1, 0.2, 0.45]) + P_REL_NOMINAL @ rot.T).ravel()])
+    x = np.concatenate(
+        [[0.1, 0.2, 0.45], [0.3, -0.1, 0.05], (np.array([0.1, 0.2, 0.45]) + P_REL_NOMINAL @ rot.T).ravel()]
+    )
     kf.reset(position=x[0:3], velocity=x[3:6], foot_positions=x[6:].reshape(4, 3))
     P = kf.covariance
     for trust in ([1, 1, 1, 1], [1, 0, 0, 1], [0.3, 0.0, 0.8, 1.0], [0, 0, 0, 0], [1, 1, 1, 1]):
@@ -302,7 +314,7 @@ def test_kf_constant_velocity_over_fixed_feet_converges():
     errs_v = np.array(errs_v)
     errs_p = np.array(errs_p)
     assert np.max(np.abs(errs_v)) < 0.02
-    assert np.sqrt(np.mean(errs_v ** 2)) < 0.01
+    assert np.sqrt(np.mean(errs_v**2)) < 0.01
     assert np.max(np.abs(errs_p)) < 0.003
     np.testing.assert_allclose(kf.foot_positions, feet, atol=0.003)
     assert kf.measurement_rows == 28
@@ -325,10 +337,9 @@ def _flight(trust):
     p_offset = kf.position - p
     for k in range(300):
         a_world = np.array([1.0 * math.sin(5 * k * DT), -0.5, 0.3 * math.cos(3 * k * DT)])
-        p = p + v * DT + 0.5 * a_world * DT ** 2
+        p = p + v * DT + 0.5 * a_world * DT**2
         v = v + a_world * DT
-        kf.update(rot, rot.T @ (a_world + G_UP), np.zeros(3), p_rel, np.zeros((4, 3)),
-                  np.full(4, trust))
+        kf.update(rot, rot.T @ (a_world + G_UP), np.zeros(3), p_rel, np.zeros((4, 3)), np.full(4, trust))
     return kf, v, p + p_offset
 
 
@@ -378,7 +389,7 @@ def _trot(seed, slip_leg=None, slip_trust=0.0, n=1500, v_body=(0.6, 0.1, 0.0), a
                 target = p + v_body * (stance / 2 + (1.0 - s) * stance) + hips_world[i]
                 target[2] = 0.02
                 start = lift[i]
-                new = start + (target - start) * (3 * s * s - 2 * s ** 3)
+                new = start + (target - start) * (3 * s * s - 2 * s**3)
                 new[2] = 0.02 + 0.1 * math.sin(math.pi * s)
                 fvel[i] = (new - feet[i]) / DT
                 feet[i] = new
@@ -464,8 +475,14 @@ def test_kf_contact_height_per_call_and_height_trust():
 def test_kf_bad_input_raises_and_keeps_state():
     kf = LinearKalmanFilter()
     kf.reset(position=[0, 0, BODY_HEIGHT])
-    args = dict(R=np.eye(3), accel_body=G_UP, omega_body=np.zeros(3), p_rel_body=P_REL_NOMINAL,
-                v_rel_body=np.zeros((4, 3)), trust=np.ones(4))
+    args = dict(
+        R=np.eye(3),
+        accel_body=G_UP,
+        omega_body=np.zeros(3),
+        p_rel_body=P_REL_NOMINAL,
+        v_rel_body=np.zeros((4, 3)),
+        trust=np.ones(4),
+    )
     kf.update(**args)
     x = kf.state
     bad_p = P_REL_NOMINAL.copy()
@@ -580,8 +597,9 @@ def test_ground_truth_estimator_returns_what_it_was_given():
     w = np.array([0.1, 0.2, -0.3])
     gt.set_truth(p, [0.5, 0.0, 0.0], q, w)
     gt.set_truth(p, [0.5, 0.01, 0.0], q, w)
-    out = gt.update(np.array([5.0, 5.0, 5.0]), np.array([1.0, 2.0, 3.0]), P_REL_NOMINAL,
-                    np.ones((4, 3)), np.zeros(4))
+    out = gt.update(
+        np.array([5.0, 5.0, 5.0]), np.array([1.0, 2.0, 3.0]), P_REL_NOMINAL, np.ones((4, 3)), np.zeros(4)
+    )
     np.testing.assert_array_equal(out.position, p)
     np.testing.assert_array_equal(out.velocity, [0.5, 0.01, 0.0])
     np.testing.assert_allclose(out.quaternion, q)

@@ -5,8 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controllers.gait import (GAITS, ContactState, Gait, GaitScheduler, GaitSchedulerConfig,
-                              get_gait, register_gait)
+from controllers.gait import (
+    GAITS,
+    ContactState,
+    Gait,
+    GaitScheduler,
+    GaitSchedulerConfig,
+    get_gait,
+    register_gait,
+)
 
 DT = 0.001
 MOVING = [name for name, g in GAITS.items() if not g.is_standing]
@@ -33,13 +40,14 @@ def segments(sched_leg: np.ndarray, value: bool, dt: float) -> list[float]:
     x = sched_leg.astype(int)
     edges = np.flatnonzero(np.diff(x)) + 1
     out = []
-    for a, b in zip(edges[:-1], edges[1:]):
+    for a, b in zip(edges[:-1], edges[1:], strict=False):
         if bool(x[a]) == value:
             out.append((b - a) * dt)
     return out
 
 
 # --- gaits -----------------------------------------------------------------------------
+
 
 def test_registry_has_the_reference_gaits_with_reference_numbers():
     for name in ("stand", "trot", "trot-run", "bound", "pace", "pronk", "gallop", "walk"):
@@ -89,8 +97,7 @@ def test_bad_gaits_and_arguments_raise():
 
 
 def test_register_custom_gait_and_run_it():
-    g = register_gait(Gait("test-amble", 0.6, (0.6, 0.6, 0.6, 0.6), (0.0, 0.5, 0.25, 0.75)),
-                      overwrite=True)
+    g = register_gait(Gait("test-amble", 0.6, (0.6, 0.6, 0.6, 0.6), (0.0, 0.5, 0.25, 0.75)), overwrite=True)
     try:
         s = GaitScheduler("test-amble")
         sched, *_ = run(s, 3.0)
@@ -100,6 +107,7 @@ def test_register_custom_gait_and_run_it():
 
 
 # --- schedules ----------------------------------------------------------------------------
+
 
 def test_trot_diagonal_pairs_in_phase_and_pairs_opposite():
     s = GaitScheduler("trot")
@@ -124,7 +132,7 @@ def test_stance_fraction_and_period_match_the_gait(name):
     s = GaitScheduler(name)
     sched, _, _, theta = run(s, 2.0 * g.period + 5.0 * g.period)
     n_period = int(round(g.period / DT))
-    window = sched[-4 * n_period:]
+    window = sched[-4 * n_period :]
     np.testing.assert_allclose(window.mean(0), g.stance_fraction, atol=1.5 * DT / g.period)
     for i in range(4):
         for d in segments(sched[:, i], True, DT)[1:]:  # skip the first (planted) stance
@@ -147,12 +155,13 @@ def test_phase_outputs_are_consistent():
         sc = s.scheduled_contact
         np.testing.assert_allclose(s.stance_phase, np.where(sc, s.phase, 0.0))
         np.testing.assert_allclose(s.swing_phase, np.where(sc, 0.0, s.phase))
-        np.testing.assert_allclose(s.time_in_swing, np.where(sc, 0, s.phase * s.swing_duration),
-                                   atol=1e-12)
-        np.testing.assert_allclose(s.time_to_touchdown + s.time_in_swing,
-                                   np.where(sc, 0, s.swing_duration), atol=1e-12)
-        np.testing.assert_allclose(s.time_to_liftoff,
-                                   np.where(sc, (1 - s.phase) * s.stance_duration, 0), atol=1e-12)
+        np.testing.assert_allclose(s.time_in_swing, np.where(sc, 0, s.phase * s.swing_duration), atol=1e-12)
+        np.testing.assert_allclose(
+            s.time_to_touchdown + s.time_in_swing, np.where(sc, 0, s.swing_duration), atol=1e-12
+        )
+        np.testing.assert_allclose(
+            s.time_to_liftoff, np.where(sc, (1 - s.phase) * s.stance_duration, 0), atol=1e-12
+        )
         np.testing.assert_allclose(s.stance_duration, 0.25, atol=1e-9)
         np.testing.assert_allclose(s.swing_duration, 0.25, atol=1e-9)
         assert np.all((s.phase >= 0) & (s.phase < 1))
@@ -194,8 +203,10 @@ def test_stand_to_trot_to_stand():
 
 # --- MPC contact table ----------------------------------------------------------------------
 
-@pytest.mark.parametrize("name,dt_mpc", [("trot", 0.033), ("gallop", 0.03), ("walk", 0.05),
-                                         ("bound", 0.0335)])
+
+@pytest.mark.parametrize(
+    "name,dt_mpc", [("trot", 0.033), ("gallop", 0.03), ("walk", 0.05), ("bound", 0.0335)]
+)
 def test_contact_table_matches_stepping_forward(name, dt_mpc):
     s = GaitScheduler(name)
     run(s, 0.737)
@@ -225,7 +236,7 @@ def test_contact_table_during_transition_matches_stepping_forward():
     run(s, 0.2)
     table = s.contact_table(20, 0.033)
     got = []
-    for k in range(20):
+    for _k in range(20):
         got.append(s.control_contact.copy())
         for _ in range(33):
             s.step(None)
@@ -233,6 +244,7 @@ def test_contact_table_during_transition_matches_stepping_forward():
 
 
 # --- contact events ------------------------------------------------------------------------
+
 
 def _leg_in_swing_at_phase(s: GaitScheduler, leg: int, phase: float):
     while not (not s.scheduled_contact[leg] and s.swing_phase[leg] >= phase):
@@ -310,26 +322,25 @@ def test_late_touchdown_waits_for_contact_without_stalling_others():
         ref.step(None)
     found_at = 60  # the foot finds the ground 60 ms after the scheduled touchdown
     log = []
-    for k in range(400):
+    for _k in range(400):
         est = np.array(s.scheduled_contact)
         if s.scheduled_contact[0]:
             est[0] = len([x for x in log if x[0]]) >= found_at
         s.step(est)
         ref.step(None)
         assert np.array_equal(s.scheduled_contact, ref.scheduled_contact)
-        log.append((bool(s.scheduled_contact[0]), int(s.contact_state[0]),
-                    bool(s.control_contact[0])))
+        log.append((bool(s.scheduled_contact[0]), int(s.contact_state[0]), bool(s.control_contact[0])))
     sched = np.array([x[0] for x in log])
     state = np.array([x[1] for x in log])
     ctrl = np.array([x[2] for x in log])
     td = np.flatnonzero(sched)[0]
     n_grace = int(round(cfg.late_contact_grace / DT))
     # within the grace time the leg is still treated as stance
-    assert np.all(state[td:td + n_grace - 1] == ContactState.STANCE)
-    assert np.all(state[td + n_grace + 1:td + found_at] == ContactState.LATE_CONTACT)
-    assert not ctrl[td + n_grace + 1:td + found_at].any()
-    assert np.all(state[td + found_at + 1:td + 240] == ContactState.STANCE)
-    assert ctrl[td + found_at + 1:td + 240].all()
+    assert np.all(state[td : td + n_grace - 1] == ContactState.STANCE)
+    assert np.all(state[td + n_grace + 1 : td + found_at] == ContactState.LATE_CONTACT)
+    assert not ctrl[td + n_grace + 1 : td + found_at].any()
+    assert np.all(state[td + found_at + 1 : td + 240] == ContactState.STANCE)
+    assert ctrl[td + found_at + 1 : td + 240].all()
     # other legs kept to the schedule (checked against the reference at every tick)
 
 
@@ -367,10 +378,11 @@ def test_contact_table_predicts_a_late_leg_as_swing_until_its_liftoff():
     run(nominal, round(s.time / DT) * DT)
     ref = nominal.contact_table(12, 0.033)
     assert np.array_equal(table[:, [0, 2, 3]], ref[:, [0, 2, 3]])
-    assert np.array_equal(table[k_lo + 1:, 1], ref[k_lo + 1:, 1])  # then nominal
+    assert np.array_equal(table[k_lo + 1 :, 1], ref[k_lo + 1 :, 1])  # then nominal
 
 
 # --- transitions --------------------------------------------------------------------------------
+
 
 def test_trot_bound_trot_transitions_are_smooth_and_end_on_target_offsets():
     s = GaitScheduler("trot")
@@ -389,8 +401,7 @@ def test_trot_bound_trot_transitions_are_smooth_and_end_on_target_offsets():
             late = td[td > len(sched) - 1000]
             err = (theta[late] - g.offsets[i] + 0.5) % 1.0 - 0.5
             assert np.all(np.abs(err) < 0.01), (name, i, err)
-            assert segments(sched[:, i], False, DT)[-1] == pytest.approx(
-                g.swing_durations[i], abs=1.5 * DT)
+            assert segments(sched[:, i], False, DT)[-1] == pytest.approx(g.swing_durations[i], abs=1.5 * DT)
     sched = np.concatenate(sched_all)
     for i in range(4):
         swings = segments(sched[:, i], False, DT)

@@ -44,11 +44,20 @@ def test_gait_holds_its_speed_on_the_blind_stack(gait):
     assert p["contact_precision"] > 0.8 and p["contact_recall"] > 0.9
 
 
-@pytest.mark.parametrize("schedule,speed", [((("gallop", 4.0), ("trot-run", 6.5)), 2.0),
-                                            ((("pronk", 4.0), ("trot", 6.5)), 1.0)])
+@pytest.mark.parametrize(
+    "schedule,speed", [((("gallop", 4.0), ("trot-run", 6.5)), 2.0), ((("pronk", 4.0), ("trot", 6.5)), 1.0)]
+)
 def test_gait_transitions_at_a_shared_speed(schedule, speed):
-    m = run_flat(RunSpec(gait="trot", speed=speed, duration=8.5, settle_s=3.0, seed=2,
-                         gait_schedule=tuple((t, g) for g, t in schedule)))
+    m = run_flat(
+        RunSpec(
+            gait="trot",
+            speed=speed,
+            duration=8.5,
+            settle_s=3.0,
+            seed=2,
+            gait_schedule=tuple((t, g) for g, t in schedule),
+        )
+    )
     assert not m.fell and not m.diverged
     assert m.max_tilt_deg < 20.0
     assert math.isfinite(m.velocity_rmse_mps) and m.velocity_rmse_mps < 0.35

@@ -45,11 +45,13 @@ def test_controllers_import_neither_mujoco_nor_gymnasium():
                 names = [node.module]
             for name in names:
                 assert name.split(".")[0] not in ("mujoco", "gymnasium", "envs"), (path.name, name)
-    code = ("import sys, importlib, pkgutil, controllers\n"
-            "for m in pkgutil.iter_modules(controllers.__path__):\n"
-            "    importlib.import_module('controllers.' + m.name)\n"
-            "assert 'controllers.locomotion' in sys.modules\n"
-            "print(','.join(n for n in ('mujoco', 'gymnasium', 'envs', 'pinocchio') if n in sys.modules))\n")
+    code = (
+        "import sys, importlib, pkgutil, controllers\n"
+        "for m in pkgutil.iter_modules(controllers.__path__):\n"
+        "    importlib.import_module('controllers.' + m.name)\n"
+        "assert 'controllers.locomotion' in sys.modules\n"
+        "print(','.join(n for n in ('mujoco', 'gymnasium', 'envs', 'pinocchio') if n in sys.modules))\n"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == ""
 
@@ -61,10 +63,12 @@ def test_the_plant_package_does_not_import_the_controllers():
     for path in pkg.glob("*.py"):
         for name in _top_level_imports(path):
             assert name.split(".")[0] not in ("controllers", "envs", "training", "scores"), (path.name, name)
-    code = ("import sys, importlib, pkgutil, cheetah3_gym\n"
-            "for m in pkgutil.iter_modules(cheetah3_gym.__path__):\n"
-            "    importlib.import_module('cheetah3_gym.' + m.name)\n"
-            "print(','.join(n for n in ('controllers', 'envs') if n in sys.modules))\n")
+    code = (
+        "import sys, importlib, pkgutil, cheetah3_gym\n"
+        "for m in pkgutil.iter_modules(cheetah3_gym.__path__):\n"
+        "    importlib.import_module('cheetah3_gym.' + m.name)\n"
+        "print(','.join(n for n in ('controllers', 'envs') if n in sys.modules))\n"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == ""
 
@@ -72,10 +76,12 @@ def test_the_plant_package_does_not_import_the_controllers():
 def test_importing_the_package_registers_the_ids_once_gymnasium_loads():
     """Without Gymnasium loaded, ``import cheetah3_gym`` does not load it, and the ids are
     registered as soon as it is imported (and at once when it is already loaded)."""
-    code = ("import sys, cheetah3_gym\n"
-            "assert 'gymnasium' not in sys.modules\n"
-            "import gymnasium as gym\n"
-            "print(sorted(k for k in gym.registry if k.startswith('Cheetah3/')))\n")
+    code = (
+        "import sys, cheetah3_gym\n"
+        "assert 'gymnasium' not in sys.modules\n"
+        "import gymnasium as gym\n"
+        "print(sorted(k for k in gym.registry if k.startswith('Cheetah3/')))\n"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     from cheetah3_gym.registration import ENVIRONMENTS
 
@@ -174,8 +180,7 @@ def test_balance_qp_stands_on_its_estimates():
 
 @pytest.mark.parametrize("controller,speed", [("mpc", 1.0), ("qp", 0.5)])
 def test_trot_tracks_the_commanded_speed(controller, speed):
-    m = run_flat(RunSpec(controller=controller, gait="trot", speed=speed, duration=6.0,
-                         settle_s=3.5, seed=2))
+    m = run_flat(RunSpec(controller=controller, gait="trot", speed=speed, duration=6.0, settle_s=3.5, seed=2))
     assert not m.fell
     assert m.velocity_rmse_mps < 0.2
     assert m.max_tilt_deg < 10.0
@@ -233,8 +238,9 @@ def _trot(residual_fn, ticks=400, seed=3):
     return sim.data.qpos.copy()
 
 
-@pytest.mark.parametrize("name, shape", [("forces", (4, 3)), ("footholds", (4, 2)), ("apex", (4,)),
-                                         ("torques", (12,))])
+@pytest.mark.parametrize(
+    "name, shape", [("forces", (4, 3)), ("footholds", (4, 2)), ("apex", (4,)), ("torques", (12,))]
+)
 def test_a_zero_residual_changes_nothing_and_a_tiny_one_does(name, shape):
     """A zero residual (fresh zero arrays every tick) reproduces no residual bit for bit,
     while a residual of 1e-6 in the same place changes the motion: the residual is used."""
@@ -247,6 +253,7 @@ def test_a_zero_residual_changes_nothing_and_a_tiny_one_does(name, shape):
 
 def test_reset_leaks_nothing_from_the_previous_episode():
     """A reused controller reproduces a fresh one exactly after reset."""
+
     def run(ctrl, sim, ticks=600):
         reading = sim.reset(seed=6)
         ctrl.reset(reading)

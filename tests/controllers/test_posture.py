@@ -28,7 +28,7 @@ def _rot_zyx(yaw, pitch, roll):
 
 def test_four_points_on_a_plane_recover_it():
     rng = np.random.default_rng(0)
-    for offset in (np.zeros(2), np.array([120.0, -75.0])):   # also far from the origin
+    for offset in (np.zeros(2), np.array([120.0, -75.0])):  # also far from the origin
         for _ in range(5):
             a = rng.normal(size=3) * [0.5, 0.3, 0.3]
             xy = FEET_XY + offset + rng.normal(scale=0.05, size=(4, 2))
@@ -38,10 +38,9 @@ def test_four_points_on_a_plane_recover_it():
 def test_matches_the_papers_pseudoinverse_formula_on_noisy_footholds():
     rng = np.random.default_rng(1)
     for _ in range(10):
-        p = np.column_stack([FEET_XY + rng.normal(scale=0.05, size=(4, 2)),
-                             rng.normal(scale=0.05, size=4)])
+        p = np.column_stack([FEET_XY + rng.normal(scale=0.05, size=(4, 2)), rng.normal(scale=0.05, size=4)])
         W = np.column_stack([np.ones(4), p[:, 0], p[:, 1]])
-        a_paper = np.linalg.pinv(W.T @ W) @ W.T @ p[:, 2]          # eq. (17)–(18)
+        a_paper = np.linalg.pinv(W.T @ W) @ W.T @ p[:, 2]  # eq. (17)–(18)
         np.testing.assert_allclose(fit_ground_plane(p), a_paper, atol=1e-12)
 
 
@@ -53,8 +52,7 @@ def test_degenerate_footholds_give_finite_planes():
     np.testing.assert_allclose(a, [0.0, 0.5, 0.0], atol=1e-12)
     np.testing.assert_allclose(plane_height(a, line[:, 0], line[:, 1]), line[:, 2], atol=1e-12)
     # All four at the same point: the horizontal plane through it.
-    np.testing.assert_allclose(fit_ground_plane(np.tile([1.0, 2.0, 0.3], (4, 1))), [0.3, 0, 0],
-                               atol=1e-15)
+    np.testing.assert_allclose(fit_ground_plane(np.tile([1.0, 2.0, 0.3], (4, 1))), [0.3, 0, 0], atol=1e-15)
     # Two pairs of near-duplicates (0.01 mm apart) with 1 cm height noise: no huge slope.
     p = np.array([[0.3, 0.0, 0.00], [0.3, 1e-5, 0.01], [-0.3, 0.0, 0.0], [-0.3, 1e-5, -0.01]])
     a = fit_ground_plane(p)
@@ -64,14 +62,14 @@ def test_degenerate_footholds_give_finite_planes():
 
 
 def test_slope_in_x_pitches_nose_up_at_yaw_zero_and_rolls_at_yaw_90():
-    a = np.array([0.0, 0.3, 0.0])                   # rises 0.3 per m in x (16.7°)
+    a = np.array([0.0, 0.3, 0.0])  # rises 0.3 per m in x (16.7°)
     roll, pitch = plane_posture(a, 0.0)
     assert abs(roll) < 1e-15
-    assert pitch == pytest.approx(-math.atan(0.3), abs=1e-14)    # negative = nose up
+    assert pitch == pytest.approx(-math.atan(0.3), abs=1e-14)  # negative = nose up
     roll, pitch = plane_posture(a, math.pi / 2)
-    assert roll == pytest.approx(-math.atan(0.3), abs=1e-14)     # right side (+x) up
+    assert roll == pytest.approx(-math.atan(0.3), abs=1e-14)  # right side (+x) up
     assert abs(pitch) < 1e-14
-    roll, pitch = plane_posture(a, math.pi)                       # heading downhill
+    roll, pitch = plane_posture(a, math.pi)  # heading downhill
     assert pitch == pytest.approx(math.atan(0.3), abs=1e-14) and abs(roll) < 1e-14
     # The nose really goes up: body x axis climbs along the slope.
     R = _rot_zyx(0.0, *plane_posture(a, 0.0)[::-1])

@@ -7,11 +7,16 @@ import math
 import numpy as np
 import pytest
 
-from controllers.support_polygon import (CCW_NEXT, CW_NEXT, SupportPolygonConfig,
-                                         predictive_support_polygon, support_weights)
+from controllers.support_polygon import (
+    CCW_NEXT,
+    CW_NEXT,
+    SupportPolygonConfig,
+    predictive_support_polygon,
+    support_weights,
+)
 
-ERF1 = 0.8427007929497149   # erf(1)
-ERF2 = 0.9953222650189527   # erf(2)
+ERF1 = 0.8427007929497149  # erf(1)
+ERF2 = 0.9953222650189527  # erf(2)
 # Legs FR, FL, HR, HL.
 SQUARE = np.array([[0.3, -0.17], [0.3, 0.17], [-0.3, -0.17], [-0.3, 0.17]])
 # A forward trot: stance feet FR, HL behind their hips, swing feet FL, HR at touchdown spots ahead.
@@ -87,8 +92,8 @@ def test_trot_target_moves_towards_the_next_support_diagonal():
         dist_now.append(_distance_to_line(com, fr, hl))
     # Mid-stance: on the current support line; then steadily towards the FL–HR diagonal.
     assert dist_now[0] < 1e-3
-    assert all(b < a for a, b in zip(dist_next, dist_next[1:])), dist_next
-    assert all(b > a for a, b in zip(dist_now, dist_now[1:])), dist_now
+    assert all(b < a for a, b in zip(dist_next, dist_next[1:], strict=False)), dist_next
+    assert all(b > a for a, b in zip(dist_now, dist_now[1:], strict=False)), dist_now
     # At the switch both pairs weigh 0.5: halfway between the diagonals.
     assert abs(dist_next[-1] - dist_now[-1]) < 0.01 * dist_now[-1] + 1e-3
 
@@ -104,8 +109,7 @@ def test_target_is_continuous_through_contact_switches():
     com_prev = None
     max_step = 0.0
     for k in range(period_steps + 1):
-        t = k / period_steps              # cycle fraction; each leg: 0.5 stance, 0.5 swing
-        coms = []
+        t = k / period_steps  # cycle fraction; each leg: 0.5 stance, 0.5 swing
         phase = np.empty(4)
         contact = np.empty(4, bool)
         for leg, offset in enumerate((0.0, 0.5, 0.5, 0.0)):
@@ -122,8 +126,9 @@ def test_target_is_continuous_through_contact_switches():
 
 
 def test_flight_phase_stays_defined():
-    com, v = predictive_support_polygon(SQUARE, np.full(4, 0.5), np.zeros(4, bool),
-                                        SupportPolygonConfig(0.01, 0.01, 0.01, 0.01))
+    com, v = predictive_support_polygon(
+        SQUARE, np.full(4, 0.5), np.zeros(4, bool), SupportPolygonConfig(0.01, 0.01, 0.01, 0.01)
+    )
     assert np.all(np.isfinite(v))
     np.testing.assert_allclose(com, SQUARE.mean(axis=0), atol=1e-12)
 

@@ -7,8 +7,14 @@ import pinocchio as pin
 import pytest
 
 from cheetah3_gym.params import nominal_joint_angles
-from controllers.swing import (LegDynamics, PinocchioLegDynamics, SwingConfig, SwingTrajectory, _swing_reference,
-                               raibert_foothold)
+from controllers.swing import (
+    LegDynamics,
+    PinocchioLegDynamics,
+    SwingConfig,
+    SwingTrajectory,
+    _swing_reference,
+    raibert_foothold,
+)
 
 
 def test_swing_trajectory_ends_apex_and_derivatives():
@@ -43,14 +49,26 @@ def test_swing_trajectory_ends_apex_and_derivatives():
 
 def test_raibert_and_capture_point_terms_of_eq6():
     hip = np.array([0.3, -0.17, 0.0])
-    xy = raibert_foothold(hip, v_world=np.array([1.0, 0.0, 0.0]), v_des_world=np.array([1.0, 0.0, 0.0]),
-                          stance_time=0.25, z0=0.45)
+    xy = raibert_foothold(
+        hip,
+        v_world=np.array([1.0, 0.0, 0.0]),
+        v_des_world=np.array([1.0, 0.0, 0.0]),
+        stance_time=0.25,
+        z0=0.45,
+    )
     np.testing.assert_allclose(xy, [0.3 + 0.125, -0.17])  # T_c / 2 · v_d
-    xy = raibert_foothold(hip, v_world=np.array([0.0, 0.5, 0.0]), v_des_world=np.zeros(3),
-                          stance_time=0.25, z0=0.45)
+    xy = raibert_foothold(
+        hip, v_world=np.array([0.0, 0.5, 0.0]), v_des_world=np.zeros(3), stance_time=0.25, z0=0.45
+    )
     np.testing.assert_allclose(xy, [0.3, -0.17 + math.sqrt(0.45 / 9.81) * 0.5])  # capture point
-    xy = raibert_foothold(hip, v_world=np.array([5.0, 0.0, 0.0]), v_des_world=np.zeros(3),
-                          stance_time=0.25, z0=0.45, max_step=0.3)
+    xy = raibert_foothold(
+        hip,
+        v_world=np.array([5.0, 0.0, 0.0]),
+        v_des_world=np.zeros(3),
+        stance_time=0.25,
+        z0=0.45,
+        max_step=0.3,
+    )
     assert np.hypot(*(xy - hip[:2])) == pytest.approx(0.3)
 
 
@@ -99,7 +117,7 @@ def test_feedforward_of_eq7_produces_the_reference_acceleration(dyn, ref):
     model.gravity = pin.Motion(g_body, np.zeros(3))
     qdd = pin.aba(model, data, q, qd, tau)
     for i in range(4):
-        acc = dyn.jacobian[i] @ qdd[3 * i:3 * i + 3] + dyn.jdot_qdot[i]
+        acc = dyn.jacobian[i] @ qdd[3 * i : 3 * i + 3] + dyn.jdot_qdot[i]
         np.testing.assert_allclose(acc, a_ref[i], rtol=1e-4, atol=1e-4)
 
 
@@ -110,7 +128,7 @@ def test_operational_space_inertia_and_gains_of_eq9(dyn, ref):
     mass = np.triu(mass) + np.triu(mass, 1).T
     for i in range(4):
         jac = dyn.jacobian[i]
-        lam = np.linalg.inv(jac @ np.linalg.inv(mass[3 * i:3 * i + 3, 3 * i:3 * i + 3]) @ jac.T)
+        lam = np.linalg.inv(jac @ np.linalg.inv(mass[3 * i : 3 * i + 3, 3 * i : 3 * i + 3]) @ jac.T)
         np.testing.assert_allclose(dyn.lambda_[i], lam, rtol=1e-4)
     cfg = SwingConfig()
     kp, kd = dyn.gains(0, cfg)
@@ -140,7 +158,7 @@ def test_closed_form_jacobian_and_jdot_qdot_match_pinocchio(dyn, ref):
     pin.updateFramePlacements(model, data)
     frame = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
     for i, fid in enumerate(ref.frame_ids):
-        jac = pin.getFrameJacobian(model, data, fid, frame)[:3, 3 * i:3 * i + 3]
+        jac = pin.getFrameJacobian(model, data, fid, frame)[:3, 3 * i : 3 * i + 3]
         np.testing.assert_allclose(dyn.jacobian[i], jac, atol=1e-12)
         acc = pin.getFrameClassicalAcceleration(model, data, fid, frame).linear
         np.testing.assert_allclose(dyn.jdot_qdot[i], acc, rtol=1e-6, atol=1e-6)

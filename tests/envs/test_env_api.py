@@ -37,6 +37,7 @@ def _rollout(env, seed, steps, action_fn):
 
 # --- the reference policy --------------------------------------------------------------
 
+
 def test_reference_policy_is_the_controller_on_the_simulator_bit_for_bit():
     """residual=None reproduces a plain loop of the controller and simulator exactly."""
     env = StairsEnv()
@@ -73,16 +74,19 @@ def test_zero_residual_is_bit_identical_to_the_reference(residual):
     assert np.all(obs[:, N_OBS:] == 0.0)
 
 
-@pytest.mark.parametrize("residual, attribute, expected", [
-    ("forces", "forces", None),
-    ("footholds", "apex", np.full(4, 0.5 * 0.05)),
-    ("joint_torques", "torques", 0.5 * 0.1 * np.tile([230.0, 230.0, 264.5], 4)),
-])
+@pytest.mark.parametrize(
+    "residual, attribute, expected",
+    [
+        ("forces", "forces", None),
+        ("footholds", "apex", np.full(4, 0.5 * 0.05)),
+        ("joint_torques", "torques", 0.5 * 0.1 * np.tile([230.0, 230.0, 264.5], 4)),
+    ],
+)
 def test_residual_actions_reach_the_controller_scaled_and_change_the_motion(residual, attribute, expected):
     env = StairsEnv(residual=residual)
     ref = StairsEnv()
     half = np.full(12, 0.5, dtype=np.float32)
-    _, q = _rollout(env, 1, 42, lambda k: half)   # the first swing starts at ~0.74 s
+    _, q = _rollout(env, 1, 42, lambda k: half)  # the first swing starts at ~0.74 s
     _, q_ref = _rollout(ref, 1, 42, lambda k: None)
     value = getattr(env.controller._residual, attribute)  # the residual the controller used
     if expected is not None:
@@ -113,6 +117,7 @@ def test_residual_scale_multiplies_the_bounds():
 
 # --- reproducibility ---------------------------------------------------------------------
 
+
 def _random_actions(seed):
     rng = np.random.default_rng(seed)
     return lambda k: rng.uniform(-1, 1, 12).astype(np.float32)
@@ -130,7 +135,7 @@ def test_same_seed_same_rollout_and_different_seed_differs():
 
 def test_reset_leaks_nothing_from_the_previous_episode():
     used = RopePullEnv(residual="forces", first_pull_s=0.4, pull_duration=(0.3, 0.3))
-    _rollout(used, 1, 45, _random_actions(1))   # an episode with a pull and residuals
+    _rollout(used, 1, 45, _random_actions(1))  # an episode with a pull and residuals
     o1, q1 = _rollout(used, 2, 30, _random_actions(2))
     fresh = RopePullEnv(residual="forces", first_pull_s=0.4, pull_duration=(0.3, 0.3))
     o2, q2 = _rollout(fresh, 2, 30, _random_actions(2))
@@ -149,12 +154,16 @@ def test_unseeded_resets_follow_the_first_seed():
 
 # --- observations, rewards, info ----------------------------------------------------------
 
+
 def test_observation_layout_matches_the_documented_table():
     import envs.base as base
 
     def env_low(name):
-        return 0.0 if name in ("gait_phase", "scheduled_contact", "control_contact",
-                               "contact_probability") else -1.0
+        return (
+            0.0
+            if name in ("gait_phase", "scheduled_contact", "control_contact", "contact_probability")
+            else -1.0
+        )
 
     sl = observation_slices(12)
     assert sl["last_action"] == slice(N_OBS, N_OBS + 12)
@@ -208,6 +217,7 @@ def test_reward_weights_keyword_changes_the_terms():
 
 # --- episode ends --------------------------------------------------------------------------
 
+
 def test_a_fall_terminates_with_the_penalty_and_metrics():
     env = StairsEnv()
     env.reset(seed=0)
@@ -248,6 +258,7 @@ def test_time_limit_truncates_and_the_wrapper_adds_metrics():
 
 # --- registration -------------------------------------------------------------------------
 
+
 def test_registered_time_limits_match_the_default_episode_lengths():
     for env_id in ENV_IDS:
         spec = gym.spec(env_id)
@@ -257,9 +268,11 @@ def test_registered_time_limits_match_the_default_episode_lengths():
 
 
 def test_module_qualified_make_needs_no_import():
-    code = ("import gymnasium as gym\n"
-            "env = gym.make('cheetah3_gym:Cheetah3/Stairs-v0')\n"
-            "print(type(env.unwrapped).__name__, env.spec.max_episode_steps)\n")
+    code = (
+        "import gymnasium as gym\n"
+        "env = gym.make('cheetah3_gym:Cheetah3/Stairs-v0')\n"
+        "print(type(env.unwrapped).__name__, env.spec.max_episode_steps)\n"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.split() == ["StairsEnv", "650"]
@@ -267,29 +280,38 @@ def test_module_qualified_make_needs_no_import():
 
 # --- bad input ---------------------------------------------------------------------------
 
-@pytest.mark.parametrize("kwargs, message", [
-    (dict(gait="gallopp"), r"gait = 'gallopp': expected one of \[.*'trot'"),
-    (dict(controller="lqr"), r"controller = 'lqr': expected one of \['mpc', 'qp'\]"),
-    (dict(estimator="vicon"), r"estimator = 'vicon': expected one of \['kalman', 'ground-truth'\]"),
-    (dict(residual="torques"),
-     r"residual = 'torques': expected one of \[None, 'forces', 'footholds', 'joint_torques'\]"),
-    (dict(policy_rate=30.0), r"policy_rate = 30.0: expected a rate that divides"),
-    (dict(render_mode="video"), r"render_mode = 'video': expected one of \[None, 'human', 'rgb_array'\]"),
-    (dict(rize=0.15), r"unknown keyword\(s\) \['rize'\] for StairsEnv: expected names from \[.*'rise'"),
-    (dict(rise=0.4), r"rise = 0.4: expected a number in \(0, 0.25\] m"),
-    (dict(steps=0), r"steps = 0: expected an int in \[1, 30\]"),
-    (dict(knees="sideways"), r"knees = 'sideways': expected one of \['forward', 'backward'\]"),
-    (dict(gait=["trot"]), r"gait = \['trot'\]: expected one of \[.*'trot'"),
-    (dict(stairs_width="wide"), r"stairs_width = 'wide': expected a number in \[0.6, 10\] m"),
-    (dict(start_x="a"), r"start_x = 'a': expected a number in \[0.5, 10\] m"),
-    (dict(steps=2.0), r"steps = 2.0: expected an int in \[1, 30\]"),
-    (dict(params={}), r"params = \{\}: expected a cheetah3_gym.params.Cheetah3Params or None"),
-    (dict(params=0), r"params = 0: expected a cheetah3_gym.params.Cheetah3Params or None"),
-    (dict(params="abc"), r"params = 'abc': expected a cheetah3_gym.params.Cheetah3Params or None"),
-    (dict(policy_rate=0.001), r"policy_rate = 0.001: expected a number >= 1.0"),
-    (dict(width=1920, height=1080), r"width = 1920: expected at most 1280 pixels \(the model's offscreen"),
-    (dict(height=721), r"height = 721: expected at most 720 pixels"),
-])
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        (dict(gait="gallopp"), r"gait = 'gallopp': expected one of \[.*'trot'"),
+        (dict(controller="lqr"), r"controller = 'lqr': expected one of \['mpc', 'qp'\]"),
+        (dict(estimator="vicon"), r"estimator = 'vicon': expected one of \['kalman', 'ground-truth'\]"),
+        (
+            dict(residual="torques"),
+            r"residual = 'torques': expected one of \[None, 'forces', 'footholds', 'joint_torques'\]",
+        ),
+        (dict(policy_rate=30.0), r"policy_rate = 30.0: expected a rate that divides"),
+        (dict(render_mode="video"), r"render_mode = 'video': expected one of \[None, 'human', 'rgb_array'\]"),
+        (dict(rize=0.15), r"unknown keyword\(s\) \['rize'\] for StairsEnv: expected names from \[.*'rise'"),
+        (dict(rise=0.4), r"rise = 0.4: expected a number in \(0, 0.25\] m"),
+        (dict(steps=0), r"steps = 0: expected an int in \[1, 30\]"),
+        (dict(knees="sideways"), r"knees = 'sideways': expected one of \['forward', 'backward'\]"),
+        (dict(gait=["trot"]), r"gait = \['trot'\]: expected one of \[.*'trot'"),
+        (dict(stairs_width="wide"), r"stairs_width = 'wide': expected a number in \[0.6, 10\] m"),
+        (dict(start_x="a"), r"start_x = 'a': expected a number in \[0.5, 10\] m"),
+        (dict(steps=2.0), r"steps = 2.0: expected an int in \[1, 30\]"),
+        (dict(params={}), r"params = \{\}: expected a cheetah3_gym.params.Cheetah3Params or None"),
+        (dict(params=0), r"params = 0: expected a cheetah3_gym.params.Cheetah3Params or None"),
+        (dict(params="abc"), r"params = 'abc': expected a cheetah3_gym.params.Cheetah3Params or None"),
+        (dict(policy_rate=0.001), r"policy_rate = 0.001: expected a number >= 1.0"),
+        (
+            dict(width=1920, height=1080),
+            r"width = 1920: expected at most 1280 pixels \(the model's offscreen",
+        ),
+        (dict(height=721), r"height = 721: expected at most 720 pixels"),
+    ],
+)
 def test_bad_keywords_fail_at_construction_naming_the_choices(kwargs, message):
     with pytest.raises(ValueError, match=message):
         StairsEnv(**kwargs)
@@ -335,8 +357,15 @@ def test_flat_commands_stay_within_what_the_controller_follows():
     ]:
         with pytest.raises(ValueError, match=message):
             FlatEnv(**kw)
-    env = FlatEnv(speed=-1.0, lateral=1.0, yaw_rate=math.pi, push_n=80.0, push_time=4.0, duration_s=5.0,
-                  gait_schedule=[(2.0, "pace"), (1.0, "bound")])
+    env = FlatEnv(
+        speed=-1.0,
+        lateral=1.0,
+        yaw_rate=math.pi,
+        push_n=80.0,
+        push_time=4.0,
+        duration_s=5.0,
+        gait_schedule=[(2.0, "pace"), (1.0, "bound")],
+    )
     assert env.gait_schedule == ((1.0, "bound"), (2.0, "pace"))
 
 
@@ -373,6 +402,7 @@ def test_time_limit_follows_the_task_settings_under_gym_make():
     assert gym.make("Cheetah3/RopePull-v0").spec.max_episode_steps == 750
     assert gym.make("Cheetah3/Treadmill-v0", speeds=(0.5,), hold_s=1.0).spec.max_episode_steps == 125
     assert gym.make("Cheetah3/Stairs-v0", policy_rate=100.0).spec.max_episode_steps == 1300
+
     # An explicit limit stays, and so does "no limit".
     def limit(**kw):
         return gym.make("Cheetah3/RopePull-v0", terrain="stairs", **kw).spec.max_episode_steps
@@ -413,16 +443,22 @@ def test_bad_actions_raise_clear_errors():
     ref.step([])
 
 
-@pytest.mark.parametrize("action, message", [
-    (np.zeros(12) + 0.5j, r"action = array\(\[0\.\+0\.5j.*expected real numbers .*, got dtype complex128"),
-    (["a"] * 12, r"action = \['a', 'a'.*expected real numbers \(int or float\), got dtype <U1"),
-    ([True] * 12, r"action = \[True, True.*expected real numbers \(int or float\), got dtype bool"),
-    ("0.1", r"action = '0.1': expected real numbers"),
-    (None, r"action = None: expected an array of shape \(12,\) for residual='forces'"),
-    ([[0.0] * 6, [0.0] * 5], r"action = \[\[0.0, .*: expected an array of real numbers of shape \(12,\)"),
-    (np.zeros((12, 1)), r"action has shape \(12, 1\): expected \(12,\) for residual='forces'"),
-    (np.zeros(12, dtype=object), r"expected real numbers \(int or float\), got dtype object"),
-])
+@pytest.mark.parametrize(
+    "action, message",
+    [
+        (
+            np.zeros(12) + 0.5j,
+            r"action = array\(\[0\.\+0\.5j.*expected real numbers .*, got dtype complex128",
+        ),
+        (["a"] * 12, r"action = \['a', 'a'.*expected real numbers \(int or float\), got dtype <U1"),
+        ([True] * 12, r"action = \[True, True.*expected real numbers \(int or float\), got dtype bool"),
+        ("0.1", r"action = '0.1': expected real numbers"),
+        (None, r"action = None: expected an array of shape \(12,\) for residual='forces'"),
+        ([[0.0] * 6, [0.0] * 5], r"action = \[\[0.0, .*: expected an array of real numbers of shape \(12,\)"),
+        (np.zeros((12, 1)), r"action has shape \(12, 1\): expected \(12,\) for residual='forces'"),
+        (np.zeros(12, dtype=object), r"expected real numbers \(int or float\), got dtype object"),
+    ],
+)
 def test_actions_must_be_real_numbers_of_the_declared_shape(action, message):
     env = StairsEnv(residual="forces")
     env.reset(seed=0)
@@ -453,12 +489,15 @@ def test_policy_rate_sets_the_ticks_per_step():
     assert info["time"] == pytest.approx(0.01)
 
 
-@pytest.mark.parametrize("kwargs", [
-    dict(controller="qp"),
-    dict(estimator="ground-truth"),
-    dict(knees="backward", contact_detection=False),
-    dict(gait="bound", sensor_noise=False),
-])
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        dict(controller="qp"),
+        dict(estimator="ground-truth"),
+        dict(knees="backward", contact_detection=False),
+        dict(gait="bound", sensor_noise=False),
+    ],
+)
 def test_controller_options_run(kwargs):
     env = RopePullEnv(residual="forces", **kwargs)
     obs, _ = env.reset(seed=0)
@@ -483,9 +522,13 @@ def test_an_env_takes_a_locomotion_config_for_ablations():
     for _ in range(40):
         ref.step(None)
     assert not np.array_equal(env.data.qpos, ref.data.qpos)  # the ablation acts
-    with pytest.raises(ValueError, match="estimator = 'ground-truth' but locomotion_config.estimator = 'kalman'"):
+    with pytest.raises(
+        ValueError, match="estimator = 'ground-truth' but locomotion_config.estimator = 'kalman'"
+    ):
         RopePullEnv(estimator="ground-truth", locomotion_config=cfg)
-    with pytest.raises(ValueError, match="locomotion_config = .*expected a controllers.locomotion.LocomotionConfig"):
+    with pytest.raises(
+        ValueError, match="locomotion_config = .*expected a controllers.locomotion.LocomotionConfig"
+    ):
         RopePullEnv(locomotion_config={"controller": "qp"})
 
 

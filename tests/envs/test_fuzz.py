@@ -32,8 +32,12 @@ from envs.stairs import StairsEnv
 from envs.treadmill import TreadmillEnv
 
 TASKS = {"treadmill": TreadmillEnv, "stairs": StairsEnv, "rope-pull": RopePullEnv, "flat": FlatEnv}
-FUZZ = dict(deadline=None, derandomize=True, database=None,
-            suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+FUZZ = dict(
+    deadline=None,
+    derandomize=True,
+    database=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+)
 
 _STAIRS = {
     "rise": ([0.1, 0.25, np.float32(0.15)], [0.26, 0.0]),
@@ -53,10 +57,14 @@ VALUES: dict[str, tuple[list, list]] = {
     "ramp_s": ([0.0, 0.5], [-0.1, 10.5]),
     "operator_gain": ([0.0, 0.5, 10.0], [-1.0]),
     "sensor_noise": ([True, False], ["false", 0]),
-    "randomization": ([None, Randomization(), Randomization(friction=(0.5, 1.0))],
-                      [{"friction": (0.5, 1.0)}]),
-    "reward_weights": ([None, RewardWeights(), {"survival": 2.0}],
-                       [{"survive": 1.0}, {"energy": -1.0}, {"tracking_sigma": 0.0}, {1: 2.0}]),
+    "randomization": (
+        [None, Randomization(), Randomization(friction=(0.5, 1.0))],
+        [{"friction": (0.5, 1.0)}],
+    ),
+    "reward_weights": (
+        [None, RewardWeights(), {"survival": 2.0}],
+        [{"survive": 1.0}, {"energy": -1.0}, {"tracking_sigma": 0.0}, {1: 2.0}],
+    ),
     "render_mode": ([None, "rgb_array"], ["video"]),
     "width": ([16, 64, 1280], [1281, 15, 640.0]),
     "height": ([16, 48, 720], [721]),
@@ -70,8 +78,10 @@ VALUES: dict[str, tuple[list, list]] = {
     "belt_length": ([1.0, 100.0], [0.5]),
     "belt_width": ([0.6, 20.0], [0.5]),
     "terrain": (["flat", "stairs"], ["ice"]),
-    "strength": ([(0.0, 1.0), (100.0, 200.0), (0.0, 2000.0)],
-                 [(200.0, 100.0), "12", (0.0, 2001.0), (1, 2, 3)]),
+    "strength": (
+        [(0.0, 1.0), (100.0, 200.0), (0.0, 2000.0)],
+        [(200.0, 100.0), "12", (0.0, 2001.0), (1, 2, 3)],
+    ),
     "pull_duration": ([(0.01, 10.0), (0.2, 0.6)], [(0.0, 1.0)]),
     "interval": ([(0.0, 100.0), (1.0, 2.0)], [(-1.0, 1.0)]),
     "first_pull_s": ([0.0, 0.04, 1000.0], [1001.0]),
@@ -84,23 +94,42 @@ VALUES: dict[str, tuple[list, list]] = {
     "push_n": ([0.0, 300.0, -1000.0], [1001.0, 1e9]),
     "push_time": ([0.0, 0.1, 5.0], [-1.0, 50.0]),
     "push_duration": ([0.0, 0.2, 10.0], [-0.1, 11.0]),
-    "gait_schedule": ([(), ((1.0, "bound"),), [(0.5, "pace"), (2.0, "trot")]],
-                      ["trot", ((1.0, "galop"),), ((20.0, "bound"),), ((True, "bound"),), ((1.0,),)]),
+    "gait_schedule": (
+        [(), ((1.0, "bound"),), [(0.5, "pace"), (2.0, "trot")]],
+        ["trot", ((1.0, "galop"),), ((20.0, "bound"),), ((True, "bound"),), ((1.0,),)],
+    ),
     "settle_s": ([0.0, 3.0], [-1.0]),
-    "locomotion_config": ([None, LocomotionConfig(), LocomotionConfig(controller="qp")],
-                          ["mpc", {}, LocomotionConfig(estimator="ground-truth")]),
+    "locomotion_config": (
+        [None, LocomotionConfig(), LocomotionConfig(controller="qp")],
+        ["mpc", {}, LocomotionConfig(estimator="ground-truth")],
+    ),
     **_STAIRS,
 }
 
 WILD = st.one_of(
-    st.none(), st.booleans(), st.integers(-10**12, 10**12),
+    st.none(),
+    st.booleans(),
+    st.integers(-(10**12), 10**12),
     st.floats(allow_nan=True, allow_infinity=True),
-    st.text(max_size=6), st.binary(max_size=4), st.complex_numbers(max_magnitude=10.0),
+    st.text(max_size=6),
+    st.binary(max_size=4),
+    st.complex_numbers(max_magnitude=10.0),
     st.lists(st.floats(-10.0, 10.0), max_size=4).map(tuple),
     st.tuples(st.floats(allow_nan=True), st.floats(allow_nan=True)),
     st.dictionaries(st.text(max_size=3), st.integers(), max_size=2),
-    st.sampled_from([np.float32(0.15), np.int64(3), np.nan, np.inf, -1e300, np.array([0.5, 1.0]),
-                     object(), float, np.bool_(True)]),
+    st.sampled_from(
+        [
+            np.float32(0.15),
+            np.int64(3),
+            np.nan,
+            np.inf,
+            -1e300,
+            np.array([0.5, 1.0]),
+            object(),
+            float,
+            np.bool_(True),
+        ]
+    ),
 )
 
 
@@ -178,24 +207,40 @@ def _env(task, residual):
 _SIZES = st.sampled_from([0, 1, 3, 11, 12, 13, 24])
 ACTIONS = st.one_of(
     # The right shape, any float (NaN, infinities, huge), float32 or float64.
-    hnp.arrays(st.sampled_from([np.float32, np.float64]), 12,
-               elements=st.floats(allow_nan=True, allow_infinity=True, width=32)),
+    hnp.arrays(
+        st.sampled_from([np.float32, np.float64]),
+        12,
+        elements=st.floats(allow_nan=True, allow_infinity=True, width=32),
+    ),
     hnp.arrays(np.float64, 12, elements=st.floats(-1.0, 1.0)),
     # Other dtypes and shapes.
     hnp.arrays(st.sampled_from([np.int64, np.int8, np.bool_, np.complex128, np.float16]), _SIZES),
     hnp.arrays(np.float64, st.tuples(_SIZES, st.sampled_from([0, 1, 5])), elements=st.floats(-2.0, 2.0)),
     # Python values.
-    st.lists(st.one_of(st.floats(allow_nan=True), st.integers(-10**30, 10**30), st.booleans(),
-                       st.text(max_size=2), st.none()), max_size=13),
+    st.lists(
+        st.one_of(
+            st.floats(allow_nan=True),
+            st.integers(-(10**30), 10**30),
+            st.booleans(),
+            st.text(max_size=2),
+            st.none(),
+        ),
+        max_size=13,
+    ),
     st.lists(st.lists(st.floats(-1.0, 1.0), max_size=3), max_size=3),
-    st.none(), st.floats(allow_nan=True), st.text(max_size=4), st.complex_numbers(max_magnitude=1.0),
-    st.just({"a": 1}), st.just(object()),
+    st.none(),
+    st.floats(allow_nan=True),
+    st.text(max_size=4),
+    st.complex_numbers(max_magnitude=1.0),
+    st.just({"a": 1}),
+    st.just(object()),
 )
 
 
 @settings(max_examples=60, **FUZZ)
-@given(st.sampled_from(sorted(TASKS)), st.sampled_from(RESIDUAL_MODES),
-       st.lists(ACTIONS, min_size=1, max_size=4))
+@given(
+    st.sampled_from(sorted(TASKS)), st.sampled_from(RESIDUAL_MODES), st.lists(ACTIONS, min_size=1, max_size=4)
+)
 def test_random_actions_work_or_raise_a_value_error_naming_the_action(task, residual, actions):
     env = _env(task, residual)
     for action in actions:

@@ -11,8 +11,9 @@ from envs.runner import TASKS, run_task
 
 
 def test_run_task_summarises_episodes_over_consecutive_seeds():
-    out = run_task("rope-pull", episodes=2, seed=5, max_episode_steps=4, first_pull_s=0.02,
-                   strength=(80.0, 80.0))
+    out = run_task(
+        "rope-pull", episodes=2, seed=5, max_episode_steps=4, first_pull_s=0.02, strength=(80.0, 80.0)
+    )
     json.dumps(out)  # JSON-ready (no NaN, no numpy types)
     assert out["env_id"] == "Cheetah3/RopePull-v0" and out["n_episodes"] == 2
     assert [e["seed"] for e in out["episodes"]] == [5, 6]
@@ -33,6 +34,7 @@ def test_run_task_summarises_episodes_over_consecutive_seeds():
     assert set(s) == RopePullEnv.valid_keywords()
     # Perception is reported per episode (too short here for a steady state: no figures).
     from cheetah3_gym.perception import PERCEPTION_KEYS
+
     assert set(out["perception"]) == set(PERCEPTION_KEYS)
     assert all(set(e["perception"]) == set(PERCEPTION_KEYS) for e in out["episodes"])
 

@@ -13,8 +13,8 @@ from envs.stairs import StairsEnv
 from envs.terrain import StairsGeometry, TreadmillGeometry
 from envs.treadmill import TreadmillEnv
 
-
 # --- treadmill ------------------------------------------------------------------------------
+
 
 def test_belt_schedule_ramps_between_speeds_and_holds_them():
     env = TreadmillEnv(speeds=(0.5, 1.0), hold_s=2.0, belt_acceleration=0.5, stand_s=0.5)
@@ -55,15 +55,16 @@ def test_walking_at_the_belt_speed_keeps_the_robot_in_place():
         _, _, terminated, _, info = env.step(None)
         assert not terminated, info["termination"]
     m = env.episode_metrics()
-    assert abs(info["x_position"]) < 0.4            # the world position barely moves
-    assert m["belt_distance_m"] > 0.9               # ... while the belt ran about a metre
-    assert m["distance_m"] > 0.8                    # and the robot walked it, relative to the belt
+    assert abs(info["x_position"]) < 0.4  # the world position barely moves
+    assert m["belt_distance_m"] > 0.9  # ... while the belt ran about a metre
+    assert m["distance_m"] > 0.8  # and the robot walked it, relative to the belt
     assert abs(m["speed_error_at_0.5"]) < 0.15
 
 
 def test_leaving_the_belt_terminates():
-    env = _standing_still_on(TreadmillEnv(gait="stand", speeds=(1.0,), belt_acceleration=5.0,
-                                          belt_length=1.2, stand_s=0.1))
+    env = _standing_still_on(
+        TreadmillEnv(gait="stand", speeds=(1.0,), belt_acceleration=5.0, belt_length=1.2, stand_s=0.1)
+    )
     env.reset(seed=0)
     for _ in range(100):
         _, _, terminated, _, info = env.step(None)
@@ -76,6 +77,7 @@ def test_leaving_the_belt_terminates():
 
 
 # --- stairs ---------------------------------------------------------------------------------
+
 
 def _ray_height(model, data, x, y=0.0):
     geomid = np.zeros(1, dtype=np.int32)
@@ -137,6 +139,7 @@ def test_stairs_geometry_rejects_bad_values():
 
 # --- rope -----------------------------------------------------------------------------------
 
+
 def test_rope_tension_profile_rises_holds_and_falls():
     env = RopePullEnv(first_pull_s=1.0, strength=(100.0, 100.0), pull_duration=(0.6, 0.6))
     env.reset(seed=0)
@@ -148,8 +151,14 @@ def test_rope_tension_profile_rises_holds_and_falls():
 
 
 def test_rope_pulls_the_trunk_toward_the_anchor():
-    env = RopePullEnv(gait="stand", speed=0.0, first_pull_s=0.3, strength=(150.0, 150.0),
-                      pull_duration=(0.5, 0.5), elevation_deg=(0.0, 0.0))
+    env = RopePullEnv(
+        gait="stand",
+        speed=0.0,
+        first_pull_s=0.3,
+        strength=(150.0, 150.0),
+        pull_duration=(0.5, 0.5),
+        elevation_deg=(0.0, 0.0),
+    )
     env.reset(seed=4)
     m, d = env.model, env.data
     opt = mujoco.MjvOption()
@@ -210,7 +219,7 @@ def test_operator_steers_back_to_the_centre_line_from_the_true_pose():
     d.qpos[3:7] = (1.0, 0.0, 0.0, 0.0)
     assert env._operator(0.4) == pytest.approx((0.4, 0.0, 0.0))
     d.qpos[1] = 0.5
-    d.qpos[3:7] = (math.cos(0.1), 0.0, 0.0, math.sin(0.1))   # yaw +0.2 rad
+    d.qpos[3:7] = (math.cos(0.1), 0.0, 0.0, math.sin(0.1))  # yaw +0.2 rad
     vx, vy, wz = env._operator(0.4)
     assert wz == pytest.approx(-0.1)
     assert vy == pytest.approx(-0.25 * math.cos(0.2))

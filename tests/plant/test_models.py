@@ -7,9 +7,9 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from cheetah3_gym import Cheetah3Params, JOINT_NAMES, LEG_NAMES, mujoco_model, pinocchio_model
-from cheetah3_gym.params import nominal_joint_angles
+from cheetah3_gym import JOINT_NAMES, LEG_NAMES, Cheetah3Params, mujoco_model, pinocchio_model
 from cheetah3_gym.kinematics import LegKinematics
+from cheetah3_gym.params import nominal_joint_angles
 
 
 @pytest.fixture(scope="module")
@@ -118,7 +118,7 @@ def test_closed_form_kinematics_match_mujoco(models, seed):
         np.testing.assert_allclose(p[i], d.site_xpos[site], atol=1e-12)
         jac_mj = np.zeros((3, 18))
         mujoco.mj_jacSite(m, d, jac_mj, None, site)
-        np.testing.assert_allclose(jac[i], jac_mj[:, 6 + 3 * i:9 + 3 * i], atol=1e-12)
+        np.testing.assert_allclose(jac[i], jac_mj[:, 6 + 3 * i : 9 + 3 * i], atol=1e-12)
 
 
 def _max_vertical_force(jac, tau_max):

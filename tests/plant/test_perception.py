@@ -6,8 +6,13 @@ import numpy as np
 import pytest
 
 from cheetah3_gym.params import nominal_joint_angles
-from cheetah3_gym.perception import (PERCEPTION_KEYS, PerceptionRecorder, contact_events,
-                                     match_events, true_foot_contacts)
+from cheetah3_gym.perception import (
+    PERCEPTION_KEYS,
+    PerceptionRecorder,
+    contact_events,
+    match_events,
+    true_foot_contacts,
+)
 from cheetah3_gym.records import LegCommand
 from cheetah3_gym.simulator import SimConfig, Simulator
 
@@ -28,8 +33,8 @@ def test_a_bounce_at_impact_is_one_touchdown():
 
 def test_events_match_one_to_one_within_the_window():
     delays, false = match_events(np.array([100, 300, 500]), np.array([95, 310, 700, 900]), window=50)
-    assert delays.tolist() == [-5.0, 10.0]       # the event at 500 is missed
-    assert false == 2                            # 700 and 900 match nothing
+    assert delays.tolist() == [-5.0, 10.0]  # the event at 500 is missed
+    assert false == 2  # 700 and 900 match nothing
 
 
 def _standing_sim():
@@ -46,16 +51,18 @@ def test_errors_are_measured_against_truth():
     d = sim.data
     for _ in range(400):
         sim.step(cmd)
-        est = SimpleNamespace(position=d.qpos[0:3] + [0.0, 0.0, 0.02],
-                              velocity=d.qvel[0:3] + [0.1, 0.0, 0.0],
-                              rpy=np.array([np.radians(2.0), 0.0, np.radians(5.0)]))
+        est = SimpleNamespace(
+            position=d.qpos[0:3] + [0.0, 0.0, 0.02],
+            velocity=d.qvel[0:3] + [0.1, 0.0, 0.0],
+            rpy=np.array([np.radians(2.0), 0.0, np.radians(5.0)]),
+        )
         ce = SimpleNamespace(contact=np.array([True, True, True, False]))
         rec.record(sim.time, d, est, ce)
     out = rec.finish()
     assert set(out) == set(PERCEPTION_KEYS)
     assert out["velocity_rmse_mps"] == pytest.approx(0.1, abs=1e-9)
     assert out["height_rmse_m"] == pytest.approx(0.02, abs=1e-9)
-    assert out["roll_rmse_deg"] == pytest.approx(2.0, abs=0.1)      # the stand is level
+    assert out["roll_rmse_deg"] == pytest.approx(2.0, abs=0.1)  # the stand is level
     assert out["yaw_drift_deg"] == pytest.approx(5.0, abs=0.1)
     # Four feet really down, the fake detector misses the HL foot: recall 3/4, precision 1.
     assert true_foot_contacts(d, sim.foot_geom_ids).all()

@@ -23,18 +23,31 @@ def test_force_capability_meets_the_papers_claims():
     f70 = np.interp(0.70, ext, fc["force_n"])
     assert 1000.0 < f70 < 1200.0
     assert 700.0 < fc["force_n"][0] and 700.0 < fc["folded_limit_n"] < 800.0
-    assert set(fc["limiting_joint"]) == {"knee"}           # foot under the hip: the knee carries it
-    assert np.all(np.diff(fc["force_n"]) > 0)               # straighter legs push harder
+    assert set(fc["limiting_joint"]) == {"knee"}  # foot under the hip: the knee carries it
+    assert np.all(np.diff(fc["force_n"]) > 0)  # straighter legs push harder
 
 
 def test_the_plan_covers_every_experiment():
     keys = [k for k, _, _ in rp.plan(rp.QUICK)]
     assert len(keys) == len(set(keys))
-    for prefix in ("fig5/trot-qp/", "fig5/trot-mpc/", "fig5/bound-mpc/", "fig5/pace-mpc/", "ladder/gallop/",
-                   "command/lateral", "command/yaw", "kick/", "power/stand", "posture/knees-backward",
-                   "posture/yaw", "stairs/", "rope-stairs/"):
+    for prefix in (
+        "fig5/trot-qp/",
+        "fig5/trot-mpc/",
+        "fig5/bound-mpc/",
+        "fig5/pace-mpc/",
+        "ladder/gallop/",
+        "command/lateral",
+        "command/yaw",
+        "kick/",
+        "power/stand",
+        "posture/knees-backward",
+        "posture/yaw",
+        "stairs/",
+        "rope-stairs/",
+    ):
         assert any(k.startswith(prefix) for k in keys), prefix
     from controllers.gait import GAITS
+
     moving = {n for n, g in GAITS.items() if not g.is_standing}
     assert moving <= set(rp.QUICK.ladders) and moving <= set(rp.FULL.ladders)
 
@@ -46,8 +59,16 @@ def test_the_report_has_every_figure_and_table(tmp_path):
         path = tmp_path / "figures" / name
         assert path.stat().st_size > 2000, name
     md = (tmp_path / "report.md").read_text()
-    for heading in ("## Fig. 5", "### Where the power goes", "## Sec. II-B", "## Gaits and speeds",
-                    "### Kick recovery", "## Sec. IV-C", "## Fig. 6", "## Sec. III-A"):
+    for heading in (
+        "## Fig. 5",
+        "### Where the power goes",
+        "## Sec. II-B",
+        "## Gaits and speeds",
+        "### Kick recovery",
+        "## Sec. IV-C",
+        "## Fig. 6",
+        "## Sec. III-A",
+    ):
         assert heading in md, heading
     for name in rp.FIGURES:
         assert f"figures/{name}" in md
@@ -62,11 +83,16 @@ def test_the_report_has_every_figure_and_table(tmp_path):
     assert set(a["perception"]) == set(rp.SMOKE.ladders) | {"stairs"}
     for name, pc in a["perception"].items():
         assert math.isfinite(pc["velocity_rmse_mps"]) and pc["velocity_rmse_mps"] < 0.3, name
-    assert a["power_budget"]["stand"]["copper_w"][2] > 100.0   # the knees hold the stand
+    assert a["power_budget"]["stand"]["copper_w"][2] > 100.0  # the knees hold the stand
 
 
 def test_bad_workers_are_refused():
     env = dict(os.environ)
-    out = subprocess.run([sys.executable, "-m", "cheetah3_gym.cli", "reproduce", "--workers", "0"],
-                         check=False, capture_output=True, text=True, env=env)
+    out = subprocess.run(
+        [sys.executable, "-m", "cheetah3_gym.cli", "reproduce", "--workers", "0"],
+        check=False,
+        capture_output=True,
+        text=True,
+        env=env,
+    )
     assert out.returncode == 2 and "--workers 0: expected a positive integer" in out.stderr

@@ -4,7 +4,6 @@ import math
 import sys
 import types
 
-import mujoco
 import numpy as np
 import pytest
 
@@ -56,16 +55,22 @@ def test_ticks_alternate_four_and_five_physics_steps(sim):
 
 
 def test_same_seed_same_trajectory_bit_for_bit():
-    cfg = SimConfig(randomization=Randomization(friction=(0.5, 1.0), torque_gain=(0.9, 1.1),
-                                                payload_mass=(0.0, 5.0)))
+    cfg = SimConfig(
+        randomization=Randomization(friction=(0.5, 1.0), torque_gain=(0.9, 1.1), payload_mass=(0.0, 5.0))
+    )
     a, b = Simulator(config=cfg), Simulator(config=cfg)
     out = []
     for s in (a, b):
         s.reset(seed=42)
         cmd = _stand_command()
         readings = [s.step(cmd).copy() for _ in range(300)]
-        out.append((np.concatenate([np.concatenate([r.gyro, r.accel, r.q, r.qd]) for r in readings]),
-                    s.data.qpos.copy(), s.energy_j))
+        out.append(
+            (
+                np.concatenate([np.concatenate([r.gyro, r.accel, r.q, r.qd]) for r in readings]),
+                s.data.qpos.copy(),
+                s.energy_j,
+            )
+        )
     np.testing.assert_array_equal(out[0][0], out[1][0])
     np.testing.assert_array_equal(out[0][1], out[1][1])
     assert out[0][2] == out[1][2]
@@ -81,7 +86,7 @@ def test_reset_restores_everything(sim):
         sim.step(push)
     sim.reset(seed=7)
     second = [sim.step(cmd).copy() for _ in range(200)]
-    for r1, r2 in zip(first, second):
+    for r1, r2 in zip(first, second, strict=False):
         np.testing.assert_array_equal(r1.accel, r2.accel)
         np.testing.assert_array_equal(r1.qd, r2.qd)
     assert sim.energy_j > 0
@@ -143,14 +148,29 @@ def test_torque_speed_envelope():
     sim.reset(seed=0)
     d = sim.data
     from cheetah3_gym.actuators import leg_kernel
+
     cmd = LegCommand(tau_ff=np.tile([200.0, 200.0, 200.0], 4)).data
-    for speed, expect in ((0.0, 200.0), (5.0, 200.0), (21.0, 0.0), (-21.0, 200.0),
-                          (0.75 * 21, 230 * 0.5)):
+    for speed, expect in ((0.0, 200.0), (5.0, 200.0), (21.0, 0.0), (-21.0, 200.0), (0.75 * 21, 230 * 0.5)):
         d.qvel[6:18] = speed
         ctrl = np.zeros(12)
-        leg_kernel(d.qpos, d.qvel, d.actuator_force, cmd, sim._hips, sim._sides, sim._const,
-                   sim._tau_max, sim._w_max, sim._w_corner, sim._gears, sim._enc_state.copy(),
-                   np.zeros(12), np.zeros(12), ctrl, np.zeros(2))
+        leg_kernel(
+            d.qpos,
+            d.qvel,
+            d.actuator_force,
+            cmd,
+            sim._hips,
+            sim._sides,
+            sim._const,
+            sim._tau_max,
+            sim._w_max,
+            sim._w_corner,
+            sim._gears,
+            sim._enc_state.copy(),
+            np.zeros(12),
+            np.zeros(12),
+            ctrl,
+            np.zeros(2),
+        )
         assert ctrl[0] == pytest.approx(expect, abs=1e-9), speed
     assert p.corner_speed_fraction == 0.5
 
@@ -185,7 +205,7 @@ def test_power_convention_at_a_hand_computed_operating_point():
     p = Cheetah3Params()
     tau = np.zeros(12)
     w = np.zeros(12)
-    tau[2], tau[4], w[4] = 29.0, 10.0, 2.0          # FR knee, FL hip
+    tau[2], tau[4], w[4] = 29.0, 10.0, 2.0  # FR knee, FL hip
     total = bus_power(tau, w, p.joint_gear_ratios, p.motor_torque_per_amp, p.motor_loss_resistance)
     assert total == pytest.approx(45.832 + 27.2073, abs=2e-3)
     copper, mech = motor_power_terms(p, tau, w)
@@ -196,12 +216,28 @@ def test_power_convention_at_a_hand_computed_operating_point():
     sim.reset(seed=0)
     d = sim.data
     from cheetah3_gym.actuators import leg_kernel
+
     energy = np.zeros(2)
     qvel = d.qvel.copy()
     qvel[6:18] = w
-    leg_kernel(d.qpos, qvel, tau, LegCommand().data, sim._hips, sim._sides, sim._const,
-               sim._tau_max, sim._w_max, sim._w_corner, sim._gears, sim._enc_state.copy(),
-               np.zeros(12), np.zeros(12), np.zeros(12), energy)
+    leg_kernel(
+        d.qpos,
+        qvel,
+        tau,
+        LegCommand().data,
+        sim._hips,
+        sim._sides,
+        sim._const,
+        sim._tau_max,
+        sim._w_max,
+        sim._w_corner,
+        sim._gears,
+        sim._enc_state.copy(),
+        np.zeros(12),
+        np.zeros(12),
+        np.zeros(12),
+        energy,
+    )
     assert energy[1] == pytest.approx(total, rel=1e-12)
     assert energy[0] == pytest.approx(total * sim.physics_dt, rel=1e-12)
     # A braking motor feeds the bus, but nothing is charged back into the battery.
@@ -231,6 +267,7 @@ def test_cartesian_pd_holds_a_foot_target():
     for _ in range(500):
         sim.step(cmd)
     from cheetah3_gym.kinematics import LegKinematics
+
     p, _ = LegKinematics().forward(sim.ground_truth().q)
     np.testing.assert_allclose(p, target, atol=5e-3)
     sim.model.opt.gravity[:] = [0, 0, -9.81]
@@ -284,9 +321,15 @@ def test_link_delay_holds_the_command_one_tick():
 
 
 def test_randomisation_draws_from_the_seed():
-    cfg = SimConfig(randomization=Randomization(friction=(0.4, 1.2), payload_mass=(1.0, 10.0),
-                                                torque_gain=(0.9, 1.1), noise_scale=(0.5, 2.0),
-                                                link_delay=(0, 1)))
+    cfg = SimConfig(
+        randomization=Randomization(
+            friction=(0.4, 1.2),
+            payload_mass=(1.0, 10.0),
+            torque_gain=(0.9, 1.1),
+            noise_scale=(0.5, 2.0),
+            link_delay=(0, 1),
+        )
+    )
     s = Simulator(config=cfg)
     s.reset(seed=5)
     draw = (s.friction, s.payload_mass, s.torque_gain.copy(), s.noise_scale)
