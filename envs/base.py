@@ -162,6 +162,7 @@ from gymnasium import spaces
 
 from cheetah3_gym.metrics import MetricsRecorder
 from cheetah3_gym.params import Cheetah3Params
+from cheetah3_gym.records import GroundTruth
 from cheetah3_gym.rotations import roll_pitch_from_quaternion, rot_z, yaw_from_quaternion
 from cheetah3_gym.simulator import Randomization, SimConfig, Simulator
 from controllers.interface import Residual, StackCommand
@@ -560,6 +561,21 @@ class Cheetah3Env(gym.Env):
         ``Diagnostics``)."""
         return {}
 
+    def _surface_truth(self, truth: GroundTruth) -> GroundTruth:
+        """Ground truth as the ground-truth estimator must see it: relative to the surface
+        the robot walks on (the belt: trunk and feet shifted by the belt's travel, velocity
+        less the belt's), as the Kalman filter's leg odometry measures it (eq. 22-23);
+        unchanged on fixed ground."""
+        offset, v_frame = self._frame_offset(), self._frame_velocity()
+        if offset is self._zero3 and v_frame is self._zero3:
+            return truth
+        return replace(
+            truth,
+            position=truth.position + offset,
+            velocity_world=truth.velocity_world - v_frame,
+            foot_positions_world=truth.foot_positions_world + offset,
+        )
+
     def _frame_velocity(self) -> np.ndarray:
         """World velocity of the surface the robot walks on (the belt); zero elsewhere."""
         return self._zero3
@@ -726,7 +742,7 @@ class Cheetah3Env(gym.Env):
             cmd = self._command(t) if self._walking else _ZERO_COMMAND
             self._cmd = cmd
             self._pre_tick(t)
-            truth = sim.ground_truth() if self._needs_truth else None
+            truth = self._surface_truth(sim.ground_truth()) if self._needs_truth else None
             out = ctrl.step(
                 reading, StackCommand(cmd[0], cmd[1], cmd[2], self._gait_command(t)), residual, truth=truth
             )
