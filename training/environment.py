@@ -1,0 +1,188 @@
+"""Environments for training and evaluation, and the link to the score protocol.
+
+* ``EnvFactory``: a picklable constructor of one task environment (``envs.runner.
+  make_task_env``, so the time limit follows the task's own duration) wrapped in SB3's
+  ``Monitor``; ``SubprocVecEnv`` calls it in each worker process.
+* ``protocol_task_name``: the score protocol's task name of a training task
+  (``treadmill``, ``stairs``, ``rope_pull``, ``rope_pull_stairs``).
+* ``evaluation_env_kwargs``: the keywords of the protocol's own environment for that task
+  (its kwargs and policy rate), with the residual and controller keywords of the run:
+  evaluation always runs on the env the policy is scored on, whatever it was trained on.
+* ``evaluate``: deterministic episodes on given seeds in parallel worker processes, each
+  scored with the protocol's per-episode score (``scores.scoring.episode_score``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import numpy as np
+
+#: Controller keywords of the base env that a submission's ``env_kwargs`` may carry.
+CONTROLLER_KEYWORDS = ("controller", "gait", "estimator", "contact_detection", "knees")
+#: Training task (command-line name) → Gymnasium id.
+ENV_IDS = {"treadmill": "Cheetah3/Treadmill-v0", "stairs": "Cheetah3/Stairs-v0",
+           "rope-pull": "Cheetah3/RopePull-v0"}
+
+
+def _tuples(kwargs: dict) -> dict:
+    """TOML lists → tuples (the envs take ranges and schedules as sequences)."""
+    return {k: (tuple(v) if isinstance(v, list) else (_tuples(v) if isinstance(v, dict) else v))
+            for k, v in kwargs.items()}
+
+
+@dataclass(frozen=True)
+class EnvFactory:
+    """Builds one task environment (picklable, for ``SubprocVecEnv`` workers)."""
+
+    task: str
+    kwargs: dict
+    max_episode_steps: int | None = None
+    monitor: bool = True
+
+    def __call__(self):
+        import os
+
+        os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+        from envs.runner import make_task_env
+
+        env, _ = make_task_env(self.task, max_episode_steps=self.max_episode_steps, **_tuples(self.kwargs))
+        if self.monitor:
+            from stable_baselines3.common.monitor import Monitor
+
+            env = Monitor(env)
+        return env
+
+
+def protocol_task_name(task: str, env_kwargs: dict) -> str:
+    """The score protocol's name of a training task."""
+    if task == "rope-pull":
+        return "rope_pull_stairs" if env_kwargs.get("terrain", "flat") == "stairs" else "rope_pull"
+    if task not in ("treadmill", "stairs"):
+        raise ValueError(f"task = {task!r}: expected one of {sorted(ENV_IDS)}")
+    return task
+
+
+def protocol_task(protocol: str, task_name: str):
+    """The task record of a protocol (``scores.protocol.load_protocol``)."""
+    from scores.protocol import load_protocol
+
+    proto = load_protocol(protocol)
+    for t in proto.tasks:
+        if t.name == task_name:
+            return proto, t
+    raise ValueError(f"protocol {protocol!r} has no task {task_name!r}: it has "
+                     f"{[t.name for t in proto.tasks]}")
+
+
+def protocol_seeds(protocols=("smoke", "v1")) -> set[int]:
+    """Every scoring seed of the given protocols (evaluation seeds must avoid them)."""
+    from scores.protocol import load_protocol
+
+    out: set[int] = set()
+    for name in protocols:
+        for t in load_protocol(name).tasks:
+            out.update(int(s) for s in t.seeds)
+    return out
+
+
+def submission_env_kwargs(env_kwargs: dict) -> dict:
+    """The controller keywords of a run (what a submission's sidecar carries)."""
+    return {k: env_kwargs[k] for k in CONTROLLER_KEYWORDS if k in env_kwargs}
+
+
+def evaluation_env_kwargs(task: str, env_kwargs: dict, protocol: str) -> tuple[str, dict]:
+    """(task name, keywords) of the protocol's environment for this training task, with the
+    run's residual, residual scale and controller keywords."""
+    name = protocol_task_name(task, env_kwargs)
+    proto, t = protocol_task(protocol, name)
+    if t.env_id != ENV_IDS[task]:
+        raise ValueError(f"protocol {protocol!r} task {name!r} runs {t.env_id}, not {ENV_IDS[task]}")
+    kw = dict(t.kwargs)
+    kw.update(submission_env_kwargs(env_kwargs))
+    kw["residual"] = env_kwargs["residual"]
+    kw["residual_scale"] = env_kwargs.get("residual_scale", 1.0)
+    rate = getattr(proto, "policy_rate", None)
+    if rate is not None:
+        kw["policy_rate"] = rate
+    return name, kw
+
+
+def episode_score(task_name: str, metrics: dict) -> float:
+    """The protocol's per-episode score."""
+    from scores.scoring import episode_score as score
+
+    return float(score(task_name, metrics))
+
+
+def _jsonable(v: Any) -> Any:
+    if isinstance(v, (bool, np.bool_)):
+        return bool(v)
+    if isinstance(v, (int, np.integer)):
+        return int(v)
+    if isinstance(v, (float, np.floating)):
+        return float(v) if math.isfinite(float(v)) else None
+    if isinstance(v, str):
+        return v
+    return None
+
+
+class Evaluator:
+    """Deterministic evaluation episodes on fixed seeds, in ``n_workers`` processes.
+
+    ``act(obs_batch) -> actions`` maps raw observations to actions (the trainer passes
+    the policy behind the run's current observation normalisation; ``None`` runs the
+    reference controller: zero residual)."""
+
+    def __init__(self, task: str, task_name: str, kwargs: dict, seeds: list[int], n_workers: int,
+                 max_episode_steps: int | None = None):
+        from stable_baselines3.common.vec_env import SubprocVecEnv
+
+        self.task_name = task_name
+        self.seeds = [int(s) for s in seeds]
+        self.kwargs = kwargs
+        n = max(1, min(n_workers, len(self.seeds)))
+        factory = EnvFactory(task, kwargs, max_episode_steps, monitor=False)
+        self.venv = SubprocVecEnv([factory] * n)
+        self.action_dim = int(np.prod(self.venv.action_space.shape))
+
+    def run(self, act: Callable[[np.ndarray], np.ndarray] | None) -> list[dict]:
+        venv = self.venv
+        n = venv.num_envs
+        queue = list(self.seeds)
+        current: list[int | None] = [None] * n
+        obs = np.zeros((n,) + venv.observation_space.shape)
+        for i in range(n):
+            if queue:
+                s = queue.pop(0)
+                current[i] = s
+                obs[i] = venv.env_method("reset", seed=s, indices=[i])[0][0]
+        records = []
+        while any(c is not None for c in current):
+            actions = (np.zeros((n, self.action_dim), dtype=np.float32) if act is None
+                       else np.asarray(act(obs), dtype=np.float32))
+            # Idle workers (no seed left) step too but their results are ignored.
+            new_obs, _, dones, infos = venv.step(actions)
+            for i in range(n):
+                if current[i] is None:
+                    continue
+                if dones[i]:
+                    metrics = infos[i].get("metrics") or {}
+                    rec = {"seed": current[i]}
+                    rec.update({k: _jsonable(v) for k, v in metrics.items()})
+                    rec["score"] = episode_score(self.task_name, metrics)
+                    records.append(rec)
+                    if queue:
+                        s = queue.pop(0)
+                        current[i] = s
+                        new_obs[i] = venv.env_method("reset", seed=s, indices=[i])[0][0]
+                    else:
+                        current[i] = None
+            obs = new_obs
+        records.sort(key=lambda r: r["seed"])
+        return records
+
+    def close(self) -> None:
+        self.venv.close()

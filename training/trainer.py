@@ -1,0 +1,542 @@
+"""Residual training with stable-baselines3: run directory, checkpoints, exact resume.
+
+``train(cfg, out_dir)`` trains the residual policy that a resolved configuration
+(``training.config``) describes; ``resume(run_dir)`` continues it from its latest
+checkpoint. The run directory holds:
+
+=======================  ====================================================================
+path                     content
+=======================  ====================================================================
+``config.toml``          the resolved configuration (``--resume`` reads it back)
+``run.json``             package version, git revision, command line, library versions, the
+                         training env (task, id, keywords, time limit) and the evaluation env
+                         (protocol, task, keywords, held-apart seeds)
+``episodes.csv``         every finished training episode: env steps, wall time, length,
+                         return, protocol score, success, termination
+``evaluations.csv``      every evaluation: env steps, wall time, mean score and its 95 %
+                         interval, success rate (``kind`` = ``reference`` for the reference
+                         controller on the same seeds)
+``tb/``                  TensorBoard: SB3's training scalars, ``episode/return_<term>`` for the
+                         env's named reward terms, ``episode/<metric>`` for the episode metrics,
+                         ``episode/score``, ``eval/score``, ``eval/success_rate``
+``checkpoints/step_N/``  ``model.zip`` (weights and optimiser), ``vecnormalize.pkl``,
+                         ``replay_buffer.pkl`` (SAC, latest checkpoint only), ``state.json``
+``best/``                the model and normalisation with the best mean evaluation score
+``learning_curve.png``   episode score and success rate against env steps and wall time
+=======================  ====================================================================
+
+Exact resume. Checkpoints fall on rollout boundaries (after an update, before the next
+rollout), every ``checkpoint_every`` steps. At each checkpoint every training env is reset
+with a seed drawn from (run seed, checkpoint index, env index), both in a run that goes on
+and in one resumed there; the checkpoint stores the weights, optimiser state, observation
+and return statistics, the replay buffer (SAC), the random states of torch, NumPy, Python
+and the action space, the counters and the evaluation state. A run resumed from checkpoint
+N therefore continues bit for bit as the uninterrupted run did after N (with the same total
+``timesteps``; schedules depend on it). An episode running at a checkpoint is cut there
+(SB3 bootstraps its value at the cut like any truncation; it is not logged).
+
+Determinism: CPU, one torch thread, ``SubprocVecEnv`` workers seeded as above; the same
+configuration gives the same weights and the same ``episodes.csv`` (wall times aside).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import platform
+import random
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from training.config import ConfigError, algorithm_class, dump_toml, read_toml, validate
+from training.environment import (ENV_IDS, EnvFactory, Evaluator, episode_score, evaluation_env_kwargs,
+                                  protocol_seeds, protocol_task_name)
+
+EPISODE_FIELDS = ("env_steps", "wall_s", "env", "length", "return", "score", "success", "termination")
+EVAL_FIELDS = ("env_steps", "wall_s", "kind", "n", "score_mean", "score_ci_low", "score_ci_high",
+               "success_rate")
+REPO_ROOT = Path(__file__).resolve().parents[1]
+
+
+# ------------------------------------------------------------------------------------------
+def package_version() -> str:
+    try:
+        from importlib.metadata import version
+
+        return version("cheetah3-gym")
+    except Exception:  # noqa: BLE001  (not installed: read pyproject)
+        import tomllib
+
+        with open(REPO_ROOT / "pyproject.toml", "rb") as fh:
+            return tomllib.load(fh)["project"]["version"]
+
+
+def git_revision() -> dict:
+    """``{"commit": sha or None, "dirty": bool or None}`` of the source tree."""
+    try:
+        sha = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO_ROOT, capture_output=True, text=True,
+                             timeout=10, check=True).stdout.strip()
+        dirty = bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=REPO_ROOT,
+                                    capture_output=True, text=True, timeout=10).stdout.strip())
+        return {"commit": sha, "dirty": dirty}
+    except (OSError, subprocess.SubprocessError):
+        return {"commit": None, "dirty": None}
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def mean_ci(values) -> tuple[float, float, float]:
+    """Mean and its 95 % normal-approximation interval."""
+    v = np.asarray([x for x in values if x is not None and math.isfinite(x)], dtype=float)
+    if v.size == 0:
+        return (math.nan, math.nan, math.nan)
+    m = float(v.mean())
+    h = 1.96 * float(v.std(ddof=1)) / math.sqrt(v.size) if v.size > 1 else 0.0
+    return m, m - h, m + h
+
+
+def boundary_seeds(seed: int, index: int, n_envs: int) -> list[int]:
+    """Reset seeds of the training envs at checkpoint boundary ``index``."""
+    return [int(np.random.SeedSequence([seed, index, i]).generate_state(1)[0] & 0x7FFFFFFF)
+            for i in range(n_envs)]
+
+
+def _rng_state(model) -> dict:
+    import torch
+
+    np_state = np.random.get_state()
+    py_state = random.getstate()
+    return {
+        "torch": torch.get_rng_state().tolist(),
+        "numpy": [np_state[0], np_state[1].tolist(), int(np_state[2]), int(np_state[3]), float(np_state[4])],
+        "python": [py_state[0], list(py_state[1]), py_state[2]],
+        "action_space": model.action_space.np_random.bit_generator.state,
+    }
+
+
+def _set_rng_state(model, state: dict) -> None:
+    import torch
+
+    torch.set_rng_state(torch.tensor(state["torch"], dtype=torch.uint8))
+    n = state["numpy"]
+    np.random.set_state((n[0], np.asarray(n[1], dtype=np.uint32), n[2], n[3], n[4]))
+    p = state["python"]
+    random.setstate((p[0], tuple(p[1]), p[2]))
+    model.action_space.np_random.bit_generator.state = state["action_space"]
+
+
+# ------------------------------------------------------------------------------------------
+def _policy_kwargs(cfg: dict) -> dict:
+    import torch.nn as nn
+
+    pol = cfg["policy"]
+    act = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU}[pol.get("activation", "tanh")]
+    arch = list(pol.get("net_arch", [64, 64]))
+    kw: dict[str, Any] = {"activation_fn": act}
+    if cfg["algorithm"] == "ppo":
+        kw["net_arch"] = {"pi": arch, "vf": arch}
+        if "log_std_init" in pol:
+            kw["log_std_init"] = float(pol["log_std_init"])
+    else:
+        kw["net_arch"] = arch
+    return kw
+
+
+def model_class(algorithm: str):
+    """The SB3 class of an algorithm (SAC: ``ResidualSAC``)."""
+    if algorithm == "sac":
+        from training.residual_sac import ResidualSAC
+
+        return ResidualSAC
+    return algorithm_class(algorithm)
+
+
+def _zero_init(model, cfg: dict) -> None:
+    """Mean action exactly 0 at the start (the residual starts as the reference
+    controller); SAC's log-std head starts at ``log_std_init`` for every input."""
+    import torch
+
+    pol = cfg["policy"]
+    with torch.no_grad():
+        if cfg["algorithm"] == "ppo":
+            if pol.get("zero_init_action", True):
+                model.policy.action_net.weight.zero_()
+                model.policy.action_net.bias.zero_()
+        else:
+            actor = model.policy.actor
+            if pol.get("zero_init_action", True):
+                actor.mu.weight.zero_()
+                actor.mu.bias.zero_()
+            if "log_std_init" in pol:
+                actor.log_std.weight.zero_()
+                actor.log_std.bias.fill_(float(pol["log_std_init"]))
+        # The target critic follows the (unchanged) critic; the actor has no target.
+
+
+class Trainer:
+    """One training run (module docstring). Use ``train`` / ``resume``."""
+
+    def __init__(self, cfg: dict, run_dir: Path, *, progress: bool = True, verbose: int = 0):
+        self.cfg = cfg
+        self.run_dir = Path(run_dir)
+        self.progress = progress
+        self.verbose = verbose
+        run = cfg["run"]
+        self.seed = int(run["seed"])
+        self.n_envs = int(run["n_envs"])
+        self.env_kwargs = dict(cfg["env"])
+        self.task = cfg["task"]
+        self.algorithm = cfg["algorithm"]
+        self.resets = 0
+        self.next_eval = 0
+        self.next_checkpoint = int(run["checkpoint_every"])
+        self.best_score = -math.inf
+        self.wall_offset = 0.0
+        self.resumed_at: int | None = None
+        self.model = None
+        self.evaluator: Evaluator | None = None
+        self._t0 = time.perf_counter()
+
+    # -- files ---------------------------------------------------------------------------
+    @property
+    def checkpoint_dir(self) -> Path:
+        return self.run_dir / "checkpoints"
+
+    def wall_s(self) -> float:
+        return self.wall_offset + (time.perf_counter() - self._t0)
+
+    def _append(self, name: str, fields, row: dict) -> None:
+        path = self.run_dir / name
+        new = not path.exists()
+        with open(path, "a", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=fields)
+            if new:
+                w.writeheader()
+            w.writerow({k: row.get(k) for k in fields})
+
+    def _rows(self, name: str) -> int:
+        path = self.run_dir / name
+        if not path.exists():
+            return 0
+        with open(path, newline="") as fh:
+            return max(0, sum(1 for _ in fh) - 1)
+
+    def _truncate(self, name: str, rows: int) -> None:
+        path = self.run_dir / name
+        if not path.exists():
+            return
+        with open(path, newline="") as fh:
+            lines = fh.readlines()
+        _write_atomic(path, "".join(lines[: rows + 1]))
+
+    # -- environments ----------------------------------------------------------------------
+    def _max_steps(self) -> int | None:
+        return None
+
+    def make_venv(self):
+        from stable_baselines3.common.vec_env import SubprocVecEnv, VecNormalize
+
+        factory = EnvFactory(self.task, self.env_kwargs)
+        venv = SubprocVecEnv([factory] * self.n_envs)
+        norm = self.cfg["normalize"]
+        gamma = float(self.cfg["algo"].get("gamma", 0.99))
+        return VecNormalize(venv, training=True, norm_obs=norm.get("norm_obs", True),
+                            norm_reward=norm.get("norm_reward", True), clip_obs=norm.get("clip_obs", 10.0),
+                            clip_reward=norm.get("clip_reward", 10.0), gamma=gamma)
+
+    def do_reset(self) -> None:
+        """Reset every training env with this boundary's seeds (module docstring)."""
+        model = self.model
+        venv = model.get_env()
+        inner = venv.unwrapped
+        # VecEnv.seed(int) seeds env i with seed + i; the seeds for the next reset() are
+        # kept in ``_seeds`` (stable-baselines3 >= 2.0), set here one per env.
+        if not hasattr(inner, "_seeds"):
+            raise RuntimeError("this stable-baselines3 VecEnv keeps no per-env reset seeds (_seeds)")
+        inner._seeds = boundary_seeds(self.seed, self.resets, self.n_envs)
+        self.resets += 1
+        obs = venv.reset()
+        model._last_obs = obs
+        model._last_episode_starts = np.ones((self.n_envs,), dtype=bool)
+        if model._vec_normalize_env is not None:
+            model._last_original_obs = model._vec_normalize_env.get_original_obs()
+        self.callback.clear_episodes()
+
+    # -- evaluation ------------------------------------------------------------------------
+    def setup_evaluation(self) -> None:
+        run = self.cfg["run"]
+        self.eval_task, self.eval_kwargs = evaluation_env_kwargs(self.task, self.env_kwargs, run["eval_protocol"])
+        self.eval_seeds = list(range(run["eval_seed"], run["eval_seed"] + run["eval_episodes"]))
+        clash = sorted(set(self.eval_seeds) & protocol_seeds())
+        if clash:
+            raise ConfigError(f"[run] eval_seed = {run['eval_seed']}: evaluation seeds {clash[:5]} are "
+                              "scoring seeds of a protocol; choose seeds held apart from them")
+
+    def evaluator_(self) -> Evaluator:
+        if self.evaluator is None:
+            steps = self.cfg["run"]["eval_max_steps"] or None
+            self.evaluator = Evaluator(self.task, self.eval_task, self.eval_kwargs, self.eval_seeds,
+                                       self.n_envs, steps)
+        return self.evaluator
+
+    def evaluate(self, kind: str) -> dict:
+        model = self.model
+        venv = model.get_env()
+        if kind == "reference":
+            records = self.evaluator_().run(None)
+        else:
+            def act(obs):
+                return model.predict(venv.normalize_obs(obs), deterministic=True)[0]
+
+            records = self.evaluator_().run(act)
+        m, lo, hi = mean_ci([r["score"] for r in records])
+        out = {"env_steps": int(model.num_timesteps), "wall_s": round(self.wall_s(), 3), "kind": kind,
+               "n": len(records), "score_mean": m, "score_ci_low": lo, "score_ci_high": hi,
+               "success_rate": float(np.mean([bool(r.get("success")) for r in records]))}
+        self._append("evaluations.csv", EVAL_FIELDS, out)
+        if kind == "policy":
+            model.logger.record("eval/score", m)
+            model.logger.record("eval/success_rate", out["success_rate"])
+        out["episodes"] = records
+        return out
+
+    def _eval_policy(self) -> None:
+        result = self.evaluate("policy")
+        if result["score_mean"] > self.best_score:
+            self.best_score = result["score_mean"]
+            self._save_best(result)
+
+    def _save_best(self, result: dict) -> None:
+        tmp = self.run_dir / ".best.tmp"
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir()
+        self.model.save(tmp / "model.zip")
+        self.model.get_env().save(str(tmp / "vecnormalize.pkl"))
+        (tmp / "eval.json").write_text(json.dumps(result, indent=1, default=str))
+        best = self.run_dir / "best"
+        old = self.run_dir / ".best.old"
+        shutil.rmtree(old, ignore_errors=True)
+        if best.exists():
+            os.replace(best, old)
+        os.replace(tmp, best)
+        shutil.rmtree(old, ignore_errors=True)
+
+    # -- checkpoints -----------------------------------------------------------------------
+    def save_checkpoint(self) -> Path:
+        model = self.model
+        n = int(model.num_timesteps)
+        self.checkpoint_dir.mkdir(exist_ok=True)
+        final = self.checkpoint_dir / f"step_{n:010d}"
+        tmp = self.checkpoint_dir / f".tmp_step_{n:010d}"
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir()
+        model.save(tmp / "model.zip")
+        model.get_env().save(str(tmp / "vecnormalize.pkl"))
+        if self.algorithm == "sac":
+            model.save_replay_buffer(tmp / "replay_buffer.pkl")
+        state = {"num_timesteps": n, "resets": self.resets, "next_eval": self.next_eval,
+                 "next_checkpoint": self.next_checkpoint, "best_score": self.best_score,
+                 "wall_s": self.wall_s(), "episodes_rows": self._rows("episodes.csv"),
+                 "evaluations_rows": self._rows("evaluations.csv"), "rng": _rng_state(model)}
+        (tmp / "state.json").write_text(json.dumps(state))
+        shutil.rmtree(final, ignore_errors=True)
+        os.replace(tmp, final)
+        keep = int(self.cfg["run"]["keep_checkpoints"])
+        ckpts = list_checkpoints(self.run_dir)
+        for old in ckpts[:-keep]:
+            shutil.rmtree(old, ignore_errors=True)
+        for old in ckpts[:-1]:
+            (old / "replay_buffer.pkl").unlink(missing_ok=True)
+        return final
+
+    def on_boundary(self) -> None:
+        """At a rollout boundary: evaluate and checkpoint when due (then reset the envs)."""
+        n = int(self.model.num_timesteps)
+        if n == self.resumed_at:
+            return
+        run = self.cfg["run"]
+        if run["eval_every"] and n >= self.next_eval:
+            self.next_eval = (n // run["eval_every"] + 1) * run["eval_every"]
+            self._eval_policy()
+        if n >= self.next_checkpoint:
+            every = run["checkpoint_every"]
+            self.next_checkpoint = (n // every + 1) * every
+            self.save_checkpoint()
+            self.do_reset()
+
+    # -- the run -----------------------------------------------------------------------------
+    def _write_run_json(self, argv: list[str] | None) -> None:
+        import gymnasium
+        import mujoco
+        import stable_baselines3
+        import torch
+
+        info = {
+            "package": "cheetah3-gym", "version": package_version(), "git": git_revision(),
+            "command": argv, "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            "task": self.task, "algorithm": self.algorithm,
+            "training_env": {"task": self.task, "env_id": ENV_IDS[self.task], "kwargs": self.env_kwargs,
+                             "protocol_task": protocol_task_name(self.task, self.env_kwargs),
+                             "n_envs": self.n_envs, "vec_env": "SubprocVecEnv + VecNormalize"},
+            "evaluation_env": ({"protocol": self.cfg["run"]["eval_protocol"], "task": self.eval_task,
+                                "kwargs": self.eval_kwargs, "seeds": self.eval_seeds,
+                                "max_episode_steps": self.cfg["run"]["eval_max_steps"] or None}
+                               if self.cfg["run"]["eval_every"] else None),
+            "versions": {"python": platform.python_version(), "torch": torch.__version__,
+                         "stable_baselines3": stable_baselines3.__version__,
+                         "gymnasium": gymnasium.__version__, "mujoco": mujoco.__version__,
+                         "numpy": np.__version__},
+            "torch_threads": torch.get_num_threads(), "cpu_count": os.cpu_count(),
+        }
+        path = self.run_dir / "run.json"
+        if path.exists():
+            old = json.loads(path.read_text())
+            info["resumed"] = old.get("resumed", []) + [{"command": argv, "at": info["created"],
+                                                         "git": info["git"]}]
+            for k in ("created", "command", "git"):
+                info[k] = old[k]
+        _write_atomic(path, json.dumps(info, indent=1, default=str))
+
+    def _configure(self) -> None:
+        import torch
+        from stable_baselines3.common.logger import configure
+
+        torch.set_num_threads(1)
+        fmts = ["tensorboard"] + (["stdout"] if self.verbose else [])
+        self.model.set_logger(configure(str(self.run_dir / "tb"), fmts))
+
+    def run(self, argv: list[str] | None, resume: bool) -> Path:
+        import torch
+
+        from training.callbacks import TrainingCallback
+
+        torch.set_num_threads(1)
+        cfg, run = self.cfg, self.cfg["run"]
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        if run["eval_every"]:
+            self.setup_evaluation()
+        self.callback = TrainingCallback(self)
+        # Bad env keywords or values fail here, with the env's own message, not in a worker.
+        EnvFactory(self.task, self.env_kwargs, monitor=False)().close()
+        venv = self.make_venv()
+        try:
+            cls = model_class(self.algorithm)
+            if resume:
+                ckpt = list_checkpoints(self.run_dir)[-1]
+                state = json.loads((ckpt / "state.json").read_text())
+                from stable_baselines3.common.vec_env import VecNormalize
+
+                venv = VecNormalize.load(str(ckpt / "vecnormalize.pkl"), venv.venv)
+                venv.training = True
+                self.model = cls.load(ckpt / "model.zip", env=venv, device="cpu")
+                if self.algorithm == "sac":
+                    self.model.load_replay_buffer(ckpt / "replay_buffer.pkl")
+                _set_rng_state(self.model, state["rng"])
+                self.resets, self.next_eval = state["resets"], state["next_eval"]
+                self.next_checkpoint, self.best_score = state["next_checkpoint"], state["best_score"]
+                self.wall_offset = state["wall_s"]
+                self.resumed_at = state["num_timesteps"]
+                self._truncate("episodes.csv", state["episodes_rows"])
+                self._truncate("evaluations.csv", state["evaluations_rows"])
+                for stale in list_checkpoints(self.run_dir):
+                    if stale.name > ckpt.name:
+                        shutil.rmtree(stale, ignore_errors=True)
+            else:
+                _write_atomic(self.run_dir / "config.toml", dump_toml(cfg))
+                self.model = cls("MlpPolicy", venv, seed=self.seed, device="cpu", verbose=0,
+                                 policy_kwargs=_policy_kwargs(cfg), **cfg["algo"])
+                _zero_init(self.model, cfg)
+            self._write_run_json(argv)
+            self._configure()
+            self._t0 = time.perf_counter()
+            if not resume and run["eval_every"]:
+                ref = self.evaluate("reference")
+                (self.run_dir / "reference.json").write_text(json.dumps(ref, indent=1, default=str))
+                if cfg["policy"].get("zero_init_action", True):
+                    # The zero residual is the reference controller, action for action.
+                    ref = dict(ref, kind="policy")
+                    self._append("evaluations.csv", EVAL_FIELDS, ref)
+                    self.best_score = ref["score_mean"]
+                    self._save_best(ref)
+                else:
+                    self._eval_policy()
+                self.next_eval = run["eval_every"]
+            remaining = int(run["timesteps"]) - int(self.model.num_timesteps)
+            if remaining > 0:
+                # Never let learn() reset the envs itself: do_reset (on training start) does.
+                if self.model._last_obs is None:
+                    self.model._last_obs = np.zeros((self.n_envs,) + venv.observation_space.shape)
+                self.model.learn(remaining, callback=self.callback, reset_num_timesteps=False,
+                                 progress_bar=self.progress, log_interval=1)
+            n = int(self.model.num_timesteps)
+            if run["eval_every"] and self._last_eval_step() != n:
+                self._eval_policy()
+            if not (self.checkpoint_dir / f"step_{n:010d}").exists():
+                self.save_checkpoint()
+            self.model.logger.dump(n)
+        finally:
+            venv.close()
+            if self.evaluator is not None:
+                self.evaluator.close()
+        from training.plot import plot_learning_curve
+
+        plot_learning_curve(self.run_dir)
+        return self.run_dir
+
+    def _last_eval_step(self) -> int | None:
+        path = self.run_dir / "evaluations.csv"
+        if not path.exists():
+            return None
+        with open(path, newline="") as fh:
+            rows = [r for r in csv.DictReader(fh) if r["kind"] == "policy"]
+        return int(rows[-1]["env_steps"]) if rows else None
+
+
+def list_checkpoints(run_dir: Path) -> list[Path]:
+    d = Path(run_dir) / "checkpoints"
+    if not d.is_dir():
+        return []
+    return sorted(p for p in d.iterdir() if p.is_dir() and p.name.startswith("step_")
+                  and (p / "state.json").exists())
+
+
+def train(cfg: dict, out_dir: str | Path, *, argv: list[str] | None = None, progress: bool = True,
+          verbose: int = 0) -> Path:
+    """Train a new run into ``out_dir`` (which must not hold a run already)."""
+    out = Path(out_dir)
+    if (out / "config.toml").exists():
+        raise ConfigError(f"--out {str(out)!r} already holds a run: use --resume {str(out)!r} to continue "
+                          "it, or choose another directory")
+    validate(cfg)
+    return Trainer(cfg, out, progress=progress, verbose=verbose).run(argv, resume=False)
+
+
+def resume(run_dir: str | Path, *, timesteps: int | None = None, argv: list[str] | None = None,
+           progress: bool = True, verbose: int = 0) -> Path:
+    """Continue a run from its latest checkpoint (to ``timesteps`` in all, default the run's own)."""
+    d = Path(run_dir)
+    if not (d / "config.toml").exists():
+        raise ConfigError(f"--resume {str(d)!r}: not a run directory (no config.toml)")
+    if not list_checkpoints(d):
+        raise ConfigError(f"--resume {str(d)!r}: the run has no checkpoint yet")
+    cfg = validate(read_toml(d / "config.toml"))
+    if timesteps is not None:
+        cfg["run"]["timesteps"] = int(timesteps)
+        _write_atomic(d / "config.toml", dump_toml(cfg))
+    return Trainer(cfg, d, progress=progress, verbose=verbose).run(argv, resume=True)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit("use: cheetah3 train ...")
