@@ -11,7 +11,8 @@ section        keys
 ``[run]``      ``timesteps``, ``n_envs``, ``seed``, ``checkpoint_every``, ``keep_checkpoints``,
                ``eval_every`` (0: no periodic evaluation), ``eval_episodes``,
                ``eval_seed`` (first held-apart evaluation seed), ``eval_protocol``,
-               ``eval_max_steps`` (0: whole episodes; tests shorten them)
+               ``eval_max_steps`` (0: whole episodes; tests shorten them), ``episode_steps``
+               (time limit of a training episode; 0: the task's own)
 ``[env]``      keywords of the training environment: ``residual``, ``residual_scale``, the
                controller keywords (``controller``, ``gait``, ...), task keywords
                (``speeds``, ``terrain``, ...), and a ``[env.reward_weights]`` table
@@ -48,7 +49,7 @@ ACTIVATIONS = ("tanh", "relu", "elu")
 RUN_KEYS: dict[str, type] = {
     "timesteps": int, "n_envs": int, "seed": int, "checkpoint_every": int, "keep_checkpoints": int,
     "eval_every": int, "eval_episodes": int, "eval_seed": int, "eval_protocol": str,
-    "eval_max_steps": int,
+    "eval_max_steps": int, "episode_steps": int,
 }
 NORMALIZE_KEYS: dict[str, type] = {"norm_obs": bool, "norm_reward": bool, "clip_obs": float,
                                    "clip_reward": float}
@@ -139,10 +140,15 @@ def _check_typed(section: str, table: dict, spec: dict[str, type]) -> None:
 
 
 def algorithm_class(algorithm: str):
+    """The stable-baselines3 class of an algorithm (SAC: ``training.residual_sac.ResidualSAC``)."""
     check_choice("algorithm", algorithm, ALGORITHMS)
-    from stable_baselines3 import PPO, SAC
+    if algorithm == "sac":
+        from training.residual_sac import ResidualSAC
 
-    return {"ppo": PPO, "sac": SAC}[algorithm]
+        return ResidualSAC
+    from stable_baselines3 import PPO
+
+    return PPO
 
 
 def validate(cfg: dict) -> dict:
@@ -161,7 +167,7 @@ def validate(cfg: dict) -> dict:
     for k in ("timesteps", "n_envs", "checkpoint_every", "keep_checkpoints", "eval_episodes"):
         if run[k] < 1:
             raise ConfigError(f"[run] {k} = {run[k]!r}: expected an int >= 1")
-    for k in ("seed", "eval_every", "eval_seed", "eval_max_steps"):
+    for k in ("seed", "eval_every", "eval_seed", "eval_max_steps", "episode_steps"):
         if run[k] < 0:
             raise ConfigError(f"[run] {k} = {run[k]!r}: expected an int >= 0")
     env = cfg.setdefault("env", {})
@@ -192,10 +198,24 @@ def validate(cfg: dict) -> dict:
     if "activation" in pol:
         check_choice("[policy] activation", pol["activation"], ACTIVATIONS)
     algo = cfg.setdefault("algo", {})
-    sig = inspect.signature(algorithm_class(cfg["algorithm"]).__init__)
-    allowed = [p for p in sig.parameters if p not in ("self", *RESERVED_ALGO_KEYS)]
+    allowed = [p for p in _init_keywords(algorithm_class(cfg["algorithm"])) if p not in RESERVED_ALGO_KEYS]
     _check_keys("algo", algo, allowed)
     return cfg
+
+
+def _init_keywords(cls) -> list[str]:
+    """Named parameters of ``cls.__init__``, following ``**kwargs`` up the class tree."""
+    names: list[str] = []
+    for klass in cls.__mro__:
+        init = klass.__dict__.get("__init__")
+        if init is None:
+            continue
+        params = inspect.signature(init).parameters.values()
+        names += [p.name for p in params if p.name != "self"
+                  and p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)]
+        if not any(p.kind == p.VAR_KEYWORD for p in params):
+            break
+    return names
 
 
 def load_config(task: str, algorithm: str, user_file: str | Path | None = None,

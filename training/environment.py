@@ -100,13 +100,11 @@ def evaluation_env_kwargs(task: str, env_kwargs: dict, protocol: str) -> tuple[s
     proto, t = protocol_task(protocol, name)
     if t.env_id != ENV_IDS[task]:
         raise ValueError(f"protocol {protocol!r} task {name!r} runs {t.env_id}, not {ENV_IDS[task]}")
-    kw = dict(t.kwargs)
-    kw.update(submission_env_kwargs(env_kwargs))
-    kw["residual"] = env_kwargs["residual"]
-    kw["residual_scale"] = env_kwargs.get("residual_scale", 1.0)
-    rate = getattr(proto, "policy_rate", None)
-    if rate is not None:
-        kw["policy_rate"] = rate
+    entry = submission_env_kwargs(env_kwargs)
+    entry["residual"] = env_kwargs["residual"]
+    entry["residual_scale"] = float(env_kwargs.get("residual_scale", 1.0))
+    kw = {k: (list(v) if isinstance(v, tuple) else v)
+          for k, v in t.env_kwargs(entry, proto.policy_rate).items()}
     return name, kw
 
 

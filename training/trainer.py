@@ -156,10 +156,6 @@ def _policy_kwargs(cfg: dict) -> dict:
 
 def model_class(algorithm: str):
     """The SB3 class of an algorithm (SAC: ``ResidualSAC``)."""
-    if algorithm == "sac":
-        from training.residual_sac import ResidualSAC
-
-        return ResidualSAC
     return algorithm_class(algorithm)
 
 
@@ -242,13 +238,10 @@ class Trainer:
         _write_atomic(path, "".join(lines[: rows + 1]))
 
     # -- environments ----------------------------------------------------------------------
-    def _max_steps(self) -> int | None:
-        return None
-
     def make_venv(self):
         from stable_baselines3.common.vec_env import SubprocVecEnv, VecNormalize
 
-        factory = EnvFactory(self.task, self.env_kwargs)
+        factory = EnvFactory(self.task, self.env_kwargs, self.cfg["run"]["episode_steps"] or None)
         venv = SubprocVecEnv([factory] * self.n_envs)
         norm = self.cfg["normalize"]
         gamma = float(self.cfg["algo"].get("gamma", 0.99))
@@ -388,6 +381,7 @@ class Trainer:
             "command": argv, "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
             "task": self.task, "algorithm": self.algorithm,
             "training_env": {"task": self.task, "env_id": ENV_IDS[self.task], "kwargs": self.env_kwargs,
+                             "max_episode_steps": self.cfg["run"]["episode_steps"] or None,
                              "protocol_task": protocol_task_name(self.task, self.env_kwargs),
                              "n_envs": self.n_envs, "vec_env": "SubprocVecEnv + VecNormalize"},
             "evaluation_env": ({"protocol": self.cfg["run"]["eval_protocol"], "task": self.eval_task,
@@ -480,10 +474,15 @@ class Trainer:
                     self.model._last_obs = np.zeros((self.n_envs,) + venv.observation_space.shape)
                 self.model.learn(remaining, callback=self.callback, reset_num_timesteps=False,
                                  progress_bar=self.progress, log_interval=1)
+            # The end is a boundary like the others (so that a resume from it continues
+            # as the boundary would have): evaluate and checkpoint unless just done.
             n = int(self.model.num_timesteps)
             if run["eval_every"] and self._last_eval_step() != n:
+                self.next_eval = max(self.next_eval, (n // run["eval_every"] + 1) * run["eval_every"])
                 self._eval_policy()
             if not (self.checkpoint_dir / f"step_{n:010d}").exists():
+                every = run["checkpoint_every"]
+                self.next_checkpoint = max(self.next_checkpoint, (n // every + 1) * every)
                 self.save_checkpoint()
             self.model.logger.dump(n)
         finally:
