@@ -61,17 +61,28 @@ class TrainingCallback(BaseCallback):
         for j, k in enumerate(REWARD_TERMS):
             log.record_mean(f"episode/return_{k}", float(self._sums[i, j]))
         for k, v in metrics.items():
-            if isinstance(v, (bool, np.bool_, int, float, np.integer, np.floating)) and not k.startswith("return"):
+            if isinstance(v, (bool, np.bool_, int, float, np.integer, np.floating)) and not k.startswith(
+                "return"
+            ):
                 fv = float(v)
                 if math.isfinite(fv):
                     log.record_mean(f"episode/{k}", fv)
         score = episode_score(self.task_name, metrics) if metrics else math.nan
         log.record_mean("episode/score", score)
         t = self.trainer
-        t._append("episodes.csv", _EPISODE_FIELDS, {
-            "env_steps": int(self.num_timesteps), "wall_s": round(t.wall_s(), 3), "env": i,
-            "length": int(self._lengths[i]), "return": float(self._sums[i].sum()), "score": score,
-            "success": int(bool(metrics.get("success", False))), "termination": metrics.get("termination", "")})
+        t._append(
+            "episodes.csv",
+            _EPISODE_FIELDS,
+            {
+                "env_steps": int(self.num_timesteps),
+                "wall_s": round(t.wall_s(), 3),
+                "env": i,
+                "length": int(self._lengths[i]),
+                "return": float(self._sums[i].sum()),
+                "score": score,
+                "success": int(bool(metrics.get("success", False))),
+                "termination": metrics.get("termination", ""),
+            },
+        )
         self._sums[i] = 0.0
         self._lengths[i] = 0
-

@@ -18,8 +18,6 @@ import argparse
 import sys
 import time
 
-from cheetah3_gym.cli import TASK_FLOATS, TASK_INTS, _finite_float, _parse_value
-
 TRAIN_TASKS = ("treadmill", "stairs", "rope-pull")
 RESIDUALS = ("forces", "footholds", "joint_torques")
 ALGOS = ("ppo", "sac")
@@ -48,83 +46,97 @@ def _seed(text: str) -> int:
 def add_parser(subparsers) -> None:
     tr = subparsers.add_parser("train", help="train a residual policy on a task (stable-baselines3)")
     tr.add_argument("--task", choices=TRAIN_TASKS, default=None)
-    tr.add_argument("--residual", choices=RESIDUALS, default=None,
-                    help="residual mode (default: the config's)")
+    tr.add_argument(
+        "--residual", choices=RESIDUALS, default=None, help="residual mode (default: the config's)"
+    )
     tr.add_argument("--algo", choices=ALGOS, default=None)
     tr.add_argument("--timesteps", type=_positive_int, default=None, help="environment steps in all")
     tr.add_argument("--n-envs", type=_positive_int, default=None, help="worker processes")
     tr.add_argument("--seed", type=_seed, default=None)
     tr.add_argument("--config", default=None, help="TOML file on top of the packaged config")
-    tr.add_argument("--override", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                    help="config value, e.g. algo.learning_rate=1e-4 (repeatable)")
+    tr.add_argument(
+        "--override",
+        action="append",
+        default=[],
+        metavar="SECTION.KEY=VALUE",
+        help="config value, e.g. algo.learning_rate=1e-4 (repeatable)",
+    )
     tr.add_argument("--out", default=None, help="run directory (default runs/<task>_<algo>_<time>)")
     tr.add_argument("--resume", default=None, metavar="DIR", help="continue the run in DIR exactly")
     tr.add_argument("--no-progress", action="store_true", help="no progress bar")
     tr.add_argument("--verbose", action="store_true", help="print SB3's training tables")
-    # Task and controller options as for ``cheetah3 run`` (default: the config's / the task's).
-    tr.add_argument("--controller", default=None, choices=("mpc", "qp"))
-    tr.add_argument("--gait", default=None)
-    tr.add_argument("--estimator", default=None, choices=("kalman", "ground-truth"))
-    tr.add_argument("--knees", default=None, choices=("forward", "backward"))
-    tr.add_argument("--speed", type=_finite_float, default=None)
-    for name in TASK_FLOATS:
-        tr.add_argument("--" + name.replace("_", "-"), dest=name, type=_finite_float, default=None,
-                        help=argparse.SUPPRESS)
-    tr.add_argument("--steps", dest="steps", type=int, default=None, help="stairs: number of steps")
-    tr.add_argument("--terrain", default=None, choices=("flat", "stairs"), help="rope-pull terrain")
-    tr.add_argument("--speeds", default=None, help="treadmill belt speeds, m/s, comma separated")
-    tr.add_argument("--strength", default=None, help="rope-pull tension range LOW,HIGH in N")
-    tr.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                    help="any other env keyword (numbers parsed)")
+    # Controller and task options as for ``cheetah3 run`` (default: the config's / the task's).
+    from cheetah3_gym.cli_run import GAIT_NAMES, add_task_options
+
+    g = tr.add_argument_group("controller and task options (as for cheetah3 run; default: the config's)")
+    g.add_argument("--controller", default=None, choices=("mpc", "qp"))
+    g.add_argument("--gait", default=None, choices=GAIT_NAMES, metavar="GAIT")
+    g.add_argument("--estimator", default=None, choices=("kalman", "ground-truth"))
+    g.add_argument("--knees", default=None, choices=("forward", "backward"))
+    g.add_argument("--speed", type=float, default=None, help="forward command, m/s (stairs, rope-pull)")
+    add_task_options(g)
     tr.set_defaults(handler=cmd_train)
 
     ex = subparsers.add_parser("export", help="export a trained run as ONNX + JSON sidecar")
     ex.add_argument("run_dir")
     ex.add_argument("--out", required=True, help="POLICY.onnx (the sidecar POLICY.json goes beside it)")
-    ex.add_argument("--which", default="best", choices=("best", "latest"),
-                    help="best evaluation model (default) or the latest checkpoint")
+    ex.add_argument(
+        "--which",
+        default="best",
+        choices=("best", "latest"),
+        help="best evaluation model (default) or the latest checkpoint",
+    )
     ex.add_argument("--author", default="")
     ex.add_argument("--description", default="")
     ex.set_defaults(handler=cmd_export)
 
 
 def _env_overrides(args) -> dict:
+    """The [env] keywords given on the command line (TOML-ready: tuples as lists)."""
+    from cheetah3_gym.cli_run import task_keywords
+
     kw: dict = {}
-    for name in ("controller", "gait", "estimator", "knees", "speed", "terrain", *TASK_FLOATS, *TASK_INTS):
-        v = getattr(args, name)
-        if v is not None:
-            kw[name] = v
-    if args.speeds is not None:
-        kw["speeds"] = [float(v) for v in args.speeds.split(",")]
-    if args.strength is not None:
-        kw["strength"] = [float(v) for v in args.strength.split(",")]
-    if args.residual is not None:
-        kw["residual"] = args.residual
-    for item in args.set:
-        if "=" not in item:
-            raise ValueError(f"--set {item!r}: expected KEY=VALUE")
-        key, value = item.split("=", 1)
-        v = _parse_value(value.strip())
-        kw[key.strip()] = list(v) if isinstance(v, tuple) else v
-    return kw
+    for name in ("controller", "gait", "estimator", "knees", "speed", "residual"):
+        if getattr(args, name) is not None:
+            kw[name] = getattr(args, name)
+    task_keywords(args, kw)
+    return {k: (list(v) if isinstance(v, tuple) else v) for k, v in kw.items()}
 
 
 def cmd_train(args) -> int:
+    from cheetah3_gym.cli import CommandError
     from training.config import ConfigError, load_config, parse_override
 
-    argv = ["cheetah3"] + sys.argv[1:]
+    argv = ["cheetah3", *getattr(args, "argv", sys.argv[1:])]
     try:
         if args.resume is not None:
-            given = [o for o, v in (("--task", args.task), ("--algo", args.algo), ("--config", args.config),
-                                    ("--residual", args.residual), ("--out", args.out), ("--seed", args.seed),
-                                    ("--n-envs", args.n_envs)) if v is not None]
+            given = [
+                o
+                for o, v in (
+                    ("--task", args.task),
+                    ("--algo", args.algo),
+                    ("--config", args.config),
+                    ("--residual", args.residual),
+                    ("--out", args.out),
+                    ("--seed", args.seed),
+                    ("--n-envs", args.n_envs),
+                )
+                if v is not None
+            ]
             if given or args.override or _env_overrides(args):
-                raise ConfigError(f"--resume continues a run with its own config.toml: drop {given or 'the env options'}"
-                                  " (only --timesteps may change its length)")
+                raise ConfigError(
+                    f"--resume continues a run with its own config.toml: drop {given or 'the env options'}"
+                    " (only --timesteps may change its length)"
+                )
             from training.trainer import resume
 
-            out = resume(args.resume, timesteps=args.timesteps, argv=argv, progress=not args.no_progress,
-                         verbose=int(args.verbose))
+            out = resume(
+                args.resume,
+                timesteps=args.timesteps,
+                argv=argv,
+                progress=not args.no_progress,
+                verbose=int(args.verbose),
+            )
         else:
             missing = [o for o, v in (("--task", args.task), ("--algo", args.algo)) if v is None]
             if missing:
@@ -141,21 +153,21 @@ def cmd_train(args) -> int:
 
             out = train(cfg, out_dir, argv=argv, progress=not args.no_progress, verbose=int(args.verbose))
     except (ConfigError, ValueError) as exc:
-        print(f"cheetah3 train: {exc}", file=sys.stderr)
-        return 2
+        raise CommandError(str(exc)) from None
     print(f"cheetah3 train: run written to {out}")
     return 0
 
 
 def cmd_export(args) -> int:
+    from cheetah3_gym.cli import CommandError
     from training.config import ConfigError
     from training.export import export
 
     try:
-        onnx_path, side = export(args.run_dir, args.out, which=args.which, author=args.author,
-                                 description=args.description)
+        onnx_path, side = export(
+            args.run_dir, args.out, which=args.which, author=args.author, description=args.description
+        )
     except (ConfigError, ValueError) as exc:
-        print(f"cheetah3 export: {exc}", file=sys.stderr)
-        return 2
+        raise CommandError(str(exc)) from None
     print(f"cheetah3 export: wrote {onnx_path} and {side}")
     return 0

@@ -11,7 +11,8 @@ section        keys
 ``[run]``      ``timesteps``, ``n_envs``, ``seed``, ``checkpoint_every``, ``keep_checkpoints``,
                ``eval_every`` (0: no periodic evaluation), ``eval_episodes``,
                ``eval_seed`` (first held-apart evaluation seed), ``eval_protocol``,
-               ``eval_max_steps`` (0: whole episodes; tests shorten them), ``episode_steps``
+               ``eval_max_steps`` (0: whole episodes; tests shorten them), ``eval_workers``
+               (evaluation processes; 0: ``n_envs``; 1: in this process), ``episode_steps``
                (time limit of a training episode; 0: the task's own)
 ``[env]``      keywords of the training environment: ``residual``, ``residual_scale``, the
                controller keywords (``controller``, ``gait``, ...), task keywords
@@ -36,9 +37,10 @@ from __future__ import annotations
 import copy
 import inspect
 import math
-import tomllib
 from pathlib import Path
 from typing import Any
+
+import tomllib
 
 CONFIG_DIR = Path(__file__).parent / "configs"
 TASKS = ("treadmill", "stairs", "rope-pull")
@@ -47,17 +49,42 @@ RESIDUALS = ("forces", "footholds", "joint_torques")
 ACTIVATIONS = ("tanh", "relu", "elu")
 
 RUN_KEYS: dict[str, type] = {
-    "timesteps": int, "n_envs": int, "seed": int, "checkpoint_every": int, "keep_checkpoints": int,
-    "eval_every": int, "eval_episodes": int, "eval_seed": int, "eval_protocol": str,
-    "eval_max_steps": int, "episode_steps": int,
+    "timesteps": int,
+    "n_envs": int,
+    "seed": int,
+    "checkpoint_every": int,
+    "keep_checkpoints": int,
+    "eval_every": int,
+    "eval_episodes": int,
+    "eval_seed": int,
+    "eval_protocol": str,
+    "eval_max_steps": int,
+    "eval_workers": int,
+    "episode_steps": int,
 }
-NORMALIZE_KEYS: dict[str, type] = {"norm_obs": bool, "norm_reward": bool, "clip_obs": float,
-                                   "clip_reward": float}
-POLICY_KEYS: dict[str, type] = {"net_arch": list, "activation": str, "log_std_init": float,
-                                "zero_init_action": bool}
+NORMALIZE_KEYS: dict[str, type] = {
+    "norm_obs": bool,
+    "norm_reward": bool,
+    "clip_obs": float,
+    "clip_reward": float,
+}
+POLICY_KEYS: dict[str, type] = {
+    "net_arch": list,
+    "activation": str,
+    "log_std_init": float,
+    "zero_init_action": bool,
+}
 #: Algorithm arguments the trainer sets itself.
-RESERVED_ALGO_KEYS = ("policy", "env", "seed", "device", "tensorboard_log", "policy_kwargs", "verbose",
-                      "_init_setup_model")
+RESERVED_ALGO_KEYS = (
+    "policy",
+    "env",
+    "seed",
+    "device",
+    "tensorboard_log",
+    "policy_kwargs",
+    "verbose",
+    "_init_setup_model",
+)
 SECTIONS = ("run", "env", "normalize", "algo", "policy")
 
 
@@ -106,7 +133,9 @@ def parse_override(text: str) -> dict:
     key, raw = (s.strip() for s in text.split("=", 1))
     parts = key.split(".")
     if len(parts) < 2 or not all(parts):
-        raise ConfigError(f"--override {text!r}: expected SECTION.KEY=VALUE with SECTION one of {list(SECTIONS)}")
+        raise ConfigError(
+            f"--override {text!r}: expected SECTION.KEY=VALUE with SECTION one of {list(SECTIONS)}"
+        )
     try:
         value = tomllib.loads(f"v = {raw}")["v"]
     except tomllib.TOMLDecodeError:
@@ -161,13 +190,15 @@ def validate(cfg: dict) -> dict:
     check_choice("algorithm", cfg.get("algorithm"), ALGORITHMS)
     run = cfg.setdefault("run", {})
     _check_typed("run", run, RUN_KEYS)
+    for key in ("eval_workers", "episode_steps"):  # later additions: runs without them read as 0
+        run.setdefault(key, 0)
     missing = sorted(set(RUN_KEYS) - set(run))
     if missing:
         raise ConfigError(f"[run] lacks key(s) {missing}")
     for k in ("timesteps", "n_envs", "checkpoint_every", "keep_checkpoints", "eval_episodes"):
         if run[k] < 1:
             raise ConfigError(f"[run] {k} = {run[k]!r}: expected an int >= 1")
-    for k in ("seed", "eval_every", "eval_seed", "eval_max_steps", "episode_steps"):
+    for k in ("seed", "eval_every", "eval_seed", "eval_max_steps", "eval_workers", "episode_steps"):
         if run[k] < 0:
             raise ConfigError(f"[run] {k} = {run[k]!r}: expected an int >= 0")
     env = cfg.setdefault("env", {})
@@ -180,11 +211,11 @@ def validate(cfg: dict) -> dict:
         if not isinstance(env["reward_weights"], dict):
             raise ConfigError(f"[env.reward_weights] must be a table, got {env['reward_weights']!r}")
         _check_keys("env.reward_weights", env["reward_weights"], [f.name for f in fields(RewardWeights)])
-    from envs.runner import TASKS as ENV_TASKS
-    from gymnasium.envs.registration import load_env_creator
     import gymnasium as gym
+    from gymnasium.envs.registration import load_env_creator
 
     import cheetah3_gym.registration  # noqa: F401
+    from envs.runner import TASKS as ENV_TASKS
 
     cls = load_env_creator(gym.spec(ENV_TASKS[cfg["task"]]).entry_point)
     valid = cls.valid_keywords() - {"render_mode", "width", "height", "params", "randomization"}
@@ -192,8 +223,10 @@ def validate(cfg: dict) -> dict:
     _check_typed("normalize", cfg.setdefault("normalize", {}), NORMALIZE_KEYS)
     pol = cfg.setdefault("policy", {})
     _check_typed("policy", pol, POLICY_KEYS)
-    if "net_arch" in pol and not (pol["net_arch"] and all(isinstance(n, int) and not isinstance(n, bool)
-                                                          and n >= 1 for n in pol["net_arch"])):
+    if "net_arch" in pol and not (
+        pol["net_arch"]
+        and all(isinstance(n, int) and not isinstance(n, bool) and n >= 1 for n in pol["net_arch"])
+    ):
         raise ConfigError(f"[policy] net_arch = {pol['net_arch']!r}: expected a list of layer widths >= 1")
     if "activation" in pol:
         check_choice("[policy] activation", pol["activation"], ACTIVATIONS)
@@ -211,15 +244,17 @@ def _init_keywords(cls) -> list[str]:
         if init is None:
             continue
         params = inspect.signature(init).parameters.values()
-        names += [p.name for p in params if p.name != "self"
-                  and p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)]
+        names += [
+            p.name for p in params if p.name != "self" and p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)
+        ]
         if not any(p.kind == p.VAR_KEYWORD for p in params):
             break
     return names
 
 
-def load_config(task: str, algorithm: str, user_file: str | Path | None = None,
-                overrides: list[dict] | None = None) -> dict:
+def load_config(
+    task: str, algorithm: str, user_file: str | Path | None = None, overrides: list[dict] | None = None
+) -> dict:
     """The packaged configuration of (task, algorithm), with a user file and overrides on
     top, validated."""
     cfg = read_toml(default_config_path(task, algorithm))
@@ -227,8 +262,10 @@ def load_config(task: str, algorithm: str, user_file: str | Path | None = None,
         user = read_toml(user_file)
         for key, want in (("task", task), ("algorithm", algorithm)):
             if key in user and user[key] != want:
-                raise ConfigError(f"config file {str(user_file)!r}: {key} = {user[key]!r} but the command "
-                                  f"line asks for {want!r}")
+                raise ConfigError(
+                    f"config file {str(user_file)!r}: {key} = {user[key]!r} but the command "
+                    f"line asks for {want!r}"
+                )
         cfg = merge(cfg, user)
     for o in overrides or []:
         cfg = merge(cfg, o)

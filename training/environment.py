@@ -15,22 +15,28 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
 #: Controller keywords of the base env that a submission's ``env_kwargs`` may carry.
 CONTROLLER_KEYWORDS = ("controller", "gait", "estimator", "contact_detection", "knees")
 #: Training task (command-line name) → Gymnasium id.
-ENV_IDS = {"treadmill": "Cheetah3/Treadmill-v0", "stairs": "Cheetah3/Stairs-v0",
-           "rope-pull": "Cheetah3/RopePull-v0"}
+ENV_IDS = {
+    "treadmill": "Cheetah3/Treadmill-v0",
+    "stairs": "Cheetah3/Stairs-v0",
+    "rope-pull": "Cheetah3/RopePull-v0",
+}
 
 
 def _tuples(kwargs: dict) -> dict:
     """TOML lists → tuples (the envs take ranges and schedules as sequences)."""
-    return {k: (tuple(v) if isinstance(v, list) else (_tuples(v) if isinstance(v, dict) else v))
-            for k, v in kwargs.items()}
+    return {
+        k: (tuple(v) if isinstance(v, list) else (_tuples(v) if isinstance(v, dict) else v))
+        for k, v in kwargs.items()
+    }
 
 
 @dataclass(frozen=True)
@@ -73,8 +79,9 @@ def protocol_task(protocol: str, task_name: str):
     for t in proto.tasks:
         if t.name == task_name:
             return proto, t
-    raise ValueError(f"protocol {protocol!r} has no task {task_name!r}: it has "
-                     f"{[t.name for t in proto.tasks]}")
+    raise ValueError(
+        f"protocol {protocol!r} has no task {task_name!r}: it has {[t.name for t in proto.tasks]}"
+    )
 
 
 def protocol_seeds(protocols=("smoke", "v1")) -> set[int]:
@@ -103,8 +110,9 @@ def evaluation_env_kwargs(task: str, env_kwargs: dict, protocol: str) -> tuple[s
     entry = submission_env_kwargs(env_kwargs)
     entry["residual"] = env_kwargs["residual"]
     entry["residual_scale"] = float(env_kwargs.get("residual_scale", 1.0))
-    kw = {k: (list(v) if isinstance(v, tuple) else v)
-          for k, v in t.env_kwargs(entry, proto.policy_rate).items()}
+    kw = {
+        k: (list(v) if isinstance(v, tuple) else v) for k, v in t.env_kwargs(entry, proto.policy_rate).items()
+    }
     return name, kw
 
 
@@ -128,22 +136,30 @@ def _jsonable(v: Any) -> Any:
 
 
 class Evaluator:
-    """Deterministic evaluation episodes on fixed seeds, in ``n_workers`` processes.
+    """Deterministic evaluation episodes on fixed seeds, in ``n_workers`` processes (one:
+    in this process).
 
     ``act(obs_batch) -> actions`` maps raw observations to actions (the trainer passes
     the policy behind the run's current observation normalisation; ``None`` runs the
     reference controller: zero residual)."""
 
-    def __init__(self, task: str, task_name: str, kwargs: dict, seeds: list[int], n_workers: int,
-                 max_episode_steps: int | None = None):
-        from stable_baselines3.common.vec_env import SubprocVecEnv
+    def __init__(
+        self,
+        task: str,
+        task_name: str,
+        kwargs: dict,
+        seeds: list[int],
+        n_workers: int,
+        max_episode_steps: int | None = None,
+    ):
+        from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
         self.task_name = task_name
         self.seeds = [int(s) for s in seeds]
         self.kwargs = kwargs
         n = max(1, min(n_workers, len(self.seeds)))
         factory = EnvFactory(task, kwargs, max_episode_steps, monitor=False)
-        self.venv = SubprocVecEnv([factory] * n)
+        self.venv = SubprocVecEnv([factory] * n) if n > 1 else DummyVecEnv([factory])
         self.action_dim = int(np.prod(self.venv.action_space.shape))
 
     def run(self, act: Callable[[np.ndarray], np.ndarray] | None) -> list[dict]:
@@ -159,8 +175,11 @@ class Evaluator:
                 obs[i] = venv.env_method("reset", seed=s, indices=[i])[0][0]
         records = []
         while any(c is not None for c in current):
-            actions = (np.zeros((n, self.action_dim), dtype=np.float32) if act is None
-                       else np.asarray(act(obs), dtype=np.float32))
+            actions = (
+                np.zeros((n, self.action_dim), dtype=np.float32)
+                if act is None
+                else np.asarray(act(obs), dtype=np.float32)
+            )
             # Idle workers (no seed left) step too but their results are ignored.
             new_obs, _, dones, infos = venv.step(actions)
             for i in range(n):

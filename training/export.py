@@ -108,8 +108,11 @@ def build_onnx(model, norm, algorithm: str):
         nodes.append(helper.make_node("Sub", [x, const("obs_mean", mean)], ["obs_centred"]))
         nodes.append(helper.make_node("Div", ["obs_centred", const("obs_std", std)], ["obs_scaled"]))
         c = float(norm.clip_obs)
-        nodes.append(helper.make_node("Clip", ["obs_scaled", const("clip_low", -c), const("clip_high", c)],
-                                      ["obs_normalized"]))
+        nodes.append(
+            helper.make_node(
+                "Clip", ["obs_scaled", const("clip_low", -c), const("clip_high", c)], ["obs_normalized"]
+            )
+        )
         x = "obs_normalized"
     layers, out_act = _layers(model, algorithm)
     ops = {"tanh": "Tanh", "relu": "Relu", "elu": "Elu"}
@@ -125,12 +128,15 @@ def build_onnx(model, norm, algorithm: str):
             x = z
     nodes.append(helper.make_node("Identity", [x], ["action"]))
     graph = helper.make_graph(
-        nodes, "cheetah3_residual_policy",
+        nodes,
+        "cheetah3_residual_policy",
         [helper.make_tensor_value_info("obs", TensorProto.FLOAT, ["batch", obs_dim])],
         [helper.make_tensor_value_info("action", TensorProto.FLOAT, ["batch", act_dim])],
-        initializer=inits)
-    m = helper.make_model(graph, opset_imports=[helper.make_opsetid("", OPSET)],
-                          producer_name="cheetah3-gym training.export")
+        initializer=inits,
+    )
+    m = helper.make_model(
+        graph, opset_imports=[helper.make_opsetid("", OPSET)], producer_name="cheetah3-gym training.export"
+    )
     m.ir_version = 8
     onnx.checker.check_model(m)
     return m
@@ -147,8 +153,9 @@ def torch_actions(model, norm, obs: np.ndarray) -> np.ndarray:
         return model.policy._predict(t, deterministic=True).numpy()
 
 
-def export(run_dir: str | Path, out: str | Path, *, which: str = "best", author: str = "",
-           description: str = "") -> tuple[Path, Path]:
+def export(
+    run_dir: str | Path, out: str | Path, *, which: str = "best", author: str = "", description: str = ""
+) -> tuple[Path, Path]:
     """Write ``out`` (``.onnx``) and its sidecar ``.json``; return both paths."""
     out = Path(out)
     if out.suffix != ".onnx":
@@ -179,11 +186,20 @@ def export(run_dir: str | Path, out: str | Path, *, which: str = "best", author:
         "action_dim": int(model.action_space.shape[0]),
         "observation_normalization": None,
         "author": author,
-        "description": description or (f"{cfg['algorithm'].upper()} {env['residual']} residual trained on "
-                                        f"{cfg['task']} ({which} model)"),
-        "trained_on": {"env_id": ENV_IDS[cfg["task"]], "kwargs": env, "algorithm": cfg["algorithm"],
-                       "model": which, **state, "config": cfg,
-                       "git": run_info.get("git"), "package_version": run_info.get("version")},
+        "description": description
+        or (
+            f"{cfg['algorithm'].upper()} {env['residual']} residual trained on {cfg['task']} ({which} model)"
+        ),
+        "trained_on": {
+            "env_id": ENV_IDS[cfg["task"]],
+            "kwargs": env,
+            "algorithm": cfg["algorithm"],
+            "model": which,
+            **state,
+            "config": cfg,
+            "git": run_info.get("git"),
+            "package_version": run_info.get("version"),
+        },
         "onnx_sha256": hashlib.sha256(data).hexdigest(),
     }
     side = out.with_suffix(".json")

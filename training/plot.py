@@ -58,19 +58,36 @@ def plot_learning_curve(run_dir: str | Path, out: str | Path | None = None, titl
             ax = axes[row, col]
             if eps:
                 x = [_f(r[xkey]) * scale for r in eps]
-                ax.plot(x, _moving([_f(r[ykey]) for r in eps], 20), color="tab:blue", alpha=0.6,
-                        label="training episodes (mean of 20)")
+                ax.plot(
+                    x,
+                    _moving([_f(r[ykey]) for r in eps], 20),
+                    color="tab:blue",
+                    alpha=0.6,
+                    label="training episodes (mean of 20)",
+                )
             if pol:
                 x = [_f(r[xkey]) * scale for r in pol]
                 if ykey == "score":
                     m = [_f(r["score_mean"]) for r in pol]
-                    lo = [m_ - _f(r["score_ci_low"]) for m_, r in zip(m, pol)]
-                    hi = [_f(r["score_ci_high"]) - m_ for m_, r in zip(m, pol)]
-                    ax.errorbar(x, m, yerr=[lo, hi], fmt="o-", color="tab:red", capsize=3,
-                                label="evaluation (held-apart seeds, 95 %)")
+                    lo = [m_ - _f(r["score_ci_low"]) for m_, r in zip(m, pol, strict=True)]
+                    hi = [_f(r["score_ci_high"]) - m_ for m_, r in zip(m, pol, strict=True)]
+                    ax.errorbar(
+                        x,
+                        m,
+                        yerr=[lo, hi],
+                        fmt="o-",
+                        color="tab:red",
+                        capsize=3,
+                        label="evaluation (held-apart seeds, 95 %)",
+                    )
                 else:
-                    ax.plot(x, [_f(r["success_rate"]) for r in pol], "o-", color="tab:red",
-                            label="evaluation (held-apart seeds)")
+                    ax.plot(
+                        x,
+                        [_f(r["success_rate"]) for r in pol],
+                        "o-",
+                        color="tab:red",
+                        label="evaluation (held-apart seeds)",
+                    )
             if ref:
                 y = _f(ref[0]["score_mean"] if ykey == "score" else ref[0]["success_rate"])
                 ax.axhline(y, color="k", ls="--", lw=1, label="reference controller")

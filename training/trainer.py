@@ -57,12 +57,26 @@ from typing import Any
 import numpy as np
 
 from training.config import ConfigError, algorithm_class, dump_toml, read_toml, validate
-from training.environment import (ENV_IDS, EnvFactory, Evaluator, episode_score, evaluation_env_kwargs,
-                                  protocol_seeds, protocol_task_name)
+from training.environment import (
+    ENV_IDS,
+    EnvFactory,
+    Evaluator,
+    evaluation_env_kwargs,
+    protocol_seeds,
+    protocol_task_name,
+)
 
 EPISODE_FIELDS = ("env_steps", "wall_s", "env", "length", "return", "score", "success", "termination")
-EVAL_FIELDS = ("env_steps", "wall_s", "kind", "n", "score_mean", "score_ci_low", "score_ci_high",
-               "success_rate")
+EVAL_FIELDS = (
+    "env_steps",
+    "wall_s",
+    "kind",
+    "n",
+    "score_mean",
+    "score_ci_low",
+    "score_ci_high",
+    "success_rate",
+)
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -82,10 +96,23 @@ def package_version() -> str:
 def git_revision() -> dict:
     """``{"commit": sha or None, "dirty": bool or None}`` of the source tree."""
     try:
-        sha = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO_ROOT, capture_output=True, text=True,
-                             timeout=10, check=True).stdout.strip()
-        dirty = bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=REPO_ROOT,
-                                    capture_output=True, text=True, timeout=10).stdout.strip())
+        sha = subprocess.run(
+            ["git", "rev-parse", "HEAD"],
+            cwd=REPO_ROOT,
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=True,
+        ).stdout.strip()
+        dirty = bool(
+            subprocess.run(
+                ["git", "status", "--porcelain", "--untracked-files=no"],
+                cwd=REPO_ROOT,
+                capture_output=True,
+                text=True,
+                timeout=10,
+            ).stdout.strip()
+        )
         return {"commit": sha, "dirty": dirty}
     except (OSError, subprocess.SubprocessError):
         return {"commit": None, "dirty": None}
@@ -109,8 +136,9 @@ def mean_ci(values) -> tuple[float, float, float]:
 
 def boundary_seeds(seed: int, index: int, n_envs: int) -> list[int]:
     """Reset seeds of the training envs at checkpoint boundary ``index``."""
-    return [int(np.random.SeedSequence([seed, index, i]).generate_state(1)[0] & 0x7FFFFFFF)
-            for i in range(n_envs)]
+    return [
+        int(np.random.SeedSequence([seed, index, i]).generate_state(1)[0] & 0x7FFFFFFF) for i in range(n_envs)
+    ]
 
 
 def _rng_state(model) -> dict:
@@ -245,9 +273,15 @@ class Trainer:
         venv = SubprocVecEnv([factory] * self.n_envs)
         norm = self.cfg["normalize"]
         gamma = float(self.cfg["algo"].get("gamma", 0.99))
-        return VecNormalize(venv, training=True, norm_obs=norm.get("norm_obs", True),
-                            norm_reward=norm.get("norm_reward", True), clip_obs=norm.get("clip_obs", 10.0),
-                            clip_reward=norm.get("clip_reward", 10.0), gamma=gamma)
+        return VecNormalize(
+            venv,
+            training=True,
+            norm_obs=norm.get("norm_obs", True),
+            norm_reward=norm.get("norm_reward", True),
+            clip_obs=norm.get("clip_obs", 10.0),
+            clip_reward=norm.get("clip_reward", 10.0),
+            gamma=gamma,
+        )
 
     def do_reset(self) -> None:
         """Reset every training env with this boundary's seeds (module docstring)."""
@@ -270,18 +304,24 @@ class Trainer:
     # -- evaluation ------------------------------------------------------------------------
     def setup_evaluation(self) -> None:
         run = self.cfg["run"]
-        self.eval_task, self.eval_kwargs = evaluation_env_kwargs(self.task, self.env_kwargs, run["eval_protocol"])
+        self.eval_task, self.eval_kwargs = evaluation_env_kwargs(
+            self.task, self.env_kwargs, run["eval_protocol"]
+        )
         self.eval_seeds = list(range(run["eval_seed"], run["eval_seed"] + run["eval_episodes"]))
         clash = sorted(set(self.eval_seeds) & protocol_seeds())
         if clash:
-            raise ConfigError(f"[run] eval_seed = {run['eval_seed']}: evaluation seeds {clash[:5]} are "
-                              "scoring seeds of a protocol; choose seeds held apart from them")
+            raise ConfigError(
+                f"[run] eval_seed = {run['eval_seed']}: evaluation seeds {clash[:5]} are "
+                "scoring seeds of a protocol; choose seeds held apart from them"
+            )
 
     def evaluator_(self) -> Evaluator:
         if self.evaluator is None:
             steps = self.cfg["run"]["eval_max_steps"] or None
-            self.evaluator = Evaluator(self.task, self.eval_task, self.eval_kwargs, self.eval_seeds,
-                                       self.n_envs, steps)
+            workers = self.cfg["run"]["eval_workers"] or self.n_envs
+            self.evaluator = Evaluator(
+                self.task, self.eval_task, self.eval_kwargs, self.eval_seeds, workers, steps
+            )
         return self.evaluator
 
     def evaluate(self, kind: str) -> dict:
@@ -290,14 +330,22 @@ class Trainer:
         if kind == "reference":
             records = self.evaluator_().run(None)
         else:
+
             def act(obs):
                 return model.predict(venv.normalize_obs(obs), deterministic=True)[0]
 
             records = self.evaluator_().run(act)
         m, lo, hi = mean_ci([r["score"] for r in records])
-        out = {"env_steps": int(model.num_timesteps), "wall_s": round(self.wall_s(), 3), "kind": kind,
-               "n": len(records), "score_mean": m, "score_ci_low": lo, "score_ci_high": hi,
-               "success_rate": float(np.mean([bool(r.get("success")) for r in records]))}
+        out = {
+            "env_steps": int(model.num_timesteps),
+            "wall_s": round(self.wall_s(), 3),
+            "kind": kind,
+            "n": len(records),
+            "score_mean": m,
+            "score_ci_low": lo,
+            "score_ci_high": hi,
+            "success_rate": float(np.mean([bool(r.get("success")) for r in records])),
+        }
         self._append("evaluations.csv", EVAL_FIELDS, out)
         if kind == "policy":
             model.logger.record("eval/score", m)
@@ -339,10 +387,17 @@ class Trainer:
         model.get_env().save(str(tmp / "vecnormalize.pkl"))
         if self.algorithm == "sac":
             model.save_replay_buffer(tmp / "replay_buffer.pkl")
-        state = {"num_timesteps": n, "resets": self.resets, "next_eval": self.next_eval,
-                 "next_checkpoint": self.next_checkpoint, "best_score": self.best_score,
-                 "wall_s": self.wall_s(), "episodes_rows": self._rows("episodes.csv"),
-                 "evaluations_rows": self._rows("evaluations.csv"), "rng": _rng_state(model)}
+        state = {
+            "num_timesteps": n,
+            "resets": self.resets,
+            "next_eval": self.next_eval,
+            "next_checkpoint": self.next_checkpoint,
+            "best_score": self.best_score,
+            "wall_s": self.wall_s(),
+            "episodes_rows": self._rows("episodes.csv"),
+            "evaluations_rows": self._rows("evaluations.csv"),
+            "rng": _rng_state(model),
+        }
         (tmp / "state.json").write_text(json.dumps(state))
         shutil.rmtree(final, ignore_errors=True)
         os.replace(tmp, final)
@@ -377,28 +432,50 @@ class Trainer:
         import torch
 
         info = {
-            "package": "cheetah3-gym", "version": package_version(), "git": git_revision(),
-            "command": argv, "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-            "task": self.task, "algorithm": self.algorithm,
-            "training_env": {"task": self.task, "env_id": ENV_IDS[self.task], "kwargs": self.env_kwargs,
-                             "max_episode_steps": self.cfg["run"]["episode_steps"] or None,
-                             "protocol_task": protocol_task_name(self.task, self.env_kwargs),
-                             "n_envs": self.n_envs, "vec_env": "SubprocVecEnv + VecNormalize"},
-            "evaluation_env": ({"protocol": self.cfg["run"]["eval_protocol"], "task": self.eval_task,
-                                "kwargs": self.eval_kwargs, "seeds": self.eval_seeds,
-                                "max_episode_steps": self.cfg["run"]["eval_max_steps"] or None}
-                               if self.cfg["run"]["eval_every"] else None),
-            "versions": {"python": platform.python_version(), "torch": torch.__version__,
-                         "stable_baselines3": stable_baselines3.__version__,
-                         "gymnasium": gymnasium.__version__, "mujoco": mujoco.__version__,
-                         "numpy": np.__version__},
-            "torch_threads": torch.get_num_threads(), "cpu_count": os.cpu_count(),
+            "package": "cheetah3-gym",
+            "version": package_version(),
+            "git": git_revision(),
+            "command": argv,
+            "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            "task": self.task,
+            "algorithm": self.algorithm,
+            "training_env": {
+                "task": self.task,
+                "env_id": ENV_IDS[self.task],
+                "kwargs": self.env_kwargs,
+                "max_episode_steps": self.cfg["run"]["episode_steps"] or None,
+                "protocol_task": protocol_task_name(self.task, self.env_kwargs),
+                "n_envs": self.n_envs,
+                "vec_env": "SubprocVecEnv + VecNormalize",
+            },
+            "evaluation_env": (
+                {
+                    "protocol": self.cfg["run"]["eval_protocol"],
+                    "task": self.eval_task,
+                    "kwargs": self.eval_kwargs,
+                    "seeds": self.eval_seeds,
+                    "max_episode_steps": self.cfg["run"]["eval_max_steps"] or None,
+                }
+                if self.cfg["run"]["eval_every"]
+                else None
+            ),
+            "versions": {
+                "python": platform.python_version(),
+                "torch": torch.__version__,
+                "stable_baselines3": stable_baselines3.__version__,
+                "gymnasium": gymnasium.__version__,
+                "mujoco": mujoco.__version__,
+                "numpy": np.__version__,
+            },
+            "torch_threads": torch.get_num_threads(),
+            "cpu_count": os.cpu_count(),
         }
         path = self.run_dir / "run.json"
         if path.exists():
             old = json.loads(path.read_text())
-            info["resumed"] = old.get("resumed", []) + [{"command": argv, "at": info["created"],
-                                                         "git": info["git"]}]
+            info["resumed"] = old.get("resumed", []) + [
+                {"command": argv, "at": info["created"], "git": info["git"]}
+            ]
             for k in ("created", "command", "git"):
                 info[k] = old[k]
         _write_atomic(path, json.dumps(info, indent=1, default=str))
@@ -449,8 +526,15 @@ class Trainer:
                         shutil.rmtree(stale, ignore_errors=True)
             else:
                 _write_atomic(self.run_dir / "config.toml", dump_toml(cfg))
-                self.model = cls("MlpPolicy", venv, seed=self.seed, device="cpu", verbose=0,
-                                 policy_kwargs=_policy_kwargs(cfg), **cfg["algo"])
+                self.model = cls(
+                    "MlpPolicy",
+                    venv,
+                    seed=self.seed,
+                    device="cpu",
+                    verbose=0,
+                    policy_kwargs=_policy_kwargs(cfg),
+                    **cfg["algo"],
+                )
                 _zero_init(self.model, cfg)
             self._write_run_json(argv)
             self._configure()
@@ -472,8 +556,13 @@ class Trainer:
                 # Never let learn() reset the envs itself: do_reset (on training start) does.
                 if self.model._last_obs is None:
                     self.model._last_obs = np.zeros((self.n_envs,) + venv.observation_space.shape)
-                self.model.learn(remaining, callback=self.callback, reset_num_timesteps=False,
-                                 progress_bar=self.progress, log_interval=1)
+                self.model.learn(
+                    remaining,
+                    callback=self.callback,
+                    reset_num_timesteps=False,
+                    progress_bar=self.progress,
+                    log_interval=1,
+                )
             # The end is a boundary like the others (so that a resume from it continues
             # as the boundary would have): evaluate and checkpoint unless just done.
             n = int(self.model.num_timesteps)
@@ -507,23 +596,33 @@ def list_checkpoints(run_dir: Path) -> list[Path]:
     d = Path(run_dir) / "checkpoints"
     if not d.is_dir():
         return []
-    return sorted(p for p in d.iterdir() if p.is_dir() and p.name.startswith("step_")
-                  and (p / "state.json").exists())
+    return sorted(
+        p for p in d.iterdir() if p.is_dir() and p.name.startswith("step_") and (p / "state.json").exists()
+    )
 
 
-def train(cfg: dict, out_dir: str | Path, *, argv: list[str] | None = None, progress: bool = True,
-          verbose: int = 0) -> Path:
+def train(
+    cfg: dict, out_dir: str | Path, *, argv: list[str] | None = None, progress: bool = True, verbose: int = 0
+) -> Path:
     """Train a new run into ``out_dir`` (which must not hold a run already)."""
     out = Path(out_dir)
     if (out / "config.toml").exists():
-        raise ConfigError(f"--out {str(out)!r} already holds a run: use --resume {str(out)!r} to continue "
-                          "it, or choose another directory")
+        raise ConfigError(
+            f"--out {str(out)!r} already holds a run: use --resume {str(out)!r} to continue "
+            "it, or choose another directory"
+        )
     validate(cfg)
     return Trainer(cfg, out, progress=progress, verbose=verbose).run(argv, resume=False)
 
 
-def resume(run_dir: str | Path, *, timesteps: int | None = None, argv: list[str] | None = None,
-           progress: bool = True, verbose: int = 0) -> Path:
+def resume(
+    run_dir: str | Path,
+    *,
+    timesteps: int | None = None,
+    argv: list[str] | None = None,
+    progress: bool = True,
+    verbose: int = 0,
+) -> Path:
     """Continue a run from its latest checkpoint (to ``timesteps`` in all, default the run's own)."""
     d = Path(run_dir)
     if not (d / "config.toml").exists():

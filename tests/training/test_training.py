@@ -26,18 +26,53 @@ from training.config import ConfigError, dump_toml, load_config, parse_override,
 REPO = Path(__file__).resolve().parents[2]
 #: A tiny run: 2 workers, 128-step rollouts, 100-step training episodes on a one-step
 #: staircase, checkpoints and (shortened) evaluations on the smoke protocol every 256 steps.
-TINY = ["--task", "stairs", "--steps", "1", "--residual", "forces", "--algo", "ppo", "--n-envs", "2",
-        "--no-progress", "--override", "algo.n_steps=128", "--override", "algo.batch_size=64",
-        "--override", "run.checkpoint_every=256", "--override", "run.eval_every=256",
-        "--override", "run.eval_episodes=2", "--override", "run.eval_max_steps=30",
-        "--override", "run.episode_steps=100", "--override", 'run.eval_protocol="smoke"']
+TINY = [
+    "--task",
+    "stairs",
+    "--steps",
+    "1",
+    "--residual",
+    "forces",
+    "--algo",
+    "ppo",
+    "--n-envs",
+    "2",
+    "--no-progress",
+    "--override",
+    "algo.n_steps=128",
+    "--override",
+    "algo.batch_size=64",
+    "--override",
+    "run.checkpoint_every=256",
+    "--override",
+    "run.eval_every=256",
+    "--override",
+    "run.eval_episodes=2",
+    "--override",
+    "run.eval_max_steps=30",
+    "--override",
+    "run.episode_steps=100",
+    "--override",
+    "run.eval_workers=1",
+    "--override",
+    'run.eval_protocol="smoke"',
+]
 
 
 def _cli(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
-    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""),
-               OPENBLAS_NUM_THREADS="1")
-    return subprocess.run([sys.executable, "-m", "cheetah3_gym.cli", *args], capture_output=True, text=True,
-                          timeout=timeout, env=env, cwd=REPO)
+    env = dict(
+        os.environ,
+        PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""),
+        OPENBLAS_NUM_THREADS="1",
+    )
+    return subprocess.run(
+        [sys.executable, "-m", "cheetah3_gym.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=env,
+        cwd=REPO,
+    )
 
 
 def _weights(zip_path: Path) -> dict:
@@ -78,9 +113,11 @@ def runs(tmp_path_factory):
     pytest.importorskip("scores.protocol")  # evaluation uses the protocol's envs and scores
     base = tmp_path_factory.mktemp("train")
     a, b = base / "A", base / "B"
-    for args in (["train", *TINY, "--timesteps", "512", "--out", str(a)],
-                 ["train", *TINY, "--timesteps", "256", "--out", str(b)],
-                 ["train", "--resume", str(b), "--timesteps", "512", "--no-progress"]):
+    for args in (
+        ["train", *TINY, "--timesteps", "512", "--out", str(a)],
+        ["train", *TINY, "--timesteps", "256", "--out", str(b)],
+        ["train", "--resume", str(b), "--timesteps", "512", "--no-progress"],
+    ):
         r = _cli(*args)
         assert r.returncode == 0, r.stderr[-3000:]
     return a, b
@@ -88,14 +125,25 @@ def runs(tmp_path_factory):
 
 def test_tiny_run_writes_its_run_directory(runs):
     a, _ = runs
-    for name in ("config.toml", "run.json", "episodes.csv", "evaluations.csv", "reference.json",
-                 "learning_curve.png", "best/model.zip", "best/vecnormalize.pkl"):
+    for name in (
+        "config.toml",
+        "run.json",
+        "episodes.csv",
+        "evaluations.csv",
+        "reference.json",
+        "learning_curve.png",
+        "best/model.zip",
+        "best/vecnormalize.pkl",
+    ):
         assert (a / name).exists(), name
     steps = sorted(p.name for p in (a / "checkpoints").iterdir())
     assert steps == ["step_0000000256", "step_0000000512"]
     for ck in steps:
-        assert {p.name for p in (a / "checkpoints" / ck).iterdir()} >= {"model.zip", "vecnormalize.pkl",
-                                                                         "state.json"}
+        assert {p.name for p in (a / "checkpoints" / ck).iterdir()} >= {
+            "model.zip",
+            "vecnormalize.pkl",
+            "state.json",
+        }
     info = json.loads((a / "run.json").read_text())
     assert info["version"] and info["git"]["commit"] and len(info["git"]["commit"]) == 40
     assert info["training_env"]["env_id"] == "Cheetah3/Stairs-v0"
@@ -106,8 +154,12 @@ def test_tiny_run_writes_its_run_directory(runs):
     assert cfg["algo"]["n_steps"] == 128 and cfg["run"]["timesteps"] == 512 and cfg["env"]["steps"] == 1
     # Evaluations: the reference (zero residual) and the policy at 0, 256 and 512 steps.
     ev = _rows(a / "evaluations.csv")
-    assert [(r["kind"], r["env_steps"]) for r in ev] == [("reference", "0"), ("policy", "0"),
-                                                         ("policy", "256"), ("policy", "512")]
+    assert [(r["kind"], r["env_steps"]) for r in ev] == [
+        ("reference", "0"),
+        ("policy", "0"),
+        ("policy", "256"),
+        ("policy", "512"),
+    ]
     assert ev[0]["score_mean"] == ev[1]["score_mean"]  # zero-initialised: the policy starts as the reference
     # 100-step episodes on 2 envs: episodes finished and were scored.
     eps = _rows(a / "episodes.csv")
@@ -155,8 +207,10 @@ def test_weights_differ_from_the_start(runs):
     """The run learned something: the final weights are not the initial ones (a check
     that the equality tests above compare real updates)."""
     a, _ = runs
-    first, last = _weights(a / "checkpoints/step_0000000256/model.zip"), _weights(
-        a / "checkpoints/step_0000000512/model.zip")
+    first, last = (
+        _weights(a / "checkpoints/step_0000000256/model.zip"),
+        _weights(a / "checkpoints/step_0000000512/model.zip"),
+    )
     assert any(not torch.equal(first[k], last[k]) for k in first)
 
 
@@ -224,11 +278,14 @@ def test_score_accepts_the_export(exported):
 
 
 # ------------------------------------------------------------------------------------------
-@pytest.mark.parametrize("args, message", [
-    (["--task", "walk", "--algo", "ppo"], "invalid choice: 'walk'"),
-    (["--task", "stairs", "--residual", "knees", "--algo", "ppo"], "invalid choice: 'knees'"),
-    (["--task", "stairs", "--algo", "dqn"], "invalid choice: 'dqn'"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--task", "walk", "--algo", "ppo"], "invalid choice: 'walk'"),
+        (["--task", "stairs", "--residual", "knees", "--algo", "ppo"], "invalid choice: 'knees'"),
+        (["--task", "stairs", "--algo", "dqn"], "invalid choice: 'dqn'"),
+    ],
+)
 def test_bad_task_mode_algorithm_refused(args, message, capsys):
     with pytest.raises(SystemExit) as exc:
         main(["train", *args])
@@ -236,18 +293,23 @@ def test_bad_task_mode_algorithm_refused(args, message, capsys):
     assert message in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("override, message", [
-    ("algo.learning_rat=1e-4", r"unknown key\(s\) \['learning_rat'\] in \[algo\]"),
-    ("run.timestep=5", r"unknown key\(s\) \['timestep'\] in \[run\]"),
-    ("policy.net_arch=[0]", r"net_arch = \[0\]: expected a list of layer widths"),
-    ("env.rise_m=0.1", r"unknown key\(s\) \['rise_m'\] in \[env\]"),
-    ("env.reward_weights.falls=3.0", r"unknown key\(s\) \['falls'\] in \[env.reward_weights\]"),
-    ("run.n_envs=0", r"\[run\] n_envs = 0: expected an int >= 1"),
-    ("training.seed=1", r"unknown key\(s\) \['training'\] in \[top level\]"),
-    ("seed", r"expected SECTION.KEY=VALUE"),
-])
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ("algo.learning_rat=1e-4", r"unknown key\(s\) \['learning_rat'\] in \[algo\]"),
+        ("run.timestep=5", r"unknown key\(s\) \['timestep'\] in \[run\]"),
+        ("policy.net_arch=[0]", r"net_arch = \[0\]: expected a list of layer widths"),
+        ("env.rise_m=0.1", r"unknown key\(s\) \['rise_m'\] in \[env\]"),
+        ("env.reward_weights.falls=3.0", r"unknown key\(s\) \['falls'\] in \[env.reward_weights\]"),
+        ("run.n_envs=0", r"\[run\] n_envs = 0: expected an int >= 1"),
+        ("training.seed=1", r"unknown key\(s\) \['training'\] in \[top level\]"),
+        ("seed", r"expected SECTION.KEY=VALUE"),
+    ],
+)
 def test_bad_config_keys_refused(override, message, capsys, tmp_path):
-    rc = main(["train", "--task", "stairs", "--algo", "ppo", "--out", str(tmp_path / "r"), "--override", override])
+    rc = main(
+        ["train", "--task", "stairs", "--algo", "ppo", "--out", str(tmp_path / "r"), "--override", override]
+    )
     assert rc == 2
     err = capsys.readouterr().err
     assert err.startswith("cheetah3 train: ")
@@ -290,9 +352,15 @@ def test_every_packaged_config_is_valid_and_round_trips():
 
 
 def test_overrides_layer_on_the_packaged_config():
-    cfg = load_config("treadmill", "sac", overrides=[parse_override("algo.learning_rate=1e-3"),
-                                                     parse_override("env.speeds=[2.0, 2.5]"),
-                                                     parse_override("env.reward_weights.fall=50")])
+    cfg = load_config(
+        "treadmill",
+        "sac",
+        overrides=[
+            parse_override("algo.learning_rate=1e-3"),
+            parse_override("env.speeds=[2.0, 2.5]"),
+            parse_override("env.reward_weights.fall=50"),
+        ],
+    )
     assert cfg["algo"]["learning_rate"] == 1e-3
     assert cfg["env"]["speeds"] == [2.0, 2.5]
     assert cfg["env"]["reward_weights"]["fall"] == 50
@@ -318,9 +386,15 @@ def test_zero_initialised_policies_act_as_the_reference():
     obs = venv.reset()
     for algo in ("ppo", "sac"):
         cfg = load_config("stairs", algo)
-        model = model_class(algo)("MlpPolicy", venv, seed=0, device="cpu", policy_kwargs=_policy_kwargs(cfg),
-                                  **{k: v for k, v in cfg["algo"].items() if k != "buffer_size"},
-                                  **({"buffer_size": 1000} if algo == "sac" else {}))
+        model = model_class(algo)(
+            "MlpPolicy",
+            venv,
+            seed=0,
+            device="cpu",
+            policy_kwargs=_policy_kwargs(cfg),
+            **{k: v for k, v in cfg["algo"].items() if k != "buffer_size"},
+            **({"buffer_size": 1000} if algo == "sac" else {}),
+        )
         _zero_init(model, cfg)
         act = model.predict(obs, deterministic=True)[0]
         assert np.array_equal(act, np.zeros_like(act))
@@ -333,13 +407,18 @@ def test_zero_initialised_policies_act_as_the_reference():
 @pytest.mark.slow
 def test_sac_resume_continues_exactly(tmp_path):
     sac = [x for x in TINY if x not in ("algo.n_steps=128",)]
-    sac = [("sac" if x == "ppo" else x) for i, x in enumerate(sac)
-           if not (x == "--override" and sac[i + 1] == "--override")]
+    sac = [
+        ("sac" if x == "ppo" else x)
+        for i, x in enumerate(sac)
+        if not (x == "--override" and sac[i + 1] == "--override")
+    ]
     sac += ["--override", "algo.learning_starts=100", "--override", "algo.buffer_size=5000"]
     a, b = tmp_path / "A", tmp_path / "B"
-    for args in (["train", *sac, "--timesteps", "512", "--out", str(a)],
-                 ["train", *sac, "--timesteps", "256", "--out", str(b)],
-                 ["train", "--resume", str(b), "--timesteps", "512", "--no-progress"]):
+    for args in (
+        ["train", *sac, "--timesteps", "512", "--out", str(a)],
+        ["train", *sac, "--timesteps", "256", "--out", str(b)],
+        ["train", "--resume", str(b), "--timesteps", "512", "--no-progress"],
+    ):
         r = _cli(*args)
         assert r.returncode == 0, r.stderr[-3000:]
     for ck in ("step_0000000256", "step_0000000512"):
