@@ -1,10 +1,11 @@
 """The learning-curve plot of a run: ``learning_curve.png`` in its directory.
 
 Top row: the protocol's per-episode score; bottom row: success rate; left column against
-environment steps, right column against wall time. Training episodes are drawn as a
-moving average (window of 20 episodes); evaluations (held-apart seeds, deterministic
-policy) as points with their 95 % interval; the reference controller's evaluation on the
-same seeds as a horizontal line.
+environment steps, right column against wall time. Training episodes (on the training
+env, with exploration noise) are drawn as a moving average (window of 20 episodes);
+evaluations (the protocol's env for the task, held-apart seeds, deterministic policy) as
+points with their 95 % interval; the reference controller's evaluation on the same env
+and seeds as a horizontal line.
 """
 
 from __future__ import annotations
@@ -63,7 +64,7 @@ def plot_learning_curve(run_dir: str | Path, out: str | Path | None = None, titl
                     _moving([_f(r[ykey]) for r in eps], 20),
                     color="tab:blue",
                     alpha=0.6,
-                    label="training episodes (mean of 20)",
+                    label="training episodes, training env (mean of 20)",
                 )
             if pol:
                 x = [_f(r[xkey]) * scale for r in pol]
@@ -78,7 +79,7 @@ def plot_learning_curve(run_dir: str | Path, out: str | Path | None = None, titl
                         fmt="o-",
                         color="tab:red",
                         capsize=3,
-                        label="evaluation (held-apart seeds, 95 %)",
+                        label="policy, evaluation env and seeds (95 %)",
                     )
                 else:
                     ax.plot(
@@ -86,11 +87,11 @@ def plot_learning_curve(run_dir: str | Path, out: str | Path | None = None, titl
                         [_f(r["success_rate"]) for r in pol],
                         "o-",
                         color="tab:red",
-                        label="evaluation (held-apart seeds)",
+                        label="policy, evaluation env and seeds",
                     )
             if ref:
                 y = _f(ref[0]["score_mean"] if ykey == "score" else ref[0]["success_rate"])
-                ax.axhline(y, color="k", ls="--", lw=1, label="reference controller")
+                ax.axhline(y, color="k", ls="--", lw=1, label="reference, evaluation env and seeds")
             ax.set_xlabel(xlabel)
             ax.set_ylabel(ylabel)
             ax.grid(alpha=0.3)
