@@ -15,7 +15,8 @@ path                     content
                          return, protocol score, success, termination
 ``evaluations.csv``      every evaluation: env steps, wall time, mean score and its 95 %
                          interval, success rate (``kind`` = ``reference`` for the reference
-                         controller on the same seeds)
+                         controller on the same seeds); ``evaluations/`` holds each one's
+                         episodes (seed, score, metrics)
 ``tb/``                  TensorBoard: SB3's training scalars, ``episode/return_<term>`` for the
                          env's named reward terms, ``episode/<metric>`` for the episode metrics,
                          ``episode/score``, ``eval/score``, ``eval/success_rate``
@@ -347,6 +348,12 @@ class Trainer:
             "success_rate": float(np.mean([bool(r.get("success")) for r in records])),
         }
         self._append("evaluations.csv", EVAL_FIELDS, out)
+        # Every evaluation's episodes (seed, score, metrics), for looking at them later.
+        ev_dir = self.run_dir / "evaluations"
+        ev_dir.mkdir(exist_ok=True)
+        _write_atomic(
+            ev_dir / f"{kind}_step_{out['env_steps']:010d}.json", json.dumps(records, indent=1, default=str)
+        )
         if kind == "policy":
             model.logger.record("eval/score", m)
             model.logger.record("eval/success_rate", out["success_rate"])
