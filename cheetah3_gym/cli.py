@@ -4,6 +4,7 @@
     cheetah3 run --help           simulate the reference controller (flat ground or a task)
     cheetah3 envs                 the Gymnasium ids and their keywords
     cheetah3 score / leaderboard  score a policy under a protocol; the submitted scores
+    cheetah3 train / export       train a residual policy (stable-baselines3); export it to ONNX
 
 Each subcommand lives in its own module, listed in :data:`SUBCOMMANDS`; the module has
 ``add_parser(subparsers)``, which adds its parser and sets ``handler`` (a function of the
@@ -31,6 +32,7 @@ SUBCOMMANDS: tuple[str, ...] = (
     "envs.cli",
     "scores.cli",  # score, leaderboard
     "cheetah3_gym.reproduce",
+    "training.cli",  # train, export
 )
 
 #: What ``cheetah3`` with no arguments runs.
