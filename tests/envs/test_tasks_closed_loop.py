@@ -17,8 +17,10 @@ def test_reference_controller_climbs_the_default_stairs_in_8_of_10_seeds():
 
 
 def test_reference_controller_survives_the_default_treadmill_sweep():
-    out = run_task("treadmill", episodes=4, seed=0)
-    assert out["success_rate"] >= 0.75, [e["termination"] for e in out["episodes"]]
+    # v1's 64 episodes put the reference at 67 % [55, 77] on the sweep; 4 of 8 or more holds
+    # with probability 0.92 at that rate and 0.41 at 40 %, so a real loss of calibration shows.
+    out = run_task("treadmill", episodes=8, seed=0)
+    assert out["success_rate"] >= 0.5, [e["termination"] for e in out["episodes"]]
     assert out["velocity_rmse_mps"] < 0.3
 
 
