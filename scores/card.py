@@ -152,8 +152,8 @@ def comparable(card: dict) -> dict:
     return {k: v for k, v in card.items() if k != "run"}
 
 
-def write_json_atomic(path: str | Path, obj: Any) -> Path:
-    """Write JSON to ``path`` through a temporary file and a rename (never half a file)."""
+def write_bytes_atomic(path: str | Path, data: bytes) -> Path:
+    """Write ``data`` to ``path`` through a temporary file and a rename (never half a file)."""
     import os
     import tempfile
 
@@ -161,9 +161,8 @@ def write_json_atomic(path: str | Path, obj: Any) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
     try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(obj, f, indent=1, sort_keys=True)
-            f.write("\n")
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
@@ -172,6 +171,11 @@ def write_json_atomic(path: str | Path, obj: Any) -> Path:
             os.unlink(tmp)
         raise
     return path
+
+
+def write_json_atomic(path: str | Path, obj: Any) -> Path:
+    """Write JSON to ``path`` atomically (:func:`write_bytes_atomic`)."""
+    return write_bytes_atomic(path, (json.dumps(obj, indent=1, sort_keys=True) + "\n").encode())
 
 
 def load_card(path: str | Path) -> dict:

@@ -19,15 +19,13 @@ from __future__ import annotations
 import html
 import json
 import math
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from scores import stats
-from scores.card import load_card, scores_by_task
+from scores.card import load_card, scores_by_task, write_bytes_atomic
 from scores.entries import REFERENCE
 
 
@@ -161,26 +159,12 @@ def markdown_table(cards: list[dict], protocol) -> str:
     return "\n".join(out)
 
 
-def _atomic_bytes(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def _save(fig, path: Path) -> None:
     import io
 
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
-    _atomic_bytes(path, buf.getvalue())
+    write_bytes_atomic(path, buf.getvalue())
 
 
 def _figures(cards: list[dict], protocol, out: Path) -> list[tuple[str, str]]:
@@ -359,8 +343,8 @@ def write_html(cards: list[dict], protocol, folder: str | Path) -> Path:
         figures=figures,
     )
     path = out / "index.html"
-    _atomic_bytes(path, page.encode())
-    _atomic_bytes(
+    write_bytes_atomic(path, page.encode())
+    write_bytes_atomic(
         out / "leaderboard.json",
         json.dumps(
             [
