@@ -29,6 +29,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
 __all__ = ["CommandConfig", "Reference", "CommandFilter"]
 
@@ -115,28 +116,180 @@ def _wrap_pi(a: float) -> float:
     return a - 2.0 * math.pi * math.floor((a + math.pi) / (2.0 * math.pi))
 
 
+# Flat filter state (one float64 array, so that the 1 kHz update is one compiled call):
+_INIT, _VX, _VY, _W, _YAW, _PX, _PY, _CX, _CY, _CW = range(10)
+# Config vector: smoothing alpha's time constant, the three acceleration limits, the
+# speed limits and the two clamps.
+(_TAU, _AX, _AY, _AW, _VFWD, _VBWD, _VLAT, _WMAX, _PERR, _YERR) = range(10)
+
+
+@njit(cache=True)
+def _filter_step(v0, v1, w, c0, c1, c2, dt, cfg):
+    """One filter step from (v, w) toward the command (c0, c1, c2) over dt: the
+    first-order lag (exact discretisation), each change limited by ``a_max · dt``."""
+    tau = cfg[_TAU]
+    alpha = 1.0 if tau <= 0.0 else 1.0 - math.exp(-dt / tau)
+    out0 = v0
+    out1 = v1
+    out2 = w
+    for k in range(3):
+        if k == 0:
+            cur, target, amax = v0, c0, cfg[_AX]
+        elif k == 1:
+            cur, target, amax = v1, c1, cfg[_AY]
+        else:
+            cur, target, amax = w, c2, cfg[_AW]
+        step = alpha * (target - cur)
+        lim = amax * dt
+        if step > lim:
+            step = lim
+        elif step < -lim:
+            step = -lim
+        if k == 0:
+            out0 = cur + step
+        elif k == 1:
+            out1 = cur + step
+        else:
+            out2 = cur + step
+    return out0, out1, out2
+
+
+@njit(cache=True)
+def _update_kernel(st, cfg, vx, vy, wz, dt, yaw_est, px, py, out):
+    """One tick of :meth:`CommandFilter.update` on the flat state ``st`` (inputs checked).
+    ``out`` (10,): filtered body velocity (2), world velocity (3, z = 0), yaw, yaw rate,
+    desired xy (2), and nothing at index 9; the clipped command is left in ``st``."""
+    if st[_INIT] == 0.0:
+        st[_INIT] = 1.0
+        st[_VX] = 0.0
+        st[_VY] = 0.0
+        st[_W] = 0.0
+        st[_YAW] = yaw_est
+        st[_PX] = px
+        st[_PY] = py
+    c0 = min(max(vx, -cfg[_VBWD]), cfg[_VFWD])
+    c1 = min(max(vy, -cfg[_VLAT]), cfg[_VLAT])
+    c2 = min(max(wz, -cfg[_WMAX]), cfg[_WMAX])
+    st[_CX] = c0
+    st[_CY] = c1
+    st[_CW] = c2
+    yaw0 = st[_YAW]
+    v0 = st[_VX]
+    v1 = st[_VY]
+    cy0, sy0 = math.cos(yaw0), math.sin(yaw0)
+    v0wx = cy0 * v0 - sy0 * v1
+    v0wy = sy0 * v0 + cy0 * v1
+    w0 = st[_W]
+    nvx, nvy, nw = _filter_step(v0, v1, w0, c0, c1, c2, dt, cfg)
+    yaw = yaw0 + 0.5 * dt * (w0 + nw)
+    # keep ψ_d near the estimate, expressed next to it
+    a = yaw - yaw_est
+    err = a - 2.0 * math.pi * math.floor((a + math.pi) / (2.0 * math.pi))
+    err = min(max(err, -cfg[_YERR]), cfg[_YERR])
+    yaw = yaw_est + err
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    vwx = cy * nvx - sy * nvy
+    vwy = sy * nvx + cy * nvy
+    x = st[_PX] + 0.5 * dt * (v0wx + vwx)
+    y = st[_PY] + 0.5 * dt * (v0wy + vwy)
+    ex, ey = x - px, y - py
+    dist = math.hypot(ex, ey)
+    if dist > cfg[_PERR]:
+        k = cfg[_PERR] / dist
+        x = px + ex * k
+        y = py + ey * k
+    st[_VX] = nvx
+    st[_VY] = nvy
+    st[_W] = nw
+    st[_YAW] = yaw
+    st[_PX] = x
+    st[_PY] = y
+    out[0] = nvx
+    out[1] = nvy
+    out[2] = vwx
+    out[3] = vwy
+    out[4] = 0.0
+    out[5] = yaw
+    out[6] = nw
+    out[7] = x
+    out[8] = y
+
+
+@njit(cache=True)
+def _trajectory_kernel(st, cfg, horizon, dt, z, roll, pitch, first_step, out):
+    """:meth:`CommandFilter.trajectory` on the flat state (inputs checked)."""
+    v0 = st[_VX]
+    v1 = st[_VY]
+    w = st[_W]
+    yaw = st[_YAW]
+    x = st[_PX]
+    y = st[_PY]
+    c0, c1, c2 = st[_CX], st[_CY], st[_CW]
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    vwx = cy * v0 - sy * v1
+    vwy = sy * v0 + cy * v1
+    for j in range(horizon + first_step):
+        k = j - first_step
+        if k >= 0:
+            row = out[k]
+            row[0] = roll
+            row[1] = pitch
+            row[2] = yaw
+            row[3] = x
+            row[4] = y
+            row[5] = z
+            row[6] = 0.0
+            row[7] = 0.0
+            row[8] = w
+            row[9] = vwx
+            row[10] = vwy
+            row[11] = 0.0
+        if k == horizon - 1:
+            break
+        nvx, nvy, nw = _filter_step(v0, v1, w, c0, c1, c2, dt, cfg)
+        nyaw = yaw + 0.5 * dt * (w + nw)
+        cy, sy = math.cos(nyaw), math.sin(nyaw)
+        nvwx = cy * nvx - sy * nvy
+        nvwy = sy * nvx + cy * nvy
+        x += 0.5 * dt * (vwx + nvwx)
+        y += 0.5 * dt * (vwy + nvwy)
+        v0, v1, w, yaw, vwx, vwy = nvx, nvy, nw, nyaw, nvwx, nvwy
+
+
 class CommandFilter:
     """Velocity and turning command → smooth, bounded reference (paper Sec. III).
 
     Call :meth:`update` every locomotion tick; the first call (and the first after
     :meth:`reset`) anchors the desired position and yaw at the estimate with zero
-    velocity.
+    velocity. The filter's state is one flat array and each update one compiled call.
     """
 
     def __init__(self, config: CommandConfig | None = None):
         self.config = config or CommandConfig()
         if not isinstance(self.config, CommandConfig):
             raise ValueError(f"config = {config!r}: expected a CommandConfig")
+        c = self.config
+        self._cfg = np.array(
+            [
+                c.smoothing_time_constant,
+                c.max_acceleration,
+                c.max_lateral_acceleration,
+                c.max_yaw_acceleration,
+                c.max_forward_speed,
+                c.max_backward_speed,
+                c.max_lateral_speed,
+                c.max_yaw_rate,
+                c.max_position_error,
+                c.max_yaw_error,
+            ]
+        )
+        self._s = np.zeros(10)
+        self._out = np.zeros(10)
         self.reset()
 
     def reset(self) -> None:
         """Zero the filtered velocities; the next update re-anchors at the estimate."""
-        self._initialised = False
-        self._v = [0.0, 0.0]
-        self._w = 0.0
-        self._cmd = [0.0, 0.0, 0.0]
-        self._yaw = 0.0
-        self._p = [0.0, 0.0]
+        self._s[:] = 0.0
 
     def track(self, velocity_world, yaw: float, position) -> None:
         """Re-anchor the reference at the robot's current motion: filtered velocity = the
@@ -148,39 +301,13 @@ class CommandFilter:
         if not (math.isfinite(vx) and math.isfinite(vy)):
             raise ValueError(f"velocity_world = {velocity_world!r}: expected finite values")
         c, s = math.cos(yaw), math.sin(yaw)
-        self._initialised = True
-        self._v = [c * vx + s * vy, -s * vx + c * vy]
-        self._yaw = yaw
-        self._p = [float(position[0]), float(position[1])]
-
-    # --- the filter law, shared by update and trajectory ----------------------------------
-    def _filter(self, v, w, cmd, dt):
-        """One filter step from (v, w) toward cmd over dt; returns new (vx, vy, w)."""
-        c = self.config
-        tau = c.smoothing_time_constant
-        alpha = 1.0 if tau <= 0.0 else 1.0 - math.exp(-dt / tau)
-        out = []
-        for cur, target, amax in (
-            (v[0], cmd[0], c.max_acceleration),
-            (v[1], cmd[1], c.max_lateral_acceleration),
-            (w, cmd[2], c.max_yaw_acceleration),
-        ):
-            step = alpha * (target - cur)
-            lim = amax * dt
-            if step > lim:
-                step = lim
-            elif step < -lim:
-                step = -lim
-            out.append(cur + step)
-        return out
-
-    def _clip_command(self, vx, vy, wz):
-        c = self.config
-        return [
-            min(max(vx, -c.max_backward_speed), c.max_forward_speed),
-            min(max(vy, -c.max_lateral_speed), c.max_lateral_speed),
-            min(max(wz, -c.max_yaw_rate), c.max_yaw_rate),
-        ]
+        st = self._s
+        st[_INIT] = 1.0
+        st[_VX] = c * vx + s * vy
+        st[_VY] = -s * vx + c * vy
+        st[_YAW] = yaw
+        st[_PX] = float(position[0])
+        st[_PY] = float(position[1])
 
     def update(
         self, cmd_vx: float, cmd_vy: float, cmd_yaw_rate: float, dt: float, yaw_est: float, p_est: np.ndarray
@@ -196,13 +323,7 @@ class CommandFilter:
             and math.isfinite(cmd_vx + cmd_vy + cmd_yaw_rate + dt + yaw_est)
         ):
             # The controller's tick: finite floats (np.float64 included).
-            vx, vy, wz, dt, yaw_est = (
-                float(cmd_vx),
-                float(cmd_vy),
-                float(cmd_yaw_rate),
-                float(dt),
-                float(yaw_est),
-            )
+            vx, vy, wz, dt, yaw_est = cmd_vx, cmd_vy, cmd_yaw_rate, dt, yaw_est
         else:
             vx = _finite(cmd_vx, "cmd_vx")
             vy = _finite(cmd_vy, "cmd_vy")
@@ -223,42 +344,12 @@ class CommandFilter:
             px = py = pz = math.nan
         if not (math.isfinite(px) and math.isfinite(py) and math.isfinite(pz)):
             raise ValueError(f"p_est = {p_est!r}: expected a finite (2,) or (3,) world position")
-        c = self.config
-        if not self._initialised:
-            self._initialised = True
-            self._v = [0.0, 0.0]
-            self._w = 0.0
-            self._yaw = yaw_est
-            self._p = [px, py]
-        cmd = self._clip_command(vx, vy, wz)
-        self._cmd = cmd
-        yaw0 = self._yaw
-        cy0, sy0 = math.cos(yaw0), math.sin(yaw0)
-        v0w = (cy0 * self._v[0] - sy0 * self._v[1], sy0 * self._v[0] + cy0 * self._v[1])
-        w0 = self._w
-        nvx, nvy, nw = self._filter(self._v, self._w, cmd, dt)
-        yaw = yaw0 + 0.5 * dt * (w0 + nw)
-        # keep ψ_d near the estimate, expressed next to it
-        err = _wrap_pi(yaw - yaw_est)
-        err = min(max(err, -c.max_yaw_error), c.max_yaw_error)
-        yaw = yaw_est + err
-        cy, sy = math.cos(yaw), math.sin(yaw)
-        vwx = cy * nvx - sy * nvy
-        vwy = sy * nvx + cy * nvy
-        x = self._p[0] + 0.5 * dt * (v0w[0] + vwx)
-        y = self._p[1] + 0.5 * dt * (v0w[1] + vwy)
-        ex, ey = x - px, y - py
-        dist = math.hypot(ex, ey)
-        if dist > c.max_position_error:
-            k = c.max_position_error / dist
-            x = px + ex * k
-            y = py + ey * k
-        self._v = [nvx, nvy]
-        self._w = nw
-        self._yaw = yaw
-        self._p = [x, y]
+        o = self._out
+        _update_kernel(
+            self._s, self._cfg, float(vx), float(vy), float(wz), float(dt), float(yaw_est), px, py, o
+        )
         return Reference(
-            np.array([nvx, nvy]), np.array([vwx, vwy, 0.0]), yaw, nw, np.array([x, y]), np.array(cmd)
+            o[0:2].copy(), o[2:5].copy(), float(o[5]), float(o[6]), o[7:9].copy(), self._s[7:10].copy()
         )
 
     def trajectory(
@@ -295,43 +386,25 @@ class CommandFilter:
         pitch = _finite(pitch, "pitch")
         if out is None:
             out = np.zeros((horizon, 12))
-        elif out.shape != (horizon, 12) or out.dtype != np.float64:
+        elif out.shape != (horizon, 12) or out.dtype != np.float64 or not out.flags.c_contiguous:
             raise ValueError(f"out: shape {out.shape} dtype {out.dtype}: expected ({horizon}, 12) float64")
-        v = list(self._v)
-        w = self._w
-        yaw = self._yaw
-        x, y = self._p
-        cy, sy = math.cos(yaw), math.sin(yaw)
-        vw = (cy * v[0] - sy * v[1], sy * v[0] + cy * v[1])
-        for j in range(horizon + first_step):
-            k = j - first_step
-            if k >= 0:
-                out[k] = (roll, pitch, yaw, x, y, z, 0.0, 0.0, w, vw[0], vw[1], 0.0)
-            if k == horizon - 1:
-                break
-            nvx, nvy, nw = self._filter(v, w, self._cmd, dt)
-            nyaw = yaw + 0.5 * dt * (w + nw)
-            cy, sy = math.cos(nyaw), math.sin(nyaw)
-            nvw = (cy * nvx - sy * nvy, sy * nvx + cy * nvy)
-            x += 0.5 * dt * (vw[0] + nvw[0])
-            y += 0.5 * dt * (vw[1] + nvw[1])
-            v, w, yaw, vw = [nvx, nvy], nw, nyaw, nvw
+        _trajectory_kernel(self._s, self._cfg, int(horizon), dt, z, roll, pitch, int(first_step), out)
         return out
 
     # --- state ---------------------------------------------------------------------------
     @property
     def velocity_body(self) -> np.ndarray:
         """(2,) current filtered body-frame velocity command, m/s."""
-        return np.array(self._v)
+        return self._s[_VX : _VY + 1].copy()
 
     @property
     def yaw_rate(self) -> float:
-        return self._w
+        return float(self._s[_W])
 
     @property
     def yaw(self) -> float:
-        return self._yaw
+        return float(self._s[_YAW])
 
     @property
     def position_xy(self) -> np.ndarray:
-        return np.array(self._p)
+        return self._s[_PX : _PY + 1].copy()

@@ -453,6 +453,32 @@ class ContactDetector:
         b = self._flags.copy()
         return ContactEstimate(o[0], b[0], b[1], b[2], o[1], o[2], o[3])
 
+    def update_trusted(self, scheduler, foot_height: np.ndarray, normal_force: np.ndarray) -> ContactEstimate:
+        """:meth:`update_from_scheduler` for the controller's own tick: the scheduler's
+        arrays and float64 (4,) heights and forces go straight to the compiled fusion,
+        which checks their values (bad ones re-run :meth:`update` for its error)."""
+        bad = _fuse_kernel(
+            scheduler.scheduled_contact,
+            scheduler.phase,
+            scheduler.stance_duration,
+            scheduler.swing_duration,
+            foot_height,
+            normal_force,
+            self._cfg,
+            self._mem,
+            self._shat,
+            self._counter,
+            self._touched,
+            self._prev_sched,
+            self._out,
+            self._flags,
+        )
+        if bad:
+            return self.update_from_scheduler(scheduler, foot_height, normal_force)
+        o = self._out.copy()
+        b = self._flags.copy()
+        return ContactEstimate(o[0], b[0], b[1], b[2], o[1], o[2], o[3])
+
     def update_from_scheduler(
         self, scheduler, foot_height: np.ndarray, normal_force: np.ndarray
     ) -> ContactEstimate:

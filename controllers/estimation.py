@@ -1029,6 +1029,18 @@ class StateEstimator:
         g, a, pr, vr, tr, h, ht = _check_all(
             gyro, accel, p_rel_body, v_rel_body, trust, contact_height, height_trust, self._default_height
         )
+        return self._update_arrays(g, a, pr, vr, tr, h, ht)
+
+    def update_trusted(self, gyro, accel, p_rel_body, v_rel_body, trust, contact_height, height_trust):
+        """:meth:`update` for callers that pass C-contiguous float64 arrays of the right
+        shapes (the controller's own tick): only the values are checked (non-finite ones
+        raise the same errors), in the compiled call, not the types and shapes."""
+        code = _first_bad(gyro, accel, p_rel_body, v_rel_body, trust, contact_height, height_trust)
+        if code:
+            return self.update(gyro, accel, p_rel_body, v_rel_body, trust, contact_height, height_trust)
+        return self._update_arrays(gyro, accel, p_rel_body, v_rel_body, trust, contact_height, height_trust)
+
+    def _update_arrays(self, g, a, pr, vr, tr, h, ht) -> StateEstimate:
         o, kf = self.orientation, self.kf
         rpy = np.empty(3)
         omega_world = np.empty(3)
@@ -1176,6 +1188,10 @@ class GroundTruthEstimator:
         self._v = v.copy()
         self._v_prev = v.copy()
         self._has_truth = True
+
+    def update_trusted(self, gyro, accel, p_rel_body, v_rel_body, trust, contact_height, height_trust):
+        """:meth:`update` (the same checks: this estimator is not on the hot path)."""
+        return self.update(gyro, accel, p_rel_body, v_rel_body, trust, contact_height, height_trust)
 
     def update(
         self, gyro, accel, p_rel_body, v_rel_body, trust, contact_height=None, height_trust=None

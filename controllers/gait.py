@@ -52,6 +52,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from enum import IntEnum
+from functools import cached_property
 
 import numpy as np
 from numba import njit
@@ -120,7 +121,7 @@ class Gait:
         object.__setattr__(self, "stance_fraction", sf)
         object.__setattr__(self, "offsets", off)
 
-    @property
+    @cached_property
     def is_standing(self) -> bool:
         """True when every leg is always in stance."""
         return all(v >= 1.0 for v in self.stance_fraction)

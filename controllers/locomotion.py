@@ -53,7 +53,7 @@ from cheetah3_gym.records import GroundTruth, LegCommand, SensorReading
 from cheetah3_gym.rotations import rotation_from_rpy, rotation_from_up
 from controllers.balance_qp import BalanceConfig, BalanceController
 from controllers.command import CommandConfig, CommandFilter
-from controllers.contact import ContactDetector, ContactDetectorConfig, estimate_foot_forces
+from controllers.contact import ContactDetector, ContactDetectorConfig, _forces_kernel, estimate_foot_forces
 from controllers.convex_mpc import ConvexMPC, MPCConfig
 from controllers.estimation import (
     EstimatorConfig,
@@ -65,8 +65,8 @@ from controllers.estimation import (
 from controllers.gait import GAITS, GaitScheduler
 from controllers.interface import ZERO_RESIDUAL, Diagnostics, Residual, StackCommand, StackOutput
 from controllers.posture import fit_ground_plane, plane_posture
-from controllers.support_polygon import SupportPolygonConfig, predictive_support_polygon
-from controllers.swing import LegDynamics, SwingConfig, leg_command_constants, leg_commands_kernel
+from controllers.support_polygon import SupportPolygon, SupportPolygonConfig
+from controllers.swing import LegDynamics, SwingConfig, leg_command_constants, tick_commands_kernel
 
 CONTROLLERS = ("mpc", "qp")
 ESTIMATORS = ("kalman", "ground-truth")
@@ -228,6 +228,7 @@ class LocomotionController:
         self._mpcs: dict[tuple, ConvexMPC] = {}
         self.mpc = self._mpc_for(cfg.gait)
         self.balance = BalanceController(cfg.balance, p)
+        self._polygon = SupportPolygon(cfg.support_polygon)
         self.swing_start = np.zeros((4, 3))
         self._g_body = np.zeros(3)
         self._zero4 = np.zeros(4)
@@ -268,6 +269,11 @@ class LocomotionController:
         self._plan = None
         self._last_stance = np.ones(4, dtype=bool)
         self._prev_swing = np.zeros(4, dtype=bool)
+        self._liftoff = np.zeros(4, dtype=bool)
+        self._late = np.zeros(4, dtype=bool)
+        self._late_time = np.zeros(4)
+        self._apex = np.zeros(4)
+        self._grf = np.zeros((4, 3))
         self.footholds = np.zeros((4, 3))
         self.touchdown_positions = np.zeros((4, 3))
         self.plane = np.zeros(3)
@@ -515,9 +521,15 @@ class LocomotionController:
             height_trust = trust * cfg.rough_height_trust
         else:
             height_trust = trust
-        est = self.estimator.update(
-            reading.gyro, reading.accel, self._p_contact, self._v_contact, trust, contact_height, height_trust
-        )
+        gyro, accel = reading.gyro, reading.accel
+        if _arrays_ok(gyro, accel):
+            est = self.estimator.update_trusted(
+                gyro, accel, self._p_contact, self._v_contact, trust, contact_height, height_trust
+            )
+        else:  # not float64 (3,) arrays: the checked path, for its error message
+            est = self.estimator.update(
+                gyro, accel, self._p_contact, self._v_contact, trust, contact_height, height_trust
+            )
         self._R_prev = est.rotation
         self.diagnostics.estimator_resets = self.estimator.numerical_resets
         self.estimate = est
@@ -528,45 +540,52 @@ class LocomotionController:
         a0, a1, a2 = self.plane
         foot_world, heights = self._foot_world, self._heights
         _feet_in_world(est.position, R, p_rel, self.plane, p.foot_radius, foot_world, heights)
-        grf = estimate_foot_forces(jac, reading.tau, R)
-        ce = self.contact.update_from_scheduler(gait, heights, grf[:, 2])
+        grf = self._grf
+        tau = reading.tau
+        if not (
+            type(tau) is np.ndarray
+            and tau.shape == (12,)
+            and tau.dtype == np.float64
+            and _forces_kernel(jac, tau, R, _FORCE_DAMPING2, grf) == 0
+        ):
+            grf = estimate_foot_forces(jac, tau, R, out=grf)  # raises on bad torques
+        ce = self.contact.update_trusted(gait, heights, grf[:, 2])
         self.contact_estimate = ce
 
         # --- 4. gait scheduler -------------------------------------------------------------
         gait.step(ce.contact if cfg.contact_detection else None)
-        stance = gait.control_contact.copy()
-        swing = ~stance
-        # Count events (rising edges), not ticks.
-        early = ce.early_touchdown
-        late_ev = ce.late_touchdown
-        if early.any() or self._early_prev.any():
-            self.diagnostics.early_touchdowns += int((early & ~self._early_prev).sum())
-            self._early_prev = early
-        if late_ev.any() or self._late_prev.any():
-            self.diagnostics.late_touchdowns += int((late_ev & ~self._late_prev).sum())
-            self._late_prev = late_ev
-
-        # Planted feet (in stance and detected in contact) update the foothold memory of
-        # the posture plane (eq. 16–18); the plane is refit every ``plane_interval`` ticks.
-        planted = stance & ce.contact
-        new = planted & ~self._planted_prev
-        if new.any():
-            # Blind step detection (Sec. IV-C): a foot that lands off the assumed ground
-            # plane, or touches down early, means stairs or an obstacle: swing higher and
-            # stop trusting the flat-ground contact height for a while.
-            a0, a1, a2 = self.plane
-            off = foot_world[:, 2] - p.foot_radius - (a0 + a1 * foot_world[:, 0] + a2 * foot_world[:, 1])
-            if np.any(new & (np.abs(off) > cfg.step_detect_height)) or np.any(new & ce.early_touchdown):
-                if self.tick >= self._rough_until:
-                    self.diagnostics.steps_detected += 1
-                self._rough_until = self.tick + int(cfg.rough_hold / self.dt)
-        self._planted_prev = planted
-        if planted.any():
-            self.touchdown_positions[planted] = foot_world[planted]
-            self.touchdown_positions[planted, 2] -= p.foot_radius  # contact points
-            if self.tick % cfg.plane_interval == 0:
-                self.plane = fit_ground_plane(self.touchdown_positions)
-        liftoff = swing & ~self._prev_swing
+        # Contact events in one compiled call: early and late touchdowns counted as
+        # rising edges (not ticks); planted feet (in stance and detected in contact) update
+        # the foothold memory of the posture plane (eq. 16–18), refit every
+        # ``plane_interval`` ticks; blind step detection (Sec. IV-C): a foot that lands off
+        # the assumed ground plane, or touches down early, means stairs or an obstacle, so
+        # swing higher and stop trusting the flat-ground contact height for a while.
+        liftoff = self._liftoff
+        n_early, n_late, step, any_planted = _contact_events(
+            gait.control_contact,
+            ce.contact,
+            ce.early_touchdown,
+            ce.late_touchdown,
+            self._early_prev,
+            self._late_prev,
+            self._planted_prev,
+            self._prev_swing,
+            foot_world,
+            self.plane,
+            p.foot_radius,
+            cfg.step_detect_height,
+            self.touchdown_positions,
+            liftoff,
+        )
+        if n_early or n_late:
+            self.diagnostics.early_touchdowns += n_early
+            self.diagnostics.late_touchdowns += n_late
+        if step:
+            if self.tick >= self._rough_until:
+                self.diagnostics.steps_detected += 1
+            self._rough_until = self.tick + int(cfg.rough_hold / self.dt)
+        if any_planted and self.tick % cfg.plane_interval == 0:
+            self.plane = fit_ground_plane(self.touchdown_positions)
 
         # --- 5. command and reference ----------------------------------------------------
         vx, vy, wz = self.user_command
@@ -592,7 +611,6 @@ class LocomotionController:
         z_des = z_ground + (cfg.rough_height if self._rough() else cfg.height)
         self._push_recovery(est, ref)
         stance = gait.control_contact.copy()
-        swing = ~stance
 
         # --- 7. ground-force control ----------------------------------------------------
         com = est.position  # trunk origin = CoM of the controller model (legs are light)
@@ -604,26 +622,52 @@ class LocomotionController:
         if forces is None:
             return self._safe_stand(reading)
         res = self._residual
-        forces = forces + res.forces * stance[:, None]
-        self.forces = forces
+        planned = np.empty((4, 3))
+        self.forces = planned
 
-        # --- 8. swing legs and 9. leg commands --------------------------------------------
+        # --- 8. swing legs and 9. leg commands: one compiled call (residual forces on
+        # stance feet, the leg dynamics of eq. 7, swing trajectories and eq. 6-9) ----------
         cmd = self.command
-        data = cmd.data
-        data[:] = 0.0
-        self._g_body[:] = -GRAVITY * R[2]  # Rᵀ (0, 0, −g)
-        self.dyn.update(q, qd, self._g_body)
         sc = cfg.swing
-        late = ~stance & gait.scheduled_contact
-        late_time = gait.stance_phase * gait.stance_duration
         rough = self._rough()
-        apex = (sc.rough_apex if rough else sc.apex) + res.apex
         dyn = self.dyn
-        leg_commands_kernel(
+        k = dyn._kin
+        tick_commands_kernel(
+            forces,
+            res.forces,
+            res.apex,
+            res.torques,
+            sc.rough_apex if rough else sc.apex,
+            planned,
+            self._g_body,
+            self._late,
+            self._late_time,
+            self._apex,
+            self._prev_swing,
+            q,
+            qd,
+            dyn._offsets,
+            dyn._axes,
+            dyn._masses,
+            dyn._coms,
+            dyn._inertias,
+            dyn._armature,
+            dyn.mass,
+            dyn.nle,
+            dyn._scratch,
+            k.hips,
+            k.sides,
+            k.d,
+            k.l1,
+            k.l2,
+            dyn._p,
+            dyn.jacobian,
+            dyn.jdot_qdot,
+            dyn.lambda_,
             stance,
             liftoff,
-            late,
-            late_time,
+            gait.scheduled_contact,
+            gait.stance_phase,
             gait.swing_phase,
             gait.swing_duration,
             gait.stance_duration,
@@ -637,24 +681,16 @@ class LocomotionController:
             ref.velocity_world,
             float(ref.yaw_rate),
             self.plane,
-            apex,
             res.footholds,
             self.swing_start,
             self.footholds,
-            forces,
-            dyn.lambda_,
-            dyn.jacobian,
-            dyn.jdot_qdot,
-            dyn.nle,
             self.nominal_feet,
             sc.rough_lift_delay if rough else 0.0,
             sc.rough_up if rough else 0.5,
             self._leg_constants,
-            data,
+            cmd.data,
         )
-        data[10] = res.torques.reshape(4, 3)
         self._last_stance = stance
-        self._prev_swing = swing
         self.tick += 1
         return cmd
 
@@ -724,9 +760,7 @@ class LocomotionController:
 
     def _qp_forces(self, est, ref, r_feet, stance, roll_d, pitch_d, z_des, foot_world):
         gait = self.gait
-        com_xy, _ = predictive_support_polygon(
-            foot_world[:, :2], gait.phase, gait.scheduled_contact, self.config.support_polygon
-        )
+        com_xy = self._polygon.update(foot_world, gait.phase, gait.scheduled_contact)  # eq. (10)-(15)
         # The support polygon sets the CoM target in the direction of travel only when the
         # robot is not commanded to move; with a velocity command, the reference position
         # leads and the polygon biases it (paper Sec. III-F).
@@ -796,6 +830,70 @@ def _slip_guard(v_body_world, w_body, p_c, v_c, R, slip_speed, trust):
             s += v * v
         if s > slip_speed * slip_speed:
             trust[i] = 0.0
+
+
+_FORCE_DAMPING2 = 0.01**2
+"""λ² of ``estimate_foot_forces``'s damped inverse at its default λ = 0.01 m."""
+
+
+def _arrays_ok(gyro, accel) -> bool:
+    """The reading's IMU values are float64 (3,) arrays (what the compiled path takes)."""
+    return (
+        type(gyro) is np.ndarray
+        and type(accel) is np.ndarray
+        and gyro.shape == (3,)
+        and accel.shape == (3,)
+        and gyro.dtype == np.float64
+        and accel.dtype == np.float64
+    )
+
+
+@njit(cache=True)
+def _contact_events(
+    stance,
+    contact,
+    early,
+    late,
+    early_prev,
+    late_prev,
+    planted_prev,
+    prev_swing,
+    foot_world,
+    plane,
+    foot_radius,
+    step_height,
+    touchdown,
+    liftoff,
+):
+    """One tick's contact events. Returns (new early touchdowns, new late touchdowns,
+    a step detected, any foot planted); updates the previous-tick flags, writes the
+    planted feet's contact points into ``touchdown`` and lift-offs (swing now, not the
+    tick before) into ``liftoff``."""
+    n_early = 0
+    n_late = 0
+    step = False
+    any_planted = False
+    a0, a1, a2 = plane[0], plane[1], plane[2]
+    for i in range(4):
+        if early[i] and not early_prev[i]:
+            n_early += 1
+        if late[i] and not late_prev[i]:
+            n_late += 1
+        early_prev[i] = early[i]
+        late_prev[i] = late[i]
+        planted = stance[i] and contact[i]
+        if planted and not planted_prev[i]:
+            off = foot_world[i, 2] - foot_radius - (a0 + a1 * foot_world[i, 0] + a2 * foot_world[i, 1])
+            if abs(off) > step_height or early[i]:
+                step = True
+        planted_prev[i] = planted
+        if planted:
+            any_planted = True
+            touchdown[i, 0] = foot_world[i, 0]
+            touchdown[i, 1] = foot_world[i, 1]
+            touchdown[i, 2] = foot_world[i, 2] - foot_radius
+        liftoff[i] = (not stance[i]) and not prev_swing[i]
+    return n_early, n_late, step, any_planted
 
 
 @njit(cache=True)

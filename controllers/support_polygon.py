@@ -42,8 +42,16 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
-__all__ = ["SupportPolygonConfig", "support_weights", "predictive_support_polygon", "CCW_NEXT", "CW_NEXT"]
+__all__ = [
+    "SupportPolygonConfig",
+    "SupportPolygon",
+    "support_weights",
+    "predictive_support_polygon",
+    "CCW_NEXT",
+    "CW_NEXT",
+]
 
 #: Counterclockwise (+) neighbour of each leg FR, FL, HR, HL (order FR → FL → HL → HR).
 CCW_NEXT = np.array([1, 3, 0, 2])
@@ -141,6 +149,78 @@ def _weights(ph: list, sc: list, c: SupportPolygonConfig) -> list:
         else:
             out[i] = 0.5 * (2.0 + erf(-p * ks0) + erf((p - 1.0) * ks1))  # eq. (11)
     return out  # eq. (12)
+
+
+@njit(cache=True)
+def _polygon_kernel(xy, ph, sc, kc0, kc1, ks0, ks1, floor, cw, ccw, com_out, verts_out):
+    """Eq. (10)–(15) for checked inputs: phases ``ph`` (4,) clipped to [0, 1], contacts
+    ``sc`` (4,) bool, foot ground projections ``xy`` (4, ≥ 2); writes p_CoM,d (2,) and the
+    vertices ξ_i (4, 2). The same operations in the same order as the checked Python form
+    had (so the result is the same to the bit)."""
+    w = np.empty(4)
+    for i in range(4):
+        p = min(max(ph[i], 0.0), 1.0)
+        if sc[i]:
+            v = 0.5 * (math.erf(p * kc0) + math.erf((1.0 - p) * kc1))  # eq. (10)
+        else:
+            v = 0.5 * (2.0 + math.erf(-p * ks0) + math.erf((p - 1.0) * ks1))  # eq. (11)
+        w[i] = max(v, floor)  # eq. (12), floored inside eq. (14)
+    sx = 0.0
+    sy = 0.0
+    for i in range(4):
+        m, n = cw[i], ccw[i]
+        wi, wm, wp = w[i], w[m], w[n]
+        den = wi + wm + wp
+        for k in range(2):
+            pi = xy[i, k]
+            xi_minus = wi * pi + (1.0 - wi) * xy[m, k]  # eq. (13)
+            xi_plus = wi * pi + (1.0 - wi) * xy[n, k]
+            verts_out[i, k] = (wi * pi + wm * xi_minus + wp * xi_plus) / den  # eq. (14)
+        sx += verts_out[i, 0]
+        sy += verts_out[i, 1]
+    com_out[0] = sx / 4.0  # eq. (15)
+    com_out[1] = sy / 4.0
+
+
+class SupportPolygon:
+    """:func:`predictive_support_polygon` for the controller's own 1 kHz tick: one
+    compiled call on arrays it owns (foot positions float64 (4, 3), the scheduler's phase
+    and contact arrays), writing into preallocated outputs."""
+
+    def __init__(self, config: SupportPolygonConfig = SupportPolygonConfig()):
+        if not isinstance(config, SupportPolygonConfig):
+            raise ValueError(f"config = {config!r}: expected a SupportPolygonConfig")
+        c = config
+        self._k = (
+            1.0 / (c.sigma_c0 * _SQRT2),
+            1.0 / (c.sigma_c1 * _SQRT2),
+            1.0 / (c.sigma_s0 * _SQRT2),
+            1.0 / (c.sigma_s1 * _SQRT2),
+            c.weight_floor,
+        )
+        self._cw = CW_NEXT.astype(np.int64)
+        self._ccw = CCW_NEXT.astype(np.int64)
+        self.com_xy = np.zeros(2)
+        self.vertices = np.zeros((4, 2))
+
+    def update(self, foot_world: np.ndarray, phase: np.ndarray, scheduled_contact: np.ndarray) -> np.ndarray:
+        """p_CoM,d (2,) of eq. (15) (the array is reused: copy it to keep it)."""
+        kc0, kc1, ks0, ks1, floor = self._k
+        _polygon_kernel(
+            foot_world,
+            phase,
+            scheduled_contact,
+            kc0,
+            kc1,
+            ks0,
+            ks1,
+            floor,
+            self._cw,
+            self._ccw,
+            self.com_xy,
+            self.vertices,
+        )
+        return self.com_xy
 
 
 def predictive_support_polygon(

@@ -426,7 +426,10 @@ class LegDynamics:
         self._scratch = np.zeros((36, 3))
 
     def update(self, q: np.ndarray, qd: np.ndarray, gravity_body: np.ndarray) -> None:
-        leg_dynamics_kernel(
+        """M, C q̇ + G (eq. 7, closed-form RNEA), the foot Jacobians, J̇ q̇ and Λ of every
+        leg for joint state (q, q̇) and body-frame gravity, in one compiled call."""
+        k = self._kin
+        _leg_dynamics_update(
             q,
             qd,
             gravity_body,
@@ -439,13 +442,16 @@ class LegDynamics:
             self.mass,
             self.nle,
             self._scratch,
+            k.hips,
+            k.sides,
+            k.d,
+            k.l1,
+            k.l2,
+            self._p,
+            self.jacobian,
+            self.jdot_qdot,
+            self.lambda_,
         )
-        # The foot Jacobian and J̇ q̇ in closed form (``cheetah3_gym.kinematics``; a test
-        # holds them equal to Pinocchio's frame Jacobian and classical acceleration).
-        k = self._kin
-        all_legs_fk_jacobian(q, k.hips, k.sides, k.d, k.l1, k.l2, self._p, self.jacobian)
-        all_legs_jdot_qdot(q, qd, k.hips, k.sides, k.d, k.l1, k.l2, self.jdot_qdot)
-        operational_space_inertia(self.mass, self.jacobian, self.lambda_)
 
     def feedforward(self, leg: int, qd_leg: np.ndarray, acc_ref_body: np.ndarray) -> np.ndarray:
         """Eq. (7): τ_ff = Jᵀ Λ (a_ref − J̇ q̇) + C q̇ + G for one leg (after ``update``)."""
@@ -462,6 +468,39 @@ class LegDynamics:
         kp = np.minimum(config.omega_des**2 * lam, config.kp_max)
         kd = 2.0 * config.zeta * np.sqrt(kp * lam)
         return kp, kd
+
+
+@njit(cache=True)
+def _leg_dynamics_update(
+    q,
+    qd,
+    g_body,
+    offsets,
+    axes,
+    masses,
+    coms,
+    inertias,
+    armature,
+    mass,
+    nle,
+    scratch,
+    hips,
+    sides,
+    d,
+    l1,
+    l2,
+    p_scratch,
+    jacobian,
+    jdot_qdot,
+    lambda_,
+):
+    """:meth:`LegDynamics.update` as one kernel: the RNEA of eq. (7) (mass matrices and
+    bias torques), then the foot Jacobian and J̇ q̇ in closed form (``cheetah3_gym.
+    kinematics``; a test holds them equal to Pinocchio's) and Λ = (J M⁻¹ Jᵀ)⁻¹."""
+    leg_dynamics_kernel(q, qd, g_body, offsets, axes, masses, coms, inertias, armature, mass, nle, scratch)
+    all_legs_fk_jacobian(q, hips, sides, d, l1, l2, p_scratch, jacobian)
+    all_legs_jdot_qdot(q, qd, hips, sides, d, l1, l2, jdot_qdot)
+    operational_space_inertia(mass, jacobian, lambda_)
 
 
 @njit(cache=True)
@@ -689,3 +728,143 @@ def leg_commands_kernel(
         J = jac[leg]
         for k in range(3):
             cmd[9, leg, k] = J[0, k] * tmp[0] + J[1, k] * tmp[1] + J[2, k] * tmp[2] + nle[3 * leg + k]
+
+
+@njit(cache=True)
+def tick_commands_kernel(
+    plan_forces,
+    res_forces,
+    res_apex,
+    res_torques,
+    apex_base,
+    forces_out,
+    g_body,
+    late,
+    late_time,
+    apex,
+    prev_swing,
+    q,
+    qd,
+    offsets,
+    axes,
+    masses,
+    coms,
+    inertias,
+    armature,
+    mass,
+    nle,
+    scratch,
+    hips,
+    sides,
+    d,
+    l1,
+    l2,
+    p_scratch,
+    jacobian,
+    jdot_qdot,
+    lambda_,
+    stance,
+    liftoff,
+    scheduled,
+    stance_phase,
+    swing_phase,
+    swing_T,
+    stance_T,
+    R,
+    p_b,
+    v_b,
+    w_body,
+    yaw,
+    p_rel,
+    foot_world,
+    v_ref,
+    yaw_rate_ref,
+    plane,
+    res_footholds,
+    traj_start,
+    footholds,
+    nominal_feet,
+    lift_delay,
+    up,
+    prm,
+    cmd,
+):
+    """The controller tick after the force plan, in one call: planned forces plus the
+    residual's on stance feet (``forces_out``), the leg dynamics of eq. (7) for body-frame
+    gravity Rᵀ(0, 0, −g) (:func:`_leg_dynamics_update`), late-contact legs (scheduled in
+    stance, not in control stance) and their time since the scheduled touchdown, the swing
+    apex plus the residual's, :func:`leg_commands_kernel` (eq. 6–9) into the zeroed
+    ``cmd``, the residual joint torques, and the swing flags for the next tick."""
+    for i in range(4):
+        s = 1.0 if stance[i] else 0.0
+        for k in range(3):
+            forces_out[i, k] = plan_forces[i, k] + res_forces[i, k] * s
+    for k in range(3):
+        g_body[k] = -GRAVITY * R[2, k]  # Rᵀ (0, 0, −g)
+    _leg_dynamics_update(
+        q,
+        qd,
+        g_body,
+        offsets,
+        axes,
+        masses,
+        coms,
+        inertias,
+        armature,
+        mass,
+        nle,
+        scratch,
+        hips,
+        sides,
+        d,
+        l1,
+        l2,
+        p_scratch,
+        jacobian,
+        jdot_qdot,
+        lambda_,
+    )
+    for i in range(4):
+        late[i] = (not stance[i]) and scheduled[i]
+        late_time[i] = stance_phase[i] * stance_T[i]
+        apex[i] = apex_base + res_apex[i]
+    flat = cmd.reshape(-1)
+    for j in range(flat.shape[0]):
+        flat[j] = 0.0
+    leg_commands_kernel(
+        stance,
+        liftoff,
+        late,
+        late_time,
+        swing_phase,
+        swing_T,
+        stance_T,
+        R,
+        p_b,
+        v_b,
+        w_body,
+        yaw,
+        p_rel,
+        foot_world,
+        v_ref,
+        yaw_rate_ref,
+        plane,
+        apex,
+        res_footholds,
+        traj_start,
+        footholds,
+        forces_out,
+        lambda_,
+        jacobian,
+        jdot_qdot,
+        nle,
+        nominal_feet,
+        lift_delay,
+        up,
+        prm,
+        cmd,
+    )
+    for i in range(4):
+        for k in range(3):
+            cmd[10, i, k] = res_torques[3 * i + k]
+        prev_swing[i] = not stance[i]
