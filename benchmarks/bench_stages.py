@@ -65,8 +65,13 @@ def _controller_stages(ctrl):
         (locmod, "contact_point_measurements", "contact-point measurements"),
         (locmod, "_slip_guard", "slip guard"),
         (ctrl.estimator, "update", "state estimator (eq. 19-23)"),
+        (ctrl.estimator, "update_trusted", "state estimator (eq. 19-23)"),
+        (locmod, "_sense_kernel", "kinematics + trust + slip guard + estimator (eq. 19-23), compiled"),
+        (ctrl.estimator, "finish_fused", "state estimate (recoveries, the estimate record)"),
         (locmod, "estimate_foot_forces", "foot forces (J^-T tau)"),
         (ctrl.contact, "update_from_scheduler", "contact fusion"),
+        (ctrl.contact, "update_trusted", "contact fusion"),
+        (locmod, "_contact_kernel", "feet + forces + contact fusion + gait clock + events, compiled"),
         (ctrl.gait, "step", "gait scheduler"),
         (locmod, "fit_ground_plane", "ground plane (eq. 16-17)"),
         (ctrl.command_filter, "update", "command filter"),
@@ -75,6 +80,7 @@ def _controller_stages(ctrl):
         (ctrl, "_solve_mpc", "MPC solve (30 Hz)"),
         (getattr(ctrl, "dyn", None), "update", "leg dynamics (eq. 7: M, C qd + G, Lambda)"),
         (locmod, "leg_commands_kernel", "swing + leg commands kernel"),
+        (locmod, "tick_commands_kernel", "forces + leg dynamics (eq. 7) + swing + leg commands, compiled"),
     ]
 
 

@@ -22,6 +22,11 @@ KERNELS = (
     ("controllers.swing", "leg_dynamics_kernel"),
     ("controllers.convex_mpc", "_plan_active_set"),
     ("controllers.locomotion", "_feet_in_world"),
+    ("controllers.locomotion", "_sense_kernel"),
+    ("controllers.locomotion", "_contact_kernel"),
+    ("controllers.swing", "tick_commands_kernel"),
+    ("controllers.command", "_update_kernel"),
+    ("controllers.support_polygon", "_polygon_kernel"),
 )
 
 

@@ -419,9 +419,45 @@ class Simulator:
                 self._sensor_bit,
             )
             self.physics_steps = target
-            self._check_divergence(vmax)
-            self._update_reading()
-            return self._reading
+            # Sensors and the divergence test in one more compiled call.
+            rd = self._reading
+            rd.time = self.tick * self.control_dt
+            if self._gyro_std > 0:
+                if self._noise_i == len(self._noise):
+                    self._noise = self._rng.standard_normal((_NOISE_BLOCK, 6))
+                    self._noise_i = 0
+                noise = self._noise[self._noise_i]
+                self._noise_i += 1
+            else:
+                noise = _NO_NOISE
+            i, j, k = self._DIVERGENCE_WARNINGS
+            if _sense_and_check(
+                d.sensordata,
+                self._gyro_adr,
+                self._accel_adr,
+                self._gyro_bias,
+                self._accel_bias,
+                self._gyro_std,
+                self._accel_std,
+                noise,
+                self._q_enc,
+                self._qd_filt,
+                d.act,
+                rd.gyro,
+                rd.accel,
+                rd.q,
+                rd.qd,
+                rd.tau,
+                self._warnings,
+                i,
+                j,
+                k,
+                self._warnings_seen,
+                vmax,
+                qpos,
+            ):
+                self._check_divergence(vmax)  # marks it, as the Python path does
+            return rd
         if logging:
             self.control_log.append((d.xfrc_applied.copy(), m.geom_surfacevel.copy(), []))
         opt = m.opt
@@ -650,6 +686,56 @@ def _physics_steps(
         if not v <= vmax:  # NaN propagates
             vmax = v
     return vmax
+
+
+@njit(cache=True)
+def _sense_and_check(
+    sd,
+    gyro_adr,
+    accel_adr,
+    gyro_bias,
+    accel_bias,
+    gyro_std,
+    accel_std,
+    noise,
+    q_enc,
+    qd_filt,
+    act,
+    gyro,
+    accel,
+    q,
+    qd,
+    tau,
+    warnings,
+    wi,
+    wj,
+    wk,
+    warnings_seen,
+    vmax,
+    qpos,
+):
+    """:func:`_read_sensors`, then True when the tick diverged (new bad-state warnings
+    from MuJoCo, |q̇| ≥ 1e3 or NaN, a non-finite trunk height): the caller marks it."""
+    _read_sensors(
+        sd,
+        gyro_adr,
+        accel_adr,
+        gyro_bias,
+        accel_bias,
+        gyro_std,
+        accel_std,
+        noise,
+        q_enc,
+        qd_filt,
+        act,
+        gyro,
+        accel,
+        q,
+        qd,
+        tau,
+    )
+    total = warnings[wi] + warnings[wj] + warnings[wk]
+    return total != warnings_seen or not vmax < 1e3 or not math.isfinite(qpos[2])
 
 
 @njit(cache=True)

@@ -352,6 +352,15 @@ class CommandFilter:
             o[0:2].copy(), o[2:5].copy(), float(o[5]), float(o[6]), o[7:9].copy(), self._s[7:10].copy()
         )
 
+    def update_trusted(self, cmd_vx, cmd_vy, cmd_yaw_rate, dt, yaw_est, p_est) -> Reference:
+        """:meth:`update` for the controller's own tick, whose inputs are finite floats and
+        a finite (3,) float64 position by construction: no checks."""
+        o = self._out
+        _update_kernel(self._s, self._cfg, cmd_vx, cmd_vy, cmd_yaw_rate, dt, yaw_est, p_est[0], p_est[1], o)
+        return Reference(
+            o[0:2].copy(), o[2:5].copy(), float(o[5]), float(o[6]), o[7:9].copy(), self._s[7:10].copy()
+        )
+
     def trajectory(
         self,
         horizon: int,

@@ -1044,8 +1044,7 @@ class StateEstimator:
         o, kf = self.orientation, self.kf
         rpy = np.empty(3)
         omega_world = np.empty(3)
-        fused = o._initialised and not kf._feet_pending
-        if fused:
+        if o._initialised and not kf._feet_pending:
             # Both stages in one compiled call (the common tick).
             c = self.config
             stage, code, rows, o.kappa = _estimator_tick(
@@ -1078,29 +1077,44 @@ class StateEstimator:
                 rpy,
                 omega_world,
             )
-            if stage == 0:  # only reachable with absurd rates; never raise inside a run
-                fused = False
-                o.numerical_resets += 1
-                o._initialise_from(a)
-                kf._update_unchecked(o._rot, a, g, pr, vr, tr, h, ht)
-            else:
-                kf.measurement_rows = rows
-                if code:
-                    kf._recover(_KF_FAILURES[code], o._rot, pr)
-        else:
-            o._update_unchecked(g, a)
+            return self.finish_fused(stage, code, rows, g, a, pr, vr, tr, h, ht, rpy, omega_world)
+        o._update_unchecked(g, a)
+        kf._update_unchecked(o._rot, a, g, pr, vr, tr, h, ht)
+        _quat_to_rpy(o._q, rpy)
+        np.dot(o._rot, g, out=omega_world)
+        return self._estimate(g, rpy, omega_world)
+
+    @property
+    def fused_ready(self) -> bool:
+        """Both stages can run as one compiled call (``_estimator_tick``) this tick: the
+        orientation is initialised and the KF's feet are placed."""
+        return self.orientation._initialised and not self.kf._feet_pending
+
+    def finish_fused(self, stage, code, rows, g, a, pr, vr, tr, h, ht, rpy, omega_world) -> StateEstimate:
+        """After ``_estimator_tick`` (here or inside the controller's compiled tick): the
+        rare recoveries, then the estimate. ``stage`` 0: the orientation went non-finite
+        (only with absurd rates): re-initialise it and run the KF alone, never raising
+        inside a run; a KF failure ``code``: the KF's own recovery."""
+        o, kf = self.orientation, self.kf
+        if stage == 0:
+            o.numerical_resets += 1
+            o._initialise_from(a)
             kf._update_unchecked(o._rot, a, g, pr, vr, tr, h, ht)
-        rot = o._rot
-        x = kf._x
-        q = o._q
-        if not fused:
-            _quat_to_rpy(q, rpy)
-            np.dot(rot, g, out=omega_world)
+            _quat_to_rpy(o._q, rpy)
+            np.dot(o._rot, g, out=omega_world)
+        else:
+            kf.measurement_rows = rows
+            if code:
+                kf._recover(_KF_FAILURES[code], o._rot, pr)
+        return self._estimate(g, rpy, omega_world)
+
+    def _estimate(self, g, rpy, omega_world) -> StateEstimate:
+        x = self.kf._x
         return StateEstimate(
             position=x[0:3].copy(),
             velocity=x[3:6].copy(),
-            rotation=rot.copy(),
-            quaternion=q.copy(),
+            rotation=self.orientation._rot.copy(),
+            quaternion=self.orientation._q.copy(),
             rpy=rpy,
             omega_world=omega_world,
             omega_body=g.copy(),

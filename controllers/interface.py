@@ -35,6 +35,9 @@ class StackCommand(NamedTuple):
     gait: str | None = None
 
     def check(self) -> None:
+        vx, vy, w = self.vx, self.vy, self.yaw_rate
+        if type(vx) is float and type(vy) is float and type(w) is float and math.isfinite(vx + vy + w):
+            return  # the common case, in one test
         for name, v in (("vx", self.vx), ("vy", self.vy), ("yaw_rate", self.yaw_rate)):
             if not (isinstance(v, (int, float, np.integer, np.floating)) and math.isfinite(v)):
                 raise ValueError(f"{name} = {v!r}: expected a finite number")

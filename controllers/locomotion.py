@@ -47,22 +47,33 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 from numba import njit
 
-from cheetah3_gym.kinematics import LegKinematics, contact_point_measurements
+from cheetah3_gym.kinematics import LegKinematics, all_legs_fk_jacobian, contact_point_measurements
 from cheetah3_gym.params import GRAVITY, SIDE_SIGN, Cheetah3Params, nominal_joint_angles
 from cheetah3_gym.records import GroundTruth, LegCommand, SensorReading
 from cheetah3_gym.rotations import rotation_from_rpy, rotation_from_up
 from controllers.balance_qp import BalanceConfig, BalanceController
 from controllers.command import CommandConfig, CommandFilter
-from controllers.contact import ContactDetector, ContactDetectorConfig, _forces_kernel, estimate_foot_forces
+from controllers.contact import (
+    ContactDetector,
+    ContactDetectorConfig,
+    ContactEstimate,
+    _forces_kernel,
+    _fuse_kernel,
+    estimate_foot_forces,
+)
 from controllers.convex_mpc import ConvexMPC, MPCConfig
 from controllers.estimation import (
     EstimatorConfig,
     GroundTruthEstimator,
     StateEstimate,
     StateEstimator,
+    _estimator_tick,
+    _first_bad,
     quaternion_from_rotation,
 )
 from controllers.gait import GAITS, GaitScheduler
+from controllers.gait import _advance as _gait_advance
+from controllers.gait import _outputs as _gait_outputs
 from controllers.interface import ZERO_RESIDUAL, Diagnostics, Residual, StackCommand, StackOutput
 from controllers.posture import fit_ground_plane, plane_posture
 from controllers.support_polygon import SupportPolygon, SupportPolygonConfig
@@ -220,6 +231,7 @@ class LocomotionController:
             if cfg.estimator == "kalman"
             else GroundTruthEstimator(cfg.estimation, p)
         )
+        self._kalman = isinstance(self.estimator, StateEstimator)
         self.contact = ContactDetector(
             cfg.contact if cfg.contact_detection else _replace(cfg.contact, enabled=False)
         )
@@ -270,6 +282,10 @@ class LocomotionController:
         self._last_stance = np.ones(4, dtype=bool)
         self._prev_swing = np.zeros(4, dtype=bool)
         self._liftoff = np.zeros(4, dtype=bool)
+        self._zero3 = np.zeros(3)
+        self._ok_arrays = (None,) * 6
+        self._h_buf = np.zeros(4)
+        self._ht_buf = np.zeros(4)
         self._late = np.zeros(4, dtype=bool)
         self._late_time = np.zeros(4)
         self._apex = np.zeros(4)
@@ -474,109 +490,25 @@ class LocomotionController:
         if not self._est_ready:
             self._initialise(reading)
         cfg = self.config
-        p = self.params
         q, qd = reading.q, reading.qd
-        p_rel, jac = self.kin.forward(q)
         gait = self.gait
-
-        # --- 2. state estimation ------------------------------------------------------------
-        trust = self._foot_trust()
-        contact_height = self._contact_heights()
-        if cfg.estimator == "ground-truth":
-            t = self._truth
-            if t is None:
-                raise RuntimeError("estimator='ground-truth' needs step(..., truth=...) every tick")
-            self.estimator.set_truth(
-                t.position,
-                t.velocity_world,
-                t.quaternion,
-                t.omega_body,
-                foot_positions=t.foot_positions_world,
-            )
-        # The kinematic measurements refer to the foot's material contact point, which is
-        # at rest in rolling contact, not to the sphere centre, which rolls forward at
-        # r·ω_shank (≈ 7 cm/s at a 1.5 m/s trot): p_c = p + d, ṗ_c = ṗ + ω_shank × d with
-        # d = −r Rᵀ e_z, using the previous tick's orientation.
-        contact_point_measurements(
-            q, qd, p_rel, jac, self._R_prev[2], p.foot_radius, self._p_contact, self._v_rel, self._v_contact
-        )
-        # Slip guard: a stance foot whose contact point moves (by the last estimate) faster
-        # than ``slip_speed`` is sliding (on a riser, an edge): not a fixed point for eq. (21)–(23).
-        if self.estimate is not None:
-            _slip_guard(
-                self.estimate.velocity,
-                reading.gyro,
-                self._p_contact,
-                self._v_contact,
-                self._R_prev,
-                cfg.slip_speed,
-                trust,
-            )
-        if self._rough():
-            # Over steps the flat-ground assumption is wrong: the contact height is the
-            # ground plane through the footholds, weakly trusted (it only stops drift).
-            a0, a1, a2 = self.plane
-            fw = self.touchdown_positions
-            contact_height = a0 + a1 * fw[:, 0] + a2 * fw[:, 1]
-            height_trust = trust * cfg.rough_height_trust
+        if self._fast_ok(reading):
+            est, ce, n_early, n_late, step, any_planted = self._sense_compiled(reading)
+            p_rel, jac = self.kin._p, self.kin._j
+            foot_world = self._foot_world
+            R = est.rotation
+            yaw = est.rpy[2]
+            liftoff = self._liftoff
         else:
-            height_trust = trust
-        gyro, accel = reading.gyro, reading.accel
-        if _arrays_ok(gyro, accel):
-            est = self.estimator.update_trusted(
-                gyro, accel, self._p_contact, self._v_contact, trust, contact_height, height_trust
+            est, ce, n_early, n_late, step, any_planted, p_rel, jac, foot_world, liftoff = self._sense(
+                reading
             )
-        else:  # not float64 (3,) arrays: the checked path, for its error message
-            est = self.estimator.update(
-                gyro, accel, self._p_contact, self._v_contact, trust, contact_height, height_trust
-            )
-        self._R_prev = est.rotation
+            R = est.rotation
+            yaw = est.rpy[2]
+        self._R_prev = R
         self.diagnostics.estimator_resets = self.estimator.numerical_resets
         self.estimate = est
-        R = est.rotation
-        yaw = est.rpy[2]
-
-        # --- 3. contact detection --------------------------------------------------------
-        a0, a1, a2 = self.plane
-        foot_world, heights = self._foot_world, self._heights
-        _feet_in_world(est.position, R, p_rel, self.plane, p.foot_radius, foot_world, heights)
-        grf = self._grf
-        tau = reading.tau
-        if not (
-            type(tau) is np.ndarray
-            and tau.shape == (12,)
-            and tau.dtype == np.float64
-            and _forces_kernel(jac, tau, R, _FORCE_DAMPING2, grf) == 0
-        ):
-            grf = estimate_foot_forces(jac, tau, R, out=grf)  # raises on bad torques
-        ce = self.contact.update_trusted(gait, heights, grf[:, 2])
         self.contact_estimate = ce
-
-        # --- 4. gait scheduler -------------------------------------------------------------
-        gait.step(ce.contact if cfg.contact_detection else None)
-        # Contact events in one compiled call: early and late touchdowns counted as
-        # rising edges (not ticks); planted feet (in stance and detected in contact) update
-        # the foothold memory of the posture plane (eq. 16–18), refit every
-        # ``plane_interval`` ticks; blind step detection (Sec. IV-C): a foot that lands off
-        # the assumed ground plane, or touches down early, means stairs or an obstacle, so
-        # swing higher and stop trusting the flat-ground contact height for a while.
-        liftoff = self._liftoff
-        n_early, n_late, step, any_planted = _contact_events(
-            gait.control_contact,
-            ce.contact,
-            ce.early_touchdown,
-            ce.late_touchdown,
-            self._early_prev,
-            self._late_prev,
-            self._planted_prev,
-            self._prev_swing,
-            foot_world,
-            self.plane,
-            p.foot_radius,
-            cfg.step_detect_height,
-            self.touchdown_positions,
-            liftoff,
-        )
         if n_early or n_late:
             self.diagnostics.early_touchdowns += n_early
             self.diagnostics.late_touchdowns += n_late
@@ -584,6 +516,7 @@ class LocomotionController:
             if self.tick >= self._rough_until:
                 self.diagnostics.steps_detected += 1
             self._rough_until = self.tick + int(cfg.rough_hold / self.dt)
+        a0, a1, a2 = self.plane  # z_ground below uses the plane before this tick's refit
         if any_planted and self.tick % cfg.plane_interval == 0:
             self.plane = fit_ground_plane(self.touchdown_positions)
 
@@ -595,7 +528,7 @@ class LocomotionController:
             v = math.hypot(vx, vy)
             if cfg.rough_speed_max < v <= cfg.rough_speed_gate:
                 vx, vy = vx * cfg.rough_speed_max / v, vy * cfg.rough_speed_max / v
-        ref = self.command_filter.update(vx, vy, wz, self.dt, yaw, est.position)
+        ref = self.command_filter.update_trusted(vx, vy, wz, self.dt, float(yaw), est.position)
         self.reference = ref
         key = (self.plane[1], self.plane[2], round(ref.yaw, 3))
         if key != self._posture_key:  # eq. (16)–(18) posture, recomputed when it changes
@@ -695,6 +628,274 @@ class LocomotionController:
         return cmd
 
     # ------------------------------------------------------------------------------------
+    def _fast_ok(self, reading: SensorReading) -> bool:
+        """The compiled stages 2-4 apply: the Kalman estimator with both stages ready, and
+        the reading's arrays float64 of the right shapes (anything else takes the checked
+        Python path, which gives the errors)."""
+        if not self._kalman or not self.estimator.fused_ready:
+            return False
+        g, a, q, qd, tau = reading.gyro, reading.accel, reading.q, reading.qd, reading.tau
+        ok = self._ok_arrays  # the arrays last found good (a simulator reuses its reading's)
+        if g is ok[0] and a is ok[1] and q is ok[2] and qd is ok[3] and tau is ok[4]:
+            return g.dtype is ok[5]  # dtype objects are interned: is float64 still
+        good = (
+            type(g) is np.ndarray
+            and type(a) is np.ndarray
+            and type(q) is np.ndarray
+            and type(qd) is np.ndarray
+            and type(tau) is np.ndarray
+            and g.shape == a.shape == (3,)
+            and q.shape == qd.shape == tau.shape == (12,)
+            and g.dtype == a.dtype == q.dtype == qd.dtype == tau.dtype == np.float64
+            and q.flags.c_contiguous
+            and qd.flags.c_contiguous
+        )
+        if good:
+            self._ok_arrays = (g, a, q, qd, tau, g.dtype)
+        return good
+
+    def _sense_compiled(self, reading: SensorReading):
+        """Stages 2-4 (kinematics, state estimation eq. 19-23, foot forces, contact fusion,
+        gait scheduler, contact events) in two compiled calls; the same operations in the
+        same order as :meth:`_sense`, so the two give the same numbers to the bit."""
+        cfg = self.config
+        p = self.params
+        kin = self.kin
+        g = self.gait
+        est_obj = self.estimator
+        o, kf = est_obj.orientation, est_obj.kf
+        c = est_obj.config
+        rpy = np.empty(3)
+        omega_world = np.empty(3)
+        prev = self.estimate
+        gyro, accel = reading.gyro, reading.accel
+        bad, stage, code, rows, kappa = _sense_kernel(
+            reading.q,
+            reading.qd,
+            gyro,
+            accel,
+            kin.hips,
+            kin.sides,
+            kin.d,
+            kin.l1,
+            kin.l2,
+            kin._p,
+            kin._j,
+            g.gait.is_standing,
+            g.scheduled_contact,
+            g.control_contact,
+            g.phase,
+            self._trust,
+            self._R_prev,
+            p.foot_radius,
+            self._p_contact,
+            self._v_rel,
+            self._v_contact,
+            prev is not None,
+            self._zero3 if prev is None else prev.velocity,
+            cfg.slip_speed,
+            self._rough(),
+            self.plane,
+            self.touchdown_positions,
+            cfg.rough_height_trust,
+            self._h_buf,
+            self._ht_buf,
+            o._q,
+            c.dt,
+            c.kappa_ref,
+            c.gravity,
+            o._rot,
+            kf._x,
+            kf._P,
+            kf._u,
+            kf._prm,
+            kf._ia,
+            kf._ib,
+            kf._xp,
+            kf._Pp,
+            kf._act,
+            kf._z,
+            kf._r,
+            kf._CP,
+            kf._S,
+            kf._e,
+            rpy,
+            omega_world,
+        )
+        if bad:  # a non-finite reading: the checked estimator gives the error
+            est_obj.update(
+                gyro, accel, self._p_contact, self._v_contact, self._trust, self._h_buf, self._ht_buf
+            )
+        o.kappa = kappa
+        est = est_obj.finish_fused(
+            stage,
+            code,
+            rows,
+            gyro,
+            accel,
+            self._p_contact,
+            self._v_contact,
+            self._trust,
+            self._h_buf,
+            self._ht_buf,
+            rpy,
+            omega_world,
+        )
+        det = self.contact
+        bad, n_early, n_late, step, any_planted = _contact_kernel(
+            est.position,
+            est.rotation,
+            kin._p,
+            kin._j,
+            reading.tau,
+            self.plane,
+            p.foot_radius,
+            self._foot_world,
+            self._heights,
+            self._grf,
+            g.scheduled_contact,
+            g.phase,
+            g.stance_duration,
+            g.swing_duration,
+            det._cfg,
+            det._mem,
+            det._shat,
+            det._counter,
+            det._touched,
+            det._prev_sched,
+            det._out,
+            det._flags,
+            cfg.contact_detection,
+            g.dt,
+            g._clock,
+            g._fs,
+            g._bs,
+            g._st,
+            g._cfg,
+            g._shat,
+            g._out,
+            g._control,
+            g.control_contact,
+            self._early_prev,
+            self._late_prev,
+            self._planted_prev,
+            self._prev_swing,
+            cfg.step_detect_height,
+            self.touchdown_positions,
+            self._liftoff,
+        )
+        if bad == 1:  # non-finite torques: the checked function gives the error
+            estimate_foot_forces(kin._j, reading.tau, est.rotation)
+        if bad == 2:  # non-finite heights or forces: the checked fusion gives the error
+            det.update_from_scheduler(g, self._heights, self._grf[:, 2])
+        o_, b_ = det._out.copy(), det._flags.copy()
+        ce = ContactEstimate(o_[0], b_[0], b_[1], b_[2], o_[1], o_[2], o_[3])
+        return est, ce, n_early, n_late, step, any_planted
+
+    def _sense(self, reading: SensorReading):
+        """Stages 2-4 in checked Python form (the ground-truth estimator, the first ticks
+        before the KF's feet are placed, readings that are not float64 arrays)."""
+        gait = self.gait
+        cfg = self.config
+        p = self.params
+        q, qd = reading.q, reading.qd
+        p_rel, jac = self.kin.forward(q)
+
+        # --- 2. state estimation ------------------------------------------------------------
+        trust = self._foot_trust()
+        contact_height = self._contact_heights()
+        if cfg.estimator == "ground-truth":
+            t = self._truth
+            if t is None:
+                raise RuntimeError("estimator='ground-truth' needs step(..., truth=...) every tick")
+            self.estimator.set_truth(
+                t.position,
+                t.velocity_world,
+                t.quaternion,
+                t.omega_body,
+                foot_positions=t.foot_positions_world,
+            )
+        # The kinematic measurements refer to the foot's material contact point, which is
+        # at rest in rolling contact, not to the sphere centre, which rolls forward at
+        # r·ω_shank (≈ 7 cm/s at a 1.5 m/s trot): p_c = p + d, ṗ_c = ṗ + ω_shank × d with
+        # d = −r Rᵀ e_z, using the previous tick's orientation.
+        contact_point_measurements(
+            q, qd, p_rel, jac, self._R_prev[2], p.foot_radius, self._p_contact, self._v_rel, self._v_contact
+        )
+        # Slip guard: a stance foot whose contact point moves (by the last estimate) faster
+        # than ``slip_speed`` is sliding (on a riser, an edge): not a fixed point for eq. (21)–(23).
+        gyro_b = _float_array_or_none(reading.gyro, (3,))  # a bad one: the estimator says so
+        if self.estimate is not None and gyro_b is not None:
+            _slip_guard(
+                self.estimate.velocity,
+                gyro_b,
+                self._p_contact,
+                self._v_contact,
+                self._R_prev,
+                cfg.slip_speed,
+                trust,
+            )
+        if self._rough():
+            # Over steps the flat-ground assumption is wrong: the contact height is the
+            # ground plane through the footholds, weakly trusted (it only stops drift).
+            a0, a1, a2 = self.plane
+            fw = self.touchdown_positions
+            contact_height = a0 + a1 * fw[:, 0] + a2 * fw[:, 1]
+            height_trust = trust * cfg.rough_height_trust
+        else:
+            height_trust = trust
+        gyro, accel = reading.gyro, reading.accel
+        if _arrays_ok(gyro, accel):
+            est = self.estimator.update_trusted(
+                gyro, accel, self._p_contact, self._v_contact, trust, contact_height, height_trust
+            )
+        else:  # not float64 (3,) arrays: the checked path, for its error message
+            est = self.estimator.update(
+                gyro, accel, self._p_contact, self._v_contact, trust, contact_height, height_trust
+            )
+        R = est.rotation
+
+        # --- 3. contact detection --------------------------------------------------------
+        foot_world, heights = self._foot_world, self._heights
+        _feet_in_world(est.position, R, p_rel, self.plane, p.foot_radius, foot_world, heights)
+        grf = self._grf
+        tau = reading.tau
+        if not (
+            type(tau) is np.ndarray
+            and tau.shape == (12,)
+            and tau.dtype == np.float64
+            and _forces_kernel(jac, tau, R, _FORCE_DAMPING2, grf) == 0
+        ):
+            grf = estimate_foot_forces(jac, tau, R, out=grf)  # raises on bad torques
+        ce = self.contact.update_trusted(gait, heights, grf[:, 2])
+
+        # --- 4. gait scheduler -------------------------------------------------------------
+        gait.step(ce.contact if cfg.contact_detection else None)
+        # Contact events in one compiled call: early and late touchdowns counted as
+        # rising edges (not ticks); planted feet (in stance and detected in contact) update
+        # the foothold memory of the posture plane (eq. 16–18), refit every
+        # ``plane_interval`` ticks; blind step detection (Sec. IV-C): a foot that lands off
+        # the assumed ground plane, or touches down early, means stairs or an obstacle, so
+        # swing higher and stop trusting the flat-ground contact height for a while.
+        liftoff = self._liftoff
+        n_early, n_late, step, any_planted = _contact_events(
+            gait.control_contact,
+            ce.contact,
+            ce.early_touchdown,
+            ce.late_touchdown,
+            self._early_prev,
+            self._late_prev,
+            self._planted_prev,
+            self._prev_swing,
+            foot_world,
+            self.plane,
+            p.foot_radius,
+            cfg.step_detect_height,
+            self.touchdown_positions,
+            liftoff,
+        )
+        return est, ce, n_early, n_late, step, any_planted, p_rel, jac, foot_world, liftoff
+
     def _foot_trust(self) -> np.ndarray:
         """KF trust per foot: 1 in mid-stance, ramped over the first and last 20 % of the
         stance (MIT code), 0 in swing."""
@@ -714,7 +915,7 @@ class LocomotionController:
         replan = (
             self._plan is None
             or self.tick % cfg.mpc_interval == 0
-            or (cfg.replan_on_contact_change and (stance != self._last_stance).any())
+            or (cfg.replan_on_contact_change and stance.tobytes() != self._last_stance.tobytes())
         )
         if replan:
             x0 = np.concatenate([est.rpy, est.position, est.omega_world, est.velocity, [GRAVITY]])
@@ -805,6 +1006,208 @@ class LocomotionController:
 
 
 @njit(cache=True)
+def _sense_kernel(
+    q,
+    qd,
+    gyro,
+    accel,
+    hips,
+    sides,
+    d,
+    l1,
+    l2,
+    p_rel,
+    jac,
+    standing,
+    scheduled,
+    control,
+    phase,
+    trust,
+    R_prev,
+    foot_radius,
+    p_contact,
+    v_rel,
+    v_contact,
+    has_estimate,
+    v_prev,
+    slip_speed,
+    rough,
+    plane,
+    touchdown,
+    rough_height_trust,
+    height,
+    height_trust,
+    oq,
+    dt,
+    kappa_ref,
+    gravity,
+    rot,
+    x,
+    P,
+    u,
+    prm,
+    ia,
+    ib,
+    xp,
+    Pp,
+    act,
+    z,
+    r,
+    CP,
+    S,
+    e,
+    rpy,
+    omega_world,
+):
+    """Stage 2 of the tick: leg kinematics, the KF's foot trust, contact-point
+    measurements (with the previous tick's orientation), the slip guard, the contact
+    heights (flat ground, or the plane through the footholds in careful stair mode, weakly
+    trusted), then both estimator stages (eq. 19-23). Returns (bad, stage, code, rows, κ):
+    ``bad`` the first non-finite input's code (nothing estimated then)."""
+    all_legs_fk_jacobian(q, hips, sides, d, l1, l2, p_rel, jac)
+    _foot_trust_kernel(standing, scheduled, control, phase, trust)
+    contact_point_measurements(q, qd, p_rel, jac, R_prev[2], foot_radius, p_contact, v_rel, v_contact)
+    if has_estimate:
+        _slip_guard(v_prev, gyro, p_contact, v_contact, R_prev, slip_speed, trust)
+    a0, a1, a2 = plane[0], plane[1], plane[2]
+    for i in range(4):
+        if rough:
+            height[i] = a0 + a1 * touchdown[i, 0] + a2 * touchdown[i, 1]
+            height_trust[i] = trust[i] * rough_height_trust
+        else:
+            height[i] = 0.0
+            height_trust[i] = trust[i]
+    bad = _first_bad(gyro, accel, p_contact, v_contact, trust, height, height_trust)
+    if bad:
+        return bad, 0, 0, 0, 0.0
+    stage, code, rows, kappa = _estimator_tick(
+        oq,
+        gyro,
+        accel,
+        dt,
+        kappa_ref,
+        gravity,
+        rot,
+        x,
+        P,
+        u,
+        p_contact,
+        v_contact,
+        trust,
+        height_trust,
+        height,
+        prm,
+        ia,
+        ib,
+        xp,
+        Pp,
+        act,
+        z,
+        r,
+        CP,
+        S,
+        e,
+        rpy,
+        omega_world,
+    )
+    return 0, stage, code, rows, kappa
+
+
+@njit(cache=True)
+def _contact_kernel(
+    position,
+    R,
+    p_rel,
+    jac,
+    tau,
+    plane,
+    foot_radius,
+    foot_world,
+    heights,
+    grf,
+    scheduled,
+    phase,
+    stance_T,
+    swing_T,
+    det_cfg,
+    det_mem,
+    det_shat,
+    det_counter,
+    det_touched,
+    det_prev_sched,
+    det_out,
+    det_flags,
+    use_detection,
+    gait_dt,
+    clock,
+    fs,
+    bs,
+    st,
+    gait_cfg,
+    gait_shat,
+    gait_out,
+    gait_control,
+    control,
+    early_prev,
+    late_prev,
+    planted_prev,
+    prev_swing,
+    step_height,
+    touchdown,
+    liftoff,
+):
+    """Stages 3-4 of the tick: feet in the world and their heights, foot forces
+    (−J⁻ᵀ τ), contact fusion (ref. [11]), the gait scheduler's step with the detected
+    contacts (or none: the ablation), and the contact events. Returns (bad, new early
+    touchdowns, new late touchdowns, step detected, any foot planted); ``bad`` 1: torques
+    not finite, 2: fusion inputs not finite (nothing after it done)."""
+    _feet_in_world(position, R, p_rel, plane, foot_radius, foot_world, heights)
+    if _forces_kernel(jac, tau, R, _FORCE_DAMPING2, grf) != 0:
+        return 1, 0, 0, False, False
+    if _fuse_kernel(
+        scheduled,
+        phase,
+        stance_T,
+        swing_T,
+        heights,
+        grf[:, 2],
+        det_cfg,
+        det_mem,
+        det_shat,
+        det_counter,
+        det_touched,
+        det_prev_sched,
+        det_out,
+        det_flags,
+    ):
+        return 2, 0, 0, False, False
+    if use_detection:
+        for i in range(4):
+            gait_shat[i] = det_flags[0, i]
+        _gait_advance(gait_dt, clock, fs, bs, st, gait_cfg, gait_shat, 1)
+    else:
+        _gait_advance(gait_dt, clock, fs, bs, st, gait_cfg, gait_shat, 0)
+    _gait_outputs(clock, fs, bs, st, gait_out, gait_control)
+    n_early, n_late, step, any_planted = _contact_events(
+        control,
+        det_flags[0],
+        det_flags[1],
+        det_flags[2],
+        early_prev,
+        late_prev,
+        planted_prev,
+        prev_swing,
+        foot_world,
+        plane,
+        foot_radius,
+        step_height,
+        touchdown,
+        liftoff,
+    )
+    return 0, n_early, n_late, step, any_planted
+
+
+@njit(cache=True)
 def _feet_in_world(position, R, p_rel, plane, foot_radius, foot_world, heights):
     """Foot centres in the world frame (p + R p_rel) and their heights above the ground
     plane z = a0 + a1 x + a2 y (contact points: less the foot radius)."""
@@ -834,6 +1237,14 @@ def _slip_guard(v_body_world, w_body, p_c, v_c, R, slip_speed, trust):
 
 _FORCE_DAMPING2 = 0.01**2
 """λ² of ``estimate_foot_forces``'s damped inverse at its default λ = 0.01 m."""
+
+
+def _float_array_or_none(value, shape):
+    try:
+        a = np.ascontiguousarray(value, dtype=float)
+    except (TypeError, ValueError):
+        return None
+    return a if a.shape == shape else None
 
 
 def _arrays_ok(gyro, accel) -> bool:

@@ -1,0 +1,139 @@
+"""The controller tick's compiled paths give the same numbers, to the bit, as the checked
+Python forms they replace on the hot path (and fall back to them for odd inputs)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from cheetah3_gym.records import SensorReading
+from cheetah3_gym.simulator import SimConfig, Simulator
+from controllers.command import CommandFilter
+from controllers.interface import StackCommand
+from controllers.locomotion import LocomotionConfig, LocomotionController
+from controllers.support_polygon import SupportPolygon, SupportPolygonConfig, predictive_support_polygon
+
+
+def _run(controller: str, compiled: bool, ticks: int, seed: int = 4):
+    sim = Simulator()
+    ctrl = LocomotionController(LocomotionConfig(controller=controller, gait="trot"))
+    if not compiled:
+        ctrl._fast_ok = lambda reading: False  # every tick on the checked Python path
+    reading = sim.reset(seed=seed)
+    ctrl.reset(reading)
+    log = []
+    fast_ticks = 0
+    for t in range(ticks):
+        gait = "pace" if t >= ticks // 2 else None
+        if compiled and ctrl._fast_ok(reading):
+            fast_ticks += 1
+        out = ctrl.step(reading, StackCommand(0.8, 0.1, 0.4, gait=gait))
+        e = out.estimate
+        log.append(
+            np.concatenate(
+                [
+                    e.position,
+                    e.velocity,
+                    e.rotation.ravel(),
+                    e.foot_positions.ravel(),
+                    out.contact_probability,
+                    out.gait_phase,
+                    out.planned_forces.ravel(),
+                    out.command.data.ravel(),
+                ]
+            )
+        )
+        reading = sim.step(out.command)
+    d = ctrl.diagnostics
+    counts = (d.early_touchdowns, d.late_touchdowns, d.steps_detected, d.estimator_resets)
+    return np.array(log), counts, fast_ticks
+
+
+@pytest.mark.parametrize("controller", ["mpc", "qp"])
+def test_compiled_sensing_equals_the_checked_python_path_bit_for_bit(controller):
+    """Stages 2-4 (kinematics, estimator, foot forces, contact fusion, gait clock, contact
+    events) in two compiled calls against the same stages called one by one, through a
+    trot and a switch to the pace."""
+    fast, fast_counts, n_fast = _run(controller, True, 1200)
+    slow, slow_counts, _ = _run(controller, False, 1200)
+    assert n_fast > 1100  # the compiled path is the one that ran
+    assert fast_counts == slow_counts
+    assert np.array_equal(fast, slow)
+
+
+def test_a_reading_of_lists_takes_the_checked_path_and_gives_the_same_command():
+    sim = Simulator(config=SimConfig(sensor_noise=False))
+    reading = sim.reset(seed=0)
+    a = LocomotionController(LocomotionConfig(controller="mpc", gait="trot"))
+    b = LocomotionController(LocomotionConfig(controller="mpc", gait="trot"))
+    a.reset(reading)
+    b.reset(reading)
+    for _ in range(30):
+        out_a = a.step(reading, StackCommand(0.5))
+        as_lists = SensorReading(
+            reading.time,
+            reading.gyro.tolist(),
+            reading.accel.tolist(),
+            reading.q.tolist(),
+            reading.qd.tolist(),
+            reading.tau.tolist(),
+        )
+        assert not b._fast_ok(as_lists)
+        out_b = b.step(as_lists, StackCommand(0.5))
+        assert np.array_equal(out_a.command.data, out_b.command.data)
+        reading = sim.step(out_a.command)
+
+
+def test_a_non_finite_reading_still_raises_the_estimators_error():
+    sim = Simulator(config=SimConfig(sensor_noise=False))
+    reading = sim.reset(seed=0)
+    ctrl = LocomotionController(LocomotionConfig(controller="mpc", gait="trot"))
+    ctrl.reset(reading)
+    for _ in range(5):
+        reading = sim.step(ctrl.step(reading, StackCommand(0.0)).command)
+    bad = reading.copy()
+    bad.gyro[1] = math.nan
+    assert ctrl._fast_ok(bad)
+    with pytest.raises(ValueError, match="gyro"):
+        ctrl.step(bad, StackCommand(0.0))
+
+
+_xy = st.floats(-2.0, 2.0, allow_nan=False)
+_phase = st.floats(0.0, 1.0, allow_nan=False)
+
+
+@settings(max_examples=150, deadline=None, derandomize=True)
+@given(
+    feet=st.lists(st.tuples(_xy, _xy, _xy), min_size=4, max_size=4),
+    phase=st.lists(_phase, min_size=4, max_size=4),
+    contact=st.lists(st.booleans(), min_size=4, max_size=4),
+    sigma=st.floats(0.05, 0.4),
+)
+def test_the_compiled_support_polygon_equals_eq_10_to_15_in_python(feet, phase, contact, sigma):
+    cfg = SupportPolygonConfig(sigma, sigma * 0.9, sigma * 1.1, sigma)
+    fw = np.array(feet, dtype=float)
+    ph = np.array(phase)
+    sc = np.array(contact, dtype=bool)
+    com, verts = predictive_support_polygon(fw[:, :2], ph, sc, cfg)
+    poly = SupportPolygon(cfg)
+    assert np.array_equal(poly.update(fw, ph, sc), com)
+    assert np.array_equal(poly.vertices, verts)
+
+
+def test_the_trusted_command_filter_update_equals_the_checked_one():
+    a, b = CommandFilter(), CommandFilter()
+    rng = np.random.default_rng(1)
+    p = np.array([0.3, -0.2, 0.5])
+    for k in range(400):
+        cmd = (float(rng.uniform(-1, 3)), float(rng.uniform(-1, 1)), float(rng.uniform(-3, 3)))
+        yaw = float(0.01 * k + 0.05 * rng.standard_normal())
+        p = p + 0.001 * rng.standard_normal(3)
+        ra = a.update(*cmd, 0.001, yaw, p)
+        rb = b.update_trusted(*cmd, 0.001, yaw, p)
+        for x, y in zip(ra, rb, strict=True):
+            assert np.array_equal(np.asarray(x), np.asarray(y))
+    assert np.array_equal(a.trajectory(10, 0.03, 0.5), b.trajectory(10, 0.03, 0.5))
