@@ -18,11 +18,52 @@ import math
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
+from numba import njit
 
 from cheetah3_gym.params import GRAVITY
 from cheetah3_gym.rotations import roll_pitch_from_quaternion, yaw_from_quaternion  # noqa: F401
 
 FALL_TILT_RAD = math.radians(60.0)
+
+
+_BLOCK = 4096
+_START, _LAST, _PATH, _TILT, _FELL, _STARTED = 0, 3, 6, 7, 8, 9
+_ST_SIZE = 10
+
+
+@njit(cache=True)
+def _record_kernel(
+    st, buf, n, time, position, quaternion, velocity_world, omega_body, c0, c1, c2, trunk, fall_tilt
+):
+    """One tick of :meth:`MetricsRecorder.record`: path length, largest tilt, the
+    heading-frame velocity and world yaw rate ψ̇ = (sin φ ω_y + cos φ ω_z) / cos θ, the
+    command, and whether this tick is a fall."""
+    if st[_STARTED] == 0.0:
+        st[_STARTED] = 1.0
+        for k in range(3):
+            st[_START + k] = position[k]
+            st[_LAST + k] = position[k]
+    st[_PATH] += math.hypot(position[0] - st[_LAST], position[1] - st[_LAST + 1])
+    for k in range(3):
+        st[_LAST + k] = position[k]
+    w, x, y, z = quaternion[0], quaternion[1], quaternion[2], quaternion[3]
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+    tilt = max(abs(roll), abs(pitch))
+    st[_TILT] = max(st[_TILT], tilt)
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    c, s = math.cos(yaw), math.sin(yaw)
+    buf[n, 0] = time
+    buf[n, 1] = c * velocity_world[0] + s * velocity_world[1]
+    buf[n, 2] = -s * velocity_world[0] + c * velocity_world[1]
+    buf[n, 3] = (math.sin(roll) * omega_body[1] + math.cos(roll) * omega_body[2]) / max(math.cos(pitch), 1e-3)
+    buf[n, 4] = c0
+    buf[n, 5] = c1
+    buf[n, 6] = c2
+    fall = trunk or tilt > fall_tilt
+    if fall:
+        st[_FELL] = 1.0
+    return fall
 
 
 @dataclass
@@ -63,14 +104,23 @@ class MetricsRecorder:
         self.reset()
 
     def reset(self) -> None:
-        self._t: list[float] = []
-        self._v: list[tuple[float, float, float]] = []  # vx, vy heading frame, yaw rate
-        self._cmd: list[tuple[float, float, float]] = []
+        self._buf = np.zeros((_BLOCK, 7))  # per tick: t, vx, vy, yaw rate, command (3)
+        self._n = 0
+        self._st = np.zeros(_ST_SIZE)
         self._start = None
         self._last = None
-        self._path = 0.0
-        self.fell = False
-        self.max_tilt = 0.0
+
+    @property
+    def fell(self) -> bool:
+        return bool(self._st[_FELL])
+
+    @property
+    def max_tilt(self) -> float:
+        return float(self._st[_TILT])
+
+    @property
+    def _path(self) -> float:
+        return float(self._st[_PATH])
 
     def record(
         self,
@@ -83,38 +133,38 @@ class MetricsRecorder:
         trunk_contact: bool,
         reference_velocity: np.ndarray | None = None,
     ) -> bool:
-        """Record one tick; returns True when this tick is a fall."""
-        if self._start is None:
-            self._start = position.copy()
-            self._last = position.copy()
-        self._path += math.hypot(position[0] - self._last[0], position[1] - self._last[1])
-        self._last = position.copy()
-        roll, pitch = roll_pitch_from_quaternion(quaternion)
-        tilt = max(abs(roll), abs(pitch))
-        self.max_tilt = max(self.max_tilt, tilt)
-        yaw = yaw_from_quaternion(quaternion)
-        c, s = math.cos(yaw), math.sin(yaw)
-        vx = c * velocity_world[0] + s * velocity_world[1]
-        vy = -s * velocity_world[0] + c * velocity_world[1]
-        # World yaw rate from the body rates: ψ̇ = (sin φ ω_y + cos φ ω_z) / cos θ.
-        yaw_rate = (math.sin(roll) * omega_body[1] + math.cos(roll) * omega_body[2]) / max(
-            math.cos(pitch), 1e-3
+        """Record one tick (one compiled call); returns True when this tick is a fall."""
+        if self._n == self._buf.shape[0]:
+            self._buf = np.concatenate([self._buf, np.zeros_like(self._buf)])
+        fall = _record_kernel(
+            self._st,
+            self._buf,
+            self._n,
+            float(time),
+            position,
+            quaternion,
+            velocity_world,
+            omega_body,
+            float(command[0]),
+            float(command[1]),
+            float(command[2]),
+            bool(trunk_contact),
+            FALL_TILT_RAD,
         )
-        self._t.append(time)
-        self._v.append((vx, vy, yaw_rate))
-        self._cmd.append(tuple(command))
-        fall = trunk_contact or tilt > FALL_TILT_RAD
-        if fall:
-            self.fell = True
+        self._n += 1
+        if self._start is None:
+            self._start = self._st[_START : _START + 3].copy()
         return fall
 
     def finish(self, energy_j: float, wall_s: float, **counts) -> EpisodeMetrics:
         m = EpisodeMetrics()
-        if not self._t:
+        if not self._n:
             return m
-        t = np.asarray(self._t)
-        v = np.asarray(self._v)
-        cmd = np.asarray(self._cmd)
+        rows = self._buf[: self._n]
+        t = rows[:, 0]
+        v = rows[:, 1:4]
+        cmd = rows[:, 4:7]
+        self._last = self._st[_LAST : _LAST + 3].copy()
         m.fell = self.fell
         m.duration_s = float(t[-1])
         m.distance_m = float(self._path)

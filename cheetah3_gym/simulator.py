@@ -615,13 +615,7 @@ class Simulator:
 
     def trunk_touches_ground(self) -> bool:
         """True when the trunk box touches any world geom (a fall)."""
-        d = self.data
-        tg = self.trunk_geom_id
-        for i in range(d.ncon):
-            c = d.contact[i]
-            if c.geom1 == tg or c.geom2 == tg:
-                return True
-        return False
+        return _any_equal(self.data.contact.geom, self.trunk_geom_id)
 
 
 _NO_NOISE = np.zeros(6)
@@ -736,6 +730,15 @@ def _sense_and_check(
     )
     total = warnings[wi] + warnings[wj] + warnings[wk]
     return total != warnings_seen or not vmax < 1e3 or not math.isfinite(qpos[2])
+
+
+@njit(cache=True)
+def _any_equal(pairs, geom):
+    """True when ``geom`` is one of the geom ids of the contact pairs (ncon, 2)."""
+    for i in range(pairs.shape[0]):
+        if pairs[i, 0] == geom or pairs[i, 1] == geom:
+            return True
+    return False
 
 
 @njit(cache=True)

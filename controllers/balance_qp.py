@@ -666,7 +666,9 @@ class BalanceController:
         (N·m) about the CoM, world frame. Same ``r_feet`` and ``contacts`` as ``solve``."""
         b = _as_array(b_d, (6,), "b_d")
         r = _as_array(r_feet, (4, 3), "r_feet")
-        mask = _contact_mask(contacts)
+        return self._solve_arrays(b, r, _contact_mask(contacts))
+
+    def _solve_arrays(self, b, r, mask: int) -> BalanceSolution:
         t0 = time.perf_counter()
         code = _assemble_qp(r, b, self._S, self._reg2, self._beta, self._f_prev, self._A, self._Px, self._q)
         if code:
@@ -749,6 +751,38 @@ class BalanceController:
         """Eq. (2) then eq. (3)–(4): ``solve(desired_dynamics(...), r_feet, contacts, R)``."""
         acc = self.desired_dynamics(p_c, v_c, R, omega_world, p_c_des, v_c_des, R_des, omega_des, acc_ff)
         return self.solve(acc, r_feet, contacts, R)
+
+    def compute_trusted(
+        self, p_c, v_c, R, omega_world, p_c_des, v_c_des, R_des, omega_des, r_feet, contacts
+    ) -> BalanceSolution:
+        """:meth:`compute` for the controller's own tick: float64 arrays of the right shapes
+        (and bool contacts) by construction, so only their values are checked, inside the
+        compiled kernels (a non-finite one re-runs :meth:`compute` for its error)."""
+        acc = np.empty(6)
+        if _pd_kernel(
+            p_c,
+            v_c,
+            R,
+            omega_world,
+            p_c_des,
+            v_c_des,
+            R_des,
+            omega_des,
+            self._kp_com,
+            self._kd_com,
+            self._kp_base,
+            self._kd_base,
+            acc,
+        ):
+            return self.compute(
+                p_c, v_c, R, omega_world, p_c_des, v_c_des, R_des, omega_des, r_feet, contacts
+            )
+        b = np.empty(6)
+        if not _wrench_kernel(acc, R, self._mass, self._g, self._I_body, b):
+            return self.compute(
+                p_c, v_c, R, omega_world, p_c_des, v_c_des, R_des, omega_des, r_feet, contacts
+            )
+        return self._solve_arrays(b, r_feet, _contact_mask(contacts))
 
     def reset(self) -> None:
         """Forget the previous solution (the β term's F_prev and the warm start)."""

@@ -970,7 +970,7 @@ class LocomotionController:
         p_des[:2] = 0.5 * (p_des[:2] + com_xy) if moving else com_xy
         R_des = rotation_from_rpy(roll_d, pitch_d, ref.yaw)
         omega_des = np.array([0.0, 0.0, ref.yaw_rate])
-        sol = self.balance.compute(
+        sol = self.balance.compute_trusted(
             est.position,
             est.velocity,
             est.rotation,
