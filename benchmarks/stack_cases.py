@@ -52,6 +52,14 @@ CASES: dict[str, dict] = {
     "mpc-trot-lateral-1.0": dict(controller="mpc", gait="trot", speed=0.0, lateral=1.0),
     "mpc-trot-yaw-pi": dict(controller="mpc", gait="trot", speed=0.0, yaw_rate=3.141592653589793),
     "mpc-trot-1.0-kick300": dict(controller="mpc", gait="trot", speed=1.0, push_n=300.0, push_time=10.0),
+    # The same kick with the reference re-anchored at the robot's motion while the velocity
+    # error exceeds 0.5 m/s (LocomotionConfig.walking_push_speed; off in the tasks' reference).
+    "mpc-trot-1.0-kick300-tracked": dict(
+        controller="mpc", gait="trot", speed=1.0, push_n=300.0, push_time=10.0, walking_push_speed=0.5
+    ),
+    "mpc-trot-1.5-kick400-tracked": dict(
+        controller="mpc", gait="trot", speed=1.5, push_n=400.0, push_time=10.0, walking_push_speed=0.5
+    ),
     "mpc-trot-gallop-trot": dict(
         controller="mpc", gait="trot", speed=2.0, gait_schedule=((7.0, "gallop"), (14.0, "trot-run"))
     ),

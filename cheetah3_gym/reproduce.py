@@ -78,6 +78,12 @@ GAIT_NAMES_PAPER = {
 }
 
 
+KICK_TRACK_SPEED = 0.5
+"""m/s: ``walking_push_speed`` of the *tracked* kick cases (own choice: a 300 N kick raises
+the velocity error past it within about 0.1 s; the tasks' rope pulls raise 1-1.8 m/s, which
+is why the tasks' reference leaves the option off)."""
+
+
 @dataclass(frozen=True)
 class Settings:
     """How much of each experiment to run."""
@@ -285,6 +291,7 @@ def exp_flat(
     push_time: float = 5.0,
     frames_at=(),
     ramp_s: float = 1.0,
+    walking_push_speed: float = 0.0,
 ) -> dict:
     """One ``run_flat`` episode with a :class:`_Sampler`: metrics, perception, 1 s power
     points, power split, tilt and lateral speed after ``push_time`` (when pushed), frames."""
@@ -303,6 +310,7 @@ def exp_flat(
         push_n=push_n,
         push_time=push_time,
         ramp_s=ramp_s,
+        walking_push_speed=walking_push_speed,
     )
     sampler = _Sampler(settle_s, frames_at=frames_at, watch_from=push_time if push_n else math.inf)
     m = run_flat(spec, observer=sampler).as_dict()
@@ -495,25 +503,30 @@ def plan(s: Settings) -> list[tuple[str, str, dict]]:
             dict(gait="trot", yaw_rate=math.pi, settle_s=3.0, duration=max(hold, 3.5)),
         )
     )
-    for label, gait, v, push in (
-        ("stand-300", "stand", 0.0, 300.0),
-        ("trot-1.0-200", "trot", 1.0, 200.0),
-        ("trot-1.0-300", "trot", 1.0, 300.0),
+    for label, gait, v, push, track in (
+        ("stand-300", "stand", 0.0, 300.0, 0.0),
+        ("trot-1.0-200", "trot", 1.0, 200.0, 0.0),
+        ("trot-1.0-300", "trot", 1.0, 300.0, 0.0),
+        ("trot-1.0-300-tracked", "trot", 1.0, 300.0, KICK_TRACK_SPEED),
+        ("trot-1.5-400-tracked", "trot", 1.5, 400.0, KICK_TRACK_SPEED),
     ):
-        jobs.append(
-            (
-                f"kick/{label}",
-                "exp_flat",
-                dict(
-                    gait=gait,
-                    speed=v,
-                    push_n=push,
-                    push_time=4.0,
-                    settle_s=3.0,
-                    duration=4.0 + (3.0 if s.name != "smoke" else 0.5),
-                ),
+        for seed in range(s.seeds):
+            jobs.append(
+                (
+                    f"kick/{label}/{seed}",
+                    "exp_flat",
+                    dict(
+                        gait=gait,
+                        speed=v,
+                        seed=seed,
+                        push_n=push,
+                        push_time=6.0 + 0.137 * seed,  # a different gait phase per seed
+                        settle_s=3.0,
+                        duration=6.0 + 0.137 * seed + (3.0 if s.name != "smoke" else 0.5),
+                        walking_push_speed=track,
+                    ),
+                )
             )
-        )
     jobs.append(
         (
             "power/stand",
@@ -701,15 +714,21 @@ def analyse(s: Settings, results: dict, params=None) -> dict:
             "steady_radps": yaw["steady_yaw_rate_radps"],
         },
     }
-    kicks = {}
+    kicks: dict = {}
     for key, r in results.items():
         if key.startswith("kick/"):
-            kicks[key[5:]] = {
-                "fell": bool(r["metrics"]["fell"]),
-                "peak_lateral_mps": r["peak_lateral_after_mps"],
-                "max_tilt_deg": r["max_tilt_after_deg"],
-            }
-    out["kicks"] = kicks
+            label = key.split("/")[1]
+            kicks.setdefault(label, []).append(r)
+    out["kicks"] = {
+        label: {
+            "seeds": len(rs),
+            "falls": sum(bool(r["metrics"]["fell"]) for r in rs),
+            "peak_lateral_mps": float(np.mean([r["peak_lateral_after_mps"] for r in rs])),
+            "max_tilt_deg": float(max(r["max_tilt_after_deg"] for r in rs)),
+            "tracked": label.endswith("-tracked"),
+        }
+        for label, rs in kicks.items()
+    }
     stand = results.get("power/stand")
     trot = results.get(f"fig5/trot-mpc/{s.fig5['trot-mpc'][-1]}") if "trot-mpc" in s.fig5 else None
     out["power_budget"] = {
@@ -1137,12 +1156,21 @@ def markdown(a: dict) -> str:
         "A lateral force on the trunk for 0.2 s; peak true sideways speed and largest roll or pitch "
         "after it. MPC paper: kicks over 1 m/s sideways recovered within about 10°.\n"
     )
-    L.append("| case | peak sideways speed, m/s | max tilt, ° | fell | paper |")
+    L.append(
+        "Cases marked *tracked* set `LocomotionConfig.walking_push_speed` "
+        f"= {KICK_TRACK_SPEED} m/s: while walking, a velocity error above it re-anchors the "
+        "reference at the robot's motion (as the standing robot's push recovery does), so the plan "
+        "goes with the kick and decelerates within the command filter's limits. It is off in the "
+        "tasks' reference (rope pulls raise velocity errors of 1 to 1.8 m/s, so turning it on "
+        "would change the calibrated tasks); without it the trot is tripped over its outer legs "
+        "by the plan's demand for an instant stop.\n"
+    )
+    L.append("| case | falls / seeds | mean peak sideways speed, m/s | largest tilt, ° | paper |")
     L.append("|---|---|---|---|---|")
     for k, r in a["kicks"].items():
         L.append(
-            f"| {k} N | {_fmt(r['peak_lateral_mps'])} | {_fmt(r['max_tilt_deg'], '.1f')} | {r['fell']} | "
-            "> 1 m/s within 10° |"
+            f"| {k} N | {r['falls']}/{r['seeds']} | {_fmt(r['peak_lateral_mps'])} | "
+            f"{_fmt(r['max_tilt_deg'], '.1f')} | > 1 m/s within 10° |"
         )
     L.append("")
     # Stairs

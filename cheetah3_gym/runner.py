@@ -35,6 +35,9 @@ class RunSpec:
     """Lateral push on the trunk, N, for ``push_duration`` s starting at ``push_time``."""
     push_time: float = 5.0
     push_duration: float = 0.2
+    walking_push_speed: float = 0.0
+    """``LocomotionConfig.walking_push_speed``: while walking, re-anchor the reference at
+    a velocity error above this (m/s; 0: off, the tasks' reference)."""
     gait_schedule: tuple[tuple[float, str], ...] = ()
     """(time s, gait) switches during the run, e.g. ((6, "bound"), (12, "trot"))."""
     ramp_s: float = 1.0
@@ -73,6 +76,7 @@ def make_env(spec: RunSpec, render_mode: str | None = None):
         knees=spec.knees,
         contact_detection=spec.contact_detection,
         mpc=replace(base.mpc, solver=spec.mpc_solver),
+        walking_push_speed=spec.walking_push_speed,
     )
     kw = dict(
         controller=spec.controller,

@@ -134,6 +134,13 @@ class LocomotionConfig:
     recover_tilt: float = 0.17
     recover_gait: str = "trot"
     recover_settle: float = 1.0
+    walking_push_speed: float = 0.0
+    """While walking (any gait but a standing one): a velocity error (estimate against the
+    reference) above this many m/s re-anchors the reference at the robot's motion, as a
+    standing robot's push recovery does, so that the plan goes with a kick and decelerates
+    within the command filter's limits instead of demanding an instant stop (which, on two
+    stance feet, trips the robot over its outer legs). 0 (the default): off, the reference
+    the tasks are calibrated with."""
     recover_with_mpc: bool = True
     """Plan the recovery steps with the convex MPC even when ``controller='qp'``: stepping
     out of a push needs the prediction of the coming flight and stance phases (the paper:
@@ -204,6 +211,9 @@ class LocomotionConfig:
             raise ValueError(f"height = {self.height!r}: expected 0.25–0.6 m")
         if not (isinstance(self.mpc_interval, int) and self.mpc_interval >= 1):
             raise ValueError(f"mpc_interval = {self.mpc_interval!r}: expected an int >= 1")
+        w = self.walking_push_speed
+        if isinstance(w, bool) or not isinstance(w, (int, float)) or not (math.isfinite(w) and w >= 0.0):
+            raise ValueError(f"walking_push_speed = {w!r}: expected a finite number >= 0 m/s (0: off)")
 
     def replace(self, **changes) -> LocomotionConfig:
         names = {f.name for f in fields(self)}
@@ -301,6 +311,7 @@ class LocomotionController:
         self._planted_prev = np.zeros(4, dtype=bool)
         self._rough_until = 0
         self.recovering = False
+        self._tracking_push = False
         self._slow_ticks = 0
         self._residual = ZERO_RESIDUAL
         self._command_gait = None
@@ -389,7 +400,20 @@ class LocomotionController:
     def _push_recovery(self, est: StateEstimate, ref) -> None:
         """Event-based reaction to pushes while standing (see ``step_to_recover``)."""
         cfg = self.config
-        if not cfg.step_to_recover or not GAITS[self.requested_gait].is_standing:
+        if not GAITS[self.requested_gait].is_standing:
+            if cfg.walking_push_speed > 0.0:
+                dv = math.hypot(
+                    est.velocity[0] - ref.velocity_world[0], est.velocity[1] - ref.velocity_world[1]
+                )
+                if dv > cfg.walking_push_speed:
+                    if not self._tracking_push:
+                        self.diagnostics.push_recoveries += 1
+                    self._tracking_push = True
+                    self.command_filter.track(est.velocity, est.rpy[2], est.position)
+                else:
+                    self._tracking_push = False
+            return
+        if not cfg.step_to_recover:
             return
         dv = math.hypot(est.velocity[0] - ref.velocity_world[0], est.velocity[1] - ref.velocity_world[1])
         tilt = max(abs(est.rpy[0] - self.posture_des[0]), abs(est.rpy[1] - self.posture_des[1]))

@@ -61,3 +61,32 @@ def test_gait_transitions_at_a_shared_speed(schedule, speed):
     assert not m.fell and not m.diverged
     assert m.max_tilt_deg < 20.0
     assert math.isfinite(m.velocity_rmse_mps) and m.velocity_rmse_mps < 0.35
+
+
+def test_a_kick_while_trotting_is_recovered_when_the_reference_goes_with_it():
+    """MPC paper: kicks over 1 m/s sideways recovered within about 10° of roll and pitch.
+    A 300 N sideways push for 0.2 s (≈ 1.3 m/s) during a 1 m/s trot, with the reference
+    re-anchored at the robot's motion while the velocity error exceeds 0.5 m/s. At this push
+    time the tasks' reference (the option off) is tripped over its outer legs (measured:
+    roll past 60°); without the option the outcome depends on the gait phase of the push."""
+    m = run_flat(
+        RunSpec(
+            gait="trot",
+            speed=1.0,
+            duration=12.0,
+            push_n=300.0,
+            push_time=10.0,
+            walking_push_speed=0.5,
+            seed=0,
+        )
+    )
+    assert not m.fell and not m.diverged
+    assert m.max_tilt_deg < 10.0
+
+
+def test_walking_push_speed_is_checked():
+    from controllers.locomotion import LocomotionConfig
+
+    for bad in (-0.1, math.nan, "fast", True):
+        with pytest.raises(ValueError, match="walking_push_speed"):
+            LocomotionConfig(walking_push_speed=bad)
