@@ -84,6 +84,28 @@ the velocity error past it within about 0.1 s; the tasks' rope pulls raise 1-1.8
 is why the tasks' reference leaves the option off)."""
 
 
+#: Speeds (m/s) that each moving gait holds on the blind stack with margin: the closed-loop
+#: tests' speeds and the gait table's held rungs (``tests/controllers/
+#: test_gaits_closed_loop.py``, this report). A transition runs at the middle of the two
+#: gaits' common range; pairs without one (the walk and the gallop) get none.
+GAIT_SPEED_RANGE = {
+    "walk": (0.2, 0.5),
+    "trot": (0.3, 2.0),
+    "trot-run": (1.2, 2.5),
+    "pace": (0.5, 1.25),
+    "pronk": (0.5, 1.0),
+    "bound": (1.0, 2.0),
+    "gallop": (1.8, 3.0),
+}
+
+
+def transition_speed(g1: str, g2: str) -> float | None:
+    """The speed of the g1 → g2 transition run (the middle of the common range), or None."""
+    lo = max(GAIT_SPEED_RANGE[g1][0], GAIT_SPEED_RANGE[g2][0])
+    hi = min(GAIT_SPEED_RANGE[g1][1], GAIT_SPEED_RANGE[g2][1])
+    return round(0.5 * (lo + hi), 2) if lo <= hi else None
+
+
 @dataclass(frozen=True)
 class Settings:
     """How much of each experiment to run."""
@@ -98,6 +120,10 @@ class Settings:
     """Gait → speed ladder, m/s."""
     hold_s: float = 10.0
     seeds: int = 3
+    transition_gaits: tuple = ()
+    """Gaits of the transition matrix: every ordered pair at a speed both hold."""
+    transition_s: float = 4.0
+    """Seconds in each gait of a transition run."""
     stairs_seeds: int = 10
     rope_seeds: int = 10
     task_max_steps: int | None = None
@@ -124,6 +150,7 @@ FULL = Settings(
     },
     hold_s=10.0,
     seeds=3,
+    transition_gaits=("walk", "trot", "trot-run", "pace", "pronk", "bound", "gallop"),
     stairs_seeds=10,
     rope_seeds=10,
 )
@@ -143,6 +170,8 @@ QUICK = Settings(
     },
     hold_s=5.0,
     seeds=1,
+    transition_gaits=("trot", "pace", "bound"),
+    transition_s=3.0,
     stairs_seeds=2,
     rope_seeds=2,
 )
@@ -164,6 +193,8 @@ SMOKE = Settings(
     },
     hold_s=1.0,
     seeds=1,
+    transition_gaits=("trot", "pace"),
+    transition_s=1.0,
     stairs_seeds=1,
     rope_seeds=1,
     task_max_steps=150,
@@ -292,6 +323,8 @@ def exp_flat(
     frames_at=(),
     ramp_s: float = 1.0,
     walking_push_speed: float = 0.0,
+    gait_schedule: tuple = (),
+    watch_from: float | None = None,
 ) -> dict:
     """One ``run_flat`` episode with a :class:`_Sampler`: metrics, perception, 1 s power
     points, power split, tilt and lateral speed after ``push_time`` (when pushed), frames."""
@@ -311,8 +344,11 @@ def exp_flat(
         push_time=push_time,
         ramp_s=ramp_s,
         walking_push_speed=walking_push_speed,
+        gait_schedule=tuple((float(t), str(g)) for t, g in gait_schedule),
     )
-    sampler = _Sampler(settle_s, frames_at=frames_at, watch_from=push_time if push_n else math.inf)
+    if watch_from is None:
+        watch_from = push_time if push_n else math.inf
+    sampler = _Sampler(settle_s, frames_at=frames_at, watch_from=watch_from)
     m = run_flat(spec, observer=sampler).as_dict()
     if sampler._renderer is not None:
         sampler._renderer.close()
@@ -527,6 +563,26 @@ def plan(s: Settings) -> list[tuple[str, str, dict]]:
                     ),
                 )
             )
+    for g1 in s.transition_gaits:
+        for g2 in s.transition_gaits:
+            v = transition_speed(g1, g2) if g1 != g2 else None
+            if v is None:
+                continue
+            t_switch = 3.0 + s.transition_s
+            jobs.append(
+                (
+                    f"transition/{g1}/{g2}",
+                    "exp_flat",
+                    dict(
+                        gait=g1,
+                        speed=v,
+                        gait_schedule=((t_switch, g2),),
+                        settle_s=3.0,
+                        duration=t_switch + s.transition_s,
+                        watch_from=t_switch,
+                    ),
+                )
+            )
     jobs.append(
         (
             "power/stand",
@@ -729,6 +785,16 @@ def analyse(s: Settings, results: dict, params=None) -> dict:
         }
         for label, rs in kicks.items()
     }
+    transitions: dict = {}
+    for key, r in results.items():
+        if key.startswith("transition/"):
+            _, g1, g2 = key.split("/")
+            transitions.setdefault(g1, {})[g2] = {
+                "speed_mps": transition_speed(g1, g2),
+                "fell": bool(r["metrics"]["fell"] or r["metrics"]["diverged"]),
+                "max_tilt_after_deg": r["max_tilt_after_deg"],
+            }
+    out["transitions"] = {"gaits": list(s.transition_gaits), "matrix": transitions}
     stand = results.get("power/stand")
     trot = results.get(f"fig5/trot-mpc/{s.fig5['trot-mpc'][-1]}") if "trot-mpc" in s.fig5 else None
     out["power_budget"] = {
@@ -1173,6 +1239,32 @@ def markdown(a: dict) -> str:
             f"{_fmt(r['max_tilt_deg'], '.1f')} | > 1 m/s within 10° |"
         )
     L.append("")
+    tr = a.get("transitions", {"gaits": [], "matrix": {}})
+    if tr["gaits"]:
+        L.append("### Gait transitions\n")
+        L.append(
+            f"Each cell: a run in the row's gait switched to the column's (the scheduler's smooth "
+            f"transition), {a['settings'].get('transition_s', 4.0):g} s in each, at the middle of "
+            "the speeds both gaits hold (`GAIT_SPEED_RANGE`); the largest roll or pitch after the "
+            "switch, or *fell*. \u2013: the two gaits share no speed.\n"
+        )
+        g = tr["gaits"]
+        L.append("| from \\ to | " + " | ".join(g) + " |")
+        L.append("|---|" + "---|" * len(g))
+        for g1 in g:
+            cells = []
+            for g2 in g:
+                c = tr["matrix"].get(g1, {}).get(g2)
+                if g1 == g2:
+                    cells.append("")
+                elif c is None:
+                    cells.append("\u2013")
+                elif c["fell"]:
+                    cells.append(f"**fell** ({c['speed_mps']:g} m/s)")
+                else:
+                    cells.append(f"{_fmt(c['max_tilt_after_deg'], '.0f')}° ({c['speed_mps']:g} m/s)")
+            L.append(f"| {g1} | " + " | ".join(cells) + " |")
+        L.append("")
     # Stairs
     L.append("## Sec. IV-C, Fig. 7: blind stairs and rope pulls\n")
     L.append("![stairs](figures/stairs_strip.png)\n")

@@ -126,6 +126,16 @@ class Gait:
         """True when every leg is always in stance."""
         return all(v >= 1.0 for v in self.stance_fraction)
 
+    @cached_property
+    def min_stance_legs(self) -> int:
+        """Fewest legs in scheduled stance at any instant of the steady gait (0 for gaits
+        with a flight phase), sampled at 1000 points of the cycle."""
+        theta = np.arange(1000) / 1000.0
+        off = np.asarray(self.offsets)[:, None]
+        sf = np.asarray(self.stance_fraction)[:, None]
+        stance = ((theta[None, :] - off) % 1.0) < sf
+        return int(stance.sum(axis=0).min())
+
     @property
     def stance_durations(self) -> tuple[float, ...]:
         """Nominal stance time per leg, s."""
@@ -641,6 +651,31 @@ class GaitScheduler:
             elif new_sf[i] >= 1.0 and bs[_SCHED, i]:
                 fs[_DUR, i] = math.inf  # going to stand: stay down
         self._refresh()
+
+    def safe_transition_time(self, gait: str | Gait) -> float:
+        """The transition time for a change to ``gait``: the default, unless the predicted
+        schedule (no contact events) would then have fewer legs in stance at some instant
+        than both gaits have in steady running (blending periods, offsets and stance
+        fractions can line up badly: trot → walk over 1 s leaves one leg on the ground for
+        0.2 s); then the first of 0.5, 2, 1.5 and 0 times the default that keeps them."""
+        g = get_gait(gait)
+        if g == self._gait:
+            return self.config.default_transition_time
+        need = min(self._gait.min_stance_legs, g.min_stance_legs)
+        tau0 = self.config.default_transition_time
+        if need == 0:
+            return tau0
+        dt = 0.005
+        horizon = int(math.ceil((2.0 * tau0 + 3.0 * max(g.period, self._gait.period)) / dt))
+        for tau in (tau0, 0.5 * tau0, 2.0 * tau0, 1.5 * tau0, 0.0):
+            trial = GaitScheduler.__new__(GaitScheduler)
+            trial.__dict__.update(self.__dict__)
+            for name in ("_clock", "_fs", "_bs", "_st", "_out", "_control", "_shat"):
+                setattr(trial, name, getattr(self, name).copy())
+            trial.set_gait(g, transition_time=tau)
+            if int(trial.contact_table(horizon, dt).sum(axis=1).min()) >= need:
+                return tau
+        return tau0
 
     # --- MPC contact table -----------------------------------------------------------------
     def contact_table(self, horizon: int, dt_mpc: float, out: np.ndarray | None = None) -> np.ndarray:

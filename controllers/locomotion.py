@@ -393,7 +393,7 @@ class LocomotionController:
             raise ValueError(f"gait = {name!r}: expected one of {sorted(GAITS)}")
         self.requested_gait = name
         self.recovering = False
-        self.gait.set_gait(name)
+        self.gait.set_gait(name, transition_time=self.gait.safe_transition_time(name))
         self.mpc = self._mpc_for(name)
         self._plan = None
 

@@ -455,3 +455,36 @@ def test_random_gait_switches_keep_invariants_and_settle():
         td = np.flatnonzero(~sched[:-1, i] & sched[1:, i]) + 1
         err = (theta[td[td > 3000]] - GAITS["gallop"].offsets[i] + 0.5) % 1.0 - 0.5
         assert len(err) and np.all(np.abs(err) < 0.01)
+
+
+def test_min_stance_legs_of_the_registered_gaits():
+    got = {name: g.min_stance_legs for name, g in GAITS.items()}
+    assert got == {
+        "stand": 4,
+        "trot": 2,
+        "pace": 2,
+        "walk": 3,
+        "trot-run": 0,
+        "bound": 0,
+        "pronk": 0,
+        "gallop": 0,
+    }
+
+
+def test_a_transition_that_would_leave_one_leg_down_gets_another_duration():
+    """Trot → walk over the default 1 s, switched at this instant, schedules a moment with a
+    single leg in stance; the scheduler picks a duration that keeps at least two."""
+    s = GaitScheduler("trot")
+    for _ in range(7000):
+        s.step(None)
+    tau = s.safe_transition_time("walk")
+    assert tau != s.config.default_transition_time
+    s.set_gait("walk", transition_time=tau)
+    assert s.contact_table(800, 0.005).sum(axis=1).min() >= 2
+    default = GaitScheduler("trot")
+    for _ in range(7000):
+        default.step(None)
+    default.set_gait("walk")
+    assert default.contact_table(800, 0.005).sum(axis=1).min() == 1  # what it avoids
+    # Gaits with flight phases need no such care: the default stands.
+    assert s.safe_transition_time("bound") == s.config.default_transition_time

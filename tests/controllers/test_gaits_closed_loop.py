@@ -90,3 +90,14 @@ def test_walking_push_speed_is_checked():
     for bad in (-0.1, math.nan, "fast", True):
         with pytest.raises(ValueError, match="walking_push_speed"):
             LocomotionConfig(walking_push_speed=bad)
+
+
+def test_trot_to_walk_keeps_two_feet_down_through_the_transition():
+    """Switched at this instant with the default 1 s blend, the schedule leaves one leg on
+    the ground for about 0.2 s and the robot falls (measured); the scheduler's choice of
+    transition time keeps it walking."""
+    m = run_flat(
+        RunSpec(gait="trot", speed=0.4, duration=11.0, settle_s=3.0, gait_schedule=((7.0, "walk"),), seed=0)
+    )
+    assert not m.fell and not m.diverged
+    assert m.max_tilt_deg < 10.0

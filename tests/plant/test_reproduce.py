@@ -41,6 +41,7 @@ def test_the_plan_covers_every_experiment():
         "kick/",
         "power/stand",
         "posture/knees-backward",
+        "transition/",
         "posture/yaw",
         "stairs/",
         "rope-stairs/",
