@@ -20,6 +20,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 from numba import njit
 
+from cheetah3_gym.fmath import hypot2
 from cheetah3_gym.params import GRAVITY
 from cheetah3_gym.rotations import roll_pitch_from_quaternion, yaw_from_quaternion  # noqa: F401
 
@@ -43,7 +44,7 @@ def _record_kernel(
         for k in range(3):
             st[_START + k] = position[k]
             st[_LAST + k] = position[k]
-    st[_PATH] += math.hypot(position[0] - st[_LAST], position[1] - st[_LAST + 1])
+    st[_PATH] += hypot2(position[0] - st[_LAST], position[1] - st[_LAST + 1])
     for k in range(3):
         st[_LAST + k] = position[k]
     w, x, y, z = quaternion[0], quaternion[1], quaternion[2], quaternion[3]

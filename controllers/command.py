@@ -31,6 +31,8 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from cheetah3_gym.fmath import hypot2
+
 __all__ = ["CommandConfig", "Reference", "CommandFilter"]
 
 
@@ -193,7 +195,7 @@ def _update_kernel(st, cfg, vx, vy, wz, dt, yaw_est, px, py, out):
     x = st[_PX] + 0.5 * dt * (v0wx + vwx)
     y = st[_PY] + 0.5 * dt * (v0wy + vwy)
     ex, ey = x - px, y - py
-    dist = math.hypot(ex, ey)
+    dist = hypot2(ex, ey)  # Python's math.hypot to the bit
     if dist > cfg[_PERR]:
         k = cfg[_PERR] / dist
         x = px + ex * k
