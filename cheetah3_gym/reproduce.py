@@ -1234,8 +1234,9 @@ def markdown(a: dict) -> str:
     L.append("| case | falls / seeds | mean peak sideways speed, m/s | largest tilt, ° | paper |")
     L.append("|---|---|---|---|---|")
     for k, r in a["kicks"].items():
+        label = k.replace("-tracked", " N, tracked") if r["tracked"] else f"{k} N"
         L.append(
-            f"| {k} N | {r['falls']}/{r['seeds']} | {_fmt(r['peak_lateral_mps'])} | "
+            f"| {label} | {r['falls']}/{r['seeds']} | {_fmt(r['peak_lateral_mps'])} | "
             f"{_fmt(r['max_tilt_deg'], '.1f')} | > 1 m/s within 10° |"
         )
     L.append("")
