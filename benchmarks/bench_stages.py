@@ -75,6 +75,7 @@ def _controller_stages(ctrl):
         (ctrl.gait, "step", "gait scheduler"),
         (locmod, "fit_ground_plane", "ground plane (eq. 16-17)"),
         (ctrl.command_filter, "update", "command filter"),
+        (ctrl.command_filter, "update_trusted", "command filter"),
         (ctrl.command_filter, "trajectory", "MPC reference trajectory"),
         (ctrl.gait, "contact_table", "MPC contact table"),
         (ctrl, "_solve_mpc", "MPC solve (30 Hz)"),
@@ -101,6 +102,7 @@ def _run(seconds, timed, seed=0):
         _patch(mujoco, "mj_step", "mj_step (4-5 per tick)", timer, undo)
         _patch(sim, "_update_reading", "sensors", timer, undo)
         _patch(sim, "_check_divergence", "divergence check", timer, undo)
+        _patch(simmod, "_sense_and_check", "sensors + divergence check, compiled", timer, undo)
     n = int(seconds * 1000)
     t_ctrl = t_sim = 0.0
     boundary = hasattr(locmod, "StackCommand")

@@ -371,7 +371,7 @@ class Simulator:
         if not isinstance(command, LegCommand):
             raise TypeError(f"command is {type(command).__name__}: expected a LegCommand")
         data = command.data
-        if not np.isfinite(data).all():
+        if not _all_finite(data):
             command.validate()
         if self.diverged:
             if self.raise_on_divergence:
@@ -381,12 +381,15 @@ class Simulator:
         if self.link_delay:
             self._cmd.data[:] = self._cmd_delayed.data
             self._cmd_delayed.data[:] = data
+            cmd = self._cmd.data
+        elif self._addr is not None and self.control_log is None:
+            cmd = data  # the compiled loop only reads the command: no copy
         else:
             self._cmd.data[:] = data
+            cmd = self._cmd.data
         self.tick += 1
         target = (self.tick * self._ratio.numerator) // self._ratio.denominator
         m, d = self.model, self.data
-        cmd = self._cmd.data
         ctrl = self._ctrl
         qpos, qvel, act_force = d.qpos, d.qvel, d.actuator_force
         logging = self.control_log is not None
@@ -730,6 +733,15 @@ def _sense_and_check(
     )
     total = warnings[wi] + warnings[wj] + warnings[wk]
     return total != warnings_seen or not vmax < 1e3 or not math.isfinite(qpos[2])
+
+
+@njit(cache=True)
+def _all_finite(a):
+    """No NaN or infinity in ``a`` (any shape)."""
+    for v in a.ravel():
+        if not math.isfinite(v):
+            return False
+    return True
 
 
 @njit(cache=True)

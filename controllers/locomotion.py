@@ -516,7 +516,15 @@ class LocomotionController:
         cfg = self.config
         q, qd = reading.q, reading.qd
         gait = self.gait
-        if self._fast_ok(reading):
+        ok = self._ok_arrays  # the reading's arrays last found good (a simulator reuses them)
+        if (
+            reading.gyro is ok[0]
+            and reading.accel is ok[1]
+            and q is ok[2]
+            and qd is ok[3]
+            and reading.tau is ok[4]
+            and self.estimator.fused_ready
+        ) or self._fast_ok(reading):
             est, ce, n_early, n_late, step, any_planted = self._sense_compiled(reading)
             p_rel, jac = self.kin._p, self.kin._j
             foot_world = self._foot_world
@@ -570,12 +578,15 @@ class LocomotionController:
         stance = gait.control_contact.copy()
 
         # --- 7. ground-force control ----------------------------------------------------
-        com = est.position  # trunk origin = CoM of the controller model (legs are light)
-        r_feet = foot_world - com
+        # The trunk origin is the CoM of the controller model (the legs are light).
         if cfg.controller == "mpc" or (self.recovering and cfg.recover_with_mpc):
-            forces = self._mpc_forces(est, ref, r_feet, stance, roll_d, pitch_d, z_des)
+            forces, masked = self._mpc_forces(est, ref, foot_world, stance, roll_d, pitch_d, z_des)
         else:
-            forces = self._qp_forces(est, ref, r_feet, stance, roll_d, pitch_d, z_des, foot_world)
+            r_feet = foot_world - est.position
+            forces, masked = (
+                self._qp_forces(est, ref, r_feet, stance, roll_d, pitch_d, z_des, foot_world),
+                False,
+            )
         if forces is None:
             return self._safe_stand(reading)
         res = self._residual
@@ -591,6 +602,7 @@ class LocomotionController:
         k = dyn._kin
         tick_commands_kernel(
             forces,
+            masked,
             res.forces,
             res.apex,
             res.torques,
@@ -933,7 +945,9 @@ class LocomotionController:
         assumption, z = 0 for the contact points (stairs are left to the de-weighting)."""
         return self._zero4
 
-    def _mpc_forces(self, est, ref, r_feet, stance, roll_d, pitch_d, z_des):
+    def _mpc_forces(self, est, ref, foot_world, stance, roll_d, pitch_d, z_des):
+        """(forces, masked): the plan's row for now, to be multiplied by the stance flags in
+        the compiled leg stage (``masked``), or the fallback QP's forces (not masked)."""
         cfg = self.config
         mcfg = cfg.mpc
         replan = (
@@ -941,7 +955,9 @@ class LocomotionController:
             or self.tick % cfg.mpc_interval == 0
             or (cfg.replan_on_contact_change and stance.tobytes() != self._last_stance.tobytes())
         )
+        r_feet = None
         if replan:
+            r_feet = foot_world - est.position
             x0 = np.concatenate([est.rpy, est.position, est.omega_world, est.velocity, [GRAVITY]])
             x_ref = self.command_filter.trajectory(mcfg.horizon, mcfg.dt, z_des, roll_d, pitch_d)
             table = self.gait.contact_table(mcfg.horizon, mcfg.dt).astype(float)
@@ -963,19 +979,18 @@ class LocomotionController:
                 self._plan_start = self.tick
             else:
                 d.mpc_failures += 1
-        if self._plan is None:
-            return self._fallback_qp(est, ref, r_feet, stance, roll_d, pitch_d, z_des)
+        if self._plan is None or self.tick - self._plan_start > cfg.max_plan_age:
+            if r_feet is None:
+                r_feet = foot_world - est.position
+            return self._fallback_qp(est, ref, r_feet, stance, roll_d, pitch_d, z_des), False
         age = self.tick - self._plan_start
-        if age > cfg.max_plan_age:
-            return self._fallback_qp(est, ref, r_feet, stance, roll_d, pitch_d, z_des)
         if age >= cfg.mpc_interval:
             self.diagnostics.plan_reuses += 1
             self.diagnostics.force_source = "mpc_reused"
         else:
             self.diagnostics.force_source = "mpc"
         k = min(int(age * self.dt / mcfg.dt), mcfg.horizon - 1)
-        forces = self._plan[k] * stance[:, None]
-        return forces
+        return self._plan[k], True
 
     def _fallback_qp(self, est, ref, r_feet, stance, roll_d, pitch_d, z_des):
         self.diagnostics.qp_fallbacks += 1

@@ -733,6 +733,7 @@ def leg_commands_kernel(
 @njit(cache=True)
 def tick_commands_kernel(
     plan_forces,
+    masked,
     res_forces,
     res_apex,
     res_torques,
@@ -789,7 +790,8 @@ def tick_commands_kernel(
     prm,
     cmd,
 ):
-    """The controller tick after the force plan, in one call: planned forces plus the
+    """The controller tick after the force plan, in one call: planned forces (the MPC
+    plan's row times the stance flags when ``masked``, the QP's as they are) plus the
     residual's on stance feet (``forces_out``), the leg dynamics of eq. (7) for body-frame
     gravity Rᵀ(0, 0, −g) (:func:`_leg_dynamics_update`), late-contact legs (scheduled in
     stance, not in control stance) and their time since the scheduled touchdown, the swing
@@ -798,7 +800,8 @@ def tick_commands_kernel(
     for i in range(4):
         s = 1.0 if stance[i] else 0.0
         for k in range(3):
-            forces_out[i, k] = plan_forces[i, k] + res_forces[i, k] * s
+            f = plan_forces[i, k] * s if masked else plan_forces[i, k]
+            forces_out[i, k] = f + res_forces[i, k] * s
     for k in range(3):
         g_body[k] = -GRAVITY * R[2, k]  # Rᵀ (0, 0, −g)
     _leg_dynamics_update(
