@@ -532,9 +532,8 @@ class LocomotionController:
             yaw = est.rpy[2]
             liftoff = self._liftoff
         else:
-            est, ce, n_early, n_late, step, any_planted, p_rel, jac, foot_world, liftoff = self._sense(
-                reading
-            )
+            sensed = self._sense(reading)
+            est, ce, n_early, n_late, step, any_planted, p_rel, jac, foot_world, liftoff, q, qd = sensed
             R = est.rotation
             yaw = est.rpy[2]
         self._R_prev = R
@@ -834,7 +833,13 @@ class LocomotionController:
         gait = self.gait
         cfg = self.config
         p = self.params
-        q, qd = reading.q, reading.qd
+        q = _float_array_or_none(reading.q, (12,))
+        qd = _float_array_or_none(reading.qd, (12,))
+        for name, value, arr in (("q", reading.q, q), ("qd", reading.qd, qd)):
+            if arr is None:
+                raise ValueError(
+                    f"reading.{name} = {value!r}: expected 12 joint values (legs FR, FL, HR, HL)"
+                )
         p_rel, jac = self.kin.forward(q)
 
         # --- 2. state estimation ------------------------------------------------------------
@@ -930,7 +935,7 @@ class LocomotionController:
             self.touchdown_positions,
             liftoff,
         )
-        return est, ce, n_early, n_late, step, any_planted, p_rel, jac, foot_world, liftoff
+        return est, ce, n_early, n_late, step, any_planted, p_rel, jac, foot_world, liftoff, q, qd
 
     def _foot_trust(self) -> np.ndarray:
         """KF trust per foot: 1 in mid-stance, ramped over the first and last 20 % of the
