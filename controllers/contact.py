@@ -395,6 +395,18 @@ class ContactDetector:
         c = self.config
         return 1.0 / (1.0 / c.prior_variance + 1.0 / c.height_variance + 1.0 / c.force_variance)
 
+    def set_enabled(self, enabled: bool) -> None:
+        """Fuse (True) or pass the schedule through (False, as ``config.enabled=False``)
+        from the next update on; switching back on starts afresh (:meth:`reset`). A
+        detector built with ``enabled=False`` stays off."""
+        on = self._cfg[15] > 0.5
+        want = bool(enabled) and self.config.enabled
+        if want == on:
+            return
+        self._cfg[15] = 1.0 if want else 0.0
+        if want:
+            self.reset()
+
     def reset(self) -> None:
         """Forget ŝ and the hysteresis state; the next update initialises ŝ from x ≥ ½."""
         self._mem[0] = 0.0

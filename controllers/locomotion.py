@@ -95,6 +95,12 @@ class LocomotionConfig:
     """``kalman`` (two-stage estimator, Sec. III-H) or ``ground-truth`` (ablation)."""
     contact_detection: bool = True
     """Probabilistic contact detection (Sec. III-A); off: the schedule is taken as truth."""
+    schedule_only_gaits: tuple = ("bound",)
+    """Gaits run as with ``contact_detection`` off (the schedule taken as truth): the
+    bound's hard touchdowns read as early contacts at speed (57-104 in 14 s at 2.5 m/s) and
+    re-phase its legs, which tripped it on 3 of 4 seeds at 2.5 m/s (roll or pitch past 60°),
+    against 0 of 4 on its schedule alone (largest tilt 20°, steady 2.2 m/s). The trot keeps
+    the events: blind stair climbing needs them (stairs success 86 % with, 64 % without)."""
     knees: str = "forward"
     """Knee direction (paper Fig. 6a): the same controllers either way."""
     gait: str = "trot"
@@ -211,6 +217,9 @@ class LocomotionConfig:
             raise ValueError(f"height = {self.height!r}: expected 0.25–0.6 m")
         if not (isinstance(self.mpc_interval, int) and self.mpc_interval >= 1):
             raise ValueError(f"mpc_interval = {self.mpc_interval!r}: expected an int >= 1")
+        sog = self.schedule_only_gaits
+        if not isinstance(sog, tuple) or any(g not in GAITS for g in sog):
+            raise ValueError(f"schedule_only_gaits = {sog!r}: expected a tuple of gaits from {sorted(GAITS)}")
         w = self.walking_push_speed
         if isinstance(w, bool) or not isinstance(w, (int, float)) or not (math.isfinite(w) and w >= 0.0):
             raise ValueError(f"walking_push_speed = {w!r}: expected a finite number >= 0 m/s (0: off)")
@@ -305,6 +314,7 @@ class LocomotionController:
         self.plane = np.zeros(3)
         self.user_command = (0.0, 0.0, 0.0)
         self.requested_gait = cfg.gait
+        self.contact.set_enabled(self._use_events())
         self._early_prev = np.zeros(4, dtype=bool)
         self._late_prev = np.zeros(4, dtype=bool)
         self._posture_key = None
@@ -392,6 +402,7 @@ class LocomotionController:
         if name not in GAITS:
             raise ValueError(f"gait = {name!r}: expected one of {sorted(GAITS)}")
         self.requested_gait = name
+        self.contact.set_enabled(self._use_events())
         self.recovering = False
         self.gait.set_gait(name, transition_time=self.gait.safe_transition_time(name))
         self.mpc = self._mpc_for(name)
@@ -451,6 +462,11 @@ class LocomotionController:
         if key not in self._mpcs:
             self._mpcs[key] = ConvexMPC(_replace(cfg.mpc, dt=dt, q_weights=tuple(q)), self.params)
         return self._mpcs[key]
+
+    def _use_events(self) -> bool:
+        """The gait scheduler reacts to detected contacts this tick (``contact_detection``
+        on, and the requested gait not in ``schedule_only_gaits``)."""
+        return self.config.contact_detection and self.requested_gait not in self.config.schedule_only_gaits
 
     def _rough(self) -> bool:
         """Careful stair mode: a step was detected recently and the operator asks for a
@@ -800,7 +816,7 @@ class LocomotionController:
             det._prev_sched,
             det._out,
             det._flags,
-            cfg.contact_detection,
+            self._use_events(),
             g.dt,
             g._clock,
             g._fs,
@@ -911,7 +927,7 @@ class LocomotionController:
         ce = self.contact.update_trusted(gait, heights, grf[:, 2])
 
         # --- 4. gait scheduler -------------------------------------------------------------
-        gait.step(ce.contact if cfg.contact_detection else None)
+        gait.step(ce.contact if self._use_events() else None)
         # Contact events in one compiled call: early and late touchdowns counted as
         # rising edges (not ticks); planted feet (in stance and detected in contact) update
         # the foothold memory of the posture plane (eq. 16–18), refit every

@@ -101,3 +101,31 @@ def test_trot_to_walk_keeps_two_feet_down_through_the_transition():
     )
     assert not m.fell and not m.diverged
     assert m.max_tilt_deg < 10.0
+
+
+def test_the_bound_holds_the_hardware_speed_on_its_schedule():
+    """MPC paper: bound at 2.5 m/s. With contact events the bound's hard touchdowns read as
+    early contacts and re-phase its legs (3 of 4 seeds fell, measured); on its schedule
+    alone (``schedule_only_gaits``) it holds."""
+    m = run_flat(RunSpec(gait="bound", speed=2.5, duration=12.0, settle_s=5.0, seed=1))
+    assert not m.fell and not m.diverged
+    assert m.max_tilt_deg < 30.0
+    assert m.mean_speed_mps > 1.8
+
+
+def test_schedule_only_gaits_is_checked_and_switches_the_detector():
+    from controllers.locomotion import LocomotionConfig, LocomotionController
+
+    with pytest.raises(ValueError, match="schedule_only_gaits"):
+        LocomotionConfig(schedule_only_gaits=("canter",))
+    with pytest.raises(ValueError, match="schedule_only_gaits"):
+        LocomotionConfig(schedule_only_gaits=["bound"])
+    ctrl = LocomotionController(LocomotionConfig(gait="trot"))
+    assert ctrl._use_events() and ctrl.contact._cfg[15] == 1.0
+    ctrl._set_gait("bound")
+    assert not ctrl._use_events() and ctrl.contact._cfg[15] == 0.0
+    ctrl._set_gait("trot")
+    assert ctrl._use_events() and ctrl.contact._cfg[15] == 1.0
+    off = LocomotionController(LocomotionConfig(gait="trot", contact_detection=False))
+    off._set_gait("trot")
+    assert off.contact._cfg[15] == 0.0  # built off, stays off
