@@ -100,8 +100,8 @@ class LocomotionConfig:
     bound's hard touchdowns read as early contacts at speed (57-104 in 14 s at 2.5 m/s) and
     re-phase its legs, which tripped it on 3 of 4 seeds at 2.5 m/s (roll or pitch past 60°),
     against 0 of 4 on its schedule alone (largest tilt 20°; 2.55 m/s steady in the report's
-    gait table). The trot keeps
-    the events: blind stair climbing needs them (stairs success 86 % with, 64 % without)."""
+    gait table). The trot keeps the events: blind stair climbing needs them (v1 stairs
+    success 86 % with, 64 % without)."""
     knees: str = "forward"
     """Knee direction (paper Fig. 6a): the same controllers either way."""
     gait: str = "trot"
