@@ -461,6 +461,10 @@ class ContactDetector:
         if bad:
             k = bad - 1
             raise ValueError(f"{_ARG_NAMES[k]} = {args[k]!r}: expected {_ARG_EXPECT[k]} (no NaN or inf)")
+        return self.estimate()
+
+    def estimate(self) -> ContactEstimate:
+        """The last update's :class:`ContactEstimate` (fresh arrays)."""
         o = self._out.copy()
         b = self._flags.copy()
         return ContactEstimate(o[0], b[0], b[1], b[2], o[1], o[2], o[3])
@@ -487,9 +491,7 @@ class ContactDetector:
         )
         if bad:
             return self.update_from_scheduler(scheduler, foot_height, normal_force)
-        o = self._out.copy()
-        b = self._flags.copy()
-        return ContactEstimate(o[0], b[0], b[1], b[2], o[1], o[2], o[3])
+        return self.estimate()
 
     def update_from_scheduler(
         self, scheduler, foot_height: np.ndarray, normal_force: np.ndarray

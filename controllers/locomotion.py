@@ -56,7 +56,6 @@ from controllers.command import CommandConfig, CommandFilter
 from controllers.contact import (
     ContactDetector,
     ContactDetectorConfig,
-    ContactEstimate,
     _forces_kernel,
     _fuse_kernel,
     estimate_foot_forces,
@@ -840,9 +839,7 @@ class LocomotionController:
             estimate_foot_forces(kin._j, reading.tau, est.rotation)
         if bad == 2:  # non-finite heights or forces: the checked fusion gives the error
             det.update_from_scheduler(g, self._heights, self._grf[:, 2])
-        o_, b_ = det._out.copy(), det._flags.copy()
-        ce = ContactEstimate(o_[0], b_[0], b_[1], b_[2], o_[1], o_[2], o_[3])
-        return est, ce, n_early, n_late, step, any_planted
+        return est, det.estimate(), n_early, n_late, step, any_planted
 
     def _sense(self, reading: SensorReading):
         """Stages 2-4 in checked Python form (the ground-truth estimator, the first ticks
