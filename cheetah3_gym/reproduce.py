@@ -27,7 +27,8 @@ Experiments (``Settings`` gives their sizes; ``--quick`` uses fewer points and s
 * **Sec. IV-C, Fig. 7**: blind stairs (``Cheetah3/Stairs-v0`` defaults) over seeds with a
   strip of frames; rope pulls on the stairs (``Cheetah3/RopePull-v0``, ``terrain="stairs"``).
 * **Fig. 6**: postures with the same controllers: knees backward while trotting, an
-  exaggerated yaw of the trunk over planted feet.
+  exaggerated yaw of the trunk over planted feet, commanded roll and pitch poses, and a
+  leg turned fully above the body while the other three balance (``controllers.limb``).
 * **Sec. III-A, III-H**: perception, per gait and on the stairs
   (``cheetah3_gym.perception``).
 
@@ -364,6 +365,126 @@ def exp_flat(
     }
 
 
+#: Fig. 6c: the front-right leg's joint-space path above the body (ab/ad, hip, knee in rad,
+#: knees-forward convention: hip 0 points the thigh down, −π straight up), seconds per
+#: waypoint. Foot up under the body, leg forward, leg straight up above the trunk, knee
+#: bent backward with the ab/ad out, knee bent forward, and down again (then back to the
+#: standing angles and into the contact set).
+FIG6C_WAYPOINTS = (
+    (0.0, -0.9, 2.2),
+    (0.0, -2.2, 1.2),
+    (0.0, -3.0, 0.3),
+    (0.3, -3.0, -1.4),
+    (0.0, -3.0, 1.4),
+    (0.0, -1.2, 1.8),
+)
+FIG6C_DURATIONS = (0.6, 0.8, 0.8, 0.8, 0.8, 0.9)
+
+#: Fig. 6b: commanded standing poses, (roll rad, pitch rad, height offset m).
+FIG6B_POSES = {"roll": (0.4, 0.0, 0.0), "pitch-down": (0.0, 0.35, -0.08)}
+
+
+def exp_stand(
+    seed: int = 0,
+    pose: tuple = (0.0, 0.0, 0.0),
+    limb: bool = False,
+    start: float = 2.5,
+    hold_s: float = 2.0,
+    frames_at=(),
+) -> dict:
+    """A standing manoeuvre on the balance QP (paper Fig. 6b, 6c; ``controllers.limb``): a
+    commanded body ``pose`` or the :data:`FIG6C_WAYPOINTS` limb motion of the front-right
+    leg, started at ``start`` s. Reports the tilt and height reached (true state), the
+    free leg's joint tracking and whether it came back into the contact set."""
+    from cheetah3_gym.metrics import roll_pitch_from_quaternion
+    from cheetah3_gym.runner import RunSpec, make_env, tap_stack, warm_up
+    from controllers.limb import LimbMotion
+
+    motion = LimbMotion("FR", FIG6C_WAYPOINTS, FIG6C_DURATIONS) if limb else None
+    t_move = motion.duration if motion else max(abs(pose[0]), abs(pose[1])) / 0.4 + abs(pose[2]) / 0.1
+    duration = start + t_move + hold_s
+    env = make_env(RunSpec(controller="qp", gait="stand", speed=0.0, duration=duration, seed=seed))
+    holder = _Sampler(0.0, frames_at=frames_at, frame_size=(480, 640))
+    sim = stack = None  # the env's, after its reset
+    tr: dict = {"t": [], "roll": [], "pitch": [], "z": [], "free": [], "q": [], "q_des": []}
+
+    def observe(reading, out) -> None:
+        d = sim.data
+        r, p = roll_pitch_from_quaternion(d.qpos[3:7])
+        tr["t"].append(sim.time)
+        tr["roll"].append(r)
+        tr["pitch"].append(p)
+        tr["z"].append(float(d.qpos[2]))
+        run = stack.limb
+        free = run is not None and not run.in_stance
+        tr["free"].append(free)
+        tr["q"].append(d.qpos[7:10].copy())
+        tr["q_des"].append(run.q_des.copy() if free else np.full(3, np.nan))
+        if holder.frames_at and sim.time >= holder.frames_at[0] - 1e-9:
+            holder.frames_at.pop(0)
+            holder.frames.append(_render(sim, holder)[40:340, 100:540].copy())  # the robot, close up
+
+    fell = False
+    try:
+        warm_up(env, seed, quiet=True)
+        env.reset(seed=seed)
+        sim, stack = env.sim, env.controller
+        tap_stack(env, observe)
+        started = False
+        for _ in range(int(round(duration * env.policy_rate))):
+            if not started and sim.time >= start - 1e-9:
+                if motion is not None:
+                    stack.start_limb_motion(motion)
+                else:
+                    stack.set_body_pose(*pose)
+                started = True
+            _, _, terminated, _, _ = env.step(None)
+            if terminated:
+                fell = True
+                break
+        diag = stack.diagnostics
+        qp_failures, fallbacks = diag.qp_failures, diag.stand_fallbacks
+        finished = stack.limb is None
+    finally:
+        if holder._renderer is not None:
+            holder._renderer.close()
+        env.close()
+    t = np.asarray(tr["t"])
+    roll, pitch, z = (np.degrees(tr["roll"]), np.degrees(tr["pitch"]), np.asarray(tr["z"]))
+    after = t >= start
+    last = t >= t[-1] - 0.5
+    out = {
+        "fell": fell,
+        "qp_failures": qp_failures,
+        "stand_fallbacks": fallbacks,
+        "command": list(pose),
+        "final_roll_deg": float(roll[last].mean()),
+        "final_pitch_deg": float(pitch[last].mean()),
+        "final_height_m": float(z[last].mean()),
+        "start_height_m": float(z[t < start][-1]) if (t < start).any() else float("nan"),
+        "max_tilt_deg": float(np.max(np.maximum(abs(roll[after]), abs(pitch[after]))))
+        if after.any()
+        else 0.0,
+        "frames": holder.frames,
+    }
+    if motion is not None:
+        free = np.asarray(tr["free"])
+        q, qd = np.asarray(tr["q"]), np.asarray(tr["q_des"])
+        err = np.abs(q[free] - qd[free]) if free.any() else np.zeros((1, 3))
+        out.update(
+            finished=finished,
+            free_s=float(free.sum() * sim.control_dt),
+            highest_hip_rad=float(q[free, 1].min()) if free.any() else float("nan"),
+            knee_range_rad=[float(q[free, 2].min()), float(q[free, 2].max())] if free.any() else [],
+            joint_rms_error_rad=float(np.sqrt(np.mean(err**2))),
+            joint_max_error_rad=float(err.max()),
+            max_tilt_free_deg=float(np.max(np.maximum(abs(roll[free]), abs(pitch[free]))))
+            if free.any()
+            else 0.0,
+        )
+    return out
+
+
 def exp_task(
     task: str, seed: int, frames_every_s: float = 0.0, max_steps: int | None = None, **task_kwargs
 ) -> dict:
@@ -618,6 +739,23 @@ def plan(s: Settings) -> list[tuple[str, str, dict]]:
             ),
         )
     )
+    # Fig. 6b/6c: standing manoeuvres on the balance QP (controllers.limb).
+    wp_t = 2.5 + 1.0 + np.cumsum(FIG6C_DURATIONS)  # start + CoM shift + each waypoint reached
+    jobs.append(
+        (
+            "posture/legs-above",
+            "exp_stand",
+            dict(limb=True, frames_at=tuple(float(t) for t in wp_t[1:5]) if f else ()),
+        )
+    )
+    for name, pose in FIG6B_POSES.items():
+        jobs.append(
+            (
+                f"posture/{name}",
+                "exp_stand",
+                dict(pose=pose, hold_s=2.0 if s.name != "smoke" else 0.5, frames_at=(5.0,) if f else ()),
+            )
+        )
     for seed in range(s.stairs_seeds):
         jobs.append(
             (
@@ -812,6 +950,12 @@ def analyse(s: Settings, results: dict, params=None) -> dict:
             "perception": _mean_dicts([r["perception"] for r in recs]),
             "pulls": [r["metrics"].get("pulls") for r in recs],
         }
+    # Fig. 6b/6c: standing manoeuvres -------------------------------------------------
+    out["stand_moves"] = {
+        k.split("/", 1)[1]: {kk: v for kk, v in r.items() if kk != "frames"}
+        for k, r in results.items()
+        if k.startswith("posture/") and "fell" in r
+    }
     # Perception per gait (the lowest rung of each ladder, the steadiest run) -----------
     perc = {}
     for gait in s.ladders:
@@ -863,6 +1007,7 @@ FIGURES = (
     "gait_speeds.png",
     "stairs_strip.png",
     "postures.png",
+    "limb_motion.png",
     "perception.png",
 )
 
@@ -979,6 +1124,16 @@ def write_figures(a: dict, results: dict, figdir: str) -> list[str]:
         "knees backward, trotting 1 m/s | trunk yawed over planted feet",
     )
     written.append("postures.png")
+    limb = (results.get("posture/legs-above", {}).get("frames") or [])[:4]
+    poses = [(results.get(f"posture/{n}", {}).get("frames") or [None])[0] for n in FIG6B_POSES]
+    _strip(
+        plt,
+        limb + [p for p in poses if p is not None],
+        os.path.join(figdir, "limb_motion.png"),
+        "front-right leg forward, straight up above the trunk, knee backward, knee forward "
+        "(Fig. 6c) | roll 0.4 rad, pitch 0.35 rad lowered 8 cm (Fig. 6b)",
+    )
+    written.append("limb_motion.png")
 
     # Perception.
     perc = a["perception"]
@@ -1287,10 +1442,49 @@ def markdown(a: dict) -> str:
     L.append(
         "Knees backward: the same controllers trot with the knees pointing backward (Fig. 6a). "
         "Exaggerated yaw: the trunk turned over planted feet by a yaw-rate command in the "
-        "standing gait (Fig. 6b). Not reproduced: the legs above the body (Fig. 6c) and a "
-        "commanded roll posture, which need a joint-space or body-pose command the reference "
-        "stack does not have.\n"
+        "standing gait (Fig. 6b).\n"
     )
+    L.append("![limb motion](figures/limb_motion.png)\n")
+    sm = a.get("stand_moves", {})
+    L.append(
+        "Standing manoeuvres on the balance QP (Sec. III-C) with the blind estimator "
+        "(``controllers.limb``). A commanded body pose (Fig. 6b: ``set_body_pose``) offsets "
+        "the QP's desired orientation and height, rate-limited. A free leg (Fig. 6c: "
+        "``start_limb_motion``): the support polygon of eq. (10)–(15) first slides the CoM "
+        "onto the other three feet, then the front-right leg leaves the contact set and "
+        "follows joint-space waypoints, fully above the body, the hip being continuous and "
+        "the knee turning both ways, and comes back into the contact set. The paper gives "
+        "photographs, not numbers; the table states what the simulation reached (true state).\n"
+    )
+    L.append("| manoeuvre | commanded | reached | ratio | largest tilt, ° | fell |")
+    L.append("|---|---|---|---|---|---|")
+    for name in FIG6B_POSES:
+        r = sm.get(name)
+        if not r:
+            continue
+        roll_c, pitch_c, dz = (math.degrees(r["command"][0]), math.degrees(r["command"][1]), r["command"][2])
+        if roll_c:
+            cmd, got, ratio = (
+                f"roll {roll_c:.1f}°",
+                f"{r['final_roll_deg']:.1f}°",
+                r["final_roll_deg"] / roll_c,
+            )
+        else:
+            cmd = f"pitch {pitch_c:.1f}°, height {dz * 100:+.0f} cm"
+            got = f"{r['final_pitch_deg']:.1f}°, {(r['final_height_m'] - r['start_height_m']) * 100:+.1f} cm"
+            ratio = r["final_pitch_deg"] / pitch_c
+        L.append(f"| pose `{name}` | {cmd} | {got} | {ratio:.2f} | {r['max_tilt_deg']:.1f} | {r['fell']} |")
+    r = sm.get("legs-above")
+    if r:
+        L.append(
+            f"| front-right leg above the body | hip −3.0 rad, knee −1.4 to 2.2 rad | hip "
+            f"{r['highest_hip_rad']:.2f} rad, knee {r['knee_range_rad'][0]:.2f} to "
+            f"{r['knee_range_rad'][1]:.2f} rad; joint error RMS {r['joint_rms_error_rad']:.3f}, "
+            f"max {r['joint_max_error_rad']:.3f} rad; {r['free_s']:.1f} s on three legs; "
+            f"{'back on four legs' if r['finished'] else 'not back on four legs'} | – | "
+            f"{r['max_tilt_deg']:.1f} | {r['fell']} |"
+        )
+    L.append("")
     # Perception
     L.append("## Sec. III-A, III-H: blind perception\n")
     L.append("![perception](figures/perception.png)\n")

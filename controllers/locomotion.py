@@ -74,6 +74,7 @@ from controllers.gait import GAITS, GaitScheduler
 from controllers.gait import _advance as _gait_advance
 from controllers.gait import _outputs as _gait_outputs
 from controllers.interface import ZERO_RESIDUAL, Diagnostics, Residual, StackCommand, StackOutput
+from controllers.limb import BodyPose, LimbMotion, LimbMotionRun
 from controllers.posture import fit_ground_plane, plane_posture
 from controllers.support_polygon import SupportPolygon, SupportPolygonConfig
 from controllers.swing import LegDynamics, SwingConfig, leg_command_constants, tick_commands_kernel
@@ -314,6 +315,7 @@ class LocomotionController:
         self.plane = np.zeros(3)
         self.user_command = (0.0, 0.0, 0.0)
         self.requested_gait = cfg.gait
+        self.limb: LimbMotionRun | None = None
         self.contact.set_enabled(self._use_events())
         self._early_prev = np.zeros(4, dtype=bool)
         self._late_prev = np.zeros(4, dtype=bool)
@@ -327,6 +329,12 @@ class LocomotionController:
         self._command_gait = None
         self._R_prev[:] = np.eye(3)
         self.posture_des = (0.0, 0.0)
+        self._posture_eff = (0.0, 0.0)  # posture_des plus the body pose: what is tracked
+        self.body_pose = BodyPose()
+        self._pose = np.zeros(3)  # current roll, pitch, height offsets of the body pose
+        self._pose_active = False
+        self._limb_control = np.ones(4, dtype=bool)
+        self._limb_foothold = np.zeros(3)
         self.swing_start[:] = 0.0
         self._plan_start = 0
         self.reference = None
@@ -401,6 +409,15 @@ class LocomotionController:
     def _set_gait(self, name: str) -> None:
         if name not in GAITS:
             raise ValueError(f"gait = {name!r}: expected one of {sorted(GAITS)}")
+        if self.limb is not None and name != self.requested_gait:
+            raise ValueError(
+                f"gait = {name!r}: a limb motion of leg {self.limb.motion.leg} is running "
+                f"(until {self.limb.motion.duration:.2f} s after its start); switch gaits after it"
+            )
+        if not GAITS[name].is_standing and self._pose_active:
+            self.body_pose = BodyPose(  # walking: the pose offsets return to zero at their rates
+                roll_rate=self.body_pose.roll_rate, height_rate=self.body_pose.height_rate
+            )
         self.requested_gait = name
         self.contact.set_enabled(self._use_events())
         self.recovering = False
@@ -427,7 +444,9 @@ class LocomotionController:
         if not cfg.step_to_recover:
             return
         dv = math.hypot(est.velocity[0] - ref.velocity_world[0], est.velocity[1] - ref.velocity_world[1])
-        tilt = max(abs(est.rpy[0] - self.posture_des[0]), abs(est.rpy[1] - self.posture_des[1]))
+        if self.limb is not None:
+            return  # the manoeuvre's CoM shift is not a push
+        tilt = max(abs(est.rpy[0] - self._posture_eff[0]), abs(est.rpy[1] - self._posture_eff[1]))
         if not self.recovering:
             if dv > cfg.recover_speed or tilt > cfg.recover_tilt:
                 self.recovering = True
@@ -465,8 +484,66 @@ class LocomotionController:
 
     def _use_events(self) -> bool:
         """The gait scheduler reacts to detected contacts this tick (``contact_detection``
-        on, and the requested gait not in ``schedule_only_gaits``)."""
-        return self.config.contact_detection and self.requested_gait not in self.config.schedule_only_gaits
+        on, the requested gait not in ``schedule_only_gaits``, and no limb motion running)."""
+        return (
+            self.config.contact_detection
+            and self.requested_gait not in self.config.schedule_only_gaits
+            and self.limb is None
+        )
+
+    # Standing manoeuvres (paper Fig. 6b, 6c; ``controllers.limb``) --------------------
+    def set_body_pose(self, roll: float = 0.0, pitch: float = 0.0, height: float = 0.0, **rates) -> None:
+        """Offsets of the standing posture (Fig. 6b): roll and pitch (rad) added to the
+        desired orientation and ``height`` (m) to the desired CoM height, approached at
+        :class:`~controllers.limb.BodyPose`'s rates. Only in a standing gait (a walking
+        gait's posture is the terrain's, eq. 16–18); a later switch to a walking gait returns
+        the offsets to zero."""
+        pose = BodyPose(roll, pitch, height, **rates)
+        if not GAITS[self.requested_gait].is_standing:
+            raise ValueError(
+                f"gait = {self.requested_gait!r}: a body pose needs a standing gait "
+                f"(one of {sorted(n for n, g in GAITS.items() if g.is_standing)})"
+            )
+        self.body_pose = pose
+        self._pose_active = True
+
+    def start_limb_motion(self, motion: LimbMotion) -> None:
+        """Begin ``motion`` now (Fig. 6c): its leg leaves the contact set after the CoM shift,
+        follows the waypoints and comes back (see ``controllers.limb``). Needs a standing
+        gait, no other limb motion and no push recovery running, and a first tick done."""
+        if not isinstance(motion, LimbMotion):
+            raise ValueError(f"motion = {motion!r}: expected a controllers.limb.LimbMotion")
+        if not GAITS[self.requested_gait].is_standing:
+            raise ValueError(f"gait = {self.requested_gait!r}: a limb motion needs a standing gait")
+        if self.limb is not None:
+            raise ValueError(f"a limb motion of leg {self.limb.motion.leg} is already running")
+        if self.recovering:
+            raise ValueError("a push recovery is running: start the limb motion after it")
+        if self.estimate is None:
+            raise ValueError("no tick has run yet: step the controller once before a limb motion")
+        i = motion.leg_index
+        q = self.stand_angles.reshape(4, 3)[i]
+        self.limb = LimbMotionRun(motion, q, q, self.dt)
+        self._plan = None
+        self.contact.set_enabled(self._use_events())
+
+    def _limb_tick(self, q) -> None:
+        """Advance the limb motion one tick, or end it."""
+        limb = self.limb
+        g = self.gait
+        limb.advance(np.asarray(q, dtype=float).reshape(4, 3)[limb.leg], g.phase, g.scheduled_contact)
+        if limb.done:
+            self.limb = None
+            self._plan = None  # the MPC (if configured) re-plans from the three-leg stand
+            self._limb_control[:] = True
+            self.contact.set_enabled(self._use_events())
+            return
+        self._limb_control[:] = True
+        self._limb_control[limb.leg] = limb.in_stance
+        if limb.in_stance:
+            self._limb_foothold[:] = self.touchdown_positions[limb.leg]
+        else:  # the contact events took the free foot as planted: keep its last foothold
+            self.touchdown_positions[limb.leg] = self._limb_foothold
 
     def _rough(self) -> bool:
         """Careful stair mode: a step was detected recently and the operator asks for a
@@ -563,6 +640,8 @@ class LocomotionController:
             if self.tick >= self._rough_until:
                 self.diagnostics.steps_detected += 1
             self._rough_until = self.tick + int(cfg.rough_hold / self.dt)
+        if self.limb is not None:  # before the plane refit: a free foot is no foothold
+            self._limb_tick(q)
         a0, a1, a2 = self.plane  # z_ground below uses the plane before this tick's refit
         if any_planted and self.tick % cfg.plane_interval == 0:
             self.plane = fit_ground_plane(self.touchdown_positions)
@@ -589,12 +668,23 @@ class LocomotionController:
         roll_d, pitch_d = self.posture_des
         z_ground = float(a0 + a1 * est.position[0] + a2 * est.position[1])
         z_des = z_ground + (cfg.rough_height if self._rough() else cfg.height)
+        if self._pose_active:  # commanded standing pose (Fig. 6b), rate-limited
+            pose = self._pose
+            self.body_pose.step_toward(pose, self.dt)
+            roll_d, pitch_d, z_des = roll_d + pose[0], pitch_d + pose[1], z_des + pose[2]
+            bp = self.body_pose
+            self._pose_active = bool(pose.any() or bp.roll or bp.pitch or bp.height)
+        self._posture_eff = (roll_d, pitch_d)
+        limb = self.limb
         self._push_recovery(est, ref)
         stance = gait.control_contact.copy()
+        if limb is not None:
+            stance[limb.leg] = limb.in_stance
 
         # --- 7. ground-force control ----------------------------------------------------
-        # The trunk origin is the CoM of the controller model (the legs are light).
-        if cfg.controller == "mpc" or (self.recovering and cfg.recover_with_mpc):
+        # The trunk origin is the CoM of the controller model (the legs are light). A limb
+        # motion balances on the balance QP (Sec. III-C), the paper's standing controller.
+        if limb is None and (cfg.controller == "mpc" or (self.recovering and cfg.recover_with_mpc)):
             forces, masked = self._mpc_forces(est, ref, foot_world, stance, roll_d, pitch_d, z_des)
         else:
             r_feet = foot_world - est.position
@@ -674,6 +764,13 @@ class LocomotionController:
             self._leg_constants,
             cmd.data,
         )
+        if limb is not None and not limb.in_stance:  # the free leg: joint PD on its path (eq. 8)
+            i = limb.leg
+            cmd.data[:, i, :] = 0.0
+            cmd.q_des[i] = limb.q_des
+            cmd.qd_des[i] = limb.qd_des
+            cmd.kp_joint[i] = limb.motion.kp_joint
+            cmd.kd_joint[i] = limb.motion.kd_joint
         self._last_stance = stance
         self.tick += 1
         return cmd
@@ -734,7 +831,7 @@ class LocomotionController:
             kin._j,
             g.gait.is_standing,
             g.scheduled_contact,
-            g.control_contact,
+            g.control_contact if self.limb is None else g.control_contact & self._limb_control,
             g.phase,
             self._trust,
             self._R_prev,
@@ -956,7 +1053,8 @@ class LocomotionController:
         stance (MIT code), 0 in swing."""
         g = self.gait
         trust = self._trust
-        _foot_trust_kernel(g.gait.is_standing, g.scheduled_contact, g.control_contact, g.phase, trust)
+        control = g.control_contact if self.limb is None else g.control_contact & self._limb_control
+        _foot_trust_kernel(g.gait.is_standing, g.scheduled_contact, control, g.phase, trust)
         return trust
 
     def _contact_heights(self) -> np.ndarray:
@@ -1019,7 +1117,11 @@ class LocomotionController:
 
     def _qp_forces(self, est, ref, r_feet, stance, roll_d, pitch_d, z_des, foot_world):
         gait = self.gait
-        com_xy = self._polygon.update(foot_world, gait.phase, gait.scheduled_contact)  # eq. (10)-(15)
+        limb = self.limb
+        if limb is None:
+            com_xy = self._polygon.update(foot_world, gait.phase, gait.scheduled_contact)  # eq. (10)-(15)
+        else:  # the free leg as the polygon sees it (controllers.limb)
+            com_xy = self._polygon.update(foot_world, limb.poly_phase, limb.poly_scheduled)
         # The support polygon sets the CoM target in the direction of travel only when the
         # robot is not commanded to move; with a velocity command, the reference position
         # leads and the polygon biases it (paper Sec. III-F).

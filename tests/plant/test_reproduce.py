@@ -43,6 +43,9 @@ def test_the_plan_covers_every_experiment():
         "posture/knees-backward",
         "transition/",
         "posture/yaw",
+        "posture/legs-above",
+        "posture/roll",
+        "posture/pitch-down",
         "stairs/",
         "rope-stairs/",
     ):
@@ -85,6 +88,10 @@ def test_the_report_has_every_figure_and_table(tmp_path):
     for name, pc in a["perception"].items():
         assert math.isfinite(pc["velocity_rmse_mps"]) and pc["velocity_rmse_mps"] < 0.3, name
     assert a["power_budget"]["stand"]["copper_w"][2] > 100.0  # the knees hold the stand
+    # Fig. 6b/6c: the poses and the leg above the body, reached and tabled.
+    legs = a["stand_moves"]["legs-above"]
+    assert legs["finished"] and not legs["fell"] and legs["highest_hip_rad"] < -2.9
+    assert "| front-right leg above the body |" in md and "| pose `roll` |" in md
 
 
 def test_bad_workers_are_refused():
