@@ -42,6 +42,8 @@ class RunSpec:
     """(time s, gait) switches during the run, e.g. ((6, "bound"), (12, "trot"))."""
     ramp_s: float = 1.0
     """Stand still this long, then ramp the command up over the next ``ramp_s``."""
+    height: float | None = None
+    """``LocomotionConfig.height``, the nominal trunk height, m (None: the tasks' 0.45)."""
     settle_s: float = 3.0
     sensor_noise: bool = True
     video: str | None = None
@@ -77,6 +79,7 @@ def make_env(spec: RunSpec, render_mode: str | None = None):
         contact_detection=spec.contact_detection,
         mpc=replace(base.mpc, solver=spec.mpc_solver),
         walking_push_speed=spec.walking_push_speed,
+        height=base.height if spec.height is None else spec.height,
     )
     kw = dict(
         controller=spec.controller,

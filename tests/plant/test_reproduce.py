@@ -44,6 +44,7 @@ def test_the_plan_covers_every_experiment():
         "transition/",
         "posture/yaw",
         "posture/legs-above",
+        "stance-height/",
         "posture/roll",
         "posture/pitch-down",
         "stairs/",
@@ -88,6 +89,12 @@ def test_the_report_has_every_figure_and_table(tmp_path):
     for name, pc in a["perception"].items():
         assert math.isfinite(pc["velocity_rmse_mps"]) and pc["velocity_rmse_mps"] < 0.3, name
     assert a["power_budget"]["stand"]["copper_w"][2] > 100.0  # the knees hold the stand
+    # The stance-height sweep: the same trot standing taller costs less (knee copper loss).
+    sh = a["stance_height"]
+    low, high = sh["0.45"]["1.0"], sh["0.55"]["1.0"]
+    assert not low["fell"] and not high["fell"]
+    assert high["power_w"] < 0.9 * low["power_w"] and high["copper_w"] < low["copper_w"]
+    assert "### Stance height" in md
     # Fig. 6b/6c: the poses and the leg above the body, reached and tabled.
     legs = a["stand_moves"]["legs-above"]
     assert legs["finished"] and not legs["fell"] and legs["highest_hip_rad"] < -2.9
