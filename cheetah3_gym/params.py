@@ -30,6 +30,14 @@ Derived: with the foot under the hip the hip's moment arm is zero and the knee c
 leg's 110 N alone, 110 N · l1 · 0.775 = 29.1 N·m at the joint, 3.30 N·m at the motor, so
 standing costs 4 × 46 W = 184 W of copper loss (power model below); at 70 % extension it
 would be 156 W (knee torque ∝ √(1 − e²)).
+
+The stance height is the largest term in the trot's cost of transport. The paper does not
+state the height of its treadmill runs, so 0.45 m stays (the tasks' trot must not move), and
+``cheetah3 reproduce`` sweeps it with the same motion model and power model, only
+``LocomotionConfig.height`` changed: the MPC trot's CoT at 1.5 / 2.0 m/s is 0.71 / 1.16 at
+0.45 m, 0.62 / 0.73 at 0.50 m, 0.53 / 0.51 at 0.55 m and 0.47 / 0.45 at 0.58 m (85 %
+extension), the paper's lowest trot CoT 0.45 (``benchmarks/reproduce/report.md``, "Stance
+height").
 """
 
 from __future__ import annotations
