@@ -47,7 +47,20 @@ PUSH_MAX_N = 1000.0
 far past what any gait recovers from (a larger one only throws the robot)."""
 PUSH_DURATION_S = 0.2
 
-FLAT_ONLY = ("lateral", "yaw_rate", "push", "push_time", "gait_switch", "mpc_solver")
+FLAT_ONLY = (
+    "lateral",
+    "yaw_rate",
+    "push",
+    "push_time",
+    "gait_switch",
+    "mpc_solver",
+    "stance_height",
+    "pose",
+    "lift_leg",
+)
+
+#: s after the start of a flat run when ``--pose`` or ``--lift-leg`` begins.
+MANOEUVRE_TIME_S = 2.5
 
 #: Task keywords reachable as options: name → (kind, help). Kinds: float, int, range (two
 #: numbers), floats (one or more), or a tuple of choices.
@@ -284,6 +297,29 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help="gait changes while running, e.g. 6:bound,12:trot (times within --duration)",
     )
     f.add_argument(
+        "--stance-height",
+        type=_number,
+        default=None,
+        metavar="M",
+        help="nominal trunk height, m, within [0.25, 0.6] (default 0.45, the tasks'; the report's "
+        "stance-height sweep of the trot's power)",
+    )
+    f.add_argument(
+        "--pose",
+        type=_numbers(3),
+        default=None,
+        metavar="ROLL,PITCH,HEIGHT",
+        help=f"--gait stand: a body pose (rad, rad, m offsets, |roll|, |pitch| <= 0.5, |height| <= "
+        f"0.15) commanded {MANOEUVRE_TIME_S:g} s into the run (paper Fig. 6b)",
+    )
+    f.add_argument(
+        "--lift-leg",
+        default=None,
+        choices=("FR", "FL", "HR", "HL"),
+        help=f"--gait stand: turn this leg fully above the body on three legs and back, from "
+        f"{MANOEUVRE_TIME_S:g} s into the run (paper Fig. 6c; about 10 s)",
+    )
+    f.add_argument(
         "--mpc-solver",
         default=None,
         choices=("active_set", "osqp"),
@@ -456,6 +492,50 @@ def _run_flat(args) -> int:
             raise CommandError(
                 f"--gait-switch {t:g}:{name}: expected a time within the run (--duration {duration:g} s)"
             )
+    if args.pose is not None or args.lift_leg is not None:
+        from controllers.gait import GAITS
+
+        flag = "--pose" if args.pose is not None else "--lift-leg"
+        if args.pose is not None and args.lift_leg is not None:
+            raise CommandError("--pose and --lift-leg together: expected one standing manoeuvre per run")
+        if not GAITS[args.gait].is_standing:
+            raise CommandError(f"{flag} needs --gait stand (got --gait {args.gait})")
+        if args.speed is None:
+            speed = 0.0
+        if speed or lateral or yaw_rate:
+            raise CommandError(f"{flag} is a standing manoeuvre: expected --speed 0 (no walking command)")
+        if args.lift_leg is not None:
+            from controllers.limb import leg_above_body
+
+            need = MANOEUVRE_TIME_S + leg_above_body(args.lift_leg).duration
+            if args.duration is None:
+                duration = math.ceil(need + 1.0)
+            elif duration < need:
+                raise CommandError(
+                    f"--duration {duration:g}: --lift-leg {args.lift_leg} runs from "
+                    f"{MANOEUVRE_TIME_S:g} s to {need:.1f} s; expected --duration {math.ceil(need):g} or more"
+                )
+        elif duration <= MANOEUVRE_TIME_S:
+            raise CommandError(
+                f"--duration {duration:g}: --pose is commanded at {MANOEUVRE_TIME_S:g} s; "
+                "expected a longer run"
+            )
+    if args.stance_height is not None:
+        from controllers.locomotion import LocomotionConfig
+
+        try:
+            LocomotionConfig(height=args.stance_height)
+        except ValueError:
+            raise CommandError(
+                f"--stance-height {args.stance_height:g}: expected a trunk height within [0.25, 0.6] m"
+            ) from None
+    if args.pose is not None:
+        from controllers.limb import BodyPose
+
+        try:
+            BodyPose(*args.pose)
+        except ValueError as exc:
+            raise CommandError(f"--pose {','.join(f'{v:g}' for v in args.pose)}: {exc}") from None
     spec = RunSpec(
         controller=args.controller,
         gait=args.gait,
@@ -474,6 +554,10 @@ def _run_flat(args) -> int:
         sensor_noise=not args.no_noise,
         video=args.video,
         progress=not args.json and sys.stderr.isatty(),
+        height=args.stance_height,
+        body_pose=args.pose,
+        lift_leg=args.lift_leg,
+        manoeuvre_time=MANOEUVRE_TIME_S,
     )
     result = run_flat(spec).as_dict()
     result.update(
@@ -494,6 +578,9 @@ def _run_flat(args) -> int:
             push_n=push,
             push_time_s=push_time,
             gait_switch=[list(s) for s in switches],
+            stance_height_m=0.45 if args.stance_height is None else args.stance_height,
+            pose=None if args.pose is None else list(args.pose),
+            lift_leg=args.lift_leg,
         ),
     )
     if args.json:

@@ -376,21 +376,6 @@ def exp_flat(
     }
 
 
-#: Fig. 6c: the front-right leg's joint-space path above the body (ab/ad, hip, knee in rad,
-#: knees-forward convention: hip 0 points the thigh down, −π straight up), seconds per
-#: waypoint. Foot up under the body, leg forward, leg straight up above the trunk, knee
-#: bent backward with the ab/ad out, knee bent forward, and down again (then back to the
-#: standing angles and into the contact set).
-FIG6C_WAYPOINTS = (
-    (0.0, -0.9, 2.2),
-    (0.0, -2.2, 1.2),
-    (0.0, -3.0, 0.3),
-    (0.3, -3.0, -1.4),
-    (0.0, -3.0, 1.4),
-    (0.0, -1.2, 1.8),
-)
-FIG6C_DURATIONS = (0.6, 0.8, 0.8, 0.8, 0.8, 0.9)
-
 #: Fig. 6b: commanded standing poses, (roll rad, pitch rad, height offset m).
 FIG6B_POSES = {"roll": (0.4, 0.0, 0.0), "pitch-down": (0.0, 0.35, -0.08)}
 
@@ -399,19 +384,20 @@ def exp_stand(
     seed: int = 0,
     pose: tuple = (0.0, 0.0, 0.0),
     limb: bool = False,
+    leg: str = "FR",
     start: float = 2.5,
     hold_s: float = 2.0,
     frames_at=(),
 ) -> dict:
     """A standing manoeuvre on the balance QP (paper Fig. 6b, 6c; ``controllers.limb``): a
-    commanded body ``pose`` or the :data:`FIG6C_WAYPOINTS` limb motion of the front-right
-    leg, started at ``start`` s. Reports the tilt and height reached (true state), the
-    free leg's joint tracking and whether it came back into the contact set."""
+    commanded body ``pose`` or the ``leg_above_body`` limb motion of ``leg``, started at
+    ``start`` s. Reports the tilt and height reached (true state), the free leg's joint
+    tracking and whether it came back into the contact set."""
     from cheetah3_gym.metrics import roll_pitch_from_quaternion
     from cheetah3_gym.runner import RunSpec, make_env, tap_stack, warm_up
-    from controllers.limb import LimbMotion
+    from controllers.limb import leg_above_body
 
-    motion = LimbMotion("FR", FIG6C_WAYPOINTS, FIG6C_DURATIONS) if limb else None
+    motion = leg_above_body(leg) if limb else None
     t_move = motion.duration if motion else max(abs(pose[0]), abs(pose[1])) / 0.4 + abs(pose[2]) / 0.1
     duration = start + t_move + hold_s
     env = make_env(RunSpec(controller="qp", gait="stand", speed=0.0, duration=duration, seed=seed))
@@ -429,12 +415,13 @@ def exp_stand(
         run = stack.limb
         free = run is not None and not run.in_stance
         tr["free"].append(free)
-        tr["q"].append(d.qpos[7:10].copy())
+        tr["q"].append(d.qpos[7 + 3 * li : 10 + 3 * li].copy())
         tr["q_des"].append(run.q_des.copy() if free else np.full(3, np.nan))
         if holder.frames_at and sim.time >= holder.frames_at[0] - 1e-9:
             holder.frames_at.pop(0)
             holder.frames.append(_render(sim, holder)[40:340, 100:540].copy())  # the robot, close up
 
+    li = motion.leg_index if motion else 0
     fell = False
     try:
         warm_up(env, seed, quiet=True)
@@ -767,7 +754,9 @@ def plan(s: Settings) -> list[tuple[str, str, dict]]:
         )
     )
     # Fig. 6b/6c: standing manoeuvres on the balance QP (controllers.limb).
-    wp_t = 2.5 + 1.0 + np.cumsum(FIG6C_DURATIONS)  # start + CoM shift + each waypoint reached
+    from controllers.limb import LEG_ABOVE_BODY_DURATIONS
+
+    wp_t = 2.5 + 1.0 + np.cumsum(LEG_ABOVE_BODY_DURATIONS)  # start + CoM shift + each waypoint
     jobs.append(
         (
             "posture/legs-above",

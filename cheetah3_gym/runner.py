@@ -44,6 +44,14 @@ class RunSpec:
     """Stand still this long, then ramp the command up over the next ``ramp_s``."""
     height: float | None = None
     """``LocomotionConfig.height``, the nominal trunk height, m (None: the tasks' 0.45)."""
+    body_pose: tuple[float, float, float] | None = None
+    """Standing gaits: (roll rad, pitch rad, height m) offsets of the posture, commanded at
+    ``manoeuvre_time`` (paper Fig. 6b; ``LocomotionController.set_body_pose``)."""
+    lift_leg: str | None = None
+    """Standing gaits: this leg turned above the body at ``manoeuvre_time`` while the other
+    three balance (paper Fig. 6c; ``controllers.limb.leg_above_body``)."""
+    manoeuvre_time: float = 2.5
+    """s after the start of the run when ``body_pose`` or ``lift_leg`` begins."""
     settle_s: float = 3.0
     sensor_noise: bool = True
     video: str | None = None
@@ -59,6 +67,28 @@ class RunSpec:
                 raise ValueError(f"{name} = {v!r}: expected a finite number")
         if not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed = {self.seed!r}: expected a non-negative int")
+        if self.body_pose is not None or self.lift_leg is not None:
+            from controllers.gait import GAITS
+            from controllers.limb import BodyPose, leg_above_body
+
+            what = "body_pose" if self.body_pose is not None else "lift_leg"
+            if self.body_pose is not None and self.lift_leg is not None:
+                raise ValueError("body_pose and lift_leg together: expected one standing manoeuvre per run")
+            if self.gait not in GAITS or not GAITS[self.gait].is_standing:
+                raise ValueError(f"{what} with gait = {self.gait!r}: expected a standing gait ('stand')")
+            if self.body_pose is not None:
+                if len(self.body_pose) != 3:
+                    raise ValueError(
+                        f"body_pose = {self.body_pose!r}: expected (roll rad, pitch rad, height m)"
+                    )
+                BodyPose(*self.body_pose)
+            else:
+                leg_above_body(self.lift_leg)
+            t = self.manoeuvre_time
+            if not (math.isfinite(t) and 0.0 < t < self.duration):
+                raise ValueError(
+                    f"manoeuvre_time = {t!r}: expected a time within the run (0 to {self.duration:g} s)"
+                )
 
 
 def make_env(spec: RunSpec, render_mode: str | None = None):
@@ -169,7 +199,11 @@ def run_flat(spec: RunSpec, observer=None) -> EpisodeMetrics:
         if writer is not None:
             writer.append(env.render())
         steps = int(round(spec.duration * env.policy_rate))
+        manoeuvre = spec.body_pose is not None or spec.lift_leg is not None
         for k in range(steps):
+            if manoeuvre and env.sim.time >= spec.manoeuvre_time - 1e-9:
+                _start_manoeuvre(env.controller, spec)
+                manoeuvre = False
             _, _, terminated, _, _ = env.step(None)
             if writer is not None:
                 writer.append(env.render())
@@ -191,6 +225,16 @@ def run_flat(spec: RunSpec, observer=None) -> EpisodeMetrics:
         if writer is not None:
             writer.close()
         env.close()
+
+
+def _start_manoeuvre(stack, spec: RunSpec) -> None:
+    """Begin the spec's standing manoeuvre (Fig. 6b pose or Fig. 6c leg above the body)."""
+    if spec.body_pose is not None:
+        stack.set_body_pose(*spec.body_pose)
+    else:
+        from controllers.limb import leg_above_body
+
+        stack.start_limb_motion(leg_above_body(spec.lift_leg))
 
 
 def warm_up(env, seed: int, quiet: bool = False) -> bool:

@@ -42,7 +42,15 @@ import numpy as np
 
 from cheetah3_gym.params import LEG_NAMES
 
-__all__ = ["BodyPose", "LimbMotion", "LimbMotionRun", "BODY_POSE_LIMITS"]
+__all__ = [
+    "BodyPose",
+    "LimbMotion",
+    "LimbMotionRun",
+    "BODY_POSE_LIMITS",
+    "LEG_ABOVE_BODY_WAYPOINTS",
+    "LEG_ABOVE_BODY_DURATIONS",
+    "leg_above_body",
+]
 
 #: Largest commanded pose offsets: roll, pitch (rad), height (m). The ab/ad range (±50°)
 #: and the knee's reach bound the roll and pitch a four-foot stance can take; the height
@@ -227,3 +235,29 @@ class LimbMotionRun:
         rate = 0.5 * math.pi * math.sin(math.pi * s) / (t1 - t0)
         self.q_des[:] = a + (b - a) * blend
         self.qd_des[:] = (b - a) * rate
+
+
+#: Fig. 6c: a right leg's joint-space path above the body (ab/ad, hip, knee in rad,
+#: knees-forward convention: hip 0 points the thigh down, −π straight up), and seconds per
+#: waypoint. Foot up under the body, leg forward, leg straight up above the trunk, knee
+#: bent backward with the ab/ad out, knee bent forward, and down again (then back to the
+#: standing angles and into the contact set). A left leg mirrors the ab/ad angles.
+LEG_ABOVE_BODY_WAYPOINTS = (
+    (0.0, -0.9, 2.2),
+    (0.0, -2.2, 1.2),
+    (0.0, -3.0, 0.3),
+    (0.3, -3.0, -1.4),
+    (0.0, -3.0, 1.4),
+    (0.0, -1.2, 1.8),
+)
+LEG_ABOVE_BODY_DURATIONS = (0.6, 0.8, 0.8, 0.8, 0.8, 0.9)
+
+
+def leg_above_body(leg: str = "FR") -> LimbMotion:
+    """The Fig. 6c manoeuvre for ``leg``: :data:`LEG_ABOVE_BODY_WAYPOINTS` (ab/ad mirrored
+    for a left leg, so "out" stays away from the body)."""
+    if leg not in LEG_NAMES:
+        raise ValueError(f"leg = {leg!r}: expected one of {LEG_NAMES}")
+    side = -1.0 if leg in ("FR", "HR") else 1.0  # the right legs' ab/ad "out" is +
+    wp = tuple((-side * a, h, k) for a, h, k in LEG_ABOVE_BODY_WAYPOINTS)
+    return LimbMotion(leg, wp, LEG_ABOVE_BODY_DURATIONS)

@@ -71,6 +71,22 @@ MALFORMED = [
         r"--gait-switch 20:bound: expected a time within the run",
     ),
     (["run", "--gait-switch", "3:galop"], r"gait 'galop': expected one of"),
+    (["run", "--pose", "0.1,0,0"], r"--pose needs --gait stand \(got --gait trot\)"),
+    (["run", "--gait", "stand", "--pose", "0.8,0,0"], r"--pose 0.8,0,0: roll = 0.8: expected within ±0.5"),
+    (["run", "--gait", "stand", "--pose", "0.1,0"], r"expected 3 comma-separated numbers, got 2"),
+    (["run", "--gait", "stand", "--pose", "0.1,0,0", "--speed", "0.5"], r"expected --speed 0"),
+    (["run", "--gait", "stand", "--pose", "0.1,0,0", "--duration", "2"], r"commanded at 2.5 s"),
+    (["run", "--gait", "stand", "--lift-leg", "XX"], r"--lift-leg: invalid choice: 'XX'"),
+    (
+        ["run", "--gait", "stand", "--lift-leg", "FR", "--duration", "5"],
+        r"--duration 5: --lift-leg FR runs from 2.5 s to 10.2 s; expected --duration 11 or more",
+    ),
+    (["run", "--gait", "stand", "--lift-leg", "FR", "--pose", "0,0,0"], r"--pose and --lift-leg together"),
+    (["run", "--task", "stairs", "--lift-leg", "FR"], r"--lift-leg applies to --task flat only"),
+    (
+        ["run", "--stance-height", "0.7"],
+        r"--stance-height 0.7: expected a trunk height within \[0.25, 0.6\] m",
+    ),
     (["run", "--gait", "galop"], r"--gait: invalid choice: 'galop'"),
     (["run", "--task", "ice"], r"--task: invalid choice: 'ice'"),
     (["fly"], r"invalid choice: 'fly'"),
@@ -192,6 +208,17 @@ def test_flat_run_json_is_strict_and_says_what_was_commanded(capsys):
     assert result["velocity_rmse_mps"] is None
     assert result["commanded_speed_mps"] == 0.5 and result["settings"]["sensor_noise"] is False
     assert result["task"] == "flat" and not result["fell"]
+
+
+def test_flat_run_lifts_a_leg_above_the_body(capsys):
+    """Fig. 6c from the command line: the run is long enough for the whole manoeuvre, the
+    robot stays up and the settings say what was run."""
+    code, out, err = _main(["run", "--gait", "stand", "--lift-leg", "HL", "--json"], capsys)
+    assert code == 0, err
+    result = _strict_json(out)
+    assert result["duration_s"] == 12 and not result["fell"] and result["max_tilt_deg"] < 5.0
+    assert result["commanded_speed_mps"] == 0.0 and result["settings"]["lift_leg"] == "HL"
+    assert result["solver_failures"] == 0
 
 
 def test_help_lists_gaits_task_options_and_explains_seed_and_push_time(capsys):

@@ -7,8 +7,19 @@ import math
 import numpy as np
 import pytest
 
-from cheetah3_gym.reproduce import FIG6C_DURATIONS, FIG6C_WAYPOINTS, exp_stand
-from controllers.limb import BodyPose, LimbMotion, LimbMotionRun
+from cheetah3_gym.reproduce import exp_stand
+from controllers.limb import (
+    LEG_ABOVE_BODY_DURATIONS as FIG6C_DURATIONS,
+)
+from controllers.limb import (
+    LEG_ABOVE_BODY_WAYPOINTS as FIG6C_WAYPOINTS,
+)
+from controllers.limb import (
+    BodyPose,
+    LimbMotion,
+    LimbMotionRun,
+    leg_above_body,
+)
 from controllers.locomotion import LocomotionConfig, LocomotionController
 from controllers.support_polygon import support_weights
 
@@ -131,3 +142,27 @@ def test_a_gait_switch_waits_for_the_limb_motion():
         assert stack.contact._cfg[15] == 0.0  # contact events are off during the manoeuvre
     finally:
         env.close()
+
+
+def test_the_leg_above_body_path_mirrors_for_left_legs():
+    right, left = leg_above_body("HR"), leg_above_body("FL")
+    assert right.waypoints == FIG6C_WAYPOINTS and right.leg == "HR"
+    for (ar, hr, kr), (al, hl, kl) in zip(right.waypoints, left.waypoints, strict=True):
+        assert al == -ar and (hl, kl) == (hr, kr)
+    with pytest.raises(ValueError, match=r"leg = 'front': expected one of"):
+        leg_above_body("front")
+
+
+def test_run_specs_refuse_manoeuvres_they_cannot_run():
+    from cheetah3_gym.runner import RunSpec
+
+    with pytest.raises(ValueError, match=r"lift_leg with gait = 'trot': expected a standing gait"):
+        RunSpec(gait="trot", lift_leg="FR")
+    with pytest.raises(ValueError, match=r"roll = 0.9: expected within ±0.5"):
+        RunSpec(gait="stand", body_pose=(0.9, 0.0, 0.0))
+    with pytest.raises(ValueError, match=r"body_pose = \(0.1,\): expected \(roll rad, pitch rad, height m\)"):
+        RunSpec(gait="stand", body_pose=(0.1,))
+    with pytest.raises(ValueError, match=r"manoeuvre_time = 12.0: expected a time within the run"):
+        RunSpec(gait="stand", lift_leg="FR", duration=10.0, manoeuvre_time=12.0)
+    with pytest.raises(ValueError, match=r"body_pose and lift_leg together"):
+        RunSpec(gait="stand", lift_leg="FR", body_pose=(0.0, 0.0, 0.0))
