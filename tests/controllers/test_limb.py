@@ -166,3 +166,11 @@ def test_run_specs_refuse_manoeuvres_they_cannot_run():
         RunSpec(gait="stand", lift_leg="FR", duration=10.0, manoeuvre_time=12.0)
     with pytest.raises(ValueError, match=r"body_pose and lift_leg together"):
         RunSpec(gait="stand", lift_leg="FR", body_pose=(0.0, 0.0, 0.0))
+
+
+def test_a_manoeuvre_is_deterministic():
+    """The same seed gives the same manoeuvre, to the bit."""
+    a = exp_stand(pose=(0.2, 0.1, 0.0), seed=3, hold_s=0.5)
+    b = exp_stand(pose=(0.2, 0.1, 0.0), seed=3, hold_s=0.5)
+    a.pop("frames"), b.pop("frames")
+    assert a == b
