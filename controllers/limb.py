@@ -30,7 +30,12 @@ robot. The sequence, with t the time since the start:
 
 Contact events are off during the manoeuvre (the schedule of a standing gait is taken as
 truth) and so is the standing push recovery, which would otherwise read the CoM shift as a
-push and start stepping.
+push and start stepping. The free foot's last foothold is kept for the ground plane of
+eq. (16)–(18): the contact events would otherwise take the moving foot as planted, tilt the
+plane and with it the desired posture.
+
+:func:`leg_above_body` is the manoeuvre of the report's Fig. 6c (``cheetah3 run --gait stand
+--lift-leg FR``); ``cheetah3 run --pose R,P,H`` commands a body pose.
 """
 
 from __future__ import annotations
