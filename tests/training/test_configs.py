@@ -1,0 +1,42 @@
+"""Every packaged training config loads and validates: the base configs alone, the layers
+on top of their base (a typo in a key or a wrong type is refused at load time, not after
+half an hour of training)."""
+
+from pathlib import Path
+
+import pytest
+
+from training.config import load_config
+
+CONFIGS = Path(__file__).resolve().parents[2] / "training" / "configs"
+
+#: Layer file → (task, algorithm) of the base config it goes on top of (its header says so).
+LAYERS = {
+    "treadmill_ppo_footholds.toml": ("treadmill", "ppo"),
+    "rope-pull-stairs_ppo_footholds.toml": ("rope-pull", "ppo"),
+}
+
+
+def test_every_layer_file_is_listed():
+    bases = {f"{t}_{a}.toml" for t in ("treadmill", "stairs", "rope-pull") for a in ("ppo", "sac")}
+    assert {p.name for p in CONFIGS.glob("*.toml")} == bases | set(LAYERS)
+
+
+@pytest.mark.parametrize("path", sorted(CONFIGS.glob("*.toml")), ids=lambda p: p.name)
+def test_every_packaged_config_validates(path):
+    if path.name in LAYERS:
+        task, algo = LAYERS[path.name]
+        cfg = load_config(task, algo, user_file=path)
+    else:
+        task, algo = path.stem.split("_")
+        cfg = load_config(task, algo)
+    assert cfg["task"] == task and cfg["algorithm"] == algo
+    assert cfg["run"]["timesteps"] > 0 and cfg["env"]["residual"]
+
+
+def test_the_rope_stairs_layer_trains_on_the_protocols_stairs_task():
+    from training.environment import protocol_task_name
+
+    cfg = load_config("rope-pull", "ppo", user_file=CONFIGS / "rope-pull-stairs_ppo_footholds.toml")
+    assert cfg["env"]["residual"] == "footholds" and cfg["policy"]["log_std_init"] == -1.5
+    assert protocol_task_name("rope-pull", cfg["env"]) == "rope_pull_stairs"
