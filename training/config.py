@@ -37,10 +37,9 @@ from __future__ import annotations
 import copy
 import inspect
 import math
+import tomllib
 from pathlib import Path
 from typing import Any
-
-import tomllib
 
 CONFIG_DIR = Path(__file__).parent / "configs"
 TASKS = ("treadmill", "stairs", "rope-pull")
