@@ -167,16 +167,16 @@ class LimbMotion:
 class LimbMotionRun:
     """A :class:`LimbMotion` in progress: what the controller substitutes each tick."""
 
-    def __init__(self, motion: LimbMotion, start_q: np.ndarray, stand_q: np.ndarray, dt: float):
+    def __init__(self, motion: LimbMotion, stand_q: np.ndarray, dt: float):
+        """``stand_q``: the leg's standing joint angles (3,), where the path ends."""
         self.motion = motion
         self.leg = motion.leg_index
         self.dt = dt
         self.tick = 0
-        self._start_q = np.array(start_q, dtype=float)
         self._stand_q = np.array(stand_q, dtype=float)
         self.knots = None  # set at lift-off, from the measured joint angles
         self.times = np.cumsum([0.0, *motion.durations, motion.return_s])
-        self.q_des = self._start_q.copy()
+        self.q_des = self._stand_q.copy()
         self.qd_des = np.zeros(3)
         self.phase = "shift"
         self.done = False

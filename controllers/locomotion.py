@@ -522,8 +522,7 @@ class LocomotionController:
         if self.estimate is None:
             raise ValueError("no tick has run yet: step the controller once before a limb motion")
         i = motion.leg_index
-        q = self.stand_angles.reshape(4, 3)[i]
-        self.limb = LimbMotionRun(motion, q, q, self.dt)
+        self.limb = LimbMotionRun(motion, self.stand_angles.reshape(4, 3)[i], self.dt)
         self._plan = None
         self.contact.set_enabled(self._use_events())
 

@@ -53,7 +53,7 @@ def test_the_polygon_sees_the_free_leg_lift_off_continuously():
     """Eq. (10)-(12): the free leg's weight Φ falls from 1 through ½ (lift-off) to 0 over the
     shift, without a jump, and rises back the same way after touchdown."""
     m = LimbMotion("FL", ((0.0, -1.0, 2.0),), (0.5,), shift_s=0.4, return_s=0.5)
-    run = LimbMotionRun(m, np.zeros(3), np.zeros(3), dt=0.001)
+    run = LimbMotionRun(m, np.zeros(3), dt=0.001)
     phase, sched = np.full(4, 0.5), np.ones(4, dtype=bool)
     weights, phases = [], []
     while not run.done:
@@ -75,7 +75,7 @@ def test_the_free_leg_path_rests_at_each_waypoint():
     wp = ((0.0, -1.0, 2.0), (0.2, -2.5, 0.5))
     m = LimbMotion("HR", wp, (0.5, 0.8), shift_s=0.1, return_s=0.6)
     stand = np.array([0.0, -0.9, 1.8])
-    run = LimbMotionRun(m, stand, stand, dt=0.001)
+    run = LimbMotionRun(m, stand, dt=0.001)
     start = np.array([0.01, -0.85, 1.75])
     seen = {}
     for k in range(int(round(m.duration / 0.001)) + 1):
