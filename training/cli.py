@@ -33,6 +33,22 @@ def _positive_int(text: str) -> int:
     return v
 
 
+def _n_envs(text: str) -> int:
+    """A positive int, at most the CPUs this process may use (one environment process each)."""
+    import os
+
+    v = _positive_int(text)
+    try:
+        cap = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        cap = os.cpu_count() or 1
+    if v > cap:
+        raise argparse.ArgumentTypeError(
+            f"{text!r:.40}: expected at most {cap} (the CPUs this process may use)"
+        )
+    return v
+
+
 def _seed(text: str) -> int:
     try:
         v = int(text)
@@ -51,7 +67,7 @@ def add_parser(subparsers) -> None:
     )
     tr.add_argument("--algo", choices=ALGOS, default=None)
     tr.add_argument("--timesteps", type=_positive_int, default=None, help="environment steps in all")
-    tr.add_argument("--n-envs", type=_positive_int, default=None, help="worker processes")
+    tr.add_argument("--n-envs", type=_n_envs, default=None, help="worker processes (at most the CPUs)")
     tr.add_argument("--seed", type=_seed, default=None)
     tr.add_argument("--config", default=None, help="TOML file on top of the packaged config")
     tr.add_argument(
