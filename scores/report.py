@@ -54,7 +54,7 @@ def collect_cards(protocol, db: str | None = None, cards_dir: str | None = None)
                 f"no results store at {path}: score entries with `cheetah3 score ENTRY --submit "
                 "NAME` first, or give --db PATH or --cards DIR"
             )
-        with Store(path) as store:
+        with Store(path, readonly=True) as store:
             cards = store.latest(protocol.hash)
     _recompute_improvement(cards, protocol)
     cards.sort(key=lambda c: -c["overall"]["iqm"])

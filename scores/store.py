@@ -11,10 +11,18 @@ Tables:
 * ``episodes``: one row per episode of an entry: task, index, seed, score, success,
   failure reason, every metric (JSON).
 
-Triggers refuse ``UPDATE`` and ``DELETE`` on both (append-only: a new result is a new
-row; the leaderboard shows each name's latest). An entry and all its episodes are
-written in one ``BEGIN IMMEDIATE`` transaction, so a process killed during a write leaves
-the database as it was before (``tests/scores/test_store.py`` kills one).
+Triggers refuse ``UPDATE`` and ``DELETE`` on every table, and an ``INSERT`` whose key is
+already there (``INSERT OR REPLACE`` would otherwise delete the old row without firing the
+delete triggers): the store is append-only, a new result is a new row, and the leaderboard
+shows each name's latest. An entry and all its episodes are written in one ``BEGIN
+IMMEDIATE`` transaction, so a process killed during a write leaves the database as it was
+before (``tests/scores/test_store.py`` kills one).
+
+``Store(path, readonly=True)`` (what ``cheetah3 leaderboard`` and the reference lookup
+use) opens an existing store read-only and creates nothing; :func:`check_store_path`
+refuses, with one line, a path that is a folder, a file that is not SQLite, a SQLite
+database that is not a results store, or a store that cannot be written, so that
+``cheetah3 score`` checks its ``--db`` before the first episode.
 """
 
 from __future__ import annotations
@@ -22,7 +30,9 @@ from __future__ import annotations
 import json
 import os
 import sqlite3
+import tempfile
 import time
+import urllib.parse
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -52,7 +62,7 @@ CREATE TABLE IF NOT EXISTS episodes (
     entry_id INTEGER NOT NULL REFERENCES entries(id),
     task TEXT NOT NULL,
     idx INTEGER NOT NULL,
-    seed INTEGER NOT NULL,
+    seed INTEGER,
     score REAL NOT NULL,
     success INTEGER NOT NULL,
     failure TEXT,
@@ -68,7 +78,22 @@ CREATE TRIGGER IF NOT EXISTS episodes_no_update BEFORE UPDATE ON episodes
     BEGIN SELECT RAISE(ABORT, 'the results store is append-only'); END;
 CREATE TRIGGER IF NOT EXISTS episodes_no_delete BEFORE DELETE ON episodes
     BEGIN SELECT RAISE(ABORT, 'the results store is append-only'); END;
+CREATE TRIGGER IF NOT EXISTS entries_no_replace BEFORE INSERT ON entries
+    WHEN EXISTS (SELECT 1 FROM entries WHERE id = NEW.id)
+    BEGIN SELECT RAISE(ABORT, 'the results store is append-only'); END;
+CREATE TRIGGER IF NOT EXISTS episodes_no_replace BEFORE INSERT ON episodes
+    WHEN EXISTS (SELECT 1 FROM episodes WHERE entry_id = NEW.entry_id AND task = NEW.task AND idx = NEW.idx)
+    BEGIN SELECT RAISE(ABORT, 'the results store is append-only'); END;
+CREATE TRIGGER IF NOT EXISTS meta_no_update BEFORE UPDATE ON meta
+    BEGIN SELECT RAISE(ABORT, 'the results store is append-only'); END;
+CREATE TRIGGER IF NOT EXISTS meta_no_delete BEFORE DELETE ON meta
+    BEGIN SELECT RAISE(ABORT, 'the results store is append-only'); END;
+CREATE TRIGGER IF NOT EXISTS meta_no_replace BEFORE INSERT ON meta
+    WHEN EXISTS (SELECT 1 FROM meta WHERE key = NEW.key)
+    BEGIN SELECT RAISE(ABORT, 'the results store is append-only'); END;
 """
+STORE_TABLES = {"meta", "entries", "episodes"}
+_SQLITE_MAGIC = b"SQLite format 3\x00"
 
 
 def default_db_path() -> Path:
@@ -79,18 +104,105 @@ def default_db_path() -> Path:
     return Path(base) / "cheetah3-gym" / "scores.sqlite"
 
 
-class Store:
-    """The results store at ``path`` (created with its schema when missing)."""
+def _can_create_in(folder: Path) -> bool:
+    """Whether a file can be created in ``folder`` (tried: permission bits say nothing to root)."""
+    try:
+        with tempfile.TemporaryFile(dir=folder):
+            return True
+    except OSError:
+        return False
 
-    def __init__(self, path: str | Path | None = None):
+
+def _tables(conn) -> set[str]:
+    return {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+
+
+def check_store_path(path: str | Path, *, write: bool) -> None:
+    """Raise ``ValueError`` (one line) unless ``path`` can serve as the results store: an
+    existing SQLite file that is a results store (or empty), or, with ``write``, a new file
+    in a folder where one can be created, or an existing store that can be written."""
+    path = Path(path)
+    if path.is_dir():
+        raise ValueError(
+            f"--db {path}: a folder: expected the results store's file (e.g. {path}/scores.sqlite)"
+        )
+    if path.exists():
+        if not path.is_file():
+            raise ValueError(f"--db {path}: not a regular file: expected a SQLite results store")
+        try:
+            with open(path, "rb") as f:
+                head = f.read(len(_SQLITE_MAGIC))
+        except OSError as e:
+            raise ValueError(f"--db {path}: cannot read it ({e.strerror})") from None
+        if head and head != _SQLITE_MAGIC:
+            raise ValueError(f"--db {path}: not a SQLite database: expected a results store")
+        if head:
+            try:
+                conn = Store._connect(path, readonly=True)
+                try:
+                    tables = _tables(conn)
+                finally:
+                    conn.close()
+            except sqlite3.Error as e:
+                raise ValueError(f"--db {path}: not a readable SQLite database ({e})") from None
+            if tables and not STORE_TABLES <= tables:
+                raise ValueError(
+                    f"--db {path}: a SQLite database that is not a results store (its tables: "
+                    f"{', '.join(sorted(tables)[:8])}): expected tables {sorted(STORE_TABLES)}"
+                )
+        if write and not (os.access(path, os.W_OK) and _can_create_in(path.parent)):
+            raise ValueError(
+                f"--db {path}: cannot be written (a store writes beside itself, in {path.parent})"
+            )
+        return
+    if not write:
+        raise ValueError(f"--db {path}: no results store there")
+    folder = path.parent
+    while not folder.exists():
+        folder = folder.parent
+    if not folder.is_dir() or not _can_create_in(folder):
+        raise ValueError(f"--db {path}: cannot create the store: {folder} is not a folder one can write to")
+
+
+class Store:
+    """The results store at ``path`` (created with its schema when missing), or, with
+    ``readonly``, an existing store opened read-only (nothing is created or written)."""
+
+    def __init__(self, path: str | Path | None = None, *, readonly: bool = False):
         self.path = Path(path) if path is not None else default_db_path()
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.conn = sqlite3.connect(str(self.path), timeout=30.0, isolation_level=None)
-        self.conn.execute("PRAGMA journal_mode=WAL")
-        self.conn.execute("PRAGMA synchronous=FULL")
-        self.conn.execute("PRAGMA foreign_keys=ON")
-        self.conn.executescript(_SCHEMA)
-        self.conn.execute("INSERT OR IGNORE INTO meta VALUES ('schema_version', ?)", (str(SCHEMA_VERSION),))
+        self.readonly = readonly
+        try:
+            if readonly:
+                check_store_path(self.path, write=False)
+                self.conn = self._connect(self.path, readonly=True)
+                tables = _tables(self.conn)
+                if not STORE_TABLES <= tables:
+                    self.conn.close()
+                    raise ValueError(f"--db {self.path}: an empty database, not a results store")
+                return
+            check_store_path(self.path, write=True)
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self.conn = self._connect(self.path, readonly=False)
+            self.conn.execute("PRAGMA journal_mode=WAL")
+            self.conn.execute("PRAGMA synchronous=FULL")
+            self.conn.execute("PRAGMA foreign_keys=ON")
+            self.conn.executescript(_SCHEMA)
+            self.conn.execute(
+                "INSERT INTO meta SELECT 'schema_version', ? WHERE NOT EXISTS "
+                "(SELECT 1 FROM meta WHERE key = 'schema_version')",
+                (str(SCHEMA_VERSION),),
+            )
+        except sqlite3.Error as e:
+            raise ValueError(f"--db {self.path}: {e}") from None
+
+    @staticmethod
+    def _connect(path: Path, *, readonly: bool) -> sqlite3.Connection:
+        if readonly:
+            uri = "file:" + urllib.parse.quote(str(Path(path).resolve())) + "?mode=ro"
+            conn = sqlite3.connect(uri, uri=True, timeout=30.0, isolation_level=None)
+            conn.execute("PRAGMA query_only=ON")
+            return conn
+        return sqlite3.connect(str(path), timeout=30.0, isolation_level=None)
 
     def close(self) -> None:
         self.conn.close()
@@ -140,7 +252,7 @@ class Store:
                         entry_id,
                         ep["task"],
                         int(ep["index"]),
-                        int(ep["seed"]),
+                        None if ep["seed"] is None else int(ep["seed"]),  # null: a private split
                         float(ep["score"]),
                         int(bool(ep["success"])),
                         ep["failure"],
@@ -157,6 +269,15 @@ class Store:
 
     def count(self) -> int:
         return int(self.conn.execute("SELECT COUNT(*) FROM entries").fetchone()[0])
+
+    def protocols(self) -> list[dict[str, Any]]:
+        """The protocols the store holds results under: name, version, hash, entries (distinct
+        names), in name order."""
+        rows = self.conn.execute(
+            "SELECT protocol_name, protocol_version, protocol_hash, COUNT(DISTINCT name) FROM entries "
+            "GROUP BY protocol_hash ORDER BY protocol_name, protocol_version"
+        ).fetchall()
+        return [{"name": n, "version": v, "hash": h, "entries": k} for n, v, h, k in rows]
 
     def latest(self, protocol_hash: str, name: str | None = None) -> list[dict[str, Any]]:
         """The latest card of each name (or of ``name``) under ``protocol_hash``."""

@@ -81,6 +81,49 @@ def test_append_only(tmp_path):
         assert s.count() == 1 and len(s.episodes(1)) == 3
 
 
+def test_insert_or_replace_cannot_overwrite_a_row(tmp_path):
+    """REPLACE deletes the conflicting row without firing delete triggers: the insert
+    triggers refuse any key that is already there, in every table."""
+    db = tmp_path / "s.sqlite"
+    with Store(db) as s:
+        s.add("reference", _card())
+        before = s.conn.execute("SELECT * FROM entries").fetchall()
+    conn = sqlite3.connect(db)  # a raw connection, as a forger would use
+    for sql in (
+        "INSERT OR REPLACE INTO entries SELECT * FROM entries WHERE id = 1",
+        "REPLACE INTO entries (id, name, card_json, submitted_at, protocol_name, protocol_version, "
+        "protocol_hash, package_version, git_revision, entry_kind, entry_json, file_sha256, wall_s, "
+        "backend, workers, machine) SELECT id, 'forged', '{}', submitted_at, protocol_name, "
+        "protocol_version, protocol_hash, package_version, git_revision, entry_kind, entry_json, "
+        "file_sha256, wall_s, backend, workers, machine FROM entries WHERE id = 1",
+        "INSERT OR REPLACE INTO episodes SELECT entry_id, task, idx, seed, 100.0, 1, NULL, '{}' "
+        "FROM episodes",
+        "REPLACE INTO meta VALUES ('schema_version', '99')",
+    ):
+        with pytest.raises(sqlite3.IntegrityError, match="append-only"):
+            conn.execute(sql)
+    conn.close()
+    with Store(db) as s:
+        assert s.conn.execute("SELECT * FROM entries").fetchall() == before
+        assert [e["score"] for e in s.episodes(1)] == [50.0, 51.0, 52.0]
+        assert s.conn.execute("SELECT value FROM meta").fetchall() == [("1",)]
+
+
+def test_a_read_only_store_creates_nothing(tmp_path):
+    db = tmp_path / "s.sqlite"
+    with pytest.raises(ValueError, match="no results store there"):
+        Store(db, readonly=True)
+    assert not db.exists()
+    with Store(db) as s:
+        s.add("reference", _card())
+    with Store(db, readonly=True) as s:
+        assert s.count() == 1 and s.protocols() == [
+            {"name": "smoke", "version": 0, "hash": "h" * 64, "entries": 1}
+        ]
+        with pytest.raises(sqlite3.OperationalError, match="readonly|read-only"):
+            s.conn.execute("INSERT INTO meta VALUES ('x', 'y')")
+
+
 def test_a_failed_write_leaves_nothing(tmp_path):
     with Store(tmp_path / "s.sqlite") as s:
         s.add("reference", _card())
