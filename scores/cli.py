@@ -10,6 +10,13 @@
 episode (progress bar with ETA on a terminal), prints the score card (``--json``: one
 JSON object), appends it to the store with ``--submit NAME`` and writes it with
 ``--out``. ``leaderboard`` shows each submitted name's latest card under the protocol.
+
+Before the first episode, ``score`` checks every path it will write (``--db``, ``--out``)
+and caps ``--workers`` at the CPUs this process may use; the finished episodes are kept
+in a journal as they finish (``scores.outputs``), and Ctrl-C stops the run with exit code
+130 and one line naming the journal. ``leaderboard`` opens the store read-only, checks
+``--html`` before it reads, and says which protocols the store holds when it holds
+nothing under the one asked for.
 """
 
 from __future__ import annotations
@@ -30,6 +37,23 @@ def _workers(text: str) -> int:
     return v
 
 
+def max_workers() -> int:
+    """The CPUs this process may use: the cap of ``--workers``."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def _worker_count(text: str) -> int:
+    v = _workers(text)
+    if v > max_workers():
+        raise argparse.ArgumentTypeError(
+            f"{text!r:.40}: expected at most {max_workers()} (the CPUs this process may use)"
+        )
+    return v
+
+
 def add_parser(subparsers) -> None:
     """Register ``score`` and ``leaderboard`` on the ``cheetah3`` command's subparsers."""
     sc = subparsers.add_parser("score", help="score an entry or an ONNX policy under a protocol")
@@ -37,8 +61,8 @@ def add_parser(subparsers) -> None:
     sc.add_argument("--protocol", default="v1", help="protocol name (v1, smoke) or a protocol JSON path")
     sc.add_argument(
         "--workers",
-        type=_workers,
-        default=max(1, min(2, os.cpu_count() or 1)),
+        type=_worker_count,
+        default=min(2, max_workers()),
         help="parallel episodes (default: 2, or 1 on a one-core machine)",
     )
     sc.add_argument("--backend", default="process", choices=("process", "ray"))
@@ -68,8 +92,39 @@ def _err(cmd: str, msg: str) -> int:
     """Bad input: ``cheetah3 CMD: error: MSG`` on stderr and exit code 2 (the front door's
     ``CommandError``)."""
     from cheetah3_gym.cli import CommandError
+    from scores.safety import clean_text
 
-    raise CommandError(msg)
+    raise CommandError(clean_text(msg))
+
+
+def _check_score_outputs(args) -> None:
+    """Every path ``score`` will write or read back, before the first episode (``ValueError``)."""
+    from pathlib import Path
+
+    from scores.outputs import check_output_file
+    from scores.store import check_store_path, default_db_path
+
+    db = Path(args.db) if args.db else default_db_path()
+    if args.submit is not None:
+        check_store_path(db, write=True)
+    elif db.exists():
+        check_store_path(db, write=False)  # read for the reference's episodes
+    if args.out:
+        check_output_file(args.out, "--out")
+
+
+def _store_holds(db, protocol) -> str:
+    """One line: the store has nothing under ``protocol``, and what it does hold."""
+    from scores.store import Store, default_db_path
+
+    with Store(db or default_db_path(), readonly=True) as store:
+        held = store.protocols()
+    what = f"no entries under protocol {protocol.name} (hash {protocol.hash[:12]}) in {store.path}"
+    if not held:
+        return f"{what}: the store holds no entries"
+    return f"{what}; it holds " + ", ".join(
+        f"{p['name']} v{p['version']} (hash {p['hash'][:12]}, {p['entries']} entries)" for p in held
+    )
 
 
 def _reference_for(protocol, entry, episodes, db_path):
@@ -83,7 +138,7 @@ def _reference_for(protocol, entry, episodes, db_path):
 
     path = db_path or default_db_path()
     if os.path.exists(path):
-        with Store(path) as store:
+        with Store(path, readonly=True) as store:
             cards = store.latest(protocol.hash, REFERENCE)
         if cards:
             c = cards[-1]
@@ -115,6 +170,19 @@ def cmd_score(args) -> int:
         return _err("score", str(e))
     if args.address is not None and args.backend != "ray":
         return _err("score", f"--address {args.address!r}: only --backend ray joins a cluster")
+    try:
+        _check_score_outputs(args)
+    except ValueError as e:
+        return _err("score", str(e))
+    from scores.outputs import Journal
+
+    n_planned = protocol.n_episodes * getattr(entry, "n_runs", 1)
+    p = protocol
+    journal = Journal(
+        args.out,
+        {"protocol": {"name": p.name, "version": p.version, "hash": p.hash}, "entry": entry.name},
+        keep_seeds=getattr(args, "private_seeds", None) is None,
+    )
 
     bar = None
     try:
@@ -131,6 +199,7 @@ def cmd_score(args) -> int:
         pass
 
     def progress(result, done, total):
+        journal.add(result)
         if bar is not None:
             bar.set_postfix_str(f"{result['task']} #{result['index']}: {result['score']:.0f}")
             bar.update(1)
@@ -144,7 +213,17 @@ def cmd_score(args) -> int:
             address=args.address,
             progress=progress,
         )
+    except KeyboardInterrupt:
+        if bar is not None:
+            bar.close()
+        print(
+            f"cheetah3 score: interrupted: {journal.count} of {n_planned} episodes finished, kept in "
+            f"{journal.keep()}",
+            file=sys.stderr,
+        )
+        return 130
     except (RuntimeError, ValueError) as e:
+        journal.discard()
         return _err("score", str(e))
     finally:
         if bar is not None:
@@ -168,6 +247,7 @@ def cmd_score(args) -> int:
         print(format_card(card))
         if args.submit is not None:
             print(f"  stored as {args.submit!r} (id {entry_id}) in {store.path}")
+    journal.discard()  # the card holds every episode now
     return 0
 
 
@@ -177,12 +257,18 @@ def cmd_leaderboard(args) -> int:
 
     try:
         protocol = load_protocol(args.protocol)
+        if args.html:
+            from scores.outputs import check_output_dir
+
+            check_output_dir(args.html, "--html")
         cards = report.collect_cards(protocol, db=args.db, cards_dir=args.cards)
+        if not cards and args.cards is None:
+            print(_store_holds(args.db, protocol), file=sys.stderr)
+        if args.html:
+            path = report.write_html(cards, protocol, args.html)
+            print(f"leaderboard page written to {path}", file=sys.stderr)
     except ValueError as e:
         return _err("leaderboard", str(e))
-    if args.html:
-        path = report.write_html(cards, protocol, args.html)
-        print(f"leaderboard page written to {path}", file=sys.stderr)
     if args.markdown:
         print(report.markdown_table(cards, protocol))
     elif not args.html:

@@ -21,13 +21,27 @@ A policy that outputs NaN or inf fails that episode (``failure`` says why; the m
 up to that step are kept and ``metrics["policy_failure"]`` is set, which scores 0); an
 exception inside an episode fails that episode the same way. Neither stops the
 evaluation.
+
+Budgets (the protocol's ``limits``, ``scores.protocol.Limits``): an ONNX policy runs in its
+own process (``scores.sandbox``), and each call waits at most ``policy_call_s`` for its
+action; each episode has ``episode_wall_s`` of wall time from its reset. A call or an
+episode over its budget fails that episode with that reason (the policy's process is
+killed and a fresh one serves the next episode), and the evaluation goes on. Before the
+first episode, every task's keywords are checked against its environment and each
+task's environment is built once (``check_tasks``), so that a protocol the environments
+refuse stops at once with one line. Ctrl-C stops the evaluation: worker processes and
+policy processes are ended, and ``KeyboardInterrupt`` reaches the caller, who has seen
+every finished episode through ``progress`` (``cheetah3 score`` keeps them in a journal).
 """
 
 from __future__ import annotations
 
+import atexit
+import dataclasses
 import json
 import math
 import os
+import signal
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -53,13 +67,15 @@ class EpisodeJob:
     policy_bytes: bytes | None = None
     policy_sha256: str | None = None
     normalization: dict | None = None
+    limits: Any = None
+    """The protocol's ``Limits`` (``evaluate`` sets them; None: the defaults)."""
 
 
 def make_jobs(protocol, entry) -> list[EpisodeJob]:
     """Every episode of ``protocol`` for ``entry``, round-robin over tasks (so that
     progress and ETA mix long and short tasks)."""
     sub = entry.submission
-    policy_bytes = sub.onnx_path.read_bytes() if sub is not None else None
+    policy_bytes = sub.onnx_bytes if sub is not None else None  # the bytes validated and hashed
     norm = sub.sidecar.normalization if sub is not None else None
     jobs = []
     most = max(t.episodes for t in protocol.tasks)
@@ -125,40 +141,76 @@ def _env_for(job: EpisodeJob):
     return env
 
 
-def _policy_for(job: EpisodeJob):
+def _policy_for(job: EpisodeJob, env, limits):
+    """The job's policy process (one per policy and worker; a fresh one after a kill)."""
     if job.policy_bytes is None:
         return None
     pol = _POLICIES.get(job.policy_sha256)
-    if pol is None:
+    if pol is None or not pol.alive():
         from scores.policy import OnnxPolicy
 
-        pol = OnnxPolicy(job.policy_bytes, job.normalization, name=f"policy {job.policy_sha256[:12]}")
+        pol = OnnxPolicy(
+            job.policy_bytes,
+            job.normalization,
+            name=f"policy {job.policy_sha256[:12]}",
+            obs_dim=int(env.observation_space.shape[0]),
+            action_dim=int(env.action_space.shape[0]),
+            memory_mib=limits.policy_memory_mib,
+            call_s=limits.policy_call_s,
+        )
         _POLICIES[job.policy_sha256] = pol
     return pol
+
+
+@atexit.register
+def _close_policies() -> None:
+    while _POLICIES:
+        _POLICIES.popitem()[1].close()
 
 
 def run_episode(job: EpisodeJob) -> dict[str, Any]:
     """Run one episode; returns ``task``, ``index``, ``seed``, ``metrics`` (JSON-ready,
     timing left out), ``score``, ``success``, ``failure`` (None or the reason) and
     ``timing`` (``wall_s``, ``realtime_factor``)."""
+    from scores.protocol import Limits
+    from scores.safety import clean_text
+    from scores.sandbox import PolicyError, PolicyTimeout
     from scores.scoring import episode_score
 
+    limits = job.limits or Limits()
     t0 = time.perf_counter()
     failure = None
     metrics: dict[str, Any] = {}
     env = None
     try:
         env = _env_for(job)
-        policy = _policy_for(job)
+        policy = _policy_for(job, env, limits)
         if policy is not None:
             policy.set_bounds(env.action_space.low, env.action_space.high)
+        deadline = time.monotonic() + limits.episode_wall_s
         obs, info = env.reset(seed=job.seed)
         step = 0
         while True:
             if policy is None:
                 action = None
             else:
-                action = policy(obs)
+                budget = min(limits.policy_call_s, deadline - time.monotonic())
+                try:
+                    action = policy(obs, timeout=max(budget, 0.0))
+                except PolicyTimeout:
+                    if budget < limits.policy_call_s:
+                        failure = _over_wall(limits, step)
+                    else:
+                        failure = (
+                            f"policy call over its budget of {limits.policy_call_s:g} s "
+                            f"(limits.policy_call_s) at step {step}: the episode fails"
+                        )
+                    metrics = env.unwrapped.episode_metrics()
+                    break
+                except PolicyError as e:
+                    failure = f"policy failed at step {step}: {e}: the episode fails"
+                    metrics = env.unwrapped.episode_metrics()
+                    break
                 if not np.isfinite(action).all():
                     bad = int((~np.isfinite(action)).sum())
                     failure = f"policy output {bad} non-finite value(s) at step {step}: the episode fails"
@@ -169,8 +221,12 @@ def run_episode(job: EpisodeJob) -> dict[str, Any]:
             if terminated or truncated:
                 metrics = info.get("metrics") or env.unwrapped.episode_metrics()
                 break
+            if time.monotonic() > deadline:
+                failure = _over_wall(limits, step)
+                metrics = env.unwrapped.episode_metrics()
+                break
     except Exception as e:  # an episode's failure never stops the evaluation
-        failure = f"{type(e).__name__}: {e}"
+        failure = clean_text(f"{type(e).__name__}: {e}")
         try:
             metrics = env.unwrapped.episode_metrics() if env is not None else {}
         except Exception:
@@ -197,8 +253,38 @@ def run_episode(job: EpisodeJob) -> dict[str, Any]:
     }
 
 
+def _over_wall(limits, step: int) -> str:
+    return (
+        f"episode over its wall budget of {limits.episode_wall_s:g} s (limits.episode_wall_s) "
+        f"at step {step}: the episode fails"
+    )
+
+
 def _worker_init() -> None:
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's: it ends the workers
+
+
+def check_tasks(protocol, entry, jobs: list[EpisodeJob]) -> None:
+    """Refuse (``ProtocolError``, one line) a protocol whose tasks the environments do not
+    accept, before any episode runs: keywords against each environment's, then each
+    task's environment built once (kept for the episodes of this process)."""
+    from scores.protocol import ProtocolError, check_task_keywords
+
+    check_task_keywords(protocol, entry.env_kwargs)
+    seen = set()
+    for job in jobs:
+        key = (job.env_id, job.env_kwargs_json)
+        if key in seen:
+            continue
+        seen.add(key)
+        try:
+            _env_for(job)
+        except Exception as e:
+            raise ProtocolError(
+                f"protocol {protocol.name!r}, task {job.task!r}: {job.env_id} refuses its keywords "
+                f"({type(e).__name__}: {e})"
+            ) from None
 
 
 def _run_process(jobs: list[EpisodeJob], workers: int) -> Iterator[dict]:
@@ -219,6 +305,10 @@ def _run_process(jobs: list[EpisodeJob], workers: int) -> Iterator[dict]:
         except BaseException:
             for fut in futures:
                 fut.cancel()
+            # End the workers now (their policy processes die with them) instead of
+            # waiting for their episodes to finish.
+            for proc in list((getattr(pool, "_processes", None) or {}).values()):
+                proc.kill()
             raise
 
 
@@ -271,7 +361,9 @@ def evaluate(
         raise ValueError(f"workers = {workers!r}: expected an int >= 1")
     if address is not None and backend != "ray":
         raise ValueError(f"address = {address!r}: only the ray backend joins a cluster (--backend ray)")
-    jobs = make_jobs(protocol, entry)
+    limits = protocol.limits
+    jobs = [dataclasses.replace(j, limits=limits) for j in make_jobs(protocol, entry)]
+    check_tasks(protocol, entry, jobs)
     t0 = time.perf_counter()
     it = _run_process(jobs, workers) if backend == "process" else _run_ray(jobs, workers, address)
     results = []

@@ -29,19 +29,45 @@ one run on a zero observation. At run time the scorer feeds the env's float64 ob
 (normalised in float64 as stable-baselines3's ``VecNormalize`` does, when the sidecar
 describes it) cast to float32, and clips the action to the action space's bounds (as
 stable-baselines3 does); a non-finite action fails that episode (``scores.evaluate``).
+
+Nothing a submitter wrote is trusted:
+
+* both files are read once, as regular files with a capped read (``scores.safety``); the
+  graph's bytes are hashed, checked and kept on the :class:`Submission`, and those very
+  bytes go to every worker (a file swapped after validation changes nothing);
+* the sidecar's JSON is nested at most ``scores.safety.MAX_JSON_DEPTH`` levels, its text
+  encodes as UTF-8, and control characters are stripped from its strings, as from every
+  error message that quotes the graph (:class:`SubmissionError` cleans its text);
+* the static checks above run in this process (their memory is bounded by
+  :data:`MAX_ONNX_BYTES`); onnxruntime only ever runs the graph in a child process with a
+  capped address space and a time budget per call (``scores.sandbox``), during
+  validation as during episodes: a graph that asks for more memory than the protocol's
+  ``limits.policy_memory_mib`` is refused, one that hangs is killed.
+
+The budget costs one pipe round trip per policy call (``benchmarks/bench_sandbox.py``).
+Measured on the 2-core development machine with ``scores/entries/treadmill_ppo_footholds.onnx``
+while other jobs held both cores (load average 5-6): 150 µs of CPU per call (60 in the
+scorer, 90 in the policy's process) against 22 µs for an in-process session, and 0.3-0.4 ms
+of wall per call in a tight loop against 0.06. Inside an episode the scorer blocks on each
+call after a ~20 ms environment step, and on oversubscribed cores it then waits for its
+turn: 3.5-5.7 ms per call, a smoke treadmill episode of 275 calls taking 5.5-8.6 s against
+5.5-6.5 s in process. On a core with nothing else to run, the round trip is 35 µs. The
+actions are bit-identical to an in-process session's (same bytes, same float32 input,
+same session options; the benchmark checks them).
 """
 
 from __future__ import annotations
 
 import hashlib
-import json
 import math
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from scores.safety import clean_json, clean_text, load_json, read_regular_file
 
 POLICY_FORMAT = "cheetah3-policy/1"
 MAX_ONNX_BYTES = 64 * 1024 * 1024
@@ -88,7 +114,11 @@ _SHA256 = re.compile(r"^[0-9a-f]{64}$")
 
 
 class SubmissionError(ValueError):
-    """A submission that cannot be scored, with what was expected."""
+    """A submission that cannot be scored, with what was expected. Its text is cleaned of
+    control characters (it quotes file names, sidecar text and ONNX error messages)."""
+
+    def __init__(self, message: str):
+        super().__init__(clean_text(str(message)))
 
 
 def sha256_file(path: str | Path) -> str:
@@ -116,10 +146,9 @@ def refuse_code_files(path: Path) -> None:
     )
 
 
-def _sniff(path: Path) -> None:
+def _sniff(path: Path, data: bytes) -> None:
     """Refuse files that are a pickle or a zip archive whatever their name."""
-    with open(path, "rb") as f:
-        head = f.read(4)
+    head = data[:4]
     if head[:2] in (b"PK",) and head[2:4] in (b"\x03\x04", b"\x05\x06"):
         raise SubmissionError(
             f"{path}: the file is a zip archive (a stable-baselines3 or torch file?), not "
@@ -148,47 +177,67 @@ def _fail(path: Path, msg: str):
     raise SubmissionError(f"{path}: {msg}")
 
 
+def _show(value: Any, limit: int = 80) -> str:
+    """``repr(value)``, cut to ``limit`` characters (a sidecar's values can be megabytes)."""
+    try:
+        r = repr(value)
+    except ValueError:  # an int too long to print
+        r = f"<{type(value).__name__}>"
+    return r if len(r) <= limit else r[: limit - 3] + "..."
+
+
+def _finite(x: Any) -> bool:
+    """Whether ``x`` is a finite int or float (not a bool; an int too large for a float is not)."""
+    if isinstance(x, bool) or not isinstance(x, (int, float)):
+        return False
+    try:
+        return math.isfinite(x)
+    except OverflowError:
+        return False
+
+
 def load_sidecar(path: Path, protocol) -> Sidecar:
     """Read and validate ``path`` (the sidecar JSON) against ``protocol``."""
     if not path.exists():
         _fail(
             path,
             "missing sidecar: an ONNX policy comes with NAME.json beside NAME.onnx (format "
-            f"{POLICY_FORMAT!r}); {EXPORT_HINT}",
+            f"{_show(POLICY_FORMAT)}); {EXPORT_HINT}",
         )
-    if path.stat().st_size > MAX_SIDECAR_BYTES:
-        _fail(path, f"sidecar of {path.stat().st_size} bytes: expected at most {MAX_SIDECAR_BYTES}")
     try:
-        d = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        _fail(path, f"sidecar is not valid JSON ({e})")
+        d = load_json(read_regular_file(path, MAX_SIDECAR_BYTES, "sidecar"), f"{path}: sidecar")
+    except ValueError as e:
+        raise SubmissionError(str(e)) from None
     if not isinstance(d, dict):
         _fail(path, f"sidecar holds a {type(d).__name__}: expected a JSON object")
+    d = clean_json(d)  # no terminal control characters reach the terminal, the store or a page
     if d.get("format") != POLICY_FORMAT:
-        _fail(path, f"format = {d.get('format')!r}: expected {POLICY_FORMAT!r}")
+        _fail(path, f"format = {_show(d.get('format'))}: expected {_show(POLICY_FORMAT)}")
     missing, unknown = sorted(SIDECAR_KEYS - set(d)), sorted(set(d) - SIDECAR_KEYS)
     if missing:
         _fail(path, f"sidecar misses keys {missing}")
     if unknown:
-        _fail(path, f"sidecar has unknown keys {unknown}: expected names from {sorted(SIDECAR_KEYS)}")
+        _fail(
+            path,
+            f"sidecar has unknown keys {_show(unknown, 200)}: expected names from {sorted(SIDECAR_KEYS)}",
+        )
     residual = d["residual"]
     if residual not in protocol.residual_modes:
-        _fail(path, f"residual = {residual!r}: expected one of {list(protocol.residual_modes)}")
+        _fail(path, f"residual = {_show(residual)}: expected one of {list(protocol.residual_modes)}")
     scale = d["residual_scale"]
-    if (
-        isinstance(scale, bool)
-        or not isinstance(scale, (int, float))
-        or not (math.isfinite(scale) and 0 < scale <= protocol.residual_scale_max)
-    ):
-        _fail(path, f"residual_scale = {scale!r}: expected a number in (0, {protocol.residual_scale_max:g}]")
+    if not (_finite(scale) and 0 < scale <= protocol.residual_scale_max):
+        _fail(
+            path,
+            f"residual_scale = {_show(scale)}: expected a number in (0, {protocol.residual_scale_max:g}]",
+        )
     env_kwargs = d["env_kwargs"]
     if not isinstance(env_kwargs, dict):
-        _fail(path, f"env_kwargs = {env_kwargs!r}: expected an object of controller keywords")
+        _fail(path, f"env_kwargs = {_show(env_kwargs)}: expected an object of controller keywords")
     for key in ("residual", "residual_scale", "policy_rate"):
         if key in env_kwargs:
             _fail(
                 path,
-                f"env_kwargs sets {key!r}: give residual and residual_scale at the sidecar's top "
+                f"env_kwargs sets {_show(key)}: give residual and residual_scale at the sidecar's top "
                 "level; the policy rate is the protocol's",
             )
     try:
@@ -197,25 +246,19 @@ def load_sidecar(path: Path, protocol) -> Sidecar:
         _fail(path, str(e))
     for key in ("obs_dim", "action_dim"):
         v = d[key]
-        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-            _fail(path, f"{key} = {v!r}: expected a positive int")
+        if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= 1 << 20:
+            _fail(path, f"{key} = {_show(v)}: expected a positive int")
     norm = d["observation_normalization"]
     if norm is not None:
         if not isinstance(norm, dict) or set(norm) != {"mean", "var", "clip_obs", "epsilon"}:
             _fail(
                 path,
                 "observation_normalization: expected null or an object with keys clip_obs, epsilon, "
-                f"mean, var, got {norm!r}"[:300],
+                f"mean, var, got {_show(norm, 200)}",
             )
         for key in ("mean", "var"):
             arr = norm[key]
-            if (
-                not isinstance(arr, list)
-                or len(arr) != d["obs_dim"]
-                or not all(
-                    isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in arr
-                )
-            ):
+            if not isinstance(arr, list) or len(arr) != d["obs_dim"] or not all(_finite(x) for x in arr):
                 _fail(
                     path, f"observation_normalization.{key}: expected {d['obs_dim']} finite numbers (obs_dim)"
                 )
@@ -223,17 +266,17 @@ def load_sidecar(path: Path, protocol) -> Sidecar:
             _fail(path, "observation_normalization.var: expected variances >= 0")
         for key in ("clip_obs", "epsilon"):
             v = norm[key]
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
-                _fail(path, f"observation_normalization.{key} = {v!r}: expected a positive number")
+            if not (_finite(v) and v > 0):
+                _fail(path, f"observation_normalization.{key} = {_show(v)}: expected a positive number")
     if not isinstance(d["author"], str):
-        _fail(path, f"author = {d['author']!r}: expected a string")
+        _fail(path, f"author = {_show(d['author'])}: expected a string")
     if not isinstance(d["description"], str) or not d["description"].strip():
-        _fail(path, f"description = {d['description']!r}: expected a non-empty string")
+        _fail(path, f"description = {_show(d['description'])}: expected a non-empty string")
     if not isinstance(d["trained_on"], dict):
-        _fail(path, f"trained_on = {d['trained_on']!r}: expected an object (env_id, kwargs)")
+        _fail(path, f"trained_on = {_show(d['trained_on'])}: expected an object (env_id, kwargs)")
     digest = d["onnx_sha256"]
     if not isinstance(digest, str) or not _SHA256.match(digest):
-        _fail(path, f"onnx_sha256 = {digest!r}: expected 64 lowercase hex digits")
+        _fail(path, f"onnx_sha256 = {_show(digest)}: expected 64 lowercase hex digits")
     return Sidecar(
         residual=residual,
         residual_scale=float(scale),
@@ -258,18 +301,19 @@ def _dims(value_info) -> list:
     ]
 
 
-def check_onnx_model(path: Path, obs_dim: int, action_dim: int) -> None:
-    """Check the graph before any session is made (module docstring)."""
+def check_onnx_model(path: Path, data: bytes, obs_dim: int, action_dim: int) -> None:
+    """Check the graph ``data`` (the bytes of ``path``) before any session is made (module
+    docstring)."""
     import onnx
     from onnx import TensorProto
 
-    size = path.stat().st_size
+    size = len(data)
     if size > MAX_ONNX_BYTES:
         _fail(path, f"{size} bytes: expected an ONNX file of at most {MAX_ONNX_BYTES} bytes")
     if size == 0:
         _fail(path, "empty file: expected an ONNX graph")
     try:
-        model = onnx.load(str(path), load_external_data=False)
+        model = onnx.load_model_from_string(data)
     except Exception as e:  # protobuf decode errors have no common public type
         _fail(path, f"not a readable ONNX model ({type(e).__name__}: {e}); {EXPORT_HINT}")
     for init in model.graph.initializer:
@@ -328,23 +372,30 @@ def check_onnx_model(path: Path, obs_dim: int, action_dim: int) -> None:
 
 
 class OnnxPolicy:
-    """A validated ONNX residual policy: ``policy(obs_float64) -> action`` (float64, in the
-    action space's bounds, or non-finite values passed through for the caller to refuse)."""
+    """A validated ONNX residual policy, run in a child process (``scores.sandbox``):
+    ``policy(obs_float64, timeout) -> action`` (float64, in the action space's bounds, or
+    non-finite values passed through for the caller to refuse). A call past ``timeout``
+    seconds raises ``scores.sandbox.PolicyTimeout`` and kills the process (:meth:`alive`
+    turns false); a failing graph raises ``scores.sandbox.PolicyError``."""
 
-    def __init__(self, model: bytes | Path, normalization: dict[str, Any] | None, name: str = "policy"):
-        import onnxruntime as ort
+    def __init__(
+        self,
+        model: bytes,
+        normalization: dict[str, Any] | None,
+        name: str = "policy",
+        *,
+        obs_dim: int,
+        action_dim: int,
+        memory_mib: int,
+        call_s: float,
+    ):
+        from scores.sandbox import PolicyError, PolicyProcess
 
-        opts = ort.SessionOptions()
-        opts.intra_op_num_threads = 1
-        opts.inter_op_num_threads = 1
-        opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
-        opts.log_severity_level = 3
-        self.name = name
-        source = model if isinstance(model, bytes) else str(model)
+        self.name, self.call_s = name, float(call_s)
         try:
-            self.session = ort.InferenceSession(source, sess_options=opts, providers=["CPUExecutionProvider"])
-        except Exception as e:
-            raise SubmissionError(f"{name}: onnxruntime cannot load the graph: {e}") from None
+            self.process = PolicyProcess(model, obs_dim=obs_dim, action_dim=action_dim, memory_mib=memory_mib)
+        except PolicyError as e:
+            raise SubmissionError(f"{name}: {e}") from None
         norm = normalization
         if norm is not None:
             self._mean = np.asarray(norm["mean"], dtype=np.float64)
@@ -355,19 +406,28 @@ class OnnxPolicy:
         self._low = -1.0
         self._high = 1.0
 
+    def alive(self) -> bool:
+        return self.process.alive()
+
+    def close(self) -> None:
+        self.process.close()
+
     def set_bounds(self, low: np.ndarray, high: np.ndarray) -> None:
         self._low, self._high = np.asarray(low, dtype=np.float64), np.asarray(high, dtype=np.float64)
 
-    def raw(self, obs: np.ndarray) -> np.ndarray:
-        """The graph's output for one float64 observation (shape (action_dim,), float32)."""
+    def raw(self, obs: np.ndarray, timeout: float | None = None) -> np.ndarray:
+        """The graph's output for one float64 observation (shape (action_dim,), float32),
+        within ``timeout`` seconds (default: the per-call budget)."""
         x = np.asarray(obs, dtype=np.float64)
         if self._mean is not None:
             x = np.clip((x - self._mean) / self._std, -self._clip, self._clip)
-        out = self.session.run(["action"], {"obs": x.astype(np.float32).reshape(1, -1)})[0]
+        out = self.process.run(
+            x.astype(np.float32).reshape(1, -1), self.call_s if timeout is None else timeout
+        )
         return np.asarray(out).reshape(-1)
 
-    def __call__(self, obs: np.ndarray) -> np.ndarray:
-        a = self.raw(obs).astype(np.float64)
+    def __call__(self, obs: np.ndarray, timeout: float | None = None) -> np.ndarray:
+        a = self.raw(obs, timeout).astype(np.float64)
         if not np.isfinite(a).all():
             return a
         return np.clip(a, self._low, self._high)
@@ -381,6 +441,10 @@ class Submission:
     sidecar_path: Path
     sidecar: Sidecar
     sha256: str
+    onnx_bytes: bytes = field(default=b"", repr=False, compare=False)
+    """The graph as read, hashed and validated: what every worker runs."""
+    limits: Any = field(default=None, repr=False, compare=False)
+    """The protocol's :class:`scores.protocol.Limits` it was validated under."""
 
     @property
     def env_kwargs(self) -> dict[str, Any]:
@@ -391,7 +455,19 @@ class Submission:
         }
 
     def make_policy(self) -> OnnxPolicy:
-        return OnnxPolicy(self.onnx_path, self.sidecar.normalization, str(self.onnx_path))
+        """The policy in its own process, under the protocol's limits."""
+        from scores.protocol import Limits
+
+        limits = self.limits or Limits()
+        return OnnxPolicy(
+            self.onnx_bytes,
+            self.sidecar.normalization,
+            str(self.onnx_path),
+            obs_dim=self.sidecar.obs_dim,
+            action_dim=self.sidecar.action_dim,
+            memory_mib=limits.policy_memory_mib,
+            call_s=limits.policy_call_s,
+        )
 
 
 def expected_dims(protocol, env_kwargs: dict[str, Any]) -> tuple[int, int]:
@@ -405,21 +481,28 @@ def expected_dims(protocol, env_kwargs: dict[str, Any]) -> tuple[int, int]:
 def load_submission(path: str | Path, protocol) -> Submission:
     """Validate an ONNX submission and its sidecar against ``protocol`` (module docstring)
     without running any episode; raise :class:`SubmissionError` naming what is wrong."""
+    from scores.protocol import Limits
+
     path = Path(path)
     refuse_code_files(path)
-    if not path.is_file():
+    if not path.exists():
         _fail(path, "no such file")
-    _sniff(path)
+    try:
+        data = read_regular_file(path, MAX_ONNX_BYTES, "ONNX file")
+    except ValueError as e:
+        raise SubmissionError(str(e)) from None
+    _sniff(path, data)
     sidecar_path = path.with_suffix(".json")
     sidecar = load_sidecar(sidecar_path, protocol)
-    digest = sha256_file(path)
+    digest = hashlib.sha256(data).hexdigest()
     if digest != sidecar.onnx_sha256:
         _fail(
             path,
             f"SHA-256 {digest} does not match the sidecar's onnx_sha256 {sidecar.onnx_sha256}: "
             "the sidecar belongs to another export",
         )
-    sub = Submission(path, sidecar_path, sidecar, digest)
+    limits = getattr(protocol, "limits", None) or Limits()
+    sub = Submission(path, sidecar_path, sidecar, digest, data, limits)
     obs_dim, action_dim = expected_dims(protocol, sub.env_kwargs)
     if sidecar.obs_dim != obs_dim:
         _fail(
@@ -430,17 +513,21 @@ def load_submission(path: str | Path, protocol) -> Submission:
             sidecar_path,
             f"action_dim = {sidecar.action_dim}: residual={sidecar.residual!r} takes {action_dim} values",
         )
-    check_onnx_model(path, obs_dim, action_dim)
-    policy = sub.make_policy()
+    check_onnx_model(path, data, obs_dim, action_dim)
+    from scores.sandbox import PolicyError, PolicyMemoryError, PolicyProcess, PolicyTimeout
+
     try:
-        out = policy.session.run(["action"], {"obs": np.zeros((1, obs_dim), dtype=np.float32)})[0]
-    except Exception as e:
-        _fail(path, f"the graph fails on a zero observation of shape (1, {obs_dim}): {e}")
-    out = np.asarray(out)
-    if out.dtype != np.float32 or out.shape != (1, action_dim):
+        PolicyProcess(
+            data, obs_dim=obs_dim, action_dim=action_dim, memory_mib=limits.policy_memory_mib, validate=True
+        ).close()
+    except PolicyMemoryError as e:
         _fail(
             path,
-            f"on an observation of shape (1, {obs_dim}) the graph returns {out.dtype} of shape "
-            f"{out.shape}: expected float32 of shape (1, {action_dim})",
+            f"{e}: the graph needs more memory than the {limits.policy_memory_mib} MiB a policy's "
+            "process may use (protocol limits.policy_memory_mib)",
         )
+    except PolicyTimeout:
+        _fail(path, "onnxruntime took too long to load the graph and run it once on a zero observation")
+    except PolicyError as e:
+        _fail(path, str(e))
     return sub

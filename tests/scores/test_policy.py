@@ -173,7 +173,7 @@ def test_missing_sidecar_and_oversized_files(tmp_path, protocol, monkeypatch):
     import scores.policy as sp
 
     monkeypatch.setattr(sp, "MAX_ONNX_BYTES", 100)
-    with pytest.raises(SubmissionError, match="bytes: expected an ONNX file of at most 100 bytes"):
+    with pytest.raises(SubmissionError, match="ONNX file of [0-9]+ bytes: expected at most 100"):
         load_submission(path, protocol)
 
 

@@ -108,7 +108,7 @@ def test_frozen_protocol_refuses_changed_content(tmp_path):
         (lambda d: d["tasks"][0].update(name="swim"), "name = 'swim': expected one of"),
         (lambda d: d["tasks"][0].update(episodes=3), "episodes >= 1 and that many"),
         (lambda d: d["tasks"][0].update(seeds=[0, 0]), "seeds repeat"),
-        (lambda d: d.update(policy_rate=-5), "policy_rate = -5.0"),
+        (lambda d: d.update(policy_rate=-5), r"policy_rate = -5: expected a number in \[1, 1000\]"),
         (lambda d: d.update(colour="red"), "unknown keys \\['colour'\\]"),
         (lambda d: d.update(format="x"), "format = 'x'"),
     ],
