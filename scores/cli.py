@@ -107,6 +107,15 @@ def _check_score_outputs(args) -> None:
     db = Path(args.db) if args.db else default_db_path()
     if args.submit is not None:
         check_store_path(db, write=True)
+        if getattr(args, "private_seeds", None) is not None and db.exists() and db.stat().st_size:
+            from scores.store import Store
+
+            with Store(db, readonly=True) as store:
+                if not store.takes_null_seeds():
+                    raise ValueError(
+                        f"--db {db}: this store predates private splits (its episodes need a seed): "
+                        "store private cards in a new --db"
+                    )
     elif db.exists():
         check_store_path(db, write=False)  # read for the reference's episodes
     if args.out:

@@ -270,6 +270,12 @@ class Store:
     def count(self) -> int:
         return int(self.conn.execute("SELECT COUNT(*) FROM entries").fetchone()[0])
 
+    def takes_null_seeds(self) -> bool:
+        """Whether episodes without a seed (a private split's) can be stored: a store made
+        before private splits declares its seed column NOT NULL."""
+        cols = self.conn.execute("PRAGMA table_info(episodes)").fetchall()
+        return not any(c[1] == "seed" and c[3] for c in cols)
+
     def protocols(self) -> list[dict[str, Any]]:
         """The protocols the store holds results under: name, version, hash, entries (distinct
         names), in name order."""

@@ -124,6 +124,20 @@ def test_a_read_only_store_creates_nothing(tmp_path):
             s.conn.execute("INSERT INTO meta VALUES ('x', 'y')")
 
 
+def test_a_store_made_before_private_splits_says_it_needs_seeds(tmp_path):
+    from scores import store as st
+
+    old = tmp_path / "old.sqlite"
+    with sqlite3.connect(old) as c:
+        c.executescript(st._SCHEMA.replace("seed INTEGER,", "seed INTEGER NOT NULL,"))
+    with Store(old) as s, Store(tmp_path / "new.sqlite") as n:
+        assert not s.takes_null_seeds() and n.takes_null_seeds()
+        private = _card()
+        for ep in private["episodes"]:
+            ep["seed"] = None
+        assert n.episodes(n.add("private", private))[0]["seed"] is None
+
+
 def test_a_failed_write_leaves_nothing(tmp_path):
     with Store(tmp_path / "s.sqlite") as s:
         s.add("reference", _card())
