@@ -57,7 +57,12 @@ def _worker_count(text: str) -> int:
 def add_parser(subparsers) -> None:
     """Register ``score`` and ``leaderboard`` on the ``cheetah3`` command's subparsers."""
     sc = subparsers.add_parser("score", help="score an entry or an ONNX policy under a protocol")
-    sc.add_argument("entry", help="reference, qp, another name in scores/entries, ENTRY.json or POLICY.onnx")
+    sc.add_argument(
+        "entry",
+        nargs="?",
+        help="reference, qp, another name in scores/entries, ENTRY.json, POLICY.onnx, or a recipe "
+        "(NAME.recipe.json, or a folder holding recipe.json: N >= 3 policies, one per training seed)",
+    )
     sc.add_argument("--protocol", default="v1", help="protocol name (v1, smoke) or a protocol JSON path")
     sc.add_argument(
         "--workers",
@@ -73,6 +78,27 @@ def add_parser(subparsers) -> None:
         default=None,
         help="results store (SQLite); default $CHEETAH3_SCORES_DB or "
         "~/.local/share/cheetah3-gym/scores.sqlite",
+    )
+    sc.add_argument(
+        "--private-seeds",
+        default=None,
+        metavar="FILE",
+        help="the leaderboard keeper's secret: score on the protocol's private split (seeds derived "
+        "from the secret, scores.private); the card records a commitment, not the seeds",
+    )
+    sc.add_argument(
+        "--verify",
+        default=None,
+        metavar="CARD.json",
+        help="re-run the card's episodes with its entry (scores.verify): bit-identical, or what differs "
+        "and whether the re-run agrees statistically (exit 1 when it does not); no ENTRY needed",
+    )
+    sc.add_argument(
+        "--episodes",
+        type=_workers,
+        default=None,
+        metavar="K",
+        help="with --verify: re-run K episodes spread over the tasks (default: all)",
     )
     sc.add_argument("--json", action="store_true", help="print the card as one JSON object")
     sc.add_argument("--out", default=None, metavar="CARD.json", help="also write the card here")
@@ -136,11 +162,13 @@ def _store_holds(db, protocol) -> str:
     )
 
 
-def _reference_for(protocol, entry, episodes, db_path):
-    """(reference episodes, info) for the probability of improvement, or (None, None)."""
-    from scores.card import committed_reference
+def _reference_for(protocol, entry, episodes, db_path, split=None):
+    """(reference episodes, info) for the probability of improvement under the same
+    protocol hash and split (public, or private with the same commitment), or (None, None)."""
+    from scores.card import PUBLIC_SPLIT, committed_reference
     from scores.entries import REFERENCE
 
+    split = split or PUBLIC_SPLIT
     if entry.kind == "controller" and entry.name == REFERENCE and not entry.env_kwargs:
         return episodes, {"source": "this run", "name": REFERENCE}
     from scores.store import Store, default_db_path
@@ -149,13 +177,33 @@ def _reference_for(protocol, entry, episodes, db_path):
     if os.path.exists(path):
         with Store(path, readonly=True) as store:
             cards = store.latest(protocol.hash, REFERENCE)
+        cards = [c for c in cards if c.get("split", PUBLIC_SPLIT) == split]
         if cards:
             c = cards[-1]
-            return c["episodes"], {"source": f"store {path}", "name": REFERENCE, "id": c["submission"]["id"]}
-    c = committed_reference(protocol)
+            return c["episodes"], {"source": "store", "name": REFERENCE, "id": c["submission"]["id"]}
+    c = committed_reference(protocol, split)
     if c is not None:
         return c["episodes"], {"source": "scores/entries/cards", "name": REFERENCE}
     return None, None
+
+
+def cmd_verify(args) -> int:
+    """``cheetah3 score --verify CARD.json [--episodes K] [ENTRY]`` (``scores.verify``)."""
+    from scores.card import load_card
+    from scores.verify import exit_code, format_verify, verify_card
+
+    try:
+        card = load_card(args.verify)
+        report = verify_card(
+            card, args.episodes, args.workers, entry=args.entry, private_seeds=args.private_seeds
+        )
+    except ValueError as e:
+        return _err("score", f"--verify {args.verify}: {e}")
+    if args.json:
+        print(json.dumps(report, sort_keys=True, default=str))
+    else:
+        print(format_verify(report))
+    return exit_code(report)
 
 
 def cmd_score(args) -> int:
@@ -170,6 +218,12 @@ def cmd_score(args) -> int:
     from scores.evaluate import evaluate
     from scores.protocol import load_protocol
 
+    if args.verify is not None:
+        return cmd_verify(args)
+    if args.episodes is not None:
+        return _err("score", "--episodes: only with --verify CARD.json (a score runs every episode)")
+    if args.entry is None:
+        return _err("score", "expected an ENTRY to score (or --verify CARD.json)")
     try:
         protocol = load_protocol(args.protocol)
         entry = load_entry(args.entry, protocol)
@@ -177,6 +231,14 @@ def cmd_score(args) -> int:
             check_name(args.submit)
     except ValueError as e:
         return _err("score", str(e))
+    split = None
+    if args.private_seeds is not None:
+        from scores.private import load_split
+
+        try:
+            split = load_split(args.private_seeds)
+        except ValueError as e:
+            return _err("score", str(e))
     if args.address is not None and args.backend != "ray":
         return _err("score", f"--address {args.address!r}: only --backend ray joins a cluster")
     try:
@@ -221,6 +283,7 @@ def cmd_score(args) -> int:
             backend=args.backend,
             address=args.address,
             progress=progress,
+            seeds=split.seeds(protocol) if split is not None else None,
         )
     except KeyboardInterrupt:
         if bar is not None:
@@ -238,14 +301,15 @@ def cmd_score(args) -> int:
         if bar is not None:
             bar.close()
     run.update(package_version=package_version(), git_revision=git_revision(), machine=machine())
-    ref_eps, ref_info = _reference_for(protocol, entry, episodes, args.db)
-    card = build_card(protocol, entry, episodes, run, ref_eps, ref_info)
+    record = split.record if split is not None else None
+    ref_eps, ref_info = _reference_for(protocol, entry, episodes, args.db, record)
+    card = build_card(protocol, entry, episodes, run, ref_eps, ref_info, split=record)
     if args.submit is not None:
         from scores.store import Store
 
         with Store(args.db) as store:
             entry_id = store.add(args.submit, card)
-        card["run"]["stored"] = {"db": str(store.path), "id": entry_id}
+        card["run"]["stored"] = {"db": store.path.name, "id": entry_id}  # no machine path in a card
     if args.out:
         from scores.card import write_json_atomic
 

@@ -67,35 +67,46 @@ class EpisodeJob:
     policy_bytes: bytes | None = None
     policy_sha256: str | None = None
     normalization: dict | None = None
+    run: int = 0
+    """The recipe's run (training seed) this episode scores; 0 for a single entry."""
     limits: Any = None
     """The protocol's ``Limits`` (``evaluate`` sets them; None: the defaults)."""
 
 
-def make_jobs(protocol, entry) -> list[EpisodeJob]:
+def make_jobs(protocol, entry, seeds: dict[str, tuple[int, ...]] | None = None) -> list[EpisodeJob]:
     """Every episode of ``protocol`` for ``entry``, round-robin over tasks (so that
-    progress and ETA mix long and short tasks)."""
-    sub = entry.submission
-    policy_bytes = sub.onnx_bytes if sub is not None else None  # the bytes validated and hashed
-    norm = sub.sidecar.normalization if sub is not None else None
+    progress and ETA mix long and short tasks); for a recipe entry, every episode once per
+    run (policy). ``seeds`` replaces the protocol's public seeds per task (a private split,
+    ``scores.private``): same tasks, keywords and episode counts."""
+    subs = [r.submission for r in entry.runs] if entry.kind == "recipe" else [entry.submission]
+    if seeds is not None:
+        for t in protocol.tasks:
+            got = len(seeds.get(t.name, ()))
+            if got != t.episodes:
+                raise ValueError(f"seeds for task {t.name!r}: {got}: expected {t.episodes} (the protocol's)")
     jobs = []
     most = max(t.episodes for t in protocol.tasks)
-    for i in range(most):
-        for t in protocol.tasks:
-            if i >= t.episodes:
-                continue
-            kw = t.env_kwargs(entry.env_kwargs, protocol.policy_rate)
-            jobs.append(
-                EpisodeJob(
-                    t.name,
-                    i,
-                    t.seeds[i],
-                    t.env_id,
-                    canonical_json(kw),
-                    policy_bytes,
-                    sub.sha256 if sub is not None else None,
-                    norm,
+    for r, sub in enumerate(subs):
+        policy_bytes = sub.onnx_bytes if sub is not None else None  # the bytes validated and hashed
+        norm = sub.sidecar.normalization if sub is not None else None
+        for i in range(most):
+            for t in protocol.tasks:
+                if i >= t.episodes:
+                    continue
+                kw = t.env_kwargs(entry.env_kwargs, protocol.policy_rate)
+                jobs.append(
+                    EpisodeJob(
+                        t.name,
+                        i,
+                        (seeds[t.name] if seeds is not None else t.seeds)[i],
+                        t.env_id,
+                        canonical_json(kw),
+                        policy_bytes,
+                        sub.sha256 if sub is not None else None,
+                        norm,
+                        r,
+                    )
                 )
-            )
     return jobs
 
 
@@ -244,6 +255,7 @@ def run_episode(job: EpisodeJob) -> dict[str, Any]:
     return {
         "task": job.task,
         "index": job.index,
+        "run": job.run,
         "seed": job.seed,
         "score": score,
         "success": bool(metrics.get("success")),
@@ -348,6 +360,7 @@ def evaluate(
     protocol,
     entry,
     *,
+    seeds: dict[str, tuple[int, ...]] | None = None,
     workers: int = 1,
     backend: str = "process",
     address: str | None = None,
@@ -362,7 +375,7 @@ def evaluate(
     if address is not None and backend != "ray":
         raise ValueError(f"address = {address!r}: only the ray backend joins a cluster (--backend ray)")
     limits = protocol.limits
-    jobs = [dataclasses.replace(j, limits=limits) for j in make_jobs(protocol, entry)]
+    jobs = [dataclasses.replace(j, limits=limits) for j in make_jobs(protocol, entry, seeds)]
     check_tasks(protocol, entry, jobs)
     t0 = time.perf_counter()
     it = _run_process(jobs, workers) if backend == "process" else _run_ray(jobs, workers, address)
@@ -372,5 +385,5 @@ def evaluate(
         if progress is not None:
             progress(r, len(results), len(jobs))
     order = {name: k for k, name in enumerate(protocol.task_names)}
-    results.sort(key=lambda r: (order[r["task"]], r["index"]))
+    results.sort(key=lambda r: (r.get("run", 0), order[r["task"]], r["index"]))
     return results, {"backend": backend, "workers": workers, "wall_s": time.perf_counter() - t0}

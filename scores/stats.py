@@ -12,6 +12,16 @@ its ``rliable`` library, whose definitions these follow):
   nx·ny (ties count one half), averaged over tasks (rliable's
   ``probability_of_improvement``); its interval resamples X and Y independently, each
   stratified by task (rliable's ``StratifiedIndependentBootstrap``);
+* the mean score (the card's headline since card format 2): per task the mean episode
+  score, overall the mean of the per-task means so that every task weighs the same
+  (rliable's ``aggregate_mean`` over a runs × tasks matrix of one run), with the same
+  stratified bootstrap over each task's episodes (:func:`mean_ci`). Unlike the IQM, every
+  episode counts: a fall always costs;
+* across training runs (a recipe entry, one policy per training seed): the IQM of the
+  runs × tasks matrix of per-run task means with a bootstrap stratified over runs
+  (rliable's ``aggregate_iqm`` with ``StratifiedBootstrap``, :func:`iqm_over_runs`), and
+  performance profiles over runs (:func:`performance_profile` on the matrix's columns):
+  the IQM belongs there, across runs, not across one run's episodes;
 * success rates with the Wilson score interval;
 * performance profiles: the fraction of episodes scoring above each threshold τ, with
   stratified-bootstrap bands (rliable's ``create_performance_profile``).
@@ -73,6 +83,53 @@ def iqm_ci(
     boot = _iqm_rows(_resample(data, reps, rng))
     lo, hi = _percentile(boot, confidence)
     return point, lo, hi
+
+
+def _mean_rows(per_task: list[np.ndarray], reps: int, rng: np.random.Generator) -> np.ndarray:
+    """(reps,) mean of per-task means over stratified resamples (tasks in order)."""
+    total = np.zeros(reps)
+    for a in per_task:
+        total += a[rng.integers(0, a.size, size=(reps, a.size))].mean(axis=1)
+    return total / len(per_task)
+
+
+def mean_of_task_means(per_task: Sequence[np.ndarray]) -> float:
+    """The mean of the per-task mean scores: each task weighs the same whatever its
+    number of episodes (rliable's ``aggregate_mean`` of a one-run score matrix)."""
+    data = _check(per_task)
+    return float(np.mean([a.mean() for a in data]))
+
+
+def mean_ci(
+    per_task: Sequence[np.ndarray], *, reps: int = 2000, seed: int = 0, confidence: float = 0.95
+) -> tuple[float, float, float]:
+    """(mean, low, high): :func:`mean_of_task_means` of ``per_task`` score arrays and its
+    percentile interval over stratified bootstrap resamples (each task's episodes drawn
+    with replacement within the task, as :func:`iqm_ci`). One task gives the mean
+    episode score with a plain seeded bootstrap."""
+    data = _check(per_task)
+    point = mean_of_task_means(data)
+    lo, hi = _percentile(_mean_rows(data, reps, np.random.default_rng(seed)), confidence)
+    return point, lo, hi
+
+
+def _check_matrix(matrix) -> np.ndarray:
+    m = np.asarray(matrix, dtype=float)
+    if m.ndim != 2 or m.shape[0] < 1 or m.shape[1] < 1:
+        raise ValueError(f"score matrix of shape {m.shape}: expected (runs, tasks), both at least 1")
+    if not np.isfinite(m).all():
+        raise ValueError("score matrix holds non-finite values: expected finite scores")
+    return m
+
+
+def iqm_over_runs(
+    matrix, *, reps: int = 2000, seed: int = 0, confidence: float = 0.95
+) -> tuple[float, float, float]:
+    """(IQM, low, high) of a (runs, tasks) matrix of per-run task scores: rliable's
+    ``aggregate_iqm`` with its ``StratifiedBootstrap`` (each task's column of runs drawn
+    with replacement, independently per task)."""
+    m = _check_matrix(matrix)
+    return iqm_ci([m[:, k] for k in range(m.shape[1])], reps=reps, seed=seed, confidence=confidence)
 
 
 def wilson_interval(successes: int, n: int, confidence: float = 0.95) -> tuple[float, float]:

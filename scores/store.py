@@ -8,8 +8,8 @@ Tables:
 * ``entries``: one row per scored entry: submission name, time (UTC), protocol name,
   version and hash, package version, git revision, entry kind and JSON, the policy or
   entry file's SHA-256, the card (JSON), wall time, backend, workers, machine;
-* ``episodes``: one row per episode of an entry: task, index, seed, score, success,
-  failure reason, every metric (JSON).
+* ``episodes``: one row per episode of an entry: task, index, seed (null under a private
+  split), score, success, failure reason, every metric (JSON), and the recipe run.
 
 Triggers refuse ``UPDATE`` and ``DELETE`` on every table, and an ``INSERT`` whose key is
 already there (``INSERT OR REPLACE`` would otherwise delete the old row without firing the
@@ -37,7 +37,9 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+"""2: episodes carry the recipe run they belong to (``run``, part of the key) and may have no
+seed (a private split). A version-1 store still reads and takes single-run public cards."""
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 CREATE TABLE IF NOT EXISTS entries (
@@ -67,7 +69,8 @@ CREATE TABLE IF NOT EXISTS episodes (
     success INTEGER NOT NULL,
     failure TEXT,
     metrics_json TEXT NOT NULL,
-    PRIMARY KEY (entry_id, task, idx)
+    run INTEGER NOT NULL DEFAULT 0,
+    PRIMARY KEY (entry_id, run, task, idx)
 );
 CREATE INDEX IF NOT EXISTS entries_by_protocol ON entries (protocol_hash, name, id);
 CREATE TRIGGER IF NOT EXISTS entries_no_update BEFORE UPDATE ON entries
@@ -82,7 +85,9 @@ CREATE TRIGGER IF NOT EXISTS entries_no_replace BEFORE INSERT ON entries
     WHEN EXISTS (SELECT 1 FROM entries WHERE id = NEW.id)
     BEGIN SELECT RAISE(ABORT, 'the results store is append-only'); END;
 CREATE TRIGGER IF NOT EXISTS episodes_no_replace BEFORE INSERT ON episodes
-    WHEN EXISTS (SELECT 1 FROM episodes WHERE entry_id = NEW.entry_id AND task = NEW.task AND idx = NEW.idx)
+    WHEN EXISTS (SELECT 1 FROM episodes WHERE entry_id = NEW.entry_id AND task = NEW.task AND idx = NEW.idx
+                 AND (NOT EXISTS (SELECT 1 FROM pragma_table_info('episodes') WHERE name = 'run')
+                      OR run = NEW.run))
     BEGIN SELECT RAISE(ABORT, 'the results store is append-only'); END;
 CREATE TRIGGER IF NOT EXISTS meta_no_update BEFORE UPDATE ON meta
     BEGIN SELECT RAISE(ABORT, 'the results store is append-only'); END;
@@ -245,8 +250,17 @@ class Store:
             entry_id = int(cur.lastrowid)
             if _after_entry_row is not None:
                 _after_entry_row()
+            runs = self.takes_runs()
+            if not runs and any(int(ep.get("run", 0)) for ep in card["episodes"]):
+                raise ValueError(
+                    f"--db {self.path}: a store made before recipe entries cannot hold a recipe's "
+                    "runs: give a new --db"
+                )
+            cols = "entry_id, task, idx, seed, score, success, failure, metrics_json" + (
+                ", run" if runs else ""
+            )
             c.executemany(
-                "INSERT INTO episodes VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+                f"INSERT INTO episodes ({cols}) VALUES (?, ?, ?, ?, ?, ?, ?, ?{', ?' if runs else ''})",
                 [
                     (
                         entry_id,
@@ -258,6 +272,7 @@ class Store:
                         ep["failure"],
                         json.dumps(ep["metrics"], sort_keys=True),
                     )
+                    + ((int(ep.get("run", 0)),) if runs else ())
                     for ep in card["episodes"]
                 ],
             )
@@ -269,6 +284,10 @@ class Store:
 
     def count(self) -> int:
         return int(self.conn.execute("SELECT COUNT(*) FROM entries").fetchone()[0])
+
+    def takes_runs(self) -> bool:
+        """Whether episodes carry their recipe run (schema 2); a version-1 store does not."""
+        return any(c[1] == "run" for c in self.conn.execute("PRAGMA table_info(episodes)").fetchall())
 
     def takes_null_seeds(self) -> bool:
         """Whether episodes without a seed (a private split's) can be stored: a store made
@@ -286,22 +305,20 @@ class Store:
         return [{"name": n, "version": v, "hash": h, "entries": k} for n, v, h, k in rows]
 
     def latest(self, protocol_hash: str, name: str | None = None) -> list[dict[str, Any]]:
-        """The latest card of each name (or of ``name``) under ``protocol_hash``."""
-        q = (
-            "SELECT e.id, e.name, e.card_json, e.submitted_at FROM entries e JOIN "
-            "(SELECT name, MAX(id) AS id FROM entries WHERE protocol_hash = ? GROUP BY name) m ON e.id = m.id"
-        )
+        """The latest card of each name (or of ``name``) and split under ``protocol_hash``:
+        an entry's public card and its private-split card are both kept, in id order."""
+        q = "SELECT id, name, card_json, submitted_at FROM entries WHERE protocol_hash = ?"
         args: tuple = (protocol_hash,)
         if name is not None:
-            q += " WHERE e.name = ?"
+            q += " AND name = ?"
             args += (name,)
-        rows = self.conn.execute(q + " ORDER BY e.id", args).fetchall()
-        out = []
-        for entry_id, nm, card_json, at in rows:
+        latest: dict[tuple, dict[str, Any]] = {}
+        for entry_id, nm, card_json, at in self.conn.execute(q + " ORDER BY id", args):
             card = json.loads(card_json)
             card["submission"] = {"id": entry_id, "name": nm, "submitted_at": at}
-            out.append(card)
-        return out
+            split = card.get("split") or {"kind": "public"}
+            latest[(nm, split.get("kind"), split.get("commitment"))] = card
+        return sorted(latest.values(), key=lambda c: c["submission"]["id"])
 
     def episodes(self, entry_id: int) -> list[dict[str, Any]]:
         rows = self.conn.execute(

@@ -200,6 +200,13 @@ def validate(cfg: dict) -> dict:
     for k in ("seed", "eval_every", "eval_seed", "eval_max_steps", "eval_workers", "episode_steps"):
         if run[k] < 0:
             raise ConfigError(f"[run] {k} = {run[k]!r}: expected an int >= 0")
+    from scores.private import PRIVATE_SEED_MIN
+
+    if run["eval_seed"] + run["eval_episodes"] > PRIVATE_SEED_MIN:
+        raise ConfigError(
+            f"[run] eval_seed = {run['eval_seed']!r}: evaluation seeds must stay below {PRIVATE_SEED_MIN} "
+            "(2**40 and up is the private split's range, scores.private)"
+        )
     env = cfg.setdefault("env", {})
     check_choice("[env] residual", env.get("residual"), RESIDUALS)
     if "reward_weights" in env:

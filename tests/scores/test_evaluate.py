@@ -118,12 +118,12 @@ def test_score_command_on_smoke_stores_and_prints_the_card(tmp_path):
     assert card["protocol"] == {"name": "smoke", "version": smoke.version, "hash": smoke.hash}
     assert card["entry"]["name"] == "reference" and card["entry"]["kind"] == "controller"
     o = card["overall"]
-    assert o["ci_low"] <= o["iqm"] <= o["ci_high"] and o["episodes"] == 8
+    assert o["ci_low"] <= o["mean"] <= o["ci_high"] and o["episodes"] == 8
     poi = o["probability_of_improvement"]
     assert poi["value"] == 0.5 and poi["ci_low"] <= 0.5 <= poi["ci_high"]
     assert set(card["tasks"]) == set(smoke.task_names)
     for t in card["tasks"].values():
-        assert {"iqm", "ci_low", "ci_high", "success_rate", "episodes"} <= set(t)
+        assert {"mean", "ci_low", "ci_high", "success_rate", "episodes"} <= set(t)
         assert "wall_s" not in t
     assert card["run"]["stored"]["id"] == 1
     assert json.loads((tmp_path / "card.json").read_text())["overall"] == o

@@ -96,7 +96,7 @@ def test_insert_or_replace_cannot_overwrite_a_row(tmp_path):
         "backend, workers, machine) SELECT id, 'forged', '{}', submitted_at, protocol_name, "
         "protocol_version, protocol_hash, package_version, git_revision, entry_kind, entry_json, "
         "file_sha256, wall_s, backend, workers, machine FROM entries WHERE id = 1",
-        "INSERT OR REPLACE INTO episodes SELECT entry_id, task, idx, seed, 100.0, 1, NULL, '{}' "
+        "INSERT OR REPLACE INTO episodes SELECT entry_id, task, idx, seed, 100.0, 1, NULL, '{}', run "
         "FROM episodes",
         "REPLACE INTO meta VALUES ('schema_version', '99')",
     ):
@@ -106,7 +106,7 @@ def test_insert_or_replace_cannot_overwrite_a_row(tmp_path):
     with Store(db) as s:
         assert s.conn.execute("SELECT * FROM entries").fetchall() == before
         assert [e["score"] for e in s.episodes(1)] == [50.0, 51.0, 52.0]
-        assert s.conn.execute("SELECT value FROM meta").fetchall() == [("1",)]
+        assert s.conn.execute("SELECT value FROM meta").fetchall() == [("2",)]
 
 
 def test_a_read_only_store_creates_nothing(tmp_path):
@@ -196,3 +196,41 @@ def test_default_path(monkeypatch, tmp_path):
     monkeypatch.delenv("CHEETAH3_SCORES_DB")
     monkeypatch.setenv("XDG_DATA_HOME", str(tmp_path))
     assert default_db_path() == tmp_path / "cheetah3-gym" / "scores.sqlite"
+
+
+def test_a_recipe_card_and_a_private_card_are_stored_beside_the_public_one(tmp_path):
+    """Runs share (task, index) keys; the latest card is kept per name and split."""
+    from scores.store import Store
+
+    def card(split, runs):
+        return {
+            "protocol": {"name": "p", "version": 1, "hash": "h"},
+            "entry": {"name": "r", "kind": "recipe", "file_sha256": "0" * 64},
+            "split": split,
+            "episodes": [
+                {
+                    "task": "t",
+                    "index": i,
+                    "run": r,
+                    "seed": None,
+                    "score": 50.0 + r,
+                    "success": True,
+                    "failure": None,
+                    "metrics": {},
+                }
+                for r in range(runs)
+                for i in range(2)
+            ],
+            "run": {},
+        }
+
+    with Store(tmp_path / "s.sqlite") as store:
+        store.add("r", card({"kind": "public"}, 3))
+        store.add("r", card({"kind": "private", "commitment": "c" * 64}, 3))
+        store.add("r", card({"kind": "public"}, 3))
+        assert store.conn.execute("SELECT COUNT(*) FROM episodes WHERE run = 2").fetchone()[0] == 6
+        latest = store.latest("h")
+        assert [(c["split"]["kind"], c["submission"]["id"]) for c in latest] == [
+            ("private", 2),
+            ("public", 3),
+        ]
