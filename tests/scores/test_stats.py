@@ -1,4 +1,9 @@
-"""The aggregate statistics against rliable's definitions on fixed data."""
+"""The aggregate statistics against rliable's definitions on fixed data: rliable.metrics
+directly where it imports, rliable.library (which needs arch < 8, broken under pandas 3)
+through golden values made by tests/scores/data/make_rliable_golden.py."""
+
+import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -31,50 +36,74 @@ def test_probability_of_improvement_matches_rliable():
     assert stats.probability_of_improvement(_cols(X + 200), _cols(X)) == 1.0
 
 
-def _rliable_interval_estimates(fn, *arrays, reps):
-    """rliable's ``get_interval_estimates`` (percentile, 95 %): its own code where
-    ``rliable.library`` imports, else its published method written out: each resample
-    draws ``np.random.choice(num_runs, (num_runs, num_tasks))`` run indices per task column
-    (``StratifiedBootstrap.update_indices``), independently per array
-    (``StratifiedIndependentBootstrap``), and the interval is the 2.5 and 97.5
-    percentiles of the statistic."""
-    try:
-        import rliable.library as lib
-
-        _, cis = lib.get_interval_estimates(
-            {"a": arrays if len(arrays) > 1 else arrays[0]}, lambda *a: np.array([fn(*a)]), reps=reps
-        )
-        return float(cis["a"][0, 0]), float(cis["a"][1, 0])
-    except Exception:  # rliable.library needs arch < 8, which fails to import under pandas 3
-        pass
-    values = []
-    for _ in range(reps):
-        res = []
-        for a in arrays:
-            idx = np.random.choice(a.shape[0], a.shape, replace=True)
-            res.append(a[idx, np.arange(a.shape[1])[None, :]])
-        values.append(fn(*res))
-    lo, hi = np.percentile(values, [2.5, 97.5])
-    return float(lo), float(hi)
+GOLDEN = json.loads((Path(__file__).parent / "data" / "rliable_golden.json").read_text())
+GD = {k: np.array(v) for k, v in GOLDEN["data"].items()}
+TAUS = np.array(GOLDEN["taus"])
+REPS, SEED = GOLDEN["test_reps"], GOLDEN["test_seed"]
 
 
-def test_interval_estimates_match_rliables_stratified_bootstrap():
-    """rliable's stratified-bootstrap percentile intervals and ours agree to within the
-    Monte-Carlo error of the resample counts."""
+def _ours(name):
+    """scores.stats's (point, low, high) for the golden entry ``name`` (see
+    tests/scores/data/make_rliable_golden.py): the episodes matrix bootstrapped over
+    episodes within each task, the runs matrix over runs within each task."""
+    kw = {"reps": REPS, "seed": SEED}
+    return {
+        "mean_episodes": lambda: stats.mean_ci(_cols(GD["episodes"]), **kw),
+        "iqm_episodes": lambda: stats.iqm_ci(_cols(GD["episodes"]), **kw),
+        "iqm_runs": lambda: stats.iqm_over_runs(GD["runs"], **kw),
+        "mean_runs": lambda: stats.mean_ci(_cols(GD["runs"]), **kw),
+        "poi": lambda: stats.probability_of_improvement_ci(_cols(GD["x"]), _cols(GD["y"]), **kw),
+    }[name]()
+
+
+@pytest.mark.parametrize("name", ["mean_episodes", "iqm_episodes", "iqm_runs", "mean_runs", "poi"])
+def test_intervals_match_rliable_golden(name):
+    """rliable 1.2.0's ``get_interval_estimates`` (stratified bootstrap, percentile, 95 %,
+    50,000 resamples; golden values, since ``rliable.library`` does not import under
+    pandas 3) and ours: the point estimate exactly; each endpoint within 4 standard
+    deviations of the Monte-Carlo error of the two bootstraps (they draw different
+    resamples), as the golden file states per endpoint."""
+    g = GOLDEN["results"][name]
+    point, lo, hi = _ours(name)
+    assert point == pytest.approx(g["point"], abs=1e-12)
+    tol_lo, tol_hi = g["tolerance"]
+    assert abs(lo - g["ci_low"]) <= tol_lo and abs(hi - g["ci_high"]) <= tol_hi, (lo, hi, g)
+    # The tolerance resolves the interval: well under a tenth of its width.
+    assert max(tol_lo, tol_hi) < 0.1 * (g["ci_high"] - g["ci_low"])
+
+
+@pytest.mark.parametrize("name, key", [("profile_episodes", "episodes"), ("profile_runs", "runs")])
+def test_performance_profiles_match_rliable_golden(name, key):
+    """rliable's ``create_performance_profile`` (score distributions, 95 % bands): the
+    profile exactly, the bands within their Monte-Carlo tolerance (zero where the band
+    sits on one value of the 1/(runs x tasks) lattice for every seed)."""
+    g = GOLDEN["results"][name]
+    prof, lo, hi = stats.performance_profile(_cols(GD[key]), TAUS, reps=REPS, seed=SEED)
+    assert np.allclose(prof, g["profile"], atol=1e-12, rtol=0)
+    tol = np.array(g["tolerance"])
+    assert np.all(np.abs(lo - g["low"]) <= tol[0]) and np.all(np.abs(hi - g["high"]) <= tol[1])
+
+
+def test_golden_points_match_rliable_metrics():
+    """Where rliable imports (its metrics need no arch), the golden file's points are its."""
     rm = pytest.importorskip("rliable.metrics")
-    np.random.seed(0)  # rliable draws its indices from numpy's global generator
-    lo_r, hi_r = _rliable_interval_estimates(rm.aggregate_iqm, X, reps=5000)
-    _, lo, hi = stats.iqm_ci(_cols(X), reps=20000, seed=1)
-    assert lo == pytest.approx(lo_r, abs=1.2) and hi == pytest.approx(hi_r, abs=1.2)
-    np.random.seed(0)
-    plo_r, phi_r = _rliable_interval_estimates(rm.probability_of_improvement, X, Y, reps=600)
-    _, plo, phi = stats.probability_of_improvement_ci(_cols(X), _cols(Y), reps=3000, seed=1)
-    assert plo == pytest.approx(plo_r, abs=0.04) and phi == pytest.approx(phi_r, abs=0.04)
-    # Not a tautology: an unstratified bootstrap (pooling the tasks) gives another interval.
-    pooled = X.ravel()
-    rng = np.random.default_rng(1)
-    boot = [stats.iqm(pooled[rng.integers(0, pooled.size, pooled.size)]) for _ in range(4000)]
-    assert abs(np.percentile(boot, 2.5) - lo) + abs(np.percentile(boot, 97.5) - hi) > 0.3
+    r = GOLDEN["results"]
+    assert rm.aggregate_mean(GD["episodes"]) == pytest.approx(r["mean_episodes"]["point"], abs=1e-12)
+    assert rm.aggregate_iqm(GD["runs"]) == pytest.approx(r["iqm_runs"]["point"], abs=1e-12)
+    assert rm.probability_of_improvement(GD["x"], GD["y"]) == pytest.approx(r["poi"]["point"], abs=1e-12)
+    assert stats.mean_of_task_means(_cols(X)) == pytest.approx(rm.aggregate_mean(X), abs=1e-12)
+
+
+def test_unstratified_bootstrap_misses_the_golden_interval():
+    """Not a tautology: pooling the tasks before resampling (no strata) gives intervals
+    far outside the tolerance, for the mean over episodes and the IQM over runs."""
+    for name, m, fn in (("mean_episodes", GD["episodes"], np.mean), ("iqm_runs", GD["runs"], stats.iqm)):
+        g = GOLDEN["results"][name]
+        pooled = m.ravel()
+        rng = np.random.default_rng(1)
+        boot = [fn(pooled[rng.integers(0, pooled.size, pooled.size)]) for _ in range(2000)]
+        lo, hi = np.percentile(boot, [2.5, 97.5])
+        assert g["ci_low"] - lo > 10 * g["tolerance"][0] and hi - g["ci_high"] > 10 * g["tolerance"][1]
 
 
 def test_bootstrap_is_seeded_and_stratified():
