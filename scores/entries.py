@@ -40,7 +40,6 @@ entry                      what it is
 from __future__ import annotations
 
 import hashlib
-import json
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -52,6 +51,7 @@ from scores.policy import (
     load_submission,
     refuse_code_files,
 )
+from scores.safety import load_json, read_regular_file
 
 ENTRY_DIR = Path(__file__).resolve().parent / "entries"
 ENTRY_FORMAT = "cheetah3-entry/1"
@@ -116,11 +116,9 @@ def check_name(name: str) -> str:
 
 
 def load_controller_entry(path: Path, protocol) -> Entry:
-    try:
-        text = path.read_text()
-        d = json.loads(text)
-    except (OSError, json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise ValueError(f"{path}: not a readable entry JSON ({e})") from None
+    raw = read_regular_file(path, MAX_RECIPE_BYTES, "entry JSON")
+    d = load_json(raw, str(path))
+    text = raw.decode("utf-8")
     if not isinstance(d, dict) or d.get("format") != ENTRY_FORMAT:
         got = d.get("format") if isinstance(d, dict) else type(d).__name__
         hint = (
@@ -162,15 +160,9 @@ def load_recipe(path: Path, protocol) -> Entry:
     """A recipe entry (module docstring): N >= :data:`MIN_RECIPE_RUNS` ONNX policies of one
     recipe, each validated as a submission, all with the same residual mode, scale and
     controller keywords."""
-    try:
-        if not path.is_file():
-            raise ValueError("not a regular file")
-        if path.stat().st_size > MAX_RECIPE_BYTES:
-            raise ValueError(f"{path.stat().st_size} bytes: expected at most {MAX_RECIPE_BYTES}")
-        text = path.read_text(encoding="utf-8")
-        d = json.loads(text)
-    except (OSError, ValueError, RecursionError) as e:
-        raise ValueError(f"{path}: not a readable recipe JSON ({e})") from None
+    raw = read_regular_file(path, MAX_RECIPE_BYTES, "recipe JSON")
+    d = load_json(raw, str(path))
+    text = raw.decode("utf-8")
     if not isinstance(d, dict) or d.get("format") != RECIPE_FORMAT:
         got = d.get("format") if isinstance(d, dict) else type(d).__name__
         raise ValueError(f"{path}: format = {got!r}: expected {RECIPE_FORMAT!r}")

@@ -494,3 +494,17 @@ def test_fuzzed_protocol_files_give_one_line_or_load(tmp_path, where, key, value
         load_protocol(str(path))
     except ProtocolError as e:
         _one_line(e)
+
+
+def test_an_entry_json_that_is_a_fifo_or_too_deep_is_refused_in_one_line(tmp_path):
+    from scores.protocol import load_protocol
+
+    protocol = load_protocol("smoke")
+    fifo = tmp_path / "entry.json"
+    os.mkfifo(fifo)
+    with pytest.raises(ValueError, match="a FIFO: expected the entry JSON as a regular file"):
+        load_entry(fifo, protocol)
+    deep = tmp_path / "deep.json"
+    deep.write_text("[" * 100_000 + "]" * 100_000)
+    with pytest.raises(ValueError, match="nested"):
+        load_entry(deep, protocol)
