@@ -148,6 +148,26 @@ def _check_score_outputs(args) -> None:
         check_output_file(args.out, "--out")
 
 
+def _check_out_spares_inputs(out, protocol_arg: str, entry) -> None:
+    """``--out`` must not name a file the run reads: the protocol, the entry JSON, a policy
+    or its sidecar, a recipe (``ValueError``)."""
+    from pathlib import Path
+
+    from scores.entries import ENTRY_DIR
+
+    inputs = [Path(protocol_arg)] if Path(protocol_arg).is_file() else []
+    subs = [r.submission for r in entry.runs] if entry.kind == "recipe" else [entry.submission]
+    for sub in subs:
+        if sub is not None:
+            inputs += [sub.onnx_path, sub.sidecar_path]
+    if entry.kind == "controller":
+        inputs.append(ENTRY_DIR / f"{entry.name}.json")
+    target = Path(out).resolve()
+    for p in inputs:
+        if Path(p).resolve() == target:
+            raise ValueError(f"--out {out}: the run reads this file ({p}): expected a new path for the card")
+
+
 def _store_holds(db, protocol) -> str:
     """One line: the store has nothing under ``protocol``, and what it does hold."""
     from scores.store import Store, default_db_path
@@ -243,6 +263,8 @@ def cmd_score(args) -> int:
         return _err("score", f"--address {args.address!r}: only --backend ray joins a cluster")
     try:
         _check_score_outputs(args)
+        if args.out:
+            _check_out_spares_inputs(args.out, args.protocol, entry)
     except ValueError as e:
         return _err("score", str(e))
     from scores.outputs import Journal

@@ -508,3 +508,14 @@ def test_an_entry_json_that_is_a_fifo_or_too_deep_is_refused_in_one_line(tmp_pat
     deep.write_text("[" * 100_000 + "]" * 100_000)
     with pytest.raises(ValueError, match="nested"):
         load_entry(deep, protocol)
+
+
+def test_out_may_not_overwrite_a_file_the_run_reads(tmp_path, capsys):
+    from cheetah3_gym.cli import main
+
+    policy = write_policy(tmp_path, "pol")
+    sidecar_before = policy.with_suffix(".json").read_text()
+    rc = main(["score", str(policy), "--protocol", "smoke", "--out", str(policy.with_suffix(".json"))])
+    assert rc == 2
+    assert "the run reads this file" in capsys.readouterr().err
+    assert policy.with_suffix(".json").read_text() == sidecar_before
