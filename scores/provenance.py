@@ -3,9 +3,10 @@
 Bit-identical episodes depend on the exact stack. A change of 1e-12 in one sensor sample
 flips which treadmill seeds fall, and such changes come from a new MuJoCo, numba or NumPy
 release, and from the CPU: numba compiles for the host CPU (``llvmlite``'s host name and
-its features: FMA contracts multiply-adds), and NumPy picks its SIMD kernels at run time
-by the CPU features it finds. So a card records what it ran on (:func:`collect`) and a
-re-run says what differs (:func:`differences`).
+its features: FMA contracts multiply-adds), NumPy picks its SIMD kernels at run time by the
+CPU features it finds, and OpenBLAS (NumPy's and SciPy's BLAS) picks its kernels the same
+way. So a card records what it ran on (:func:`collect`) and a re-run says what differs
+(:func:`differences`).
 
 The record names versions and CPU features only: no machine paths, no host names, no
 user names, so that committed cards can be published as they are.
@@ -147,11 +148,42 @@ def _numpy_dispatch() -> dict[str, Any]:
     return out
 
 
+def _openblas() -> dict[str, Any]:
+    """The BLAS kernels NumPy and SciPy use: OpenBLAS picks them at run time by CPU
+    (``DYNAMIC_ARCH``: Haswell kernels on an AVX2 CPU, SkylakeX ones with AVX-512), and
+    ``OPENBLAS_CORETYPE`` forces one. Read from the bundled libraries' own functions."""
+    import ctypes
+    import glob
+    import importlib.util
+
+    out: dict[str, Any] = {"OPENBLAS_CORETYPE": os.environ.get("OPENBLAS_CORETYPE")}
+    for pkg in ("numpy", "scipy"):
+        info = {"corename": UNKNOWN, "config": UNKNOWN}
+        try:
+            spec = importlib.util.find_spec(pkg)
+            root = os.path.dirname(os.path.dirname(spec.origin)) if spec and spec.origin else None
+            libs = sorted(glob.glob(os.path.join(root, f"{pkg}.libs", "*openblas*"))) if root else []
+            if libs:
+                lib = ctypes.CDLL(libs[0])
+                for key, names in (
+                    ("corename", ("scipy_openblas_get_corename64_", "scipy_openblas_get_corename")),
+                    ("config", ("scipy_openblas_get_config64_", "scipy_openblas_get_config")),
+                ):
+                    fn = next((getattr(lib, n) for n in names if hasattr(lib, n)), None)
+                    if fn is not None:
+                        fn.restype = ctypes.c_char_p
+                        info[key] = fn().decode("ascii", "replace").strip()
+        except Exception:
+            pass
+        out[pkg] = info
+    return out
+
+
 def collect(protocol_hash: str | None = None) -> dict[str, Any]:
     """The provenance record of a scoring run on this machine (JSON-ready).
 
     ``{"python", "packages": {name: version}, "cpu": {"model", "machine", "flags",
-    "numba", "numpy"}, "platform": {"system", "release", "machine", "libc"},
+    "numba", "numpy", "openblas"}, "platform": {"system", "release", "machine", "libc"},
     "protocol_hash", "bit_exact"}``. ``cpu.flags`` lists only the features of
     :data:`CPU_FLAGS` that the CPU has.
     """
@@ -167,6 +199,7 @@ def collect(protocol_hash: str | None = None) -> dict[str, Any]:
             "flags": sorted(f for f in CPU_FLAGS if f in flags),
             "numba": _numba_cpu(),
             "numpy": _numpy_dispatch(),
+            "openblas": _openblas(),
         },
         "platform": {
             "system": platform.system(),
