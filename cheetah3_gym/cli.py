@@ -32,6 +32,7 @@ SUBCOMMANDS: tuple[str, ...] = (
     "envs.cli",
     "scores.cli",  # score, leaderboard
     "cheetah3_gym.reproduce",
+    "cheetah3_gym.app.cli",  # plot, replay
     "training.cli",  # train, export
 )
 

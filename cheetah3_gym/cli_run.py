@@ -57,6 +57,10 @@ FLAT_ONLY = (
     "stance_height",
     "pose",
     "lift_leg",
+    "log",
+    "log_every",
+    "lcm",
+    "realtime",
 )
 
 #: s after the start of a flat run when ``--pose`` or ``--lift-leg`` begins.
@@ -326,6 +330,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help="QP solver of the convex MPC (default active_set)",
     )
 
+    from cheetah3_gym.app.cli import add_bus_options
+
+    add_bus_options(run.add_argument_group("the robot's bus (LCM; --task flat only)"))
+
     add_task_options(
         run.add_argument_group(
             "task options (the task keywords; refused on the flat run and on tasks without the keyword)"
@@ -559,7 +567,13 @@ def _run_flat(args) -> int:
         lift_leg=args.lift_leg,
         manoeuvre_time=MANOEUVRE_TIME_S,
     )
-    result = run_flat(spec).as_dict()
+    from cheetah3_gym.app.cli import bus_hooks
+
+    hooks, finish = bus_hooks(args, spec)
+    try:
+        result = run_flat(spec, hooks=hooks).as_dict()
+    finally:
+        finish()
     result.update(
         task="flat",
         controller=args.controller,

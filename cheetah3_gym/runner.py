@@ -91,10 +91,11 @@ class RunSpec:
                 )
 
 
-def make_env(spec: RunSpec, render_mode: str | None = None):
+def make_env(spec: RunSpec, render_mode: str | None = None, env_class=None):
     """The ``Cheetah3/Flat-v0`` environment (``envs.flat.FlatEnv``) for a run: stand and
     ramp the command over ``ramp_s`` each, then hold it, with the spec's push, gait
-    switches and stack options. The command line may reach up to the envs; the plant's
+    switches and stack options (``env_class``: a subclass of ``FlatEnv`` in its place, such
+    as the bus's driven env). The command line may reach up to the envs; the plant's
     modules import neither the envs nor the controllers."""
     from dataclasses import replace
 
@@ -134,7 +135,7 @@ def make_env(spec: RunSpec, render_mode: str | None = None):
     )
     if render_mode is not None:
         kw.update(render_mode=render_mode, width=640, height=360)
-    return FlatEnv(**kw)
+    return (env_class or FlatEnv)(**kw)
 
 
 def tap_stack(env, fn) -> None:
@@ -182,12 +183,19 @@ def tap_perception(env, settle_s: float):
     return rec
 
 
-def run_flat(spec: RunSpec, observer=None) -> EpisodeMetrics:
+def run_flat(spec: RunSpec, observer=None, hooks=None) -> EpisodeMetrics:
     """Run one episode of the flat task with the reference policy; its metrics, with
     ``extra["perception"]``: the estimator and the contact detector against ground truth
     (``cheetah3_gym.perception``). ``observer(sim, stack)``, if given, is called after every
-    tick of the stack (:func:`tap_stack`; reports sample energy and state with it)."""
-    env = make_env(spec, render_mode="rgb_array" if spec.video else None)
+    tick of the stack (:func:`tap_stack`; reports sample energy and state with it).
+    ``hooks`` (``cheetah3_gym.app.bus.BusHooks``: the LCM bus and log) gives the env class
+    (``hooks.env_class``) and is called at the start (``start(env)``, after the reset),
+    before every step (``before_step(env)``) and at the end (``close()``)."""
+    env = make_env(
+        spec,
+        render_mode="rgb_array" if spec.video else None,
+        env_class=None if hooks is None else hooks.env_class,
+    )
     writer = _VideoWriter(spec.video, env.metadata["render_fps"]) if spec.video else None
     try:
         warm_up(env, spec.seed)
@@ -196,6 +204,8 @@ def run_flat(spec: RunSpec, observer=None) -> EpisodeMetrics:
         if observer is not None:
             sim, stack = env.sim, env.controller
             tap_stack(env, lambda reading, out: observer(sim, stack))
+        if hooks is not None:
+            hooks.start(env)
         if writer is not None:
             writer.append(env.render())
         steps = int(round(spec.duration * env.policy_rate))
@@ -204,6 +214,8 @@ def run_flat(spec: RunSpec, observer=None) -> EpisodeMetrics:
             if manoeuvre and env.sim.time >= spec.manoeuvre_time - 1e-9:
                 _start_manoeuvre(env.controller, spec)
                 manoeuvre = False
+            if hooks is not None:
+                hooks.before_step(env)
             _, _, terminated, _, _ = env.step(None)
             if writer is not None:
                 writer.append(env.render())
@@ -222,6 +234,8 @@ def run_flat(spec: RunSpec, observer=None) -> EpisodeMetrics:
         record.extra["perception"] = perception.finish()
         return record
     finally:
+        if hooks is not None:
+            hooks.close()
         if writer is not None:
             writer.close()
         env.close()
