@@ -80,52 +80,83 @@ _DTYPES = {
 
 
 class Packer:
-    """Encodes one LCM type from values in its field order, byte for byte as the
-    ``lcm-gen`` class's ``encode()`` (fingerprint, then each field big-endian), without
-    building the message object: consecutive numeric fields of one type are filled into
-    one preallocated buffer and converted once (a tick's channels cost about 40 µs
-    instead of about 300 µs through the generated classes). Numeric fields take arrays
-    (any shape with the declared size) or scalars; strings take ``str``."""
+    """Encodes one LCM type byte for byte as the ``lcm-gen`` class's ``encode()``
+    (fingerprint, then each field big-endian), without building the message object.
+
+    Consecutive numeric fields of one type share one preallocated float64 buffer, which is
+    converted once; :meth:`view` gives a field's slice of it (in any shape of the declared
+    size) to fill in place, and :meth:`encode` writes the buffers with the string fields
+    given. :meth:`pack` takes every field's value in order (arrays or scalars; ``str`` for
+    strings). A tick's seven channels cost about 30 µs this way, against about 400 µs
+    through the generated classes."""
 
     def __init__(self, cls: type):
         self.cls = cls
         self.fingerprint = cls._get_packed_fingerprint()
-        self._plan: list = []  # ("s",) string field, or (buffer, dtype, [(start, stop)])
-        for typename, dims in zip(cls.__typenames__, cls.__dimensions__, strict=True):
+        self._blocks: list = []  # [dtype, size]
+        self._plan: list = []  # ("s", None) a string, ("n", block index) a run of numeric fields
+        self._fields: dict[str, tuple] = {}  # name -> (block, start, stop) or ("s", index)
+        n_strings = 0
+        for name, typename, dims in zip(cls.__slots__, cls.__typenames__, cls.__dimensions__, strict=True):
             if typename == "string":
                 if dims is not None:
                     raise ValueError(f"{cls.__name__}: string arrays are not supported")
-                self._plan.append(("s",))
+                self._plan.append(("s", None))
+                self._fields[name] = ("s", n_strings)
+                n_strings += 1
                 continue
             if typename not in _DTYPES:
                 raise ValueError(f"{cls.__name__}: field type {typename!r} is not supported")
             n = 1 if dims is None else math.prod(dims)
-            last = self._plan[-1] if self._plan else None
-            if last is not None and last[0] != "s" and last[1] == _DTYPES[typename]:
-                start = last[2][-1][1]
-                last[2].append((start, start + n))
+            if not self._plan or self._plan[-1][0] == "s" or self._blocks[-1][0] != _DTYPES[typename]:
+                self._blocks.append([_DTYPES[typename], 0])
+                self._plan.append(("n", len(self._blocks) - 1))
+            b = len(self._blocks) - 1
+            start = self._blocks[b][1]
+            self._blocks[b][1] += n
+            self._fields[name] = (b, start, start + n)
+        self._buffers = [np.zeros(size) for _, size in self._blocks]
+        self._dtypes = [np.dtype(dtype) for dtype, _ in self._blocks]
+        self._order = [self._fields[name] for name in cls.__slots__]
+
+    def view(self, name: str, shape: tuple[int, ...] | None = None) -> np.ndarray:
+        """The float64 slice that holds numeric field ``name`` (reshaped to ``shape``)."""
+        b, start, stop = self._fields[name]
+        if b == "s":
+            raise ValueError(f"{self.cls.__name__}.{name} is a string: give it to encode()")
+        v = self._buffers[b][start:stop]
+        return v if shape is None else v.reshape(shape)
+
+    def span(self, first: str, last: str, shape: tuple[int, ...] | None = None) -> np.ndarray:
+        """The float64 slice that holds fields ``first`` to ``last`` (one numeric run), so
+        that a contiguous source fills them in one copy."""
+        b, start, _ = self._fields[first]
+        b2, _, stop = self._fields[last]
+        if b == "s" or b2 != b:
+            raise ValueError(f"{self.cls.__name__}: {first}..{last} is not one run of numeric fields")
+        v = self._buffers[b][start:stop]
+        return v if shape is None else v.reshape(shape)
+
+    def encode(self, *strings: str) -> bytes:
+        out = [self.fingerprint]
+        k = 0
+        for kind, b in self._plan:
+            if kind == "s":
+                data = strings[k].encode("utf-8")
+                out.append(struct.pack(">I", len(data) + 1) + data + b"\0")
+                k += 1
             else:
-                self._plan.append(["n", _DTYPES[typename], [(0, n)]])
-        for block in self._plan:
-            if block[0] == "n":
-                block.append(np.zeros(block[2][-1][1]))
+                out.append(self._buffers[b].astype(self._dtypes[b]).tobytes())
+        return b"".join(out)
 
     def pack(self, *values) -> bytes:
-        out = [self.fingerprint]
-        i = 0
-        for block in self._plan:
-            if block[0] == "s":
-                b = values[i].encode("utf-8")
-                out.append(struct.pack(">I", len(b) + 1) + b + b"\0")
-                i += 1
-                continue
-            _, dtype, spans, buf = block
-            for a, b in spans:
-                v = values[i]
-                buf[a:b] = v.ravel() if isinstance(v, np.ndarray) else v
-                i += 1
-            out.append(buf.astype(dtype).tobytes())
-        return b"".join(out)
+        strings = []
+        for where, v in zip(self._order, values, strict=True):
+            if where[0] == "s":
+                strings.append(v)
+            else:
+                self._buffers[where[0]][where[1] : where[2]] = np.ravel(v)
+        return self.encode(*strings)
 
 
 PACKERS: dict[str, Packer] = {name: Packer(cls) for name, cls in CHANNELS.items()}
@@ -289,7 +320,8 @@ class ChannelRecorder:
     """Encodes a run's channels after every tick of its stack (``cheetah3_gym.runner.
     tap_stack``) into ``sink(utime_us, channel, data)``; the 1 kHz channels every
     ``every`` ticks. Reads the stack's output, the sensor reading and the simulator's
-    state; changes nothing."""
+    state (truth at the tick's instant from ``qpos``/``qvel`` and the contacts, no
+    ``mj_kinematics``); changes nothing."""
 
     def __init__(self, env, sink, every: int = 1):
         import mujoco
@@ -300,17 +332,42 @@ class ChannelRecorder:
             raise ValueError(f"every = {every!r}: expected a positive int (1: every tick)")
         self.env, self.sink, self.every = env.unwrapped, sink, every
         self.sim = self.env.sim
+        self.model, d = self.sim.model, self.sim.data
         self.params = self.env.params
         self.kin = LegKinematics(self.params)
         self._k = 0
-        self._rot = np.zeros(9)
+        self._mpc = self.env.controller_name == "mpc"
         self._quat2mat = mujoco.mju_quat2Mat
         self._contact_force = mujoco.mj_contactForce
         self._foot_of_geom = {int(g): i for i, g in enumerate(self.sim.foot_geom_ids)}
         self._f6 = np.zeros(6)
-        self._forces = np.zeros((4, 3))
-        self._contact = np.zeros(4, dtype=bool)
-        self._mpc = self.env.controller_name == "mpc"
+        self._rot = np.zeros(9)
+        # MjData's arrays, once (each attribute access builds a new array object).
+        self._data, self._qpos, self._qvel, self._tau = d, d.qpos, d.qvel, d.actuator_force
+        self._kt_gear = self.params.motor_torque_per_amp * np.tile(self.params.joint_gear_ratios, 4)
+        self._loss_r = self.params.motor_loss_resistance
+        self.packers = {name: Packer(cls) for name, cls in CHANNELS.items()}
+        P = self.packers
+        ld, lc, se = P["leg_control_data"], P["leg_control_command"], P["state_estimator"]
+        gt, gs, mp = P["ground_truth"], P["gait_state"], P["motor_power"]
+        self._ld = [ld.view(n) for n in ("q", "qd", "tau_est")] + [
+            ld.view("p", (4, 3)),
+            ld.view("v", (4, 3, 1)),
+        ]
+        # LegCommand rows (records.COMMAND_FIELDS) for Cheetah-Software's fields; tau_ff
+        # carries the residual torque too (what the leg controllers add).
+        # f_ff q_des qd_des p_des v_des kp_cartesian kd_cartesian kp_joint kd_joint, in one take.
+        self._lc_rows = np.array([4, 5, 6, 0, 1, 2, 3, 7, 8])
+        self._lc_rest = lc.span("f_ff", "kd_joint", (9, 4, 3))
+        self._lc_tau = lc.view("tau_ff", (4, 3))
+        self._se = [se.view(n) for n in se.cls.__slots__]
+        self._gt = {n: gt.view(n) for n in gt.cls.__slots__}
+        self._gt_pose = gt.span("p", "quat")  # qpos[0:7]
+        self._gt_twist = gt.span("vWorld", "omegaBody")  # qvel[0:6]
+        self._gt_foot_p = gt.view("foot_p", (4, 3))
+        self._gt_foot_f = gt.view("foot_f", (4, 3))
+        self._gs = {n: gs.view(n) for n in gs.cls.__slots__ if n not in ("gait", "force_source")}
+        self._mp = {n: mp.view(n) for n in mp.cls.__slots__}
 
     def __call__(self, reading, out) -> None:
         k = self._k
@@ -323,7 +380,7 @@ class ChannelRecorder:
             self.sink(
                 utime,
                 "mpc_plan",
-                PACKERS["mpc_plan"].pack(
+                self.packers["mpc_plan"].pack(
                     out.planned_forces,
                     out.footholds,
                     status,
@@ -334,98 +391,79 @@ class ChannelRecorder:
             )
         if k % self.every:
             return
-        sink, env, d = self.sink, self.env, self.sim.data
-        p, jac = self.kin.forward(reading.q)
-        v = np.matmul(jac, reading.qd.reshape(4, 3, 1))
-        sink(
-            utime,
-            "leg_control_data",
-            PACKERS["leg_control_data"].pack(reading.q, reading.qd, p, v, reading.tau),
-        )
-        c = (
-            out.command.data
-        )  # COMMAND_FIELDS order: p_des v_des kp_cart kd_cart f_ff q_des qd_des kp_j kd_j tau_ff tau_res
-        sink(
-            utime,
-            "leg_control_command",
-            PACKERS["leg_control_command"].pack(
-                c[9] + c[10], c[4], c[5], c[6], c[0], c[1], c[2], c[3], c[7], c[8]
-            ),
-        )
+        sink, P = self.sink, self.packers
+
+        q, qd, tau, p, v = self._ld
+        q[:] = reading.q
+        qd[:] = reading.qd
+        tau[:] = reading.tau
+        p_foot, jac = self.kin.forward(reading.q)
+        p[:] = p_foot
+        np.matmul(jac, reading.qd.reshape(4, 3, 1), out=v)
+        sink(utime, "leg_control_data", P["leg_control_data"].encode())
+
+        c = out.command.data
+        np.take(c, self._lc_rows, axis=0, out=self._lc_rest)
+        np.add(c[9], c[10], out=self._lc_tau)
+        sink(utime, "leg_control_command", P["leg_control_command"].encode())
+
         est = out.estimate
-        sink(
-            utime,
-            "state_estimator",
-            PACKERS["state_estimator"].pack(
-                est.position,
-                est.velocity,
-                est.rotation.T @ est.velocity,
-                est.rpy,
-                est.omega_body,
-                est.omega_world,
-                est.quaternion,
-            ),
-        )
-        # Truth at the tick's instant, read from the state (no mj_kinematics: nothing written).
-        quat = d.qpos[3:7]
+        sp, svw, svb, srpy, swb, sww, squat = self._se
+        sp[:] = est.position
+        svw[:] = est.velocity
+        np.matmul(est.velocity, est.rotation, out=svb)  # Rᵀ v
+        srpy[:] = est.rpy
+        swb[:] = est.omega_body
+        sww[:] = est.omega_world
+        squat[:] = est.quaternion
+        sink(utime, "state_estimator", P["state_estimator"].encode())
+
+        qpos, qvel, g = self._qpos, self._qvel, self._gt
+        self._gt_pose[:] = qpos[0:7]
         rot = self._rot
-        self._quat2mat(rot, quat)
+        self._quat2mat(rot, qpos[3:7])
         R = rot.reshape(3, 3)
-        q_true = d.qpos[7:19]
-        foot_body, _ = self.kin.forward(q_true)
-        forces, contact, f6 = self._forces, self._contact, self._f6
+        g["rpy"][:] = _rpy(R)
+        self._gt_twist[:] = qvel[0:6]
+        g["q"][:] = qpos[7:19]
+        g["qd"][:] = qvel[6:18]
+        g["tau"][:] = self._tau
+        foot_body, _ = self.kin.forward(qpos[7:19])
+        np.matmul(foot_body, R.T, out=self._gt_foot_p)
+        self._gt_foot_p += qpos[0:3]
+        forces, contact = self._gt_foot_f, g["contact"]
         forces[:] = 0.0
-        contact[:] = False
+        contact[:] = 0.0
+        d, f6 = self._data, self._f6
         for i in range(d.ncon):
             con = d.contact[i]
             for gid, sign in ((con.geom1, -1.0), (con.geom2, 1.0)):
                 leg = self._foot_of_geom.get(int(gid))
                 if leg is not None:
-                    self._contact_force(self.sim.model, d, i, f6)
+                    self._contact_force(self.model, d, i, f6)
                     forces[leg] += sign * (con.frame.reshape(3, 3).T @ f6[:3])
-                    contact[leg] = True
-        sink(
-            utime,
-            "ground_truth",
-            PACKERS["ground_truth"].pack(
-                d.qpos[0:3],
-                quat,
-                _rpy(R),
-                d.qvel[0:3],
-                d.qvel[3:6],
-                q_true,
-                d.qvel[6:18],
-                d.actuator_force,
-                d.qpos[0:3] + foot_body @ R.T,
-                forces,
-                contact,
-            ),
-        )
-        counters = diag
-        sink(
-            utime,
-            "gait_state",
-            PACKERS["gait_state"].pack(
-                env.current_gait(reading.time),
-                env.current_command,
-                out.gait_phase,
-                out.scheduled_contact,
-                out.control_contact,
-                out.contact_probability,
-                counters.early_touchdowns,
-                counters.late_touchdowns,
-                counters.steps_detected,
-                diag.force_source,
-            ),
-        )
-        from cheetah3_gym.actuators import motor_power_terms
+                    contact[leg] = 1.0
+        sink(utime, "ground_truth", P["ground_truth"].encode())
 
-        copper, mech = motor_power_terms(self.params, d.actuator_force, d.qvel[6:18])
-        sink(
-            utime,
-            "motor_power",
-            PACKERS["motor_power"].pack(copper, mech, self.sim.power_w, self.sim.energy_j),
-        )
+        env, s = self.env, self._gs
+        s["command"][:] = env.current_command
+        s["phase"][:] = out.gait_phase
+        s["scheduled_contact"][:] = out.scheduled_contact
+        s["control_contact"][:] = out.control_contact
+        s["contact_probability"][:] = out.contact_probability
+        s["early_touchdowns"][0] = diag.early_touchdowns
+        s["late_touchdowns"][0] = diag.late_touchdowns
+        s["steps_detected"][0] = diag.steps_detected
+        sink(utime, "gait_state", P["gait_state"].encode(env.current_gait(reading.time), diag.force_source))
+
+        # Per motor, as actuators.motor_power_terms: i_q = τ / (K_t N), 1.5 R i_q² and τ ω.
+        m = self._mp
+        cur = np.divide(self._tau, self._kt_gear)
+        np.multiply(cur * cur, self._loss_r, out=m["copper_w"])
+        np.multiply(self._tau, qvel[6:18], out=m["mechanical_w"])
+        m["battery_w"][0] = self.sim.power_w
+        m["energy_j"][0] = self.sim.energy_j
+        sink(utime, "motor_power", P["motor_power"].encode())
 
 
 def _rpy(R: np.ndarray) -> np.ndarray:

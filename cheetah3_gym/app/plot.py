@@ -4,8 +4,8 @@ when a controller misbehaves. One PNG each and an ``index.html`` that shows them
 * ``velocity.png``: estimated against true trunk velocity (world x, y, z);
 * ``height_attitude.png``: estimated against true height, roll, pitch and yaw;
 * ``contacts.png``: per leg, the scheduled, detected (the legs the controller treats as
-  stance) and true contact, with early touchdowns (true contact before the schedule's
-  stance) and late ones (stance scheduled, no contact after 20 ms) marked;
+  stance) and true contact, with the contact detector's early and late touchdowns (its
+  counters, ``gait_state``) marked above;
 * ``forces.png``: planned (``mpc_plan``) against realised (simulator) vertical and
   forward ground-reaction forces per leg;
 * ``torques.png``: the twelve true joint torques against their limits;
@@ -26,7 +26,6 @@ from cheetah3_gym.app import bus
 from cheetah3_gym.app.replay import read_events, read_header
 
 LEGS = ("FR", "FL", "HR", "HL")
-LATE_MS = 20.0
 
 FIGURES = (
     ("velocity.png", "Estimated against true trunk velocity"),
@@ -128,14 +127,12 @@ def plot_log(path: str, out_dir: str) -> list[str]:
 
     # Contact timeline.
     t = gait["t"]
-    dt = float(np.median(np.diff(t))) if len(t) > 1 else 1e-3
     sched, det = gait["scheduled_contact"].astype(bool), gait["control_contact"].astype(bool)
     true = np.zeros_like(sched)
     if len(tru["t"]) == len(t):
         true = tru["contact"].astype(bool)
     fig, ax = plt.subplots(figsize=(10, 4.8))
     rows = (("scheduled", sched, "tab:blue"), ("detected", det, "tab:green"), ("true", true, "0.3"))
-    early_mark = late_mark = True
     for leg in range(4):
         for r, (label, s, color) in enumerate(rows):
             y = (3 - leg) * 4 + (2 - r)
@@ -149,33 +146,22 @@ def plot_log(path: str, out_dir: str) -> list[str]:
                 lw=0,
                 label=label if leg == 0 else None,
             )
-        td = np.flatnonzero(true[1:, leg] & ~true[:-1, leg]) + 1
-        early = td[~sched[td, leg]]
+    # The controller's own events (contact detection's counters, any leg), on a top row.
+    for name, marker, color in (("early_touchdowns", "v", "tab:red"), ("late_touchdowns", "^", "tab:purple")):
+        k = np.flatnonzero(np.diff(gait[name]) > 0) + 1
         ax.plot(
-            t[early],
-            np.full(len(early), (3 - leg) * 4 + 0.0),
-            "v",
-            color="tab:red",
-            ms=5,
-            label="early touchdown" if early_mark and len(early) else None,
+            t[k],
+            np.full(len(k), 16.0),
+            marker,
+            color=color,
+            ms=6,
+            ls="none",
+            label=f"{name.replace('_', ' ')[:-1]} ({len(k)})",
         )
-        early_mark = early_mark and not len(early)
-        starts = np.flatnonzero(sched[1:, leg] & ~sched[:-1, leg]) + 1
-        n_late = max(1, int(round(LATE_MS / 1e3 / dt)))
-        late = [k for k in starts if k + n_late < len(t) and not true[k : k + n_late, leg].any()]
-        ax.plot(
-            t[late],
-            np.full(len(late), (3 - leg) * 4 + 0.0),
-            "^",
-            color="tab:purple",
-            ms=5,
-            label="late touchdown" if late_mark and late else None,
-        )
-        late_mark = late_mark and not late
-    ax.set_yticks([(3 - leg) * 4 + 1 for leg in range(4)], LEGS)
+    ax.set_yticks([(3 - leg) * 4 + 1 for leg in range(4)] + [16], [*LEGS, "events"])
     ax.set_xlabel("time (s)")
     ax.legend(loc="upper right", fontsize=7, ncol=5)
-    ax.set_ylim(-1, 16.5)
+    ax.set_ylim(-1, 18)
     save(fig, "contacts.png")
 
     # Forces.
