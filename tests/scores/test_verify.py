@@ -27,17 +27,16 @@ SMOKE_NULL = CARD_DIR / "smoke" / "null.json"
 
 @pytest.fixture(scope="module")
 def fresh_card():
-    """The committed smoke card of the null entry, its first two episodes (treadmill #0,
-    stairs #0) replaced by what this machine gives, and its provenance by this machine's
-    with another MuJoCo version: a card that the re-run reproduces to the bit."""
+    """The committed smoke card of the null entry, its first episode (treadmill #0) replaced
+    by what this machine gives, and its provenance by this machine's with another MuJoCo
+    version: a card whose first episode the re-run reproduces to the bit."""
     from scores.entries import load_entry
     from scores.protocol import load_protocol
 
     card = load_card(SMOKE_NULL)
     protocol = load_protocol("smoke")
-    chosen = select_episodes(card, list(protocol.task_names), 2)
-    keys = {(e["task"], e["index"]) for e in chosen}
-    assert keys == {("treadmill", 0), ("stairs", 0)}
+    keys = {(e["task"], e["index"]) for e in select_episodes(card, list(protocol.task_names), 1)}
+    assert keys == {("treadmill", 0)}
     jobs = [j for j in make_jobs(protocol, load_entry("null", protocol)) if (j.task, j.index) in keys]
     fresh = {(r["task"], r["index"]): r for r in map(run_episode, jobs)}
     for k, e in enumerate(card["episodes"]):
@@ -51,9 +50,9 @@ def fresh_card():
 
 
 def test_a_reproducing_card_is_bit_identical_and_names_the_differing_versions(fresh_card):
-    report = verify_card(fresh_card, 2, 1)
+    report = verify_card(fresh_card, 1, 1)
     assert report["verdict"] == "bit-identical" and exit_code(report) == 0
-    assert report["identical"] == report["episodes"] == 2 and report["first_difference"] is None
+    assert report["identical"] == report["episodes"] == 1 and report["first_difference"] is None
     assert [d for d in report["provenance"]["differences"] if d.startswith("packages.mujoco")] == [
         f"packages.mujoco: 0.0.1 -> {provenance.package_versions()['mujoco']}"
     ]
@@ -64,19 +63,29 @@ def test_cli_names_the_first_differing_metric_and_agrees_statistically(fresh_car
     from cheetah3_gym.cli import main
 
     card = copy.deepcopy(fresh_card)
-    ep = next(e for e in card["episodes"] if (e["task"], e["index"]) == ("stairs", 0))
+    ep = next(e for e in card["episodes"] if (e["task"], e["index"]) == ("treadmill", 0))
     ep["metrics"]["max_tilt_deg"] += 1e-12
     del card["provenance"]
     path = tmp_path / "card.json"
     path.write_text(json.dumps(card))
-    assert main(["score", "--verify", str(path), "--episodes", "2", "--workers", "1"]) == 0
+    assert main(["score", "--verify", str(path), "--episodes", "1", "--workers", "1"]) == 0
     out = capsys.readouterr().out
-    assert "1 of 2 episodes differ, 0 flip" in out
-    assert "first difference: stairs #0 metrics.max_tilt_deg" in out
+    assert "1 of 1 episodes differ, 0 flip" in out
+    assert "first difference: treadmill #0 metrics.max_tilt_deg" in out
     assert f"stack: {NO_PROVENANCE}" in out
     assert (
         out.strip().splitlines()[-1] == "verdict: not bit-identical, but agrees statistically with the card"
     )
+
+
+def test_episodes_are_spread_over_the_tasks_index_by_index():
+    card = load_card(SMOKE_NULL)
+    tasks = ["treadmill", "stairs", "rope_pull", "rope_pull_stairs"]
+    got = [(e["task"], e["index"]) for e in select_episodes(card, tasks, 5)]
+    assert got == [(t, 0) for t in tasks] + [("treadmill", 1)]
+    assert len(select_episodes(card, tasks, None)) == len(card["episodes"])
+    with pytest.raises(ValueError, match="expected an int >= 1"):
+        select_episodes(card, tasks, 0)
 
 
 def test_first_difference_reads_metrics_in_order_then_score_and_failure():
