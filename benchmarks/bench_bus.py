@@ -1,9 +1,10 @@
 """Cost of the robot's bus: a flat trot run with and without an LCM log, in one process.
 
-The same run (``RunSpec(duration=S)``, MPC trot at 1 m/s) is timed alternately without a
-log, with a full-rate log (every channel at 1 kHz) and with ``--log-every 10``, ``--reps``
-times each after one untimed warm-up; the ratio is the median wall time with the log over
-the median without. The log's size per simulated second and its events per second are
+The same run (``RunSpec(duration=S)``, MPC trot at 1 m/s) is timed alternately without
+a log, with a full-rate log (every channel at 1 kHz) and with ``--log-every 10``,
+``--reps`` times each after one untimed warm-up; the ratios are the median wall time (and
+this process's CPU time, less sensitive to other jobs on a shared machine) with the log
+over the median without. The log's size per simulated second and its events per second are
 read from the files. ``--kill`` also starts ``cheetah3 run --duration 10 --log`` in a child
 process, kills it with SIGKILL after ``--kill-after`` s of wall time, and reads and replays
 what it left.
@@ -29,15 +30,17 @@ from cheetah3_gym.app.replay import read_events, replay  # noqa: E402
 from cheetah3_gym.runner import RunSpec, run_flat  # noqa: E402
 
 
-def _timed(spec, path=None, every=1) -> float:
+def _timed(spec, path=None, every=1) -> tuple[float, float]:
+    """Wall and CPU seconds of one run (CPU time: this process's, less sensitive to other
+    jobs on a shared machine)."""
     writer = None if path is None else bus.LogWriter(path)
     hooks = None if writer is None else bus.BusHooks(spec, sinks=[writer], every=every)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     run_flat(spec, hooks=hooks)
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     if writer is not None:
         writer.close()
-    return wall
+    return wall, cpu
 
 
 def main() -> None:
@@ -53,17 +56,23 @@ def main() -> None:
     full, tenth = os.path.join(tmp, "full.lcmlog"), os.path.join(tmp, "every10.lcmlog")
     _timed(RunSpec(duration=0.5, seed=0), full)  # warm-up (compiles, caches)
     walls = {"none": [], "full": [], "every10": []}
+    cpus = {"none": [], "full": [], "every10": []}
     for _ in range(args.reps):
-        walls["none"].append(_timed(spec))
-        walls["full"].append(_timed(spec, full))
-        walls["every10"].append(_timed(spec, tenth, every=10))
+        for key, path, every in (("none", None, 1), ("full", full, 1), ("every10", tenth, 10)):
+            wall, cpu = _timed(spec, path, every)
+            walls[key].append(wall)
+            cpus[key].append(cpu)
     med = {k: statistics.median(v) for k, v in walls.items()}
+    med_cpu = {k: statistics.median(v) for k, v in cpus.items()}
     out = {
         "duration_s": args.duration,
         "reps": args.reps,
         "wall_s": walls,
         "ratio_full": med["full"] / med["none"],
         "ratio_every10": med["every10"] / med["none"],
+        "cpu_s": cpus,
+        "cpu_ratio_full": med_cpu["full"] / med_cpu["none"],
+        "cpu_ratio_every10": med_cpu["every10"] / med_cpu["none"],
         "full_bytes_per_sim_s": os.path.getsize(full) / args.duration,
         "every10_bytes_per_sim_s": os.path.getsize(tenth) / args.duration,
         "full_events_per_sim_s": sum(1 for _ in read_events(full)) / args.duration,
@@ -92,7 +101,8 @@ def main() -> None:
     print(f"flat trot, {args.duration:g} s, median of {args.reps} (wall s): {med}")
     print(
         f"  full-rate log: {out['ratio_full']:.3f} x the run without; "
-        f"every 10 ticks: {out['ratio_every10']:.3f} x"
+        f"every 10 ticks: {out['ratio_every10']:.3f} x (CPU time: {out['cpu_ratio_full']:.3f} x, "
+        f"{out['cpu_ratio_every10']:.3f} x)"
     )
     print(
         f"  log size: {out['full_bytes_per_sim_s'] / 1e6:.2f} MB per simulated s at full rate "

@@ -3,7 +3,8 @@
 (paper Sec. II-D).
 
 After every locomotion tick (1 kHz) :class:`ChannelRecorder` encodes what the tick did
-and hands ``(utime, channel, data)`` to a sink: an LCM event log (:class:`LogWriter`,
+(the six 1 kHz channels in one compiled call, ``cheetah3_gym.app.fastlog``) and hands
+``(utime, channel, data)`` to a sink: an LCM event log (:class:`LogWriter`,
 ``cheetah3 run --log``), the live bus (:class:`LiveBus`, ``cheetah3 run --lcm``) or the
 replay's comparison (``cheetah3_gym.app.replay``). ``utime`` is the simulated time in µs,
 so that ``lcm-logplayer`` plays a log at the simulation's pace.
@@ -24,7 +25,7 @@ channel                     type (``cheetah3_gym.app.cheetah3_lcm``)  rate
 ``CHEETAH3_HEADER``         UTF-8 JSON (:func:`header`)         once, first in a log
 ==========================  ==================================  =========================
 
-The first four types have the field layout of MIT Cheetah-Software's types of the same
+The first three types have the field layout of MIT Cheetah-Software's types of the same
 names (their fingerprints match); the rest are this project's. The recorder only reads:
 a run's trajectory and metrics are the same with or without it.
 """
@@ -81,14 +82,10 @@ _DTYPES = {
 
 class Packer:
     """Encodes one LCM type byte for byte as the ``lcm-gen`` class's ``encode()``
-    (fingerprint, then each field big-endian), without building the message object.
-
-    Consecutive numeric fields of one type share one preallocated float64 buffer, which is
-    converted once; :meth:`view` gives a field's slice of it (in any shape of the declared
-    size) to fill in place, and :meth:`encode` writes the buffers with the string fields
-    given. :meth:`pack` takes every field's value in order (arrays or scalars; ``str`` for
-    strings). A tick's seven channels cost about 30 µs this way, against about 400 µs
-    through the generated classes."""
+    (fingerprint, then each field big-endian) from its field values in order (arrays or
+    scalars; ``str`` for strings), without building the message object: consecutive
+    numeric fields of one type are filled into one preallocated buffer and converted once.
+    For the channels outside the tick's compiled encoder (``mpc_plan``) and for tests."""
 
     def __init__(self, cls: type):
         self.cls = cls
@@ -118,24 +115,6 @@ class Packer:
         self._buffers = [np.zeros(size) for _, size in self._blocks]
         self._dtypes = [np.dtype(dtype) for dtype, _ in self._blocks]
         self._order = [self._fields[name] for name in cls.__slots__]
-
-    def view(self, name: str, shape: tuple[int, ...] | None = None) -> np.ndarray:
-        """The float64 slice that holds numeric field ``name`` (reshaped to ``shape``)."""
-        b, start, stop = self._fields[name]
-        if b == "s":
-            raise ValueError(f"{self.cls.__name__}.{name} is a string: give it to encode()")
-        v = self._buffers[b][start:stop]
-        return v if shape is None else v.reshape(shape)
-
-    def span(self, first: str, last: str, shape: tuple[int, ...] | None = None) -> np.ndarray:
-        """The float64 slice that holds fields ``first`` to ``last`` (one numeric run), so
-        that a contiguous source fills them in one copy."""
-        b, start, _ = self._fields[first]
-        b2, _, stop = self._fields[last]
-        if b == "s" or b2 != b:
-            raise ValueError(f"{self.cls.__name__}: {first}..{last} is not one run of numeric fields")
-        v = self._buffers[b][start:stop]
-        return v if shape is None else v.reshape(shape)
 
     def encode(self, *strings: str) -> bytes:
         out = [self.fingerprint]
@@ -318,56 +297,66 @@ def command_message(vx=0.0, vy=0.0, yaw_rate=0.0, gait="", push_n=0.0, push_dura
 # ------------------------------------------------------------------------------------------
 class ChannelRecorder:
     """Encodes a run's channels after every tick of its stack (``cheetah3_gym.runner.
-    tap_stack``) into ``sink(utime_us, channel, data)``; the 1 kHz channels every
-    ``every`` ticks. Reads the stack's output, the sensor reading and the simulator's
-    state (truth at the tick's instant from ``qpos``/``qvel`` and the contacts, no
-    ``mj_kinematics``); changes nothing."""
+    tap_stack``): the 1 kHz channels every ``every`` ticks, by one compiled call
+    (``cheetah3_gym.app.fastlog.encode_tick``) into LCM event records, which go to
+    ``log`` (a :class:`LogWriter`) as they are, and to ``sink(utime_us, channel, data)``
+    one event at a time; ``mpc_plan`` at each solve. Reads the stack's output, the sensor
+    reading and the simulator's state (truth at the tick's instant from ``qpos``, ``qvel``
+    and the contacts, no ``mj_kinematics``); changes nothing."""
 
-    def __init__(self, env, sink, every: int = 1):
+    def __init__(self, env, sink=None, every: int = 1, log: LogWriter | None = None):
         import mujoco
 
-        from cheetah3_gym.kinematics import LegKinematics
+        from cheetah3_gym.app import fastlog
 
         if not isinstance(every, int) or every < 1:
             raise ValueError(f"every = {every!r}: expected a positive int (1: every tick)")
-        self.env, self.sink, self.every = env.unwrapped, sink, every
+        self.env, self.sink, self.every, self.log = env.unwrapped, sink, every, log
         self.sim = self.env.sim
         self.model, d = self.sim.model, self.sim.data
-        self.params = self.env.params
-        self.kin = LegKinematics(self.params)
+        p = self.env.params
         self._k = 0
         self._mpc = self.env.controller_name == "mpc"
-        self._quat2mat = mujoco.mju_quat2Mat
+        self._encode = fastlog.encode_tick
         self._contact_force = mujoco.mj_contactForce
-        self._foot_of_geom = {int(g): i for i, g in enumerate(self.sim.foot_geom_ids)}
-        self._f6 = np.zeros(6)
-        self._rot = np.zeros(9)
+        self._leg_of_geom = np.full(self.model.ngeom, -1, dtype=np.int64)
+        self._leg_of_geom[self.sim.foot_geom_ids] = np.arange(4)
+        self._contact_f = np.zeros((64, 6))  # grown when a tick has more contacts
         # MjData's arrays, once (each attribute access builds a new array object).
         self._data, self._qpos, self._qvel, self._tau = d, d.qpos, d.qvel, d.actuator_force
-        self._kt_gear = self.params.motor_torque_per_amp * np.tile(self.params.joint_gear_ratios, 4)
-        self._loss_r = self.params.motor_loss_resistance
-        self.packers = {name: Packer(cls) for name, cls in CHANNELS.items()}
-        P = self.packers
-        ld, lc, se = P["leg_control_data"], P["leg_control_command"], P["state_estimator"]
-        gt, gs, mp = P["ground_truth"], P["gait_state"], P["motor_power"]
-        self._ld = [ld.view(n) for n in ("q", "qd", "tau_est")] + [
-            ld.view("p", (4, 3)),
-            ld.view("v", (4, 3, 1)),
-        ]
-        # LegCommand rows (records.COMMAND_FIELDS) for Cheetah-Software's fields; tau_ff
-        # carries the residual torque too (what the leg controllers add).
-        # f_ff q_des qd_des p_des v_des kp_cartesian kd_cartesian kp_joint kd_joint, in one take.
-        self._lc_rows = np.array([4, 5, 6, 0, 1, 2, 3, 7, 8])
-        self._lc_rest = lc.span("f_ff", "kd_joint", (9, 4, 3))
-        self._lc_tau = lc.view("tau_ff", (4, 3))
-        self._se = [se.view(n) for n in se.cls.__slots__]
-        self._gt = {n: gt.view(n) for n in gt.cls.__slots__}
-        self._gt_pose = gt.span("p", "quat")  # qpos[0:7]
-        self._gt_twist = gt.span("vWorld", "omegaBody")  # qvel[0:6]
-        self._gt_foot_p = gt.view("foot_p", (4, 3))
-        self._gt_foot_f = gt.view("foot_f", (4, 3))
-        self._gs = {n: gs.view(n) for n in gs.cls.__slots__ if n not in ("gait", "force_source")}
-        self._mp = {n: mp.view(n) for n in mp.cls.__slots__}
+        from cheetah3_gym.kinematics import SIDE_SIGN
+
+        self._hips = np.ascontiguousarray(p.hip_positions, dtype=float)
+        self._sides = np.ascontiguousarray(SIDE_SIGN, dtype=float)
+        self._geom = np.array([p.abad_offset, p.thigh_length, p.shank_length], dtype=float)
+        self._kt_gear = p.motor_torque_per_amp * np.tile(p.joint_gear_ratios, 4)
+        self._loss_r = float(p.motor_loss_resistance)
+        names = [c.encode() for c in fastlog.TICK_CHANNELS]
+        self._names = np.frombuffer(b"".join(names), dtype=np.uint8).copy()
+        self._name_off = np.cumsum([0] + [len(n) for n in names]).astype(np.int64)
+        self._channels = fastlog.TICK_CHANNELS
+        self._fps = np.array(
+            [list(CHANNELS[c]._get_packed_fingerprint()) for c in fastlog.TICK_CHANNELS], dtype=np.uint8
+        )
+        self._scratch = (np.zeros((4, 3)), np.zeros((4, 3, 3)), np.zeros((3, 3)), np.zeros((4, 3)))
+        self._rows = fastlog.COMMAND_ROWS
+        self._buf = np.zeros(1 << 14, dtype=np.uint8)
+        self._counters = np.zeros(3, dtype=np.int64)
+        self._command = np.zeros(3)
+        self._strings: dict[str, np.ndarray] = {}
+        self._plan = Packer(CHANNELS["mpc_plan"])
+
+    def _text(self, s: str) -> np.ndarray:
+        a = self._strings.get(s)
+        if a is None:
+            a = self._strings[s] = np.frombuffer(s.encode("utf-8"), dtype=np.uint8).copy()
+        return a
+
+    def _emit(self, utime: int, channel: str, data: bytes) -> None:
+        if self.log is not None:
+            self.log(utime, channel, data)
+        if self.sink is not None:
+            self.sink(utime, channel, data)
 
     def __call__(self, reading, out) -> None:
         k = self._k
@@ -377,10 +366,10 @@ class ChannelRecorder:
         status = diag.mpc_status if self._mpc else diag.qp_status
         if status and (self._mpc or k % self.every == 0):
             times = diag.mpc_solve_times_s if self._mpc else diag.qp_solve_times_s
-            self.sink(
+            self._emit(
                 utime,
                 "mpc_plan",
-                self.packers["mpc_plan"].pack(
+                self._plan.pack(
                     out.planned_forces,
                     out.footholds,
                     status,
@@ -391,112 +380,77 @@ class ChannelRecorder:
             )
         if k % self.every:
             return
-        sink, P = self.sink, self.packers
-
-        q, qd, tau, p, v = self._ld
-        q[:] = reading.q
-        qd[:] = reading.qd
-        tau[:] = reading.tau
-        p_foot, jac = self.kin.forward(reading.q)
-        p[:] = p_foot
-        np.matmul(jac, reading.qd.reshape(4, 3, 1), out=v)
-        sink(utime, "leg_control_data", P["leg_control_data"].encode())
-
-        c = out.command.data
-        np.take(c, self._lc_rows, axis=0, out=self._lc_rest)
-        np.add(c[9], c[10], out=self._lc_tau)
-        sink(utime, "leg_control_command", P["leg_control_command"].encode())
-
-        est = out.estimate
-        sp, svw, svb, srpy, swb, sww, squat = self._se
-        sp[:] = est.position
-        svw[:] = est.velocity
-        np.matmul(est.velocity, est.rotation, out=svb)  # Rᵀ v
-        srpy[:] = est.rpy
-        swb[:] = est.omega_body
-        sww[:] = est.omega_world
-        squat[:] = est.quaternion
-        sink(utime, "state_estimator", P["state_estimator"].encode())
-
-        qpos, qvel, g = self._qpos, self._qvel, self._gt
-        self._gt_pose[:] = qpos[0:7]
-        rot = self._rot
-        self._quat2mat(rot, qpos[3:7])
-        R = rot.reshape(3, 3)
-        g["rpy"][:] = _rpy(R)
-        self._gt_twist[:] = qvel[0:6]
-        g["q"][:] = qpos[7:19]
-        g["qd"][:] = qvel[6:18]
-        g["tau"][:] = self._tau
-        foot_body, _ = self.kin.forward(qpos[7:19])
-        np.matmul(foot_body, R.T, out=self._gt_foot_p)
-        self._gt_foot_p += qpos[0:3]
-        forces, contact = self._gt_foot_f, g["contact"]
-        forces[:] = 0.0
-        contact[:] = 0.0
-        d, f6 = self._data, self._f6
-        for i in range(d.ncon):
-            con = d.contact[i]
-            for gid, sign in ((con.geom1, -1.0), (con.geom2, 1.0)):
-                leg = self._foot_of_geom.get(int(gid))
-                if leg is not None:
-                    self._contact_force(self.model, d, i, f6)
-                    forces[leg] += sign * (con.frame.reshape(3, 3).T @ f6[:3])
-                    contact[leg] = 1.0
-        sink(utime, "ground_truth", P["ground_truth"].encode())
-
-        env, s = self.env, self._gs
-        s["command"][:] = env.current_command
-        s["phase"][:] = out.gait_phase
-        s["scheduled_contact"][:] = out.scheduled_contact
-        s["control_contact"][:] = out.control_contact
-        s["contact_probability"][:] = out.contact_probability
-        s["early_touchdowns"][0] = diag.early_touchdowns
-        s["late_touchdowns"][0] = diag.late_touchdowns
-        s["steps_detected"][0] = diag.steps_detected
-        sink(utime, "gait_state", P["gait_state"].encode(env.current_gait(reading.time), diag.force_source))
-
-        # Per motor, as actuators.motor_power_terms: i_q = τ / (K_t N), 1.5 R i_q² and τ ω.
-        m = self._mp
-        cur = np.divide(self._tau, self._kt_gear)
-        np.multiply(cur * cur, self._loss_r, out=m["copper_w"])
-        np.multiply(self._tau, qvel[6:18], out=m["mechanical_w"])
-        m["battery_w"][0] = self.sim.power_w
-        m["energy_j"][0] = self.sim.energy_j
-        sink(utime, "motor_power", P["motor_power"].encode())
+        # Contacts: the feet's (legs of geom1, geom2; -1 for other geoms), their frames and
+        # contact-frame forces; the kernel sums them per foot in the world frame.
+        d, cf = self._data, self._contact_f
+        if d.ncon > len(cf):
+            cf = self._contact_f = np.zeros((2 * d.ncon, 6))
+        contacts = d.contact
+        legs = self._leg_of_geom[contacts.geom]
+        for i, (a, b) in enumerate(legs.tolist()):
+            if a >= 0 or b >= 0:
+                self._contact_force(self.model, d, i, cf[i])
+        est, env, c = out.estimate, self.env, self._counters
+        c[0], c[1], c[2] = diag.early_touchdowns, diag.late_touchdowns, diag.steps_detected
+        self._command[:] = env.current_command
+        log = self.log
+        n = self._encode(
+            self._buf, 0 if log is None else log.events, utime, self._names, self._name_off, self._fps,
+            self._scratch, reading.q, reading.qd, reading.tau, out.command.data, self._rows,
+            est.position, est.velocity, est.rotation, est.rpy, est.omega_body, est.omega_world,
+            est.quaternion,
+            self._qpos, self._qvel, self._tau, self._hips, self._sides, self._geom, legs, contacts.frame, cf,
+            self._text(env.current_gait(reading.time)), self._command, out.gait_phase, out.scheduled_contact,
+            out.control_contact, out.contact_probability, c, self._text(diag.force_source),
+            self._kt_gear, self._loss_r, self.sim.power_w, self.sim.energy_j,
+        )  # fmt: skip
+        records = memoryview(self._buf)[:n]
+        if log is not None:
+            log.write_records(records, len(self._channels))
+        if self.sink is not None:
+            for channel, data in split_records(records):
+                self.sink(utime, channel, data)
 
 
-def _rpy(R: np.ndarray) -> np.ndarray:
-    """Roll, pitch, yaw (ZYX) of a rotation matrix, rad (the estimator's convention)."""
-    return np.array(
-        (
-            math.atan2(R[2, 1], R[2, 2]),
-            math.asin(max(-1.0, min(1.0, -R[2, 0]))),
-            math.atan2(R[1, 0], R[0, 0]),
-        )
-    )
+def split_records(records) -> list[tuple[str, bytes]]:
+    """``(channel, data)`` of each LCM event record in ``records`` (bytes of a log)."""
+    out, p, buf = [], 0, bytes(records)
+    while p < len(buf):
+        _, _, _, n_channel, n_data = _RECORD.unpack_from(buf, p)
+        p += _RECORD.size
+        out.append((buf[p : p + n_channel].decode(), buf[p + n_channel : p + n_channel + n_data]))
+        p += n_channel + n_data
+    return out
+
+
+_RECORD = struct.Struct(">IqqII")
 
 
 # ------------------------------------------------------------------------------------------
 class LogWriter:
-    """An LCM event log (``lcm.EventLog``, LCM's own file format: ``lcm-logplayer`` and
-    ``lcm-spy`` read it). Events go through the C library's stdio buffer (4 KiB): a run
-    killed without warning leaves a log that reads to within about two ticks of the kill
-    (a partial last event is skipped by every reader)."""
+    """An LCM event log, LCM's own file format (``lcm.EventLog``, ``lcm-logplayer`` and
+    ``lcm-spy`` read it): records of ``sync, event number, utime, channel length, data
+    length, channel, data``, big-endian, through an 8 KiB buffered file. A run killed
+    without warning leaves a log that reads to within the buffer (about three ticks at
+    full rate): every reader skips a partial last event."""
 
     def __init__(self, path: str):
-        import lcm
-
         self.path = path
-        self.log = lcm.EventLog(path, "w", overwrite=True)
+        self.file = open(path, "wb")  # noqa: SIM115 (closed by close())
         self.events = 0
 
     def __call__(self, utime: int, channel: str, data: bytes) -> None:
-        self.log.write_event(utime, channel, data)
+        name = channel.encode()
+        self.file.write(_RECORD.pack(0xEDA1DA01, self.events, utime, len(name), len(data)) + name + data)
         self.events += 1
 
+    def write_records(self, records, count: int) -> None:
+        """Records already encoded (``ChannelRecorder``'s tick), numbered from ``events``."""
+        self.file.write(records)
+        self.events += count
+
     def close(self) -> None:
-        self.log.close()
+        self.file.close()
 
 
 def check_url(url: str) -> str:
@@ -580,12 +534,23 @@ class BusHooks:
         for s in self.sinks:
             s(utime, channel, data)
 
+    @staticmethod
+    def _others(sinks):
+        def sink(utime: int, channel: str, data: bytes) -> None:
+            for s in sinks:
+                s(utime, channel, data)
+
+        return sink
+
     def start(self, env) -> None:
         from cheetah3_gym.runner import tap_stack
 
         self.env = env.unwrapped
         self._sink(0, HEADER_CHANNEL, header(self.spec, self.every))
-        tap_stack(env, ChannelRecorder(env, self._sink, self.every))
+        logs = [s for s in self.sinks if isinstance(s, LogWriter)][:1]
+        others = [s for s in self.sinks if s not in logs]
+        sink = None if not others else (others[0] if len(others) == 1 else self._others(others))
+        tap_stack(env, ChannelRecorder(env, sink, self.every, log=logs[0] if logs else None))
         self._wall0 = time.perf_counter()
         self._t0 = self.env.sim.time
 

@@ -114,6 +114,9 @@ def test_a_log_holds_every_channel_at_its_rate_and_changes_no_metric(logged):
     for channel in ("leg_control_data", "leg_control_command", "state_estimator", "ground_truth"):
         assert counts[channel] == 1500, channel
     assert 40 <= counts["mpc_plan"] <= 50  # the MPC's 30 Hz
+    for channel, cls in bus.CHANNELS.items():  # the compiled encoder writes what lcm-gen's classes do
+        data = next((e.data for e in events if e.channel == channel), None)
+        assert data is None and channel == bus.COMMAND_CHANNEL or cls.decode(data).encode() == data, channel
     truth = bus.T.ground_truth_lcmt.decode(next(e.data for e in events if e.channel == "ground_truth"))
     assert truth.p[2] == pytest.approx(0.45, abs=0.05)
 

@@ -1,0 +1,243 @@
+"""A tick's six 1 kHz channels written as LCM event-log records by one compiled call.
+
+``bus.ChannelRecorder`` gathers the tick's arrays (the sensor reading, the leg command,
+the estimate, the simulator's state and contact forces, the gait state, the motors'
+constants) and :func:`encode_tick` writes the records of ``leg_control_data``,
+``leg_control_command``, ``state_estimator``, ``ground_truth``, ``gait_state`` and
+``motor_power``, byte for byte what the generated classes' ``encode()`` gives (a test
+decodes and re-encodes every channel of a log), into one buffer that the log writes at
+once (``bus.LogWriter.write_records``) or that ``bus.split_records`` cuts into events.
+An LCM event record is ``sync 0xEDA1DA01 (u32), event number (i64), utime (i64), channel
+length (i32), data length (i32), channel, data``, big-endian.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from cheetah3_gym.kinematics import all_legs_fk_jacobian
+
+SYNC = 0xEDA1DA01
+#: The six tick channels, in the order encode_tick writes them.
+TICK_CHANNELS = (
+    "leg_control_data",
+    "leg_control_command",
+    "state_estimator",
+    "ground_truth",
+    "gait_state",
+    "motor_power",
+)
+#: LegCommand rows (records.COMMAND_FIELDS) of leg_control_command's fields after tau_ff.
+COMMAND_ROWS = np.array([4, 5, 6, 0, 1, 2, 3, 7, 8])
+
+
+@njit(cache=True, inline="always")
+def _u32(out, p, x):
+    out[p] = (x >> 24) & 0xFF
+    out[p + 1] = (x >> 16) & 0xFF
+    out[p + 2] = (x >> 8) & 0xFF
+    out[p + 3] = x & 0xFF
+    return p + 4
+
+
+@njit(cache=True, inline="always")
+def _u64(out, p, x):
+    for k in range(8):
+        out[p + k] = (x >> (56 - 8 * k)) & 0xFF
+    return p + 8
+
+
+@njit(cache=True)
+def _f4s(out, p, values, s4, u4):
+    for i in range(values.size):
+        s4[0] = values.flat[i]
+        p = _u32(out, p, np.int64(u4[0]))
+    return p
+
+
+@njit(cache=True)
+def _f8s(out, p, values, s8, u8):
+    for i in range(values.size):
+        s8[0] = values.flat[i]
+        p = _u64(out, p, np.uint64(u8[0]))
+    return p
+
+
+@njit(cache=True)
+def _f8(out, p, x, s8, u8):
+    s8[0] = x
+    return _u64(out, p, np.uint64(u8[0]))
+
+
+@njit(cache=True)
+def _bools(out, p, values):
+    for i in range(values.size):
+        out[p + i] = 1 if values[i] else 0
+    return p + values.size
+
+
+@njit(cache=True)
+def _string(out, p, text):
+    p = _u32(out, p, np.int64(text.size + 1))
+    for i in range(text.size):
+        out[p + i] = text[i]
+    out[p + text.size] = 0
+    return p + text.size + 1
+
+
+@njit(cache=True)
+def _record_start(out, p, eventnum, utime, names, name_off, c, fps):
+    """The record header and the fingerprint of channel ``c``; returns (position of the data
+    length, start of the data, position after the fingerprint)."""
+    p = _u32(out, p, np.int64(SYNC))
+    p = _u64(out, p, np.uint64(eventnum))
+    p = _u64(out, p, np.uint64(utime))
+    n = name_off[c + 1] - name_off[c]
+    p = _u32(out, p, np.int64(n))
+    at_len = p
+    p += 4
+    for i in range(n):
+        out[p + i] = names[name_off[c] + i]
+    p += n
+    start = p
+    for i in range(8):
+        out[p + i] = fps[c, i]
+    return at_len, start, p + 8
+
+
+@njit(cache=True)
+def encode_tick(
+    out, eventnum, utime, names, name_off, fps, scratch,
+    q, qd, tau_reading, cmd, rows,
+    est_p, est_v, est_rot, est_rpy, est_wb, est_ww, est_quat,
+    qpos, qvel, tau_true, hips, sides, geom, contact_legs, contact_frames, contact_forces,
+    gait_name, command, phase, sched, ctrl, prob, counters, force_source,
+    kt_gear, loss_r, battery_w, energy_j,
+):  # fmt: skip
+    """Write the six records of one tick into ``out`` from byte 0; the bytes written.
+    ``geom``: (d, l1, l2) of the legs; ``scratch``: float64 (4, 3) foot positions, (4, 3, 3)
+    Jacobians, (3, 3) rotation, (4, 3) foot forces; ``contact_legs`` (ncon, 2): the leg of
+    each contact's geom1 and geom2 (-1: not a foot), ``contact_frames`` (ncon, 9) and
+    ``contact_forces`` (first 3 of each row: ``mj_contactForce``, contact frame) give the
+    feet's forces in the world frame, the force on geom2 along +normal; counters: early,
+    late touchdowns, steps detected."""
+    s4 = np.empty(1, dtype=np.float32)
+    u4 = s4.view(np.uint32)
+    s8 = np.empty(1, dtype=np.float64)
+    u8 = s8.view(np.uint64)
+    p_foot, jac, R, foot_force = scratch
+    foot_contact = np.zeros(4, dtype=np.bool_)
+    foot_force[:] = 0.0
+    for i in range(contact_legs.shape[0]):
+        for side in range(2):
+            leg = contact_legs[i, side]
+            if leg < 0:
+                continue
+            sign = -1.0 if side == 0 else 1.0
+            foot_contact[leg] = True
+            for a in range(3):
+                # frame rows are the contact axes: world force = frameᵀ f
+                f = (
+                    contact_frames[i, a] * contact_forces[i, 0]
+                    + contact_frames[i, 3 + a] * contact_forces[i, 1]
+                    + contact_frames[i, 6 + a] * contact_forces[i, 2]
+                )
+                foot_force[leg, a] += sign * f
+    p = 0
+    # leg_control_data: q qd p v tau_est (float)
+    at_len, start, p = _record_start(out, p, eventnum, utime, names, name_off, 0, fps)
+    all_legs_fk_jacobian(q, hips, sides, geom[0], geom[1], geom[2], p_foot, jac)
+    p = _f4s(out, p, q, s4, u4)
+    p = _f4s(out, p, qd, s4, u4)
+    p = _f4s(out, p, p_foot, s4, u4)
+    for leg in range(4):
+        for a in range(3):
+            v = 0.0
+            for j in range(3):
+                v += jac[leg, a, j] * qd[3 * leg + j]
+            s4[0] = v
+            p = _u32(out, p, np.int64(u4[0]))
+    p = _f4s(out, p, tau_reading, s4, u4)
+    _u32(out, at_len, np.int64(p - start))
+    # leg_control_command: tau_ff (+ residual) then the rows (float)
+    at_len, start, p = _record_start(out, p, eventnum + 1, utime, names, name_off, 1, fps)
+    for leg in range(4):
+        for a in range(3):
+            s4[0] = cmd[9, leg, a] + cmd[10, leg, a]
+            p = _u32(out, p, np.int64(u4[0]))
+    for r in rows:
+        p = _f4s(out, p, cmd[r], s4, u4)
+    _u32(out, at_len, np.int64(p - start))
+    # state_estimator: p vWorld vBody rpy omegaBody omegaWorld quat (float)
+    at_len, start, p = _record_start(out, p, eventnum + 2, utime, names, name_off, 2, fps)
+    p = _f4s(out, p, est_p, s4, u4)
+    p = _f4s(out, p, est_v, s4, u4)
+    for a in range(3):
+        s4[0] = est_v[0] * est_rot[0, a] + est_v[1] * est_rot[1, a] + est_v[2] * est_rot[2, a]
+        p = _u32(out, p, np.int64(u4[0]))
+    p = _f4s(out, p, est_rpy, s4, u4)
+    p = _f4s(out, p, est_wb, s4, u4)
+    p = _f4s(out, p, est_ww, s4, u4)
+    p = _f4s(out, p, est_quat, s4, u4)
+    _u32(out, at_len, np.int64(p - start))
+    # ground_truth (double; contact boolean)
+    at_len, start, p = _record_start(out, p, eventnum + 3, utime, names, name_off, 3, fps)
+    p = _f8s(out, p, qpos[0:7], s8, u8)
+    _quat_to_rot(qpos[3:7], R)
+    p = _f8(out, p, math.atan2(R[2, 1], R[2, 2]), s8, u8)
+    p = _f8(out, p, math.asin(max(-1.0, min(1.0, -R[2, 0]))), s8, u8)
+    p = _f8(out, p, math.atan2(R[1, 0], R[0, 0]), s8, u8)
+    p = _f8s(out, p, qvel[0:6], s8, u8)
+    p = _f8s(out, p, qpos[7:19], s8, u8)
+    p = _f8s(out, p, qvel[6:18], s8, u8)
+    p = _f8s(out, p, tau_true, s8, u8)
+    all_legs_fk_jacobian(qpos[7:19], hips, sides, geom[0], geom[1], geom[2], p_foot, jac)
+    for leg in range(4):
+        for a in range(3):
+            # (foot_body @ R.T)[leg, a] + p[a], summed as numpy's matmul does for 3 terms
+            x = p_foot[leg, 0] * R[a, 0] + p_foot[leg, 1] * R[a, 1] + p_foot[leg, 2] * R[a, 2]
+            p = _f8(out, p, x + qpos[a], s8, u8)
+    p = _f8s(out, p, foot_force, s8, u8)
+    p = _bools(out, p, foot_contact)
+    _u32(out, at_len, np.int64(p - start))
+    # gait_state
+    at_len, start, p = _record_start(out, p, eventnum + 4, utime, names, name_off, 4, fps)
+    p = _string(out, p, gait_name)
+    p = _f8s(out, p, command, s8, u8)
+    p = _f8s(out, p, phase, s8, u8)
+    p = _bools(out, p, sched)
+    p = _bools(out, p, ctrl)
+    p = _f8s(out, p, prob, s8, u8)
+    for k in range(3):
+        p = _u32(out, p, np.int64(counters[k]) & 0xFFFFFFFF)
+    p = _string(out, p, force_source)
+    _u32(out, at_len, np.int64(p - start))
+    # motor_power: copper_w mechanical_w battery_w energy_j (double)
+    at_len, start, p = _record_start(out, p, eventnum + 5, utime, names, name_off, 5, fps)
+    for j in range(12):
+        cur = tau_true[j] / kt_gear[j]
+        p = _f8(out, p, cur * cur * loss_r, s8, u8)
+    for j in range(12):
+        p = _f8(out, p, tau_true[j] * qvel[6 + j], s8, u8)
+    p = _f8(out, p, battery_w, s8, u8)
+    p = _f8(out, p, energy_j, s8, u8)
+    _u32(out, at_len, np.int64(p - start))
+    return p
+
+
+@njit(cache=True)
+def _quat_to_rot(q, R):
+    """MuJoCo's mju_quat2Mat (the quaternion normalised as MuJoCo does not: unit input)."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    R[0, 0] = w * w + x * x - y * y - z * z
+    R[1, 1] = w * w - x * x + y * y - z * z
+    R[2, 2] = w * w - x * x - y * y + z * z
+    R[0, 1] = 2.0 * (x * y - w * z)
+    R[0, 2] = 2.0 * (x * z + w * y)
+    R[1, 0] = 2.0 * (x * y + w * z)
+    R[1, 2] = 2.0 * (y * z - w * x)
+    R[2, 0] = 2.0 * (x * z - w * y)
+    R[2, 1] = 2.0 * (y * z + w * x)
