@@ -302,9 +302,12 @@ class ChannelRecorder:
     ``log`` (a :class:`LogWriter`) as they are, and to ``sink(utime_us, channel, data)``
     one event at a time; ``mpc_plan`` at each solve. Reads the stack's output, the sensor
     reading and the simulator's state (truth at the tick's instant from ``qpos``, ``qvel``
-    and the contacts, no ``mj_kinematics``); changes nothing."""
+    and the contacts, no ``mj_kinematics``); changes nothing. ``command()`` and
+    ``gait(t)`` give the command and gait the controller is following (default: the driven
+    flat env's ``current_command`` and ``current_gait``; ``cheetah3_gym.app.record`` gives
+    any task's)."""
 
-    def __init__(self, env, sink=None, every: int = 1, log: LogWriter | None = None):
+    def __init__(self, env, sink=None, every: int = 1, log: LogWriter | None = None, command=None, gait=None):
         import mujoco
 
         from cheetah3_gym.app import fastlog
@@ -312,6 +315,9 @@ class ChannelRecorder:
         if not isinstance(every, int) or every < 1:
             raise ValueError(f"every = {every!r}: expected a positive int (1: every tick)")
         self.env, self.sink, self.every, self.log = env.unwrapped, sink, every, log
+        base = self.env
+        self._command_of = command or (lambda: base.current_command)
+        self._gait_of = gait or base.current_gait
         self.sim = self.env.sim
         self.model, d = self.sim.model, self.sim.data
         p = self.env.params
@@ -390,9 +396,9 @@ class ChannelRecorder:
         for i, (a, b) in enumerate(legs.tolist()):
             if a >= 0 or b >= 0:
                 self._contact_force(self.model, d, i, cf[i])
-        est, env, c = out.estimate, self.env, self._counters
+        est, c = out.estimate, self._counters
         c[0], c[1], c[2] = diag.early_touchdowns, diag.late_touchdowns, diag.steps_detected
-        self._command[:] = env.current_command
+        self._command[:] = self._command_of()
         log = self.log
         n = self._encode(
             self._buf, 0 if log is None else log.events, utime, self._names, self._name_off, self._fps,
@@ -400,7 +406,7 @@ class ChannelRecorder:
             est.position, est.velocity, est.rotation, est.rpy, est.omega_body, est.omega_world,
             est.quaternion,
             self._qpos, self._qvel, self._tau, self._hips, self._sides, self._geom, legs, contacts.frame, cf,
-            self._text(env.current_gait(reading.time)), self._command, out.gait_phase, out.scheduled_contact,
+            self._text(self._gait_of(reading.time)), self._command, out.gait_phase, out.scheduled_contact,
             out.control_contact, out.contact_probability, c, self._text(diag.force_source),
             self._kt_gear, self._loss_r, self.sim.power_w, self.sim.energy_j,
         )  # fmt: skip

@@ -82,9 +82,15 @@ def plot_log(path: str, out_dir: str) -> list[str]:
         raise LogError(f"{path!r}: the log has no {missing[0]} events (expected a run of at least one tick)")
     os.makedirs(out_dir, exist_ok=True)
     est, tru, gait, powr = ch["state_estimator"], ch["ground_truth"], ch["gait_state"], ch["motor_power"]
-    spec = head.get("spec", {})
+    spec = head.get("spec") or {}
+    task = head.get("task")  # an env episode's log (cheetah3_gym.app.record): its id, no speed
+    if task:
+        spec = task
     title = (
-        f"{spec.get('controller')} {spec.get('gait')} {spec.get('speed')} m/s, seed {spec.get('seed')}"
+        (f"{task.get('id')} " if task else "")
+        + f"{spec.get('controller')} {spec.get('gait')}"
+        + ("" if spec.get("speed") is None else f" {spec.get('speed')} m/s")
+        + f", seed {spec.get('seed')}"
         f" (cheetah3-gym {head.get('versions', {}).get('cheetah3-gym')})"
     )
     written = []

@@ -181,6 +181,11 @@ def replay(path: str) -> ReplayResult:
     from cheetah3_gym.runner import run_flat
 
     head = read_header(path)
+    if head.get("spec") is None and isinstance(head.get("task"), dict):
+        raise LogError(
+            f"{path!r}: a log of an env episode ({head['task'].get('id')}): replay re-simulates the "
+            "logs of cheetah3 run only (a policy is not in its log); cheetah3 plot and replay --video read it"
+        )
     try:
         spec = bus.spec_from_json(head.get("spec"))
         every = int(head.get("every", 1))

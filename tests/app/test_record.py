@@ -1,0 +1,92 @@
+"""A policy's episode on the bus (``cheetah3_gym.app.record.LcmRecord``) and the replay's
+video and playback (``cheetah3 replay --video``, ``--speed``)."""
+
+import json
+
+import gymnasium as gym
+import lcm
+import numpy as np
+import pytest
+
+import cheetah3_gym.registration  # noqa: F401 (the ids)
+from cheetah3_gym.app import bus
+from cheetah3_gym.app.record import LcmRecord
+from cheetah3_gym.cli import main
+
+STEPS = 35  # 0.7 s at 50 Hz: the stand (0.5 s), then the gait
+
+
+def _episode(env, seed=2):
+    obs, _ = env.reset(seed=seed)
+    rewards, done = [], False
+    action = np.zeros(env.action_space.shape, dtype=env.action_space.dtype)  # a zero residual
+    while not done:
+        obs, reward, terminated, truncated, info = env.step(action)
+        rewards.append(reward)
+        done = terminated or truncated
+    return obs, rewards, info["metrics"]
+
+
+@pytest.fixture(scope="module")
+def stairs_log(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("record")
+    plain = _episode(gym.make("Cheetah3/Stairs-v0", max_episode_steps=STEPS))
+    make = gym.make("Cheetah3/Stairs-v0", max_episode_steps=STEPS)
+    env = LcmRecord(make, str(folder / "ep{episode}.lcmlog"))
+    recorded = _episode(env)
+    assert env.writer is None  # closed at the episode's end
+    return env, plain, recorded, str(folder / "ep0.lcmlog")
+
+
+def test_an_env_episode_is_logged_without_changing_it_and_plots(stairs_log, tmp_path, capsys):
+    env, plain, recorded, path = stairs_log
+    assert np.array_equal(plain[0], recorded[0]) and plain[1] == recorded[1]
+
+    def same(d):  # NaN (nothing to measure yet) compares equal as JSON text
+        return json.dumps({k: v for k, v in d.items() if k != "realtime_factor"}, sort_keys=True, default=str)
+
+    assert same(plain[2]) == same(recorded[2])
+    events = list(lcm.EventLog(path))
+    head = json.loads(events[0].data)
+    assert head["format"] == bus.FORMAT and head["spec"] is None
+    assert head["task"]["id"] == "Cheetah3/Stairs-v0" and head["task"]["seed"] == 2
+    ticks = [e for e in events if e.channel == "gait_state"]
+    assert len(ticks) == STEPS * 20  # every 1 kHz tick of the episode
+    gaits = {bus.T.gait_state_lcmt.decode(e.data).gait for e in ticks}
+    assert gaits == {"stand", "trot"}
+    out = tmp_path / "plots"
+    assert main(["plot", path, "--out", str(out)]) == 0
+    assert len(list(out.glob("*.png"))) == 7
+    assert main(["replay", path]) == 2
+    assert "a log of an env episode (Cheetah3/Stairs-v0)" in capsys.readouterr().err
+
+
+def test_each_episode_gets_its_file_and_the_bus_gets_the_channels(tmp_path):
+    lc = lcm.LCM("memq://")
+    got = []
+    lc.subscribe("ground_truth", lambda channel, data: got.append(data))
+    env = LcmRecord(
+        gym.make("Cheetah3/Treadmill-v0", max_episode_steps=2),
+        str(tmp_path / "t{episode}.lcmlog"),
+        url="memq://",
+        lc=lc,
+        every=10,
+    )
+    _episode(env, seed=0)
+    _episode(env, seed=1)
+    env.close()
+    while lc.handle_timeout(0) > 0:
+        pass
+    assert len(got) == 2 * 2 * 20 // 10
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["t0.lcmlog", "t1.lcmlog"]
+    assert json.loads(next(iter(lcm.EventLog(str(tmp_path / "t1.lcmlog")))).data)["seed"] == 1
+
+
+def test_bad_record_arguments_are_refused():
+    env = gym.make("Cheetah3/Flat-v0")
+    with pytest.raises(ValueError, match="expected a log path, an LCM URL or both"):
+        LcmRecord(env)
+    with pytest.raises(ValueError, match="every = 0: expected a positive int"):
+        LcmRecord(env, "x.lcmlog", every=0)
+    with pytest.raises(ValueError, match="expected ttl=0"):
+        LcmRecord(env, url="udpm://239.255.76.67:7667?ttl=1")
