@@ -5,12 +5,16 @@ options (``--log``, ``--log-every``, ``--lcm``, ``--realtime``).
     cheetah3 run --lcm [URL] [--realtime]             publish live, take commands on
                                                       locomotion_command
     cheetah3 replay run.lcmlog                        re-simulate and compare bit for bit
+    cheetah3 replay run.lcmlog --video out.mp4        a video of the logged ground truth
+    cheetah3 replay run.lcmlog --speed X [--lcm URL]  play the log onto the bus at X times
+                                                      real time
     cheetah3 plot run.lcmlog [--out DIR]              the figures and an index.html
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import signal
 import sys
@@ -118,16 +122,38 @@ def bus_hooks(args, spec):
 
 # ------------------------------------------------------------------------------------------
 def add_parser(subparsers) -> None:
+    from cheetah3_gym.app import DEFAULT_URL
+
     rp = subparsers.add_parser(
         "replay",
         help="re-simulate a run's LCM log and check it bit for bit",
         description="Re-simulate the run of an LCM log written by `cheetah3 run --log` (its header's "
         "spec and the logged commands) and compare every event byte for byte (the MPC's wall-clock "
         "solve time left out); say where the two part. Exit 0 when identical, 1 when they part, 2 "
-        "for a file that is not such a log (another format or package version).",
+        "for a file that is not such a log (another format or package version). With --video or --speed "
+        "(also for an env episode's log) the log is played instead, not re-simulated.",
     )
     rp.add_argument("file", metavar="FILE")
     rp.add_argument("--json", action="store_true", help="print the result as JSON")
+    rp.add_argument(
+        "--video",
+        default=None,
+        metavar="OUT.mp4",
+        help="write a video of the logged ground truth (the env's renderer, tracking camera, 50 fps)",
+    )
+    rp.add_argument(
+        "--speed",
+        type=_speed,
+        default=None,
+        metavar="X",
+        help="play the log's events onto the bus (--lcm URL) at X times real time, as lcm-logplayer",
+    )
+    rp.add_argument(
+        "--lcm",
+        default=None,
+        metavar="URL",
+        help=f"the bus for --speed (default {DEFAULT_URL}; multicast only with ttl=0)",
+    )
     rp.set_defaults(handler=handle_replay)
     pp = subparsers.add_parser(
         "plot",
@@ -146,9 +172,50 @@ def add_parser(subparsers) -> None:
     pp.set_defaults(handler=handle_plot)
 
 
+def _speed(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        v = 0.0
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a positive number (1: real time)")
+    return v
+
+
+def _play(args) -> int:
+    """``cheetah3 replay --video`` / ``--speed``: the log played, not re-simulated."""
+    from cheetah3_gym.app import DEFAULT_URL, playback
+    from cheetah3_gym.app.replay import LogError
+
+    if args.lcm is not None and args.speed is None:
+        raise CommandError("--lcm without --speed: give the playback's pace with --speed X (1: real time)")
+    if args.video is not None:
+        folder = os.path.dirname(os.path.abspath(args.video))
+        if os.path.isdir(args.video) or not os.path.isdir(folder):
+            raise CommandError(f"--video {args.video!r}: expected a file name in an existing folder")
+    try:
+        if args.video is not None:
+            frames = playback.video(args.file, args.video)
+            print(f"cheetah3 replay: {frames} frames written to {args.video}")
+        if args.speed is not None:
+            url = args.lcm or DEFAULT_URL
+            try:
+                n = playback.play(args.file, args.speed, url)
+            except LogError:
+                raise
+            except ValueError as exc:
+                raise CommandError(f"--lcm {exc}") from None
+            print(f"cheetah3 replay: {n} events played on {url} at {args.speed:g}x real time")
+    except LogError as exc:
+        raise CommandError(str(exc)) from None
+    return 0
+
+
 def handle_replay(args) -> int:
     from cheetah3_gym.app.replay import LogError, replay
 
+    if args.video is not None or args.speed is not None or args.lcm is not None:
+        return _play(args)
     try:
         result = replay(args.file)
     except LogError as exc:

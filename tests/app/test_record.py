@@ -90,3 +90,49 @@ def test_bad_record_arguments_are_refused():
         LcmRecord(env, "x.lcmlog", every=0)
     with pytest.raises(ValueError, match="expected ttl=0"):
         LcmRecord(env, url="udpm://239.255.76.67:7667?ttl=1")
+
+
+def test_replay_video_draws_the_logged_truth(tmp_path, capsys):
+    import imageio.v2 as imageio
+
+    from cheetah3_gym.runner import RunSpec, run_flat
+
+    spec = RunSpec(duration=0.5, seed=1)
+    path = str(tmp_path / "flat.lcmlog")
+    writer = bus.LogWriter(path)
+    run_flat(spec, hooks=bus.BusHooks(spec, sinks=[writer], every=5))
+    writer.close()
+    out = tmp_path / "flat.mp4"
+    assert main(["replay", path, "--video", str(out)]) == 0
+    assert "25 frames written" in capsys.readouterr().out  # 0.5 s at 50 fps
+    frames = imageio.mimread(str(out))
+    assert len(frames) == 25 and frames[0].std() > 5.0  # a picture, not a blank buffer
+
+
+def test_replay_speed_plays_the_log_onto_the_bus(stairs_log, capsys):
+    import time
+
+    from cheetah3_gym.app.playback import play
+
+    path = stairs_log[3]
+    lc = lcm.LCM("memq://")
+    got = []
+    lc.subscribe(".*", lambda channel, data: got.append(channel))
+    t0 = time.perf_counter()
+    n = play(path, speed=20.0, url="memq://", lc=lc)
+    assert time.perf_counter() - t0 >= 0.69 / 20  # paced: 0.7 s of log at 20x
+    while lc.handle_timeout(0) > 0:
+        pass
+    events = list(lcm.EventLog(path))
+    assert n == len(events) and got == [e.channel for e in events]
+    with pytest.raises(SystemExit, match="2"):
+        main(["replay", path, "--speed", "0"])
+    assert "'0': expected a positive number" in capsys.readouterr().err
+    for argv, message in (
+        (["replay", path, "--lcm", "memq://"], "--lcm without --speed"),
+        (["replay", path, "--speed", "2", "--lcm", "udpm://239.255.76.67:7667?ttl=3"], "expected ttl=0"),
+        (["replay", path, "--video", "/no/such/folder/x.mp4"], "expected a file name in an existing folder"),
+    ):
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert message in err and err.count("\n") == 1, (argv, err)
