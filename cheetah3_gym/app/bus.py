@@ -324,10 +324,9 @@ class ChannelRecorder:
         self._k = 0
         self._mpc = self.env.controller_name == "mpc"
         self._encode = fastlog.encode_tick
-        self._contact_force = mujoco.mj_contactForce
         self._leg_of_geom = np.full(self.model.ngeom, -1, dtype=np.int64)
         self._leg_of_geom[self.sim.foot_geom_ids] = np.arange(4)
-        self._contact_f = np.zeros((64, 6))  # grown when a tick has more contacts
+        self._pyramidal = self.model.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL
         # MjData's arrays, once (each attribute access builds a new array object).
         self._data, self._qpos, self._qvel, self._tau = d, d.qpos, d.qvel, d.actuator_force
         from cheetah3_gym.kinematics import SIDE_SIGN
@@ -386,36 +385,32 @@ class ChannelRecorder:
             )
         if k % self.every:
             return
-        # Contacts: the feet's (legs of geom1, geom2; -1 for other geoms), their frames and
-        # contact-frame forces; the kernel sums them per foot in the world frame.
-        d, cf = self._data, self._contact_f
-        if d.ncon > len(cf):
-            cf = self._contact_f = np.zeros((2 * d.ncon, 6))
+        # Contacts: their geoms, frames and constraint rows; the kernel computes the feet's
+        # forces from them as mj_contactForce does and sums them per foot in the world frame.
+        d = self._data
         contacts = d.contact
-        legs = self._leg_of_geom[contacts.geom]
-        for i, (a, b) in enumerate(legs.tolist()):
-            if a >= 0 or b >= 0:
-                self._contact_force(self.model, d, i, cf[i])
         est, c = out.estimate, self._counters
         c[0], c[1], c[2] = diag.early_touchdowns, diag.late_touchdowns, diag.steps_detected
         self._command[:] = self._command_of()
         log = self.log
+        buf = self._buf if log is None else log.tail()
         n = self._encode(
-            self._buf, 0 if log is None else log.events, utime, self._names, self._name_off, self._fps,
+            buf, 0 if log is None else log.events, utime, self._names, self._name_off, self._fps,
             self._scratch, reading.q, reading.qd, reading.tau, out.command.data, self._rows,
             est.position, est.velocity, est.rotation, est.rpy, est.omega_body, est.omega_world,
             est.quaternion,
-            self._qpos, self._qvel, self._tau, self._hips, self._sides, self._geom, legs, contacts.frame, cf,
+            self._qpos, self._qvel, self._tau, self._hips, self._sides, self._geom, self._leg_of_geom,
+            contacts.geom, contacts.frame, contacts.efc_address, contacts.dim, contacts.friction, d.efc_force,
+            self._pyramidal,
             self._text(self._gait_of(reading.time)), self._command, out.gait_phase, out.scheduled_contact,
             out.control_contact, out.contact_probability, c, self._text(diag.force_source),
             self._kt_gear, self._loss_r, self.sim.power_w, self.sim.energy_j,
         )  # fmt: skip
-        records = memoryview(self._buf)[:n]
-        if log is not None:
-            log.write_records(records, len(self._channels))
         if self.sink is not None:
-            for channel, data in split_records(records):
+            for channel, data in split_records(memoryview(buf)[:n]):
                 self.sink(utime, channel, data)
+        if log is not None:
+            log.commit(n, len(self._channels))
 
 
 def split_records(records) -> list[tuple[str, bytes]]:
@@ -436,27 +431,68 @@ _RECORD = struct.Struct(">IqqII")
 class LogWriter:
     """An LCM event log, LCM's own file format (``lcm.EventLog``, ``lcm-logplayer`` and
     ``lcm-spy`` read it): records of ``sync, event number, utime, channel length, data
-    length, channel, data``, big-endian, through an 8 KiB buffered file. A run killed
-    without warning leaves a log that reads to within the buffer (about three ticks at
-    full rate): every reader skips a partial last event."""
+    length, channel, data``, big-endian. Records gather in a buffer of its own, which the
+    tick's encoder writes into in place (:meth:`tail`, :meth:`commit`), and go to the file
+    in one write once they reach ``FLUSH_BYTES`` (8 KiB). A run killed without warning
+    leaves a log that reads to within those 8 KiB (about four ticks at full rate): every
+    reader skips a partial last event."""
+
+    FLUSH_BYTES = 8192
+    ROOM = 1 << 14
+    """Free bytes :meth:`tail` always has (a tick's records are about 2 KiB)."""
 
     def __init__(self, path: str):
         self.path = path
-        self.file = open(path, "wb")  # noqa: SIM115 (closed by close())
+        self.file = open(path, "wb", buffering=0)  # noqa: SIM115 (closed by close())
+        self.buf = np.zeros(self.FLUSH_BYTES + self.ROOM, dtype=np.uint8)
+        self.pos = 0
         self.events = 0
 
     def __call__(self, utime: int, channel: str, data: bytes) -> None:
         name = channel.encode()
-        self.file.write(_RECORD.pack(0xEDA1DA01, self.events, utime, len(name), len(data)) + name + data)
-        self.events += 1
+        self.write_records(
+            _RECORD.pack(0xEDA1DA01, self.events, utime, len(name), len(data)) + name + data, 1
+        )
 
     def write_records(self, records, count: int) -> None:
-        """Records already encoded (``ChannelRecorder``'s tick), numbered from ``events``."""
-        self.file.write(records)
+        """Records already encoded, numbered from ``events``."""
+        n = len(records)
+        if self.pos + n > len(self.buf):
+            self.flush()
+        if n > len(self.buf):
+            self._write(records)
+        else:
+            self.buf[self.pos : self.pos + n] = np.frombuffer(records, dtype=np.uint8)
+            self.pos += n
         self.events += count
+        if self.pos >= self.FLUSH_BYTES:
+            self.flush()
+
+    def tail(self) -> np.ndarray:
+        """The free part of the buffer (at least ``ROOM`` bytes) for records encoded in place."""
+        return self.buf[self.pos :]
+
+    def commit(self, n: int, count: int) -> None:
+        """``n`` bytes of ``count`` records were encoded into :meth:`tail`."""
+        self.pos += n
+        self.events += count
+        if self.pos >= self.FLUSH_BYTES:
+            self.flush()
+
+    def _write(self, data) -> None:
+        view = memoryview(data).cast("B")
+        while view:
+            view = view[self.file.write(view) :]
+
+    def flush(self) -> None:
+        if self.pos:
+            self._write(self.buf[: self.pos])
+            self.pos = 0
 
     def close(self) -> None:
-        self.file.close()
+        if not self.file.closed:
+            self.flush()
+            self.file.close()
 
 
 def check_url(url: str) -> str:

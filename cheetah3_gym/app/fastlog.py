@@ -1,12 +1,15 @@
 """A tick's six 1 kHz channels written as LCM event-log records by one compiled call.
 
 ``bus.ChannelRecorder`` gathers the tick's arrays (the sensor reading, the leg command,
-the estimate, the simulator's state and contact forces, the gait state, the motors'
+the estimate, the simulator's state and contacts, the gait state, the motors'
 constants) and :func:`encode_tick` writes the records of ``leg_control_data``,
 ``leg_control_command``, ``state_estimator``, ``ground_truth``, ``gait_state`` and
 ``motor_power``, byte for byte what the generated classes' ``encode()`` gives (a test
-decodes and re-encodes every channel of a log), into one buffer that the log writes at
-once (``bus.LogWriter.write_records``) or that ``bus.split_records`` cuts into events.
+decodes and re-encodes every channel of a log), straight into the log's buffer
+(``bus.LogWriter.tail``) or into one that ``bus.split_records`` cuts into events. The feet's
+contact forces are computed in the kernel as ``mj_contactForce`` does (the same bits: a
+log written with ``mj_contactForce`` replays bit-identical), so no Python loop over the
+contacts is left.
 An LCM event record is ``sync 0xEDA1DA01 (u32), event number (i64), utime (i64), channel
 length (i32), data length (i32), channel, data``, big-endian.
 """
@@ -113,17 +116,18 @@ def encode_tick(
     out, eventnum, utime, names, name_off, fps, scratch,
     q, qd, tau_reading, cmd, rows,
     est_p, est_v, est_rot, est_rpy, est_wb, est_ww, est_quat,
-    qpos, qvel, tau_true, hips, sides, geom, contact_legs, contact_frames, contact_forces,
+    qpos, qvel, tau_true, hips, sides, geom, leg_of_geom, contact_geoms, contact_frames, contact_efc,
+    contact_dims, contact_friction, efc_force, pyramidal,
     gait_name, command, phase, sched, ctrl, prob, counters, force_source,
     kt_gear, loss_r, battery_w, energy_j,
 ):  # fmt: skip
     """Write the six records of one tick into ``out`` from byte 0; the bytes written.
     ``geom``: (d, l1, l2) of the legs; ``scratch``: float64 (4, 3) foot positions, (4, 3, 3)
-    Jacobians, (3, 3) rotation, (4, 3) foot forces; ``contact_legs`` (ncon, 2): the leg of
-    each contact's geom1 and geom2 (-1: not a foot), ``contact_frames`` (ncon, 9) and
-    ``contact_forces`` (first 3 of each row: ``mj_contactForce``, contact frame) give the
-    feet's forces in the world frame, the force on geom2 along +normal; counters: early,
-    late touchdowns, steps detected."""
+    Jacobians, (3, 3) rotation, (4, 3) foot forces; ``leg_of_geom`` (ngeom): the leg of each
+    geom (-1: not a foot); the contacts' ``geom`` (ncon, 2), ``frame`` (ncon, 9),
+    ``efc_address``, ``dim``, ``friction`` and ``efc_force`` give the feet's forces in the
+    world frame (the contact-frame force as ``mj_contactForce`` computes it, :func:`_contact_force`),
+    the force on geom2 along +normal; counters: early, late touchdowns, steps detected."""
     s4 = np.empty(1, dtype=np.float32)
     u4 = s4.view(np.uint32)
     s8 = np.empty(1, dtype=np.float64)
@@ -131,9 +135,14 @@ def encode_tick(
     p_foot, jac, R, foot_force = scratch
     foot_contact = np.zeros(4, dtype=np.bool_)
     foot_force[:] = 0.0
-    for i in range(contact_legs.shape[0]):
+    cf = np.zeros(6)
+    for i in range(contact_geoms.shape[0]):
+        legs = (leg_of_geom[contact_geoms[i, 0]], leg_of_geom[contact_geoms[i, 1]])
+        if legs[0] < 0 and legs[1] < 0:
+            continue
+        _contact_force(efc_force, contact_efc[i], contact_dims[i], contact_friction[i], pyramidal, cf)
         for side in range(2):
-            leg = contact_legs[i, side]
+            leg = legs[side]
             if leg < 0:
                 continue
             sign = -1.0 if side == 0 else 1.0
@@ -141,9 +150,9 @@ def encode_tick(
             for a in range(3):
                 # frame rows are the contact axes: world force = frameᵀ f
                 f = (
-                    contact_frames[i, a] * contact_forces[i, 0]
-                    + contact_frames[i, 3 + a] * contact_forces[i, 1]
-                    + contact_frames[i, 6 + a] * contact_forces[i, 2]
+                    contact_frames[i, a] * cf[0]
+                    + contact_frames[i, 3 + a] * cf[1]
+                    + contact_frames[i, 6 + a] * cf[2]
                 )
                 foot_force[leg, a] += sign * f
     p = 0
@@ -226,6 +235,27 @@ def encode_tick(
     p = _f8(out, p, energy_j, s8, u8)
     _u32(out, at_len, np.int64(p - start))
     return p
+
+
+@njit(cache=True)
+def _contact_force(efc_force, adr, dim, friction, pyramidal, result):
+    """MuJoCo's ``mj_contactForce`` of one contact (contact frame, 6 numbers): its rows of
+    ``efc_force`` as they are (elliptic cones) or decoded from the pyramid
+    (``mju_decodePyramid``: normal = the sum of the edges' forces, tangent i = (edge 2i -
+    edge 2i+1) × friction i), in MuJoCo's order of operations, so the same bits."""
+    result[:] = 0.0
+    if adr < 0:
+        return
+    if not pyramidal or dim == 1:
+        for k in range(dim):
+            result[k] = efc_force[adr + k]
+        return
+    s = 0.0
+    for k in range(2 * (dim - 1)):
+        s += efc_force[adr + k]
+    result[0] = s
+    for k in range(dim - 1):
+        result[k + 1] = (efc_force[adr + 2 * k] - efc_force[adr + 2 * k + 1]) * friction[k]
 
 
 @njit(cache=True)
