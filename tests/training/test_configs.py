@@ -24,6 +24,7 @@ def test_every_layer_file_is_listed():
 
 @pytest.mark.parametrize("path", sorted(CONFIGS.glob("*.toml")), ids=lambda p: p.name)
 def test_every_packaged_config_validates(path):
+    pytest.importorskip("stable_baselines3")  # the algorithm's arguments are checked against it
     if path.name in LAYERS:
         task, algo = LAYERS[path.name]
         cfg = load_config(task, algo, user_file=path)
@@ -35,6 +36,7 @@ def test_every_packaged_config_validates(path):
 
 
 def test_the_rope_stairs_layer_trains_on_the_protocols_stairs_task():
+    pytest.importorskip("stable_baselines3")
     from training.environment import protocol_task_name
 
     cfg = load_config("rope-pull", "ppo", user_file=CONFIGS / "rope-pull-stairs_ppo_footholds.toml")
