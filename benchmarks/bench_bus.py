@@ -29,10 +29,24 @@ from cheetah3_gym.app import bus  # noqa: E402
 from cheetah3_gym.app.replay import read_events, replay  # noqa: E402
 from cheetah3_gym.runner import RunSpec, run_flat  # noqa: E402
 
+_RECORDER = {"s": 0.0}
+_call = bus.ChannelRecorder.__call__
+
+
+def _recorder_timed(self, reading, out):
+    t0 = time.perf_counter()
+    _call(self, reading, out)
+    _RECORDER["s"] += time.perf_counter() - t0
+
+
+bus.ChannelRecorder.__call__ = _recorder_timed  # the time spent in the recorder itself
+
 
 def _timed(spec, path=None, every=1) -> tuple[float, float]:
     """Wall and CPU seconds of one run (CPU time: this process's, less sensitive to other
-    jobs on a shared machine)."""
+    jobs on a shared machine); ``_RECORDER["s"]``: the wall seconds spent in the channel
+    recorder (encoding and writing the log) during it."""
+    _RECORDER["s"] = 0.0
     writer = None if path is None else bus.LogWriter(path)
     hooks = None if writer is None else bus.BusHooks(spec, sinks=[writer], every=every)
     t0, c0 = time.perf_counter(), time.process_time()
@@ -54,12 +68,17 @@ def main() -> None:
     spec = RunSpec(duration=args.duration, seed=0)
     tmp = tempfile.mkdtemp(prefix="bench_bus_")
     full, tenth = os.path.join(tmp, "full.lcmlog"), os.path.join(tmp, "every10.lcmlog")
-    _timed(RunSpec(duration=0.5, seed=0), full)  # warm-up (compiles, caches)
+    # Warm-up (compiles, caches) past the stand: a trot's ticks with at most one foot down
+    # give the encoder contiguous contact arrays, a second specialisation.
+    _timed(RunSpec(duration=1.5, seed=0), full)
     walls = {"none": [], "full": [], "every10": []}
+    shares = []  # recorder seconds in the full-rate run / wall seconds of the run without
     cpus = {"none": [], "full": [], "every10": []}
     for _ in range(args.reps):
         for key, path, every in (("none", None, 1), ("full", full, 1), ("every10", tenth, 10)):
             wall, cpu = _timed(spec, path, every)
+            if key == "full":
+                shares.append(_RECORDER["s"] / walls["none"][-1])
             walls[key].append(wall)
             cpus[key].append(cpu)
     med = {k: statistics.median(v) for k, v in walls.items()}
@@ -73,6 +92,7 @@ def main() -> None:
         "cpu_s": cpus,
         "cpu_ratio_full": med_cpu["full"] / med_cpu["none"],
         "cpu_ratio_every10": med_cpu["every10"] / med_cpu["none"],
+        "recorder_share_full": statistics.median(shares),
         "full_bytes_per_sim_s": os.path.getsize(full) / args.duration,
         "every10_bytes_per_sim_s": os.path.getsize(tenth) / args.duration,
         "full_events_per_sim_s": sum(1 for _ in read_events(full)) / args.duration,
@@ -102,7 +122,8 @@ def main() -> None:
     print(
         f"  full-rate log: {out['ratio_full']:.3f} x the run without; "
         f"every 10 ticks: {out['ratio_every10']:.3f} x (CPU time: {out['cpu_ratio_full']:.3f} x, "
-        f"{out['cpu_ratio_every10']:.3f} x)"
+        f"{out['cpu_ratio_every10']:.3f} x); time in the recorder at full rate: "
+        f"{out['recorder_share_full']:.3f} of the run without"
     )
     print(
         f"  log size: {out['full_bytes_per_sim_s'] / 1e6:.2f} MB per simulated s at full rate "
