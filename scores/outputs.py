@@ -20,15 +20,9 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from scores.store import _can_create_in
+
 JOURNAL_FORMAT = "cheetah3-journal/1"
-
-
-def _can_create_in(folder: Path) -> bool:
-    try:
-        with tempfile.TemporaryFile(dir=folder):
-            return True
-    except OSError:
-        return False
 
 
 def _existing_ancestor(path: Path) -> Path:

@@ -4,12 +4,10 @@ the score command end to end; ONNX policies that act, emit NaN, or reproduce the
 import json
 import math
 import os
-import subprocess
-import sys
 
 import numpy as np
 import pytest
-from scores_helpers import ACT_DIM, OBS_DIM, onnx_model, write_policy
+from scores_helpers import ACT_DIM, OBS_DIM, onnx_model, run_cli, write_policy
 
 from scores.card import build_card, comparable
 from scores.entries import load_entry
@@ -20,17 +18,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 
 
 def _cli(*args, timeout=600):
-    env = dict(
-        os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""), OPENBLAS_NUM_THREADS="1"
-    )
-    return subprocess.run(
-        [sys.executable, "-m", "cheetah3_gym.cli", *args],
-        capture_output=True,
-        text=True,
-        env=env,
-        cwd=ROOT,
-        timeout=timeout,
-    )
+    return run_cli(*args, timeout=timeout)
 
 
 def test_same_cards_across_runs_and_worker_counts(tiny_protocol):

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from scores_helpers import ACT_DIM, OBS_DIM, onnx_model, sidecar, tiny_protocol_data, write_policy
+from scores_helpers import ACT_DIM, OBS_DIM, onnx_model, run_cli, sidecar, tiny_protocol_data, write_policy
 
 from scores.entries import load_entry
 from scores.evaluate import evaluate, make_jobs
@@ -29,17 +29,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 
 
 def _cli(*args, timeout=300):
-    env = dict(
-        os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""), OPENBLAS_NUM_THREADS="1"
-    )
-    return subprocess.run(
-        [sys.executable, "-m", "cheetah3_gym.cli", *args],
-        capture_output=True,
-        text=True,
-        env=env,
-        cwd=ROOT,
-        timeout=timeout,
-    )
+    return run_cli(*args, timeout=timeout)
 
 
 def _one_line_error(out, *needles):
