@@ -133,10 +133,10 @@ def _summary(eps: list[dict], per_task: list[np.ndarray], reps: int, seed: int, 
 
 
 def _runs_section(entry_dict: dict, episodes: list[dict], names, reps: int, seed: int, conf: float):
-    runs = entry_dict.get("runs") or []
-    n = max((int(e.get("run", 0)) for e in episodes), default=0) + 1
     if entry_dict.get("kind") != "recipe":
         return None
+    runs = entry_dict.get("runs") or []
+    n = max((int(e.get("run", 0)) for e in episodes), default=0) + 1
     per_run, matrix = [], []
     for r in range(n):
         eps = [e for e in episodes if int(e.get("run", 0)) == r]
@@ -163,14 +163,10 @@ def _runs_section(entry_dict: dict, episodes: list[dict], names, reps: int, seed
         "profile": {
             "taus": list(PROFILE_TAUS),
             "profile": prof.tolist(),
-            "ci_low": _floats(plo),
-            "ci_high": _floats(phi),
+            "ci_low": np.asarray(plo).tolist(),
+            "ci_high": np.asarray(phi).tolist(),
         },
     }
-
-
-def _floats(a) -> list[float]:
-    return [float(v) for v in np.asarray(a).ravel()]
 
 
 def _provenance(protocol_hash: str) -> dict:
