@@ -27,7 +27,7 @@ import time  # noqa: E402
 
 from cheetah3_gym.app import bus  # noqa: E402
 from cheetah3_gym.app.replay import read_events, replay  # noqa: E402
-from cheetah3_gym.runner import RunSpec, run_flat  # noqa: E402
+from cheetah3_gym.app.runner import RunSpec, run_flat  # noqa: E402
 
 _RECORDER = {"s": 0.0}
 _call = bus.ChannelRecorder.__call__
@@ -100,7 +100,7 @@ def main() -> None:
     if args.kill:
         path = os.path.join(tmp, "killed.lcmlog")
         child = subprocess.Popen(
-            [sys.executable, "-m", "cheetah3_gym.cli", "run", "--duration", "10", "--log", path],
+            [sys.executable, "-m", "cheetah3_gym.app.cli", "run", "--duration", "10", "--log", path],
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
         )

@@ -23,16 +23,16 @@ import time  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-from cheetah3_gym.params import nominal_joint_angles  # noqa: E402
-from cheetah3_gym.records import LegCommand  # noqa: E402
-from cheetah3_gym.simulator import Simulator  # noqa: E402
+from cheetah3_gym.plant.params import nominal_joint_angles  # noqa: E402
+from cheetah3_gym.plant.records import LegCommand  # noqa: E402
+from cheetah3_gym.plant.simulator import Simulator  # noqa: E402
 
 TASKS = {
-    "flat": ("envs.flat", "FlatEnv", {}),
-    "treadmill": ("envs.treadmill", "TreadmillEnv", {}),
-    "stairs": ("envs.stairs", "StairsEnv", {}),
-    "rope-pull": ("envs.rope_pull", "RopePullEnv", {}),
-    "rope-pull-stairs": ("envs.rope_pull", "RopePullEnv", {"terrain": "stairs"}),
+    "flat": ("cheetah3_gym.envs.flat", "FlatEnv", {}),
+    "treadmill": ("cheetah3_gym.envs.treadmill", "TreadmillEnv", {}),
+    "stairs": ("cheetah3_gym.envs.stairs", "StairsEnv", {}),
+    "rope-pull": ("cheetah3_gym.envs.rope_pull", "RopePullEnv", {}),
+    "rope-pull-stairs": ("cheetah3_gym.envs.rope_pull", "RopePullEnv", {"terrain": "stairs"}),
 }
 RESIDUALS = (None, "forces", "footholds", "joint_torques")
 
@@ -66,8 +66,8 @@ def simulator_loop(seconds: float) -> float:
 
 def controller_loop(seconds: float) -> float:
     """The reference controller trotting on the simulator, no environment around it."""
-    from controllers.interface import StackCommand
-    from controllers.locomotion import LocomotionConfig, LocomotionController
+    from cheetah3_gym.controllers.interface import StackCommand
+    from cheetah3_gym.controllers.locomotion import LocomotionConfig, LocomotionController
 
     sim = Simulator()
     ctrl = LocomotionController(LocomotionConfig(gait="trot"))
@@ -165,7 +165,9 @@ def first_make_and_reset_s() -> float:
 
 def render_ms(frames: int = 20) -> float:
     """ms per ``render()`` frame at 640 × 360 (``rgb_array``), trotting on the stairs task."""
-    env = _make("envs.stairs", "StairsEnv", {}, None, render_mode="rgb_array", width=640, height=360)
+    env = _make(
+        "cheetah3_gym.envs.stairs", "StairsEnv", {}, None, render_mode="rgb_array", width=640, height=360
+    )
     env.reset(seed=0)
     env.render()
     wall = 0.0

@@ -22,8 +22,8 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from cheetah3_gym.params import Cheetah3Params  # noqa: E402
-from controllers.convex_mpc import ConvexMPC, MPCConfig  # noqa: E402
+from cheetah3_gym.controllers.convex_mpc import ConvexMPC, MPCConfig  # noqa: E402
+from cheetah3_gym.plant.params import Cheetah3Params  # noqa: E402
 
 # MIT code gait tables in 10 segments: offsets and stance lengths, legs FR, FL, HR, HL.
 GAITS = {

@@ -13,9 +13,9 @@ import time  # noqa: E402
 
 import mujoco  # noqa: E402
 
-from cheetah3_gym.params import nominal_joint_angles  # noqa: E402
-from cheetah3_gym.records import LegCommand  # noqa: E402
-from cheetah3_gym.simulator import Simulator  # noqa: E402
+from cheetah3_gym.plant.params import nominal_joint_angles  # noqa: E402
+from cheetah3_gym.plant.records import LegCommand  # noqa: E402
+from cheetah3_gym.plant.simulator import Simulator  # noqa: E402
 
 
 def bare_physics(sim: Simulator, seconds: float) -> float:

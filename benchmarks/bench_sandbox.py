@@ -38,7 +38,7 @@ def _cpu_of(pid: int) -> float:
 
 
 def calls(data: bytes, n: int) -> None:
-    from scores.sandbox import PolicyProcess
+    from cheetah3_gym.scores.sandbox import PolicyProcess
 
     proc = PolicyProcess(data, obs_dim=107, action_dim=12, memory_mib=1024)
     sess = _session(data)
@@ -60,9 +60,9 @@ def calls(data: bytes, n: int) -> None:
 
 
 def episode(path: str) -> None:
-    from scores.entries import load_entry
-    from scores.evaluate import _env_for, make_jobs
-    from scores.protocol import load_protocol
+    from cheetah3_gym.scores.entries import load_entry
+    from cheetah3_gym.scores.evaluate import _env_for, make_jobs
+    from cheetah3_gym.scores.protocol import load_protocol
 
     protocol = load_protocol("smoke")
     entry = load_entry(path, protocol)

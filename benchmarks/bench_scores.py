@@ -23,9 +23,9 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 
 def main() -> int:
-    from scores.entries import load_entry
-    from scores.evaluate import evaluate
-    from scores.protocol import load_protocol, protocol_from_dict
+    from cheetah3_gym.scores.entries import load_entry
+    from cheetah3_gym.scores.evaluate import evaluate
+    from cheetah3_gym.scores.protocol import load_protocol, protocol_from_dict
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--protocol", default="v1")

@@ -26,9 +26,9 @@ import time  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-from cheetah3_gym.simulator import Simulator  # noqa: E402
-from controllers.interface import StackCommand  # noqa: E402
-from controllers.locomotion import LocomotionConfig, LocomotionController  # noqa: E402
+from cheetah3_gym.controllers.interface import StackCommand  # noqa: E402
+from cheetah3_gym.controllers.locomotion import LocomotionConfig, LocomotionController  # noqa: E402
+from cheetah3_gym.plant.simulator import Simulator  # noqa: E402
 
 CASES = (("mpc", 1.0), ("mpc", 0.5), ("qp", 0.5))
 WARMUP_TICKS = 500

@@ -22,10 +22,10 @@ import time  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-import cheetah3_gym.simulator as simmod  # noqa: E402
-import controllers.locomotion as locmod  # noqa: E402
-from cheetah3_gym.simulator import Simulator  # noqa: E402
-from controllers.locomotion import LocomotionConfig, LocomotionController  # noqa: E402
+import cheetah3_gym.controllers.locomotion as locmod  # noqa: E402
+import cheetah3_gym.plant.simulator as simmod  # noqa: E402
+from cheetah3_gym.controllers.locomotion import LocomotionConfig, LocomotionController  # noqa: E402
+from cheetah3_gym.plant.simulator import Simulator  # noqa: E402
 
 _perf = time.perf_counter
 

@@ -20,8 +20,8 @@ import json
 import sys
 from pathlib import Path
 
-from scores.stats import wilson_interval
-from scores.verify import mcnemar_p
+from cheetah3_gym.scores.stats import wilson_interval
+from cheetah3_gym.scores.verify import mcnemar_p
 
 
 def _episodes(path: str) -> dict[tuple, dict]:

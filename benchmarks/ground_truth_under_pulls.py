@@ -36,8 +36,8 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-import controllers.locomotion as locomotion  # noqa: E402
-from controllers.estimation import GroundTruthEstimator, StateEstimator  # noqa: E402
+import cheetah3_gym.controllers.locomotion as locomotion  # noqa: E402
+from cheetah3_gym.controllers.estimation import GroundTruthEstimator, StateEstimator  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 VARIANTS = ("kalman", "ground-truth", "gt-kf-velocity", "kf-true-velocity", "gt-late")
@@ -99,7 +99,7 @@ def _make_env(task: str, variant: str):
     from gymnasium.envs.registration import load_env_creator
 
     import cheetah3_gym.registration  # noqa: F401
-    from envs.wrappers import EpisodeMetricsInfo
+    from cheetah3_gym.envs.wrappers import EpisodeMetricsInfo
 
     protocol = json.loads((ROOT / "scores/protocols/v1.json").read_text())
     spec = next((t for t in protocol["tasks"] if t["name"] == task), None)

@@ -8,7 +8,7 @@ and real-time factor (mean ± std over seeds).
     python benchmarks/stack_cases.py --top-speed [--seeds 3] [--jobs 2] [--only gallop]
 
 ``--top-speed`` runs the top-speed protocol of ``cheetah3 reproduce`` instead: each gait
-over its speed ladder (``cheetah3_gym.reproduce.FULL.ladders``), 10 s held after the stand
+over its speed ladder (``cheetah3_gym.app.reproduce.FULL.ladders``), 10 s held after the stand
 and ramp, on every seed; a gait's top speed is the highest rung that it and every lower
 rung held without a fall at a steady speed within 15 % of the command.
 """
@@ -68,7 +68,7 @@ CASES: dict[str, dict] = {
 
 def _run(args):
     name, seed, duration = args
-    from cheetah3_gym.runner import RunSpec, run_flat
+    from cheetah3_gym.app.runner import RunSpec, run_flat
 
     kw = dict(CASES[name])
     long = kw.pop("long", False)
@@ -118,7 +118,7 @@ def main() -> None:
 
 
 def top_speed(args) -> None:
-    from cheetah3_gym import reproduce as rp
+    from cheetah3_gym.app import reproduce as rp
 
     ladders = {g: v for g, v in rp.FULL.ladders.items() if args.only is None or args.only in g}
     jobs = rp.ladder_jobs(ladders, args.seeds, hold_s=10.0)

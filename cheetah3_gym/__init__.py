@@ -11,18 +11,18 @@ import importlib.abc
 import importlib.util
 import sys
 
-from cheetah3_gym.params import GRAVITY, JOINT_NAMES, LEG_NAMES, Cheetah3Params, nominal_joint_angles
+from cheetah3_gym.plant.params import GRAVITY, JOINT_NAMES, LEG_NAMES, Cheetah3Params, nominal_joint_angles
 
 __version__ = "0.1.0"
 
 _LAZY = {
-    "mujoco_model": "cheetah3_gym.models",
-    "robot_spec": "cheetah3_gym.models",
-    "pinocchio_model": "cheetah3_gym.pin_model",
-    "Simulator": "cheetah3_gym.simulator",
-    "SimConfig": "cheetah3_gym.simulator",
-    "LegCommand": "cheetah3_gym.records",
-    "SensorReading": "cheetah3_gym.records",
+    "mujoco_model": "cheetah3_gym.plant.models",
+    "robot_spec": "cheetah3_gym.plant.models",
+    "pinocchio_model": "cheetah3_gym.plant.pin_model",
+    "Simulator": "cheetah3_gym.plant.simulator",
+    "SimConfig": "cheetah3_gym.plant.simulator",
+    "LegCommand": "cheetah3_gym.plant.records",
+    "SensorReading": "cheetah3_gym.plant.records",
 }
 
 

@@ -15,14 +15,14 @@ from gymnasium.envs.registration import WrapperSpec, register, registry
 
 #: id → (entry point, max_episode_steps at 50 Hz).
 ENVIRONMENTS: dict[str, tuple[str, int]] = {
-    "Cheetah3/Treadmill-v0": ("envs.treadmill:TreadmillEnv", 1275),  # 25.5 s schedule
-    "Cheetah3/Stairs-v0": ("envs.stairs:StairsEnv", 650),  # 13 s climb
-    "Cheetah3/RopePull-v0": ("envs.rope_pull:RopePullEnv", 750),  # 15 s on flat ground
-    "Cheetah3/Flat-v0": ("envs.flat:FlatEnv", 500),  # 10 s at a constant command
+    "Cheetah3/Treadmill-v0": ("cheetah3_gym.envs.treadmill:TreadmillEnv", 1275),  # 25.5 s schedule
+    "Cheetah3/Stairs-v0": ("cheetah3_gym.envs.stairs:StairsEnv", 650),  # 13 s climb
+    "Cheetah3/RopePull-v0": ("cheetah3_gym.envs.rope_pull:RopePullEnv", 750),  # 15 s on flat ground
+    "Cheetah3/Flat-v0": ("cheetah3_gym.envs.flat:FlatEnv", 500),  # 10 s at a constant command
 }
 
 METRICS_WRAPPER = WrapperSpec(
-    name="EpisodeMetricsInfo", entry_point="envs.wrappers:EpisodeMetricsInfo", kwargs={}
+    name="EpisodeMetricsInfo", entry_point="cheetah3_gym.envs.wrappers:EpisodeMetricsInfo", kwargs={}
 )
 
 

@@ -82,8 +82,8 @@ import osqp
 import scipy.sparse as sp
 from numba import njit
 
-from cheetah3_gym.params import GRAVITY, Cheetah3Params
-from cheetah3_gym.rotations import skew_unchecked
+from cheetah3_gym.plant.params import GRAVITY, Cheetah3Params
+from cheetah3_gym.plant.rotations import skew_unchecked
 
 __all__ = [
     "BalanceConfig",

@@ -31,7 +31,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from cheetah3_gym.fmath import hypot2
+from cheetah3_gym.plant.fmath import hypot2
 
 __all__ = ["CommandConfig", "Reference", "CommandFilter"]
 

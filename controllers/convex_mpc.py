@@ -86,9 +86,9 @@ import osqp
 import scipy.sparse as sp
 from numba import njit
 
-from cheetah3_gym.params import GRAVITY, Cheetah3Params
-from cheetah3_gym.rotations import skew_unchecked
-from controllers.linalg import cholesky_lower
+from cheetah3_gym.controllers.linalg import cholesky_lower
+from cheetah3_gym.plant.params import GRAVITY, Cheetah3Params
+from cheetah3_gym.plant.rotations import skew_unchecked
 
 STATE_DIM = 13
 """Length of the MPC state: roll, pitch, yaw, p (3), ω world (3), v (3), gravity."""

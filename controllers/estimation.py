@@ -69,8 +69,8 @@ from dataclasses import dataclass, fields
 import numpy as np
 from numba import njit
 
-from cheetah3_gym.params import GRAVITY, Cheetah3Params
-from controllers.linalg import cholesky_lower
+from cheetah3_gym.controllers.linalg import cholesky_lower
+from cheetah3_gym.plant.params import GRAVITY, Cheetah3Params
 
 __all__ = [
     "EstimatorConfig",
@@ -103,7 +103,7 @@ class EstimatorConfig:
     dt: float = 0.001
     """Estimator tick, s. Paper Sec. II-C: the locomotion computer runs at 1 kHz."""
     gravity: float = GRAVITY
-    """g, m/s² (``cheetah3_gym.params.GRAVITY``)."""
+    """g, m/s² (``cheetah3_gym.plant.params.GRAVITY``)."""
     kappa_ref: float = 0.1
     """Orientation-filter correction gain κ_ref, 1/s. Paper eq. (20): 0.1, a ~10 s
     de-drift time constant (slow: initial roll/pitch errors decay slowly, which is why

@@ -44,7 +44,7 @@ nominal length. Gaits with a stance fraction of 1 for a leg (``stand``) hold tha
 a permanent stance: a leg going to stand finishes its current swing and stays down; a
 leg leaving stand lifts off at its next scheduled lift-off in the new gait.
 
-Frames and order: legs FR, FL, HR, HL (``cheetah3_gym.params``). Times in s.
+Frames and order: legs FR, FL, HR, HL (``cheetah3_gym.plant.params``). Times in s.
 """
 
 from __future__ import annotations

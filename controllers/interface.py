@@ -20,7 +20,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from cheetah3_gym.records import LegCommand
+from cheetah3_gym.plant.records import LegCommand
 
 
 class StackCommand(NamedTuple):

@@ -45,7 +45,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cheetah3_gym.params import LEG_NAMES
+from cheetah3_gym.plant.params import LEG_NAMES
 
 __all__ = [
     "BodyPose",

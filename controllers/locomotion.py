@@ -2,7 +2,7 @@
 
 One ``LocomotionController.step(reading)`` is one 1 kHz tick of the locomotion computer:
 
-1. leg kinematics of the encoder readings (``cheetah3_gym.kinematics``);
+1. leg kinematics of the encoder readings (``cheetah3_gym.plant.kinematics``);
 2. state estimation, Sec. III-H, eq. (19)–(23) (``controllers.estimation``), or ground
    truth for ablations;
 3. contact detection, Sec. III-A / ref. [11] (``controllers.contact``): gait-phase prior,
@@ -47,21 +47,17 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 from numba import njit
 
-from cheetah3_gym.kinematics import LegKinematics, all_legs_fk_jacobian, contact_point_measurements
-from cheetah3_gym.params import GRAVITY, SIDE_SIGN, Cheetah3Params, nominal_joint_angles
-from cheetah3_gym.records import GroundTruth, LegCommand, SensorReading
-from cheetah3_gym.rotations import rotation_from_rpy, rotation_from_up
-from controllers.balance_qp import BalanceConfig, BalanceController
-from controllers.command import CommandConfig, CommandFilter
-from controllers.contact import (
+from cheetah3_gym.controllers.balance_qp import BalanceConfig, BalanceController
+from cheetah3_gym.controllers.command import CommandConfig, CommandFilter
+from cheetah3_gym.controllers.contact import (
     ContactDetector,
     ContactDetectorConfig,
     _forces_kernel,
     _fuse_kernel,
     estimate_foot_forces,
 )
-from controllers.convex_mpc import ConvexMPC, MPCConfig
-from controllers.estimation import (
+from cheetah3_gym.controllers.convex_mpc import ConvexMPC, MPCConfig
+from cheetah3_gym.controllers.estimation import (
     EstimatorConfig,
     GroundTruthEstimator,
     StateEstimate,
@@ -70,14 +66,23 @@ from controllers.estimation import (
     _first_bad,
     quaternion_from_rotation,
 )
-from controllers.gait import GAITS, GaitScheduler
-from controllers.gait import _advance as _gait_advance
-from controllers.gait import _outputs as _gait_outputs
-from controllers.interface import ZERO_RESIDUAL, Diagnostics, Residual, StackCommand, StackOutput
-from controllers.limb import BodyPose, LimbMotion, LimbMotionRun
-from controllers.posture import fit_ground_plane, plane_posture
-from controllers.support_polygon import SupportPolygon, SupportPolygonConfig
-from controllers.swing import LegDynamics, SwingConfig, leg_command_constants, tick_commands_kernel
+from cheetah3_gym.controllers.gait import GAITS, GaitScheduler
+from cheetah3_gym.controllers.gait import _advance as _gait_advance
+from cheetah3_gym.controllers.gait import _outputs as _gait_outputs
+from cheetah3_gym.controllers.interface import ZERO_RESIDUAL, Diagnostics, Residual, StackCommand, StackOutput
+from cheetah3_gym.controllers.limb import BodyPose, LimbMotion, LimbMotionRun
+from cheetah3_gym.controllers.posture import fit_ground_plane, plane_posture
+from cheetah3_gym.controllers.support_polygon import SupportPolygon, SupportPolygonConfig
+from cheetah3_gym.controllers.swing import (
+    LegDynamics,
+    SwingConfig,
+    leg_command_constants,
+    tick_commands_kernel,
+)
+from cheetah3_gym.plant.kinematics import LegKinematics, all_legs_fk_jacobian, contact_point_measurements
+from cheetah3_gym.plant.params import GRAVITY, SIDE_SIGN, Cheetah3Params, nominal_joint_angles
+from cheetah3_gym.plant.records import GroundTruth, LegCommand, SensorReading
+from cheetah3_gym.plant.rotations import rotation_from_rpy, rotation_from_up
 
 CONTROLLERS = ("mpc", "qp")
 ESTIMATORS = ("kalman", "ground-truth")

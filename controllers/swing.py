@@ -21,8 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from cheetah3_gym.kinematics import all_legs_fk_jacobian, all_legs_jdot_qdot
-from cheetah3_gym.params import GRAVITY, LEG_NAMES, Cheetah3Params
+from cheetah3_gym.plant.kinematics import all_legs_fk_jacobian, all_legs_jdot_qdot
+from cheetah3_gym.plant.params import GRAVITY, LEG_NAMES, Cheetah3Params
 
 
 @dataclass(frozen=True)
@@ -373,7 +373,7 @@ class PinocchioLegDynamics:
     def __init__(self, params: Cheetah3Params | None = None):
         import pinocchio as pin
 
-        from cheetah3_gym.pin_model import pinocchio_model
+        from cheetah3_gym.plant.pin_model import pinocchio_model
 
         self._pin = pin
         self.model = pinocchio_model(params, fixed_base=True)
@@ -397,13 +397,13 @@ class LegDynamics:
     ``update(q, qd, gravity_body)`` computes, for every leg, J (3×3, body frame), J̇ q̇,
     the joint-space inertia M (rotor inertia included), the operational-space inertia
     Λ = (J M⁻¹ Jᵀ)⁻¹, and C q̇ + G (``leg_dynamics_kernel``: recursive Newton–Euler over
-    the links of ``cheetah3_gym.params.leg_link_frames``; a test holds it equal to
+    the links of ``cheetah3_gym.plant.params.leg_link_frames``; a test holds it equal to
     Pinocchio's CRBA and RNEA, :class:`PinocchioLegDynamics`).
     """
 
     def __init__(self, params: Cheetah3Params | None = None):
-        from cheetah3_gym.kinematics import LegKinematics
-        from cheetah3_gym.params import leg_link_frames
+        from cheetah3_gym.plant.kinematics import LegKinematics
+        from cheetah3_gym.plant.params import leg_link_frames
 
         p = params or Cheetah3Params()
         self.jacobian = np.zeros((4, 3, 3))

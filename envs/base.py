@@ -2,7 +2,7 @@
 
 One environment step is ``ticks_per_step`` locomotion ticks (1 kHz) of the blind stack
 (``controllers.locomotion``, paper Sec. III, Fig. 3) on the multi-rate simulator
-(``cheetah3_gym.simulator``, Sec. II-C); the policy acts at ``policy_rate`` (default 50 Hz,
+(``cheetah3_gym.plant.simulator``, Sec. II-C); the policy acts at ``policy_rate`` (default 50 Hz,
 20 ticks a step). With ``residual=None`` the reference controller acts alone; the residual
 modes add a learned correction at one declared injection point, held for the whole step:
 
@@ -95,7 +95,7 @@ Episode end
 ===========
 
 * terminated on a fall (trunk touches anything, or |roll| or |pitch| > 60°,
-  ``cheetah3_gym.metrics``), on a diverged simulation (``info["diverged"] = True``), and on
+  ``cheetah3_gym.plant.metrics``), on a diverged simulation (``info["diverged"] = True``), and on
   task events (leaving the treadmill belt; reaching the stairs' platform);
 * truncated by Gymnasium's ``TimeLimit`` at the task's ``episode_duration_s ×
   policy_rate`` (registration's ``max_episode_steps`` is that of the default settings;
@@ -130,7 +130,7 @@ keyword                 default      meaning
                                      (``_operator``); 0 = off. Treadmill 0.5, rope pulls on
                                      stairs 0.5, others 0
 ``sensor_noise``        ``True``     IMU noise and bias, encoder quantisation
-``randomization``       ``None``     ``cheetah3_gym.simulator.Randomization`` (kept apart
+``randomization``       ``None``     ``cheetah3_gym.plant.simulator.Randomization`` (kept apart
                                      from the tasks: friction, payload, torque gains, ...)
 ``reward_weights``      defaults     ``RewardWeights`` or a dict of its fields
 ``render_mode``         ``None``     ``rgb_array`` (offscreen, tracking camera) or ``human``
@@ -160,12 +160,12 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
-from cheetah3_gym.metrics import MetricsRecorder
-from cheetah3_gym.params import Cheetah3Params
-from cheetah3_gym.records import GroundTruth
-from cheetah3_gym.rotations import roll_pitch_from_quaternion, rot_z, yaw_from_quaternion
-from cheetah3_gym.simulator import Randomization, SimConfig, Simulator
-from controllers.interface import Residual, StackCommand
+from cheetah3_gym.controllers.interface import Residual, StackCommand
+from cheetah3_gym.plant.metrics import MetricsRecorder
+from cheetah3_gym.plant.params import Cheetah3Params
+from cheetah3_gym.plant.records import GroundTruth
+from cheetah3_gym.plant.rotations import roll_pitch_from_quaternion, rot_z, yaw_from_quaternion
+from cheetah3_gym.plant.simulator import Randomization, SimConfig, Simulator
 
 RESIDUAL_MODES: tuple[str | None, ...] = (None, "forces", "footholds", "joint_torques")
 CONTROLLERS = ("mpc", "qp")
@@ -330,8 +330,8 @@ class Cheetah3Env(gym.Env):
             raise ValueError(
                 f"unknown keyword(s) {sorted(unknown)} for {type(self).__name__}: expected names from {valid}"
             )
-        from controllers.gait import GAITS
-        from controllers.locomotion import LocomotionConfig, LocomotionController
+        from cheetah3_gym.controllers.gait import GAITS
+        from cheetah3_gym.controllers.locomotion import LocomotionConfig, LocomotionController
 
         _check_choice("controller", controller, CONTROLLERS)
         _check_choice("estimator", estimator, ESTIMATORS)
@@ -352,7 +352,8 @@ class Cheetah3Env(gym.Env):
         policy_rate = _check_number("policy_rate", policy_rate, 1.0, 1000.0)
         if randomization is not None and not isinstance(randomization, Randomization):
             raise ValueError(
-                f"randomization = {randomization!r}: expected a cheetah3_gym.simulator.Randomization or None"
+                f"randomization = {randomization!r}: "
+                "expected a cheetah3_gym.plant.simulator.Randomization or None"
             )
         if reward_weights is None:
             reward_weights = RewardWeights()
@@ -373,7 +374,7 @@ class Cheetah3Env(gym.Env):
                 raise ValueError(f"{name} = {v!r}: expected an int in [16, 4096] pixels")
         if params is not None and not isinstance(params, Cheetah3Params):
             raise ValueError(
-                f"params = {params!r}: expected a cheetah3_gym.params.Cheetah3Params "
+                f"params = {params!r}: expected a cheetah3_gym.plant.params.Cheetah3Params "
                 "or None (the default parameters)"
             )
 
@@ -405,7 +406,7 @@ class Cheetah3Env(gym.Env):
         self.params = params or Cheetah3Params()
         self.sim = Simulator(self.params, sim_cfg, spec_fn=self._build_world)
         self.model, self.data = self.sim.model, self.sim.data
-        from envs.rendering import setup_scene_model
+        from cheetah3_gym.envs.rendering import setup_scene_model
 
         setup_scene_model(self.model)
         vis = self.model.vis.global_
@@ -454,7 +455,7 @@ class Cheetah3Env(gym.Env):
         self._apex_scale = APEX_SCALE_M * self.residual_scale
 
         if render_mode == "human":
-            from envs.rendering import has_display
+            from cheetah3_gym.envs.rendering import has_display
 
             if not has_display():
                 raise RuntimeError(
@@ -473,8 +474,8 @@ class Cheetah3Env(gym.Env):
         self._reset_state()
 
     def _build_world(self, spec: mujoco.MjSpec) -> None:
-        from envs.rendering import setup_scene_spec
-        from envs.terrain import add_sky
+        from cheetah3_gym.envs.rendering import setup_scene_spec
+        from cheetah3_gym.envs.terrain import add_sky
 
         add_sky(spec)
         setup_scene_spec(spec)
@@ -879,7 +880,7 @@ class Cheetah3Env(gym.Env):
         return info
 
     def episode_record(self):
-        """The recorder's ``cheetah3_gym.metrics.EpisodeMetrics`` of the episode so far (the
+        """The recorder's ``cheetah3_gym.plant.metrics.EpisodeMetrics`` of the episode so far (the
         stack's counters included; without the env's termination, return and task extras)."""
         dg = self._out.diagnostics
         return self._recorder.finish(
@@ -924,13 +925,13 @@ class Cheetah3Env(gym.Env):
             return None
         if self.render_mode == "rgb_array":
             if self._renderer is None:
-                from envs.rendering import OffscreenRenderer
+                from cheetah3_gym.envs.rendering import OffscreenRenderer
 
                 self._renderer = OffscreenRenderer(self.model, self._width, self._height)
             self._render_option(self._renderer.option)
             return self._renderer.render(self.data, self._camera_id, self._decorate_scene)
         if self._viewer is None:
-            from envs.rendering import HumanViewer
+            from cheetah3_gym.envs.rendering import HumanViewer
 
             self._viewer = HumanViewer(self.model, self.data, self._camera_id)
         self._viewer.sync(self.sim.time, self._render_option, self._decorate_scene)
@@ -949,7 +950,7 @@ def _merge_locomotion_config(config, **keywords) -> tuple:
     """The stack keywords (controller, estimator, contact_detection, knees) with a given
     ``LocomotionConfig``: a keyword left at its default takes the config's value; one set
     otherwise must agree with the config."""
-    from controllers.locomotion import LocomotionConfig
+    from cheetah3_gym.controllers.locomotion import LocomotionConfig
 
     if not isinstance(config, LocomotionConfig):
         raise ValueError(

@@ -27,8 +27,8 @@ def describe() -> list[dict]:
 
     from gymnasium.envs.registration import load_env_creator
 
+    from cheetah3_gym.envs.runner import task_settings
     from cheetah3_gym.registration import ENVIRONMENTS
-    from envs.runner import task_settings
 
     out = []
     for env_id, (entry_point, steps) in ENVIRONMENTS.items():

@@ -2,7 +2,7 @@
 
 The reference stack's own acceptance runs (``benchmarks/stack_cases.py``): stand for
 ``stand_s``, ramp the command up over ``ramp_s``, then hold it to the time limit; a lateral
-push on the trunk and gait switches can be scheduled. ``cheetah3_gym.runner.run_flat``
+push on the trunk and gait switches can be scheduled. ``cheetah3_gym.app.runner.run_flat``
 runs this task with the reference policy.
 
 Task arguments (with the common ones of ``envs.base``)
@@ -43,7 +43,7 @@ from typing import Any
 
 import numpy as np
 
-from envs.base import Cheetah3Env, _check_number, _is_real
+from cheetah3_gym.envs.base import Cheetah3Env, _check_number, _is_real
 
 
 class FlatEnv(Cheetah3Env):
@@ -63,8 +63,8 @@ class FlatEnv(Cheetah3Env):
         settle_s: float = 3.0,
         **kwargs: Any,
     ):
-        from controllers.gait import GAITS
-        from controllers.locomotion import LocomotionConfig
+        from cheetah3_gym.controllers.gait import GAITS
+        from cheetah3_gym.controllers.locomotion import LocomotionConfig
 
         # Commands within what the controller follows (its command filter clips the rest, and
         # the run would be scored against a command it never got).
@@ -119,7 +119,7 @@ class FlatEnv(Cheetah3Env):
         )
 
     def _make_recorder(self):
-        from cheetah3_gym.metrics import MetricsRecorder
+        from cheetah3_gym.plant.metrics import MetricsRecorder
 
         # Velocity is compared stride-averaged: over one period of the commanded gait.
         return MetricsRecorder(

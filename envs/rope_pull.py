@@ -120,9 +120,9 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from envs.base import Cheetah3Env, _check_choice, _check_number, _check_range
-from envs.stairs import StairsProgress, climb_rewards, stairs_duration_s
-from envs.terrain import (
+from cheetah3_gym.envs.base import Cheetah3Env, _check_choice, _check_number, _check_range
+from cheetah3_gym.envs.stairs import StairsProgress, climb_rewards, stairs_duration_s
+from cheetah3_gym.envs.terrain import (
     ROPE_ACTUATOR,
     ROPE_ANCHOR_BODY,
     ROPE_ATTACH_SITE,

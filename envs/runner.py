@@ -12,7 +12,7 @@ JSON-ready dict:
   ``diverged_rate``);
 * ``episodes``: one record per episode (``seed`` and every metric of ``info["metrics"]``,
   NaN written as ``None``; ``perception``: the stack's estimator and contact detector
-  against the simulator's truth, ``cheetah3_gym.perception``); ``perception``: its means
+  against the simulator's truth, ``cheetah3_gym.plant.perception``); ``perception``: its means
   over the episodes;
 * ``task``, ``env_id``, ``settings`` (every keyword of the task with the value the
   environment ran with: the ones given and the defaults), ``max_episode_steps`` (the
@@ -50,7 +50,7 @@ def make_task_env(
     from gymnasium.envs.registration import load_env_creator
 
     import cheetah3_gym.registration  # noqa: F401  (registers the ids)
-    from envs.wrappers import EpisodeMetricsInfo, nominal_episode_steps
+    from cheetah3_gym.envs.wrappers import EpisodeMetricsInfo, nominal_episode_steps
 
     if task not in TASKS:
         raise ValueError(f"task = {task!r}: expected one of {sorted(TASKS)}")
@@ -155,7 +155,7 @@ def run_task(
     ones such as ``contact_detection=False``); bad names or values raise ``ValueError``.
     ``max_episode_steps`` overrides the time limit (default: the task's
     ``episode_duration_s`` at its policy rate)."""
-    from cheetah3_gym.runner import tap_perception, untap_stack
+    from cheetah3_gym.app.runner import tap_perception, untap_stack
 
     if task not in TASKS:
         raise ValueError(f"task = {task!r}: expected one of {sorted(TASKS)}")
@@ -181,7 +181,7 @@ def run_task(
     limit = getattr(env.env, "_max_episode_steps", None)
     records = []
     try:
-        from cheetah3_gym.runner import warm_up
+        from cheetah3_gym.app.runner import warm_up
 
         warm_up(env.unwrapped, int(seed))
         for i in range(episodes):

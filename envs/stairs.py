@@ -82,8 +82,8 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from envs.base import Cheetah3Env, _check_number
-from envs.terrain import StairsGeometry, add_stairs
+from cheetah3_gym.envs.base import Cheetah3Env, _check_number
+from cheetah3_gym.envs.terrain import StairsGeometry, add_stairs
 
 
 def stairs_duration_s(geometry: StairsGeometry, speed: float, stand_s: float, ramp_s: float) -> float:

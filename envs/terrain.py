@@ -29,8 +29,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from cheetah3_gym.models import WORLD_CONAFFINITY, WORLD_CONTYPE
-from cheetah3_gym.params import Cheetah3Params
+from cheetah3_gym.plant.models import WORLD_CONAFFINITY, WORLD_CONTYPE
+from cheetah3_gym.plant.params import Cheetah3Params
 
 BELT_GEOM = "treadmill_belt"
 ROPE_TENDON = "rope"

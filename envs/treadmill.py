@@ -22,7 +22,7 @@ does what the person with the joystick at a treadmill does: corrects the command
 the belt's centre (fore-aft and sideways) and heading 0, from the true pose, clipped to
 ±0.3 m/s and ±0.3 rad/s. Without it the robot cannot stay on the belt for long, and not
 for a reason a policy could learn: the estimator's yaw integrates the gyro's per-episode
-bias (``cheetah3_gym.simulator``, σ = 0.002 rad/s), so the true heading turns by 2–4° over
+bias (``cheetah3_gym.plant.simulator``, σ = 0.002 rad/s), so the true heading turns by 2–4° over
 the sweep while the estimated one holds still, and walking at the belt speed with that
 heading error carries the robot sideways; nothing in the (proprioceptive) observation
 shows it.
@@ -95,9 +95,9 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from cheetah3_gym.params import GRAVITY
-from envs.base import Cheetah3Env, _check_number, _is_real
-from envs.terrain import BELT_GEOM, TreadmillGeometry, add_treadmill
+from cheetah3_gym.envs.base import Cheetah3Env, _check_number, _is_real
+from cheetah3_gym.envs.terrain import BELT_GEOM, TreadmillGeometry, add_treadmill
+from cheetah3_gym.plant.params import GRAVITY
 
 DEFAULT_SPEEDS = (0.5, 1.0, 1.5, 2.0, 2.5)
 DEFAULT_BELT_WIDTH = 2.0
@@ -228,7 +228,7 @@ class TreadmillEnv(Cheetah3Env):
     def _decorate_scene(self, scene: mujoco.MjvScene) -> None:
         # The belt geom is static (only its surface velocity moves the feet), so renders
         # draw marks across it that travel with the belt surface.
-        from envs.rendering import add_box
+        from cheetah3_gym.envs.rendering import add_box
 
         g = self.geometry
         n = max(1, round(g.length / BELT_MARK_SPACING_M))

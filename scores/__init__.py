@@ -17,11 +17,11 @@ module             contents
                    a commitment on the card
 ``evaluate``       episodes in parallel processes or on Ray, bit-identical either way
 ``card``           score cards (format 2: the mean-of-task-means headline)
-``recard``         ``python -m scores.recard``: cards rewritten from their own episodes
+``recard``         ``python -m cheetah3_gym.scores.recard``: cards rewritten from their own episodes
 ``store``          the append-only SQLite store
 ``report``         terminal, Markdown and HTML leaderboards
 ``cli``            ``cheetah3 score`` and ``cheetah3 leaderboard``
-``baselines``      ``python -m scores.baselines``: every baseline card of a protocol
+``baselines``      ``python -m cheetah3_gym.scores.baselines``: every baseline card of a protocol
 =================  ==================================================================
 
 Nothing here imports ``training``: a submission is a file that runs no code.

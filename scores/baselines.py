@@ -1,6 +1,6 @@
 """Compute the baseline entries' score cards (never typed): one command per protocol.
 
-    python -m scores.baselines --protocol smoke [--workers 2] [--submit] [--db PATH]
+    python -m cheetah3_gym.scores.baselines --protocol smoke [--workers 2] [--submit] [--db PATH]
                                [--private-seeds FILE]
 
 scores ``reference`` first, then ``qp``, ``ground_truth``, ``no_contact_detection`` and
@@ -19,7 +19,7 @@ import argparse
 import sys
 import time
 
-from scores.card import (
+from cheetah3_gym.scores.card import (
     build_card,
     card_dir,
     format_card,
@@ -28,13 +28,15 @@ from scores.card import (
     package_version,
     write_json_atomic,
 )
-from scores.entries import BASELINES, REFERENCE, load_entry
-from scores.evaluate import evaluate
-from scores.protocol import load_protocol
+from cheetah3_gym.scores.entries import BASELINES, REFERENCE, load_entry
+from cheetah3_gym.scores.evaluate import evaluate
+from cheetah3_gym.scores.protocol import load_protocol
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m scores.baselines", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(
+        prog="python -m cheetah3_gym.scores.baselines", description=__doc__.split("\n\n")[0]
+    )
     ap.add_argument("--protocol", default="smoke")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--entries", default=",".join(BASELINES), help="comma-separated baseline names")
@@ -47,7 +49,7 @@ def main(argv: list[str] | None = None) -> int:
     protocol = load_protocol(args.protocol)
     split = None
     if args.private_seeds is not None:
-        from scores.private import load_split
+        from cheetah3_gym.scores.private import load_split
 
         split = load_split(args.private_seeds)
     record = split.record if split is not None else None
@@ -60,7 +62,7 @@ def main(argv: list[str] | None = None) -> int:
     ref_eps = None
     ref_path = out_dir / f"{REFERENCE}.json"
     if REFERENCE not in names and ref_path.exists():
-        from scores.card import load_card
+        from cheetah3_gym.scores.card import load_card
 
         ref = load_card(ref_path)
         if ref["protocol"]["hash"] == protocol.hash and ref.get("split") == (record or {"kind": "public"}):
@@ -81,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
         )
         write_json_atomic(out_dir / f"{name}.json", card)
         if args.submit:
-            from scores.store import Store
+            from cheetah3_gym.scores.store import Store
 
             with Store(args.db) as store:
                 store.add(name, card)

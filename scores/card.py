@@ -44,7 +44,7 @@ improvement is over the reference entry's episodes under the same protocol hash 
 when they are available (the store, or a card under
 ``scores/entries/cards/PROTOCOL/reference.json``). Format-1 cards are read by
 :func:`load_card` and rebuilt from their own episodes (:func:`upgrade_card`;
-``python -m scores.recard`` rewrites the committed ones).
+``python -m cheetah3_gym.scores.recard`` rewrites the committed ones).
 """
 
 from __future__ import annotations
@@ -57,7 +57,7 @@ from typing import Any
 
 import numpy as np
 
-from scores import stats
+from cheetah3_gym.scores import stats
 
 CARD_FORMAT = "cheetah3-card/2"
 CARD_FORMATS = ("cheetah3-card/1", CARD_FORMAT)
@@ -170,7 +170,7 @@ def _runs_section(entry_dict: dict, episodes: list[dict], names, reps: int, seed
 
 
 def _provenance(protocol_hash: str) -> dict:
-    from scores import provenance
+    from cheetah3_gym.scores import provenance
 
     return provenance.collect(protocol_hash)
 
@@ -276,7 +276,7 @@ def upgrade_card(card: dict, protocol=None, reference_episodes: list[dict] | Non
     protocol of the card's name, whose hash must match."""
     if card.get("format") == CARD_FORMAT:
         return card
-    from scores.protocol import load_protocol
+    from cheetah3_gym.scores.protocol import load_protocol
 
     p = card["protocol"]
     if protocol is None:
@@ -302,7 +302,7 @@ def rebuild_card(
     prov = card.get("provenance") or {
         "recorded": False,
         "note": "scored under card format 1, which recorded no versions or CPU; "
-        "aggregates rebuilt from the card's own episodes (python -m scores.recard)",
+        "aggregates rebuilt from the card's own episodes (python -m cheetah3_gym.scores.recard)",
         "protocol_hash": protocol.hash,
     }
     return build_card(

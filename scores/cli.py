@@ -117,8 +117,8 @@ def add_parser(subparsers) -> None:
 def _err(cmd: str, msg: str) -> int:
     """Bad input: ``cheetah3 CMD: error: MSG`` on stderr and exit code 2 (the front door's
     ``CommandError``)."""
-    from cheetah3_gym.cli import CommandError
-    from scores.safety import clean_text
+    from cheetah3_gym.app.cli import CommandError
+    from cheetah3_gym.scores.safety import clean_text
 
     raise CommandError(clean_text(msg))
 
@@ -127,14 +127,14 @@ def _check_score_outputs(args) -> None:
     """Every path ``score`` will write or read back, before the first episode (``ValueError``)."""
     from pathlib import Path
 
-    from scores.outputs import check_output_file
-    from scores.store import check_store_path, default_db_path
+    from cheetah3_gym.scores.outputs import check_output_file
+    from cheetah3_gym.scores.store import check_store_path, default_db_path
 
     db = Path(args.db) if args.db else default_db_path()
     if args.submit is not None:
         check_store_path(db, write=True)
         if getattr(args, "private_seeds", None) is not None and db.exists() and db.stat().st_size:
-            from scores.store import Store
+            from cheetah3_gym.scores.store import Store
 
             with Store(db, readonly=True) as store:
                 if not store.takes_null_seeds():
@@ -153,7 +153,7 @@ def _check_out_spares_inputs(out, protocol_arg: str, entry) -> None:
     or its sidecar, a recipe (``ValueError``)."""
     from pathlib import Path
 
-    from scores.entries import ENTRY_DIR
+    from cheetah3_gym.scores.entries import ENTRY_DIR
 
     inputs = [Path(protocol_arg)] if Path(protocol_arg).is_file() else []
     subs = [r.submission for r in entry.runs] if entry.kind == "recipe" else [entry.submission]
@@ -170,7 +170,7 @@ def _check_out_spares_inputs(out, protocol_arg: str, entry) -> None:
 
 def _store_holds(db, protocol) -> str:
     """One line: the store has nothing under ``protocol``, and what it does hold."""
-    from scores.store import Store, default_db_path
+    from cheetah3_gym.scores.store import Store, default_db_path
 
     with Store(db or default_db_path(), readonly=True) as store:
         held = store.protocols()
@@ -185,13 +185,13 @@ def _store_holds(db, protocol) -> str:
 def _reference_for(protocol, entry, episodes, db_path, split=None):
     """(reference episodes, info) for the probability of improvement under the same
     protocol hash and split (public, or private with the same commitment), or (None, None)."""
-    from scores.card import PUBLIC_SPLIT, committed_reference
-    from scores.entries import REFERENCE
+    from cheetah3_gym.scores.card import PUBLIC_SPLIT, committed_reference
+    from cheetah3_gym.scores.entries import REFERENCE
 
     split = split or PUBLIC_SPLIT
     if entry.kind == "controller" and entry.name == REFERENCE and not entry.env_kwargs:
         return episodes, {"source": "this run", "name": REFERENCE}
-    from scores.store import Store, default_db_path
+    from cheetah3_gym.scores.store import Store, default_db_path
 
     path = db_path or default_db_path()
     if os.path.exists(path):
@@ -209,8 +209,8 @@ def _reference_for(protocol, entry, episodes, db_path, split=None):
 
 def cmd_verify(args) -> int:
     """``cheetah3 score --verify CARD.json [--episodes K] [ENTRY]`` (``scores.verify``)."""
-    from scores.card import load_card
-    from scores.verify import exit_code, format_verify, verify_card
+    from cheetah3_gym.scores.card import load_card
+    from cheetah3_gym.scores.verify import exit_code, format_verify, verify_card
 
     try:
         card = load_card(args.verify)
@@ -227,16 +227,16 @@ def cmd_verify(args) -> int:
 
 
 def cmd_score(args) -> int:
-    from scores.card import (
+    from cheetah3_gym.scores.card import (
         build_card,
         format_card,
         git_revision,
         machine,
         package_version,
     )
-    from scores.entries import check_name, load_entry
-    from scores.evaluate import evaluate
-    from scores.protocol import load_protocol
+    from cheetah3_gym.scores.entries import check_name, load_entry
+    from cheetah3_gym.scores.evaluate import evaluate
+    from cheetah3_gym.scores.protocol import load_protocol
 
     if args.verify is not None:
         return cmd_verify(args)
@@ -253,7 +253,7 @@ def cmd_score(args) -> int:
         return _err("score", str(e))
     split = None
     if args.private_seeds is not None:
-        from scores.private import load_split
+        from cheetah3_gym.scores.private import load_split
 
         try:
             split = load_split(args.private_seeds)
@@ -267,7 +267,7 @@ def cmd_score(args) -> int:
             _check_out_spares_inputs(args.out, args.protocol, entry)
     except ValueError as e:
         return _err("score", str(e))
-    from scores.outputs import Journal
+    from cheetah3_gym.scores.outputs import Journal
 
     n_planned = protocol.n_episodes * getattr(entry, "n_runs", 1)
     p = protocol
@@ -327,13 +327,13 @@ def cmd_score(args) -> int:
     ref_eps, ref_info = _reference_for(protocol, entry, episodes, args.db, record)
     card = build_card(protocol, entry, episodes, run, ref_eps, ref_info, split=record)
     if args.submit is not None:
-        from scores.store import Store
+        from cheetah3_gym.scores.store import Store
 
         with Store(args.db) as store:
             entry_id = store.add(args.submit, card)
         card["run"]["stored"] = {"db": store.path.name, "id": entry_id}  # no machine path in a card
     if args.out:
-        from scores.card import write_json_atomic
+        from cheetah3_gym.scores.card import write_json_atomic
 
         write_json_atomic(args.out, card)
     if args.json:
@@ -347,13 +347,13 @@ def cmd_score(args) -> int:
 
 
 def cmd_leaderboard(args) -> int:
-    from scores import report
-    from scores.protocol import load_protocol
+    from cheetah3_gym.scores import report
+    from cheetah3_gym.scores.protocol import load_protocol
 
     try:
         protocol = load_protocol(args.protocol)
         if args.html:
-            from scores.outputs import check_output_dir
+            from cheetah3_gym.scores.outputs import check_output_dir
 
             check_output_dir(args.html, "--html")
         cards = report.collect_cards(protocol, db=args.db, cards_dir=args.cards)

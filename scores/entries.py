@@ -45,13 +45,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from scores.policy import (
+from cheetah3_gym.scores.policy import (
     Submission,
     SubmissionError,
     load_submission,
     refuse_code_files,
 )
-from scores.safety import load_json, read_regular_file
+from cheetah3_gym.scores.safety import load_json, read_regular_file
 
 ENTRY_DIR = Path(__file__).resolve().parent / "entries"
 ENTRY_FORMAT = "cheetah3-entry/1"

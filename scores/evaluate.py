@@ -49,7 +49,7 @@ from typing import Any
 
 import numpy as np
 
-from scores.protocol import canonical_json
+from cheetah3_gym.scores.protocol import canonical_json
 
 TIMING_METRICS = ("realtime_factor",)
 """Metrics that measure the machine, not the episode: kept out of the compared metrics."""
@@ -140,7 +140,7 @@ def _env_for(job: EpisodeJob):
         from gymnasium.envs.registration import load_env_creator
 
         import cheetah3_gym.registration  # noqa: F401  (registers the ids)
-        from envs.wrappers import EpisodeMetricsInfo
+        from cheetah3_gym.envs.wrappers import EpisodeMetricsInfo
 
         kwargs = {
             k: tuple(v) if isinstance(v, list) else v for k, v in json.loads(job.env_kwargs_json).items()
@@ -158,7 +158,7 @@ def _policy_for(job: EpisodeJob, env, limits):
         return None
     pol = _POLICIES.get(job.policy_sha256)
     if pol is None or not pol.alive():
-        from scores.policy import OnnxPolicy
+        from cheetah3_gym.scores.policy import OnnxPolicy
 
         pol = OnnxPolicy(
             job.policy_bytes,
@@ -183,10 +183,10 @@ def run_episode(job: EpisodeJob) -> dict[str, Any]:
     """Run one episode; returns ``task``, ``index``, ``seed``, ``metrics`` (JSON-ready,
     timing left out), ``score``, ``success``, ``failure`` (None or the reason) and
     ``timing`` (``wall_s``, ``realtime_factor``)."""
-    from scores.protocol import Limits
-    from scores.safety import clean_text
-    from scores.sandbox import PolicyError, PolicyTimeout
-    from scores.scoring import episode_score
+    from cheetah3_gym.scores.protocol import Limits
+    from cheetah3_gym.scores.safety import clean_text
+    from cheetah3_gym.scores.sandbox import PolicyError, PolicyTimeout
+    from cheetah3_gym.scores.scoring import episode_score
 
     limits = job.limits or Limits()
     t0 = time.perf_counter()
@@ -281,7 +281,7 @@ def check_tasks(protocol, entry, jobs: list[EpisodeJob]) -> None:
     """Refuse (``ProtocolError``, one line) a protocol whose tasks the environments do not
     accept, before any episode runs: keywords against each environment's, then each
     task's environment built once (kept for the episodes of this process)."""
-    from scores.protocol import ProtocolError, check_task_keywords
+    from cheetah3_gym.scores.protocol import ProtocolError, check_task_keywords
 
     check_task_keywords(protocol, entry.env_kwargs)
     seen = set()

@@ -20,7 +20,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from scores.store import _can_create_in
+from cheetah3_gym.scores.store import _can_create_in
 
 JOURNAL_FORMAT = "cheetah3-journal/1"
 

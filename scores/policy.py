@@ -67,7 +67,7 @@ from typing import Any
 
 import numpy as np
 
-from scores.safety import clean_json, clean_text, load_json, read_regular_file
+from cheetah3_gym.scores.safety import clean_json, clean_text, load_json, read_regular_file
 
 POLICY_FORMAT = "cheetah3-policy/1"
 MAX_ONNX_BYTES = 64 * 1024 * 1024
@@ -389,7 +389,7 @@ class OnnxPolicy:
         memory_mib: int,
         call_s: float,
     ):
-        from scores.sandbox import PolicyError, PolicyProcess
+        from cheetah3_gym.scores.sandbox import PolicyError, PolicyProcess
 
         self.name, self.call_s = name, float(call_s)
         try:
@@ -456,7 +456,7 @@ class Submission:
 
     def make_policy(self) -> OnnxPolicy:
         """The policy in its own process, under the protocol's limits."""
-        from scores.protocol import Limits
+        from cheetah3_gym.scores.protocol import Limits
 
         limits = self.limits or Limits()
         return OnnxPolicy(
@@ -472,7 +472,7 @@ class Submission:
 
 def expected_dims(protocol, env_kwargs: dict[str, Any]) -> tuple[int, int]:
     """(obs_dim, action_dim) of the protocol's environments with these keywords."""
-    from envs.base import OBSERVATION_BLOCKS
+    from cheetah3_gym.envs.base import OBSERVATION_BLOCKS
 
     action_dim = 0 if env_kwargs.get("residual") is None else 12
     return sum(n for _, n, _ in OBSERVATION_BLOCKS) + action_dim, action_dim
@@ -481,7 +481,7 @@ def expected_dims(protocol, env_kwargs: dict[str, Any]) -> tuple[int, int]:
 def load_submission(path: str | Path, protocol) -> Submission:
     """Validate an ONNX submission and its sidecar against ``protocol`` (module docstring)
     without running any episode; raise :class:`SubmissionError` naming what is wrong."""
-    from scores.protocol import Limits
+    from cheetah3_gym.scores.protocol import Limits
 
     path = Path(path)
     refuse_code_files(path)
@@ -514,7 +514,7 @@ def load_submission(path: str | Path, protocol) -> Submission:
             f"action_dim = {sidecar.action_dim}: residual={sidecar.residual!r} takes {action_dim} values",
         )
     check_onnx_model(path, data, obs_dim, action_dim)
-    from scores.sandbox import PolicyError, PolicyMemoryError, PolicyProcess, PolicyTimeout
+    from cheetah3_gym.scores.sandbox import PolicyError, PolicyMemoryError, PolicyProcess, PolicyTimeout
 
     try:
         PolicyProcess(

@@ -125,7 +125,7 @@ def verify_published_secret(secret: bytes, card: dict) -> dict[str, tuple[int, .
         raise ValueError(f"split scheme {split.get('scheme')!r}: expected {SCHEME!r}")
     if commitment(secret) != split["commitment"]:
         raise ValueError("the secret does not match the card's commitment")
-    from scores.protocol import load_protocol
+    from cheetah3_gym.scores.protocol import load_protocol
 
     protocol = load_protocol(card["protocol"]["name"])
     if protocol.hash != card["protocol"]["hash"]:

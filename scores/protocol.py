@@ -91,7 +91,7 @@ class ProtocolError(ValueError):
     text cleaned of control characters: it may quote the file's)."""
 
     def __init__(self, message: str):
-        from scores.safety import clean_text
+        from cheetah3_gym.scores.safety import clean_text
 
         super().__init__(clean_text(str(message)))
 
@@ -244,7 +244,7 @@ def protocol_from_dict(
     """Build and validate a :class:`Protocol` from its JSON data.
 
     A frozen protocol must carry the hash of its content; others get their hash computed."""
-    from scores.safety import clean_text
+    from cheetah3_gym.scores.safety import clean_text
 
     where = f"protocol {source}"
     if not isinstance(data, dict):
@@ -368,7 +368,7 @@ def load_protocol(name: str) -> Protocol:
     """The protocol called ``name`` (``v1``, ``smoke``) or stored at the path ``name``
     (a regular JSON file of at most :data:`MAX_PROTOCOL_BYTES`, read as ``scores.safety``
     reads submitted files)."""
-    from scores.safety import load_json, read_regular_file
+    from cheetah3_gym.scores.safety import load_json, read_regular_file
 
     path = Path(name)
     builtin = name in available_protocols()

@@ -1,6 +1,6 @@
 """Rewrite score cards in the current card format from their own episodes (nothing re-run).
 
-    python -m scores.recard [--protocol v1] [--cards DIR] [--check]
+    python -m cheetah3_gym.scores.recard [--protocol v1] [--cards DIR] [--check]
 
 For every card in ``DIR`` (default: the committed ``scores/entries/cards/PROTOCOL``), the
 per-episode scores, successes and metrics stay as they were scored; the aggregates (the
@@ -20,15 +20,15 @@ import json
 import sys
 from pathlib import Path
 
-from scores.card import (
+from cheetah3_gym.scores.card import (
     CARD_FORMAT,
     card_dir,
     comparable,
     rebuild_card,
     write_json_atomic,
 )
-from scores.entries import REFERENCE
-from scores.protocol import load_protocol
+from cheetah3_gym.scores.entries import REFERENCE
+from cheetah3_gym.scores.protocol import load_protocol
 
 
 def _read(path: Path) -> dict:
@@ -43,7 +43,7 @@ def _current_description(card: dict, protocol) -> dict:
     file's hash) where the file's keywords are the ones the card's episodes ran with: a
     description that was corrected after scoring (e.g. ``ground_truth``'s) reaches the
     page, while a card whose keywords differ keeps the entry it was scored with."""
-    from scores.entries import ENTRY_DIR, load_entry
+    from cheetah3_gym.scores.entries import ENTRY_DIR, load_entry
 
     e = card["entry"]
     if e.get("kind") != "controller" or not (ENTRY_DIR / f"{e['name']}.json").exists():
@@ -80,7 +80,9 @@ def recard(folder: Path, protocol) -> list[tuple[Path, dict, dict]]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m scores.recard", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(
+        prog="python -m cheetah3_gym.scores.recard", description=__doc__.split("\n\n")[0]
+    )
     ap.add_argument("--protocol", default="v1")
     ap.add_argument("--cards", default=None, metavar="DIR")
     ap.add_argument("--check", action="store_true", help="write nothing; exit 1 if a card would change")
@@ -90,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
         folder = Path(args.cards) if args.cards else card_dir(protocol.name)
         results = recard(folder, protocol)
     except ValueError as e:
-        print(f"python -m scores.recard: error: {e}", file=sys.stderr)
+        print(f"python -m cheetah3_gym.scores.recard: error: {e}", file=sys.stderr)
         return 2
     stale = 0
     for path, old, new in results:

@@ -56,10 +56,17 @@ from typing import Any
 
 import numpy as np
 
-from scores import stats
-from scores.card import CARD_FORMAT, PUBLIC_SPLIT, load_card, scores_by_task, upgrade_card, write_bytes_atomic
-from scores.entries import MIN_RECIPE_RUNS, REFERENCE
-from scores.safety import clean_text
+from cheetah3_gym.scores import stats
+from cheetah3_gym.scores.card import (
+    CARD_FORMAT,
+    PUBLIC_SPLIT,
+    load_card,
+    scores_by_task,
+    upgrade_card,
+    write_bytes_atomic,
+)
+from cheetah3_gym.scores.entries import MIN_RECIPE_RUNS, REFERENCE
+from cheetah3_gym.scores.safety import clean_text
 
 
 def collect_cards(protocol, db: str | None = None, cards_dir: str | None = None) -> list[dict]:
@@ -75,7 +82,7 @@ def collect_cards(protocol, db: str | None = None, cards_dir: str | None = None)
             folders.append(private)
         cards = [_read_card(p, protocol) for d in folders for p in sorted(d.glob("*.json"))]
     else:
-        from scores.store import Store, default_db_path
+        from cheetah3_gym.scores.store import Store, default_db_path
 
         path = Path(db) if db is not None else default_db_path()
         if not path.exists():

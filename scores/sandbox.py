@@ -44,7 +44,7 @@ _MAX_REPLY = 1 << 20
 _ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 _CHILD = (
     "import sys; sys.path.insert(0, sys.argv[1]); "
-    "from scores.sandbox import child_main; child_main(int(sys.argv[2]))"
+    "from cheetah3_gym.scores.sandbox import child_main; child_main(int(sys.argv[2]))"
 )
 
 
@@ -83,7 +83,7 @@ class PolicyProcess:
         start_s: float = START_S,
         validate: bool = False,
     ):
-        from scores.safety import clean_text
+        from cheetah3_gym.scores.safety import clean_text
 
         self.obs_dim, self.action_dim, self.memory_mib = obs_dim, action_dim, memory_mib
         env = dict(os.environ)
@@ -183,7 +183,7 @@ class PolicyProcess:
         (and the child is killed)."""
         import numpy as np
 
-        from scores.safety import clean_text
+        from cheetah3_gym.scores.safety import clean_text
 
         data = np.ascontiguousarray(x, dtype=np.float32).tobytes()
         try:

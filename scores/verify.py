@@ -52,7 +52,7 @@ def _fail(msg: str):
 
 def _card_entry_file(card_entry: dict) -> str:
     """Where the card's entry lives in ``scores/entries`` (module docstring)."""
-    from scores.entries import ENTRY_DIR
+    from cheetah3_gym.scores.entries import ENTRY_DIR
 
     name, kind = card_entry.get("name"), card_entry.get("kind")
     if not isinstance(name, str) or "/" in name or "\\" in name or name.startswith("."):
@@ -136,7 +136,7 @@ def mcnemar_p(to_fall: int, to_success: int) -> float:
 
 
 def _statistics(card: dict, pairs: list[tuple[dict, dict]], task_names: list[str], confidence: float) -> dict:
-    from scores.stats import wilson_interval
+    from cheetah3_gym.scores.stats import wilson_interval
 
     tasks: dict[str, dict] = {}
     re_tasks = [t for t in task_names if any(c["task"] == t for c, _ in pairs)]
@@ -179,7 +179,7 @@ def _statistics(card: dict, pairs: list[tuple[dict, dict]], task_names: list[str
 
 
 def _run(jobs: list, workers: int) -> list[dict]:
-    from scores import evaluate as ev
+    from cheetah3_gym.scores import evaluate as ev
 
     if workers == 1:
         return [ev.run_episode(j) for j in jobs]
@@ -205,10 +205,10 @@ def verify_card(
     ``"disagrees statistically"``. Raises ``ValueError`` for a card that cannot be
     re-run here (another protocol hash, an entry that is not the card's, a private card
     without its secret)."""
-    from scores import provenance
-    from scores.entries import load_entry
-    from scores.evaluate import make_jobs
-    from scores.protocol import load_protocol
+    from cheetah3_gym.scores import provenance
+    from cheetah3_gym.scores.entries import load_entry
+    from cheetah3_gym.scores.evaluate import make_jobs
+    from cheetah3_gym.scores.protocol import load_protocol
 
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         _fail(f"workers = {workers!r}: expected an int >= 1")
@@ -236,7 +236,7 @@ def verify_card(
                 "the card is on the private split (its seeds are not recorded): it is verified by "
                 "the keeper of the secret (--private-seeds FILE)"
             )
-        from scores.private import load_split
+        from cheetah3_gym.scores.private import load_split
 
         sp = load_split(private_seeds)
         if sp.record != split:

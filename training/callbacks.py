@@ -8,9 +8,9 @@ import math
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
-from envs.base import REWARD_TERMS
-from training.environment import episode_score
-from training.trainer import EPISODE_FIELDS as _EPISODE_FIELDS
+from cheetah3_gym.envs.base import REWARD_TERMS
+from cheetah3_gym.training.environment import episode_score
+from cheetah3_gym.training.trainer import EPISODE_FIELDS as _EPISODE_FIELDS
 
 _TERM_KEYS = tuple(f"reward_{k}" for k in REWARD_TERMS)
 
@@ -34,7 +34,7 @@ class TrainingCallback(BaseCallback):
         self._lengths = np.zeros(n, dtype=int)
 
     def _on_training_start(self) -> None:
-        from training.environment import protocol_task_name
+        from cheetah3_gym.training.environment import protocol_task_name
 
         t = self.trainer
         self.task_name = protocol_task_name(t.task, t.env_kwargs)

@@ -1,4 +1,4 @@
-"""``cheetah3 train`` and ``cheetah3 export`` (registered by ``cheetah3_gym.cli``).
+"""``cheetah3 train`` and ``cheetah3 export`` (registered by ``cheetah3_gym.app.cli``).
 
     cheetah3 train --task treadmill|stairs|rope-pull [task options as for cheetah3 run]
                    --residual forces|footholds|joint_torques --algo ppo|sac --timesteps N
@@ -82,7 +82,7 @@ def add_parser(subparsers) -> None:
     tr.add_argument("--no-progress", action="store_true", help="no progress bar")
     tr.add_argument("--verbose", action="store_true", help="print SB3's training tables")
     # Controller and task options as for ``cheetah3 run`` (default: the config's / the task's).
-    from cheetah3_gym.cli_run import GAIT_NAMES, add_task_options
+    from cheetah3_gym.app.cli_run import GAIT_NAMES, add_task_options
 
     g = tr.add_argument_group("controller and task options (as for cheetah3 run; default: the config's)")
     g.add_argument("--controller", default=None, choices=("mpc", "qp"))
@@ -109,7 +109,7 @@ def add_parser(subparsers) -> None:
 
 def _env_overrides(args) -> dict:
     """The [env] keywords given on the command line (TOML-ready: tuples as lists)."""
-    from cheetah3_gym.cli_run import task_keywords
+    from cheetah3_gym.app.cli_run import task_keywords
 
     kw: dict = {}
     for name in ("controller", "gait", "estimator", "knees", "speed", "residual"):
@@ -120,8 +120,8 @@ def _env_overrides(args) -> dict:
 
 
 def cmd_train(args) -> int:
-    from cheetah3_gym.cli import CommandError
-    from training.config import ConfigError, load_config, parse_override
+    from cheetah3_gym.app.cli import CommandError
+    from cheetah3_gym.training.config import ConfigError, load_config, parse_override
 
     argv = ["cheetah3", *getattr(args, "argv", sys.argv[1:])]
     try:
@@ -144,7 +144,7 @@ def cmd_train(args) -> int:
                     f"--resume continues a run with its own config.toml: drop {given or 'the env options'}"
                     " (only --timesteps may change its length)"
                 )
-            from training.trainer import resume
+            from cheetah3_gym.training.trainer import resume
 
             out = resume(
                 args.resume,
@@ -165,7 +165,7 @@ def cmd_train(args) -> int:
             flags = {"run": run, "env": _env_overrides(args)}
             cfg = load_config(args.task, args.algo, args.config, [flags] + over)
             out_dir = args.out or f"runs/{args.task}_{args.algo}_{time.strftime('%Y%m%d-%H%M%S')}"
-            from training.trainer import train
+            from cheetah3_gym.training.trainer import train
 
             out = train(cfg, out_dir, argv=argv, progress=not args.no_progress, verbose=int(args.verbose))
     except (ConfigError, ValueError) as exc:
@@ -175,9 +175,9 @@ def cmd_train(args) -> int:
 
 
 def cmd_export(args) -> int:
-    from cheetah3_gym.cli import CommandError
-    from training.config import ConfigError
-    from training.export import export
+    from cheetah3_gym.app.cli import CommandError
+    from cheetah3_gym.training.config import ConfigError
+    from cheetah3_gym.training.export import export
 
     try:
         onnx_path, side = export(

@@ -171,7 +171,7 @@ def algorithm_class(algorithm: str):
     """The stable-baselines3 class of an algorithm (SAC: ``training.residual_sac.ResidualSAC``)."""
     check_choice("algorithm", algorithm, ALGORITHMS)
     if algorithm == "sac":
-        from training.residual_sac import ResidualSAC
+        from cheetah3_gym.training.residual_sac import ResidualSAC
 
         return ResidualSAC
     from stable_baselines3 import PPO
@@ -200,7 +200,7 @@ def validate(cfg: dict) -> dict:
     for k in ("seed", "eval_every", "eval_seed", "eval_max_steps", "eval_workers", "episode_steps"):
         if run[k] < 0:
             raise ConfigError(f"[run] {k} = {run[k]!r}: expected an int >= 0")
-    from scores.private import PRIVATE_SEED_MIN
+    from cheetah3_gym.scores.private import PRIVATE_SEED_MIN
 
     if run["eval_seed"] + run["eval_episodes"] > PRIVATE_SEED_MIN:
         raise ConfigError(
@@ -212,7 +212,7 @@ def validate(cfg: dict) -> dict:
     if "reward_weights" in env:
         from dataclasses import fields
 
-        from envs.base import RewardWeights
+        from cheetah3_gym.envs.base import RewardWeights
 
         if not isinstance(env["reward_weights"], dict):
             raise ConfigError(f"[env.reward_weights] must be a table, got {env['reward_weights']!r}")
@@ -221,7 +221,7 @@ def validate(cfg: dict) -> dict:
     from gymnasium.envs.registration import load_env_creator
 
     import cheetah3_gym.registration  # noqa: F401
-    from envs.runner import TASKS as ENV_TASKS
+    from cheetah3_gym.envs.runner import TASKS as ENV_TASKS
 
     cls = load_env_creator(gym.spec(ENV_TASKS[cfg["task"]]).entry_point)
     valid = cls.valid_keywords() - {"render_mode", "width", "height", "params", "randomization"}

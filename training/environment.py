@@ -52,7 +52,7 @@ class EnvFactory:
         import os
 
         os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-        from envs.runner import make_task_env
+        from cheetah3_gym.envs.runner import make_task_env
 
         env, _ = make_task_env(self.task, max_episode_steps=self.max_episode_steps, **_tuples(self.kwargs))
         if self.monitor:
@@ -73,7 +73,7 @@ def protocol_task_name(task: str, env_kwargs: dict) -> str:
 
 def protocol_task(protocol: str, task_name: str):
     """The task record of a protocol (``scores.protocol.load_protocol``)."""
-    from scores.protocol import load_protocol
+    from cheetah3_gym.scores.protocol import load_protocol
 
     proto = load_protocol(protocol)
     for t in proto.tasks:
@@ -86,7 +86,7 @@ def protocol_task(protocol: str, task_name: str):
 
 def protocol_seeds(protocols=("smoke", "v1")) -> set[int]:
     """Every scoring seed of the given protocols (evaluation seeds must avoid them)."""
-    from scores.protocol import load_protocol
+    from cheetah3_gym.scores.protocol import load_protocol
 
     out: set[int] = set()
     for name in protocols:
@@ -118,7 +118,7 @@ def evaluation_env_kwargs(task: str, env_kwargs: dict, protocol: str) -> tuple[s
 
 def episode_score(task_name: str, metrics: dict) -> float:
     """The protocol's per-episode score."""
-    from scores.scoring import episode_score as score
+    from cheetah3_gym.scores.scoring import episode_score as score
 
     return float(score(task_name, metrics))
 

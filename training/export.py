@@ -23,9 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
-from training.config import ConfigError, read_toml
-from training.environment import ENV_IDS, submission_env_kwargs
-from training.trainer import list_checkpoints, model_class
+from cheetah3_gym.training.config import ConfigError, read_toml
+from cheetah3_gym.training.environment import ENV_IDS, submission_env_kwargs
+from cheetah3_gym.training.trainer import list_checkpoints, model_class
 
 FORMAT = "cheetah3-policy/1"
 OPSET = 17

@@ -57,8 +57,8 @@ from typing import Any
 
 import numpy as np
 
-from training.config import ConfigError, algorithm_class, dump_toml, read_toml, validate
-from training.environment import (
+from cheetah3_gym.training.config import ConfigError, algorithm_class, dump_toml, read_toml, validate
+from cheetah3_gym.training.environment import (
     ENV_IDS,
     EnvFactory,
     Evaluator,
@@ -498,7 +498,7 @@ class Trainer:
     def run(self, argv: list[str] | None, resume: bool) -> Path:
         import torch
 
-        from training.callbacks import TrainingCallback
+        from cheetah3_gym.training.callbacks import TrainingCallback
 
         torch.set_num_threads(1)
         cfg, run = self.cfg, self.cfg["run"]
@@ -585,7 +585,7 @@ class Trainer:
             venv.close()
             if self.evaluator is not None:
                 self.evaluator.close()
-        from training.plot import plot_learning_curve
+        from cheetah3_gym.training.plot import plot_learning_curve
 
         plot_learning_curve(self.run_dir)
         return self.run_dir

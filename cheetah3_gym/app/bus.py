@@ -172,7 +172,7 @@ def spec_to_json(spec) -> dict:
 
 def spec_from_json(data: dict):
     """The ``RunSpec`` of :func:`spec_to_json`'s output; ``ValueError`` on unknown keys."""
-    from cheetah3_gym.runner import RunSpec
+    from cheetah3_gym.app.runner import RunSpec
 
     names = {f.name for f in fields(RunSpec)} - {"video", "progress", "randomization"}
     if not isinstance(data, dict) or set(data) - names:
@@ -207,7 +207,7 @@ def driven_env_class():
     on first use: this module imports no env at import time)."""
     global _DrivenFlatEnv
     if _DrivenFlatEnv is None:
-        from envs.flat import FlatEnv
+        from cheetah3_gym.envs.flat import FlatEnv
 
         class DrivenFlatEnv(FlatEnv):
             """The flat task; :meth:`drive` replaces its command from the next tick on
@@ -268,7 +268,7 @@ def check_command(msg, limits) -> None:
     """``ValueError`` naming a field of a ``locomotion_command_lcmt`` outside what the
     controller follows (``controllers.command.CommandConfig`` ``limits``; pushes to
     1000 N for 10 s): refused, not clipped in silence."""
-    from controllers.gait import GAITS
+    from cheetah3_gym.controllers.gait import GAITS
 
     for name, lo, hi in (
         ("vx", -limits.max_backward_speed, limits.max_forward_speed),
@@ -296,7 +296,7 @@ def command_message(vx=0.0, vy=0.0, yaw_rate=0.0, gait="", push_n=0.0, push_dura
 
 # ------------------------------------------------------------------------------------------
 class ChannelRecorder:
-    """Encodes a run's channels after every tick of its stack (``cheetah3_gym.runner.
+    """Encodes a run's channels after every tick of its stack (``cheetah3_gym.app.runner.
     tap_stack``): the 1 kHz channels every ``every`` ticks, by one compiled call
     (``cheetah3_gym.app.fastlog.encode_tick``) into LCM event records, which go to
     ``log`` (a :class:`LogWriter`) as they are, and to ``sink(utime_us, channel, data)``
@@ -329,7 +329,7 @@ class ChannelRecorder:
         self._pyramidal = self.model.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL
         # MjData's arrays, once (each attribute access builds a new array object).
         self._data, self._qpos, self._qvel, self._tau = d, d.qpos, d.qvel, d.actuator_force
-        from cheetah3_gym.kinematics import SIDE_SIGN
+        from cheetah3_gym.plant.kinematics import SIDE_SIGN
 
         self._hips = np.ascontiguousarray(p.hip_positions, dtype=float)
         self._sides = np.ascontiguousarray(SIDE_SIGN, dtype=float)
@@ -557,7 +557,7 @@ class LiveBus:
 
 
 class BusHooks:
-    """``cheetah3_gym.runner.run_flat``'s hooks for a run on the bus: the driven flat env,
+    """``cheetah3_gym.app.runner.run_flat``'s hooks for a run on the bus: the driven flat env,
     the channel recorder into the sinks (log, live bus), commands from the bus or from a
     list of ``(utime_us, locomotion_command_lcmt)`` (replay) applied before each 50 Hz
     step and recorded on ``locomotion_command`` there, and pacing to the wall clock
@@ -585,7 +585,7 @@ class BusHooks:
         return sink
 
     def start(self, env) -> None:
-        from cheetah3_gym.runner import tap_stack
+        from cheetah3_gym.app.runner import tap_stack
 
         self.env = env.unwrapped
         self._sink(0, HEADER_CHANNEL, header(self.spec, self.every))

@@ -1,250 +1,132 @@
-"""``cheetah3 plot`` and ``cheetah3 replay`` (a run's LCM log), and ``cheetah3 run``'s bus
-options (``--log``, ``--log-every``, ``--lcm``, ``--realtime``).
+"""The ``cheetah3`` command: a registry of subcommands.
 
-    cheetah3 run --log run.lcmlog [--log-every N]     an LCM event log of every channel
-    cheetah3 run --lcm [URL] [--realtime]             publish live, take commands on
-                                                      locomotion_command
-    cheetah3 replay run.lcmlog                        re-simulate and compare bit for bit
-    cheetah3 replay run.lcmlog --video out.mp4        a video of the logged ground truth
-    cheetah3 replay run.lcmlog --speed X [--lcm URL]  play the log onto the bus at X times
-                                                      real time
-    cheetah3 plot run.lcmlog [--out DIR]              the figures and an index.html
+    cheetah3                      the main job on built-in defaults (``cheetah3 run``)
+    cheetah3 run --help           simulate the reference controller (flat ground or a task)
+    cheetah3 envs                 the Gymnasium ids and their keywords
+    cheetah3 score / leaderboard  score a policy under a protocol; the submitted scores
+    cheetah3 train / export       train a residual policy (stable-baselines3); export it to ONNX
+
+Each subcommand lives in its own module, listed in :data:`SUBCOMMANDS`; the module has
+``add_parser(subparsers)``, which adds its parser and sets ``handler`` (a function of the
+parsed arguments that returns the exit code) with ``set_defaults``. The modules import
+nothing heavy at module level, so ``cheetah3 --help`` stays fast; their handlers import
+what they need.
+
+Bad input exits with code 2 and one line on stderr, never a traceback: argparse's own
+errors (unknown options, bad numbers), and any :class:`CommandError` a handler raises
+for what it was given (handlers turn the environments' ``ValueError``, which names the
+keyword, into one), and a rendering backend that cannot work here
+(``envs.rendering.RenderingError``).
 """
 
 from __future__ import annotations
 
 import argparse
-import math
+import importlib
 import os
-import signal
 import sys
 
-from cheetah3_gym.cli import CommandError
+#: Modules that add a subcommand (``add_parser(subparsers)``), in the order of ``--help``.
+SUBCOMMANDS: tuple[str, ...] = (
+    "cheetah3_gym.app.cli_run",
+    "cheetah3_gym.envs.cli",
+    "cheetah3_gym.scores.cli",  # score, leaderboard
+    "cheetah3_gym.app.reproduce",
+    "cheetah3_gym.app.bus_cli",  # plot, replay
+    "cheetah3_gym.training.cli",  # train, export
+)
+
+#: What ``cheetah3`` with no arguments runs.
+DEFAULT_ARGS = ("run", "--duration", "10")
 
 
-def add_bus_options(g) -> None:
-    """``cheetah3 run``'s bus options (``cheetah3_gym.app.bus``)."""
-    from cheetah3_gym.app import DEFAULT_URL
+class CommandError(ValueError):
+    """Bad input on the command line: ``main`` prints the message as one line and exits
+    with code 2."""
 
-    g.add_argument(
-        "--log",
-        default=None,
-        metavar="FILE",
-        help="write an LCM event log of every channel (lcm-logplayer, lcm-spy; cheetah3 replay "
-        "and cheetah3 plot read it); the folder must exist",
+
+class Parser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose errors are one line: ``PROG: error: MESSAGE (see PROG
+    --help)``, exit code 2."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {_one_line(message)} (see {self.prog} --help)\n")
+
+
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+def build_parser() -> Parser:
+    from cheetah3_gym.app.cli_run import READY_GAITS, UNTUNED_GAITS
+
+    ap = Parser(
+        prog="cheetah3",
+        description="MIT Cheetah 3 simulation and Gymnasium benchmark. "
+        "Without a subcommand: `cheetah3 " + " ".join(DEFAULT_ARGS) + "` (the blind MPC trot at "
+        "1 m/s on flat ground).",
+        epilog=f"gaits ready to use: {', '.join(READY_GAITS)} (cheetah3 run --help)\n"
+        + (f"registered but not tuned: {', '.join(UNTUNED_GAITS)}\n" if UNTUNED_GAITS else "")
+        + "cheetah3 envs lists the Gymnasium ids and their keywords.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    g.add_argument(
-        "--log-every",
-        type=_every,
-        default=None,
-        metavar="N",
-        help="the 1 kHz channels every N ticks (default 1; the MPC plan at every solve)",
-    )
-    g.add_argument(
-        "--lcm",
-        nargs="?",
-        const=DEFAULT_URL,
-        default=None,
-        metavar="URL",
-        help=f"publish every channel live and take commands on locomotion_command (default URL "
-        f"{DEFAULT_URL}; memq:// in one process; multicast only with ttl=0)",
-    )
-    g.add_argument(
-        "--realtime",
-        action="store_true",
-        default=None,
-        help="pace the simulation to the wall clock (for live tools)",
-    )
+    sub = ap.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
+    for name in SUBCOMMANDS:
+        importlib.import_module(name).add_parser(sub)
+    return ap
 
 
-def _every(text: str) -> int:
+def main(argv: list[str] | None = None) -> int:
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    ap = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv:
+        argv = list(DEFAULT_ARGS)
+    args = ap.parse_args(argv)
+    if getattr(args, "handler", None) is None:
+        ap.print_help()
+        return 2
+    args.argv = argv
+    prog = f"cheetah3 {args.command}"
     try:
-        v = int(text)
-    except ValueError:
-        v = 0
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected a positive integer")
-    return v
+        return int(args.handler(args))
+    except CommandError as exc:
+        print(f"{prog}: error: {_one_line(exc)}", file=sys.stderr)
+        return 2
+    except RuntimeError as exc:
+        from cheetah3_gym.envs.rendering import RenderingError
+
+        if not isinstance(exc, RenderingError):
+            raise
+        print(f"{prog}: error: {_one_line(exc)}", file=sys.stderr)
+        return 2
 
 
-def _log_path(path: str) -> str:
-    if os.path.isdir(path):
-        raise CommandError(f"--log {path!r}: is a folder: expected a file name")
-    folder = os.path.dirname(os.path.abspath(path))
-    if not os.path.isdir(folder):
-        raise CommandError(f"--log {path!r}: the folder {folder!r} does not exist")
-    if not os.access(folder, os.W_OK):
-        raise CommandError(f"--log {path!r}: the folder {folder!r} is not writable")
-    return path
+def __getattr__(name: str):
+    """``cheetah3 run``'s task options and value readers, for other subcommands' parsers
+    (``TASK_FLOATS``, ``TASK_INTS``, ``_finite_float``, ``_parse_value``);
+    ``cheetah3_gym.app.cli_run.add_task_options`` / ``task_keywords`` add and read them all,
+    and ``cheetah3_gym.app.keywords`` reads KEY=VALUE text. Resolved on use: ``cli_run``
+    imports this module."""
+    if name in ("TASK_FLOATS", "TASK_INTS"):
+        from cheetah3_gym.app.cli_run import TASK_OPTIONS
+
+        kind = "float" if name == "TASK_FLOATS" else "int"
+        return tuple(n for n, (k, _) in TASK_OPTIONS.items() if k == kind)
+    if name == "_finite_float":
+        from cheetah3_gym.app.cli_run import _number
+
+        return _number
+    if name == "_parse_value":
+        from cheetah3_gym.app.keywords import parse_value
+
+        return parse_value
+    raise AttributeError(f"module 'cheetah3_gym.app.cli' has no attribute {name!r}")
 
 
-def bus_hooks(args, spec):
-    """The ``BusHooks`` for ``cheetah3 run``'s bus options (None without them) and a
-    function that ends them (closes the log, says what was written). A SIGTERM closes the
-    log as the end of the run does."""
-    from cheetah3_gym.app import bus
+if __name__ == "__main__":
+    # ``python -m cheetah3_gym.app.cli``: run the importable module's main, so that the
+    # subcommands' CommandError is the class main catches.
+    from cheetah3_gym.app.cli import main as _main
 
-    log, url = getattr(args, "log", None), getattr(args, "lcm", None)
-    if args.log_every is not None and log is None and url is None:
-        raise CommandError("--log-every without --log or --lcm: give the log with --log FILE")
-    if log is None and url is None and not args.realtime:
-        return None, lambda: None
-    sinks = []
-    live = None
-    if url is not None:
-        try:
-            live = bus.LiveBus(url)
-        except ValueError as exc:
-            raise CommandError(f"--lcm {exc}") from None
-        sinks.append(live)
-    writer = None
-    if log is not None:
-        _log_path(log)
-        writer = bus.LogWriter(log)
-        sinks.append(writer)
-    hooks = bus.BusHooks(spec, sinks=sinks, bus=live, every=args.log_every or 1, realtime=bool(args.realtime))
-    previous = signal.getsignal(signal.SIGTERM)
-
-    def _terminate(signum, frame):
-        raise SystemExit(128 + signum)  # through the run's finally blocks: the log is closed
-
-    if writer is not None:
-        signal.signal(signal.SIGTERM, _terminate)
-
-    def finish() -> None:
-        if writer is not None:
-            writer.close()
-            signal.signal(signal.SIGTERM, previous)
-            print(f"cheetah3 run: log written to {log} ({writer.events} events)", file=sys.stderr)
-
-    return hooks, finish
-
-
-# ------------------------------------------------------------------------------------------
-def add_parser(subparsers) -> None:
-    from cheetah3_gym.app import DEFAULT_URL
-
-    rp = subparsers.add_parser(
-        "replay",
-        help="re-simulate a run's LCM log and check it bit for bit",
-        description="Re-simulate the run of an LCM log written by `cheetah3 run --log` (its header's "
-        "spec and the logged commands) and compare every event byte for byte (the MPC's wall-clock "
-        "solve time left out); say where the two part. Exit 0 when identical, 1 when they part, 2 "
-        "for a file that is not such a log (another format or package version). With --video or --speed "
-        "(also for an env episode's log) the log is played instead, not re-simulated.",
-    )
-    rp.add_argument("file", metavar="FILE")
-    rp.add_argument("--json", action="store_true", help="print the result as JSON")
-    rp.add_argument(
-        "--video",
-        default=None,
-        metavar="OUT.mp4",
-        help="write a video of the logged ground truth (the env's renderer, tracking camera, 50 fps)",
-    )
-    rp.add_argument(
-        "--speed",
-        type=_speed,
-        default=None,
-        metavar="X",
-        help="play the log's events onto the bus (--lcm URL) at X times real time, as lcm-logplayer",
-    )
-    rp.add_argument(
-        "--lcm",
-        default=None,
-        metavar="URL",
-        help=f"the bus for --speed (default {DEFAULT_URL}; multicast only with ttl=0)",
-    )
-    rp.set_defaults(handler=handle_replay)
-    pp = subparsers.add_parser(
-        "plot",
-        help="draw the figures of a run's LCM log (PNG files and an index.html)",
-        description="Figures of a run's LCM log: estimate against truth, the contact timeline, "
-        "planned against realised forces, torques against limits, battery power, the command "
-        "against the motion; one PNG each and an index.html.",
-    )
-    pp.add_argument("file", metavar="FILE")
-    pp.add_argument(
-        "--out",
-        default=None,
-        metavar="DIR",
-        help="folder for the figures (default FILE's name without .lcmlog, plus _plots)",
-    )
-    pp.set_defaults(handler=handle_plot)
-
-
-def _speed(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        v = 0.0
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"{text!r}: expected a positive number (1: real time)")
-    return v
-
-
-def _play(args) -> int:
-    """``cheetah3 replay --video`` / ``--speed``: the log played, not re-simulated."""
-    from cheetah3_gym.app import DEFAULT_URL, playback
-    from cheetah3_gym.app.replay import LogError
-
-    if args.lcm is not None and args.speed is None:
-        raise CommandError("--lcm without --speed: give the playback's pace with --speed X (1: real time)")
-    if args.video is not None:
-        folder = os.path.dirname(os.path.abspath(args.video))
-        if os.path.isdir(args.video) or not os.path.isdir(folder):
-            raise CommandError(f"--video {args.video!r}: expected a file name in an existing folder")
-    try:
-        if args.video is not None:
-            frames = playback.video(args.file, args.video)
-            print(f"cheetah3 replay: {frames} frames written to {args.video}")
-        if args.speed is not None:
-            url = args.lcm or DEFAULT_URL
-            try:
-                n = playback.play(args.file, args.speed, url)
-            except LogError:
-                raise
-            except ValueError as exc:
-                raise CommandError(f"--lcm {exc}") from None
-            print(f"cheetah3 replay: {n} events played on {url} at {args.speed:g}x real time")
-    except LogError as exc:
-        raise CommandError(str(exc)) from None
-    return 0
-
-
-def handle_replay(args) -> int:
-    from cheetah3_gym.app.replay import LogError, replay
-
-    if args.video is not None or args.speed is not None or args.lcm is not None:
-        return _play(args)
-    try:
-        result = replay(args.file)
-    except LogError as exc:
-        raise CommandError(str(exc)) from None
-    if args.json:
-        import json
-        from dataclasses import asdict
-
-        print(json.dumps(asdict(result), indent=2, sort_keys=True))
-    else:
-        print(f"cheetah3 replay: {result.line()}")
-        for note in result.version_notes:
-            print(f"  note: {note}")
-    return 0 if result.identical else 1
-
-
-def handle_plot(args) -> int:
-    from cheetah3_gym.app.plot import plot_log
-    from cheetah3_gym.app.replay import LogError
-
-    out = args.out
-    if out is None:
-        stem = args.file[: -len(".lcmlog")] if args.file.endswith(".lcmlog") else args.file
-        out = stem + "_plots"
-    if os.path.exists(out) and not os.path.isdir(out):
-        raise CommandError(f"--out {out!r}: is a file: expected a folder")
-    try:
-        written = plot_log(args.file, out)
-    except LogError as exc:
-        raise CommandError(str(exc)) from None
-    print(f"cheetah3 plot: {len(written) - 1} figures and index.html in {out}")
-    return 0
+    sys.exit(_main())

@@ -21,7 +21,7 @@ import math
 import numpy as np
 from numba import njit
 
-from cheetah3_gym.kinematics import all_legs_fk_jacobian
+from cheetah3_gym.plant.kinematics import all_legs_fk_jacobian
 
 SYNC = 0xEDA1DA01
 #: The six tick channels, in the order encode_tick writes them.

@@ -27,7 +27,7 @@ def _render_env(head: dict, path: str):
         except (gym.error.Error, TypeError, ValueError, KeyError) as exc:
             raise LogError(f"{path!r}: its task {task.get('id')!r} does not make an env ({exc})") from None
     else:
-        from cheetah3_gym.runner import make_env
+        from cheetah3_gym.app.runner import make_env
 
         try:
             spec = bus.spec_from_json(head.get("spec"))

@@ -71,7 +71,7 @@ def plot_log(path: str, out_dir: str) -> list[str]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from cheetah3_gym.params import Cheetah3Params
+    from cheetah3_gym.plant.params import Cheetah3Params
 
     plt.rcParams["text.usetex"] = False
     head, ch = load(path)

@@ -24,7 +24,7 @@ def task_header(env: gym.Env, seed: int | None, every: int) -> bytes:
     """The header event of an env episode's log: the format of ``cheetah3 run --log``'s
     logs, ``spec`` null (no ``RunSpec``: ``cheetah3 replay`` cannot re-run a policy it does
     not have) and ``task``: the env id and keywords, controller, gait and reset seed."""
-    from envs.runner import jsonable
+    from cheetah3_gym.envs.runner import jsonable
 
     base = env.unwrapped
     spec = env.spec
@@ -103,7 +103,7 @@ class LcmRecord(gym.Wrapper, gym.utils.RecordConstructorArgs):
             self.writer = None
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        from cheetah3_gym.runner import tap_stack
+        from cheetah3_gym.app.runner import tap_stack
 
         self._close_log()
         obs, info = self.env.reset(seed=seed, options=options)

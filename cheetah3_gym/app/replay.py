@@ -178,7 +178,7 @@ class _Comparator:
 
 def replay(path: str) -> ReplayResult:
     """Re-simulate the log's run (its header's spec and logged commands) and compare."""
-    from cheetah3_gym.runner import run_flat
+    from cheetah3_gym.app.runner import run_flat
 
     head = read_header(path)
     if head.get("spec") is None and isinstance(head.get("task"), dict):

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from cheetah3_gym.app import bus
+from cheetah3_gym.app.cli import main
 from cheetah3_gym.app.replay import LogError, read_header, replay
-from cheetah3_gym.cli import main
-from cheetah3_gym.runner import RunSpec, run_flat
+from cheetah3_gym.app.runner import RunSpec, run_flat
 
 SPEC = RunSpec(duration=1.5, seed=3)
 TYPES_DIR = os.path.join(os.path.dirname(bus.__file__), "cheetah3_lcm")
@@ -229,7 +229,7 @@ def test_a_command_on_the_bus_drives_the_run_and_replays(tmp_path):
 
 
 def test_a_bad_command_is_refused_not_clipped():
-    from controllers.command import CommandConfig
+    from cheetah3_gym.controllers.command import CommandConfig
 
     with pytest.raises(ValueError, match=r"vx = 5.0: expected a value in \[-1, 3\]"):
         bus.check_command(bus.command_message(vx=5.0), CommandConfig())

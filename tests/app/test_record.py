@@ -10,8 +10,8 @@ import pytest
 
 import cheetah3_gym.registration  # noqa: F401 (the ids)
 from cheetah3_gym.app import bus
+from cheetah3_gym.app.cli import main
 from cheetah3_gym.app.record import LcmRecord
-from cheetah3_gym.cli import main
 
 STEPS = 35  # 0.7 s at 50 Hz: the stand (0.5 s), then the gait
 
@@ -95,7 +95,7 @@ def test_bad_record_arguments_are_refused():
 def test_replay_video_draws_the_logged_truth(tmp_path, capsys):
     import imageio.v2 as imageio
 
-    from cheetah3_gym.runner import RunSpec, run_flat
+    from cheetah3_gym.app.runner import RunSpec, run_flat
 
     spec = RunSpec(duration=0.5, seed=1)
     path = str(tmp_path / "flat.lcmlog")

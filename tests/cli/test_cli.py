@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-from cheetah3_gym import cli, cli_run
+from cheetah3_gym.app import cli, cli_run
 
 
 def _main(argv, capsys):
@@ -26,7 +26,10 @@ def _main(argv, capsys):
 MALFORMED = [
     (["run", "--task", "treadmill", "--speeds", "1,,2"], r"--speeds: '1,,2': empty element"),
     (["run", "--task", "rope-pull", "--strength", "a,b"], r"--strength: 'a,b': expected 2 comma-separated"),
-    (["run", "--task", "stairs", "--set", "params=abc"], r"params = 'abc': expected a cheetah3_gym.params"),
+    (
+        ["run", "--task", "stairs", "--set", "params=abc"],
+        r"params = 'abc': expected a cheetah3_gym.plant.params",
+    ),
     (["run", "--task", "stairs", "--set", "rize=0.1"], r"unknown keyword\(s\) \['rize'\] for StairsEnv"),
     (["run", "--task", "stairs", "--set", "rise"], r"--set: 'rise': expected KEY=VALUE"),
     (["run", "--task", "stairs", "--video", "/no/such/dir/a.mp4"], r"folder '/no/such/dir' does not exist"),
@@ -110,7 +113,7 @@ def _process(argv, **env):
     environ = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
     environ.update(env)
     return subprocess.run(
-        [sys.executable, "-m", "cheetah3_gym.cli", *argv],
+        [sys.executable, "-m", "cheetah3_gym.app.cli", *argv],
         capture_output=True,
         text=True,
         timeout=300,
@@ -222,7 +225,7 @@ def test_flat_run_lifts_a_leg_above_the_body(capsys):
 
 
 def test_help_lists_gaits_task_options_and_explains_seed_and_push_time(capsys):
-    from controllers.gait import GAITS
+    from cheetah3_gym.controllers.gait import GAITS
 
     assert set(cli_run.GAIT_NAMES) == set(GAITS) and len(cli_run.GAIT_NAMES) == len(GAITS)
     with pytest.raises(SystemExit):
@@ -252,8 +255,8 @@ def test_top_level_help_names_the_gaits_and_subcommands(capsys):
 
 
 def test_envs_lists_every_id_and_keyword(capsys):
-    from envs import ENV_IDS
-    from envs.rope_pull import RopePullEnv
+    from cheetah3_gym.envs import ENV_IDS
+    from cheetah3_gym.envs.rope_pull import RopePullEnv
 
     code, out, _ = _main(["envs", "--json"], capsys)
     assert code == 0

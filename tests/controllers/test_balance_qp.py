@@ -10,7 +10,7 @@ import pytest
 from scipy.optimize import minimize
 from scipy.spatial.transform import Rotation
 
-from controllers.balance_qp import (
+from cheetah3_gym.controllers.balance_qp import (
     BalanceConfig,
     BalanceController,
     BalanceSolution,

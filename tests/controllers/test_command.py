@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from controllers.command import CommandConfig, CommandFilter, Reference
+from cheetah3_gym.controllers.command import CommandConfig, CommandFilter, Reference
 
 DT = 0.001
 

@@ -10,12 +10,16 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from cheetah3_gym.records import SensorReading
-from cheetah3_gym.simulator import SimConfig, Simulator
-from controllers.command import CommandFilter
-from controllers.interface import StackCommand
-from controllers.locomotion import LocomotionConfig, LocomotionController
-from controllers.support_polygon import SupportPolygon, SupportPolygonConfig, predictive_support_polygon
+from cheetah3_gym.controllers.command import CommandFilter
+from cheetah3_gym.controllers.interface import StackCommand
+from cheetah3_gym.controllers.locomotion import LocomotionConfig, LocomotionController
+from cheetah3_gym.controllers.support_polygon import (
+    SupportPolygon,
+    SupportPolygonConfig,
+    predictive_support_polygon,
+)
+from cheetah3_gym.plant.records import SensorReading
+from cheetah3_gym.plant.simulator import SimConfig, Simulator
 
 
 def _run(controller: str, compiled: bool, ticks: int, seed: int = 4):

@@ -7,16 +7,16 @@ import math
 import numpy as np
 import pytest
 
-from cheetah3_gym.kinematics import LegKinematics
-from cheetah3_gym.params import nominal_joint_angles
-from controllers.contact import (
+from cheetah3_gym.controllers.contact import (
     ContactDetector,
     ContactDetectorConfig,
     ContactEstimate,
     estimate_foot_forces,
     phase_contact_prior,
 )
-from controllers.gait import ContactState, GaitScheduler
+from cheetah3_gym.controllers.gait import ContactState, GaitScheduler
+from cheetah3_gym.plant.kinematics import LegKinematics
+from cheetah3_gym.plant.params import nominal_joint_angles
 
 DT = 0.001
 APEX = 0.08

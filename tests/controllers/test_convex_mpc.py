@@ -7,8 +7,8 @@ import pytest
 import scipy.linalg
 import scipy.optimize
 
-from cheetah3_gym.params import Cheetah3Params
-from controllers.convex_mpc import ConvexMPC, MPCConfig
+from cheetah3_gym.controllers.convex_mpc import ConvexMPC, MPCConfig
+from cheetah3_gym.plant.params import Cheetah3Params
 
 N = 10
 HIPS = Cheetah3Params().hip_positions

@@ -8,8 +8,7 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from cheetah3_gym.params import GRAVITY
-from controllers.estimation import (
+from cheetah3_gym.controllers.estimation import (
     EstimatorConfig,
     GroundTruthEstimator,
     LinearKalmanFilter,
@@ -22,6 +21,7 @@ from controllers.estimation import (
     rotation_from_quaternion,
     rpy_from_quaternion,
 )
+from cheetah3_gym.plant.params import GRAVITY
 
 DT = 0.001
 G_UP = np.array([0.0, 0.0, GRAVITY])
@@ -63,7 +63,7 @@ def test_config_defaults_and_validation():
     # The foot radius is the robot's unless given.
     from dataclasses import replace
 
-    from cheetah3_gym.params import Cheetah3Params
+    from cheetah3_gym.plant.params import Cheetah3Params
 
     assert StateEstimator().config.foot_radius == 0.02
     assert StateEstimator(params=replace(Cheetah3Params(), foot_radius=0.03)).config.foot_radius == 0.03

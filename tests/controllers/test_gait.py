@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controllers.gait import (
+from cheetah3_gym.controllers.gait import (
     GAITS,
     ContactState,
     Gait,

@@ -8,8 +8,8 @@ import math
 
 import pytest
 
-from cheetah3_gym.runner import RunSpec, run_flat
-from controllers.gait import GAITS
+from cheetah3_gym.app.runner import RunSpec, run_flat
+from cheetah3_gym.controllers.gait import GAITS
 
 #: gait → (speed m/s, largest roll/pitch allowed, °)
 CASES = {
@@ -85,7 +85,7 @@ def test_a_kick_while_trotting_is_recovered_when_the_reference_goes_with_it():
 
 
 def test_walking_push_speed_is_checked():
-    from controllers.locomotion import LocomotionConfig
+    from cheetah3_gym.controllers.locomotion import LocomotionConfig
 
     for bad in (-0.1, math.nan, "fast", True):
         with pytest.raises(ValueError, match="walking_push_speed"):
@@ -114,7 +114,7 @@ def test_the_bound_holds_the_hardware_speed_on_its_schedule():
 
 
 def test_schedule_only_gaits_is_checked_and_switches_the_detector():
-    from controllers.locomotion import LocomotionConfig, LocomotionController
+    from cheetah3_gym.controllers.locomotion import LocomotionConfig, LocomotionController
 
     with pytest.raises(ValueError, match="schedule_only_gaits"):
         LocomotionConfig(schedule_only_gaits=("canter",))

@@ -7,21 +7,21 @@ import math
 import numpy as np
 import pytest
 
-from cheetah3_gym.reproduce import exp_stand
-from controllers.limb import (
+from cheetah3_gym.app.reproduce import exp_stand
+from cheetah3_gym.controllers.limb import (
     LEG_ABOVE_BODY_DURATIONS as FIG6C_DURATIONS,
 )
-from controllers.limb import (
+from cheetah3_gym.controllers.limb import (
     LEG_ABOVE_BODY_WAYPOINTS as FIG6C_WAYPOINTS,
 )
-from controllers.limb import (
+from cheetah3_gym.controllers.limb import (
     BodyPose,
     LimbMotion,
     LimbMotionRun,
     leg_above_body,
 )
-from controllers.locomotion import LocomotionConfig, LocomotionController
-from controllers.support_polygon import support_weights
+from cheetah3_gym.controllers.locomotion import LocomotionConfig, LocomotionController
+from cheetah3_gym.controllers.support_polygon import support_weights
 
 
 def test_a_leg_turns_above_the_body_on_three_legs():
@@ -127,7 +127,7 @@ def test_the_controller_refuses_manoeuvres_outside_a_stand():
 
 
 def test_a_gait_switch_waits_for_the_limb_motion():
-    from cheetah3_gym.runner import RunSpec, make_env
+    from cheetah3_gym.app.runner import RunSpec, make_env
 
     env = make_env(RunSpec(controller="qp", gait="stand", speed=0.0, duration=2.0, seed=0))
     try:
@@ -154,7 +154,7 @@ def test_the_leg_above_body_path_mirrors_for_left_legs():
 
 
 def test_run_specs_refuse_manoeuvres_they_cannot_run():
-    from cheetah3_gym.runner import RunSpec
+    from cheetah3_gym.app.runner import RunSpec
 
     with pytest.raises(ValueError, match=r"lift_leg with gait = 'trot': expected a standing gait"):
         RunSpec(gait="trot", lift_leg="FR")

@@ -11,13 +11,13 @@ import numpy as np
 import pytest
 
 import cheetah3_gym
-from cheetah3_gym.params import GRAVITY, Cheetah3Params
-from cheetah3_gym.runner import RunSpec, run_flat
-from cheetah3_gym.simulator import Simulator
-from controllers.balance_qp import BalanceController
-from controllers.convex_mpc import ConvexMPC, MPCConfig
-from controllers.interface import Residual, StackCommand, StackOutput
-from controllers.locomotion import LocomotionConfig, LocomotionController
+from cheetah3_gym.app.runner import RunSpec, run_flat
+from cheetah3_gym.controllers.balance_qp import BalanceController
+from cheetah3_gym.controllers.convex_mpc import ConvexMPC, MPCConfig
+from cheetah3_gym.controllers.interface import Residual, StackCommand, StackOutput
+from cheetah3_gym.controllers.locomotion import LocomotionConfig, LocomotionController
+from cheetah3_gym.plant.params import GRAVITY, Cheetah3Params
+from cheetah3_gym.plant.simulator import Simulator
 
 
 def _top_level_imports(path: pathlib.Path) -> list[str]:
@@ -34,9 +34,8 @@ def test_controllers_import_neither_mujoco_nor_gymnasium():
     """No controllers module imports MuJoCo, Gymnasium or the envs, and importing all of
     them in a fresh interpreter loads none of them (nor Pinocchio, which the leg dynamics
     load when first built)."""
-    import controllers
 
-    for path in pathlib.Path(controllers.__file__).parent.glob("*.py"):
+    for path in pathlib.Path(cheetah3_gym.controllers.__file__).parent.glob("*.py"):
         for node in ast.walk(ast.parse(path.read_text())):
             names = []
             if isinstance(node, ast.Import):
@@ -46,10 +45,10 @@ def test_controllers_import_neither_mujoco_nor_gymnasium():
             for name in names:
                 assert name.split(".")[0] not in ("mujoco", "gymnasium", "envs"), (path.name, name)
     code = (
-        "import sys, importlib, pkgutil, controllers\n"
-        "for m in pkgutil.iter_modules(controllers.__path__):\n"
-        "    importlib.import_module('controllers.' + m.name)\n"
-        "assert 'controllers.locomotion' in sys.modules\n"
+        "import sys, importlib, pkgutil, cheetah3_gym.controllers as c\n"
+        "for m in pkgutil.iter_modules(c.__path__):\n"
+        "    importlib.import_module('cheetah3_gym.controllers.' + m.name)\n"
+        "assert 'cheetah3_gym.controllers.locomotion' in sys.modules\n"
         "print(','.join(n for n in ('mujoco', 'gymnasium', 'envs', 'pinocchio') if n in sys.modules))\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
@@ -59,15 +58,15 @@ def test_controllers_import_neither_mujoco_nor_gymnasium():
 def test_the_plant_package_does_not_import_the_controllers():
     """cheetah3_gym (the plant) sits below controllers and envs: no module of it imports
     them at module level (the command line and its run job reach up lazily)."""
-    pkg = pathlib.Path(cheetah3_gym.__file__).parent
+    pkg = pathlib.Path(cheetah3_gym.__file__).parent / "plant"
     for path in pkg.glob("*.py"):
         for name in _top_level_imports(path):
-            assert name.split(".")[0] not in ("controllers", "envs", "training", "scores"), (path.name, name)
+            assert not name.startswith(("cheetah3_gym.controllers", "cheetah3_gym.envs")), (path.name, name)
     code = (
-        "import sys, importlib, pkgutil, cheetah3_gym\n"
-        "for m in pkgutil.iter_modules(cheetah3_gym.__path__):\n"
-        "    importlib.import_module('cheetah3_gym.' + m.name)\n"
-        "print(','.join(n for n in ('controllers', 'envs') if n in sys.modules))\n"
+        "import sys, importlib, pkgutil, cheetah3_gym.plant as p\n"
+        "for m in pkgutil.iter_modules(p.__path__):\n"
+        "    importlib.import_module('cheetah3_gym.plant.' + m.name)\n"
+        "print(','.join(n for n in ('cheetah3_gym.controllers', 'cheetah3_gym.envs') if n in sys.modules))\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == ""

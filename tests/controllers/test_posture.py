@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from controllers.posture import fit_ground_plane, plane_height, plane_normal, plane_posture
+from cheetah3_gym.controllers.posture import fit_ground_plane, plane_height, plane_normal, plane_posture
 
 FEET_XY = np.array([[0.3, -0.17], [0.3, 0.17], [-0.3, -0.17], [-0.3, 0.17]])
 

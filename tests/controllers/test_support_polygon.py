@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from controllers.support_polygon import (
+from cheetah3_gym.controllers.support_polygon import (
     CCW_NEXT,
     CW_NEXT,
     SupportPolygonConfig,

@@ -6,8 +6,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from cheetah3_gym.params import nominal_joint_angles
-from controllers.swing import (
+from cheetah3_gym.controllers.swing import (
     LegDynamics,
     PinocchioLegDynamics,
     SwingConfig,
@@ -15,6 +14,7 @@ from controllers.swing import (
     _swing_reference,
     raibert_foothold,
 )
+from cheetah3_gym.plant.params import nominal_joint_angles
 
 
 def test_swing_trajectory_ends_apex_and_derivatives():
@@ -87,7 +87,7 @@ def test_closed_form_leg_dynamics_equal_pinocchio(dyn, ref):
     Pinocchio's, at random poses, rates and trunk attitudes, for two robots."""
     from dataclasses import replace
 
-    from cheetah3_gym.params import Cheetah3Params
+    from cheetah3_gym.plant.params import Cheetah3Params
 
     rng = np.random.default_rng(1)
     other = replace(Cheetah3Params(), thigh_length=0.38, shank_mass=0.9)

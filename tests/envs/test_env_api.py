@@ -11,14 +11,14 @@ import numpy as np
 import pytest
 
 import cheetah3_gym.registration as registration
-from cheetah3_gym.simulator import Simulator
-from controllers.interface import StackCommand
-from controllers.locomotion import LocomotionConfig, LocomotionController
-from envs import ENV_IDS
-from envs.base import OBSERVATION_BLOCKS, RESIDUAL_MODES, REWARD_TERMS, observation_slices
-from envs.rope_pull import RopePullEnv
-from envs.stairs import StairsEnv
-from envs.treadmill import TreadmillEnv
+from cheetah3_gym.controllers.interface import StackCommand
+from cheetah3_gym.controllers.locomotion import LocomotionConfig, LocomotionController
+from cheetah3_gym.envs import ENV_IDS
+from cheetah3_gym.envs.base import OBSERVATION_BLOCKS, RESIDUAL_MODES, REWARD_TERMS, observation_slices
+from cheetah3_gym.envs.rope_pull import RopePullEnv
+from cheetah3_gym.envs.stairs import StairsEnv
+from cheetah3_gym.envs.treadmill import TreadmillEnv
+from cheetah3_gym.plant.simulator import Simulator
 
 N_OBS = sum(n for _, n, _ in OBSERVATION_BLOCKS)
 
@@ -156,7 +156,7 @@ def test_unseeded_resets_follow_the_first_seed():
 
 
 def test_observation_layout_matches_the_documented_table():
-    import envs.base as base
+    import cheetah3_gym.envs.base as base
 
     def env_low(name):
         return (
@@ -301,9 +301,9 @@ def test_module_qualified_make_needs_no_import():
         (dict(stairs_width="wide"), r"stairs_width = 'wide': expected a number in \[0.6, 10\] m"),
         (dict(start_x="a"), r"start_x = 'a': expected a number in \[0.5, 10\] m"),
         (dict(steps=2.0), r"steps = 2.0: expected an int in \[1, 30\]"),
-        (dict(params={}), r"params = \{\}: expected a cheetah3_gym.params.Cheetah3Params or None"),
-        (dict(params=0), r"params = 0: expected a cheetah3_gym.params.Cheetah3Params or None"),
-        (dict(params="abc"), r"params = 'abc': expected a cheetah3_gym.params.Cheetah3Params or None"),
+        (dict(params={}), r"params = \{\}: expected a cheetah3_gym.plant.params.Cheetah3Params or None"),
+        (dict(params=0), r"params = 0: expected a cheetah3_gym.plant.params.Cheetah3Params or None"),
+        (dict(params="abc"), r"params = 'abc': expected a cheetah3_gym.plant.params.Cheetah3Params or None"),
         (dict(policy_rate=0.001), r"policy_rate = 0.001: expected a number >= 1.0"),
         (
             dict(width=1920, height=1080),
@@ -342,7 +342,7 @@ def test_stair_keywords_are_checked_and_refused_on_flat_rope_pulls():
 
 
 def test_flat_commands_stay_within_what_the_controller_follows():
-    from envs.flat import FlatEnv
+    from cheetah3_gym.envs.flat import FlatEnv
 
     for kw, message in [
         (dict(speed=100.0), r"speed = 100.0: expected a number <= 3.0"),
@@ -533,7 +533,7 @@ def test_an_env_takes_a_locomotion_config_for_ablations():
 
 
 def test_domain_randomisation_follows_the_seed():
-    from cheetah3_gym.simulator import Randomization
+    from cheetah3_gym.plant.simulator import Randomization
 
     env = StairsEnv(randomization=Randomization(friction=(0.5, 1.0), payload_mass=(0.0, 5.0)))
     env.reset(seed=1)
@@ -542,7 +542,7 @@ def test_domain_randomisation_follows_the_seed():
     assert (env.sim.friction, env.sim.payload_mass) == (f1, m1)
     env.reset(seed=2)
     assert env.sim.friction != f1 and 0.5 <= env.sim.friction <= 1.0
-    with pytest.raises(ValueError, match="expected a cheetah3_gym.simulator.Randomization"):
+    with pytest.raises(ValueError, match="expected a cheetah3_gym.plant.simulator.Randomization"):
         StairsEnv(randomization={"friction": (0.5, 1.0)})
 
 

@@ -10,9 +10,9 @@ from gymnasium.utils.env_checker import check_env
 from gymnasium.utils.passive_env_checker import env_render_passive_checker
 
 import cheetah3_gym.registration  # noqa: F401
-from envs import ENV_IDS
-from envs.base import RESIDUAL_MODES
-from envs.rendering import has_display
+from cheetah3_gym.envs import ENV_IDS
+from cheetah3_gym.envs.base import RESIDUAL_MODES
+from cheetah3_gym.envs.rendering import has_display
 
 
 def _caught(check, env):
@@ -64,7 +64,7 @@ def test_rgb_array_render_passes_the_passive_checker():
 def test_rendering_does_not_change_the_rollout():
     import numpy as np
 
-    from envs.rope_pull import RopePullEnv
+    from cheetah3_gym.envs.rope_pull import RopePullEnv
 
     seen = RopePullEnv(render_mode="rgb_array", width=64, height=48, first_pull_s=0.2)
     blind = RopePullEnv(first_pull_s=0.2)

@@ -22,14 +22,14 @@ from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from cheetah3_gym.params import Cheetah3Params
-from cheetah3_gym.simulator import Randomization
-from controllers.locomotion import LocomotionConfig
-from envs.base import RESIDUAL_MODES, RewardWeights
-from envs.flat import FlatEnv
-from envs.rope_pull import RopePullEnv
-from envs.stairs import StairsEnv
-from envs.treadmill import TreadmillEnv
+from cheetah3_gym.controllers.locomotion import LocomotionConfig
+from cheetah3_gym.envs.base import RESIDUAL_MODES, RewardWeights
+from cheetah3_gym.envs.flat import FlatEnv
+from cheetah3_gym.envs.rope_pull import RopePullEnv
+from cheetah3_gym.envs.stairs import StairsEnv
+from cheetah3_gym.envs.treadmill import TreadmillEnv
+from cheetah3_gym.plant.params import Cheetah3Params
+from cheetah3_gym.plant.simulator import Randomization
 
 TASKS = {"treadmill": TreadmillEnv, "stairs": StairsEnv, "rope-pull": RopePullEnv, "flat": FlatEnv}
 FUZZ = dict(

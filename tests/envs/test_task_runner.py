@@ -6,8 +6,8 @@ import os
 import numpy as np
 import pytest
 
-from envs.rendering import has_display
-from envs.runner import TASKS, run_task
+from cheetah3_gym.envs.rendering import has_display
+from cheetah3_gym.envs.runner import TASKS, run_task
 
 
 def test_run_task_summarises_episodes_over_consecutive_seeds():
@@ -29,18 +29,18 @@ def test_run_task_summarises_episodes_over_consecutive_seeds():
     assert s["strength"] == [80.0, 80.0] and s["first_pull_s"] == 0.02
     assert s["interval"] == [1.5, 3.0] and s["speed"] == 0.5 and s["terrain"] == "flat"
     assert s["sensor_noise"] is True and s["operator_gain"] == 0.0 and s["width"] == 640
-    from envs.rope_pull import RopePullEnv
+    from cheetah3_gym.envs.rope_pull import RopePullEnv
 
     assert set(s) == RopePullEnv.valid_keywords()
     # Perception is reported per episode (too short here for a steady state: no figures).
-    from cheetah3_gym.perception import PERCEPTION_KEYS
+    from cheetah3_gym.plant.perception import PERCEPTION_KEYS
 
     assert set(out["perception"]) == set(PERCEPTION_KEYS)
     assert all(set(e["perception"]) == set(PERCEPTION_KEYS) for e in out["episodes"])
 
 
 def test_run_task_time_limit_follows_the_task_settings():
-    from envs.runner import make_task_env
+    from cheetah3_gym.envs.runner import make_task_env
 
     env, env_id = make_task_env("treadmill", speeds=(0.5,), hold_s=1.0)
     assert env_id == "Cheetah3/Treadmill-v0"
@@ -79,7 +79,7 @@ def test_run_task_writes_a_video(tmp_path):
 
 
 def test_human_mode_needs_a_display():
-    from envs.stairs import StairsEnv
+    from cheetah3_gym.envs.stairs import StairsEnv
 
     if has_display():
         pytest.skip("a display exists here")

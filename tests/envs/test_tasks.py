@@ -8,10 +8,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from envs.rope_pull import RopePullEnv
-from envs.stairs import StairsEnv
-from envs.terrain import StairsGeometry, TreadmillGeometry
-from envs.treadmill import TreadmillEnv
+from cheetah3_gym.envs.rope_pull import RopePullEnv
+from cheetah3_gym.envs.stairs import StairsEnv
+from cheetah3_gym.envs.terrain import StairsGeometry, TreadmillGeometry
+from cheetah3_gym.envs.treadmill import TreadmillEnv
 
 # --- treadmill ------------------------------------------------------------------------------
 

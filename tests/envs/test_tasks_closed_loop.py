@@ -6,7 +6,7 @@ so that a controller change that costs a task its calibration shows here."""
 
 import pytest
 
-from envs.runner import run_task
+from cheetah3_gym.envs.runner import run_task
 
 pytestmark = pytest.mark.slow
 

@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 
-from cheetah3_gym.fmath import hypot2
+from cheetah3_gym.plant.fmath import hypot2
 
 
 def test_hypot2_equals_pythons_math_hypot_to_the_bit():

@@ -8,8 +8,8 @@ import pinocchio as pin
 import pytest
 
 from cheetah3_gym import JOINT_NAMES, LEG_NAMES, Cheetah3Params, mujoco_model, pinocchio_model
-from cheetah3_gym.kinematics import LegKinematics
-from cheetah3_gym.params import nominal_joint_angles
+from cheetah3_gym.plant.kinematics import LegKinematics
+from cheetah3_gym.plant.params import nominal_joint_angles
 
 
 @pytest.fixture(scope="module")

@@ -5,16 +5,16 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from cheetah3_gym.params import nominal_joint_angles
-from cheetah3_gym.perception import (
+from cheetah3_gym.plant.params import nominal_joint_angles
+from cheetah3_gym.plant.perception import (
     PERCEPTION_KEYS,
     PerceptionRecorder,
     contact_events,
     match_events,
     true_foot_contacts,
 )
-from cheetah3_gym.records import LegCommand
-from cheetah3_gym.simulator import SimConfig, Simulator
+from cheetah3_gym.plant.records import LegCommand
+from cheetah3_gym.plant.simulator import SimConfig, Simulator
 
 
 def test_a_bounce_at_impact_is_one_touchdown():
@@ -81,7 +81,7 @@ def test_bad_settings_are_named():
 def test_tapping_the_stack_changes_nothing():
     """The perception tap reads the stack's output every tick; the run stays bit-identical,
     and untapping restores the stack's own step."""
-    from cheetah3_gym.runner import RunSpec, make_env, tap_perception, untap_stack
+    from cheetah3_gym.app.runner import RunSpec, make_env, tap_perception, untap_stack
 
     def run(tap: bool):
         env = make_env(RunSpec(gait="trot", speed=1.0, duration=2.5, seed=3))

@@ -13,7 +13,7 @@ import sys
 import numpy as np
 import pytest
 
-from cheetah3_gym import reproduce as rp
+from cheetah3_gym.app import reproduce as rp
 
 
 def test_force_capability_meets_the_papers_claims():
@@ -51,7 +51,7 @@ def test_the_plan_covers_every_experiment():
         "rope-stairs/",
     ):
         assert any(k.startswith(prefix) for k in keys), prefix
-    from controllers.gait import GAITS
+    from cheetah3_gym.controllers.gait import GAITS
 
     moving = {n for n, g in GAITS.items() if not g.is_standing}
     assert moving <= set(rp.QUICK.ladders) and moving <= set(rp.FULL.ladders)
@@ -104,7 +104,7 @@ def test_the_report_has_every_figure_and_table(tmp_path):
 def test_bad_workers_are_refused():
     env = dict(os.environ)
     out = subprocess.run(
-        [sys.executable, "-m", "cheetah3_gym.cli", "reproduce", "--workers", "0"],
+        [sys.executable, "-m", "cheetah3_gym.app.cli", "reproduce", "--workers", "0"],
         check=False,
         capture_output=True,
         text=True,
@@ -121,7 +121,7 @@ def test_the_quick_report_from_the_command_line(tmp_path):
         [
             sys.executable,
             "-m",
-            "cheetah3_gym.cli",
+            "cheetah3_gym.app.cli",
             "reproduce",
             "--quick",
             "--workers",

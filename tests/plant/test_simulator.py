@@ -7,9 +7,9 @@ import types
 import numpy as np
 import pytest
 
-from cheetah3_gym.params import Cheetah3Params, nominal_joint_angles
-from cheetah3_gym.records import LegCommand
-from cheetah3_gym.simulator import Randomization, SensorNoise, SimConfig, Simulator
+from cheetah3_gym.plant.params import Cheetah3Params, nominal_joint_angles
+from cheetah3_gym.plant.records import LegCommand
+from cheetah3_gym.plant.simulator import Randomization, SensorNoise, SimConfig, Simulator
 
 
 @pytest.fixture(scope="module")
@@ -147,7 +147,7 @@ def test_torque_speed_envelope():
     p = sim.params
     sim.reset(seed=0)
     d = sim.data
-    from cheetah3_gym.actuators import leg_kernel
+    from cheetah3_gym.plant.actuators import leg_kernel
 
     cmd = LegCommand(tau_ff=np.tile([200.0, 200.0, 200.0], 4)).data
     for speed, expect in ((0.0, 200.0), (5.0, 200.0), (21.0, 0.0), (-21.0, 200.0), (0.75 * 21, 230 * 0.5)):
@@ -200,7 +200,7 @@ def test_power_convention_at_a_hand_computed_operating_point():
           P = 1.5 · 0.45 · i_q² = 45.832 W;
     hip:  τ_m = 10 / 7.67 = 1.30378 N·m, i_q = 3.26762 A, P = 7.2073 W + 10 · 2 = 27.2073 W.
     """
-    from cheetah3_gym.actuators import bus_power, motor_power_terms
+    from cheetah3_gym.plant.actuators import bus_power, motor_power_terms
 
     p = Cheetah3Params()
     tau = np.zeros(12)
@@ -215,7 +215,7 @@ def test_power_convention_at_a_hand_computed_operating_point():
     sim = Simulator(config=SimConfig(sensor_noise=False))
     sim.reset(seed=0)
     d = sim.data
-    from cheetah3_gym.actuators import leg_kernel
+    from cheetah3_gym.plant.actuators import leg_kernel
 
     energy = np.zeros(2)
     qvel = d.qvel.copy()
@@ -266,7 +266,7 @@ def test_cartesian_pd_holds_a_foot_target():
     cmd = LegCommand(p_des=target, kp_cart=[2000.0, 2000.0, 2000.0], kd_cart=[40.0, 40.0, 40.0])
     for _ in range(500):
         sim.step(cmd)
-    from cheetah3_gym.kinematics import LegKinematics
+    from cheetah3_gym.plant.kinematics import LegKinematics
 
     p, _ = LegKinematics().forward(sim.ground_truth().q)
     np.testing.assert_allclose(p, target, atol=5e-3)
@@ -361,8 +361,8 @@ def test_divergence_is_reported_not_continued():
 def test_the_compiled_leg_loop_steps_exactly_as_the_python_loop():
     """The tick's leg loop in one compiled call (mj_step through MuJoCo's C API) gives the
     same state and readings, bit for bit, as stepping from Python."""
-    from cheetah3_gym.mjc import MJ_STEP
-    from cheetah3_gym.records import LegCommand
+    from cheetah3_gym.plant.mjc import MJ_STEP
+    from cheetah3_gym.plant.records import LegCommand
 
     if not MJ_STEP:
         pytest.skip("mj_step's address is not available on this platform")
@@ -389,8 +389,8 @@ def test_cold_kernels_names_what_is_not_cached(monkeypatch, capsys):
     run); a kernel without a cache entry is named, and a run then says it is compiling."""
     import numba
 
-    import cheetah3_gym.compile_cache as cc
-    from cheetah3_gym.runner import RunSpec, make_env, warm_up
+    import cheetah3_gym.app.compile_cache as cc
+    from cheetah3_gym.app.runner import RunSpec, make_env, warm_up
 
     env = make_env(RunSpec(duration=0.1))
     env.reset(seed=0)

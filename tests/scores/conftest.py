@@ -11,7 +11,7 @@ from scores_helpers import tiny_protocol_data
 @pytest.fixture
 def tiny_protocol(tmp_path):
     """(Protocol, path of its JSON file)."""
-    from scores.protocol import protocol_from_dict
+    from cheetah3_gym.scores.protocol import protocol_from_dict
 
     data = tiny_protocol_data()
     path = tmp_path / "tiny.json"

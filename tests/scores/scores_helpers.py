@@ -93,7 +93,7 @@ def write_policy(
 def tiny_protocol_data() -> dict:
     """Two short tasks from the smoke protocol: 2 rope-pull episodes of 2.5 s (the first
     pull at 1 s) and one treadmill episode at one belt speed (2.5 s)."""
-    from scores.protocol import load_protocol
+    from cheetah3_gym.scores.protocol import load_protocol
 
     data = copy.deepcopy(load_protocol("smoke").data)
     data["name"] = "tiny"
@@ -111,12 +111,12 @@ ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 
 
 def run_cli(*args, timeout=600, **popen):
-    """``python -m cheetah3_gym.cli ARGS`` in a fresh process from the repository root."""
+    """``python -m cheetah3_gym.app.cli ARGS`` in a fresh process from the repository root."""
     env = dict(
         os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""), OPENBLAS_NUM_THREADS="1"
     )
     return subprocess.run(
-        [sys.executable, "-m", "cheetah3_gym.cli", *args],
+        [sys.executable, "-m", "cheetah3_gym.app.cli", *args],
         capture_output=True,
         text=True,
         env=env,

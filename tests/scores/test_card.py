@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from scores_helpers import onnx_model, write_policy
 
-from scores.card import CARD_DIR, CARD_FORMAT, build_card, comparable, load_card
-from scores.protocol import load_protocol
+from cheetah3_gym.scores.card import CARD_DIR, CARD_FORMAT, build_card, comparable, load_card
+from cheetah3_gym.scores.protocol import load_protocol
 
 PROV = {"recorded": False}
 
@@ -132,7 +132,7 @@ def _recipe(folder: Path, n: int, **over) -> Path:
 
 
 def test_a_recipe_entry_loads_and_refuses_what_is_not_one(tmp_path, tiny_protocol):
-    from scores.entries import load_entry
+    from cheetah3_gym.scores.entries import load_entry
 
     protocol, _ = tiny_protocol
     path = _recipe(tmp_path, 3)
@@ -157,8 +157,8 @@ def test_a_recipe_entry_loads_and_refuses_what_is_not_one(tmp_path, tiny_protoco
 
 
 def test_a_recipe_scores_each_run_on_the_same_episodes(tmp_path, tiny_protocol):
-    from scores.entries import load_entry
-    from scores.evaluate import evaluate, make_jobs
+    from cheetah3_gym.scores.entries import load_entry
+    from cheetah3_gym.scores.evaluate import evaluate, make_jobs
 
     protocol, _ = tiny_protocol
     _recipe(tmp_path, 3)
@@ -171,7 +171,7 @@ def test_a_recipe_scores_each_run_on_the_same_episodes(tmp_path, tiny_protocol):
     )
     # One episode per run is enough to hold the plumbing: evaluate, card, runs section.
     one = {**protocol.data, "tasks": [{**protocol.data["tasks"][1]}]}
-    from scores.protocol import protocol_from_dict
+    from cheetah3_gym.scores.protocol import protocol_from_dict
 
     p1 = protocol_from_dict(one)
     episodes, _ = evaluate(p1, load_entry(tmp_path, p1), workers=1)
@@ -181,9 +181,9 @@ def test_a_recipe_scores_each_run_on_the_same_episodes(tmp_path, tiny_protocol):
 
 
 def test_committed_cards_are_in_the_current_format_and_carry_no_machine_paths():
-    """`python -m scores.recard` rewrote them from their own episodes; --check finds nothing
+    """`python -m cheetah3_gym.scores.recard` rewrote them from their own episodes; --check finds nothing
     to change, and no card names a developer's path or host."""
-    from scores.recard import main
+    from cheetah3_gym.scores.recard import main
 
     for folder in sorted(p for p in CARD_DIR.iterdir() if p.is_dir()):
         for path in folder.glob("*.json"):

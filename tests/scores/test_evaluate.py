@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 from scores_helpers import ACT_DIM, OBS_DIM, onnx_model, run_cli, write_policy
 
-from scores.card import build_card, comparable
-from scores.entries import load_entry
-from scores.evaluate import evaluate
-from scores.protocol import load_protocol
+from cheetah3_gym.scores.card import build_card, comparable
+from cheetah3_gym.scores.entries import load_entry
+from cheetah3_gym.scores.evaluate import evaluate
+from cheetah3_gym.scores.protocol import load_protocol
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
@@ -84,7 +84,7 @@ def test_an_acting_policy_changes_the_episodes(tmp_path, tiny_protocol):
 
 
 def test_score_command_on_smoke_stores_and_prints_the_card(tmp_path):
-    db = tmp_path / "scores.sqlite"
+    db = tmp_path / "cheetah3_gym.scores.sqlite"
     out = _cli(
         "score",
         "reference",
@@ -115,7 +115,7 @@ def test_score_command_on_smoke_stores_and_prints_the_card(tmp_path):
         assert "wall_s" not in t
     assert card["run"]["stored"]["id"] == 1
     assert json.loads((tmp_path / "card.json").read_text())["overall"] == o
-    from scores.store import Store
+    from cheetah3_gym.scores.store import Store
 
     with Store(db) as store:
         (stored,) = store.latest(smoke.hash, "reference")
@@ -127,7 +127,7 @@ def test_score_command_on_smoke_stores_and_prints_the_card(tmp_path):
 
 def test_probability_of_improvement_uses_the_stored_reference(tmp_path, tiny_protocol):
     _, path = tiny_protocol
-    db = tmp_path / "scores.sqlite"
+    db = tmp_path / "cheetah3_gym.scores.sqlite"
     out = _cli("score", "null", "--protocol", str(path), "--workers", "1", "--db", str(db))
     assert out.returncode == 0, out.stderr
     assert "probability of improvement over the reference: — (no reference result" in out.stdout

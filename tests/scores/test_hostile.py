@@ -17,10 +17,10 @@ import numpy as np
 import pytest
 from scores_helpers import ACT_DIM, OBS_DIM, onnx_model, run_cli, sidecar, tiny_protocol_data, write_policy
 
-from scores.entries import load_entry
-from scores.evaluate import evaluate, make_jobs
-from scores.policy import SubmissionError, load_sidecar, load_submission
-from scores.protocol import ProtocolError, load_protocol, protocol_from_dict
+from cheetah3_gym.scores.entries import load_entry
+from cheetah3_gym.scores.evaluate import evaluate, make_jobs
+from cheetah3_gym.scores.policy import SubmissionError, load_sidecar, load_submission
+from cheetah3_gym.scores.protocol import ProtocolError, load_protocol, protocol_from_dict
 
 pytest.importorskip("onnx")
 pytest.importorskip("onnxruntime")
@@ -187,7 +187,7 @@ def test_ctrl_c_stops_a_hung_run_and_keeps_the_finished_episodes(tmp_path):
     for entry, wait_lines in ((str(hang), 1), ("reference", 2)):
         out = tmp_path / f"card-{Path(entry).stem}.json"
         journal = tmp_path / f"card-{Path(entry).stem}.partial.jsonl"
-        cmd = ["-m", "cheetah3_gym.cli", "score", entry, "--protocol", str(proto), "--workers", "1"]
+        cmd = ["-m", "cheetah3_gym.app.cli", "score", entry, "--protocol", str(proto), "--workers", "1"]
         p = subprocess.Popen(
             [sys.executable, *cmd, "--out", str(out)], stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT
         )
@@ -223,7 +223,7 @@ def test_a_memory_bomb_is_refused_at_validation_and_fails_at_run_time(tmp_path):
     with pytest.raises(SubmissionError, match="needs more memory than the 512 MiB a policy's process"):
         load_submission(path, protocol)
     # Only on a non-zero observation: validation passes, the call fails and says why.
-    from scores.sandbox import PolicyMemoryError
+    from cheetah3_gym.scores.sandbox import PolicyMemoryError
 
     late = write_policy(tmp_path, name="late", model=bomb_model(20_000, on_zero=False))
     sub = load_submission(late, protocol)
@@ -367,7 +367,7 @@ def test_protocol_keywords_and_paths_are_refused_before_any_episode(tmp_path):
 def test_output_paths_are_checked_before_the_first_episode(tmp_path):
     from argparse import Namespace
 
-    from scores.cli import _check_score_outputs
+    from cheetah3_gym.scores.cli import _check_score_outputs
 
     text = tmp_path / "notes.txt"
     text.write_text("not a database\n")
@@ -393,7 +393,7 @@ def test_output_paths_are_checked_before_the_first_episode(tmp_path):
 def test_the_leaderboard_reads_a_store_read_only_and_says_what_it_holds(tmp_path):
     from test_store import _card
 
-    from scores.store import Store
+    from cheetah3_gym.scores.store import Store
 
     foreign = tmp_path / "app.sqlite"
     with sqlite3.connect(foreign) as c:
@@ -403,7 +403,7 @@ def test_the_leaderboard_reads_a_store_read_only_and_says_what_it_holds(tmp_path
     assert foreign.read_bytes() == before
     with pytest.raises(ValueError, match="not a results store"):
         Store(foreign)  # nor does a write open take it over
-    db = tmp_path / "scores.sqlite"
+    db = tmp_path / "cheetah3_gym.scores.sqlite"
     card = _card()
     smoke = load_protocol("smoke")
     card["protocol"] = {"name": "smoke", "version": smoke.version, "hash": smoke.hash}
@@ -487,7 +487,7 @@ def test_fuzzed_protocol_files_give_one_line_or_load(tmp_path, where, key, value
 
 
 def test_an_entry_json_that_is_a_fifo_or_too_deep_is_refused_in_one_line(tmp_path):
-    from scores.protocol import load_protocol
+    from cheetah3_gym.scores.protocol import load_protocol
 
     protocol = load_protocol("smoke")
     fifo = tmp_path / "entry.json"
@@ -501,7 +501,7 @@ def test_an_entry_json_that_is_a_fifo_or_too_deep_is_refused_in_one_line(tmp_pat
 
 
 def test_out_may_not_overwrite_a_file_the_run_reads(tmp_path, capsys):
-    from cheetah3_gym.cli import main
+    from cheetah3_gym.app.cli import main
 
     policy = write_policy(tmp_path, "pol")
     sidecar_before = policy.with_suffix(".json").read_text()

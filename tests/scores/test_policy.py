@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from scores_helpers import ACT_DIM, OBS_DIM, onnx_model, write_policy
 
-from scores.entries import load_entry
-from scores.policy import SubmissionError, load_submission
-from scores.protocol import load_protocol
+from cheetah3_gym.scores.entries import load_entry
+from cheetah3_gym.scores.policy import SubmissionError, load_submission
+from cheetah3_gym.scores.protocol import load_protocol
 
 pytest.importorskip("onnx")
 pytest.importorskip("onnxruntime")
@@ -170,7 +170,7 @@ def test_missing_sidecar_and_oversized_files(tmp_path, protocol, monkeypatch):
     with pytest.raises(SubmissionError, match="missing sidecar.*NAME.json beside NAME.onnx"):
         load_submission(path, protocol)
     path = write_policy(tmp_path, name="big")
-    import scores.policy as sp
+    import cheetah3_gym.scores.policy as sp
 
     monkeypatch.setattr(sp, "MAX_ONNX_BYTES", 100)
     with pytest.raises(SubmissionError, match="ONNX file of [0-9]+ bytes: expected at most 100"):

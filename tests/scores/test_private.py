@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from scores.private import (
+from cheetah3_gym.scores.private import (
     MIN_SECRET_BYTES,
     PRIVATE_SEED_MIN,
     PrivateSplit,
@@ -14,7 +14,7 @@ from scores.private import (
     read_secret,
     verify_published_secret,
 )
-from scores.protocol import load_protocol
+from cheetah3_gym.scores.protocol import load_protocol
 
 SECRET = bytes.fromhex("5c" * 32)
 
@@ -51,9 +51,9 @@ def test_the_secret_file_is_checked(tmp_path):
 def test_a_private_card_holds_the_commitment_not_the_seeds(tmp_path, tiny_protocol):
     """Scored twice with the same secret the card is the same; no seed and no secret is in
     it; the published secret re-derives the seeds and must match the commitment."""
-    from scores.card import build_card, comparable
-    from scores.entries import load_entry
-    from scores.evaluate import evaluate
+    from cheetah3_gym.scores.card import build_card, comparable
+    from cheetah3_gym.scores.entries import load_entry
+    from cheetah3_gym.scores.evaluate import evaluate
 
     protocol, _ = tiny_protocol
     split = PrivateSplit(SECRET)
@@ -82,7 +82,7 @@ def test_published_secret_rederives_a_shipped_protocols_seeds():
 
 
 def test_score_cli_scores_on_the_private_split(tmp_path, tiny_protocol, capsys):
-    from cheetah3_gym.cli import main
+    from cheetah3_gym.app.cli import main
 
     _, path = tiny_protocol
     secret = tmp_path / "secret"

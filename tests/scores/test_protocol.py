@@ -3,7 +3,7 @@ import json
 
 import pytest
 
-from scores.protocol import (
+from cheetah3_gym.scores.protocol import (
     TASK_NAMES,
     ProtocolError,
     available_protocols,
@@ -36,7 +36,7 @@ def test_shipped_protocols_load_with_their_tasks():
 def test_v1_sizing_separates_ten_points_pooled():
     """The module docstring's calculation: non-overlapping 95 % Wilson intervals of the
     pooled success rate for 0.85 against 0.75 with v1's episode count."""
-    from scores.stats import wilson_interval
+    from cheetah3_gym.scores.stats import wilson_interval
 
     n = load_protocol("v1").n_episodes
     hi_lo, _ = wilson_interval(round(0.85 * n), n)

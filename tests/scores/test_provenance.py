@@ -7,7 +7,7 @@ import json
 import platform
 import socket
 
-from scores import provenance
+from cheetah3_gym.scores import provenance
 
 
 def test_collect_records_versions_cpu_and_protocol_hash_without_machine_names():

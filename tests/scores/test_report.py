@@ -9,11 +9,11 @@ import subprocess
 import numpy as np
 import pytest
 
-from scores import stats
-from scores.card import build_card, scores_by_task, write_json_atomic
-from scores.entries import Entry
-from scores.protocol import load_protocol
-from scores.store import Store
+from cheetah3_gym.scores import stats
+from cheetah3_gym.scores.card import build_card, scores_by_task, write_json_atomic
+from cheetah3_gym.scores.entries import Entry
+from cheetah3_gym.scores.protocol import load_protocol
+from cheetah3_gym.scores.store import Store
 
 PROVENANCE = {
     "python": "3.11.7",
@@ -66,7 +66,7 @@ def board(tmp_path_factory):
     """A store with three entries under the smoke protocol, the reference in the middle."""
     protocol = load_protocol("smoke")
     ref_eps = _episodes(protocol, 70, 10, 0)
-    db = tmp_path_factory.mktemp("board") / "scores.sqlite"
+    db = tmp_path_factory.mktemp("board") / "cheetah3_gym.scores.sqlite"
     with Store(db) as store:
         for name, level, seed in (("reference", 70, 0), ("better", 85, 1), ("null", 5, 2)):
             eps = ref_eps if name == "reference" else _episodes(protocol, level, 8, seed)
@@ -89,7 +89,7 @@ def board(tmp_path_factory):
 
 
 def test_tables_rank_by_mean_with_intervals(board, capsys):
-    from cheetah3_gym.cli import main
+    from cheetah3_gym.app.cli import main
 
     protocol, db, null = board
     assert main(["leaderboard", "--protocol", "smoke", "--db", str(db), "--markdown"]) == 0
@@ -144,7 +144,7 @@ def _folder(tmp_path, protocol):
 
 
 def test_recipes_apart_and_private_cards_beside_public(tmp_path):
-    from scores import report
+    from cheetah3_gym.scores import report
 
     protocol = load_protocol("smoke")
     pub, cards, ref_eps, prv_ref = _folder(tmp_path, protocol)
@@ -185,7 +185,7 @@ HOSTILE = "evil|forged | row |\n| 1 | x\x1b]0;pwned\x07 $\\foo{$ <b>`tick`</b>"
 
 
 def test_hostile_names_cannot_forge_rows_or_reach_mathtext(tmp_path, capsys):
-    from cheetah3_gym.cli import main
+    from cheetah3_gym.app.cli import main
 
     protocol = load_protocol("smoke")
     folder = tmp_path / "cards"
@@ -224,11 +224,11 @@ def test_hostile_names_cannot_forge_rows_or_reach_mathtext(tmp_path, capsys):
 
 
 def test_leaderboard_errors(tmp_path, capsys):
-    from cheetah3_gym.cli import main
+    from cheetah3_gym.app.cli import main
 
     assert main(["leaderboard", "--protocol", "smoke", "--db", str(tmp_path / "none.sqlite")]) == 2
     assert "no results store at" in capsys.readouterr().err
-    from scores.card import CARD_DIR
+    from cheetah3_gym.scores.card import CARD_DIR
 
     assert main(["leaderboard", "--protocol", "v1", "--cards", str(CARD_DIR / "smoke")]) == 2
     assert "scored under protocol smoke hash" in capsys.readouterr().err
@@ -263,7 +263,7 @@ def _browser(args, profile, timeout=120):
 
 
 def test_html_site_in_headless_chromium(tmp_path):
-    from scores import report
+    from cheetah3_gym.scores import report
 
     protocol = load_protocol("smoke")
     pub, cards, _, _ = _folder(tmp_path, protocol)

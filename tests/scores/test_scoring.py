@@ -6,8 +6,8 @@ import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
-from scores.protocol import TASK_NAMES
-from scores.scoring import TASK_SCORES, episode_score
+from cheetah3_gym.scores.protocol import TASK_NAMES
+from cheetah3_gym.scores.scoring import TASK_SCORES, episode_score
 
 DATA = json.loads((Path(__file__).parent / "data" / "episode_metrics.json").read_text())["episodes"]
 

@@ -12,9 +12,9 @@ import copy
 import numpy as np
 import pytest
 
-from scores.entries import load_entry
-from scores.evaluate import evaluate
-from scores.protocol import load_protocol, protocol_from_dict
+from cheetah3_gym.scores.entries import load_entry
+from cheetah3_gym.scores.evaluate import evaluate
+from cheetah3_gym.scores.protocol import load_protocol, protocol_from_dict
 
 
 def _sub_v1(tasks, n):

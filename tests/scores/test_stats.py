@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from scores import stats
+from cheetah3_gym.scores import stats
 
 RNG = np.random.default_rng(7)
 # Fixed data: 12 runs x 3 tasks of scores in [0, 100], with ties (rounded), as rliable's
@@ -43,7 +43,7 @@ REPS, SEED = GOLDEN["test_reps"], GOLDEN["test_seed"]
 
 
 def _ours(name):
-    """scores.stats's (point, low, high) for the golden entry ``name`` (see
+    """cheetah3_gym.scores.stats's (point, low, high) for the golden entry ``name`` (see
     tests/scores/data/make_rliable_golden.py): the episodes matrix bootstrapped over
     episodes within each task, the runs matrix over runs within each task."""
     kw = {"reps": REPS, "seed": SEED}

@@ -10,7 +10,7 @@ import time
 
 import pytest
 
-from scores.store import Store, default_db_path
+from cheetah3_gym.scores.store import Store, default_db_path
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
@@ -125,7 +125,7 @@ def test_a_read_only_store_creates_nothing(tmp_path):
 
 
 def test_a_store_made_before_private_splits_says_it_needs_seeds(tmp_path):
-    from scores import store as st
+    from cheetah3_gym.scores import store as st
 
     old = tmp_path / "old.sqlite"
     with sqlite3.connect(old) as c:
@@ -152,7 +152,7 @@ def test_a_failed_write_leaves_nothing(tmp_path):
 KILLED_WRITER = r"""
 import json, sys, time
 sys.path.insert(0, sys.argv[3])
-from scores.store import Store
+from cheetah3_gym.scores.store import Store
 card = json.loads(open(sys.argv[2]).read())
 def pause():
     open(sys.argv[2] + ".ready", "w").close()
@@ -195,12 +195,12 @@ def test_default_path(monkeypatch, tmp_path):
     assert default_db_path() == tmp_path / "x.sqlite"
     monkeypatch.delenv("CHEETAH3_SCORES_DB")
     monkeypatch.setenv("XDG_DATA_HOME", str(tmp_path))
-    assert default_db_path() == tmp_path / "cheetah3-gym" / "scores.sqlite"
+    assert default_db_path() == tmp_path / "cheetah3-gym" / "cheetah3_gym.scores.sqlite"
 
 
 def test_a_recipe_card_and_a_private_card_are_stored_beside_the_public_one(tmp_path):
     """Runs share (task, index) keys; the latest card is kept per name and split."""
-    from scores.store import Store
+    from cheetah3_gym.scores.store import Store
 
     def card(split, runs):
         return {

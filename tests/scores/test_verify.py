@@ -8,10 +8,10 @@ import json
 
 import pytest
 
-from scores import provenance
-from scores.card import CARD_DIR, load_card
-from scores.evaluate import make_jobs, run_episode
-from scores.verify import (
+from cheetah3_gym.scores import provenance
+from cheetah3_gym.scores.card import CARD_DIR, load_card
+from cheetah3_gym.scores.evaluate import make_jobs, run_episode
+from cheetah3_gym.scores.verify import (
     NO_PROVENANCE,
     _statistics,
     exit_code,
@@ -30,8 +30,8 @@ def fresh_card():
     """The committed smoke card of the null entry, its first episode (treadmill #0) replaced
     by what this machine gives, and its provenance by this machine's with another MuJoCo
     version: a card whose first episode the re-run reproduces to the bit."""
-    from scores.entries import load_entry
-    from scores.protocol import load_protocol
+    from cheetah3_gym.scores.entries import load_entry
+    from cheetah3_gym.scores.protocol import load_protocol
 
     card = load_card(SMOKE_NULL)
     protocol = load_protocol("smoke")
@@ -60,7 +60,7 @@ def test_a_reproducing_card_is_bit_identical_and_names_the_differing_versions(fr
 
 
 def test_cli_names_the_first_differing_metric_and_agrees_statistically(fresh_card, tmp_path, capsys):
-    from cheetah3_gym.cli import main
+    from cheetah3_gym.app.cli import main
 
     card = copy.deepcopy(fresh_card)
     ep = next(e for e in card["episodes"] if (e["task"], e["index"]) == ("treadmill", 0))
@@ -144,7 +144,7 @@ def test_a_card_it_cannot_rerun_is_refused_before_any_episode(tamper, message):
 
 
 def test_cli_refusals_are_one_line(tmp_path, capsys):
-    from cheetah3_gym.cli import main
+    from cheetah3_gym.app.cli import main
 
     bad = tmp_path / "bad.json"
     bad.write_text("{")

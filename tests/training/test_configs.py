@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from training.config import load_config
+from cheetah3_gym.training.config import load_config
 
 CONFIGS = Path(__file__).resolve().parents[2] / "training" / "configs"
 
@@ -37,7 +37,7 @@ def test_every_packaged_config_validates(path):
 
 def test_the_rope_stairs_layer_trains_on_the_protocols_stairs_task():
     pytest.importorskip("stable_baselines3")
-    from training.environment import protocol_task_name
+    from cheetah3_gym.training.environment import protocol_task_name
 
     cfg = load_config("rope-pull", "ppo", user_file=CONFIGS / "rope-pull-stairs_ppo_footholds.toml")
     assert cfg["env"]["residual"] == "footholds" and cfg["policy"]["log_std_init"] == -1.5

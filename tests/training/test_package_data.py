@@ -24,7 +24,7 @@ def _declared() -> dict[str, list[str]]:
 
 @pytest.mark.parametrize("package", sorted(READ_AT_RUN_TIME))
 def test_run_time_data_is_package_data(package):
-    declared = _declared().get(package, [])
+    declared = _declared().get(f"cheetah3_gym.{package}", [])
     files = [
         p.relative_to(ROOT / package).as_posix()
         for pattern in READ_AT_RUN_TIME[package]

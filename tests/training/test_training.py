@@ -20,8 +20,8 @@ import pytest
 torch = pytest.importorskip("torch")
 pytest.importorskip("stable_baselines3")
 
-from cheetah3_gym.cli import main  # noqa: E402
-from training.config import ConfigError, dump_toml, load_config, parse_override, read_toml  # noqa: E402
+from cheetah3_gym.app.cli import main  # noqa: E402
+from cheetah3_gym.training.config import ConfigError, dump_toml, load_config, parse_override, read_toml  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
 #: A tiny run: 2 workers, 128-step rollouts, 100-step training episodes on a one-step
@@ -66,7 +66,7 @@ def _cli(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
         OPENBLAS_NUM_THREADS="1",
     )
     return subprocess.run(
-        [sys.executable, "-m", "cheetah3_gym.cli", *args],
+        [sys.executable, "-m", "cheetah3_gym.app.cli", *args],
         capture_output=True,
         text=True,
         timeout=timeout,
@@ -110,7 +110,7 @@ def _rows(path: Path, drop=("wall_s",)) -> list[dict]:
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     """Run A: 512 steps at once. Run B: 256 steps, then ``--resume`` to 512."""
-    pytest.importorskip("scores.protocol")  # evaluation uses the protocol's envs and scores
+    pytest.importorskip("cheetah3_gym.scores.protocol")  # evaluation uses the protocol's envs and scores
     base = tmp_path_factory.mktemp("train")
     a, b = base / "A", base / "B"
     for args in (
@@ -241,8 +241,8 @@ def test_onnx_equals_torch_deterministic_actions(exported):
     """On observations recorded from the env, the ONNX graph (normalisation folded in)
     gives the torch policy's deterministic actions to 1e-5."""
     ort = pytest.importorskip("onnxruntime")
-    from envs.runner import make_task_env
-    from training.export import load_policy, torch_actions
+    from cheetah3_gym.envs.runner import make_task_env
+    from cheetah3_gym.training.export import load_policy, torch_actions
 
     a, out = exported
     model, norm, _, _ = load_policy(a, "latest")
@@ -269,7 +269,7 @@ def test_onnx_equals_torch_deterministic_actions(exported):
 
 
 def test_score_accepts_the_export(exported):
-    pytest.importorskip("scores.cli")
+    pytest.importorskip("cheetah3_gym.scores.cli")
     _, out = exported
     r = _cli("score", str(out), "--protocol", "smoke", "--workers", "2", "--json")
     assert r.returncode == 0, r.stderr[-3000:]
@@ -302,7 +302,7 @@ def test_bad_task_mode_algorithm_refused(args, message, capsys):
         ("env.rise_m=0.1", r"unknown key\(s\) \['rise_m'\] in \[env\]"),
         ("env.reward_weights.falls=3.0", r"unknown key\(s\) \['falls'\] in \[env.reward_weights\]"),
         ("run.n_envs=0", r"\[run\] n_envs = 0: expected an int >= 1"),
-        ("training.seed=1", r"unknown key\(s\) \['training'\] in \[top level\]"),
+        ("cheetah3_gym.training.seed=1", r"unknown key\(s\) \['training'\] in \[top level\]"),
         ("seed", r"expected SECTION.KEY=VALUE"),
     ],
 )
@@ -379,8 +379,8 @@ def test_zero_initialised_policies_act_as_the_reference():
     """PPO and SAC both start with a zero deterministic action (the reference controller)."""
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from training.environment import EnvFactory
-    from training.trainer import _policy_kwargs, _zero_init, model_class
+    from cheetah3_gym.training.environment import EnvFactory
+    from cheetah3_gym.training.trainer import _policy_kwargs, _zero_init, model_class
 
     venv = DummyVecEnv([EnvFactory("stairs", {"residual": "forces", "steps": 1})])
     obs = venv.reset()

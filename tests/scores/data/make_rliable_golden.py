@@ -45,7 +45,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[3]
 sys.path.insert(0, str(ROOT))
 
-from scores import stats  # noqa: E402  (numpy and scipy only)
+from cheetah3_gym.scores import stats  # noqa: E402  (numpy and scipy only)
 
 OUT = Path(__file__).resolve().parent / "rliable_golden.json"
 RL_REPS = 50000
@@ -80,7 +80,7 @@ def cols(m: np.ndarray) -> list[np.ndarray]:
 
 
 def ours(kind: str, d: dict[str, np.ndarray], seed: int):
-    """scores.stats's (low, high) (or profile bands) for golden entry ``kind``."""
+    """cheetah3_gym.scores.stats's (low, high) (or profile bands) for golden entry ``kind``."""
     if kind == "mean_episodes":
         return stats.mean_ci(cols(d["episodes"]), reps=TEST_REPS, seed=seed)[1:]
     if kind == "iqm_episodes":

@@ -170,7 +170,7 @@ class Cheetah3Params:
     was logged by measuring battery current, and does not include ... the computer").
     The simulated battery power is what the twelve motors draw: copper loss plus mechanical
     power, with braking motors feeding the others on the shared bus and nothing charged back
-    into the battery (``cheetah3_gym.actuators``). Not modelled, because the paper gives no
+    into the battery (``cheetah3_gym.plant.actuators``). Not modelled, because the paper gives no
     number for them: drive switching and conduction losses and the leg controllers' own
     electronics, which the hardware's battery current includes."""
 

@@ -30,7 +30,7 @@ Experiments (``Settings`` gives their sizes; ``--quick`` uses fewer points and s
   exaggerated yaw of the trunk over planted feet, commanded roll and pitch poses, and a
   leg turned fully above the body while the other three balance (``controllers.limb``).
 * **Sec. III-A, III-H**: perception, per gait and on the stairs
-  (``cheetah3_gym.perception``).
+  (``cheetah3_gym.plant.perception``).
 
 This module belongs to the command-line layer: it imports ``envs`` and ``controllers``
 (lazily, inside the experiment functions) and matplotlib (``pip install matplotlib``).
@@ -223,7 +223,7 @@ class _Sampler:
     kind, tilt after ``watch_from`` and frames at given times."""
 
     def __init__(self, settle_s: float, frames_at=(), watch_from: float = math.inf, frame_size=(240, 320)):
-        from cheetah3_gym.actuators import motor_power_terms
+        from cheetah3_gym.plant.actuators import motor_power_terms
 
         self._terms = motor_power_terms
         self.params = None  # the simulator's, at the first tick
@@ -263,7 +263,7 @@ class _Sampler:
                 self.steady_t += sim.control_dt
         self._last_xy = xy
         if t >= self.settle_s:
-            from cheetah3_gym.metrics import yaw_from_quaternion
+            from cheetah3_gym.plant.metrics import yaw_from_quaternion
 
             yaw = yaw_from_quaternion(d.qpos[3:7])
             if self._yaw_last is not None:
@@ -281,7 +281,7 @@ class _Sampler:
             self.mech_neg += np.clip(me, None, 0).reshape(4, 3).sum(0)
             self._n_split += 1
         if t >= self.watch_from:
-            from cheetah3_gym.metrics import roll_pitch_from_quaternion, yaw_from_quaternion
+            from cheetah3_gym.plant.metrics import roll_pitch_from_quaternion, yaw_from_quaternion
 
             roll, pitch = roll_pitch_from_quaternion(d.qpos[3:7])
             self.max_tilt_after = max(self.max_tilt_after, math.degrees(max(abs(roll), abs(pitch))))
@@ -339,7 +339,7 @@ def exp_flat(
 ) -> dict:
     """One ``run_flat`` episode with a :class:`_Sampler`: metrics, perception, 1 s power
     points, power split, tilt and lateral speed after ``push_time`` (when pushed), frames."""
-    from cheetah3_gym.runner import RunSpec, run_flat
+    from cheetah3_gym.app.runner import RunSpec, run_flat
 
     spec = RunSpec(
         controller=controller,
@@ -393,9 +393,9 @@ def exp_stand(
     commanded body ``pose`` or the ``leg_above_body`` limb motion of ``leg``, started at
     ``start`` s. Reports the tilt and height reached (true state), the free leg's joint
     tracking and whether it came back into the contact set."""
-    from cheetah3_gym.metrics import roll_pitch_from_quaternion
-    from cheetah3_gym.runner import RunSpec, make_env, tap_stack, warm_up
-    from controllers.limb import leg_above_body
+    from cheetah3_gym.app.runner import RunSpec, make_env, tap_stack, warm_up
+    from cheetah3_gym.controllers.limb import leg_above_body
+    from cheetah3_gym.plant.metrics import roll_pitch_from_quaternion
 
     motion = leg_above_body(leg) if limb else None
     t_move = motion.duration if motion else max(abs(pose[0]), abs(pose[1])) / 0.4 + abs(pose[2]) / 0.1
@@ -488,8 +488,8 @@ def exp_task(
 ) -> dict:
     """One episode of a task environment with the reference controller: its metrics,
     perception (a probe on the controller's tick) and frames every ``frames_every_s``."""
-    from cheetah3_gym.runner import tap_perception
-    from envs.runner import make_task_env
+    from cheetah3_gym.app.runner import tap_perception
+    from cheetah3_gym.envs.runner import make_task_env
 
     env, _ = make_task_env(
         task, render_mode="rgb_array" if frames_every_s else None, max_episode_steps=max_steps, **task_kwargs
@@ -520,8 +520,8 @@ def force_capability(params=None, extensions=None) -> dict:
     """Sec. II-B: the largest vertical ground force of one leg, foot straight below the hip,
     against extension (hip-to-foot-contact distance / (l1 + l2)), limited by every joint's
     peak torque through ``τ = Jᵀ f``. Knee forward; sagittal plane (ab/ad at zero)."""
-    from cheetah3_gym.kinematics import leg_fk_jacobian
-    from cheetah3_gym.params import SIDE_SIGN, Cheetah3Params, nominal_joint_angles
+    from cheetah3_gym.plant.kinematics import leg_fk_jacobian
+    from cheetah3_gym.plant.params import SIDE_SIGN, Cheetah3Params, nominal_joint_angles
 
     p = params or Cheetah3Params()
     ext = np.linspace(0.30, 0.95, 27) if extensions is None else np.asarray(extensions, dtype=float)
@@ -754,7 +754,7 @@ def plan(s: Settings) -> list[tuple[str, str, dict]]:
         )
     )
     # Fig. 6b/6c: standing manoeuvres on the balance QP (controllers.limb).
-    from controllers.limb import LEG_ABOVE_BODY_DURATIONS
+    from cheetah3_gym.controllers.limb import LEG_ABOVE_BODY_DURATIONS
 
     wp_t = 2.5 + 1.0 + np.cumsum(LEG_ABOVE_BODY_DURATIONS)  # start + CoM shift + each waypoint
     jobs.append(
@@ -863,7 +863,7 @@ class _Progress:
 
 def analyse(s: Settings, results: dict, params=None) -> dict:
     """The report's numbers from the raw results (JSON-ready)."""
-    from cheetah3_gym.params import GRAVITY, Cheetah3Params
+    from cheetah3_gym.plant.params import GRAVITY, Cheetah3Params
 
     p = params or Cheetah3Params()
     mg = p.total_mass * GRAVITY
@@ -1331,7 +1331,7 @@ def markdown(a: dict) -> str:
             f"{stand_cu:.0f} W of copper loss, as much as the paper's lowest CoT (0.45) at "
             f"{stand_cu / (0.45 * mg):.2f} m/s: with the foot under the hip the knee carries the "
             "whole vertical load (the hip's moment arm is zero); hand-derived for the nominal "
-            "stance (``cheetah3_gym.params``, module docstring): 184 W. In the other reading of "
+            "stance (``cheetah3_gym.plant.params``, module docstring): 184 W. In the other reading of "
             "the MIT constants (i = τ / (K_t N), P = i² R) every copper loss here would be 1.5× "
             "larger."
         )
@@ -1356,7 +1356,7 @@ def markdown(a: dict) -> str:
         if per:
             L.append("Mean power and CoT of the MPC trot per commanded speed: " + "; ".join(per) + ".")
     L.append(
-        "\nThe power model (``cheetah3_gym.actuators``, constants and derivation in "
+        "\nThe power model (``cheetah3_gym.plant.actuators``, constants and derivation in "
         "``Cheetah3Params``): i_q = τ / (1.5 K_t N), P = 1.5 R i_q² + τ ω per motor, the MIT actuator "
         "model's convention. Copper loss of force production dominates, as the paper says of the "
         'hardware ("dominated by force production cost rather than the mechanical CoT"). The '

@@ -11,7 +11,7 @@ Per leg (paper eq. 8 with feedforward, plus the joint-PD mode):
     τ_cmd = Jᵀ [K_p (p_des − p) + K_d (v_des − v) + f_ff] + K_pj (q_des − q)
             + K_dj (q̇_des − q̇) + τ_ff + τ_res
 
-with p, v = J q̇ from the encoders (closed-form kinematics, ``cheetah3_gym.kinematics``),
+with p, v = J q̇ from the encoders (closed-form kinematics, ``cheetah3_gym.plant.kinematics``),
 then clipped to the torque–speed envelope of ``Cheetah3Params``.
 
 Electrical power per motor, in the convention of the MIT actuator model (the constants'
@@ -35,7 +35,7 @@ import math
 import numpy as np
 from numba import njit
 
-from cheetah3_gym.kinematics import leg_fk_jacobian
+from cheetah3_gym.plant.kinematics import leg_fk_jacobian
 
 # Indices into the packed constants vector of ``leg_kernel``.
 K_L1, K_L2, K_D, K_DT, K_ENC_RES, K_VEL_ALPHA, K_KT, K_RES = range(8)

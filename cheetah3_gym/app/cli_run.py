@@ -21,7 +21,7 @@ import math
 import os
 import sys
 
-from cheetah3_gym.cli import CommandError
+from cheetah3_gym.app.cli import CommandError
 
 TASKS = ("flat", "treadmill", "stairs", "rope-pull")
 
@@ -147,7 +147,7 @@ def _positive_int(text: str) -> int:
 
 
 def _numbers(count: int | None):
-    from cheetah3_gym.keywords import parse_numbers
+    from cheetah3_gym.app.keywords import parse_numbers
 
     def parse(text: str) -> tuple[float, ...]:
         try:
@@ -176,7 +176,7 @@ def _gait_switches(text: str) -> tuple[tuple[float, str], ...]:
 
 
 def _setting(text: str) -> tuple[str, object]:
-    from cheetah3_gym.keywords import parse_setting
+    from cheetah3_gym.app.keywords import parse_setting
 
     try:
         return parse_setting(text)
@@ -330,7 +330,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help="QP solver of the convex MPC (default active_set)",
     )
 
-    from cheetah3_gym.app.cli import add_bus_options
+    from cheetah3_gym.app.bus_cli import add_bus_options
 
     add_bus_options(run.add_argument_group("the robot's bus (LCM; --task flat only)"))
 
@@ -430,7 +430,7 @@ def _check_gl_backend(rendering: bool) -> None:
             "unset it or set MUJOCO_GL=egl (needs Mesa's EGL or a GPU's)"
         ) from None
     if rendering:
-        from envs.rendering import check_offscreen_rendering
+        from cheetah3_gym.envs.rendering import check_offscreen_rendering
 
         check_offscreen_rendering()
 
@@ -465,8 +465,8 @@ def handle(args) -> int:
 
 
 def _run_flat(args) -> int:
-    from cheetah3_gym.runner import RunSpec, run_flat
-    from controllers.command import CommandConfig
+    from cheetah3_gym.app.runner import RunSpec, run_flat
+    from cheetah3_gym.controllers.command import CommandConfig
 
     speed = 1.0 if args.speed is None else args.speed
     lateral = args.lateral or 0.0
@@ -501,7 +501,7 @@ def _run_flat(args) -> int:
                 f"--gait-switch {t:g}:{name}: expected a time within the run (--duration {duration:g} s)"
             )
     if args.pose is not None or args.lift_leg is not None:
-        from controllers.gait import GAITS
+        from cheetah3_gym.controllers.gait import GAITS
 
         flag = "--pose" if args.pose is not None else "--lift-leg"
         if args.pose is not None and args.lift_leg is not None:
@@ -513,7 +513,7 @@ def _run_flat(args) -> int:
         if speed or lateral or yaw_rate:
             raise CommandError(f"{flag} is a standing manoeuvre: expected --speed 0 (no walking command)")
         if args.lift_leg is not None:
-            from controllers.limb import leg_above_body
+            from cheetah3_gym.controllers.limb import leg_above_body
 
             need = MANOEUVRE_TIME_S + leg_above_body(args.lift_leg).duration
             if args.duration is None:
@@ -529,7 +529,7 @@ def _run_flat(args) -> int:
                 "expected a longer run"
             )
     if args.stance_height is not None:
-        from controllers.locomotion import LocomotionConfig
+        from cheetah3_gym.controllers.locomotion import LocomotionConfig
 
         try:
             LocomotionConfig(height=args.stance_height)
@@ -538,7 +538,7 @@ def _run_flat(args) -> int:
                 f"--stance-height {args.stance_height:g}: expected a trunk height within [0.25, 0.6] m"
             ) from None
     if args.pose is not None:
-        from controllers.limb import BodyPose
+        from cheetah3_gym.controllers.limb import BodyPose
 
         try:
             BodyPose(*args.pose)
@@ -567,7 +567,7 @@ def _run_flat(args) -> int:
         lift_leg=args.lift_leg,
         manoeuvre_time=MANOEUVRE_TIME_S,
     )
-    from cheetah3_gym.app.cli import bus_hooks
+    from cheetah3_gym.app.bus_cli import bus_hooks
 
     hooks, finish = bus_hooks(args, spec)
     try:
@@ -641,7 +641,7 @@ def _run_flat(args) -> int:
 
 
 def _run_task(args) -> int:
-    from envs.runner import run_task
+    from cheetah3_gym.envs.runner import run_task
 
     kw: dict = {}
     if args.speed is not None:
@@ -716,6 +716,6 @@ def _text(value, digits: int = 4) -> str:
 
 def _print_json(result: dict) -> None:
     """Strict JSON: NaN and infinities (a metric with nothing to measure) become null."""
-    from envs.runner import jsonable
+    from cheetah3_gym.envs.runner import jsonable
 
     print(json.dumps(jsonable(result), indent=2, sort_keys=True, allow_nan=False))

@@ -13,8 +13,8 @@ import math
 import sys
 from dataclasses import dataclass
 
-from cheetah3_gym.metrics import EpisodeMetrics
-from cheetah3_gym.simulator import Randomization
+from cheetah3_gym.plant.metrics import EpisodeMetrics
+from cheetah3_gym.plant.simulator import Randomization
 
 
 @dataclass(frozen=True)
@@ -68,8 +68,8 @@ class RunSpec:
         if not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed = {self.seed!r}: expected a non-negative int")
         if self.body_pose is not None or self.lift_leg is not None:
-            from controllers.gait import GAITS
-            from controllers.limb import BodyPose, leg_above_body
+            from cheetah3_gym.controllers.gait import GAITS
+            from cheetah3_gym.controllers.limb import BodyPose, leg_above_body
 
             what = "body_pose" if self.body_pose is not None else "lift_leg"
             if self.body_pose is not None and self.lift_leg is not None:
@@ -99,8 +99,8 @@ def make_env(spec: RunSpec, render_mode: str | None = None, env_class=None):
     modules import neither the envs nor the controllers."""
     from dataclasses import replace
 
-    from controllers.locomotion import LocomotionConfig
-    from envs.flat import FlatEnv
+    from cheetah3_gym.controllers.locomotion import LocomotionConfig
+    from cheetah3_gym.envs.flat import FlatEnv
 
     base = LocomotionConfig()
     config = base.replace(
@@ -169,10 +169,10 @@ def untap_stack(env) -> None:
 
 
 def tap_perception(env, settle_s: float):
-    """A :class:`cheetah3_gym.perception.PerceptionRecorder` fed every tick of ``env``'s
+    """A :class:`cheetah3_gym.plant.perception.PerceptionRecorder` fed every tick of ``env``'s
     stack (:func:`tap_stack`): its estimate and its contact detector's ŝ against the
     simulator's truth."""
-    from cheetah3_gym.perception import PerceptionRecorder
+    from cheetah3_gym.plant.perception import PerceptionRecorder
 
     sim = env.unwrapped.sim
     stack = env.unwrapped.controller
@@ -186,7 +186,7 @@ def tap_perception(env, settle_s: float):
 def run_flat(spec: RunSpec, observer=None, hooks=None) -> EpisodeMetrics:
     """Run one episode of the flat task with the reference policy; its metrics, with
     ``extra["perception"]``: the estimator and the contact detector against ground truth
-    (``cheetah3_gym.perception``). ``observer(sim, stack)``, if given, is called after every
+    (``cheetah3_gym.plant.perception``). ``observer(sim, stack)``, if given, is called after every
     tick of the stack (:func:`tap_stack`; reports sample energy and state with it).
     ``hooks`` (``cheetah3_gym.app.bus.BusHooks``: the LCM bus and log) gives the env class
     (``hooks.env_class``) and is called at the start (``start(env)``, after the reset),
@@ -246,7 +246,7 @@ def _start_manoeuvre(stack, spec: RunSpec) -> None:
     if spec.body_pose is not None:
         stack.set_body_pose(*spec.body_pose)
     else:
-        from controllers.limb import leg_above_body
+        from cheetah3_gym.controllers.limb import leg_above_body
 
         stack.start_limb_motion(leg_above_body(spec.lift_leg))
 
@@ -255,7 +255,7 @@ def warm_up(env, seed: int, quiet: bool = False) -> bool:
     """Compile the tick's numba kernels before a timed run when they are not cached yet
     (saying so on stderr): one reset and step of ``env``, so that the run's real-time
     factor measures the run, not the compiler. Returns True when it compiled."""
-    from cheetah3_gym.compile_cache import cold_kernels
+    from cheetah3_gym.app.compile_cache import cold_kernels
 
     if not cold_kernels():
         return False

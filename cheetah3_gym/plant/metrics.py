@@ -20,9 +20,9 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 from numba import njit
 
-from cheetah3_gym.fmath import hypot2
-from cheetah3_gym.params import GRAVITY
-from cheetah3_gym.rotations import roll_pitch_from_quaternion, yaw_from_quaternion  # noqa: F401
+from cheetah3_gym.plant.fmath import hypot2
+from cheetah3_gym.plant.params import GRAVITY
+from cheetah3_gym.plant.rotations import roll_pitch_from_quaternion, yaw_from_quaternion  # noqa: F401
 
 FALL_TILT_RAD = math.radians(60.0)
 

@@ -16,7 +16,7 @@ from collections.abc import Callable
 import mujoco
 import numpy as np
 
-from cheetah3_gym.params import JOINT_KINDS, LEG_NAMES, Cheetah3Params, leg_link_frames
+from cheetah3_gym.plant.params import JOINT_KINDS, LEG_NAMES, Cheetah3Params, leg_link_frames
 
 #: Collision groups: the robot collides with the world, never with itself.
 ROBOT_CONTYPE, ROBOT_CONAFFINITY = 2, 1
@@ -253,7 +253,7 @@ def mujoco_model(
 
 
 def pinocchio_model(params: Cheetah3Params | None = None, *, fixed_base: bool = False):
-    """See :func:`cheetah3_gym.pin_model.pinocchio_model` (kept here for discoverability)."""
-    from cheetah3_gym.pin_model import pinocchio_model as build
+    """See :func:`cheetah3_gym.plant.pin_model.pinocchio_model` (kept here for discoverability)."""
+    from cheetah3_gym.plant.pin_model import pinocchio_model as build
 
     return build(params, fixed_base=fixed_base)

@@ -19,7 +19,7 @@ import math
 import numpy as np
 from numba import njit
 
-from cheetah3_gym.params import SIDE_SIGN, Cheetah3Params
+from cheetah3_gym.plant.params import SIDE_SIGN, Cheetah3Params
 
 
 @njit(cache=True, fastmath=False)

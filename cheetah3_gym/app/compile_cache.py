@@ -13,20 +13,20 @@ import os
 
 #: (module, kernel) of a representative set: one per compiled module of the tick.
 KERNELS = (
-    ("cheetah3_gym.actuators", "leg_kernel"),
-    ("cheetah3_gym.simulator", "_physics_steps"),
-    ("cheetah3_gym.kinematics", "leg_fk_jacobian"),
-    ("controllers.estimation", "_estimator_tick"),
-    ("controllers.contact", "_forces_kernel"),
-    ("controllers.swing", "leg_commands_kernel"),
-    ("controllers.swing", "leg_dynamics_kernel"),
-    ("controllers.convex_mpc", "_plan_active_set"),
-    ("controllers.locomotion", "_feet_in_world"),
-    ("controllers.locomotion", "_sense_kernel"),
-    ("controllers.locomotion", "_contact_kernel"),
-    ("controllers.swing", "tick_commands_kernel"),
-    ("controllers.command", "_update_kernel"),
-    ("controllers.support_polygon", "_polygon_kernel"),
+    ("cheetah3_gym.plant.actuators", "leg_kernel"),
+    ("cheetah3_gym.plant.simulator", "_physics_steps"),
+    ("cheetah3_gym.plant.kinematics", "leg_fk_jacobian"),
+    ("cheetah3_gym.controllers.estimation", "_estimator_tick"),
+    ("cheetah3_gym.controllers.contact", "_forces_kernel"),
+    ("cheetah3_gym.controllers.swing", "leg_commands_kernel"),
+    ("cheetah3_gym.controllers.swing", "leg_dynamics_kernel"),
+    ("cheetah3_gym.controllers.convex_mpc", "_plan_active_set"),
+    ("cheetah3_gym.controllers.locomotion", "_feet_in_world"),
+    ("cheetah3_gym.controllers.locomotion", "_sense_kernel"),
+    ("cheetah3_gym.controllers.locomotion", "_contact_kernel"),
+    ("cheetah3_gym.controllers.swing", "tick_commands_kernel"),
+    ("cheetah3_gym.controllers.command", "_update_kernel"),
+    ("cheetah3_gym.controllers.support_polygon", "_polygon_kernel"),
 )
 
 

@@ -1,12 +1,12 @@
 """Pinocchio model of the Cheetah 3, built from the same ``Cheetah3Params`` as the MuJoCo
-model (``cheetah3_gym.models``). Kept apart so that the controllers can use Pinocchio
+model (``cheetah3_gym.plant.models``). Kept apart so that the controllers can use Pinocchio
 without importing MuJoCo."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from cheetah3_gym.params import LEG_NAMES, Cheetah3Params, leg_link_frames
+from cheetah3_gym.plant.params import LEG_NAMES, Cheetah3Params, leg_link_frames
 
 
 def pinocchio_model(params: Cheetah3Params | None = None, *, fixed_base: bool = False):

@@ -32,7 +32,7 @@ import mujoco
 import numpy as np
 from numba import njit
 
-from cheetah3_gym.actuators import (
+from cheetah3_gym.plant.actuators import (
     K_D,
     K_DT,
     K_ENC_RES,
@@ -44,10 +44,10 @@ from cheetah3_gym.actuators import (
     N_CONST,
     leg_kernel,
 )
-from cheetah3_gym.mjc import MJ_STEP, c_call2, disableflags_view
-from cheetah3_gym.models import robot_spec
-from cheetah3_gym.params import LEG_NAMES, SIDE_SIGN, Cheetah3Params, nominal_joint_angles
-from cheetah3_gym.records import GroundTruth, LegCommand, SensorReading
+from cheetah3_gym.plant.mjc import MJ_STEP, c_call2, disableflags_view
+from cheetah3_gym.plant.models import robot_spec
+from cheetah3_gym.plant.params import LEG_NAMES, SIDE_SIGN, Cheetah3Params, nominal_joint_angles
+from cheetah3_gym.plant.records import GroundTruth, LegCommand, SensorReading
 
 _NOISE_BLOCK = 1024
 """Sensor-noise samples drawn at once (the generator's stream is the same as drawing them
@@ -394,7 +394,7 @@ class Simulator:
         qpos, qvel, act_force = d.qpos, d.qvel, d.actuator_force
         logging = self.control_log is not None
         if self._addr is not None and not logging:
-            # The leg loop and mj_step in one compiled call (``cheetah3_gym.mjc``).
+            # The leg loop and mj_step in one compiled call (``cheetah3_gym.plant.mjc``).
             fn, m_addr, d_addr = self._addr
             vmax = _physics_steps(
                 target - self.physics_steps,
