@@ -117,7 +117,7 @@ def add_parser(subparsers) -> None:
 def _err(cmd: str, msg: str) -> int:
     """Bad input: ``cheetah3 CMD: error: MSG`` on stderr and exit code 2 (the front door's
     ``CommandError``)."""
-    from cheetah3_gym.app.cli import CommandError
+    from cheetah3_gym.errors import CommandError
     from cheetah3_gym.scores.safety import clean_text
 
     raise CommandError(clean_text(msg))

@@ -120,7 +120,7 @@ def _env_overrides(args) -> dict:
 
 
 def cmd_train(args) -> int:
-    from cheetah3_gym.app.cli import CommandError
+    from cheetah3_gym.errors import CommandError
     from cheetah3_gym.training.config import ConfigError, load_config, parse_override
 
     argv = ["cheetah3", *getattr(args, "argv", sys.argv[1:])]
@@ -175,7 +175,7 @@ def cmd_train(args) -> int:
 
 
 def cmd_export(args) -> int:
-    from cheetah3_gym.app.cli import CommandError
+    from cheetah3_gym.errors import CommandError
     from cheetah3_gym.training.config import ConfigError
     from cheetah3_gym.training.export import export
 

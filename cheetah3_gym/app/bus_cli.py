@@ -19,7 +19,7 @@ import os
 import signal
 import sys
 
-from cheetah3_gym.app.cli import CommandError
+from cheetah3_gym.errors import CommandError
 
 
 def add_bus_options(g) -> None:

@@ -26,6 +26,8 @@ import importlib
 import os
 import sys
 
+from cheetah3_gym.errors import CommandError  # noqa: F401  (re-exported: the commands raise it)
+
 #: Modules that add a subcommand (``add_parser(subparsers)``), in the order of ``--help``.
 SUBCOMMANDS: tuple[str, ...] = (
     "cheetah3_gym.app.cli_run",
@@ -38,11 +40,6 @@ SUBCOMMANDS: tuple[str, ...] = (
 
 #: What ``cheetah3`` with no arguments runs.
 DEFAULT_ARGS = ("run", "--duration", "10")
-
-
-class CommandError(ValueError):
-    """Bad input on the command line: ``main`` prints the message as one line and exits
-    with code 2."""
 
 
 class Parser(argparse.ArgumentParser):

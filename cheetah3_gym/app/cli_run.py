@@ -21,7 +21,7 @@ import math
 import os
 import sys
 
-from cheetah3_gym.app.cli import CommandError
+from cheetah3_gym.errors import CommandError
 
 TASKS = ("flat", "treadmill", "stairs", "rope-pull")
 
