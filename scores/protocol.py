@@ -32,7 +32,7 @@ and 10x per episode.
 name      frozen    use
 ========  ========  ==============================================================
 ``v1``    yes       the benchmark: the four tasks at their calibrated defaults
-                    (README), 64 episodes each (sizing below)
+                    (docs/envs.md), 64 episodes each (sizing below)
 ``smoke`` no        development and tests: short versions of the four tasks, two
                     episodes each (a few seconds per episode)
 ========  ========  ==============================================================
