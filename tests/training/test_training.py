@@ -302,7 +302,7 @@ def test_bad_task_mode_algorithm_refused(args, message, capsys):
         ("env.rise_m=0.1", r"unknown key\(s\) \['rise_m'\] in \[env\]"),
         ("env.reward_weights.falls=3.0", r"unknown key\(s\) \['falls'\] in \[env.reward_weights\]"),
         ("run.n_envs=0", r"\[run\] n_envs = 0: expected an int >= 1"),
-        ("cheetah3_gym.training.seed=1", r"unknown key\(s\) \['training'\] in \[top level\]"),
+        ("training.seed=1", r"unknown key\(s\) \['training'\] in \[top level\]"),
         ("seed", r"expected SECTION.KEY=VALUE"),
     ],
 )
