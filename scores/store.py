@@ -106,7 +106,7 @@ def default_db_path() -> Path:
     if env:
         return Path(env)
     base = os.environ.get("XDG_DATA_HOME") or os.path.join(os.path.expanduser("~"), ".local", "share")
-    return Path(base) / "cheetah3-gym" / "cheetah3_gym.scores.sqlite"
+    return Path(base) / "cheetah3-gym" / "scores.sqlite"
 
 
 def _can_create_in(folder: Path) -> bool:

@@ -84,7 +84,7 @@ def test_an_acting_policy_changes_the_episodes(tmp_path, tiny_protocol):
 
 
 def test_score_command_on_smoke_stores_and_prints_the_card(tmp_path):
-    db = tmp_path / "cheetah3_gym.scores.sqlite"
+    db = tmp_path / "scores.sqlite"
     out = _cli(
         "score",
         "reference",
@@ -127,7 +127,7 @@ def test_score_command_on_smoke_stores_and_prints_the_card(tmp_path):
 
 def test_probability_of_improvement_uses_the_stored_reference(tmp_path, tiny_protocol):
     _, path = tiny_protocol
-    db = tmp_path / "cheetah3_gym.scores.sqlite"
+    db = tmp_path / "scores.sqlite"
     out = _cli("score", "null", "--protocol", str(path), "--workers", "1", "--db", str(db))
     assert out.returncode == 0, out.stderr
     assert "probability of improvement over the reference: — (no reference result" in out.stdout

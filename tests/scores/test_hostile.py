@@ -403,7 +403,7 @@ def test_the_leaderboard_reads_a_store_read_only_and_says_what_it_holds(tmp_path
     assert foreign.read_bytes() == before
     with pytest.raises(ValueError, match="not a results store"):
         Store(foreign)  # nor does a write open take it over
-    db = tmp_path / "cheetah3_gym.scores.sqlite"
+    db = tmp_path / "scores.sqlite"
     card = _card()
     smoke = load_protocol("smoke")
     card["protocol"] = {"name": "smoke", "version": smoke.version, "hash": smoke.hash}

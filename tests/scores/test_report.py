@@ -66,7 +66,7 @@ def board(tmp_path_factory):
     """A store with three entries under the smoke protocol, the reference in the middle."""
     protocol = load_protocol("smoke")
     ref_eps = _episodes(protocol, 70, 10, 0)
-    db = tmp_path_factory.mktemp("board") / "cheetah3_gym.scores.sqlite"
+    db = tmp_path_factory.mktemp("board") / "scores.sqlite"
     with Store(db) as store:
         for name, level, seed in (("reference", 70, 0), ("better", 85, 1), ("null", 5, 2)):
             eps = ref_eps if name == "reference" else _episodes(protocol, level, 8, seed)

@@ -195,7 +195,7 @@ def test_default_path(monkeypatch, tmp_path):
     assert default_db_path() == tmp_path / "x.sqlite"
     monkeypatch.delenv("CHEETAH3_SCORES_DB")
     monkeypatch.setenv("XDG_DATA_HOME", str(tmp_path))
-    assert default_db_path() == tmp_path / "cheetah3-gym" / "cheetah3_gym.scores.sqlite"
+    assert default_db_path() == tmp_path / "cheetah3-gym" / "scores.sqlite"
 
 
 def test_a_recipe_card_and_a_private_card_are_stored_beside_the_public_one(tmp_path):
