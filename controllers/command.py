@@ -114,10 +114,6 @@ def _finite(value, what: str) -> float:
     return v
 
 
-def _wrap_pi(a: float) -> float:
-    return a - 2.0 * math.pi * math.floor((a + math.pi) / (2.0 * math.pi))
-
-
 # Flat filter state (one float64 array, so that the 1 kHz update is one compiled call):
 _INIT, _VX, _VY, _W, _YAW, _PX, _PY, _CX, _CY, _CW = range(10)
 # Config vector: smoothing alpha's time constant, the three acceleration limits, the

@@ -67,7 +67,11 @@ import numpy as np
 from numba import njit
 
 __all__ = [
+    "CONTACT_PARAMS",
     "ContactDetectorConfig",
+    "ContactDetectorState",
+    "contact_params",
+    "contact_step",
     "ContactEstimate",
     "ContactDetector",
     "estimate_foot_forces",
@@ -214,50 +218,147 @@ def _check_inputs(sched, phase, t_st, t_sw, height, force):
     return 0
 
 
+CONTACT_PARAMS = np.dtype(
+    [
+        ("sigma_stance_start", np.float64),
+        ("sigma_stance_end", np.float64),
+        ("sigma_swing_start", np.float64),
+        ("sigma_swing_end", np.float64),
+        ("height_sigma", np.float64),
+        ("force_mean", np.float64),
+        ("force_sigma", np.float64),
+        ("prior_weight", np.float64),
+        ("height_weight", np.float64),
+        ("force_weight", np.float64),
+        ("contact_on", np.float64),
+        ("contact_off", np.float64),
+        ("confirm_ticks", np.int64),
+        ("liftoff_blanking", np.float64),
+        ("late_grace", np.float64),
+    ],
+    align=True,
+)
+"""The detector's constants as the compiled fusion reads them (a record with named
+fields, built once by :func:`contact_params`): the config's values, with the three
+variances as their inverses (information weights 1/Σ_φ, 1/Σ_z, 1/Σ_f)."""
+
+
+def contact_params(config: ContactDetectorConfig) -> np.ndarray:
+    """The (1,) :data:`CONTACT_PARAMS` record of ``config``."""
+    c = config
+    prm = np.zeros(1, dtype=CONTACT_PARAMS)
+    r = prm[0]
+    for name in (
+        "sigma_stance_start",
+        "sigma_stance_end",
+        "sigma_swing_start",
+        "sigma_swing_end",
+        "height_sigma",
+        "force_mean",
+        "force_sigma",
+        "contact_on",
+        "contact_off",
+        "confirm_ticks",
+        "liftoff_blanking",
+        "late_grace",
+    ):
+        r[name] = getattr(c, name)
+    r["prior_weight"] = 1.0 / c.prior_variance
+    r["height_weight"] = 1.0 / c.height_variance
+    r["force_weight"] = 1.0 / c.force_variance
+    return prm
+
+
+# Rows of ``ContactDetectorState.fused`` and ``.flags`` (the last update's outputs).
+_X, _PRIOR, _PZ, _PF = range(4)
+_SHAT, _EARLY, _LATE = range(3)
+
+
+class ContactDetectorState(NamedTuple):
+    """The detector's state: preallocated arrays, updated in place by :func:`contact_step`."""
+
+    initialised: np.ndarray
+    """(1,) bool: ŝ has been initialised (from x ≥ ½ at the first update after a reset)."""
+    enabled: np.ndarray
+    """(1,) bool: fusing (False: the schedule passes through, ``config.enabled=False``)."""
+    shat: np.ndarray
+    """(4,) bool: ŝ, the hysteresis state."""
+    counter: np.ndarray
+    """(4,) int64: consecutive updates beyond the switching threshold."""
+    touched: np.ndarray
+    """(4,) bool: contact seen in the current contact period."""
+    prev_sched: np.ndarray
+    """(4,) bool: s_φ at the last update."""
+    fused: np.ndarray
+    """(4, 4) float: rows x, π, P(c | z), P(c | f) of the last update."""
+    flags: np.ndarray
+    """(3, 4) bool: rows ŝ, early touchdown, late touchdown of the last update."""
+
+    @staticmethod
+    def zeros(enabled: bool = True) -> ContactDetectorState:
+        return ContactDetectorState(
+            np.zeros(1, dtype=np.bool_),
+            np.full(1, bool(enabled)),
+            np.zeros(4, dtype=np.bool_),
+            np.zeros(4, dtype=np.int64),
+            np.zeros(4, dtype=np.bool_),
+            np.zeros(4, dtype=np.bool_),
+            np.zeros((4, 4)),
+            np.zeros((3, 4), dtype=np.bool_),
+        )
+
+
 @njit(cache=True)
-def _fuse_kernel(
-    sched_in, phase, t_st, t_sw, height, force, cfg, mem, shat, counter, touched, prev_sched, out, flags
-):
-    """cfg: sc0, sc1, ss0, ss1, σ_z, μ_f, σ_f, 1/Σ_φ, 1/Σ_z, 1/Σ_f, on, off, confirm,
-    blanking, grace, enabled. mem[0]: 1 once initialised. out (4, 4): x, π, Pz, Pf;
-    flags (3, 4): ŝ, early, late. Returns 0, or 1 + the index of an invalid argument
-    (nothing is changed then)."""
+def contact_step(state, params, sched_in, phase, t_st, t_sw, height, force):
+    """One update of the detector (module docstring: the three models, their fusion and
+    the events) into ``state`` (a :class:`ContactDetectorState`), with ``params`` a
+    (1,) :data:`CONTACT_PARAMS` record. Inputs (4,): s_φ, φ, stance and swing durations,
+    foot heights (m), normal forces (N). Returns 0, or 1 + the index of an invalid
+    argument (nothing is changed then)."""
     bad = _check_inputs(sched_in, phase, t_st, t_sw, height, force)
     if bad:
         return bad
-    init = mem[0] > 0.5
-    wp = cfg[7]
-    wz = cfg[8]
-    wf = cfg[9]
+    p = params[0]
+    mem = state.initialised
+    shat = state.shat
+    counter = state.counter
+    touched = state.touched
+    prev_sched = state.prev_sched
+    out = state.fused
+    flags = state.flags
+    init = mem[0]
+    wp = p.prior_weight
+    wz = p.height_weight
+    wf = p.force_weight
     wsum = wp + wz + wf
-    confirm = cfg[12]
-    enabled = cfg[15] > 0.5
+    confirm = p.confirm_ticks
+    enabled = state.enabled[0]
     for i in range(4):
         s = sched_in[i] != 0
         phi = min(max(phase[i], 0.0), 1.0)
-        pr = _prior(s, phi, cfg[0], cfg[1], cfg[2], cfg[3])
-        zr = height[i] / cfg[4]
+        pr = _prior(s, phi, p.sigma_stance_start, p.sigma_stance_end, p.sigma_swing_start, p.sigma_swing_end)
+        zr = height[i] / p.height_sigma
         pz = math.exp(-0.5 * zr * zr)
-        pf = 0.5 * (1.0 + math.erf((force[i] - cfg[5]) / (cfg[6] * _SQRT2)))
+        pf = 0.5 * (1.0 + math.erf((force[i] - p.force_mean) / (p.force_sigma * _SQRT2)))
         x = (wp * pr + wz * pz + wf * pf) / wsum
         if x < 0.0:
             x = 0.0
         elif x > 1.0:
             x = 1.0
-        out[1, i] = pr
-        out[2, i] = pz
-        out[3, i] = pf
+        out[_PRIOR, i] = pr
+        out[_PZ, i] = pz
+        out[_PF, i] = pf
         if not enabled:  # ablation: the schedule passes through
-            out[0, i] = 1.0 if s else 0.0
-            flags[0, i] = s
-            flags[1, i] = False
-            flags[2, i] = False
+            out[_X, i] = 1.0 if s else 0.0
+            flags[_SHAT, i] = s
+            flags[_EARLY, i] = False
+            flags[_LATE, i] = False
             continue
         if not init:
             shat[i] = x >= 0.5
             counter[i] = 0
         elif shat[i]:
-            if x <= cfg[11]:
+            if x <= p.contact_off:
                 counter[i] += 1
                 if counter[i] >= confirm:
                     shat[i] = False
@@ -265,7 +366,7 @@ def _fuse_kernel(
             else:
                 counter[i] = 0
         else:
-            if x >= cfg[10]:
+            if x >= p.contact_on:
                 counter[i] += 1
                 if counter[i] >= confirm:
                     shat[i] = True
@@ -276,16 +377,22 @@ def _fuse_kernel(
             touched[i] = False
         prev_sched[i] = s
         t_seg = phi * (t_st[i] if s else t_sw[i])
-        early = shat[i] and (not s) and t_seg >= cfg[13]
+        early = shat[i] and (not s) and t_seg >= p.liftoff_blanking
         if shat[i] and (s or early):
             touched[i] = True
-        late = s and (not shat[i]) and (not touched[i]) and t_seg + 1e-9 >= cfg[14]
-        out[0, i] = x
-        flags[0, i] = shat[i]
-        flags[1, i] = early
-        flags[2, i] = late
-    mem[0] = 1.0
+        late = s and (not shat[i]) and (not touched[i]) and t_seg + 1e-9 >= p.late_grace
+        out[_X, i] = x
+        flags[_SHAT, i] = shat[i]
+        flags[_EARLY, i] = early
+        flags[_LATE, i] = late
+    mem[0] = True
     return 0
+
+
+@njit(cache=True)
+def detected_contact(state):
+    """(ŝ, early touchdown, late touchdown), (4,) bool views of ``state``'s last update."""
+    return state.flags[_SHAT], state.flags[_EARLY], state.flags[_LATE]
 
 
 _ARG_NAMES = (
@@ -360,34 +467,10 @@ class ContactDetector:
         self.config = config or ContactDetectorConfig()
         if not isinstance(self.config, ContactDetectorConfig):
             raise ValueError(f"config = {config!r}: expected a ContactDetectorConfig")
-        c = self.config
-        self._cfg = np.array(
-            [
-                c.sigma_stance_start,
-                c.sigma_stance_end,
-                c.sigma_swing_start,
-                c.sigma_swing_end,
-                c.height_sigma,
-                c.force_mean,
-                c.force_sigma,
-                1.0 / c.prior_variance,
-                1.0 / c.height_variance,
-                1.0 / c.force_variance,
-                c.contact_on,
-                c.contact_off,
-                float(c.confirm_ticks),
-                c.liftoff_blanking,
-                c.late_grace,
-                1.0 if c.enabled else 0.0,
-            ]
-        )
-        self._mem = np.zeros(1)
-        self._shat = np.zeros(4, dtype=np.bool_)
-        self._counter = np.zeros(4, dtype=np.int64)
-        self._touched = np.zeros(4, dtype=np.bool_)
-        self._prev_sched = np.zeros(4, dtype=np.bool_)
-        self._out = np.zeros((4, 4))
-        self._flags = np.zeros((3, 4), dtype=np.bool_)
+        self.params = contact_params(self.config)
+        """The (1,) :data:`CONTACT_PARAMS` record the compiled step reads."""
+        self.state = ContactDetectorState.zeros(self.config.enabled)
+        """The :class:`ContactDetectorState` that :func:`contact_step` updates."""
 
     @property
     def posterior_variance(self) -> float:
@@ -395,25 +478,30 @@ class ContactDetector:
         c = self.config
         return 1.0 / (1.0 / c.prior_variance + 1.0 / c.height_variance + 1.0 / c.force_variance)
 
+    @property
+    def enabled(self) -> bool:
+        """Fusing now (False: the schedule passes through)."""
+        return bool(self.state.enabled[0])
+
     def set_enabled(self, enabled: bool) -> None:
         """Fuse (True) or pass the schedule through (False, as ``config.enabled=False``)
         from the next update on; switching back on starts afresh (:meth:`reset`). A
         detector built with ``enabled=False`` stays off."""
-        on = self._cfg[15] > 0.5
         want = bool(enabled) and self.config.enabled
-        if want == on:
+        if want == self.enabled:
             return
-        self._cfg[15] = 1.0 if want else 0.0
+        self.state.enabled[0] = want
         if want:
             self.reset()
 
     def reset(self) -> None:
         """Forget ŝ and the hysteresis state; the next update initialises ŝ from x ≥ ½."""
-        self._mem[0] = 0.0
-        self._shat[:] = False
-        self._counter[:] = 0
-        self._touched[:] = False
-        self._prev_sched[:] = False
+        st = self.state
+        st.initialised[0] = False
+        st.shat[:] = False
+        st.counter[:] = 0
+        st.touched[:] = False
+        st.prev_sched[:] = False
 
     def update(
         self,
@@ -442,22 +530,7 @@ class ContactDetector:
         arrs = [_fast4(a, n) for a, n in zip(args, _ARG_NAMES, strict=True)]
         if arrs[0].dtype != np.bool_ and not np.all(np.isfinite(arrs[0])):
             raise ValueError(f"scheduled_contact = {scheduled_contact!r}: expected finite booleans or 0/1")
-        bad = _fuse_kernel(
-            arrs[0],
-            arrs[1],
-            arrs[2],
-            arrs[3],
-            arrs[4],
-            arrs[5],
-            self._cfg,
-            self._mem,
-            self._shat,
-            self._counter,
-            self._touched,
-            self._prev_sched,
-            self._out,
-            self._flags,
-        )
+        bad = contact_step(self.state, self.params, arrs[0], arrs[1], arrs[2], arrs[3], arrs[4], arrs[5])
         if bad:
             k = bad - 1
             raise ValueError(f"{_ARG_NAMES[k]} = {args[k]!r}: expected {_ARG_EXPECT[k]} (no NaN or inf)")
@@ -465,29 +538,23 @@ class ContactDetector:
 
     def estimate(self) -> ContactEstimate:
         """The last update's :class:`ContactEstimate` (fresh arrays)."""
-        o = self._out.copy()
-        b = self._flags.copy()
-        return ContactEstimate(o[0], b[0], b[1], b[2], o[1], o[2], o[3])
+        o = self.state.fused.copy()
+        b = self.state.flags.copy()
+        return ContactEstimate(o[_X], b[_SHAT], b[_EARLY], b[_LATE], o[_PRIOR], o[_PZ], o[_PF])
 
     def update_trusted(self, scheduler, foot_height: np.ndarray, normal_force: np.ndarray) -> ContactEstimate:
         """:meth:`update_from_scheduler` for the controller's own tick: the scheduler's
         arrays and float64 (4,) heights and forces go straight to the compiled fusion,
         which checks their values (bad ones re-run :meth:`update` for its error)."""
-        bad = _fuse_kernel(
+        bad = contact_step(
+            self.state,
+            self.params,
             scheduler.scheduled_contact,
             scheduler.phase,
             scheduler.stance_duration,
             scheduler.swing_duration,
             foot_height,
             normal_force,
-            self._cfg,
-            self._mem,
-            self._shat,
-            self._counter,
-            self._touched,
-            self._prev_sched,
-            self._out,
-            self._flags,
         )
         if bad:
             return self.update_from_scheduler(scheduler, foot_height, normal_force)
@@ -511,7 +578,7 @@ class ContactDetector:
 
 
 @njit(cache=True)
-def _forces_kernel(jac, tau, rot, lam2, out):
+def foot_forces_kernel(jac, tau, rot, lam2, out):
     """Returns 0, or 1/2/3 when jac/tau/rot holds a non-finite number."""
     for v in jac.ravel():
         if not math.isfinite(v):
@@ -626,7 +693,7 @@ def estimate_foot_forces(
         if tau is None
         else 3
         if R is None
-        else _forces_kernel(J, tau, R, damping * damping, out)
+        else foot_forces_kernel(J, tau, R, damping * damping, out)
     )
     if bad:
         what = ("jacobians", "torques", "R_body")[bad - 1]

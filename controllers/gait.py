@@ -53,6 +53,7 @@ import math
 from dataclasses import dataclass
 from enum import IntEnum
 from functools import cached_property
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -65,6 +66,10 @@ __all__ = [
     "get_gait",
     "GaitSchedulerConfig",
     "GaitScheduler",
+    "GAIT_PARAMS",
+    "GaitClockState",
+    "gait_params",
+    "gait_step",
 ]
 
 
@@ -298,10 +303,64 @@ class GaitSchedulerConfig:
 _T, _THETA, _T0, _TAU, _PER_OLD, _PER_NEW = range(6)
 _EL, _DUR, _EXPT, _OFF_OLD, _OFF_DELTA, _SF_OLD, _SF_NEW = range(7)
 _SCHED, _EXP, _TOUCH, _FORCED_LATE = range(4)
-_EARLY_MIN, _GRACE, _SMIN, _SMAX, _GAIN = range(5)
 _PHASE, _SWING_PHASE, _STANCE_PHASE, _STANCE_DUR, _SWING_DUR, _T_IN_SWING, _T_TD, _T_LO = range(8)
 _SWING, _STANCE, _EARLY, _LATE = 0, 1, 2, 3
 _EPS_T = 1e-9
+
+GAIT_PARAMS = np.dtype(
+    [
+        ("early_contact_min_phase", np.float64),
+        ("late_contact_grace", np.float64),
+        ("min_segment_scale", np.float64),
+        ("max_segment_scale", np.float64),
+        ("phase_correction_gain", np.float64),
+    ],
+    align=True,
+)
+"""The scheduler's constants as the compiled step reads them: a record with the
+:class:`GaitSchedulerConfig` fields of the same names (built by :func:`gait_params`)."""
+
+
+def gait_params(config: GaitSchedulerConfig) -> np.ndarray:
+    """The (1,) :data:`GAIT_PARAMS` record of ``config``."""
+    prm = np.zeros(1, dtype=GAIT_PARAMS)
+    for name in GAIT_PARAMS.names:
+        prm[0][name] = getattr(config, name)
+    return prm
+
+
+class GaitClockState(NamedTuple):
+    """The scheduler's state: preallocated arrays (layout above), updated in place by
+    :func:`gait_step`."""
+
+    clock: np.ndarray
+    """(6,): t, θ, transition start, transition time, old period, new period."""
+    segments: np.ndarray
+    """(7, 4): elapsed, duration, time since contact became expected, offset old, offset
+    change, stance fraction old, stance fraction new."""
+    flags: np.ndarray
+    """(4, 4) bool: scheduled contact, contact expected, touched down, forced late."""
+    contact_state: np.ndarray
+    """(4,) int64 :class:`ContactState` values."""
+    outputs: np.ndarray
+    """(8, 4): phase, swing phase, stance phase, stance duration, swing duration, time in
+    swing, time to touchdown, time to lift-off."""
+    control: np.ndarray
+    """(4,) bool: the legs the force controller treats as stance."""
+    estimate: np.ndarray
+    """(4,) bool: ŝ, the contact estimate the step reads when told to."""
+
+    @staticmethod
+    def zeros() -> GaitClockState:
+        return GaitClockState(
+            np.zeros(6),
+            np.zeros((7, 4)),
+            np.zeros((4, 4), dtype=np.bool_),
+            np.zeros(4, dtype=np.int64),
+            np.zeros((8, 4)),
+            np.zeros(4, dtype=np.bool_),
+            np.zeros(4, dtype=np.bool_),
+        )
 
 
 @njit(cache=True)
@@ -325,14 +384,15 @@ def _blend(clock):
 
 
 @njit(cache=True)
-def _advance(h, clock, fs, bs, st, cfg, shat, mode):
+def _advance(h, clock, fs, bs, st, params, shat, mode):
     """Advance the schedule by ``h`` s; segment boundaries inside the step are handled at
     their exact times. ``mode`` 1: ``shat`` is the contact estimate; 0: no estimate
     (contacts happen as scheduled). Legs with the forced-late flag see no contact."""
     s, period = _blend(clock)
     rate = 1.0 / period
     theta = clock[_THETA]
-    grace = cfg[_GRACE]
+    p = params[0]
+    grace = p.late_contact_grace
     for i in range(4):
         off = fs[_OFF_OLD, i] + s * fs[_OFF_DELTA, i]
         sf = fs[_SF_OLD, i] + s * (fs[_SF_NEW, i] - fs[_SF_OLD, i])
@@ -364,9 +424,9 @@ def _advance(h, clock, fs, bs, st, cfg, shat, mode):
             if permanent:
                 d = math.inf
             else:
-                d = nominal - cfg[_GAIN] * err * period
-                lo = cfg[_SMIN] * nominal
-                hi = cfg[_SMAX] * nominal
+                d = nominal - p.phase_correction_gain * err * period
+                lo = p.min_segment_scale * nominal
+                hi = p.max_segment_scale * nominal
                 if d < lo:
                     d = lo
                 elif d > hi:
@@ -382,7 +442,12 @@ def _advance(h, clock, fs, bs, st, cfg, shat, mode):
             c = bs[_EXP, i]
         if bs[_FORCED_LATE, i]:
             c = False
-        if (not bs[_SCHED, i]) and (not bs[_EXP, i]) and c and fs[_EL, i] >= cfg[_EARLY_MIN] * fs[_DUR, i]:
+        if (
+            (not bs[_SCHED, i])
+            and (not bs[_EXP, i])
+            and c
+            and fs[_EL, i] >= p.early_contact_min_phase * fs[_DUR, i]
+        ):
             bs[_EXP, i] = True  # early touchdown
             fs[_EXPT, i] = 0.0
         if bs[_EXP, i] and c:
@@ -434,7 +499,33 @@ def _outputs(clock, fs, bs, st, out, control):
 
 
 @njit(cache=True)
-def _predict(horizon, n_sub, dt, rem, clock, fs, bs, st, cfg, table):
+def gait_step(state, params, dt, use_estimate):
+    """Advance the schedule of ``state`` (a :class:`GaitClockState`) by ``dt`` s and
+    refresh its outputs; ``use_estimate``: apply the contact events of ``state.estimate``
+    (else contacts follow the schedule, the ablation). ``params``: a (1,)
+    :data:`GAIT_PARAMS` record."""
+    _advance(
+        dt,
+        state.clock,
+        state.segments,
+        state.flags,
+        state.contact_state,
+        params,
+        state.estimate,
+        1 if use_estimate else 0,
+    )
+    _outputs(state.clock, state.segments, state.flags, state.contact_state, state.outputs, state.control)
+
+
+@njit(cache=True)
+def detector_inputs(state):
+    """(s_φ, φ, stance duration, swing duration), (4,) views of ``state``'s outputs: the
+    contact detector's gait-phase inputs (``controllers.contact.contact_step``)."""
+    return state.flags[_SCHED], state.outputs[_PHASE], state.outputs[_STANCE_DUR], state.outputs[_SWING_DUR]
+
+
+@njit(cache=True)
+def _predict(horizon, n_sub, dt, rem, clock, fs, bs, st, params, table):
     """Roll copies of the state forward with no estimate; row k = control contact at
     k · (n_sub · dt + rem) ahead."""
     shat = np.zeros(4, dtype=np.bool_)
@@ -445,12 +536,12 @@ def _predict(horizon, n_sub, dt, rem, clock, fs, bs, st, cfg, table):
         if _blend(clock)[0] >= 1.0:
             # No blending: the rates are constant and boundaries are handled at their
             # exact times, so one step is the same as the sub-steps.
-            _advance(step, clock, fs, bs, st, cfg, shat, 0)
+            _advance(step, clock, fs, bs, st, params, shat, 0)
         else:
             for _ in range(n_sub):
-                _advance(dt, clock, fs, bs, st, cfg, shat, 0)
+                _advance(dt, clock, fs, bs, st, params, shat, 0)
             if rem > 0.0:
-                _advance(rem, clock, fs, bs, st, cfg, shat, 0)
+                _advance(rem, clock, fs, bs, st, params, shat, 0)
         for i in range(4):
             table[k, i] = bs[_EXP, i] and st[i] != _LATE
 
@@ -511,23 +602,13 @@ class GaitScheduler:
         self.config = config or GaitSchedulerConfig()
         if not isinstance(self.config, GaitSchedulerConfig):
             raise ValueError(f"config = {config!r}: expected a GaitSchedulerConfig")
-        c = self.config
-        self._cfg = np.array(
-            [
-                c.early_contact_min_phase,
-                c.late_contact_grace,
-                c.min_segment_scale,
-                c.max_segment_scale,
-                c.phase_correction_gain,
-            ]
-        )
-        self._clock = np.zeros(6)
-        self._fs = np.zeros((7, 4))
-        self._bs = np.zeros((4, 4), dtype=np.bool_)
-        self._st = np.zeros(4, dtype=np.int64)
-        self._out = np.zeros((8, 4))
-        self._control = np.zeros(4, dtype=np.bool_)
-        self._shat = np.zeros(4, dtype=np.bool_)
+        self.params = gait_params(self.config)
+        """The (1,) :data:`GAIT_PARAMS` record the compiled step reads."""
+        self.state = GaitClockState.zeros()
+        """The :class:`GaitClockState` that :func:`gait_step` updates."""
+        st = self.state
+        self._clock, self._fs, self._bs, self._st = st.clock, st.segments, st.flags, st.contact_state
+        self._out, self._control, self._shat = st.outputs, st.control, st.estimate
         self._views = {
             "scheduled_contact": _readonly(self._bs[_SCHED]),
             "contact_state": _readonly(self._st),
@@ -594,9 +675,7 @@ class GaitScheduler:
         """Advance by ``dt`` and apply contact events from ``contact_estimate`` (ŝ, (4,)
         bool, legs FR, FL, HR, HL). ``None``: no estimate, contacts follow the schedule
         (the ablation without contact detection)."""
-        if contact_estimate is None:
-            _advance(self.dt, self._clock, self._fs, self._bs, self._st, self._cfg, self._shat, 0)
-        else:
+        if contact_estimate is not None:
             shat = np.asarray(contact_estimate)
             if shat.shape != (4,):
                 raise ValueError(f"contact_estimate shape {shat.shape}: expected (4,) bool (FR, FL, HR, HL)")
@@ -605,8 +684,7 @@ class GaitScheduler:
                     raise ValueError(f"contact_estimate = {contact_estimate!r}: expected finite booleans")
                 shat = shat != 0
             self._shat[:] = shat
-            _advance(self.dt, self._clock, self._fs, self._bs, self._st, self._cfg, self._shat, 1)
-        _outputs(self._clock, self._fs, self._bs, self._st, self._out, self._control)
+        gait_step(self.state, self.params, self.dt, contact_estimate is not None)
 
     # --- gait changes --------------------------------------------------------------------
     def set_gait(self, gait: str | Gait, transition_time: float | None = None) -> None:
@@ -670,8 +748,10 @@ class GaitScheduler:
         for tau in (tau0, 0.5 * tau0, 2.0 * tau0, 1.5 * tau0, 0.0):
             trial = GaitScheduler.__new__(GaitScheduler)
             trial.__dict__.update(self.__dict__)
-            for name in ("_clock", "_fs", "_bs", "_st", "_out", "_control", "_shat"):
-                setattr(trial, name, getattr(self, name).copy())
+            trial.state = GaitClockState(*(a.copy() for a in self.state))
+            t = trial.state
+            trial._clock, trial._fs, trial._bs, trial._st = t.clock, t.segments, t.flags, t.contact_state
+            trial._out, trial._control, trial._shat = t.outputs, t.control, t.estimate
             trial.set_gait(g, transition_time=tau)
             if int(trial.contact_table(horizon, dt).sum(axis=1).min()) >= need:
                 return tau
@@ -715,7 +795,7 @@ class GaitScheduler:
             self._fs.copy(),
             bs,
             self._st.copy(),
-            self._cfg,
+            self.params,
             out,
         )
         return out

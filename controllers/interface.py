@@ -15,7 +15,7 @@ Environments, runners and benchmarks use these and nothing else of the controlle
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
@@ -168,6 +168,3 @@ class StackOutput:
     diagnostics: Diagnostics
     ticks: int = 0
     """Ticks since reset."""
-
-    def field_names(self) -> tuple[str, ...]:
-        return tuple(f.name for f in fields(self))

@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, fields
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -52,9 +53,11 @@ from cheetah3_gym.controllers.command import CommandConfig, CommandFilter
 from cheetah3_gym.controllers.contact import (
     ContactDetector,
     ContactDetectorConfig,
-    _forces_kernel,
-    _fuse_kernel,
+    ContactDetectorState,
+    contact_step,
+    detected_contact,
     estimate_foot_forces,
+    foot_forces_kernel,
 )
 from cheetah3_gym.controllers.convex_mpc import ConvexMPC, MPCConfig
 from cheetah3_gym.controllers.estimation import (
@@ -66,9 +69,7 @@ from cheetah3_gym.controllers.estimation import (
     _first_bad,
     quaternion_from_rotation,
 )
-from cheetah3_gym.controllers.gait import GAITS, GaitScheduler
-from cheetah3_gym.controllers.gait import _advance as _gait_advance
-from cheetah3_gym.controllers.gait import _outputs as _gait_outputs
+from cheetah3_gym.controllers.gait import GAITS, GaitClockState, GaitScheduler, detector_inputs, gait_step
 from cheetah3_gym.controllers.interface import ZERO_RESIDUAL, Diagnostics, Residual, StackCommand, StackOutput
 from cheetah3_gym.controllers.limb import BodyPose, LimbMotion, LimbMotionRun
 from cheetah3_gym.controllers.posture import fit_ground_plane, plane_posture
@@ -286,6 +287,12 @@ class LocomotionController:
         self._leg_constants = leg_command_constants(cfg.swing, cfg.height, p.foot_radius, cfg.stance_kd)
         self._residual = ZERO_RESIDUAL
         self._truth: GroundTruth | None = None
+        self._detector_raw = tuple(self.contact.state)  # the plain tuples the kernels take
+        self._gait_raw = tuple(self.gait.state)
+        self._tick_params = np.zeros(1, dtype=TICK_PARAMS)
+        self._tick_params[0]["foot_radius"] = p.foot_radius
+        self._tick_params[0]["step_detect_height"] = cfg.step_detect_height
+        self._tick_params[0]["gait_dt"] = self.gait.dt
         self.reset()
 
     # ------------------------------------------------------------------------------------
@@ -348,6 +355,19 @@ class LocomotionController:
         self._est_ready = False
         self._truth = truth
         self.estimate: StateEstimate | None = None
+        self._buffers = tuple(
+            SenseBuffers(
+                self._foot_world,
+                self._heights,
+                self._grf,
+                self._early_prev,
+                self._late_prev,
+                self._planted_prev,
+                self._prev_swing,
+                self.touchdown_positions,
+                self._liftoff,
+            )
+        )
         standing = None
         if reading is not None:
             self._initialise(reading)
@@ -901,40 +921,13 @@ class LocomotionController:
             kin._j,
             reading.tau,
             self.plane,
-            p.foot_radius,
-            self._foot_world,
-            self._heights,
-            self._grf,
-            g.scheduled_contact,
-            g.phase,
-            g.stance_duration,
-            g.swing_duration,
-            det._cfg,
-            det._mem,
-            det._shat,
-            det._counter,
-            det._touched,
-            det._prev_sched,
-            det._out,
-            det._flags,
+            self._buffers,
+            self._detector_raw,
+            det.params,
+            self._gait_raw,
+            g.params,
             self._use_events(),
-            g.dt,
-            g._clock,
-            g._fs,
-            g._bs,
-            g._st,
-            g._cfg,
-            g._shat,
-            g._out,
-            g._control,
-            g.control_contact,
-            self._early_prev,
-            self._late_prev,
-            self._planted_prev,
-            self._prev_swing,
-            cfg.step_detect_height,
-            self.touchdown_positions,
-            self._liftoff,
+            self._tick_params,
         )
         if bad == 1:  # non-finite torques: the checked function gives the error
             estimate_foot_forces(kin._j, reading.tau, est.rotation)
@@ -1020,7 +1013,7 @@ class LocomotionController:
             type(tau) is np.ndarray
             and tau.shape == (12,)
             and tau.dtype == np.float64
-            and _forces_kernel(jac, tau, R, _FORCE_DAMPING2, grf) == 0
+            and foot_forces_kernel(jac, tau, R, _FORCE_DAMPING2, grf) == 0
         ):
             grf = estimate_foot_forces(jac, tau, R, out=grf)  # raises on bad torques
         ce = self.contact.update_trusted(gait, heights, grf[:, 2])
@@ -1277,6 +1270,42 @@ def _sense_kernel(
     return 0, stage, code, rows, kappa
 
 
+class SenseBuffers(NamedTuple):
+    """The tick's own arrays of stages 3-4 (preallocated at reset), updated in place."""
+
+    foot_world: np.ndarray
+    """(4, 3) foot centres, world frame, m."""
+    heights: np.ndarray
+    """(4,) contact-point heights above the ground plane, m."""
+    grf: np.ndarray
+    """(4, 3) ground reaction forces from the joint torques, world frame, N."""
+    early_prev: np.ndarray
+    """(4,) bool: early touchdown at the last tick (events count rising edges)."""
+    late_prev: np.ndarray
+    """(4,) bool: late touchdown at the last tick."""
+    planted_prev: np.ndarray
+    """(4,) bool: in control stance and detected in contact at the last tick."""
+    prev_swing: np.ndarray
+    """(4,) bool: in swing at the last tick's leg commands."""
+    touchdown: np.ndarray
+    """(4, 3) the latest footholds (contact points), world frame: the posture plane's."""
+    liftoff: np.ndarray
+    """(4,) bool: lift-off this tick (swing now, not at the last tick)."""
+
+
+TICK_PARAMS = np.dtype(
+    [
+        ("foot_radius", np.float64),
+        ("step_detect_height", np.float64),
+        ("gait_dt", np.float64),
+    ],
+    align=True,
+)
+"""The tick's constants of stages 3-4 (a record with named fields, built once per
+controller): the foot radius (m), ``LocomotionConfig.step_detect_height`` (m) and the
+gait scheduler's step (s)."""
+
+
 @njit(cache=True)
 def _contact_kernel(
     position,
@@ -1285,88 +1314,54 @@ def _contact_kernel(
     jac,
     tau,
     plane,
-    foot_radius,
-    foot_world,
-    heights,
-    grf,
-    scheduled,
-    phase,
-    stance_T,
-    swing_T,
-    det_cfg,
-    det_mem,
-    det_shat,
-    det_counter,
-    det_touched,
-    det_prev_sched,
-    det_out,
-    det_flags,
+    buffers,
+    detector,
+    detector_params,
+    gait,
+    gait_params,
     use_detection,
-    gait_dt,
-    clock,
-    fs,
-    bs,
-    st,
-    gait_cfg,
-    gait_shat,
-    gait_out,
-    gait_control,
-    control,
-    early_prev,
-    late_prev,
-    planted_prev,
-    prev_swing,
-    step_height,
-    touchdown,
-    liftoff,
+    prm,
 ):
     """Stages 3-4 of the tick: feet in the world and their heights, foot forces
-    (−J⁻ᵀ τ), contact fusion (ref. [11]), the gait scheduler's step with the detected
-    contacts (or none: the ablation), and the contact events. Returns (bad, new early
-    touchdowns, new late touchdowns, step detected, any foot planted); ``bad`` 1: torques
-    not finite, 2: fusion inputs not finite (nothing after it done)."""
-    _feet_in_world(position, R, p_rel, plane, foot_radius, foot_world, heights)
-    if _forces_kernel(jac, tau, R, _FORCE_DAMPING2, grf) != 0:
+    (−J⁻ᵀ τ), the contact detector's step (ref. [11], :func:`~controllers.contact.
+    contact_step`), the gait scheduler's step with the detected contacts or none (the
+    ablation; :func:`~controllers.gait.gait_step`), and the contact events. ``buffers``,
+    ``detector`` and ``gait`` are the plain tuples of a :class:`SenseBuffers`, a
+    ``ContactDetectorState`` and a ``GaitClockState`` (numba unboxes a plain tuple of
+    arrays faster than a NamedTuple of them; the names are restored here); ``prm`` a
+    (1,) :data:`TICK_PARAMS` record. Returns (bad, new early touchdowns, new late
+    touchdowns, step detected, any foot planted); ``bad`` 1: torques not finite, 2:
+    fusion inputs not finite (nothing after it done)."""
+    b = SenseBuffers(*buffers)
+    det = ContactDetectorState(*detector)
+    gs = GaitClockState(*gait)
+    p = prm[0]
+    _feet_in_world(position, R, p_rel, plane, p.foot_radius, b.foot_world, b.heights)
+    if foot_forces_kernel(jac, tau, R, _FORCE_DAMPING2, b.grf) != 0:
         return 1, 0, 0, False, False
-    if _fuse_kernel(
-        scheduled,
-        phase,
-        stance_T,
-        swing_T,
-        heights,
-        grf[:, 2],
-        det_cfg,
-        det_mem,
-        det_shat,
-        det_counter,
-        det_touched,
-        det_prev_sched,
-        det_out,
-        det_flags,
-    ):
+    scheduled, phase, stance_T, swing_T = detector_inputs(gs)
+    if contact_step(det, detector_params, scheduled, phase, stance_T, swing_T, b.heights, b.grf[:, 2]):
         return 2, 0, 0, False, False
+    contact, early, late = detected_contact(det)
     if use_detection:
         for i in range(4):
-            gait_shat[i] = det_flags[0, i]
-        _gait_advance(gait_dt, clock, fs, bs, st, gait_cfg, gait_shat, 1)
-    else:
-        _gait_advance(gait_dt, clock, fs, bs, st, gait_cfg, gait_shat, 0)
-    _gait_outputs(clock, fs, bs, st, gait_out, gait_control)
+            gs.estimate[i] = contact[i]
+    gait_step(gs, gait_params, p.gait_dt, use_detection)
     n_early, n_late, step, any_planted = _contact_events(
-        control,
-        det_flags[0],
-        det_flags[1],
-        det_flags[2],
-        early_prev,
-        late_prev,
-        planted_prev,
-        prev_swing,
-        foot_world,
+        gs.control,
+        contact,
+        early,
+        late,
+        b.early_prev,
+        b.late_prev,
+        b.planted_prev,
+        b.prev_swing,
+        b.foot_world,
         plane,
-        foot_radius,
-        step_height,
-        touchdown,
-        liftoff,
+        p.foot_radius,
+        p.step_detect_height,
+        b.touchdown,
+        b.liftoff,
     )
     return 0, n_early, n_late, step, any_planted
 

@@ -1,17 +1,24 @@
-"""Whether the numba kernels of the tick are compiled and cached on this machine yet.
+"""Whether the numba kernels that a run compiles are compiled and cached on this machine yet.
 
 The kernels use numba's on-disk cache (``cache=True``): the first run after an install
-(or a change to a kernel) compiles them, about half a minute, and every later process
-loads them in milliseconds. ``cold_kernels()`` names those without a cache entry, so that
-runs can say that they are compiling and warm up before they time anything.
+(or a change to a kernel's source file) compiles them, about half a minute, and every later
+process loads them in milliseconds. ``cold_kernels(config)`` names those that the run of
+``config`` compiles at its first tick and that have no fresh cache entry, so that a run says
+that it is compiling (and warms up before it times anything) only when it is.
+
+A kernel called from another compiled kernel is compiled, and cached, with its caller.
+Kernels that only some runs reach are listed apart: the convex MPC's own QP solver (not used
+by the balance QP or the OSQP backend). The support polygon's kernel
+(``controllers.support_polygon``) compiles when a standing manoeuvre begins, after the
+warm-up, so it is not listed: the notice speaks only of what the warm-up compiles.
 """
 
 from __future__ import annotations
 
 import importlib
-import os
 
-#: (module, kernel) of a representative set: one per compiled module of the tick.
+#: (module, kernel) that every run compiles at its first tick: one per compiled module of
+#: the tick.
 KERNELS = (
     ("cheetah3_gym.plant.actuators", "leg_kernel"),
     ("cheetah3_gym.plant.simulator", "_physics_steps"),
@@ -20,23 +27,33 @@ KERNELS = (
     ("cheetah3_gym.controllers.contact", "_forces_kernel"),
     ("cheetah3_gym.controllers.swing", "leg_commands_kernel"),
     ("cheetah3_gym.controllers.swing", "leg_dynamics_kernel"),
-    ("cheetah3_gym.controllers.convex_mpc", "_plan_active_set"),
     ("cheetah3_gym.controllers.locomotion", "_feet_in_world"),
     ("cheetah3_gym.controllers.locomotion", "_sense_kernel"),
     ("cheetah3_gym.controllers.locomotion", "_contact_kernel"),
     ("cheetah3_gym.controllers.swing", "tick_commands_kernel"),
     ("cheetah3_gym.controllers.command", "_update_kernel"),
-    ("cheetah3_gym.controllers.support_polygon", "_polygon_kernel"),
 )
 
+#: (module, kernel) of the convex MPC's dense active-set QP solver: compiled by runs of
+#: ``controller="mpc"`` with ``MPCConfig.solver == "active_set"`` (the default).
+ACTIVE_SET_KERNELS = (("cheetah3_gym.controllers.qp.active_set", "solve_scaled"),)
 
-def cold_kernels() -> list[str]:
-    """``module.kernel`` names of ``KERNELS`` that have no on-disk cache index yet."""
+
+def run_kernels(config=None) -> tuple[tuple[str, str], ...]:
+    """(module, kernel) that a run of ``config`` (a ``LocomotionConfig``; None: the default
+    run, the MPC trot) compiles at its first tick."""
+    controller = "mpc" if config is None else config.controller
+    solver = "active_set" if config is None else config.mpc.solver
+    return KERNELS + (ACTIVE_SET_KERNELS if controller == "mpc" and solver == "active_set" else ())
+
+
+def cold_kernels(config=None) -> list[str]:
+    """``module.kernel`` names of :func:`run_kernels` ``(config)`` without a fresh on-disk
+    cache entry (none, or one for an older source file or another numba version)."""
     cold = []
-    for module, name in KERNELS:
+    for module, name in run_kernels(config):
         fn = getattr(importlib.import_module(module), name, None)
         cache_file = getattr(getattr(fn, "_cache", None), "_cache_file", None)
-        path = getattr(cache_file, "_index_path", None)
-        if path is None or not os.path.exists(path):
+        if cache_file is None or not cache_file._load_index():
             cold.append(f"{module}.{name}")
     return cold

@@ -121,11 +121,11 @@ def test_schedule_only_gaits_is_checked_and_switches_the_detector():
     with pytest.raises(ValueError, match="schedule_only_gaits"):
         LocomotionConfig(schedule_only_gaits=["bound"])
     ctrl = LocomotionController(LocomotionConfig(gait="trot"))
-    assert ctrl._use_events() and ctrl.contact._cfg[15] == 1.0
+    assert ctrl._use_events() and ctrl.contact.enabled
     ctrl._set_gait("bound")
-    assert not ctrl._use_events() and ctrl.contact._cfg[15] == 0.0
+    assert not ctrl._use_events() and not ctrl.contact.enabled
     ctrl._set_gait("trot")
-    assert ctrl._use_events() and ctrl.contact._cfg[15] == 1.0
+    assert ctrl._use_events() and ctrl.contact.enabled
     off = LocomotionController(LocomotionConfig(gait="trot", contact_detection=False))
     off._set_gait("trot")
-    assert off.contact._cfg[15] == 0.0  # built off, stays off
+    assert not off.contact.enabled  # built off, stays off

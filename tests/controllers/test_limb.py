@@ -139,7 +139,7 @@ def test_a_gait_switch_waits_for_the_limb_motion():
             stack.start_limb_motion(LimbMotion("HL", FIG6C_WAYPOINTS, FIG6C_DURATIONS))
         with pytest.raises(ValueError, match=r"gait = 'trot': a limb motion of leg FR is running"):
             stack._set_gait("trot")
-        assert stack.contact._cfg[15] == 0.0  # contact events are off during the manoeuvre
+        assert not stack.contact.enabled  # contact events are off during the manoeuvre
     finally:
         env.close()
 
