@@ -1,13 +1,14 @@
-"""Per-stage cost of one 1 kHz tick of the full MPC trot stack, µs per tick.
+"""Per-stage cost of one 1 kHz tick of the full trot stack (MPC or balance QP), µs per tick.
 
 Runs the blind stack (Kalman estimator, contact detection, sensor noise on) trotting at
-1.0 m/s and times each stage by wrapping it with a timer; ``controller glue`` and
-``simulator glue`` are what the tick costs outside the named stages. The wrappers add
+1.0 m/s (MPC) or 0.5 m/s (balance QP, as in bench_stack.py) and times each stage by wrapping
+it with a timer; ``controller glue`` and ``simulator glue`` are what the tick costs outside
+the named stages. The wrappers add
 their own cost (printed as ``timer overhead`` per call, included in the stage times); the
 unwrapped tick is timed in a separate run of the same motion and printed as the total.
 Stages that the code does not have are left out.
 
-    python benchmarks/bench_stages.py [--seconds 3] [--repeats 3]
+    python benchmarks/bench_stages.py [--seconds 3] [--repeats 3] [--controller mpc|qp]
 """
 
 from __future__ import annotations
@@ -79,15 +80,20 @@ def _controller_stages(ctrl):
         (ctrl.command_filter, "trajectory", "MPC reference trajectory"),
         (ctrl.gait, "contact_table", "MPC contact table"),
         (ctrl, "_solve_mpc", "MPC solve (30 Hz)"),
+        (getattr(ctrl, "_polygon", None), "update", "support polygon (eq. 10-15)"),
+        (ctrl.balance, "compute_trusted", "balance QP (eq. 2-4, OSQP)"),
         (getattr(ctrl, "dyn", None), "update", "leg dynamics (eq. 7: M, C qd + G, Lambda)"),
         (locmod, "leg_commands_kernel", "swing + leg commands kernel"),
         (locmod, "tick_commands_kernel", "forces + leg dynamics (eq. 7) + swing + leg commands, compiled"),
     ]
 
 
-def _run(seconds, timed, seed=0):
+SPEEDS = {"mpc": 1.0, "qp": 0.5}
+
+
+def _run(seconds, timed, controller="mpc", seed=0):
     sim = Simulator()
-    ctrl = LocomotionController(LocomotionConfig(controller="mpc", gait="trot"))
+    ctrl = LocomotionController(LocomotionConfig(controller=controller, gait="trot"))
     reading = sim.reset(seed=seed)
     ctrl.reset(reading)
     timer = _Timer()
@@ -107,9 +113,9 @@ def _run(seconds, timed, seed=0):
     t_ctrl = t_sim = 0.0
     boundary = hasattr(locmod, "StackCommand")
     if boundary:
-        command = locmod.StackCommand(1.0)
+        command = locmod.StackCommand(SPEEDS[controller])
     else:  # the controller before its one boundary (for a before/after table)
-        ctrl.set_command(1.0)
+        ctrl.set_command(SPEEDS[controller])
     for _ in range(n):
         t0 = _perf()
         leg = ctrl.step(reading, command).command if boundary else ctrl.step(reading)
@@ -141,12 +147,13 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--seconds", type=float, default=3.0)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--controller", choices=sorted(SPEEDS), default="mpc")
     args = ap.parse_args()
-    _run(0.3, False)  # compile / warm up
+    _run(0.3, False, args.controller)  # compile / warm up
     stages, totals = [], []
     for _ in range(args.repeats):
-        stages.append(_run(args.seconds, True))
-        _, c, s = _run(args.seconds, False)
+        stages.append(_run(args.seconds, True, args.controller))
+        _, c, s = _run(args.seconds, False, args.controller)
         totals.append((c, s))
     over = _overhead_us()
     sim_labels = (
@@ -155,12 +162,14 @@ def main() -> None:
         "sensors",
         "divergence check",
         "leg kernel + mj_step, compiled (4-5 per tick)",
+        "sensors + divergence check, compiled",
     )
     labels = list(stages[0][0])
     ctrl_tot = np.array([t[0] for t in totals])
     sim_tot = np.array([t[1] for t in totals])
     print(
-        f"per-stage cost of one tick, MPC trot 1.0 m/s, {args.seconds:g} s x {args.repeats} repeats "
+        f"per-stage cost of one tick, {args.controller.upper()} trot {SPEEDS[args.controller]:.1f} m/s, "
+        f"{args.seconds:g} s x {args.repeats} repeats "
         f"(mean ± std, µs per tick; timer overhead {over:.2f} µs per wrapped call)"
     )
     for group, total_arr, own in (

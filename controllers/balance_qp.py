@@ -32,11 +32,12 @@ Eq. (4), the QP over ``F ∈ R¹²``::
     s.t. |f_x|, |f_y| ≤ μ f_z,  f_min ≤ f_z ≤ f_max    (scheduled-contact feet)
          f = 0                                         (swing feet)
 
-In OSQP's form ``½ Fᵀ P F + qᵀ F`` this is ``P = 2 (Aᵀ S A + (α + β) I)`` and
-``q = −2 (Aᵀ S b_d + β F*_prev)``. The problem is built once with a dense, explicit
-upper-triangular pattern for ``P`` (78 entries, exact zeros kept) and a constant constraint
-matrix (12 bound rows and 16 friction-pyramid rows); each call updates ``Px`` and ``q``, and
-``l``/``u`` only when the contact pattern changes, and warm-starts from the last solution.
+In the form ``½ Fᵀ P F + qᵀ F`` this is ``P = 2 (Aᵀ S A + (α + β) I)`` and
+``q = −2 (Aᵀ S b_d + β F*_prev)``. This module is the formulation (eq. 1–4 and the
+projection below); the backend ``controllers.qp.osqp_balance`` solves it with OSQP: the
+problem built once (12 bound rows and 16 friction-pyramid rows), ``Px`` and ``q`` updated in
+place every call, ``l``/``u`` only when the contact pattern changes, warm-started from the
+last solution.
 
 Choice of β (the paper requires β > 0 and gives no value; the MIT code leaves the term out):
 the tracked wrench channels have weights ``S_k σ²`` (σ a singular value of ``A``) of about
@@ -64,9 +65,8 @@ evenly over the stance feet", projected onto the constraints; the solver is warm
 them next time. Bad input (wrong shape, NaN/inf) raises ``ValueError``.
 
 Implementation: the assembly of ``A``, ``Px``, ``q`` and the projection are small numba
-kernels; OSQP's extension object is called directly (saving ≈ 10 µs of Python bookkeeping in
-the ``osqp.OSQP`` wrapper per call), with the public API as a fallback. ρ adaptation runs on a
-fixed iteration interval, so equal inputs give bitwise-equal forces. Measured on this
+kernels; the backend calls OSQP's extension object directly and adapts ρ on a fixed
+iteration interval, so equal inputs give bitwise-equal forces. Measured on this
 project's 2-core machine (OPENBLAS_NUM_THREADS=1): update + solve + projection ≈ 22–26 µs
 median (p99 ≈ 50–60 µs), ``compute`` (eq. 2–4 with input checks) ≈ 32–36 µs median.
 """
@@ -78,10 +78,9 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-import osqp
-import scipy.sparse as sp
 from numba import njit
 
+from cheetah3_gym.controllers.qp.osqp_balance import OSQPBalance
 from cheetah3_gym.plant.params import GRAVITY, Cheetah3Params
 from cheetah3_gym.plant.rotations import skew_unchecked
 
@@ -94,8 +93,6 @@ __all__ = [
     "skew",
     "wrench_matrix",
 ]
-
-_INF = 1e30  # OSQP_INFTY: OSQP treats bounds beyond this as infinite.
 
 
 # --------------------------------------------------------------------------------------------
@@ -503,16 +500,15 @@ def _wrench_kernel(acc, R, mass, g, I_body, out):
 # Controller
 # --------------------------------------------------------------------------------------------
 
-_SOLVED = (int(osqp.SolverStatus.OSQP_SOLVED), int(osqp.SolverStatus.OSQP_SOLVED_INACCURATE))
 _PD_NAMES = ("p_c", "v_c", "R", "omega_world", "p_c_des", "v_c_des", "R_des", "omega_des")
 
 
 class BalanceController:
     """Balance controller of paper Sec. III-C: PD on the body (eq. 2) and the QP (eq. 3–4).
 
-    One instance holds one OSQP problem (12 variables, 28 constraints) built once; every
-    ``solve`` updates ``Px`` and ``q`` in place (``l``, ``u`` when the contact pattern
-    changes) and warm-starts from the previous solution. Not thread-safe.
+    One instance holds one QP backend (``controllers.qp.osqp_balance.OSQPBalance``: one OSQP
+    problem of 12 variables and 28 constraints, updated in place and warm-started every
+    ``solve``). Not thread-safe.
     """
 
     def __init__(self, config: BalanceConfig = BalanceConfig(), params: Cheetah3Params | None = None):
@@ -539,69 +535,19 @@ class BalanceController:
         self._q = np.zeros(12)
         self._b = np.zeros(6)
         self._f_prev = np.zeros(12)
-        self._y_zero = np.zeros(28)
 
-        # P: dense upper triangle in CSC order (column j holds rows 0..j), 78 explicit entries.
-        p_rows = np.concatenate([np.arange(j + 1) for j in range(12)])
-        p_indptr = np.concatenate([[0], np.cumsum(np.arange(1, 13))])
-        P0 = sp.csc_matrix((np.ones(78), p_rows, p_indptr), shape=(12, 12))
-
-        # Constraints: rows 0..11 bound each force component; rows 12..27 the pyramid
-        # (fx − μ fz ≤ 0, fx + μ fz ≥ 0, fy − μ fz ≤ 0, fy + μ fz ≥ 0 for each foot).
-        mu = self._mu
-        Cd = np.zeros((28, 12))
-        Cd[:12, :12] = np.eye(12)
-        for i in range(4):
-            r0, x, y, z = 12 + 4 * i, 3 * i, 3 * i + 1, 3 * i + 2
-            Cd[r0, x], Cd[r0, z] = 1.0, -mu
-            Cd[r0 + 1, x], Cd[r0 + 1, z] = 1.0, mu
-            Cd[r0 + 2, y], Cd[r0 + 2, z] = 1.0, -mu
-            Cd[r0 + 3, y], Cd[r0 + 3, z] = 1.0, mu
-        self.constraint_matrix = Cd
-        """(28, 12) the constant constraint matrix C (dense copy, for checks)."""
-        # Bounds for each of the 16 contact patterns (bit i = foot i in stance); swing feet
-        # get 0 ≤ f ≤ 0 on all three components.
-        self._bounds: list[tuple[np.ndarray, np.ndarray]] = []
-        self._stance: list[np.ndarray] = []
-        for mask in range(16):
-            lo, hi = np.zeros(28), np.zeros(28)
-            for i in range(4):
-                r0 = 12 + 4 * i
-                lo[r0 : r0 + 4] = (-_INF, 0.0, -_INF, 0.0)
-                hi[r0 : r0 + 4] = (0.0, _INF, 0.0, _INF)
-                if mask >> i & 1:
-                    lo[3 * i : 3 * i + 3] = (-_INF, -_INF, c.f_min)
-                    hi[3 * i : 3 * i + 3] = (_INF, _INF, c.f_max)
-            self._bounds.append((lo, hi))
-            self._stance.append(np.array([bool(mask >> i & 1) for i in range(4)]))
-
-        settings = dict(
-            verbose=False,
-            polishing=False,
-            warm_starting=True,
-            eps_abs=float(c.eps_abs),
-            eps_rel=float(c.eps_rel),
-            max_iter=int(c.max_iter),
-            check_termination=int(c.check_termination),
-            # A fixed ρ-adaptation interval keeps results deterministic (OSQP's
-            # default, 0, adapts on a wall-clock schedule).
-            adaptive_rho_interval=5 * int(c.check_termination),
+        # Stance flags of each of the 16 contact patterns (bit i = foot i in stance).
+        self._stance = [np.array([bool(mask >> i & 1) for i in range(4)]) for mask in range(16)]
+        self.backend = OSQPBalance(
+            mu=self._mu,
+            f_min=c.f_min,
+            f_max=c.f_max,
+            eps_abs=c.eps_abs,
+            eps_rel=c.eps_rel,
+            max_iter=c.max_iter,
+            check_termination=c.check_termination,
         )
-        self._osqp = osqp.OSQP()
-        lo, hi = self._bounds[0]
-        self._osqp.setup(P0, np.zeros(12), sp.csc_matrix(Cd), lo, hi, **settings)
-        self._mask = 0
-        # The extension object behind osqp.OSQP: calling it directly saves ≈ 10 µs per tick of
-        # Python bookkeeping in the wrapper (namespace building, derivative caches). Fall back
-        # to the public API if a future osqp release hides it.
-        raw = getattr(self._osqp, "_solver", None)
-        self._raw = (
-            raw
-            if all(
-                hasattr(raw, a) for a in ("update_data_vec", "update_data_mat", "solve", "info", "solution")
-            )
-            else None
-        )
+        """The QP backend (``controllers.qp.osqp_balance``)."""
 
     # ---- eq. (2) -------------------------------------------------------------------------
     def desired_dynamics(
@@ -674,11 +620,12 @@ class BalanceController:
         if code:
             name, val = ("r_feet", r) if code == 1 else ("b_d", b)
             raise ValueError(f"{name} = {val!r}: expected finite values (no NaN or inf)")
-        x, ok, status, iterations = self._run_osqp(mask)
+        res = self.backend.solve(self._Px, self._q, mask)
+        ok = res.found
         forces = np.empty((4, 3))
         residual = np.empty(6)
         _finish(
-            x if ok else self._q,
+            res.x if ok else self._q,
             ok,
             self._stance[mask],
             self._mu,
@@ -691,59 +638,16 @@ class BalanceController:
             residual,
         )
         if not ok:
-            try:  # restart the solver from the fallback next time
-                self._osqp.warm_start(x=self._f_prev.copy(), y=self._y_zero)
-            except Exception:  # pragma: no cover - defensive
-                pass
+            self.backend.restart(self._f_prev)  # from the fallback next time
         return BalanceSolution(
             forces=forces,
             success=ok,
-            status=status,
+            status=res.status,
             solve_time_s=time.perf_counter() - t0,
             wrench_residual=residual,
             wrench_des=b.copy(),
-            iterations=iterations,
+            iterations=res.iterations,
         )
-
-    def _run_osqp(self, mask: int):
-        """Update and solve; never raises. Returns (x, ok, status, iterations)."""
-        try:
-            raw = self._raw
-            if raw is not None:
-                if mask != self._mask:
-                    lo, hi = self._bounds[mask]
-                    raw.update_data_vec(q=self._q, l=lo, u=hi)
-                else:
-                    raw.update_data_vec(q=self._q, l=None, u=None)
-                raw.update_data_mat(P_x=self._Px, P_i=None, A_x=None, A_i=None)
-                self._mask = mask
-                raw.solve()
-                info = raw.info
-                status_val, status, iterations = int(info.status_val), str(info.status), int(info.iter)
-                x = raw.solution.x
-            else:
-                if mask != self._mask:
-                    lo, hi = self._bounds[mask]
-                    self._osqp.update(q=self._q, l=lo, u=hi, Px=self._Px)
-                else:
-                    self._osqp.update(q=self._q, Px=self._Px)
-                self._mask = mask
-                res = self._osqp.solve(raise_error=False)
-                status_val, status, iterations = (
-                    int(res.info.status_val),
-                    str(res.info.status),
-                    int(res.info.iter),
-                )
-                x = res.x
-            if status_val not in _SOLVED:
-                return None, False, status, iterations
-            x = np.asarray(x, dtype=float)
-            if x.shape != (12,) or not _all_finite(x):
-                return None, False, f"{status} (non-finite solution)", iterations
-            return x, True, status, iterations
-        except Exception as exc:  # numerical trouble must never raise inside an episode
-            self._mask = -1  # force a bounds update next time
-            return None, False, f"solver error: {type(exc).__name__}: {exc}", 0
 
     def compute(
         self, p_c, v_c, R, omega_world, p_c_des, v_c_des, R_des, omega_des, r_feet, contacts, acc_ff=None
@@ -787,7 +691,7 @@ class BalanceController:
     def reset(self) -> None:
         """Forget the previous solution (the β term's F_prev and the warm start)."""
         self._f_prev[:] = 0.0
-        self._osqp.warm_start(x=np.zeros(12), y=np.zeros(28))
+        self.backend.reset()
 
     @property
     def previous_forces(self) -> np.ndarray:

@@ -55,13 +55,14 @@ products (no 130 × 60 matrices are formed). ``ConvexMPC.condensed_dynamics`` bu
 stacked matrices (x = A_qp x0 + B_qp U) from ``discrete_dynamics`` for reference; a test holds
 the two equal.
 
-The QP (n = 3 × number of stance foot-steps; 60 for a 10-step trot) is solved by default with
-a dense dual active-set method (Goldfarb and Idnani, Math. Programming 27, 1983; the algorithm
-of the ``quadprog`` package), compiled with numba. It starts from the unconstrained optimum,
-which is often feasible in steady gaits, and returns the exact optimum (no tolerance), in
-about 0.03 ms for a trot here (benchmarks/bench_mpc.py). OSQP is the alternative backend
-(``MPCConfig(solver="osqp")``): one solver cached per problem size, updated and warm-started
-from the previous plan shifted by one step; about 0.25 ms, dominated by its refactorisation.
+This module is the formulation: the model, the linearisation and the condensed QP
+(``ConvexMPC.condensed_qp``, a ``controllers.qp.PyramidQP``, n = 3 × number of stance
+foot-steps; 60 for a 10-step trot). A backend of ``controllers.qp`` solves it: by default
+the dense dual active-set method of ``controllers.qp.active_set`` (Goldfarb and Idnani
+1983, numba; the exact optimum, about 0.03 ms for a trot here, benchmarks/bench_mpc.py), or
+OSQP (``MPCConfig(solver="osqp")``, ``controllers.qp.osqp_mpc``: one solver cached per
+problem size, warm-started from the previous plan shifted by one step; about 0.25 ms). A
+failed solve's iterate is made admissible here (``ConvexMPC.solve``).
 
 Linearisation attitudes: ``yaw_linearization="reference"`` (default) linearises step k about
 the reference attitude at its start (Θ_0 = attitude of x0, Θ_k = x_ref[k-1]), which predicts
@@ -82,11 +83,11 @@ import time
 from dataclasses import dataclass, fields
 
 import numpy as np
-import osqp
-import scipy.sparse as sp
 from numba import njit
 
-from cheetah3_gym.controllers.linalg import cholesky_lower
+from cheetah3_gym.controllers.qp import PyramidQP, QPResult, scatter_blocks
+from cheetah3_gym.controllers.qp.active_set import ActiveSetQP
+from cheetah3_gym.controllers.qp.osqp_mpc import OSQPCondensed
 from cheetah3_gym.plant.params import GRAVITY, Cheetah3Params
 from cheetah3_gym.plant.rotations import skew_unchecked
 
@@ -96,24 +97,12 @@ REF_DIM = 12
 """Tracked states (the gravity state is not tracked)."""
 N_FEET = 4
 
-# Status codes shared by the numba kernels.
-_OK = 0
-_MAX_ITER = 1
-_INFEASIBLE = 2
-_NOT_PD = 3
+# Codes of ``_check_inputs``.
 _BAD_X0 = -1
 _BAD_XREF = -2
 _BAD_RFEET = -3
 _BAD_CONTACTS = -4
 
-_STATUS_TEXT = {
-    _OK: "solved",
-    _MAX_ITER: "maximum iterations reached",
-    _INFEASIBLE: "primal infeasible",
-    _NOT_PD: "Hessian not positive definite",
-}
-
-_OSQP_SOLVED = int(osqp.SolverStatus.OSQP_SOLVED)
 _YAW_MODES = ("reference", "initial")
 _SOLVERS = ("active_set", "osqp")
 
@@ -160,8 +149,10 @@ class MPCConfig:
     """Linearise each step about the roll and pitch of its attitude as well as the yaw (our
     choice; module docstring). ``False``: the MPC paper's small-angle model (Rz(ψ) only)."""
     solver: str = "active_set"
-    """``"active_set"``: dense Goldfarb–Idnani dual active-set QP in numba (exact optimum; the
-    fastest here, see benchmarks/bench_mpc.py). ``"osqp"``: OSQP 1.x with cached solvers."""
+    """The QP backend: ``"active_set"``, the dense Goldfarb–Idnani dual active-set method in
+    numba (``controllers.qp.active_set``; exact optimum, the fastest here, see
+    benchmarks/bench_mpc.py), or ``"osqp"``, OSQP 1.x with cached solvers
+    (``controllers.qp.osqp_mpc``)."""
     max_iter: int = 4000
     """Iteration cap: OSQP ADMM iterations (OSQP's default), or active-set changes (a regular
     MPC QP takes 0–40; the cap only stops runaways)."""
@@ -536,260 +527,6 @@ def _build_qp(x0, x_ref, r_feet, contacts, reference_mode, roll_pitch, prm):
 
 
 @njit(cache=True)
-def _constraint(t, mu, f_min, f_max):
-    """Normal (n0, n1, n2) and offset c of constraint type t of a block: nᵀ f + c >= 0."""
-    if t == 0:
-        return 0.0, 0.0, 1.0, -f_min
-    if t == 1:
-        return 0.0, 0.0, -1.0, f_max
-    if t == 2:
-        return -1.0, 0.0, mu, 0.0
-    if t == 3:
-        return 1.0, 0.0, mu, 0.0
-    if t == 4:
-        return 0.0, -1.0, mu, 0.0
-    return 0.0, 1.0, mu, 0.0
-
-
-@njit(cache=True)
-def _slacks(x, nb, mu, f_min, f_max, s):
-    """s[6b + t] = nᵀ f_b + c for every constraint; returns the most negative value."""
-    worst = 0.0
-    for b in range(nb):
-        fx = x[3 * b]
-        fy = x[3 * b + 1]
-        fz = x[3 * b + 2]
-        mfz = mu * fz
-        v0 = fz - f_min
-        v1 = f_max - fz
-        v2 = mfz - fx
-        v3 = mfz + fx
-        v4 = mfz - fy
-        v5 = mfz + fy
-        s[6 * b] = v0
-        s[6 * b + 1] = v1
-        s[6 * b + 2] = v2
-        s[6 * b + 3] = v3
-        s[6 * b + 4] = v4
-        s[6 * b + 5] = v5
-        worst = min(worst, v0, v1, v2, v3, v4, v5)
-    return worst
-
-
-@njit(cache=True)
-def _delete_constraint(R, Jt, A, u, n, iq, drop):
-    """Drop active constraint ``drop`` and restore R's triangularity (Givens). Returns new iq."""
-    qq = -1
-    for i in range(iq):
-        if A[i] == drop:
-            qq = i
-            break
-    for i in range(qq, iq - 1):
-        A[i] = A[i + 1]
-        u[i] = u[i + 1]
-        for j in range(n):
-            R[j, i] = R[j, i + 1]
-    A[iq - 1] = A[iq]
-    u[iq - 1] = u[iq]
-    A[iq] = 0
-    u[iq] = 0.0
-    for j in range(iq):
-        R[j, iq - 1] = 0.0
-    iq -= 1
-    if iq == 0:
-        return iq
-    for j in range(qq, iq):
-        cc = R[j, j]
-        ss = R[j + 1, j]
-        h = math.hypot(cc, ss)
-        if h == 0.0:
-            continue
-        cc /= h
-        ss /= h
-        R[j + 1, j] = 0.0
-        if cc < 0.0:
-            R[j, j] = -h
-            cc = -cc
-            ss = -ss
-        else:
-            R[j, j] = h
-        xny = ss / (1.0 + cc)
-        for k in range(j + 1, iq):
-            t1 = R[j, k]
-            t2 = R[j + 1, k]
-            R[j, k] = t1 * cc + t2 * ss
-            R[j + 1, k] = xny * (t1 + R[j, k]) - t2
-        for k in range(n):
-            t1 = Jt[j, k]
-            t2 = Jt[j + 1, k]
-            Jt[j, k] = t1 * cc + t2 * ss
-            Jt[j + 1, k] = xny * (Jt[j, k] + t1) - t2
-    return iq
-
-
-@njit(cache=True)
-def _active_set_qp(H, g, mu, f_min, f_max, max_iter, x):
-    """Goldfarb–Idnani dual active-set solve of min ½ xᵀHx + gᵀx s.t. the stance-foot
-    constraints of eq. (5) (friction pyramid and normal-force bounds, 6 rows per block).
-
-    H must be positive definite. Writes the optimum into ``x``; returns (status, changes).
-    The code follows Goldfarb & Idnani (1983) in the form of Di Gaspero's QuadProg++, with the
-    sparsity of the constraints (3 nonzeros each) exploited and a scale-free test for linearly
-    dependent constraints.
-    """
-    n = H.shape[0]
-    nb = n // 3
-    m = 6 * nb
-    tol = 1e-9 * max(1.0, f_max)
-
-    # Cholesky H = L Lᵀ.
-    L = np.zeros((n, n))
-    if not cholesky_lower(H, L, n):
-        return _NOT_PD, 0
-    # Unconstrained optimum x = −H⁻¹ g.
-    y = np.empty(n)
-    for i in range(n):
-        s = -g[i]
-        for k in range(i):
-            s -= L[i, k] * y[k]
-        y[i] = s / L[i, i]
-    for i in range(n - 1, -1, -1):
-        s = y[i]
-        for k in range(i + 1, n):
-            s -= L[k, i] * x[k]
-        x[i] = s / L[i, i]
-    slack = np.empty(m)
-    if _slacks(x, nb, mu, f_min, f_max, slack) >= -tol:
-        return _OK, 0
-
-    # Jt = Jᵀ = L⁻¹ (rows of Jt are the columns of J = L⁻ᵀ).
-    Jt = np.zeros((n, n))
-    for i in range(n):
-        inv = 1.0 / L[i, i]
-        for k in range(i):
-            lik = L[i, k]
-            if lik != 0.0:
-                for jj in range(k + 1):
-                    Jt[i, jj] -= lik * Jt[k, jj]
-        Jt[i, i] = 1.0
-        for jj in range(i + 1):
-            Jt[i, jj] *= inv
-
-    R = np.zeros((n, n))
-    d = np.empty(n)
-    z = np.empty(n)
-    r = np.empty(n + 1)
-    u = np.zeros(n + 1)
-    A = np.zeros(n + 1, np.int64)
-    active = np.zeros(m, np.bool_)
-    iq = 0
-    changes = 0
-
-    while True:
-        # Step 1: choose the most violated constraint.
-        _slacks(x, nb, mu, f_min, f_max, slack)
-        ip = -1
-        worst = -tol
-        for i in range(m):
-            if not active[i] and slack[i] < worst:
-                worst = slack[i]
-                ip = i
-        if ip < 0:
-            return _OK, changes
-        blk = ip // 6
-        o = 3 * blk
-        n0, n1, n2, _c = _constraint(ip % 6, mu, f_min, f_max)
-        u[iq] = 0.0
-        A[iq] = ip
-        # Step 2: step directions, until ip is added.
-        while True:
-            if changes >= max_iter:
-                return _MAX_ITER, changes
-            # d = Jᵀ n_p
-            dn2 = 0.0
-            for k in range(n):
-                dk = Jt[k, o] * n0 + Jt[k, o + 1] * n1 + Jt[k, o + 2] * n2
-                d[k] = dk
-                dn2 += dk * dk
-            # z = J₂ d₂ (primal direction), r = R⁻¹ d₁ (negative dual direction)
-            for i in range(n):
-                z[i] = 0.0
-            zn = 0.0
-            for k in range(iq, n):
-                dk = d[k]
-                zn += dk * dk
-                if dk != 0.0:
-                    for i in range(n):
-                        z[i] += dk * Jt[k, i]
-            for i in range(iq - 1, -1, -1):
-                s = d[i]
-                for jj in range(i + 1, iq):
-                    s -= R[i, jj] * r[jj]
-                r[i] = s / R[i, i]
-            # Step lengths: t1 keeps the duals >= 0, t2 makes ip active.
-            t1 = math.inf
-            l_drop = -1
-            for k in range(iq):
-                if r[k] > 0.0:
-                    ratio = u[k] / r[k]
-                    if ratio < t1:
-                        t1 = ratio
-                        l_drop = A[k]
-            t2 = math.inf
-            if zn > 1e-12 * dn2:
-                # zᵀ n_p = |d₂|² (= zn) > 0
-                t2 = -slack[ip] / zn
-                if t2 < 0.0:
-                    t2 = math.inf
-            t = min(t1, t2)
-            if t == math.inf:
-                return _INFEASIBLE, changes
-            changes += 1
-            for k in range(iq):
-                u[k] -= t * r[k]
-            u[iq] += t
-            if t2 == math.inf:
-                # Dual step only: drop l_drop.
-                active[l_drop] = False
-                iq = _delete_constraint(R, Jt, A, u, n, iq, l_drop)
-                continue
-            for i in range(n):
-                x[i] += t * z[i]
-            if t2 <= t1:
-                # Full step: add ip (Givens rotations zero d[iq+1:], applied to J).
-                for jj in range(n - 1, iq, -1):
-                    cc = d[jj - 1]
-                    ss = d[jj]
-                    h = math.hypot(cc, ss)
-                    if h == 0.0:
-                        continue
-                    d[jj] = 0.0
-                    ss /= h
-                    cc /= h
-                    if cc < 0.0:
-                        cc = -cc
-                        ss = -ss
-                        d[jj - 1] = -h
-                    else:
-                        d[jj - 1] = h
-                    xny = ss / (1.0 + cc)
-                    for k in range(n):
-                        a1 = Jt[jj - 1, k]
-                        a2 = Jt[jj, k]
-                        Jt[jj - 1, k] = a1 * cc + a2 * ss
-                        Jt[jj, k] = xny * (a1 + Jt[jj - 1, k]) - a2
-                iq += 1
-                for i in range(iq):
-                    R[i, iq - 1] = d[i]
-                active[ip] = True
-                break
-            # Partial step: drop l_drop, recompute the slack of ip and try again.
-            active[l_drop] = False
-            iq = _delete_constraint(R, Jt, A, u, n, iq, l_drop)
-            slack[ip] = n0 * x[o] + n1 * x[o + 1] + n2 * x[o + 2] + _c
-
-
-@njit(cache=True)
 def _fallback(x, blk_step, contacts, mu, f_min, f_max, weight):
     """Make a failed iterate admissible: non-finite → equal share of the weight; fz clipped to
     [f_min, f_max], fx and fy to the friction pyramid."""
@@ -812,79 +549,6 @@ def _fallback(x, blk_step, contacts, mu, f_min, f_max, weight):
         x[3 * b] = min(max(x[3 * b], -lim), lim)
         x[3 * b + 1] = min(max(x[3 * b + 1], -lim), lim)
         x[3 * b + 2] = fz
-
-
-@njit(cache=True)
-def _scatter(x, blk_step, blk_foot, plan):
-    plan[:] = 0.0
-    for b in range(blk_step.shape[0]):
-        k = blk_step[b]
-        f = blk_foot[b]
-        plan[k, f, 0] = x[3 * b]
-        plan[k, f, 1] = x[3 * b + 1]
-        plan[k, f, 2] = x[3 * b + 2]
-
-
-@njit(cache=True)
-def _scatter_y(y, blk_step, blk_foot, out):
-    for b in range(blk_step.shape[0]):
-        for r in range(5):
-            out[blk_step[b], blk_foot[b], r] = y[5 * b + r]
-
-
-@njit(cache=True)
-def _shift_guess(prev_plan, prev_y, prev_contacts, blk_step, blk_foot, contacts, weight, x, y):
-    """OSQP warm start: the previous plan and duals shifted by one step; a foot-step without a
-    predecessor gets an equal share of the weight and zero duals."""
-    N = contacts.shape[0]
-    for b in range(blk_step.shape[0]):
-        k = blk_step[b]
-        f = blk_foot[b]
-        if k + 1 < N and prev_contacts[k + 1, f] != 0.0:
-            for r in range(3):
-                x[3 * b + r] = prev_plan[k + 1, f, r]
-            for r in range(5):
-                y[5 * b + r] = prev_y[k + 1, f, r]
-        else:
-            cnt = 0.0
-            for ff in range(N_FEET):
-                cnt += contacts[k, ff]
-            x[3 * b] = 0.0
-            x[3 * b + 1] = 0.0
-            x[3 * b + 2] = weight / cnt
-            for r in range(5):
-                y[5 * b + r] = 0.0
-
-
-@njit(cache=True)
-def _plan_active_set(
-    x0, x_ref, r_feet, contacts, reference_mode, roll_pitch, prm, mu, f_min, f_max, max_iter, plan
-):
-    """Build (eq. 5) and solve with the active-set method; writes ``plan`` (N, 4, 3).
-    Returns (status, changes, n_variables); a negative status names a bad input."""
-    code = _check_inputs(x0, x_ref, r_feet, contacts)
-    if code != 0:
-        return code, 0, 0
-    H, g, blk_step, blk_foot = _build_qp(x0, x_ref, r_feet, contacts, reference_mode, roll_pitch, prm)
-    n = g.shape[0]
-    if n == 0:
-        plan[:] = 0.0
-        return _OK, 0, 0
-    # Scale the objective to a unit mean diagonal (no effect on the optimum).
-    tr = 0.0
-    for i in range(n):
-        tr += H[i, i]
-    scale = n / tr
-    for i in range(n):
-        g[i] *= scale
-        for j in range(n):
-            H[i, j] *= scale
-    x = np.empty(n)
-    status, changes = _active_set_qp(H, g, mu, f_min, f_max, max_iter, x)
-    if status != _OK:
-        _fallback(x, blk_step, contacts, mu, f_min, f_max, prm[0] * prm[2])
-    _scatter(x, blk_step, blk_foot, plan)
-    return status, changes, n
 
 
 # --------------------------------------------------------------------------------------------
@@ -925,11 +589,26 @@ class ConvexMPC:
         self._ref_mode = c.yaw_linearization == "reference"
         self._roll_pitch = bool(c.linearize_roll_pitch)
         self._r_buf = np.empty((self._N, N_FEET, 3))
-        # OSQP backend state: LRU of solvers keyed by the number of stance blocks.
-        self._osqp: dict[int, tuple] = {}
-        self._prev_plan: np.ndarray | None = None
-        self._prev_contacts: np.ndarray | None = None
-        self._prev_y: np.ndarray | None = None
+        self._weight = c.mass * c.gravity
+        self.backend: ActiveSetQP | OSQPCondensed = (
+            ActiveSetQP(c.mu, c.f_min, c.f_max, c.max_iter)
+            if c.solver == "active_set"
+            else OSQPCondensed(
+                horizon=self._N,
+                mu=c.mu,
+                f_min=c.f_min,
+                f_max=c.f_max,
+                weight=self._weight,
+                cost_scale=1.0 / c.alpha,
+                eps_abs=c.eps_abs,
+                eps_rel=c.eps_rel,
+                max_iter=c.max_iter,
+                check_termination=c.check_termination,
+                adaptive_rho_interval=c.adaptive_rho_interval,
+                cache_size=c.osqp_cache_size,
+            )
+        )
+        """The QP backend of ``config.solver`` (``controllers.qp``)."""
 
     # ---------------------------------------------------------------------------- model ---
     def continuous_dynamics(
@@ -985,11 +664,6 @@ class ConvexMPC:
         _attitudes(x0, x_ref, self._ref_mode, self._roll_pitch, att, yaw_ref)
         return att, yaw_ref
 
-    def linearization_yaws(self, x0: np.ndarray, x_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(yaws used to linearise each step (N,), unwrapped reference yaws (N,))."""
-        att, yaw_ref = self.linearization_attitudes(x0, x_ref)
-        return att[:, 2].copy(), yaw_ref
-
     def _attitude_rows(self, attitudes: np.ndarray) -> np.ndarray:
         """(N, 3) attitudes from (N,) yaws (zero roll and pitch) or (N, 3) rows."""
         a = np.asarray(attitudes, dtype=float)
@@ -1020,15 +694,16 @@ class ConvexMPC:
             prev_rows = rows
         return Aqp, Bqp
 
-    def qp_matrices(
+    def condensed_qp(
         self, x0: np.ndarray, x_ref: np.ndarray, r_feet: np.ndarray, contacts: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The condensed QP of eq. (5) that ``solve`` builds: (H (n, n), g (n,), stance (nb, 2))
-        with J = UᵀHU + 2gᵀU + const over the stance forces U (blocks of 3, ordered as the
-        (step, foot) rows of ``stance``)."""
+    ) -> PyramidQP:
+        """The condensed QP of eq. (5) that ``solve`` hands to its backend, for the same
+        arguments: J = ½ UᵀHU + gᵀU + const over the stance forces U, blocks of 3 ordered as
+        (``step``, ``foot``) (``controllers.qp.PyramidQP``), H = Ψᵀ Q̄ Ψ + α I and
+        g = Ψᵀ Q̄ (x_free − x_ref) (module docstring). For analysis and tests: the matrices
+        that ``condensed_dynamics`` gives densely, assembled block by block."""
         x0, x_ref, r, ct = self._validate(x0, x_ref, r_feet, contacts)
-        H, g, bs, bf = _build_qp(x0, x_ref, r, ct, self._ref_mode, self._roll_pitch, self._prm)
-        return H, g, np.stack([bs, bf], axis=1)
+        return PyramidQP(*_build_qp(x0, x_ref, r, ct, self._ref_mode, self._roll_pitch, self._prm))
 
     def predict(
         self, x0: np.ndarray, force_plan: np.ndarray, r_feet: np.ndarray, attitudes: np.ndarray | None = None
@@ -1093,146 +768,33 @@ class ConvexMPC:
         contacts = self._fast_array(contacts, "contacts")
         if contacts.shape != (N, N_FEET):
             raise ValueError(f"contacts has shape {contacts.shape}: expected ({N}, 4)")
-        c = self.config
         self._check_gravity(x0)
-        if c.solver == "active_set":
-            plan = np.empty((N, N_FEET, 3))
-            status, iters, n = _plan_active_set(
-                x0,
-                x_ref,
-                r_feet,
-                contacts,
-                self._ref_mode,
-                self._roll_pitch,
-                self._prm,
-                c.mu,
-                c.f_min,
-                c.f_max,
-                c.max_iter,
-                plan,
-            )
-            if status < 0:
-                self._raise_input(status, x0, contacts)
-            success = status == _OK
-            text = _STATUS_TEXT[status]
-        else:
-            code = _check_inputs(x0, x_ref, r_feet, contacts)
-            if code != 0:
-                self._raise_input(code, x0, contacts)
-            plan, success, text, iters, n = self._solve_osqp(x0, x_ref, r_feet, contacts)
-        if n == 0:
-            text = "no foot in contact"
+        code = _check_inputs(x0, x_ref, r_feet, contacts)
+        if code != 0:
+            self._raise_input(code, x0, contacts)
+        qp = PyramidQP(*_build_qp(x0, x_ref, r_feet, contacts, self._ref_mode, self._roll_pitch, self._prm))
+        res: QPResult = self.backend.solve(qp)
+        x = res.x
+        if not res.found:
+            c = self.config
+            _fallback(x, qp.step, contacts, c.mu, c.f_min, c.f_max, self._weight)
+        plan = np.zeros((N, N_FEET, 3))
+        scatter_blocks(x, qp.step, qp.foot, plan)
+        n = qp.g.shape[0]
         return MPCSolution(
             forces=plan[0].copy(),
             force_plan=plan,
-            success=success,
-            status=text,
+            success=res.found,
+            status=res.status if n else "no foot in contact",
             solve_time_s=time.perf_counter() - t0,
-            iterations=int(iters),
-            n_variables=int(n),
+            iterations=res.iterations,
+            n_variables=n,
         )
 
     def reset(self) -> None:
-        """Forget everything carried between solves (OSQP warm start, cached OSQP solvers and
-        their adapted step sizes), so that the next solves match a fresh planner exactly. The
-        active-set method keeps no state between solves."""
-        self._osqp.clear()
-        self._prev_plan = None
-        self._prev_contacts = None
-        self._prev_y = None
-
-    # ---------------------------------------------------------------------------- OSQP ----
-    def _osqp_solve_setup(self, H: np.ndarray, g: np.ndarray):
-        """The cached OSQP solver for this size with P, q set (set up on first use, with the
-        actual P so OSQP's scaling fits the problem; later updated in place)."""
-        c = self.config
-        n = g.size
-        nb = n // 3
-        # Objective scaled by 1/α so that the force weight is a unit identity (no effect on
-        # the optimum; puts OSQP's tolerances on a newton scale).
-        s = 1.0 / c.alpha
-        entry = self._osqp.pop(nb, None)
-        if entry is None:
-            rows, cols = np.tril_indices(n)  # row-major lower = column-major upper
-            # Upper-triangular CSC pattern with every entry kept (exact zeros included).
-            indptr = np.concatenate([[0], np.cumsum(np.arange(1, n + 1))])
-            P = sp.csc_matrix((H[rows, cols] * s, cols, indptr), shape=(n, n))
-            blk = np.array(
-                [[1.0, 0.0, -c.mu], [1.0, 0.0, c.mu], [0.0, 1.0, -c.mu], [0.0, 1.0, c.mu], [0.0, 0.0, 1.0]]
-            )
-            A = sp.block_diag([sp.csc_matrix(blk)] * nb, format="csc")
-            inf = np.inf
-            lo = np.tile([-inf, 0.0, -inf, 0.0, c.f_min], nb)
-            hi = np.tile([0.0, inf, 0.0, inf, c.f_max], nb)
-            solver = osqp.OSQP()
-            solver.setup(
-                P=P,
-                q=g * s,
-                A=A,
-                l=lo,
-                u=hi,
-                verbose=False,
-                polishing=False,
-                warm_starting=True,
-                eps_abs=c.eps_abs,
-                eps_rel=c.eps_rel,
-                max_iter=int(c.max_iter),
-                check_termination=int(c.check_termination),
-                adaptive_rho_interval=int(c.adaptive_rho_interval),
-            )
-            entry = (solver, rows, cols)
-            if len(self._osqp) >= c.osqp_cache_size:
-                self._osqp.pop(next(iter(self._osqp)))
-        else:
-            solver, rows, cols = entry
-            solver.update(Px=H[rows, cols] * s, q=g * s)
-        self._osqp[nb] = entry  # most recently used last
-        return solver
-
-    def _solve_osqp(self, x0, x_ref, r_feet, contacts):
-        c = self.config
-        N = self._N
-        H, g, bs, bf = _build_qp(x0, x_ref, r_feet, contacts, self._ref_mode, self._roll_pitch, self._prm)
-        n = g.size
-        plan = np.zeros((N, N_FEET, 3))
-        if n == 0:
-            self._prev_plan = plan
-            self._prev_contacts = contacts.copy()
-            self._prev_y = np.zeros((N, N_FEET, 5))
-            return plan, True, "solved", 0, 0
-        solver = self._osqp_solve_setup(H, g)
-        if self._prev_plan is None:
-            solver.warm_start(x=np.zeros(n), y=np.zeros(5 * (n // 3)))
-        else:
-            x_ws = np.empty(n)
-            y_ws = np.empty(5 * (n // 3))
-            _shift_guess(
-                self._prev_plan,
-                self._prev_y,
-                self._prev_contacts,
-                bs,
-                bf,
-                contacts,
-                c.mass * c.gravity,
-                x_ws,
-                y_ws,
-            )
-            solver.warm_start(x=x_ws, y=y_ws)
-        res = solver.solve(raise_error=False)
-        x = res.x
-        ok = res.info.status_val == _OSQP_SOLVED and x is not None and np.all(np.isfinite(x))
-        x = np.array(x, dtype=float) if x is not None else np.full(n, np.nan)
-        if not ok:
-            _fallback(x, bs, contacts, c.mu, c.f_min, c.f_max, c.mass * c.gravity)
-        _scatter(x, bs, bf, plan)
-        if ok:
-            self._prev_plan = plan
-            self._prev_contacts = contacts.copy()
-            self._prev_y = np.zeros((N, N_FEET, 5))
-            _scatter_y(res.y, bs, bf, self._prev_y)
-        else:
-            self._prev_plan = None
-        return plan, bool(ok), str(res.info.status), int(res.info.iter), n
+        """Forget everything carried between solves (the backend's warm start and cached
+        solvers), so that the next solves match a fresh planner exactly."""
+        self.backend.reset()
 
     # ---------------------------------------------------------------------------- checks --
     @staticmethod

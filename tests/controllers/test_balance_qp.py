@@ -422,14 +422,15 @@ def test_solver_exception_is_caught_and_the_controller_recovers(monkeypatch):
         def __getattr__(self, name):
             raise RuntimeError("injected failure")
 
-    saved_raw, saved_osqp = ctrl._raw, ctrl._osqp
-    monkeypatch.setattr(ctrl, "_raw", Broken())
-    monkeypatch.setattr(ctrl, "_osqp", Broken())
+    backend = ctrl.backend
+    saved_raw, saved_osqp = backend._raw, backend._osqp
+    monkeypatch.setattr(backend, "_raw", Broken())
+    monkeypatch.setattr(backend, "_osqp", Broken())
     sol = ctrl.solve(np.zeros(6), R_STAND, ALL, np.eye(3))
     assert not sol.success and "injected failure" in sol.status
     assert np.all(np.isfinite(sol.forces))
-    monkeypatch.setattr(ctrl, "_raw", saved_raw)
-    monkeypatch.setattr(ctrl, "_osqp", saved_osqp)
+    monkeypatch.setattr(backend, "_raw", saved_raw)
+    monkeypatch.setattr(backend, "_osqp", saved_osqp)
     sol = ctrl.solve(np.zeros(6), R_STAND, np.array([1, 0, 0, 1], bool), np.eye(3))
     assert sol.success
     _check_constraints(sol, [1, 0, 0, 1], BalanceConfig())
@@ -438,7 +439,7 @@ def test_solver_exception_is_caught_and_the_controller_recovers(monkeypatch):
 def test_public_osqp_path_gives_the_same_answer():
     """The fast path calls OSQP's extension object directly; the public API must agree."""
     a, b = BalanceController(), BalanceController()
-    b._raw = None
+    b.backend._raw = None
     rng = np.random.default_rng(5)
     for _ in range(10):
         acc = rng.normal(size=6)

@@ -108,10 +108,10 @@ def test_structured_qp_equals_dense_condensed_qp(mode, roll_pitch):
     x_ref[:, 2] = np.angle(np.exp(1j * (3.0 + 0.15 * np.arange(1, N + 1))))  # wraps past π
     r = rng.normal(0.0, 0.3, (N, 4, 3))
     contacts = (rng.random((N, 4)) > 0.4).astype(float)
-    H, g, stance = mpc.qp_matrices(x0, x_ref, r, contacts)
+    H, g, step, foot = mpc.condensed_qp(x0, x_ref, r, contacts)
+    stance = np.stack([step, foot], axis=1)
     att, yaw_ref = mpc.linearization_attitudes(x0, x_ref)
     yaw_lin = att[:, 2]
-    np.testing.assert_array_equal(yaw_lin, mpc.linearization_yaws(x0, x_ref)[0])
     assert np.all(np.abs(np.diff(np.r_[x0[2], yaw_ref])) < 0.2)  # unwrapped
     if mode == "initial":
         assert np.all(yaw_lin == x0[2])
@@ -205,7 +205,8 @@ def test_active_set_solution_satisfies_kkt_conditions():
     for i in range(10):
         x0, x_ref, r, contacts = random_problem(rng, noise=5.0, phase=i)
         sol = mpc.solve(x0, x_ref, r, contacts)
-        H, g, stance = mpc.qp_matrices(x0, x_ref, r, contacts)
+        H, g, step, foot = mpc.condensed_qp(x0, x_ref, r, contacts)
+        stance = np.stack([step, foot], axis=1)
         U = np.concatenate([sol.force_plan[k, f] for k, f in stance])
         grad = H @ U + g
         normals = []
@@ -525,7 +526,7 @@ def test_reference_yaw_linearisation_predicts_turns_better():
             r = np.array([HIPS @ _rotation_rpy(0, 0, yaw0 + rate * 0.033 * k).T for k in range(N)])
             r[:, :, 2] = -HEIGHT
             sol = mpc.solve(x0, x_ref, r, table(TROT, trial))
-            pred = mpc.predict(x0, sol.force_plan, r, mpc.linearization_yaws(x0, x_ref)[0])
+            pred = mpc.predict(x0, sol.force_plan, r, mpc.linearization_attitudes(x0, x_ref)[0][:, 2])
             true = _nonlinear_attitudes(Ib, rpy0, w0, r, sol.force_plan)
             worst.append(np.abs(pred[:, :2] - true[:, :2]).max())
         err[mode] = np.mean(worst)
