@@ -65,6 +65,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -451,8 +452,9 @@ class OrientationFilter:
 
     def __init__(self, config: EstimatorConfig | None = None):
         self.config = config or EstimatorConfig()
-        self._q = np.array([1.0, 0.0, 0.0, 0.0])
-        self._rot = np.eye(3)
+        self.filter_state = OrientationState(np.array([1.0, 0.0, 0.0, 0.0]), np.eye(3))
+        """The :class:`OrientationState` that the compiled step updates."""
+        self._q, self._rot = self.filter_state
         self._rpy = np.zeros(3)
         self._pending_yaw = 0.0
         self._initialised = False
@@ -565,22 +567,110 @@ def _measurement_structure() -> tuple[np.ndarray, np.ndarray]:
     return ia, ib
 
 
-@njit(cache=True)
-def _kf_step(
-    x, P, rot, u, omega, p_rel, v_rel, trust, htrust, height, prm, ia, ib, xp, Pp, act, z, r, CP, S, e
-):
-    """One predict + update tick of the linear KF (eq. 21–23 and the residuals e_p, e_v, e_h).
+ESTIMATOR_PARAMS = np.dtype(
+    [
+        ("dt", np.float64),
+        ("kappa_ref", np.float64),
+        ("gravity", np.float64),
+        ("q_position", np.float64),
+        ("q_velocity", np.float64),
+        ("q_foot", np.float64),
+        ("r_position", np.float64),
+        ("r_velocity", np.float64),
+        ("r_height", np.float64),
+        ("k_process", np.float64),
+        ("k_position", np.float64),
+        ("k_velocity", np.float64),
+        ("k_height", np.float64),
+    ],
+    align=True,
+)
+"""Both stages' constants as the compiled step reads them (a record with named fields,
+built once by :func:`estimator_params`): the tick ``dt`` (s), κ_ref and g of eq. (20);
+the KF's process noise per tick (body position, velocity, feet), its measurement noise
+(foot position, velocity, height) and the inflation factors of untrusted feet."""
 
-    ``prm`` = (dt, Q_p, Q_v, Q_foot, R_p, R_v, R_h, k_proc, k_pos, k_vel, k_h).
+
+def estimator_params(config: EstimatorConfig) -> np.ndarray:
+    """The (1,) :data:`ESTIMATOR_PARAMS` record of ``config`` (a ``for_robot`` config)."""
+    c = config
+    prm = np.zeros(1, dtype=ESTIMATOR_PARAMS)
+    r = prm[0]
+    r["dt"] = c.dt
+    r["kappa_ref"] = c.kappa_ref
+    r["gravity"] = c.gravity
+    r["q_position"] = c.imu_process_noise_position * c.dt / 20.0
+    r["q_velocity"] = c.imu_process_noise_velocity * c.dt * 9.8 / 20.0
+    r["q_foot"] = c.foot_process_noise_position * c.dt
+    r["r_position"] = c.foot_sensor_noise_position
+    r["r_velocity"] = c.foot_sensor_noise_velocity
+    r["r_height"] = c.foot_height_sensor_noise
+    r["k_process"] = c.untrusted_process_inflation
+    r["k_position"] = c.untrusted_position_inflation
+    r["k_velocity"] = c.untrusted_velocity_inflation
+    r["k_height"] = c.untrusted_height_inflation
+    return prm
+
+
+class OrientationState(NamedTuple):
+    """Stage 1's state, updated in place by :func:`estimator_step`."""
+
+    quaternion: np.ndarray
+    """(4,) body → world (w, x, y, z)."""
+    rotation: np.ndarray
+    """(3, 3) R of ``quaternion``."""
+
+
+class KalmanState(NamedTuple):
+    """Stage 2's state and work arrays (preallocated), updated in place by
+    :func:`estimator_step`."""
+
+    x: np.ndarray
+    """(18,) body position, body velocity, foot positions FR, FL, HR, HL (world frame)."""
+    P: np.ndarray
+    """(18, 18) covariance."""
+    u: np.ndarray
+    """(3,) the input R a_b + a_g of the last tick (eq. 22)."""
+    ia: np.ndarray
+    """(28,) int64: h(x) = x[ia] − x[ib] per measurement row (constant)."""
+    ib: np.ndarray
+    """(28,) int64 (−1: no second term; constant)."""
+    xp: np.ndarray
+    """(18,) work: the predicted, then updated state."""
+    Pp: np.ndarray
+    """(18, 18) work: the predicted, then updated covariance."""
+    rows: np.ndarray
+    """(28,) int64 work: the measurement rows used this tick."""
+    z: np.ndarray
+    """(28,) work: the measurements."""
+    r: np.ndarray
+    """(28,) work: their noise variances."""
+    CP: np.ndarray
+    """(28, 18) work: C P⁻, then L⁻¹ C P⁻."""
+    S: np.ndarray
+    """(28, 28) work: the innovation covariance, then its Cholesky factor."""
+    e: np.ndarray
+    """(28,) work: the innovation, then L⁻¹ e."""
+
+
+@njit(cache=True)
+def _kf_step(kf, prm, rot, omega, p_rel, v_rel, trust, htrust, height):
+    """One predict + update tick of the linear KF (eq. 21–23 and the residuals e_p, e_v, e_h)
+    on ``kf`` (a :class:`KalmanState` whose ``u`` holds this tick's input), with ``prm`` a
+    (1,) :data:`ESTIMATOR_PARAMS` record.
+
     Writes the new state into ``x`` and ``P`` only on success. Returns
     0 on success, 1 if the prediction is not finite, 2 if S is not positive definite,
     3 if the updated state or covariance is not finite or P lost a positive diagonal.
     Returns the number of measurement rows used as well (second value).
     """
-    dt = prm[0]
-    qp, qv, qf = prm[1], prm[2], prm[3]
-    rp, rv, rh = prm[4], prm[5], prm[6]
-    kproc, kpos, kvel, kh = prm[7], prm[8], prm[9], prm[10]
+    x, P, u, ia, ib = kf.x, kf.P, kf.u, kf.ia, kf.ib
+    xp, Pp, act, z, r, CP, S, e = kf.xp, kf.Pp, kf.rows, kf.z, kf.r, kf.CP, kf.S, kf.e
+    p = prm[0]
+    dt = p.dt
+    qp, qv, qf = p.q_position, p.q_velocity, p.q_foot
+    rp, rv, rh = p.r_position, p.r_velocity, p.r_height
+    kproc, kpos, kvel, kh = p.k_process, p.k_position, p.k_velocity, p.k_height
     n = 18
     # ---- predict: x⁻ = A x + B u, P⁻ = A P Aᵀ + Q (A = I + dt E, E: v → p) -------------
     for k in range(3):
@@ -704,50 +794,24 @@ _KF_FAILURES = {
 
 
 @njit(cache=True)
-def _estimator_tick(
-    q,
-    gyro,
-    accel,
-    dt,
-    kappa_ref,
-    g,
-    rot,
-    x,
-    P,
-    u,
-    p_rel,
-    v_rel,
-    trust,
-    htrust,
-    height,
-    prm,
-    ia,
-    ib,
-    xp,
-    Pp,
-    act,
-    z,
-    r,
-    CP,
-    S,
-    e,
-    rpy,
-    omega_world,
-):
-    """Both stages of one tick in one call (the orientation filter of eq. 19–20, then the
-    KF of eq. 21–23), for inputs already checked. Returns (stage, code, rows, κ): stage 0
-    when the orientation went non-finite (nothing else done: the caller re-initialises it
-    and runs the KF itself), else 1 with the KF's (code, rows) of ``_kf_step``; ``rpy``
-    and ``omega_world`` = R ω_b are written on success."""
-    kappa = _orientation_step(q, gyro, accel, dt, kappa_ref, g, rot)
+def estimator_step(orientation, kf, prm, gyro, accel, p_rel, v_rel, trust, htrust, height, rpy, omega_world):
+    """Both stages of one tick in one call (the orientation filter of eq. 19–20 on
+    ``orientation``, an :class:`OrientationState`, then the KF of eq. 21–23 on ``kf``, a
+    :class:`KalmanState`), for inputs already checked; ``prm`` a (1,)
+    :data:`ESTIMATOR_PARAMS` record. Returns (stage, code, rows, κ): stage 0 when the
+    orientation went non-finite (nothing else done: the caller re-initialises it and runs
+    the KF itself), else 1 with the KF's (code, rows) of ``_kf_step``; ``rpy`` and
+    ``omega_world`` = R ω_b are written on success."""
+    q, rot, u = orientation.quaternion, orientation.rotation, kf.u
+    p = prm[0]
+    g = p.gravity
+    kappa = _orientation_step(q, gyro, accel, p.dt, p.kappa_ref, g, rot)
     if not math.isfinite(q[0] + q[1] + q[2] + q[3]):
         return 0, 0, 0, kappa
     for i in range(3):
         u[i] = rot[i, 0] * accel[0] + rot[i, 1] * accel[1] + rot[i, 2] * accel[2]
     u[2] -= g
-    code, m = _kf_step(
-        x, P, rot, u, gyro, p_rel, v_rel, trust, htrust, height, prm, ia, ib, xp, Pp, act, z, r, CP, S, e
-    )
+    code, m = _kf_step(kf, prm, rot, gyro, p_rel, v_rel, trust, htrust, height)
     _quat_to_rpy(q, rpy)
     for i in range(3):
         omega_world[i] = rot[i, 0] * gyro[0] + rot[i, 1] * gyro[1] + rot[i, 2] * gyro[2]
@@ -764,34 +828,27 @@ class LinearKalmanFilter:
 
     def __init__(self, config: EstimatorConfig | None = None, params: Cheetah3Params | None = None):
         self.config = c = (config or EstimatorConfig()).for_robot(params or Cheetah3Params())
-        self._prm = np.array(
-            [
-                c.dt,
-                c.imu_process_noise_position * c.dt / 20.0,
-                c.imu_process_noise_velocity * c.dt * 9.8 / 20.0,
-                c.foot_process_noise_position * c.dt,
-                c.foot_sensor_noise_position,
-                c.foot_sensor_noise_velocity,
-                c.foot_height_sensor_noise,
-                c.untrusted_process_inflation,
-                c.untrusted_position_inflation,
-                c.untrusted_velocity_inflation,
-                c.untrusted_height_inflation,
-            ]
+        self.params = estimator_params(c)
+        """The (1,) :data:`ESTIMATOR_PARAMS` record the compiled step reads."""
+        ia, ib = _measurement_structure()
+        self.filter_state = KalmanState(
+            x=np.zeros(_NX),
+            P=np.eye(_NX) * c.initial_covariance,
+            u=np.zeros(3),
+            ia=ia,
+            ib=ib,
+            xp=np.zeros(_NX),
+            Pp=np.zeros((_NX, _NX)),
+            rows=np.zeros(_NZ, dtype=np.int64),
+            z=np.zeros(_NZ),
+            r=np.zeros(_NZ),
+            CP=np.zeros((_NZ, _NX)),
+            S=np.zeros((_NZ, _NZ)),
+            e=np.zeros(_NZ),
         )
-        self._ia, self._ib = _measurement_structure()
-        self._x = np.zeros(_NX)
-        self._P = np.eye(_NX) * c.initial_covariance
-        # work buffers
-        self._xp = np.zeros(_NX)
-        self._Pp = np.zeros((_NX, _NX))
-        self._act = np.zeros(_NZ, dtype=np.int64)
-        self._z = np.zeros(_NZ)
-        self._r = np.zeros(_NZ)
-        self._CP = np.zeros((_NZ, _NX))
-        self._S = np.zeros((_NZ, _NZ))
-        self._e = np.zeros(_NZ)
-        self._u = np.zeros(3)
+        """The :class:`KalmanState` that the compiled step updates."""
+        fs = self.filter_state
+        self._x, self._P, self._u = fs.x, fs.P, fs.u
         self._default_height = np.full(4, c.foot_radius)
         self._feet_pending = True
         self.numerical_resets = 0
@@ -886,29 +943,7 @@ class LinearKalmanFilter:
         u[2] -= g
         if self._feet_pending:
             self._place_feet(rot, p_rel)
-        code, m = _kf_step(
-            self._x,
-            self._P,
-            rot,
-            u,
-            omega,
-            p_rel,
-            v_rel,
-            trust,
-            htrust,
-            height,
-            self._prm,
-            self._ia,
-            self._ib,
-            self._xp,
-            self._Pp,
-            self._act,
-            self._z,
-            self._r,
-            self._CP,
-            self._S,
-            self._e,
-        )
+        code, m = _kf_step(self.filter_state, self.params, rot, omega, p_rel, v_rel, trust, htrust, height)
         self.measurement_rows = m
         if code:
             self._recover(_KF_FAILURES[code], rot, p_rel)
@@ -998,6 +1033,11 @@ class StateEstimator:
         self.orientation = OrientationFilter(self.config)
         self.kf = LinearKalmanFilter(self.config)
         self._default_height = np.full(4, self.config.foot_radius)
+        self._kernel_state = (
+            tuple(self.orientation.filter_state),
+            tuple(self.kf.filter_state),
+            self.kf.params,
+        )
 
     def reset(
         self, accel=None, position=None, p_rel_body=None, yaw: float = 0.0, quaternion=None, velocity=None
@@ -1046,38 +1086,10 @@ class StateEstimator:
         omega_world = np.empty(3)
         if o._initialised and not kf._feet_pending:
             # Both stages in one compiled call (the common tick).
-            c = self.config
-            stage, code, rows, o.kappa = _estimator_tick(
-                o._q,
-                g,
-                a,
-                c.dt,
-                c.kappa_ref,
-                c.gravity,
-                o._rot,
-                kf._x,
-                kf._P,
-                kf._u,
-                pr,
-                vr,
-                tr,
-                ht,
-                h,
-                kf._prm,
-                kf._ia,
-                kf._ib,
-                kf._xp,
-                kf._Pp,
-                kf._act,
-                kf._z,
-                kf._r,
-                kf._CP,
-                kf._S,
-                kf._e,
-                rpy,
-                omega_world,
+            stage, code, rows, kappa = estimator_step(
+                o.filter_state, kf.filter_state, kf.params, g, a, pr, vr, tr, ht, h, rpy, omega_world
             )
-            return self.finish_fused(stage, code, rows, g, a, pr, vr, tr, h, ht, rpy, omega_world)
+            return self.finish_fused(stage, code, rows, kappa, g, a, pr, vr, tr, h, ht, rpy, omega_world)
         o._update_unchecked(g, a)
         kf._update_unchecked(o._rot, a, g, pr, vr, tr, h, ht)
         _quat_to_rpy(o._q, rpy)
@@ -1086,16 +1098,27 @@ class StateEstimator:
 
     @property
     def fused_ready(self) -> bool:
-        """Both stages can run as one compiled call (``_estimator_tick``) this tick: the
+        """Both stages can run as one compiled call (:func:`estimator_step`) this tick: the
         orientation is initialised and the KF's feet are placed."""
         return self.orientation._initialised and not self.kf._feet_pending
 
-    def finish_fused(self, stage, code, rows, g, a, pr, vr, tr, h, ht, rpy, omega_world) -> StateEstimate:
-        """After ``_estimator_tick`` (here or inside the controller's compiled tick): the
-        rare recoveries, then the estimate. ``stage`` 0: the orientation went non-finite
+    @property
+    def kernel_state(self) -> tuple:
+        """(orientation, KF) states as plain tuples, and the parameter record: what a
+        compiled caller passes to :func:`estimator_step` (numba unboxes plain tuples of
+        arrays faster than NamedTuples)."""
+        return self._kernel_state
+
+    def finish_fused(
+        self, stage, code, rows, kappa, g, a, pr, vr, tr, h, ht, rpy, omega_world
+    ) -> StateEstimate:
+        """After :func:`estimator_step` (here or inside the controller's compiled tick),
+        with its results (stage, code, rows, κ): the rare recoveries, then the estimate.
+        ``stage`` 0: the orientation went non-finite
         (only with absurd rates): re-initialise it and run the KF alone, never raising
         inside a run; a KF failure ``code``: the KF's own recovery."""
         o, kf = self.orientation, self.kf
+        o.kappa = kappa
         if stage == 0:
             o.numerical_resets += 1
             o._initialise_from(a)

@@ -49,6 +49,7 @@ import numpy as np
 from numba import njit
 
 from cheetah3_gym.controllers.balance_qp import BalanceConfig, BalanceController
+from cheetah3_gym.controllers.choices import CONTROLLERS, ESTIMATORS, KNEES
 from cheetah3_gym.controllers.command import CommandConfig, CommandFilter
 from cheetah3_gym.controllers.contact import (
     ContactDetector,
@@ -63,10 +64,12 @@ from cheetah3_gym.controllers.convex_mpc import ConvexMPC, MPCConfig
 from cheetah3_gym.controllers.estimation import (
     EstimatorConfig,
     GroundTruthEstimator,
+    KalmanState,
+    OrientationState,
     StateEstimate,
     StateEstimator,
-    _estimator_tick,
     _first_bad,
+    estimator_step,
     quaternion_from_rotation,
 )
 from cheetah3_gym.controllers.gait import GAITS, GaitClockState, GaitScheduler, detector_inputs, gait_step
@@ -85,9 +88,6 @@ from cheetah3_gym.plant.params import GRAVITY, SIDE_SIGN, Cheetah3Params, nomina
 from cheetah3_gym.plant.records import GroundTruth, LegCommand, SensorReading
 from cheetah3_gym.plant.rotations import rotation_from_rpy, rotation_from_up
 
-CONTROLLERS = ("mpc", "qp")
-ESTIMATORS = ("kalman", "ground-truth")
-KNEES = ("forward", "backward")
 _NO_COMMAND = StackCommand()
 
 
@@ -271,6 +271,11 @@ class LocomotionController:
         self._g_body = np.zeros(3)
         self._zero4 = np.zeros(4)
         self._trust = np.zeros(4)
+        self._p_rel = np.zeros((4, 3))  # leg kinematics of the compiled tick, body frame
+        self._jac = np.zeros((4, 3, 3))
+        self._h_buf = np.zeros(4)
+        self._ht_buf = np.zeros(4)
+        self.touchdown_positions = np.zeros((4, 3))
         self._R_prev = np.eye(3)
         self._p_contact = np.zeros((4, 3))
         self._v_rel = np.zeros((4, 3))
@@ -288,11 +293,27 @@ class LocomotionController:
         self._residual = ZERO_RESIDUAL
         self._truth: GroundTruth | None = None
         self._detector_raw = tuple(self.contact.state)  # the plain tuples the kernels take
+        self._kin_raw = (self.kin.hips, self.kin.sides, self.kin.d, self.kin.l1, self.kin.l2)
+        self._inputs = tuple(
+            EstimatorInputs(
+                self._p_rel,
+                self._jac,
+                self._trust,
+                self._p_contact,
+                self._v_rel,
+                self._v_contact,
+                self._h_buf,
+                self._ht_buf,
+                self.touchdown_positions,
+            )
+        )
         self._gait_raw = tuple(self.gait.state)
         self._tick_params = np.zeros(1, dtype=TICK_PARAMS)
         self._tick_params[0]["foot_radius"] = p.foot_radius
         self._tick_params[0]["step_detect_height"] = cfg.step_detect_height
         self._tick_params[0]["gait_dt"] = self.gait.dt
+        self._tick_params[0]["slip_speed"] = cfg.slip_speed
+        self._tick_params[0]["rough_height_trust"] = cfg.rough_height_trust
         self.reset()
 
     # ------------------------------------------------------------------------------------
@@ -316,14 +337,14 @@ class LocomotionController:
         self._liftoff = np.zeros(4, dtype=bool)
         self._zero3 = np.zeros(3)
         self._ok_arrays = (None,) * 6
-        self._h_buf = np.zeros(4)
-        self._ht_buf = np.zeros(4)
+        self._h_buf[:] = 0.0
+        self._ht_buf[:] = 0.0
         self._late = np.zeros(4, dtype=bool)
         self._late_time = np.zeros(4)
         self._apex = np.zeros(4)
         self._grf = np.zeros((4, 3))
         self.footholds = np.zeros((4, 3))
-        self.touchdown_positions = np.zeros((4, 3))
+        self.touchdown_positions[:] = 0.0
         self.plane = np.zeros(3)
         self.user_command = (0.0, 0.0, 0.0)
         self.requested_gait = cfg.gait
@@ -643,7 +664,7 @@ class LocomotionController:
             and self.estimator.fused_ready
         ) or self._fast_ok(reading):
             est, ce, n_early, n_late, step, any_planted = self._sense_compiled(reading)
-            p_rel, jac = self.kin._p, self.kin._j
+            p_rel, jac = self._p_rel, self._jac
             foot_world = self._foot_world
             R = est.rotation
             yaw = est.rpy[2]
@@ -830,13 +851,8 @@ class LocomotionController:
         """Stages 2-4 (kinematics, state estimation eq. 19-23, foot forces, contact fusion,
         gait scheduler, contact events) in two compiled calls; the same operations in the
         same order as :meth:`_sense`, so the two give the same numbers to the bit."""
-        cfg = self.config
-        p = self.params
-        kin = self.kin
         g = self.gait
         est_obj = self.estimator
-        o, kf = est_obj.orientation, est_obj.kf
-        c = est_obj.config
         rpy = np.empty(3)
         omega_world = np.empty(3)
         prev = self.estimate
@@ -846,51 +862,16 @@ class LocomotionController:
             reading.qd,
             gyro,
             accel,
-            kin.hips,
-            kin.sides,
-            kin.d,
-            kin.l1,
-            kin.l2,
-            kin._p,
-            kin._j,
-            g.gait.is_standing,
-            g.scheduled_contact,
+            self._kin_raw,
+            self._gait_raw,
             g.control_contact if self.limb is None else g.control_contact & self._limb_control,
-            g.phase,
-            self._trust,
+            self._inputs,
             self._R_prev,
-            p.foot_radius,
-            self._p_contact,
-            self._v_rel,
-            self._v_contact,
-            prev is not None,
             self._zero3 if prev is None else prev.velocity,
-            cfg.slip_speed,
-            self._rough(),
             self.plane,
-            self.touchdown_positions,
-            cfg.rough_height_trust,
-            self._h_buf,
-            self._ht_buf,
-            o._q,
-            c.dt,
-            c.kappa_ref,
-            c.gravity,
-            o._rot,
-            kf._x,
-            kf._P,
-            kf._u,
-            kf._prm,
-            kf._ia,
-            kf._ib,
-            kf._xp,
-            kf._Pp,
-            kf._act,
-            kf._z,
-            kf._r,
-            kf._CP,
-            kf._S,
-            kf._e,
+            est_obj.kernel_state,
+            self._tick_params,
+            (prev is not None, self._rough(), g.gait.is_standing),
             rpy,
             omega_world,
         )
@@ -898,11 +879,11 @@ class LocomotionController:
             est_obj.update(
                 gyro, accel, self._p_contact, self._v_contact, self._trust, self._h_buf, self._ht_buf
             )
-        o.kappa = kappa
         est = est_obj.finish_fused(
             stage,
             code,
             rows,
+            kappa,
             gyro,
             accel,
             self._p_contact,
@@ -917,8 +898,8 @@ class LocomotionController:
         bad, n_early, n_late, step, any_planted = _contact_kernel(
             est.position,
             est.rotation,
-            kin._p,
-            kin._j,
+            self._p_rel,
+            self._jac,
             reading.tau,
             self.plane,
             self._buffers,
@@ -930,7 +911,7 @@ class LocomotionController:
             self._tick_params,
         )
         if bad == 1:  # non-finite torques: the checked function gives the error
-            estimate_foot_forces(kin._j, reading.tau, est.rotation)
+            estimate_foot_forces(self._jac, reading.tau, est.rotation)
         if bad == 2:  # non-finite heights or forces: the checked fusion gives the error
             det.update_from_scheduler(g, self._heights, self._grf[:, 2])
         return est, det.estimate(), n_early, n_late, step, any_planted
@@ -1162,108 +1143,100 @@ class LocomotionController:
         return cmd
 
 
+class EstimatorInputs(NamedTuple):
+    """The tick's own arrays of stage 2 (preallocated), written by :func:`_sense_kernel`."""
+
+    p_rel: np.ndarray
+    """(4, 3) foot centres relative to the body, body frame, m (leg kinematics)."""
+    jac: np.ndarray
+    """(4, 3, 3) foot Jacobians, body frame."""
+    trust: np.ndarray
+    """(4,) the KF's trust per foot."""
+    p_contact: np.ndarray
+    """(4, 3) contact points relative to the body, body frame, m."""
+    v_rel: np.ndarray
+    """(4, 3) foot-centre velocities relative to the body (J q̇), body frame, m/s."""
+    v_contact: np.ndarray
+    """(4, 3) contact-point velocities relative to the body, body frame, m/s."""
+    height: np.ndarray
+    """(4,) assumed contact heights h_i of eq. (23), m."""
+    height_trust: np.ndarray
+    """(4,) weight of each contact-height residual."""
+    touchdown: np.ndarray
+    """(4, 3) the latest footholds, world frame (``SenseBuffers.touchdown``)."""
+
+
 @njit(cache=True)
 def _sense_kernel(
     q,
     qd,
     gyro,
     accel,
-    hips,
-    sides,
-    d,
-    l1,
-    l2,
-    p_rel,
-    jac,
-    standing,
-    scheduled,
+    kin,
+    gait,
     control,
-    phase,
-    trust,
+    inputs,
     R_prev,
-    foot_radius,
-    p_contact,
-    v_rel,
-    v_contact,
-    has_estimate,
     v_prev,
-    slip_speed,
-    rough,
     plane,
-    touchdown,
-    rough_height_trust,
-    height,
-    height_trust,
-    oq,
-    dt,
-    kappa_ref,
-    gravity,
-    rot,
-    x,
-    P,
-    u,
+    estimator,
     prm,
-    ia,
-    ib,
-    xp,
-    Pp,
-    act,
-    z,
-    r,
-    CP,
-    S,
-    e,
+    flags,
     rpy,
     omega_world,
 ):
     """Stage 2 of the tick: leg kinematics, the KF's foot trust, contact-point
     measurements (with the previous tick's orientation), the slip guard, the contact
     heights (flat ground, or the plane through the footholds in careful stair mode, weakly
-    trusted), then both estimator stages (eq. 19-23). Returns (bad, stage, code, rows, κ):
-    ``bad`` the first non-finite input's code (nothing estimated then)."""
-    all_legs_fk_jacobian(q, hips, sides, d, l1, l2, p_rel, jac)
+    trusted), then both estimator stages (eq. 19-23, :func:`~controllers.estimation.
+    estimator_step`). ``kin``: the legs' (hips, sides, d, l1, l2); ``gait``, ``inputs``:
+    the plain tuples of a ``GaitClockState`` and an :class:`EstimatorInputs`;
+    ``estimator``: ``StateEstimator.kernel_state``; ``prm``: a (1,) :data:`TICK_PARAMS`
+    record; ``flags``: (a previous estimate exists, careful stair mode, a standing gait).
+    Returns (bad, stage, code, rows, κ): ``bad`` the first non-finite input's code
+    (nothing estimated then)."""
+    hips, sides, d, l1, l2 = kin
+    b = EstimatorInputs(*inputs)
+    gs = GaitClockState(*gait)
+    p = prm[0]
+    has_estimate, rough, standing = flags
+    trust, p_contact, v_contact, height, height_trust = (
+        b.trust,
+        b.p_contact,
+        b.v_contact,
+        b.height,
+        b.height_trust,
+    )
+    scheduled, phase, _, _ = detector_inputs(gs)
+    all_legs_fk_jacobian(q, hips, sides, d, l1, l2, b.p_rel, b.jac)
     _foot_trust_kernel(standing, scheduled, control, phase, trust)
-    contact_point_measurements(q, qd, p_rel, jac, R_prev[2], foot_radius, p_contact, v_rel, v_contact)
+    contact_point_measurements(q, qd, b.p_rel, b.jac, R_prev[2], p.foot_radius, p_contact, b.v_rel, v_contact)
     if has_estimate:
-        _slip_guard(v_prev, gyro, p_contact, v_contact, R_prev, slip_speed, trust)
+        _slip_guard(v_prev, gyro, p_contact, v_contact, R_prev, p.slip_speed, trust)
     a0, a1, a2 = plane[0], plane[1], plane[2]
+    touchdown = b.touchdown
     for i in range(4):
         if rough:
             height[i] = a0 + a1 * touchdown[i, 0] + a2 * touchdown[i, 1]
-            height_trust[i] = trust[i] * rough_height_trust
+            height_trust[i] = trust[i] * p.rough_height_trust
         else:
             height[i] = 0.0
             height_trust[i] = trust[i]
     bad = _first_bad(gyro, accel, p_contact, v_contact, trust, height, height_trust)
     if bad:
         return bad, 0, 0, 0, 0.0
-    stage, code, rows, kappa = _estimator_tick(
-        oq,
+    o_raw, kf_raw, est_params = estimator
+    stage, code, rows, kappa = estimator_step(
+        OrientationState(*o_raw),
+        KalmanState(*kf_raw),
+        est_params,
         gyro,
         accel,
-        dt,
-        kappa_ref,
-        gravity,
-        rot,
-        x,
-        P,
-        u,
         p_contact,
         v_contact,
         trust,
         height_trust,
         height,
-        prm,
-        ia,
-        ib,
-        xp,
-        Pp,
-        act,
-        z,
-        r,
-        CP,
-        S,
-        e,
         rpy,
         omega_world,
     )
@@ -1298,6 +1271,8 @@ TICK_PARAMS = np.dtype(
         ("foot_radius", np.float64),
         ("step_detect_height", np.float64),
         ("gait_dt", np.float64),
+        ("slip_speed", np.float64),
+        ("rough_height_trust", np.float64),
     ],
     align=True,
 )
