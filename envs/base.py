@@ -4,81 +4,29 @@ One environment step is ``ticks_per_step`` locomotion ticks (1 kHz) of the blind
 (``controllers.locomotion``, paper Sec. III, Fig. 3) on the multi-rate simulator
 (``cheetah3_gym.plant.simulator``, Sec. II-C); the policy acts at ``policy_rate`` (default 50 Hz,
 20 ticks a step). With ``residual=None`` the reference controller acts alone; the residual
-modes add a learned correction at one declared injection point, held for the whole step:
+modes add a learned correction at one declared injection point, held for the whole step.
 
-=================  ======  ======================================================  ===========================
-``residual``       shape   what one action unit adds                               injection point
-=================  ======  ======================================================  ===========================
-``None``           (0,)    nothing: the reference policy                           —
-``forces``         (12,)   per leg (x, y, z): (30, 30, 60) N to the planned        ``residual_forces`` (stance
-                           ground reaction force, heading frame (estimated yaw)    feet only)
-``footholds``      (12,)   per leg (x, y): 0.08 m to the planned foothold,         ``residual_footholds``,
-                           heading frame, [FR x, FR y, FL x, …]; then 4 × 0.05 m   ``residual_apex``
-                           to the swing apex (FR, FL, HR, HL)
-``joint_torques``  (12,)   0.1 × the peak joint torque, (23, 23, 26.45) N·m per    ``residual_torques`` (leg
-                           (ab/ad, hip, knee), legs FR, FL, HR, HL                 level, every 4.5 kHz step)
-=================  ======  ======================================================  ===========================
+The base env is split by concern, one module each (as MuJoCo Playground's locomotion envs):
 
-Actions are ``Box(-1, 1)`` (float32), clipped to it; ``residual_scale`` multiplies every
-bound. Bounds are our choice: a correction of about 15 % of a trotting stance foot's load
-(mg/2 ≈ 220 N), a foothold shift of about a third of a trotting step, a tenth of the joint
-torque envelope. A zero action leaves the reference controller bit for bit as without a
-residual (``tests/envs/test_env_api.py`` holds it). An action must be real numbers (ints or
-floats; not bools, complex numbers or strings) of the declared shape, and finite (large
-values are clipped); anything else raises ``ValueError`` naming the action, and the
-environment is left as it was, ready for the next step. With ``residual=None`` the action
-is ``None`` or an empty array of shape (0,).
+======================  ==================================================================
+module                  what it holds
+======================  ==================================================================
+``envs.constants``      names and numbers: residual modes and bounds, observation layout,
+                        reward terms
+``envs.validation``     keyword checks shared by every task (``check_number``, ...)
+``envs.residuals``      the action: its table, checks, and injection into the stack
+``envs.observations``   the observation: its table, space and vector
+``envs.rewards``        the named ``_reward_*`` terms, ``RewardWeights``; reward = their sum
+``envs.operator``       the joystick operator who steers the robot back to the task's line
+``envs.rendering``      offscreen frames and the viewer; the task worlds' lighting
+this module             ``Cheetah3Env``: the tick loop, episode end, info, metrics, hooks
+======================  ==================================================================
 
-Observation (proprioceptive only, as on the robot; float64, clipped to the bounds given)
-=====================================================================================
-
-=========  ==========================  =====  =========================================  ===========
-index      name                        size   meaning                                    bound
-=========  ==========================  =====  =========================================  ===========
-0–2        ``gyro``                     3     IMU angular rate, body frame, rad/s         ±50
-3–5        ``accel``                    3     IMU specific force, body frame, m/s²        ±300
-6–17       ``joint_angle``              12    encoders, rad (FR, FL, HR, HL × ab/ad,      ±20
-                                              hip, knee)
-18–29      ``joint_velocity``           12    leg-filtered joint velocities, rad/s        ±300
-30–41      ``joint_torque``             12    drives' torque estimate from current, N·m   ±400
-42         ``est_height``               1     estimated trunk height (world z), m         ±50
-43–45      ``est_velocity_body``        3     estimated trunk velocity, body frame, m/s   ±20
-46–48      ``est_gravity_body``         3     estimated unit gravity direction, body      ±1
-                                              frame (roll and pitch)
-49–51      ``est_omega_body``           3     estimator's angular rate, body frame, rad/s ±50
-52–55      ``gait_phase``               4     phase within the current segment, [0, 1]   0–1
-56–59      ``scheduled_contact``        4     gait schedule s_φ (1 = stance)              0–1
-60–63      ``control_contact``          4     legs the controller treats as stance        0–1
-64–67      ``contact_probability``      4     fused contact probability (Sec. III-A)      0–1
-68–70      ``command``                  3     vx, vy (m/s, body/heading frame), yaw rate  ±10
-                                              (rad/s) given to the controller
-71–82      ``planned_force``            12    planned ground reaction forces, heading     ±2000
-                                              frame, N (zero for swing legs)
-83–94      ``planned_foothold``         12    swing legs: planned touchdown point;        ±5
-                                              stance legs: the estimated foot position;
-                                              relative to the estimated trunk position,
-                                              heading frame, m
-95–        ``last_action``              A     the previous action (A = 0 without a        ±1
-                                              residual, else 12)
-=========  ==========================  =====  =========================================  ===========
-
-The heading frame is the world frame turned by the *estimated* yaw. Nothing in the
-observation comes from ground truth; ground truth goes to ``info``.
-
-Rewards (named terms in ``info["reward_<name>"]``; the reward is their sum)
-=========================================================================
-
-* ``tracking``: ``w · exp(−|v_xy − v_cmd|² / σ_v²) · Δt``, true horizontal velocity in the
-  heading frame of the true yaw (relative to the belt on the treadmill);
-* ``yaw_tracking``: ``w · exp(−(ψ̇ − ψ̇_cmd)² / σ_ψ²) · Δt``;
-* ``survival``: ``w · Δt`` while not fallen;
-* ``energy``: ``−w · ΔE``, battery energy of the motors over the step, J;
-* ``progress``: task progress (stairs: forward distance gained toward the platform, m);
-* ``fall``: ``−w`` once, on a fall or a diverged simulation;
-* ``success``: ``+w`` once, on the task's success (stairs: standing on the platform).
-
-Weights are :class:`RewardWeights` (keyword ``reward_weights``: a ``RewardWeights`` or a
-dict of its fields).
+Tick observers: ``env.add_tick_observer(fn)`` calls ``fn(reading, output)`` after every
+locomotion tick of the stack, while the simulator is still at the instant of ``reading``
+(so the stack's estimate and the truth refer to the same state), until the next
+``reset()`` (which builds a fresh controller) or ``remove_tick_observer(fn)``. For
+measurements, logs and the bus: ``fn`` must change nothing.
 
 Info (every step; ground truth lives here, never in the observation)
 ====================================================================
@@ -150,9 +98,11 @@ choices.
 
 from __future__ import annotations
 
+import inspect
 import math
 import time
-from dataclasses import dataclass, fields, replace
+from collections.abc import Callable
+from dataclasses import replace
 from typing import Any
 
 import gymnasium as gym
@@ -161,134 +111,42 @@ import numpy as np
 from gymnasium import spaces
 
 from cheetah3_gym.controllers.interface import Residual, StackCommand
+from cheetah3_gym.envs.constants import (
+    CONTROLLERS,
+    ESTIMATORS,
+    KNEES,
+    MAX_POLICY_RATE_HZ,
+    OBSERVATION_BLOCKS,
+    RENDER_MODES,
+    RESIDUAL_MODES,
+    REWARD_TERMS,
+    ZERO_COMMAND,
+)
+from cheetah3_gym.envs.observations import ObservationWriter, observation_slices
+from cheetah3_gym.envs.operator import DEFAULT_OPERATOR_CLIP, operator_command
+from cheetah3_gym.envs.residuals import ResidualInjection
+from cheetah3_gym.envs.rewards import RewardWeights, reward_terms, reward_weights_from, total_reward
+from cheetah3_gym.envs.validation import check_bool, check_choice, check_number
 from cheetah3_gym.plant.metrics import MetricsRecorder
 from cheetah3_gym.plant.params import Cheetah3Params
-from cheetah3_gym.plant.records import GroundTruth
-from cheetah3_gym.plant.rotations import roll_pitch_from_quaternion, rot_z, yaw_from_quaternion
+from cheetah3_gym.plant.records import GroundTruth, SensorReading
+from cheetah3_gym.plant.rotations import roll_pitch_from_quaternion, yaw_from_quaternion
 from cheetah3_gym.plant.simulator import Randomization, SimConfig, Simulator
 
-RESIDUAL_MODES: tuple[str | None, ...] = (None, "forces", "footholds", "joint_torques")
-CONTROLLERS = ("mpc", "qp")
-ESTIMATORS = ("kalman", "ground-truth")
-KNEES = ("forward", "backward")
+__all__ = [
+    "OBSERVATION_BLOCKS",
+    "RESIDUAL_MODES",
+    "REWARD_TERMS",
+    "Cheetah3Env",
+    "RewardWeights",
+    "TickObserver",
+    "observation_slices",
+]
 
-FORCE_SCALE_N = np.array([30.0, 30.0, 60.0])
-"""Residual force bound per leg (x, y, z), heading frame, N (module docstring)."""
-FOOTHOLD_SCALE_M = 0.08
-APEX_SCALE_M = 0.05
-JOINT_TORQUE_FRACTION = 0.1
-"""Residual joint torque bound as a fraction of the peak joint torque."""
+TickObserver = Callable[[SensorReading, Any], None]
+"""``fn(reading, output)`` after a locomotion tick (``Cheetah3Env.add_tick_observer``)."""
 
-#: (name, size, bound) of every observation block, in order (the module docstring's table).
-OBSERVATION_BLOCKS: tuple[tuple[str, int, float], ...] = (
-    ("gyro", 3, 50.0),
-    ("accel", 3, 300.0),
-    ("joint_angle", 12, 20.0),
-    ("joint_velocity", 12, 300.0),
-    ("joint_torque", 12, 400.0),
-    ("est_height", 1, 50.0),
-    ("est_velocity_body", 3, 20.0),
-    ("est_gravity_body", 3, 1.0),
-    ("est_omega_body", 3, 50.0),
-    ("gait_phase", 4, 1.0),
-    ("scheduled_contact", 4, 1.0),
-    ("control_contact", 4, 1.0),
-    ("contact_probability", 4, 1.0),
-    ("command", 3, 10.0),
-    ("planned_force", 12, 2000.0),
-    ("planned_foothold", 12, 5.0),
-)
-_UNIT_BLOCKS = ("gait_phase", "scheduled_contact", "control_contact", "contact_probability")
-
-
-def observation_slices(action_size: int = 0) -> dict[str, slice]:
-    """Name → slice of the observation vector (``last_action`` last)."""
-    out, i = {}, 0
-    for name, n, _ in OBSERVATION_BLOCKS:
-        out[name] = slice(i, i + n)
-        i += n
-    out["last_action"] = slice(i, i + action_size)
-    return out
-
-
-@dataclass(frozen=True)
-class RewardWeights:
-    """Weights of the named reward terms. Our choices (in the spirit of MuJoCo Playground's
-    locomotion tasks): per-second terms are multiplied by the step's Δt, so the return does
-    not depend on the policy rate."""
-
-    tracking: float = 1.0
-    """per s at perfect velocity tracking."""
-    tracking_sigma: float = 0.25
-    """m/s: the velocity error at which the tracking term falls to 1/e."""
-    yaw_tracking: float = 0.5
-    """per s at perfect yaw-rate tracking."""
-    yaw_sigma: float = 0.5
-    """rad/s."""
-    survival: float = 0.5
-    """per s alive."""
-    energy: float = 0.002
-    """per J of battery energy: a CoT of 0.5 at 1 m/s (≈ 220 W) costs ≈ 0.44 per s."""
-    progress: float = 2.0
-    """per m of task progress."""
-    fall: float = 10.0
-    """once, on a fall or divergence (subtracted)."""
-    success: float = 10.0
-    """once, on task success."""
-
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v >= 0):
-                raise ValueError(f"RewardWeights.{f.name} = {v!r}: expected a finite number >= 0")
-        for name in ("tracking_sigma", "yaw_sigma"):
-            if getattr(self, name) <= 0:
-                raise ValueError(f"RewardWeights.{name} = {getattr(self, name)!r}: expected a number > 0")
-
-
-_ZERO_COMMAND = (0.0, 0.0, 0.0)
-REWARD_TERMS = ("tracking", "yaw_tracking", "survival", "energy", "progress", "fall", "success")
-
-
-def _check_choice(name: str, value, choices) -> None:
-    """``value`` must be one of ``choices`` (names, or None)."""
-    if not ((value is None or isinstance(value, str)) and value in choices):
-        raise ValueError(f"{name} = {value!r}: expected one of {list(choices)}")
-
-
-def _is_real(value) -> bool:
-    """A real number: Python or numpy int or float, not a bool."""
-    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(
-        value, (bool, np.bool_)
-    )
-
-
-def _check_number(
-    name: str, value, lo: float | None = None, hi: float | None = None, lo_open: bool = False
-) -> float:
-    if not _is_real(value) or not math.isfinite(value):
-        raise ValueError(f"{name} = {value!r}: expected a finite number")
-    v = float(value)
-    if lo is not None and (v < lo or (lo_open and v <= lo)):
-        raise ValueError(f"{name} = {value!r}: expected a number {'>' if lo_open else '>='} {lo}")
-    if hi is not None and v > hi:
-        raise ValueError(f"{name} = {value!r}: expected a number <= {hi}")
-    return v
-
-
-def _check_range(name: str, value, lo: float, hi: float) -> tuple[float, float]:
-    if isinstance(value, (str, bytes)):
-        raise ValueError(f"{name} = {value!r}: expected (low, high), two numbers")
-    try:
-        items = list(value)
-    except TypeError:
-        raise ValueError(f"{name} = {value!r}: expected (low, high), two numbers") from None
-    if len(items) != 2 or not all(_is_real(x) for x in items):
-        raise ValueError(f"{name} = {value!r}: expected (low, high), two numbers")
-    a, b = float(items[0]), float(items[1])
-    if not (math.isfinite(a) and math.isfinite(b) and lo <= a <= b <= hi):
-        raise ValueError(f"{name} = {value!r}: expected (low, high) with {lo} <= low <= high <= {hi}")
-    return a, b
+_NO_PLANAR_VELOCITY = (0.0, 0.0, 0.0)
 
 
 class Cheetah3Env(gym.Env):
@@ -299,7 +157,7 @@ class Cheetah3Env(gym.Env):
     world each tick (``_pre_tick``), and add task terms, termination and metrics.
     """
 
-    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
+    metadata = {"render_modes": list(RENDER_MODES), "render_fps": 50}
 
     def __init__(
         self,
@@ -331,44 +189,28 @@ class Cheetah3Env(gym.Env):
                 f"unknown keyword(s) {sorted(unknown)} for {type(self).__name__}: expected names from {valid}"
             )
         from cheetah3_gym.controllers.gait import GAITS
-        from cheetah3_gym.controllers.locomotion import LocomotionConfig, LocomotionController
 
-        _check_choice("controller", controller, CONTROLLERS)
-        _check_choice("estimator", estimator, ESTIMATORS)
-        _check_choice("knees", knees, KNEES)
-        _check_choice("residual", residual, RESIDUAL_MODES)
+        check_choice("controller", controller, CONTROLLERS)
+        check_choice("estimator", estimator, ESTIMATORS)
+        check_choice("knees", knees, KNEES)
+        check_choice("residual", residual, RESIDUAL_MODES)
         if not isinstance(gait, str) or gait not in GAITS:
             raise ValueError(f"gait = {gait!r}: expected one of {sorted(GAITS)}")
-        _check_choice("render_mode", render_mode, (None, *self.metadata["render_modes"]))
-        if not isinstance(contact_detection, bool):
-            raise ValueError(f"contact_detection = {contact_detection!r}: expected True or False")
-        if not isinstance(sensor_noise, bool):
-            raise ValueError(f"sensor_noise = {sensor_noise!r}: expected True or False")
-        self.residual_scale = _check_number("residual_scale", residual_scale, 0.0, 10.0, lo_open=True)
-        self.stand_s = _check_number("stand_s", stand_s, 0.0, 10.0)
-        self.ramp_s = _check_number("ramp_s", ramp_s, 0.0, 10.0)
-        self.operator_gain = _check_number("operator_gain", operator_gain, 0.0, 10.0)
+        check_choice("render_mode", render_mode, (None, *self.metadata["render_modes"]))
+        check_bool("contact_detection", contact_detection)
+        check_bool("sensor_noise", sensor_noise)
+        self.residual_scale = check_number("residual_scale", residual_scale, 0.0, 10.0, lo_open=True)
+        self.stand_s = check_number("stand_s", stand_s, 0.0, 10.0)
+        self.ramp_s = check_number("ramp_s", ramp_s, 0.0, 10.0)
+        self.operator_gain = check_number("operator_gain", operator_gain, 0.0, 10.0)
         # At most 1000 control ticks (1 s) per step: a slower policy is not a locomotion policy.
-        policy_rate = _check_number("policy_rate", policy_rate, 1.0, 1000.0)
+        policy_rate = check_number("policy_rate", policy_rate, 1.0, MAX_POLICY_RATE_HZ)
         if randomization is not None and not isinstance(randomization, Randomization):
             raise ValueError(
                 f"randomization = {randomization!r}: "
                 "expected a cheetah3_gym.plant.simulator.Randomization or None"
             )
-        if reward_weights is None:
-            reward_weights = RewardWeights()
-        elif isinstance(reward_weights, dict):
-            names = {f.name for f in fields(RewardWeights)}
-            bad = sorted(set(reward_weights) - names, key=repr)
-            if bad:
-                raise ValueError(f"reward_weights keys {bad}: expected names from {sorted(names)}")
-            try:
-                reward_weights = replace(RewardWeights(), **reward_weights)
-            except ValueError as exc:
-                raise ValueError(f"reward_weights = {reward_weights!r}: {exc}") from None
-        elif not isinstance(reward_weights, RewardWeights):
-            raise ValueError(f"reward_weights = {reward_weights!r}: expected a RewardWeights or a dict")
-        self.reward_weights = reward_weights
+        self.reward_weights = reward_weights_from(reward_weights)
         for name, v in (("width", width), ("height", height)):
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not 16 <= v <= 4096:
                 raise ValueError(f"{name} = {v!r}: expected an int in [16, 4096] pixels")
@@ -377,21 +219,21 @@ class Cheetah3Env(gym.Env):
                 f"params = {params!r}: expected a cheetah3_gym.plant.params.Cheetah3Params "
                 "or None (the default parameters)"
             )
+        if render_mode == "human":
+            from cheetah3_gym.envs.rendering import has_display
+
+            if not has_display():
+                raise RuntimeError(
+                    "render_mode='human' needs a display (DISPLAY and WAYLAND_DISPLAY "
+                    "are unset): use render_mode='rgb_array' for offscreen frames"
+                )
+        elif render_mode == "rgb_array":
+            from cheetah3_gym.envs.rendering import select_gl_backend
+
+            select_gl_backend()
 
         sim_cfg = SimConfig(sensor_noise=sensor_noise, randomization=randomization or Randomization())
-        ratio = sim_cfg.control_rate / policy_rate
-        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
-            raise ValueError(
-                f"policy_rate = {policy_rate!r}: expected a rate that divides the "
-                f"{sim_cfg.control_rate:g} Hz control rate (e.g. 25, 50, 100, 200)"
-            )
-        self.ticks_per_step = int(round(ratio))
-        self.policy_rate = sim_cfg.control_rate / self.ticks_per_step
-        self.metadata = dict(self.metadata)
-        self.metadata["render_fps"] = (
-            int(self.policy_rate) if float(self.policy_rate).is_integer() else self.policy_rate
-        )
-
+        self._setup_rates(policy_rate, sim_cfg.control_rate)
         if locomotion_config is not None:
             controller, estimator, contact_detection, knees = _merge_locomotion_config(
                 locomotion_config,
@@ -406,6 +248,53 @@ class Cheetah3Env(gym.Env):
         self.params = params or Cheetah3Params()
         self.sim = Simulator(self.params, sim_cfg, spec_fn=self._build_world)
         self.model, self.data = self.sim.model, self.sim.data
+        self._setup_rendering(render_mode, width, height)
+        self.dt = self.ticks_per_step * self.sim.control_dt
+        self._setup_controller(locomotion_config)
+
+        # Ids and views of the trunk's state in ``data``, computed once.
+        self._trunk_id = self.sim.trunk_id
+        d = self.data
+        self._trunk_views = (d.qpos[0:3], d.qpos[3:7], d.qvel[0:3], d.qvel[3:6])
+        """Position (world, m), quaternion (w, x, y, z), velocity (world, m/s) and angular
+        rate (body, rad/s) of the trunk: views of ``data.qpos`` / ``data.qvel``."""
+        self._camera_id = self.model.camera("tracking").id
+        self._mass = self.params.total_mass
+
+        # Action and observation.
+        self._injection = ResidualInjection(residual, self.residual_scale, self.params.joint_max_torque)
+        self.action_size = self._injection.action_size
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(self.action_size,), dtype=np.float32)
+        self._obs_writer = ObservationWriter(self.action_size)
+        self._obs_slices = self._obs_writer.slices
+        self.observation_space = self._obs_writer.space
+        self._action = np.zeros(self.action_size)
+
+        self._tick_observers: list[TickObserver] = []
+        self._zero3 = np.zeros(3)
+        self._setup_task()
+        self._episode_started = False
+        self._reading = self.sim.reading
+        self._reset_state()
+
+    def _setup_rates(self, policy_rate: float, control_rate: float) -> None:
+        """``ticks_per_step`` and the policy rate it gives (it must divide the control rate)."""
+        ratio = control_rate / policy_rate
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            raise ValueError(
+                f"policy_rate = {policy_rate!r}: expected a rate that divides the "
+                f"{control_rate:g} Hz control rate (e.g. 25, 50, 100, 200)"
+            )
+        self.ticks_per_step = int(round(ratio))
+        self.policy_rate = control_rate / self.ticks_per_step
+        self.metadata = dict(self.metadata)
+        self.metadata["render_fps"] = (
+            int(self.policy_rate) if float(self.policy_rate).is_integer() else self.policy_rate
+        )
+
+    def _setup_rendering(self, render_mode: str | None, width: int, height: int) -> None:
+        """The render mode and frame size (at most the model's offscreen buffer); the scene's
+        look (``envs.rendering.setup_scene_model``)."""
         from cheetah3_gym.envs.rendering import setup_scene_model
 
         setup_scene_model(self.model)
@@ -416,62 +305,29 @@ class Cheetah3Env(gym.Env):
                     f"{name} = {v!r}: expected at most {most} pixels (the model's "
                     f"offscreen buffer is {vis.offwidth}x{vis.offheight})"
                 )
-        self.dt = self.ticks_per_step * self.sim.control_dt
+        self.render_mode = render_mode
+        self._width, self._height = int(width), int(height)
+        self._renderer = None
+        self._viewer = None
+
+    def _setup_controller(self, locomotion_config) -> None:
+        """The reference stack's configuration and a first controller (``reset()`` builds a
+        fresh one every episode)."""
+        from cheetah3_gym.controllers.locomotion import LocomotionConfig, LocomotionController
+
         base_config = locomotion_config if locomotion_config is not None else LocomotionConfig()
         self.loco_config = base_config.replace(
-            controller=controller,
-            estimator=estimator,
-            contact_detection=contact_detection,
-            knees=knees,
+            controller=self.controller_name,
+            estimator=self.estimator_name,
+            contact_detection=self.contact_detection,
+            knees=self.knees,
             gait="stand",
         )
         self._controller_cls = LocomotionController
         self.controller = LocomotionController(self.loco_config, self.params)
         self._out = self.controller.output
         self._residual: Residual | None = None
-        self._needs_truth = estimator == "ground-truth"
-
-        # Ids, computed once.
-        m = self.model
-        self._trunk_id = self.sim.trunk_id
-        self._camera_id = m.camera("tracking").id
-        self._mass = self.params.total_mass
-
-        # Spaces.
-        self.action_size = 0 if residual is None else 12
-        self.action_space = spaces.Box(-1.0, 1.0, shape=(self.action_size,), dtype=np.float32)
-        self._obs_slices = observation_slices(self.action_size)
-        high = np.concatenate([np.full(n, b) for _, n, b in OBSERVATION_BLOCKS] + [np.ones(self.action_size)])
-        low = -high
-        for name in _UNIT_BLOCKS:
-            low[self._obs_slices[name]] = 0.0
-        self._obs_low, self._obs_high = low, high
-        self.observation_space = spaces.Box(low, high, dtype=np.float64)
-        self._action = np.zeros(self.action_size)
-        tau_max = self.params.joint_max_torque
-        self._torque_scale = (JOINT_TORQUE_FRACTION * np.tile(tau_max, 4)) * self.residual_scale
-        self._force_scale = FORCE_SCALE_N * self.residual_scale
-        self._foothold_scale = FOOTHOLD_SCALE_M * self.residual_scale
-        self._apex_scale = APEX_SCALE_M * self.residual_scale
-
-        if render_mode == "human":
-            from cheetah3_gym.envs.rendering import has_display
-
-            if not has_display():
-                raise RuntimeError(
-                    "render_mode='human' needs a display (DISPLAY and WAYLAND_DISPLAY "
-                    "are unset): use render_mode='rgb_array' for offscreen frames"
-                )
-        self.render_mode = render_mode
-        self._width, self._height = int(width), int(height)
-        self._renderer = None
-        self._viewer = None
-
-        self._zero3 = np.zeros(3)
-        self._setup_task()
-        self._episode_started = False
-        self._reading = self.sim.reading
-        self._reset_state()
+        self._needs_truth = self.estimator_name == "ground-truth"
 
     def _build_world(self, spec: mujoco.MjSpec) -> None:
         from cheetah3_gym.envs.rendering import setup_scene_spec
@@ -480,6 +336,28 @@ class Cheetah3Env(gym.Env):
         add_sky(spec)
         setup_scene_spec(spec)
         self._build_terrain(spec)
+
+    # ------------------------------------------------------------------------------------
+    # Tick observers (module docstring).
+    def add_tick_observer(self, fn: TickObserver) -> None:
+        """Call ``fn(reading, output)`` after every locomotion tick of the stack, with the
+        reading the stack stepped on and its ``StackOutput``, before the simulator moves
+        on, until the next ``reset()`` or :meth:`remove_tick_observer`. Observers run in
+        the order they were added; they must change nothing."""
+        if not callable(fn):
+            raise ValueError(f"observer = {fn!r}: expected a callable fn(reading, output)")
+        self._tick_observers.append(fn)
+
+    def remove_tick_observer(self, fn: TickObserver | None = None) -> None:
+        """Remove ``fn`` (``ValueError`` when it is not observing), or every observer when
+        ``fn`` is None."""
+        if fn is None:
+            self._tick_observers.clear()
+            return
+        try:
+            self._tick_observers.remove(fn)
+        except ValueError:
+            raise ValueError(f"observer = {fn!r}: not an observer of this environment") from None
 
     # ------------------------------------------------------------------------------------
     # Hooks for tasks.
@@ -500,35 +378,15 @@ class Cheetah3Env(gym.Env):
         """Operator command at time t (after ``stand_s``): vx, vy, yaw rate."""
         return (0.0, 0.0, 0.0)
 
-    operator_clip = (0.3, 0.3)
+    operator_clip = DEFAULT_OPERATOR_CLIP
     """Largest operator correction: (m/s, rad/s)."""
 
     def _operator(
         self, vx: float, x_target: float | None = None, y_line: float = 0.0
     ) -> tuple[float, float, float]:
-        """The operator's joystick: the forward command ``vx`` plus corrections, from the
-        true trunk pose, toward heading 0, the line y = ``y_line`` and (if given) the point
-        x = ``x_target``: gain ``operator_gain`` (1/s) on each error, in the heading frame,
-        clipped to ``operator_clip``. The paper's experiments were driven by a person
-        with a joystick who kept the robot on the treadmill and the stairs; a blind robot
-        cannot see its heading drift (the gyro bias) or a rope's sideways shove, so without
-        this the robot walks off the belt or the side of the stairs. The corrections are
-        part of ``command`` in the observation, like any operator input; the true pose
-        itself is not."""
-        k = self.operator_gain
-        if k <= 0.0:
-            return (vx, 0.0, 0.0)
-        d = self.data
-        yaw = yaw_from_quaternion(d.qpos[3:7])
-        ex = 0.0 if x_target is None else x_target - float(d.qpos[0])
-        ey = y_line - float(d.qpos[1])
-        c, s = math.cos(yaw), math.sin(yaw)
-        vmax, wmax = self.operator_clip
-        return (
-            vx + min(max(k * (c * ex + s * ey), -vmax), vmax),
-            min(max(k * (-s * ex + c * ey), -vmax), vmax),
-            min(max(-k * yaw, -wmax), wmax),
-        )
+        """The operator's joystick (``envs.operator.operator_command``) with this env's
+        ``operator_gain`` and ``operator_clip``, from the true trunk pose."""
+        return operator_command(self.data.qpos, vx, self.operator_gain, self.operator_clip, x_target, y_line)
 
     def _ramp(self, t: float) -> float:
         """Command scale in [0, 1]: 0 until ``stand_s``, then a linear ramp over ``ramp_s``."""
@@ -608,8 +466,6 @@ class Cheetah3Env(gym.Env):
 
     @classmethod
     def valid_keywords(cls) -> set[str]:
-        import inspect
-
         names = set()
         for klass in cls.__mro__:
             init = klass.__dict__.get("__init__")
@@ -626,13 +482,14 @@ class Cheetah3Env(gym.Env):
         self._fell = False
         self._termination: str | None = None
         self._walking = False
-        self._cmd = (0.0, 0.0, 0.0)
+        self._cmd = ZERO_COMMAND
         self._recorder = self._make_recorder()
         self._energy_prev = 0.0
         self._wall = 0.0
         self._action[:] = 0.0
-        self._returns = {k: 0.0 for k in REWARD_TERMS}
+        self._returns = dict.fromkeys(REWARD_TERMS, 0.0)
         self._metrics_cache = None
+        self._tick_observers.clear()
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
@@ -653,76 +510,22 @@ class Cheetah3Env(gym.Env):
         self._residual = None
         self._episode_started = True
         obs = self._observation()
-        info = self._info(self._empty_terms())
+        info = self._info(dict.fromkeys(REWARD_TERMS, 0.0), self._planar_velocity())
         if self.render_mode == "human":
             self.render()
         return obs, info
 
-    def _empty_terms(self) -> dict[str, float]:
-        return {k: 0.0 for k in REWARD_TERMS}
-
     # ------------------------------------------------------------------------------------
-    def _action_array(self, action) -> np.ndarray | None:
-        """The action as a float64 array of the declared shape, or ``ValueError`` naming it:
-        real numbers only (no bools, complex numbers, strings or objects); ``None`` or an
-        empty array of shape (0,) where the residual is ``None``."""
-        if action is None:
-            if self.residual is None:
-                return None
-            raise ValueError(
-                f"action = None: expected an array of shape ({self.action_size},) "
-                f"for residual={self.residual!r}"
-            )
-        try:
-            a = np.asarray(action)
-        except (TypeError, ValueError):  # ragged nested sequences
-            raise ValueError(
-                f"action = {_short_repr(action)}: expected an array of real numbers of "
-                f"shape ({self.action_size},)"
-            ) from None
-        if a.dtype.kind not in "iuf":
-            raise ValueError(
-                f"action = {_short_repr(action)}: expected real numbers (int or float), got dtype {a.dtype}"
-            )
-        if self.residual is None:
-            if a.shape != (0,):
-                raise ValueError(
-                    f"action has shape {a.shape}: residual=None takes no action "
-                    "(None or an empty array of shape (0,))"
-                )
-            return None
-        if a.shape != (self.action_size,):
-            raise ValueError(
-                f"action has shape {a.shape}: expected ({self.action_size},) for residual={self.residual!r}"
-            )
-        return a.astype(np.float64)
-
     def _apply_action(self, action) -> None:
-        a = self._action_array(action)
+        """Check the action (``envs.residuals``) and turn it into the stack's residual,
+        from the heading frame of the estimated yaw; the env is unchanged on a bad one."""
+        a = self._injection.action_array(action)
         if a is None:
             return
-        if not np.isfinite(a).all():
-            raise ValueError(
-                f"action = {a!r} holds NaN or infinite values: expected finite values in [-1, 1]"
-            )
-        a = np.clip(a, -1.0, 1.0)
         self._action[:] = a
         est = self._out.estimate
         yaw = float(est.rpy[2]) if est is not None else 0.0
-        # Heading frame (estimated yaw) → the controller's world frame; + 0.0 turns −0.0 into
-        # 0.0, so that a zero action is exactly the zero residual.
-        if self.residual == "forces":
-            f = a.reshape(4, 3) * self._force_scale
-            self._residual = Residual(forces=f @ rot_z(yaw).T + 0.0)
-        elif self.residual == "footholds":
-            c, s = math.cos(yaw), math.sin(yaw)
-            xy = a[:8].reshape(4, 2) * self._foothold_scale
-            fh = np.empty((4, 2))
-            fh[:, 0] = c * xy[:, 0] - s * xy[:, 1] + 0.0
-            fh[:, 1] = s * xy[:, 0] + c * xy[:, 1] + 0.0
-            self._residual = Residual(footholds=fh, apex=a[8:] * self._apex_scale + 0.0)
-        else:
-            self._residual = Residual(torques=a * self._torque_scale + 0.0)
+        self._residual = self._injection.residual(a, yaw)
 
     def step(self, action):
         if not self._episode_started:
@@ -730,56 +533,73 @@ class Cheetah3Env(gym.Env):
         if self._termination is not None:
             raise RuntimeError(f"the episode has ended ({self._termination}): call reset()")
         self._apply_action(action)
-        sim, ctrl, d = self.sim, self.controller, self.data
-        rec = self._recorder
-        reading = self._reading
-        residual = self._residual
-        out = self._out
-        t_wall = time.perf_counter()
-        for _ in range(self.ticks_per_step):
-            t = sim.time
-            if not self._walking and t >= self.stand_s:
-                self._walking = True
-            cmd = self._command(t) if self._walking else _ZERO_COMMAND
-            self._cmd = cmd
-            self._pre_tick(t)
-            truth = self._surface_truth(sim.ground_truth()) if self._needs_truth else None
-            out = ctrl.step(
-                reading, StackCommand(cmd[0], cmd[1], cmd[2], self._gait_command(t)), residual, truth=truth
-            )
-            reading = sim.step(out.command)
-            offset = self._frame_offset()
-            v_frame = self._frame_velocity()
-            pos = d.qpos[0:3] + offset if offset is not self._zero3 else d.qpos[0:3]
-            vel = d.qvel[0:3] - v_frame if v_frame is not self._zero3 else d.qvel[0:3]
-            if rec.record(reading.time, pos, d.qpos[3:7], vel, d.qvel[3:6], cmd, sim.trunk_touches_ground()):
-                self._fell = True
-            if sim.diverged or self._fell:
-                break
-        self._reading = reading
-        self._out = out
-        self._wall += time.perf_counter() - t_wall
+        self._run_ticks()
         self._step_count += 1
 
+        sim = self.sim
         if sim.diverged:
             self._termination = "diverged"
         elif self._fell:
             self._termination = "fall"
         else:
             self._termination = self._task_termination()
-        terms = self._rewards()
-        reward = 0.0
+        planar = self._planar_velocity()
+        terms = self._rewards(planar)
+        reward = total_reward(terms)
+        returns = self._returns
         for k in REWARD_TERMS:
-            reward += terms[k]
-            self._returns[k] += terms[k]
+            returns[k] += terms[k]
         terminated = self._termination is not None
         obs = self._observation()
-        info = self._info(terms)
+        info = self._info(terms, planar)
         if terminated:
             info["metrics"] = self.episode_metrics()
         if self.render_mode == "human":
             self.render()
         return obs, float(reward), terminated, False, info
+
+    def _run_ticks(self) -> None:
+        """The step's locomotion ticks: command, task action on the world, the stack's
+        tick, the tick observers, the simulator's physics steps, the metrics; stops early
+        on a fall or a diverged simulation."""
+        sim, ctrl = self.sim, self.controller
+        rec = self._recorder
+        reading = self._reading
+        residual = self._residual
+        out = self._out
+        observers = self._tick_observers
+        zero3 = self._zero3
+        position, quaternion, velocity, omega = self._trunk_views
+        stand_s = self.stand_s
+        walking = self._walking
+        command_fn, pre_tick, gait_fn = self._command, self._pre_tick, self._gait_command
+        frame_offset, frame_velocity = self._frame_offset, self._frame_velocity
+        needs_truth = self._needs_truth
+        t_wall = time.perf_counter()
+        for _ in range(self.ticks_per_step):
+            t = sim.time
+            if not walking and t >= stand_s:
+                self._walking = walking = True
+            cmd = command_fn(t) if walking else ZERO_COMMAND
+            self._cmd = cmd
+            pre_tick(t)
+            truth = self._surface_truth(sim.ground_truth()) if needs_truth else None
+            out = ctrl.step(reading, StackCommand(cmd[0], cmd[1], cmd[2], gait_fn(t)), residual, truth=truth)
+            if observers:
+                for fn in observers:
+                    fn(reading, out)
+            reading = sim.step(out.command)
+            offset = frame_offset()
+            v_frame = frame_velocity()
+            pos = position + offset if offset is not zero3 else position
+            vel = velocity - v_frame if v_frame is not zero3 else velocity
+            if rec.record(reading.time, pos, quaternion, vel, omega, cmd, sim.trunk_touches_ground()):
+                self._fell = True
+            if sim.diverged or self._fell:
+                break
+        self._reading = reading
+        self._out = out
+        self._wall += time.perf_counter() - t_wall
 
     # ------------------------------------------------------------------------------------
     def _true_planar_velocity(self) -> tuple[float, float, float]:
@@ -795,85 +615,43 @@ class Cheetah3Env(gym.Env):
         yaw_rate = (math.sin(roll) * w[1] + math.cos(roll) * w[2]) / max(math.cos(pitch), 1e-3)
         return c * v[0] + s * v[1], -s * v[0] + c * v[1], yaw_rate
 
-    def _rewards(self) -> dict[str, float]:
-        w = self.reward_weights
-        dt = self.dt
-        terms = self._empty_terms()
-        ended_badly = self._termination in ("fall", "diverged")
-        if not self.sim.diverged:
-            vx, vy, wz = self._true_planar_velocity()
-            cx, cy, cw = self._cmd
-            err2 = (vx - cx) ** 2 + (vy - cy) ** 2
-            terms["tracking"] = w.tracking * math.exp(-err2 / w.tracking_sigma**2) * dt
-            terms["yaw_tracking"] = w.yaw_tracking * math.exp(-((wz - cw) ** 2) / w.yaw_sigma**2) * dt
-        if not ended_badly:
-            terms["survival"] = w.survival * dt
+    def _planar_velocity(self) -> tuple[float, float, float] | None:
+        """:meth:`_true_planar_velocity`, or None on a diverged simulation."""
+        return None if self.sim.diverged else self._true_planar_velocity()
+
+    def _rewards(self, planar: tuple[float, float, float] | None) -> dict[str, float]:
+        """The step's named reward terms (``envs.rewards.reward_terms``)."""
         energy = self.sim.energy_j
         de = energy - self._energy_prev if math.isfinite(energy) else 0.0
         self._energy_prev = energy
-        terms["energy"] = -w.energy * de
-        if ended_badly:
-            terms["fall"] = -w.fall
-        for k, v in self._task_rewards().items():
-            terms[k] = v
-        return terms
+        ended_badly = self._termination in ("fall", "diverged")
+        return reward_terms(
+            self.reward_weights, self.dt, planar, self._cmd, de, ended_badly, self._task_rewards()
+        )
 
     def _observation(self) -> np.ndarray:
-        out = self._out
-        rd = self._reading
-        obs = np.empty(self._obs_high.shape[0])
-        sl = self._obs_slices
-        obs[sl["gyro"]] = rd.gyro
-        obs[sl["accel"]] = rd.accel
-        obs[sl["joint_angle"]] = rd.q
-        obs[sl["joint_velocity"]] = rd.qd
-        obs[sl["joint_torque"]] = rd.tau
-        # (Before the first tick the controller's output holds the standing state the
-        # estimator starts from.)
-        est = out.estimate
-        R = est.rotation
-        pos = est.position
-        vel = est.velocity
-        omega = est.omega_body
-        yaw = float(est.rpy[2])
-        foot_world = est.foot_positions
-        obs[sl["est_height"]] = pos[2]
-        obs[sl["est_velocity_body"]] = R.T @ vel
-        obs[sl["est_gravity_body"]] = -R[2, :]
-        obs[sl["est_omega_body"]] = omega
-        obs[sl["gait_phase"]] = out.gait_phase
-        obs[sl["scheduled_contact"]] = out.scheduled_contact
-        stance = np.asarray(out.control_contact, dtype=bool)
-        obs[sl["control_contact"]] = stance
-        obs[sl["contact_probability"]] = out.contact_probability
-        obs[sl["command"]] = self._cmd
-        Rz = rot_z(yaw)
-        obs[sl["planned_force"]] = (np.asarray(out.planned_forces) @ Rz).ravel()
-        target = np.where(stance[:, None], foot_world, out.footholds)
-        obs[sl["planned_foothold"]] = ((target - pos) @ Rz).ravel()
-        obs[sl["last_action"]] = self._action
-        np.nan_to_num(obs, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
-        np.clip(obs, self._obs_low, self._obs_high, out=obs)
-        return obs
+        return self._obs_writer.write(self._reading, self._out, self._cmd, self._action)
 
-    def _info(self, terms: dict[str, float]) -> dict[str, Any]:
+    def _info(self, terms: dict[str, float], planar: tuple[float, float, float] | None) -> dict[str, Any]:
         d = self.data
-        vx, vy, wz = self._true_planar_velocity() if not self.sim.diverged else (0.0, 0.0, 0.0)
+        sim = self.sim
+        vx, vy, wz = _NO_PLANAR_VELOCITY if planar is None else planar
+        qpos = d.qpos
         info = {
-            "time": self.sim.time,
-            "x_position": float(d.qpos[0]),
-            "y_position": float(d.qpos[1]),
-            "z_position": float(d.qpos[2]),
+            "time": sim.time,
+            "x_position": float(qpos[0]),
+            "y_position": float(qpos[1]),
+            "z_position": float(qpos[2]),
             "x_velocity": vx,
             "y_velocity": vy,
             "yaw_rate": wz,
             "command": np.array(self._cmd, dtype=float),
             "fell": bool(self._fell),
-            "diverged": bool(self.sim.diverged),
+            "diverged": bool(sim.diverged),
             "termination": self._termination or "",
             "success": bool(self._success()),
             "solver_failures": int(self._out.diagnostics.solver_failures),
-            "energy_j": float(self.sim.energy_j),
+            "energy_j": float(sim.energy_j),
         }
         for k in REWARD_TERMS:
             info[f"reward_{k}"] = float(terms[k])
@@ -967,9 +745,3 @@ def _merge_locomotion_config(config, **keywords) -> tuple:
             )
         out.append(own)
     return tuple(out)
-
-
-def _short_repr(value, limit: int = 80) -> str:
-    """``repr(value)`` on one line, cut to ``limit`` characters (for error messages)."""
-    text = " ".join(repr(value).split())
-    return text if len(text) <= limit else text[: limit - 3] + "..."

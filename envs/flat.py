@@ -43,7 +43,8 @@ from typing import Any
 
 import numpy as np
 
-from cheetah3_gym.envs.base import Cheetah3Env, _check_number, _is_real
+from cheetah3_gym.envs.base import Cheetah3Env
+from cheetah3_gym.envs.validation import check_number, is_real
 
 
 class FlatEnv(Cheetah3Env):
@@ -70,19 +71,19 @@ class FlatEnv(Cheetah3Env):
         # the run would be scored against a command it never got).
         config = kwargs.get("locomotion_config")
         c = (config if isinstance(config, LocomotionConfig) else LocomotionConfig()).command
-        self.speed = _check_number("speed", speed, -c.max_backward_speed, c.max_forward_speed)
-        self.lateral = _check_number("lateral", lateral, -c.max_lateral_speed, c.max_lateral_speed)
-        self.yaw_rate_command = _check_number("yaw_rate", yaw_rate, -c.max_yaw_rate, c.max_yaw_rate)
-        self.duration_s = _check_number("duration_s", duration_s, 0.0, 3600.0, lo_open=True)
-        self.push_n = _check_number("push_n", push_n, -1000.0, 1000.0)
-        self.push_time = _check_number("push_time", push_time, 0.0)
-        self.push_duration = _check_number("push_duration", push_duration, 0.0, 10.0)
+        self.speed = check_number("speed", speed, -c.max_backward_speed, c.max_forward_speed)
+        self.lateral = check_number("lateral", lateral, -c.max_lateral_speed, c.max_lateral_speed)
+        self.yaw_rate_command = check_number("yaw_rate", yaw_rate, -c.max_yaw_rate, c.max_yaw_rate)
+        self.duration_s = check_number("duration_s", duration_s, 0.0, 3600.0, lo_open=True)
+        self.push_n = check_number("push_n", push_n, -1000.0, 1000.0)
+        self.push_time = check_number("push_time", push_time, 0.0)
+        self.push_duration = check_number("push_duration", push_duration, 0.0, 10.0)
         if self.push_n and self.push_time + self.push_duration > self.duration_s:
             raise ValueError(
                 f"push_time = {push_time!r}: the {self.push_duration:g} s push must end within "
                 f"the episode (duration_s = {self.duration_s:g})"
             )
-        self.settle_s = _check_number("settle_s", settle_s, 0.0, 3600.0)
+        self.settle_s = check_number("settle_s", settle_s, 0.0, 3600.0)
         bad = ValueError(
             f"gait_schedule = {gait_schedule!r}: expected ((time s, gait), ...) with times "
             f"in [0, duration_s) and gaits from {sorted(GAITS)}"
@@ -96,7 +97,7 @@ class FlatEnv(Cheetah3Env):
         for item in items:
             if (
                 len(item) != 2
-                or not _is_real(item[0])
+                or not is_real(item[0])
                 or not isinstance(item[1], str)
                 or item[1] not in GAITS
                 or not 0.0 <= float(item[0]) < self.duration_s

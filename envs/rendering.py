@@ -3,8 +3,12 @@
 
 ``import mujoco`` picks its OpenGL backend from ``MUJOCO_GL`` once, at import time, and
 ``mujoco.Renderer`` always uses that choice. Offscreen frames here create their own context
-instead: the backend named by ``MUJOCO_GL`` when the user chose one, else EGL (headless,
-GPU or Mesa), and ``MUJOCO_GL`` is then set to ``egl`` so that later renderers agree.
+instead, of the backend :func:`select_gl_backend` gives: the one named by ``MUJOCO_GL`` when
+the user chose one, else EGL (headless, GPU or Mesa). That function is the one place in the
+environments that writes ``os.environ``: where rendering is requested (an env made with
+``render_mode="rgb_array"``, :func:`check_offscreen_rendering`) and nothing else was chosen,
+it sets ``MUJOCO_GL=egl`` (``setdefault`` semantics: a value already set is kept; an empty
+one counts as unset), before any GL context is made, so that later renderers agree.
 
 The task worlds change three things of the robot model's look (renders only; nothing here
 touches the physics): :func:`setup_scene_spec` replaces the world-fixed overhead sun by a
@@ -37,10 +41,25 @@ class RenderingError(RuntimeError):
     message says what to install or set."""
 
 
-def _gl_context_class():
+DEFAULT_GL_BACKEND = "egl"
+"""The OpenGL backend of offscreen frames when ``MUJOCO_GL`` is unset (headless)."""
+
+
+def select_gl_backend() -> str:
+    """The OpenGL backend for offscreen frames, lower case: ``MUJOCO_GL`` when set (and not
+    blank), else ``DEFAULT_GL_BACKEND``, which is then written to ``MUJOCO_GL``
+    (``os.environ.setdefault`` semantics, an empty value counting as unset), so that every
+    later renderer of the process, ``mujoco.Renderer`` included, agrees. The only write of
+    ``os.environ`` in the environments; called where rendering is requested, before a GL
+    context is made."""
     backend = os.environ.get("MUJOCO_GL", "").strip().lower()
     if not backend:
-        os.environ["MUJOCO_GL"] = backend = "egl"
+        os.environ["MUJOCO_GL"] = backend = DEFAULT_GL_BACKEND
+    return backend
+
+
+def _gl_context_class():
+    backend = select_gl_backend()
     if backend in _WINDOW_BACKENDS and not has_display():
         raise RenderingError(
             f"MUJOCO_GL={backend} renders through a window and needs a display "
@@ -74,7 +93,7 @@ def check_offscreen_rendering() -> None:
     fails before it starts, with a ``RenderingError`` that says what is missing."""
     import mujoco
 
-    backend = os.environ.get("MUJOCO_GL", "egl").strip().lower() or "egl"
+    backend = select_gl_backend()
     ctx = _gl_context_class()
     try:
         gl = ctx(16, 16)
@@ -158,7 +177,7 @@ class OffscreenRenderer:
             )
         self.model = model
         self.width, self.height = int(width), int(height)
-        backend = os.environ.get("MUJOCO_GL", "egl").strip().lower() or "egl"
+        backend = select_gl_backend()
         ctx_class = _gl_context_class()
         try:
             self._ctx = ctx_class(self.width, self.height)

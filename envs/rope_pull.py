@@ -120,7 +120,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from cheetah3_gym.envs.base import Cheetah3Env, _check_choice, _check_number, _check_range
+from cheetah3_gym.envs.base import Cheetah3Env
 from cheetah3_gym.envs.stairs import StairsProgress, climb_rewards, stairs_duration_s
 from cheetah3_gym.envs.terrain import (
     ROPE_ACTUATOR,
@@ -132,6 +132,7 @@ from cheetah3_gym.envs.terrain import (
     add_rope,
     add_stairs,
 )
+from cheetah3_gym.envs.validation import check_choice, check_number, check_range
 
 TERRAINS = ("flat", "stairs")
 DEFAULT_STRENGTH = {"flat": (105.0, 205.0), "stairs": (40.0, 120.0)}
@@ -164,7 +165,7 @@ class RopePullEnv(Cheetah3Env):
         episode_s: float | None = None,
         **kwargs: Any,
     ):
-        _check_choice("terrain", terrain, TERRAINS)
+        check_choice("terrain", terrain, TERRAINS)
         # Keywords of one terrain are refused on the other (none is ignored in silence).
         stair_kw = {k: v for k, v in (("rise", rise), ("run", run), ("steps", steps)) if v is not None}
         if terrain == "flat" and stair_kw:
@@ -181,20 +182,20 @@ class RopePullEnv(Cheetah3Env):
         self.terrain = terrain
         if speed is None:
             speed = 0.5 if terrain == "flat" else 0.4
-        self.speed = _check_number("speed", speed, 0.0 if terrain == "flat" else 0.05, 2.0)
+        self.speed = check_number("speed", speed, 0.0 if terrain == "flat" else 0.05, 2.0)
         if strength is None:
             strength = DEFAULT_STRENGTH[terrain]
-        self.strength = _check_range("strength", strength, 0.0, MAX_TENSION_N)
-        self.pull_duration = _check_range("pull_duration", pull_duration, 0.01, 10.0)
+        self.strength = check_range("strength", strength, 0.0, MAX_TENSION_N)
+        self.pull_duration = check_range("pull_duration", pull_duration, 0.01, 10.0)
         if interval is None:
             interval = DEFAULT_INTERVAL[terrain]
-        self.interval = _check_range("interval", interval, 0.0, 100.0)
-        self.first_pull_s = _check_number("first_pull_s", first_pull_s, 0.0, 1000.0)
-        el = _check_range("elevation_deg", elevation_deg, -60.0, 89.0)
+        self.interval = check_range("interval", interval, 0.0, 100.0)
+        self.first_pull_s = check_number("first_pull_s", first_pull_s, 0.0, 1000.0)
+        el = check_range("elevation_deg", elevation_deg, -60.0, 89.0)
         self.elevation = (math.radians(el[0]), math.radians(el[1]))
-        self.rope_length = _check_number("rope_length", rope_length, 0.3, 10.0)
+        self.rope_length = check_number("rope_length", rope_length, 0.3, 10.0)
         self.episode_s = (
-            _check_number("episode_s", 15.0 if episode_s is None else episode_s, 0.0, 3600.0, lo_open=True)
+            check_number("episode_s", 15.0 if episode_s is None else episode_s, 0.0, 3600.0, lo_open=True)
             if terrain == "flat"
             else None
         )

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -147,6 +148,7 @@ def run_task(
     *,
     max_episode_steps: int | None = None,
     progress: bool = False,
+    warm_up: Callable[[Any, int], Any] | None = None,
     **task_kwargs: Any,
 ) -> dict:
     """Run the reference controller on ``task`` for ``episodes`` seeds (module docstring).
@@ -154,8 +156,10 @@ def run_task(
     ``task_kwargs`` go to the environment (task keywords such as ``rise=0.15`` and common
     ones such as ``contact_detection=False``); bad names or values raise ``ValueError``.
     ``max_episode_steps`` overrides the time limit (default: the task's
-    ``episode_duration_s`` at its policy rate)."""
-    from cheetah3_gym.app.runner import tap_perception, untap_stack
+    ``episode_duration_s`` at its policy rate). ``warm_up(env, seed)``, when given, runs
+    once before the first episode (the command line compiles the numba kernels there, so
+    that ``wall_s`` measures the runs); every episode starts with its own ``reset``."""
+    from cheetah3_gym.envs.observers import record_perception
 
     if task not in TASKS:
         raise ValueError(f"task = {task!r}: expected one of {sorted(TASKS)}")
@@ -181,14 +185,13 @@ def run_task(
     limit = getattr(env.env, "_max_episode_steps", None)
     records = []
     try:
-        from cheetah3_gym.app.runner import warm_up
-
-        warm_up(env.unwrapped, int(seed))
+        if warm_up is not None:
+            warm_up(env.unwrapped, int(seed))
         for i in range(episodes):
             ep_seed = int(seed) + i
             writer = _open_video(video, env.unwrapped.metadata["render_fps"]) if (video and i == 0) else None
             env.reset(seed=ep_seed)
-            perception = tap_perception(env, settle_s=env.unwrapped.stand_s + 1.0)
+            perception = record_perception(env, settle_s=env.unwrapped.stand_s + 1.0)
             if writer is not None:
                 writer.append_data(env.render())
             info: dict = {}
@@ -203,7 +206,7 @@ def run_task(
             metrics = info.get("metrics") or env.unwrapped.episode_metrics()
             record = {"seed": ep_seed}
             record.update({k: jsonable(v) for k, v in metrics.items()})
-            untap_stack(env)
+            env.unwrapped.remove_tick_observer()
             record["perception"] = {k: jsonable(v) for k, v in perception.finish().items()}
             records.append(record)
             if progress:

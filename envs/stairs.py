@@ -82,8 +82,9 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from cheetah3_gym.envs.base import Cheetah3Env, _check_number
+from cheetah3_gym.envs.base import Cheetah3Env
 from cheetah3_gym.envs.terrain import StairsGeometry, add_stairs
+from cheetah3_gym.envs.validation import check_number
 
 
 def stairs_duration_s(geometry: StairsGeometry, speed: float, stand_s: float, ramp_s: float) -> float:
@@ -178,7 +179,7 @@ class StairsEnv(Cheetah3Env):
         **kwargs: Any,
     ):
         self.geometry = StairsGeometry(rise=rise, run=run, steps=steps, width=stairs_width, start_x=start_x)
-        self.speed = _check_number("speed", speed, 0.05, 2.0)
+        self.speed = check_number("speed", speed, 0.05, 2.0)
         super().__init__(**kwargs)
 
     def _build_terrain(self, spec: mujoco.MjSpec) -> None:

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from cheetah3_gym.envs.validation import is_real
 from cheetah3_gym.plant.models import WORLD_CONAFFINITY, WORLD_CONTYPE
 from cheetah3_gym.plant.params import Cheetah3Params
 
@@ -47,10 +48,6 @@ _RGBA_DECK = [0.45, 0.47, 0.5, 1.0]
 _RGBA_STEP = [0.72, 0.62, 0.48, 1.0]
 _RGBA_PLATFORM = [0.55, 0.7, 0.55, 1.0]
 _RGBA_ROPE = [0.95, 0.75, 0.1, 1.0]
-
-
-def _is_real(v) -> bool:
-    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
 
 
 def add_sky(spec: mujoco.MjSpec) -> None:
@@ -172,7 +169,7 @@ class StairsGeometry:
         ):
             v = getattr(self, name)
             lo_open = interval.startswith("(")
-            if not (_is_real(v) and math.isfinite(v) and (v > lo if lo_open else v >= lo) and v <= hi):
+            if not (is_real(v) and math.isfinite(v) and (v > lo if lo_open else v >= lo) and v <= hi):
                 raise ValueError(f"{key} = {v!r}: expected a number in {interval} m")
             object.__setattr__(self, name, float(v))
         v = self.steps

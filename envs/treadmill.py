@@ -17,7 +17,7 @@ ramp, so ``ramp_s`` is not used), plus the operator's corrections. Defaults: a s
 0.5 → 2.5 m/s in 0.5 m/s steps, 4 s each, like the paper's trials across speeds (Fig. 5),
 extended to the speeds where the reference trot starts to fall.
 
-The operator (``operator_gain``, default 0.5 1/s; ``envs.base.Cheetah3Env._operator``)
+The operator (``operator_gain``, default 0.5 1/s; ``envs.operator``)
 does what the person with the joystick at a treadmill does: corrects the command toward
 the belt's centre (fore-aft and sideways) and heading 0, from the true pose, clipped to
 ±0.3 m/s and ±0.3 rad/s. Without it the robot cannot stay on the belt for long, and not
@@ -90,13 +90,15 @@ Version history
 from __future__ import annotations
 
 import math
+from bisect import bisect_right
 from typing import Any
 
 import mujoco
 import numpy as np
 
-from cheetah3_gym.envs.base import Cheetah3Env, _check_number, _is_real
+from cheetah3_gym.envs.base import Cheetah3Env
 from cheetah3_gym.envs.terrain import BELT_GEOM, TreadmillGeometry, add_treadmill
+from cheetah3_gym.envs.validation import check_number, is_real
 from cheetah3_gym.plant.params import GRAVITY
 
 DEFAULT_SPEEDS = (0.5, 1.0, 1.5, 2.0, 2.5)
@@ -107,6 +109,29 @@ DEFAULT_OPERATOR_GAIN = 0.5
 BELT_MARK_SPACING_M = 0.25
 """Spacing of the marks drawn across the belt in renders (they move with its surface)."""
 _RGBA_BELT_MARK = (0.55, 0.57, 0.6, 1.0)
+
+
+def piecewise_linear(x: float, xs: list[float], ys: list[float]) -> float:
+    """``float(np.interp(x, xs, ys))`` bit for bit, in plain Python floats, for one ``x``
+    (breakpoints ``xs`` non-decreasing, at least two): the same search (the last breakpoint
+    at or below ``x``) and the same operations in the same order, NaN handling included.
+    ``np.interp`` of one scalar cost about a fifth of the env's own time per tick."""
+    if x != x:
+        return x
+    j = bisect_right(xs, x) - 1
+    if j < 0:
+        return ys[0]
+    if j >= len(xs) - 1:
+        return ys[-1]
+    if xs[j] == x:
+        return ys[j]
+    slope = (ys[j + 1] - ys[j]) / (xs[j + 1] - xs[j])
+    y = slope * (x - xs[j]) + ys[j]
+    if y != y:  # NaN: np.interp tries from the other end
+        y = slope * (x - xs[j + 1]) + ys[j + 1]
+        if y != y and ys[j] == ys[j + 1]:
+            y = ys[j]
+    return y
 
 
 class TreadmillEnv(Cheetah3Env):
@@ -123,7 +148,7 @@ class TreadmillEnv(Cheetah3Env):
         **kwargs: Any,
     ):
         given = speeds
-        if _is_real(speeds):
+        if is_real(speeds):
             speeds = (speeds,)
         expected = f"speeds = {given!r}: expected a non-empty sequence of belt speeds in [0, 3] m/s"
         if isinstance(speeds, (str, bytes)):
@@ -132,16 +157,14 @@ class TreadmillEnv(Cheetah3Env):
             items = list(speeds)
         except TypeError:
             raise ValueError(expected) from None
-        if not items or not all(_is_real(v) and math.isfinite(v) and 0.0 <= v <= 3.0 for v in items):
+        if not items or not all(is_real(v) and math.isfinite(v) and 0.0 <= v <= 3.0 for v in items):
             raise ValueError(expected)
         self.speeds = tuple(float(v) for v in items)
-        self.hold_s = _check_number("hold_s", hold_s, 0.0, 600.0, lo_open=True)
-        self.belt_acceleration = _check_number(
-            "belt_acceleration", belt_acceleration, 0.0, 10.0, lo_open=True
-        )
+        self.hold_s = check_number("hold_s", hold_s, 0.0, 600.0, lo_open=True)
+        self.belt_acceleration = check_number("belt_acceleration", belt_acceleration, 0.0, 10.0, lo_open=True)
         self.geometry = TreadmillGeometry(
-            length=_check_number("belt_length", belt_length, 1.0, 100.0),
-            width=_check_number("belt_width", belt_width, 0.6, 20.0),
+            length=check_number("belt_length", belt_length, 1.0, 100.0),
+            width=check_number("belt_width", belt_width, 0.6, 20.0),
         )
         kwargs.setdefault("operator_gain", DEFAULT_OPERATOR_GAIN)
         super().__init__(**kwargs)
@@ -153,8 +176,11 @@ class TreadmillEnv(Cheetah3Env):
 
     def _setup_task(self) -> None:
         self._belt_id = self.model.geom(BELT_GEOM).id
+        # A view of the belt's surface velocity in the model, taken once (no look-up a tick).
+        self._belt_surfacevel = self.model.geom_surfacevel[self._belt_id]
         self._belt_velocity = np.zeros(3)
         self._belt_offset = np.zeros(3)
+        self._control_dt = self.sim.control_dt
 
     def _build_schedule(self) -> None:
         """Piecewise-linear belt speed: breakpoints (t, v) and the hold windows."""
@@ -171,6 +197,7 @@ class TreadmillEnv(Cheetah3Env):
             v = s
         self._sched_t = np.array(times)
         self._sched_v = np.array(values)
+        self._sched_tl, self._sched_vl = self._sched_t.tolist(), self._sched_v.tolist()
         self._holds = holds
         self._duration = t
 
@@ -180,7 +207,7 @@ class TreadmillEnv(Cheetah3Env):
 
     def belt_speed(self, t: float) -> float:
         """Scheduled belt speed at time t, m/s (the last speed after the schedule)."""
-        return float(np.interp(t, self._sched_t, self._sched_v))
+        return piecewise_linear(t, self._sched_tl, self._sched_vl)
 
     def _before_sim_reset(self) -> None:
         # The belt is at rest while the simulator places and settles the robot.
@@ -203,22 +230,24 @@ class TreadmillEnv(Cheetah3Env):
 
     def _pre_tick(self, t: float) -> None:
         v = self.belt_speed(t)
+        dt = self._control_dt
         self._speed_now = v
-        self.model.geom_surfacevel[self._belt_id, 0] = -v
+        self._belt_surfacevel[0] = -v
         self._belt_velocity[0] = -v
-        self._belt_offset[0] += v * self.sim.control_dt
+        self._belt_offset[0] += v * dt
         # Per-speed accounting over each hold window.
         k = self._hold_index
-        if k + 1 < len(self._holds) and t >= self._holds[k + 1][0]:
+        holds = self._holds
+        if k + 1 < len(holds) and t >= holds[k + 1][0]:
             self._hold_index = k = k + 1
             self._hold_e0 = self.sim.energy_j
-        if k >= 0 and t < self._holds[k][1]:
-            acc = self._hold_acc[self._holds[k][2]]
+        if k >= 0 and t < holds[k][1]:
+            acc = self._hold_acc[holds[k][2]]
             v_rel = float(self.data.qvel[0]) + v
             e = self.sim.energy_j
             acc[0] += e - self._hold_e0
             self._hold_e0 = e
-            acc[1] += v_rel * self.sim.control_dt
+            acc[1] += v_rel * dt
             acc[2] += v_rel - v
             acc[3] += 1
 

@@ -641,6 +641,7 @@ def _run_flat(args) -> int:
 
 
 def _run_task(args) -> int:
+    from cheetah3_gym.app.runner import warm_up
     from cheetah3_gym.envs.runner import run_task
 
     kw: dict = {}
@@ -674,6 +675,7 @@ def _run_task(args) -> int:
             video=args.video,
             max_episode_steps=max_steps,
             progress=not args.json and sys.stderr.isatty(),
+            warm_up=warm_up,
             **kw,
         )
     except ValueError as exc:

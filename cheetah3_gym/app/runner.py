@@ -141,46 +141,24 @@ def make_env(spec: RunSpec, render_mode: str | None = None, env_class=None):
 def tap_stack(env, fn) -> None:
     """Call ``fn(reading, output)`` after every tick of ``env``'s reference stack, while the
     simulator is still at the instant of ``reading`` (so the stack's estimate and the truth
-    refer to the same state). For measurements only: ``fn`` must change nothing. Taps
-    accumulate until :func:`untap_stack`."""
-    stack = env.unwrapped.controller
-    taps = stack.__dict__.get("_taps")
-    if taps is None:
-        inner = stack.step
-        taps = []
-
-        def step(reading, *args, **kwargs):
-            out = inner(reading, *args, **kwargs)
-            for tap in taps:
-                tap(reading, out)
-            return out
-
-        stack.step = step
-        stack._taps = taps
-    taps.append(fn)
+    refer to the same state), for the current episode: the env's own tick observer
+    (``Cheetah3Env.add_tick_observer``; nothing is patched). For measurements only: ``fn``
+    must change nothing. Taps accumulate until :func:`untap_stack` or the next reset."""
+    env.unwrapped.add_tick_observer(fn)
 
 
 def untap_stack(env) -> None:
-    """Remove every tap of :func:`tap_stack` from ``env``'s stack."""
-    stack = env.unwrapped.controller
-    if "_taps" in stack.__dict__:
-        del stack.__dict__["step"]
-        del stack.__dict__["_taps"]
+    """Remove every tap of :func:`tap_stack` from ``env``."""
+    env.unwrapped.remove_tick_observer()
 
 
 def tap_perception(env, settle_s: float):
     """A :class:`cheetah3_gym.plant.perception.PerceptionRecorder` fed every tick of ``env``'s
-    stack (:func:`tap_stack`): its estimate and its contact detector's ŝ against the
-    simulator's truth."""
-    from cheetah3_gym.plant.perception import PerceptionRecorder
+    stack (``cheetah3_gym.envs.observers.record_perception``): its estimate and its contact
+    detector's ŝ against the simulator's truth."""
+    from cheetah3_gym.envs.observers import record_perception
 
-    sim = env.unwrapped.sim
-    stack = env.unwrapped.controller
-    rec = PerceptionRecorder(sim.foot_geom_ids, sim.control_dt, settle_s=settle_s, model=sim.model)
-    tap_stack(
-        env, lambda reading, out: rec.record(reading.time, sim.data, out.estimate, stack.contact_estimate)
-    )
-    return rec
+    return record_perception(env, settle_s)
 
 
 def run_flat(spec: RunSpec, observer=None, hooks=None) -> EpisodeMetrics:

@@ -15,12 +15,16 @@ from cheetah3_gym.controllers.interface import StackCommand
 from cheetah3_gym.controllers.locomotion import LocomotionConfig, LocomotionController
 from cheetah3_gym.envs import ENV_IDS
 from cheetah3_gym.envs.base import OBSERVATION_BLOCKS, RESIDUAL_MODES, REWARD_TERMS, observation_slices
+from cheetah3_gym.envs.residuals import ResidualInjection
 from cheetah3_gym.envs.rope_pull import RopePullEnv
 from cheetah3_gym.envs.stairs import StairsEnv
 from cheetah3_gym.envs.treadmill import TreadmillEnv
 from cheetah3_gym.plant.simulator import Simulator
 
 N_OBS = sum(n for _, n, _ in OBSERVATION_BLOCKS)
+_TAU_MAX = np.array([230.0, 230.0, 264.5])
+_FORCES = ResidualInjection("forces", 1.0, _TAU_MAX)
+_NO_RESIDUAL = ResidualInjection(None, 1.0, _TAU_MAX)
 
 
 def _rollout(env, seed, steps, action_fn):
@@ -156,7 +160,7 @@ def test_unseeded_resets_follow_the_first_seed():
 
 
 def test_observation_layout_matches_the_documented_table():
-    import cheetah3_gym.envs.base as base
+    import cheetah3_gym.envs.observations as observations
 
     def env_low(name):
         return (
@@ -167,7 +171,7 @@ def test_observation_layout_matches_the_documented_table():
 
     sl = observation_slices(12)
     assert sl["last_action"] == slice(N_OBS, N_OBS + 12)
-    lines = base.__doc__.splitlines()
+    lines = observations.__doc__.splitlines()
     for name, n, bound in OBSERVATION_BLOCKS:
         s = sl[name]
         span = f"{s.start}" if n == 1 else f"{s.start}–{s.stop - 1}"
@@ -198,7 +202,7 @@ def test_reward_is_the_sum_of_its_named_terms_and_info_has_ground_truth():
     for k in range(30):
         _, reward, _, _, info = env.step(act(k))
         terms = [info[f"reward_{t}"] for t in REWARD_TERMS]
-        assert reward == pytest.approx(sum(terms), abs=1e-12)
+        assert reward == sum(terms)  # exactly: the same additions in the same order
         assert info["reward_survival"] == pytest.approx(0.5 * 0.02)
         assert info["reward_energy"] <= 0.0
     assert info["x_position"] == env.data.qpos[0]
@@ -457,15 +461,34 @@ def test_bad_actions_raise_clear_errors():
         ([[0.0] * 6, [0.0] * 5], r"action = \[\[0.0, .*: expected an array of real numbers of shape \(12,\)"),
         (np.zeros((12, 1)), r"action has shape \(12, 1\): expected \(12,\) for residual='forces'"),
         (np.zeros(12, dtype=object), r"expected real numbers \(int or float\), got dtype object"),
+        (np.full(12, np.inf, dtype=np.float32), r"holds NaN or infinite values"),
     ],
 )
 def test_actions_must_be_real_numbers_of_the_declared_shape(action, message):
+    with pytest.raises(ValueError, match=message):
+        _FORCES.action_array(action)
+
+
+def test_every_form_of_an_action_gives_the_same_clipped_float64_array():
+    """The fast path (a float array of the declared shape) and the checked path (lists,
+    ints, other dtypes) agree bit for bit; the caller's array is never changed."""
+    action = np.linspace(-1.5, 1.5, 12, dtype=np.float32)
+    kept = action.copy()
+    a = _FORCES.action_array(action)
+    assert a.dtype == np.float64 and a.max() == 1.0 and a.min() == -1.0
+    assert np.array_equal(action, kept)
+    assert np.array_equal(a, _FORCES.action_array(action.tolist()))
+    assert np.array_equal(a, _FORCES.action_array(action.astype(np.float64)))
+    assert np.array_equal(_FORCES.action_array(np.ones(12, dtype=np.int64)), np.ones(12))
+
+
+def test_a_refused_action_leaves_the_env_as_it_was():
     env = StairsEnv(residual="forces")
     env.reset(seed=0)
     env.step(np.zeros(12, dtype=np.float32))
     q = env.data.qpos.copy()
-    with pytest.raises(ValueError, match=message):
-        env.step(action)
+    with pytest.raises(ValueError, match="got dtype complex128"):
+        env.step(np.zeros(12) + 0.5j)
     assert np.array_equal(env.data.qpos, q)  # refused before anything moved
     obs, reward, *_ = env.step(np.zeros(12, dtype=np.int64))  # ints are numbers; still usable
     assert np.isfinite(obs).all() and math.isfinite(reward)
@@ -473,11 +496,41 @@ def test_actions_must_be_real_numbers_of_the_declared_shape(action, message):
 
 @pytest.mark.parametrize("action", [[[]], np.zeros((0, 5)), 0.0, np.zeros(1), np.zeros(0, dtype=complex)])
 def test_the_reference_policy_takes_no_action(action):
-    env = StairsEnv()
-    env.reset(seed=0)
     with pytest.raises(ValueError, match=r"action.*residual=None takes no action|expected real numbers"):
-        env.step(action)
+        _NO_RESIDUAL.action_array(action)
+    assert _NO_RESIDUAL.action_array(None) is None
+    assert _NO_RESIDUAL.action_array(np.zeros(0, dtype=np.float32)) is None
+
+
+# --- tick observers ----------------------------------------------------------------------
+
+
+def test_tick_observers_see_every_tick_until_the_next_reset_and_change_nothing():
+    env = StairsEnv(policy_rate=100.0)  # 10 ticks a step
+    ref = StairsEnv(policy_rate=100.0)
+    env.reset(seed=2)
+    ref.reset(seed=2)
+    seen = []
+    env.add_tick_observer(lambda reading, out: seen.append((reading.time, env.sim.time, out)))
+    for _ in range(3):
+        obs, *_ = env.step(None)
+        obs_ref, *_ = ref.step(None)
+    assert np.array_equal(obs, obs_ref) and np.array_equal(env.data.qpos, ref.data.qpos)
+    assert len(seen) == 30
+    # Called before the simulator moves on: the reading's instant is the simulator's.
+    assert all(t_reading == t_sim for t_reading, t_sim, _ in seen)
+    assert seen[-1][2] is env._out
+    assert "step" not in vars(env.controller)  # an observer, not a patched method
+    env.reset(seed=2)  # a fresh controller: the observers of the last episode are gone
     env.step(None)
+    assert len(seen) == 30
+    fn = seen.append
+    env.add_tick_observer(fn)
+    env.remove_tick_observer(fn)
+    with pytest.raises(ValueError, match="not an observer of this environment"):
+        env.remove_tick_observer(fn)
+    with pytest.raises(ValueError, match="expected a callable fn"):
+        env.add_tick_observer(None)
 
 
 def test_policy_rate_sets_the_ticks_per_step():

@@ -11,7 +11,7 @@ import pytest
 from cheetah3_gym.envs.rope_pull import RopePullEnv
 from cheetah3_gym.envs.stairs import StairsEnv
 from cheetah3_gym.envs.terrain import StairsGeometry, TreadmillGeometry
-from cheetah3_gym.envs.treadmill import TreadmillEnv
+from cheetah3_gym.envs.treadmill import TreadmillEnv, piecewise_linear
 
 # --- treadmill ------------------------------------------------------------------------------
 
@@ -26,6 +26,18 @@ def test_belt_schedule_ramps_between_speeds_and_holds_them():
     assert env.belt_speed(4.0) == pytest.approx(0.75)
     assert env.belt_speed(6.0) == pytest.approx(1.0)
     assert env.belt_speed(60.0) == pytest.approx(1.0)
+
+
+def test_belt_schedule_interpolates_as_np_interp_bit_for_bit():
+    """The belt speed's plain-Python interpolation equals ``np.interp`` exactly: between,
+    at and beyond breakpoints, with repeated breakpoints (a zero stand, equal speeds)."""
+    rng = np.random.default_rng(0)
+    xs = [0.0, 0.0, 0.5, 1.5, 1.5, 3.0, 3.0 + 1e-12, 7.25]
+    ys = [0.0, 0.0, 0.0, 0.7, 0.7, 1.3, 2.9, 2.9]
+    grid = np.concatenate([rng.uniform(-1.0, 8.0, 2000), xs, np.arange(0.0, 7.5, 0.001), [np.inf, -np.inf]])
+    for x in grid.tolist():
+        assert piecewise_linear(x, xs, ys) == float(np.interp(x, xs, ys)), x
+    assert math.isnan(piecewise_linear(math.nan, xs, ys))
 
 
 def _standing_still_on(env):

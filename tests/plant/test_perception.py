@@ -79,8 +79,8 @@ def test_bad_settings_are_named():
 
 
 def test_tapping_the_stack_changes_nothing():
-    """The perception tap reads the stack's output every tick; the run stays bit-identical,
-    and untapping restores the stack's own step."""
+    """The perception tap reads the stack's output every tick (an env tick observer:
+    nothing is patched); the run stays bit-identical."""
     from cheetah3_gym.app.runner import RunSpec, make_env, tap_perception, untap_stack
 
     def run(tap: bool):
@@ -91,9 +91,9 @@ def test_tapping_the_stack_changes_nothing():
             env.step(None)
         state = env.sim.data.qpos.copy(), env.sim.energy_j
         if tap:
-            assert "step" in env.controller.__dict__
-            untap_stack(env)
             assert "step" not in env.controller.__dict__
+            untap_stack(env)
+            assert env.unwrapped._tick_observers == []
             assert rec.finish()["touchdown_events"] > 0
         env.close()
         return state

@@ -1,0 +1,132 @@
+"""The observation space and the observation of one step (proprioceptive only, as on
+the robot).
+
+Observation (float64, clipped to the bounds given)
+==================================================
+
+=========  ==========================  =====  =========================================  ===========
+index      name                        size   meaning                                    bound
+=========  ==========================  =====  =========================================  ===========
+0–2        ``gyro``                     3     IMU angular rate, body frame, rad/s         ±50
+3–5        ``accel``                    3     IMU specific force, body frame, m/s²        ±300
+6–17       ``joint_angle``              12    encoders, rad (FR, FL, HR, HL × ab/ad,      ±20
+                                              hip, knee)
+18–29      ``joint_velocity``           12    leg-filtered joint velocities, rad/s        ±300
+30–41      ``joint_torque``             12    drives' torque estimate from current, N·m   ±400
+42         ``est_height``               1     estimated trunk height (world z), m         ±50
+43–45      ``est_velocity_body``        3     estimated trunk velocity, body frame, m/s   ±20
+46–48      ``est_gravity_body``         3     estimated unit gravity direction, body      ±1
+                                              frame (roll and pitch)
+49–51      ``est_omega_body``           3     estimator's angular rate, body frame, rad/s ±50
+52–55      ``gait_phase``               4     phase within the current segment, [0, 1]   0–1
+56–59      ``scheduled_contact``        4     gait schedule s_φ (1 = stance)              0–1
+60–63      ``control_contact``          4     legs the controller treats as stance        0–1
+64–67      ``contact_probability``      4     fused contact probability (Sec. III-A)      0–1
+68–70      ``command``                  3     vx, vy (m/s, body/heading frame), yaw rate  ±10
+                                              (rad/s) given to the controller
+71–82      ``planned_force``            12    planned ground reaction forces, heading     ±2000
+                                              frame, N (zero for swing legs)
+83–94      ``planned_foothold``         12    swing legs: planned touchdown point;        ±5
+                                              stance legs: the estimated foot position;
+                                              relative to the estimated trunk position,
+                                              heading frame, m
+95–        ``last_action``              A     the previous action (A = 0 without a        ±1
+                                              residual, else 12)
+=========  ==========================  =====  =========================================  ===========
+
+The heading frame is the world frame turned by the *estimated* yaw. Nothing in the
+observation comes from ground truth; ground truth goes to ``info``. The layout is
+``envs.constants.OBSERVATION_BLOCKS``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from gymnasium import spaces
+
+from cheetah3_gym.envs.constants import OBSERVATION_BLOCKS, UNIT_BLOCKS
+from cheetah3_gym.plant.rotations import rot_z
+
+__all__ = ["ObservationWriter", "observation_bounds", "observation_slices"]
+
+
+def observation_slices(action_size: int = 0) -> dict[str, slice]:
+    """Name → slice of the observation vector (``last_action`` last)."""
+    out, i = {}, 0
+    for name, n, _ in OBSERVATION_BLOCKS:
+        out[name] = slice(i, i + n)
+        i += n
+    out["last_action"] = slice(i, i + action_size)
+    return out
+
+
+def observation_bounds(action_size: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """``(low, high)`` of the observation (the module docstring's bounds)."""
+    high = np.concatenate([np.full(n, b) for _, n, b in OBSERVATION_BLOCKS] + [np.ones(action_size)])
+    low = -high
+    sl = observation_slices(action_size)
+    for name in UNIT_BLOCKS:
+        low[sl[name]] = 0.0
+    return low, high
+
+
+class ObservationWriter:
+    """The observation of a step from the last sensor reading, the stack's output, the
+    command and the last action: the slices and bounds computed once."""
+
+    def __init__(self, action_size: int):
+        self.slices = observation_slices(action_size)
+        self.low, self.high = observation_bounds(action_size)
+        self.space = spaces.Box(self.low, self.high, dtype=np.float64)
+        self.size = self.high.shape[0]
+        s = self.slices
+        (
+            self._gyro,
+            self._accel,
+            self._q,
+            self._qd,
+            self._tau,
+            self._height,
+            self._vel,
+            self._gravity,
+            self._omega,
+            self._phase,
+            self._scheduled,
+            self._control,
+            self._probability,
+            self._command,
+            self._force,
+            self._foothold,
+            self._action,
+        ) = (s[name] for name in [*(b[0] for b in OBSERVATION_BLOCKS), "last_action"])
+
+    def write(self, reading, out, command, action: np.ndarray) -> np.ndarray:
+        """A new observation vector (module docstring). Before the first tick the
+        controller's output holds the standing state the estimator starts from."""
+        obs = np.empty(self.size)
+        obs[self._gyro] = reading.gyro
+        obs[self._accel] = reading.accel
+        obs[self._q] = reading.q
+        obs[self._qd] = reading.qd
+        obs[self._tau] = reading.tau
+        est = out.estimate
+        R = est.rotation
+        pos = est.position
+        obs[self._height] = pos[2]
+        obs[self._vel] = R.T @ est.velocity
+        obs[self._gravity] = -R[2, :]
+        obs[self._omega] = est.omega_body
+        obs[self._phase] = out.gait_phase
+        obs[self._scheduled] = out.scheduled_contact
+        stance = np.asarray(out.control_contact, dtype=bool)
+        obs[self._control] = stance
+        obs[self._probability] = out.contact_probability
+        obs[self._command] = command
+        Rz = rot_z(float(est.rpy[2]))
+        obs[self._force] = (np.asarray(out.planned_forces) @ Rz).ravel()
+        target = np.where(stance[:, None], est.foot_positions, out.footholds)
+        obs[self._foothold] = ((target - pos) @ Rz).ravel()
+        obs[self._action] = action
+        np.nan_to_num(obs, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
+        np.clip(obs, self.low, self.high, out=obs)
+        return obs

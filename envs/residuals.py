@@ -1,0 +1,135 @@
+"""Residual modes: how a policy's action enters the reference stack.
+
+With ``residual=None`` the reference controller acts alone; the residual modes add a
+learned correction at one declared injection point of the stack
+(``controllers.interface.Residual``), held for the whole environment step:
+
+=================  ======  ======================================================  ===========================
+``residual``       shape   what one action unit adds                               injection point
+=================  ======  ======================================================  ===========================
+``None``           (0,)    nothing: the reference policy                           —
+``forces``         (12,)   per leg (x, y, z): (30, 30, 60) N to the planned        ``residual_forces`` (stance
+                           ground reaction force, heading frame (estimated yaw)    feet only)
+``footholds``      (12,)   per leg (x, y): 0.08 m to the planned foothold,         ``residual_footholds``,
+                           heading frame, [FR x, FR y, FL x, …]; then 4 × 0.05 m   ``residual_apex``
+                           to the swing apex (FR, FL, HR, HL)
+``joint_torques``  (12,)   0.1 × the peak joint torque, (23, 23, 26.45) N·m per    ``residual_torques`` (leg
+                           (ab/ad, hip, knee), legs FR, FL, HR, HL                 level, every 4.5 kHz step)
+=================  ======  ======================================================  ===========================
+
+Actions are ``Box(-1, 1)`` (float32), clipped to it; ``residual_scale`` multiplies every
+bound (``envs.constants``). Bounds are our choice: a correction of about 15 % of a trotting
+stance foot's load (mg/2 ≈ 220 N), a foothold shift of about a third of a trotting step, a
+tenth of the joint torque envelope. A zero action leaves the reference controller bit for
+bit as without a residual (``tests/envs/test_env_api.py`` holds it). An action must be real
+numbers (ints or floats; not bools, complex numbers or strings) of the declared shape, and
+finite (large values are clipped); anything else raises ``ValueError`` naming the action,
+and the environment is left as it was, ready for the next step. With ``residual=None`` the
+action is ``None`` or an empty array of shape (0,).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from cheetah3_gym.controllers.interface import Residual
+from cheetah3_gym.envs.constants import (
+    APEX_SCALE_M,
+    FOOTHOLD_SCALE_M,
+    FORCE_SCALE_N,
+    JOINT_TORQUE_FRACTION,
+    RESIDUAL_ACTION_SIZE,
+    RESIDUAL_MODES,
+)
+from cheetah3_gym.envs.validation import check_choice, short_repr
+from cheetah3_gym.plant.rotations import rot_z
+
+__all__ = ["ResidualInjection"]
+
+_FAST_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
+
+
+class ResidualInjection:
+    """One residual mode with its scaled bounds: checks an action (:meth:`action_array`)
+    and turns a checked action into the stack's ``Residual`` (:meth:`residual`)."""
+
+    def __init__(self, mode: str | None, scale: float, joint_max_torque: np.ndarray):
+        check_choice("residual", mode, RESIDUAL_MODES)
+        self.mode = mode
+        self.action_size = 0 if mode is None else RESIDUAL_ACTION_SIZE
+        self._shape = (self.action_size,)
+        self.torque_scale = (JOINT_TORQUE_FRACTION * np.tile(joint_max_torque, 4)) * scale
+        self.force_scale = FORCE_SCALE_N * scale
+        self.foothold_scale = FOOTHOLD_SCALE_M * scale
+        self.apex_scale = APEX_SCALE_M * scale
+
+    def action_array(self, action) -> np.ndarray | None:
+        """The action as a float64 array of the declared shape, finite and clipped to
+        [-1, 1] (a new array), or ``None`` where the mode is ``None``; ``ValueError``
+        naming it otherwise: real numbers only (no bools, complex numbers, strings or
+        objects); ``None`` or an empty array of shape (0,) where the mode is ``None``."""
+        if (
+            type(action) is np.ndarray
+            and action.dtype in _FAST_DTYPES
+            and action.shape == self._shape
+            and self.action_size
+        ):
+            a = action.astype(np.float64)  # the common case: a float array of the right shape
+        else:
+            a = self._checked_array(action)
+            if a is None:
+                return None
+        if not np.isfinite(a).all():
+            raise ValueError(
+                f"action = {a!r} holds NaN or infinite values: expected finite values in [-1, 1]"
+            )
+        return np.clip(a, -1.0, 1.0)
+
+    def _checked_array(self, action) -> np.ndarray | None:
+        if action is None:
+            if self.mode is None:
+                return None
+            raise ValueError(
+                f"action = None: expected an array of shape ({self.action_size},) for residual={self.mode!r}"
+            )
+        try:
+            a = np.asarray(action)
+        except (TypeError, ValueError):  # ragged nested sequences
+            raise ValueError(
+                f"action = {short_repr(action)}: expected an array of real numbers of "
+                f"shape ({self.action_size},)"
+            ) from None
+        if a.dtype.kind not in "iuf":
+            raise ValueError(
+                f"action = {short_repr(action)}: expected real numbers (int or float), got dtype {a.dtype}"
+            )
+        if self.mode is None:
+            if a.shape != (0,):
+                raise ValueError(
+                    f"action has shape {a.shape}: residual=None takes no action "
+                    "(None or an empty array of shape (0,))"
+                )
+            return None
+        if a.shape != self._shape:
+            raise ValueError(
+                f"action has shape {a.shape}: expected ({self.action_size},) for residual={self.mode!r}"
+            )
+        return a.astype(np.float64)
+
+    def residual(self, a: np.ndarray, yaw: float) -> Residual:
+        """The stack's ``Residual`` of a checked action ``a``, from the heading frame (the
+        estimated ``yaw``, rad) to the controller's world frame. ``+ 0.0`` turns −0.0 into
+        0.0, so that a zero action is exactly the zero residual."""
+        if self.mode == "forces":
+            f = a.reshape(4, 3) * self.force_scale
+            return Residual(forces=f @ rot_z(yaw).T + 0.0)
+        if self.mode == "footholds":
+            c, s = math.cos(yaw), math.sin(yaw)
+            xy = a[:8].reshape(4, 2) * self.foothold_scale
+            fh = np.empty((4, 2))
+            fh[:, 0] = c * xy[:, 0] - s * xy[:, 1] + 0.0
+            fh[:, 1] = s * xy[:, 0] + c * xy[:, 1] + 0.0
+            return Residual(footholds=fh, apex=a[8:] * self.apex_scale + 0.0)
+        return Residual(torques=a * self.torque_scale + 0.0)
