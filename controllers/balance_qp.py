@@ -80,6 +80,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
+from cheetah3_gym.controllers.linalg import all_finite
 from cheetah3_gym.controllers.qp.osqp_balance import OSQPBalance
 from cheetah3_gym.plant.params import GRAVITY, Cheetah3Params
 from cheetah3_gym.plant.rotations import skew_unchecked
@@ -361,22 +362,14 @@ def _fill_torque_rows(r, A):
 
 
 @njit(cache=True)
-def _all_finite(a):
-    for v in a.flat:
-        if not math.isfinite(v):
-            return False
-    return True
-
-
-@njit(cache=True)
 def _assemble_qp(r, b, S, reg2, beta, f_prev, A, Px, q):
     """A ← eq. (1); Px ← upper triangle (CSC order) of P = 2 AᵀSA + reg2·I; q = −2(AᵀS b + β F_prev).
 
     Returns 0, or 1 when ``r`` and 2 when ``b`` holds a non-finite value.
     """
-    if not _all_finite(r):
+    if not all_finite(r):
         return 1
-    if not _all_finite(b):
+    if not all_finite(b):
         return 2
     _fill_torque_rows(r, A)
     k = 0
@@ -432,21 +425,21 @@ def _finish(x, use_x, stance, mu, f_min, f_max, A, b, forces, f_prev, residual):
 @njit(cache=True)
 def _pd_kernel(p_c, v_c, R, w, p_d, v_d, R_d, w_d, kp_com, kd_com, kp_base, kd_base, out):
     """Eq. (2) into ``out`` (6,). Returns 0, or the 1-based index of a non-finite input."""
-    if not _all_finite(p_c):
+    if not all_finite(p_c):
         return 1
-    if not _all_finite(v_c):
+    if not all_finite(v_c):
         return 2
-    if not _all_finite(R):
+    if not all_finite(R):
         return 3
-    if not _all_finite(w):
+    if not all_finite(w):
         return 4
-    if not _all_finite(p_d):
+    if not all_finite(p_d):
         return 5
-    if not _all_finite(v_d):
+    if not all_finite(v_d):
         return 6
-    if not _all_finite(R_d):
+    if not all_finite(R_d):
         return 7
-    if not _all_finite(w_d):
+    if not all_finite(w_d):
         return 8
     for k in range(3):
         out[k] = kp_com[k] * (p_d[k] - p_c[k]) + kd_com[k] * (v_d[k] - v_c[k])
@@ -479,7 +472,7 @@ def _pd_kernel(p_c, v_c, R, w, p_d, v_d, R_d, w_d, kp_com, kd_com, kp_base, kd_b
 @njit(cache=True)
 def _wrench_kernel(acc, R, mass, g, I_body, out):
     """Eq. (3): out = [m (p̈ + g e_z); R I Rᵀ ω̇]. Returns False on non-finite input."""
-    if not _all_finite(acc) or not _all_finite(R):
+    if not all_finite(acc) or not all_finite(R):
         return False
     out[0] = mass * acc[0]
     out[1] = mass * acc[1]
@@ -494,6 +487,19 @@ def _wrench_kernel(acc, R, mass, g, I_body, out):
         for m in range(3):
             out[3 + m] += R[m, k] * ab
     return True
+
+
+@njit(cache=True)
+def _desired_wrench_kernel(p_c, v_c, R, w, p_d, v_d, R_d, w_d, gains, prm, acc, b):
+    """Eq. (2) into ``acc`` (6,), then eq. (3) into ``b`` (6,), in one call (the tick's path).
+    ``gains`` (4, 3): rows K_p,p, K_d,p, K_p,ω, K_d,ω; ``prm`` = (m, |g|, Ixx, Iyy, Izz).
+    Returns 0, the 1-based index of a non-finite input of eq. (2), or 9 (eq. 3)."""
+    code = _pd_kernel(p_c, v_c, R, w, p_d, v_d, R_d, w_d, gains[0], gains[1], gains[2], gains[3], acc)
+    if code:
+        return code
+    if not _wrench_kernel(acc, R, prm[0], prm[1], prm[2:5], b):
+        return 9
+    return 0
 
 
 # --------------------------------------------------------------------------------------------
@@ -523,6 +529,9 @@ class BalanceController:
         self._kd_com = np.array(c.kd_com, dtype=float)
         self._kp_base = np.array(c.kp_base, dtype=float)
         self._kd_base = np.array(c.kd_base, dtype=float)
+        self._gains = np.array([c.kp_com, c.kd_com, c.kp_base, c.kd_base], dtype=float)
+        self._prm = np.array([self._mass, self._g, *self._I_body])
+        self._acc = np.zeros(6)
         self._reg2 = 2.0 * float(c.alpha + c.beta)
         self._beta = float(c.beta)
         self._mu, self._f_min, self._f_max = float(c.mu), float(c.f_min), float(c.f_max)
@@ -612,9 +621,11 @@ class BalanceController:
         (N·m) about the CoM, world frame. Same ``r_feet`` and ``contacts`` as ``solve``."""
         b = _as_array(b_d, (6,), "b_d")
         r = _as_array(r_feet, (4, 3), "r_feet")
-        return self._solve_arrays(b, r, _contact_mask(contacts))
+        return self._solve_arrays(b, r, _contact_mask(contacts), b.copy())
 
-    def _solve_arrays(self, b, r, mask: int) -> BalanceSolution:
+    def _solve_arrays(self, b, r, mask: int, wrench_des: np.ndarray) -> BalanceSolution:
+        """Eq. (4) for the checked ``b`` (6,), ``r`` (4, 3) and contact ``mask``;
+        ``wrench_des`` is ``b`` as the solution records it (a copy, or ``b`` when fresh)."""
         t0 = time.perf_counter()
         code = _assemble_qp(r, b, self._S, self._reg2, self._beta, self._f_prev, self._A, self._Px, self._q)
         if code:
@@ -645,7 +656,7 @@ class BalanceController:
             status=res.status,
             solve_time_s=time.perf_counter() - t0,
             wrench_residual=residual,
-            wrench_des=b.copy(),
+            wrench_des=wrench_des,
             iterations=res.iterations,
         )
 
@@ -662,31 +673,16 @@ class BalanceController:
         """:meth:`compute` for the controller's own tick: float64 arrays of the right shapes
         (and bool contacts) by construction, so only their values are checked, inside the
         compiled kernels (a non-finite one re-runs :meth:`compute` for its error)."""
-        acc = np.empty(6)
-        if _pd_kernel(
-            p_c,
-            v_c,
-            R,
-            omega_world,
-            p_c_des,
-            v_c_des,
-            R_des,
-            omega_des,
-            self._kp_com,
-            self._kd_com,
-            self._kp_base,
-            self._kd_base,
-            acc,
+        b = np.empty(6)
+        if _desired_wrench_kernel(
+            p_c, v_c, R, omega_world, p_c_des, v_c_des, R_des, omega_des, self._gains, self._prm, self._acc, b
         ):
             return self.compute(
                 p_c, v_c, R, omega_world, p_c_des, v_c_des, R_des, omega_des, r_feet, contacts
             )
-        b = np.empty(6)
-        if not _wrench_kernel(acc, R, self._mass, self._g, self._I_body, b):
-            return self.compute(
-                p_c, v_c, R, omega_world, p_c_des, v_c_des, R_des, omega_des, r_feet, contacts
-            )
-        return self._solve_arrays(b, r_feet, _contact_mask(contacts))
+        a = contacts.tolist()
+        mask = (1 if a[0] else 0) | (2 if a[1] else 0) | (4 if a[2] else 0) | (8 if a[3] else 0)
+        return self._solve_arrays(b, r_feet, mask, b)
 
     def reset(self) -> None:
         """Forget the previous solution (the β term's F_prev and the warm start)."""

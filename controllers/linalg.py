@@ -28,3 +28,12 @@ def cholesky_lower(A, L, n):
                 s -= L[i, k] * L[j, k]
             L[i, j] = s * inv
     return True
+
+
+@njit(cache=True)
+def all_finite(a):
+    """True when every value of the array ``a`` (any shape) is finite (no NaN or inf)."""
+    for v in a.flat:
+        if not math.isfinite(v):
+            return False
+    return True

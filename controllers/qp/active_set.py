@@ -63,19 +63,27 @@ class ActiveSetQP:
 @njit(cache=True)
 def solve_scaled(H, g, mu, f_min, f_max, max_iter, x):
     """:func:`active_set_qp` after scaling the objective to a unit mean diagonal (in place;
-    no effect on the optimum). Returns (status, changes); an empty problem is solved."""
+    no effect on the optimum). Returns (status, changes); an empty problem is solved. A
+    Hessian that is not positive definite (its trace not positive included, which the
+    scaling would otherwise flip into a maximisation) is refused with ``x`` all NaN."""
     n = g.shape[0]
     if n == 0:
         return _OK, 0
     tr = 0.0
     for i in range(n):
         tr += H[i, i]
+    if not tr > 0.0:
+        x[:] = np.nan
+        return _NOT_PD, 0
     scale = n / tr
     for i in range(n):
         g[i] *= scale
         for j in range(n):
             H[i, j] *= scale
-    return active_set_qp(H, g, mu, f_min, f_max, max_iter, x)
+    status, changes = active_set_qp(H, g, mu, f_min, f_max, max_iter, x)
+    if status == _NOT_PD:
+        x[:] = np.nan
+    return status, changes
 
 
 @njit(cache=True)

@@ -22,6 +22,7 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
+from cheetah3_gym.controllers.linalg import all_finite
 from cheetah3_gym.controllers.qp import QPResult
 
 _INF = 1e30  # OSQP_INFTY: OSQP treats bounds beyond this as infinite.
@@ -135,8 +136,7 @@ class OSQPBalance:
                 x = res.x
             found = status_val in _SOLVED
             if found:
-                x = np.asarray(x, dtype=float)
-                if x.shape != (12,) or not np.isfinite(x).all():
+                if x.shape != (12,) or not all_finite(x):
                     found, status = False, f"{status} (non-finite solution)"
         except Exception as exc:  # numerical trouble must never raise inside an episode
             self._mask = -1  # force a bounds update next time

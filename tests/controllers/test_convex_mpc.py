@@ -8,6 +8,7 @@ import scipy.linalg
 import scipy.optimize
 
 from cheetah3_gym.controllers.convex_mpc import ConvexMPC, MPCConfig
+from cheetah3_gym.controllers.qp.active_set import ActiveSetQP
 from cheetah3_gym.plant.params import Cheetah3Params
 
 N = 10
@@ -234,6 +235,26 @@ def test_active_set_and_osqp_agree():
         sa, so = a.solve(*args), o.solve(*args)
         assert sa.success and so.success
         np.testing.assert_allclose(sa.force_plan, so.force_plan, atol=0.05)
+
+
+def test_backends_report_their_solve_of_the_condensed_qp():
+    """Both backends take the formulation's PyramidQP and return a QPResult: the same
+    optimum, found, with iterations and time; a Hessian that is not positive definite is
+    refused, not solved."""
+    mpc = ConvexMPC()
+    c = mpc.config
+    qp = mpc.condensed_qp(*random_problem(np.random.default_rng(14), noise=4.0))
+    exact = ActiveSetQP(c.mu, c.f_min, c.f_max, c.max_iter).solve(qp._replace(H=qp.H.copy(), g=qp.g.copy()))
+    approx = ConvexMPC(MPCConfig(solver="osqp", eps_abs=1e-9, eps_rel=1e-9, max_iter=50000)).backend.solve(qp)
+    for res in (exact, approx):
+        assert res.found and res.status == "solved" and res.iterations > 0 and res.solve_time_s > 0
+    np.testing.assert_allclose(approx.x, exact.x, atol=0.05)
+    indefinite = qp.H.copy()
+    indefinite[0, 0] = -1.0  # the trace stays positive: the factorisation finds it
+    for H in (-qp.H, indefinite):
+        bad = ActiveSetQP(c.mu, c.f_min, c.f_max, c.max_iter).solve(qp._replace(H=H))
+        assert not bad.found and bad.status == "Hessian not positive definite"
+        assert np.all(np.isnan(bad.x))
 
 
 @pytest.mark.parametrize("solver", ["active_set", "osqp"])
