@@ -123,7 +123,7 @@ def top_speed(args) -> None:
     ladders = {g: v for g, v in rp.FULL.ladders.items() if args.only is None or args.only in g}
     jobs = rp.ladder_jobs(ladders, args.seeds, hold_s=10.0)
     with ProcessPoolExecutor(args.jobs) as pool:
-        results = dict(pool.map(rp._run_job, jobs))
+        results = dict(pool.map(rp.run_job, jobs))
     table = rp.gait_table(results, ladders, args.seeds)
     print(
         f"{'gait':10s} {'top cmd':>8s} {'steady':>7s} {'hardware':>9s} {'ratio':>6s}   "
