@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from cheetah3_gym.controllers.locomotion import CONTROLLERS, ESTIMATORS, KNEES
+from cheetah3_gym.controllers.choices import CONTROLLERS, ESTIMATORS, KNEES
 
 __all__ = [
     "APEX_SCALE_M",

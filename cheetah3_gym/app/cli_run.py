@@ -20,8 +20,11 @@ import json
 import math
 import os
 import sys
+import time
 
+from cheetah3_gym.controllers.choices import CONTROLLERS, ESTIMATORS, KNEES
 from cheetah3_gym.errors import CommandError
+from cheetah3_gym.plant.params import LEG_NAMES
 
 TASKS = ("flat", "treadmill", "stairs", "rope-pull")
 
@@ -215,7 +218,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     g.add_argument(
         "--controller",
         default="mpc",
-        choices=("mpc", "qp"),
+        choices=CONTROLLERS,
         help="convex MPC (paper Sec. III-D) or balance QP (Sec. III-C) (default mpc)",
     )
     g.add_argument(
@@ -255,10 +258,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     g.add_argument(
         "--estimator",
         default="kalman",
-        choices=("kalman", "ground-truth"),
+        choices=ESTIMATORS,
         help="state estimator (Sec. III-H) or ground truth (ablation) (default kalman)",
     )
-    g.add_argument("--knees", default="forward", choices=("forward", "backward"))
+    g.add_argument("--knees", default="forward", choices=KNEES)
     g.add_argument(
         "--no-contact-detection",
         action="store_true",
@@ -319,7 +322,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     f.add_argument(
         "--lift-leg",
         default=None,
-        choices=("FR", "FL", "HR", "HL"),
+        choices=LEG_NAMES,
         help=f"--gait stand: turn this leg fully above the body on three legs and back, from "
         f"{MANOEUVRE_TIME_S:g} s into the run (paper Fig. 6c; about 10 s)",
     )
@@ -570,11 +573,13 @@ def _run_flat(args) -> int:
     from cheetah3_gym.app.bus_cli import bus_hooks
 
     hooks, finish = bus_hooks(args, spec)
+    t0 = time.perf_counter()
     try:
         result = run_flat(spec, hooks=hooks).as_dict()
     finally:
         finish()
     result.update(
+        wall_s=time.perf_counter() - t0,
         task="flat",
         controller=args.controller,
         gait=args.gait,
@@ -613,28 +618,39 @@ def _run_flat(args) -> int:
         "realtime_factor",
     )
     print(
-        f"cheetah3 run: task=flat controller={args.controller} gait={args.gait} "
-        f"speed={speed:g} seed={args.seed}"
+        f"cheetah3 run: task=flat {duration:g} s controller={args.controller} estimator={args.estimator} "
+        f"noise={'on' if spec.sensor_noise else 'off'} gait={args.gait} speed={speed:g} seed={args.seed}"
     )
+    notes = {
+        "mean_speed_mps": f"distance / duration, the {spec.ramp_s:g} s stand and "
+        f"{spec.ramp_s:g} s ramp included",
+        "realtime_factor": f"of the stepping; {result['wall_s']:.1f} s of wall time in all",
+    }
     for k in keys:
-        print(f"  {k:22s} {_text(result[k])}")
+        note = f"  ({notes[k]})" if k in notes else ""
+        print(f"  {k:22s} {_text(result[k]):8s}{note}".rstrip())
     perc = result.get("perception", {})
-    print(
-        "  perception (estimate - truth): "
-        + "  ".join(
-            f"{k}={_text(perc[k])}"
-            for k in (
-                "velocity_rmse_mps",
-                "height_rmse_m",
-                "roll_rmse_deg",
-                "pitch_rmse_deg",
-                "contact_precision",
-                "contact_recall",
-                "touchdown_delay_ms",
-            )
-            if k in perc
+    shown = {
+        k: perc[k]
+        for k in (
+            "velocity_rmse_mps",
+            "height_rmse_m",
+            "roll_rmse_deg",
+            "pitch_rmse_deg",
+            "contact_precision",
+            "contact_recall",
+            "touchdown_delay_ms",
         )
-    )
+        if k in perc
+    }
+    print("  perception (estimate - truth): " + "  ".join(f"{k}={_text(v)}" for k, v in shown.items()))
+    if _text(result["velocity_rmse_mps"]) == "n/a":
+        print(
+            f"  n/a: nothing to measure: tracking errors and perception count from {spec.settle_s:g} s "
+            f"(the settling time), and this run ended at {result['duration_s']:g} s"
+        )
+    elif any(_text(v) == "n/a" for v in (*(result[k] for k in keys), *shown.values())):
+        print("  n/a: nothing to measure (a CoT without motion, delays without contact events)")
     if args.video:
         print(f"  video written to {args.video}")
     return 0
@@ -684,8 +700,9 @@ def _run_task(args) -> int:
         _print_json(result)
         return 0
     print(
-        f"cheetah3 run: task={args.task} episodes={episodes} seed={args.seed} "
-        f"success_rate={result['success_rate']:.2f}"
+        f"cheetah3 run: task={args.task} episodes={episodes} controller={args.controller} "
+        f"estimator={args.estimator} noise={'off' if args.no_noise else 'on'} seed={args.seed} "
+        f"success_rate={result['success_rate']:.2f} ({result['wall_s']:.1f} s of wall time)"
     )
     for rec in result["episodes"]:
         keys = [
@@ -718,6 +735,6 @@ def _text(value, digits: int = 4) -> str:
 
 def _print_json(result: dict) -> None:
     """Strict JSON: NaN and infinities (a metric with nothing to measure) become null."""
-    from cheetah3_gym.envs.runner import jsonable
+    from cheetah3_gym.files import jsonable
 
     print(json.dumps(jsonable(result), indent=2, sort_keys=True, allow_nan=False))

@@ -24,7 +24,7 @@ KERNELS = (
     ("cheetah3_gym.plant.simulator", "_physics_steps"),
     ("cheetah3_gym.plant.kinematics", "leg_fk_jacobian"),
     ("cheetah3_gym.controllers.estimation", "estimator_step"),
-    ("cheetah3_gym.controllers.contact", "_forces_kernel"),
+    ("cheetah3_gym.controllers.contact", "foot_forces_kernel"),
     ("cheetah3_gym.controllers.swing", "leg_commands_kernel"),
     ("cheetah3_gym.controllers.swing", "leg_dynamics_kernel"),
     ("cheetah3_gym.controllers.locomotion", "_feet_in_world"),

@@ -24,6 +24,7 @@ import numpy as np
 
 from cheetah3_gym.app import bus
 from cheetah3_gym.app.replay import read_events, read_header
+from cheetah3_gym.files import write_atomic
 
 LEGS = ("FR", "FL", "HR", "HL")
 
@@ -260,13 +261,12 @@ def plot_log(path: str, out_dir: str) -> list[str]:
         f'<h2>{html.escape(text)}</h2>\n<img src="{name}" alt="{html.escape(text)}">'
         for name, text in FIGURES
     )
-    with open(index + ".tmp", "w", encoding="utf-8") as f:
-        f.write(
-            '<!doctype html>\n<meta charset="utf-8">\n'
-            f"<title>{html.escape(os.path.basename(path))}</title>\n"
-            "<style>body{font-family:sans-serif;max-width:1000px;margin:auto}img{max-width:100%}</style>\n"
-            f"<h1>{html.escape(os.path.basename(path))}</h1>\n<p>{html.escape(title)}</p>\n{body}\n"
-        )
-    os.replace(index + ".tmp", index)
+    write_atomic(
+        index,
+        '<!doctype html>\n<meta charset="utf-8">\n'
+        f"<title>{html.escape(os.path.basename(path))}</title>\n"
+        "<style>body{font-family:sans-serif;max-width:1000px;margin:auto}img{max-width:100%}</style>\n"
+        f"<h1>{html.escape(os.path.basename(path))}</h1>\n<p>{html.escape(title)}</p>\n{body}\n",
+    )
     written.append(index)
     return written

@@ -24,7 +24,7 @@ def task_header(env: gym.Env, seed: int | None, every: int) -> bytes:
     """The header event of an env episode's log: the format of ``cheetah3 run --log``'s
     logs, ``spec`` null (no ``RunSpec``: ``cheetah3 replay`` cannot re-run a policy it does
     not have) and ``task``: the env id and keywords, controller, gait and reset seed."""
-    from cheetah3_gym.envs.runner import jsonable
+    from cheetah3_gym.files import jsonable
 
     base = env.unwrapped
     spec = env.spec

@@ -235,7 +235,7 @@ def warm_up(env, seed: int, quiet: bool = False) -> bool:
     factor measures the run, not the compiler. Returns True when it compiled."""
     from cheetah3_gym.app.compile_cache import cold_kernels
 
-    if not cold_kernels():
+    if not cold_kernels(env.controller.config):
         return False
     if not quiet:
         print(

@@ -213,6 +213,21 @@ def test_flat_run_json_is_strict_and_says_what_was_commanded(capsys):
     assert result["task"] == "flat" and not result["fell"]
 
 
+def test_flat_run_says_what_ran_and_a_warm_second_run_compiles_nothing(capsys):
+    """The output names the run (duration, controller, estimator, noise, wall time) and
+    explains the mean speed and ``n/a``; the compile notice comes only when kernels of this
+    run are not cached (the QP run never compiles the MPC's solver)."""
+    argv = ["run", "--duration", "0.3", "--controller", "qp"]
+    code, _, err = _main(argv, capsys)  # compiles what is not cached yet
+    assert code == 0, err
+    code, out, err = _main(argv, capsys)
+    assert code == 0 and not any("compiling" in line for line in err), err
+    assert "task=flat 0.3 s controller=qp estimator=kalman noise=on gait=trot" in out
+    assert "the 1 s stand and 1 s ramp included" in out and "s of wall time in all" in out
+    assert "velocity_rmse_mps      n/a" in out
+    assert "n/a: nothing to measure: tracking errors and perception count from 3 s" in out
+
+
 def test_flat_run_lifts_a_leg_above_the_body(capsys):
     """Fig. 6c from the command line: the run is long enough for the whole manoeuvre, the
     robot stays up and the settings say what was run."""
