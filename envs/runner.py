@@ -31,6 +31,8 @@ from typing import Any
 
 import numpy as np
 
+from cheetah3_gym.files import jsonable
+
 #: Task names of the command line → Gymnasium ids.
 TASKS: dict[str, str] = {
     "treadmill": "Cheetah3/Treadmill-v0",
@@ -71,31 +73,6 @@ def _mean(values: list) -> float | None:
         and math.isfinite(float(v))
     ]
     return float(np.mean(vals)) if vals else None
-
-
-def jsonable(value: Any) -> Any:
-    """``value`` as plain JSON data: numpy scalars and arrays to Python, tuples to lists,
-    dataclasses to dicts, NaN and infinities to None."""
-    import dataclasses
-
-    if isinstance(value, (bool, np.bool_)):
-        return bool(value)
-    if isinstance(value, (int, np.integer)):
-        return int(value)
-    if isinstance(value, (float, np.floating)):
-        value = float(value)
-        return value if math.isfinite(value) else None
-    if isinstance(value, np.ndarray):
-        return [jsonable(v) for v in value.tolist()]
-    if isinstance(value, (tuple, list)):
-        return [jsonable(v) for v in value]
-    if isinstance(value, dict):
-        return {str(k): jsonable(v) for k, v in value.items()}
-    if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return {f.name: jsonable(getattr(value, f.name)) for f in dataclasses.fields(value)}
-    if value is None or isinstance(value, str):
-        return value
-    return repr(value)
 
 
 def _plain(value: Any) -> bool:

@@ -57,6 +57,7 @@ from typing import Any
 
 import numpy as np
 
+from cheetah3_gym.files import write_atomic
 from cheetah3_gym.scores import stats
 
 CARD_FORMAT = "cheetah3-card/2"
@@ -243,30 +244,9 @@ def comparable(card: dict) -> dict:
     return {k: v for k, v in card.items() if k not in ("run", "provenance")}
 
 
-def write_bytes_atomic(path: str | Path, data: bytes) -> Path:
-    """Write ``data`` to ``path`` through a temporary file and a rename (never half a file)."""
-    import os
-    import tempfile
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
-
-
 def write_json_atomic(path: str | Path, obj: Any) -> Path:
-    """Write JSON to ``path`` atomically (:func:`write_bytes_atomic`)."""
-    return write_bytes_atomic(path, (json.dumps(obj, indent=1, sort_keys=True) + "\n").encode())
+    """Write JSON to ``path`` atomically (``cheetah3_gym.files.write_atomic``)."""
+    return write_atomic(path, json.dumps(obj, indent=1, sort_keys=True) + "\n")
 
 
 def upgrade_card(card: dict, protocol=None, reference_episodes: list[dict] | None = None) -> dict:

@@ -34,7 +34,7 @@ def _existing_ancestor(path: Path) -> Path:
 
 def check_output_file(path: str | Path, flag: str) -> None:
     """Raise ``ValueError`` unless a file can be written at ``path`` (its folders made as
-    needed, as ``scores.card.write_bytes_atomic`` does)."""
+    needed, as ``cheetah3_gym.files.write_atomic`` does)."""
     path = Path(path)
     if path.is_dir():
         raise ValueError(f"{flag} {path}: a folder: expected a file name (e.g. {path}/card.json)")

@@ -56,6 +56,7 @@ from typing import Any
 
 import numpy as np
 
+from cheetah3_gym.files import write_atomic
 from cheetah3_gym.scores import stats
 from cheetah3_gym.scores.card import (
     CARD_FORMAT,
@@ -63,7 +64,6 @@ from cheetah3_gym.scores.card import (
     load_card,
     scores_by_task,
     upgrade_card,
-    write_bytes_atomic,
 )
 from cheetah3_gym.scores.entries import MIN_RECIPE_RUNS, REFERENCE
 from cheetah3_gym.scores.safety import clean_text
@@ -495,8 +495,8 @@ def _umask() -> int:
 
 
 def _write(path: Path, data: bytes, mask: int) -> None:
-    """Atomic write, then mode 0644 less the umask (the temporary file is 0600)."""
-    write_bytes_atomic(path, data)
+    """Atomic write, then mode 0644 less the umask."""
+    write_atomic(path, data)
     os.chmod(path, 0o644 & ~mask)
 
 

@@ -18,11 +18,11 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 from pathlib import Path
 
 import numpy as np
 
+from cheetah3_gym.files import write_atomic
 from cheetah3_gym.training.config import ConfigError, read_toml
 from cheetah3_gym.training.environment import ENV_IDS, submission_env_kwargs
 from cheetah3_gym.training.trainer import list_checkpoints, model_class
@@ -164,9 +164,7 @@ def export(
     onnx_model = build_onnx(model, norm, cfg["algorithm"])
     data = onnx_model.SerializeToString()
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.name + ".tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, out)
+    write_atomic(out, data)
     env = dict(cfg["env"])
     run_info = {}
     if (Path(run_dir) / "run.json").exists():
@@ -203,7 +201,5 @@ def export(
         "onnx_sha256": hashlib.sha256(data).hexdigest(),
     }
     side = out.with_suffix(".json")
-    tmp = side.with_name(side.name + ".tmp")
-    tmp.write_text(json.dumps(sidecar, indent=1, sort_keys=True) + "\n")
-    os.replace(tmp, side)
+    write_atomic(side, json.dumps(sidecar, indent=1, sort_keys=True) + "\n")
     return out, side

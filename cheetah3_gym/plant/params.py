@@ -43,7 +43,7 @@ height").
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -284,10 +284,6 @@ class Cheetah3Params:
     def hip_positions(self) -> np.ndarray:
         """(4, 3) ab/ad axis locations in the body frame, legs FR, FL, HR, HL."""
         return np.stack([self.hip_position(i) for i in range(4)])
-
-    def with_changes(self, **changes) -> Cheetah3Params:
-        """A copy with some fields changed; unknown names raise ``TypeError``."""
-        return replace(self, **changes)
 
 
 def nominal_joint_angles(
