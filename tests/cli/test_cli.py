@@ -228,9 +228,32 @@ def test_flat_run_says_what_ran_and_a_warm_second_run_compiles_nothing(capsys):
     assert "n/a: nothing to measure: tracking errors and perception count from 3 s" in out
 
 
+def test_lift_leg_runs_long_enough_for_the_manoeuvre(capsys, monkeypatch):
+    """``--lift-leg`` without ``--duration``: the run spans the whole manoeuvre (from 2.5 s,
+    plus a second), standing still; the run itself is stubbed (the manoeuvre is
+    ``tests/controllers/test_limb.py``'s)."""
+    from cheetah3_gym.app import runner
+    from cheetah3_gym.plant.metrics import EpisodeMetrics
+
+    specs = []
+
+    def fake_run_flat(spec, hooks=None):
+        specs.append(spec)
+        return EpisodeMetrics(duration_s=spec.duration)
+
+    monkeypatch.setattr(runner, "run_flat", fake_run_flat)
+    code, out, err = _main(["run", "--gait", "stand", "--lift-leg", "HL", "--json"], capsys)
+    assert code == 0, err
+    (spec,) = specs
+    assert spec.lift_leg == "HL" and spec.duration == 12 and spec.speed == 0.0 and spec.manoeuvre_time == 2.5
+    assert _strict_json(out)["settings"]["lift_leg"] == "HL"
+
+
+@pytest.mark.slow
 def test_flat_run_lifts_a_leg_above_the_body(capsys):
     """Fig. 6c from the command line: the run is long enough for the whole manoeuvre, the
-    robot stays up and the settings say what was run."""
+    robot stays up and the settings say what was run. Slow (12 s of simulation): the
+    spec is held by the test above, the manoeuvre by ``tests/controllers/test_limb.py``."""
     code, out, err = _main(["run", "--gait", "stand", "--lift-leg", "HL", "--json"], capsys)
     assert code == 0, err
     result = _strict_json(out)
