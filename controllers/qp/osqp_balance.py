@@ -110,12 +110,13 @@ class OSQPBalance:
         try:
             raw = self._raw
             if raw is not None:
+                # Positional arguments: pybind11 parses keywords about 1 µs slower per call.
                 if mask != self._mask:
                     lo, hi = self._bounds[mask]
-                    raw.update_data_vec(q=q, l=lo, u=hi)
+                    raw.update_data_vec(q, lo, hi)  # (q, l, u)
                 else:
-                    raw.update_data_vec(q=q, l=None, u=None)
-                raw.update_data_mat(P_x=Px, P_i=None, A_x=None, A_i=None)
+                    raw.update_data_vec(q, None, None)
+                raw.update_data_mat(Px, None, None, None)  # (P_x, P_i, A_x, A_i)
                 self._mask = mask
                 raw.solve()
                 info = raw.info
