@@ -1114,9 +1114,11 @@ class StateEstimator:
     ) -> StateEstimate:
         """After :func:`estimator_step` (here or inside the controller's compiled tick),
         with its results (stage, code, rows, κ): the rare recoveries, then the estimate.
-        ``stage`` 0: the orientation went non-finite
+        ``stage`` −1: the caller did not step (the stages run here); 0: the orientation went non-finite
         (only with absurd rates): re-initialise it and run the KF alone, never raising
         inside a run; a KF failure ``code``: the KF's own recovery."""
+        if stage == -1:  # the caller's kernel did not step the estimator (not fused_ready)
+            return self._update_arrays(g, a, pr, vr, tr, h, ht)
         o, kf = self.orientation, self.kf
         o.kappa = kappa
         if stage == 0:
@@ -1161,6 +1163,12 @@ class GroundTruthEstimator:
         self.config = (config or EstimatorConfig()).for_robot(params or Cheetah3Params())
         self._default_height = np.full(4, self.config.foot_radius)
         self.numerical_resets = 0
+        idle = LinearKalmanFilter(self.config)
+        self._kernel_state = (
+            tuple(OrientationState(np.array([1.0, 0.0, 0.0, 0.0]), np.eye(3))),
+            tuple(idle.filter_state),
+            idle.params,
+        )
         self._clear()
 
     def _clear(self) -> None:
@@ -1225,6 +1233,22 @@ class GroundTruthEstimator:
         self._v = v.copy()
         self._v_prev = v.copy()
         self._has_truth = True
+
+    fused_ready = False
+    """The compiled tick never steps this estimator: :meth:`finish_fused` reads the truth."""
+
+    @property
+    def kernel_state(self) -> tuple:
+        """Placeholder states of :class:`StateEstimator`'s types, so that the controller's
+        compiled tick takes either estimator (it never steps these)."""
+        return self._kernel_state
+
+    def finish_fused(
+        self, stage, code, rows, kappa, g, a, pr, vr, tr, h, ht, rpy, omega_world
+    ) -> StateEstimate:
+        """The controller tick's estimate (the interface of :meth:`StateEstimator.finish_fused`):
+        the truth last given to :meth:`set_truth`, the inputs checked."""
+        return self.update(g, a, pr, vr, tr, h, ht)
 
     def update_trusted(self, gyro, accel, p_rel_body, v_rel_body, trust, contact_height, height_trust):
         """:meth:`update` (the same checks: this estimator is not on the hot path)."""

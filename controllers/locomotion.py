@@ -269,7 +269,6 @@ class LocomotionController:
         self._polygon = SupportPolygon(cfg.support_polygon)
         self.swing_start = np.zeros((4, 3))
         self._g_body = np.zeros(3)
-        self._zero4 = np.zeros(4)
         self._trust = np.zeros(4)
         self._p_rel = np.zeros((4, 3))  # leg kinematics of the compiled tick, body frame
         self._jac = np.zeros((4, 3, 3))
@@ -632,7 +631,7 @@ class LocomotionController:
         self._residual = residual
         if truth is not None:
             self._truth = truth
-        cmd = self._tick(reading)
+        cmd = self._tick(self._checked_reading(reading))
         out = self.output
         g = self.gait
         out.command = cmd
@@ -654,26 +653,12 @@ class LocomotionController:
         cfg = self.config
         q, qd = reading.q, reading.qd
         gait = self.gait
-        ok = self._ok_arrays  # the reading's arrays last found good (a simulator reuses them)
-        if (
-            reading.gyro is ok[0]
-            and reading.accel is ok[1]
-            and q is ok[2]
-            and qd is ok[3]
-            and reading.tau is ok[4]
-            and self.estimator.fused_ready
-        ) or self._fast_ok(reading):
-            est, ce, n_early, n_late, step, any_planted = self._sense_compiled(reading)
-            p_rel, jac = self._p_rel, self._jac
-            foot_world = self._foot_world
-            R = est.rotation
-            yaw = est.rpy[2]
-            liftoff = self._liftoff
-        else:
-            sensed = self._sense(reading)
-            est, ce, n_early, n_late, step, any_planted, p_rel, jac, foot_world, liftoff, q, qd = sensed
-            R = est.rotation
-            yaw = est.rpy[2]
+        est, ce, n_early, n_late, step, any_planted = self._sense(reading)
+        p_rel = self._p_rel
+        foot_world = self._foot_world
+        R = est.rotation
+        yaw = est.rpy[2]
+        liftoff = self._liftoff
         self._R_prev = R
         self.diagnostics.estimator_resets = self.estimator.numerical_resets
         self.estimate = est
@@ -821,38 +806,59 @@ class LocomotionController:
         return cmd
 
     # ------------------------------------------------------------------------------------
-    def _fast_ok(self, reading: SensorReading) -> bool:
-        """The compiled stages 2-4 apply: the Kalman estimator with both stages ready, and
-        the reading's arrays float64 of the right shapes (anything else takes the checked
-        Python path, which gives the errors)."""
-        if not self._kalman or not self.estimator.fused_ready:
-            return False
+    def _checked_reading(self, reading: SensorReading) -> SensorReading:
+        """The reading as the compiled tick takes it, converted or refused at the boundary:
+        its arrays C-contiguous float64 of shapes (3,), (3,), (12,), (12,), (12,) (the
+        same reading when they are; lists and other dtypes converted; anything else
+        refused). Non-finite values are refused by the tick's first stage (the
+        estimator's error, before any state changes)."""
         g, a, q, qd, tau = reading.gyro, reading.accel, reading.q, reading.qd, reading.tau
         ok = self._ok_arrays  # the arrays last found good (a simulator reuses its reading's)
-        if g is ok[0] and a is ok[1] and q is ok[2] and qd is ok[3] and tau is ok[4]:
-            return g.dtype is ok[5]  # dtype objects are interned: is float64 still
-        good = (
-            type(g) is np.ndarray
-            and type(a) is np.ndarray
-            and type(q) is np.ndarray
-            and type(qd) is np.ndarray
-            and type(tau) is np.ndarray
-            and g.shape == a.shape == (3,)
-            and q.shape == qd.shape == tau.shape == (12,)
-            and g.dtype == a.dtype == q.dtype == qd.dtype == tau.dtype == np.float64
-            and q.flags.c_contiguous
-            and qd.flags.c_contiguous
-        )
-        if good:
+        if g is ok[0] and a is ok[1] and q is ok[2] and qd is ok[3] and tau is ok[4] and g.dtype is ok[5]:
+            return reading  # dtype objects are interned: is float64 still
+        if not isinstance(reading, SensorReading):
+            raise ValueError(f"reading = {reading!r}: expected a SensorReading")
+        arrays = []
+        for name, value, n, what in (
+            ("gyro", g, 3, "body angular velocities, rad/s"),
+            ("accel", a, 3, "body specific forces, m/s²"),
+            ("q", q, 12, "joint values (legs FR, FL, HR, HL)"),
+            ("qd", qd, 12, "joint values (legs FR, FL, HR, HL)"),
+            ("tau", tau, 12, "joint torques, N·m (legs FR, FL, HR, HL)"),
+        ):
+            if not (type(value) is np.ndarray and value.dtype == np.float64 and value.flags.c_contiguous):
+                try:
+                    value = np.ascontiguousarray(value, dtype=np.float64)
+                except (TypeError, ValueError):
+                    value = None
+            if value is None or value.shape != (n,):
+                raise ValueError(f"reading.{name} = {getattr(reading, name)!r}: expected {n} {what}")
+            arrays.append(value)
+        if all(
+            v is getattr(reading, f) for v, f in zip(arrays, ("gyro", "accel", "q", "qd", "tau"), strict=True)
+        ):
             self._ok_arrays = (g, a, q, qd, tau, g.dtype)
-        return good
+            return reading
+        return SensorReading(reading.time, *arrays)
 
-    def _sense_compiled(self, reading: SensorReading):
+    def _load_truth(self) -> None:
+        """The ground-truth estimator's state for this tick (``step(..., truth=...)``)."""
+        t = self._truth
+        if t is None:
+            raise RuntimeError("estimator='ground-truth' needs step(..., truth=...) every tick")
+        self.estimator.set_truth(
+            t.position, t.velocity_world, t.quaternion, t.omega_body, foot_positions=t.foot_positions_world
+        )
+
+    def _sense(self, reading: SensorReading):
         """Stages 2-4 (kinematics, state estimation eq. 19-23, foot forces, contact fusion,
-        gait scheduler, contact events) in two compiled calls; the same operations in the
-        same order as :meth:`_sense`, so the two give the same numbers to the bit."""
+        gait scheduler, contact events) in two compiled calls, for either estimator (the
+        ground-truth one is read between them). ``tests/controllers/reference_sense.py``
+        is the same stages called one by one, and gives the same numbers to the bit."""
         g = self.gait
         est_obj = self.estimator
+        if not self._kalman:
+            self._load_truth()
         rpy = np.empty(3)
         omega_world = np.empty(3)
         prev = self.estimate
@@ -871,7 +877,7 @@ class LocomotionController:
             self.plane,
             est_obj.kernel_state,
             self._tick_params,
-            (prev is not None, self._rough(), g.gait.is_standing),
+            (prev is not None, self._rough(), g.gait.is_standing, est_obj.fused_ready),
             rpy,
             omega_world,
         )
@@ -915,130 +921,6 @@ class LocomotionController:
         if bad == 2:  # non-finite heights or forces: the checked fusion gives the error
             det.update_from_scheduler(g, self._heights, self._grf[:, 2])
         return est, det.estimate(), n_early, n_late, step, any_planted
-
-    def _sense(self, reading: SensorReading):
-        """Stages 2-4 in checked Python form (the ground-truth estimator, the first ticks
-        before the KF's feet are placed, readings that are not float64 arrays)."""
-        gait = self.gait
-        cfg = self.config
-        p = self.params
-        q = _float_array_or_none(reading.q, (12,))
-        qd = _float_array_or_none(reading.qd, (12,))
-        for name, value, arr in (("q", reading.q, q), ("qd", reading.qd, qd)):
-            if arr is None:
-                raise ValueError(
-                    f"reading.{name} = {value!r}: expected 12 joint values (legs FR, FL, HR, HL)"
-                )
-        p_rel, jac = self.kin.forward(q)
-
-        # --- 2. state estimation ------------------------------------------------------------
-        trust = self._foot_trust()
-        contact_height = self._contact_heights()
-        if cfg.estimator == "ground-truth":
-            t = self._truth
-            if t is None:
-                raise RuntimeError("estimator='ground-truth' needs step(..., truth=...) every tick")
-            self.estimator.set_truth(
-                t.position,
-                t.velocity_world,
-                t.quaternion,
-                t.omega_body,
-                foot_positions=t.foot_positions_world,
-            )
-        # The kinematic measurements refer to the foot's material contact point, which is
-        # at rest in rolling contact, not to the sphere centre, which rolls forward at
-        # r·ω_shank (≈ 7 cm/s at a 1.5 m/s trot): p_c = p + d, ṗ_c = ṗ + ω_shank × d with
-        # d = −r Rᵀ e_z, using the previous tick's orientation.
-        contact_point_measurements(
-            q, qd, p_rel, jac, self._R_prev[2], p.foot_radius, self._p_contact, self._v_rel, self._v_contact
-        )
-        # Slip guard: a stance foot whose contact point moves (by the last estimate) faster
-        # than ``slip_speed`` is sliding (on a riser, an edge): not a fixed point for eq. (21)–(23).
-        gyro_b = _float_array_or_none(reading.gyro, (3,))  # a bad one: the estimator says so
-        if self.estimate is not None and gyro_b is not None:
-            _slip_guard(
-                self.estimate.velocity,
-                gyro_b,
-                self._p_contact,
-                self._v_contact,
-                self._R_prev,
-                cfg.slip_speed,
-                trust,
-            )
-        if self._rough():
-            # Over steps the flat-ground assumption is wrong: the contact height is the
-            # ground plane through the footholds, weakly trusted (it only stops drift).
-            a0, a1, a2 = self.plane
-            fw = self.touchdown_positions
-            contact_height = a0 + a1 * fw[:, 0] + a2 * fw[:, 1]
-            height_trust = trust * cfg.rough_height_trust
-        else:
-            height_trust = trust
-        gyro, accel = reading.gyro, reading.accel
-        if _arrays_ok(gyro, accel):
-            est = self.estimator.update_trusted(
-                gyro, accel, self._p_contact, self._v_contact, trust, contact_height, height_trust
-            )
-        else:  # not float64 (3,) arrays: the checked path, for its error message
-            est = self.estimator.update(
-                gyro, accel, self._p_contact, self._v_contact, trust, contact_height, height_trust
-            )
-        R = est.rotation
-
-        # --- 3. contact detection --------------------------------------------------------
-        foot_world, heights = self._foot_world, self._heights
-        _feet_in_world(est.position, R, p_rel, self.plane, p.foot_radius, foot_world, heights)
-        grf = self._grf
-        tau = reading.tau
-        if not (
-            type(tau) is np.ndarray
-            and tau.shape == (12,)
-            and tau.dtype == np.float64
-            and foot_forces_kernel(jac, tau, R, _FORCE_DAMPING2, grf) == 0
-        ):
-            grf = estimate_foot_forces(jac, tau, R, out=grf)  # raises on bad torques
-        ce = self.contact.update_trusted(gait, heights, grf[:, 2])
-
-        # --- 4. gait scheduler -------------------------------------------------------------
-        gait.step(ce.contact if self._use_events() else None)
-        # Contact events in one compiled call: early and late touchdowns counted as
-        # rising edges (not ticks); planted feet (in stance and detected in contact) update
-        # the foothold memory of the posture plane (eq. 16–18), refit every
-        # ``plane_interval`` ticks; blind step detection (Sec. IV-C): a foot that lands off
-        # the assumed ground plane, or touches down early, means stairs or an obstacle, so
-        # swing higher and stop trusting the flat-ground contact height for a while.
-        liftoff = self._liftoff
-        n_early, n_late, step, any_planted = _contact_events(
-            gait.control_contact,
-            ce.contact,
-            ce.early_touchdown,
-            ce.late_touchdown,
-            self._early_prev,
-            self._late_prev,
-            self._planted_prev,
-            self._prev_swing,
-            foot_world,
-            self.plane,
-            p.foot_radius,
-            cfg.step_detect_height,
-            self.touchdown_positions,
-            liftoff,
-        )
-        return est, ce, n_early, n_late, step, any_planted, p_rel, jac, foot_world, liftoff, q, qd
-
-    def _foot_trust(self) -> np.ndarray:
-        """KF trust per foot: 1 in mid-stance, ramped over the first and last 20 % of the
-        stance (MIT code), 0 in swing."""
-        g = self.gait
-        trust = self._trust
-        control = g.control_contact if self.limb is None else g.control_contact & self._limb_control
-        _foot_trust_kernel(g.gait.is_standing, g.scheduled_contact, control, g.phase, trust)
-        return trust
-
-    def _contact_heights(self) -> np.ndarray:
-        """Assumed contact height h_i of eq. (23)'s residual: the blind robot's flat-ground
-        assumption, z = 0 for the contact points (stairs are left to the de-weighting)."""
-        return self._zero4
 
     def _mpc_forces(self, est, ref, foot_world, stance, roll_d, pitch_d, z_des):
         """(forces, masked): the plan's row for now, to be multiplied by the stance flags in
@@ -1191,15 +1073,16 @@ def _sense_kernel(
     trusted), then both estimator stages (eq. 19-23, :func:`~controllers.estimation.
     estimator_step`). ``kin``: the legs' (hips, sides, d, l1, l2); ``gait``, ``inputs``:
     the plain tuples of a ``GaitClockState`` and an :class:`EstimatorInputs`;
-    ``estimator``: ``StateEstimator.kernel_state``; ``prm``: a (1,) :data:`TICK_PARAMS`
-    record; ``flags``: (a previous estimate exists, careful stair mode, a standing gait).
-    Returns (bad, stage, code, rows, κ): ``bad`` the first non-finite input's code
-    (nothing estimated then)."""
+    ``estimator``: the estimator's ``kernel_state``; ``prm``: a (1,) :data:`TICK_PARAMS`
+    record; ``flags``: (a previous estimate exists, careful stair mode, a standing gait,
+    the estimator steps here: its ``fused_ready``). Returns (bad, stage, code, rows, κ):
+    ``bad`` the first non-finite input's code (nothing estimated then); stage −1: the
+    estimator did not step (its ``finish_fused`` does)."""
     hips, sides, d, l1, l2 = kin
     b = EstimatorInputs(*inputs)
     gs = GaitClockState(*gait)
     p = prm[0]
-    has_estimate, rough, standing = flags
+    has_estimate, rough, standing, run_estimator = flags
     trust, p_contact, v_contact, height, height_trust = (
         b.trust,
         b.p_contact,
@@ -1225,6 +1108,8 @@ def _sense_kernel(
     bad = _first_bad(gyro, accel, p_contact, v_contact, trust, height, height_trust)
     if bad:
         return bad, 0, 0, 0, 0.0
+    if not run_estimator:
+        return 0, -1, 0, 0, 0.0
     o_raw, kf_raw, est_params = estimator
     stage, code, rows, kappa = estimator_step(
         OrientationState(*o_raw),
@@ -1371,26 +1256,6 @@ def _slip_guard(v_body_world, w_body, p_c, v_c, R, slip_speed, trust):
 
 _FORCE_DAMPING2 = 0.01**2
 """λ² of ``estimate_foot_forces``'s damped inverse at its default λ = 0.01 m."""
-
-
-def _float_array_or_none(value, shape):
-    try:
-        a = np.ascontiguousarray(value, dtype=float)
-    except (TypeError, ValueError):
-        return None
-    return a if a.shape == shape else None
-
-
-def _arrays_ok(gyro, accel) -> bool:
-    """The reading's IMU values are float64 (3,) arrays (what the compiled path takes)."""
-    return (
-        type(gyro) is np.ndarray
-        and type(accel) is np.ndarray
-        and gyro.shape == (3,)
-        and accel.shape == (3,)
-        and gyro.dtype == np.float64
-        and accel.dtype == np.float64
-    )
 
 
 @njit(cache=True)

@@ -1,5 +1,6 @@
-"""The controller tick's compiled paths give the same numbers, to the bit, as the checked
-Python forms they replace on the hot path (and fall back to them for odd inputs)."""
+"""The controller tick's compiled stages give the same numbers, to the bit, as the checked
+Python forms they replace (``reference_sense.py``: stages 2-4 one component call at a
+time); odd readings are converted or refused at the boundary."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from reference_sense import reference_sense  # tests/controllers/reference_sense.py
 
 from cheetah3_gym.controllers.command import CommandFilter
 from cheetah3_gym.controllers.interface import StackCommand
@@ -22,20 +24,18 @@ from cheetah3_gym.plant.records import SensorReading
 from cheetah3_gym.plant.simulator import SimConfig, Simulator
 
 
-def _run(controller: str, compiled: bool, ticks: int, seed: int = 4):
+def _run(controller: str, compiled: bool, ticks: int, seed: int = 4, estimator: str = "kalman"):
     sim = Simulator()
-    ctrl = LocomotionController(LocomotionConfig(controller=controller, gait="trot"))
-    if not compiled:
-        ctrl._fast_ok = lambda reading: False  # every tick on the checked Python path
+    ctrl = LocomotionController(LocomotionConfig(controller=controller, gait="trot", estimator=estimator))
+    if not compiled:  # every tick through the reference: stages 2-4 one call at a time
+        ctrl._sense = lambda reading: reference_sense(ctrl, reading)
     reading = sim.reset(seed=seed)
     ctrl.reset(reading)
     log = []
-    fast_ticks = 0
     for t in range(ticks):
         gait = "pace" if t >= ticks // 2 else None
-        if compiled and ctrl._fast_ok(reading):
-            fast_ticks += 1
-        out = ctrl.step(reading, StackCommand(0.8, 0.1, 0.4, gait=gait))
+        truth = sim.ground_truth() if estimator == "ground-truth" else None
+        out = ctrl.step(reading, StackCommand(0.8, 0.1, 0.4, gait=gait), truth=truth)
         e = out.estimate
         log.append(
             np.concatenate(
@@ -54,22 +54,30 @@ def _run(controller: str, compiled: bool, ticks: int, seed: int = 4):
         reading = sim.step(out.command)
     d = ctrl.diagnostics
     counts = (d.early_touchdowns, d.late_touchdowns, d.steps_detected, d.estimator_resets)
-    return np.array(log), counts, fast_ticks
+    return np.array(log), counts
 
 
 @pytest.mark.parametrize("controller", ["mpc", "qp"])
-def test_compiled_sensing_equals_the_checked_python_path_bit_for_bit(controller):
+def test_compiled_sensing_equals_the_reference_bit_for_bit(controller):
     """Stages 2-4 (kinematics, estimator, foot forces, contact fusion, gait clock, contact
     events) in two compiled calls against the same stages called one by one, through a
     trot and a switch to the pace."""
-    fast, fast_counts, n_fast = _run(controller, True, 1200)
-    slow, slow_counts, _ = _run(controller, False, 1200)
-    assert n_fast > 1100  # the compiled path is the one that ran
+    fast, fast_counts = _run(controller, True, 1200)
+    slow, slow_counts = _run(controller, False, 1200)
     assert fast_counts == slow_counts
     assert np.array_equal(fast, slow)
 
 
-def test_a_reading_of_lists_takes_the_checked_path_and_gives_the_same_command():
+def test_compiled_sensing_with_the_ground_truth_estimator_equals_the_reference():
+    """The ground-truth estimator behind the same compiled tick (read between its two
+    calls) against the reference stages."""
+    fast, fast_counts = _run("mpc", True, 300, estimator="ground-truth")
+    slow, slow_counts = _run("mpc", False, 300, estimator="ground-truth")
+    assert fast_counts == slow_counts
+    assert np.array_equal(fast, slow)
+
+
+def test_a_reading_of_lists_is_converted_at_the_boundary_and_gives_the_same_command():
     sim = Simulator(config=SimConfig(sensor_noise=False))
     reading = sim.reset(seed=0)
     a = LocomotionController(LocomotionConfig(controller="mpc", gait="trot"))
@@ -86,7 +94,6 @@ def test_a_reading_of_lists_takes_the_checked_path_and_gives_the_same_command():
             reading.qd.tolist(),
             reading.tau.tolist(),
         )
-        assert not b._fast_ok(as_lists)
         out_b = b.step(as_lists, StackCommand(0.5))
         assert np.array_equal(out_a.command.data, out_b.command.data)
         reading = sim.step(out_a.command)
@@ -101,8 +108,22 @@ def test_a_non_finite_reading_still_raises_the_estimators_error():
         reading = sim.step(ctrl.step(reading, StackCommand(0.0)).command)
     bad = reading.copy()
     bad.gyro[1] = math.nan
-    assert ctrl._fast_ok(bad)
     with pytest.raises(ValueError, match="gyro"):
+        ctrl.step(bad, StackCommand(0.0))
+
+
+def test_a_reading_of_the_wrong_shape_is_refused_at_the_boundary_naming_the_field():
+    sim = Simulator(config=SimConfig(sensor_noise=False))
+    reading = sim.reset(seed=0)
+    ctrl = LocomotionController(LocomotionConfig(controller="mpc", gait="trot"))
+    ctrl.reset(reading)
+    bad = reading.copy()
+    bad.q = bad.q[:9]
+    with pytest.raises(ValueError, match=r"(?s)reading.q = .*: expected 12 joint values"):
+        ctrl.step(bad, StackCommand(0.0))
+    bad = reading.copy()
+    bad.tau = "torques"
+    with pytest.raises(ValueError, match=r"reading.tau = 'torques': expected 12 joint torques"):
         ctrl.step(bad, StackCommand(0.0))
 
 
