@@ -10,8 +10,9 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from cheetah3_gym.envs.base import REWARD_TERMS
 from cheetah3_gym.training.environment import episode_score
-from cheetah3_gym.training.trainer import EPISODE_FIELDS as _EPISODE_FIELDS
 
+#: The columns of ``episodes.csv`` (one row per finished training episode).
+EPISODE_FIELDS = ("env_steps", "wall_s", "env", "length", "return", "score", "success", "termination")
 _TERM_KEYS = tuple(f"reward_{k}" for k in REWARD_TERMS)
 
 
@@ -72,7 +73,7 @@ class TrainingCallback(BaseCallback):
         t = self.trainer
         t._append(
             "episodes.csv",
-            _EPISODE_FIELDS,
+            EPISODE_FIELDS,
             {
                 "env_steps": int(self.num_timesteps),
                 "wall_s": round(t.wall_s(), 3),

@@ -1,16 +1,12 @@
 """The reference stack in closed loop, on its own estimates with sensor noise on, and its
-one boundary: ``step(reading, command, residual) -> StackOutput``."""
+one boundary: ``step(reading, command, residual) -> StackOutput``. (What the controllers may
+import: the contract of tests/architecture.)"""
 
-import ast
-import pathlib
-import subprocess
-import sys
 from dataclasses import replace
 
 import numpy as np
 import pytest
 
-import cheetah3_gym
 from cheetah3_gym.app.runner import RunSpec, run_flat
 from cheetah3_gym.controllers.balance_qp import BalanceController
 from cheetah3_gym.controllers.convex_mpc import ConvexMPC, MPCConfig
@@ -18,73 +14,6 @@ from cheetah3_gym.controllers.interface import Residual, StackCommand, StackOutp
 from cheetah3_gym.controllers.locomotion import LocomotionConfig, LocomotionController
 from cheetah3_gym.plant.params import GRAVITY, Cheetah3Params
 from cheetah3_gym.plant.simulator import Simulator
-
-
-def _top_level_imports(path: pathlib.Path) -> list[str]:
-    names = []
-    for node in ast.parse(path.read_text()).body:
-        if isinstance(node, ast.Import):
-            names += [a.name for a in node.names]
-        elif isinstance(node, ast.ImportFrom) and node.module:
-            names.append(node.module)
-    return names
-
-
-def test_controllers_import_neither_mujoco_nor_gymnasium():
-    """No controllers module imports MuJoCo, Gymnasium or the envs, and importing all of
-    them in a fresh interpreter loads none of them (nor Pinocchio, which the leg dynamics
-    load when first built)."""
-
-    for path in pathlib.Path(cheetah3_gym.controllers.__file__).parent.glob("*.py"):
-        for node in ast.walk(ast.parse(path.read_text())):
-            names = []
-            if isinstance(node, ast.Import):
-                names = [a.name for a in node.names]
-            elif isinstance(node, ast.ImportFrom) and node.module:
-                names = [node.module]
-            for name in names:
-                assert name.split(".")[0] not in ("mujoco", "gymnasium", "envs"), (path.name, name)
-    code = (
-        "import sys, importlib, pkgutil, cheetah3_gym.controllers as c\n"
-        "for m in pkgutil.iter_modules(c.__path__):\n"
-        "    importlib.import_module('cheetah3_gym.controllers.' + m.name)\n"
-        "assert 'cheetah3_gym.controllers.locomotion' in sys.modules\n"
-        "print(','.join(n for n in ('mujoco', 'gymnasium', 'envs', 'pinocchio') if n in sys.modules))\n"
-    )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == ""
-
-
-def test_the_plant_package_does_not_import_the_controllers():
-    """cheetah3_gym (the plant) sits below controllers and envs: no module of it imports
-    them at module level (the command line and its run job reach up lazily)."""
-    pkg = pathlib.Path(cheetah3_gym.__file__).parent / "plant"
-    for path in pkg.glob("*.py"):
-        for name in _top_level_imports(path):
-            assert not name.startswith(("cheetah3_gym.controllers", "cheetah3_gym.envs")), (path.name, name)
-    code = (
-        "import sys, importlib, pkgutil, cheetah3_gym.plant as p\n"
-        "for m in pkgutil.iter_modules(p.__path__):\n"
-        "    importlib.import_module('cheetah3_gym.plant.' + m.name)\n"
-        "print(','.join(n for n in ('cheetah3_gym.controllers', 'cheetah3_gym.envs') if n in sys.modules))\n"
-    )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == ""
-
-
-def test_importing_the_package_registers_the_ids_once_gymnasium_loads():
-    """Without Gymnasium loaded, ``import cheetah3_gym`` does not load it, and the ids are
-    registered as soon as it is imported (and at once when it is already loaded)."""
-    code = (
-        "import sys, cheetah3_gym\n"
-        "assert 'gymnasium' not in sys.modules\n"
-        "import gymnasium as gym\n"
-        "print(sorted(k for k in gym.registry if k.startswith('Cheetah3/')))\n"
-    )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    from cheetah3_gym.registration import ENVIRONMENTS
-
-    assert out.stdout.strip() == str(sorted(ENVIRONMENTS))
 
 
 def test_bad_options_name_the_valid_choices():
