@@ -49,7 +49,6 @@ from typing import Any
 
 import numpy as np
 
-from cheetah3_gym.files import jsonable
 from cheetah3_gym.scores.protocol import canonical_json
 
 TIMING_METRICS = ("realtime_factor",)
@@ -109,6 +108,23 @@ def make_jobs(protocol, entry, seeds: dict[str, tuple[int, ...]] | None = None) 
                     )
                 )
     return jobs
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        v = float(value)
+        return v if math.isfinite(v) else None
+    if isinstance(value, np.ndarray):
+        return [_jsonable(v) for v in value.tolist()]
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    return value
 
 
 # Per-process caches: one environment per (env id, keywords), one session per policy.
@@ -227,7 +243,7 @@ def run_episode(job: EpisodeJob) -> dict[str, Any]:
         except Exception:
             metrics = {}
         _ENVS.pop((job.env_id, job.env_kwargs_json), None)
-    metrics = jsonable(dict(metrics))
+    metrics = _jsonable(dict(metrics))
     timing = {"wall_s": time.perf_counter() - t0}
     for k in TIMING_METRICS:
         if k in metrics:
@@ -257,7 +273,6 @@ def _over_wall(limits, step: int) -> str:
 
 
 def _worker_init() -> None:
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's: it ends the workers
 
 
@@ -291,10 +306,12 @@ def _run_process(jobs: list[EpisodeJob], workers: int) -> Iterator[dict]:
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    from cheetah3_gym.processes import worker_environment
+
     ctx = mp.get_context("spawn")
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init) as pool:
-        futures = [pool.submit(run_episode, job) for job in jobs]
+        with worker_environment():  # one BLAS thread per worker; the workers start at submit
+            futures = [pool.submit(run_episode, job) for job in jobs]
         try:
             for fut in as_completed(futures):
                 yield fut.result()
@@ -315,8 +332,13 @@ def _run_ray(jobs: list[EpisodeJob], workers: int, address: str | None) -> Itera
         raise RuntimeError("--backend ray needs Ray: pip install 'cheetah3-gym[ray]'") from None
     started = False
     if not ray.is_initialized():
-        root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-        env_vars = {"OPENBLAS_NUM_THREADS": "1"}
+        import cheetah3_gym
+        from cheetah3_gym.processes import WORKER_ENVIRONMENT
+
+        # The folder that holds the cheetah3_gym package (not the package itself, whose
+        # sub-packages would then import under generic top-level names).
+        root = os.path.dirname(os.path.dirname(os.path.abspath(cheetah3_gym.__file__)))
+        env_vars = dict(WORKER_ENVIRONMENT)
         if address is None:
             env_vars["PYTHONPATH"] = os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p)
             ray.init(

@@ -14,12 +14,12 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
-
-from cheetah3_gym.files import jsonable
 
 #: Controller keywords of the base env that a submission's ``env_kwargs`` may carry.
 CONTROLLER_KEYWORDS = ("controller", "gait", "estimator", "contact_detection", "knees")
@@ -49,9 +49,6 @@ class EnvFactory:
     monitor: bool = True
 
     def __call__(self):
-        import os
-
-        os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
         from cheetah3_gym.envs.runner import make_task_env
 
         env, _ = make_task_env(self.task, max_episode_steps=self.max_episode_steps, **_tuples(self.kwargs))
@@ -123,6 +120,18 @@ def episode_score(task_name: str, metrics: dict) -> float:
     return float(score(task_name, metrics))
 
 
+def _jsonable(v: Any) -> Any:
+    if isinstance(v, (bool, np.bool_)):
+        return bool(v)
+    if isinstance(v, (int, np.integer)):
+        return int(v)
+    if isinstance(v, (float, np.floating)):
+        return float(v) if math.isfinite(float(v)) else None
+    if isinstance(v, str):
+        return v
+    return None
+
+
 class Evaluator:
     """Deterministic evaluation episodes on fixed seeds, in ``n_workers`` processes (one:
     in this process).
@@ -147,7 +156,13 @@ class Evaluator:
         self.kwargs = kwargs
         n = max(1, min(n_workers, len(self.seeds)))
         factory = EnvFactory(task, kwargs, max_episode_steps, monitor=False)
-        self.venv = SubprocVecEnv([factory] * n) if n > 1 else DummyVecEnv([factory])
+        if n > 1:
+            from cheetah3_gym.processes import worker_environment
+
+            with worker_environment():  # one BLAS thread per worker (the workers start here)
+                self.venv = SubprocVecEnv([factory] * n)
+        else:
+            self.venv = DummyVecEnv([factory])
         self.action_dim = int(np.prod(self.venv.action_space.shape))
 
     def run(self, act: Callable[[np.ndarray], np.ndarray] | None) -> list[dict]:
@@ -176,7 +191,7 @@ class Evaluator:
                 if dones[i]:
                     metrics = infos[i].get("metrics") or {}
                     rec = {"seed": current[i]}
-                    rec.update({k: jsonable(v) for k, v in metrics.items()})
+                    rec.update({k: _jsonable(v) for k, v in metrics.items()})
                     rec["score"] = episode_score(self.task_name, metrics)
                     records.append(rec)
                     if queue:

@@ -57,7 +57,6 @@ from typing import Any
 
 import numpy as np
 
-from cheetah3_gym.files import write_atomic
 from cheetah3_gym.training.config import ConfigError, algorithm_class, dump_toml, read_toml, validate
 from cheetah3_gym.training.environment import (
     ENV_IDS,
@@ -68,7 +67,6 @@ from cheetah3_gym.training.environment import (
     protocol_task_name,
 )
 
-EPISODE_FIELDS = ("env_steps", "wall_s", "env", "length", "return", "score", "success", "termination")
 EVAL_FIELDS = (
     "env_steps",
     "wall_s",
@@ -118,6 +116,12 @@ def git_revision() -> dict:
         return {"commit": sha, "dirty": dirty}
     except (OSError, subprocess.SubprocessError):
         return {"commit": None, "dirty": None}
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
 
 
 def mean_ci(values) -> tuple[float, float, float]:
@@ -259,14 +263,17 @@ class Trainer:
             return
         with open(path, newline="") as fh:
             lines = fh.readlines()
-        write_atomic(path, "".join(lines[: rows + 1]))
+        _write_atomic(path, "".join(lines[: rows + 1]))
 
     # -- environments ----------------------------------------------------------------------
     def make_venv(self):
         from stable_baselines3.common.vec_env import SubprocVecEnv, VecNormalize
 
+        from cheetah3_gym.processes import worker_environment
+
         factory = EnvFactory(self.task, self.env_kwargs, self.cfg["run"]["episode_steps"] or None)
-        venv = SubprocVecEnv([factory] * self.n_envs)
+        with worker_environment():  # one BLAS thread per worker (the workers start here)
+            venv = SubprocVecEnv([factory] * self.n_envs)
         norm = self.cfg["normalize"]
         gamma = float(self.cfg["algo"].get("gamma", 0.99))
         return VecNormalize(
@@ -346,7 +353,7 @@ class Trainer:
         # Every evaluation's episodes (seed, score, metrics), for looking at them later.
         ev_dir = self.run_dir / "evaluations"
         ev_dir.mkdir(exist_ok=True)
-        write_atomic(
+        _write_atomic(
             ev_dir / f"{kind}_step_{out['env_steps']:010d}.json", json.dumps(records, indent=1, default=str)
         )
         if kind == "policy":
@@ -480,7 +487,7 @@ class Trainer:
             ]
             for k in ("created", "command", "git"):
                 info[k] = old[k]
-        write_atomic(path, json.dumps(info, indent=1, default=str))
+        _write_atomic(path, json.dumps(info, indent=1, default=str))
 
     def _configure(self) -> None:
         import torch
@@ -527,7 +534,7 @@ class Trainer:
                     if stale.name > ckpt.name:
                         shutil.rmtree(stale, ignore_errors=True)
             else:
-                write_atomic(self.run_dir / "config.toml", dump_toml(cfg))
+                _write_atomic(self.run_dir / "config.toml", dump_toml(cfg))
                 self.model = cls(
                     "MlpPolicy",
                     venv,
@@ -634,7 +641,7 @@ def resume(
     cfg = validate(read_toml(d / "config.toml"))
     if timesteps is not None:
         cfg["run"]["timesteps"] = int(timesteps)
-        write_atomic(d / "config.toml", dump_toml(cfg))
+        _write_atomic(d / "config.toml", dump_toml(cfg))
     return Trainer(cfg, d, progress=progress, verbose=verbose).run(argv, resume=True)
 
 

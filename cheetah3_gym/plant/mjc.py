@@ -12,6 +12,7 @@ the kernels stay in numba's on-disk cache.
 from __future__ import annotations
 
 import ctypes
+import functools
 import glob
 import os
 
@@ -22,8 +23,6 @@ from numba.extending import intrinsic
 
 
 def _mj_step_address() -> int:
-    if os.environ.get("CHEETAH3_PYTHON_PHYSICS_LOOP"):
-        return 0
     here = os.path.dirname(mujoco.__file__)
     names = sorted(
         glob.glob(os.path.join(here, "libmujoco.so*")) + glob.glob(os.path.join(here, "libmujoco*.dylib"))
@@ -38,8 +37,8 @@ def _mj_step_address() -> int:
 
 
 MJ_STEP: int = _mj_step_address()
-"""Address of ``mj_step`` (0: unavailable; set ``CHEETAH3_PYTHON_PHYSICS_LOOP=1`` to force
-the Python loop)."""
+"""Address of ``mj_step`` (0: unavailable, and the simulator steps from Python; so does
+``Simulator(compiled_loop=False)``)."""
 
 
 @intrinsic
@@ -60,40 +59,58 @@ def c_call2(typingctx, fn, a, b):
     return sig, codegen
 
 
+_C_TYPES = {"mjtNum": ctypes.c_double, "int": ctypes.c_int}
+
+
+@functools.cache
+def _option_struct() -> type[ctypes.Structure]:
+    """``mjOption`` as a ``ctypes.Structure``, its fields in the order and with the types
+    that MuJoCo's own description of its C API gives (``mujoco.introspect.structs``, shipped
+    with the bindings and generated from the same headers), so ``ctypes`` lays it out as
+    the C compiler does."""
+    from mujoco.introspect import ast_nodes, structs
+
+    fields = []
+    for f in structs.STRUCTS["mjOption"].fields:
+        t = f.type
+        if isinstance(t, ast_nodes.ValueType) and t.name in _C_TYPES:
+            fields.append((f.name, _C_TYPES[t.name]))
+        elif isinstance(t, ast_nodes.ArrayType) and t.inner_type.name in _C_TYPES and len(t.extents) == 1:
+            fields.append((f.name, _C_TYPES[t.inner_type.name] * t.extents[0]))
+        else:
+            raise TypeError(f"mjOption.{f.name}: field type {t!r}: expected one of {sorted(_C_TYPES)}")
+    return type("mjOption", (ctypes.Structure,), {"_fields_": fields})
+
+
 def disableflags_view(model: mujoco.MjModel):
     """A writable (1,) int32 array over ``model.opt.disableflags`` (for compiled code to
-    switch sensors off between readings), or None where it cannot be located.
+    switch sensors off between readings).
 
-    The field is found next to ``opt.gravity`` (a numpy view into the model) by writing two
-    marker values through the bindings and reading them back; the original value is kept."""
+    ``model.opt.gravity`` is a numpy view into the model's ``mjOption`` (the bindings give
+    array fields as views of the struct's memory); ``disableflags`` lies at its offset in
+    ``mjOption`` (:func:`_option_struct`) from it. Refuses (``RuntimeError``) where the
+    binding's value does not follow a write through the view: a layout that is not the
+    description's."""
     import numpy as np
 
     opt = model.opt
-    g = opt.gravity
-    if not isinstance(g, np.ndarray) or g.base is None:
-        return None
-    base = g.__array_interface__["data"][0]
-    window = (ctypes.c_int32 * 256).from_address(base - 256)  # 256 bytes before it, 768 after
-    saved = opt.disableflags
-    try:
-        found = None
-        for marker in (0x2A5A5A5, 0x1B4B4B4):
-            opt.disableflags = marker
-            hits = [i for i in range(256) if window[i] == marker]
-            hits2 = [
-                i for i in range(256) if (ctypes.c_int32 * 1).from_address(base - 256 + 4 * i)[0] == marker
-            ]
-            found = hits if found is None else [i for i in found if i in hits and i in hits2]
-        if not found or len(found) != 1:
-            return None
-        view = np.frombuffer((ctypes.c_int32 * 1).from_address(base - 256 + 4 * found[0]), dtype=np.int32)
-    finally:
-        opt.disableflags = saved
-    view.flags.writeable = True
-    view[0] = saved
-    if opt.disableflags != saved:
-        return None
-    view[0] = saved | 1
-    ok = opt.disableflags == saved | 1
-    view[0] = saved
-    return view if ok else None
+    if opt.gravity.dtype != np.float64:  # mjtNum is double unless MuJoCo is built with mjUSESINGLE
+        raise RuntimeError(f"mjOption.gravity has dtype {opt.gravity.dtype}: expected float64 (mjtNum)")
+    option = _option_struct()
+    address = opt.gravity.ctypes.data - option.gravity.offset + option.disableflags.offset
+    view = np.ctypeslib.as_array((ctypes.c_int32 * 1).from_address(address))
+    saved, found = opt.disableflags, int(view[0])
+    agrees = found == saved
+    if agrees:  # and a write through the view is what the bindings read
+        try:
+            view[0] = saved ^ 1
+            agrees = opt.disableflags == saved ^ 1
+        finally:
+            view[0] = found
+            opt.disableflags = saved
+    if not agrees:
+        raise RuntimeError(
+            "model.opt.disableflags is not where mujoco.introspect's mjOption puts it "
+            f"(mujoco {mujoco.__version__}): the bindings and their description disagree"
+        )
+    return view

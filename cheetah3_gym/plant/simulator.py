@@ -151,6 +151,10 @@ class Simulator:
     """The plant: MuJoCo physics, leg controllers, drives and sensors at their rates.
 
     ``spec_fn`` may add terrain to the ``MjSpec`` before it is compiled (tasks use it).
+    ``compiled_loop`` (default True) runs each tick's leg loop and ``mj_step`` calls in one
+    compiled call (``cheetah3_gym.plant.mjc``) where MuJoCo's library allows it; False steps
+    from Python, the reference that the compiled loop is tested against (bit for bit).
+    ``self.compiled_loop`` says which of the two runs.
     """
 
     def __init__(
@@ -159,7 +163,10 @@ class Simulator:
         config: SimConfig | None = None,
         spec_fn: Callable[[mujoco.MjSpec], None] | None = None,
         raise_on_divergence: bool = False,
+        compiled_loop: bool = True,
     ):
+        if not isinstance(compiled_loop, bool):
+            raise ValueError(f"compiled_loop = {compiled_loop!r}: expected True or False")
         self.params = params or Cheetah3Params()
         self.config = config or SimConfig()
         cfg = self.config
@@ -217,21 +224,25 @@ class Simulator:
         self._noise = np.zeros((0, 6))
         self._noise_i = 0
         self._warnings = self.data.warning.number  # a view of the warning counters
-        self._addr = (int(MJ_STEP), int(self.model._address), int(self.data._address)) if MJ_STEP else None
+        compiled_loop = compiled_loop and bool(MJ_STEP)
+        self._addr = (MJ_STEP, int(self.model._address), int(self.data._address)) if compiled_loop else None
         self._d_ctrl = self.data.ctrl
         # Sensors are read once a tick, after its last physics step: the steps before it
         # skip MuJoCo's sensor stage (the accelerometer's post-constraint RNE), which
         # changes nothing else. A writable view of opt.disableflags lets compiled code
         # switch it.
-        self._dflags = disableflags_view(self.model)
+        self._dflags = disableflags_view(self.model) if compiled_loop else None
         self._sensor_bit = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
-        if self._dflags is None:
-            self._addr = None
         self.control_log: list | None = None
         """Benchmarks: a list to append, every tick, the applied forces, surface velocities
         and every physics step's ``data.ctrl`` to (``replay_physics`` replays the same
         motion on bare physics), or None."""
         self.reset()
+
+    @property
+    def compiled_loop(self) -> bool:
+        """True when each tick's leg loop and physics steps run in one compiled call."""
+        return self._addr is not None
 
     @staticmethod
     def _add_payload(spec: mujoco.MjSpec) -> None:

@@ -368,9 +368,8 @@ def test_the_compiled_leg_loop_steps_exactly_as_the_python_loop():
         pytest.skip("mj_step's address is not available on this platform")
     runs = []
     for compiled in (True, False):
-        sim = Simulator()
-        if not compiled:
-            sim._addr = None
+        sim = Simulator(compiled_loop=compiled)
+        assert sim.compiled_loop is compiled
         sim.reset(seed=3)
         q0 = sim.data.qpos[7:19].copy()
         readings = []
