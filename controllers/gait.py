@@ -50,9 +50,11 @@ Frames and order: legs FR, FL, HR, HL (``cheetah3_gym.plant.params``). Times in 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from enum import IntEnum
 from functools import cached_property
+from types import MappingProxyType
 from typing import NamedTuple
 
 import numpy as np
@@ -63,6 +65,7 @@ __all__ = [
     "Gait",
     "GAITS",
     "register_gait",
+    "unregister_gait",
     "get_gait",
     "GaitSchedulerConfig",
     "GaitScheduler",
@@ -172,19 +175,34 @@ def _gait(name, period, sf, offsets) -> Gait:
 #: (period s, stance fraction, touchdown offsets FR, FL, HR, HL). ``stand`` has no
 #: rhythm; its 0.5 s period only drives the gait clock. The "three-foot" gait of that
 #: table (one leg held up for good) needs a permanent swing, which this scheduler does
-#: not model, so it is not registered.
-GAITS: dict[str, Gait] = {}
+#: not model, so it is not registered. A read-only view: gaits are added only through
+#: :func:`register_gait` (and removed through :func:`unregister_gait`).
+_REGISTRY: dict[str, Gait] = {}
+GAITS: Mapping[str, Gait] = MappingProxyType(_REGISTRY)
+_BUILT_IN: frozenset[str] = frozenset()
 
 
 def register_gait(gait: Gait, overwrite: bool = False) -> Gait:
-    """Add ``gait`` to :data:`GAITS` under ``gait.name`` (an existing name needs
-    ``overwrite=True``). Returns the gait."""
+    """Add ``gait`` (a :class:`Gait`, whose table its constructor has checked) to
+    :data:`GAITS` under ``gait.name``; an existing name needs ``overwrite=True``, and the
+    built-in gaits cannot be replaced. Returns the gait."""
     if not isinstance(gait, Gait):
-        raise ValueError(f"gait = {gait!r}: expected a Gait")
-    if gait.name in GAITS and not overwrite:
+        raise ValueError(f"gait = {gait!r}: expected a Gait (name, period, stance fractions, offsets)")
+    if gait.name in _REGISTRY and not overwrite:
         raise ValueError(f"gait name {gait.name!r} is already registered: pass overwrite=True to replace it")
-    GAITS[gait.name] = gait
+    if gait.name in _BUILT_IN and _REGISTRY[gait.name] != gait:
+        raise ValueError(f"gait name {gait.name!r} is a built-in gait: register yours under another name")
+    _REGISTRY[gait.name] = gait
     return gait
+
+
+def unregister_gait(name: str) -> Gait:
+    """Remove the gait registered as ``name`` (not a built-in one); returns it."""
+    if name in _BUILT_IN:
+        raise ValueError(f"gait name {name!r} is a built-in gait: it cannot be removed")
+    if name not in _REGISTRY:
+        raise ValueError(f"gait name {name!r} is not registered: expected one of {sorted(_REGISTRY)}")
+    return _REGISTRY.pop(name)
 
 
 def get_gait(gait: str | Gait) -> Gait:
@@ -219,6 +237,7 @@ for _g in (
 ):
     register_gait(_g)
 del _g
+_BUILT_IN = frozenset(_REGISTRY)
 
 
 # ---------------------------------------------------------------------------------------
@@ -522,6 +541,14 @@ def detector_inputs(state):
     """(s_φ, φ, stance duration, swing duration), (4,) views of ``state``'s outputs: the
     contact detector's gait-phase inputs (``controllers.contact.contact_step``)."""
     return state.flags[_SCHED], state.outputs[_PHASE], state.outputs[_STANCE_DUR], state.outputs[_SWING_DUR]
+
+
+@njit(cache=True)
+def swing_inputs(state):
+    """(s_φ, stance phase, swing phase, swing duration, stance duration), (4,) views of
+    ``state``'s outputs: what the leg stage reads (``controllers.swing``)."""
+    o = state.outputs
+    return state.flags[_SCHED], o[_STANCE_PHASE], o[_SWING_PHASE], o[_SWING_DUR], o[_STANCE_DUR]
 
 
 @njit(cache=True)

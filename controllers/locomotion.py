@@ -80,7 +80,8 @@ from cheetah3_gym.controllers.support_polygon import SupportPolygon, SupportPoly
 from cheetah3_gym.controllers.swing import (
     LegDynamics,
     SwingConfig,
-    leg_command_constants,
+    SwingState,
+    leg_command_params,
     tick_commands_kernel,
 )
 from cheetah3_gym.plant.kinematics import LegKinematics, all_legs_fk_jacobian, contact_point_measurements
@@ -288,7 +289,7 @@ class LocomotionController:
         # Nominal foot positions under the hips (with the ab/ad offset), body frame.
         self.nominal_feet = self.hips.copy()
         self.nominal_feet[:, 1] += SIDE_SIGN * p.abad_offset
-        self._leg_constants = leg_command_constants(cfg.swing, cfg.height, p.foot_radius, cfg.stance_kd)
+        self._leg_params = leg_command_params(cfg.swing, cfg.height, p.foot_radius, cfg.stance_kd)
         self._residual = ZERO_RESIDUAL
         self._truth: GroundTruth | None = None
         self._detector_raw = tuple(self.contact.state)  # the plain tuples the kernels take
@@ -375,6 +376,18 @@ class LocomotionController:
         self._est_ready = False
         self._truth = truth
         self.estimate: StateEstimate | None = None
+        self._swing_raw = tuple(
+            SwingState(
+                self._g_body,
+                self._late,
+                self._late_time,
+                self._apex,
+                self._prev_swing,
+                self.swing_start,
+                self.footholds,
+                self.nominal_feet,
+            )
+        )
         self._buffers = tuple(
             SenseBuffers(
                 self._foot_world,
@@ -733,65 +746,24 @@ class LocomotionController:
         cmd = self.command
         sc = cfg.swing
         rough = self._rough()
-        dyn = self.dyn
-        k = dyn._kin
         tick_commands_kernel(
-            forces,
-            masked,
-            res.forces,
-            res.apex,
-            res.torques,
-            sc.rough_apex if rough else sc.apex,
-            planned,
-            self._g_body,
-            self._late,
-            self._late_time,
-            self._apex,
-            self._prev_swing,
-            q,
-            qd,
-            dyn._offsets,
-            dyn._axes,
-            dyn._masses,
-            dyn._coms,
-            dyn._inertias,
-            dyn._armature,
-            dyn.mass,
-            dyn.nle,
-            dyn._scratch,
-            k.hips,
-            k.sides,
-            k.d,
-            k.l1,
-            k.l2,
-            dyn._p,
-            dyn.jacobian,
-            dyn.jdot_qdot,
-            dyn.lambda_,
-            stance,
-            liftoff,
-            gait.scheduled_contact,
-            gait.stance_phase,
-            gait.swing_phase,
-            gait.swing_duration,
-            gait.stance_duration,
-            R,
-            est.position,
-            est.velocity,
-            est.omega_body,
-            float(yaw),
-            p_rel,
-            foot_world,
-            ref.velocity_world,
-            float(ref.yaw_rate),
+            (forces, planned),
+            (q, qd),
+            (stance, liftoff, p_rel, foot_world),
             self.plane,
-            res.footholds,
-            self.swing_start,
-            self.footholds,
-            self.nominal_feet,
-            sc.rough_lift_delay if rough else 0.0,
-            sc.rough_up if rough else 0.5,
-            self._leg_constants,
+            (R, est.position, est.velocity, est.omega_body, float(yaw)),
+            (ref.velocity_world, float(ref.yaw_rate)),
+            (res.forces, res.apex, res.torques, res.footholds),
+            self._gait_raw,
+            self._swing_raw,
+            self.dyn.kernel_state,
+            (
+                masked,
+                sc.rough_apex if rough else sc.apex,
+                sc.rough_lift_delay if rough else 0.0,
+                sc.rough_up if rough else 0.5,
+            ),
+            self._leg_params,
             cmd.data,
         )
         if limb is not None and not limb.in_stance:  # the free leg: joint PD on its path (eq. 8)

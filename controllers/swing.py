@@ -17,10 +17,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
+from cheetah3_gym.controllers.gait import GaitClockState, swing_inputs
 from cheetah3_gym.plant.kinematics import all_legs_fk_jacobian, all_legs_jdot_qdot
 from cheetah3_gym.plant.params import GRAVITY, LEG_NAMES, Cheetah3Params
 
@@ -424,6 +426,30 @@ class LegDynamics:
         self._inertias = np.array([p.abad_link_inertia, p.thigh_inertia, p.shank_inertia], dtype=float)
         self._armature = np.asarray(p.joint_armature, dtype=float).copy()
         self._scratch = np.zeros((36, 3))
+        k = self._kin
+        self.kernel_state = tuple(
+            LegDynamicsState(
+                self._offsets,
+                self._axes,
+                self._masses,
+                self._coms,
+                self._inertias,
+                self._armature,
+                k.hips,
+                k.sides,
+                k.d,
+                k.l1,
+                k.l2,
+                self.mass,
+                self.nle,
+                self._scratch,
+                self._p,
+                self.jacobian,
+                self.jdot_qdot,
+                self.lambda_,
+            )
+        )
+        """The :class:`LegDynamicsState` as the plain tuple :func:`tick_commands_kernel` takes."""
 
     def update(self, q: np.ndarray, qd: np.ndarray, gravity_body: np.ndarray) -> None:
         """M, C q̇ + G (eq. 7, closed-form RNEA), the foot Jacobians, J̇ q̇ and Λ of every
@@ -539,79 +565,128 @@ def _swing_reference(start, end, T, apex, phase, p_out, v_out, a_out, lift_delay
     a_out[2] = (6.0 - 12.0 * u) / (Tz * Tz) * (hi - lo)
 
 
-LEG_COMMAND_CONSTANTS = (
-    "z0",
-    "foot_radius",
-    "capture_gain",
-    "max_step",
-    "search_speed",
-    "search_depth",
-    "omega_des",
-    "zeta",
-    "kp_max",
-    "stance_kd",
+LEG_COMMAND_PARAMS = np.dtype(
+    [
+        ("z0", np.float64),
+        ("foot_radius", np.float64),
+        ("capture_gain", np.float64),
+        ("max_step", np.float64),
+        ("search_speed", np.float64),
+        ("search_depth", np.float64),
+        ("omega_des", np.float64),
+        ("zeta", np.float64),
+        ("kp_max", np.float64),
+        ("stance_kd", np.float64),
+    ],
+    align=True,
 )
-"""Order of ``leg_commands_kernel``'s ``prm``: the controller's constants (``leg_command_constants``)."""
+"""The leg stage's constants as the compiled step reads them (a record with named fields,
+built once per controller by :func:`leg_command_params`): nominal height z0 (m), foot
+radius (m), the :class:`SwingConfig` gains and limits of the same names, and the stance
+legs' Cartesian damping (N·s/m)."""
 
 
-def leg_command_constants(config: SwingConfig, z0: float, foot_radius: float, stance_kd: float) -> np.ndarray:
-    """``prm`` of ``leg_commands_kernel`` (``LEG_COMMAND_CONSTANTS``), built once per controller."""
+def leg_command_params(config: SwingConfig, z0: float, foot_radius: float, stance_kd: float) -> np.ndarray:
+    """The (1,) :data:`LEG_COMMAND_PARAMS` record of the controller's constants."""
     c = config
-    return np.array(
-        [
-            z0,
-            foot_radius,
-            c.capture_gain,
-            c.max_step,
-            c.search_speed,
-            c.search_depth,
-            c.omega_des,
-            c.zeta,
-            c.kp_max,
-            stance_kd,
-        ],
-        dtype=float,
-    )
+    prm = np.zeros(1, dtype=LEG_COMMAND_PARAMS)
+    r = prm[0]
+    r["z0"] = z0
+    r["foot_radius"] = foot_radius
+    for name in ("capture_gain", "max_step", "search_speed", "search_depth", "omega_des", "zeta", "kp_max"):
+        r[name] = getattr(c, name)
+    r["stance_kd"] = stance_kd
+    return prm
+
+
+class LegDynamicsState(NamedTuple):
+    """:class:`LegDynamics`' model (constant) and outputs (updated in place each tick)."""
+
+    offsets: np.ndarray
+    """(4, 3, 3) joint positions in their parent link, per leg."""
+    axes: np.ndarray
+    """(3,) int64 joint axes (0: x, 1: y)."""
+    masses: np.ndarray
+    """(3,) link masses, kg."""
+    coms: np.ndarray
+    """(4, 3, 3) link centres of mass."""
+    inertias: np.ndarray
+    """(3, 3, 3) link inertias."""
+    armature: np.ndarray
+    """(12,) rotor inertias reflected at the joints."""
+    hips: np.ndarray
+    """(4, 3) hip positions, body frame (leg kinematics)."""
+    sides: np.ndarray
+    """(4,) +1 left, −1 right."""
+    d: float
+    """ab/ad offset, m."""
+    l1: float
+    """thigh length, m."""
+    l2: float
+    """shank length, m."""
+    mass: np.ndarray
+    """(12, 12) joint-space inertia M (eq. 7)."""
+    nle: np.ndarray
+    """(12,) C q̇ + G."""
+    scratch: np.ndarray
+    """(36, 3) work."""
+    p: np.ndarray
+    """(4, 3) work: foot positions, body frame."""
+    jacobian: np.ndarray
+    """(4, 3, 3) foot Jacobians J, body frame."""
+    jdot_qdot: np.ndarray
+    """(4, 3) J̇ q̇."""
+    lambda_: np.ndarray
+    """(4, 3, 3) operational-space inertia Λ = (J M⁻¹ Jᵀ)⁻¹."""
+
+
+class SwingState(NamedTuple):
+    """The leg stage's per-episode arrays (the controller's), updated in place by
+    :func:`tick_commands_kernel`."""
+
+    g_body: np.ndarray
+    """(3,) gravity in the body frame, m/s²."""
+    late: np.ndarray
+    """(4,) bool: scheduled in stance, not in control stance (searching for the ground)."""
+    late_time: np.ndarray
+    """(4,) s since the scheduled touchdown of a late leg."""
+    apex: np.ndarray
+    """(4,) swing apex heights, m (residual included)."""
+    prev_swing: np.ndarray
+    """(4,) bool: in swing at the last tick."""
+    traj_start: np.ndarray
+    """(4, 3) where each swing started (the foot at lift-off), world frame."""
+    footholds: np.ndarray
+    """(4, 3) planned footholds, world frame (eq. 6)."""
+    nominal_feet: np.ndarray
+    """(4, 3) the feet under the hips, body frame (constant)."""
 
 
 @njit(cache=True)
 def leg_commands_kernel(
     stance,
     liftoff,
-    late,
-    late_time,
-    swing_phase,
-    swing_T,
-    stance_T,
-    R,
-    p_b,
-    v_b,
-    w_body,
-    yaw,
-    p_rel,
-    foot_world,
-    v_ref,
-    yaw_rate_ref,
+    gait_times,
+    trunk,
+    feet,
+    reference,
     plane,
-    apex,
     res_footholds,
-    traj_start,
-    footholds,
+    swing,
     forces,
-    lam,
-    jac,
-    jdot_qdot,
-    nle,
-    nominal_feet,
-    lift_delay,
-    up,
+    dyn,
+    shape,
     prm,
     cmd,
 ):
     """All four legs' commands for one tick (Fig. 3: forces for stance legs, Cartesian
     swing tracking with feedforward for swing legs), written into the packed ``cmd``
-    (11, 4, 3) of a ``LegCommand`` (which must be zero on entry). ``prm``: the constants
-    of ``LEG_COMMAND_CONSTANTS``.
+    (11, 4, 3) of a ``LegCommand`` (which must be zero on entry). ``gait_times``: (swing
+    phase, swing duration, stance duration) (4,) each; ``trunk``: the estimate's (R, p_b,
+    v_b, ω_b, yaw); ``feet``: (p_rel body, foot centres world); ``reference``: (v_ref,
+    yaw rate); ``swing``: a :class:`SwingState`; ``dyn``: a :class:`LegDynamicsState`;
+    ``shape``: the swing's (lift delay, rise fraction); ``prm``: a (1,)
+    :data:`LEG_COMMAND_PARAMS` record.
 
     Swing legs: foothold by eq. (6) (hip at touchdown rotated by the expected yaw, Raibert
     term T_c/2 · v_d, capture-point term √(z0/g)(v − v_d)), projected onto the ground plane
@@ -619,9 +694,18 @@ def leg_commands_kernel(
     gains of eq. (9); feedforward of eq. (7). Legs late to touch down search downwards.
     Stance legs: f_ff = −Rᵀ F and damping about the planted-foot velocity −v_b − ω × p.
     """
-    z0, foot_radius, capture_gain, max_step = prm[0], prm[1], prm[2], prm[3]
-    search_speed, search_depth, omega_des, zeta = prm[4], prm[5], prm[6], prm[7]
-    kp_max, stance_kd = prm[8], prm[9]
+    p = prm[0]
+    z0, foot_radius, capture_gain, max_step = p.z0, p.foot_radius, p.capture_gain, p.max_step
+    search_speed, search_depth, omega_des, zeta = p.search_speed, p.search_depth, p.omega_des, p.zeta
+    kp_max, stance_kd = p.kp_max, p.stance_kd
+    swing_phase, swing_T, stance_T = gait_times
+    R, p_b, v_b, w_body, yaw = trunk
+    p_rel, foot_world = feet
+    v_ref, yaw_rate_ref = reference
+    late, late_time, apex = swing.late, swing.late_time, swing.apex
+    traj_start, footholds, nominal_feet = swing.traj_start, swing.footholds, swing.nominal_feet
+    lam, jac, jdot_qdot, nle = dyn.lambda_, dyn.jacobian, dyn.jdot_qdot, dyn.nle
+    lift_delay, up = shape
     pw = np.empty(3)
     vw = np.empty(3)
     aw = np.empty(3)
@@ -732,71 +816,35 @@ def leg_commands_kernel(
 
 @njit(cache=True)
 def tick_commands_kernel(
-    plan_forces,
-    masked,
-    res_forces,
-    res_apex,
-    res_torques,
-    apex_base,
-    forces_out,
-    g_body,
-    late,
-    late_time,
-    apex,
-    prev_swing,
-    q,
-    qd,
-    offsets,
-    axes,
-    masses,
-    coms,
-    inertias,
-    armature,
-    mass,
-    nle,
-    scratch,
-    hips,
-    sides,
-    d,
-    l1,
-    l2,
-    p_scratch,
-    jacobian,
-    jdot_qdot,
-    lambda_,
-    stance,
-    liftoff,
-    scheduled,
-    stance_phase,
-    swing_phase,
-    swing_T,
-    stance_T,
-    R,
-    p_b,
-    v_b,
-    w_body,
-    yaw,
-    p_rel,
-    foot_world,
-    v_ref,
-    yaw_rate_ref,
-    plane,
-    res_footholds,
-    traj_start,
-    footholds,
-    nominal_feet,
-    lift_delay,
-    up,
-    prm,
-    cmd,
+    forces, joints, feet, plane, trunk, reference, residual, gait, swing, dynamics, modes, prm, cmd
 ):
     """The controller tick after the force plan, in one call: planned forces (the MPC
     plan's row times the stance flags when ``masked``, the QP's as they are) plus the
-    residual's on stance feet (``forces_out``), the leg dynamics of eq. (7) for body-frame
-    gravity Rᵀ(0, 0, −g) (:func:`_leg_dynamics_update`), late-contact legs (scheduled in
-    stance, not in control stance) and their time since the scheduled touchdown, the swing
-    apex plus the residual's, :func:`leg_commands_kernel` (eq. 6–9) into the zeroed
-    ``cmd``, the residual joint torques, and the swing flags for the next tick."""
+    residual's on stance feet, the leg dynamics of eq. (7) for body-frame gravity
+    Rᵀ(0, 0, −g) (:func:`_leg_dynamics_update`), late-contact legs (scheduled in stance,
+    not in control stance) and their time since the scheduled touchdown, the swing apex
+    plus the residual's, :func:`leg_commands_kernel` (eq. 6–9) into the zeroed ``cmd``,
+    the residual joint torques, and the swing flags for the next tick.
+
+    ``forces``: (plan (4, 3), planned out (4, 3)); ``joints``: (q, q̇); ``feet``: (control
+    stance, lift-off, p_rel body, foot centres world); ``trunk``: (R, p_b, v_b, ω_b, yaw);
+    ``reference``: (v_ref, yaw rate); ``residual``: a ``Residual``'s (forces, apex,
+    torques, footholds); ``gait``, ``swing``, ``dynamics``: the plain tuples of a
+    ``GaitClockState``, a :class:`SwingState` and a :class:`LegDynamicsState` (numba
+    unboxes plain tuples of arrays faster than NamedTuples; the names are restored here);
+    ``modes``: (plan masked, base apex, lift delay, rise fraction); ``prm``: a (1,)
+    :data:`LEG_COMMAND_PARAMS` record."""
+    plan_forces, forces_out = forces
+    q, qd = joints
+    stance, liftoff, p_rel, foot_world = feet
+    R = trunk[0]
+    res_forces, res_apex, res_torques, res_footholds = residual
+    gs = GaitClockState(*gait)
+    sw = SwingState(*swing)
+    dyn = LegDynamicsState(*dynamics)
+    masked, apex_base, lift_delay, up = modes
+    scheduled, stance_phase, swing_phase, swing_T, stance_T = swing_inputs(gs)
+    late, late_time, apex, prev_swing, g_body = sw.late, sw.late_time, sw.apex, sw.prev_swing, sw.g_body
     for i in range(4):
         s = 1.0 if stance[i] else 0.0
         for k in range(3):
@@ -808,24 +856,24 @@ def tick_commands_kernel(
         q,
         qd,
         g_body,
-        offsets,
-        axes,
-        masses,
-        coms,
-        inertias,
-        armature,
-        mass,
-        nle,
-        scratch,
-        hips,
-        sides,
-        d,
-        l1,
-        l2,
-        p_scratch,
-        jacobian,
-        jdot_qdot,
-        lambda_,
+        dyn.offsets,
+        dyn.axes,
+        dyn.masses,
+        dyn.coms,
+        dyn.inertias,
+        dyn.armature,
+        dyn.mass,
+        dyn.nle,
+        dyn.scratch,
+        dyn.hips,
+        dyn.sides,
+        dyn.d,
+        dyn.l1,
+        dyn.l2,
+        dyn.p,
+        dyn.jacobian,
+        dyn.jdot_qdot,
+        dyn.lambda_,
     )
     for i in range(4):
         late[i] = (not stance[i]) and scheduled[i]
@@ -837,33 +885,16 @@ def tick_commands_kernel(
     leg_commands_kernel(
         stance,
         liftoff,
-        late,
-        late_time,
-        swing_phase,
-        swing_T,
-        stance_T,
-        R,
-        p_b,
-        v_b,
-        w_body,
-        yaw,
-        p_rel,
-        foot_world,
-        v_ref,
-        yaw_rate_ref,
+        (swing_phase, swing_T, stance_T),
+        trunk,
+        (p_rel, foot_world),
+        reference,
         plane,
-        apex,
         res_footholds,
-        traj_start,
-        footholds,
+        sw,
         forces_out,
-        lambda_,
-        jacobian,
-        jdot_qdot,
-        nle,
-        nominal_feet,
-        lift_delay,
-        up,
+        dyn,
+        (lift_delay, up),
         prm,
         cmd,
     )

@@ -13,6 +13,7 @@ from cheetah3_gym.controllers.gait import (
     GaitSchedulerConfig,
     get_gait,
     register_gait,
+    unregister_gait,
 )
 
 DT = 0.001
@@ -103,7 +104,24 @@ def test_register_custom_gait_and_run_it():
         sched, *_ = run(s, 3.0)
         np.testing.assert_allclose(sched[-1200:].mean(0), 0.6, atol=2e-3)
     finally:
-        GAITS.pop(g.name)
+        unregister_gait(g.name)
+    assert "test-amble" not in GAITS
+
+
+def test_gaits_are_registered_only_through_the_function():
+    with pytest.raises(TypeError):
+        GAITS["canter"] = GAITS["trot"]  # a read-only view
+    with pytest.raises(ValueError, match="expected a Gait"):
+        register_gait(("canter", 0.4, 0.5, (0, 0.5, 0.5, 0)))
+    with pytest.raises(ValueError, match="'trot' is a built-in gait"):
+        register_gait(Gait("trot", 0.3, (0.5,) * 4, (0,) * 4), overwrite=True)
+    with pytest.raises(ValueError, match="'walk' is a built-in gait: it cannot be removed"):
+        unregister_gait("walk")
+    with pytest.raises(ValueError, match="'canter' is not registered"):
+        unregister_gait("canter")
+    with pytest.raises(ValueError, match="stance_fraction"):  # a bad table never reaches the registry
+        register_gait(Gait("canter", 0.4, (0.5, 0.5, 1.5, 0.5), (0,) * 4))
+    assert "canter" not in GAITS
 
 
 # --- schedules ----------------------------------------------------------------------------
