@@ -73,8 +73,10 @@ def test_workers_start_with_their_environment_and_the_callers_is_left_alone(monk
 def _environ_writes(path: pathlib.Path) -> list[str]:
     """``os.environ[...] = ...``, ``del os.environ[...]``, ``os.environ.<mutator>(...)`` and
     ``os.putenv``/``os.unsetenv`` in a module."""
-    found = []
-    for node in ast.walk(ast.parse(path.read_text())):
+    found, text = [], path.read_text()
+    if "environ" not in text and "putenv" not in text and "unsetenv" not in text:
+        return found
+    for node in ast.walk(ast.parse(text)):
         environ = None
         if isinstance(node, (ast.Assign, ast.AugAssign, ast.Delete)):
             for target in node.targets if not isinstance(node, ast.AugAssign) else [node.target]:
