@@ -10,9 +10,13 @@ id                          class                            task
 
 ``import cheetah3_gym`` registers the ids (``cheetah3_gym.registration``); the
 module-qualified ``gym.make("cheetah3_gym:Cheetah3/Stairs-v0")`` needs no import. The base
-class (``envs.base.Cheetah3Env``) documents the action, observation, reward and episode
-conventions shared by all tasks; ``envs.runner.run_task`` runs the reference controller on
-a task for a number of seeds. This package imports nothing heavy by itself.
+class (``envs.base.Cheetah3Env``: the tick loop, episode end, info and the common
+keywords) is split by concern: ``envs.constants``, ``envs.validation`` (the keyword checks
+every task uses), ``envs.residuals`` (the action), ``envs.observations``, ``envs.rewards``
+(the named ``_reward_*`` terms), ``envs.operator`` (the joystick operator) and
+``envs.rendering``; ``envs.observers`` holds tick observers for measurements.
+``envs.runner.run_task`` runs the reference controller on a task for a number of seeds.
+This package imports nothing heavy by itself.
 """
 
 ENV_IDS = ("Cheetah3/Treadmill-v0", "Cheetah3/Stairs-v0", "Cheetah3/RopePull-v0", "Cheetah3/Flat-v0")

@@ -79,6 +79,7 @@ class ObservationWriter:
         self.low, self.high = observation_bounds(action_size)
         self.space = spaces.Box(self.low, self.high, dtype=np.float64)
         self.size = self.high.shape[0]
+        self._finite = np.empty(self.size, dtype=bool)
         s = self.slices
         (
             self._gyro,
@@ -127,6 +128,9 @@ class ObservationWriter:
         target = np.where(stance[:, None], est.foot_positions, out.footholds)
         obs[self._foothold] = ((target - pos) @ Rz).ravel()
         obs[self._action] = action
-        np.nan_to_num(obs, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
+        # Non-finite values to 0 (as np.nan_to_num(nan=posinf=neginf=0), in two ufuncs),
+        # then the bounds.
+        np.isfinite(obs, out=self._finite)
+        np.copyto(obs, 0.0, where=np.logical_not(self._finite, out=self._finite))
         np.clip(obs, self.low, self.high, out=obs)
         return obs

@@ -1,4 +1,4 @@
-"""Gymnasium's environment checker on every id and residual mode, with no warnings at all;
+"""Gymnasium's environment checker on every id and every residual mode, with no warnings at all;
 stable-baselines3's checker too where it is installed (the ``train`` extra: the test extra
 stays free of torch)."""
 
@@ -30,8 +30,14 @@ def _gymnasium_check(env):
     check_env(env.unwrapped, skip_render_check=not has_display())
 
 
-@pytest.mark.parametrize("residual", RESIDUAL_MODES)
-@pytest.mark.parametrize("env_id", ENV_IDS)
+# Every id once, and every residual mode once: the tasks share the spaces and the step of
+# the base env, and the residual modes its action handling (each case fails on its own).
+_CASES = [(env_id, None) for env_id in ENV_IDS] + [
+    ("Cheetah3/Stairs-v0", residual) for residual in RESIDUAL_MODES if residual is not None
+]
+
+
+@pytest.mark.parametrize("env_id, residual", _CASES)
 def test_gymnasium_checker_passes_without_warnings(env_id, residual):
     assert _caught(_gymnasium_check, gym.make(env_id, residual=residual)) == []
 
@@ -41,12 +47,11 @@ def test_rope_pull_on_stairs_passes_the_checker():
     assert _caught(_gymnasium_check, env) == []
 
 
-@pytest.mark.parametrize("residual", RESIDUAL_MODES)
-def test_stable_baselines3_checker_passes_without_warnings(residual):
+@pytest.mark.parametrize("env_id, residual", _CASES)
+def test_stable_baselines3_checker_passes_without_warnings(env_id, residual):
     env_checker = pytest.importorskip("stable_baselines3.common.env_checker")
-    for env_id in ENV_IDS:
-        env = gym.make(env_id, residual=residual)
-        assert _caught(lambda e: env_checker.check_env(e.unwrapped, warn=True), env) == [], env_id
+    env = gym.make(env_id, residual=residual)
+    assert _caught(lambda e: env_checker.check_env(e.unwrapped, warn=True), env) == []
 
 
 def test_rgb_array_render_passes_the_passive_checker():
