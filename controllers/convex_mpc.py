@@ -85,7 +85,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 from numba import njit
 
-from cheetah3_gym.controllers.qp import PyramidQP, QPResult, scatter_blocks
+from cheetah3_gym.controllers.qp import PyramidBackend, PyramidQP, QPResult, scatter_blocks
 from cheetah3_gym.controllers.qp.active_set import ActiveSetQP
 from cheetah3_gym.controllers.qp.osqp_mpc import OSQPCondensed
 from cheetah3_gym.plant.params import GRAVITY, Cheetah3Params
@@ -590,7 +590,7 @@ class ConvexMPC:
         self._roll_pitch = bool(c.linearize_roll_pitch)
         self._r_buf = np.empty((self._N, N_FEET, 3))
         self._weight = c.mass * c.gravity
-        self.backend: ActiveSetQP | OSQPCondensed = (
+        self.backend: PyramidBackend = (
             ActiveSetQP(c.mu, c.f_min, c.f_max, c.max_iter)
             if c.solver == "active_set"
             else OSQPCondensed(

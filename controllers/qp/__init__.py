@@ -21,7 +21,7 @@ between solves (warm starts), so that the next solves match a fresh backend exac
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import NamedTuple, Protocol
 
 import numpy as np
 from numba import njit
@@ -62,6 +62,19 @@ class QPResult(NamedTuple):
     """Wall time of the backend's solve (update, warm start, solve), s."""
 
 
+class PyramidBackend(Protocol):
+    """What the MPC asks of a backend of ``PyramidQP`` (``active_set.ActiveSetQP``,
+    ``osqp_mpc.OSQPCondensed``)."""
+
+    def solve(self, qp: PyramidQP) -> QPResult:
+        """The optimum of ``qp`` (or why there is none); may overwrite ``qp.H`` and ``qp.g``."""
+        ...
+
+    def reset(self) -> None:
+        """Forget everything carried between solves."""
+        ...
+
+
 @njit(cache=True)
 def scatter_blocks(v, step, foot, out):
     """Per-block values into a horizon table: ``out[step[b], foot[b], :] = v[w b : w (b + 1)]``
@@ -73,4 +86,4 @@ def scatter_blocks(v, step, foot, out):
             out[step[b], foot[b], r] = v[w * b + r]
 
 
-__all__ = ["PyramidQP", "QPResult", "scatter_blocks"]
+__all__ = ["PyramidBackend", "PyramidQP", "QPResult", "scatter_blocks"]

@@ -1,0 +1,127 @@
+"""Balance QP (paper eq. 4) at 1 kHz: where its time goes, and what the active-set backend
+would take on the same problems.
+
+Records the ``compute_trusted`` inputs of 2 s of the blind QP trot (0.5 m/s, after 0.5 s),
+then replays them through a fresh ``BalanceController`` ``--repeats`` times: the whole call
+per tick, OSQP's own three calls (``update_data_vec``, ``update_data_mat``, which re-scales
+the problem and refactors the KKT matrix, and ``solve``), and the project's Goldfarb–Idnani
+kernel (``controllers.qp.active_set``, the MPC's default backend) on each tick's QP reduced
+to the stance feet. The stack does not use the active set for eq. (4): that would change the
+trajectories (by the force differences printed) and the QP card.
+
+    python benchmarks/bench_balance_qp.py [--repeats 5]
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from cheetah3_gym.controllers.balance_qp import BalanceController  # noqa: E402
+from cheetah3_gym.controllers.interface import StackCommand  # noqa: E402
+from cheetah3_gym.controllers.locomotion import LocomotionConfig, LocomotionController  # noqa: E402
+from cheetah3_gym.controllers.qp.active_set import solve_scaled  # noqa: E402
+from cheetah3_gym.plant.simulator import Simulator  # noqa: E402
+
+
+def record(ticks: int = 2000, warmup: int = 500) -> list[tuple]:
+    """The arguments of every ``compute_trusted`` call of a QP trot (copies)."""
+    sim = Simulator()
+    ctrl = LocomotionController(LocomotionConfig(controller="qp", gait="trot"))
+    reading = sim.reset(seed=0)
+    ctrl.reset(reading)
+    calls = []
+    real = ctrl.balance.compute_trusted
+
+    def spy(*args):
+        calls.append(tuple(np.array(a, copy=True) for a in args))
+        return real(*args)
+
+    ctrl.balance.compute_trusted = spy
+    command = StackCommand(0.5)
+    for _ in range(warmup + ticks):
+        reading = sim.step(ctrl.step(reading, command).command)
+    return calls[warmup:]
+
+
+class _TimedOSQP:
+    """OSQP's extension object with its three per-tick calls timed."""
+
+    def __init__(self, raw, totals):
+        self._raw, self._t = raw, totals
+
+    def _timed(self, k, fn, *args):
+        t0 = time.perf_counter()
+        fn(*args)
+        self._t[k] += time.perf_counter() - t0
+
+    def update_data_vec(self, *args):
+        self._timed(0, self._raw.update_data_vec, *args)
+
+    def update_data_mat(self, *args):
+        self._timed(1, self._raw.update_data_mat, *args)
+
+    def solve(self):
+        self._timed(2, self._raw.solve)
+
+    info = property(lambda self: self._raw.info)
+    solution = property(lambda self: self._raw.solution)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--repeats", type=int, default=5)
+    args = ap.parse_args()
+    calls = record()
+    n = len(calls)
+    whole, parts = [], np.zeros(3)
+    for _ in range(args.repeats):
+        ctrl = BalanceController()
+        t0 = time.perf_counter()
+        for a in calls:
+            ctrl.compute_trusted(*a)
+        whole.append((time.perf_counter() - t0) / n)
+        ctrl = BalanceController()
+        ctrl.backend._raw = _TimedOSQP(ctrl.backend._raw, parts)
+        for a in calls:
+            ctrl.compute_trusted(*a)
+    parts /= args.repeats * n
+    # The same problems for the active set: P, q after each call, reduced to the stance feet.
+    ctrl = BalanceController()
+    cfg = ctrl.config
+    rows = np.concatenate([np.arange(j + 1) for j in range(12)])
+    cols = np.concatenate([np.full(j + 1, j) for j in range(12)])
+    t_as, changes, diff = [], [], 0.0
+    for a in calls:
+        forces = ctrl.compute_trusted(*a).forces.reshape(12)
+        P = np.zeros((12, 12))
+        P[rows, cols] = ctrl._Px
+        P += np.triu(P, 1).T
+        idx = np.concatenate([np.arange(3 * i, 3 * i + 3) for i in range(4) if a[-1][i]])
+        H, g = np.ascontiguousarray(P[np.ix_(idx, idx)]), ctrl._q[idx].copy()
+        x = np.empty(idx.size)
+        t0 = time.perf_counter()
+        _, ch = solve_scaled(H, g, cfg.mu, cfg.f_min, cfg.f_max, cfg.max_iter, x)
+        t_as.append(time.perf_counter() - t0)
+        changes.append(ch)
+        diff = max(diff, float(np.abs(x - forces[idx]).max()))
+    w = np.array(whole) * 1e6
+    print(f"{n} ticks of the QP trot replayed {args.repeats} times (µs per tick)")
+    print(f"  compute_trusted (eq. 2-4, OSQP)   {np.median(w):7.1f}  (min {w.min():.1f})")
+    print(f"    OSQP update_data_vec (q, l, u)  {parts[0] * 1e6:7.1f}")
+    print(f"    OSQP update_data_mat (P)        {parts[1] * 1e6:7.1f}  (re-scaling, KKT refactorisation)")
+    print(f"    OSQP solve (ADMM)               {parts[2] * 1e6:7.1f}")
+    print(
+        f"  active set on the same QPs        {np.median(t_as) * 1e6:7.1f}  (kernel only; "
+        f"{np.median(changes):.0f} changes median; max |F - F_osqp| = {diff:.3f} N)"
+    )
+
+
+if __name__ == "__main__":
+    main()
