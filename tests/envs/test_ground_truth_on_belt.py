@@ -1,12 +1,15 @@
 """The ground-truth estimator ablation on the treadmill: the controller must see its state
 relative to the belt (as the Kalman filter's leg odometry does), not the world."""
 
+import functools
+
 import gymnasium as gym
 import numpy as np
 
 import cheetah3_gym  # noqa: F401  (registers the ids)
 
 
+@functools.cache  # each estimator's run once for both tests (the same seed: the same run)
 def _run(estimator: str):
     env = gym.make(
         "Cheetah3/Treadmill-v0", estimator=estimator, speeds=(1.0,), hold_s=3.0, sensor_noise=False
