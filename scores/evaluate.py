@@ -49,6 +49,7 @@ from typing import Any
 
 import numpy as np
 
+from cheetah3_gym.files import jsonable
 from cheetah3_gym.scores.protocol import canonical_json
 
 TIMING_METRICS = ("realtime_factor",)
@@ -108,23 +109,6 @@ def make_jobs(protocol, entry, seeds: dict[str, tuple[int, ...]] | None = None) 
                     )
                 )
     return jobs
-
-
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, (bool, np.bool_)):
-        return bool(value)
-    if isinstance(value, (int, np.integer)):
-        return int(value)
-    if isinstance(value, (float, np.floating)):
-        v = float(value)
-        return v if math.isfinite(v) else None
-    if isinstance(value, np.ndarray):
-        return [_jsonable(v) for v in value.tolist()]
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    return value
 
 
 # Per-process caches: one environment per (env id, keywords), one session per policy.
@@ -243,7 +227,7 @@ def run_episode(job: EpisodeJob) -> dict[str, Any]:
         except Exception:
             metrics = {}
         _ENVS.pop((job.env_id, job.env_kwargs_json), None)
-    metrics = _jsonable(dict(metrics))
+    metrics = jsonable(dict(metrics))
     timing = {"wall_s": time.perf_counter() - t0}
     for k in TIMING_METRICS:
         if k in metrics:

@@ -14,12 +14,12 @@
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
+
+from cheetah3_gym.files import jsonable
 
 #: Controller keywords of the base env that a submission's ``env_kwargs`` may carry.
 CONTROLLER_KEYWORDS = ("controller", "gait", "estimator", "contact_detection", "knees")
@@ -120,18 +120,6 @@ def episode_score(task_name: str, metrics: dict) -> float:
     return float(score(task_name, metrics))
 
 
-def _jsonable(v: Any) -> Any:
-    if isinstance(v, (bool, np.bool_)):
-        return bool(v)
-    if isinstance(v, (int, np.integer)):
-        return int(v)
-    if isinstance(v, (float, np.floating)):
-        return float(v) if math.isfinite(float(v)) else None
-    if isinstance(v, str):
-        return v
-    return None
-
-
 class Evaluator:
     """Deterministic evaluation episodes on fixed seeds, in ``n_workers`` processes (one:
     in this process).
@@ -191,7 +179,7 @@ class Evaluator:
                 if dones[i]:
                     metrics = infos[i].get("metrics") or {}
                     rec = {"seed": current[i]}
-                    rec.update({k: _jsonable(v) for k, v in metrics.items()})
+                    rec.update({k: jsonable(v) for k, v in metrics.items()})
                     rec["score"] = episode_score(self.task_name, metrics)
                     records.append(rec)
                     if queue:

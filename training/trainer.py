@@ -57,6 +57,7 @@ from typing import Any
 
 import numpy as np
 
+from cheetah3_gym.files import write_atomic
 from cheetah3_gym.training.config import ConfigError, algorithm_class, dump_toml, read_toml, validate
 from cheetah3_gym.training.environment import (
     ENV_IDS,
@@ -116,12 +117,6 @@ def git_revision() -> dict:
         return {"commit": sha, "dirty": dirty}
     except (OSError, subprocess.SubprocessError):
         return {"commit": None, "dirty": None}
-
-
-def _write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 def mean_ci(values) -> tuple[float, float, float]:
@@ -263,7 +258,7 @@ class Trainer:
             return
         with open(path, newline="") as fh:
             lines = fh.readlines()
-        _write_atomic(path, "".join(lines[: rows + 1]))
+        write_atomic(path, "".join(lines[: rows + 1]))
 
     # -- environments ----------------------------------------------------------------------
     def make_venv(self):
@@ -353,7 +348,7 @@ class Trainer:
         # Every evaluation's episodes (seed, score, metrics), for looking at them later.
         ev_dir = self.run_dir / "evaluations"
         ev_dir.mkdir(exist_ok=True)
-        _write_atomic(
+        write_atomic(
             ev_dir / f"{kind}_step_{out['env_steps']:010d}.json", json.dumps(records, indent=1, default=str)
         )
         if kind == "policy":
@@ -487,7 +482,7 @@ class Trainer:
             ]
             for k in ("created", "command", "git"):
                 info[k] = old[k]
-        _write_atomic(path, json.dumps(info, indent=1, default=str))
+        write_atomic(path, json.dumps(info, indent=1, default=str))
 
     def _configure(self) -> None:
         import torch
@@ -534,7 +529,7 @@ class Trainer:
                     if stale.name > ckpt.name:
                         shutil.rmtree(stale, ignore_errors=True)
             else:
-                _write_atomic(self.run_dir / "config.toml", dump_toml(cfg))
+                write_atomic(self.run_dir / "config.toml", dump_toml(cfg))
                 self.model = cls(
                     "MlpPolicy",
                     venv,
@@ -641,7 +636,7 @@ def resume(
     cfg = validate(read_toml(d / "config.toml"))
     if timesteps is not None:
         cfg["run"]["timesteps"] = int(timesteps)
-        _write_atomic(d / "config.toml", dump_toml(cfg))
+        write_atomic(d / "config.toml", dump_toml(cfg))
     return Trainer(cfg, d, progress=progress, verbose=verbose).run(argv, resume=True)
 
 
