@@ -66,9 +66,9 @@ them next time. Bad input (wrong shape, NaN/inf) raises ``ValueError``.
 
 Implementation: the assembly of ``A``, ``Px``, ``q`` and the projection are small numba
 kernels; the backend calls OSQP's extension object directly and adapts ρ on a fixed
-iteration interval, so equal inputs give bitwise-equal forces. Measured on this
-project's 2-core machine (OPENBLAS_NUM_THREADS=1): update + solve + projection ≈ 22–26 µs
-median (p99 ≈ 50–60 µs), ``compute`` (eq. 2–4 with input checks) ≈ 32–36 µs median.
+iteration interval, so equal inputs give bitwise-equal forces. OSQP's own calls (the
+matrix update, which re-runs its scaling and refactors, and the solve) take about nine
+tenths of the tick's ``compute_trusted`` (benchmarks/bench_balance_qp.py).
 """
 
 from __future__ import annotations
