@@ -67,8 +67,8 @@ them next time. Bad input (wrong shape, NaN/inf) raises ``ValueError``.
 Implementation: the assembly of ``A``, ``Px``, ``q`` and the projection are small numba
 kernels; the backend calls OSQP's extension object directly and adapts ρ on a fixed
 iteration interval, so equal inputs give bitwise-equal forces. OSQP's own calls (the
-matrix update, which re-runs its scaling and refactors, and the solve) take about nine
-tenths of the tick's ``compute_trusted`` (benchmarks/bench_balance_qp.py).
+matrix update, which re-runs its scaling and refactors, and the solve) take most of
+the tick's ``compute_trusted`` (benchmarks/bench_balance_qp.py: 60 of 77 µs here, loaded).
 """
 
 from __future__ import annotations
