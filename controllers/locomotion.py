@@ -42,210 +42,64 @@ without one.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields
-from typing import NamedTuple
 
 import numpy as np
-from numba import njit
 
-from cheetah3_gym.controllers.balance_qp import BalanceConfig, BalanceController
+from cheetah3_gym.controllers.balance_qp import BalanceController
 from cheetah3_gym.controllers.choices import CONTROLLERS, ESTIMATORS, KNEES
-from cheetah3_gym.controllers.command import CommandConfig, CommandFilter
+from cheetah3_gym.controllers.command import CommandFilter
 from cheetah3_gym.controllers.contact import (
     ContactDetector,
-    ContactDetectorConfig,
-    ContactDetectorState,
-    contact_step,
-    detected_contact,
     estimate_foot_forces,
-    foot_forces_kernel,
 )
-from cheetah3_gym.controllers.convex_mpc import ConvexMPC, MPCConfig
+from cheetah3_gym.controllers.convex_mpc import ConvexMPC
 from cheetah3_gym.controllers.estimation import (
-    EstimatorConfig,
     GroundTruthEstimator,
-    KalmanState,
-    OrientationState,
     StateEstimate,
     StateEstimator,
-    _first_bad,
-    estimator_step,
     quaternion_from_rotation,
 )
-from cheetah3_gym.controllers.gait import GAITS, GaitClockState, GaitScheduler, detector_inputs, gait_step
+from cheetah3_gym.controllers.gait import GAITS, GaitScheduler
+from cheetah3_gym.controllers.ground_forces import GroundForces
 from cheetah3_gym.controllers.interface import ZERO_RESIDUAL, Diagnostics, Residual, StackCommand, StackOutput
-from cheetah3_gym.controllers.limb import BodyPose, LimbMotion, LimbMotionRun
+from cheetah3_gym.controllers.limb import BodyPose, LimbMotionRun
+from cheetah3_gym.controllers.locomotion_config import LocomotionConfig
+from cheetah3_gym.controllers.locomotion_kernels import (
+    TICK_PARAMS,
+    EstimatorInputs,
+    SenseBuffers,
+    _contact_kernel,
+    _sense_kernel,
+)
+from cheetah3_gym.controllers.manoeuvres import StandingManoeuvres
 from cheetah3_gym.controllers.posture import fit_ground_plane, plane_posture
-from cheetah3_gym.controllers.support_polygon import SupportPolygon, SupportPolygonConfig
+from cheetah3_gym.controllers.push_recovery import PushRecovery
+from cheetah3_gym.controllers.stair_mode import StairMode
+from cheetah3_gym.controllers.support_polygon import SupportPolygon
 from cheetah3_gym.controllers.swing import (
     LegDynamics,
-    SwingConfig,
     SwingState,
     leg_command_params,
     tick_commands_kernel,
 )
-from cheetah3_gym.plant.kinematics import LegKinematics, all_legs_fk_jacobian, contact_point_measurements
+from cheetah3_gym.plant.kinematics import LegKinematics
 from cheetah3_gym.plant.params import GRAVITY, SIDE_SIGN, Cheetah3Params, nominal_joint_angles
 from cheetah3_gym.plant.records import GroundTruth, LegCommand, SensorReading
-from cheetah3_gym.plant.rotations import rotation_from_rpy, rotation_from_up
+from cheetah3_gym.plant.rotations import rotation_from_up
+
+__all__ = ["CONTROLLERS", "ESTIMATORS", "KNEES", "LocomotionConfig", "LocomotionController"]
 
 _NO_COMMAND = StackCommand()
 
 
-@dataclass(frozen=True)
-class LocomotionConfig:
-    """Options of the reference controller (ablations included)."""
+class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundForces):
+    """The blind Cheetah 3 control stack: ``step(reading, command, residual) -> StackOutput``.
 
-    controller: str = "mpc"
-    """``mpc`` (convex MPC, Sec. III-D) or ``qp`` (balance controller, Sec. III-C)."""
-    estimator: str = "kalman"
-    """``kalman`` (two-stage estimator, Sec. III-H) or ``ground-truth`` (ablation)."""
-    contact_detection: bool = True
-    """Probabilistic contact detection (Sec. III-A); off: the schedule is taken as truth."""
-    schedule_only_gaits: tuple = ("bound",)
-    """Gaits run as with ``contact_detection`` off (the schedule taken as truth): the
-    bound's hard touchdowns read as early contacts at speed (57-104 in 14 s at 2.5 m/s) and
-    re-phase its legs, which tripped it on 3 of 4 seeds at 2.5 m/s (roll or pitch past 60°),
-    against 0 of 4 on its schedule alone (largest tilt 20°; 2.55 m/s steady in the report's
-    gait table). The trot keeps the events: blind stair climbing needs them (v1 stairs
-    success 86 % with, 64 % without)."""
-    knees: str = "forward"
-    """Knee direction (paper Fig. 6a): the same controllers either way."""
-    gait: str = "trot"
-    height: float = 0.45
-    """Nominal trunk height z0 above the ground, m."""
-    mpc_interval: int = 33
-    mpc_gait_q_weights: tuple = (
-        ("bound", (5.0, 5.0, 10.0, 5.0, 5.0, 100.0, 0.01, 0.01, 0.3, 3.0, 3.0, 0.5)),
-    )
-    """Per-gait MPC state weights replacing ``mpc.q_weights``: the bound's surge within a
-    stride needs 3× the velocity weight (stride-averaged velocity RMSE 0.23 → 0.08 m/s at
-    1.5 m/s in ``benchmarks/stack_cases.py``)."""
-    mpc_dt_max: float = 0.04
-    """Longest MPC step: the horizon covers about one gait cycle (bound: 10 × 0.04 s)."""
-    """Ticks between MPC solves: 33 at 1 kHz ≈ 30 Hz (paper Sec. III-D)."""
-    replan_on_contact_change: bool = True
-    """Also re-plan when the set of stance legs changes (touchdown, lift-off)."""
-    stance_kd: float = 10.0
-    """Cartesian damping of stance legs about the planted-foot velocity, N·s/m."""
-    mpc: MPCConfig = field(default_factory=MPCConfig)
-    balance: BalanceConfig = field(default_factory=BalanceConfig)
-    swing: SwingConfig = field(default_factory=SwingConfig)
-    estimation: EstimatorConfig = field(default_factory=EstimatorConfig)
-    contact: ContactDetectorConfig = field(default_factory=ContactDetectorConfig)
-    command: CommandConfig = field(default_factory=CommandConfig)
-    support_polygon: SupportPolygonConfig = field(default_factory=SupportPolygonConfig)
-    stand_kp: float = 400.0
-    """Joint PD of the safe stand (last fallback), N·m/rad."""
-    stand_kd: float = 10.0
-    step_to_recover: bool = True
-    """In a standing gait, a push that sets the body moving faster than ``recover_speed``
-    (estimated, relative to the command) or tilts it past ``recover_tilt`` starts stepping
-    (``recover_gait``) with capture-point footholds (eq. 6) until the body has been slow for
-    ``recover_settle`` s: four planted feet cannot resist a push whose tipping moment
-    exceeds m g times half the stance width (300 N at the trunk: 135 N·m against 76 N·m)."""
-    recover_speed: float = 0.25
-    recover_tilt: float = 0.17
-    recover_gait: str = "trot"
-    recover_settle: float = 1.0
-    walking_push_speed: float = 0.0
-    """While walking (any gait but a standing one): a velocity error (estimate against the
-    reference) above this many m/s re-anchors the reference at the robot's motion, as a
-    standing robot's push recovery does, so that the plan goes with a kick and decelerates
-    within the command filter's limits instead of demanding an instant stop (which, on two
-    stance feet, trips the robot over its outer legs). 0 (the default): off, the reference
-    the tasks are calibrated with."""
-    recover_with_mpc: bool = True
-    """Plan the recovery steps with the convex MPC even when ``controller='qp'``: stepping
-    out of a push needs the prediction of the coming flight and stance phases (the paper:
-    gaits other than a slow trot need the MPC)."""
-    posture_gain: float = 1.0
-    """Fraction of the fitted plane's tilt (eq. 16–18) taken as the desired roll and pitch.
-    The paper follows the plane fully. With the raised trunk over steps
-    (``rough_height``) the hind legs keep their reach at the full 32° of US stairs, and
-    pitching with the stairs lifts the front knees clear of the next riser: on
-    Stairs-v0 at 0.25 m/s a gain of 0.6 (cap 0.35 rad) climbed 17 of 24 seeds, 0.9
-    (0.55 rad) 21 of 24, 1.0 (0.6 rad) 44 of 48."""
-    posture_max: float = 0.6
-    """Largest posture pitch, rad (34°: above the 32.5° of US stairs)."""
-    posture_roll_max: float = 0.05
-    """Largest posture roll, rad (3°). The plane of eq. (16)–(18) through four footholds
-    on different steps (a foot on a tread, one still below the riser, a shank resting on
-    an edge) tilts sideways by 15–20° although stairs have no cross slope, and a desired
-    roll that large tips the trot over its diagonal support line: on Stairs-v0 a 0.35 rad
-    cap climbed 4 of 8 seeds, 0.05 rad 8 of 8 (with the other stair settings)."""
-    rough_height: float = 0.60
-    """Trunk height above the ground plane while a step is detected (``rough_hold``), m
-    (nominal ``height`` elsewhere). With forward-pointing knees the shank leans about
-    50° forward of the foot at 0.45 m, so at 17.8 cm above the foot it is 0.23 m ahead:
-    a foot anywhere in the front 0.23 m of a 0.279 m tread has its shank on the next
-    step's edge, and a raised foot drives the knee into the next riser. Straighter legs
-    shrink that (0.6 m: about 0.1 m): on Stairs-v0 at 0.25 m/s 0.45 m climbed 1 of 8
-    seeds, 0.57 m 7 of 8, 0.60 m 7–8 of 8."""
-    step_detect_height: float = 0.03
-    """A foot planted this far off the ground plane (or touching down early) reveals a
-    step: the swing apex rises to ``swing.rough_apex`` and the contact-height residual of
-    eq. (23) is switched off for ``rough_hold`` s."""
-    slip_speed: float = 0.25
-    """m/s: stance feet moving faster than this are left out of the state estimate."""
-    rough_speed_max: float = 0.25
-    """m/s: largest commanded speed while a step is detected and the ground plane of
-    eq. (16) slopes by more than ``rough_speed_slope`` (a careful stair trot, Sec.
-    IV-C): at 0.4 m/s the feet reach the risers too fast to clear them. Blind
-    Stairs-v0 at its 0.4 m/s command: 5 of seeds 0–9 climbed without the cap, 8 of 0–9
-    and 36 of 0–39 with it (a 0.2 m/s cap: 7 of 0–9)."""
-    rough_speed_gate: float = 0.6
-    """m/s: the stair mode (cap, raised trunk, obstacle swing, weak height trust) applies
-    only to commands up to this speed (a walk that meets stairs); faster commands are left
-    alone: a 1.5 m/s bound on flat ground sets the rough mode
-    too and its plane through the footholds tilts by up to 0.46 (estimator drift), and
-    capping it there doubled its velocity error."""
-    rough_speed_slope: float = 0.05
-    """Gradient |∇z| of the fitted ground plane above which ``rough_speed_max`` applies:
-    above the ≤ 0.035 the plane shows on flat ground in a trot without steps, below
-    the first footholds on a step (US stairs are 0.64); 0.15 let the robot reach the
-    first riser at full speed (7 of 10 seeds)."""
-    rough_hold: float = 3.0
-    rough_height_trust: float = 0.02
-    plane_interval: int = 10
-    """Ticks between refits of the ground plane through the planted feet (eq. 17)."""
-    max_plan_age: int = 100
-    """Ticks an old MPC plan may be reused after failures before falling back to the QP."""
-
-    def __post_init__(self) -> None:
-        if self.controller not in CONTROLLERS:
-            raise ValueError(f"controller = {self.controller!r}: expected one of {CONTROLLERS}")
-        if self.estimator not in ESTIMATORS:
-            raise ValueError(f"estimator = {self.estimator!r}: expected one of {ESTIMATORS}")
-        if self.knees not in KNEES:
-            raise ValueError(f"knees = {self.knees!r}: expected one of {KNEES}")
-        if self.gait not in GAITS:
-            raise ValueError(f"gait = {self.gait!r}: expected one of {sorted(GAITS)}")
-        if not 0.25 <= self.height <= 0.6:
-            raise ValueError(f"height = {self.height!r}: expected 0.25–0.6 m")
-        if not (isinstance(self.mpc_interval, int) and self.mpc_interval >= 1):
-            raise ValueError(f"mpc_interval = {self.mpc_interval!r}: expected an int >= 1")
-        sog = self.schedule_only_gaits
-        if not isinstance(sog, tuple) or any(g not in GAITS for g in sog):
-            raise ValueError(f"schedule_only_gaits = {sog!r}: expected a tuple of gaits from {sorted(GAITS)}")
-        w = self.walking_push_speed
-        if isinstance(w, bool) or not isinstance(w, (int, float)) or not (math.isfinite(w) and w >= 0.0):
-            raise ValueError(f"walking_push_speed = {w!r}: expected a finite number >= 0 m/s (0: off)")
-
-    def replace(self, **changes) -> LocomotionConfig:
-        names = {f.name for f in fields(self)}
-        unknown = sorted(set(changes) - names)
-        if unknown:
-            raise ValueError(
-                f"unknown LocomotionConfig options {unknown}: expected names from {sorted(names)}"
-            )
-        from dataclasses import replace
-
-        return replace(self, **changes)
-
-
-class LocomotionController:
-    """The blind Cheetah 3 control stack: ``step(reading, command, residual) -> StackOutput``."""
+    The tick's orchestration lives here; the parts of it that are one concern each are
+    in their own modules, as bases of this class over its state: push recovery
+    (``controllers.push_recovery``), the standing manoeuvres of Fig. 6b-c
+    (``controllers.manoeuvres``), the careful stair mode (``controllers.stair_mode``) and
+    the ground-force control with its fallbacks (``controllers.ground_forces``)."""
 
     def __init__(self, config: LocomotionConfig | None = None, params: Cheetah3Params | None = None):
         self.config = cfg = config or LocomotionConfig()
@@ -483,50 +337,6 @@ class LocomotionController:
         self.mpc = self._mpc_for(name)
         self._plan = None
 
-    def _push_recovery(self, est: StateEstimate, ref) -> None:
-        """Event-based reaction to pushes while standing (see ``step_to_recover``)."""
-        cfg = self.config
-        if not GAITS[self.requested_gait].is_standing:
-            if cfg.walking_push_speed > 0.0:
-                dv = math.hypot(
-                    est.velocity[0] - ref.velocity_world[0], est.velocity[1] - ref.velocity_world[1]
-                )
-                if dv > cfg.walking_push_speed:
-                    if not self._tracking_push:
-                        self.diagnostics.push_recoveries += 1
-                    self._tracking_push = True
-                    self.command_filter.track(est.velocity, est.rpy[2], est.position)
-                else:
-                    self._tracking_push = False
-            return
-        if not cfg.step_to_recover:
-            return
-        dv = math.hypot(est.velocity[0] - ref.velocity_world[0], est.velocity[1] - ref.velocity_world[1])
-        if self.limb is not None:
-            return  # the manoeuvre's CoM shift is not a push
-        tilt = max(abs(est.rpy[0] - self._posture_eff[0]), abs(est.rpy[1] - self._posture_eff[1]))
-        if not self.recovering:
-            if dv > cfg.recover_speed or tilt > cfg.recover_tilt:
-                self.recovering = True
-                self._slow_ticks = 0
-                self.diagnostics.push_recoveries += 1
-                self.gait.set_gait(cfg.recover_gait, transition_time=0.0)
-                self.mpc = self._mpc_for(cfg.recover_gait)
-                self._plan = None
-                # Go with the push: the reference starts at the current velocity and
-                # ramps down within the command filter's acceleration limit (a hard stop
-                # would tip the robot over its feet).
-                self.command_filter.track(est.velocity, est.rpy[2], est.position)
-            return
-        if dv > cfg.recover_speed:
-            # Still being pushed (or not yet caught): keep going with it.
-            self.command_filter.track(est.velocity, est.rpy[2], est.position)
-        self._slow_ticks = self._slow_ticks + 1 if dv < 0.3 * cfg.recover_speed and tilt < 0.05 else 0
-        if self._slow_ticks * self.dt >= cfg.recover_settle:
-            self.recovering = False
-            self.gait.set_gait(self.requested_gait, transition_time=0.0)
-            self.mpc = self._mpc_for(self.requested_gait)
-
     def _mpc_for(self, gait_name: str) -> ConvexMPC:
         """The MPC whose horizon spans about one gait cycle (MPC paper): step length
         period / horizon, kept within [``mpc.dt``, ``mpc_dt_max``]."""
@@ -548,68 +358,6 @@ class LocomotionController:
             and self.requested_gait not in self.config.schedule_only_gaits
             and self.limb is None
         )
-
-    # Standing manoeuvres (paper Fig. 6b, 6c; ``controllers.limb``) --------------------
-    def set_body_pose(self, roll: float = 0.0, pitch: float = 0.0, height: float = 0.0, **rates) -> None:
-        """Offsets of the standing posture (Fig. 6b): roll and pitch (rad) added to the
-        desired orientation and ``height`` (m) to the desired CoM height, approached at
-        :class:`~controllers.limb.BodyPose`'s rates. Only in a standing gait (a walking
-        gait's posture is the terrain's, eq. 16–18); a later switch to a walking gait returns
-        the offsets to zero."""
-        pose = BodyPose(roll, pitch, height, **rates)
-        if not GAITS[self.requested_gait].is_standing:
-            raise ValueError(
-                f"gait = {self.requested_gait!r}: a body pose needs a standing gait "
-                f"(one of {sorted(n for n, g in GAITS.items() if g.is_standing)})"
-            )
-        self.body_pose = pose
-        self._pose_active = True
-
-    def start_limb_motion(self, motion: LimbMotion) -> None:
-        """Begin ``motion`` now (Fig. 6c): its leg leaves the contact set after the CoM shift,
-        follows the waypoints and comes back (see ``controllers.limb``). Needs a standing
-        gait, no other limb motion and no push recovery running, and a first tick done."""
-        if not isinstance(motion, LimbMotion):
-            raise ValueError(f"motion = {motion!r}: expected a controllers.limb.LimbMotion")
-        if not GAITS[self.requested_gait].is_standing:
-            raise ValueError(f"gait = {self.requested_gait!r}: a limb motion needs a standing gait")
-        if self.limb is not None:
-            raise ValueError(f"a limb motion of leg {self.limb.motion.leg} is already running")
-        if self.recovering:
-            raise ValueError("a push recovery is running: start the limb motion after it")
-        if self.estimate is None:
-            raise ValueError("no tick has run yet: step the controller once before a limb motion")
-        i = motion.leg_index
-        self.limb = LimbMotionRun(motion, self.stand_angles.reshape(4, 3)[i], self.dt)
-        self._plan = None
-        self.contact.set_enabled(self._use_events())
-
-    def _limb_tick(self, q) -> None:
-        """Advance the limb motion one tick, or end it."""
-        limb = self.limb
-        g = self.gait
-        limb.advance(np.asarray(q, dtype=float).reshape(4, 3)[limb.leg], g.phase, g.scheduled_contact)
-        if limb.done:
-            self.limb = None
-            self._plan = None  # the MPC (if configured) re-plans from the three-leg stand
-            self._limb_control[:] = True
-            self.contact.set_enabled(self._use_events())
-            return
-        self._limb_control[:] = True
-        self._limb_control[limb.leg] = limb.in_stance
-        if limb.in_stance:
-            self._limb_foothold[:] = self.touchdown_positions[limb.leg]
-        else:  # the contact events took the free foot as planted: keep its last foothold
-            self.touchdown_positions[limb.leg] = self._limb_foothold
-
-    def _rough(self) -> bool:
-        """Careful stair mode: a step was detected recently and the operator asks for a
-        walking speed (up to ``rough_speed_gate``). A fast gait that trips the detector on
-        flat ground (a bound's hard, early touchdowns) keeps its flat-ground settings."""
-        if self.tick >= self._rough_until:
-            return False
-        vx, vy, _ = self.user_command
-        return math.hypot(vx, vy) <= self.config.rough_speed_gate
 
     # ------------------------------------------------------------------------------------
     def step(
@@ -690,13 +438,7 @@ class LocomotionController:
             self.plane = fit_ground_plane(self.touchdown_positions)
 
         # --- 5. command and reference ----------------------------------------------------
-        vx, vy, wz = self.user_command
-        if self._rough() and math.hypot(self.plane[1], self.plane[2]) > cfg.rough_speed_slope:
-            # Careful stair mode (Sec. IV-C): over detected steps on a tilted plane the
-            # forward speed of a walking command is capped; the command filter ramps to it.
-            v = math.hypot(vx, vy)
-            if cfg.rough_speed_max < v <= cfg.rough_speed_gate:
-                vx, vy = vx * cfg.rough_speed_max / v, vy * cfg.rough_speed_max / v
+        vx, vy, wz = self._stair_command()
         ref = self.command_filter.update_trusted(vx, vy, wz, self.dt, float(yaw), est.position)
         self.reference = ref
         key = (self.plane[1], self.plane[2], round(ref.yaw, 3))
@@ -893,403 +635,6 @@ class LocomotionController:
         if bad == 2:  # non-finite heights or forces: the checked fusion gives the error
             det.update_from_scheduler(g, self._heights, self._grf[:, 2])
         return est, det.estimate(), n_early, n_late, step, any_planted
-
-    def _mpc_forces(self, est, ref, foot_world, stance, roll_d, pitch_d, z_des):
-        """(forces, masked): the plan's row for now, to be multiplied by the stance flags in
-        the compiled leg stage (``masked``), or the fallback QP's forces (not masked)."""
-        cfg = self.config
-        mcfg = cfg.mpc
-        replan = (
-            self._plan is None
-            or self.tick % cfg.mpc_interval == 0
-            or (cfg.replan_on_contact_change and stance.tobytes() != self._last_stance.tobytes())
-        )
-        r_feet = None
-        if replan:
-            r_feet = foot_world - est.position
-            x0 = np.concatenate([est.rpy, est.position, est.omega_world, est.velocity, [GRAVITY]])
-            x_ref = self.command_filter.trajectory(mcfg.horizon, mcfg.dt, z_des, roll_d, pitch_d)
-            table = self.gait.contact_table(mcfg.horizon, mcfg.dt).astype(float)
-            table[0] = stance
-            # Lever arms per horizon step: stance feet where they stand, swing feet at their
-            # planned footholds, both relative to the CoM predicted from where it is now
-            # moving at the reference velocity (not to the reference position itself).
-            steps = (np.arange(mcfg.horizon) * mcfg.dt)[:, None]
-            com_pred = est.position[None, :] + steps * ref.velocity_world[None, :]
-            feet = np.where(stance[:, None], est.position + r_feet, self.footholds)
-            r_h = feet[None, :, :] - com_pred[:, None, :]
-            sol = self.mpc.solve(x0, x_ref, r_h, table)
-            d = self.diagnostics
-            d.mpc_solves += 1
-            d.mpc_solve_times_s.append(sol.solve_time_s)
-            d.mpc_status = sol.status
-            if sol.success and np.isfinite(sol.forces).all():
-                self._plan = sol.force_plan.copy()
-                self._plan_start = self.tick
-            else:
-                d.mpc_failures += 1
-        if self._plan is None or self.tick - self._plan_start > cfg.max_plan_age:
-            if r_feet is None:
-                r_feet = foot_world - est.position
-            return self._fallback_qp(est, ref, r_feet, stance, roll_d, pitch_d, z_des), False
-        age = self.tick - self._plan_start
-        if age >= cfg.mpc_interval:
-            self.diagnostics.plan_reuses += 1
-            self.diagnostics.force_source = "mpc_reused"
-        else:
-            self.diagnostics.force_source = "mpc"
-        k = min(int(age * self.dt / mcfg.dt), mcfg.horizon - 1)
-        return self._plan[k], True
-
-    def _fallback_qp(self, est, ref, r_feet, stance, roll_d, pitch_d, z_des):
-        self.diagnostics.qp_fallbacks += 1
-        forces = self._qp_forces(est, ref, r_feet, stance, roll_d, pitch_d, z_des, est.position + r_feet)
-        self.diagnostics.force_source = "qp_fallback"
-        return forces
-
-    def _qp_forces(self, est, ref, r_feet, stance, roll_d, pitch_d, z_des, foot_world):
-        gait = self.gait
-        limb = self.limb
-        if limb is None:
-            com_xy = self._polygon.update(foot_world, gait.phase, gait.scheduled_contact)  # eq. (10)-(15)
-        else:  # the free leg as the polygon sees it (controllers.limb)
-            com_xy = self._polygon.update(foot_world, limb.poly_phase, limb.poly_scheduled)
-        # The support polygon sets the CoM target in the direction of travel only when the
-        # robot is not commanded to move; with a velocity command, the reference position
-        # leads and the polygon biases it (paper Sec. III-F).
-        p_des = np.array([ref.position_xy[0], ref.position_xy[1], z_des])
-        moving = math.hypot(ref.velocity_world[0], ref.velocity_world[1]) > 1e-3
-        p_des[:2] = 0.5 * (p_des[:2] + com_xy) if moving else com_xy
-        R_des = rotation_from_rpy(roll_d, pitch_d, ref.yaw)
-        omega_des = np.array([0.0, 0.0, ref.yaw_rate])
-        sol = self.balance.compute_trusted(
-            est.position,
-            est.velocity,
-            est.rotation,
-            est.omega_world,
-            p_des,
-            ref.velocity_world,
-            R_des,
-            omega_des,
-            r_feet,
-            stance,
-        )
-        d = self.diagnostics
-        d.qp_solves += 1
-        d.qp_solve_times_s.append(sol.solve_time_s)
-        d.qp_status = sol.status
-        d.force_source = "qp"
-        if not sol.success:
-            d.qp_failures += 1
-            if not np.isfinite(sol.forces).all():
-                return None
-        return sol.forces
-
-    def _safe_stand(self, reading: SensorReading) -> LegCommand:
-        self.diagnostics.stand_fallbacks += 1
-        self.diagnostics.force_source = "stand"
-        cmd = self.command
-        cmd.clear()
-        cmd.q_des[:] = self.stand_angles.reshape(4, 3)
-        cmd.kp_joint[:] = self.config.stand_kp
-        cmd.kd_joint[:] = self.config.stand_kd
-        self.tick += 1
-        return cmd
-
-
-class EstimatorInputs(NamedTuple):
-    """The tick's own arrays of stage 2 (preallocated), written by :func:`_sense_kernel`."""
-
-    p_rel: np.ndarray
-    """(4, 3) foot centres relative to the body, body frame, m (leg kinematics)."""
-    jac: np.ndarray
-    """(4, 3, 3) foot Jacobians, body frame."""
-    trust: np.ndarray
-    """(4,) the KF's trust per foot."""
-    p_contact: np.ndarray
-    """(4, 3) contact points relative to the body, body frame, m."""
-    v_rel: np.ndarray
-    """(4, 3) foot-centre velocities relative to the body (J q̇), body frame, m/s."""
-    v_contact: np.ndarray
-    """(4, 3) contact-point velocities relative to the body, body frame, m/s."""
-    height: np.ndarray
-    """(4,) assumed contact heights h_i of eq. (23), m."""
-    height_trust: np.ndarray
-    """(4,) weight of each contact-height residual."""
-    touchdown: np.ndarray
-    """(4, 3) the latest footholds, world frame (``SenseBuffers.touchdown``)."""
-
-
-@njit(cache=True)
-def _sense_kernel(
-    q,
-    qd,
-    gyro,
-    accel,
-    kin,
-    gait,
-    control,
-    inputs,
-    R_prev,
-    v_prev,
-    plane,
-    estimator,
-    prm,
-    flags,
-    rpy,
-    omega_world,
-):
-    """Stage 2 of the tick: leg kinematics, the KF's foot trust, contact-point
-    measurements (with the previous tick's orientation), the slip guard, the contact
-    heights (flat ground, or the plane through the footholds in careful stair mode, weakly
-    trusted), then both estimator stages (eq. 19-23, :func:`~controllers.estimation.
-    estimator_step`). ``kin``: the legs' (hips, sides, d, l1, l2); ``gait``, ``inputs``:
-    the plain tuples of a ``GaitClockState`` and an :class:`EstimatorInputs`;
-    ``estimator``: the estimator's ``kernel_state``; ``prm``: a (1,) :data:`TICK_PARAMS`
-    record; ``flags``: (a previous estimate exists, careful stair mode, a standing gait,
-    the estimator steps here: its ``fused_ready``). Returns (bad, stage, code, rows, κ):
-    ``bad`` the first non-finite input's code (nothing estimated then); stage −1: the
-    estimator did not step (its ``finish_fused`` does)."""
-    hips, sides, d, l1, l2 = kin
-    b = EstimatorInputs(*inputs)
-    gs = GaitClockState(*gait)
-    p = prm[0]
-    has_estimate, rough, standing, run_estimator = flags
-    trust, p_contact, v_contact, height, height_trust = (
-        b.trust,
-        b.p_contact,
-        b.v_contact,
-        b.height,
-        b.height_trust,
-    )
-    scheduled, phase, _, _ = detector_inputs(gs)
-    all_legs_fk_jacobian(q, hips, sides, d, l1, l2, b.p_rel, b.jac)
-    _foot_trust_kernel(standing, scheduled, control, phase, trust)
-    contact_point_measurements(q, qd, b.p_rel, b.jac, R_prev[2], p.foot_radius, p_contact, b.v_rel, v_contact)
-    if has_estimate:
-        _slip_guard(v_prev, gyro, p_contact, v_contact, R_prev, p.slip_speed, trust)
-    a0, a1, a2 = plane[0], plane[1], plane[2]
-    touchdown = b.touchdown
-    for i in range(4):
-        if rough:
-            height[i] = a0 + a1 * touchdown[i, 0] + a2 * touchdown[i, 1]
-            height_trust[i] = trust[i] * p.rough_height_trust
-        else:
-            height[i] = 0.0
-            height_trust[i] = trust[i]
-    bad = _first_bad(gyro, accel, p_contact, v_contact, trust, height, height_trust)
-    if bad:
-        return bad, 0, 0, 0, 0.0
-    if not run_estimator:
-        return 0, -1, 0, 0, 0.0
-    o_raw, kf_raw, est_params = estimator
-    stage, code, rows, kappa = estimator_step(
-        OrientationState(*o_raw),
-        KalmanState(*kf_raw),
-        est_params,
-        gyro,
-        accel,
-        p_contact,
-        v_contact,
-        trust,
-        height_trust,
-        height,
-        rpy,
-        omega_world,
-    )
-    return 0, stage, code, rows, kappa
-
-
-class SenseBuffers(NamedTuple):
-    """The tick's own arrays of stages 3-4 (preallocated at reset), updated in place."""
-
-    foot_world: np.ndarray
-    """(4, 3) foot centres, world frame, m."""
-    heights: np.ndarray
-    """(4,) contact-point heights above the ground plane, m."""
-    grf: np.ndarray
-    """(4, 3) ground reaction forces from the joint torques, world frame, N."""
-    early_prev: np.ndarray
-    """(4,) bool: early touchdown at the last tick (events count rising edges)."""
-    late_prev: np.ndarray
-    """(4,) bool: late touchdown at the last tick."""
-    planted_prev: np.ndarray
-    """(4,) bool: in control stance and detected in contact at the last tick."""
-    prev_swing: np.ndarray
-    """(4,) bool: in swing at the last tick's leg commands."""
-    touchdown: np.ndarray
-    """(4, 3) the latest footholds (contact points), world frame: the posture plane's."""
-    liftoff: np.ndarray
-    """(4,) bool: lift-off this tick (swing now, not at the last tick)."""
-
-
-TICK_PARAMS = np.dtype(
-    [
-        ("foot_radius", np.float64),
-        ("step_detect_height", np.float64),
-        ("gait_dt", np.float64),
-        ("slip_speed", np.float64),
-        ("rough_height_trust", np.float64),
-    ],
-    align=True,
-)
-"""The tick's constants of stages 3-4 (a record with named fields, built once per
-controller): the foot radius (m), ``LocomotionConfig.step_detect_height`` (m) and the
-gait scheduler's step (s)."""
-
-
-@njit(cache=True)
-def _contact_kernel(
-    position,
-    R,
-    p_rel,
-    jac,
-    tau,
-    plane,
-    buffers,
-    detector,
-    detector_params,
-    gait,
-    gait_params,
-    use_detection,
-    prm,
-):
-    """Stages 3-4 of the tick: feet in the world and their heights, foot forces
-    (−J⁻ᵀ τ), the contact detector's step (ref. [11], :func:`~controllers.contact.
-    contact_step`), the gait scheduler's step with the detected contacts or none (the
-    ablation; :func:`~controllers.gait.gait_step`), and the contact events. ``buffers``,
-    ``detector`` and ``gait`` are the plain tuples of a :class:`SenseBuffers`, a
-    ``ContactDetectorState`` and a ``GaitClockState`` (numba unboxes a plain tuple of
-    arrays faster than a NamedTuple of them; the names are restored here); ``prm`` a
-    (1,) :data:`TICK_PARAMS` record. Returns (bad, new early touchdowns, new late
-    touchdowns, step detected, any foot planted); ``bad`` 1: torques not finite, 2:
-    fusion inputs not finite (nothing after it done)."""
-    b = SenseBuffers(*buffers)
-    det = ContactDetectorState(*detector)
-    gs = GaitClockState(*gait)
-    p = prm[0]
-    _feet_in_world(position, R, p_rel, plane, p.foot_radius, b.foot_world, b.heights)
-    if foot_forces_kernel(jac, tau, R, _FORCE_DAMPING2, b.grf) != 0:
-        return 1, 0, 0, False, False
-    scheduled, phase, stance_T, swing_T = detector_inputs(gs)
-    if contact_step(det, detector_params, scheduled, phase, stance_T, swing_T, b.heights, b.grf[:, 2]):
-        return 2, 0, 0, False, False
-    contact, early, late = detected_contact(det)
-    if use_detection:
-        for i in range(4):
-            gs.estimate[i] = contact[i]
-    gait_step(gs, gait_params, p.gait_dt, use_detection)
-    n_early, n_late, step, any_planted = _contact_events(
-        gs.control,
-        contact,
-        early,
-        late,
-        b.early_prev,
-        b.late_prev,
-        b.planted_prev,
-        b.prev_swing,
-        b.foot_world,
-        plane,
-        p.foot_radius,
-        p.step_detect_height,
-        b.touchdown,
-        b.liftoff,
-    )
-    return 0, n_early, n_late, step, any_planted
-
-
-@njit(cache=True)
-def _feet_in_world(position, R, p_rel, plane, foot_radius, foot_world, heights):
-    """Foot centres in the world frame (p + R p_rel) and their heights above the ground
-    plane z = a0 + a1 x + a2 y (contact points: less the foot radius)."""
-    for i in range(4):
-        for a in range(3):
-            foot_world[i, a] = position[a] + (
-                R[a, 0] * p_rel[i, 0] + R[a, 1] * p_rel[i, 1] + R[a, 2] * p_rel[i, 2]
-            )
-        ground = plane[0] + plane[1] * foot_world[i, 0] + plane[2] * foot_world[i, 1] + foot_radius
-        heights[i] = foot_world[i, 2] - ground
-
-
-@njit(cache=True)
-def _slip_guard(v_body_world, w_body, p_c, v_c, R, slip_speed, trust):
-    """Zero the trust of feet whose contact point moves: v_b + R (ω × p_c + ṗ_c)."""
-    for i in range(4):
-        rx = w_body[1] * p_c[i, 2] - w_body[2] * p_c[i, 1] + v_c[i, 0]
-        ry = w_body[2] * p_c[i, 0] - w_body[0] * p_c[i, 2] + v_c[i, 1]
-        rz = w_body[0] * p_c[i, 1] - w_body[1] * p_c[i, 0] + v_c[i, 2]
-        s = 0.0
-        for a in range(3):
-            v = v_body_world[a] + R[a, 0] * rx + R[a, 1] * ry + R[a, 2] * rz
-            s += v * v
-        if s > slip_speed * slip_speed:
-            trust[i] = 0.0
-
-
-_FORCE_DAMPING2 = 0.01**2
-"""λ² of ``estimate_foot_forces``'s damped inverse at its default λ = 0.01 m."""
-
-
-@njit(cache=True)
-def _contact_events(
-    stance,
-    contact,
-    early,
-    late,
-    early_prev,
-    late_prev,
-    planted_prev,
-    prev_swing,
-    foot_world,
-    plane,
-    foot_radius,
-    step_height,
-    touchdown,
-    liftoff,
-):
-    """One tick's contact events. Returns (new early touchdowns, new late touchdowns,
-    a step detected, any foot planted); updates the previous-tick flags, writes the
-    planted feet's contact points into ``touchdown`` and lift-offs (swing now, not the
-    tick before) into ``liftoff``."""
-    n_early = 0
-    n_late = 0
-    step = False
-    any_planted = False
-    a0, a1, a2 = plane[0], plane[1], plane[2]
-    for i in range(4):
-        if early[i] and not early_prev[i]:
-            n_early += 1
-        if late[i] and not late_prev[i]:
-            n_late += 1
-        early_prev[i] = early[i]
-        late_prev[i] = late[i]
-        planted = stance[i] and contact[i]
-        if planted and not planted_prev[i]:
-            off = foot_world[i, 2] - foot_radius - (a0 + a1 * foot_world[i, 0] + a2 * foot_world[i, 1])
-            if abs(off) > step_height or early[i]:
-                step = True
-        planted_prev[i] = planted
-        if planted:
-            any_planted = True
-            touchdown[i, 0] = foot_world[i, 0]
-            touchdown[i, 1] = foot_world[i, 1]
-            touchdown[i, 2] = foot_world[i, 2] - foot_radius
-        liftoff[i] = (not stance[i]) and not prev_swing[i]
-    return n_early, n_late, step, any_planted
-
-
-@njit(cache=True)
-def _foot_trust_kernel(standing, scheduled, control, phase, out):
-    for i in range(4):
-        if not control[i]:
-            out[i] = 0.0
-        elif standing:
-            out[i] = 1.0
-        elif not scheduled[i]:
-            out[i] = 0.0  # early (unexpected) contact: an obstacle, not a foothold yet
-        else:
-            ph = phase[i]
-            out[i] = min(1.0, max(0.0, min(ph, 1.0 - ph) / 0.2))
 
 
 def _replace(cfg, **changes):

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from cheetah3_gym.controllers import locomotion as loc
+from cheetah3_gym.controllers import locomotion_kernels as loc
 from cheetah3_gym.controllers.contact import estimate_foot_forces, foot_forces_kernel
 from cheetah3_gym.plant.kinematics import contact_point_measurements
 

@@ -1,0 +1,120 @@
+"""Ground-force control of the reference controller and its fallbacks: the convex MPC
+(Sec. III-D, eq. 5) re-planned at 30 Hz and on contact events, an old plan reused, the
+balance QP (Sec. III-C, eq. 1-4) with the support polygon's CoM target (Sec. III-F), and
+the safe joint-PD stand; a base of ``LocomotionController`` over its state."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from cheetah3_gym.plant.params import GRAVITY
+from cheetah3_gym.plant.records import LegCommand, SensorReading
+from cheetah3_gym.plant.rotations import rotation_from_rpy
+
+
+class GroundForces:
+    """Stage 7 of the tick: planned ground reaction forces, with fallbacks that never raise."""
+
+    def _mpc_forces(self, est, ref, foot_world, stance, roll_d, pitch_d, z_des):
+        """(forces, masked): the plan's row for now, to be multiplied by the stance flags in
+        the compiled leg stage (``masked``), or the fallback QP's forces (not masked)."""
+        cfg = self.config
+        mcfg = cfg.mpc
+        replan = (
+            self._plan is None
+            or self.tick % cfg.mpc_interval == 0
+            or (cfg.replan_on_contact_change and stance.tobytes() != self._last_stance.tobytes())
+        )
+        r_feet = None
+        if replan:
+            r_feet = foot_world - est.position
+            x0 = np.concatenate([est.rpy, est.position, est.omega_world, est.velocity, [GRAVITY]])
+            x_ref = self.command_filter.trajectory(mcfg.horizon, mcfg.dt, z_des, roll_d, pitch_d)
+            table = self.gait.contact_table(mcfg.horizon, mcfg.dt).astype(float)
+            table[0] = stance
+            # Lever arms per horizon step: stance feet where they stand, swing feet at their
+            # planned footholds, both relative to the CoM predicted from where it is now
+            # moving at the reference velocity (not to the reference position itself).
+            steps = (np.arange(mcfg.horizon) * mcfg.dt)[:, None]
+            com_pred = est.position[None, :] + steps * ref.velocity_world[None, :]
+            feet = np.where(stance[:, None], est.position + r_feet, self.footholds)
+            r_h = feet[None, :, :] - com_pred[:, None, :]
+            sol = self.mpc.solve(x0, x_ref, r_h, table)
+            d = self.diagnostics
+            d.mpc_solves += 1
+            d.mpc_solve_times_s.append(sol.solve_time_s)
+            d.mpc_status = sol.status
+            if sol.success and np.isfinite(sol.forces).all():
+                self._plan = sol.force_plan.copy()
+                self._plan_start = self.tick
+            else:
+                d.mpc_failures += 1
+        if self._plan is None or self.tick - self._plan_start > cfg.max_plan_age:
+            if r_feet is None:
+                r_feet = foot_world - est.position
+            return self._fallback_qp(est, ref, r_feet, stance, roll_d, pitch_d, z_des), False
+        age = self.tick - self._plan_start
+        if age >= cfg.mpc_interval:
+            self.diagnostics.plan_reuses += 1
+            self.diagnostics.force_source = "mpc_reused"
+        else:
+            self.diagnostics.force_source = "mpc"
+        k = min(int(age * self.dt / mcfg.dt), mcfg.horizon - 1)
+        return self._plan[k], True
+
+    def _fallback_qp(self, est, ref, r_feet, stance, roll_d, pitch_d, z_des):
+        self.diagnostics.qp_fallbacks += 1
+        forces = self._qp_forces(est, ref, r_feet, stance, roll_d, pitch_d, z_des, est.position + r_feet)
+        self.diagnostics.force_source = "qp_fallback"
+        return forces
+
+    def _qp_forces(self, est, ref, r_feet, stance, roll_d, pitch_d, z_des, foot_world):
+        gait = self.gait
+        limb = self.limb
+        if limb is None:
+            com_xy = self._polygon.update(foot_world, gait.phase, gait.scheduled_contact)  # eq. (10)-(15)
+        else:  # the free leg as the polygon sees it (controllers.limb)
+            com_xy = self._polygon.update(foot_world, limb.poly_phase, limb.poly_scheduled)
+        # The support polygon sets the CoM target in the direction of travel only when the
+        # robot is not commanded to move; with a velocity command, the reference position
+        # leads and the polygon biases it (paper Sec. III-F).
+        p_des = np.array([ref.position_xy[0], ref.position_xy[1], z_des])
+        moving = math.hypot(ref.velocity_world[0], ref.velocity_world[1]) > 1e-3
+        p_des[:2] = 0.5 * (p_des[:2] + com_xy) if moving else com_xy
+        R_des = rotation_from_rpy(roll_d, pitch_d, ref.yaw)
+        omega_des = np.array([0.0, 0.0, ref.yaw_rate])
+        sol = self.balance.compute_trusted(
+            est.position,
+            est.velocity,
+            est.rotation,
+            est.omega_world,
+            p_des,
+            ref.velocity_world,
+            R_des,
+            omega_des,
+            r_feet,
+            stance,
+        )
+        d = self.diagnostics
+        d.qp_solves += 1
+        d.qp_solve_times_s.append(sol.solve_time_s)
+        d.qp_status = sol.status
+        d.force_source = "qp"
+        if not sol.success:
+            d.qp_failures += 1
+            if not np.isfinite(sol.forces).all():
+                return None
+        return sol.forces
+
+    def _safe_stand(self, reading: SensorReading) -> LegCommand:
+        self.diagnostics.stand_fallbacks += 1
+        self.diagnostics.force_source = "stand"
+        cmd = self.command
+        cmd.clear()
+        cmd.q_des[:] = self.stand_angles.reshape(4, 3)
+        cmd.kp_joint[:] = self.config.stand_kp
+        cmd.kd_joint[:] = self.config.stand_kd
+        self.tick += 1
+        return cmd

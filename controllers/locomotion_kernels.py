@@ -1,0 +1,318 @@
+"""The locomotion tick's compiled stages 2-4 (``controllers.locomotion``): the sensing
+kernel (leg kinematics, foot trust, contact-point measurements, slip guard, contact heights
+and the estimator's step, eq. 19-23) and the contact kernel (feet in the world, foot
+forces, the contact detector's and the gait clock's steps, contact events), over the
+tick's own typed buffers and the components' states; ``tests/controllers/reference_sense.py``
+is their Python reference."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from cheetah3_gym.controllers.contact import (
+    ContactDetectorState,
+    contact_step,
+    detected_contact,
+    foot_forces_kernel,
+)
+from cheetah3_gym.controllers.estimation import KalmanState, OrientationState, _first_bad, estimator_step
+from cheetah3_gym.controllers.gait import GaitClockState, detector_inputs, gait_step
+from cheetah3_gym.plant.kinematics import all_legs_fk_jacobian, contact_point_measurements
+
+
+class EstimatorInputs(NamedTuple):
+    """The tick's own arrays of stage 2 (preallocated), written by :func:`_sense_kernel`."""
+
+    p_rel: np.ndarray
+    """(4, 3) foot centres relative to the body, body frame, m (leg kinematics)."""
+    jac: np.ndarray
+    """(4, 3, 3) foot Jacobians, body frame."""
+    trust: np.ndarray
+    """(4,) the KF's trust per foot."""
+    p_contact: np.ndarray
+    """(4, 3) contact points relative to the body, body frame, m."""
+    v_rel: np.ndarray
+    """(4, 3) foot-centre velocities relative to the body (J q̇), body frame, m/s."""
+    v_contact: np.ndarray
+    """(4, 3) contact-point velocities relative to the body, body frame, m/s."""
+    height: np.ndarray
+    """(4,) assumed contact heights h_i of eq. (23), m."""
+    height_trust: np.ndarray
+    """(4,) weight of each contact-height residual."""
+    touchdown: np.ndarray
+    """(4, 3) the latest footholds, world frame (``SenseBuffers.touchdown``)."""
+
+
+@njit(cache=True)
+def _sense_kernel(
+    q,
+    qd,
+    gyro,
+    accel,
+    kin,
+    gait,
+    control,
+    inputs,
+    R_prev,
+    v_prev,
+    plane,
+    estimator,
+    prm,
+    flags,
+    rpy,
+    omega_world,
+):
+    """Stage 2 of the tick: leg kinematics, the KF's foot trust, contact-point
+    measurements (with the previous tick's orientation), the slip guard, the contact
+    heights (flat ground, or the plane through the footholds in careful stair mode, weakly
+    trusted), then both estimator stages (eq. 19-23, :func:`~controllers.estimation.
+    estimator_step`). ``kin``: the legs' (hips, sides, d, l1, l2); ``gait``, ``inputs``:
+    the plain tuples of a ``GaitClockState`` and an :class:`EstimatorInputs`;
+    ``estimator``: the estimator's ``kernel_state``; ``prm``: a (1,) :data:`TICK_PARAMS`
+    record; ``flags``: (a previous estimate exists, careful stair mode, a standing gait,
+    the estimator steps here: its ``fused_ready``). Returns (bad, stage, code, rows, κ):
+    ``bad`` the first non-finite input's code (nothing estimated then); stage −1: the
+    estimator did not step (its ``finish_fused`` does)."""
+    hips, sides, d, l1, l2 = kin
+    b = EstimatorInputs(*inputs)
+    gs = GaitClockState(*gait)
+    p = prm[0]
+    has_estimate, rough, standing, run_estimator = flags
+    trust, p_contact, v_contact, height, height_trust = (
+        b.trust,
+        b.p_contact,
+        b.v_contact,
+        b.height,
+        b.height_trust,
+    )
+    scheduled, phase, _, _ = detector_inputs(gs)
+    all_legs_fk_jacobian(q, hips, sides, d, l1, l2, b.p_rel, b.jac)
+    _foot_trust_kernel(standing, scheduled, control, phase, trust)
+    contact_point_measurements(q, qd, b.p_rel, b.jac, R_prev[2], p.foot_radius, p_contact, b.v_rel, v_contact)
+    if has_estimate:
+        _slip_guard(v_prev, gyro, p_contact, v_contact, R_prev, p.slip_speed, trust)
+    a0, a1, a2 = plane[0], plane[1], plane[2]
+    touchdown = b.touchdown
+    for i in range(4):
+        if rough:
+            height[i] = a0 + a1 * touchdown[i, 0] + a2 * touchdown[i, 1]
+            height_trust[i] = trust[i] * p.rough_height_trust
+        else:
+            height[i] = 0.0
+            height_trust[i] = trust[i]
+    bad = _first_bad(gyro, accel, p_contact, v_contact, trust, height, height_trust)
+    if bad:
+        return bad, 0, 0, 0, 0.0
+    if not run_estimator:
+        return 0, -1, 0, 0, 0.0
+    o_raw, kf_raw, est_params = estimator
+    stage, code, rows, kappa = estimator_step(
+        OrientationState(*o_raw),
+        KalmanState(*kf_raw),
+        est_params,
+        gyro,
+        accel,
+        p_contact,
+        v_contact,
+        trust,
+        height_trust,
+        height,
+        rpy,
+        omega_world,
+    )
+    return 0, stage, code, rows, kappa
+
+
+class SenseBuffers(NamedTuple):
+    """The tick's own arrays of stages 3-4 (preallocated at reset), updated in place."""
+
+    foot_world: np.ndarray
+    """(4, 3) foot centres, world frame, m."""
+    heights: np.ndarray
+    """(4,) contact-point heights above the ground plane, m."""
+    grf: np.ndarray
+    """(4, 3) ground reaction forces from the joint torques, world frame, N."""
+    early_prev: np.ndarray
+    """(4,) bool: early touchdown at the last tick (events count rising edges)."""
+    late_prev: np.ndarray
+    """(4,) bool: late touchdown at the last tick."""
+    planted_prev: np.ndarray
+    """(4,) bool: in control stance and detected in contact at the last tick."""
+    prev_swing: np.ndarray
+    """(4,) bool: in swing at the last tick's leg commands."""
+    touchdown: np.ndarray
+    """(4, 3) the latest footholds (contact points), world frame: the posture plane's."""
+    liftoff: np.ndarray
+    """(4,) bool: lift-off this tick (swing now, not at the last tick)."""
+
+
+TICK_PARAMS = np.dtype(
+    [
+        ("foot_radius", np.float64),
+        ("step_detect_height", np.float64),
+        ("gait_dt", np.float64),
+        ("slip_speed", np.float64),
+        ("rough_height_trust", np.float64),
+    ],
+    align=True,
+)
+"""The tick's constants of stages 3-4 (a record with named fields, built once per
+controller): the foot radius (m), ``LocomotionConfig.step_detect_height`` (m) and the
+gait scheduler's step (s)."""
+
+
+@njit(cache=True)
+def _contact_kernel(
+    position,
+    R,
+    p_rel,
+    jac,
+    tau,
+    plane,
+    buffers,
+    detector,
+    detector_params,
+    gait,
+    gait_params,
+    use_detection,
+    prm,
+):
+    """Stages 3-4 of the tick: feet in the world and their heights, foot forces
+    (−J⁻ᵀ τ), the contact detector's step (ref. [11], :func:`~controllers.contact.
+    contact_step`), the gait scheduler's step with the detected contacts or none (the
+    ablation; :func:`~controllers.gait.gait_step`), and the contact events. ``buffers``,
+    ``detector`` and ``gait`` are the plain tuples of a :class:`SenseBuffers`, a
+    ``ContactDetectorState`` and a ``GaitClockState`` (numba unboxes a plain tuple of
+    arrays faster than a NamedTuple of them; the names are restored here); ``prm`` a
+    (1,) :data:`TICK_PARAMS` record. Returns (bad, new early touchdowns, new late
+    touchdowns, step detected, any foot planted); ``bad`` 1: torques not finite, 2:
+    fusion inputs not finite (nothing after it done)."""
+    b = SenseBuffers(*buffers)
+    det = ContactDetectorState(*detector)
+    gs = GaitClockState(*gait)
+    p = prm[0]
+    _feet_in_world(position, R, p_rel, plane, p.foot_radius, b.foot_world, b.heights)
+    if foot_forces_kernel(jac, tau, R, _FORCE_DAMPING2, b.grf) != 0:
+        return 1, 0, 0, False, False
+    scheduled, phase, stance_T, swing_T = detector_inputs(gs)
+    if contact_step(det, detector_params, scheduled, phase, stance_T, swing_T, b.heights, b.grf[:, 2]):
+        return 2, 0, 0, False, False
+    contact, early, late = detected_contact(det)
+    if use_detection:
+        for i in range(4):
+            gs.estimate[i] = contact[i]
+    gait_step(gs, gait_params, p.gait_dt, use_detection)
+    n_early, n_late, step, any_planted = _contact_events(
+        gs.control,
+        contact,
+        early,
+        late,
+        b.early_prev,
+        b.late_prev,
+        b.planted_prev,
+        b.prev_swing,
+        b.foot_world,
+        plane,
+        p.foot_radius,
+        p.step_detect_height,
+        b.touchdown,
+        b.liftoff,
+    )
+    return 0, n_early, n_late, step, any_planted
+
+
+@njit(cache=True)
+def _feet_in_world(position, R, p_rel, plane, foot_radius, foot_world, heights):
+    """Foot centres in the world frame (p + R p_rel) and their heights above the ground
+    plane z = a0 + a1 x + a2 y (contact points: less the foot radius)."""
+    for i in range(4):
+        for a in range(3):
+            foot_world[i, a] = position[a] + (
+                R[a, 0] * p_rel[i, 0] + R[a, 1] * p_rel[i, 1] + R[a, 2] * p_rel[i, 2]
+            )
+        ground = plane[0] + plane[1] * foot_world[i, 0] + plane[2] * foot_world[i, 1] + foot_radius
+        heights[i] = foot_world[i, 2] - ground
+
+
+@njit(cache=True)
+def _slip_guard(v_body_world, w_body, p_c, v_c, R, slip_speed, trust):
+    """Zero the trust of feet whose contact point moves: v_b + R (ω × p_c + ṗ_c)."""
+    for i in range(4):
+        rx = w_body[1] * p_c[i, 2] - w_body[2] * p_c[i, 1] + v_c[i, 0]
+        ry = w_body[2] * p_c[i, 0] - w_body[0] * p_c[i, 2] + v_c[i, 1]
+        rz = w_body[0] * p_c[i, 1] - w_body[1] * p_c[i, 0] + v_c[i, 2]
+        s = 0.0
+        for a in range(3):
+            v = v_body_world[a] + R[a, 0] * rx + R[a, 1] * ry + R[a, 2] * rz
+            s += v * v
+        if s > slip_speed * slip_speed:
+            trust[i] = 0.0
+
+
+_FORCE_DAMPING2 = 0.01**2
+"""λ² of ``estimate_foot_forces``'s damped inverse at its default λ = 0.01 m."""
+
+
+@njit(cache=True)
+def _contact_events(
+    stance,
+    contact,
+    early,
+    late,
+    early_prev,
+    late_prev,
+    planted_prev,
+    prev_swing,
+    foot_world,
+    plane,
+    foot_radius,
+    step_height,
+    touchdown,
+    liftoff,
+):
+    """One tick's contact events. Returns (new early touchdowns, new late touchdowns,
+    a step detected, any foot planted); updates the previous-tick flags, writes the
+    planted feet's contact points into ``touchdown`` and lift-offs (swing now, not the
+    tick before) into ``liftoff``."""
+    n_early = 0
+    n_late = 0
+    step = False
+    any_planted = False
+    a0, a1, a2 = plane[0], plane[1], plane[2]
+    for i in range(4):
+        if early[i] and not early_prev[i]:
+            n_early += 1
+        if late[i] and not late_prev[i]:
+            n_late += 1
+        early_prev[i] = early[i]
+        late_prev[i] = late[i]
+        planted = stance[i] and contact[i]
+        if planted and not planted_prev[i]:
+            off = foot_world[i, 2] - foot_radius - (a0 + a1 * foot_world[i, 0] + a2 * foot_world[i, 1])
+            if abs(off) > step_height or early[i]:
+                step = True
+        planted_prev[i] = planted
+        if planted:
+            any_planted = True
+            touchdown[i, 0] = foot_world[i, 0]
+            touchdown[i, 1] = foot_world[i, 1]
+            touchdown[i, 2] = foot_world[i, 2] - foot_radius
+        liftoff[i] = (not stance[i]) and not prev_swing[i]
+    return n_early, n_late, step, any_planted
+
+
+@njit(cache=True)
+def _foot_trust_kernel(standing, scheduled, control, phase, out):
+    for i in range(4):
+        if not control[i]:
+            out[i] = 0.0
+        elif standing:
+            out[i] = 1.0
+        elif not scheduled[i]:
+            out[i] = 0.0  # early (unexpected) contact: an obstacle, not a foothold yet
+        else:
+            ph = phase[i]
+            out[i] = min(1.0, max(0.0, min(ph, 1.0 - ph) / 0.2))
