@@ -216,7 +216,7 @@ def test_pull_schedule_follows_the_seed():
 
 
 def test_operator_steers_back_to_the_centre_line_from_the_true_pose():
-    """The joystick operator (envs.base._operator): off (gain 0) the command is the task's
+    """The joystick operator (envs.operator, the env's _operator): off (gain 0) the command is the task's
     own; on, a trunk displaced to y = +0.5 m and turned by +0.2 rad gets a rightward and a
     clockwise correction, each clipped to 0.3, and nothing changes at the centre line."""
     assert TreadmillEnv().operator_gain == 0.5
