@@ -1,8 +1,9 @@
 """``cheetah3 reproduce``: every experiment, figure and table of the report.
 
 The report generator runs in-process on its smallest settings (``reproduce.SMOKE``: every
-job of the plan, about a second of simulation each) for the content checks, and once from
-the command line with ``--quick`` (about 45 s with two workers), as a user runs it."""
+job of the plan, about a second of simulation each) for the content checks, its text
+rendered again through the command line (``--rerender``); the whole ``--quick`` report from
+the command line, as a user runs it (minutes), is a slow test."""
 
 import json
 import math
@@ -13,6 +14,7 @@ import sys
 import numpy as np
 import pytest
 
+from cheetah3_gym.app import cli
 from cheetah3_gym.app import reproduce as rp
 
 
@@ -99,6 +101,10 @@ def test_the_report_has_every_figure_and_table(tmp_path):
     legs = a["stand_moves"]["legs-above"]
     assert legs["finished"] and not legs["fell"] and legs["highest_hip_rad"] < -2.9
     assert "| front-right leg above the body |" in md and "| pose `roll` |" in md
+    # The command line renders the same text again from results.json.
+    (tmp_path / "report.md").unlink()
+    assert cli.main(["reproduce", "--rerender", "--out", str(tmp_path)]) == 0
+    assert (tmp_path / "report.md").read_text() == md
 
 
 def test_bad_workers_are_refused():
@@ -113,9 +119,11 @@ def test_bad_workers_are_refused():
     assert out.returncode == 2 and "--workers 0: expected a positive integer" in out.stderr
 
 
+@pytest.mark.slow
 def test_the_quick_report_from_the_command_line(tmp_path):
-    """``cheetah3 reproduce --quick`` end to end (about 45 s with two workers here): every
-    figure, the gait table beside the MPC paper's figures, the Fig. 6 manoeuvres."""
+    """``cheetah3 reproduce --quick`` end to end (minutes with two workers): every figure,
+    the gait table beside the MPC paper's figures, the Fig. 6 manoeuvres. Slow: the
+    in-process smoke report above holds every experiment, figure and table."""
     pytest.importorskip("matplotlib")
     out = subprocess.run(
         [

@@ -74,6 +74,7 @@ def plan(s: Settings) -> list[tuple[str, str, dict]]:
             dict(gait="trot", yaw_rate=math.pi, settle_s=3.0, duration=max(hold, 3.5)),
         )
     )
+    kick_at = 6.0 if s.name != "smoke" else 2.5  # s; the smoke test's push right after the ramp
     for label, gait, v, push, track in (
         ("stand-300", "stand", 0.0, 300.0, 0.0),
         ("trot-1.0-200", "trot", 1.0, 200.0, 0.0),
@@ -82,6 +83,7 @@ def plan(s: Settings) -> list[tuple[str, str, dict]]:
         ("trot-1.5-400-tracked", "trot", 1.5, 400.0, KICK_TRACK_SPEED),
     ):
         for seed in range(s.seeds):
+            push_time = kick_at + 0.137 * seed  # a different gait phase per seed
             jobs.append(
                 (
                     f"kick/{label}/{seed}",
@@ -91,9 +93,9 @@ def plan(s: Settings) -> list[tuple[str, str, dict]]:
                         speed=v,
                         seed=seed,
                         push_n=push,
-                        push_time=6.0 + 0.137 * seed,  # a different gait phase per seed
+                        push_time=push_time,
                         settle_s=3.0,
-                        duration=6.0 + 0.137 * seed + (3.0 if s.name != "smoke" else 0.5),
+                        duration=push_time + (3.0 if s.name != "smoke" else 0.5),
                         walking_push_speed=track,
                     ),
                 )
