@@ -115,28 +115,54 @@ def _finite(value, what: str) -> float:
 
 
 # Flat filter state (one float64 array, so that the 1 kHz update is one compiled call):
+# initialised, filtered body velocity (2), yaw rate, yaw, desired xy (2), clipped command (3).
 _INIT, _VX, _VY, _W, _YAW, _PX, _PY, _CX, _CY, _CW = range(10)
-# Config vector: smoothing alpha's time constant, the three acceleration limits, the
-# speed limits and the two clamps.
-(_TAU, _AX, _AY, _AW, _VFWD, _VBWD, _VLAT, _WMAX, _PERR, _YERR) = range(10)
+
+COMMAND_PARAMS = np.dtype(
+    [
+        ("smoothing_time_constant", np.float64),
+        ("max_acceleration", np.float64),
+        ("max_lateral_acceleration", np.float64),
+        ("max_yaw_acceleration", np.float64),
+        ("max_forward_speed", np.float64),
+        ("max_backward_speed", np.float64),
+        ("max_lateral_speed", np.float64),
+        ("max_yaw_rate", np.float64),
+        ("max_position_error", np.float64),
+        ("max_yaw_error", np.float64),
+    ],
+    align=True,
+)
+"""The filter's constants as the compiled update reads them: a record with the
+:class:`CommandConfig` fields of the same names (built by :func:`command_params`)."""
+
+
+def command_params(config: CommandConfig) -> np.ndarray:
+    """The (1,) :data:`COMMAND_PARAMS` record of ``config``."""
+    prm = np.zeros(1, dtype=COMMAND_PARAMS)
+    for name in COMMAND_PARAMS.names:
+        prm[0][name] = getattr(config, name)
+    return prm
 
 
 @njit(cache=True)
-def _filter_step(v0, v1, w, c0, c1, c2, dt, cfg):
+def _filter_step(v0, v1, w, c0, c1, c2, dt, prm):
     """One filter step from (v, w) toward the command (c0, c1, c2) over dt: the
-    first-order lag (exact discretisation), each change limited by ``a_max · dt``."""
-    tau = cfg[_TAU]
+    first-order lag (exact discretisation), each change limited by ``a_max · dt``;
+    ``prm``: a (1,) :data:`COMMAND_PARAMS` record."""
+    cfg = prm[0]
+    tau = cfg.smoothing_time_constant
     alpha = 1.0 if tau <= 0.0 else 1.0 - math.exp(-dt / tau)
     out0 = v0
     out1 = v1
     out2 = w
     for k in range(3):
         if k == 0:
-            cur, target, amax = v0, c0, cfg[_AX]
+            cur, target, amax = v0, c0, cfg.max_acceleration
         elif k == 1:
-            cur, target, amax = v1, c1, cfg[_AY]
+            cur, target, amax = v1, c1, cfg.max_lateral_acceleration
         else:
-            cur, target, amax = w, c2, cfg[_AW]
+            cur, target, amax = w, c2, cfg.max_yaw_acceleration
         step = alpha * (target - cur)
         lim = amax * dt
         if step > lim:
@@ -153,10 +179,12 @@ def _filter_step(v0, v1, w, c0, c1, c2, dt, cfg):
 
 
 @njit(cache=True)
-def _update_kernel(st, cfg, vx, vy, wz, dt, yaw_est, px, py, out):
+def _update_kernel(st, prm, vx, vy, wz, dt, yaw_est, px, py, out):
     """One tick of :meth:`CommandFilter.update` on the flat state ``st`` (inputs checked).
     ``out`` (10,): filtered body velocity (2), world velocity (3, z = 0), yaw, yaw rate,
-    desired xy (2), and nothing at index 9; the clipped command is left in ``st``."""
+    desired xy (2), and nothing at index 9; the clipped command is left in ``st``.
+    ``prm``: a (1,) :data:`COMMAND_PARAMS` record."""
+    cfg = prm[0]
     if st[_INIT] == 0.0:
         st[_INIT] = 1.0
         st[_VX] = 0.0
@@ -165,9 +193,9 @@ def _update_kernel(st, cfg, vx, vy, wz, dt, yaw_est, px, py, out):
         st[_YAW] = yaw_est
         st[_PX] = px
         st[_PY] = py
-    c0 = min(max(vx, -cfg[_VBWD]), cfg[_VFWD])
-    c1 = min(max(vy, -cfg[_VLAT]), cfg[_VLAT])
-    c2 = min(max(wz, -cfg[_WMAX]), cfg[_WMAX])
+    c0 = min(max(vx, -cfg.max_backward_speed), cfg.max_forward_speed)
+    c1 = min(max(vy, -cfg.max_lateral_speed), cfg.max_lateral_speed)
+    c2 = min(max(wz, -cfg.max_yaw_rate), cfg.max_yaw_rate)
     st[_CX] = c0
     st[_CY] = c1
     st[_CW] = c2
@@ -178,12 +206,12 @@ def _update_kernel(st, cfg, vx, vy, wz, dt, yaw_est, px, py, out):
     v0wx = cy0 * v0 - sy0 * v1
     v0wy = sy0 * v0 + cy0 * v1
     w0 = st[_W]
-    nvx, nvy, nw = _filter_step(v0, v1, w0, c0, c1, c2, dt, cfg)
+    nvx, nvy, nw = _filter_step(v0, v1, w0, c0, c1, c2, dt, prm)
     yaw = yaw0 + 0.5 * dt * (w0 + nw)
     # keep ψ_d near the estimate, expressed next to it
     a = yaw - yaw_est
     err = a - 2.0 * math.pi * math.floor((a + math.pi) / (2.0 * math.pi))
-    err = min(max(err, -cfg[_YERR]), cfg[_YERR])
+    err = min(max(err, -cfg.max_yaw_error), cfg.max_yaw_error)
     yaw = yaw_est + err
     cy, sy = math.cos(yaw), math.sin(yaw)
     vwx = cy * nvx - sy * nvy
@@ -192,8 +220,8 @@ def _update_kernel(st, cfg, vx, vy, wz, dt, yaw_est, px, py, out):
     y = st[_PY] + 0.5 * dt * (v0wy + vwy)
     ex, ey = x - px, y - py
     dist = hypot2(ex, ey)  # Python's math.hypot to the bit
-    if dist > cfg[_PERR]:
-        k = cfg[_PERR] / dist
+    if dist > cfg.max_position_error:
+        k = cfg.max_position_error / dist
         x = px + ex * k
         y = py + ey * k
     st[_VX] = nvx
@@ -214,7 +242,7 @@ def _update_kernel(st, cfg, vx, vy, wz, dt, yaw_est, px, py, out):
 
 
 @njit(cache=True)
-def _trajectory_kernel(st, cfg, horizon, dt, z, roll, pitch, first_step, out):
+def _trajectory_kernel(st, prm, horizon, dt, z, roll, pitch, first_step, out):
     """:meth:`CommandFilter.trajectory` on the flat state (inputs checked)."""
     v0 = st[_VX]
     v1 = st[_VY]
@@ -244,7 +272,7 @@ def _trajectory_kernel(st, cfg, horizon, dt, z, roll, pitch, first_step, out):
             row[11] = 0.0
         if k == horizon - 1:
             break
-        nvx, nvy, nw = _filter_step(v0, v1, w, c0, c1, c2, dt, cfg)
+        nvx, nvy, nw = _filter_step(v0, v1, w, c0, c1, c2, dt, prm)
         nyaw = yaw + 0.5 * dt * (w + nw)
         cy, sy = math.cos(nyaw), math.sin(nyaw)
         nvwx = cy * nvx - sy * nvy
@@ -266,21 +294,8 @@ class CommandFilter:
         self.config = config or CommandConfig()
         if not isinstance(self.config, CommandConfig):
             raise ValueError(f"config = {config!r}: expected a CommandConfig")
-        c = self.config
-        self._cfg = np.array(
-            [
-                c.smoothing_time_constant,
-                c.max_acceleration,
-                c.max_lateral_acceleration,
-                c.max_yaw_acceleration,
-                c.max_forward_speed,
-                c.max_backward_speed,
-                c.max_lateral_speed,
-                c.max_yaw_rate,
-                c.max_position_error,
-                c.max_yaw_error,
-            ]
-        )
+        self.params = command_params(self.config)
+        """The (1,) :data:`COMMAND_PARAMS` record the compiled update reads."""
         self._s = np.zeros(10)
         self._out = np.zeros(10)
         self.reset()
@@ -344,7 +359,7 @@ class CommandFilter:
             raise ValueError(f"p_est = {p_est!r}: expected a finite (2,) or (3,) world position")
         o = self._out
         _update_kernel(
-            self._s, self._cfg, float(vx), float(vy), float(wz), float(dt), float(yaw_est), px, py, o
+            self._s, self.params, float(vx), float(vy), float(wz), float(dt), float(yaw_est), px, py, o
         )
         return Reference(
             o[0:2].copy(), o[2:5].copy(), float(o[5]), float(o[6]), o[7:9].copy(), self._s[7:10].copy()
@@ -354,7 +369,7 @@ class CommandFilter:
         """:meth:`update` for the controller's own tick, whose inputs are finite floats and
         a finite (3,) float64 position by construction: no checks."""
         o = self._out
-        _update_kernel(self._s, self._cfg, cmd_vx, cmd_vy, cmd_yaw_rate, dt, yaw_est, p_est[0], p_est[1], o)
+        _update_kernel(self._s, self.params, cmd_vx, cmd_vy, cmd_yaw_rate, dt, yaw_est, p_est[0], p_est[1], o)
         return Reference(
             o[0:2].copy(), o[2:5].copy(), float(o[5]), float(o[6]), o[7:9].copy(), self._s[7:10].copy()
         )
@@ -395,7 +410,7 @@ class CommandFilter:
             out = np.zeros((horizon, 12))
         elif out.shape != (horizon, 12) or out.dtype != np.float64 or not out.flags.c_contiguous:
             raise ValueError(f"out: shape {out.shape} dtype {out.dtype}: expected ({horizon}, 12) float64")
-        _trajectory_kernel(self._s, self._cfg, int(horizon), dt, z, roll, pitch, int(first_step), out)
+        _trajectory_kernel(self._s, self.params, int(horizon), dt, z, roll, pitch, int(first_step), out)
         return out
 
     # --- state ---------------------------------------------------------------------------
