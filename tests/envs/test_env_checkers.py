@@ -47,10 +47,12 @@ def test_rope_pull_on_stairs_passes_the_checker():
     assert _caught(_gymnasium_check, env) == []
 
 
-@pytest.mark.parametrize("env_id, residual", _CASES)
-def test_stable_baselines3_checker_passes_without_warnings(env_id, residual):
+@pytest.mark.parametrize("residual", RESIDUAL_MODES)
+def test_stable_baselines3_checker_passes_without_warnings(residual):
+    """Its checks are of the spaces and the API, which the tasks share: every residual mode
+    on one task."""
     env_checker = pytest.importorskip("stable_baselines3.common.env_checker")
-    env = gym.make(env_id, residual=residual)
+    env = gym.make("Cheetah3/Stairs-v0", residual=residual)
     assert _caught(lambda e: env_checker.check_env(e.unwrapped, warn=True), env) == []
 
 
