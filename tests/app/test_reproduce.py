@@ -86,7 +86,7 @@ def test_the_report_has_every_figure_and_table(tmp_path):
     trot = data["fig5"]["trot-mpc"]
     assert trot["falls"] == 0 and 0.2 < trot["min_cot"] < 3.0
     assert "| trot-mpc |" in md and f"{trot['min_cot'] / 0.45:.2f}" in md
-    # Perception measured per gait and on the stairs.
+    # Perception measured per gait run (every gait: the --quick test) and on the stairs.
     assert set(a["perception"]) == set(rp.SMOKE.ladders) | {"stairs"}
     for name, pc in a["perception"].items():
         assert math.isfinite(pc["velocity_rmse_mps"]) and pc["velocity_rmse_mps"] < 0.3, name
@@ -153,4 +153,8 @@ def test_the_quick_report_from_the_command_line(tmp_path):
     data = json.loads((tmp_path / "results.json").read_text())
     assert data["settings"]["name"] == "quick"
     assert data["gaits"]["gallop"]["top_command_mps"] >= 2.5
+    # Perception measured on every gait (the smoke report runs two) and on the stairs.
+    assert set(data["perception"]) == set(rp.QUICK.ladders) | {"stairs"}
+    for name, pc in data["perception"].items():
+        assert pc["velocity_rmse_mps"] is not None and pc["velocity_rmse_mps"] < 0.3, name
     assert data["stand_moves"]["legs-above"]["finished"]

@@ -144,21 +144,14 @@ QUICK = Settings(
     stance_speeds=(1.5, 2.0),
 )
 
-#: Smallest setting: every experiment and figure, seconds of simulation each (tests).
+#: Smallest setting: every experiment, figure and table, seconds of simulation each, on two
+#: gaits where the others repeat the same experiment (tests; ``QUICK`` runs every gait).
 SMOKE = Settings(
     name="smoke",
-    fig5={"trot-qp": (0.5,), "trot-mpc": (1.0,), "bound-mpc": (1.5,), "pace-mpc": (0.75,)},
+    fig5={"trot-qp": (0.5,), "trot-mpc": (1.0,)},
     fig5_points_s=1.0,
     settle_s=2.2,
-    ladders={
-        "trot": (1.0,),
-        "trot-run": (1.5,),
-        "bound": (1.5,),
-        "gallop": (2.0,),
-        "pace": (1.0,),
-        "pronk": (0.5,),
-        "walk": (0.3,),
-    },
+    ladders={"trot": (1.0,), "bound": (1.5,)},
     hold_s=1.0,
     seeds=1,
     transition_gaits=("trot", "pace"),
