@@ -61,7 +61,8 @@ def test_the_plan_covers_every_experiment():
 
 def test_the_report_has_every_figure_and_table(tmp_path):
     pytest.importorskip("matplotlib")
-    a = rp.reproduce(str(tmp_path), rp.SMOKE, workers=1, progress=False)
+    # Two workers (spawned: forks of this process, which may have rendered, can hang).
+    a = rp.reproduce(str(tmp_path), rp.SMOKE, workers=2, progress=False)
     for name in rp.FIGURES:
         path = tmp_path / "figures" / name
         assert path.stat().st_size > 2000, name

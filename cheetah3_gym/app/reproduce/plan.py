@@ -4,6 +4,7 @@ and the pool that runs it."""
 from __future__ import annotations
 
 import math
+import multiprocessing
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -235,7 +236,9 @@ def run_all(s: Settings, workers: int = 1, progress: bool = True) -> dict:
             results[key] = out
             bar.update(key)
     else:
-        with ProcessPoolExecutor(workers) as pool:
+        # Fresh worker processes (spawn), not forks: a fork of a process that has rendered
+        # (an OpenGL context) can hang in the child.
+        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
             futures = [pool.submit(run_job, job) for job in jobs]
             for fut in as_completed(futures):
                 key, out = fut.result()
