@@ -7,7 +7,7 @@
     python benchmarks/calibrate_tasks.py --task treadmill --seeds 5 --set gait=bound --json
 
 ``--set KEY=VALUE`` passes a keyword to the environment, read as ``cheetah3 run --set``
-reads it (``cheetah3_gym.app.keywords``: numbers, ``true``/``false``, ``none``, and tuples
+reads it (``cheetah3_gym.envs.keywords``: numbers, ``true``/``false``, ``none``, and tuples
 such as a (low, high) range written ``a,b`` or ``a:b``); ``--grid KEY=V1,V2,...`` repeats
 the measurement for each value (commas separate the values there, so tuples inside a grid
 are written ``a:b``). Each line reports the
@@ -25,12 +25,12 @@ import json  # noqa: E402
 import math  # noqa: E402
 import sys  # noqa: E402
 
-from cheetah3_gym.app.keywords import parse_grid, parse_setting  # noqa: E402
+from cheetah3_gym.envs.keywords import parse_grid, parse_setting  # noqa: E402
 from cheetah3_gym.envs.runner import TASKS, run_task  # noqa: E402
 
 
 def _typed(parse):
-    """An argparse type from one of ``cheetah3_gym.app.keywords``' parsers (one-line errors)."""
+    """An argparse type from one of ``cheetah3_gym.envs.keywords``' parsers (one-line errors)."""
 
     def convert(text: str):
         try:

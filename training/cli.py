@@ -82,7 +82,7 @@ def add_parser(subparsers) -> None:
     tr.add_argument("--no-progress", action="store_true", help="no progress bar")
     tr.add_argument("--verbose", action="store_true", help="print SB3's training tables")
     # Controller and task options as for ``cheetah3 run`` (default: the config's / the task's).
-    from cheetah3_gym.app.cli_run import GAIT_NAMES, add_task_options
+    from cheetah3_gym.envs.options import GAIT_NAMES, add_task_options
 
     g = tr.add_argument_group("controller and task options (as for cheetah3 run; default: the config's)")
     g.add_argument("--controller", default=None, choices=("mpc", "qp"))
@@ -109,7 +109,7 @@ def add_parser(subparsers) -> None:
 
 def _env_overrides(args) -> dict:
     """The [env] keywords given on the command line (TOML-ready: tuples as lists)."""
-    from cheetah3_gym.app.cli_run import task_keywords
+    from cheetah3_gym.envs.options import task_keywords
 
     kw: dict = {}
     for name in ("controller", "gait", "estimator", "knees", "speed", "residual"):

@@ -103,7 +103,7 @@ def __getattr__(name: str):
     """``cheetah3 run``'s task options and value readers, for other subcommands' parsers
     (``TASK_FLOATS``, ``TASK_INTS``, ``_finite_float``, ``_parse_value``);
     ``cheetah3_gym.app.cli_run.add_task_options`` / ``task_keywords`` add and read them all,
-    and ``cheetah3_gym.app.keywords`` reads KEY=VALUE text. Resolved on use: ``cli_run``
+    and ``cheetah3_gym.envs.keywords`` reads KEY=VALUE text. Resolved on use: ``cli_run``
     imports this module."""
     if name in ("TASK_FLOATS", "TASK_INTS"):
         from cheetah3_gym.app.cli_run import TASK_OPTIONS
@@ -115,7 +115,7 @@ def __getattr__(name: str):
 
         return _number
     if name == "_parse_value":
-        from cheetah3_gym.app.keywords import parse_value
+        from cheetah3_gym.envs.keywords import parse_value
 
         return parse_value
     raise AttributeError(f"module 'cheetah3_gym.app.cli' has no attribute {name!r}")

@@ -6,7 +6,7 @@ import pathlib
 
 import pytest
 
-from cheetah3_gym.app.keywords import parse_grid, parse_numbers, parse_setting, parse_value
+from cheetah3_gym.envs.keywords import parse_grid, parse_numbers, parse_setting, parse_value
 
 
 @pytest.mark.parametrize(
