@@ -1,5 +1,8 @@
 """Evaluation: identical per-episode metrics across runs, worker counts and backends;
-the score command end to end; ONNX policies that act, emit NaN, or reproduce the reference."""
+the score command end to end; ONNX policies that act, emit NaN, or reproduce the reference.
+
+The reference controller is scored on the tiny protocol once per module (``reference_run``);
+the tests compare their own evaluations with those episodes."""
 
 import json
 import math
@@ -7,12 +10,12 @@ import os
 
 import numpy as np
 import pytest
-from scores_helpers import ACT_DIM, OBS_DIM, onnx_model, run_cli, write_policy
+from scores_helpers import ACT_DIM, OBS_DIM, onnx_model, run_cli, tiny_protocol_data, write_policy
 
 from cheetah3_gym.scores.card import build_card, comparable
 from cheetah3_gym.scores.entries import load_entry
 from cheetah3_gym.scores.evaluate import evaluate
-from cheetah3_gym.scores.protocol import load_protocol
+from cheetah3_gym.scores.protocol import load_protocol, protocol_from_dict
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
@@ -21,10 +24,33 @@ def _cli(*args, timeout=600):
     return run_cli(*args, timeout=timeout)
 
 
-def test_same_cards_across_runs_and_worker_counts(tiny_protocol):
-    protocol, path = tiny_protocol
+def _main(capsys, *args) -> tuple[int, str, str]:
+    """``cheetah3 ARGS`` in this process: (exit status, stdout, stderr)."""
+    from cheetah3_gym.app.cli import main
+
+    try:
+        rc = main(list(args))
+    except SystemExit as exc:  # argparse refusals
+        rc = exc.code
+    out = capsys.readouterr()
+    return rc, out.out, out.err
+
+
+@pytest.fixture(scope="module")
+def reference_run(tmp_path_factory):
+    """(protocol, path of its JSON file, reference entry, episodes, run): the reference
+    controller scored once on the tiny protocol in this process."""
+    data = tiny_protocol_data()
+    path = tmp_path_factory.mktemp("tiny") / "tiny.json"
+    path.write_text(json.dumps(data))
+    protocol = protocol_from_dict(data)
     entry = load_entry("reference", protocol)
-    eps1, run1 = evaluate(protocol, entry, workers=1)
+    eps, run = evaluate(protocol, entry, workers=1)
+    return protocol, path, entry, eps, run
+
+
+def test_same_cards_across_runs_and_worker_counts(reference_run):
+    protocol, path, entry, eps1, run1 = reference_run
     assert run1["workers"] == 1 and len(eps1) == protocol.n_episodes
     eps1b, _ = evaluate(protocol, entry, workers=1)  # the same process, environments reused
     assert [{k: v for k, v in e.items() if k != "timing"} for e in eps1b] == [
@@ -44,9 +70,8 @@ def test_same_cards_across_runs_and_worker_counts(tiny_protocol):
     assert eps1[0]["metrics"] != eps1[1]["metrics"]
 
 
-def test_a_zero_onnx_residual_reproduces_the_reference(tmp_path, tiny_protocol):
-    protocol, _ = tiny_protocol
-    ref, _ = evaluate(protocol, load_entry("reference", protocol))
+def test_a_zero_onnx_residual_reproduces_the_reference(tmp_path, reference_run):
+    protocol, _, _, ref, _ = reference_run
     for residual in ("joint_torques",):
         path = write_policy(tmp_path, name=f"zero_{residual}", sidecar_over={"residual": residual})
         eps, _ = evaluate(protocol, load_entry(path, protocol))
@@ -70,16 +95,15 @@ def test_a_nan_policy_fails_its_episodes_and_the_evaluation_goes_on(tmp_path, ti
     assert card["overall"]["failures"] == protocol.n_episodes and card["overall"]["iqm"] == 0.0
 
 
-def test_an_acting_policy_changes_the_episodes(tmp_path, tiny_protocol):
+def test_an_acting_policy_changes_the_episodes(tmp_path, reference_run):
     """A constant residual force (+30 N forward on every stance foot) is applied: the
     rope-pull walk goes faster than the reference's."""
-    protocol, _ = tiny_protocol
+    protocol, _, _, ref, _ = reference_run
     w = np.zeros((OBS_DIM, ACT_DIM))
     bias = np.zeros(ACT_DIM)
     bias[0::3] = 1.0
     path = write_policy(tmp_path, name="push", model=onnx_model(w, bias))
     eps, _ = evaluate(protocol, load_entry(path, protocol))
-    ref, _ = evaluate(protocol, load_entry("reference", protocol))
     assert eps[0]["metrics"]["distance_m"] > ref[0]["metrics"]["distance_m"] + 0.05
 
 
@@ -125,46 +149,45 @@ def test_score_command_on_smoke_stores_and_prints_the_card(tmp_path):
         ]
 
 
-def test_probability_of_improvement_uses_the_stored_reference(tmp_path, tiny_protocol):
-    _, path = tiny_protocol
+def test_probability_of_improvement_uses_the_stored_reference(tmp_path, reference_run, capsys):
+    """``cheetah3 score`` in this process (the command line itself and ``--submit`` are
+    test_score_command_on_smoke_stores_and_prints_the_card's) on the tiny protocol's
+    treadmill episode; the stored reference card is the module's run of that episode."""
+    from cheetah3_gym.scores.store import Store
+
+    tiny, _, _, ref, run = reference_run
+    data = {**tiny.data, "tasks": [t for t in tiny.data["tasks"] if t["name"] == "treadmill"]}
+    path = tmp_path / "treadmill.json"
+    path.write_text(json.dumps(data))
+    protocol = protocol_from_dict(data)
+    entry = load_entry("reference", protocol)
+    ref = [e for e in ref if e["task"] == "treadmill"]
     db = tmp_path / "scores.sqlite"
-    out = _cli("score", "null", "--protocol", str(path), "--workers", "1", "--db", str(db))
-    assert out.returncode == 0, out.stderr
-    assert "probability of improvement over the reference: — (no reference result" in out.stdout
-    out = _cli(
-        "score",
-        "reference",
-        "--protocol",
-        str(path),
-        "--workers",
-        "1",
-        "--db",
-        str(db),
-        "--submit",
-        "reference",
-    )
-    assert out.returncode == 0, out.stderr
-    out = _cli("score", "null", "--protocol", str(path), "--workers", "1", "--db", str(db), "--json")
-    assert out.returncode == 0, out.stderr
-    poi = json.loads(out.stdout)["overall"]["probability_of_improvement"]
+    rc, out, err = _main(capsys, "score", "null", "--protocol", str(path), "--workers", "1", "--db", str(db))
+    assert rc == 0, err
+    assert "probability of improvement over the reference: — (no reference result" in out
+    with Store(db) as store:
+        assert store.add("reference", build_card(protocol, entry, ref, run, ref, {"source": "this run"})) == 1
+    args = ("score", "null", "--protocol", str(path), "--workers", "1", "--db", str(db), "--json")
+    rc, out, err = _main(capsys, *args)
+    assert rc == 0, err
+    poi = json.loads(out)["overall"]["probability_of_improvement"]
     assert poi["reference"]["source"].startswith("store") and poi["reference"]["id"] == 1
     assert poi["ci_low"] <= poi["value"] <= poi["ci_high"] and poi["value"] < 0.3
 
 
-def test_score_command_errors():
-    out = _cli("score", "model.zip", "--protocol", "smoke")
-    assert out.returncode == 2 and "refused" in out.stderr and "cheetah3 export RUN_DIR" in out.stderr
-    out = _cli("score", "reference", "--protocol", "v7")
-    assert out.returncode == 2 and "no such protocol" in out.stderr
-    out = _cli("score", "reference", "--protocol", "smoke", "--address", "ray://x:1")
-    assert out.returncode == 2 and "only --backend ray joins a cluster" in out.stderr
+def test_score_command_errors(capsys):
+    rc, _, err = _main(capsys, "score", "model.zip", "--protocol", "smoke")
+    assert rc == 2 and "refused" in err and "cheetah3 export RUN_DIR" in err
+    rc, _, err = _main(capsys, "score", "reference", "--protocol", "v7")
+    assert rc == 2 and "no such protocol" in err
+    rc, _, err = _main(capsys, "score", "reference", "--protocol", "smoke", "--address", "ray://x:1")
+    assert rc == 2 and "only --backend ray joins a cluster" in err
 
 
-def test_ray_backend_gives_the_same_episodes(tiny_protocol):
+def test_ray_backend_gives_the_same_episodes(reference_run):
     ray = pytest.importorskip("ray")
-    protocol, _ = tiny_protocol
-    entry = load_entry("reference", protocol)
-    ref, _ = evaluate(protocol, entry, workers=1)
+    protocol, _, entry, ref, _ = reference_run
     ray.init(
         num_cpus=2,
         include_dashboard=False,

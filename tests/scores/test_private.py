@@ -50,12 +50,18 @@ def test_the_secret_file_is_checked(tmp_path):
 
 def test_a_private_card_holds_the_commitment_not_the_seeds(tmp_path, tiny_protocol):
     """Scored twice with the same secret the card is the same; no seed and no secret is in
-    it; the published secret re-derives the seeds and must match the commitment."""
+    it; the published secret re-derives the seeds and must match the commitment. On the
+    tiny protocol's treadmill episode (every task's seeds are
+    test_seeds_are_deterministic_distinct_and_apart_from_every_public_seed's)."""
     from cheetah3_gym.scores.card import build_card, comparable
     from cheetah3_gym.scores.entries import load_entry
     from cheetah3_gym.scores.evaluate import evaluate
+    from cheetah3_gym.scores.protocol import protocol_from_dict
 
-    protocol, _ = tiny_protocol
+    tiny, _ = tiny_protocol
+    protocol = protocol_from_dict(
+        {**tiny.data, "tasks": [t for t in tiny.data["tasks"] if t["name"] == "treadmill"]}
+    )
     split = PrivateSplit(SECRET)
     seeds = split.seeds(protocol)
     entry = load_entry("null", protocol)

@@ -24,8 +24,9 @@ from cheetah3_gym.app.cli import main  # noqa: E402
 from cheetah3_gym.training.config import ConfigError, dump_toml, load_config, parse_override, read_toml  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
-#: A tiny run: 2 workers, 128-step rollouts, 100-step training episodes on a one-step
-#: staircase, checkpoints and (shortened) evaluations on the smoke protocol every 256 steps.
+#: A tiny run: one environment in the training process (no worker processes to start),
+#: 128-step rollouts, 100-step training episodes on a one-step staircase, checkpoints and
+#: (shortened) evaluations on the smoke protocol every 256 steps.
 TINY = [
     "--task",
     "stairs",
@@ -36,7 +37,7 @@ TINY = [
     "--algo",
     "ppo",
     "--n-envs",
-    "2",
+    "1",
     "--no-progress",
     "--override",
     "algo.n_steps=128",
@@ -109,17 +110,38 @@ def _rows(path: Path, drop=("wall_s",)) -> list[dict]:
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
-    """Run A: 512 steps at once. Run B: 256 steps, then ``--resume`` to 512."""
+    """Run A: 512 steps at once. Run B: 256 steps, then ``--resume`` to 512. A trains in
+    its own process beside B's two (one torch thread each: the runs are independent)."""
     pytest.importorskip("cheetah3_gym.scores.protocol")  # evaluation uses the protocol's envs and scores
     base = tmp_path_factory.mktemp("train")
     a, b = base / "A", base / "B"
-    for args in (
-        ["train", *TINY, "--timesteps", "512", "--out", str(a)],
-        ["train", *TINY, "--timesteps", "256", "--out", str(b)],
-        ["train", "--resume", str(b), "--timesteps", "512", "--no-progress"],
-    ):
-        r = _cli(*args)
-        assert r.returncode == 0, r.stderr[-3000:]
+    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    env["OPENBLAS_NUM_THREADS"] = "1"
+    cmd = [
+        sys.executable,
+        "-m",
+        "cheetah3_gym.app.cli",
+        "train",
+        *TINY,
+        "--timesteps",
+        "512",
+        "--out",
+        str(a),
+    ]
+    run_a = subprocess.Popen(
+        cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, env=env, cwd=REPO
+    )
+    try:
+        for args in (
+            ["train", *TINY, "--timesteps", "256", "--out", str(b)],
+            ["train", "--resume", str(b), "--timesteps", "512", "--no-progress"],
+        ):
+            r = _cli(*args)
+            assert r.returncode == 0, r.stderr[-3000:]
+        _, err = run_a.communicate(timeout=600)
+    finally:
+        run_a.kill()
+    assert run_a.returncode == 0, err[-3000:]
     return a, b
 
 
@@ -161,7 +183,7 @@ def test_tiny_run_writes_its_run_directory(runs):
         ("policy", "512"),
     ]
     assert ev[0]["score_mean"] == ev[1]["score_mean"]  # zero-initialised: the policy starts as the reference
-    # 100-step episodes on 2 envs: episodes finished and were scored.
+    # 100-step episodes: episodes finished and were scored.
     eps = _rows(a / "episodes.csv")
     assert len(eps) >= 4 and all(0.0 <= float(r["score"]) <= 100.0 for r in eps)
 
@@ -218,8 +240,8 @@ def test_weights_differ_from_the_start(runs):
 def exported(runs, tmp_path_factory):
     a, _ = runs
     out = tmp_path_factory.mktemp("export") / "p.onnx"
-    r = _cli("export", str(a), "--out", str(out), "--which", "latest", "--author", "tests")
-    assert r.returncode == 0, r.stderr[-3000:]
+    # In this process (torch is imported already); ``python -m ... train`` is the runs' above.
+    assert main(["export", str(a), "--out", str(out), "--which", "latest", "--author", "tests"]) == 0
     return a, out
 
 
@@ -268,12 +290,29 @@ def test_onnx_equals_torch_deterministic_actions(exported):
     np.testing.assert_allclose(np.clip(got, -1, 1), pred, atol=1e-5, rtol=0)
 
 
-def test_score_accepts_the_export(exported):
+def test_score_accepts_the_export(exported, tmp_path, capsys):
+    """The export scores on one short rope-pull episode of the smoke protocol (the whole
+    smoke protocol through ``cheetah3 score`` is tests/scores/test_evaluate.py's
+    test_score_command_on_smoke_stores_and_prints_the_card)."""
     pytest.importorskip("cheetah3_gym.scores.cli")
+    import copy
+
+    from cheetah3_gym.scores.protocol import load_protocol
+
+    data = copy.deepcopy(load_protocol("smoke").data)
+    rope = next(t for t in data["tasks"] if t["name"] == "rope_pull")
+    rope["kwargs"].update(episode_s=2.5, first_pull_s=1.0)
+    rope["episodes"], rope["seeds"] = 1, [0]
+    data.update(name="tiny", tasks=[rope])
+    data["bootstrap"]["reps"] = 500
+    protocol = tmp_path / "tiny.json"
+    protocol.write_text(json.dumps(data))
     _, out = exported
-    r = _cli("score", str(out), "--protocol", "smoke", "--workers", "2", "--json")
-    assert r.returncode == 0, r.stderr[-3000:]
-    card = json.loads(r.stdout)
+    capsys.readouterr()
+    rc = main(["score", str(out), "--protocol", str(protocol), "--workers", "1", "--json"])
+    captured = capsys.readouterr()
+    assert rc == 0, captured.err[-3000:]
+    card = json.loads(captured.out)
     assert card  # the card parsed; its fields are the scorer's
 
 
