@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from scores_helpers import ACT_DIM, OBS_DIM, onnx_model, run_cli, sidecar, tiny_protocol_data, write_policy
+from scores_helpers import ACT_DIM, OBS_DIM, onnx_model, sidecar, tiny_protocol_data, write_policy
 
 from cheetah3_gym.scores.entries import load_entry
 from cheetah3_gym.scores.evaluate import evaluate, make_jobs
@@ -28,8 +28,18 @@ pytest.importorskip("onnxruntime")
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
-def _cli(*args, timeout=300):
-    return run_cli(*args, timeout=timeout)
+def _in_process(capsys, *args) -> subprocess.CompletedProcess:
+    """``cheetah3 ARGS`` run by ``main`` in this process, as a CompletedProcess (a traceback
+    would raise here; the real process's exit and one line are the Ctrl-C test's)."""
+    from cheetah3_gym.app.cli import main
+
+    capsys.readouterr()
+    try:
+        rc = main(list(args))
+    except SystemExit as exc:  # argparse refusals
+        rc = exc.code
+    out = capsys.readouterr()
+    return subprocess.CompletedProcess(args, rc, out.out, out.err)
 
 
 def _one_line_error(out, *needles):
@@ -180,37 +190,47 @@ def test_a_slow_graph_fails_its_episode_on_the_wall_budget(tmp_path):
 def test_ctrl_c_stops_a_hung_run_and_keeps_the_finished_episodes(tmp_path):
     """SIGINT while the graph hangs (call budget 60 s) ends the run at once, exit 130, with
     one line naming the journal; a run of the reference interrupted after its first
-    episode keeps that episode in the journal beside --out."""
+    episode keeps that episode in the journal beside --out. The two runs start together
+    (the hanging one cannot end before its 60 s budget); the reference's is stopped first."""
     _, proto = _protocol(tmp_path, policy_call_s=60.0)
     hang = write_policy(tmp_path, name="hang", model=loop_model(10**15))
     env = dict(os.environ, PYTHONPATH=ROOT, OPENBLAS_NUM_THREADS="1")
-    for entry, wait_lines in ((str(hang), 1), ("reference", 2)):
-        out = tmp_path / f"card-{Path(entry).stem}.json"
-        journal = tmp_path / f"card-{Path(entry).stem}.partial.jsonl"
-        cmd = ["-m", "cheetah3_gym.app.cli", "score", entry, "--protocol", str(proto), "--workers", "1"]
-        p = subprocess.Popen(
-            [sys.executable, *cmd, "--out", str(out)], stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT
-        )
-        try:
+    runs = []
+    try:
+        for entry, wait_lines in (("reference", 2), (str(hang), 1)):
+            out = tmp_path / f"card-{Path(entry).stem}.json"
+            cmd = ["-m", "cheetah3_gym.app.cli", "score", entry, "--protocol", str(proto), "--workers", "1"]
+            p = subprocess.Popen(
+                [sys.executable, *cmd, "--out", str(out)],
+                stderr=subprocess.PIPE,
+                text=True,
+                env=env,
+                cwd=ROOT,
+            )
+            runs.append((entry, wait_lines, out, p))
+        for entry, wait_lines, out, p in runs:
+            journal = tmp_path / f"card-{Path(entry).stem}.partial.jsonl"
             deadline = time.monotonic() + 240
             while not (journal.exists() and len(journal.read_text().splitlines()) >= wait_lines):
                 assert p.poll() is None and time.monotonic() < deadline, "the run ended early"
                 time.sleep(0.2)
             if wait_lines == 1:
                 time.sleep(3.0)  # into the first episode's first (hanging) call
+            assert p.poll() is None, "the run ended early"
             p.send_signal(signal.SIGINT)
             t0 = time.monotonic()
             _, err = p.communicate(timeout=30)
-        finally:
+            assert time.monotonic() - t0 < 30 and p.returncode == 130, err
+            (line,) = err.strip().splitlines()
+            assert line.startswith("cheetah3 score: interrupted: ") and line.endswith(f"kept in {journal}")
+            lines = [json.loads(s) for s in journal.read_text().splitlines()]
+            assert lines[0]["format"] == "cheetah3-journal/1" and lines[0]["entry"] == Path(entry).stem
+            assert len(lines) - 1 == wait_lines - 1 == int(line.split(": ")[2].split()[0])
+            assert all("metrics" in e and e["failure"] is None for e in lines[1:])
+            assert not out.exists()
+    finally:
+        for *_, p in runs:
             p.kill()
-        assert time.monotonic() - t0 < 30 and p.returncode == 130, err
-        (line,) = err.strip().splitlines()
-        assert line.startswith("cheetah3 score: interrupted: ") and line.endswith(f"kept in {journal}")
-        lines = [json.loads(s) for s in journal.read_text().splitlines()]
-        assert lines[0]["format"] == "cheetah3-journal/1" and lines[0]["entry"] == Path(entry).stem
-        assert len(lines) - 1 == wait_lines - 1 == int(line.split(": ")[2].split()[0])
-        assert all("metrics" in e and e["failure"] is None for e in lines[1:])
-        assert not out.exists()
 
 
 # --- memory -------------------------------------------------------------------------------
@@ -339,13 +359,13 @@ def test_limits_are_left_out_of_the_hash():
     assert protocol_from_dict(d).limits == type(v1.limits)()
 
 
-def test_protocol_keywords_and_paths_are_refused_before_any_episode(tmp_path):
+def test_protocol_keywords_and_paths_are_refused_before_any_episode(tmp_path, capsys):
     data = tiny_protocol_data()
     data["tasks"][0]["kwargs"]["colour"] = "red"
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps(data))
     t0 = time.monotonic()
-    out = _cli("score", "reference", "--protocol", str(bad), "--workers", "1")
+    out = _in_process(capsys, "score", "reference", "--protocol", str(bad), "--workers", "1")
     _one_line_error(out, "task 'rope_pull': Cheetah3/RopePull-v0 takes no keyword 'colour'")
     data["tasks"][0]["kwargs"].pop("colour")
     data["tasks"][1]["kwargs"]["speeds"] = "fast"  # a keyword it takes, a value it refuses
@@ -357,14 +377,16 @@ def test_protocol_keywords_and_paths_are_refused_before_any_episode(tmp_path):
     for p in (tmp_path, tmp_path / "dir.json"):
         with pytest.raises(ProtocolError, match="a folder"):
             load_protocol(str(p))
-    _one_line_error(_cli("score", "reference", "--protocol", str(tmp_path)), "a folder")
-    _one_line_error(_cli("score", "reference", "--workers", "99999999999999999999"), "expected at most")
+    _one_line_error(_in_process(capsys, "score", "reference", "--protocol", str(tmp_path)), "a folder")
+    _one_line_error(
+        _in_process(capsys, "score", "reference", "--workers", "99999999999999999999"), "expected at most"
+    )
 
 
 # --- output paths and the store -------------------------------------------------------------
 
 
-def test_output_paths_are_checked_before_the_first_episode(tmp_path):
+def test_output_paths_are_checked_before_the_first_episode(tmp_path, capsys):
     from argparse import Namespace
 
     from cheetah3_gym.scores.cli import _check_score_outputs
@@ -381,16 +403,20 @@ def test_output_paths_are_checked_before_the_first_episode(tmp_path):
         with pytest.raises(ValueError, match=needle):
             _check_score_outputs(Namespace(db=db and str(db), submit=submit, out=out and str(out)))
     t0 = time.monotonic()
-    out = _cli("score", "reference", "--protocol", "smoke", "--submit", "x", "--db", str(tmp_path))
+    out = _in_process(
+        capsys, "score", "reference", "--protocol", "smoke", "--submit", "x", "--db", str(tmp_path)
+    )
     _one_line_error(out, f"--db {tmp_path}: a folder")
     assert time.monotonic() - t0 < 60  # (before the first episode: smoke takes minutes)
     _one_line_error(
-        _cli("leaderboard", "--protocol", "smoke", "--cards", str(tmp_path), "--html", str(text)),
+        _in_process(
+            capsys, "leaderboard", "--protocol", "smoke", "--cards", str(tmp_path), "--html", str(text)
+        ),
         "a file, not a folder",
     )
 
 
-def test_the_leaderboard_reads_a_store_read_only_and_says_what_it_holds(tmp_path):
+def test_the_leaderboard_reads_a_store_read_only_and_says_what_it_holds(tmp_path, capsys):
     from test_store import _card
 
     from cheetah3_gym.scores.store import Store
@@ -399,7 +425,9 @@ def test_the_leaderboard_reads_a_store_read_only_and_says_what_it_holds(tmp_path
     with sqlite3.connect(foreign) as c:
         c.execute("CREATE TABLE users (name TEXT)")
     before = foreign.read_bytes()
-    _one_line_error(_cli("leaderboard", "--db", str(foreign)), "not a results store (its tables: users)")
+    _one_line_error(
+        _in_process(capsys, "leaderboard", "--db", str(foreign)), "not a results store (its tables: users)"
+    )
     assert foreign.read_bytes() == before
     with pytest.raises(ValueError, match="not a results store"):
         Store(foreign)  # nor does a write open take it over
@@ -409,7 +437,7 @@ def test_the_leaderboard_reads_a_store_read_only_and_says_what_it_holds(tmp_path
     card["protocol"] = {"name": "smoke", "version": smoke.version, "hash": smoke.hash}
     with Store(db) as s:
         s.add("reference", card)
-    out = _cli("leaderboard", "--protocol", "v1", "--db", str(db))
+    out = _in_process(capsys, "leaderboard", "--protocol", "v1", "--db", str(db))
     assert out.returncode == 0, out.stderr
     assert f"no entries under protocol v1 (hash {load_protocol('v1').hash[:12]})" in out.stderr
     assert f"it holds smoke v0 (hash {smoke.hash[:12]}, 1 entries)" in out.stderr
