@@ -49,7 +49,7 @@ def reference_run(tmp_path_factory):
     return protocol, path, entry, eps, run
 
 
-def test_same_cards_across_runs_and_worker_counts(reference_run):
+def test_same_cards_across_runs_and_worker_counts(reference_run, capsys):
     protocol, path, entry, eps1, run1 = reference_run
     assert run1["workers"] == 1 and len(eps1) == protocol.n_episodes
     eps1b, _ = evaluate(protocol, entry, workers=1)  # the same process, environments reused
@@ -57,10 +57,11 @@ def test_same_cards_across_runs_and_worker_counts(reference_run):
         {k: v for k, v in e.items() if k != "timing"} for e in eps1
     ]
     card1 = build_card(protocol, entry, eps1, run1, eps1, {"source": "this run", "name": "reference"})
-    # Two worker processes, through the command line.
-    out = _cli("score", "reference", "--protocol", str(path), "--workers", "2", "--json")
-    assert out.returncode == 0, out.stderr
-    card2 = json.loads(out.stdout)
+    # Two worker processes, through the score command (run in this process: ``python -m``
+    # is test_score_command_on_smoke_stores_and_prints_the_card's).
+    rc, out, err = _main(capsys, "score", "reference", "--protocol", str(path), "--workers", "2", "--json")
+    assert rc == 0, err
+    card2 = json.loads(out)
     assert card2["run"]["workers"] == 2
     assert json.dumps(comparable(card2), sort_keys=True) == json.dumps(comparable(card1), sort_keys=True)
     assert [e["metrics"] for e in card2["episodes"]] == [e["metrics"] for e in eps1]
