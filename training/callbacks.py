@@ -12,7 +12,7 @@ from cheetah3_gym.envs.base import REWARD_TERMS
 from cheetah3_gym.training.environment import episode_score
 
 #: The columns of ``episodes.csv`` (one row per finished training episode).
-EPISODE_FIELDS = ("env_steps", "wall_s", "env", "length", "return", "score", "success", "termination")
+EPISODE_FIELDS = ("env_steps", "wall_s", "env", "task", "length", "return", "score", "success", "termination")
 _TERM_KEYS = tuple(f"reward_{k}" for k in REWARD_TERMS)
 
 
@@ -68,7 +68,9 @@ class TrainingCallback(BaseCallback):
                 fv = float(v)
                 if math.isfinite(fv):
                     log.record_mean(f"episode/{k}", fv)
-        score = episode_score(self.task_name, metrics) if metrics else math.nan
+        # A multi-task run's episodes carry their own task (``info["task"]``).
+        task_name = info.get("task", self.task_name)
+        score = episode_score(task_name, metrics) if metrics else math.nan
         log.record_mean("episode/score", score)
         t = self.trainer
         t._append(
@@ -78,6 +80,7 @@ class TrainingCallback(BaseCallback):
                 "env_steps": int(self.num_timesteps),
                 "wall_s": round(t.wall_s(), 3),
                 "env": i,
+                "task": task_name,
                 "length": int(self._lengths[i]),
                 "return": float(self._sums[i].sum()),
                 "score": score,

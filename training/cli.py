@@ -18,7 +18,7 @@ import argparse
 import sys
 import time
 
-TRAIN_TASKS = ("treadmill", "stairs", "rope-pull")
+TRAIN_TASKS = ("treadmill", "stairs", "rope-pull", "multi")
 RESIDUALS = ("forces", "footholds", "joint_torques")
 ALGOS = ("ppo", "sac")
 

@@ -6,7 +6,8 @@ naming the valid ones):
 =============  =========================================================================
 section        keys
 =============  =========================================================================
-(top level)    ``task`` (``treadmill``, ``stairs``, ``rope-pull``), ``algorithm``
+(top level)    ``task`` (``treadmill``, ``stairs``, ``rope-pull``, ``multi``: episodes drawn
+               across a protocol's tasks, ``training.multitask``), ``algorithm``
                (``ppo``, ``sac``)
 ``[run]``      ``timesteps``, ``n_envs``, ``seed``, ``checkpoint_every``, ``keep_checkpoints``,
                ``eval_every`` (0: no periodic evaluation), ``eval_episodes``,
@@ -42,7 +43,7 @@ from pathlib import Path
 from typing import Any
 
 CONFIG_DIR = Path(__file__).parent / "configs"
-TASKS = ("treadmill", "stairs", "rope-pull")
+TASKS = ("treadmill", "stairs", "rope-pull", "multi")
 ALGORITHMS = ("ppo", "sac")
 RESIDUALS = ("forces", "footholds", "joint_torques")
 ACTIVATIONS = ("tanh", "relu", "elu")
@@ -217,15 +218,25 @@ def validate(cfg: dict) -> dict:
         if not isinstance(env["reward_weights"], dict):
             raise ConfigError(f"[env.reward_weights] must be a table, got {env['reward_weights']!r}")
         _check_keys("env.reward_weights", env["reward_weights"], [f.name for f in fields(RewardWeights)])
-    import gymnasium as gym
-    from gymnasium.envs.registration import load_env_creator
+    if cfg["task"] == "multi":
+        from cheetah3_gym.training.multitask import SHARED_KEYWORDS
 
-    import cheetah3_gym.registration  # noqa: F401
-    from cheetah3_gym.envs.runner import TASKS as ENV_TASKS
+        _check_keys("env", env, (*SHARED_KEYWORDS, "protocol", "tasks", "task_weights"))
+        if env.get("protocol", run["eval_protocol"]) != run["eval_protocol"]:
+            raise ConfigError(
+                f"[env] protocol = {env['protocol']!r}: a multi-task run trains on the tasks of the "
+                f"protocol it is evaluated on ([run] eval_protocol = {run['eval_protocol']!r})"
+            )
+    else:
+        import gymnasium as gym
+        from gymnasium.envs.registration import load_env_creator
 
-    cls = load_env_creator(gym.spec(ENV_TASKS[cfg["task"]]).entry_point)
-    valid = cls.valid_keywords() - {"render_mode", "width", "height", "params", "randomization"}
-    _check_keys("env", env, valid)
+        import cheetah3_gym.registration  # noqa: F401
+        from cheetah3_gym.envs.runner import TASKS as ENV_TASKS
+
+        cls = load_env_creator(gym.spec(ENV_TASKS[cfg["task"]]).entry_point)
+        valid = cls.valid_keywords() - {"render_mode", "width", "height", "params", "randomization"}
+        _check_keys("env", env, valid)
     _check_typed("normalize", cfg.setdefault("normalize", {}), NORMALIZE_KEYS)
     pol = cfg.setdefault("policy", {})
     _check_typed("policy", pol, POLICY_KEYS)

@@ -23,12 +23,15 @@ from cheetah3_gym.files import jsonable
 
 #: Controller keywords of the base env that a submission's ``env_kwargs`` may carry.
 CONTROLLER_KEYWORDS = ("controller", "gait", "estimator", "contact_detection", "knees")
-#: Training task (command-line name) → Gymnasium id.
+#: Training task (command-line name) → Gymnasium id (``multi``: ``training.multitask``).
 ENV_IDS = {
     "treadmill": "Cheetah3/Treadmill-v0",
     "stairs": "Cheetah3/Stairs-v0",
     "rope-pull": "Cheetah3/RopePull-v0",
+    "multi": "cheetah3_gym.training.multitask:MultiTaskEnv",
 }
+#: The training task whose episodes are drawn across every task of a protocol.
+MULTI = "multi"
 
 
 def _tuples(kwargs: dict) -> dict:
@@ -49,9 +52,14 @@ class EnvFactory:
     monitor: bool = True
 
     def __call__(self):
-        from cheetah3_gym.envs.runner import make_task_env
+        if self.task == MULTI:
+            from cheetah3_gym.training.multitask import MultiTaskEnv
 
-        env, _ = make_task_env(self.task, max_episode_steps=self.max_episode_steps, **_tuples(self.kwargs))
+            env = MultiTaskEnv(max_episode_steps=self.max_episode_steps, **_tuples(self.kwargs))
+        else:
+            from cheetah3_gym.envs.runner import make_task_env
+
+            env, _ = make_task_env(self.task, max_episode_steps=self.max_episode_steps, **_tuples(self.kwargs))
         if self.monitor:
             from stable_baselines3.common.monitor import Monitor
 
@@ -60,7 +68,10 @@ class EnvFactory:
 
 
 def protocol_task_name(task: str, env_kwargs: dict) -> str:
-    """The score protocol's name of a training task."""
+    """The score protocol's name of a training task (``multi``: its episodes' own, in
+    ``info["task"]``)."""
+    if task == MULTI:
+        return MULTI
     if task == "rope-pull":
         return "rope_pull_stairs" if env_kwargs.get("terrain", "flat") == "stairs" else "rope_pull"
     if task not in ("treadmill", "stairs"):
@@ -113,6 +124,25 @@ def evaluation_env_kwargs(task: str, env_kwargs: dict, protocol: str) -> tuple[s
     return name, kw
 
 
+def evaluation_tasks(task: str, env_kwargs: dict, protocol: str) -> tuple[list[str], dict]:
+    """(protocol task names, keywords of the evaluation env) for a training task: one task
+    and the protocol's own env for it (``evaluation_env_kwargs``); for ``multi`` the tasks the
+    run draws from and a ``MultiTaskEnv`` of the protocol (which builds each task's env with
+    the protocol's keywords)."""
+    if task != MULTI:
+        name, kw = evaluation_env_kwargs(task, env_kwargs, protocol)
+        return [name], kw
+    from cheetah3_gym.scores.protocol import load_protocol
+
+    names = list(env_kwargs.get("tasks") or [t.name for t in load_protocol(protocol).tasks])
+    kw = submission_env_kwargs(env_kwargs)
+    kw["residual"] = env_kwargs["residual"]
+    kw["residual_scale"] = float(env_kwargs.get("residual_scale", 1.0))
+    kw["protocol"] = protocol
+    kw["tasks"] = names
+    return names, kw
+
+
 def episode_score(task_name: str, metrics: dict) -> float:
     """The protocol's per-episode score."""
     from cheetah3_gym.scores.scoring import episode_score as score
@@ -124,25 +154,35 @@ class Evaluator:
     """Deterministic evaluation episodes on fixed seeds, in ``n_workers`` processes (one:
     in this process).
 
-    ``act(obs_batch) -> actions`` maps raw observations to actions (the trainer passes
-    the policy behind the run's current observation normalisation; ``None`` runs the
-    reference controller: zero residual)."""
+    ``task_names``: the protocol tasks to evaluate; with more than one, ``task`` is
+    ``multi`` and every seed is run on every task (``MultiTaskEnv``'s ``options={"task":
+    ...}``), so ``len(seeds) × len(task_names)`` episodes in all. ``act(obs_batch) ->
+    actions`` maps raw observations to actions (the trainer passes the policy behind the
+    run's current observation normalisation; ``None`` runs the reference controller: zero
+    residual). ``run(act, label=...)`` shows a progress bar of finished episodes on stderr
+    unless ``progress=False``."""
 
     def __init__(
         self,
         task: str,
-        task_name: str,
+        task_names: str | list[str],
         kwargs: dict,
         seeds: list[int],
         n_workers: int,
         max_episode_steps: int | None = None,
+        *,
+        progress: bool = False,
     ):
         from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-        self.task_name = task_name
+        self.task_names = [task_names] if isinstance(task_names, str) else list(task_names)
+        self.task_name = self.task_names[0]
+        self.multi = task == MULTI
         self.seeds = [int(s) for s in seeds]
+        self.jobs = [(name, s) for name in self.task_names for s in self.seeds]
         self.kwargs = kwargs
-        n = max(1, min(n_workers, len(self.seeds)))
+        self.progress = progress
+        n = max(1, min(n_workers, len(self.jobs)))
         factory = EnvFactory(task, kwargs, max_episode_steps, monitor=False)
         if n > 1:
             from cheetah3_gym.processes import worker_environment
@@ -153,43 +193,58 @@ class Evaluator:
             self.venv = DummyVecEnv([factory])
         self.action_dim = int(np.prod(self.venv.action_space.shape))
 
-    def run(self, act: Callable[[np.ndarray], np.ndarray] | None) -> list[dict]:
+    def _reset(self, i: int, job: tuple[str, int]):
+        name, seed = job
+        kw = {"options": {"task": name}} if self.multi else {}
+        return self.venv.env_method("reset", seed=seed, indices=[i], **kw)[0][0]
+
+    def run(self, act: Callable[[np.ndarray], np.ndarray] | None, label: str = "evaluation") -> list[dict]:
         venv = self.venv
         n = venv.num_envs
-        queue = list(self.seeds)
-        current: list[int | None] = [None] * n
+        queue = list(self.jobs)
+        current: list[tuple[str, int] | None] = [None] * n
         obs = np.zeros((n,) + venv.observation_space.shape)
         for i in range(n):
             if queue:
-                s = queue.pop(0)
-                current[i] = s
-                obs[i] = venv.env_method("reset", seed=s, indices=[i])[0][0]
+                current[i] = queue.pop(0)
+                obs[i] = self._reset(i, current[i])
+        bar = None
+        if self.progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=len(self.jobs), desc=label, unit="episode", leave=True, dynamic_ncols=True)
         records = []
-        while any(c is not None for c in current):
-            actions = (
-                np.zeros((n, self.action_dim), dtype=np.float32)
-                if act is None
-                else np.asarray(act(obs), dtype=np.float32)
-            )
-            # Idle workers (no seed left) step too but their results are ignored.
-            new_obs, _, dones, infos = venv.step(actions)
-            for i in range(n):
-                if current[i] is None:
-                    continue
-                if dones[i]:
+        try:
+            while any(c is not None for c in current):
+                actions = (
+                    np.zeros((n, self.action_dim), dtype=np.float32)
+                    if act is None
+                    else np.asarray(act(obs), dtype=np.float32)
+                )
+                # Idle workers (no episode left) step too but their results are ignored.
+                new_obs, _, dones, infos = venv.step(actions)
+                for i in range(n):
+                    if current[i] is None or not dones[i]:
+                        continue
+                    name, seed = current[i]
                     metrics = infos[i].get("metrics") or {}
-                    rec = {"seed": current[i]}
+                    rec = {"task": name, "seed": seed}
                     rec.update({k: jsonable(v) for k, v in metrics.items()})
-                    rec["score"] = episode_score(self.task_name, metrics)
+                    rec["score"] = episode_score(name, metrics)
                     records.append(rec)
+                    if bar is not None:
+                        bar.update(1)
                     if queue:
-                        s = queue.pop(0)
-                        current[i] = s
-                        new_obs[i] = venv.env_method("reset", seed=s, indices=[i])[0][0]
+                        current[i] = queue.pop(0)
+                        new_obs[i] = self._reset(i, current[i])
                     else:
                         current[i] = None
-            obs = new_obs
-        records.sort(key=lambda r: r["seed"])
+                obs = new_obs
+        finally:
+            if bar is not None:
+                bar.close()
+        order = {name: k for k, name in enumerate(self.task_names)}
+        records.sort(key=lambda r: (order[r["task"]], r["seed"]))
         return records
 
     def close(self) -> None:

@@ -62,8 +62,9 @@ from cheetah3_gym.training.config import ConfigError, algorithm_class, dump_toml
 from cheetah3_gym.training.environment import (
     ENV_IDS,
     EnvFactory,
+    MULTI,
     Evaluator,
-    evaluation_env_kwargs,
+    evaluation_tasks,
     protocol_seeds,
     protocol_task_name,
 )
@@ -72,6 +73,7 @@ EVAL_FIELDS = (
     "env_steps",
     "wall_s",
     "kind",
+    "task",
     "n",
     "score_mean",
     "score_ci_low",
@@ -302,9 +304,8 @@ class Trainer:
     # -- evaluation ------------------------------------------------------------------------
     def setup_evaluation(self) -> None:
         run = self.cfg["run"]
-        self.eval_task, self.eval_kwargs = evaluation_env_kwargs(
-            self.task, self.env_kwargs, run["eval_protocol"]
-        )
+        self.eval_tasks, self.eval_kwargs = evaluation_tasks(self.task, self.env_kwargs, run["eval_protocol"])
+        self.eval_task = MULTI if self.task == MULTI else self.eval_tasks[0]
         self.eval_seeds = list(range(run["eval_seed"], run["eval_seed"] + run["eval_episodes"]))
         clash = sorted(set(self.eval_seeds) & protocol_seeds())
         if clash:
@@ -318,43 +319,82 @@ class Trainer:
             steps = self.cfg["run"]["eval_max_steps"] or None
             workers = self.cfg["run"]["eval_workers"] or self.n_envs
             self.evaluator = Evaluator(
-                self.task, self.eval_task, self.eval_kwargs, self.eval_seeds, workers, steps
+                self.task,
+                self.eval_tasks,
+                self.eval_kwargs,
+                self.eval_seeds,
+                workers,
+                steps,
+                progress=self.progress,
             )
         return self.evaluator
 
     def evaluate(self, kind: str) -> dict:
+        """Run the held-apart evaluation episodes; append one ``evaluations.csv`` row per
+        task and, for several tasks, an ``all`` row (the mean of the task means, the
+        protocol's equal weighting of tasks, with its 95 % interval from the per-task
+        standard errors); return the overall row with the episodes."""
         model = self.model
         venv = model.get_env()
+        step = int(model.num_timesteps)
+        label = f"evaluation ({'reference' if kind == 'reference' else 'policy'}, step {step:,})"
         if kind == "reference":
-            records = self.evaluator_().run(None)
+            records = self.evaluator_().run(None, label=label)
         else:
 
             def act(obs):
                 return model.predict(venv.normalize_obs(obs), deterministic=True)[0]
 
-            records = self.evaluator_().run(act)
-        m, lo, hi = mean_ci([r["score"] for r in records])
-        out = {
-            "env_steps": int(model.num_timesteps),
-            "wall_s": round(self.wall_s(), 3),
-            "kind": kind,
-            "n": len(records),
-            "score_mean": m,
-            "score_ci_low": lo,
-            "score_ci_high": hi,
-            "success_rate": float(np.mean([bool(r.get("success")) for r in records])),
-        }
-        self._append("evaluations.csv", EVAL_FIELDS, out)
-        # Every evaluation's episodes (seed, score, metrics), for looking at them later.
+            records = self.evaluator_().run(act, label=label)
+        rows = []
+        for name in self.eval_tasks:
+            rec = [r for r in records if r["task"] == name]
+            m, lo, hi = mean_ci([r["score"] for r in rec])
+            rows.append(
+                {
+                    "env_steps": step,
+                    "wall_s": round(self.wall_s(), 3),
+                    "kind": kind,
+                    "task": name,
+                    "n": len(rec),
+                    "score_mean": m,
+                    "score_ci_low": lo,
+                    "score_ci_high": hi,
+                    "success_rate": float(np.mean([bool(r.get("success")) for r in rec])),
+                }
+            )
+        if len(rows) == 1:
+            out = dict(rows[0])
+        else:
+            means = np.array([r["score_mean"] for r in rows])
+            half = np.array([(r["score_ci_high"] - r["score_ci_low"]) / 2 for r in rows])
+            m = float(means.mean())
+            h = float(np.sqrt(np.sum(half**2)) / len(rows))
+            out = dict(
+                rows[0],
+                task="all",
+                n=len(records),
+                score_mean=m,
+                score_ci_low=m - h,
+                score_ci_high=m + h,
+                success_rate=float(np.mean([r["success_rate"] for r in rows])),
+            )
+            rows.append(out)
+        for row in rows:
+            self._append("evaluations.csv", EVAL_FIELDS, row)
+        # Every evaluation's episodes (task, seed, score, metrics), for looking at them later.
         ev_dir = self.run_dir / "evaluations"
         ev_dir.mkdir(exist_ok=True)
-        write_atomic(
-            ev_dir / f"{kind}_step_{out['env_steps']:010d}.json", json.dumps(records, indent=1, default=str)
-        )
+        write_atomic(ev_dir / f"{kind}_step_{step:010d}.json", json.dumps(records, indent=1, default=str))
         if kind == "policy":
-            model.logger.record("eval/score", m)
+            model.logger.record("eval/score", out["score_mean"])
             model.logger.record("eval/success_rate", out["success_rate"])
+            if len(self.eval_tasks) > 1:
+                for row in rows[:-1]:
+                    model.logger.record(f"eval/{row['task']}/score", row["score_mean"])
+                    model.logger.record(f"eval/{row['task']}/success_rate", row["success_rate"])
         out["episodes"] = records
+        out["tasks"] = rows[:-1] if len(rows) > 1 else rows
         return out
 
     def _eval_policy(self) -> None:
@@ -456,6 +496,7 @@ class Trainer:
                 {
                     "protocol": self.cfg["run"]["eval_protocol"],
                     "task": self.eval_task,
+                    "tasks": self.eval_tasks,
                     "kwargs": self.eval_kwargs,
                     "seeds": self.eval_seeds,
                     "max_episode_steps": self.cfg["run"]["eval_max_steps"] or None,
@@ -549,7 +590,8 @@ class Trainer:
                 if cfg["policy"].get("zero_init_action", True):
                     # The zero residual is the reference controller, action for action.
                     ref = dict(ref, kind="policy")
-                    self._append("evaluations.csv", EVAL_FIELDS, ref)
+                    for row in ref["tasks"] + ([ref] if len(ref["tasks"]) > 1 else []):
+                        self._append("evaluations.csv", EVAL_FIELDS, dict(row, kind="policy"))
                     self.best_score = ref["score_mean"]
                     self._save_best(ref)
                 else:
