@@ -2,7 +2,8 @@
 
     cheetah3 train --task treadmill|stairs|rope-pull [task options as for cheetah3 run]
                    --residual forces|footholds|joint_torques --algo ppo|sac --timesteps N
-                   [--n-envs K] [--seed S] [--config FILE] [--override SECTION.KEY=VALUE]
+                   [--n-envs K] [--envs-per-worker M] [--backend subproc|ray [--address ADDR]]
+                   [--seed S] [--config FILE] [--override SECTION.KEY=VALUE]
                    [--out DIR] [--no-progress]
     cheetah3 train --resume DIR [--timesteps N]
     cheetah3 export RUN_DIR --out POLICY.onnx [--which best|latest] [--author A]
@@ -21,6 +22,7 @@ import time
 TRAIN_TASKS = ("treadmill", "stairs", "rope-pull", "multi")
 RESIDUALS = ("forces", "footholds", "joint_torques")
 ALGOS = ("ppo", "sac")
+BACKENDS = ("subproc", "ray")
 
 
 def _positive_int(text: str) -> int:
@@ -33,20 +35,25 @@ def _positive_int(text: str) -> int:
     return v
 
 
-def _n_envs(text: str) -> int:
-    """A positive int, at most the CPUs this process may use (one environment process each)."""
+def _check_local_workers(run: dict) -> None:
+    """Envs stepped on this machine: at most one worker process (``n_envs / envs_per_worker``)
+    per CPU this process may use. A Ray cluster (``address``) places its actors itself."""
     import os
 
-    v = _positive_int(text)
+    from cheetah3_gym.training.config import ConfigError
+
+    if run["backend"] == "ray" and run["address"]:
+        return
     try:
         cap = len(os.sched_getaffinity(0))
     except AttributeError:  # not on Linux
         cap = os.cpu_count() or 1
-    if v > cap:
-        raise argparse.ArgumentTypeError(
-            f"{text!r:.40}: expected at most {cap} (the CPUs this process may use)"
+    workers = run["n_envs"] // run["envs_per_worker"]
+    if workers > cap:
+        raise ConfigError(
+            f"--n-envs {run['n_envs']} with {run['envs_per_worker']} env(s) per worker: {workers} worker "
+            f"processes, expected at most {cap} (the CPUs this process may use; raise --envs-per-worker)"
         )
-    return v
 
 
 def _seed(text: str) -> int:
@@ -67,7 +74,28 @@ def add_parser(subparsers) -> None:
     )
     tr.add_argument("--algo", choices=ALGOS, default=None)
     tr.add_argument("--timesteps", type=_positive_int, default=None, help="environment steps in all")
-    tr.add_argument("--n-envs", type=_n_envs, default=None, help="worker processes (at most the CPUs)")
+    tr.add_argument(
+        "--n-envs", type=_positive_int, default=None, help="training envs (one worker each: at most the CPUs)"
+    )
+    tr.add_argument(
+        "--envs-per-worker",
+        type=_positive_int,
+        default=None,
+        metavar="M",
+        help="envs each worker steps in sequence (n-envs a multiple of it; default 1)",
+    )
+    tr.add_argument(
+        "--backend",
+        choices=BACKENDS,
+        default=None,
+        help="env workers: processes here (subproc, default) or Ray actors (ray)",
+    )
+    tr.add_argument(
+        "--address",
+        default=None,
+        metavar="ADDR",
+        help="Ray cluster to run the actors on (default: a local Ray instance)",
+    )
     tr.add_argument("--seed", type=_seed, default=None)
     tr.add_argument("--config", default=None, help="TOML file on top of the packaged config")
     tr.add_argument(
@@ -136,6 +164,9 @@ def cmd_train(args) -> int:
                     ("--out", args.out),
                     ("--seed", args.seed),
                     ("--n-envs", args.n_envs),
+                    ("--envs-per-worker", args.envs_per_worker),
+                    ("--backend", args.backend),
+                    ("--address", args.address),
                 )
                 if v is not None
             ]
@@ -159,11 +190,20 @@ def cmd_train(args) -> int:
                 raise ConfigError(f"{' and '.join(missing)} required (or --resume DIR)")
             over = [parse_override(o) for o in args.override]
             run: dict = {}
-            for key, v in (("timesteps", args.timesteps), ("n_envs", args.n_envs), ("seed", args.seed)):
+            for key, v in (
+                ("timesteps", args.timesteps),
+                ("n_envs", args.n_envs),
+                ("envs_per_worker", args.envs_per_worker),
+                ("backend", args.backend),
+                ("address", args.address),
+                ("seed", args.seed),
+            ):
                 if v is not None:
                     run[key] = v
             flags = {"run": run, "env": _env_overrides(args)}
             cfg = load_config(args.task, args.algo, args.config, [flags] + over)
+            if args.n_envs is not None or args.envs_per_worker is not None:
+                _check_local_workers(cfg["run"])
             out_dir = args.out or f"runs/{args.task}_{args.algo}_{time.strftime('%Y%m%d-%H%M%S')}"
             from cheetah3_gym.training.trainer import train
 

@@ -14,7 +14,10 @@ section        keys
                ``eval_seed`` (first held-apart evaluation seed), ``eval_protocol``,
                ``eval_max_steps`` (0: whole episodes; tests shorten them), ``eval_workers``
                (evaluation processes; 0: ``n_envs``; 1: in this process), ``episode_steps``
-               (time limit of a training episode; 0: the task's own)
+               (time limit of a training episode; 0: the task's own), ``backend``
+               (``subproc``: worker processes; ``ray``: Ray actors, ``training.vecenv``),
+               ``envs_per_worker`` (envs each worker steps in sequence; ``n_envs`` a
+               multiple of it), ``address`` (Ray cluster; ``""``: a local instance)
 ``[env]``      keywords of the training environment: ``residual``, ``residual_scale``, the
                controller keywords (``controller``, ``gait``, ...), task keywords
                (``speeds``, ``terrain``, ...), and a ``[env.reward_weights]`` table
@@ -45,7 +48,7 @@ from typing import Any
 CONFIG_DIR = Path(__file__).parent / "configs"
 TASKS = ("treadmill", "stairs", "rope-pull", "multi")
 ALGORITHMS = ("ppo", "sac")
-RESIDUALS = ("forces", "footholds", "joint_torques")
+RESIDUALS = ("forces", "footholds", "joint_torques", "gait_timing")
 ACTIVATIONS = ("tanh", "relu", "elu")
 
 RUN_KEYS: dict[str, type] = {
@@ -61,7 +64,12 @@ RUN_KEYS: dict[str, type] = {
     "eval_max_steps": int,
     "eval_workers": int,
     "episode_steps": int,
+    "backend": str,
+    "envs_per_worker": int,
+    "address": str,
 }
+#: Where the training envs run (``training.vecenv.make_vec_env``).
+BACKENDS = ("subproc", "ray")
 NORMALIZE_KEYS: dict[str, type] = {
     "norm_obs": bool,
     "norm_reward": bool,
@@ -192,6 +200,10 @@ def validate(cfg: dict) -> dict:
     _check_typed("run", run, RUN_KEYS)
     for key in ("eval_workers", "episode_steps"):  # later additions: runs without them read as 0
         run.setdefault(key, 0)
+    # Later additions: runs without them ran one env per SubprocVecEnv process.
+    run.setdefault("backend", "subproc")
+    run.setdefault("envs_per_worker", 1)
+    run.setdefault("address", "")
     missing = sorted(set(RUN_KEYS) - set(run))
     if missing:
         raise ConfigError(f"[run] lacks key(s) {missing}")
@@ -201,6 +213,19 @@ def validate(cfg: dict) -> dict:
     for k in ("seed", "eval_every", "eval_seed", "eval_max_steps", "eval_workers", "episode_steps"):
         if run[k] < 0:
             raise ConfigError(f"[run] {k} = {run[k]!r}: expected an int >= 0")
+    check_choice("[run] backend", run["backend"], BACKENDS)
+    if run["envs_per_worker"] < 1:
+        raise ConfigError(f"[run] envs_per_worker = {run['envs_per_worker']!r}: expected an int >= 1")
+    if run["n_envs"] % run["envs_per_worker"]:
+        raise ConfigError(
+            f"[run] n_envs = {run['n_envs']!r}: expected a multiple of "
+            f"envs_per_worker = {run['envs_per_worker']}"
+        )
+    if run["address"] and run["backend"] != "ray":
+        raise ConfigError(
+            f"[run] address = {run['address']!r}: a cluster address needs backend = 'ray' "
+            f"(backend = {run['backend']!r})"
+        )
     from cheetah3_gym.scores.private import PRIVATE_SEED_MIN
 
     if run["eval_seed"] + run["eval_episodes"] > PRIVATE_SEED_MIN:

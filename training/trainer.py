@@ -264,13 +264,21 @@ class Trainer:
 
     # -- environments ----------------------------------------------------------------------
     def make_venv(self):
-        from stable_baselines3.common.vec_env import SubprocVecEnv, VecNormalize
+        """The training envs (``training.vecenv.make_vec_env``: the run's ``backend``,
+        ``envs_per_worker`` and ``address``) under ``VecNormalize``."""
+        from stable_baselines3.common.vec_env import VecNormalize
 
-        from cheetah3_gym.processes import worker_environment
+        from cheetah3_gym.training.vecenv import make_vec_env
 
-        factory = EnvFactory(self.task, self.env_kwargs, self.cfg["run"]["episode_steps"] or None)
-        with worker_environment():  # one BLAS thread per worker (the workers start here)
-            venv = SubprocVecEnv([factory] * self.n_envs)
+        run = self.cfg["run"]
+        factory = EnvFactory(self.task, self.env_kwargs, run["episode_steps"] or None)
+        venv = make_vec_env(
+            factory,
+            self.n_envs,
+            backend=run["backend"],
+            envs_per_worker=run["envs_per_worker"],
+            address=run["address"] or None,
+        )
         norm = self.cfg["normalize"]
         gamma = float(self.cfg["algo"].get("gamma", 0.99))
         return VecNormalize(
@@ -490,7 +498,10 @@ class Trainer:
                 "max_episode_steps": self.cfg["run"]["episode_steps"] or None,
                 "protocol_task": protocol_task_name(self.task, self.env_kwargs),
                 "n_envs": self.n_envs,
-                "vec_env": "SubprocVecEnv + VecNormalize",
+                "vec_env": (
+                    f"{type(self.model.get_env().venv).__name__} + VecNormalize (backend "
+                    f"{self.cfg['run']['backend']}, {self.cfg['run']['envs_per_worker']} env(s) per worker)"
+                ),
             },
             "evaluation_env": (
                 {
