@@ -44,6 +44,23 @@ nominal length. Gaits with a stance fraction of 1 for a leg (``stand``) hold tha
 a permanent stance: a leg going to stand finishes its current swing and stays down; a
 leg leaving stand lifts off at its next scheduled lift-off in the new gait.
 
+Gait-timing residual
+--------------------
+A learned policy may move the schedule (:meth:`GaitScheduler.set_timing`, the per-leg
+phase offsets and swing-duration scaling of modular residual learning, e.g. Yang et al.,
+CoRL 2021): leg ``i``'s touchdown offset becomes ``offset_i + Δφ_i`` and its swing lasts
+``(1 + k_i) T (1 − sf_i)`` within the same period, its stance fraction becoming
+``sf_i − k_i (1 − sf_i)``. The residual changes no segment in progress: each leg takes it
+up at its next touchdown or lift-off through the re-phasing rule above (so segments stay
+within ``[min_segment_scale, max_segment_scale]`` of nominal and ``φ`` stays monotonic),
+and the MPC's :meth:`~GaitScheduler.contact_table` rolls the same state forward, so the
+plan and the executed schedule agree; the stance time ``T_cφ`` of eq. (6) that the
+footholds use (``stance_duration``) is the moved one too (Sec. III-A itself states no
+equation for the schedule). The safe transition rule of gait changes
+(:meth:`~GaitScheduler.safe_transition_time`: never fewer legs in stance than the gait
+keeps) holds for the residual too: a residual that would break it is shrunk, and the
+clamps are counted (:attr:`GaitScheduler.timing_clamps`).
+
 Frames and order: legs FR, FL, HR, HL (``cheetah3_gym.plant.params``). Times in s.
 """
 
@@ -70,6 +87,7 @@ __all__ = [
     "GaitSchedulerConfig",
     "GaitScheduler",
     "GAIT_PARAMS",
+    "TIMING_OFFSET_MAX",
     "GaitClockState",
     "gait_params",
     "gait_step",
@@ -313,14 +331,15 @@ class GaitSchedulerConfig:
 # ---------------------------------------------------------------------------------------
 # Kernels (numba). State layout:
 #   clock (6,): t, theta, transition start t0, transition time tau, period old, period new
-#   fs (7, 4): elapsed, duration, time since contact became expected, offset old,
-#              offset change, stance fraction old, stance fraction new
+#   fs (9, 4): elapsed, duration, time since contact became expected, offset old,
+#              offset change, stance fraction old, stance fraction new, timing residual:
+#              offset (cycles), swing scale
 #   bs (4, 4) bool: scheduled contact, contact expected, touched down, forced late
 #   st (4,) int64: ContactState
 # ---------------------------------------------------------------------------------------
 
 _T, _THETA, _T0, _TAU, _PER_OLD, _PER_NEW = range(6)
-_EL, _DUR, _EXPT, _OFF_OLD, _OFF_DELTA, _SF_OLD, _SF_NEW = range(7)
+_EL, _DUR, _EXPT, _OFF_OLD, _OFF_DELTA, _SF_OLD, _SF_NEW, _OFF_RES, _SWING_RES = range(9)
 _SCHED, _EXP, _TOUCH, _FORCED_LATE = range(4)
 _PHASE, _SWING_PHASE, _STANCE_PHASE, _STANCE_DUR, _SWING_DUR, _T_IN_SWING, _T_TD, _T_LO = range(8)
 _SWING, _STANCE, _EARLY, _LATE = 0, 1, 2, 3
@@ -355,8 +374,9 @@ class GaitClockState(NamedTuple):
     clock: np.ndarray
     """(6,): t, θ, transition start, transition time, old period, new period."""
     segments: np.ndarray
-    """(7, 4): elapsed, duration, time since contact became expected, offset old, offset
-    change, stance fraction old, stance fraction new."""
+    """(9, 4): elapsed, duration, time since contact became expected, offset old, offset
+    change, stance fraction old, stance fraction new, and the gait-timing residual
+    (:meth:`GaitScheduler.set_timing`): touchdown offset (cycles) and swing scale."""
     flags: np.ndarray
     """(4, 4) bool: scheduled contact, contact expected, touched down, forced late."""
     contact_state: np.ndarray
@@ -373,7 +393,7 @@ class GaitClockState(NamedTuple):
     def zeros() -> GaitClockState:
         return GaitClockState(
             np.zeros(6),
-            np.zeros((7, 4)),
+            np.zeros((9, 4)),
             np.zeros((4, 4), dtype=np.bool_),
             np.zeros(4, dtype=np.int64),
             np.zeros((8, 4)),
@@ -403,6 +423,17 @@ def _blend(clock):
 
 
 @njit(cache=True)
+def _leg_timing(fs, i, s):
+    """Leg ``i``'s touchdown offset and stance fraction at blend fraction ``s``, the
+    gait-timing residual included: the offset moves by ``Δφ``, the swing is scaled by
+    ``1 + k`` within the same period (the stance gives the swing its time). A zero
+    residual gives the blended values to the bit (``x + 0.0`` and ``x − 0.0`` are x)."""
+    off = fs[_OFF_OLD, i] + s * fs[_OFF_DELTA, i] + fs[_OFF_RES, i]
+    sf = fs[_SF_OLD, i] + s * (fs[_SF_NEW, i] - fs[_SF_OLD, i])
+    return off, sf - (1.0 - sf) * fs[_SWING_RES, i]
+
+
+@njit(cache=True)
 def _advance(h, clock, fs, bs, st, params, shat, mode):
     """Advance the schedule by ``h`` s; segment boundaries inside the step are handled at
     their exact times. ``mode`` 1: ``shat`` is the contact estimate; 0: no estimate
@@ -413,8 +444,7 @@ def _advance(h, clock, fs, bs, st, params, shat, mode):
     p = params[0]
     grace = p.late_contact_grace
     for i in range(4):
-        off = fs[_OFF_OLD, i] + s * fs[_OFF_DELTA, i]
-        sf = fs[_SF_OLD, i] + s * (fs[_SF_NEW, i] - fs[_SF_OLD, i])
+        off, sf = _leg_timing(fs, i, s)
         fs[_EL, i] += h
         if bs[_EXP, i]:
             fs[_EXPT, i] += h
@@ -486,7 +516,7 @@ def _advance(h, clock, fs, bs, st, params, shat, mode):
 def _outputs(clock, fs, bs, st, out, control):
     s, period = _blend(clock)
     for i in range(4):
-        sf = fs[_SF_OLD, i] + s * (fs[_SF_NEW, i] - fs[_SF_OLD, i])
+        sf = _leg_timing(fs, i, s)[1]
         dur = fs[_DUR, i]
         el = fs[_EL, i]
         if math.isinf(dur):
@@ -576,6 +606,26 @@ def _predict(horizon, n_sub, dt, rem, clock, fs, bs, st, params, table):
 # ---------------------------------------------------------------------------------------
 # Scheduler
 # ---------------------------------------------------------------------------------------
+
+
+TIMING_OFFSET_MAX = 0.25
+"""Largest gait-timing offset, cycles of the period: beyond a quarter cycle legs change
+places in the footfall order, which is a change of gait (:meth:`GaitScheduler.set_gait`)."""
+
+
+def _fewest_in_stance(offsets: np.ndarray, stance_fraction: np.ndarray, min_gap: float) -> int:
+    """Fewest legs in stance over the cycle of the steady gait of these touchdown offsets
+    and stance fractions (cycles), exactly: the count between each pair of successive
+    touchdowns and lift-offs, gaps shorter than ``min_gap`` cycles left out."""
+    off = offsets % 1.0
+    sf = np.minimum(stance_fraction, 1.0)
+    b = np.sort(np.concatenate([off, (off + sf) % 1.0]))
+    gap = np.diff(np.append(b, b[0] + 1.0))
+    mid = (b + 0.5 * gap)[gap >= min_gap] % 1.0
+    if mid.size == 0:
+        mid = b[:1]
+    stance = ((mid[None, :] - off[:, None]) % 1.0) < sf[:, None]
+    return int(stance.sum(axis=0).min())
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
@@ -674,6 +724,9 @@ class GaitScheduler:
         for i in range(4):
             self._plant_until_next_liftoff(i, g)
         self._st[:] = int(ContactState.STANCE)
+        self._timing_request = (np.zeros(4), np.zeros(4))
+        self.timing_clamps = 0
+        """Gait-timing clamps since reset (:meth:`set_timing`)."""
         self._refresh()
 
     def _plant_until_next_liftoff(self, i: int, g: Gait) -> None:
@@ -755,6 +808,8 @@ class GaitScheduler:
                 self._plant_until_next_liftoff(i, g)
             elif new_sf[i] >= 1.0 and bs[_SCHED, i]:
                 fs[_DUR, i] = math.inf  # going to stand: stay down
+        if self._timing_request[0].any() or self._timing_request[1].any() or fs[_OFF_RES:].any():
+            self.timing_clamps += self._apply_timing()  # the new gait's limits and rules
         self._refresh()
 
     def safe_transition_time(self, gait: str | Gait) -> float:
@@ -783,6 +838,84 @@ class GaitScheduler:
             if int(trial.contact_table(horizon, dt).sum(axis=1).min()) >= need:
                 return tau
         return tau0
+
+    # --- gait-timing residual ------------------------------------------------------------
+    def set_timing(self, phase_offsets, swing_scale) -> int:
+        """Hold a gait-timing residual (a learned policy's; module docstring, "Gait-timing
+        residual") until the next call: per leg (FR, FL, HR, HL) ``phase_offsets`` Δφ in
+        cycles of the period added to the touchdown offset (positive: later) and
+        ``swing_scale`` k, the swing lasting ``1 + k`` times nominal within the same
+        period. Each leg takes it up at its next segment boundary, through the re-phasing
+        rule; :meth:`contact_table` predicts with it. Clamped to the scheduler's rules:
+        |Δφ| ≤ :data:`TIMING_OFFSET_MAX`, k within :meth:`swing_scale_limits`, and then,
+        for a gait without a flight phase, shrunk (× 1/2, 1/4, then 0) until the
+        predicted schedule over three periods and the steady gait it converges to keep as
+        many legs in stance as the gait does (fewer only where the schedule without it
+        already has fewer, after contact events). Returns the clamps: one per entry
+        clipped, one for a shrink; :attr:`timing_clamps` counts them since reset. Zeros
+        leave the schedule bit for bit as without a residual. A gait change re-applies
+        the held request under the new gait's limits."""
+        d = np.asarray(_four_floats(phase_offsets, "phase_offsets"))
+        k = np.asarray(_four_floats(swing_scale, "swing_scale"))
+        self._timing_request = (d, k)
+        if not (d.any() or k.any() or self._fs[_OFF_RES:].any()):
+            return 0  # nothing held, nothing asked: the schedule is untouched
+        clamps = self._apply_timing()
+        self.timing_clamps += clamps
+        self._refresh()
+        return clamps
+
+    def swing_scale_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lowest, highest) swing scale k per leg: both the swing ``(1 + k) T (1 − sf)``
+        and the stance that gives it its time, ``T sf − k T (1 − sf)``, stay within
+        ``[min_segment_scale, max_segment_scale]`` of nominal (the re-phasing rule's
+        range), at the smaller stance fraction of a transition's two ends; 0 for a leg in
+        stance for good (no swing to scale)."""
+        cfg = self.config
+        sf = np.minimum(self._fs[_SF_OLD], self._fs[_SF_NEW])
+        moving = sf < 1.0
+        r = np.where(moving, sf, 0.0) / np.where(moving, 1.0 - sf, 1.0)
+        lo = np.maximum(cfg.min_segment_scale - 1.0, -(cfg.max_segment_scale - 1.0) * r)
+        hi = np.minimum(cfg.max_segment_scale - 1.0, (1.0 - cfg.min_segment_scale) * r)
+        return np.where(moving, lo, 0.0), np.where(moving, hi, 0.0)
+
+    @property
+    def timing_residual(self) -> tuple[np.ndarray, np.ndarray]:
+        """The gait-timing residual in use (after the clamps): (Δφ, k), copies."""
+        return self._fs[_OFF_RES].copy(), self._fs[_SWING_RES].copy()
+
+    def _apply_timing(self) -> int:
+        """Write the held request, clamped (:meth:`set_timing`), into the state; returns
+        the clamps."""
+        fs = self._fs
+        d_req, k_req = self._timing_request
+        lo, hi = self.swing_scale_limits()
+        d = np.clip(d_req, -TIMING_OFFSET_MAX, TIMING_OFFSET_MAX)
+        k = np.clip(k_req, lo, hi)
+        clamps = int(np.count_nonzero(d != d_req) + np.count_nonzero(k != k_req))
+        need = self._gait.min_stance_legs
+        if need == 0 or not (d.any() or k.any()):
+            fs[_OFF_RES], fs[_SWING_RES] = d, k
+            return clamps
+        period = max(self._clock[_PER_OLD], self._clock[_PER_NEW])
+        blend_left = max(0.0, self._clock[_T0] + self._clock[_TAU] - self._clock[_T])
+        horizon = int(math.ceil((3.0 * period + blend_left) / self.dt))
+        fs[_OFF_RES] = 0.0
+        fs[_SWING_RES] = 0.0
+        need = min(need, int(self.contact_table(horizon, self.dt).sum(axis=1).min()))
+        target_off = fs[_OFF_OLD] + fs[_OFF_DELTA]
+        target_sf = fs[_SF_NEW]
+        min_gap = self.dt / period  # a dip shorter than one step is never executed
+        for alpha in (1.0, 0.5, 0.25):
+            fs[_OFF_RES], fs[_SWING_RES] = alpha * d, alpha * k
+            steady = _fewest_in_stance(
+                target_off + alpha * d, target_sf - (1.0 - target_sf) * alpha * k, min_gap
+            )
+            if steady >= need and int(self.contact_table(horizon, self.dt).sum(axis=1).min()) >= need:
+                return clamps + (alpha < 1.0)
+        fs[_OFF_RES] = 0.0
+        fs[_SWING_RES] = 0.0
+        return clamps + 1
 
     # --- MPC contact table -----------------------------------------------------------------
     def contact_table(self, horizon: int, dt_mpc: float, out: np.ndarray | None = None) -> np.ndarray:

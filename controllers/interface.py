@@ -4,7 +4,8 @@ residual) -> StackOutput``.
 * ``StackCommand``: the operator's input for one tick (velocity, turning rate and, when
   it changes, the gait);
 * ``Residual``: a learned correction at the stack's injection points (planned forces,
-  footholds, swing apex, joint torques), in the world frame the controller plans in;
+  footholds, swing apex, joint torques, the gait schedule's timing), in the world frame
+  the controller plans in;
 * ``StackOutput``: everything the controller tells the world after a tick: the leg
   command, the state estimate, gait and contact state, the planned forces and footholds,
   and ``Diagnostics`` (solver results, fallbacks, estimator resets, contact events).
@@ -69,9 +70,22 @@ class Residual:
     """(4,) m added to the swing apex height."""
     torques: np.ndarray | None = None
     """(12,) N·m added at the leg level (every 4.5 kHz step), legs × (ab/ad, hip, knee)."""
+    phase_offsets: np.ndarray | None = None
+    """(4,) cycles of the gait period added to each leg's touchdown offset in the gait
+    schedule (positive: later), ``controllers.gait.GaitScheduler.set_timing``."""
+    swing_scale: np.ndarray | None = None
+    """(4,) k: each leg's scheduled swing lasts (1 + k) times nominal within the same
+    period (``GaitScheduler.set_timing``; clamped to the scheduler's rules there)."""
 
     def __post_init__(self) -> None:
-        for name, shape in (("forces", (4, 3)), ("footholds", (4, 2)), ("apex", (4,)), ("torques", (12,))):
+        for name, shape in (
+            ("forces", (4, 3)),
+            ("footholds", (4, 2)),
+            ("apex", (4,)),
+            ("torques", (12,)),
+            ("phase_offsets", (4,)),
+            ("swing_scale", (4,)),
+        ):
             a = _array(getattr(self, name), shape, name)
             a.setflags(write=False)
             object.__setattr__(self, name, a)
@@ -100,6 +114,9 @@ class Diagnostics:
     late_touchdowns: int = 0
     push_recoveries: int = 0
     steps_detected: int = 0
+    gait_timing_clamps: int = 0
+    """Clamps of the gait-timing residual to the scheduler's rules
+    (``controllers.gait.GaitScheduler.set_timing``)."""
     mpc_solve_times_s: list = field(default_factory=list)
     """Wall time of every MPC solve since reset, s."""
     qp_solve_times_s: list = field(default_factory=list)
@@ -125,6 +142,7 @@ class Diagnostics:
         "late_touchdowns",
         "push_recoveries",
         "steps_detected",
+        "gait_timing_clamps",
     )
 
     @property

@@ -35,8 +35,10 @@ the balance QP, then to a safe joint-PD stand; every such event is counted in
 Residuals (for learned policies on top of this controller, ``controllers.interface.Residual``):
 forces (4, 3) N added to the planned ground reaction forces of stance feet, footholds
 (4, 2) m added to the planned footholds, apex (4,) m added to the swing apex, torques
-(12,) N·m added at the leg level. A zero residual leaves every command bit for bit as
-without one.
+(12,) N·m added at the leg level, phase offsets and swing scales (4,) each moving the gait
+schedule (``GaitScheduler.set_timing``, taken up when a new residual arrives and clamped to
+the scheduler's rules; the clamps are counted in ``Diagnostics.gait_timing_clamps``). A
+zero residual leaves every command bit for bit as without one.
 """
 
 from __future__ import annotations
@@ -213,6 +215,7 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
         self._tracking_push = False
         self._slow_ticks = 0
         self._residual = ZERO_RESIDUAL
+        self._timing_from = ZERO_RESIDUAL  # the residual whose gait timing is held
         self._command_gait = None
         self._R_prev[:] = np.eye(3)
         self.posture_des = (0.0, 0.0)
@@ -390,6 +393,10 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
         elif not isinstance(residual, Residual):
             raise ValueError(f"residual = {residual!r}: expected a controllers.interface.Residual or None")
         self._residual = residual
+        if residual is not self._timing_from:  # a new residual: its gait timing, checked
+            self._timing_from = residual
+            self.gait.set_timing(residual.phase_offsets, residual.swing_scale)
+        self.diagnostics.gait_timing_clamps = self.gait.timing_clamps
         if truth is not None:
             self._truth = truth
         cmd = self._tick(self._checked_reading(reading))

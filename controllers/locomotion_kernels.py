@@ -183,7 +183,8 @@ def _contact_kernel(
     """Stages 3-4 of the tick: feet in the world and their heights, foot forces
     (−J⁻ᵀ τ), the contact detector's step (ref. [11], :func:`~controllers.contact.
     contact_step`), the gait scheduler's step with the detected contacts or none (the
-    ablation; :func:`~controllers.gait.gait_step`), and the contact events. ``buffers``,
+    ablation; :func:`~controllers.gait.gait_step`, with the gait-timing residual its state
+    holds), and the contact events. ``buffers``,
     ``detector`` and ``gait`` are the plain tuples of a :class:`SenseBuffers`, a
     ``ContactDetectorState`` and a ``GaitClockState`` (numba unboxes a plain tuple of
     arrays faster than a NamedTuple of them; the names are restored here); ``prm`` a

@@ -68,7 +68,8 @@ keyword                 default      meaning
 ``estimator``           ``"kalman"`` ``kalman`` (Sec. III-H) or ``ground-truth`` (ablation)
 ``contact_detection``   ``True``     contact detection (Sec. III-A); off: schedule as truth
 ``knees``               ``"forward"`` knee direction (Fig. 6a)
-``residual``            ``None``     ``None``, ``forces``, ``footholds``, ``joint_torques``
+``residual``            ``None``     ``None``, ``forces``, ``footholds``, ``joint_torques``,
+                                     ``gait_timing``
 ``residual_scale``      ``1.0``      multiplier on the residual bounds
 ``policy_rate``         ``50.0``     Hz, in [1, 1000]; must divide the 1 kHz control rate
 ``stand_s``             ``0.5``      s standing before the gait starts
@@ -655,6 +656,8 @@ class Cheetah3Env(gym.Env):
         }
         for k in REWARD_TERMS:
             info[f"reward_{k}"] = float(terms[k])
+        if self.residual == "gait_timing":  # its clamps to the scheduler's rules (envs.residuals)
+            info["gait_timing_clamps"] = int(self._out.diagnostics.gait_timing_clamps)
         return info
 
     def episode_record(self):

@@ -16,6 +16,7 @@ __all__ = [
     "ESTIMATORS",
     "FOOTHOLD_SCALE_M",
     "FORCE_SCALE_N",
+    "GAIT_OFFSET_SCALE",
     "JOINT_TORQUE_FRACTION",
     "KNEES",
     "MAX_POLICY_RATE_HZ",
@@ -24,11 +25,12 @@ __all__ = [
     "RESIDUAL_ACTION_SIZE",
     "RESIDUAL_MODES",
     "REWARD_TERMS",
+    "SWING_SCALE_FRACTION",
     "UNIT_BLOCKS",
     "ZERO_COMMAND",
 ]
 
-RESIDUAL_MODES: tuple[str | None, ...] = (None, "forces", "footholds", "joint_torques")
+RESIDUAL_MODES: tuple[str | None, ...] = (None, "forces", "footholds", "joint_torques", "gait_timing")
 """The ``residual`` keyword's choices (``envs.residuals``); ``None``: the reference policy."""
 RESIDUAL_ACTION_SIZE = 12
 """Action size of every residual mode (``None`` takes an empty action)."""
@@ -41,6 +43,10 @@ APEX_SCALE_M = 0.05
 """Residual swing-apex bound per leg, m."""
 JOINT_TORQUE_FRACTION = 0.1
 """Residual joint torque bound as a fraction of the peak joint torque."""
+GAIT_OFFSET_SCALE = 0.05
+"""Residual touchdown-offset bound per leg, cycles of the gait period (25 ms of a trot)."""
+SWING_SCALE_FRACTION = 0.1
+"""Residual swing-duration bound per leg, as a fraction of the nominal swing."""
 
 MAX_POLICY_RATE_HZ = 1000.0
 """The policy rate's upper bound: one locomotion tick a step."""

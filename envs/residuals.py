@@ -15,12 +15,24 @@ learned correction at one declared injection point of the stack
                            to the swing apex (FR, FL, HR, HL)
 ``joint_torques``  (12,)   0.1 × the peak joint torque, (23, 23, 26.45) N·m per    ``residual_torques`` (leg
                            (ab/ad, hip, knee), legs FR, FL, HR, HL                 level, every 4.5 kHz step)
+``gait_timing``    (12,)   per leg (FR, FL, HR, HL): 0.05 cycle to the touchdown   ``residual_timing`` (the
+                           offset (later when positive); then 4 × 0.1 of the       gait schedule, the MPC's
+                           nominal swing to its duration, the period kept; then    contact table), then
+                           4 × 0.05 m to the swing apex                            ``residual_apex``
 =================  ======  ======================================================  ===========================
 
 Actions are ``Box(-1, 1)`` (float32), clipped to it; ``residual_scale`` multiplies every
 bound (``envs.constants``). Bounds are our choice: a correction of about 15 % of a trotting
 stance foot's load (mg/2 ≈ 220 N), a foothold shift of about a third of a trotting step, a
-tenth of the joint torque envelope. A zero action leaves the reference controller bit for
+tenth of the joint torque envelope, a tenth of a swing's length and a twentieth of a cycle
+(25 ms of a trot; a shorter swing leaves room for a moved touchdown in a gait without
+flight). The ``gait_timing`` mode moves the gait schedule, not a command: it is clamped to
+the scheduler's rules (``controllers.gait.GaitScheduler.set_timing``: offsets within a
+quarter cycle, every segment within the re-phasing range, and, for a gait without a flight
+phase, never fewer legs in stance than the gait keeps), each leg takes it up at its next
+touchdown or lift-off, and the step's info counts the clamps since reset
+(``gait_timing_clamps``). The apex entries make a longer or shorter swing's height its
+own. A zero action leaves the reference controller bit for
 bit as without a residual (``tests/envs/test_env_api.py`` holds it). An action must be real
 numbers (ints or floats; not bools, complex numbers or strings) of the declared shape, and
 finite (large values are clipped); anything else raises ``ValueError`` naming the action,
@@ -39,9 +51,11 @@ from cheetah3_gym.envs.constants import (
     APEX_SCALE_M,
     FOOTHOLD_SCALE_M,
     FORCE_SCALE_N,
+    GAIT_OFFSET_SCALE,
     JOINT_TORQUE_FRACTION,
     RESIDUAL_ACTION_SIZE,
     RESIDUAL_MODES,
+    SWING_SCALE_FRACTION,
 )
 from cheetah3_gym.envs.validation import check_choice, short_repr
 from cheetah3_gym.plant.rotations import rot_z
@@ -64,6 +78,8 @@ class ResidualInjection:
         self.force_scale = FORCE_SCALE_N * scale
         self.foothold_scale = FOOTHOLD_SCALE_M * scale
         self.apex_scale = APEX_SCALE_M * scale
+        self.offset_scale = GAIT_OFFSET_SCALE * scale
+        self.swing_scale = SWING_SCALE_FRACTION * scale
 
     def action_array(self, action) -> np.ndarray | None:
         """The action as a float64 array of the declared shape, finite and clipped to
@@ -132,4 +148,10 @@ class ResidualInjection:
             fh[:, 0] = c * xy[:, 0] - s * xy[:, 1] + 0.0
             fh[:, 1] = s * xy[:, 0] + c * xy[:, 1] + 0.0
             return Residual(footholds=fh, apex=a[8:] * self.apex_scale + 0.0)
+        if self.mode == "gait_timing":  # no frame: times and heights
+            return Residual(
+                phase_offsets=a[:4] * self.offset_scale + 0.0,
+                swing_scale=a[4:8] * self.swing_scale + 0.0,
+                apex=a[8:] * self.apex_scale + 0.0,
+            )
         return Residual(torques=a * self.torque_scale + 0.0)

@@ -9,7 +9,7 @@ A learned submission is two files with one stem in one folder:
 * ``NAME.json``, the sidecar::
 
     {"format": "cheetah3-policy/1",
-     "residual": "forces" | "footholds" | "joint_torques",
+     "residual": "forces" | "footholds" | "joint_torques" | "gait_timing",  # the protocol's
      "residual_scale": 1.0,
      "env_kwargs": {...},                 # controller keywords the protocol allows (gait, ...)
      "obs_dim": 107, "action_dim": 12,

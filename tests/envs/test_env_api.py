@@ -84,6 +84,7 @@ def test_zero_residual_is_bit_identical_to_the_reference(residual):
         ("forces", "forces", None),
         ("footholds", "apex", np.full(4, 0.5 * 0.05)),
         ("joint_torques", "torques", 0.5 * 0.1 * np.tile([230.0, 230.0, 264.5], 4)),
+        ("gait_timing", "phase_offsets", np.full(4, 0.5 * 0.05)),
     ],
 )
 def test_residual_actions_reach_the_controller_scaled_and_change_the_motion(residual, attribute, expected):
@@ -293,7 +294,8 @@ def test_module_qualified_make_needs_no_import():
         (dict(estimator="vicon"), r"estimator = 'vicon': expected one of \['kalman', 'ground-truth'\]"),
         (
             dict(residual="torques"),
-            r"residual = 'torques': expected one of \[None, 'forces', 'footholds', 'joint_torques'\]",
+            r"residual = 'torques': expected one of \[None, 'forces', 'footholds', 'joint_torques', "
+            r"'gait_timing'\]",
         ),
         (dict(policy_rate=30.0), r"policy_rate = 30.0: expected a rate that divides"),
         (dict(render_mode="video"), r"render_mode = 'video': expected one of \[None, 'human', 'rgb_array'\]"),
