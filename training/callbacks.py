@@ -9,7 +9,7 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from cheetah3_gym.envs.base import REWARD_TERMS
-from cheetah3_gym.training.environment import episode_score
+from cheetah3_gym.training.environment import MULTI, episode_score
 
 #: The columns of ``episodes.csv`` (one row per finished training episode).
 EPISODE_FIELDS = ("env_steps", "wall_s", "env", "task", "length", "return", "score", "success", "termination")
@@ -19,7 +19,8 @@ _TERM_KEYS = tuple(f"reward_{k}" for k in REWARD_TERMS)
 class TrainingCallback(BaseCallback):
     """Per step: sums each env's named reward terms; at an episode's end logs
     ``episode/return_<term>``, ``episode/<metric>`` (numeric episode metrics),
-    ``episode/score`` (the protocol's per-episode score) to TensorBoard and a row to
+    ``episode/score`` (the protocol's per-episode score; a multi-task run also
+    ``episode/<task>/score`` and ``episode/<task>/success``) to TensorBoard and a row to
     ``episodes.csv``. At each rollout start: ``Trainer.on_boundary``."""
 
     def __init__(self, trainer):
@@ -72,6 +73,9 @@ class TrainingCallback(BaseCallback):
         task_name = info.get("task", self.task_name)
         score = episode_score(task_name, metrics) if metrics else math.nan
         log.record_mean("episode/score", score)
+        if self.task_name == MULTI:
+            log.record_mean(f"episode/{task_name}/score", score)
+            log.record_mean(f"episode/{task_name}/success", float(bool(metrics.get("success", False))))
         t = self.trainer
         t._append(
             "episodes.csv",

@@ -210,7 +210,9 @@ def cmd_train(args) -> int:
             out = train(cfg, out_dir, argv=argv, progress=not args.no_progress, verbose=int(args.verbose))
     except (ConfigError, ValueError) as exc:
         raise CommandError(str(exc)) from None
-    print(f"cheetah3 train: run written to {out}")
+    from cheetah3_gym.training.trainer import run_summary
+
+    print(run_summary(out))
     return 0
 
 

@@ -11,20 +11,25 @@ nothing but the arithmetic of the policy.
 Sidecar JSON (``cheetah3-policy/1``): ``residual``, ``residual_scale``, ``env_kwargs`` (the
 controller keywords), ``obs_dim``, ``action_dim``, ``observation_normalization`` (``null``:
 folded), ``author``, ``description``, ``trained_on`` (the training env's id and keywords,
-the run's algorithm, steps, configuration and git revision), ``onnx_sha256``.
+the run's algorithm, steps and configuration; ``command``: the ``cheetah3 train`` command
+line that made the run, as a shell string, and ``resume_commands`` if it was resumed; the
+git revision and package version; a multi-task run's ``protocol`` and ``tasks``),
+``onnx_sha256``. The scorer only checks that ``trained_on`` is an object: it is there for
+a reader who wants to train the entry again.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import shlex
 from pathlib import Path
 
 import numpy as np
 
 from cheetah3_gym.files import write_atomic
 from cheetah3_gym.training.config import ConfigError, read_toml
-from cheetah3_gym.training.environment import ENV_IDS, submission_env_kwargs
+from cheetah3_gym.training.environment import ENV_IDS, MULTI, evaluation_tasks, submission_env_kwargs
 from cheetah3_gym.training.trainer import list_checkpoints, model_class
 
 FORMAT = "cheetah3-policy/1"
@@ -153,6 +158,30 @@ def torch_actions(model, norm, obs: np.ndarray) -> np.ndarray:
         return model.policy._predict(t, deterministic=True).numpy()
 
 
+def _shell(argv) -> str | None:
+    """A command line (``run.json``'s list) as one string a shell runs as it ran."""
+    return shlex.join(str(a) for a in argv) if isinstance(argv, list) and argv else None
+
+
+def _provenance(cfg: dict, run_info: dict) -> dict:
+    """How the run was made: its training command (and the ``--resume`` commands that
+    continued it), the git revision and package version it ran at, and for a multi-task
+    run the protocol and tasks its episodes were drawn from."""
+    out: dict = {
+        "command": _shell(run_info.get("command")),
+        "git": run_info.get("git"),
+        "package_version": run_info.get("version"),
+    }
+    resumed = [_shell(r.get("command")) for r in run_info.get("resumed", [])]
+    if resumed:
+        out["resume_commands"] = resumed
+    if cfg["task"] == MULTI:
+        protocol = cfg["env"].get("protocol", cfg["run"]["eval_protocol"])
+        out["protocol"] = protocol
+        out["tasks"] = evaluation_tasks(MULTI, cfg["env"], protocol)[0]
+    return out
+
+
 def export(
     run_dir: str | Path, out: str | Path, *, which: str = "best", author: str = "", description: str = ""
 ) -> tuple[Path, Path]:
@@ -195,8 +224,7 @@ def export(
             "model": which,
             **state,
             "config": cfg,
-            "git": run_info.get("git"),
-            "package_version": run_info.get("version"),
+            **_provenance(cfg, run_info),
         },
         "onnx_sha256": hashlib.sha256(data).hexdigest(),
     }

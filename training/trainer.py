@@ -19,11 +19,16 @@ path                     content
                          episodes (seed, score, metrics)
 ``tb/``                  TensorBoard: SB3's training scalars, ``episode/return_<term>`` for the
                          env's named reward terms, ``episode/<metric>`` for the episode metrics,
-                         ``episode/score``, ``eval/score``, ``eval/success_rate``
+                         ``episode/score``, ``eval/score``, ``eval/success_rate`` (at the
+                         evaluation's step); a multi-task run also ``episode/<task>/score``,
+                         ``episode/<task>/success``, ``eval/<task>/score`` and
+                         ``eval/<task>/success_rate``
 ``checkpoints/step_N/``  ``model.zip`` (weights and optimiser), ``vecnormalize.pkl``,
                          ``replay_buffer.pkl`` (SAC, latest checkpoint only), ``state.json``
 ``best/``                the model and normalisation with the best mean evaluation score
-``learning_curve.png``   episode score and success rate against env steps and wall time
+``learning_curve.png``   episode score and success rate against env steps and wall time, the
+                         reference's level and 95 % band (``training.plot``; a multi-task run:
+                         one row per task and the ``all`` row)
 =======================  ====================================================================
 
 Exact resume. Checkpoints fall on rollout boundaries (after an update, before the next
@@ -61,8 +66,8 @@ from cheetah3_gym.files import write_atomic
 from cheetah3_gym.training.config import ConfigError, algorithm_class, dump_toml, read_toml, validate
 from cheetah3_gym.training.environment import (
     ENV_IDS,
-    EnvFactory,
     MULTI,
+    EnvFactory,
     Evaluator,
     evaluation_tasks,
     protocol_seeds,
@@ -394,16 +399,25 @@ class Trainer:
         ev_dir = self.run_dir / "evaluations"
         ev_dir.mkdir(exist_ok=True)
         write_atomic(ev_dir / f"{kind}_step_{step:010d}.json", json.dumps(records, indent=1, default=str))
-        if kind == "policy":
-            model.logger.record("eval/score", out["score_mean"])
-            model.logger.record("eval/success_rate", out["success_rate"])
-            if len(self.eval_tasks) > 1:
-                for row in rows[:-1]:
-                    model.logger.record(f"eval/{row['task']}/score", row["score_mean"])
-                    model.logger.record(f"eval/{row['task']}/success_rate", row["success_rate"])
         out["episodes"] = records
         out["tasks"] = rows[:-1] if len(rows) > 1 else rows
+        if kind == "policy":
+            self._log_evaluation(out)
         return out
+
+    def _log_evaluation(self, result: dict) -> None:
+        """``eval/score`` and ``eval/success_rate`` (multi-task: also ``eval/<task>/...``)
+        to TensorBoard at the evaluation's own step. SB3 dumps its records after the next
+        rollout, one rollout later; the dump here writes them now (with the last update's
+        ``train/`` values, which belong to this step too)."""
+        log = self.model.logger
+        log.record("eval/score", result["score_mean"])
+        log.record("eval/success_rate", result["success_rate"])
+        if len(result["tasks"]) > 1:
+            for row in result["tasks"]:
+                log.record(f"eval/{row['task']}/score", row["score_mean"])
+                log.record(f"eval/{row['task']}/success_rate", row["success_rate"])
+        log.dump(int(result["env_steps"]))
 
     def _eval_policy(self) -> None:
         result = self.evaluate("policy")
@@ -548,10 +562,18 @@ class Trainer:
         import torch
 
         from cheetah3_gym.training.callbacks import TrainingCallback
+        from cheetah3_gym.training.progress import ProgressBar
 
         torch.set_num_threads(1)
         cfg, run = self.cfg, self.cfg["run"]
         self.run_dir.mkdir(parents=True, exist_ok=True)
+        if self.progress:  # the environments take a while to start (processes, imports)
+            print(
+                f"cheetah3 train: {'resuming' if resume else 'training'} {self.task} with "
+                f"{self.algorithm.upper()} in {self.run_dir}: starting {self.n_envs} environment"
+                f"{'s' if self.n_envs > 1 else ''}",
+                file=sys.stderr,
+            )
         if run["eval_every"]:
             self.setup_evaluation()
         self.callback = TrainingCallback(self)
@@ -605,6 +627,7 @@ class Trainer:
                         self._append("evaluations.csv", EVAL_FIELDS, dict(row, kind="policy"))
                     self.best_score = ref["score_mean"]
                     self._save_best(ref)
+                    self._log_evaluation(ref)
                 else:
                     self._eval_policy()
                 self.next_eval = run["eval_every"]
@@ -613,11 +636,14 @@ class Trainer:
                 # Never let learn() reset the envs itself: do_reset (on training start) does.
                 if self.model._last_obs is None:
                     self.model._last_obs = np.zeros((self.n_envs,) + venv.observation_space.shape)
+                end = self._end_of_training()
+                # The bar first: it is drawn at the boundary before an evaluation there.
+                callbacks = [ProgressBar(end, desc=f"training {self.task}")] if self.progress else []
+                callbacks.append(self.callback)
                 self.model.learn(
                     remaining,
-                    callback=self.callback,
+                    callback=callbacks,
                     reset_num_timesteps=False,
-                    progress_bar=self.progress,
                     log_interval=1,
                 )
             # The end is a boundary like the others (so that a resume from it continues
@@ -640,6 +666,24 @@ class Trainer:
         plot_learning_curve(self.run_dir)
         return self.run_dir
 
+    def _end_of_training(self) -> int | None:
+        """The step this run stops at (``training.progress.end_of_training``): the learn()
+        total stays the configured ``timesteps`` (its schedules, and so exact resume, depend
+        on it), and a run that will go past it says so once, on stderr."""
+        from cheetah3_gym.training.progress import end_of_training, rollout_steps
+
+        timesteps = int(self.cfg["run"]["timesteps"])
+        end = end_of_training(self.model, timesteps)
+        if end is not None and end != timesteps:
+            size, n = rollout_steps(self.model), int(self.model.n_envs)
+            print(
+                f"cheetah3 train: {self.algorithm.upper()} collects whole rollouts of {size:,} steps "
+                f"({size // n:,} per env × {n} env{'s' if n > 1 else ''}): "
+                f"the run stops at {end:,} steps, not at timesteps = {timesteps:,}",
+                file=sys.stderr,
+            )
+        return end
+
     def _last_eval_step(self) -> int | None:
         path = self.run_dir / "evaluations.csv"
         if not path.exists():
@@ -656,6 +700,54 @@ def list_checkpoints(run_dir: Path) -> list[Path]:
     return sorted(
         p for p in d.iterdir() if p.is_dir() and p.name.startswith("step_") and (p / "state.json").exists()
     )
+
+
+def _duration(seconds: float) -> str:
+    s = int(round(seconds))
+    if s < 60:
+        return f"{s} s"
+    if s < 3600:
+        return f"{s // 60} min {s % 60:02d} s"
+    return f"{s // 3600} h {s % 3600 // 60:02d} min"
+
+
+def run_summary(run_dir: str | Path) -> str:
+    """One line on a run from its files: steps, wall time (resumed sessions added up,
+    evaluations included), steps/s, the best policy evaluation with its 95 % interval and
+    step (over all tasks for a multi-task run), the reference's on the same seeds, and the
+    run directory."""
+    d = Path(run_dir)
+    ckpts = list_checkpoints(d)
+    parts = []
+    if ckpts:
+        state = json.loads((ckpts[-1] / "state.json").read_text())
+        n, wall = int(state["num_timesteps"]), float(state["wall_s"])
+        rate = f" ({n / wall:.1f} steps/s)" if wall > 0 else ""
+        parts.append(f"{n:,} steps in {_duration(wall)}{rate}, evaluations included")
+    path = d / "evaluations.csv"
+    rows = []
+    if path.exists():
+        with open(path, newline="") as fh:
+            rows = list(csv.DictReader(fh))
+    if any(r.get("task") == "all" for r in rows):
+        rows = [r for r in rows if r["task"] == "all"]
+    policy = [r for r in rows if r["kind"] == "policy"]
+    if policy:
+        best = max(policy, key=lambda r: float(r["score_mean"]))
+        text = (
+            f"best evaluation {float(best['score_mean']):.1f} [{float(best['score_ci_low']):.1f}, "
+            f"{float(best['score_ci_high']):.1f}] at step {int(best['env_steps']):,}"
+        )
+        ref = [r for r in rows if r["kind"] == "reference"]
+        if ref:
+            r = ref[0]
+            text += (
+                f" (reference {float(r['score_mean']):.1f} [{float(r['score_ci_low']):.1f}, "
+                f"{float(r['score_ci_high']):.1f}])"
+            )
+        parts.append(text)
+    parts.append(f"run in {d}")
+    return "cheetah3 train: " + "; ".join(parts)
 
 
 def train(

@@ -8,6 +8,8 @@ import csv
 import io
 import json
 import os
+import re
+import shlex
 import shutil
 import subprocess
 import sys
@@ -110,7 +112,8 @@ def _rows(path: Path, drop=("wall_s",)) -> list[dict]:
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
-    """Run A: 512 steps at once. Run B: 256 steps, then ``--resume`` to 512. A trains in
+    """Run A: 512 steps at once, with its progress bars (its stdout and stderr kept in
+    ``A.stdout`` and ``A.stderr``). Run B: 256 steps, then ``--resume`` to 512. A trains in
     its own process beside B's two (one torch thread each: the runs are independent)."""
     pytest.importorskip("cheetah3_gym.scores.protocol")  # evaluation uses the protocol's envs and scores
     base = tmp_path_factory.mktemp("train")
@@ -122,14 +125,14 @@ def runs(tmp_path_factory):
         "-m",
         "cheetah3_gym.app.cli",
         "train",
-        *TINY,
+        *[x for x in TINY if x != "--no-progress"],
         "--timesteps",
         "512",
         "--out",
         str(a),
     ]
     run_a = subprocess.Popen(
-        cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, env=env, cwd=REPO
+        cmd, stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env, cwd=REPO
     )
     try:
         for args in (
@@ -138,10 +141,12 @@ def runs(tmp_path_factory):
         ):
             r = _cli(*args)
             assert r.returncode == 0, r.stderr[-3000:]
-        _, err = run_a.communicate(timeout=600)
+        out, err = run_a.communicate(timeout=600)
     finally:
         run_a.kill()
     assert run_a.returncode == 0, err[-3000:]
+    (base / "A.stdout").write_text(out)
+    (base / "A.stderr").write_text(err)
     return a, b
 
 
@@ -188,6 +193,72 @@ def test_tiny_run_writes_its_run_directory(runs):
     assert len(eps) >= 4 and all(0.0 <= float(r["score"]) <= 100.0 for r in eps)
 
 
+def _bar_states(stderr: str, desc: str) -> list[str]:
+    """Every state a tqdm bar named ``desc`` was drawn in (tqdm redraws with \\r)."""
+    return [s.strip() for s in re.split(r"[\r\n]", stderr) if s.strip().startswith(desc)]
+
+
+def test_progress_bars_count_the_steps_that_run(runs):
+    """Run A's training bar counts to the 512 steps that run (whole 128-step rollouts),
+    shows the boundary's step while the evaluation there runs, every evaluation has its own
+    bar, and the run ends with a one-line summary."""
+    a, _ = runs
+    err = (a.parent / "A.stderr").read_text()
+    train = _bar_states(err, "training stairs:")
+    assert train and all("/512 " in t for t in train), train[:3]
+    assert re.search(r"100%\|.*\| 512/512 \[.*step/s\]", train[-1]), train[-1]
+    for label in ("reference, step 0", "policy, step 256", "policy, step 512"):
+        assert re.search(rf"evaluation \({label}\): 100%.*\| 2/2 ", err), label
+    # Drawn at the 256-step boundary before the evaluation there began.
+    before = err[: err.index("evaluation (policy, step 256)")]
+    assert _bar_states(before, "training stairs:")[-1].split("|")[2].startswith(" 256/512")
+    assert "collects whole rollouts" not in err  # 512 is a whole number of rollouts
+    out = (a.parent / "A.stdout").read_text().strip().splitlines()[-1]
+    assert re.fullmatch(
+        r"cheetah3 train: 512 steps in \d+ (min \d\d )?s \(\d+\.\d steps/s\), evaluations included; "
+        r"best evaluation [\d.]+ \[[\d.]+, [\d.]+\] at step (0|256|512) "
+        r"\(reference [\d.]+ \[[\d.]+, [\d.]+\]\); "
+        rf"run in {re.escape(str(a))}",
+        out,
+    ), out
+
+
+def test_bar_total_is_the_step_learn_stops_at(capsys, tmp_path):
+    """PPO stops at a whole number of n_steps × n_envs rollouts, SAC of train_freq × n_envs
+    steps: the bar's total is that step and the bar ends on it; the trainer says so once."""
+    import gymnasium as gym
+    from stable_baselines3 import PPO, SAC
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from cheetah3_gym.training.progress import ProgressBar, end_of_training, rollout_steps
+    from cheetah3_gym.training.trainer import Trainer
+
+    venv = DummyVecEnv([lambda: gym.make("Pendulum-v1")] * 2)
+    ppo = PPO("MlpPolicy", venv, n_steps=32, batch_size=32, n_epochs=1, seed=0, device="cpu")
+    sac = SAC("MlpPolicy", venv, train_freq=3, learning_starts=50, batch_size=16, seed=0, device="cpu")
+    for model, size, end in ((ppo, 64, 128), (sac, 6, 102)):
+        assert rollout_steps(model) == size and end_of_training(model, 100) == end
+        bar = ProgressBar(end)
+        model.learn(100, callback=bar, progress_bar=False)
+        assert model.num_timesteps == bar.bar.n == bar.bar.total == end
+    # Counted from where a resumed run stands (a rollout boundary).
+    ppo.num_timesteps = 192
+    assert end_of_training(ppo, 200) == 256 and end_of_training(ppo, 192) == 192
+    episodic = SAC("MlpPolicy", DummyVecEnv([lambda: gym.make("Pendulum-v1")]), train_freq=(1, "episode"))
+    assert rollout_steps(episodic) is None and end_of_training(episodic, 100) is None
+    cfg = load_config("stairs", "ppo")
+    cfg["run"]["timesteps"] = 200
+    trainer = Trainer(cfg, tmp_path)
+    trainer.model = ppo
+    capsys.readouterr()
+    assert trainer._end_of_training() == 256
+    assert capsys.readouterr().err == (
+        "cheetah3 train: PPO collects whole rollouts of 64 steps (32 per env × 2 envs): "
+        "the run stops at 256 steps, not at timesteps = 200\n"
+    )
+    venv.close()
+
+
 def test_tensorboard_logs_reward_terms_and_metrics(runs):
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
@@ -200,6 +271,64 @@ def test_tensorboard_logs_reward_terms_and_metrics(runs):
     for term in ("tracking", "survival", "energy", "progress", "fall", "success"):
         assert f"episode/return_{term}" in tags
     assert {"episode/score", "episode/success", "episode/cot", "eval/score", "eval/success_rate"} <= tags
+    # Each evaluation at its own step (the zero residual's at 0 too), as in evaluations.csv.
+    steps = sorted(e.step for f in (a / "tb").iterdir() for e in _scalars(f, "eval/score"))
+    assert steps == [0, 256, 512]
+
+
+def _scalars(path: Path, tag: str) -> list:
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    acc = EventAccumulator(str(path))
+    acc.Reload()
+    return acc.Scalars(tag) if tag in acc.Tags()["scalars"] else []
+
+
+def test_multi_task_scalars_per_task(tmp_path):
+    """A multi-task run logs each training episode's score and success under its task and
+    each evaluation's per-task rows under ``eval/<task>/``, at the evaluation's step."""
+    from types import SimpleNamespace
+
+    from stable_baselines3.common.logger import configure
+
+    from cheetah3_gym.training.callbacks import TrainingCallback
+    from cheetah3_gym.training.trainer import Trainer
+
+    logger = configure(str(tmp_path / "tb"), ["tensorboard"])
+    trainer = Trainer(load_config("multi", "ppo"), tmp_path)
+    trainer.model = SimpleNamespace(logger=logger)
+    cb = TrainingCallback(trainer)
+    cb.model, cb.task_name = trainer.model, "multi"
+    cb.clear_episodes()
+    metrics = {"success": True, "termination": "time_limit", "distance_m": 3.0}
+    cb._finish(0, {"task": "stairs", "metrics": metrics})
+    cb._finish(1, {"task": "treadmill", "metrics": dict(metrics, success=False)})
+    logger.dump(128)
+    rows = [
+        {"task": t, "score_mean": m, "success_rate": r}
+        for t, m, r in (("stairs", 60.0, 0.5), ("treadmill", 80.0, 1.0))
+    ]
+    trainer._log_evaluation({"env_steps": 256, "score_mean": 70.0, "success_rate": 0.75, "tasks": rows})
+    logger.close()
+    (event,) = (tmp_path / "tb").iterdir()
+    got = {
+        tag: [(e.step, e.value) for e in _scalars(event, tag)]
+        for tag in (
+            "episode/stairs/success",
+            "episode/treadmill/success",
+            "eval/score",
+            "eval/stairs/score",
+            "eval/treadmill/success_rate",
+        )
+    }
+    assert got == {
+        "episode/stairs/success": [(128, 1.0)],
+        "episode/treadmill/success": [(128, 0.0)],
+        "eval/score": [(256, 70.0)],
+        "eval/stairs/score": [(256, 60.0)],
+        "eval/treadmill/success_rate": [(256, 1.0)],
+    }
+    assert [e.step for e in _scalars(event, "episode/stairs/score")] == [128]
 
 
 def test_same_seed_same_run(runs):
@@ -257,6 +386,37 @@ def test_export_sidecar(exported):
     assert side["onnx_sha256"] == hashlib.sha256(out.read_bytes()).hexdigest()
     assert side["trained_on"]["env_id"] == "Cheetah3/Stairs-v0"
     assert side["trained_on"]["kwargs"]["steps"] == 1
+    # How to train it again: the command as one shell line, at the run's git revision.
+    info = json.loads((a / "run.json").read_text())
+    command = side["trained_on"]["command"]
+    assert command.startswith("cheetah3 train --task stairs ") and shlex.split(command) == info["command"]
+    assert 'run.eval_protocol="smoke"' in shlex.split(command)
+    assert side["trained_on"]["git"] == info["git"] and len(info["git"]["commit"]) == 40
+    assert "tasks" not in side["trained_on"] and "resume_commands" not in side["trained_on"]
+    from cheetah3_gym.scores.policy import load_sidecar
+    from cheetah3_gym.scores.protocol import load_protocol
+
+    assert load_sidecar(out.with_suffix(".json"), load_protocol("smoke")).trained_on["command"] == command
+
+
+def test_multi_task_provenance_names_its_tasks():
+    """A multi-task run's sidecar names the protocol and tasks it trained on, and every
+    command that made it (the first, then each --resume)."""
+    from cheetah3_gym.training.export import _provenance
+
+    cfg = load_config("multi", "ppo")
+    info = {
+        "command": ["cheetah3", "train", "--task", "multi", "--algo", "ppo", "--out", "runs/m 1"],
+        "resumed": [{"command": ["cheetah3", "train", "--resume", "runs/m 1"]}],
+        "git": {"commit": "a" * 40, "dirty": False},
+        "version": "0.1.0",
+    }
+    got = _provenance(cfg, info)
+    assert got["command"] == "cheetah3 train --task multi --algo ppo --out 'runs/m 1'"
+    assert got["resume_commands"] == ["cheetah3 train --resume 'runs/m 1'"]
+    assert got["protocol"] == "v1"
+    assert got["tasks"] == ["treadmill", "stairs", "rope_pull", "rope_pull_stairs"]
+    assert got["git"] == info["git"] and got["package_version"] == "0.1.0"
 
 
 def test_onnx_equals_torch_deterministic_actions(exported):
@@ -463,3 +623,100 @@ def test_sac_resume_continues_exactly(tmp_path):
     for ck in ("step_0000000256", "step_0000000512"):
         assert _same_weights(a / "checkpoints" / ck / "model.zip", b / "checkpoints" / ck / "model.zip")
     shutil.rmtree(tmp_path)
+
+
+# ------------------------------------------------------------------------------------------
+def _write_csv(path: Path, rows: list[dict]) -> None:
+    with open(path, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+
+
+def _eval_row(step, kind, task, mean, n=4, rate=0.5) -> dict:
+    return {
+        "env_steps": step,
+        "wall_s": step / 10 + 1,
+        "kind": kind,
+        "task": task,
+        "n": n,
+        "score_mean": mean,
+        "score_ci_low": mean - 5,
+        "score_ci_high": mean + 5,
+        "success_rate": rate,
+    }
+
+
+def test_learning_curve_of_a_multi_task_run(tmp_path):
+    """One row of panels per task and the ``all`` row; each task row's training curve is
+    that task's episodes; every panel has the reference's level inside its 95 % band."""
+    from cheetah3_gym.training.plot import learning_curve_figure, plot_learning_curve
+
+    tasks = ("stairs", "rope_pull")
+    evals = []
+    for step, kind in ((0, "reference"), (0, "policy"), (256, "policy")):
+        evals += [_eval_row(step, kind, t, 40.0 + 20 * i + step / 64) for i, t in enumerate(tasks)]
+        evals.append(_eval_row(step, kind, "all", 50.0 + step / 64, n=8))
+    _write_csv(tmp_path / "evaluations.csv", evals)
+    episodes = [
+        {"env_steps": 50 * k, "wall_s": k, "env": 0, "task": tasks[k % 2], "length": 50, "return": 1.0}
+        | {"score": 10.0 if k % 2 == 0 else 90.0, "success": k % 2, "termination": ""}
+        for k in range(10)
+    ]
+    _write_csv(tmp_path / "episodes.csv", episodes)
+    import matplotlib.pyplot as plt
+
+    fig = learning_curve_figure(tmp_path)
+    try:
+        axes = fig.axes
+        assert [ax.get_title() for ax in axes] == [
+            "stairs",
+            "stairs",
+            "rope_pull",
+            "rope_pull",
+            "all tasks (mean of the task means)",
+            "all tasks (mean of the task means)",
+        ]
+        stairs_score, rope_score, all_score = axes[0], axes[2], axes[4]
+        assert set(stairs_score.lines[0].get_ydata()) == {10.0}  # the stairs episodes only
+        assert set(rope_score.lines[0].get_ydata()) == {90.0}
+        assert all_score.lines[0].get_ydata()[-1] == 50.0  # every episode
+        for ax in axes:
+            assert len(ax.patches) == 1  # the reference's band
+        # The reference's level and band on the score panel of a task: its own row's.
+        level = [ln for ln in rope_score.lines if ln.get_linestyle() == "--"]
+        assert [ln.get_ydata()[0] for ln in level] == [60.0]
+        fig.canvas.draw()
+        box = rope_score.patches[0].get_window_extent().get_points()
+        y = rope_score.transData.inverted().transform(box)[:, 1]
+        np.testing.assert_allclose(sorted(y), [55.0, 65.0], atol=0.5)
+    finally:
+        plt.close(fig)
+    assert plot_learning_curve(tmp_path).stat().st_size > 10_000
+
+
+def test_learning_curve_of_a_run_before_task_columns(tmp_path):
+    """A run written before the ``task`` columns plots as one task: score and success
+    against steps and wall time, with the reference's band."""
+    from cheetah3_gym.training.plot import learning_curve_figure
+
+    evals = [_eval_row(s, k, None, 50.0) for s, k in ((0, "reference"), (0, "policy"), (256, "policy"))]
+    for r in evals:
+        del r["task"]
+    _write_csv(tmp_path / "evaluations.csv", evals)
+    _write_csv(
+        tmp_path / "episodes.csv",
+        [
+            {"env_steps": 50 * k, "wall_s": k, "env": 0, "length": 50, "score": 5.0, "success": 0}
+            for k in range(5)
+        ],
+    )
+    import matplotlib.pyplot as plt
+
+    fig = learning_curve_figure(tmp_path)
+    try:
+        assert len(fig.axes) == 4
+        assert [ax.get_ylabel() for ax in fig.axes] == ["episode score"] * 2 + ["success rate"] * 2
+        assert all(len(ax.patches) == 1 for ax in fig.axes)
+    finally:
+        plt.close(fig)
