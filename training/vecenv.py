@@ -374,11 +374,13 @@ class RayVecEnv(_GroupedVecEnv):
     def close(self) -> None:
         if self.closed:
             return
-        if self.waiting:
-            self._gather(self._pending)
-        self._gather([a.close.remote() for a in self.actors])
-        self._shutdown()
-        self.closed = True
+        try:
+            if self.waiting:
+                self._gather(self._pending)
+            self._gather([a.close.remote() for a in self.actors])
+        finally:
+            self._shutdown()
+            self.closed = True
 
 
 # -- the factory -----------------------------------------------------------------------------
