@@ -331,6 +331,8 @@ class Trainer:
         if self.evaluator is None:
             steps = self.cfg["run"]["eval_max_steps"] or None
             workers = self.cfg["run"]["eval_workers"] or self.n_envs
+            if self.progress and workers > 1:  # like the training envs, these take a while
+                print(f"cheetah3 train: starting {workers} evaluation environments", file=sys.stderr)
             self.evaluator = Evaluator(
                 self.task,
                 self.eval_tasks,
