@@ -19,10 +19,10 @@ import argparse
 import sys
 import time
 
-TRAIN_TASKS = ("treadmill", "stairs", "rope-pull", "multi")
-RESIDUALS = ("forces", "footholds", "joint_torques")
-ALGOS = ("ppo", "sac")
-BACKENDS = ("subproc", "ray")
+# One list of each: the configuration's (standard library only, cheap to import).
+from cheetah3_gym.training.config import ALGORITHMS as ALGOS
+from cheetah3_gym.training.config import BACKENDS, RESIDUALS
+from cheetah3_gym.training.config import TASKS as TRAIN_TASKS
 
 
 def _positive_int(text: str) -> int:

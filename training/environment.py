@@ -59,7 +59,8 @@ class EnvFactory:
         else:
             from cheetah3_gym.envs.runner import make_task_env
 
-            env, _ = make_task_env(self.task, max_episode_steps=self.max_episode_steps, **_tuples(self.kwargs))
+            kw = _tuples(self.kwargs)
+            env, _ = make_task_env(self.task, max_episode_steps=self.max_episode_steps, **kw)
         if self.monitor:
             from stable_baselines3.common.monitor import Monitor
 

@@ -114,7 +114,7 @@ class MultiTaskEnv(gym.Env):
             self.envs.append(env)
             self.task_kwargs[name] = kw
         first = self.envs[0]
-        for name, env in zip(names, self.envs):
+        for name, env in zip(names, self.envs, strict=True):
             if env.observation_space != first.observation_space or env.action_space != first.action_space:
                 raise ValueError(
                     f"task {name!r}: observation {env.observation_space} / action {env.action_space} differ "

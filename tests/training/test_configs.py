@@ -19,7 +19,7 @@ LAYERS = {
 
 def test_every_layer_file_is_listed():
     bases = {f"{t}_{a}.toml" for t in ("treadmill", "stairs", "rope-pull") for a in ("ppo", "sac")}
-    assert {p.name for p in CONFIGS.glob("*.toml")} == bases | set(LAYERS)
+    assert {p.name for p in CONFIGS.glob("*.toml")} == bases | {"multi_ppo.toml"} | set(LAYERS)
 
 
 @pytest.mark.parametrize("path", sorted(CONFIGS.glob("*.toml")), ids=lambda p: p.name)
