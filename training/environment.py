@@ -2,7 +2,8 @@
 
 * ``EnvFactory``: a picklable constructor of one task environment (``envs.runner.
   make_task_env``, so the time limit follows the task's own duration) wrapped in SB3's
-  ``Monitor``; ``SubprocVecEnv`` calls it in each worker process.
+  ``Monitor`` (``--task multi``: a ``training.multitask.MultiTaskEnv``); the vector env of
+  ``training.vecenv`` calls it in each worker process or Ray actor.
 * ``protocol_task_name``: the score protocol's task name of a training task
   (``treadmill``, ``stairs``, ``rope_pull``, ``rope_pull_stairs``).
 * ``evaluation_env_kwargs``: the keywords of the protocol's own environment for that task
@@ -44,7 +45,7 @@ def _tuples(kwargs: dict) -> dict:
 
 @dataclass(frozen=True)
 class EnvFactory:
-    """Builds one task environment (picklable, for ``SubprocVecEnv`` workers)."""
+    """Builds one task environment (picklable, for the env workers of ``training.vecenv``)."""
 
     task: str
     kwargs: dict

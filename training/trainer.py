@@ -41,7 +41,8 @@ N therefore continues bit for bit as the uninterrupted run did after N (with the
 ``timesteps``; schedules depend on it). An episode running at a checkpoint is cut there
 (SB3 bootstraps its value at the cut like any truncation; it is not logged).
 
-Determinism: CPU, one torch thread, ``SubprocVecEnv`` workers seeded as above; the same
+Determinism: CPU, one torch thread, env workers seeded as above (every backend of
+``training.vecenv`` gives the same episodes for the same seeds); the same
 configuration gives the same weights and the same ``episodes.csv`` (wall times aside).
 """
 
