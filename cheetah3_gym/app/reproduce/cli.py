@@ -14,7 +14,7 @@ def add_parser(subparsers) -> None:
     ap = subparsers.add_parser("reproduce", help="re-run the paper's experiments and write a report")
     ap.set_defaults(handler=main)
     ap.add_argument("--out", default="reproduce_report", help="output folder (default: reproduce_report)")
-    ap.add_argument("--quick", action="store_true", help="few points and seeds (about 5 minutes)")
+    ap.add_argument("--quick", action="store_true", help="few points, one seed (under a minute on 2 cores)")
     ap.add_argument("--settings", choices=sorted(SETTINGS), default=None, help=_suppress())
     ap.add_argument("--rerender", action="store_true", help=_suppress())
     ap.add_argument(
