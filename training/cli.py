@@ -42,7 +42,7 @@ def _check_local_workers(run: dict) -> None:
 
     from cheetah3_gym.training.config import ConfigError
 
-    if run["backend"] == "ray" and run["address"]:
+    if (run["backend"] == "ray" and run["address"]) or run["backend"] == "inprocess":
         return
     try:
         cap = len(os.sched_getaffinity(0))
@@ -88,7 +88,8 @@ def add_parser(subparsers) -> None:
         "--backend",
         choices=BACKENDS,
         default=None,
-        help="env workers: processes here (subproc, default) or Ray actors (ray)",
+        help="env workers: processes here (subproc, default), Ray actors (ray), or every env in this "
+        "process (inprocess)",
     )
     tr.add_argument(
         "--address",

@@ -69,7 +69,7 @@ RUN_KEYS: dict[str, type] = {
     "address": str,
 }
 #: Where the training envs run (``training.vecenv.make_vec_env``).
-BACKENDS = ("subproc", "ray")
+BACKENDS = ("subproc", "ray", "inprocess")
 NORMALIZE_KEYS: dict[str, type] = {
     "norm_obs": bool,
     "norm_reward": bool,

@@ -10,6 +10,8 @@ backend        envs_per_worker  VecEnv
 ``subproc``    k > 1            ``MultiEnvSubprocVecEnv``: ``n_envs / k`` processes of k envs each
 ``ray``        k >= 1           ``RayVecEnv``: ``n_envs / k`` Ray actors of k envs each, on the nodes
                                 of the cluster at ``address`` or on a local Ray instance
+``inprocess``  (any)            ``InProcessVecEnv``: every env in the learner's own process, no
+                                worker to start (tiny runs, tests, one-env debugging)
 =============  ===============  ===================================================================
 
 Every backend has ``SubprocVecEnv``'s semantics, env for env: a step that ends an episode
@@ -38,7 +40,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from stable_baselines3.common.vec_env import SubprocVecEnv, VecEnv
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import CloudpickleWrapper, VecEnvIndices, VecEnvStepReturn
 from stable_baselines3.common.vec_env.patch_gym import _patch_env
 from stable_baselines3.common.vec_env.subproc_vec_env import _stack_obs
@@ -394,6 +396,16 @@ def _n_workers(n_envs: int, envs_per_worker: int) -> int:
     return n_envs // envs_per_worker
 
 
+class InProcessVecEnv(DummyVecEnv):
+    """SB3's ``DummyVecEnv`` (every env stepped in this process) with float64 rewards, as
+    ``SubprocVecEnv`` returns them: ``DummyVecEnv`` keeps rewards in a float32 buffer, and
+    that rounding would reach ``VecNormalize``'s return statistics and so the weights."""
+
+    def __init__(self, env_fns: Sequence[Callable[[], gym.Env]]):
+        super().__init__(list(env_fns))
+        self.buf_rews = np.zeros((self.num_envs,), dtype=np.float64)
+
+
 def make_vec_env(
     factory: Callable[[], gym.Env],
     n_envs: int,
@@ -412,6 +424,8 @@ def make_vec_env(
     if address and backend != "ray":
         raise ValueError(f"address = {address!r}: only the 'ray' backend connects to a cluster")
     fns = [factory] * n_envs
+    if backend == "inprocess":
+        return InProcessVecEnv(fns)
     if backend == "ray":
         return RayVecEnv(fns, envs_per_worker, address=address or None)
     if envs_per_worker == 1:

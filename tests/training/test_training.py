@@ -26,7 +26,8 @@ from cheetah3_gym.app.cli import main  # noqa: E402
 from cheetah3_gym.training.config import ConfigError, dump_toml, load_config, parse_override, read_toml  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
-#: A tiny run: one environment in the training process (no worker processes to start),
+#: A tiny run: one environment in the training process (``--backend inprocess``: no worker
+#: process to start),
 #: 128-step rollouts, 100-step training episodes on a one-step staircase, checkpoints and
 #: (shortened) evaluations on the smoke protocol every 256 steps.
 TINY = [
@@ -40,6 +41,8 @@ TINY = [
     "ppo",
     "--n-envs",
     "1",
+    "--backend",
+    "inprocess",
     "--no-progress",
     "--override",
     "algo.n_steps=128",

@@ -81,6 +81,14 @@ def test_several_envs_per_worker_match_subprocvecenv(reference):
         venv.close()
 
 
+def test_envs_in_process_match_subprocvecenv(reference):
+    venv = make_vec_env(FACTORY, 4, backend="inprocess")
+    try:
+        _assert_same(_rollout(venv), reference)
+    finally:
+        venv.close()
+
+
 def test_ray_actors_match_subprocvecenv(reference):
     ray = pytest.importorskip("ray")
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
@@ -97,14 +105,16 @@ def test_ray_actors_match_subprocvecenv(reference):
 
 
 def test_bad_backend_and_sizes_refused():
-    with pytest.raises(ValueError, match=r"backend = 'mpi': expected one of \['subproc', 'ray'\]"):
+    with pytest.raises(
+        ValueError, match=r"backend = 'mpi': expected one of \['subproc', 'ray', 'inprocess'\]"
+    ):
         make_vec_env(FACTORY, 2, backend="mpi")
     with pytest.raises(ValueError, match=r"envs_per_worker = 0: expected an int >= 1"):
         make_vec_env(FACTORY, 2, envs_per_worker=0)
     with pytest.raises(ValueError, match=r"n_envs = 3: expected a positive multiple of envs_per_worker = 2"):
         make_vec_env(FACTORY, 3, envs_per_worker=2)
     for key, value, match in (
-        ("backend", "mpi", r"\[run\] backend = 'mpi': expected one of \['subproc', 'ray'\]"),
+        ("backend", "mpi", r"\[run\] backend = 'mpi': expected one of \['subproc', 'ray', 'inprocess'\]"),
         ("envs_per_worker", 0, r"\[run\] envs_per_worker = 0: expected an int >= 1"),
         ("envs_per_worker", 3, r"\[run\] n_envs = 2: expected a multiple of envs_per_worker = 3"),
         ("address", "10.0.0.1:6379", r"\[run\] address = '10.0.0.1:6379'.*backend = 'ray'"),
