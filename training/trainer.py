@@ -405,8 +405,22 @@ class Trainer:
         out["episodes"] = records
         out["tasks"] = rows[:-1] if len(rows) > 1 else rows
         if kind == "policy":
+            out["paired"] = self._paired(records)
             self._log_evaluation(out)
         return out
+
+    def _paired(self, records: list[dict]) -> list[dict] | None:
+        """The evaluation against the reference's on the same (task, seed) episodes
+        (``training.compare.paired_rows``), or None where the run has no reference
+        evaluation. The ranking of evaluations is the same as by their mean score (the
+        reference term is common to all); the paired interval says whether the selected
+        model is apart from the reference on these seeds."""
+        from cheetah3_gym.training.compare import paired_rows
+
+        path = self.run_dir / "evaluations" / "reference_step_0000000000.json"
+        if not path.exists():
+            return None
+        return paired_rows(records, json.loads(path.read_text()))
 
     def _log_evaluation(self, result: dict) -> None:
         """``eval/score`` and ``eval/success_rate`` (multi-task: also ``eval/<task>/...``)
@@ -420,6 +434,10 @@ class Trainer:
             for row in result["tasks"]:
                 log.record(f"eval/{row['task']}/score", row["score_mean"])
                 log.record(f"eval/{row['task']}/success_rate", row["success_rate"])
+        paired = result.get("paired") or []
+        for row in paired:  # one task: one row; several: each task's and the "all" row
+            multi_row = len(paired) > 1 and row["task"] != "all"
+            log.record(f"eval/{row['task']}/paired_diff" if multi_row else "eval/paired_diff", row["diff"])
         log.dump(int(result["env_steps"]))
 
     def _eval_policy(self) -> None:
@@ -747,6 +765,16 @@ def run_summary(run_dir: str | Path) -> str:
             text += (
                 f" (reference {float(r['score_mean']):.1f} [{float(r['score_ci_low']):.1f}, "
                 f"{float(r['score_ci_high']):.1f}])"
+            )
+        ev = d / "evaluations"
+        pol_json = ev / f"policy_step_{int(best['env_steps']):010d}.json"
+        ref_json = ev / "reference_step_0000000000.json"
+        if pol_json.exists() and ref_json.exists():
+            from cheetah3_gym.training.compare import paired_rows
+
+            row = paired_rows(json.loads(pol_json.read_text()), json.loads(ref_json.read_text()))[-1]
+            text += (
+                f", paired difference {row['diff']:+.1f} [{row['diff_low']:+.1f}, {row['diff_high']:+.1f}]"
             )
         parts.append(text)
     parts.append(f"run in {d}")

@@ -220,7 +220,8 @@ def test_progress_bars_count_the_steps_that_run(runs):
     assert re.fullmatch(
         r"cheetah3 train: 512 steps in \d+ (min \d\d )?s \(\d+\.\d steps/s\), evaluations included; "
         r"best evaluation [\d.]+ \[[\d.]+, [\d.]+\] at step (0|256|512) "
-        r"\(reference [\d.]+ \[[\d.]+, [\d.]+\]\); "
+        r"\(reference [\d.]+ \[[\d.]+, [\d.]+\]\)"
+        r"(, paired difference [+-][\d.]+ \[[+-][\d.]+, [+-][\d.]+\])?; "
         rf"run in {re.escape(str(a))}",
         out,
     ), out
@@ -277,6 +278,10 @@ def test_tensorboard_logs_reward_terms_and_metrics(runs):
     # Each evaluation at its own step (the zero residual's at 0 too), as in evaluations.csv.
     steps = sorted(e.step for f in (a / "tb").iterdir() for e in _scalars(f, "eval/score"))
     assert steps == [0, 256, 512]
+    # The policy's evaluations against the reference on the same seeds (the zero residual
+    # at step 0 is the reference: no difference to log).
+    paired = sorted(e.step for f in (a / "tb").iterdir() for e in _scalars(f, "eval/paired_diff"))
+    assert paired == [256, 512]
 
 
 def _scalars(path: Path, tag: str) -> list:
