@@ -31,6 +31,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from cheetah3_gym.controllers.records import param_record
 from cheetah3_gym.plant.fmath import hypot2
 
 __all__ = ["CommandConfig", "Reference", "CommandFilter"]
@@ -139,10 +140,7 @@ COMMAND_PARAMS = np.dtype(
 
 def command_params(config: CommandConfig) -> np.ndarray:
     """The (1,) :data:`COMMAND_PARAMS` record of ``config``."""
-    prm = np.zeros(1, dtype=COMMAND_PARAMS)
-    for name in COMMAND_PARAMS.names:
-        prm[0][name] = getattr(config, name)
-    return prm
+    return param_record(COMMAND_PARAMS, config)
 
 
 @njit(cache=True)

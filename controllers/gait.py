@@ -77,6 +77,8 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from cheetah3_gym.controllers.records import param_record
+
 __all__ = [
     "ContactState",
     "Gait",
@@ -361,10 +363,7 @@ GAIT_PARAMS = np.dtype(
 
 def gait_params(config: GaitSchedulerConfig) -> np.ndarray:
     """The (1,) :data:`GAIT_PARAMS` record of ``config``."""
-    prm = np.zeros(1, dtype=GAIT_PARAMS)
-    for name in GAIT_PARAMS.names:
-        prm[0][name] = getattr(config, name)
-    return prm
+    return param_record(GAIT_PARAMS, config)
 
 
 class GaitClockState(NamedTuple):
