@@ -58,7 +58,7 @@ def test_same_cards_across_runs_and_worker_counts(reference_run, capsys):
     ]
     card1 = build_card(protocol, entry, eps1, run1, eps1, {"source": "this run", "name": "reference"})
     # Two worker processes, through the score command (run in this process: ``python -m``
-    # is test_score_command_on_smoke_stores_and_prints_the_card's).
+    # is test_score_command_stores_and_prints_the_card's).
     rc, out, err = _main(capsys, "score", "reference", "--protocol", str(path), "--workers", "2", "--json")
     assert rc == 0, err
     card2 = json.loads(out)
@@ -108,15 +108,19 @@ def test_an_acting_policy_changes_the_episodes(tmp_path, reference_run):
     assert eps[0]["metrics"]["distance_m"] > ref[0]["metrics"]["distance_m"] + 0.05
 
 
-def test_score_command_on_smoke_stores_and_prints_the_card(tmp_path):
+def test_score_command_stores_and_prints_the_card(tmp_path, reference_run):
+    """``python -m cheetah3_gym.app.cli score`` as a user runs it, on the tiny protocol's
+    file: the card on stdout (--json), in --out and in the --db store (--submit), with the
+    episodes of this module's in-process run (two workers: test_same_cards_...)."""
+    protocol, path, _, ref, _ = reference_run
     db = tmp_path / "scores.sqlite"
     out = _cli(
         "score",
         "reference",
         "--protocol",
-        "smoke",
+        str(path),
         "--workers",
-        "2",
+        "1",
         "--json",
         "--submit",
         "reference",
@@ -127,23 +131,23 @@ def test_score_command_on_smoke_stores_and_prints_the_card(tmp_path):
     )
     assert out.returncode == 0, out.stderr
     card = json.loads(out.stdout)
-    smoke = load_protocol("smoke")
-    assert card["protocol"] == {"name": "smoke", "version": smoke.version, "hash": smoke.hash}
+    assert card["protocol"] == {"name": "tiny", "version": protocol.version, "hash": protocol.hash}
     assert card["entry"]["name"] == "reference" and card["entry"]["kind"] == "controller"
     o = card["overall"]
-    assert o["ci_low"] <= o["mean"] <= o["ci_high"] and o["episodes"] == 8
+    assert o["ci_low"] <= o["mean"] <= o["ci_high"] and o["episodes"] == protocol.n_episodes
     poi = o["probability_of_improvement"]
     assert poi["value"] == 0.5 and poi["ci_low"] <= 0.5 <= poi["ci_high"]
-    assert set(card["tasks"]) == set(smoke.task_names)
+    assert set(card["tasks"]) == set(protocol.task_names)
     for t in card["tasks"].values():
         assert {"mean", "ci_low", "ci_high", "success_rate", "episodes"} <= set(t)
         assert "wall_s" not in t
+    assert [e["metrics"] for e in card["episodes"]] == [e["metrics"] for e in ref]
     assert card["run"]["stored"]["id"] == 1
     assert json.loads((tmp_path / "card.json").read_text())["overall"] == o
     from cheetah3_gym.scores.store import Store
 
     with Store(db) as store:
-        (stored,) = store.latest(smoke.hash, "reference")
+        (stored,) = store.latest(protocol.hash, "reference")
         assert stored["overall"] == o
         assert [e["metrics"] for e in store.episodes(1)] == [
             e["metrics"] for e in sorted(card["episodes"], key=lambda e: (e["task"], e["index"]))
@@ -152,7 +156,7 @@ def test_score_command_on_smoke_stores_and_prints_the_card(tmp_path):
 
 def test_probability_of_improvement_uses_the_stored_reference(tmp_path, reference_run, capsys):
     """``cheetah3 score`` in this process (the command line itself and ``--submit`` are
-    test_score_command_on_smoke_stores_and_prints_the_card's) on the tiny protocol's
+    test_score_command_stores_and_prints_the_card's) on the tiny protocol's
     treadmill episode; the stored reference card is the module's run of that episode."""
     from cheetah3_gym.scores.store import Store
 
@@ -186,19 +190,11 @@ def test_score_command_errors(capsys):
     assert rc == 2 and "only --backend ray joins a cluster" in err
 
 
-def test_ray_backend_gives_the_same_episodes(reference_run):
-    ray = pytest.importorskip("ray")
+@pytest.mark.xdist_group("ray")  # one local Ray instance at a time
+def test_ray_backend_gives_the_same_episodes(reference_run, ray_local):
     protocol, _, entry, ref, _ = reference_run
-    ray.init(
-        num_cpus=2,
-        include_dashboard=False,
-        log_to_driver=False,
-        runtime_env={"env_vars": {"PYTHONPATH": ROOT, "OPENBLAS_NUM_THREADS": "1"}},
-    )
-    try:
-        eps, run = evaluate(protocol, entry, workers=2, backend="ray")
-    finally:
-        ray.shutdown()
+    eps, run = evaluate(protocol, entry, workers=2, backend="ray")
+    assert ray_local.is_initialized()  # the caller's instance is left to the caller
     assert run["backend"] == "ray"
     assert [e["metrics"] for e in eps] == [e["metrics"] for e in ref]
     assert [e["score"] for e in eps] == [e["score"] for e in ref]

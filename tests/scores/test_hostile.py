@@ -187,6 +187,10 @@ def test_a_slow_graph_fails_its_episode_on_the_wall_budget(tmp_path):
     assert ep["score"] == 0.0
 
 
+def _default_sigint():
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def test_ctrl_c_stops_a_hung_run_and_keeps_the_finished_episodes(tmp_path):
     """SIGINT while the graph hangs (call budget 60 s) ends the run at once, exit 130, with
     one line naming the journal; a run of the reference interrupted after its first
@@ -206,6 +210,9 @@ def test_ctrl_c_stops_a_hung_run_and_keeps_the_finished_episodes(tmp_path):
                 text=True,
                 env=env,
                 cwd=ROOT,
+                # Ctrl-C as at a terminal, even where this process was started with SIGINT
+                # ignored (a background job of a non-interactive shell), which a child inherits.
+                preexec_fn=_default_sigint,
             )
             runs.append((entry, wait_lines, out, p))
         for entry, wait_lines, out, p in runs:

@@ -14,6 +14,7 @@ CONFIGS = Path(__file__).resolve().parents[2] / "training" / "configs"
 LAYERS = {
     "treadmill_ppo_footholds.toml": ("treadmill", "ppo"),
     "rope-pull-stairs_ppo_footholds.toml": ("rope-pull", "ppo"),
+    "multi_ppo_weighted.toml": ("multi", "ppo"),
 }
 
 
@@ -42,3 +43,13 @@ def test_the_rope_stairs_layer_trains_on_the_protocols_stairs_task():
     cfg = load_config("rope-pull", "ppo", user_file=CONFIGS / "rope-pull-stairs_ppo_footholds.toml")
     assert cfg["env"]["residual"] == "footholds" and cfg["policy"]["log_std_init"] == -1.5
     assert protocol_task_name("rope-pull", cfg["env"]) == "rope_pull_stairs"
+
+
+def test_the_weighted_multi_task_layer_draws_one_weight_per_task():
+    pytest.importorskip("stable_baselines3")
+    from cheetah3_gym.scores.protocol import load_protocol
+
+    cfg = load_config("multi", "ppo", user_file=CONFIGS / "multi_ppo_weighted.toml")
+    weights = cfg["env"]["task_weights"]
+    assert len(weights) == len(load_protocol("v1").tasks) and abs(sum(weights) - 1.0) < 1e-12
+    assert cfg["env"]["residual"] == "footholds" and cfg["run"]["eval_episodes"] == 8

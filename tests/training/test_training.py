@@ -117,7 +117,8 @@ def _rows(path: Path, drop=("wall_s",)) -> list[dict]:
 def runs(tmp_path_factory):
     """Run A: 512 steps at once, with its progress bars (its stdout and stderr kept in
     ``A.stdout`` and ``A.stderr``). Run B: 256 steps, then ``--resume`` to 512. A trains in
-    its own process beside B's two (one torch thread each: the runs are independent)."""
+    its own process beside B, which runs in this one (one torch thread each: the runs are
+    independent)."""
     pytest.importorskip("cheetah3_gym.scores.protocol")  # evaluation uses the protocol's envs and scores
     base = tmp_path_factory.mktemp("train")
     a, b = base / "A", base / "B"
@@ -138,12 +139,12 @@ def runs(tmp_path_factory):
         cmd, stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env, cwd=REPO
     )
     try:
+        # B in this process (torch is imported already; ``python -m`` is A's).
         for args in (
             ["train", *TINY, "--timesteps", "256", "--out", str(b)],
             ["train", "--resume", str(b), "--timesteps", "512", "--no-progress"],
         ):
-            r = _cli(*args)
-            assert r.returncode == 0, r.stderr[-3000:]
+            assert main(args) == 0, args
         out, err = run_a.communicate(timeout=600)
     finally:
         run_a.kill()
@@ -461,7 +462,7 @@ def test_onnx_equals_torch_deterministic_actions(exported):
 def test_score_accepts_the_export(exported, tmp_path, capsys):
     """The export scores on one short rope-pull episode of the smoke protocol (the whole
     smoke protocol through ``cheetah3 score`` is tests/scores/test_evaluate.py's
-    test_score_command_on_smoke_stores_and_prints_the_card)."""
+    test_score_command_stores_and_prints_the_card)."""
     pytest.importorskip("cheetah3_gym.scores.cli")
     import copy
 

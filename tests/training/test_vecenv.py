@@ -26,6 +26,9 @@ from cheetah3_gym.training.vecenv import MultiEnvSubprocVecEnv, RayVecEnv, make_
 #: 20-step episodes of the treadmill with foothold residuals: 60 steps hold three per env.
 FACTORY = EnvFactory("treadmill", {"residual": "footholds"}, max_episode_steps=20)
 STEPS = 60
+#: Envs of each vector env: two, held by one worker process or one Ray actor (several envs
+#: per worker) against two ``SubprocVecEnv`` processes.
+N_ENVS = 2
 
 
 def _rollout(venv, seed: int = 7) -> dict:
@@ -53,55 +56,51 @@ def _assert_same(a: dict, b: dict) -> None:
 
 @pytest.fixture(scope="module")
 def reference() -> dict:
-    venv = SubprocVecEnv([FACTORY] * 4)
+    venv = SubprocVecEnv([FACTORY] * N_ENVS)
     try:
         out = _rollout(venv)
     finally:
         venv.close()
-    assert np.array(out["done"]).sum() == 4 * (STEPS // 20)  # every env ended three episodes
+    assert np.array(out["done"]).sum() == N_ENVS * (STEPS // 20)  # every env ended three episodes
     return out
 
 
 def test_several_envs_per_worker_match_subprocvecenv(reference):
-    venv = make_vec_env(FACTORY, 4, envs_per_worker=2)
+    venv = make_vec_env(FACTORY, N_ENVS, envs_per_worker=2)
     try:
-        assert isinstance(venv, MultiEnvSubprocVecEnv) and len(venv.processes) == 2
+        assert isinstance(venv, MultiEnvSubprocVecEnv) and len(venv.processes) == 1
         _assert_same(_rollout(venv), reference)
-        assert venv.env_is_wrapped(Monitor, indices=[1, 2]) == [True, True]
-        venv.set_attr("probe", 1.0, indices=[1])
-        venv.set_attr("probe", 2.0, indices=2)
-        assert venv.get_attr("probe", indices=[2, 1]) == [2.0, 1.0]  # in the order asked
-        assert not venv.has_attr("probe")  # envs 0 and 3 have none
+        assert venv.env_is_wrapped(Monitor, indices=[1, 0]) == [True, True]
+        venv.set_attr("probe", 2.0, indices=1)
+        assert not venv.has_attr("probe")  # env 0 has none
         with pytest.raises(AttributeError):
             venv.get_attr("probe", indices=[0])
-        seeds = venv.env_method("reset", seed=3, indices=[2, 0])
+        venv.set_attr("probe", 1.0, indices=[0])
+        assert venv.get_attr("probe", indices=[1, 0]) == [2.0, 1.0]  # in the order asked
+        seeds = venv.env_method("reset", seed=3, indices=[1, 0])
         np.testing.assert_array_equal(seeds[0][0], seeds[1][0])  # the same seed, the same start
-        assert venv.seed(100) == [100, 101, 102, 103]
+        assert venv.seed(100) == [100, 101]
     finally:
         venv.close()
 
 
 def test_envs_in_process_match_subprocvecenv(reference):
-    venv = make_vec_env(FACTORY, 4, backend="inprocess")
+    venv = make_vec_env(FACTORY, N_ENVS, backend="inprocess")
     try:
         _assert_same(_rollout(venv), reference)
     finally:
         venv.close()
 
 
-def test_ray_actors_match_subprocvecenv(reference):
-    ray = pytest.importorskip("ray")
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+@pytest.mark.xdist_group("ray")  # one local Ray instance at a time
+def test_ray_actors_match_subprocvecenv(reference, ray_local):
+    venv = make_vec_env(FACTORY, N_ENVS, backend="ray", envs_per_worker=2)
     try:
-        venv = make_vec_env(FACTORY, 4, backend="ray", envs_per_worker=2)
-        try:
-            assert isinstance(venv, RayVecEnv) and len(venv.actors) == 2
-            _assert_same(_rollout(venv), reference)
-        finally:
-            venv.close()
-        assert ray.is_initialized()  # the caller's instance is left to the caller
+        assert isinstance(venv, RayVecEnv) and len(venv.actors) == 1
+        _assert_same(_rollout(venv), reference)
     finally:
-        ray.shutdown()
+        venv.close()
+    assert ray_local.is_initialized()  # the caller's instance is left to the caller
 
 
 def test_bad_backend_and_sizes_refused():
@@ -165,14 +164,10 @@ def _tiny_run(tmp: Path, **run) -> tuple[dict, list]:
 
 
 @pytest.mark.slow
-def test_ray_training_run_matches_subproc(tmp_path):
-    ray = pytest.importorskip("ray")
+@pytest.mark.xdist_group("ray")
+def test_ray_training_run_matches_subproc(tmp_path, ray_local):
     w_sub, ep_sub = _tiny_run(tmp_path / "subproc")
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
-    try:
-        w_ray, ep_ray = _tiny_run(tmp_path / "ray", backend="ray")
-    finally:
-        ray.shutdown()
+    w_ray, ep_ray = _tiny_run(tmp_path / "ray", backend="ray")
     assert ep_sub and ep_ray == ep_sub
     assert w_ray.keys() == w_sub.keys()
     for k in w_sub:

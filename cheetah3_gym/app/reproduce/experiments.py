@@ -108,15 +108,15 @@ class _Sampler:
 
 
 def _render(sim, holder) -> np.ndarray:
-    import mujoco
+    """A frame of the tracking camera, through the environments' offscreen renderer (its own
+    GL context of ``envs.rendering.select_gl_backend``'s backend: EGL unless ``MUJOCO_GL``
+    names another), so that a report made from Python renders headless as the command does."""
+    from cheetah3_gym.envs.rendering import OffscreenRenderer
 
     if holder._renderer is None:
         h, w = holder._frame_size
-        holder._renderer = mujoco.Renderer(sim.model, height=h, width=w)
-    mujoco.mj_kinematics(sim.model, sim.data)
-    mujoco.mj_camlight(sim.model, sim.data)
-    holder._renderer.update_scene(sim.data, camera=sim.model.camera("tracking").id)
-    return holder._renderer.render().copy()
+        holder._renderer = OffscreenRenderer(sim.model, width=w, height=h)
+    return holder._renderer.render(sim.data, sim.model.camera("tracking").id)
 
 
 # --------------------------------------------------------------------------------------
