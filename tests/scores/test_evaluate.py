@@ -15,7 +15,7 @@ from scores_helpers import ACT_DIM, OBS_DIM, onnx_model, run_cli, tiny_protocol_
 from cheetah3_gym.scores.card import build_card, comparable
 from cheetah3_gym.scores.entries import load_entry
 from cheetah3_gym.scores.evaluate import evaluate
-from cheetah3_gym.scores.protocol import load_protocol, protocol_from_dict
+from cheetah3_gym.scores.protocol import protocol_from_dict
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
