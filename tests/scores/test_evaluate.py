@@ -6,7 +6,6 @@ the tests compare their own evaluations with those episodes."""
 
 import json
 import math
-import os
 
 import numpy as np
 import pytest
@@ -17,7 +16,9 @@ from cheetah3_gym.scores.entries import load_entry
 from cheetah3_gym.scores.evaluate import evaluate
 from cheetah3_gym.scores.protocol import protocol_from_dict
 
-ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+#: One test process for the whole module (pytest-xdist --dist loadgroup): one local Ray start
+#: (tests/conftest.py ray_local) and its module fixture once.
+pytestmark = pytest.mark.xdist_group("ray")
 
 
 def _cli(*args, timeout=600):
@@ -190,7 +191,6 @@ def test_score_command_errors(capsys):
     assert rc == 2 and "only --backend ray joins a cluster" in err
 
 
-@pytest.mark.xdist_group("ray")  # one local Ray instance at a time
 def test_ray_backend_gives_the_same_episodes(reference_run, ray_local):
     protocol, _, entry, ref, _ = reference_run
     eps, run = evaluate(protocol, entry, workers=2, backend="ray")

@@ -25,6 +25,11 @@ pytest.importorskip("stable_baselines3")
 from cheetah3_gym.app.cli import main  # noqa: E402
 from cheetah3_gym.training.config import ConfigError, dump_toml, load_config, parse_override, read_toml  # noqa: E402
 
+#: One test process for the whole module (pytest-xdist --dist loadgroup): its module
+#: fixture (three tiny training runs) runs once.
+pytestmark = pytest.mark.xdist_group("training")
+
+
 REPO = Path(__file__).resolve().parents[2]
 #: A tiny run: one environment in the training process (``--backend inprocess``: no worker
 #: process to start),

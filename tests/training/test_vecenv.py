@@ -24,6 +24,11 @@ from cheetah3_gym.training.environment import EnvFactory  # noqa: E402
 from cheetah3_gym.training.vecenv import MultiEnvSubprocVecEnv, RayVecEnv, make_vec_env  # noqa: E402
 
 #: 20-step episodes of the treadmill with foothold residuals: 60 steps hold three per env.
+#: One test process for the whole module (pytest-xdist --dist loadgroup): one local Ray start
+#: (tests/conftest.py ray_local) and its module fixture once.
+pytestmark = pytest.mark.xdist_group("ray")
+
+
 FACTORY = EnvFactory("treadmill", {"residual": "footholds"}, max_episode_steps=20)
 STEPS = 60
 #: Envs of each vector env: two, held by one worker process or one Ray actor (several envs
@@ -92,7 +97,6 @@ def test_envs_in_process_match_subprocvecenv(reference):
         venv.close()
 
 
-@pytest.mark.xdist_group("ray")  # one local Ray instance at a time
 def test_ray_actors_match_subprocvecenv(reference, ray_local):
     venv = make_vec_env(FACTORY, N_ENVS, backend="ray", envs_per_worker=2)
     try:
@@ -164,7 +168,6 @@ def _tiny_run(tmp: Path, **run) -> tuple[dict, list]:
 
 
 @pytest.mark.slow
-@pytest.mark.xdist_group("ray")
 def test_ray_training_run_matches_subproc(tmp_path, ray_local):
     w_sub, ep_sub = _tiny_run(tmp_path / "subproc")
     w_ray, ep_ray = _tiny_run(tmp_path / "ray", backend="ray")
