@@ -76,6 +76,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -422,9 +423,24 @@ def _finish(x, use_x, stance, mu, f_min, f_max, A, b, forces, f_prev, residual):
         residual[m] = acc
 
 
+class PDGains(NamedTuple):
+    """The diagonal gains of eq. (2), (3,) each, built once per controller."""
+
+    kp_com: np.ndarray
+    """K_p,p, CoM position, 1/s², world frame."""
+    kd_com: np.ndarray
+    """K_d,p, CoM velocity, 1/s, world frame."""
+    kp_base: np.ndarray
+    """K_p,ω, orientation, 1/s², body frame."""
+    kd_base: np.ndarray
+    """K_d,ω, angular velocity, 1/s, body frame."""
+
+
 @njit(cache=True)
-def _pd_kernel(p_c, v_c, R, w, p_d, v_d, R_d, w_d, kp_com, kd_com, kp_base, kd_base, out):
-    """Eq. (2) into ``out`` (6,). Returns 0, or the 1-based index of a non-finite input."""
+def _pd_kernel(p_c, v_c, R, w, p_d, v_d, R_d, w_d, gains, out):
+    """Eq. (2) into ``out`` (6,) with the :class:`PDGains` ``gains``. Returns 0, or the
+    1-based index of a non-finite input."""
+    kp_com, kd_com, kp_base, kd_base = gains.kp_com, gains.kd_com, gains.kp_base, gains.kd_base
     if not all_finite(p_c):
         return 1
     if not all_finite(v_c):
@@ -492,9 +508,10 @@ def _wrench_kernel(acc, R, mass, g, I_body, out):
 @njit(cache=True)
 def _desired_wrench_kernel(p_c, v_c, R, w, p_d, v_d, R_d, w_d, gains, prm, acc, b):
     """Eq. (2) into ``acc`` (6,), then eq. (3) into ``b`` (6,), in one call (the tick's path).
-    ``gains`` (4, 3): rows K_p,p, K_d,p, K_p,ω, K_d,ω; ``prm`` = (m, |g|, Ixx, Iyy, Izz).
-    Returns 0, the 1-based index of a non-finite input of eq. (2), or 9 (eq. 3)."""
-    code = _pd_kernel(p_c, v_c, R, w, p_d, v_d, R_d, w_d, gains[0], gains[1], gains[2], gains[3], acc)
+    ``gains``: the plain tuple of a :class:`PDGains` (numba unboxes a plain tuple of
+    arrays faster than a NamedTuple; the names are restored here); ``prm`` = (m, |g|, Ixx,
+    Iyy, Izz). Returns 0, the 1-based index of a non-finite input of eq. (2), or 9 (eq. 3)."""
+    code = _pd_kernel(p_c, v_c, R, w, p_d, v_d, R_d, w_d, PDGains(*gains), acc)
     if code:
         return code
     if not _wrench_kernel(acc, R, prm[0], prm[1], prm[2:5], b):
@@ -525,11 +542,8 @@ class BalanceController:
         self._g = float(c.gravity)
         self._I_body = np.array(c.inertia, dtype=float)
         self._S = np.array(c.S, dtype=float)
-        self._kp_com = np.array(c.kp_com, dtype=float)
-        self._kd_com = np.array(c.kd_com, dtype=float)
-        self._kp_base = np.array(c.kp_base, dtype=float)
-        self._kd_base = np.array(c.kd_base, dtype=float)
-        self._gains = np.array([c.kp_com, c.kd_com, c.kp_base, c.kd_base], dtype=float)
+        self._gains = PDGains(*(np.array(g, dtype=float) for g in (c.kp_com, c.kd_com, c.kp_base, c.kd_base)))
+        self._gains_raw = tuple(self._gains)  # the plain tuple ``_desired_wrench_kernel`` takes
         self._prm = np.array([self._mass, self._g, *self._I_body])
         self._acc = np.zeros(6)
         self._reg2 = 2.0 * float(c.alpha + c.beta)
@@ -580,7 +594,7 @@ class BalanceController:
             _as_array(omega_des, (3,), "omega_des"),
         )
         out = np.empty(6)
-        code = _pd_kernel(*args, self._kp_com, self._kd_com, self._kp_base, self._kd_base, out)
+        code = _pd_kernel(*args, self._gains, out)
         if code:
             name = _PD_NAMES[code - 1]
             raise ValueError(f"{name} = {args[code - 1]!r}: expected finite values (no NaN or inf)")
@@ -675,7 +689,18 @@ class BalanceController:
         compiled kernels (a non-finite one re-runs :meth:`compute` for its error)."""
         b = np.empty(6)
         if _desired_wrench_kernel(
-            p_c, v_c, R, omega_world, p_c_des, v_c_des, R_des, omega_des, self._gains, self._prm, self._acc, b
+            p_c,
+            v_c,
+            R,
+            omega_world,
+            p_c_des,
+            v_c_des,
+            R_des,
+            omega_des,
+            self._gains_raw,
+            self._prm,
+            self._acc,
+            b,
         ):
             return self.compute(
                 p_c, v_c, R, omega_world, p_c_des, v_c_des, R_des, omega_des, r_feet, contacts
