@@ -55,30 +55,24 @@ def encoder_update(qpos_joints, enc_res, vel_alpha, inv_dt, state, q_enc, qd_fil
 
 
 @njit(cache=True)
-def leg_kernel(
-    qpos,
-    qvel,
-    act_torque,
-    cmd,
-    hips,
-    sides,
-    const,
-    tau_max,
-    w_max,
-    w_corner,
-    gears,
-    enc_state,
-    q_enc,
-    qd_filt,
-    ctrl_out,
-    energy,
-):
+def leg_kernel(qpos, qvel, act_torque, cmd, constants, state):
     """One physics step of the leg controllers and drives.
 
     qpos/qvel: MuJoCo state (joints from index 7 / 6). act_torque: actuator output torque
-    at the start of the step (12,). cmd: packed LegCommand (11, 4, 3). Writes ctrl_out (12,)
-    and accumulates ``energy[0]`` (battery energy, J) and ``energy[1]`` (last bus power, W).
+    at the start of the step (12,). cmd: packed LegCommand (11, 4, 3). The other two are
+    tuples built once by their owner (plain tuples, which numba's dispatcher types in C;
+    the kernel names their fields as it unpacks them):
+
+    * ``constants`` = (hips (4, 2), sides (4,), const (``N_CONST``,) indexed by ``K_*``,
+      tau_max, w_max, w_corner, gears (3,) per joint kind): the leg geometry, the packed
+      scalars and the torque–speed envelope;
+    * ``state`` = (enc_state, q_enc, qd_filt, ctrl_out (12,), energy (2,)): the encoders'
+      last angles, the encoder reading, the filtered velocities, the torques written for
+      ``data.ctrl``, and ``energy[0]`` (battery energy, J, accumulated) and ``energy[1]``
+      (last bus power, W); all updated in place.
     """
+    hips, sides, const, tau_max, w_max, w_corner, gears = constants
+    enc_state, q_enc, qd_filt, ctrl_out, energy = state
     l1 = const[K_L1]
     l2 = const[K_L2]
     d = const[K_D]

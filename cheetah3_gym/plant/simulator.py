@@ -197,13 +197,8 @@ class Simulator:
         self._nominal_body_mass = m.body_mass.copy()
         self._nominal_body_ipos = m.body_ipos.copy()
 
-        # Leg kernel constants and state.
-        self._hips = np.ascontiguousarray(p.hip_positions)
-        self._sides = np.ascontiguousarray(SIDE_SIGN, dtype=float)
-        self._tau_max = p.joint_max_torque.copy()
-        self._w_max = p.joint_max_speed.copy()
-        self._w_corner = p.corner_speed_fraction * self._w_max
-        self._gears = p.joint_gear_ratios.copy()
+        # Leg kernel constants and state (``leg_kernel``'s two tuples, built once; reset
+        # writes the per-episode constants into ``_const`` in place).
         self._const = np.zeros(N_CONST)
         self._const[K_L1] = p.thigh_length
         self._const[K_L2] = p.shank_length
@@ -216,6 +211,17 @@ class Simulator:
         self._qd_filt = np.zeros(12)
         self._energy = np.zeros(2)
         self._ctrl = np.zeros(12)
+        w_max = p.joint_max_speed.copy()
+        self._leg_constants = (
+            np.ascontiguousarray(p.hip_positions),
+            np.ascontiguousarray(SIDE_SIGN, dtype=float),
+            self._const,
+            p.joint_max_torque.copy(),
+            w_max,
+            p.corner_speed_fraction * w_max,
+            p.joint_gear_ratios.copy(),
+        )
+        self._leg_state = (self._enc_state, self._q_enc, self._qd_filt, self._ctrl, self._energy)
         self._cmd = LegCommand()
         self._cmd_delayed = LegCommand()
         self._gyro_bias = np.zeros(3)
@@ -225,14 +231,34 @@ class Simulator:
         self._noise_i = 0
         self._warnings = self.data.warning.number  # a view of the warning counters
         compiled_loop = compiled_loop and bool(MJ_STEP)
-        self._addr = (MJ_STEP, int(self.model._address), int(self.data._address)) if compiled_loop else None
-        self._d_ctrl = self.data.ctrl
+        d = self.data
         # Sensors are read once a tick, after its last physics step: the steps before it
         # skip MuJoCo's sensor stage (the accelerometer's post-constraint RNE), which
         # changes nothing else. A writable view of opt.disableflags lets compiled code
         # switch it.
-        self._dflags = disableflags_view(self.model) if compiled_loop else None
         self._sensor_bit = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
+        self._physics = (
+            (
+                MJ_STEP,
+                int(m._address),
+                int(d._address),
+                d.qpos,
+                d.qvel,
+                d.actuator_force,
+                d.ctrl,
+                disableflags_view(m),
+                self._sensor_bit,
+            )
+            if compiled_loop
+            else None
+        )
+        """``_physics_steps``' MuJoCo handles (None: steps from Python): the address of
+        ``mj_step``, the model's and data's, MjData's views (qpos, qvel, actuator_force,
+        ctrl: MjData keeps their memory for its lifetime), opt.disableflags and the sensor
+        bit."""
+        self._divergence = (self._warnings, *self._DIVERGENCE_WARNINGS, d.qpos)
+        """``_sense_and_check``'s divergence inputs: MuJoCo's warning counters, the three
+        bad-state warnings' indices and qpos."""
         self.control_log: list | None = None
         """Benchmarks: a list to append, every tick, the applied forces, surface velocities
         and every physics step's ``data.ctrl`` to (``replay_physics`` replays the same
@@ -242,7 +268,7 @@ class Simulator:
     @property
     def compiled_loop(self) -> bool:
         """True when each tick's leg loop and physics steps run in one compiled call."""
-        return self._addr is not None
+        return self._physics is not None
 
     @staticmethod
     def _add_payload(spec: mujoco.MjSpec) -> None:
@@ -337,24 +363,7 @@ class Simulator:
         if settle > 0:
             hold = LegCommand.joint_pd(d.qpos[7:19].copy(), kp=1000.0, kd=25.0).data
             for _ in range(int(round(settle / self.physics_dt))):
-                leg_kernel(
-                    d.qpos,
-                    d.qvel,
-                    d.actuator_force,
-                    hold,
-                    self._hips,
-                    self._sides,
-                    self._const,
-                    self._tau_max,
-                    self._w_max,
-                    self._w_corner,
-                    self._gears,
-                    self._enc_state,
-                    self._q_enc,
-                    self._qd_filt,
-                    self._ctrl,
-                    self._energy,
-                )
+                leg_kernel(d.qpos, d.qvel, d.actuator_force, hold, self._leg_constants, self._leg_state)
                 d.ctrl[:12] = self._ctrl
                 mujoco.mj_step(m, d)
             d.time = 0.0
@@ -372,7 +381,24 @@ class Simulator:
         self.distance_travelled = 0.0
         self._noise = np.zeros((0, 6))
         self._noise_i = 0
-        self._reading = SensorReading(0.0, np.zeros(3), np.zeros(3), np.zeros(12), np.zeros(12), np.zeros(12))
+        rd = self._reading = SensorReading(
+            0.0, np.zeros(3), np.zeros(3), np.zeros(12), np.zeros(12), np.zeros(12)
+        )
+        self._sensors = (
+            d.sensordata,
+            int(self._gyro_adr),
+            int(self._accel_adr),
+            self._gyro_bias,
+            self._accel_bias,
+            self._gyro_std,
+            self._accel_std,
+            self._q_enc,
+            self._qd_filt,
+            d.act,
+        )
+        """``_read_sensors``' inputs of this episode (its noise standard deviations)."""
+        self._reading_out = (rd.gyro, rd.accel, rd.q, rd.qd, rd.tau)
+        """The arrays of this episode's ``SensorReading`` that ``_read_sensors`` fills."""
         self._update_reading()
         return self._reading
 
@@ -393,44 +419,18 @@ class Simulator:
             self._cmd.data[:] = self._cmd_delayed.data
             self._cmd_delayed.data[:] = data
             cmd = self._cmd.data
-        elif self._addr is not None and self.control_log is None:
+        elif self._physics is not None and self.control_log is None:
             cmd = data  # the compiled loop only reads the command: no copy
         else:
             self._cmd.data[:] = data
             cmd = self._cmd.data
         self.tick += 1
         target = (self.tick * self._ratio.numerator) // self._ratio.denominator
-        m, d = self.model, self.data
-        ctrl = self._ctrl
-        qpos, qvel, act_force = d.qpos, d.qvel, d.actuator_force
         logging = self.control_log is not None
-        if self._addr is not None and not logging:
+        if self._physics is not None and not logging:
             # The leg loop and mj_step in one compiled call (``cheetah3_gym.plant.mjc``).
-            fn, m_addr, d_addr = self._addr
             vmax = _physics_steps(
-                target - self.physics_steps,
-                fn,
-                m_addr,
-                d_addr,
-                qpos,
-                qvel,
-                act_force,
-                self._d_ctrl,
-                cmd,
-                self._hips,
-                self._sides,
-                self._const,
-                self._tau_max,
-                self._w_max,
-                self._w_corner,
-                self._gears,
-                self._enc_state,
-                self._q_enc,
-                self._qd_filt,
-                ctrl,
-                self._energy,
-                self._dflags,
-                self._sensor_bit,
+                target - self.physics_steps, cmd, self._physics, self._leg_constants, self._leg_state
             )
             self.physics_steps = target
             # Sensors and the divergence test in one more compiled call.
@@ -444,57 +444,20 @@ class Simulator:
                 self._noise_i += 1
             else:
                 noise = _NO_NOISE
-            i, j, k = self._DIVERGENCE_WARNINGS
             if _sense_and_check(
-                d.sensordata,
-                self._gyro_adr,
-                self._accel_adr,
-                self._gyro_bias,
-                self._accel_bias,
-                self._gyro_std,
-                self._accel_std,
-                noise,
-                self._q_enc,
-                self._qd_filt,
-                d.act,
-                rd.gyro,
-                rd.accel,
-                rd.q,
-                rd.qd,
-                rd.tau,
-                self._warnings,
-                i,
-                j,
-                k,
-                self._warnings_seen,
-                vmax,
-                qpos,
+                self._sensors, noise, self._reading_out, self._divergence, self._warnings_seen, vmax
             ):
                 self._check_divergence(vmax)  # marks it, as the Python path does
             return rd
+        m, d = self.model, self.data
+        ctrl = self._ctrl
+        qpos, qvel, act_force = d.qpos, d.qvel, d.actuator_force
         if logging:
             self.control_log.append((d.xfrc_applied.copy(), m.geom_surfacevel.copy(), []))
         opt = m.opt
         flags = opt.disableflags
         while self.physics_steps < target:
-            leg_kernel(
-                qpos,
-                qvel,
-                act_force,
-                cmd,
-                self._hips,
-                self._sides,
-                self._const,
-                self._tau_max,
-                self._w_max,
-                self._w_corner,
-                self._gears,
-                self._enc_state,
-                self._q_enc,
-                self._qd_filt,
-                ctrl,
-                self._energy,
-            )
+            leg_kernel(qpos, qvel, act_force, cmd, self._leg_constants, self._leg_state)
             d.ctrl[:12] = ctrl
             opt.disableflags = flags if self.physics_steps == target - 1 else flags | self._sensor_bit
             if logging:
@@ -543,7 +506,6 @@ class Simulator:
             self.divergence_count += 1
 
     def _update_reading(self) -> None:
-        d = self.data
         rd = self._reading
         rd.time = self.tick * self.control_dt
         if self._gyro_std > 0:
@@ -554,24 +516,7 @@ class Simulator:
             self._noise_i += 1
         else:
             noise = _NO_NOISE
-        _read_sensors(
-            d.sensordata,
-            self._gyro_adr,
-            self._accel_adr,
-            self._gyro_bias,
-            self._accel_bias,
-            self._gyro_std,
-            self._accel_std,
-            noise,
-            self._q_enc,
-            self._qd_filt,
-            d.act,
-            rd.gyro,
-            rd.accel,
-            rd.q,
-            rd.qd,
-            rd.tau,
-        )
+        _read_sensors(self._sensors, noise, self._reading_out)
 
     # ------------------------------------------------------------------------------------
     @property
@@ -636,54 +581,17 @@ _NO_NOISE = np.zeros(6)
 
 
 @njit(cache=True)
-def _physics_steps(
-    n,
-    fn,
-    m_addr,
-    d_addr,
-    qpos,
-    qvel,
-    act_force,
-    d_ctrl,
-    cmd,
-    hips,
-    sides,
-    const,
-    tau_max,
-    w_max,
-    w_corner,
-    gears,
-    enc_state,
-    q_enc,
-    qd_filt,
-    ctrl,
-    energy,
-    dflags,
-    sensor_bit,
-):
-    """``n`` physics steps: the leg kernel, then ``mj_step`` through MuJoCo's C API (as the
-    Python loop does, in the same order), with MuJoCo's sensors on for the last step only.
-    Returns max |qvel| after the last step."""
+def _physics_steps(n, cmd, physics, leg_constants, leg_state):
+    """``n`` physics steps under ``cmd`` (packed LegCommand): the leg kernel, then
+    ``mj_step`` through MuJoCo's C API (as the Python loop does, in the same order), with
+    MuJoCo's sensors on for the last step only. ``physics``: ``Simulator._physics``;
+    ``leg_constants``, ``leg_state``: :func:`leg_kernel`'s. Returns max |qvel| after the
+    last step."""
+    fn, m_addr, d_addr, qpos, qvel, act_force, d_ctrl, dflags, sensor_bit = physics
+    _, _, _, ctrl, _ = leg_state  # leg_kernel's ctrl_out
     flags = dflags[0]
     for i in range(n):
-        leg_kernel(
-            qpos,
-            qvel,
-            act_force,
-            cmd,
-            hips,
-            sides,
-            const,
-            tau_max,
-            w_max,
-            w_corner,
-            gears,
-            enc_state,
-            q_enc,
-            qd_filt,
-            ctrl,
-            energy,
-        )
+        leg_kernel(qpos, qvel, act_force, cmd, leg_constants, leg_state)
         for j in range(12):
             d_ctrl[j] = ctrl[j]
         dflags[0] = flags if i == n - 1 else flags | sensor_bit
@@ -697,51 +605,13 @@ def _physics_steps(
 
 
 @njit(cache=True)
-def _sense_and_check(
-    sd,
-    gyro_adr,
-    accel_adr,
-    gyro_bias,
-    accel_bias,
-    gyro_std,
-    accel_std,
-    noise,
-    q_enc,
-    qd_filt,
-    act,
-    gyro,
-    accel,
-    q,
-    qd,
-    tau,
-    warnings,
-    wi,
-    wj,
-    wk,
-    warnings_seen,
-    vmax,
-    qpos,
-):
+def _sense_and_check(sensors, noise, reading, divergence, warnings_seen, vmax):
     """:func:`_read_sensors`, then True when the tick diverged (new bad-state warnings
-    from MuJoCo, |q̇| ≥ 1e3 or NaN, a non-finite trunk height): the caller marks it."""
-    _read_sensors(
-        sd,
-        gyro_adr,
-        accel_adr,
-        gyro_bias,
-        accel_bias,
-        gyro_std,
-        accel_std,
-        noise,
-        q_enc,
-        qd_filt,
-        act,
-        gyro,
-        accel,
-        q,
-        qd,
-        tau,
-    )
+    from MuJoCo, |q̇| ≥ 1e3 or NaN, a non-finite trunk height): the caller marks it.
+    ``divergence`` = (MuJoCo's warning counters, the three bad-state warnings' indices,
+    qpos); ``warnings_seen``: their total when last checked."""
+    _read_sensors(sensors, noise, reading)
+    warnings, wi, wj, wk, qpos = divergence
     total = warnings[wi] + warnings[wj] + warnings[wk]
     return total != warnings_seen or not vmax < 1e3 or not math.isfinite(qpos[2])
 
@@ -765,25 +635,14 @@ def _any_equal(pairs, geom):
 
 
 @njit(cache=True)
-def _read_sensors(
-    sd,
-    gyro_adr,
-    accel_adr,
-    gyro_bias,
-    accel_bias,
-    gyro_std,
-    accel_std,
-    noise,
-    q_enc,
-    qd_filt,
-    act,
-    gyro,
-    accel,
-    q,
-    qd,
-    tau,
-):
-    """The sensor reading at the end of a tick (noise drawn by the caller)."""
+def _read_sensors(sensors, noise, reading):
+    """The sensor reading at the end of a tick (noise (6,) drawn by the caller).
+    ``sensors`` = (MjData.sensordata, the gyro's and accelerometer's addresses in it, their
+    biases (3,), their noise standard deviations, the encoder reading q_enc (12,), the
+    filtered velocities qd_filt (12,), MjData.act: the drives' torques); ``reading`` =
+    (gyro, accel, q, qd, tau) of the ``SensorReading`` to fill."""
+    sd, gyro_adr, accel_adr, gyro_bias, accel_bias, gyro_std, accel_std, q_enc, qd_filt, act = sensors
+    gyro, accel, q, qd, tau = reading
     for a in range(3):
         g = sd[gyro_adr + a] + gyro_bias[a]
         f = sd[accel_adr + a] + accel_bias[a]

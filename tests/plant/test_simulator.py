@@ -153,24 +153,8 @@ def test_torque_speed_envelope():
     for speed, expect in ((0.0, 200.0), (5.0, 200.0), (21.0, 0.0), (-21.0, 200.0), (0.75 * 21, 230 * 0.5)):
         d.qvel[6:18] = speed
         ctrl = np.zeros(12)
-        leg_kernel(
-            d.qpos,
-            d.qvel,
-            d.actuator_force,
-            cmd,
-            sim._hips,
-            sim._sides,
-            sim._const,
-            sim._tau_max,
-            sim._w_max,
-            sim._w_corner,
-            sim._gears,
-            sim._enc_state.copy(),
-            np.zeros(12),
-            np.zeros(12),
-            ctrl,
-            np.zeros(2),
-        )
+        state = (sim._enc_state.copy(), np.zeros(12), np.zeros(12), ctrl, np.zeros(2))
+        leg_kernel(d.qpos, d.qvel, d.actuator_force, cmd, sim._leg_constants, state)
         assert ctrl[0] == pytest.approx(expect, abs=1e-9), speed
     assert p.corner_speed_fraction == 0.5
 
@@ -220,24 +204,8 @@ def test_power_convention_at_a_hand_computed_operating_point():
     energy = np.zeros(2)
     qvel = d.qvel.copy()
     qvel[6:18] = w
-    leg_kernel(
-        d.qpos,
-        qvel,
-        tau,
-        LegCommand().data,
-        sim._hips,
-        sim._sides,
-        sim._const,
-        sim._tau_max,
-        sim._w_max,
-        sim._w_corner,
-        sim._gears,
-        sim._enc_state.copy(),
-        np.zeros(12),
-        np.zeros(12),
-        np.zeros(12),
-        energy,
-    )
+    state = (sim._enc_state.copy(), np.zeros(12), np.zeros(12), np.zeros(12), energy)
+    leg_kernel(d.qpos, qvel, tau, LegCommand().data, sim._leg_constants, state)
     assert energy[1] == pytest.approx(total, rel=1e-12)
     assert energy[0] == pytest.approx(total * sim.physics_dt, rel=1e-12)
     # A braking motor feeds the bus, but nothing is charged back into the battery.
