@@ -33,12 +33,11 @@ _ST_SIZE = 10
 
 
 @njit(cache=True)
-def _record_kernel(
-    st, buf, n, time, position, quaternion, velocity_world, omega_body, c0, c1, c2, trunk, fall_tilt
-):
+def _record_kernel(st, buf, n, time, position, quaternion, velocity_world, omega_body, command, trunk):
     """One tick of :meth:`MetricsRecorder.record`: path length, largest tilt, the
     heading-frame velocity and world yaw rate ψ̇ = (sin φ ω_y + cos φ ω_z) / cos θ, the
-    command, and whether this tick is a fall."""
+    command (a tuple of three floats: vx, vy, yaw rate), and whether this tick is a fall
+    (the trunk touches the ground, or the tilt exceeds ``FALL_TILT_RAD``)."""
     if st[_STARTED] == 0.0:
         st[_STARTED] = 1.0
         for k in range(3):
@@ -58,10 +57,11 @@ def _record_kernel(
     buf[n, 1] = c * velocity_world[0] + s * velocity_world[1]
     buf[n, 2] = -s * velocity_world[0] + c * velocity_world[1]
     buf[n, 3] = (math.sin(roll) * omega_body[1] + math.cos(roll) * omega_body[2]) / max(math.cos(pitch), 1e-3)
+    c0, c1, c2 = command
     buf[n, 4] = c0
     buf[n, 5] = c1
     buf[n, 6] = c2
-    fall = trunk or tilt > fall_tilt
+    fall = trunk or tilt > FALL_TILT_RAD
     if fall:
         st[_FELL] = 1.0
     return fall
@@ -146,11 +146,8 @@ class MetricsRecorder:
             quaternion,
             velocity_world,
             omega_body,
-            float(command[0]),
-            float(command[1]),
-            float(command[2]),
+            (float(command[0]), float(command[1]), float(command[2])),
             bool(trunk_contact),
-            FALL_TILT_RAD,
         )
         self._n += 1
         if self._start is None:
