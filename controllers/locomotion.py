@@ -245,6 +245,8 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
                 self.nominal_feet,
             )
         )
+        self._tick_states = (self._gait_raw, self._swing_raw, self.dyn.kernel_state)
+        """The components' states as ``tick_commands_kernel`` takes them."""
         self._buffers = tuple(
             SenseBuffers(
                 self._foot_world,
@@ -503,9 +505,7 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
             (R, est.position, est.velocity, est.omega_body, float(yaw)),
             (ref.velocity_world, float(ref.yaw_rate)),
             (res.forces, res.apex, res.torques, res.footholds),
-            self._gait_raw,
-            self._swing_raw,
-            self.dyn.kernel_state,
+            self._tick_states,
             (
                 masked,
                 sc.rough_apex if rough else sc.apex,

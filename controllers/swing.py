@@ -219,13 +219,52 @@ def _cross(a, b, out):
     out[2] = a[0] * b[1] - a[1] * b[0]
 
 
+class LegLinks(NamedTuple):
+    """One leg's links as :func:`_leg_rnea` reads them (views of a
+    :class:`LegDynamicsState`'s model)."""
+
+    offsets: np.ndarray
+    """(3, 3) joint i's position in its parent link's frame."""
+    axes: np.ndarray
+    """(3,) int64 joint axes (0: x, 1: y)."""
+    masses: np.ndarray
+    """(3,) link masses, kg."""
+    coms: np.ndarray
+    """(3, 3) link i's centre of mass in its own frame."""
+    inertias: np.ndarray
+    """(3, 3) link i's diagonal inertia about its centre of mass."""
+
+
+class RneaWork(NamedTuple):
+    """:func:`_leg_rnea`'s work space (views of a :class:`LegDynamicsState`'s scratch)."""
+
+    R: np.ndarray
+    """(3, 3, 3) joint rotations, child to parent."""
+    w: np.ndarray
+    """(3, 3) link angular velocities, own frame."""
+    dw: np.ndarray
+    """(3, 3) link angular accelerations, own frame."""
+    acc: np.ndarray
+    """(3, 3) link-frame origin accelerations, own frame."""
+    f: np.ndarray
+    """(3, 3) forces on the links, own frame."""
+    n: np.ndarray
+    """(3, 3) moments on the links, own frame."""
+    tmp: np.ndarray
+    """(8, 3) scratch."""
+
+
 @njit(cache=True)
-def _leg_rnea(q, qd, qdd, base_acc, offsets, axes, masses, coms, inertias, R, w, dw, acc, f, n, tau, tmp):
+def _leg_rnea(q, qd, qdd, base_acc, links, work, tau):
     """Recursive Newton–Euler for one 3-joint leg on a fixed trunk (eq. 7's C q̇ + G and
-    M q̈): joint i turns about ``axes[i]`` (0: x, 1: y) at ``offsets[i]`` in its parent's
-    frame; link i has mass ``masses[i]``, centre of mass ``coms[i]`` and diagonal inertia
-    ``inertias[i]`` about it, in its own frame. ``base_acc`` is the trunk frame's linear
-    acceleration (minus gravity, body frame). Writes ``tau`` (3,); ``tmp`` (8, 3) scratch."""
+    M q̈), over the :class:`LegLinks` ``links``: joint i turns about ``axes[i]`` (0: x,
+    1: y) at ``offsets[i]`` in its parent's frame; link i has mass ``masses[i]``, centre
+    of mass ``coms[i]`` and diagonal inertia ``inertias[i]`` about it, in its own frame.
+    ``base_acc`` is the trunk frame's linear acceleration (minus gravity, body frame);
+    ``work`` an :class:`RneaWork`. Writes ``tau`` (3,)."""
+    offsets, axes, masses = links.offsets, links.axes, links.masses
+    coms, inertias = links.coms, links.inertias
+    R, w, dw, acc, f, n, tmp = work.R, work.w, work.dw, work.acc, work.f, work.n, work.tmp
     t1 = tmp[0]
     t2 = tmp[1]
     w_p = tmp[2]
@@ -301,13 +340,15 @@ def leg_dynamics_kernel(
     """Joint-space inertia (12×12, block-diagonal) and C q̇ + G (12,) of the four legs on
     a fixed trunk, in closed form (Pinocchio's CRBA and RNEA are the tested reference).
     ``scratch``: (36, 3) work space."""
-    R = scratch[0:9].reshape(3, 3, 3)
-    w = scratch[9:12]
-    dw = scratch[12:15]
-    acc = scratch[15:18]
-    f = scratch[18:21]
-    n = scratch[21:24]
-    tmp = scratch[24:32]
+    work = RneaWork(
+        scratch[0:9].reshape(3, 3, 3),
+        scratch[9:12],
+        scratch[12:15],
+        scratch[15:18],
+        scratch[18:21],
+        scratch[21:24],
+        scratch[24:32],
+    )
     v = scratch[32:36]
     zero = v[0]
     base = v[1]
@@ -319,50 +360,15 @@ def leg_dynamics_kernel(
     for leg in range(4):
         b = 3 * leg
         ql = q[b : b + 3]
-        _leg_rnea(
-            ql,
-            qd[b : b + 3],
-            zero,
-            base,
-            offsets[leg],
-            axes,
-            masses,
-            coms[leg],
-            inertias,
-            R,
-            w,
-            dw,
-            acc,
-            f,
-            n,
-            tau,
-            tmp,
-        )
+        links = LegLinks(offsets[leg], axes, masses, coms[leg], inertias)
+        _leg_rnea(ql, qd[b : b + 3], zero, base, links, work, tau)
         for i in range(3):
             nle_out[b + i] = tau[i]
         for j in range(3):
             for k in range(3):
                 unit[k] = 0.0
             unit[j] = 1.0
-            _leg_rnea(
-                ql,
-                zero,
-                unit,
-                zero,
-                offsets[leg],
-                axes,
-                masses,
-                coms[leg],
-                inertias,
-                R,
-                w,
-                dw,
-                acc,
-                f,
-                n,
-                tau,
-                tmp,
-            )
+            _leg_rnea(ql, zero, unit, zero, links, work, tau)
             for i in range(3):
                 mass_out[b + i, b + j] = tau[i]
             mass_out[b + j, b + j] += armature[j]
@@ -449,35 +455,13 @@ class LegDynamics:
                 self.lambda_,
             )
         )
-        """The :class:`LegDynamicsState` as the plain tuple :func:`tick_commands_kernel` takes."""
+        """The :class:`LegDynamicsState` as the plain tuple :func:`_leg_dynamics_update` and
+        :func:`tick_commands_kernel` take."""
 
     def update(self, q: np.ndarray, qd: np.ndarray, gravity_body: np.ndarray) -> None:
         """M, C q̇ + G (eq. 7, closed-form RNEA), the foot Jacobians, J̇ q̇ and Λ of every
         leg for joint state (q, q̇) and body-frame gravity, in one compiled call."""
-        k = self._kin
-        _leg_dynamics_update(
-            q,
-            qd,
-            gravity_body,
-            self._offsets,
-            self._axes,
-            self._masses,
-            self._coms,
-            self._inertias,
-            self._armature,
-            self.mass,
-            self.nle,
-            self._scratch,
-            k.hips,
-            k.sides,
-            k.d,
-            k.l1,
-            k.l2,
-            self._p,
-            self.jacobian,
-            self.jdot_qdot,
-            self.lambda_,
-        )
+        _leg_dynamics_update(q, qd, gravity_body, self.kernel_state)
 
     def feedforward(self, leg: int, qd_leg: np.ndarray, acc_ref_body: np.ndarray) -> np.ndarray:
         """Eq. (7): τ_ff = Jᵀ Λ (a_ref − J̇ q̇) + C q̇ + G for one leg (after ``update``)."""
@@ -497,36 +481,19 @@ class LegDynamics:
 
 
 @njit(cache=True)
-def _leg_dynamics_update(
-    q,
-    qd,
-    g_body,
-    offsets,
-    axes,
-    masses,
-    coms,
-    inertias,
-    armature,
-    mass,
-    nle,
-    scratch,
-    hips,
-    sides,
-    d,
-    l1,
-    l2,
-    p_scratch,
-    jacobian,
-    jdot_qdot,
-    lambda_,
-):
+def _leg_dynamics_update(q, qd, g_body, dynamics):
     """:meth:`LegDynamics.update` as one kernel: the RNEA of eq. (7) (mass matrices and
     bias torques), then the foot Jacobian and J̇ q̇ in closed form (``cheetah3_gym.
-    kinematics``; a test holds them equal to Pinocchio's) and Λ = (J M⁻¹ Jᵀ)⁻¹."""
-    leg_dynamics_kernel(q, qd, g_body, offsets, axes, masses, coms, inertias, armature, mass, nle, scratch)
-    all_legs_fk_jacobian(q, hips, sides, d, l1, l2, p_scratch, jacobian)
-    all_legs_jdot_qdot(q, qd, hips, sides, d, l1, l2, jdot_qdot)
-    operational_space_inertia(mass, jacobian, lambda_)
+    kinematics``; a test holds them equal to Pinocchio's) and Λ = (J M⁻¹ Jᵀ)⁻¹, for
+    joint state (q, q̇) and body-frame gravity ``g_body``. ``dynamics``: the plain tuple of
+    a :class:`LegDynamicsState` (its ``kernel_state``), whose outputs are written."""
+    m = LegDynamicsState(*dynamics)
+    leg_dynamics_kernel(
+        q, qd, g_body, m.offsets, m.axes, m.masses, m.coms, m.inertias, m.armature, m.mass, m.nle, m.scratch
+    )
+    all_legs_fk_jacobian(q, m.hips, m.sides, m.d, m.l1, m.l2, m.p, m.jacobian)
+    all_legs_jdot_qdot(q, qd, m.hips, m.sides, m.d, m.l1, m.l2, m.jdot_qdot)
+    operational_space_inertia(m.mass, m.jacobian, m.lambda_)
 
 
 @njit(cache=True)
@@ -664,29 +631,16 @@ class SwingState(NamedTuple):
 
 @njit(cache=True)
 def leg_commands_kernel(
-    stance,
-    liftoff,
-    gait_times,
-    trunk,
-    feet,
-    reference,
-    plane,
-    res_footholds,
-    swing,
-    forces,
-    dyn,
-    shape,
-    prm,
-    cmd,
+    feet, gait_times, trunk, reference, plane, res_footholds, swing, forces, dyn, shape, prm, cmd
 ):
     """All four legs' commands for one tick (Fig. 3: forces for stance legs, Cartesian
     swing tracking with feedforward for swing legs), written into the packed ``cmd``
-    (11, 4, 3) of a ``LegCommand`` (which must be zero on entry). ``gait_times``: (swing
-    phase, swing duration, stance duration) (4,) each; ``trunk``: the estimate's (R, p_b,
-    v_b, ω_b, yaw); ``feet``: (p_rel body, foot centres world); ``reference``: (v_ref,
-    yaw rate); ``swing``: a :class:`SwingState`; ``dyn``: a :class:`LegDynamicsState`;
-    ``shape``: the swing's (lift delay, rise fraction); ``prm``: a (1,)
-    :data:`LEG_COMMAND_PARAMS` record.
+    (11, 4, 3) of a ``LegCommand`` (which must be zero on entry). ``feet``: (control
+    stance, lift-off, p_rel body, foot centres world); ``gait_times``: (swing phase, swing
+    duration, stance duration) (4,) each; ``trunk``: the estimate's (R, p_b, v_b, ω_b,
+    yaw); ``reference``: (v_ref, yaw rate); ``swing``: a :class:`SwingState`; ``dyn``: a
+    :class:`LegDynamicsState`; ``shape``: the swing's (lift delay, rise fraction);
+    ``prm``: a (1,) :data:`LEG_COMMAND_PARAMS` record.
 
     Swing legs: foothold by eq. (6) (hip at touchdown rotated by the expected yaw, Raibert
     term T_c/2 · v_d, capture-point term √(z0/g)(v − v_d)), projected onto the ground plane
@@ -700,7 +654,7 @@ def leg_commands_kernel(
     kp_max, stance_kd = p.kp_max, p.stance_kd
     swing_phase, swing_T, stance_T = gait_times
     R, p_b, v_b, w_body, yaw = trunk
-    p_rel, foot_world = feet
+    stance, liftoff, p_rel, foot_world = feet
     v_ref, yaw_rate_ref = reference
     late, late_time, apex = swing.late, swing.late_time, swing.apex
     traj_start, footholds, nominal_feet = swing.traj_start, swing.footholds, swing.nominal_feet
@@ -815,9 +769,7 @@ def leg_commands_kernel(
 
 
 @njit(cache=True)
-def tick_commands_kernel(
-    forces, joints, feet, plane, trunk, reference, residual, gait, swing, dynamics, modes, prm, cmd
-):
+def tick_commands_kernel(forces, joints, feet, plane, trunk, reference, residual, states, modes, prm, cmd):
     """The controller tick after the force plan, in one call: planned forces (the MPC
     plan's row times the stance flags when ``masked``, the QP's as they are) plus the
     residual's on stance feet, the leg dynamics of eq. (7) for body-frame gravity
@@ -829,16 +781,17 @@ def tick_commands_kernel(
     ``forces``: (plan (4, 3), planned out (4, 3)); ``joints``: (q, q̇); ``feet``: (control
     stance, lift-off, p_rel body, foot centres world); ``trunk``: (R, p_b, v_b, ω_b, yaw);
     ``reference``: (v_ref, yaw rate); ``residual``: a ``Residual``'s (forces, apex,
-    torques, footholds); ``gait``, ``swing``, ``dynamics``: the plain tuples of a
+    torques, footholds); ``states``: (gait, swing, dynamics), the plain tuples of a
     ``GaitClockState``, a :class:`SwingState` and a :class:`LegDynamicsState` (numba
-    unboxes plain tuples of arrays faster than NamedTuples; the names are restored here);
-    ``modes``: (plan masked, base apex, lift delay, rise fraction); ``prm``: a (1,)
-    :data:`LEG_COMMAND_PARAMS` record."""
+    unboxes plain tuples of arrays faster than NamedTuples; the names are restored here),
+    built once per episode; ``modes``: (plan masked, base apex, lift delay, rise
+    fraction); ``prm``: a (1,) :data:`LEG_COMMAND_PARAMS` record."""
     plan_forces, forces_out = forces
     q, qd = joints
-    stance, liftoff, p_rel, foot_world = feet
+    stance, _, _, _ = feet
     R = trunk[0]
     res_forces, res_apex, res_torques, res_footholds = residual
+    gait, swing, dynamics = states
     gs = GaitClockState(*gait)
     sw = SwingState(*swing)
     dyn = LegDynamicsState(*dynamics)
@@ -852,29 +805,7 @@ def tick_commands_kernel(
             forces_out[i, k] = f + res_forces[i, k] * s
     for k in range(3):
         g_body[k] = -GRAVITY * R[2, k]  # Rᵀ (0, 0, −g)
-    _leg_dynamics_update(
-        q,
-        qd,
-        g_body,
-        dyn.offsets,
-        dyn.axes,
-        dyn.masses,
-        dyn.coms,
-        dyn.inertias,
-        dyn.armature,
-        dyn.mass,
-        dyn.nle,
-        dyn.scratch,
-        dyn.hips,
-        dyn.sides,
-        dyn.d,
-        dyn.l1,
-        dyn.l2,
-        dyn.p,
-        dyn.jacobian,
-        dyn.jdot_qdot,
-        dyn.lambda_,
-    )
+    _leg_dynamics_update(q, qd, g_body, dynamics)
     for i in range(4):
         late[i] = (not stance[i]) and scheduled[i]
         late_time[i] = stance_phase[i] * stance_T[i]
@@ -883,11 +814,9 @@ def tick_commands_kernel(
     for j in range(flat.shape[0]):
         flat[j] = 0.0
     leg_commands_kernel(
-        stance,
-        liftoff,
+        feet,
         (swing_phase, swing_T, stance_T),
         trunk,
-        (p_rel, foot_world),
         reference,
         plane,
         res_footholds,
