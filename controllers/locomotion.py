@@ -585,22 +585,17 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
         prev = self.estimate
         gyro, accel = reading.gyro, reading.accel
         bad, stage, code, rows, kappa = _sense_kernel(
-            reading.q,
-            reading.qd,
-            gyro,
-            accel,
+            (reading.q, reading.qd, gyro, accel),
             self._kin_raw,
             self._gait_raw,
             g.control_contact if self.limb is None else g.control_contact & self._limb_control,
             self._inputs,
-            self._R_prev,
-            self._zero3 if prev is None else prev.velocity,
+            (self._R_prev, self._zero3 if prev is None else prev.velocity),
             self.plane,
             est_obj.kernel_state,
             self._tick_params,
             (prev is not None, self._rough(), g.gait.is_standing, est_obj.fused_ready),
-            rpy,
-            omega_world,
+            (rpy, omega_world),
         )
         if bad:  # a non-finite reading: the checked estimator gives the error
             est_obj.update(
@@ -623,17 +618,14 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
         )
         det = self.contact
         bad, n_early, n_late, step, any_planted = _contact_kernel(
-            est.position,
-            est.rotation,
+            (est.position, est.rotation),
             self._p_rel,
             self._jac,
             reading.tau,
             self.plane,
             self._buffers,
-            self._detector_raw,
-            det.params,
-            self._gait_raw,
-            g.params,
+            (self._detector_raw, det.params),
+            (self._gait_raw, g.params),
             self._use_events(),
             self._tick_params,
         )

@@ -47,35 +47,24 @@ class EstimatorInputs(NamedTuple):
 
 
 @njit(cache=True)
-def _sense_kernel(
-    q,
-    qd,
-    gyro,
-    accel,
-    kin,
-    gait,
-    control,
-    inputs,
-    R_prev,
-    v_prev,
-    plane,
-    estimator,
-    prm,
-    flags,
-    rpy,
-    omega_world,
-):
+def _sense_kernel(reading, kin, gait, control, inputs, previous, plane, estimator, prm, flags, out):
     """Stage 2 of the tick: leg kinematics, the KF's foot trust, contact-point
     measurements (with the previous tick's orientation), the slip guard, the contact
     heights (flat ground, or the plane through the footholds in careful stair mode, weakly
     trusted), then both estimator stages (eq. 19-23, :func:`~controllers.estimation.
-    estimator_step`). ``kin``: the legs' (hips, sides, d, l1, l2); ``gait``, ``inputs``:
-    the plain tuples of a ``GaitClockState`` and an :class:`EstimatorInputs`;
-    ``estimator``: the estimator's ``kernel_state``; ``prm``: a (1,) :data:`TICK_PARAMS`
-    record; ``flags``: (a previous estimate exists, careful stair mode, a standing gait,
-    the estimator steps here: its ``fused_ready``). Returns (bad, stage, code, rows, κ):
+    estimator_step`). ``reading``: the sensors' (q, q̇, gyro, accel); ``kin``: the legs'
+    (hips, sides, d, l1, l2); ``gait``, ``inputs``: the plain tuples of a
+    ``GaitClockState`` and an :class:`EstimatorInputs`; ``control``: the control-stance
+    flags; ``previous``: the previous estimate's (R, v_b world); ``estimator``: the
+    estimator's ``kernel_state``; ``prm``: a (1,) :data:`TICK_PARAMS` record; ``flags``:
+    (a previous estimate exists, careful stair mode, a standing gait, the estimator steps
+    here: its ``fused_ready``); ``out``: the estimate's (rpy, ω world) (3,) each, written
+    when the estimator steps. Returns (bad, stage, code, rows, κ):
     ``bad`` the first non-finite input's code (nothing estimated then); stage −1: the
     estimator did not step (its ``finish_fused`` does)."""
+    q, qd, gyro, accel = reading
+    R_prev, v_prev = previous
+    rpy, omega_world = out
     hips, sides, d, l1, l2 = kin
     b = EstimatorInputs(*inputs)
     gs = GaitClockState(*gait)
@@ -165,35 +154,26 @@ gait scheduler's step (s)."""
 
 
 @njit(cache=True)
-def _contact_kernel(
-    position,
-    R,
-    p_rel,
-    jac,
-    tau,
-    plane,
-    buffers,
-    detector,
-    detector_params,
-    gait,
-    gait_params,
-    use_detection,
-    prm,
-):
+def _contact_kernel(pose, p_rel, jac, tau, plane, buffers, detector, gait, use_detection, prm):
     """Stages 3-4 of the tick: feet in the world and their heights, foot forces
     (−J⁻ᵀ τ), the contact detector's step (ref. [11], :func:`~controllers.contact.
     contact_step`), the gait scheduler's step with the detected contacts or none (the
     ablation; :func:`~controllers.gait.gait_step`, with the gait-timing residual its state
-    holds), and the contact events. ``buffers``,
-    ``detector`` and ``gait`` are the plain tuples of a :class:`SenseBuffers`, a
-    ``ContactDetectorState`` and a ``GaitClockState`` (numba unboxes a plain tuple of
-    arrays faster than a NamedTuple of them; the names are restored here); ``prm`` a
-    (1,) :data:`TICK_PARAMS` record. Returns (bad, new early touchdowns, new late
-    touchdowns, step detected, any foot planted); ``bad`` 1: torques not finite, 2:
-    fusion inputs not finite (nothing after it done)."""
+    holds), and the contact events. ``pose``: the estimate's (p_b world, R); ``p_rel``,
+    ``jac``: the legs' kinematics (:class:`EstimatorInputs`); ``tau``: the joint torques;
+    ``buffers`` the plain tuple of a :class:`SenseBuffers`; ``detector`` and ``gait``:
+    (state, params), the states the plain tuples of a ``ContactDetectorState`` and a
+    ``GaitClockState`` (numba unboxes a plain tuple of arrays faster than a NamedTuple of
+    them; the names are restored here); ``prm`` a (1,) :data:`TICK_PARAMS` record.
+    Returns (bad, new early touchdowns, new late touchdowns, step detected, any foot
+    planted); ``bad`` 1: torques not finite, 2: fusion inputs not finite (nothing after it
+    done)."""
+    position, R = pose
+    detector_state, detector_params = detector
+    gait_state, gait_params = gait
     b = SenseBuffers(*buffers)
-    det = ContactDetectorState(*detector)
-    gs = GaitClockState(*gait)
+    det = ContactDetectorState(*detector_state)
+    gs = GaitClockState(*gait_state)
     p = prm[0]
     _feet_in_world(position, R, p_rel, plane, p.foot_radius, b.foot_world, b.heights)
     if foot_forces_kernel(jac, tau, R, _FORCE_DAMPING2, b.grf) != 0:
@@ -206,22 +186,7 @@ def _contact_kernel(
         for i in range(4):
             gs.estimate[i] = contact[i]
     gait_step(gs, gait_params, p.gait_dt, use_detection)
-    n_early, n_late, step, any_planted = _contact_events(
-        gs.control,
-        contact,
-        early,
-        late,
-        b.early_prev,
-        b.late_prev,
-        b.planted_prev,
-        b.prev_swing,
-        b.foot_world,
-        plane,
-        p.foot_radius,
-        p.step_detect_height,
-        b.touchdown,
-        b.liftoff,
-    )
+    n_early, n_late, step, any_planted = _contact_events(gs.control, contact, early, late, b, plane, prm)
     return 0, n_early, n_late, step, any_planted
 
 
@@ -258,26 +223,17 @@ _FORCE_DAMPING2 = 0.01**2
 
 
 @njit(cache=True)
-def _contact_events(
-    stance,
-    contact,
-    early,
-    late,
-    early_prev,
-    late_prev,
-    planted_prev,
-    prev_swing,
-    foot_world,
-    plane,
-    foot_radius,
-    step_height,
-    touchdown,
-    liftoff,
-):
-    """One tick's contact events. Returns (new early touchdowns, new late touchdowns,
-    a step detected, any foot planted); updates the previous-tick flags, writes the
-    planted feet's contact points into ``touchdown`` and lift-offs (swing now, not the
-    tick before) into ``liftoff``."""
+def _contact_events(stance, contact, early, late, buffers, plane, prm):
+    """One tick's contact events from the control stance and the detector's contact,
+    early and late flags (4,) each, over the :class:`SenseBuffers` ``buffers``, the ground
+    plane and the (1,) :data:`TICK_PARAMS` record ``prm``. Returns (new early touchdowns,
+    new late touchdowns, a step detected, any foot planted); updates the previous-tick
+    flags, writes the planted feet's contact points into ``touchdown`` and lift-offs
+    (swing now, not the tick before) into ``liftoff``."""
+    b = buffers
+    early_prev, late_prev, planted_prev, prev_swing = b.early_prev, b.late_prev, b.planted_prev, b.prev_swing
+    foot_world, touchdown, liftoff = b.foot_world, b.touchdown, b.liftoff
+    foot_radius, step_height = prm[0].foot_radius, prm[0].step_detect_height
     n_early = 0
     n_late = 0
     step = False

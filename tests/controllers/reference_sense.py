@@ -83,20 +83,24 @@ def reference_sense(ctrl, reading):
 
     # --- 4. gait scheduler and contact events ---------------------------------------------
     gait.step(ce.contact if ctrl._use_events() else None)
+    buffers = loc.SenseBuffers(
+        foot_world,
+        heights,
+        grf,
+        ctrl._early_prev,
+        ctrl._late_prev,
+        ctrl._planted_prev,
+        ctrl._prev_swing,
+        ctrl.touchdown_positions,
+        ctrl._liftoff,
+    )
     n_early, n_late, step, any_planted = loc._contact_events(
         gait.control_contact,
         ce.contact,
         ce.early_touchdown,
         ce.late_touchdown,
-        ctrl._early_prev,
-        ctrl._late_prev,
-        ctrl._planted_prev,
-        ctrl._prev_swing,
-        foot_world,
+        buffers,
         ctrl.plane,
-        p.foot_radius,
-        cfg.step_detect_height,
-        ctrl.touchdown_positions,
-        ctrl._liftoff,
+        ctrl._tick_params,
     )
     return est, ce, n_early, n_late, step, any_planted
