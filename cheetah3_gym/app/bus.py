@@ -344,7 +344,16 @@ class ChannelRecorder:
             [list(CHANNELS[c]._get_packed_fingerprint()) for c in fastlog.TICK_CHANNELS], dtype=np.uint8
         )
         self._scratch = (np.zeros((4, 3)), np.zeros((4, 3, 3)), np.zeros((3, 3)), np.zeros((4, 3)))
-        self._rows = fastlog.COMMAND_ROWS
+        self._channel_layout = (self._names, self._name_off, self._fps, fastlog.COMMAND_ROWS)
+        self._model_constants = (
+            self._hips,
+            self._sides,
+            self._geom,
+            self._leg_of_geom,
+            self._kt_gear,
+            self._loss_r,
+            self._pyramidal,
+        )
         self._buf = np.zeros(1 << 14, dtype=np.uint8)
         self._counters = np.zeros(3, dtype=np.int64)
         self._command = np.zeros(3)
@@ -394,17 +403,40 @@ class ChannelRecorder:
         self._command[:] = self._command_of()
         log = self.log
         buf = self._buf if log is None else log.tail()
-        n = self._encode(
-            buf, 0 if log is None else log.events, utime, self._names, self._name_off, self._fps,
-            self._scratch, reading.q, reading.qd, reading.tau, out.command.data, self._rows,
-            est.position, est.velocity, est.rotation, est.rpy, est.omega_body, est.omega_world,
+        # encode_tick's per-tick tuples (its docstring names their fields).
+        sensors = (reading.q, reading.qd, reading.tau)
+        estimate = (
+            est.position,
+            est.velocity,
+            est.rotation,
+            est.rpy,
+            est.omega_body,
+            est.omega_world,
             est.quaternion,
-            self._qpos, self._qvel, self._tau, self._hips, self._sides, self._geom, self._leg_of_geom,
-            contacts.geom, contacts.frame, contacts.efc_address, contacts.dim, contacts.friction, d.efc_force,
-            self._pyramidal,
-            self._text(self._gait_of(reading.time)), self._command, out.gait_phase, out.scheduled_contact,
-            out.control_contact, out.contact_probability, c, self._text(diag.force_source),
-            self._kt_gear, self._loss_r, self.sim.power_w, self.sim.energy_j,
+        )
+        truth = (self._qpos, self._qvel, self._tau, self.sim.power_w, self.sim.energy_j)
+        feet = (
+            contacts.geom,
+            contacts.frame,
+            contacts.efc_address,
+            contacts.dim,
+            contacts.friction,
+            d.efc_force,
+        )
+        gait = (
+            self._text(self._gait_of(reading.time)),
+            self._command,
+            out.gait_phase,
+            out.scheduled_contact,
+            out.control_contact,
+            out.contact_probability,
+            c,
+            self._text(diag.force_source),
+        )
+        events = 0 if log is None else log.events
+        n = self._encode(
+            buf, events, utime, self._channel_layout, self._scratch, self._model_constants, sensors,
+            out.command.data, estimate, truth, feet, gait,
         )  # fmt: skip
         if self.sink is not None:
             for channel, data in split_records(memoryview(buf)[:n]):

@@ -113,26 +113,44 @@ def _record_start(out, p, eventnum, utime, names, name_off, c, fps):
 
 @njit(cache=True)
 def encode_tick(
-    out, eventnum, utime, names, name_off, fps, scratch,
-    q, qd, tau_reading, cmd, rows,
-    est_p, est_v, est_rot, est_rpy, est_wb, est_ww, est_quat,
-    qpos, qvel, tau_true, hips, sides, geom, leg_of_geom, contact_geoms, contact_frames, contact_efc,
-    contact_dims, contact_friction, efc_force, pyramidal,
-    gait_name, command, phase, sched, ctrl, prob, counters, force_source,
-    kt_gear, loss_r, battery_w, energy_j,
-):  # fmt: skip
-    """Write the six records of one tick into ``out`` from byte 0; the bytes written.
-    ``geom``: (d, l1, l2) of the legs; ``scratch``: float64 (4, 3) foot positions, (4, 3, 3)
-    Jacobians, (3, 3) rotation, (4, 3) foot forces; ``leg_of_geom`` (ngeom): the leg of each
-    geom (-1: not a foot); the contacts' ``geom`` (ncon, 2), ``frame`` (ncon, 9),
-    ``efc_address``, ``dim``, ``friction`` and ``efc_force`` give the feet's forces in the
-    world frame (the contact-frame force as ``mj_contactForce`` computes it, :func:`_contact_force`),
-    the force on geom2 along +normal; counters: early, late touchdowns, steps detected."""
+    out, eventnum, utime, channels, scratch, model, reading, cmd, estimate, truth, contacts, gait
+):
+    """Write the six records of one tick into ``out`` from byte 0, numbered from
+    ``eventnum`` at ``utime`` (µs); returns the bytes written. The rest are plain tuples
+    (numba's dispatcher types them in C), unpacked by name below:
+
+    * ``channels`` = (names (uint8, the six names joined), name_off (7,) their offsets,
+      fps (6, 8) their packed fingerprints, rows: ``COMMAND_ROWS``), built once;
+    * ``scratch`` = float64 (4, 3) foot positions, (4, 3, 3) Jacobians, (3, 3) rotation,
+      (4, 3) foot forces, preallocated;
+    * ``model`` = (hips (4, 2), sides (4,), geom (d, l1, l2) of the legs, leg_of_geom
+      (ngeom,) the leg of each geom (-1: not a foot), kt_gear (12,) 1.5 K_t N, loss_r
+      1.5 R, pyramidal: the model's friction cone), built once;
+    * ``reading`` = (q, qd, tau) of the sensor reading; ``cmd`` the packed LegCommand;
+    * ``estimate`` = (position, velocity, rotation, rpy, omega_body, omega_world,
+      quaternion) of the state estimate;
+    * ``truth`` = (qpos, qvel, actuator_force, battery_w, energy_j): the simulator's state
+      and the motors' power and energy;
+    * ``contacts`` = the contacts' ``geom`` (ncon, 2), ``frame`` (ncon, 9),
+      ``efc_address``, ``dim``, ``friction`` and MjData's ``efc_force``: the feet's forces
+      in the world frame (the contact-frame force as ``mj_contactForce`` computes it,
+      :func:`_contact_force`), the force on geom2 along +normal;
+    * ``gait`` = (gait name (uint8), command (3,), phase, scheduled and control contacts,
+      contact probability (4,), counters (3,): early, late touchdowns, steps detected,
+      force source (uint8)).
+    """
+    names, name_off, fps, rows = channels
+    p_foot, jac, R, foot_force = scratch
+    hips, sides, geom, leg_of_geom, kt_gear, loss_r, pyramidal = model
+    q, qd, tau_reading = reading
+    est_p, est_v, est_rot, est_rpy, est_wb, est_ww, est_quat = estimate
+    qpos, qvel, tau_true, battery_w, energy_j = truth
+    contact_geoms, contact_frames, contact_efc, contact_dims, contact_friction, efc_force = contacts
+    gait_name, command, phase, sched, ctrl, prob, counters, force_source = gait
     s4 = np.empty(1, dtype=np.float32)
     u4 = s4.view(np.uint32)
     s8 = np.empty(1, dtype=np.float64)
     u8 = s8.view(np.uint64)
-    p_foot, jac, R, foot_force = scratch
     foot_contact = np.zeros(4, dtype=np.bool_)
     foot_force[:] = 0.0
     cf = np.zeros(6)
