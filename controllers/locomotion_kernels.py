@@ -148,9 +148,10 @@ TICK_PARAMS = np.dtype(
     ],
     align=True,
 )
-"""The tick's constants of stages 3-4 (a record with named fields, built once per
-controller): the foot radius (m), ``LocomotionConfig.step_detect_height`` (m) and the
-gait scheduler's step (s)."""
+"""The tick's constants of stages 2-4 (a record with named fields, built once per
+controller): the foot radius (m), ``LocomotionConfig.step_detect_height`` (m), the
+gait scheduler's step (s), and ``LocomotionConfig.slip_speed`` (m/s) and
+``rough_height_trust`` (the slip guard and the careful stair mode's contact heights)."""
 
 
 @njit(cache=True)
@@ -161,10 +162,11 @@ def _contact_kernel(pose, p_rel, jac, tau, plane, buffers, detector, gait, use_d
     ablation; :func:`~controllers.gait.gait_step`, with the gait-timing residual its state
     holds), and the contact events. ``pose``: the estimate's (p_b world, R); ``p_rel``,
     ``jac``: the legs' kinematics (:class:`EstimatorInputs`); ``tau``: the joint torques;
-    ``buffers`` the plain tuple of a :class:`SenseBuffers`; ``detector`` and ``gait``:
-    (state, params), the states the plain tuples of a ``ContactDetectorState`` and a
-    ``GaitClockState`` (numba unboxes a plain tuple of arrays faster than a NamedTuple of
-    them; the names are restored here); ``prm`` a (1,) :data:`TICK_PARAMS` record.
+    ``buffers``: the plain tuple of a :class:`SenseBuffers`; ``detector``, ``gait``: the
+    contact detector's and the gait clock's (state, params), each state the plain tuple of
+    a ``ContactDetectorState`` or a ``GaitClockState`` (numba unboxes a plain tuple of
+    arrays faster than a NamedTuple of them; the names are restored here); ``prm``: a (1,)
+    :data:`TICK_PARAMS` record.
     Returns (bad, new early touchdowns, new late touchdowns, step detected, any foot
     planted); ``bad`` 1: torques not finite, 2: fusion inputs not finite (nothing after it
     done)."""
