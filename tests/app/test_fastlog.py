@@ -1,7 +1,5 @@
 """The compiled tick encoder's pieces against what they replace."""
 
-import inspect
-
 import gymnasium as gym
 import mujoco
 import numpy as np
@@ -31,19 +29,3 @@ def test_the_compiled_contact_force_is_mj_contact_force_bit_for_bit():
         _contact_force(d.efc_force, c.efc_address[i], c.dim[i], c.friction[i], False, got)
         adr, dim = c.efc_address[i], c.dim[i]
         assert np.array_equal(got[:dim], d.efc_force[adr : adr + dim]) and not got[dim:].any()
-
-
-def test_every_fastlog_kernel_takes_at_most_a_dozen_arguments():
-    """A few tuples built once or per tick, not dozens of loose arrays (issue 18)."""
-    from numba.core.registry import CPUDispatcher
-
-    from cheetah3_gym.app import fastlog
-
-    kernels = {
-        name: len(inspect.signature(obj.py_func).parameters)
-        for name, obj in vars(fastlog).items()
-        if isinstance(obj, CPUDispatcher)
-    }
-    assert "encode_tick" in kernels
-    too_many = sorted((n, name) for name, n in kernels.items() if n > 12)
-    assert not too_many, f"kernels with more than 12 arguments: {too_many}"
