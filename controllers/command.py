@@ -368,9 +368,8 @@ class CommandFilter:
         a finite (3,) float64 position by construction: no checks."""
         o = self._out
         _update_kernel(self._s, self.params, cmd_vx, cmd_vy, cmd_yaw_rate, dt, yaw_est, p_est[0], p_est[1], o)
-        return Reference(
-            o[0:2].copy(), o[2:5].copy(), float(o[5]), float(o[6]), o[7:9].copy(), self._s[7:10].copy()
-        )
+        r = o.copy()  # one fresh array per tick, its fields views into it
+        return Reference(r[0:2], r[2:5], float(o[5]), float(o[6]), r[7:9], self._s[7:10].copy())
 
     def trajectory(
         self,

@@ -61,6 +61,7 @@ from cheetah3_gym.controllers.estimation import (
     StateEstimator,
     quaternion_from_rotation,
 )
+from cheetah3_gym.controllers.estimation.fused import ESTIMATE_RECORD_SIZE, OMEGA_WORLD_SLICE, RPY_SLICE
 from cheetah3_gym.controllers.gait import GAITS, GaitScheduler
 from cheetah3_gym.controllers.ground_forces import GroundForces
 from cheetah3_gym.controllers.interface import ZERO_RESIDUAL, Diagnostics, Residual, StackCommand, StackOutput
@@ -71,7 +72,7 @@ from cheetah3_gym.controllers.locomotion_kernels import (
     EstimatorInputs,
     SenseBuffers,
     _contact_kernel,
-    _sense_kernel,
+    _sense_contact_kernel,
 )
 from cheetah3_gym.controllers.manoeuvres import StandingManoeuvres
 from cheetah3_gym.controllers.posture import fit_ground_plane, plane_posture
@@ -164,6 +165,8 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
             )
         )
         self._gait_raw = tuple(self.gait.state)
+        self._gait_pair = (self._gait_raw, self.gait.params)
+        self._detector_pair = (self._detector_raw, self.contact.params)
         self._tick_params = np.zeros(1, dtype=TICK_PARAMS)
         self._tick_params[0]["foot_radius"] = p.foot_radius
         self._tick_params[0]["step_detect_height"] = cfg.step_detect_height
@@ -260,6 +263,7 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
                 self._liftoff,
             )
         )
+        self._sense_buffers = (self._inputs, self._buffers)
         standing = None
         if reading is not None:
             self._initialise(reading)
@@ -447,7 +451,8 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
             self.plane = fit_ground_plane(self.touchdown_positions)
 
         # --- 5. command and reference ----------------------------------------------------
-        vx, vy, wz = self._stair_command()
+        rough = self._rough()  # careful stair mode, fixed for the rest of the tick
+        vx, vy, wz = self._stair_command(rough)
         ref = self.command_filter.update_trusted(vx, vy, wz, self.dt, float(yaw), est.position)
         self.reference = ref
         key = (self.plane[1], self.plane[2], round(ref.yaw, 3))
@@ -461,7 +466,7 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
             )
         roll_d, pitch_d = self.posture_des
         z_ground = float(a0 + a1 * est.position[0] + a2 * est.position[1])
-        z_des = z_ground + (cfg.rough_height if self._rough() else cfg.height)
+        z_des = z_ground + (cfg.rough_height if rough else cfg.height)
         if self._pose_active:  # commanded standing pose (Fig. 6b), rate-limited
             pose = self._pose
             self.body_pose.step_toward(pose, self.dt)
@@ -496,7 +501,6 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
         # stance feet, the leg dynamics of eq. 7, swing trajectories and eq. 6-9) ----------
         cmd = self.command
         sc = cfg.swing
-        rough = self._rough()
         tick_commands_kernel(
             (forces, planned),
             (q, qd),
@@ -573,65 +577,80 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
 
     def _sense(self, reading: SensorReading):
         """Stages 2-4 (kinematics, state estimation eq. 19-23, foot forces, contact fusion,
-        gait scheduler, contact events) in two compiled calls, for either estimator (the
-        ground-truth one is read between them). ``tests/controllers/reference_sense.py``
-        is the same stages called one by one, and gives the same numbers to the bit."""
+        gait scheduler, contact events): one compiled call on the common tick
+        (``_sense_contact_kernel``), two with Python between them when the estimator
+        needs a recovery or is the ground-truth one (read between them).
+        ``tests/controllers/reference_sense.py`` is the same stages called one by one, and
+        gives the same numbers to the bit."""
         g = self.gait
         est_obj = self.estimator
-        if not self._kalman:
+        kalman = self._kalman
+        if not kalman:
             self._load_truth()
-        rpy = np.empty(3)
-        omega_world = np.empty(3)
+        record = np.empty(ESTIMATE_RECORD_SIZE)  # this tick's estimate (fresh arrays)
         prev = self.estimate
-        gyro, accel = reading.gyro, reading.accel
-        bad, stage, code, rows, kappa = _sense_kernel(
-            (reading.q, reading.qd, gyro, accel),
-            self._kin_raw,
-            self._gait_raw,
-            g.control_contact if self.limb is None else g.control_contact & self._limb_control,
-            self._inputs,
-            (self._R_prev, self._zero3 if prev is None else prev.velocity),
-            self.plane,
-            est_obj.kernel_state,
-            self._tick_params,
-            (prev is not None, self._rough(), g.gait.is_standing, est_obj.fused_ready),
-            (rpy, omega_world),
-        )
-        if bad:  # a non-finite reading: the checked estimator gives the error
-            est_obj.update(
-                gyro, accel, self._p_contact, self._v_contact, self._trust, self._h_buf, self._ht_buf
-            )
-        est = est_obj.finish_fused(
-            stage,
-            code,
-            rows,
-            kappa,
-            gyro,
-            accel,
-            self._p_contact,
-            self._v_contact,
-            self._trust,
-            self._h_buf,
-            self._ht_buf,
-            rpy,
-            omega_world,
-        )
+        gyro, accel, tau = reading.gyro, reading.accel, reading.tau
+        use_events = self._use_events()
         det = self.contact
-        bad, n_early, n_late, step, any_planted = _contact_kernel(
-            (est.position, est.rotation),
-            self._p_rel,
-            self._jac,
-            reading.tau,
-            self.plane,
-            self._buffers,
-            (self._detector_raw, det.params),
-            (self._gait_raw, g.params),
-            self._use_events(),
-            self._tick_params,
+        bad, stage, code, rows, kappa, sensed, c_bad, n_early, n_late, step, any_planted = (
+            _sense_contact_kernel(
+                (reading.q, reading.qd, gyro, accel, tau),
+                self._kin_raw,
+                self._gait_pair,
+                g.control_contact if self.limb is None else g.control_contact & self._limb_control,
+                self._sense_buffers,
+                (self._R_prev, self._zero3 if prev is None else prev.velocity),
+                self.plane,
+                est_obj.kernel_state,
+                self._detector_pair,
+                self._tick_params,
+                (
+                    prev is not None,
+                    self._rough(),
+                    g.gait.is_standing,
+                    kalman and est_obj.fused_ready,
+                    use_events,
+                ),
+                record,
+            )
         )
-        if bad == 1:  # non-finite torques: the checked function gives the error
-            estimate_foot_forces(self._jac, reading.tau, est.rotation)
-        if bad == 2:  # non-finite heights or forces: the checked fusion gives the error
+        if sensed:
+            est = est_obj.finish_record(rows, kappa, record)
+        else:
+            if bad:  # a non-finite reading: the checked estimator gives the error
+                est_obj.update(
+                    gyro, accel, self._p_contact, self._v_contact, self._trust, self._h_buf, self._ht_buf
+                )
+            est = est_obj.finish_fused(
+                stage,
+                code,
+                rows,
+                kappa,
+                gyro,
+                accel,
+                self._p_contact,
+                self._v_contact,
+                self._trust,
+                self._h_buf,
+                self._ht_buf,
+                record[RPY_SLICE],
+                record[OMEGA_WORLD_SLICE],
+            )
+            c_bad, n_early, n_late, step, any_planted = _contact_kernel(
+                (est.position, est.rotation),
+                self._p_rel,
+                self._jac,
+                tau,
+                self.plane,
+                self._buffers,
+                self._detector_pair,
+                self._gait_pair,
+                use_events,
+                self._tick_params,
+            )
+        if c_bad == 1:  # non-finite torques: the checked function gives the error
+            estimate_foot_forces(self._jac, tau, est.rotation)
+        if c_bad == 2:  # non-finite heights or forces: the checked fusion gives the error
             det.update_from_scheduler(g, self._heights, self._grf[:, 2])
         return est, det.estimate(), n_early, n_late, step, any_planted
 

@@ -19,6 +19,7 @@ from cheetah3_gym.controllers.contact import (
     foot_forces_kernel,
 )
 from cheetah3_gym.controllers.estimation import KalmanState, OrientationState, _first_bad, estimator_step
+from cheetah3_gym.controllers.estimation.fused import write_estimate_record
 from cheetah3_gym.controllers.gait import GaitClockState, detector_inputs, gait_step
 from cheetah3_gym.plant.kinematics import all_legs_fk_jacobian, contact_point_measurements
 
@@ -113,6 +114,64 @@ def _sense_kernel(reading, kin, gait, control, inputs, previous, plane, estimato
         omega_world,
     )
     return 0, stage, code, rows, kappa
+
+
+@njit(cache=True)
+def _sense_contact_kernel(
+    reading, kin, gait, control, buffers, previous, plane, estimator, detector, prm, flags, record
+):
+    """Stages 2-4 of the common tick in one call: :func:`_sense_kernel`, then, when the
+    estimator stepped cleanly (stage 1, KF code 0: no recovery for Python to run), the
+    estimate into ``record`` (:func:`~controllers.estimation.fused.write_estimate_record`)
+    and :func:`_contact_kernel` on it. One call instead of two: the arrays both stages
+    take cross into the compiled code once.
+
+    ``reading``: the sensors' (q, q̇, gyro, accel, τ); ``kin``: as for
+    :func:`_sense_kernel`; ``gait``: the gait clock's (state, params); ``buffers``: the
+    plain tuples of an :class:`EstimatorInputs` and a :class:`SenseBuffers`;
+    ``detector``: the contact detector's (state, params); ``flags``: :func:`_sense_kernel`'s
+    four and whether the gait reacts to detected contacts; ``record``: a fresh (43,)
+    estimate record (``estimation.fused.ESTIMATE_RECORD_SIZE``), whose rpy and ω world
+    slices (``RPY_SLICE``, ``OMEGA_WORLD_SLICE``) the estimator writes. Returns (bad,
+    stage, code, rows, κ, sensed, contact bad, new early touchdowns, new late
+    touchdowns, step detected, any foot planted):
+    :func:`_sense_kernel`'s five, ``sensed`` whether the contact stages ran (else the
+    caller finishes the estimate and calls :func:`_contact_kernel`) and their results."""
+    q, qd, gyro, accel, tau = reading
+    gait_state, _ = gait
+    inputs, sense_buffers = buffers
+    has_estimate, rough, standing, run_estimator, use_detection = flags
+    bad, stage, code, rows, kappa = _sense_kernel(
+        (q, qd, gyro, accel),
+        kin,
+        gait_state,
+        control,
+        inputs,
+        previous,
+        plane,
+        estimator,
+        prm,
+        (has_estimate, rough, standing, run_estimator),
+        (record[19:22], record[22:25]),  # RPY_SLICE, OMEGA_WORLD_SLICE
+    )
+    if bad or stage != 1 or code != 0:
+        return bad, stage, code, rows, kappa, False, 0, 0, 0, False, False
+    o_raw, kf_raw, _ = estimator
+    write_estimate_record(OrientationState(*o_raw), KalmanState(*kf_raw), gyro, record)
+    b = EstimatorInputs(*inputs)
+    c_bad, n_early, n_late, step, any_planted = _contact_kernel(
+        (record[0:3], record[6:15].reshape(3, 3)),
+        b.p_rel,
+        b.jac,
+        tau,
+        plane,
+        sense_buffers,
+        detector,
+        gait,
+        use_detection,
+        prm,
+    )
+    return bad, stage, code, rows, kappa, True, c_bad, n_early, n_late, step, any_planted
 
 
 class SenseBuffers(NamedTuple):

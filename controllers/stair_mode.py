@@ -19,13 +19,13 @@ class StairMode:
         vx, vy, _ = self.user_command
         return math.hypot(vx, vy) <= self.config.rough_speed_gate
 
-    def _stair_command(self) -> tuple[float, float, float]:
-        """The operator's (vx, vy, yaw rate), in careful stair mode (Sec. IV-C) with the
-        speed of a walking command capped over detected steps on a tilted plane (the
-        command filter ramps to it)."""
+    def _stair_command(self, rough: bool) -> tuple[float, float, float]:
+        """The operator's (vx, vy, yaw rate), in careful stair mode (Sec. IV-C; ``rough``:
+        this tick's :meth:`_rough`) with the speed of a walking command capped over
+        detected steps on a tilted plane (the command filter ramps to it)."""
         cfg = self.config
         vx, vy, wz = self.user_command
-        if self._rough() and math.hypot(self.plane[1], self.plane[2]) > cfg.rough_speed_slope:
+        if rough and math.hypot(self.plane[1], self.plane[2]) > cfg.rough_speed_slope:
             v = math.hypot(vx, vy)
             if cfg.rough_speed_max < v <= cfg.rough_speed_gate:
                 vx, vy = vx * cfg.rough_speed_max / v, vy * cfg.rough_speed_max / v

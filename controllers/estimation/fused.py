@@ -44,6 +44,56 @@ def estimator_step(orientation, kf, prm, gyro, accel, p_rel, v_rel, trust, htrus
     return 1, code, m, kappa
 
 
+ESTIMATE_RECORD_SIZE = 43
+"""Length of the flat record of one :class:`StateEstimate` (:func:`estimate_from_record`):
+position (3), velocity (3), rotation (9, row-major), quaternion (4), rpy (3), ω world
+(3), ω body (3), foot positions (12, row-major) and the world acceleration (3)."""
+
+RPY_SLICE = slice(19, 22)
+"""Where rpy lies in an estimate record (:data:`ESTIMATE_RECORD_SIZE`)."""
+
+OMEGA_WORLD_SLICE = slice(22, 25)
+"""Where ω world lies in an estimate record (:data:`ESTIMATE_RECORD_SIZE`)."""
+
+
+@njit(cache=True)
+def write_estimate_record(orientation, kf, gyro, record):
+    """The estimate of the state after :func:`estimator_step` into ``record`` (see
+    :data:`ESTIMATE_RECORD_SIZE`), all but rpy and ω world, which the step writes into
+    their slices itself: p_b, v_b and the feet from the KF state, R and q from the
+    orientation filter's, ω_b = the gyro reading, and the KF's input u = R a_b + a_g."""
+    x, u = kf.x, kf.u
+    rot, q = orientation.rotation, orientation.quaternion
+    for i in range(6):
+        record[i] = x[i]
+    for i in range(3):
+        for j in range(3):
+            record[6 + 3 * i + j] = rot[i, j]
+    for i in range(4):
+        record[15 + i] = q[i]
+    for i in range(3):
+        record[25 + i] = gyro[i]
+        record[40 + i] = u[i]
+    for i in range(12):
+        record[28 + i] = x[6 + i]
+
+
+def estimate_from_record(record: np.ndarray) -> StateEstimate:
+    """The :class:`StateEstimate` whose arrays are views into ``record``, a fresh (43,)
+    array (:data:`ESTIMATE_RECORD_SIZE`): one allocation per tick instead of one per field."""
+    return StateEstimate(
+        position=record[0:3],
+        velocity=record[3:6],
+        rotation=record[6:15].reshape(3, 3),
+        quaternion=record[15:19],
+        rpy=record[RPY_SLICE],
+        omega_world=record[OMEGA_WORLD_SLICE],
+        omega_body=record[25:28],
+        foot_positions=record[28:40].reshape(4, 3),
+        acceleration_world=record[40:43],
+    )
+
+
 class StateEstimator:
     """Two-stage estimator of paper Sec. III-H: orientation filter, then the linear KF."""
 
@@ -152,17 +202,25 @@ class StateEstimator:
                 kf._recover(_KF_FAILURES[code], o._rot, pr)
         return self._estimate(g, rpy, omega_world)
 
+    def finish_record(self, rows, kappa, record) -> StateEstimate:
+        """After a clean :func:`estimator_step` (stage 1, KF code 0) whose estimate the
+        caller's kernel wrote into ``record`` (:func:`write_estimate_record`): the step's
+        κ and measurement rows kept, the estimate of views into ``record``."""
+        self.orientation.kappa = kappa
+        self.kf.measurement_rows = rows
+        return estimate_from_record(record)
+
     def _estimate(self, g, rpy, omega_world) -> StateEstimate:
-        x = self.kf._x
+        x = self.kf._x.copy()  # one fresh copy of the KF state, its parts views into it
         return StateEstimate(
-            position=x[0:3].copy(),
-            velocity=x[3:6].copy(),
+            position=x[0:3],
+            velocity=x[3:6],
             rotation=self.orientation._rot.copy(),
             quaternion=self.orientation._q.copy(),
             rpy=rpy,
             omega_world=omega_world,
             omega_body=g.copy(),
-            foot_positions=x[6:].reshape(4, 3).copy(),
+            foot_positions=x[6:].reshape(4, 3),
             acceleration_world=self.kf._u.copy(),
         )
 

@@ -1,6 +1,7 @@
 """Stages 2-4 of the locomotion tick in checked Python form, one component call at a time:
-the reference that the controller's two compiled calls (``_sense_kernel``, ``_contact_kernel``)
-are tested against, bit for bit (``test_compiled_tick.py``).
+the reference that the controller's compiled call (``_sense_contact_kernel``; ``_sense_kernel``
+and ``_contact_kernel`` with Python between them for the ground-truth estimator and the
+estimator's recoveries) is tested against, bit for bit (``test_compiled_tick.py``).
 
 ``reference_sense(ctrl, reading)`` does what ``LocomotionController._sense`` does, through
 the components' Python methods (leg kinematics, ``StateEstimator.update_trusted`` or the

@@ -60,7 +60,7 @@ def _run(controller: str, compiled: bool, ticks: int, seed: int = 4, estimator: 
 @pytest.mark.parametrize("controller", ["mpc", "qp"])
 def test_compiled_sensing_equals_the_reference_bit_for_bit(controller):
     """Stages 2-4 (kinematics, estimator, foot forces, contact fusion, gait clock, contact
-    events) in two compiled calls against the same stages called one by one, through a
+    events) in one compiled call against the same stages called one by one, through a
     trot and a switch to the pace."""
     fast, fast_counts = _run(controller, True, 1200)
     slow, slow_counts = _run(controller, False, 1200)
@@ -69,8 +69,8 @@ def test_compiled_sensing_equals_the_reference_bit_for_bit(controller):
 
 
 def test_compiled_sensing_with_the_ground_truth_estimator_equals_the_reference():
-    """The ground-truth estimator behind the same compiled tick (read between its two
-    calls) against the reference stages."""
+    """The ground-truth estimator behind the same compiled tick (read between its sensing
+    and contact calls) against the reference stages."""
     fast, fast_counts = _run("mpc", True, 300, estimator="ground-truth")
     slow, slow_counts = _run("mpc", False, 300, estimator="ground-truth")
     assert fast_counts == slow_counts
@@ -110,6 +110,42 @@ def test_a_non_finite_reading_still_raises_the_estimators_error():
     bad.gyro[1] = math.nan
     with pytest.raises(ValueError, match="gyro"):
         ctrl.step(bad, StackCommand(0.0))
+
+
+def test_non_finite_torques_still_raise_the_foot_force_error_from_the_one_call_tick():
+    """The common tick's single compiled call (sensing and contact) stops at bad torques
+    and the checked foot-force function names them."""
+    sim = Simulator(config=SimConfig(sensor_noise=False))
+    reading = sim.reset(seed=0)
+    ctrl = LocomotionController(LocomotionConfig(controller="mpc", gait="trot"))
+    ctrl.reset(reading)
+    for _ in range(5):
+        reading = sim.step(ctrl.step(reading, StackCommand(0.0)).command)
+    bad = reading.copy()
+    bad.tau[4] = math.inf
+    with pytest.raises(ValueError, match=r"(?s)torques = .*: expected finite \(12,\) joint torques"):
+        ctrl.step(bad, StackCommand(0.0))
+
+
+def test_an_estimate_kept_by_a_caller_is_not_changed_by_later_ticks():
+    """Each tick's estimate (one fresh record, its fields views into it) and reference are
+    the caller's: later ticks write new arrays, never the ones handed out."""
+    sim = Simulator()
+    reading = sim.reset(seed=1)
+    ctrl = LocomotionController(LocomotionConfig(controller="mpc", gait="trot"))
+    ctrl.reset(reading)
+    kept = []
+    for _ in range(40):
+        out = ctrl.step(reading, StackCommand(0.8, 0.0, 0.3))
+        e, ref = out.estimate, ctrl.reference
+        arrays = (*vars(e).values(), ref.velocity_body, ref.velocity_world, ref.position_xy, ref.command)
+        kept.append((arrays, [a.copy() for a in arrays]))
+        reading = sim.step(out.command)
+    for arrays, values in kept:
+        for a, v in zip(arrays, values, strict=True):
+            assert np.array_equal(a, v)
+    first, last = kept[0][0], kept[-1][0]
+    assert not any(np.shares_memory(a, b) for a in first for b in last)
 
 
 def test_a_reading_of_the_wrong_shape_is_refused_at_the_boundary_naming_the_field():
