@@ -1,13 +1,13 @@
-"""Balance QP (paper eq. 4) at 1 kHz: where its time goes, and what the active-set backend
-would take on the same problems.
+"""Balance QP (paper eq. 4) at 1 kHz: where its time goes, per backend.
 
 Records the ``compute_trusted`` inputs of 2 s of the blind QP trot (0.5 m/s, after 0.5 s),
-then replays them through a fresh ``BalanceController`` ``--repeats`` times: the whole call
-per tick, OSQP's own three calls (``update_data_vec``, ``update_data_mat``, which re-scales
-the problem and refactors the KKT matrix, and ``solve``), and the project's Goldfarb–Idnani
-kernel (``controllers.qp.active_set``, the MPC's default backend) on each tick's QP reduced
-to the stance feet. The stack does not use the active set for eq. (4): that would change the
-trajectories (by the force differences printed) and the QP card.
+then replays them through fresh ``BalanceController``s ``--repeats`` times, the two backends
+interleaved: the whole call per tick with the active set (``controllers.qp.active_set_balance``,
+the default: eq. 4's assembly, solve and projection in one compiled call) and with OSQP
+(``controllers.qp.osqp_balance``), OSQP's own three calls (``update_data_vec``,
+``update_data_mat``, which re-scales the problem and refactors the KKT matrix, and
+``solve``), and the active-set kernel alone (``solve_stance``) on OSQP's problems, with
+its active-set changes and the largest force difference to OSQP's solution.
 
     python benchmarks/bench_balance_qp.py [--repeats 5]
 """
@@ -23,10 +23,10 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from cheetah3_gym.controllers.balance_qp import BalanceController  # noqa: E402
+from cheetah3_gym.controllers.balance_qp import BalanceConfig, BalanceController  # noqa: E402
 from cheetah3_gym.controllers.interface import StackCommand  # noqa: E402
 from cheetah3_gym.controllers.locomotion import LocomotionConfig, LocomotionController  # noqa: E402
-from cheetah3_gym.controllers.qp.active_set import solve_scaled  # noqa: E402
+from cheetah3_gym.controllers.qp.active_set_balance import solve_stance  # noqa: E402
 from cheetah3_gym.plant.simulator import Simulator  # noqa: E402
 
 
@@ -80,46 +80,44 @@ def main() -> None:
     args = ap.parse_args()
     calls = record()
     n = len(calls)
-    whole, parts = [], np.zeros(3)
+    whole: dict[str, list[float]] = {"active_set": [], "osqp": []}
+    parts = np.zeros(3)
     for _ in range(args.repeats):
-        ctrl = BalanceController()
-        t0 = time.perf_counter()
-        for a in calls:
-            ctrl.compute_trusted(*a)
-        whole.append((time.perf_counter() - t0) / n)
-        ctrl = BalanceController()
+        for solver, times in whole.items():
+            ctrl = BalanceController(BalanceConfig(solver=solver))
+            t0 = time.perf_counter()
+            for a in calls:
+                ctrl.compute_trusted(*a)
+            times.append((time.perf_counter() - t0) / n)
+        ctrl = BalanceController(BalanceConfig(solver="osqp"))
         ctrl.backend._raw = _TimedOSQP(ctrl.backend._raw, parts)
         for a in calls:
             ctrl.compute_trusted(*a)
     parts /= args.repeats * n
-    # The same problems for the active set: P, q after each call, reduced to the stance feet.
-    ctrl = BalanceController()
+    # The active-set kernel alone on OSQP's problems (P, q after each OSQP tick).
+    ctrl = BalanceController(BalanceConfig(solver="osqp"))
     cfg = ctrl.config
-    rows = np.concatenate([np.arange(j + 1) for j in range(12)])
-    cols = np.concatenate([np.full(j + 1, j) for j in range(12)])
     t_as, changes, diff = [], [], 0.0
+    x = np.empty(12)
     for a in calls:
         forces = ctrl.compute_trusted(*a).forces.reshape(12)
-        P = np.zeros((12, 12))
-        P[rows, cols] = ctrl._Px
-        P += np.triu(P, 1).T
-        idx = np.concatenate([np.arange(3 * i, 3 * i + 3) for i in range(4) if a[-1][i]])
-        H, g = np.ascontiguousarray(P[np.ix_(idx, idx)]), ctrl._q[idx].copy()
-        x = np.empty(idx.size)
         t0 = time.perf_counter()
-        _, ch = solve_scaled(H, g, cfg.mu, cfg.f_min, cfg.f_max, cfg.max_iter, x)
+        _, ch = solve_stance(ctrl._Px, ctrl._q, a[-1], cfg.mu, cfg.f_min, cfg.f_max, cfg.max_iter, x)
         t_as.append(time.perf_counter() - t0)
         changes.append(ch)
-        diff = max(diff, float(np.abs(x - forces[idx]).max()))
-    w = np.array(whole) * 1e6
+        diff = max(diff, float(np.abs(x - forces).max()))
+    w = {k: np.array(v) * 1e6 for k, v in whole.items()}
     print(f"{n} ticks of the QP trot replayed {args.repeats} times (µs per tick)")
-    print(f"  compute_trusted (eq. 2-4, OSQP)   {np.median(w):7.1f}  (min {w.min():.1f})")
-    print(f"    OSQP update_data_vec (q, l, u)  {parts[0] * 1e6:7.1f}")
-    print(f"    OSQP update_data_mat (P)        {parts[1] * 1e6:7.1f}  (re-scaling, KKT refactorisation)")
-    print(f"    OSQP solve (ADMM)               {parts[2] * 1e6:7.1f}")
+    for solver, label in (("active_set", "active set"), ("osqp", "OSQP")):
+        v = w[solver]
+        name = f"compute_trusted (eq. 2-4, {label})"
+        print(f"  {name:36s} {np.median(v):7.1f}  (min {v.min():.1f})")
+    print(f"    OSQP update_data_vec (q, l, u)      {parts[0] * 1e6:7.1f}")
+    print(f"    OSQP update_data_mat (P)            {parts[1] * 1e6:7.1f}  (re-scaling, KKT refactorisation)")
+    print(f"    OSQP solve (ADMM)                   {parts[2] * 1e6:7.1f}")
     print(
-        f"  active set on the same QPs        {np.median(t_as) * 1e6:7.1f}  (kernel only; "
-        f"{np.median(changes):.0f} changes median; max |F - F_osqp| = {diff:.3f} N)"
+        f"  active-set kernel on OSQP's QPs       {np.median(t_as) * 1e6:7.1f}  (kernel only; "
+        f"{np.median(changes):.0f} changes median, {max(changes)} max; max |F - F_osqp| = {diff:.3f} N)"
     )
 
 

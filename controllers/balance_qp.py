@@ -34,10 +34,13 @@ Eq. (4), the QP over ``F ∈ R¹²``::
 
 In the form ``½ Fᵀ P F + qᵀ F`` this is ``P = 2 (Aᵀ S A + (α + β) I)`` and
 ``q = −2 (Aᵀ S b_d + β F*_prev)``. This module is the formulation (eq. 1–4 and the
-projection below); the backend ``controllers.qp.osqp_balance`` solves it with OSQP: the
-problem built once (12 bound rows and 16 friction-pyramid rows), ``Px`` and ``q`` updated in
-place every call, ``l``/``u`` only when the contact pattern changes, warm-started from the
-last solution.
+projection below); a backend of ``controllers.qp`` (``BalanceConfig.solver``) solves it:
+by default ``qp.active_set_balance``, the project's Goldfarb–Idnani dual active-set method
+(the MPC's) over the stance feet's forces only, whose constraints are exactly the per-foot
+pyramid and bounds above: the exact optimum, no state between solves; or
+``qp.osqp_balance``, OSQP with the problem built once (12 bound rows and 16
+friction-pyramid rows), ``Px`` and ``q`` updated in place every call, ``l``/``u`` only when
+the contact pattern changes, warm-started from the last solution.
 
 Choice of β (the paper requires β > 0 and gives no value; the MIT code leaves the term out):
 the tracked wrench channels have weights ``S_k σ²`` (σ a singular value of ``A``) of about
@@ -56,19 +59,23 @@ affected even less. So S and α are kept as they are. The PD gains give damping 
 0.71 (CoM, ω_n = 7.1 rad/s), 0.58 (roll), 0.35 (pitch) and 0.5 (yaw).
 
 Returned forces are projected onto the constraint set (swing feet exactly zero, normal force
-clipped to the bounds, tangential forces to the pyramid): OSQP meets the constraints only to
-its tolerance, and the projection moves the solution by that tolerance at most.
+clipped to the bounds, tangential forces to the pyramid): the backends meet the constraints
+only to their tolerance (the active set: 5e-7 N; OSQP: ``eps_abs``), and the projection
+moves the solution by that tolerance at most.
 
-If OSQP does not converge (iteration cap, non-finite iterate, an exception), ``solve``
-returns ``success=False`` with the status, and the fallback forces "desired net force split
-evenly over the stance feet", projected onto the constraints; the solver is warm-started from
-them next time. Bad input (wrong shape, NaN/inf) raises ``ValueError``.
+If the backend finds no optimum (iteration cap, non-finite data or iterate, an exception
+inside OSQP), ``solve`` returns ``success=False`` with the status, and the fallback forces
+"desired net force split evenly over the stance feet", projected onto the constraints
+(OSQP is warm-started from them next time). Bad input (wrong shape, NaN/inf) raises
+``ValueError``.
 
 Implementation: the assembly of ``A``, ``Px``, ``q`` and the projection are small numba
-kernels; the backend calls OSQP's extension object directly and adapts ρ on a fixed
-iteration interval, so equal inputs give bitwise-equal forces. OSQP's own calls (the
-matrix update, which re-runs its scaling and refactors, and the solve) take most of
-the tick's ``compute_trusted`` (benchmarks/bench_balance_qp.py: 60 of 77 µs here, loaded).
+kernels. With the active set, assembly, solve and projection are one compiled call
+(``_solve_active_set``). OSQP's backend calls its extension object directly and adapts ρ on
+a fixed iteration interval; either way equal inputs give bitwise-equal forces. Per tick of
+the QP trot, ``compute_trusted`` takes 18 µs with the active set against 100 µs with
+OSQP, whose own calls (the matrix update, which re-runs its scaling and refactors, and the
+solve) are most of it (benchmarks/bench_balance_qp.py, loaded 2-core machine).
 """
 
 from __future__ import annotations
@@ -82,6 +89,8 @@ import numpy as np
 from numba import njit
 
 from cheetah3_gym.controllers.linalg import all_finite
+from cheetah3_gym.controllers.qp.active_set_balance import STATUS_TEXT as _AS_STATUS
+from cheetah3_gym.controllers.qp.active_set_balance import ActiveSetBalance, solve_stance
 from cheetah3_gym.controllers.qp.osqp_balance import OSQPBalance
 from cheetah3_gym.plant.params import GRAVITY, Cheetah3Params
 from cheetah3_gym.plant.rotations import skew_unchecked
@@ -204,6 +213,9 @@ def _so3_log_kernel(R, out):
 # Configuration and result records
 # --------------------------------------------------------------------------------------------
 
+SOLVERS = ("active_set", "osqp")
+"""The QP backends of ``BalanceConfig.solver``."""
+
 
 @dataclass(frozen=True)
 class BalanceConfig:
@@ -242,15 +254,23 @@ class BalanceConfig:
     """K_d,ω roll / pitch / yaw, body frame, 1/s (MIT code)."""
     gravity: float = GRAVITY
     """|g|, m/s²."""
+    solver: str = "active_set"
+    """The QP backend (``controllers.qp``): ``"active_set"``, the dense Goldfarb–Idnani dual
+    active-set method in numba over the stance feet's forces
+    (``controllers.qp.active_set_balance``; the exact optimum, and with eq. 4's assembly and
+    the projection one compiled call per tick: the fastest here, see
+    benchmarks/bench_balance_qp.py), or ``"osqp"``, OSQP 1.x warm-started every tick
+    (``controllers.qp.osqp_balance``; optimum within ``eps_abs`` / ``eps_rel``)."""
     eps_abs: float = 1e-4
     """OSQP absolute tolerance (our choice: OSQP's 1e-3 default leaves ≈ 0.1 N errors)."""
     eps_rel: float = 1e-4
     """OSQP relative tolerance (our choice)."""
     max_iter: int = 500
-    """OSQP iteration cap, bounding the time per tick (our choice; warm-started solves
-    take 10–100 iterations)."""
+    """Iteration cap, bounding the time per tick: OSQP ADMM iterations (our choice;
+    warm-started solves take 10–100), or active-set changes (a trot tick takes 0–10; the
+    cap only stops runaways)."""
     check_termination: int = 10
-    """Test convergence every this many iterations (OSQP default 25; our choice, since
+    """OSQP: test convergence every this many iterations (OSQP default 25; our choice, since
     warm-started solves often converge in about 10)."""
 
     def __post_init__(self) -> None:
@@ -297,6 +317,8 @@ class BalanceConfig:
                 f"BalanceConfig.eps_abs = {self.eps_abs!r}, eps_rel = {self.eps_rel!r}: "
                 "expected eps_abs > 0 and eps_rel >= 0"
             )
+        if self.solver not in SOLVERS:
+            raise ValueError(f"BalanceConfig.solver = {self.solver!r}: expected one of {SOLVERS}")
         for name in ("max_iter", "check_termination"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
@@ -320,17 +342,18 @@ class BalanceSolution:
     forces: np.ndarray
     """(4, 3) ground reaction forces on the feet FR, FL, HR, HL, world frame, N."""
     success: bool
-    """True when OSQP converged (status ``solved`` or ``solved inaccurate``)."""
+    """True when the backend found the optimum (the active set: exactly; OSQP: status
+    ``solved`` or ``solved inaccurate``)."""
     status: str
-    """OSQP's status string, or why no solution was found."""
+    """The backend's status string, or why no solution was found."""
     solve_time_s: float
-    """Wall time of the QP update, solve and projection, s."""
+    """Wall time of the QP assembly, solve and projection, s."""
     wrench_residual: np.ndarray
     """(6,) ``A F − b_d`` of the returned forces: force (N) and torque (N·m) error, world."""
     wrench_des: np.ndarray = field(default_factory=lambda: np.zeros(6))
     """(6,) the desired wrench b_d of eq. (3)."""
     iterations: int = 0
-    """OSQP iterations used."""
+    """OSQP iterations, or active-set changes, used."""
 
 
 # --------------------------------------------------------------------------------------------
@@ -389,6 +412,24 @@ def _assemble_qp(r, b, S, reg2, beta, f_prev, A, Px, q):
             acc += S[m] * A[m, j] * b[m]
         q[j] = -2.0 * (acc + beta * f_prev[j])
     return 0
+
+
+@njit(cache=True)
+def _solve_active_set(r, b, weights, bounds, stance, f_prev, A, Px, q, x, forces, residual):
+    """One tick of eq. (4) with the active-set backend, in one compiled call: the assembly
+    (``_assemble_qp``), the solve over the stance feet (``qp.active_set_balance.solve_stance``)
+    and ``_finish`` (the fallback forces when it fails). ``weights`` = (S, 2 (α + β), β),
+    ``bounds`` = (μ, f_min, f_max, max_iter). Returns (code, status, changes): code as
+    ``_assemble_qp``'s (nothing else done when not 0), status and changes as
+    ``solve_stance``'s."""
+    S, reg2, beta = weights
+    mu, f_min, f_max, max_iter = bounds
+    code = _assemble_qp(r, b, S, reg2, beta, f_prev, A, Px, q)
+    if code:
+        return code, 0, 0
+    status, changes = solve_stance(Px, q, stance, mu, f_min, f_max, max_iter, x)
+    _finish(x, status == 0, stance, mu, f_min, f_max, A, b, forces, f_prev, residual)
+    return 0, status, changes
 
 
 @njit(cache=True)
@@ -529,9 +570,9 @@ _PD_NAMES = ("p_c", "v_c", "R", "omega_world", "p_c_des", "v_c_des", "R_des", "o
 class BalanceController:
     """Balance controller of paper Sec. III-C: PD on the body (eq. 2) and the QP (eq. 3–4).
 
-    One instance holds one QP backend (``controllers.qp.osqp_balance.OSQPBalance``: one OSQP
-    problem of 12 variables and 28 constraints, updated in place and warm-started every
-    ``solve``). Not thread-safe.
+    One instance holds one QP backend of ``config.solver``: ``ActiveSetBalance`` (no state
+    between solves) or ``OSQPBalance`` (one OSQP problem of 12 variables and 28 constraints,
+    updated in place and warm-started every ``solve``). Not thread-safe.
     """
 
     def __init__(self, config: BalanceConfig = BalanceConfig(), params: Cheetah3Params | None = None):
@@ -561,16 +602,27 @@ class BalanceController:
 
         # Stance flags of each of the 16 contact patterns (bit i = foot i in stance).
         self._stance = [np.array([bool(mask >> i & 1) for i in range(4)]) for mask in range(16)]
-        self.backend = OSQPBalance(
-            mu=self._mu,
-            f_min=c.f_min,
-            f_max=c.f_max,
-            eps_abs=c.eps_abs,
-            eps_rel=c.eps_rel,
-            max_iter=c.max_iter,
-            check_termination=c.check_termination,
+        self._compiled = c.solver == "active_set"
+        self.backend: ActiveSetBalance | OSQPBalance = (
+            ActiveSetBalance(mu=self._mu, f_min=c.f_min, f_max=c.f_max, max_iter=c.max_iter)
+            if self._compiled
+            else OSQPBalance(
+                mu=self._mu,
+                f_min=c.f_min,
+                f_max=c.f_max,
+                eps_abs=c.eps_abs,
+                eps_rel=c.eps_rel,
+                max_iter=c.max_iter,
+                check_termination=c.check_termination,
+            )
         )
-        """The QP backend (``controllers.qp.osqp_balance``)."""
+        """The QP backend of ``config.solver`` (``controllers.qp``). The active set's is
+        called from the controller's compiled tick (``_solve_active_set``), OSQP's through
+        its ``solve``."""
+        # The active-set tick's kernel arguments, packed once (plain tuples unbox fast).
+        self._weights = (self._S, self._reg2, self._beta)
+        self._bounds = (self._mu, self._f_min, self._f_max, int(c.max_iter))
+        self._x = np.zeros(12)
 
     # ---- eq. (2) -------------------------------------------------------------------------
     def desired_dynamics(
@@ -641,6 +693,35 @@ class BalanceController:
         """Eq. (4) for the checked ``b`` (6,), ``r`` (4, 3) and contact ``mask``;
         ``wrench_des`` is ``b`` as the solution records it (a copy, or ``b`` when fresh)."""
         t0 = time.perf_counter()
+        if self._compiled:
+            forces = np.empty((4, 3))
+            residual = np.empty(6)
+            code, status, changes = _solve_active_set(
+                r,
+                b,
+                self._weights,
+                self._bounds,
+                self._stance[mask],
+                self._f_prev,
+                self._A,
+                self._Px,
+                self._q,
+                self._x,
+                forces,
+                residual,
+            )
+            if code:
+                name, val = ("r_feet", r) if code == 1 else ("b_d", b)
+                raise ValueError(f"{name} = {val!r}: expected finite values (no NaN or inf)")
+            return BalanceSolution(
+                forces=forces,
+                success=status == 0,
+                status=_AS_STATUS[status],
+                solve_time_s=time.perf_counter() - t0,
+                wrench_residual=residual,
+                wrench_des=wrench_des,
+                iterations=changes,
+            )
         code = _assemble_qp(r, b, self._S, self._reg2, self._beta, self._f_prev, self._A, self._Px, self._q)
         if code:
             name, val = ("r_feet", r) if code == 1 else ("b_d", b)

@@ -5,8 +5,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, fields
+from dataclasses import replace as _replace
 
-from cheetah3_gym.controllers.balance_qp import BalanceConfig
+from cheetah3_gym.controllers.balance_qp import SOLVERS, BalanceConfig
 from cheetah3_gym.controllers.choices import CONTROLLERS, ESTIMATORS, KNEES
 from cheetah3_gym.controllers.command import CommandConfig
 from cheetah3_gym.controllers.contact import ContactDetectorConfig
@@ -57,6 +58,13 @@ class LocomotionConfig:
     """Cartesian damping of stance legs about the planted-foot velocity, N·s/m."""
     mpc: MPCConfig = field(default_factory=MPCConfig)
     balance: BalanceConfig = field(default_factory=BalanceConfig)
+    balance_solver: str = "auto"
+    """The balance QP's backend in this stack; it sets ``balance.solver`` on construction
+    (``controllers.balance_qp.SOLVERS``). ``"auto"``: ``"active_set"`` with
+    ``controller="qp"``, whose every tick it solves (exact, and about 5× faster than OSQP
+    per tick, benchmarks/bench_balance_qp.py), and ``"osqp"`` with the MPC, whose limb
+    motions and fallbacks it solves: the reference controller's trajectories stay those
+    its cards were measured with."""
     swing: SwingConfig = field(default_factory=SwingConfig)
     estimation: EstimatorConfig = field(default_factory=EstimatorConfig)
     contact: ContactDetectorConfig = field(default_factory=ContactDetectorConfig)
@@ -158,6 +166,13 @@ class LocomotionConfig:
         w = self.walking_push_speed
         if isinstance(w, bool) or not isinstance(w, (int, float)) or not (math.isfinite(w) and w >= 0.0):
             raise ValueError(f"walking_push_speed = {w!r}: expected a finite number >= 0 m/s (0: off)")
+        solver = self.balance_solver
+        if solver == "auto":
+            solver = "active_set" if self.controller == "qp" else "osqp"
+        elif solver not in SOLVERS:
+            raise ValueError(f"balance_solver = {solver!r}: expected 'auto' or one of {SOLVERS}")
+        if isinstance(self.balance, BalanceConfig) and self.balance.solver != solver:
+            object.__setattr__(self, "balance", _replace(self.balance, solver=solver))
 
     def replace(self, **changes) -> LocomotionConfig:
         names = {f.name for f in fields(self)}

@@ -5,14 +5,19 @@ QP of eq. (5) (``controllers.convex_mpc``) and the balance QP of eq. (4)
 (``controllers.balance_qp``). A backend solves one and reports how it went in a
 :class:`QPResult` (found or not, status, iterations, time), as qpsolvers' ``Solution`` does:
 
-=============================  ===============================================================
-``active_set.ActiveSetQP``     eq. (5) by a dense Goldfarb–Idnani dual active-set method
-                               (numba): the exact optimum, the MPC's default
-``osqp_mpc.OSQPCondensed``     eq. (5) by OSQP: one solver per problem size, warm-started from
-                               the previous plan shifted by one horizon step
-``osqp_balance.OSQPBalance``   eq. (4) by OSQP: one 12-variable problem built once, updated in
-                               place and warm-started every tick
-=============================  ===============================================================
+========================================  ================================================================
+``active_set.ActiveSetQP``                eq. (5) by a dense Goldfarb–Idnani dual active-set method
+                                          (numba): the exact optimum, the MPC's default
+``osqp_mpc.OSQPCondensed``                eq. (5) by OSQP: one solver per problem size, warm-started
+                                          from the previous plan shifted by one horizon step
+``active_set_balance.ActiveSetBalance``   eq. (4) by the same method over the stance feet's forces
+                                          (swing feet 0): the exact optimum, the default of
+                                          ``BalanceConfig.solver`` (the stack's with ``controller="qp"``),
+                                          called from the controller's compiled tick
+``osqp_balance.OSQPBalance``              eq. (4) by OSQP: one 12-variable problem built once, updated
+                                          in place and warm-started every tick (the MPC's limb motions
+                                          and fallbacks: ``LocomotionConfig.balance_solver="auto"``)
+========================================  ================================================================
 
 Each backend has ``solve(problem) -> QPResult``, which never raises on numerical trouble
 (``found`` False, ``status`` says why), and ``reset()``, which forgets everything carried

@@ -11,6 +11,7 @@ from scipy.optimize import minimize
 from scipy.spatial.transform import Rotation
 
 from cheetah3_gym.controllers.balance_qp import (
+    SOLVERS,
     BalanceConfig,
     BalanceController,
     BalanceSolution,
@@ -19,6 +20,9 @@ from cheetah3_gym.controllers.balance_qp import (
     so3_log,
     wrench_matrix,
 )
+from cheetah3_gym.controllers.locomotion_config import LocomotionConfig
+from cheetah3_gym.controllers.qp.active_set_balance import ActiveSetBalance
+from cheetah3_gym.controllers.qp.osqp_balance import OSQPBalance
 
 G = 9.81
 # Feet below the hips of a standing robot, CoM 0.45 m above the ground (legs FR, FL, HR, HL).
@@ -163,11 +167,13 @@ def _check_constraints(sol: BalanceSolution, contacts, cfg: BalanceConfig):
             assert np.all(F[i] == 0.0), F[i]
 
 
-def test_standing_at_rest_supports_the_weight():
-    ctrl = BalanceController()
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_standing_at_rest_supports_the_weight(solver):
+    ctrl = BalanceController(BalanceConfig(solver=solver))
     for _ in range(5):
         sol = ctrl.solve(np.zeros(6), R_STAND, ALL, np.eye(3))
     assert sol.success and sol.status == "solved"
+    assert isinstance(ctrl.backend, {"active_set": ActiveSetBalance, "osqp": OSQPBalance}[solver])
     total = sol.forces.sum(axis=0)
     # α shortens the vertical force by α / (S_z σ²) = 0.01 / 40 of the weight (0.11 N).
     assert abs(total[2] - 45.0 * G) < 0.3
@@ -217,9 +223,10 @@ def _reference_qp(A, b, cfg: BalanceConfig, contacts, f_prev):
     return res.x, cost(res.x), cost
 
 
+@pytest.mark.parametrize("solver", SOLVERS)
 @pytest.mark.parametrize("contacts", [(1, 1, 1, 1), (1, 0, 0, 1), (0, 1, 1, 0), (1, 1, 1, 0)])
-def test_qp_matches_an_independent_solver_and_meets_constraints(contacts):
-    cfg = BalanceConfig()
+def test_qp_matches_an_independent_solver_and_meets_constraints(contacts, solver):
+    cfg = BalanceConfig(solver=solver)
     ctrl = BalanceController(cfg)
     rng = np.random.default_rng(sum(contacts) + 10 * contacts[0])
     contacts = np.array(contacts, dtype=bool)
@@ -250,8 +257,9 @@ def test_two_diagonal_feet_give_a_feasible_supporting_solution():
     assert np.all(np.abs(sol.wrench_residual[3:]) < 0.05)
 
 
-def test_contact_switching_updates_bounds_both_ways():
-    cfg = BalanceConfig()
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_contact_switching_updates_bounds_both_ways(solver):
+    cfg = BalanceConfig(solver=solver)
     ctrl = BalanceController(cfg)
     sequence = [
         ALL,
@@ -268,8 +276,9 @@ def test_contact_switching_updates_bounds_both_ways():
     assert np.all(sol.forces[:, 2] > 50.0)
 
 
-def test_friction_and_force_limits_bind_when_asked_for_too_much():
-    cfg = BalanceConfig()
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_friction_and_force_limits_bind_when_asked_for_too_much(solver):
+    cfg = BalanceConfig(solver=solver)
     ctrl = BalanceController(cfg)
     # 3 g sideways: the pyramid must cap the tangential forces at μ f_z.
     sol = ctrl.solve(np.array([30.0, 0, 0, 0, 0, 0]), R_STAND, ALL, np.eye(3))
@@ -281,7 +290,8 @@ def test_friction_and_force_limits_bind_when_asked_for_too_much():
     np.testing.assert_allclose(sol.forces[:, 2], cfg.f_max, atol=0.01)
 
 
-def test_same_inputs_give_bitwise_identical_outputs():
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_same_inputs_give_bitwise_identical_outputs(solver):
     rng = np.random.default_rng(7)
     inputs = [
         (
@@ -293,13 +303,14 @@ def test_same_inputs_give_bitwise_identical_outputs():
     ]
     runs = []
     for _ in range(2):
-        ctrl = BalanceController()
+        ctrl = BalanceController(BalanceConfig(solver=solver))
         runs.append(np.array([ctrl.solve(a, r, c, np.eye(3)).forces for a, r, c in inputs]))
     np.testing.assert_array_equal(runs[0], runs[1])
 
 
-def test_reset_forgets_the_previous_solution():
-    ctrl = BalanceController()
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_reset_forgets_the_previous_solution(solver):
+    ctrl = BalanceController(BalanceConfig(solver=solver))
     first = ctrl.solve(np.zeros(6), R_STAND, ALL, np.eye(3)).forces
     for _ in range(3):
         ctrl.solve(np.array([1.0, 0, 0, 0, 0, 0]), R_STAND, ALL, np.eye(3))
@@ -354,8 +365,9 @@ def test_closed_loop_rigid_body_converges_to_target(yaw):
 
 
 # ------------------------------------------------------------------------------ bad input
-def test_nan_and_bad_shapes_raise_value_error():
-    ctrl = BalanceController()
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_nan_and_bad_shapes_raise_value_error(solver):
+    ctrl = BalanceController(BalanceConfig(solver=solver))
     z = np.zeros(3)
     bad = np.array([0.0, np.nan, 0.0, 0.0, 0.0, 0.0])
     with pytest.raises(ValueError, match="acc_des"):
@@ -397,11 +409,33 @@ def test_config_validation():
         BalanceConfig(max_iter=0)
     with pytest.raises(ValueError, match="config"):
         BalanceController(config={"mass": 45.0})
+    with pytest.raises(
+        ValueError, match=r"BalanceConfig.solver = 'qpoases': expected one of \('active_set', 'osqp'\)"
+    ):
+        BalanceConfig(solver="qpoases")
+    with pytest.raises(ValueError, match=r"balance_solver = 'gurobi': expected 'auto' or one of"):
+        LocomotionConfig(balance_solver="gurobi")
+
+
+def test_the_stack_picks_the_active_set_for_the_qp_controller_only():
+    """``balance_solver="auto"``: the QP controller solves eq. (4) by the active set; the MPC
+    keeps OSQP for its limb motions and fallbacks (its trajectories unchanged); an explicit
+    choice applies to both, and a changed controller re-resolves "auto"."""
+    assert BalanceConfig().solver == "active_set"
+    assert LocomotionConfig().balance.solver == "osqp"
+    qp = LocomotionConfig(controller="qp")
+    assert qp.balance.solver == "active_set"
+    assert qp.replace(controller="mpc").balance.solver == "osqp"
+    assert LocomotionConfig(balance_solver="active_set").balance.solver == "active_set"
+    assert LocomotionConfig(controller="qp", balance_solver="osqp").balance.solver == "osqp"
+    # The other balance options pass through.
+    cfg = LocomotionConfig(controller="qp", balance=BalanceConfig(mu=0.4, solver="osqp"))
+    assert cfg.balance.mu == 0.4 and cfg.balance.solver == "active_set"
 
 
 # ------------------------------------------------------------------------------ solver failure
 def test_iteration_cap_gives_success_false_and_safe_forces():
-    cfg = BalanceConfig(max_iter=1, eps_abs=1e-12, eps_rel=0.0, check_termination=1)
+    cfg = BalanceConfig(solver="osqp", max_iter=1, eps_abs=1e-12, eps_rel=0.0, check_termination=1)
     ctrl = BalanceController(cfg)
     contacts = np.array([1, 0, 0, 1], bool)
     sol = ctrl.solve(np.zeros(6), R_STAND, contacts, np.eye(3))
@@ -414,7 +448,7 @@ def test_iteration_cap_gives_success_false_and_safe_forces():
 
 
 def test_solver_exception_is_caught_and_the_controller_recovers(monkeypatch):
-    ctrl = BalanceController()
+    ctrl = BalanceController(BalanceConfig(solver="osqp"))
     ok = ctrl.solve(np.zeros(6), R_STAND, ALL, np.eye(3))
     assert ok.success
 
@@ -433,12 +467,12 @@ def test_solver_exception_is_caught_and_the_controller_recovers(monkeypatch):
     monkeypatch.setattr(backend, "_osqp", saved_osqp)
     sol = ctrl.solve(np.zeros(6), R_STAND, np.array([1, 0, 0, 1], bool), np.eye(3))
     assert sol.success
-    _check_constraints(sol, [1, 0, 0, 1], BalanceConfig())
+    _check_constraints(sol, [1, 0, 0, 1], ctrl.config)
 
 
 def test_public_osqp_path_gives_the_same_answer():
     """The fast path calls OSQP's extension object directly; the public API must agree."""
-    a, b = BalanceController(), BalanceController()
+    a, b = (BalanceController(BalanceConfig(solver="osqp")) for _ in range(2))
     b.backend._raw = None
     rng = np.random.default_rng(5)
     for _ in range(10):
@@ -447,3 +481,157 @@ def test_public_osqp_path_gives_the_same_answer():
         fa = a.solve(acc, R_STAND, contacts, np.eye(3)).forces
         fb = b.solve(acc, R_STAND, contacts, np.eye(3)).forces
         np.testing.assert_array_equal(fa, fb)
+
+
+# ------------------------------------------------------------------------------ active set
+def _random_balance_qps(seed: int, count: int):
+    """Eq. (4) problems as the controller assembles them: random lever arms, wrenches from
+    gentle to beyond the constraints, previous forces, and every contact pattern in turn.
+    Yields (Px, q, mask, A, b, f_prev) with the controller's own ``Px``, ``q``."""
+    rng = np.random.default_rng(seed)
+    spread = np.array([150.0, 150.0, 300.0, 40.0, 40.0, 20.0])  # N, N·m
+    osqp_ctrl = BalanceController(BalanceConfig(solver="osqp"))
+    for k in range(count):
+        mask = k % 16
+        r = R_STAND + rng.normal(scale=0.05, size=(4, 3))
+        scale = rng.choice([0.3, 1.0, 4.0])  # the largest ones hit the pyramid and f_max
+        b = np.array([0.0, 0.0, 45.0 * G, 0.0, 0.0, 0.0]) + scale * rng.normal(size=6) * spread
+        f_prev = rng.uniform(0.0, 150.0, size=12)
+        osqp_ctrl._f_prev[:] = f_prev
+        osqp_ctrl.solve_wrench(b, r, [mask >> i & 1 for i in range(4)])  # assembles Px, q
+        yield osqp_ctrl._Px.copy(), osqp_ctrl._q.copy(), mask, wrench_matrix(r), b, f_prev
+
+
+def _cost(F, A, b, cfg, f_prev):
+    """Eq. (4)'s objective."""
+    e = A @ F - b
+    return e @ (np.asarray(cfg.S) * e) + cfg.alpha * F @ F + cfg.beta * (F - f_prev) @ (F - f_prev)
+
+
+def test_active_set_gives_osqps_optimum_on_random_problems_with_exact_constraints():
+    """A seeded sweep over all 16 contact patterns: the active set's forces are OSQP's
+    (solved to 1e-8) within OSQP's tolerance, never costlier, the friction pyramid and the
+    normal-force bounds hold to the kernel's 5e-7 N tolerance before any projection, and
+    swing feet get exactly 0."""
+    cfg = BalanceConfig()
+    act = ActiveSetBalance(mu=cfg.mu, f_min=cfg.f_min, f_max=cfg.f_max, max_iter=cfg.max_iter)
+    bound = binding = 0
+    for Px, q, mask, A, b, f_prev in _random_balance_qps(seed=11, count=160):
+        tight = OSQPBalance(
+            mu=cfg.mu,
+            f_min=cfg.f_min,
+            f_max=cfg.f_max,
+            eps_abs=1e-8,
+            eps_rel=1e-8,
+            max_iter=100000,
+            check_termination=10,
+        )
+        ref = tight.solve(Px, q, mask)
+        res = act.solve(Px, q, mask)
+        assert ref.found and res.found, (ref.status, res.status)
+        assert res.status == "solved"
+        x = res.x
+        stance = np.array([mask >> i & 1 for i in range(4)], bool)
+        F = x.reshape(4, 3)
+        assert np.all(F[~stance] == 0.0)
+        tol = 5e-7
+        fz = F[stance, 2]
+        assert np.all(fz >= cfg.f_min - tol) and np.all(fz <= cfg.f_max + tol)
+        assert np.all(np.abs(F[stance, :2]) <= cfg.mu * fz[:, None] + tol)
+        # OSQP's forces agree to within its tolerance (scaled by the force magnitude).
+        np.testing.assert_allclose(x, ref.x, rtol=0, atol=1e-5 * max(1.0, np.abs(ref.x).max()))
+        c_ref = _cost(ref.x, A, b, cfg, f_prev)
+        assert _cost(x, A, b, cfg, f_prev) <= c_ref + 1e-6 * abs(c_ref)
+        bound += res.iterations > 0
+        binding += stance.any() and np.any(
+            (np.abs(np.abs(F[stance, :2]) - cfg.mu * fz[:, None]) < 1e-6)
+            | (np.abs(fz - cfg.f_max) < 1e-6)[:, None]
+            | (np.abs(fz - cfg.f_min) < 1e-6)[:, None]
+        )
+    # The sweep exercises the constraints, not only unconstrained optima.
+    assert bound >= 40 and binding >= 40, (bound, binding)
+
+
+def test_controllers_compiled_tick_equals_the_backends_solve():
+    """``BalanceController``'s active-set tick (assembly, solve and projection in one
+    compiled call) gives the forces of ``ActiveSetBalance.solve`` on the same ``Px``, ``q``,
+    bit for bit, and ``compute_trusted`` those of ``compute``."""
+    ctrl = BalanceController()
+    cfg = ctrl.config
+    act = ActiveSetBalance(mu=cfg.mu, f_min=cfg.f_min, f_max=cfg.f_max, max_iter=cfg.max_iter)
+    twin = BalanceController()
+    rng = np.random.default_rng(3)
+    for k in range(40):
+        contacts = (
+            np.array([k >> i & 1 for i in range(4)], bool) if k < 16 else rng.integers(0, 2, 4).astype(bool)
+        )
+        acc = rng.normal(size=6) * [2, 2, 4, 10, 10, 10]
+        sol = ctrl.solve(acc, R_STAND, contacts, np.eye(3))
+        res = act.solve(ctrl._Px, ctrl._q, int(np.dot(contacts, [1, 2, 4, 8])))
+        assert sol.success and res.found and sol.status == res.status == "solved"
+        assert sol.iterations == res.iterations
+        # The solve is inside the constraints to 5e-7 N; the projection moves it that far at most.
+        np.testing.assert_allclose(sol.forces.reshape(12), res.x, rtol=0, atol=1e-6)
+        np.testing.assert_array_equal(ctrl.previous_forces, sol.forces)
+        p, v, w = rng.normal(size=3) * 0.02 + [0, 0, 0.45], rng.normal(size=3) * 0.1, rng.normal(size=3) * 0.2
+        R = so3_exp(rng.normal(size=3) * 0.1)
+        args = (p, v, R, w, np.array([0, 0, 0.45]), np.zeros(3), np.eye(3), np.zeros(3), R_STAND, contacts)
+        a = twin.compute_trusted(*args)
+        twin._f_prev[:] = 0.0
+        b = twin.compute(*args)
+        twin._f_prev[:] = 0.0
+        np.testing.assert_array_equal(a.forces, b.forces)
+        np.testing.assert_array_equal(a.wrench_residual, b.wrench_residual)
+
+
+def test_active_set_degrades_safely_on_nan_and_infeasible_problems():
+    """The backend never raises: NaN data, a Hessian that is not positive definite and an
+    infeasible constraint set (f_min > f_max, which the config refuses but the backend may
+    be built with) give ``found`` False, a status saying why and NaN stance forces."""
+    cfg = BalanceConfig()
+    act = ActiveSetBalance(mu=cfg.mu, f_min=cfg.f_min, f_max=cfg.f_max, max_iter=cfg.max_iter)
+    Px, q, mask = list(_random_balance_qps(seed=2, count=16))[15][:3]  # mask 15: all four feet
+    q_nan = q.copy()
+    q_nan[4] = np.nan
+    Px_inf = Px.copy()
+    Px_inf[7] = np.inf
+    infeasible = ActiveSetBalance(mu=cfg.mu, f_min=100.0, f_max=50.0, max_iter=cfg.max_iter)
+    cases = [
+        (act.solve(Px, q_nan, mask), "non-finite"),
+        (act.solve(Px_inf, q, mask), "non-finite"),
+        (act.solve(-Px, q, mask), "not positive definite"),
+        (infeasible.solve(Px, q, mask), "infeasible"),
+        (
+            ActiveSetBalance(mu=cfg.mu, f_min=0.0, f_max=cfg.f_max, max_iter=1).solve(Px, 1e3 * q, mask),
+            "maximum",
+        ),
+    ]
+    for res, why in cases:
+        assert not res.found and why in res.status, res.status
+        assert np.all(np.isnan(res.x))
+    # Swing feet stay exactly 0 even then.
+    res = act.solve(Px, q_nan, 0b1001)
+    assert not res.found and np.all(res.x.reshape(4, 3)[[1, 2]] == 0.0)
+
+
+def test_active_set_failure_in_the_controller_gives_the_fallback_forces():
+    """A failed solve (here the iteration cap on a problem whose constraints bind) keeps the
+    controller's fallback: the desired net force split over the stance feet, projected
+    onto the constraints, ``success`` False with the backend's status (counted as a QP
+    failure by the stack, ``controllers.ground_forces``); the next solve succeeds."""
+    cfg = BalanceConfig(max_iter=1)
+    ctrl = BalanceController(cfg)
+    contacts = np.array([1, 0, 0, 1], bool)
+    acc = np.array([30.0, 0, 0, 0, 0, 0])  # 3 g sideways: the pyramid binds
+    sol = ctrl.solve(acc, R_STAND, contacts, np.eye(3))
+    assert not sol.success and sol.status == "maximum iterations reached"
+    _check_constraints(sol, contacts, cfg)
+    np.testing.assert_allclose(sol.forces[[0, 3], 2], 45.0 * G / 2, rtol=1e-12)
+    np.testing.assert_allclose(np.abs(sol.forces[[0, 3], 0]), cfg.mu * 45.0 * G / 2, rtol=1e-12)
+    np.testing.assert_array_equal(ctrl.previous_forces, sol.forces)
+    sol = ctrl.solve(np.zeros(6), R_STAND, contacts, np.eye(3))
+    assert sol.success
+    # The compiled tick reports non-finite input as the checked path does.
+    z = np.zeros(3)
+    with pytest.raises(ValueError, match="v_c"):
+        ctrl.compute_trusted(z, np.array([0, np.nan, 0]), np.eye(3), z, z, z, np.eye(3), z, R_STAND, contacts)
