@@ -15,6 +15,7 @@ LAYERS = {
     "treadmill_ppo_footholds.toml": ("treadmill", "ppo"),
     "rope-pull-stairs_ppo_footholds.toml": ("rope-pull", "ppo"),
     "multi_ppo_weighted.toml": ("multi", "ppo"),
+    "multi_ppo_half_scale.toml": ("multi", "ppo"),
 }
 
 
@@ -53,3 +54,11 @@ def test_the_weighted_multi_task_layer_draws_one_weight_per_task():
     weights = cfg["env"]["task_weights"]
     assert len(weights) == len(load_protocol("v1").tasks) and abs(sum(weights) - 1.0) < 1e-12
     assert cfg["env"]["residual"] == "footholds" and cfg["run"]["eval_episodes"] == 8
+
+
+def test_the_half_scale_layer_halves_the_residual_and_keeps_the_uniform_draw():
+    pytest.importorskip("stable_baselines3")
+    base = load_config("multi", "ppo")
+    cfg = load_config("multi", "ppo", user_file=CONFIGS / "multi_ppo_half_scale.toml")
+    assert cfg["env"]["residual_scale"] == 0.5 * base["env"]["residual_scale"]
+    assert "task_weights" not in cfg["env"] and cfg["env"]["residual"] == "footholds"
