@@ -116,6 +116,7 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
             else GroundTruthEstimator(cfg.estimation, p)
         )
         self._kalman = isinstance(self.estimator, StateEstimator)
+        self._estimator_state = self.estimator.kernel_state  # built once by the estimator
         self.contact = ContactDetector(
             cfg.contact if cfg.contact_detection else _replace(cfg.contact, enabled=False)
         )
@@ -205,6 +206,7 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
         self.footholds = np.zeros((4, 3))
         self.touchdown_positions[:] = 0.0
         self.plane = np.zeros(3)
+        self._plane_coeffs = (0.0, 0.0, 0.0)  # the plane's (a0, a1, a2) as floats
         self.user_command = (0.0, 0.0, 0.0)
         self.requested_gait = cfg.gait
         self.limb: LimbMotionRun | None = None
@@ -220,6 +222,7 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
         self._residual = ZERO_RESIDUAL
         self._timing_from = ZERO_RESIDUAL  # the residual whose gait timing is held
         self._command_gait = None
+        self._last_command = None  # the StackCommand last checked
         self._R_prev[:] = np.eye(3)
         self.posture_des = (0.0, 0.0)
         self._posture_eff = (0.0, 0.0)  # posture_des plus the body pose: what is tracked
@@ -384,16 +387,18 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
         ground-truth estimator); never on numerics."""
         if command is None:
             command = _NO_COMMAND
-        elif not isinstance(command, StackCommand):
-            raise ValueError(f"command = {command!r}: expected a StackCommand or None")
-        command.check()
-        if command.gait != self._command_gait:
-            if command.gait is not None:
-                if command.gait not in GAITS:
-                    raise ValueError(f"gait = {command.gait!r}: expected one of {sorted(GAITS)}")
-                self._set_gait(command.gait)
-            self._command_gait = command.gait
-        self.user_command = (float(command.vx), float(command.vy), float(command.yaw_rate))
+        if command is not self._last_command:  # a StackCommand is immutable: checked once
+            if not isinstance(command, StackCommand):
+                raise ValueError(f"command = {command!r}: expected a StackCommand or None")
+            command.check()
+            if command.gait != self._command_gait:
+                if command.gait is not None:
+                    if command.gait not in GAITS:
+                        raise ValueError(f"gait = {command.gait!r}: expected one of {sorted(GAITS)}")
+                    self._set_gait(command.gait)
+                self._command_gait = command.gait
+            self.user_command = (float(command.vx), float(command.vy), float(command.yaw_rate))
+            self._last_command = command
         if residual is None:
             residual = ZERO_RESIDUAL
         elif not isinstance(residual, Residual):
@@ -406,16 +411,11 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
         if truth is not None:
             self._truth = truth
         cmd = self._tick(self._checked_reading(reading))
-        out = self.output
-        g = self.gait
+        out = self.output  # its gait views and footholds are the episode's arrays (reset)
         out.command = cmd
         out.estimate = self.estimate
-        out.gait_phase = g.phase
-        out.scheduled_contact = g.scheduled_contact
-        out.control_contact = g.control_contact
         out.contact_probability = self.contact_estimate.probability
         out.planned_forces = self.forces
-        out.footholds = self.footholds
         out.ticks = self.tick
         return out
 
@@ -446,16 +446,17 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
             self._rough_until = self.tick + int(cfg.rough_hold / self.dt)
         if self.limb is not None:  # before the plane refit: a free foot is no foothold
             self._limb_tick(q)
-        a0, a1, a2 = self.plane  # z_ground below uses the plane before this tick's refit
+        a0, a1, a2 = self._plane_coeffs  # z_ground below uses the plane before this tick's refit
         if any_planted and self.tick % cfg.plane_interval == 0:
             self.plane = fit_ground_plane(self.touchdown_positions)
+            self._plane_coeffs = tuple(self.plane.tolist())
 
         # --- 5. command and reference ----------------------------------------------------
         rough = self._rough()  # careful stair mode, fixed for the rest of the tick
         vx, vy, wz = self._stair_command(rough)
         ref = self.command_filter.update_trusted(vx, vy, wz, self.dt, float(yaw), est.position)
         self.reference = ref
-        key = (self.plane[1], self.plane[2], round(ref.yaw, 3))
+        key = (*self._plane_coeffs[1:], round(ref.yaw, 3))
         if key != self._posture_key:  # eq. (16)–(18) posture, recomputed when it changes
             self._posture_key = key
             roll_p, pitch_p = plane_posture(self.plane, ref.yaw)
@@ -465,7 +466,8 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
                 min(max(cfg.posture_gain * pitch_p, -lim), lim),
             )
         roll_d, pitch_d = self.posture_des
-        z_ground = float(a0 + a1 * est.position[0] + a2 * est.position[1])
+        px, py, _ = est.position.tolist()
+        z_ground = a0 + a1 * px + a2 * py
         z_des = z_ground + (cfg.rough_height if rough else cfg.height)
         if self._pose_active:  # commanded standing pose (Fig. 6b), rate-limited
             pose = self._pose
@@ -601,7 +603,7 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
                 self._sense_buffers,
                 (self._R_prev, self._zero3 if prev is None else prev.velocity),
                 self.plane,
-                est_obj.kernel_state,
+                self._estimator_state,
                 self._detector_pair,
                 self._tick_params,
                 (
