@@ -257,8 +257,10 @@ class Simulator:
         ctrl: MjData keeps their memory for its lifetime), opt.disableflags and the sensor
         bit."""
         self._divergence = (self._warnings, *self._DIVERGENCE_WARNINGS, d.qpos)
-        """``_sense_and_check``'s divergence inputs: MuJoCo's warning counters, the three
+        """``_physics_steps``' divergence inputs: MuJoCo's warning counters, the three
         bad-state warnings' indices and qpos."""
+        self._steps_per_tick = (self._ratio.numerator, self._ratio.denominator)
+        """Physics steps per tick as (numerator, denominator) ints."""
         self.control_log: list | None = None
         """Benchmarks: a list to append, every tick, the applied forces, surface velocities
         and every physics step's ``data.ctrl`` to (``replay_physics`` replays the same
@@ -399,6 +401,8 @@ class Simulator:
         """``_read_sensors``' inputs of this episode (its noise standard deviations)."""
         self._reading_out = (rd.gyro, rd.accel, rd.q, rd.qd, rd.tau)
         """The arrays of this episode's ``SensorReading`` that ``_read_sensors`` fills."""
+        self._sensing = (self._sensors, self._reading_out, self._divergence)
+        """``_physics_steps``' sensing and divergence inputs of this episode."""
         self._update_reading()
         return self._reading
 
@@ -407,51 +411,71 @@ class Simulator:
         """Advance one locomotion tick under ``command`` and return the sensor reading."""
         if not isinstance(command, LegCommand):
             raise TypeError(f"command is {type(command).__name__}: expected a LegCommand")
-        data = command.data
-        if not _all_finite(data):
-            command.validate()
-        if self.diverged:
-            if self.raise_on_divergence:
-                raise SimulationDiverged(f"simulation diverged at t = {self.data.time:.4f} s")
-            self.tick += 1
-            return self._reading
-        if self.link_delay:
-            self._cmd.data[:] = self._cmd_delayed.data
-            self._cmd_delayed.data[:] = data
-            cmd = self._cmd.data
-        elif self._physics is not None and self.control_log is None:
-            cmd = data  # the compiled loop only reads the command: no copy
+        cmd = command.data
+        compiled = self._physics is not None and self.control_log is None
+        if not compiled or self.link_delay or self.diverged:
+            if not _all_finite(cmd):
+                command.validate()
+            if self.diverged:
+                if self.raise_on_divergence:
+                    raise SimulationDiverged(f"simulation diverged at t = {self.data.time:.4f} s")
+                self.tick += 1
+                return self._reading
+            if self.link_delay:
+                self._cmd.data[:] = self._cmd_delayed.data
+                self._cmd_delayed.data[:] = cmd
+                cmd = self._cmd.data
+            elif not compiled:
+                self._cmd.data[:] = cmd
+                cmd = self._cmd.data
+        tick = self.tick + 1
+        num, den = self._steps_per_tick
+        target = (tick * num) // den
+        if not compiled:
+            self.tick = tick
+            return self._python_steps(cmd, target)
+        # The tick in one compiled call (``_physics_steps``): the command's finiteness test
+        # (a delayed link's commands were tested above, on their way in), the leg loop and
+        # mj_step (``cheetah3_gym.plant.mjc``), the sensors and the divergence test. The
+        # sensor noise is drawn first (``_rng`` draws nothing else between resets), and the
+        # draw undone if the command is refused.
+        if self._gyro_std > 0:
+            if self._noise_i == len(self._noise):
+                self._noise = self._rng.standard_normal((_NOISE_BLOCK, 6))
+                self._noise_i = 0
+            noise = self._noise[self._noise_i]
+            self._noise_i += 1
         else:
-            self._cmd.data[:] = data
-            cmd = self._cmd.data
-        self.tick += 1
-        target = (self.tick * self._ratio.numerator) // self._ratio.denominator
-        logging = self.control_log is not None
-        if self._physics is not None and not logging:
-            # The leg loop and mj_step in one compiled call (``cheetah3_gym.plant.mjc``).
-            vmax = _physics_steps(
-                target - self.physics_steps, cmd, self._physics, self._leg_constants, self._leg_state
-            )
-            self.physics_steps = target
-            # Sensors and the divergence test in one more compiled call.
-            rd = self._reading
-            rd.time = self.tick * self.control_dt
-            if self._gyro_std > 0:
-                if self._noise_i == len(self._noise):
-                    self._noise = self._rng.standard_normal((_NOISE_BLOCK, 6))
-                    self._noise_i = 0
-                noise = self._noise[self._noise_i]
-                self._noise_i += 1
-            else:
-                noise = _NO_NOISE
-            if _sense_and_check(
-                self._sensors, noise, self._reading_out, self._divergence, self._warnings_seen, vmax
-            ):
-                self._check_divergence(vmax)  # marks it, as the Python path does
-            return rd
+            noise = _NO_NOISE
+        code, vmax = _physics_steps(
+            target - self.physics_steps,
+            cmd,
+            self._physics,
+            self._leg_constants,
+            self._leg_state,
+            self._sensing,
+            noise,
+            self._warnings_seen,
+        )
+        if code == _REFUSED:
+            if noise is not _NO_NOISE:
+                self._noise_i -= 1
+            command.validate()  # raises, naming the non-finite fields
+        self.tick = tick
+        self.physics_steps = target
+        rd = self._reading
+        rd.time = tick * self.control_dt
+        if code == _DIVERGED:
+            self._check_divergence(vmax)  # marks it, as the Python path does
+        return rd
+
+    def _python_steps(self, cmd: np.ndarray, target: int) -> SensorReading:
+        """The tick's physics steps from Python (no compiled loop, or a ``control_log``),
+        up to physics step ``target``, then the divergence test and the sensors."""
         m, d = self.model, self.data
         ctrl = self._ctrl
         qpos, qvel, act_force = d.qpos, d.qvel, d.actuator_force
+        logging = self.control_log is not None
         if logging:
             self.control_log.append((d.xfrc_applied.copy(), m.geom_surfacevel.copy(), []))
         opt = m.opt
@@ -580,13 +604,27 @@ class Simulator:
 _NO_NOISE = np.zeros(6)
 
 
+_REFUSED = 2
+"""``_physics_steps``' code: the command holds a NaN or infinity (nothing was stepped)."""
+_DIVERGED = 1
+"""``_physics_steps``' code: the tick diverged (the caller marks it)."""
+
+
 @njit(cache=True)
-def _physics_steps(n, cmd, physics, leg_constants, leg_state):
-    """``n`` physics steps under ``cmd`` (packed LegCommand): the leg kernel, then
-    ``mj_step`` through MuJoCo's C API (as the Python loop does, in the same order), with
-    MuJoCo's sensors on for the last step only. ``physics``: ``Simulator._physics``;
-    ``leg_constants``, ``leg_state``: :func:`leg_kernel`'s. Returns max |qvel| after the
-    last step."""
+def _physics_steps(n, cmd, physics, leg_constants, leg_state, sensing, noise, warnings_seen):
+    """One tick: ``n`` physics steps under ``cmd`` (packed LegCommand), then the sensors and
+    the divergence test. Each step is the leg kernel, then ``mj_step`` through MuJoCo's C
+    API (as the Python loop does, in the same order), with MuJoCo's sensors on for the last
+    step only; then :func:`_read_sensors` (``noise`` (6,) drawn by the caller) and the test
+    for new bad-state warnings from MuJoCo, |q̇| ≥ 1e3 or NaN, or a non-finite trunk height.
+    ``physics``: ``Simulator._physics``; ``leg_constants``, ``leg_state``:
+    :func:`leg_kernel`'s; ``sensing`` = (``_read_sensors``' sensors and reading, the
+    divergence inputs: MuJoCo's warning counters, the three bad-state warnings' indices,
+    qpos); ``warnings_seen``: their total when last checked. Returns (code, max |q̇| after
+    the last step): code 0, ``_DIVERGED``, or ``_REFUSED`` when ``cmd`` is not finite (then
+    nothing is done)."""
+    if not _all_finite(cmd):
+        return _REFUSED, 0.0
     fn, m_addr, d_addr, qpos, qvel, act_force, d_ctrl, dflags, sensor_bit = physics
     _, _, _, ctrl, _ = leg_state  # leg_kernel's ctrl_out
     flags = dflags[0]
@@ -601,19 +639,13 @@ def _physics_steps(n, cmd, physics, leg_constants, leg_state):
         v = abs(qvel[j])
         if not v <= vmax:  # NaN propagates
             vmax = v
-    return vmax
-
-
-@njit(cache=True)
-def _sense_and_check(sensors, noise, reading, divergence, warnings_seen, vmax):
-    """:func:`_read_sensors`, then True when the tick diverged (new bad-state warnings
-    from MuJoCo, |q̇| ≥ 1e3 or NaN, a non-finite trunk height): the caller marks it.
-    ``divergence`` = (MuJoCo's warning counters, the three bad-state warnings' indices,
-    qpos); ``warnings_seen``: their total when last checked."""
+    sensors, reading, divergence = sensing
     _read_sensors(sensors, noise, reading)
-    warnings, wi, wj, wk, qpos = divergence
+    warnings, wi, wj, wk, qpos_ = divergence
     total = warnings[wi] + warnings[wj] + warnings[wk]
-    return total != warnings_seen or not vmax < 1e3 or not math.isfinite(qpos[2])
+    if total != warnings_seen or not vmax < 1e3 or not math.isfinite(qpos_[2]):
+        return _DIVERGED, vmax
+    return 0, vmax
 
 
 @njit(cache=True)
