@@ -421,42 +421,39 @@ class LegDynamics:
         self.mass = np.zeros((12, 12))
         self._kin = LegKinematics(p)
         self._p = np.zeros((4, 3))
-        self._offsets = np.zeros((4, 3, 3))
-        self._coms = np.zeros((4, 3, 3))
+        # The constant model in one flat array (LEG_MODEL_LAYOUT), its parts views into it.
+        self._model = model = np.zeros(_LEG_MODEL_SIZE)
+        self._offsets, self._masses, self._coms, self._inertias, self._armature, hips, sides = (
+            model[a:b].reshape(shape) for a, b, shape in _LEG_MODEL_ARRAYS
+        )
         for leg in range(4):
             fr = leg_link_frames(p, leg)
             self._offsets[leg] = [fr["abad_pos"], fr["thigh_pos"], fr["shank_pos"]]
             self._coms[leg] = [fr["abad_com"], fr["thigh_com"], fr["shank_com"]]
         self._axes = np.array([0, 1, 1], dtype=np.int64)  # ab/ad about x, hip and knee about y
-        self._masses = np.array([p.abad_link_mass, p.thigh_mass, p.shank_mass], dtype=float)
-        self._inertias = np.array([p.abad_link_inertia, p.thigh_inertia, p.shank_inertia], dtype=float)
-        self._armature = np.asarray(p.joint_armature, dtype=float).copy()
+        self._masses[:] = [p.abad_link_mass, p.thigh_mass, p.shank_mass]
+        self._inertias[:] = np.array([p.abad_link_inertia, p.thigh_inertia, p.shank_inertia], dtype=float)
+        self._armature[:] = np.asarray(p.joint_armature, dtype=float)
         self._scratch = np.zeros((36, 3))
         k = self._kin
-        self.kernel_state = tuple(
-            LegDynamicsState(
-                self._offsets,
-                self._axes,
-                self._masses,
-                self._coms,
-                self._inertias,
-                self._armature,
-                k.hips,
-                k.sides,
-                k.d,
-                k.l1,
-                k.l2,
-                self.mass,
-                self.nle,
-                self._scratch,
-                self._p,
-                self.jacobian,
-                self.jdot_qdot,
-                self.lambda_,
-            )
+        hips[:] = k.hips
+        sides[:] = k.sides
+        model[_LEG_MODEL_SIZE - 3 :] = (k.d, k.l1, k.l2)
+        self.kernel_state = (
+            model,
+            self._axes,
+            self.mass,
+            self.nle,
+            self._scratch,
+            self._p,
+            self.jacobian,
+            self.jdot_qdot,
+            self.lambda_,
         )
-        """The :class:`LegDynamicsState` as the plain tuple :func:`_leg_dynamics_update` and
-        :func:`tick_commands_kernel` take."""
+        """The plain tuple :func:`_leg_dynamics_update` and :func:`tick_commands_kernel`
+        take: the flat model (:data:`LEG_MODEL_LAYOUT`), the joint axes and the outputs and
+        work arrays of a :class:`LegDynamicsState` (:func:`_dynamics_views` restores it;
+        few arrays cross into the compiled call)."""
 
     def update(self, q: np.ndarray, qd: np.ndarray, gravity_body: np.ndarray) -> None:
         """M, C q̇ + G (eq. 7, closed-form RNEA), the foot Jacobians, J̇ q̇ and Λ of every
@@ -480,14 +477,71 @@ class LegDynamics:
         return kp, kd
 
 
+LEG_MODEL_LAYOUT = (
+    ("offsets", (4, 3, 3)),
+    ("masses", (3,)),
+    ("coms", (4, 3, 3)),
+    ("inertias", (3, 3)),
+    ("armature", (3,)),
+    ("hips", (4, 3)),
+    ("sides", (4,)),
+    ("d", ()),
+    ("l1", ()),
+    ("l2", ()),
+)
+"""The constant part of a :class:`LegDynamicsState` as :class:`LegDynamics` keeps it:
+one flat float64 array of these fields (row-major, in this order; the last three are
+scalars), so that it crosses into the compiled tick as one array."""
+
+
+def _layout(layout):
+    spans, at = [], 0
+    for _, shape in layout:
+        n = int(np.prod(shape))
+        spans.append((at, at + n, shape))
+        at += n
+    return spans, at
+
+
+_LEG_MODEL_SPANS, _LEG_MODEL_SIZE = _layout(LEG_MODEL_LAYOUT)
+_LEG_MODEL_ARRAYS = _LEG_MODEL_SPANS[:7]
+
+
+@njit(cache=True)
+def _dynamics_views(dynamics):
+    """The :class:`LegDynamicsState` of a :class:`LegDynamics`' ``kernel_state``: the flat
+    model's parts as views (:data:`LEG_MODEL_LAYOUT`), then the axes, outputs and work."""
+    model, axes, mass, nle, scratch, p, jacobian, jdot_qdot, lambda_ = dynamics
+    return LegDynamicsState(
+        model[0:36].reshape(4, 3, 3),
+        axes,
+        model[36:39],
+        model[39:75].reshape(4, 3, 3),
+        model[75:84].reshape(3, 3),
+        model[84:87],
+        model[87:99].reshape(4, 3),
+        model[99:103],
+        model[103],
+        model[104],
+        model[105],
+        mass,
+        nle,
+        scratch,
+        p,
+        jacobian,
+        jdot_qdot,
+        lambda_,
+    )
+
+
 @njit(cache=True)
 def _leg_dynamics_update(q, qd, g_body, dynamics):
     """:meth:`LegDynamics.update` as one kernel: the RNEA of eq. (7) (mass matrices and
     bias torques), then the foot Jacobian and J̇ q̇ in closed form (``cheetah3_gym.
     kinematics``; a test holds them equal to Pinocchio's) and Λ = (J M⁻¹ Jᵀ)⁻¹, for
-    joint state (q, q̇) and body-frame gravity ``g_body``. ``dynamics``: the plain tuple of
-    a :class:`LegDynamicsState` (its ``kernel_state``), whose outputs are written."""
-    m = LegDynamicsState(*dynamics)
+    joint state (q, q̇) and body-frame gravity ``g_body``. ``dynamics``: a
+    :class:`LegDynamics`' ``kernel_state``, whose outputs are written."""
+    m = _dynamics_views(dynamics)
     leg_dynamics_kernel(
         q, qd, g_body, m.offsets, m.axes, m.masses, m.coms, m.inertias, m.armature, m.mass, m.nle, m.scratch
     )
@@ -567,7 +621,8 @@ def leg_command_params(config: SwingConfig, z0: float, foot_radius: float, stanc
 
 
 class LegDynamicsState(NamedTuple):
-    """:class:`LegDynamics`' model (constant) and outputs (updated in place each tick)."""
+    """:class:`LegDynamics`' model (constant) and outputs (updated in place each tick), as
+    the kernels read them (:func:`_dynamics_views` of its ``kernel_state``)."""
 
     offsets: np.ndarray
     """(4, 3, 3) joint positions in their parent link, per leg."""
@@ -782,9 +837,9 @@ def tick_commands_kernel(forces, joints, feet, plane, trunk, reference, residual
     stance, lift-off, p_rel body, foot centres world); ``trunk``: (R, p_b, v_b, ω_b, yaw);
     ``reference``: (v_ref, yaw rate); ``residual``: a ``Residual``'s (forces, apex,
     torques, footholds); ``states``: (gait, swing, dynamics), the plain tuples of a
-    ``GaitClockState``, a :class:`SwingState` and a :class:`LegDynamicsState` (numba
-    unboxes plain tuples of arrays faster than NamedTuples; the names are restored here),
-    built once per episode; ``modes``: (plan masked, base apex, lift delay, rise
+    ``GaitClockState`` and a :class:`SwingState` and a :class:`LegDynamics`'
+    ``kernel_state`` (numba unboxes plain tuples of arrays faster than NamedTuples; the
+    names are restored here), built once per episode; ``modes``: (plan masked, base apex, lift delay, rise
     fraction); ``prm``: a (1,) :data:`LEG_COMMAND_PARAMS` record."""
     plan_forces, forces_out = forces
     q, qd = joints
@@ -794,7 +849,7 @@ def tick_commands_kernel(forces, joints, feet, plane, trunk, reference, residual
     gait, swing, dynamics = states
     gs = GaitClockState(*gait)
     sw = SwingState(*swing)
-    dyn = LegDynamicsState(*dynamics)
+    dyn = _dynamics_views(dynamics)
     masked, apex_base, lift_delay, up = modes
     scheduled, stance_phase, swing_phase, swing_T, stance_T = swing_inputs(gs)
     late, late_time, apex, prev_swing, g_body = sw.late, sw.late_time, sw.apex, sw.prev_swing, sw.g_body

@@ -7,10 +7,12 @@ import pinocchio as pin
 import pytest
 
 from cheetah3_gym.controllers.swing import (
+    LEG_MODEL_LAYOUT,
     LegDynamics,
     PinocchioLegDynamics,
     SwingConfig,
     SwingTrajectory,
+    _dynamics_views,
     _swing_reference,
     raibert_foothold,
 )
@@ -80,6 +82,39 @@ def dyn():
 @pytest.fixture(scope="module")
 def ref():
     return PinocchioLegDynamics()
+
+
+def test_the_compiled_tick_reads_the_flat_leg_model_as_the_robots_numbers():
+    """The kernels' named view of the flat model (``_dynamics_views``) gives every part
+    of ``LEG_MODEL_LAYOUT`` in its shape, equal to the robot's link data and leg
+    kinematics, for two robots (a wrong span would mix up links or legs)."""
+    from dataclasses import replace
+
+    from cheetah3_gym.plant.kinematics import LegKinematics
+    from cheetah3_gym.plant.params import Cheetah3Params
+
+    for p in (Cheetah3Params(), replace(Cheetah3Params(), thigh_length=0.38, shank_mass=0.9)):
+        d = LegDynamics(p)
+        k = LegKinematics(p)
+        views = _dynamics_views(d.kernel_state)
+        expected = {
+            "offsets": d._offsets,
+            "masses": np.array([p.abad_link_mass, p.thigh_mass, p.shank_mass]),
+            "coms": d._coms,
+            "inertias": np.array([p.abad_link_inertia, p.thigh_inertia, p.shank_inertia], dtype=float),
+            "armature": np.asarray(p.joint_armature, dtype=float),
+            "hips": k.hips,
+            "sides": k.sides,
+            "d": k.d,
+            "l1": k.l1,
+            "l2": k.l2,
+        }
+        for name, shape in LEG_MODEL_LAYOUT:
+            got = getattr(views, name)
+            assert np.shape(got) == shape, name
+            assert np.array_equal(got, expected[name]), name
+        assert views.l1 == p.thigh_length
+        assert np.shares_memory(views.jacobian, d.jacobian) and np.shares_memory(views.lambda_, d.lambda_)
 
 
 def test_closed_form_leg_dynamics_equal_pinocchio(dyn, ref):
