@@ -267,8 +267,8 @@ class BalanceConfig:
     """OSQP relative tolerance (our choice)."""
     max_iter: int = 500
     """Iteration cap, bounding the time per tick: OSQP ADMM iterations (our choice;
-    warm-started solves take 10–100), or active-set changes (a trot tick takes 0–10; the
-    cap only stops runaways)."""
+    warm-started solves take 10–100), or active-set changes (the QP trot's ticks take 0,
+    problems whose constraints bind up to about 10; the cap only stops runaways)."""
     check_termination: int = 10
     """OSQP: test convergence every this many iterations (OSQP default 25; our choice, since
     warm-started solves often converge in about 10)."""

@@ -6,8 +6,10 @@ f_min ≤ f_z ≤ f_max and the four faces of the friction pyramid, a block of t
 and zero forces on the swing feet. So the swing feet's variables are left out (their forces
 are exactly 0) and the stance feet's 3n × 3n block of P is handed to ``solve_scaled``, which
 starts from the unconstrained optimum and ends at the exact optimum (no tolerance, no warm
-start, no state between solves: equal inputs give bitwise-equal forces). A trot tick has 6 or
-12 variables and takes 0–10 active-set changes, a few µs (benchmarks/bench_balance_qp.py).
+start, no state between solves: equal inputs give bitwise-equal forces). A tick of the QP
+trot at 0.5 m/s has 6 variables (two stance feet) and a feasible unconstrained optimum (no
+active-set change): about 5 µs a call (benchmarks/bench_balance_qp.py); problems whose
+pyramid or bounds bind take up to about 10 changes.
 
 ``solve_stance`` is the kernel, which ``BalanceController`` calls from its own compiled tick;
 :class:`ActiveSetBalance` wraps it with the interface of ``osqp_balance.OSQPBalance``
