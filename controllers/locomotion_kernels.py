@@ -18,8 +18,9 @@ from cheetah3_gym.controllers.contact import (
     detected_contact,
     foot_forces_kernel,
 )
-from cheetah3_gym.controllers.estimation import KalmanState, OrientationState, _first_bad, estimator_step
+from cheetah3_gym.controllers.estimation import OrientationState, _first_bad, estimator_step
 from cheetah3_gym.controllers.estimation.fused import write_estimate_record
+from cheetah3_gym.controllers.estimation.kalman import kalman_views
 from cheetah3_gym.controllers.gait import GaitClockState, detector_inputs, gait_step
 from cheetah3_gym.plant.kinematics import all_legs_fk_jacobian, contact_point_measurements
 
@@ -101,7 +102,7 @@ def _sense_kernel(reading, kin, gait, control, inputs, previous, plane, estimato
     o_raw, kf_raw, est_params = estimator
     stage, code, rows, kappa = estimator_step(
         OrientationState(*o_raw),
-        KalmanState(*kf_raw),
+        kalman_views(kf_raw),
         est_params,
         gyro,
         accel,
@@ -157,7 +158,7 @@ def _sense_contact_kernel(
     if bad or stage != 1 or code != 0:
         return bad, stage, code, rows, kappa, False, 0, 0, 0, False, False
     o_raw, kf_raw, _ = estimator
-    write_estimate_record(OrientationState(*o_raw), KalmanState(*kf_raw), gyro, record)
+    write_estimate_record(OrientationState(*o_raw), kalman_views(kf_raw), gyro, record)
     b = EstimatorInputs(*inputs)
     c_bad, n_early, n_late, step, any_planted = _contact_kernel(
         (record[0:3], record[6:15].reshape(3, 3)),

@@ -104,7 +104,7 @@ class StateEstimator:
         self._default_height = np.full(4, self.config.foot_radius)
         self._kernel_state = (
             tuple(self.orientation.filter_state),
-            tuple(self.kf.filter_state),
+            self.kf.kernel_state,
             self.kf.params,
         )
 
@@ -173,9 +173,10 @@ class StateEstimator:
 
     @property
     def kernel_state(self) -> tuple:
-        """(orientation, KF) states as plain tuples, and the parameter record: what a
-        compiled caller passes to :func:`estimator_step` (numba unboxes plain tuples of
-        arrays faster than NamedTuples)."""
+        """The orientation state as a plain tuple, the KF's ``kernel_state`` (its flat
+        arrays) and the parameter record: what a compiled caller takes and turns into
+        :func:`estimator_step`'s arguments (numba unboxes plain tuples of few arrays
+        faster than NamedTuples of many)."""
         return self._kernel_state
 
     def finish_fused(

@@ -26,7 +26,7 @@ class GroundTruthEstimator:
         idle = LinearKalmanFilter(self.config)
         self._kernel_state = (
             tuple(OrientationState(np.array([1.0, 0.0, 0.0, 0.0]), np.eye(3))),
-            tuple(idle.filter_state),
+            idle.kernel_state,
             idle.params,
         )
         self._clear()

@@ -72,6 +72,57 @@ class KalmanState(NamedTuple):
     """(28,) work: the innovation, then L⁻¹ e."""
 
 
+_FLOAT_FIELDS = (
+    ("x", (_NX,)),
+    ("P", (_NX, _NX)),
+    ("u", (3,)),
+    ("xp", (_NX,)),
+    ("Pp", (_NX, _NX)),
+    ("z", (_NZ,)),
+    ("r", (_NZ,)),
+    ("CP", (_NZ, _NX)),
+    ("S", (_NZ, _NZ)),
+    ("e", (_NZ,)),
+)
+_INT_FIELDS = (("ia", (_NZ,)), ("ib", (_NZ,)), ("rows", (_NZ,)))
+KALMAN_LAYOUT = (_FLOAT_FIELDS, _INT_FIELDS)
+"""How a :class:`LinearKalmanFilter` keeps its :class:`KalmanState`: the float64 fields
+in one flat array and the int64 ones in another (row-major, in these orders), so that
+the state crosses into a compiled tick as two arrays (:func:`kalman_views`)."""
+
+
+def _flat_views(flat: np.ndarray, fields) -> dict[str, np.ndarray]:
+    """{name: view of ``flat``} for consecutive row-major ``fields`` (name, shape)."""
+    views, at = {}, 0
+    for name, shape in fields:
+        n = int(np.prod(shape))
+        views[name] = flat[at : at + n].reshape(shape)
+        at += n
+    return views
+
+
+@njit(cache=True)
+def kalman_views(raw):
+    """The :class:`KalmanState` of a :class:`LinearKalmanFilter`'s ``kernel_state`` (its
+    flat float64 and int64 arrays, :data:`KALMAN_LAYOUT`), as views."""
+    f, i = raw
+    return KalmanState(
+        f[0:18],
+        f[18:342].reshape(18, 18),
+        f[342:345],
+        i[0:28],
+        i[28:56],
+        f[345:363],
+        f[363:687].reshape(18, 18),
+        i[56:84],
+        f[687:715],
+        f[715:743],
+        f[743:1247].reshape(28, 18),
+        f[1247:2031].reshape(28, 28),
+        f[2031:2059],
+    )
+
+
 @njit(cache=True)
 def _kf_step(kf, prm, rot, omega, p_rel, v_rel, trust, htrust, height):
     """One predict + update tick of the linear KF (eq. 21–23 and the residuals e_p, e_v, e_h)
@@ -224,23 +275,18 @@ class LinearKalmanFilter:
         self.config = c = (config or EstimatorConfig()).for_robot(params or Cheetah3Params())
         self.params = estimator_params(c)
         """The (1,) :data:`ESTIMATOR_PARAMS` record the compiled step reads."""
-        ia, ib = _measurement_structure()
+        flat_f = np.zeros(sum(int(np.prod(shape)) for _, shape in _FLOAT_FIELDS))
+        flat_i = np.zeros(sum(int(np.prod(shape)) for _, shape in _INT_FIELDS), dtype=np.int64)
+        self.kernel_state = (flat_f, flat_i)
+        """The state as a compiled tick takes it: the flat float64 and int64 arrays of
+        :data:`KALMAN_LAYOUT` (:func:`kalman_views` restores the :class:`KalmanState`)."""
         self.filter_state = KalmanState(
-            x=np.zeros(_NX),
-            P=np.eye(_NX) * c.initial_covariance,
-            u=np.zeros(3),
-            ia=ia,
-            ib=ib,
-            xp=np.zeros(_NX),
-            Pp=np.zeros((_NX, _NX)),
-            rows=np.zeros(_NZ, dtype=np.int64),
-            z=np.zeros(_NZ),
-            r=np.zeros(_NZ),
-            CP=np.zeros((_NZ, _NX)),
-            S=np.zeros((_NZ, _NZ)),
-            e=np.zeros(_NZ),
+            **_flat_views(flat_f, _FLOAT_FIELDS), **_flat_views(flat_i, _INT_FIELDS)
         )
-        """The :class:`KalmanState` that the compiled step updates."""
+        """The :class:`KalmanState` that the compiled step updates (views of ``kernel_state``)."""
+        fs = self.filter_state
+        fs.P[:] = np.eye(_NX) * c.initial_covariance
+        fs.ia[:], fs.ib[:] = _measurement_structure()
         fs = self.filter_state
         self._x, self._P, self._u = fs.x, fs.P, fs.u
         self._default_height = np.full(4, c.foot_radius)

@@ -11,6 +11,7 @@ from scipy.linalg import expm
 from cheetah3_gym.controllers.estimation import (
     EstimatorConfig,
     GroundTruthEstimator,
+    KalmanState,
     LinearKalmanFilter,
     OrientationFilter,
     StateEstimate,
@@ -286,6 +287,22 @@ def test_kf_step_matches_textbook_dense_kalman_filter():
         x, P = _reference_kf_step(x, P, rot, accel, omega, p_rel, v_rel, trust, h, c)
         np.testing.assert_allclose(kf.state, x, rtol=0, atol=1e-9)
         np.testing.assert_allclose(kf.covariance, P, rtol=1e-6, atol=1e-9)
+
+
+def test_the_compiled_tick_views_the_kf_state_where_the_filter_keeps_it():
+    """``kalman_views`` of the filter's two flat arrays gives every field of its
+    ``KalmanState`` as the same memory in the same shape (a wrong span would have the
+    tick step one array while the filter reads another)."""
+    from cheetah3_gym.controllers.estimation.kalman import kalman_views
+
+    kf = LinearKalmanFilter(EstimatorConfig())
+    views = kalman_views(kf.kernel_state)
+    for name in KalmanState._fields:
+        mine, theirs = getattr(kf.filter_state, name), getattr(views, name)
+        assert theirs.shape == mine.shape and theirs.dtype == mine.dtype, name
+        assert theirs.ctypes.data == mine.ctypes.data, name
+    assert np.array_equal(views.P, np.eye(18) * EstimatorConfig().initial_covariance)
+    assert views.ib[0] == 0 and views.ib[24] == -1
 
 
 def test_kf_constant_velocity_over_fixed_feet_converges():
