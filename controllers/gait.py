@@ -91,6 +91,8 @@ __all__ = [
     "GAIT_PARAMS",
     "TIMING_OFFSET_MAX",
     "GaitClockState",
+    "gait_clock_state",
+    "gait_views",
     "gait_params",
     "gait_step",
 ]
@@ -390,15 +392,43 @@ class GaitClockState(NamedTuple):
 
     @staticmethod
     def zeros() -> GaitClockState:
-        return GaitClockState(
-            np.zeros(6),
-            np.zeros((9, 4)),
-            np.zeros((4, 4), dtype=np.bool_),
-            np.zeros(4, dtype=np.int64),
-            np.zeros((8, 4)),
-            np.zeros(4, dtype=np.bool_),
-            np.zeros(4, dtype=np.bool_),
-        )
+        return gait_clock_state()[0]
+
+
+def gait_clock_state() -> tuple[GaitClockState, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """A zero :class:`GaitClockState` and the arrays it is views of: the float64 fields
+    (clock, segments, outputs) in one flat array, the bool ones (flags, control,
+    estimate) in another, and ``contact_state``: the plain tuple a compiled tick takes
+    (three arrays instead of seven; :func:`gait_views` restores the state)."""
+    floats = np.zeros(6 + 36 + 32)
+    bools = np.zeros(16 + 4 + 4, dtype=np.bool_)
+    contact_state = np.zeros(4, dtype=np.int64)
+    state = GaitClockState(
+        floats[0:6],
+        floats[6:42].reshape(9, 4),
+        bools[0:16].reshape(4, 4),
+        contact_state,
+        floats[42:74].reshape(8, 4),
+        bools[16:20],
+        bools[20:24],
+    )
+    return state, (floats, bools, contact_state)
+
+
+@njit(cache=True)
+def gait_views(raw):
+    """The :class:`GaitClockState` of a scheduler's ``kernel_state`` (the arrays of
+    :func:`gait_clock_state`), as views."""
+    floats, bools, contact_state = raw
+    return GaitClockState(
+        floats[0:6],
+        floats[6:42].reshape(9, 4),
+        bools[0:16].reshape(4, 4),
+        contact_state,
+        floats[42:74].reshape(8, 4),
+        bools[16:20],
+        bools[20:24],
+    )
 
 
 @njit(cache=True)
@@ -680,8 +710,9 @@ class GaitScheduler:
             raise ValueError(f"config = {config!r}: expected a GaitSchedulerConfig")
         self.params = gait_params(self.config)
         """The (1,) :data:`GAIT_PARAMS` record the compiled step reads."""
-        self.state = GaitClockState.zeros()
-        """The :class:`GaitClockState` that :func:`gait_step` updates."""
+        self.state, self.kernel_state = gait_clock_state()
+        """The :class:`GaitClockState` that :func:`gait_step` updates, and the arrays it
+        views, as a compiled tick takes them (:func:`gait_views`)."""
         st = self.state
         self._clock, self._fs, self._bs, self._st = st.clock, st.segments, st.flags, st.contact_state
         self._out, self._control, self._shat = st.outputs, st.control, st.estimate
@@ -829,8 +860,10 @@ class GaitScheduler:
         for tau in (tau0, 0.5 * tau0, 2.0 * tau0, 1.5 * tau0, 0.0):
             trial = GaitScheduler.__new__(GaitScheduler)
             trial.__dict__.update(self.__dict__)
-            trial.state = GaitClockState(*(a.copy() for a in self.state))
+            trial.state, trial.kernel_state = gait_clock_state()
             t = trial.state
+            for mine, copy in zip(self.state, t, strict=True):
+                copy[...] = mine
             trial._clock, trial._fs, trial._bs, trial._st = t.clock, t.segments, t.flags, t.contact_state
             trial._out, trial._control, trial._shat = t.outputs, t.control, t.estimate
             trial.set_gait(g, transition_time=tau)

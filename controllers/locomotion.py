@@ -165,7 +165,7 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
                 self.touchdown_positions,
             )
         )
-        self._gait_raw = tuple(self.gait.state)
+        self._gait_raw = self.gait.kernel_state
         self._gait_pair = (self._gait_raw, self.gait.params)
         self._detector_pair = (self._detector_raw, self.contact.params)
         self._tick_params = np.zeros(1, dtype=TICK_PARAMS)

@@ -21,7 +21,7 @@ from cheetah3_gym.controllers.contact import (
 from cheetah3_gym.controllers.estimation import OrientationState, _first_bad, estimator_step
 from cheetah3_gym.controllers.estimation.fused import write_estimate_record
 from cheetah3_gym.controllers.estimation.kalman import kalman_views
-from cheetah3_gym.controllers.gait import GaitClockState, detector_inputs, gait_step
+from cheetah3_gym.controllers.gait import detector_inputs, gait_step, gait_views
 from cheetah3_gym.plant.kinematics import all_legs_fk_jacobian, contact_point_measurements
 
 
@@ -55,8 +55,8 @@ def _sense_kernel(reading, kin, gait, control, inputs, previous, plane, estimato
     heights (flat ground, or the plane through the footholds in careful stair mode, weakly
     trusted), then both estimator stages (eq. 19-23, :func:`~controllers.estimation.
     estimator_step`). ``reading``: the sensors' (q, q̇, gyro, accel); ``kin``: the legs'
-    (hips, sides, d, l1, l2); ``gait``, ``inputs``: the plain tuples of a
-    ``GaitClockState`` and an :class:`EstimatorInputs`; ``control``: the control-stance
+    (hips, sides, d, l1, l2); ``gait``: a ``GaitScheduler``'s ``kernel_state``;
+    ``inputs``: the plain tuple of an :class:`EstimatorInputs`; ``control``: the control-stance
     flags; ``previous``: the previous estimate's (R, v_b world); ``estimator``: the
     estimator's ``kernel_state``; ``prm``: a (1,) :data:`TICK_PARAMS` record; ``flags``:
     (a previous estimate exists, careful stair mode, a standing gait, the estimator steps
@@ -69,7 +69,7 @@ def _sense_kernel(reading, kin, gait, control, inputs, previous, plane, estimato
     rpy, omega_world = out
     hips, sides, d, l1, l2 = kin
     b = EstimatorInputs(*inputs)
-    gs = GaitClockState(*gait)
+    gs = gait_views(gait)
     p = prm[0]
     has_estimate, rough, standing, run_estimator = flags
     trust, p_contact, v_contact, height, height_trust = (
@@ -223,9 +223,10 @@ def _contact_kernel(pose, p_rel, jac, tau, plane, buffers, detector, gait, use_d
     holds), and the contact events. ``pose``: the estimate's (p_b world, R); ``p_rel``,
     ``jac``: the legs' kinematics (:class:`EstimatorInputs`); ``tau``: the joint torques;
     ``buffers``: the plain tuple of a :class:`SenseBuffers`; ``detector``, ``gait``: the
-    contact detector's and the gait clock's (state, params), each state the plain tuple of
-    a ``ContactDetectorState`` or a ``GaitClockState`` (numba unboxes a plain tuple of
-    arrays faster than a NamedTuple of them; the names are restored here); ``prm``: a (1,)
+    contact detector's and the gait clock's (state, params), the states the plain tuple of
+    a ``ContactDetectorState`` and a ``GaitScheduler``'s ``kernel_state`` (numba unboxes
+    a plain tuple of few arrays faster than a NamedTuple of many; the names are restored
+    here); ``prm``: a (1,)
     :data:`TICK_PARAMS` record.
     Returns (bad, new early touchdowns, new late touchdowns, step detected, any foot
     planted); ``bad`` 1: torques not finite, 2: fusion inputs not finite (nothing after it
@@ -235,7 +236,7 @@ def _contact_kernel(pose, p_rel, jac, tau, plane, buffers, detector, gait, use_d
     gait_state, gait_params = gait
     b = SenseBuffers(*buffers)
     det = ContactDetectorState(*detector_state)
-    gs = GaitClockState(*gait_state)
+    gs = gait_views(gait_state)
     p = prm[0]
     _feet_in_world(position, R, p_rel, plane, p.foot_radius, b.foot_world, b.heights)
     if foot_forces_kernel(jac, tau, R, _FORCE_DAMPING2, b.grf) != 0:

@@ -22,7 +22,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from cheetah3_gym.controllers.gait import GaitClockState, swing_inputs
+from cheetah3_gym.controllers.gait import gait_views, swing_inputs
 from cheetah3_gym.plant.kinematics import all_legs_fk_jacobian, all_legs_jdot_qdot
 from cheetah3_gym.plant.params import GRAVITY, LEG_NAMES, Cheetah3Params
 
@@ -836,8 +836,8 @@ def tick_commands_kernel(forces, joints, feet, plane, trunk, reference, residual
     ``forces``: (plan (4, 3), planned out (4, 3)); ``joints``: (q, q̇); ``feet``: (control
     stance, lift-off, p_rel body, foot centres world); ``trunk``: (R, p_b, v_b, ω_b, yaw);
     ``reference``: (v_ref, yaw rate); ``residual``: a ``Residual``'s (forces, apex,
-    torques, footholds); ``states``: (gait, swing, dynamics), the plain tuples of a
-    ``GaitClockState`` and a :class:`SwingState` and a :class:`LegDynamics`'
+    torques, footholds); ``states``: (gait, swing, dynamics): a ``GaitScheduler``'s
+    ``kernel_state``, the plain tuple of a :class:`SwingState` and a :class:`LegDynamics`'
     ``kernel_state`` (numba unboxes plain tuples of arrays faster than NamedTuples; the
     names are restored here), built once per episode; ``modes``: (plan masked, base apex, lift delay, rise
     fraction); ``prm``: a (1,) :data:`LEG_COMMAND_PARAMS` record."""
@@ -847,7 +847,7 @@ def tick_commands_kernel(forces, joints, feet, plane, trunk, reference, residual
     R = trunk[0]
     res_forces, res_apex, res_torques, res_footholds = residual
     gait, swing, dynamics = states
-    gs = GaitClockState(*gait)
+    gs = gait_views(gait)
     sw = SwingState(*swing)
     dyn = _dynamics_views(dynamics)
     masked, apex_base, lift_delay, up = modes

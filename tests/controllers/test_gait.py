@@ -11,6 +11,7 @@ from cheetah3_gym.controllers.gait import (
     Gait,
     GaitScheduler,
     GaitSchedulerConfig,
+    gait_views,
     get_gait,
     register_gait,
     unregister_gait,
@@ -57,6 +58,22 @@ def test_registry_has_the_reference_gaits_with_reference_numbers():
     assert GAITS["gallop"].offsets == (0.0, 0.2, 0.7, 0.9)
     assert GAITS["walk"].period == 1.25 and GAITS["walk"].stance_fraction == (0.8,) * 4
     assert GAITS["stand"].is_standing and not GAITS["trot"].is_standing
+
+
+def test_the_compiled_tick_views_the_gait_state_where_the_scheduler_keeps_it():
+    """``gait_views`` of the scheduler's ``kernel_state`` gives every field of its
+    ``GaitClockState`` as the same memory in the same shape and dtype, and a step the
+    scheduler takes shows through them (a wrong span would mix up the clock's arrays)."""
+    g = GaitScheduler("trot", dt=DT)
+    views = gait_views(g.kernel_state)
+    for name in type(g.state)._fields:
+        mine, theirs = getattr(g.state, name), getattr(views, name)
+        assert theirs.shape == mine.shape and theirs.dtype == mine.dtype, name
+        assert theirs.ctypes.data == mine.ctypes.data, name
+    for _ in range(120):
+        g.step()
+    assert np.array_equal(views.outputs[0], g.phase)
+    assert np.array_equal(views.control, g.control_contact)
 
 
 def test_unknown_gait_raises_naming_choices():
