@@ -7,7 +7,6 @@ the command line, as a user runs it (minutes), is a slow test."""
 
 import json
 import math
-import os
 import subprocess
 import sys
 
@@ -61,8 +60,9 @@ def test_the_plan_covers_every_experiment():
 
 def test_the_report_has_every_figure_and_table(tmp_path):
     pytest.importorskip("matplotlib")
-    # Two workers (spawned: forks of this process, which may have rendered, can hang).
-    a = rp.reproduce(str(tmp_path), rp.SMOKE, workers=2, progress=False)
+    # In this process: the worker pool (spawned processes: forks of a process that may have
+    # rendered can hang) is test_the_quick_report_from_the_command_line's, with two workers.
+    a = rp.reproduce(str(tmp_path), rp.SMOKE, workers=1, progress=False)
     for name in rp.FIGURES:
         path = tmp_path / "figures" / name
         assert path.stat().st_size > 2000, name
@@ -108,16 +108,11 @@ def test_the_report_has_every_figure_and_table(tmp_path):
     assert (tmp_path / "report.md").read_text() == md
 
 
-def test_bad_workers_are_refused():
-    env = dict(os.environ)
-    out = subprocess.run(
-        [sys.executable, "-m", "cheetah3_gym.app.cli", "reproduce", "--workers", "0"],
-        check=False,
-        capture_output=True,
-        text=True,
-        env=env,
-    )
-    assert out.returncode == 2 and "--workers 0: expected a positive integer" in out.stderr
+def test_bad_workers_are_refused(capsys):
+    """In this process (``python -m cheetah3_gym.app.cli`` itself is tests/cli/test_cli.py's
+    and the slow --quick test's)."""
+    assert cli.main(["reproduce", "--workers", "0"]) == 2
+    assert "--workers 0: expected a positive integer" in capsys.readouterr().err
 
 
 @pytest.mark.slow

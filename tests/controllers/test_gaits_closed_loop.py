@@ -45,7 +45,13 @@ def test_gait_holds_its_speed_on_the_blind_stack(gait):
 
 
 @pytest.mark.parametrize(
-    "schedule,speed", [((("gallop", 4.0), ("trot-run", 6.5)), 2.0), ((("pronk", 4.0), ("trot", 6.5)), 1.0)]
+    "schedule,speed",
+    [
+        ((("gallop", 4.0), ("trot-run", 6.5)), 2.0),
+        # Slow: the same blend between two gaits as the gallop's case above (and the trot to
+        # walk below), at a lower speed.
+        pytest.param((("pronk", 4.0), ("trot", 6.5)), 1.0, marks=pytest.mark.slow),
+    ],
 )
 def test_gait_transitions_at_a_shared_speed(schedule, speed):
     m = run_flat(
@@ -103,10 +109,13 @@ def test_trot_to_walk_keeps_two_feet_down_through_the_transition():
     assert m.max_tilt_deg < 10.0
 
 
+@pytest.mark.slow
 def test_the_bound_holds_the_hardware_speed_on_its_schedule():
     """MPC paper: bound at 2.5 m/s. With contact events the bound's hard touchdowns read as
     early contacts and re-phase its legs (3 of 4 seeds fell, measured); on its schedule
-    alone (``schedule_only_gaits``) it holds."""
+    alone (``schedule_only_gaits``) it holds. Slow: the default run holds the bound at
+    1.5 m/s (test_gait_holds_its_speed_on_the_blind_stack[bound], on its schedule alone) and
+    the switch itself (test_schedule_only_gaits_is_checked_and_switches_the_detector)."""
     m = run_flat(RunSpec(gait="bound", speed=2.5, duration=12.0, settle_s=5.0, seed=1))
     assert not m.fell and not m.diverged
     assert m.max_tilt_deg < 30.0

@@ -10,7 +10,7 @@ mode: each step either works with a finite observation and reward or raises
 ``ValueError`` naming the action, and after a refused step the environment steps on.
 
 The examples are derandomized (the same ones every run, so CI cannot flake) and few
-enough for the default run (about 30 s here).
+enough for the default run (50 constructions and 30 action sequences: about 15 s here).
 """
 
 import math
@@ -168,7 +168,7 @@ def test_every_keyword_has_fuzz_values():
         assert cls.valid_keywords() - {"residual"} <= set(VALUES), cls.__name__
 
 
-@settings(max_examples=100, **FUZZ)
+@settings(max_examples=50, **FUZZ)
 @given(constructions(), st.integers(0, 2**31 - 1))
 def test_random_keywords_work_or_raise_a_value_error_naming_one(case, seed):
     task, residual, kw = case
@@ -237,7 +237,7 @@ ACTIONS = st.one_of(
 )
 
 
-@settings(max_examples=60, **FUZZ)
+@settings(max_examples=30, **FUZZ)
 @given(
     st.sampled_from(sorted(TASKS)), st.sampled_from(RESIDUAL_MODES), st.lists(ACTIONS, min_size=1, max_size=4)
 )

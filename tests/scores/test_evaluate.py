@@ -4,6 +4,7 @@ the score command end to end; ONNX policies that act, emit NaN, or reproduce the
 The reference controller is scored on the tiny protocol once per module (``reference_run``);
 the tests compare their own evaluations with those episodes."""
 
+import copy
 import json
 import math
 
@@ -35,6 +36,16 @@ def _main(capsys, *args) -> tuple[int, str, str]:
         rc = exc.code
     out = capsys.readouterr()
     return rc, out.out, out.err
+
+
+def _first_rope_pull(protocol):
+    """The tiny protocol cut to its first episode (rope pull, seed 0: the reference run's
+    ``ref[0]``), for the tests that compare one episode with the reference's."""
+    data = copy.deepcopy(protocol.data)
+    rope = next(t for t in data["tasks"] if t["name"] == "rope_pull")
+    rope["episodes"], rope["seeds"] = 1, rope["seeds"][:1]
+    data["tasks"] = [rope]
+    return protocol_from_dict(data)
 
 
 @pytest.fixture(scope="module")
@@ -73,12 +84,14 @@ def test_same_cards_across_runs_and_worker_counts(reference_run, capsys):
 
 
 def test_a_zero_onnx_residual_reproduces_the_reference(tmp_path, reference_run):
-    protocol, _, _, ref, _ = reference_run
+    """On the tiny protocol's first episode."""
+    tiny, _, _, ref, _ = reference_run
+    protocol = _first_rope_pull(tiny)
     for residual in ("joint_torques",):
         path = write_policy(tmp_path, name=f"zero_{residual}", sidecar_over={"residual": residual})
         eps, _ = evaluate(protocol, load_entry(path, protocol))
-        assert [e["metrics"] for e in eps] == [e["metrics"] for e in ref], residual
-        assert [e["score"] for e in eps] == [e["score"] for e in ref]
+        assert [e["metrics"] for e in eps] == [ref[0]["metrics"]], residual
+        assert [e["score"] for e in eps] == [ref[0]["score"]]
 
 
 def test_a_nan_policy_fails_its_episodes_and_the_evaluation_goes_on(tmp_path, tiny_protocol):
@@ -99,14 +112,15 @@ def test_a_nan_policy_fails_its_episodes_and_the_evaluation_goes_on(tmp_path, ti
 
 def test_an_acting_policy_changes_the_episodes(tmp_path, reference_run):
     """A constant residual force (+30 N forward on every stance foot) is applied: the
-    rope-pull walk goes faster than the reference's."""
-    protocol, _, _, ref, _ = reference_run
+    rope-pull walk goes faster than the reference's (on the first rope-pull episode)."""
+    tiny, _, _, ref, _ = reference_run
+    protocol = _first_rope_pull(tiny)
     w = np.zeros((OBS_DIM, ACT_DIM))
     bias = np.zeros(ACT_DIM)
     bias[0::3] = 1.0
     path = write_policy(tmp_path, name="push", model=onnx_model(w, bias))
-    eps, _ = evaluate(protocol, load_entry(path, protocol))
-    assert eps[0]["metrics"]["distance_m"] > ref[0]["metrics"]["distance_m"] + 0.05
+    (eps,), _ = evaluate(protocol, load_entry(path, protocol))
+    assert eps["metrics"]["distance_m"] > ref[0]["metrics"]["distance_m"] + 0.05
 
 
 def test_score_command_stores_and_prints_the_card(tmp_path, reference_run):

@@ -23,8 +23,9 @@ def env():
 
 
 def test_seed_fixes_the_task_and_the_draw_covers_every_task(env):
-    tasks = [env.reset(seed=s)[1]["task"] for s in range(24)]
-    again = [env.reset(seed=s)[1]["task"] for s in range(24)]
+    # Eight seeds: their draws hold every task (each reset settles the robot).
+    tasks = [env.reset(seed=s)[1]["task"] for s in range(8)]
+    again = [env.reset(seed=s)[1]["task"] for s in range(8)]
     assert tasks == again
     assert set(tasks) == set(env.task_names) == {"treadmill", "stairs", "rope_pull", "rope_pull_stairs"}
 

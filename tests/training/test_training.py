@@ -33,8 +33,10 @@ pytestmark = pytest.mark.xdist_group("training")
 REPO = Path(__file__).resolve().parents[2]
 #: A tiny run: one environment in the training process (``--backend inprocess``: no worker
 #: process to start),
-#: 128-step rollouts, 100-step training episodes on a one-step staircase, checkpoints and
-#: (shortened) evaluations on the smoke protocol every 256 steps.
+#: 64-step rollouts, 100-step training episodes (long enough to walk and have a cost of
+#: transport) on a one-step staircase, checkpoints and (shortened) evaluations on the smoke
+#: protocol every 128 steps: two checkpoints with two updates between them, and an episode
+#: that spans B's resume at 128 steps.
 TINY = [
     "--task",
     "stairs",
@@ -50,13 +52,13 @@ TINY = [
     "inprocess",
     "--no-progress",
     "--override",
-    "algo.n_steps=128",
+    "algo.n_steps=64",
     "--override",
     "algo.batch_size=64",
     "--override",
-    "run.checkpoint_every=256",
+    "run.checkpoint_every=128",
     "--override",
-    "run.eval_every=256",
+    "run.eval_every=128",
     "--override",
     "run.eval_episodes=2",
     "--override",
@@ -120,8 +122,8 @@ def _rows(path: Path, drop=("wall_s",)) -> list[dict]:
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
-    """Run A: 512 steps at once, with its progress bars (its stdout and stderr kept in
-    ``A.stdout`` and ``A.stderr``). Run B: 256 steps, then ``--resume`` to 512. A trains in
+    """Run A: 256 steps at once, with its progress bars (its stdout and stderr kept in
+    ``A.stdout`` and ``A.stderr``). Run B: 128 steps, then ``--resume`` to 256. A trains in
     its own process beside B, which runs in this one (one torch thread each: the runs are
     independent)."""
     pytest.importorskip("cheetah3_gym.scores.protocol")  # evaluation uses the protocol's envs and scores
@@ -136,7 +138,7 @@ def runs(tmp_path_factory):
         "train",
         *[x for x in TINY if x != "--no-progress"],
         "--timesteps",
-        "512",
+        "256",
         "--out",
         str(a),
     ]
@@ -146,8 +148,8 @@ def runs(tmp_path_factory):
     try:
         # B in this process (torch is imported already; ``python -m`` is A's).
         for args in (
-            ["train", *TINY, "--timesteps", "256", "--out", str(b)],
-            ["train", "--resume", str(b), "--timesteps", "512", "--no-progress"],
+            ["train", *TINY, "--timesteps", "128", "--out", str(b)],
+            ["train", "--resume", str(b), "--timesteps", "256", "--no-progress"],
         ):
             assert main(args) == 0, args
         out, err = run_a.communicate(timeout=600)
@@ -173,7 +175,7 @@ def test_tiny_run_writes_its_run_directory(runs):
     ):
         assert (a / name).exists(), name
     steps = sorted(p.name for p in (a / "checkpoints").iterdir())
-    assert steps == ["step_0000000256", "step_0000000512"]
+    assert steps == ["step_0000000128", "step_0000000256"]
     for ck in steps:
         assert {p.name for p in (a / "checkpoints" / ck).iterdir()} >= {
             "model.zip",
@@ -187,19 +189,19 @@ def test_tiny_run_writes_its_run_directory(runs):
     assert info["evaluation_env"]["protocol"] == "smoke"
     # The resolved config is complete and reads back as the same table.
     cfg = read_toml(a / "config.toml")
-    assert cfg["algo"]["n_steps"] == 128 and cfg["run"]["timesteps"] == 512 and cfg["env"]["steps"] == 1
-    # Evaluations: the reference (zero residual) and the policy at 0, 256 and 512 steps.
+    assert cfg["algo"]["n_steps"] == 64 and cfg["run"]["timesteps"] == 256 and cfg["env"]["steps"] == 1
+    # Evaluations: the reference (zero residual) and the policy at 0, 128 and 256 steps.
     ev = _rows(a / "evaluations.csv")
     assert [(r["kind"], r["env_steps"]) for r in ev] == [
         ("reference", "0"),
         ("policy", "0"),
+        ("policy", "128"),
         ("policy", "256"),
-        ("policy", "512"),
     ]
     assert ev[0]["score_mean"] == ev[1]["score_mean"]  # zero-initialised: the policy starts as the reference
-    # 100-step episodes: episodes finished and were scored.
+    # 100-step episodes: the two of the 256 steps (or more, after falls) finished and were scored.
     eps = _rows(a / "episodes.csv")
-    assert len(eps) >= 4 and all(0.0 <= float(r["score"]) <= 100.0 for r in eps)
+    assert len(eps) >= 2 and all(0.0 <= float(r["score"]) <= 100.0 for r in eps)
 
 
 def _bar_states(stderr: str, desc: str) -> list[str]:
@@ -208,24 +210,24 @@ def _bar_states(stderr: str, desc: str) -> list[str]:
 
 
 def test_progress_bars_count_the_steps_that_run(runs):
-    """Run A's training bar counts to the 512 steps that run (whole 128-step rollouts),
+    """Run A's training bar counts to the 256 steps that run (whole 64-step rollouts),
     shows the boundary's step while the evaluation there runs, every evaluation has its own
     bar, and the run ends with a one-line summary."""
     a, _ = runs
     err = (a.parent / "A.stderr").read_text()
     train = _bar_states(err, "training stairs:")
-    assert train and all("/512 " in t for t in train), train[:3]
-    assert re.search(r"100%\|.*\| 512/512 \[.*step/s\]", train[-1]), train[-1]
-    for label in ("reference, step 0", "policy, step 256", "policy, step 512"):
+    assert train and all("/256 " in t for t in train), train[:3]
+    assert re.search(r"100%\|.*\| 256/256 \[.*step/s\]", train[-1]), train[-1]
+    for label in ("reference, step 0", "policy, step 128", "policy, step 256"):
         assert re.search(rf"evaluation \({label}\): 100%.*\| 2/2 ", err), label
-    # Drawn at the 256-step boundary before the evaluation there began.
-    before = err[: err.index("evaluation (policy, step 256)")]
-    assert _bar_states(before, "training stairs:")[-1].split("|")[2].startswith(" 256/512")
-    assert "collects whole rollouts" not in err  # 512 is a whole number of rollouts
+    # Drawn at the 128-step boundary before the evaluation there began.
+    before = err[: err.index("evaluation (policy, step 128)")]
+    assert _bar_states(before, "training stairs:")[-1].split("|")[2].startswith(" 128/256")
+    assert "collects whole rollouts" not in err  # 256 is a whole number of rollouts
     out = (a.parent / "A.stdout").read_text().strip().splitlines()[-1]
     assert re.fullmatch(
-        r"cheetah3 train: 512 steps in \d+ (min \d\d )?s \(\d+\.\d steps/s\), evaluations included; "
-        r"best evaluation [\d.]+ \[[\d.]+, [\d.]+\] at step (0|256|512) "
+        r"cheetah3 train: 256 steps in \d+ (min \d\d )?s \(\d+\.\d steps/s\), evaluations included; "
+        r"best evaluation [\d.]+ \[[\d.]+, [\d.]+\] at step (0|128|256) "
         r"\(reference [\d.]+ \[[\d.]+, [\d.]+\]\)"
         r"(, paired difference [+-][\d.]+ \[[+-][\d.]+, [+-][\d.]+\])?; "
         rf"run in {re.escape(str(a))}",
@@ -283,11 +285,11 @@ def test_tensorboard_logs_reward_terms_and_metrics(runs):
     assert {"episode/score", "episode/success", "episode/cot", "eval/score", "eval/success_rate"} <= tags
     # Each evaluation at its own step (the zero residual's at 0 too), as in evaluations.csv.
     steps = sorted(e.step for f in (a / "tb").iterdir() for e in _scalars(f, "eval/score"))
-    assert steps == [0, 256, 512]
+    assert steps == [0, 128, 256]
     # The policy's evaluations against the reference on the same seeds (the zero residual
     # at step 0 is the reference: no difference to log).
     paired = sorted(e.step for f in (a / "tb").iterdir() for e in _scalars(f, "eval/paired_diff"))
-    assert paired == [256, 512]
+    assert paired == [128, 256]
 
 
 def _scalars(path: Path, tag: str) -> list:
@@ -348,19 +350,19 @@ def test_multi_task_scalars_per_task(tmp_path):
 def test_same_seed_same_run(runs):
     """Two processes with the same seed and config: same weights, same episodes."""
     a, b = runs
-    ck = "checkpoints/step_0000000256/model.zip"
+    ck = "checkpoints/step_0000000128/model.zip"
     assert _same_weights(a / ck, b / ck)
-    sa = json.loads((a / "checkpoints/step_0000000256/state.json").read_text())
-    sb = json.loads((b / "checkpoints/step_0000000256/state.json").read_text())
+    sa = json.loads((a / "checkpoints/step_0000000128/state.json").read_text())
+    sb = json.loads((b / "checkpoints/step_0000000128/state.json").read_text())
     assert sa["rng"] == sb["rng"]
     n = sa["episodes_rows"]
     assert _rows(a / "episodes.csv")[:n] == _rows(b / "episodes.csv")[:n]
 
 
 def test_resume_continues_exactly(runs):
-    """B stopped at 256 and resumed to 512 equals A, trained to 512 at once."""
+    """B stopped at 128 and resumed to 256 equals A, trained to 256 at once."""
     a, b = runs
-    ck = "checkpoints/step_0000000512/model.zip"
+    ck = "checkpoints/step_0000000256/model.zip"
     assert _same_weights(a / ck, b / ck)
     assert _rows(a / "episodes.csv") == _rows(b / "episodes.csv")
     assert _rows(a / "evaluations.csv") == _rows(b / "evaluations.csv")
@@ -373,8 +375,8 @@ def test_weights_differ_from_the_start(runs):
     that the equality tests above compare real updates)."""
     a, _ = runs
     first, last = (
+        _weights(a / "checkpoints/step_0000000128/model.zip"),
         _weights(a / "checkpoints/step_0000000256/model.zip"),
-        _weights(a / "checkpoints/step_0000000512/model.zip"),
     )
     assert any(not torch.equal(first[k], last[k]) for k in first)
 
@@ -619,7 +621,7 @@ def test_zero_initialised_policies_act_as_the_reference():
 
 @pytest.mark.slow
 def test_sac_resume_continues_exactly(tmp_path):
-    sac = [x for x in TINY if x not in ("algo.n_steps=128",)]
+    sac = [x for x in TINY if x not in ("algo.n_steps=64",)]
     sac = [
         ("sac" if x == "ppo" else x)
         for i, x in enumerate(sac)
