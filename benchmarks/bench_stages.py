@@ -78,6 +78,7 @@ def _controller_stages(ctrl):
         (locmod, "fit_ground_plane", "ground plane (eq. 16-17)"),
         (ctrl.command_filter, "update", "command filter"),
         (ctrl.command_filter, "update_trusted", "command filter"),
+        (ctrl.command_filter, "update_tick", "command filter"),
         (ctrl.command_filter, "trajectory", "MPC reference trajectory"),
         (ctrl.gait, "contact_table", "MPC contact table"),
         (ctrl, "_solve_mpc", "MPC solve (30 Hz)"),

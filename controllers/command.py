@@ -296,6 +296,8 @@ class CommandFilter:
         """The (1,) :data:`COMMAND_PARAMS` record the compiled update reads."""
         self._s = np.zeros(10)
         self._out = np.zeros(10)
+        self._views = (self._out[0:2], self._out[2:5], self._out[7:9], self._s[7:10])
+        """The output's fields as :meth:`update_tick` hands them out."""
         self.reset()
 
     def reset(self) -> None:
@@ -370,6 +372,15 @@ class CommandFilter:
         _update_kernel(self._s, self.params, cmd_vx, cmd_vy, cmd_yaw_rate, dt, yaw_est, p_est[0], p_est[1], o)
         r = o.copy()  # one fresh array per tick, its fields views into it
         return Reference(r[0:2], r[2:5], float(o[5]), float(o[6]), r[7:9], self._s[7:10].copy())
+
+    def update_tick(self, cmd_vx, cmd_vy, cmd_yaw_rate, dt, yaw_est, p_est) -> Reference:
+        """:meth:`update_trusted` whose arrays are views into the filter's own memory,
+        overwritten by the next update (the controller's tick, which copies them only for
+        a caller who asks for its ``reference``)."""
+        o = self._out
+        _update_kernel(self._s, self.params, cmd_vx, cmd_vy, cmd_yaw_rate, dt, yaw_est, p_est[0], p_est[1], o)
+        vb, vw, pxy, cmd = self._views
+        return Reference(vb, vw, float(o[5]), float(o[6]), pxy, cmd)
 
     def trajectory(
         self,

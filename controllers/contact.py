@@ -542,6 +542,11 @@ class ContactDetector:
         b = self.state.flags.copy()
         return ContactEstimate(o[_X], b[_SHAT], b[_EARLY], b[_LATE], o[_PRIOR], o[_PZ], o[_PF])
 
+    def probability(self) -> np.ndarray:
+        """The last update's fused contact probability x (a fresh (4,) array): the one
+        field of :meth:`estimate` the controller hands out every tick."""
+        return self.state.fused[_X].copy()
+
     def update_trusted(self, scheduler, foot_height: np.ndarray, normal_force: np.ndarray) -> ContactEstimate:
         """:meth:`update_from_scheduler` for the controller's own tick: the scheduler's
         arrays and float64 (4,) heights and forces go straight to the compiled fusion,

@@ -214,6 +214,8 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
         self._early_prev = np.zeros(4, dtype=bool)
         self._late_prev = np.zeros(4, dtype=bool)
         self._posture_key = None
+        self._posture_plane = None  # the plane coefficients and yaw interval of the key
+        self._yaw_lo = self._yaw_hi = math.nan
         self._planted_prev = np.zeros(4, dtype=bool)
         self._rough_until = 0
         self.recovering = False
@@ -233,8 +235,8 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
         self._limb_foothold = np.zeros(3)
         self.swing_start[:] = 0.0
         self._plan_start = 0
-        self.reference = None
-        self.contact_estimate = None
+        self._reference = None
+        self._contact_ready = False
         self.command.clear()
         self._est_ready = False
         self._truth = truth
@@ -414,7 +416,7 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
         out = self.output  # its gait views and footholds are the episode's arrays (reset)
         out.command = cmd
         out.estimate = self.estimate
-        out.contact_probability = self.contact_estimate.probability
+        out.contact_probability = self.contact.probability()
         out.planned_forces = self.forces
         out.ticks = self.tick
         return out
@@ -427,7 +429,7 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
         cfg = self.config
         q, qd = reading.q, reading.qd
         gait = self.gait
-        est, ce, n_early, n_late, step, any_planted = self._sense(reading)
+        est, n_early, n_late, step, any_planted = self._sense(reading)
         p_rel = self._p_rel
         foot_world = self._foot_world
         R = est.rotation
@@ -436,7 +438,7 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
         self._R_prev = R
         self.diagnostics.estimator_resets = self.estimator.numerical_resets
         self.estimate = est
-        self.contact_estimate = ce
+        self._contact_ready = True
         if n_early or n_late:
             self.diagnostics.early_touchdowns += n_early
             self.diagnostics.late_touchdowns += n_late
@@ -454,17 +456,24 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
         # --- 5. command and reference ----------------------------------------------------
         rough = self._rough()  # careful stair mode, fixed for the rest of the tick
         vx, vy, wz = self._stair_command(rough)
-        ref = self.command_filter.update_trusted(vx, vy, wz, self.dt, float(yaw), est.position)
-        self.reference = ref
-        key = (*self._plane_coeffs[1:], round(ref.yaw, 3))
-        if key != self._posture_key:  # eq. (16)–(18) posture, recomputed when it changes
-            self._posture_key = key
-            roll_p, pitch_p = plane_posture(self.plane, ref.yaw)
-            lim, rlim = cfg.posture_max, cfg.posture_roll_max
-            self.posture_des = (
-                min(max(cfg.posture_gain * roll_p, -rlim), rlim),
-                min(max(cfg.posture_gain * pitch_p, -lim), lim),
-            )
+        ref = self.command_filter.update_tick(vx, vy, wz, self.dt, float(yaw), est.position)
+        self._reference = ref
+        yaw_d = ref.yaw
+        coeffs = self._plane_coeffs
+        if coeffs is not self._posture_plane or not self._yaw_lo <= yaw_d <= self._yaw_hi:
+            # The key (plane slopes, ψ_d to 1 mrad) may have changed: inside the interval
+            # of yaws that round alike, on the same plane, it has not.
+            yaw_key, self._yaw_lo, self._yaw_hi = _round3_interval(yaw_d)
+            self._posture_plane = coeffs
+            key = (*coeffs[1:], yaw_key)
+            if key != self._posture_key:  # eq. (16)–(18) posture, recomputed when it changes
+                self._posture_key = key
+                roll_p, pitch_p = plane_posture(self.plane, yaw_d)
+                lim, rlim = cfg.posture_max, cfg.posture_roll_max
+                self.posture_des = (
+                    min(max(cfg.posture_gain * roll_p, -rlim), rlim),
+                    min(max(cfg.posture_gain * pitch_p, -lim), lim),
+                )
         roll_d, pitch_d = self.posture_des
         px, py, _ = est.position.tolist()
         z_ground = a0 + a1 * px + a2 * py
@@ -531,6 +540,26 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
         self._last_stance = stance
         self.tick += 1
         return cmd
+
+    @property
+    def reference(self):
+        """The last tick's command-filter ``Reference`` (fresh arrays, the caller's to
+        keep), or None before the first tick."""
+        r = self._reference
+        if r is None:
+            return None
+        return r._replace(
+            velocity_body=r.velocity_body.copy(),
+            velocity_world=r.velocity_world.copy(),
+            position_xy=r.position_xy.copy(),
+            command=r.command.copy(),
+        )
+
+    @property
+    def contact_estimate(self):
+        """The last tick's ``ContactEstimate`` (fresh arrays), or None before the first
+        tick."""
+        return self.contact.estimate() if self._contact_ready else None
 
     # ------------------------------------------------------------------------------------
     def _checked_reading(self, reading: SensorReading) -> SensorReading:
@@ -654,7 +683,20 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
             estimate_foot_forces(self._jac, tau, est.rotation)
         if c_bad == 2:  # non-finite heights or forces: the checked fusion gives the error
             det.update_from_scheduler(g, self._heights, self._grf[:, 2])
-        return est, det.estimate(), n_early, n_late, step, any_planted
+        return est, n_early, n_late, step, any_planted
+
+
+def _round3_interval(yaw: float) -> tuple[float, float, float]:
+    """(round(yaw, 3), lo, hi): floats lo <= yaw <= hi that round to the same value, so
+    that every yaw in [lo, hi] does (rounding to 3 decimals is monotone)."""
+    r = round(yaw, 3)
+    lo = r - 0.0005
+    while round(lo, 3) != r:
+        lo = math.nextafter(lo, math.inf)
+    hi = r + 0.0005
+    while round(hi, 3) != r:
+        hi = math.nextafter(hi, -math.inf)
+    return r, min(lo, yaw), max(hi, yaw)
 
 
 def _replace(cfg, **changes):

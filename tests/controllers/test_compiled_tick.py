@@ -12,9 +12,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from reference_sense import reference_sense  # tests/controllers/reference_sense.py
 
+from cheetah3_gym.controllers import locomotion
 from cheetah3_gym.controllers.command import CommandFilter
 from cheetah3_gym.controllers.interface import StackCommand
-from cheetah3_gym.controllers.locomotion import LocomotionConfig, LocomotionController
+from cheetah3_gym.controllers.locomotion import LocomotionConfig, LocomotionController, _round3_interval
 from cheetah3_gym.controllers.support_polygon import (
     SupportPolygon,
     SupportPolygonConfig,
@@ -128,8 +129,9 @@ def test_non_finite_torques_still_raise_the_foot_force_error_from_the_one_call_t
 
 
 def test_an_estimate_kept_by_a_caller_is_not_changed_by_later_ticks():
-    """Each tick's estimate (one fresh record, its fields views into it) and reference are
-    the caller's: later ticks write new arrays, never the ones handed out."""
+    """Each tick's estimate (one fresh record, its fields views into it), reference,
+    contact estimate and contact probability are the caller's: later ticks write new
+    arrays, never the ones handed out."""
     sim = Simulator()
     reading = sim.reset(seed=1)
     ctrl = LocomotionController(LocomotionConfig(controller="mpc", gait="trot"))
@@ -137,8 +139,16 @@ def test_an_estimate_kept_by_a_caller_is_not_changed_by_later_ticks():
     kept = []
     for _ in range(40):
         out = ctrl.step(reading, StackCommand(0.8, 0.0, 0.3))
-        e, ref = out.estimate, ctrl.reference
-        arrays = (*vars(e).values(), ref.velocity_body, ref.velocity_world, ref.position_xy, ref.command)
+        e, ref, ce = out.estimate, ctrl.reference, ctrl.contact_estimate
+        arrays = (
+            *vars(e).values(),
+            ref.velocity_body,
+            ref.velocity_world,
+            ref.position_xy,
+            ref.command,
+            *ce,
+            out.contact_probability,
+        )
         kept.append((arrays, [a.copy() for a in arrays]))
         reading = sim.step(out.command)
     for arrays, values in kept:
@@ -198,3 +208,57 @@ def test_the_trusted_command_filter_update_equals_the_checked_one():
         for x, y in zip(ra, rb, strict=True):
             assert np.array_equal(np.asarray(x), np.asarray(y))
     assert np.array_equal(a.trajectory(10, 0.03, 0.5), b.trajectory(10, 0.03, 0.5))
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)
+@given(
+    yaw=st.one_of(
+        st.floats(-7.0, 7.0, allow_nan=False),
+        st.integers(-7000, 7000).map(lambda k: k / 1000.0 + 0.0005),  # on a rounding boundary
+    ),
+    t=st.floats(0.0, 1.0),
+)
+def test_the_posture_keys_yaw_interval_rounds_alike(yaw, t):
+    """Every yaw in the interval that ``_tick`` skips the key for rounds as ``yaw`` does."""
+    r, lo, hi = _round3_interval(yaw)
+    assert r == round(yaw, 3)
+    assert lo <= yaw <= hi
+    assert round(lo, 3) == r and round(hi, 3) == r
+    assert round(lo + t * (hi - lo), 3) == r
+    assert hi - lo > 0.0009  # wide enough to skip most ticks
+
+
+def test_the_posture_keys_fast_path_gives_the_same_commands(monkeypatch):
+    """Skipping the posture key inside the yaw interval changes nothing: a turning trot
+    (ψ_d crossing many 1 mrad steps) against one that rounds every tick."""
+
+    def run():
+        sim = Simulator()
+        reading = sim.reset(seed=2)
+        ctrl = LocomotionController(LocomotionConfig(controller="mpc", gait="trot"))
+        ctrl.reset(reading)
+        log = []
+        for _ in range(400):
+            out = ctrl.step(reading, StackCommand(0.6, 0.0, 0.8))
+            log.append(out.command.data.copy())
+            reading = sim.step(out.command)
+        return np.array(log)
+
+    fast = run()
+    monkeypatch.setattr(locomotion, "_round3_interval", lambda yaw: (round(yaw, 3), yaw, yaw))
+    assert np.array_equal(fast, run())
+
+
+def test_the_contact_estimate_is_none_before_the_first_tick_and_fresh_after():
+    sim = Simulator()
+    reading = sim.reset(seed=1)
+    ctrl = LocomotionController(LocomotionConfig(controller="mpc", gait="trot"))
+    ctrl.reset(reading)
+    assert ctrl.contact_estimate is None and ctrl.reference is None
+    out = ctrl.step(reading, StackCommand(0.5))
+    ce = ctrl.contact_estimate
+    assert np.array_equal(ce.probability, out.contact_probability)
+    assert not np.shares_memory(ce.probability, out.contact_probability)
+    assert ctrl.reference.yaw == ctrl.command_filter.yaw
+    ctrl.reset(reading)
+    assert ctrl.contact_estimate is None and ctrl.reference is None
