@@ -75,7 +75,7 @@ def _controller_stages(ctrl):
         (locmod, "_contact_kernel", "feet + forces + contact fusion + gait clock + events, compiled"),
         (locmod, "_sense_contact_kernel", "stages 2-4 in one call (the two above fused), compiled"),
         (ctrl.gait, "step", "gait scheduler"),
-        (locmod, "fit_ground_plane", "ground plane (eq. 16-17)"),
+        (locmod, "fit_ground_plane_trusted", "ground plane (eq. 16-17)"),
         (ctrl.command_filter, "update", "command filter"),
         (ctrl.command_filter, "update_trusted", "command filter"),
         (ctrl.command_filter, "update_tick", "command filter"),

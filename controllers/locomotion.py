@@ -75,7 +75,7 @@ from cheetah3_gym.controllers.locomotion_kernels import (
     _sense_contact_kernel,
 )
 from cheetah3_gym.controllers.manoeuvres import StandingManoeuvres
-from cheetah3_gym.controllers.posture import fit_ground_plane, plane_posture
+from cheetah3_gym.controllers.posture import fit_ground_plane_trusted, plane_posture_trusted
 from cheetah3_gym.controllers.push_recovery import PushRecovery
 from cheetah3_gym.controllers.stair_mode import StairMode
 from cheetah3_gym.controllers.support_polygon import SupportPolygon
@@ -450,7 +450,7 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
             self._limb_tick(q)
         a0, a1, a2 = self._plane_coeffs  # z_ground below uses the plane before this tick's refit
         if any_planted and self.tick % cfg.plane_interval == 0:
-            self.plane = fit_ground_plane(self.touchdown_positions)
+            self.plane = fit_ground_plane_trusted(self.touchdown_positions)
             self._plane_coeffs = tuple(self.plane.tolist())
 
         # --- 5. command and reference ----------------------------------------------------
@@ -462,13 +462,16 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
         coeffs = self._plane_coeffs
         if coeffs is not self._posture_plane or not self._yaw_lo <= yaw_d <= self._yaw_hi:
             # The key (plane slopes, ψ_d to 1 mrad) may have changed: inside the interval
-            # of yaws that round alike, on the same plane, it has not.
-            yaw_key, self._yaw_lo, self._yaw_hi = _round3_interval(yaw_d)
+            # of yaws that round alike, on the same plane, it has not. The interval is
+            # found when the key holds (while ψ_d turns through the steps it is not used).
+            key = (*coeffs[1:], round(yaw_d, 3))
             self._posture_plane = coeffs
-            key = (*coeffs[1:], yaw_key)
-            if key != self._posture_key:  # eq. (16)–(18) posture, recomputed when it changes
+            if key == self._posture_key:
+                self._yaw_lo, self._yaw_hi = _round3_interval(key[2], yaw_d)
+            else:  # eq. (16)–(18) posture, recomputed when it changes
+                self._yaw_lo = self._yaw_hi = math.nan
                 self._posture_key = key
-                roll_p, pitch_p = plane_posture(self.plane, yaw_d)
+                roll_p, pitch_p = plane_posture_trusted(coeffs[1], coeffs[2], yaw_d)
                 lim, rlim = cfg.posture_max, cfg.posture_roll_max
                 self.posture_des = (
                     min(max(cfg.posture_gain * roll_p, -rlim), rlim),
@@ -686,17 +689,14 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
         return est, n_early, n_late, step, any_planted
 
 
-def _round3_interval(yaw: float) -> tuple[float, float, float]:
-    """(round(yaw, 3), lo, hi): floats lo <= yaw <= hi that round to the same value, so
-    that every yaw in [lo, hi] does (rounding to 3 decimals is monotone)."""
-    r = round(yaw, 3)
-    lo = r - 0.0005
-    while round(lo, 3) != r:
-        lo = math.nextafter(lo, math.inf)
-    hi = r + 0.0005
-    while round(hi, 3) != r:
-        hi = math.nextafter(hi, -math.inf)
-    return r, min(lo, yaw), max(hi, yaw)
+def _round3_interval(r: float, yaw: float) -> tuple[float, float]:
+    """(lo, hi) with lo <= yaw <= hi, both rounding to ``r = round(yaw, 3)``, so that every
+    yaw in [lo, hi] does (rounding to 3 decimals is monotone): r ± 0.49 mrad, checked (just
+    [yaw, yaw] where the floats are too coarse for that)."""
+    lo, hi = r - 0.00049, r + 0.00049
+    if round(lo, 3) != r or round(hi, 3) != r:
+        return yaw, yaw
+    return min(lo, yaw), max(hi, yaw)
 
 
 def _replace(cfg, **changes):

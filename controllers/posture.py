@@ -77,6 +77,17 @@ def fit_ground_plane(footholds, min_spread: float = 1e-3) -> np.ndarray:
     return out
 
 
+def fit_ground_plane_trusted(footholds: np.ndarray) -> np.ndarray:
+    """:func:`fit_ground_plane` (default ``min_spread``) of a C-contiguous float64 (N, 3)
+    array, for the controller's own tick: a non-finite result (from non-finite footholds)
+    goes through the checked function, which names them."""
+    out = np.empty(3)
+    _fit_plane_kernel(footholds, 1e-3, out)
+    if not math.isfinite(out[0] + out[1] + out[2]):
+        return fit_ground_plane(footholds)
+    return out
+
+
 @njit(cache=True)
 def _fit_plane_kernel(p, min_spread, out):
     """Least squares of eq. (17)–(18) through centred normal equations: WcᵀWc = diag(N, M)
@@ -137,7 +148,11 @@ def plane_height(a, x, y):
 def plane_normal(a) -> np.ndarray:
     """Unit upward normal (3,) of the plane ``z = a_0 + a_1 x + a_2 y``: ∝ (−a_1, −a_2, 1)."""
     a = _as_coeffs(a)
-    n = np.array([-a[1], -a[2], 1.0])
+    return _unit_normal(a[1], a[2])
+
+
+def _unit_normal(a1, a2) -> np.ndarray:
+    n = np.array([-a1, -a2, 1.0])
     return n / np.linalg.norm(n)
 
 
@@ -151,14 +166,21 @@ def plane_posture(a, yaw: float) -> tuple[float, float]:
     pitch = −atan(0.3) (nose up), roll = 0; at yaw 90° the same plane gives a roll of
     −atan(0.3) (right side up) and no pitch.
     """
-    n = plane_normal(a)
+    a = _as_coeffs(a)
     try:
         psi = float(yaw)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"yaw = {yaw!r}: expected a finite angle in rad") from exc
     if not math.isfinite(psi):
         raise ValueError(f"yaw = {yaw!r}: expected a finite angle in rad")
-    c, s = math.cos(psi), math.sin(psi)
+    return plane_posture_trusted(a[1], a[2], psi)
+
+
+def plane_posture_trusted(a1: float, a2: float, yaw: float) -> tuple[float, float]:
+    """:func:`plane_posture` of the plane's slopes ``a1``, ``a2`` for the controller's own
+    tick, whose plane and yaw are finite floats by construction: no checks."""
+    n = _unit_normal(a1, a2)
+    c, s = math.cos(yaw), math.sin(yaw)
     nx = c * n[0] + s * n[1]
     ny = -s * n[0] + c * n[1]
     nz = n[2]

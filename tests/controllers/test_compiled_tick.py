@@ -220,8 +220,8 @@ def test_the_trusted_command_filter_update_equals_the_checked_one():
 )
 def test_the_posture_keys_yaw_interval_rounds_alike(yaw, t):
     """Every yaw in the interval that ``_tick`` skips the key for rounds as ``yaw`` does."""
-    r, lo, hi = _round3_interval(yaw)
-    assert r == round(yaw, 3)
+    r = round(yaw, 3)
+    lo, hi = _round3_interval(r, yaw)
     assert lo <= yaw <= hi
     assert round(lo, 3) == r and round(hi, 3) == r
     assert round(lo + t * (hi - lo), 3) == r
@@ -245,7 +245,7 @@ def test_the_posture_keys_fast_path_gives_the_same_commands(monkeypatch):
         return np.array(log)
 
     fast = run()
-    monkeypatch.setattr(locomotion, "_round3_interval", lambda yaw: (round(yaw, 3), yaw, yaw))
+    monkeypatch.setattr(locomotion, "_round3_interval", lambda r, yaw: (yaw, yaw))
     assert np.array_equal(fast, run())
 
 

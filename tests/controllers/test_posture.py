@@ -7,7 +7,14 @@ import math
 import numpy as np
 import pytest
 
-from cheetah3_gym.controllers.posture import fit_ground_plane, plane_height, plane_normal, plane_posture
+from cheetah3_gym.controllers.posture import (
+    fit_ground_plane,
+    fit_ground_plane_trusted,
+    plane_height,
+    plane_normal,
+    plane_posture,
+    plane_posture_trusted,
+)
 
 FEET_XY = np.array([[0.3, -0.17], [0.3, 0.17], [-0.3, -0.17], [-0.3, 0.17]])
 
@@ -107,3 +114,22 @@ def test_bad_input_raises_value_error():
         plane_posture([0.0, 0.1, 0.0], float("nan"))
     with pytest.raises(ValueError, match="a = "):
         plane_height([0.0, np.inf, 0.0], 0.0, 0.0)
+
+
+def test_the_trusted_fit_and_posture_equal_the_checked_ones_bit_for_bit():
+    """The controller's unchecked calls give the checked functions' numbers to the bit."""
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        feet = np.column_stack([rng.uniform(-50, 50, (4, 2)), rng.normal(0.0, 0.3, 4)])
+        a = fit_ground_plane_trusted(feet)
+        assert np.array_equal(a, fit_ground_plane(feet))
+        yaw = float(rng.uniform(-7.0, 7.0))
+        a1, a2 = a[1:].tolist()
+        assert plane_posture_trusted(a1, a2, yaw) == plane_posture(a, yaw)
+
+
+def test_the_trusted_fit_of_non_finite_footholds_raises_the_checked_error():
+    feet = np.zeros((4, 3))
+    feet[2, 1] = math.nan
+    with pytest.raises(ValueError, match=r"(?s)footholds = .*: expected finite values"):
+        fit_ground_plane_trusted(feet)
