@@ -149,7 +149,7 @@ def test_the_quick_report_from_the_command_line(tmp_path):
     data = json.loads((tmp_path / "results.json").read_text())
     assert data["settings"]["name"] == "quick"
     assert data["gaits"]["gallop"]["top_command_mps"] >= 2.5
-    # Perception measured on every gait (the smoke report runs two) and on the stairs.
+    # Perception measured on every gait (the smoke report runs one) and on the stairs.
     assert set(data["perception"]) == set(rp.QUICK.ladders) | {"stairs"}
     for name, pc in data["perception"].items():
         assert pc["velocity_rmse_mps"] is not None and pc["velocity_rmse_mps"] < 0.3, name

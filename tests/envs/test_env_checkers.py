@@ -7,7 +7,13 @@ import warnings
 import gymnasium as gym
 import pytest
 from gymnasium.utils.env_checker import check_env
-from gymnasium.utils.passive_env_checker import env_render_passive_checker
+from gymnasium.utils.passive_env_checker import (
+    check_action_space,
+    check_observation_space,
+    env_render_passive_checker,
+    env_reset_passive_checker,
+    env_step_passive_checker,
+)
 
 import cheetah3_gym.registration  # noqa: F401
 from cheetah3_gym.envs import ENV_IDS
@@ -30,10 +36,18 @@ def _gymnasium_check(env):
     check_env(env.unwrapped, skip_render_check=not has_display())
 
 
-# Every id once, and every residual mode once: the tasks share the spaces and the step of
-# the base env, and the residual modes its action handling (each case fails on its own).
+# The full checker (about 3 s a case here) on every id once, and on one residual mode: the
+# tasks share the spaces and the step of the base env, and the residual modes one action
+# space (a 12-box; residual=None an empty one). The other residual modes and the rope pull
+# on stairs run the full checker as slow tests; in the default run
+# test_every_residual_mode_passes_the_passive_checks checks their spaces, reset and step.
 _CASES = [(env_id, None) for env_id in ENV_IDS] + [
-    ("Cheetah3/Stairs-v0", residual) for residual in RESIDUAL_MODES if residual is not None
+    ("Cheetah3/Stairs-v0", "forces"),
+    *(
+        pytest.param("Cheetah3/Stairs-v0", residual, marks=pytest.mark.slow)
+        for residual in RESIDUAL_MODES
+        if residual not in (None, "forces")
+    ),
 ]
 
 
@@ -42,15 +56,47 @@ def test_gymnasium_checker_passes_without_warnings(env_id, residual):
     assert _caught(_gymnasium_check, gym.make(env_id, residual=residual)) == []
 
 
+@pytest.mark.slow  # the passive checks of test_every_residual_mode_passes_the_passive_checks hold it
 def test_rope_pull_on_stairs_passes_the_checker():
     env = gym.make("Cheetah3/RopePull-v0", terrain="stairs", residual="footholds")
     assert _caught(_gymnasium_check, env) == []
 
 
-@pytest.mark.parametrize("residual", RESIDUAL_MODES)
+def _passive_checks(env):
+    """Gymnasium's passive checks (those ``gym.make`` wraps every env in, here made to
+    warn): the spaces, a seeded reset and a step with a sampled action."""
+    env = env.unwrapped
+    check_observation_space(env.observation_space)
+    check_action_space(env.action_space)
+    env.action_space.seed(0)
+    obs, _ = env_reset_passive_checker(env, seed=0)
+    assert env.observation_space.contains(obs)
+    obs, *_ = env_step_passive_checker(env, env.action_space.sample())
+    assert env.observation_space.contains(obs)
+
+
+@pytest.mark.parametrize(
+    "env_id, kwargs",
+    [("Cheetah3/Stairs-v0", {"residual": r}) for r in RESIDUAL_MODES]
+    + [("Cheetah3/RopePull-v0", {"terrain": "stairs", "residual": "footholds"})],
+)
+def test_every_residual_mode_passes_the_passive_checks(env_id, kwargs):
+    assert _caught(_passive_checks, gym.make(env_id, **kwargs)) == []
+
+
+@pytest.mark.parametrize(
+    "residual",
+    [
+        None,
+        "forces",
+        # Slow: the same 12-box action space as "forces" (the API checks are the same).
+        *(pytest.param(r, marks=pytest.mark.slow) for r in RESIDUAL_MODES if r not in (None, "forces")),
+    ],
+)
 def test_stable_baselines3_checker_passes_without_warnings(residual):
-    """Its checks are of the spaces and the API, which the tasks share: every residual mode
-    on one task."""
+    """Its checks are of the spaces and the API, which the tasks share: an empty action
+    space (residual=None) and a residual mode's on one task (the other modes, slow, share
+    that action space)."""
     env_checker = pytest.importorskip("stable_baselines3.common.env_checker")
     env = gym.make("Cheetah3/Stairs-v0", residual=residual)
     assert _caught(lambda e: env_checker.check_env(e.unwrapped, warn=True), env) == []

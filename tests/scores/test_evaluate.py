@@ -38,14 +38,22 @@ def _main(capsys, *args) -> tuple[int, str, str]:
     return rc, out.out, out.err
 
 
+def _part(protocol, task, episodes=None):
+    """The tiny protocol cut to one task's first ``episodes`` (all of them by default): the
+    same episodes as the reference run's of that task (an episode is its task and seed),
+    for the tests that compare fewer episodes with the reference's."""
+    data = copy.deepcopy(protocol.data)
+    (t,) = [t for t in data["tasks"] if t["name"] == task]
+    if episodes is not None:
+        t["episodes"], t["seeds"] = episodes, t["seeds"][:episodes]
+    data["tasks"] = [t]
+    return protocol_from_dict(data)
+
+
 def _first_rope_pull(protocol):
     """The tiny protocol cut to its first episode (rope pull, seed 0: the reference run's
-    ``ref[0]``), for the tests that compare one episode with the reference's."""
-    data = copy.deepcopy(protocol.data)
-    rope = next(t for t in data["tasks"] if t["name"] == "rope_pull")
-    rope["episodes"], rope["seeds"] = 1, rope["seeds"][:1]
-    data["tasks"] = [rope]
-    return protocol_from_dict(data)
+    ``ref[0]``)."""
+    return _part(protocol, "rope_pull", 1)
 
 
 @pytest.fixture(scope="module")
@@ -64,9 +72,10 @@ def reference_run(tmp_path_factory):
 def test_same_cards_across_runs_and_worker_counts(reference_run, capsys):
     protocol, path, entry, eps1, run1 = reference_run
     assert run1["workers"] == 1 and len(eps1) == protocol.n_episodes
-    eps1b, _ = evaluate(protocol, entry, workers=1)  # the same process, environments reused
+    # The same process, its environments reused: the first episode again, the same to the bit.
+    eps1b, _ = evaluate(_first_rope_pull(protocol), entry, workers=1)
     assert [{k: v for k, v in e.items() if k != "timing"} for e in eps1b] == [
-        {k: v for k, v in e.items() if k != "timing"} for e in eps1
+        {k: v for k, v in e.items() if k != "timing"} for e in eps1[:1]
     ]
     card1 = build_card(protocol, entry, eps1, run1, eps1, {"source": "this run", "name": "reference"})
     # Two worker processes, through the score command (run in this process: ``python -m``
@@ -126,8 +135,14 @@ def test_an_acting_policy_changes_the_episodes(tmp_path, reference_run):
 def test_score_command_stores_and_prints_the_card(tmp_path, reference_run):
     """``python -m cheetah3_gym.app.cli score`` as a user runs it, on the tiny protocol's
     file: the card on stdout (--json), in --out and in the --db store (--submit), with the
-    episodes of this module's in-process run (two workers: test_same_cards_...)."""
-    protocol, path, _, ref, _ = reference_run
+    episodes of this module's in-process run (two workers: test_same_cards_...). On the
+    tiny protocol's treadmill task (one episode: the process and the card are the test, the
+    episodes test_same_cards_...'s)."""
+    tiny, _, _, ref, _ = reference_run
+    protocol = _part(tiny, "treadmill")
+    ref = [e for e in ref if e["task"] == "treadmill"]
+    path = tmp_path / "treadmill.json"
+    path.write_text(json.dumps(protocol.data))
     db = tmp_path / "scores.sqlite"
     out = _cli(
         "score",
@@ -206,7 +221,12 @@ def test_score_command_errors(capsys):
 
 
 def test_ray_backend_gives_the_same_episodes(reference_run, ray_local):
-    protocol, _, entry, ref, _ = reference_run
+    """Two actors on the tiny protocol's two rope pulls: the episodes, in the protocol's
+    order, are the process backend's (the treadmill task runs the same way)."""
+    tiny, _, entry, ref, _ = reference_run
+    protocol = _part(tiny, "rope_pull")
+    ref = [e for e in ref if e["task"] == "rope_pull"]
+    assert len(ref) == 2
     eps, run = evaluate(protocol, entry, workers=2, backend="ray")
     assert ray_local.is_initialized()  # the caller's instance is left to the caller
     assert run["backend"] == "ray"

@@ -194,49 +194,70 @@ def _default_sigint():
 def test_ctrl_c_stops_a_hung_run_and_keeps_the_finished_episodes(tmp_path):
     """SIGINT while the graph hangs (call budget 60 s) ends the run at once, exit 130, with
     one line naming the journal; a run of the reference interrupted after its first
-    episode keeps that episode in the journal beside --out. The two runs start together
-    (the hanging one cannot end before its 60 s budget); the reference's is stopped first."""
-    _, proto = _protocol(tmp_path, policy_call_s=60.0)
+    episode keeps that episode in the journal beside --out. The hanging run starts once the
+    reference's first episode is in its journal: its start overlaps the reference's stop,
+    and its spinning graph none of the reference's episode (the rope pulls last 0.5 s
+    here: no pull, the episode is the test's, not its motion)."""
+    data = tiny_protocol_data()
+    data["limits"] = {**data.get("limits", {}), "policy_call_s": 60.0}
+    for task in data["tasks"]:
+        if task["name"] == "rope_pull":
+            task["kwargs"]["episode_s"] = 0.5
+    proto = tmp_path / "tiny.json"
+    proto.write_text(json.dumps(data))
     hang = write_policy(tmp_path, name="hang", model=loop_model(10**15))
     env = dict(os.environ, PYTHONPATH=ROOT, OPENBLAS_NUM_THREADS="1")
-    runs = []
+    procs = []
+
+    def start(entry):
+        out = tmp_path / f"card-{Path(entry).stem}.json"
+        cmd = ["-m", "cheetah3_gym.app.cli", "score", entry, "--protocol", str(proto), "--workers", "1"]
+        p = subprocess.Popen(
+            [sys.executable, *cmd, "--out", str(out)],
+            stderr=subprocess.PIPE,
+            text=True,
+            env=env,
+            cwd=ROOT,
+            # Ctrl-C as at a terminal, even where this process was started with SIGINT
+            # ignored (a background job of a non-interactive shell), which a child inherits.
+            preexec_fn=_default_sigint,
+        )
+        procs.append(p)
+        return out, p
+
+    def journal_of(entry, p, wait_lines):
+        journal = tmp_path / f"card-{Path(entry).stem}.partial.jsonl"
+        deadline = time.monotonic() + 240
+        while not (journal.exists() and len(journal.read_text().splitlines()) >= wait_lines):
+            assert p.poll() is None and time.monotonic() < deadline, "the run ended early"
+            time.sleep(0.2)
+        return journal
+
+    def interrupt(entry, p, out, journal, wait_lines):
+        assert p.poll() is None, "the run ended early"
+        p.send_signal(signal.SIGINT)
+        t0 = time.monotonic()
+        _, err = p.communicate(timeout=30)
+        assert time.monotonic() - t0 < 30 and p.returncode == 130, err
+        (line,) = err.strip().splitlines()
+        assert line.startswith("cheetah3 score: interrupted: ") and line.endswith(f"kept in {journal}")
+        lines = [json.loads(s) for s in journal.read_text().splitlines()]
+        assert lines[0]["format"] == "cheetah3-journal/1" and lines[0]["entry"] == Path(entry).stem
+        assert len(lines) - 1 == wait_lines - 1 == int(line.split(": ")[2].split()[0])
+        assert all("metrics" in e and e["failure"] is None for e in lines[1:])
+        assert not out.exists()
+
     try:
-        for entry, wait_lines in (("reference", 2), (str(hang), 1)):
-            out = tmp_path / f"card-{Path(entry).stem}.json"
-            cmd = ["-m", "cheetah3_gym.app.cli", "score", entry, "--protocol", str(proto), "--workers", "1"]
-            p = subprocess.Popen(
-                [sys.executable, *cmd, "--out", str(out)],
-                stderr=subprocess.PIPE,
-                text=True,
-                env=env,
-                cwd=ROOT,
-                # Ctrl-C as at a terminal, even where this process was started with SIGINT
-                # ignored (a background job of a non-interactive shell), which a child inherits.
-                preexec_fn=_default_sigint,
-            )
-            runs.append((entry, wait_lines, out, p))
-        for entry, wait_lines, out, p in runs:
-            journal = tmp_path / f"card-{Path(entry).stem}.partial.jsonl"
-            deadline = time.monotonic() + 240
-            while not (journal.exists() and len(journal.read_text().splitlines()) >= wait_lines):
-                assert p.poll() is None and time.monotonic() < deadline, "the run ended early"
-                time.sleep(0.2)
-            if wait_lines == 1:
-                time.sleep(3.0)  # into the first episode's first (hanging) call
-            assert p.poll() is None, "the run ended early"
-            p.send_signal(signal.SIGINT)
-            t0 = time.monotonic()
-            _, err = p.communicate(timeout=30)
-            assert time.monotonic() - t0 < 30 and p.returncode == 130, err
-            (line,) = err.strip().splitlines()
-            assert line.startswith("cheetah3 score: interrupted: ") and line.endswith(f"kept in {journal}")
-            lines = [json.loads(s) for s in journal.read_text().splitlines()]
-            assert lines[0]["format"] == "cheetah3-journal/1" and lines[0]["entry"] == Path(entry).stem
-            assert len(lines) - 1 == wait_lines - 1 == int(line.split(": ")[2].split()[0])
-            assert all("metrics" in e and e["failure"] is None for e in lines[1:])
-            assert not out.exists()
+        out, p = start("reference")
+        journal = journal_of("reference", p, 2)
+        hang_out, hung = start(str(hang))
+        interrupt("reference", p, out, journal, 2)
+        hang_journal = journal_of(str(hang), hung, 1)
+        # Into the first episode's first (hanging) call: 3 s after the journal's header.
+        time.sleep(max(0.0, 3.0 - (time.time() - hang_journal.stat().st_mtime)))
+        interrupt(str(hang), hung, hang_out, hang_journal, 1)
     finally:
-        for *_, p in runs:
+        for p in procs:
             p.kill()
 
 

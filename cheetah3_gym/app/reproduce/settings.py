@@ -144,21 +144,22 @@ QUICK = Settings(
     stance_speeds=(1.5, 2.0),
 )
 
-#: Smallest setting: every experiment, figure and table, seconds of simulation each, on two
-#: gaits where the others repeat the same experiment (tests; ``QUICK`` runs every gait).
+#: Smallest setting: every experiment, figure and table, seconds of simulation each, on one
+#: gait where the others repeat the same experiment (two for the transitions, one each way;
+#: tests; ``QUICK`` runs every gait).
 SMOKE = Settings(
     name="smoke",
     fig5={"trot-qp": (0.5,), "trot-mpc": (1.0,)},
     fig5_points_s=1.0,
     settle_s=2.2,
-    ladders={"trot": (1.0,), "bound": (1.5,)},
+    ladders={"trot": (1.0,)},
     hold_s=1.0,
     seeds=1,
     transition_gaits=("trot", "pace"),
-    transition_s=1.0,
+    transition_s=0.5,
     stairs_seeds=1,
     rope_seeds=1,
-    task_max_steps=150,
+    task_max_steps=100,
     stance_heights=(0.45, 0.55),
     stance_speeds=(1.0,),
 )
