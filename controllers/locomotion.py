@@ -223,6 +223,7 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
         self._slow_ticks = 0
         self._residual = ZERO_RESIDUAL
         self._timing_from = ZERO_RESIDUAL  # the residual whose gait timing is held
+        self._residual_raw = _residual_raw(ZERO_RESIDUAL)
         self._command_gait = None
         self._last_command = None  # the StackCommand last checked
         self._R_prev[:] = np.eye(3)
@@ -408,6 +409,7 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
         self._residual = residual
         if residual is not self._timing_from:  # a new residual: its gait timing, checked
             self._timing_from = residual
+            self._residual_raw = _residual_raw(residual)
             self.gait.set_timing(residual.phase_offsets, residual.swing_scale)
         self.diagnostics.gait_timing_clamps = self.gait.timing_clamps
         if truth is not None:
@@ -427,7 +429,7 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
         if not self._est_ready:
             self._initialise(reading)
         cfg = self.config
-        q, qd = reading.q, reading.qd
+        q = reading.q
         gait = self.gait
         est, n_early, n_late, step, any_planted = self._sense(reading)
         p_rel = self._p_rel
@@ -507,7 +509,6 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
             )
         if forces is None:
             return self._safe_stand(reading)
-        res = self._residual
         planned = np.empty((4, 3))
         self.forces = planned
 
@@ -517,12 +518,12 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
         sc = cfg.swing
         tick_commands_kernel(
             (forces, planned),
-            (q, qd),
+            self._joints_raw,
             (stance, liftoff, p_rel, foot_world),
             self.plane,
             (R, est.position, est.velocity, est.omega_body, float(yaw)),
             (ref.velocity_world, float(ref.yaw_rate)),
-            (res.forces, res.apex, res.torques, res.footholds),
+            self._residual_raw,
             self._tick_states,
             (
                 masked,
@@ -593,11 +594,15 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
             if value is None or value.shape != (n,):
                 raise ValueError(f"reading.{name} = {getattr(reading, name)!r}: expected {n} {what}")
             arrays.append(value)
+        g, a, q, qd, tau = arrays
+        self._reading_raw = (q, qd, g, a, tau)  # the tuples the kernels take
+        self._joints_raw = (q, qd)
         if all(
             v is getattr(reading, f) for v, f in zip(arrays, ("gyro", "accel", "q", "qd", "tau"), strict=True)
         ):
             self._ok_arrays = (g, a, q, qd, tau, g.dtype)
             return reading
+        self._ok_arrays = (None,) * 6  # the tuples are the converted arrays'
         return SensorReading(reading.time, *arrays)
 
     def _load_truth(self) -> None:
@@ -628,7 +633,7 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
         det = self.contact
         bad, stage, code, rows, kappa, sensed, c_bad, n_early, n_late, step, any_planted = (
             _sense_contact_kernel(
-                (reading.q, reading.qd, gyro, accel, tau),
+                self._reading_raw,
                 self._kin_raw,
                 self._gait_pair,
                 g.control_contact if self.limb is None else g.control_contact & self._limb_control,
@@ -687,6 +692,12 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
         if c_bad == 2:  # non-finite heights or forces: the checked fusion gives the error
             det.update_from_scheduler(g, self._heights, self._grf[:, 2])
         return est, n_early, n_late, step, any_planted
+
+
+def _residual_raw(res: Residual) -> tuple:
+    """The residual's (forces, apex, torques, footholds) as the leg-commands kernel takes
+    them: built once per residual (frozen, its arrays read-only)."""
+    return (res.forces, res.apex, res.torques, res.footholds)
 
 
 def _round3_interval(r: float, yaw: float) -> tuple[float, float]:
