@@ -15,6 +15,7 @@ import pytest
 
 from cheetah3_gym.app import cli
 from cheetah3_gym.app import reproduce as rp
+from cheetah3_gym.controllers.limb import LEG_ABOVE_BODY_DURATIONS
 
 
 def test_force_capability_meets_the_papers_claims():
@@ -98,9 +99,18 @@ def test_the_report_has_every_figure_and_table(tmp_path):
     assert not low["fell"] and not high["fell"]
     assert high["power_w"] < 0.9 * low["power_w"] and high["copper_w"] < low["copper_w"]
     assert "### Stance height" in md
-    # Fig. 6b/6c: the poses and the leg above the body, reached and tabled.
+    # Fig. 6b/6c: the poses and the leg above the body, reached and tabled. The leg goes
+    # straight up above the trunk (thigh within 14° of straight up), bends its knee both
+    # ways and comes back into the contact set; the trunk stays within a few degrees (the
+    # default run's check of the manoeuvre: tests/controllers/test_limb.py's, on seed 1, is slow).
     legs = a["stand_moves"]["legs-above"]
     assert legs["finished"] and not legs["fell"] and legs["highest_hip_rad"] < -2.9
+    assert legs["qp_failures"] == 0 and legs["stand_fallbacks"] == 0
+    assert legs["knee_range_rad"][0] < -1.2 and legs["knee_range_rad"][1] > 2.0
+    assert legs["joint_rms_error_rad"] < 0.05 and legs["joint_max_error_rad"] < 0.1
+    assert legs["max_tilt_free_deg"] < 5.0 and legs["max_tilt_deg"] < 6.0
+    assert legs["free_s"] == pytest.approx(sum(LEG_ABOVE_BODY_DURATIONS) + 1.0, abs=0.01)
+    assert abs(legs["final_height_m"] - legs["start_height_m"]) < 0.01
     assert "| front-right leg above the body |" in md and "| pose `roll` |" in md
     # The command line renders the same text again from results.json.
     (tmp_path / "report.md").unlink()

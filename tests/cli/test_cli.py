@@ -124,7 +124,11 @@ def _process(argv, **env):
 @pytest.mark.parametrize(
     "argv, env, message",
     [
-        (["run", "--task", "treadmill", "--speeds", "1,,2"], {}, "empty element"),
+        # Slow: the same refusal in this process is MALFORMED's, and a real process's exit
+        # and one line are the "env" case's (refused later, at the environment's construction).
+        pytest.param(
+            ["run", "--task", "treadmill", "--speeds", "1,,2"], {}, "empty element", marks=pytest.mark.slow
+        ),
         (["run", "--task", "stairs", "--set", "params=abc"], {}, "params = 'abc'"),
         (
             ["run", "--task", "stairs", "--duration", "0.1", "--video", "x.mp4"],

@@ -24,9 +24,12 @@ from cheetah3_gym.controllers.locomotion import LocomotionConfig, LocomotionCont
 from cheetah3_gym.controllers.support_polygon import support_weights
 
 
+@pytest.mark.slow
 def test_a_leg_turns_above_the_body_on_three_legs():
     """Fig. 6c: the front-right leg goes straight up above the trunk, bends its knee both
-    ways and comes back into the contact set; the trunk stays within a few degrees."""
+    ways and comes back into the contact set; the trunk stays within a few degrees. Slow:
+    the default run holds the same manoeuvre to the same bounds in the report's run (seed
+    0; tests/app/test_reproduce.py::test_the_report_has_every_figure_and_table)."""
     r = exp_stand(limb=True, seed=1, hold_s=1.0)
     assert not r["fell"] and r["finished"]
     assert r["qp_failures"] == 0 and r["stand_fallbacks"] == 0
@@ -40,8 +43,9 @@ def test_a_leg_turns_above_the_body_on_three_legs():
 
 @pytest.mark.parametrize("pose", [(0.3, 0.0, 0.0), (0.0, -0.3, 0.08)])
 def test_a_commanded_body_pose_is_reached(pose):
-    """Fig. 6b: roll or pitch of 0.3 rad (and a height offset) held on four feet."""
-    r = exp_stand(pose=pose, seed=2, hold_s=1.5)
+    """Fig. 6b: roll or pitch of 0.3 rad (and a height offset) held on four feet, commanded
+    after 1.5 s of standing (the errors as at 2.5 s, measured: roll 0.038 rad short)."""
+    r = exp_stand(pose=pose, seed=2, start=1.5, hold_s=1.5)
     assert not r["fell"] and r["qp_failures"] == 0
     roll, pitch = math.radians(r["final_roll_deg"]), math.radians(r["final_pitch_deg"])
     assert roll == pytest.approx(pose[0], abs=0.04)
@@ -169,8 +173,9 @@ def test_run_specs_refuse_manoeuvres_they_cannot_run():
 
 
 def test_a_manoeuvre_is_deterministic():
-    """The same seed gives the same manoeuvre, to the bit."""
-    a = exp_stand(pose=(0.2, 0.1, 0.0), seed=3, hold_s=0.5)
-    b = exp_stand(pose=(0.2, 0.1, 0.0), seed=3, hold_s=0.5)
+    """The same seed gives the same manoeuvre, to the bit (the pose commanded at 1 s, a
+    0.5 s move and 0.1 s held)."""
+    a = exp_stand(pose=(0.2, 0.1, 0.0), seed=3, start=1.0, hold_s=0.1)
+    b = exp_stand(pose=(0.2, 0.1, 0.0), seed=3, start=1.0, hold_s=0.1)
     a.pop("frames"), b.pop("frames")
     assert a == b

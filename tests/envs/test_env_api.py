@@ -66,10 +66,22 @@ def test_reference_policy_is_the_controller_on_the_simulator_bit_for_bit():
     assert np.array_equal(qpos_env, np.array(qpos_ref))
 
 
+@pytest.fixture(scope="module")
+def rope_reference():
+    """The reference's rope-pull rollout (seed 3, 60 steps), once for the residual modes."""
+    return _rollout(RopePullEnv(first_pull_s=0.3), 3, 60, lambda k: None)
+
+
+@pytest.fixture(scope="module")
+def stairs_reference():
+    """The reference's stairs rollout (seed 1, 42 steps), once for the residual modes."""
+    return _rollout(StairsEnv(), 1, 42, lambda k: None)
+
+
 @pytest.mark.parametrize("residual", [r for r in RESIDUAL_MODES if r is not None])
-def test_zero_residual_is_bit_identical_to_the_reference(residual):
+def test_zero_residual_is_bit_identical_to_the_reference(residual, rope_reference):
     steps = 60  # 1.2 s: standing, the gait start and the first swings of both leg pairs
-    ref_obs, ref_q = _rollout(RopePullEnv(first_pull_s=0.3), 3, steps, lambda k: None)
+    ref_obs, ref_q = rope_reference
     env = RopePullEnv(first_pull_s=0.3, residual=residual)
     zero = np.zeros(12, dtype=np.float32)
     obs, q = _rollout(env, 3, steps, lambda k: zero)
@@ -87,12 +99,13 @@ def test_zero_residual_is_bit_identical_to_the_reference(residual):
         ("gait_timing", "phase_offsets", np.full(4, 0.5 * 0.05)),
     ],
 )
-def test_residual_actions_reach_the_controller_scaled_and_change_the_motion(residual, attribute, expected):
+def test_residual_actions_reach_the_controller_scaled_and_change_the_motion(
+    residual, attribute, expected, stairs_reference
+):
     env = StairsEnv(residual=residual)
-    ref = StairsEnv()
     half = np.full(12, 0.5, dtype=np.float32)
     _, q = _rollout(env, 1, 42, lambda k: half)  # the first swing starts at ~0.74 s
-    _, q_ref = _rollout(ref, 1, 42, lambda k: None)
+    _, q_ref = stairs_reference
     value = getattr(env.controller._residual, attribute)  # the residual the controller used
     if expected is not None:
         assert np.allclose(value, expected)
@@ -601,7 +614,15 @@ def test_domain_randomisation_follows_the_seed():
         StairsEnv(randomization={"friction": (0.5, 1.0)})
 
 
-@pytest.mark.parametrize("cls", [TreadmillEnv, StairsEnv, RopePullEnv])
+@pytest.mark.parametrize(
+    "cls",
+    [
+        TreadmillEnv,
+        StairsEnv,
+        # Slow: test_reset_leaks_nothing_from_the_previous_episode holds the rope pull's reset.
+        pytest.param(RopePullEnv, marks=pytest.mark.slow),
+    ],
+)
 def test_every_task_resets_without_leaks(cls):
     """A used environment (an episode that moved the belt, pulled the rope, stepped up)
     starts the next episode exactly like a fresh one."""

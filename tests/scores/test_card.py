@@ -169,8 +169,10 @@ def test_a_recipe_scores_each_run_on_the_same_episodes(tmp_path, tiny_protocol):
     assert sorted((j.task, j.index, j.seed) for j in jobs if j.run == 0) == sorted(
         (j.task, j.index, j.seed) for j in jobs if j.run == 2
     )
-    # One episode per run is enough to hold the plumbing: evaluate, card, runs section.
-    one = {**protocol.data, "tasks": [{**protocol.data["tasks"][1]}]}
+    # One episode per run is enough to hold the plumbing: evaluate, card, runs section (the
+    # treadmill's belt speed held 0.1 s: a 1.6 s episode).
+    tread = protocol.data["tasks"][1]
+    one = {**protocol.data, "tasks": [{**tread, "kwargs": {**tread["kwargs"], "hold_s": 0.1}}]}
     from cheetah3_gym.scores.protocol import protocol_from_dict
 
     p1 = protocol_from_dict(one)

@@ -304,16 +304,17 @@ def test_html_site_in_headless_chromium(tmp_path):
         pytest.skip("no Chromium here (CI installs Debian's chromium): the site was checked as text only")
     url = (out / "index.html").as_uri()
     shot = tmp_path / "shot.png"
-    _browser([f"--screenshot={shot}", "--window-size=1400,2000", url], tmp_path / "profile1")
+    # One browser start for the picture and the page's DOM (headless Chromium does both).
+    r = _browser(
+        [f"--screenshot={shot}", "--dump-dom", "--window-size=1400,2000", "--virtual-time-budget=5000", url],
+        tmp_path / "profile1",
+    )
+    assert r.returncode == 0, r.stderr[-2000:]
     import imageio.v3 as iio
 
     img = iio.imread(shot)
     assert img.shape[:2] == (2000, 1400) and img[..., :3].std() > 10  # not a blank page
-    r = _browser(
-        ["--dump-dom", "--window-size=1400,2000", "--virtual-time-budget=5000", url], tmp_path / "p2"
-    )
     dom = r.stdout
-    assert r.returncode == 0, r.stderr[-2000:]
     assert re.findall(r'data-entry="(\w+)"', dom) == ["rec", "alpha", "reference", "omega"]
     assert 'data-figures-loaded="4"' in dom, "not every figure loaded in the browser"
     assert 'data-tables-fit="yes"' in dom, "the table runs off the right edge at 1400 px"
