@@ -80,17 +80,20 @@ def write_estimate_record(orientation, kf, gyro, record):
 
 def estimate_from_record(record: np.ndarray) -> StateEstimate:
     """The :class:`StateEstimate` whose arrays are views into ``record``, a fresh (43,)
-    array (:data:`ESTIMATE_RECORD_SIZE`): one allocation per tick instead of one per field."""
+    array (:data:`ESTIMATE_RECORD_SIZE`): one allocation per tick instead of one per field.
+    The fields in their declared order, positionally (a quarter faster than by keyword,
+    every tick): position, velocity, rotation, quaternion, rpy, ω world, ω body, feet,
+    acceleration."""
     return StateEstimate(
-        position=record[0:3],
-        velocity=record[3:6],
-        rotation=record[6:15].reshape(3, 3),
-        quaternion=record[15:19],
-        rpy=record[RPY_SLICE],
-        omega_world=record[OMEGA_WORLD_SLICE],
-        omega_body=record[25:28],
-        foot_positions=record[28:40].reshape(4, 3),
-        acceleration_world=record[40:43],
+        record[0:3],
+        record[3:6],
+        record[6:15].reshape(3, 3),
+        record[15:19],
+        record[RPY_SLICE],
+        record[OMEGA_WORLD_SLICE],
+        record[25:28],
+        record[28:40].reshape(4, 3),
+        record[40:43],
     )
 
 

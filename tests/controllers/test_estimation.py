@@ -22,6 +22,7 @@ from cheetah3_gym.controllers.estimation import (
     rotation_from_quaternion,
     rpy_from_quaternion,
 )
+from cheetah3_gym.controllers.estimation.fused import ESTIMATE_RECORD_SIZE, estimate_from_record
 from cheetah3_gym.plant.params import GRAVITY
 
 DT = 0.001
@@ -638,3 +639,25 @@ def test_ground_truth_estimator_returns_what_it_was_given():
     gt.reset()
     with pytest.raises(RuntimeError, match="set_truth"):
         gt.update(*args)
+
+
+def test_the_estimate_of_a_record_names_its_slices_as_the_record_is_written():
+    """Each field a view of its slice of the record (write_estimate_record's layout)."""
+    record = np.arange(float(ESTIMATE_RECORD_SIZE))
+    e = estimate_from_record(record)
+    expected = {
+        "position": record[0:3],
+        "velocity": record[3:6],
+        "rotation": record[6:15].reshape(3, 3),
+        "quaternion": record[15:19],
+        "rpy": record[19:22],
+        "omega_world": record[22:25],
+        "omega_body": record[25:28],
+        "foot_positions": record[28:40].reshape(4, 3),
+        "acceleration_world": record[40:43],
+    }
+    assert list(vars(e)) == list(expected)
+    for name, value in expected.items():
+        field = getattr(e, name)
+        assert field.shape == value.shape and np.array_equal(field, value), name
+        assert np.shares_memory(field, record), name
