@@ -10,6 +10,8 @@ factor over physics alone's. Real-time factor = simulated
 seconds / wall seconds.
 
 Run: python benchmarks/bench_envs.py [--steps 200] [--vector] [--json]
+     python benchmarks/bench_envs.py --envs-only --steps 50 [--tasks treadmill,stairs]
+         [--residuals none,footholds]   (the env table alone, a short setting)
 """
 
 import os
@@ -34,7 +36,7 @@ TASKS = {
     "rope-pull": ("cheetah3_gym.envs.rope_pull", "RopePullEnv", {}),
     "rope-pull-stairs": ("cheetah3_gym.envs.rope_pull", "RopePullEnv", {"terrain": "stairs"}),
 }
-RESIDUALS = (None, "forces", "footholds", "joint_torques")
+RESIDUALS = (None, "forces", "footholds", "joint_torques", "gait_timing")
 
 
 def bare_physics(seconds: float) -> float:
@@ -180,24 +182,48 @@ def render_ms(frames: int = 20) -> float:
     return wall / frames * 1e3
 
 
+def _choices(flag: str, value: str, valid: list[str]) -> list[str]:
+    """The comma-separated names of ``value``; ``SystemExit`` naming a bad one."""
+    names = [v.strip() for v in value.split(",") if v.strip()]
+    bad = [v for v in names if v not in valid]
+    if bad or not names:
+        raise SystemExit(f"{flag} = {value!r}: expected comma-separated names from {', '.join(valid)}")
+    return names
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--steps", type=int, default=200, help="env steps per measurement")
     ap.add_argument("--seconds", type=float, default=3.0, help="simulated s for the plant baselines")
     ap.add_argument("--vector", action="store_true", help="also AsyncVectorEnv with 1 and 2 processes")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--envs-only", action="store_true", help="only the task x residual table")
+    ap.add_argument("--tasks", default=",".join(TASKS), help="comma-separated, from " + ", ".join(TASKS))
+    ap.add_argument(
+        "--residuals",
+        default=",".join(r or "none" for r in RESIDUALS),
+        help="comma-separated, from " + ", ".join(r or "none" for r in RESIDUALS),
+    )
     args = ap.parse_args()
-    rows = {
-        "first_make_reset_s": first_make_and_reset_s(),
-        "warm_make_reset_s": first_make_and_reset_s(),
-        "bare_physics_standing_rtf": bare_physics(args.seconds),
-        "simulator_rtf": simulator_loop(args.seconds),
-        "controller_on_simulator_rtf": controller_loop(args.seconds),
-        "render_ms_640x360": render_ms(),
-    }
+    tasks = _choices("--tasks", args.tasks, list(TASKS))
+    residuals = [
+        None if r == "none" else r
+        for r in _choices("--residuals", args.residuals, [r or "none" for r in RESIDUALS])
+    ]
+    rows = {}
+    if not args.envs_only:
+        rows = {
+            "first_make_reset_s": first_make_and_reset_s(),
+            "warm_make_reset_s": first_make_and_reset_s(),
+            "bare_physics_standing_rtf": bare_physics(args.seconds),
+            "simulator_rtf": simulator_loop(args.seconds),
+            "controller_on_simulator_rtf": controller_loop(args.seconds),
+            "render_ms_640x360": render_ms(),
+        }
     envs = []
-    for task, (module, cls, kw) in TASKS.items():
-        for residual in RESIDUALS:
+    for task in tasks:
+        module, cls, kw = TASKS[task]
+        for residual in residuals:
             r = env_rate(module, cls, kw, residual, args.steps)
             envs.append({"task": task, "residual": residual or "none", **r})
     if args.vector:
@@ -207,14 +233,19 @@ def main() -> None:
     if args.json:
         print(json.dumps({**rows, "envs": envs}, indent=2))
         return
-    print(
-        f"first make + reset in a new process    : {rows['first_make_reset_s']:6.2f} s "
-        f"(again, warm cache: {rows['warm_make_reset_s']:.2f} s)"
-    )
-    print(f"bare MuJoCo, standing still            : {rows['bare_physics_standing_rtf']:6.1f} x real time")
-    print(f"simulator (leg loop + sensors)         : {rows['simulator_rtf']:6.1f} x real time")
-    print(f"reference controller on the simulator  : {rows['controller_on_simulator_rtf']:6.2f} x real time")
-    print(f"render() 640 x 360                     : {rows['render_ms_640x360']:6.1f} ms per frame")
+    if not args.envs_only:
+        print(
+            f"first make + reset in a new process    : {rows['first_make_reset_s']:6.2f} s "
+            f"(again, warm cache: {rows['warm_make_reset_s']:.2f} s)"
+        )
+        print(
+            f"bare MuJoCo, standing still            : {rows['bare_physics_standing_rtf']:6.1f} x real time"
+        )
+        print(f"simulator (leg loop + sensors)         : {rows['simulator_rtf']:6.1f} x real time")
+        print(
+            f"reference controller on the simulator  : {rows['controller_on_simulator_rtf']:6.2f} x real time"
+        )
+        print(f"render() 640 x 360                     : {rows['render_ms_640x360']:6.1f} ms per frame")
     if args.vector:
         print(
             f"AsyncVectorEnv Flat-v0: 1 process {rows['vector_1_steps_per_s']:.0f} steps/s, "

@@ -148,6 +148,8 @@ TickObserver = Callable[[SensorReading, Any], None]
 """``fn(reading, output)`` after a locomotion tick (``Cheetah3Env.add_tick_observer``)."""
 
 _NO_PLANAR_VELOCITY = (0.0, 0.0, 0.0)
+_REWARD_INFO_KEYS = tuple((k, f"reward_{k}") for k in REWARD_TERMS)
+"""(term, its ``info`` key), built once."""
 
 
 class Cheetah3Env(gym.Env):
@@ -256,6 +258,7 @@ class Cheetah3Env(gym.Env):
         # Ids and views of the trunk's state in ``data``, computed once.
         self._trunk_id = self.sim.trunk_id
         d = self.data
+        self._qpos, self._qvel = d.qpos, d.qvel
         self._trunk_views = (d.qpos[0:3], d.qpos[3:7], d.qvel[0:3], d.qvel[3:6])
         """Position (world, m), quaternion (w, x, y, z), velocity (world, m/s) and angular
         rate (body, rad/s) of the trunk: views of ``data.qpos`` / ``data.qvel``."""
@@ -376,7 +379,9 @@ class Cheetah3Env(gym.Env):
         """Per-episode task state after the simulator's reset; randomness only from ``rng``."""
 
     def _command(self, t: float) -> tuple[float, float, float]:
-        """Operator command at time t (after ``stand_s``): vx, vy, yaw rate."""
+        """Operator command at time t (after ``stand_s``; each tick after ``_pre_tick(t)``):
+        vx, vy, yaw rate. Return the same tuple while the command holds: the tick loop
+        then reuses its ``StackCommand``."""
         return (0.0, 0.0, 0.0)
 
     operator_clip = DEFAULT_OPERATOR_CLIP
@@ -387,7 +392,7 @@ class Cheetah3Env(gym.Env):
     ) -> tuple[float, float, float]:
         """The operator's joystick (``envs.operator.operator_command``) with this env's
         ``operator_gain`` and ``operator_clip``, from the true trunk pose."""
-        return operator_command(self.data.qpos, vx, self.operator_gain, self.operator_clip, x_target, y_line)
+        return operator_command(self._qpos, vx, self.operator_gain, self.operator_clip, x_target, y_line)
 
     def _ramp(self, t: float) -> float:
         """Command scale in [0, 1]: 0 until ``stand_s``, then a linear ramp over ``ramp_s``."""
@@ -403,7 +408,8 @@ class Cheetah3Env(gym.Env):
         model's geoms (renders only)."""
 
     def _pre_tick(self, t: float) -> None:
-        """Act on the world before the tick starting at t (external forces, belt, rope)."""
+        """Act on the world before the tick starting at t (external forces, belt, rope),
+        before the tick's command (``_command``); not called unless a task overrides it."""
 
     def _make_recorder(self) -> MetricsRecorder:
         """The episode's metrics recorder (tracking errors count from 1 s after the ramp)."""
@@ -437,12 +443,15 @@ class Cheetah3Env(gym.Env):
         )
 
     def _frame_velocity(self) -> np.ndarray:
-        """World velocity of the surface the robot walks on (the belt); zero elsewhere."""
+        """World velocity of the surface the robot walks on (the belt); zero elsewhere
+        (``self._zero3``). The same array at every call, updated in place: the tick loop
+        takes it once a step."""
         return self._zero3
 
     def _frame_offset(self) -> np.ndarray:
         """Added to world positions to get positions relative to that surface (minus its
-        displacement since reset); zero elsewhere."""
+        displacement since reset); zero elsewhere (``self._zero3``). The same array at
+        every call, updated in place, as ``_frame_velocity``."""
         return self._zero3
 
     def _task_termination(self) -> str | None:
@@ -484,6 +493,7 @@ class Cheetah3Env(gym.Env):
         self._termination: str | None = None
         self._walking = False
         self._cmd = ZERO_COMMAND
+        self._stack_command = (None, None, None)  # the last (command, gait, StackCommand)
         self._recorder = self._make_recorder()
         self._energy_prev = 0.0
         self._wall = 0.0
@@ -560,44 +570,58 @@ class Cheetah3Env(gym.Env):
         return obs, float(reward), terminated, False, info
 
     def _run_ticks(self) -> None:
-        """The step's locomotion ticks: command, task action on the world, the stack's
+        """The step's locomotion ticks: task action on the world, command, the stack's
         tick, the tick observers, the simulator's physics steps, the metrics; stops early
-        on a fall or a diverged simulation."""
+        on a fall or a diverged simulation.
+
+        The per-tick Python is kept small (issue 18): look-ups hoisted out of the loop, the
+        surface frame's arrays taken once a step (tasks update them in place), the
+        ``StackCommand`` rebuilt only when the command or the gait changes (the
+        controller then skips its checks), and the metrics with the trunk's contact test
+        in one compiled call."""
         sim, ctrl = self.sim, self.controller
-        rec = self._recorder
+        record = self._recorder.record
+        sim_step, ctrl_step = sim.step, ctrl.step
+        data = self.data
         reading = self._reading
         residual = self._residual
         out = self._out
         observers = self._tick_observers
         zero3 = self._zero3
-        position, quaternion, velocity, omega = self._trunk_views
-        stand_s = self.stand_s
+        trunk, trunk_geom = self._trunk_views, sim.trunk_geom_id
+        stand_s, control_dt = self.stand_s, sim.control_dt
         walking = self._walking
-        command_fn, pre_tick, gait_fn = self._command, self._pre_tick, self._gait_command
-        frame_offset, frame_velocity = self._frame_offset, self._frame_velocity
+        command_fn, gait_fn = self._command, self._gait_command
+        pre_tick = None if type(self)._pre_tick is Cheetah3Env._pre_tick else self._pre_tick
+        offset, v_frame = self._frame_offset(), self._frame_velocity()
+        frame, shift = (offset, v_frame), (offset is not zero3, v_frame is not zero3)
         needs_truth = self._needs_truth
+        last_cmd, last_gait, stack_cmd = self._stack_command
+        fell = False
         t_wall = time.perf_counter()
         for _ in range(self.ticks_per_step):
-            t = sim.time
+            t = sim.tick * control_dt
             if not walking and t >= stand_s:
                 self._walking = walking = True
+            if pre_tick is not None:
+                pre_tick(t)
             cmd = command_fn(t) if walking else ZERO_COMMAND
             self._cmd = cmd
-            pre_tick(t)
+            gait = gait_fn(t)
+            if not (cmd is last_cmd or _same_floats(cmd, last_cmd)) or gait != last_gait:
+                last_cmd, last_gait = cmd, gait
+                stack_cmd = StackCommand(cmd[0], cmd[1], cmd[2], gait)
             truth = self._surface_truth(sim.ground_truth()) if needs_truth else None
-            out = ctrl.step(reading, StackCommand(cmd[0], cmd[1], cmd[2], gait_fn(t)), residual, truth=truth)
+            out = ctrl_step(reading, stack_cmd, residual, truth=truth)
             if observers:
                 for fn in observers:
                     fn(reading, out)
-            reading = sim.step(out.command)
-            offset = frame_offset()
-            v_frame = frame_velocity()
-            pos = position + offset if offset is not zero3 else position
-            vel = velocity - v_frame if v_frame is not zero3 else velocity
-            if rec.record(reading.time, pos, quaternion, vel, omega, cmd, sim.trunk_touches_ground()):
-                self._fell = True
-            if sim.diverged or self._fell:
+            reading = sim_step(out.command)
+            if record(reading.time, trunk, frame, shift, cmd, data.contact.geom, trunk_geom):
+                self._fell = fell = True
+            if fell or sim.diverged:
                 break
+        self._stack_command = (last_cmd, last_gait, stack_cmd)
         self._reading = reading
         self._out = out
         self._wall += time.perf_counter() - t_wall
@@ -606,15 +630,16 @@ class Cheetah3Env(gym.Env):
     def _true_planar_velocity(self) -> tuple[float, float, float]:
         """(vx, vy) in the heading frame of the true yaw, relative to the walking surface,
         and the true yaw rate."""
-        d = self.data
-        q = d.qpos[3:7]
+        # Plain floats (the same operations as on NumPy's scalars), returned as NumPy's.
+        q = self._qpos[3:7].tolist()
         yaw = yaw_from_quaternion(q)
         roll, pitch = roll_pitch_from_quaternion(q)
-        v = d.qvel[0:3] - self._frame_velocity()
+        vx, vy, _, _, wy, wz = self._qvel[0:6].tolist()
+        fx, fy, _ = self._frame_velocity().tolist()
+        v0, v1 = vx - fx, vy - fy
         c, s = math.cos(yaw), math.sin(yaw)
-        w = d.qvel[3:6]
-        yaw_rate = (math.sin(roll) * w[1] + math.cos(roll) * w[2]) / max(math.cos(pitch), 1e-3)
-        return c * v[0] + s * v[1], -s * v[0] + c * v[1], yaw_rate
+        yaw_rate = (math.sin(roll) * wy + math.cos(roll) * wz) / max(math.cos(pitch), 1e-3)
+        return np.float64(c * v0 + s * v1), np.float64(-s * v0 + c * v1), np.float64(yaw_rate)
 
     def _planar_velocity(self) -> tuple[float, float, float] | None:
         """:meth:`_true_planar_velocity`, or None on a diverged simulation."""
@@ -654,8 +679,8 @@ class Cheetah3Env(gym.Env):
             "solver_failures": int(self._out.diagnostics.solver_failures),
             "energy_j": float(sim.energy_j),
         }
-        for k in REWARD_TERMS:
-            info[f"reward_{k}"] = float(terms[k])
+        for k, key in _REWARD_INFO_KEYS:
+            info[key] = float(terms[k])
         if self.residual == "gait_timing":  # its clamps to the scheduler's rules (envs.residuals)
             info["gait_timing_clamps"] = int(self._out.diagnostics.gait_timing_clamps)
         return info
@@ -725,6 +750,17 @@ class Cheetah3Env(gym.Env):
         if self._viewer is not None:
             self._viewer.close()
             self._viewer = None
+
+
+def _same_floats(a: tuple, b: tuple | None) -> bool:
+    """The two commands hold the same floats bit for bit: ``==``, and the same sign where
+    zero (``0.0 == -0.0``, and the stack's arithmetic can tell them apart)."""
+    if a != b:
+        return False
+    for u, v in zip(a, b, strict=True):
+        if not u and u is not v and math.copysign(1.0, u) != math.copysign(1.0, v):
+            return False
+    return True
 
 
 def _merge_locomotion_config(config, **keywords) -> tuple:

@@ -113,6 +113,7 @@ class FlatEnv(Cheetah3Env):
         return self.duration_s
 
     def _setup_task(self) -> None:
+        self._full_command = (self.speed * 1.0, self.lateral * 1.0, self.yaw_rate_command * 1.0)
         dt = self.sim.control_dt
         self._push_ticks = (
             int(round(self.push_time / dt)),
@@ -129,6 +130,8 @@ class FlatEnv(Cheetah3Env):
 
     def _command(self, t: float) -> tuple[float, float, float]:
         s = self._ramp(t)
+        if s == 1.0:  # the ramp is done: the same tuple every tick (the base class reuses its command)
+            return self._full_command
         return (self.speed * s, self.lateral * s, self.yaw_rate_command * s)
 
     def _gait_command(self, t: float) -> str | None:

@@ -41,11 +41,19 @@ observation comes from ground truth; ground truth goes to ``info``. The layout i
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from gymnasium import spaces
 
 from cheetah3_gym.envs.constants import OBSERVATION_BLOCKS, UNIT_BLOCKS
-from cheetah3_gym.plant.rotations import rot_z
+
+try:
+    from numpy._core.umath import clip as clip_ufunc
+except ImportError:  # NumPy 1.x
+    from numpy.core.umath import clip as clip_ufunc
+"""The ufunc ``np.clip`` calls, the same results without its Python wrapper (about 8 µs a
+call; once a step for the observation, once for the action)."""
 
 __all__ = ["ObservationWriter", "observation_bounds", "observation_slices"]
 
@@ -80,57 +88,47 @@ class ObservationWriter:
         self.space = spaces.Box(self.low, self.high, dtype=np.float64)
         self.size = self.high.shape[0]
         self._finite = np.empty(self.size, dtype=bool)
-        s = self.slices
-        (
-            self._gyro,
-            self._accel,
-            self._q,
-            self._qd,
-            self._tau,
-            self._height,
-            self._vel,
-            self._gravity,
-            self._omega,
-            self._phase,
-            self._scheduled,
-            self._control,
-            self._probability,
-            self._command,
-            self._force,
-            self._foothold,
-            self._action,
-        ) = (s[name] for name in [*(b[0] for b in OBSERVATION_BLOCKS), "last_action"])
+        self._rz = np.eye(3)  # rot_z of the estimated yaw, refilled every step
 
     def write(self, reading, out, command, action: np.ndarray) -> np.ndarray:
         """A new observation vector (module docstring). Before the first tick the
-        controller's output holds the standing state the estimator starts from."""
-        obs = np.empty(self.size)
-        obs[self._gyro] = reading.gyro
-        obs[self._accel] = reading.accel
-        obs[self._q] = reading.q
-        obs[self._qd] = reading.qd
-        obs[self._tau] = reading.tau
+        controller's output holds the standing state the estimator starts from. The blocks
+        in one ``np.concatenate`` (in ``OBSERVATION_BLOCKS`` order), not a slice
+        assignment each."""
         est = out.estimate
         R = est.rotation
         pos = est.position
-        obs[self._height] = pos[2]
-        obs[self._vel] = R.T @ est.velocity
-        obs[self._gravity] = -R[2, :]
-        obs[self._omega] = est.omega_body
-        obs[self._phase] = out.gait_phase
-        obs[self._scheduled] = out.scheduled_contact
         stance = np.asarray(out.control_contact, dtype=bool)
-        obs[self._control] = stance
-        obs[self._probability] = out.contact_probability
-        obs[self._command] = command
-        Rz = rot_z(float(est.rpy[2]))
-        obs[self._force] = (np.asarray(out.planned_forces) @ Rz).ravel()
+        yaw = float(est.rpy[2])
+        c, s = math.cos(yaw), math.sin(yaw)
+        Rz = self._rz  # plant.rotations.rot_z(yaw), in place
+        Rz[0, 0], Rz[0, 1], Rz[1, 0], Rz[1, 1] = c, -s, s, c
         target = np.where(stance[:, None], est.foot_positions, out.footholds)
-        obs[self._foothold] = ((target - pos) @ Rz).ravel()
-        obs[self._action] = action
+        obs = np.concatenate(
+            (
+                reading.gyro,
+                reading.accel,
+                reading.q,
+                reading.qd,
+                reading.tau,
+                pos[2:3],
+                R.T @ est.velocity,
+                -R[2, :],
+                est.omega_body,
+                out.gait_phase,
+                out.scheduled_contact,
+                stance,
+                out.contact_probability,
+                command,
+                (np.asarray(out.planned_forces) @ Rz).ravel(),
+                ((target - pos) @ Rz).ravel(),
+                action,
+            ),
+            dtype=np.float64,
+        )
         # Non-finite values to 0 (as np.nan_to_num(nan=posinf=neginf=0), in two ufuncs),
         # then the bounds.
         np.isfinite(obs, out=self._finite)
         np.copyto(obs, 0.0, where=np.logical_not(self._finite, out=self._finite))
-        np.clip(obs, self.low, self.high, out=obs)
+        clip_ufunc(obs, self.low, self.high, out=obs)
         return obs

@@ -13,8 +13,6 @@ from __future__ import annotations
 
 import math
 
-from cheetah3_gym.plant.rotations import yaw_from_quaternion
-
 __all__ = ["DEFAULT_OPERATOR_CLIP", "operator_command"]
 
 DEFAULT_OPERATOR_CLIP = (0.3, 0.3)
@@ -32,18 +30,28 @@ def operator_command(
     """The command (vx m/s, vy m/s, yaw rate rad/s): the forward command ``vx`` plus the
     operator's corrections from the trunk's true pose (``qpos``: position, then MuJoCo's
     w, x, y, z quaternion): gain ``gain`` (1/s) on each error, in the heading frame,
-    clipped to ``clip`` (m/s, rad/s). ``gain`` 0: ``(vx, 0, 0)``."""
+    clipped to ``clip`` (m/s, rad/s). ``gain`` 0: ``(vx, 0, 0)``.
+
+    Called every tick: plain Python floats, the yaw as
+    ``cheetah3_gym.plant.rotations.yaw_from_quaternion`` computes it and each clip as
+    ``min(max(u, -m), m)`` gives it (ties and NaN included), written out inline."""
     k = gain
     if k <= 0.0:
         return (vx, 0.0, 0.0)
-    x, y, _, *quaternion = qpos[0:7].tolist()  # Python floats: the same values, faster arithmetic
-    yaw = yaw_from_quaternion(quaternion)
+    x, y, _, w, qx, qy, qz = qpos[0:7].tolist()
+    yaw = math.atan2(2 * (w * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
     ex = 0.0 if x_target is None else x_target - x
     ey = y_line - y
     c, s = math.cos(yaw), math.sin(yaw)
     vmax, wmax = clip
+    u = k * (c * ex + s * ey)
+    v = k * (-s * ex + c * ey)
+    r = -k * yaw
+    u = -vmax if -vmax > u else u
+    v = -vmax if -vmax > v else v
+    r = -wmax if -wmax > r else r
     return (
-        vx + min(max(k * (c * ex + s * ey), -vmax), vmax),
-        min(max(k * (-s * ex + c * ey), -vmax), vmax),
-        min(max(-k * yaw, -wmax), wmax),
+        vx + (vmax if vmax < u else u),
+        vmax if vmax < v else v,
+        wmax if wmax < r else r,
     )

@@ -57,6 +57,7 @@ from cheetah3_gym.envs.constants import (
     RESIDUAL_MODES,
     SWING_SCALE_FRACTION,
 )
+from cheetah3_gym.envs.observations import clip_ufunc
 from cheetah3_gym.envs.validation import check_choice, short_repr
 from cheetah3_gym.plant.rotations import rot_z
 
@@ -101,7 +102,7 @@ class ResidualInjection:
             raise ValueError(
                 f"action = {a!r} holds NaN or infinite values: expected finite values in [-1, 1]"
             )
-        return np.clip(a, -1.0, 1.0)
+        return clip_ufunc(a, -1.0, 1.0)
 
     def _checked_array(self, action) -> np.ndarray | None:
         if action is None:

@@ -113,13 +113,12 @@ class StairsProgress:
     def feet_on_platform(self, data: mujoco.MjData) -> bool:
         """All four feet past the platform's edge by 5 cm and within 5 cm above it."""
         g = self.geometry
-        feet = data.site_xpos[self.foot_sites]
         top = g.platform_z + self.foot_radius
-        return bool(
-            np.all(feet[:, 0] > g.platform_x + 0.05)
-            and np.all(feet[:, 0] < g.end_x)
-            and np.all(np.abs(feet[:, 1]) < g.width / 2)
-            and np.all(np.abs(feet[:, 2] - top) < 0.05)
+        x_min, x_max, y_max = g.platform_x + 0.05, g.end_x, g.width / 2
+        # Plain floats, foot by foot: the same comparisons as on the arrays, once a step.
+        return all(
+            x_min < x < x_max and abs(y) < y_max and abs(z - top) < 0.05
+            for x, y, z in data.site_xpos[self.foot_sites].tolist()
         )
 
     def update(self, data: mujoco.MjData, time: float) -> bool:

@@ -181,6 +181,7 @@ class TreadmillEnv(Cheetah3Env):
         self._belt_velocity = np.zeros(3)
         self._belt_offset = np.zeros(3)
         self._control_dt = self.sim.control_dt
+        self._qvel = self.data.qvel
 
     def _build_schedule(self) -> None:
         """Piecewise-linear belt speed: breakpoints (t, v) and the hold windows."""
@@ -226,10 +227,12 @@ class TreadmillEnv(Cheetah3Env):
         self._hold_acc = {v: [0.0, 0.0, 0.0, 0] for _, _, v in self._holds}
         self._hold_e0 = 0.0
         self._start_xy = self.data.qpos[0:2].copy()
+        self._start_x, self._start_y = float(self._start_xy[0]), float(self._start_xy[1])
         self._max_offset = 0.0
 
     def _pre_tick(self, t: float) -> None:
-        v = self.belt_speed(t)
+        # The belt speed of this tick, once: the command (``_command``, after this) reuses it.
+        v = piecewise_linear(t, self._sched_tl, self._sched_vl)
         dt = self._control_dt
         self._speed_now = v
         self._belt_surfacevel[0] = -v
@@ -243,7 +246,7 @@ class TreadmillEnv(Cheetah3Env):
             self._hold_e0 = self.sim.energy_j
         if k >= 0 and t < holds[k][1]:
             acc = self._hold_acc[holds[k][2]]
-            v_rel = float(self.data.qvel[0]) + v
+            v_rel = float(self._qvel[0]) + v
             e = self.sim.energy_j
             acc[0] += e - self._hold_e0
             self._hold_e0 = e
@@ -276,9 +279,8 @@ class TreadmillEnv(Cheetah3Env):
         return self._belt_offset
 
     def _command(self, t: float) -> tuple[float, float, float]:
-        return self._operator(
-            self.belt_speed(t), x_target=float(self._start_xy[0]), y_line=float(self._start_xy[1])
-        )
+        # The belt speed at t, as ``_pre_tick(t)`` (called first each tick) computed it.
+        return self._operator(self._speed_now, self._start_x, self._start_y)
 
     def _task_termination(self) -> str | None:
         x, y = float(self.data.qpos[0]), float(self.data.qpos[1])

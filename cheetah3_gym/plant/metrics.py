@@ -33,19 +33,35 @@ _ST_SIZE = 10
 
 
 @njit(cache=True)
-def _record_kernel(st, buf, n, time, position, quaternion, velocity_world, omega_body, command, trunk):
+def _record_kernel(state, n, time, trunk, frame, shift, command, contact_pairs, trunk_geom):
     """One tick of :meth:`MetricsRecorder.record`: path length, largest tilt, the
     heading-frame velocity and world yaw rate ψ̇ = (sin φ ω_y + cos φ ω_z) / cos θ, the
     command (a tuple of three floats: vx, vy, yaw rate), and whether this tick is a fall
-    (the trunk touches the ground, or the tilt exceeds ``FALL_TILT_RAD``)."""
+    (the trunk touches the ground, or the tilt exceeds ``FALL_TILT_RAD``).
+
+    ``state`` = (the recorder's accumulators, its per-tick rows); ``trunk`` = (position,
+    quaternion w x y z, world velocity, body angular rate) of the trunk; ``frame`` =
+    (offset, velocity) of the walking surface and ``shift`` = (add the offset to the
+    position, subtract the velocity from the trunk's): each element as NumPy's ``+`` and
+    ``-`` would give it; ``contact_pairs``: the geom ids of the simulator's contacts
+    (ncon, 2), the trunk touching the ground is a pair holding ``trunk_geom``."""
+    st, buf = state
+    position, quaternion, velocity_world, omega_body = trunk
+    offset, v_frame = frame
+    if shift[0]:
+        p0, p1, p2 = position[0] + offset[0], position[1] + offset[1], position[2] + offset[2]
+    else:
+        p0, p1, p2 = position[0], position[1], position[2]
+    if shift[1]:
+        v0, v1 = velocity_world[0] - v_frame[0], velocity_world[1] - v_frame[1]
+    else:
+        v0, v1 = velocity_world[0], velocity_world[1]
     if st[_STARTED] == 0.0:
         st[_STARTED] = 1.0
-        for k in range(3):
-            st[_START + k] = position[k]
-            st[_LAST + k] = position[k]
-    st[_PATH] += hypot2(position[0] - st[_LAST], position[1] - st[_LAST + 1])
-    for k in range(3):
-        st[_LAST + k] = position[k]
+        st[_START], st[_START + 1], st[_START + 2] = p0, p1, p2
+        st[_LAST], st[_LAST + 1], st[_LAST + 2] = p0, p1, p2
+    st[_PATH] += hypot2(p0 - st[_LAST], p1 - st[_LAST + 1])
+    st[_LAST], st[_LAST + 1], st[_LAST + 2] = p0, p1, p2
     w, x, y, z = quaternion[0], quaternion[1], quaternion[2], quaternion[3]
     roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
     pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
@@ -54,14 +70,19 @@ def _record_kernel(st, buf, n, time, position, quaternion, velocity_world, omega
     yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
     c, s = math.cos(yaw), math.sin(yaw)
     buf[n, 0] = time
-    buf[n, 1] = c * velocity_world[0] + s * velocity_world[1]
-    buf[n, 2] = -s * velocity_world[0] + c * velocity_world[1]
+    buf[n, 1] = c * v0 + s * v1
+    buf[n, 2] = -s * v0 + c * v1
     buf[n, 3] = (math.sin(roll) * omega_body[1] + math.cos(roll) * omega_body[2]) / max(math.cos(pitch), 1e-3)
     c0, c1, c2 = command
     buf[n, 4] = c0
     buf[n, 5] = c1
     buf[n, 6] = c2
-    fall = trunk or tilt > FALL_TILT_RAD
+    touches = False
+    for i in range(contact_pairs.shape[0]):
+        if contact_pairs[i, 0] == trunk_geom or contact_pairs[i, 1] == trunk_geom:
+            touches = True
+            break
+    fall = touches or tilt > FALL_TILT_RAD
     if fall:
         st[_FELL] = 1.0
     return fall
@@ -108,8 +129,7 @@ class MetricsRecorder:
         self._buf = np.zeros((_BLOCK, 7))  # per tick: t, vx, vy, yaw rate, command (3)
         self._n = 0
         self._st = np.zeros(_ST_SIZE)
-        self._start = None
-        self._last = None
+        self._state = (self._st, self._buf)
 
     @property
     def fell(self) -> bool:
@@ -126,32 +146,28 @@ class MetricsRecorder:
     def record(
         self,
         time: float,
-        position: np.ndarray,
-        quaternion: np.ndarray,
-        velocity_world: np.ndarray,
-        omega_body: np.ndarray,
+        trunk: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+        frame: tuple[np.ndarray, np.ndarray],
+        shift: tuple[bool, bool],
         command: tuple[float, float, float],
-        trunk_contact: bool,
-        reference_velocity: np.ndarray | None = None,
+        contact_pairs: np.ndarray,
+        trunk_geom: int,
     ) -> bool:
-        """Record one tick (one compiled call); returns True when this tick is a fall."""
+        """Record one tick (one compiled call); returns True when this tick is a fall.
+
+        ``trunk``: the trunk's position (world, m), quaternion (w, x, y, z), velocity
+        (world, m/s) and angular rate (body, rad/s); ``frame``: the offset (m) and velocity
+        (m/s) of the surface the robot walks on, added to the position and subtracted from
+        the velocity where ``shift`` says so (the treadmill's belt); ``command``: three
+        floats; ``contact_pairs``: the simulator's contact geom pairs (``MjData.contact.
+        geom``), the trunk touching the ground is a pair holding ``trunk_geom``."""
         if self._n == self._buf.shape[0]:
             self._buf = np.concatenate([self._buf, np.zeros_like(self._buf)])
+            self._state = (self._st, self._buf)
         fall = _record_kernel(
-            self._st,
-            self._buf,
-            self._n,
-            float(time),
-            position,
-            quaternion,
-            velocity_world,
-            omega_body,
-            (float(command[0]), float(command[1]), float(command[2])),
-            bool(trunk_contact),
+            self._state, self._n, time, trunk, frame, shift, command, contact_pairs, trunk_geom
         )
         self._n += 1
-        if self._start is None:
-            self._start = self._st[_START : _START + 3].copy()
         return fall
 
     def finish(self, energy_j: float, wall_s: float, **counts) -> EpisodeMetrics:
@@ -162,11 +178,11 @@ class MetricsRecorder:
         t = rows[:, 0]
         v = rows[:, 1:4]
         cmd = rows[:, 4:7]
-        self._last = self._st[_LAST : _LAST + 3].copy()
+        start, last = self._st[_START : _START + 3], self._st[_LAST : _LAST + 3]
         m.fell = self.fell
         m.duration_s = float(t[-1])
         m.distance_m = float(self._path)
-        m.extra["displacement_m"] = float(np.hypot(*(self._last[:2] - self._start[:2])))
+        m.extra["displacement_m"] = float(np.hypot(*(last[:2] - start[:2])))
         m.mean_speed_mps = m.distance_m / max(m.duration_s, 1e-9)
         steady = t >= self.settle_s
         if steady.sum() > self.window:
