@@ -403,16 +403,8 @@ def gait_clock_state() -> tuple[GaitClockState, tuple[np.ndarray, np.ndarray, np
     floats = np.zeros(6 + 36 + 32)
     bools = np.zeros(16 + 4 + 4, dtype=np.bool_)
     contact_state = np.zeros(4, dtype=np.int64)
-    state = GaitClockState(
-        floats[0:6],
-        floats[6:42].reshape(9, 4),
-        bools[0:16].reshape(4, 4),
-        contact_state,
-        floats[42:74].reshape(8, 4),
-        bools[16:20],
-        bools[20:24],
-    )
-    return state, (floats, bools, contact_state)
+    raw = (floats, bools, contact_state)
+    return gait_views(raw), raw
 
 
 @njit(cache=True)
