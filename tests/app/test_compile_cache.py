@@ -59,8 +59,20 @@ reading = sim.reset(seed=0)
 ctrl.reset(reading)
 for _ in range(3):
     reading = sim.step(ctrl.step(reading, StackCommand(0.5)).command)
-for o in gc.get_objects():
-    if isinstance(o, CPUDispatcher) and o.overloads:
+compiled = [o for o in gc.get_objects() if isinstance(o, CPUDispatcher) and o.overloads]
+# A kernel called from another kernel compiles with its caller when the caller's cache is
+# cold, and not at all when it loads from disk: leave such callees out, so that the answer
+# does not depend on the cache's state.
+callees = set()
+for caller in compiled:
+    names, scope = caller.py_func.__code__.co_names, caller.py_func.__globals__
+    for name in names:
+        obj = scope.get(name)
+        for target in [obj] + [getattr(obj, n, None) for n in names if isinstance(obj, type(sys))]:
+            if isinstance(target, CPUDispatcher) and target is not caller:
+                callees.add(id(target))
+for o in compiled:
+    if id(o) not in callees:
         print(o.py_func.__module__)
 """
 
@@ -69,7 +81,7 @@ for o in gc.get_objects():
 def test_the_listed_kernels_are_those_a_runs_first_ticks_compile(controller):
     """Every numba kernel that a run's first ticks call from Python (in a fresh process)
     is listed, by itself or by another kernel of its module, whose cache goes stale with
-    it."""
+    it. Holds with the on-disk cache cold or warm (CI starts cold)."""
     out = subprocess.run(
         [sys.executable, "-c", _FIRST_TICKS, controller], capture_output=True, text=True, check=True
     ).stdout
