@@ -21,7 +21,8 @@ LAYERS = {
 
 def test_every_layer_file_is_listed():
     bases = {f"{t}_{a}.toml" for t in ("treadmill", "stairs", "rope-pull") for a in ("ppo", "sac")}
-    assert {p.name for p in CONFIGS.glob("*.toml")} == bases | {"multi_ppo.toml"} | set(LAYERS)
+    multi = {"multi_ppo.toml", "multi_sac.toml"}
+    assert {p.name for p in CONFIGS.glob("*.toml")} == bases | multi | set(LAYERS)
 
 
 @pytest.mark.parametrize("path", sorted(CONFIGS.glob("*.toml")), ids=lambda p: p.name)
@@ -62,3 +63,11 @@ def test_the_half_scale_layer_halves_the_residual_and_keeps_the_uniform_draw():
     cfg = load_config("multi", "ppo", user_file=CONFIGS / "multi_ppo_half_scale.toml")
     assert cfg["env"]["residual_scale"] == 0.5 * base["env"]["residual_scale"]
     assert "task_weights" not in cfg["env"] and cfg["env"]["residual"] == "footholds"
+
+
+def test_the_multi_task_sac_config_carries_both_fixes_of_the_first_sac_run():
+    """A penalty on |a| and a smaller actor step (training/RESULTS.md), on footholds."""
+    pytest.importorskip("stable_baselines3")
+    cfg = load_config("multi", "sac")
+    assert cfg["algo"]["action_penalty"] > 0 and 0 < cfg["algo"]["actor_lr_scale"] < 1
+    assert cfg["env"]["residual"] == "footholds" and cfg["run"]["eval_episodes"] * 4 >= 32
