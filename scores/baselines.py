@@ -26,6 +26,7 @@ from cheetah3_gym.scores.card import (
     git_revision,
     machine,
     package_version,
+    reference_source,
     write_json_atomic,
 )
 from cheetah3_gym.scores.entries import BASELINES, REFERENCE, load_entry
@@ -75,7 +76,7 @@ def main(argv: list[str] | None = None) -> int:
         if name == REFERENCE:
             ref_eps = episodes
         info = {
-            "source": "this run" if name == REFERENCE else f"scores/entries/cards/{out_dir.name}",
+            "source": "this run" if name == REFERENCE else reference_source(out_dir.name),
             "name": REFERENCE,
         }
         card = build_card(

@@ -315,6 +315,12 @@ def card_dir(protocol_name: str, split: dict | None = None) -> Path:
     return CARD_DIR / (f"{protocol_name}-private" if private else protocol_name)
 
 
+def reference_source(folder: str) -> str:
+    """How a card names the committed reference card it was compared with: the file's path
+    in the repository (the scorer, ``recard`` and the baselines' run write the same)."""
+    return f"scores/entries/cards/{folder}/reference.json"
+
+
 def committed_reference(protocol, split: dict | None = None) -> dict | None:
     """The committed reference card of ``protocol`` and ``split`` if its hash (and the
     private split's commitment) match."""

@@ -185,7 +185,7 @@ def _store_holds(db, protocol) -> str:
 def _reference_for(protocol, entry, episodes, db_path, split=None):
     """(reference episodes, info) for the probability of improvement under the same
     protocol hash and split (public, or private with the same commitment), or (None, None)."""
-    from cheetah3_gym.scores.card import PUBLIC_SPLIT, committed_reference
+    from cheetah3_gym.scores.card import PUBLIC_SPLIT, card_dir, committed_reference, reference_source
     from cheetah3_gym.scores.entries import REFERENCE
 
     split = split or PUBLIC_SPLIT
@@ -203,7 +203,8 @@ def _reference_for(protocol, entry, episodes, db_path, split=None):
             return c["episodes"], {"source": "store", "name": REFERENCE, "id": c["submission"]["id"]}
     c = committed_reference(protocol, split)
     if c is not None:
-        return c["episodes"], {"source": "scores/entries/cards", "name": REFERENCE}
+        source = reference_source(card_dir(protocol.name, split).name)
+        return c["episodes"], {"source": source, "name": REFERENCE}
     return None, None
 
 

@@ -25,6 +25,7 @@ from cheetah3_gym.scores.card import (
     card_dir,
     comparable,
     rebuild_card,
+    reference_source,
     write_json_atomic,
 )
 from cheetah3_gym.scores.entries import REFERENCE
@@ -68,7 +69,7 @@ def recard(folder: Path, protocol) -> list[tuple[Path, dict, dict]]:
                 f"{path}: scored under protocol hash {old['protocol']['hash'][:12]}, not "
                 f"{protocol.name} {protocol.hash[:12]}"
             )
-        info = {"name": REFERENCE, "source": f"scores/entries/cards/{folder.name}/{REFERENCE}.json"}
+        info = {"name": REFERENCE, "source": reference_source(folder.name)}
         if path.stem == REFERENCE:
             ref_eps = old["episodes"]
             info = {"name": REFERENCE, "source": "this run"}
