@@ -7,6 +7,13 @@ bindings load (0 where it cannot be found: the simulator then steps from Python)
 numba kernel, here ``mj_step(model, data)`` with ``MjModel._address`` and
 ``MjData._address``. The address is an argument, not a constant of the compiled code, so
 the kernels stay in numba's on-disk cache.
+
+``address_table(arrays)`` and ``f64_at`` / ``i32_at`` hand a kernel many arrays as one
+int64 array of (address, size) pairs: numba unboxes each array argument on every call
+(about 0.15 µs an array, with the tuples around them), so a kernel called every tick with
+thirty arrays spends some 5 µs before it starts; one table costs one array. The arrays
+must be contiguous and outlive the table's use: their owner keeps them (``MjData``'s
+arrays live as long as the ``MjData``).
 """
 
 from __future__ import annotations
@@ -17,8 +24,9 @@ import glob
 import os
 
 import mujoco
+import numpy as np
 from llvmlite import ir
-from numba import types
+from numba import carray, njit, types
 from numba.extending import intrinsic
 
 
@@ -57,6 +65,51 @@ def c_call2(typingctx, fn, a, b):
         return context.get_dummy_value()
 
     return sig, codegen
+
+
+def address_table(arrays) -> np.ndarray:
+    """int64 (2 n,): the data address and the size of each of the ``n`` arrays, in order
+    (``f64_at(table, 2 k)`` / ``i32_at`` view array ``k``); ``ValueError`` naming one that is
+    not a C-contiguous float64 or int32 array."""
+    table = []
+    for k, a in enumerate(arrays):
+        if not isinstance(a, np.ndarray) or a.dtype not in (np.float64, np.int32) or not a.flags.c_contiguous:
+            raise ValueError(
+                f"arrays[{k}] = {a!r}: expected a C-contiguous float64 or int32 array (its memory "
+                "is read by address)"
+            )
+        table += [a.ctypes.data, a.size]
+    return np.array(table, dtype=np.int64)
+
+
+def _pointer_intrinsic(dtype):
+    def impl(typingctx, address):
+        if not isinstance(address, types.Integer):
+            return None
+        sig = types.CPointer(dtype)(address)
+
+        def codegen(context, builder, signature, args):
+            return builder.inttoptr(args[0], context.get_value_type(signature.return_type))
+
+        return sig, codegen
+
+    return intrinsic(impl)
+
+
+_f64_pointer = _pointer_intrinsic(types.float64)
+_i32_pointer = _pointer_intrinsic(types.int32)
+
+
+@njit(cache=True)
+def f64_at(table, k):
+    """The float64 array at address ``table[k]`` of ``table[k + 1]`` elements (1-D)."""
+    return carray(_f64_pointer(table[k]), table[k + 1])
+
+
+@njit(cache=True)
+def i32_at(table, k):
+    """The int32 array at address ``table[k]`` of ``table[k + 1]`` elements (1-D)."""
+    return carray(_i32_pointer(table[k]), table[k + 1])
 
 
 _C_TYPES = {"mjtNum": ctypes.c_double, "int": ctypes.c_int}

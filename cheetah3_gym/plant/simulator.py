@@ -44,7 +44,7 @@ from cheetah3_gym.plant.actuators import (
     N_CONST,
     leg_kernel,
 )
-from cheetah3_gym.plant.mjc import MJ_STEP, c_call2, disableflags_view
+from cheetah3_gym.plant.mjc import MJ_STEP, address_table, c_call2, disableflags_view, f64_at, i32_at
 from cheetah3_gym.plant.models import robot_spec
 from cheetah3_gym.plant.params import LEG_NAMES, SIDE_SIGN, Cheetah3Params, nominal_joint_angles
 from cheetah3_gym.plant.records import GroundTruth, LegCommand, SensorReading
@@ -229,36 +229,19 @@ class Simulator:
         self._rng = np.random.default_rng()
         self._noise = np.zeros((0, 6))
         self._noise_i = 0
+        self._noise_std = np.zeros(2)
+        """This episode's gyro and accelerometer noise standard deviations (the compiled
+        tick reads them by address)."""
         self._warnings = self.data.warning.number  # a view of the warning counters
-        compiled_loop = compiled_loop and bool(MJ_STEP)
-        d = self.data
+        self._compiled = compiled_loop and bool(MJ_STEP)
         # Sensors are read once a tick, after its last physics step: the steps before it
         # skip MuJoCo's sensor stage (the accelerometer's post-constraint RNE), which
         # changes nothing else. A writable view of opt.disableflags lets compiled code
         # switch it.
         self._sensor_bit = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
-        self._physics = (
-            (
-                MJ_STEP,
-                int(m._address),
-                int(d._address),
-                d.qpos,
-                d.qvel,
-                d.actuator_force,
-                d.ctrl,
-                disableflags_view(m),
-                self._sensor_bit,
-            )
-            if compiled_loop
-            else None
-        )
-        """``_physics_steps``' MuJoCo handles (None: steps from Python): the address of
-        ``mj_step``, the model's and data's, MjData's views (qpos, qvel, actuator_force,
-        ctrl: MjData keeps their memory for its lifetime), opt.disableflags and the sensor
-        bit."""
-        self._divergence = (self._warnings, *self._DIVERGENCE_WARNINGS, d.qpos)
-        """``_physics_steps``' divergence inputs: MuJoCo's warning counters, the three
-        bad-state warnings' indices and qpos."""
+        self._disableflags = disableflags_view(m)
+        self._tick_table = np.zeros(0, dtype=np.int64)
+        """``_physics_steps``' table of this episode (``_build_tick_table``, at reset)."""
         self._steps_per_tick = (self._ratio.numerator, self._ratio.denominator)
         """Physics steps per tick as (numerator, denominator) ints."""
         self.control_log: list | None = None
@@ -270,7 +253,29 @@ class Simulator:
     @property
     def compiled_loop(self) -> bool:
         """True when each tick's leg loop and physics steps run in one compiled call."""
-        return self._physics is not None
+        return self._compiled
+
+    def _build_tick_table(self) -> None:
+        """``_physics_steps``' one argument for everything it reads and writes (numba
+        unboxes each array argument on every call: thirty arrays in tuples cost about
+        5 µs a tick, one table 0.2 µs): MuJoCo's handles and indices, then the (address,
+        size) of each array at the ``_A_*`` indices: MjData's (MjData keeps their memory
+        for its lifetime), the leg kernel's constants and state, this episode's sensor
+        biases, noise and reading, all held by this simulator."""
+        m, d = self.model, self.data
+        warnings = self._warnings
+        i, j, k = self._DIVERGENCE_WARNINGS
+        c, st, rd = self._leg_constants, self._leg_state, self._reading
+        arrays = (
+            (d.qpos, d.qvel, d.actuator_force, d.ctrl, d.sensordata, d.act, self._disableflags)
+            + (warnings[i : i + 1], warnings[j : j + 1], warnings[k : k + 1])
+            + (c[0].reshape(-1), *c[1:], *st)
+            + (self._gyro_bias, self._accel_bias, self._noise_std, _NO_NOISE)
+            + (rd.gyro, rd.accel, rd.q, rd.qd, rd.tau)
+        )
+        handles = (MJ_STEP, int(m._address), int(d._address), self._sensor_bit)
+        scalars = handles + (int(self._gyro_adr), int(self._accel_adr))
+        self._tick_table = np.concatenate((np.array(scalars, dtype=np.int64), address_table(arrays)))
 
     @staticmethod
     def _add_payload(spec: mujoco.MjSpec) -> None:
@@ -333,6 +338,7 @@ class Simulator:
         scale = self.noise_scale if cfg.sensor_noise else 0.0
         self._gyro_std = n.gyro_std * scale
         self._accel_std = n.accel_std * scale
+        self._noise_std[:] = self._gyro_std, self._accel_std
         self._gyro_bias[:] = rng.normal(0.0, n.gyro_bias_std * scale, 3) if scale > 0 else 0.0
         self._accel_bias[:] = rng.normal(0.0, n.accel_bias_std * scale, 3) if scale > 0 else 0.0
         gear = self.params.joint_gear_ratios
@@ -401,8 +407,7 @@ class Simulator:
         """``_read_sensors``' inputs of this episode (its noise standard deviations)."""
         self._reading_out = (rd.gyro, rd.accel, rd.q, rd.qd, rd.tau)
         """The arrays of this episode's ``SensorReading`` that ``_read_sensors`` fills."""
-        self._sensing = (self._sensors, self._reading_out, self._divergence)
-        """``_physics_steps``' sensing and divergence inputs of this episode."""
+        self._build_tick_table()
         self._update_reading()
         return self._reading
 
@@ -412,7 +417,7 @@ class Simulator:
         if not isinstance(command, LegCommand):
             raise TypeError(f"command is {type(command).__name__}: expected a LegCommand")
         cmd = command.data
-        compiled = self._physics is not None and self.control_log is None
+        compiled = self._compiled and self.control_log is None
         if not compiled or self.link_delay or self.diverged:
             if not _all_finite(cmd):
                 command.validate()
@@ -439,26 +444,12 @@ class Simulator:
         # mj_step (``cheetah3_gym.plant.mjc``), the sensors and the divergence test. The
         # sensor noise is drawn first (``_rng`` draws nothing else between resets), and the
         # draw undone if the command is refused.
-        if self._gyro_std > 0:
-            if self._noise_i == len(self._noise):
-                self._noise = self._rng.standard_normal((_NOISE_BLOCK, 6))
-                self._noise_i = 0
-            noise = self._noise[self._noise_i]
-            self._noise_i += 1
-        else:
-            noise = _NO_NOISE
-        code, vmax = _physics_steps(
-            target - self.physics_steps,
-            cmd,
-            self._physics,
-            self._leg_constants,
-            self._leg_state,
-            self._sensing,
-            noise,
-            self._warnings_seen,
-        )
+        noisy = self._gyro_std > 0
+        row = self._noise_row() if noisy else -1
+        n = target - self.physics_steps
+        code, vmax = _physics_steps(n, cmd, row, self._tick_table, self._warnings_seen)
         if code == _REFUSED:
-            if noise is not _NO_NOISE:
+            if noisy:
                 self._noise_i -= 1
             command.validate()  # raises, naming the non-finite fields
         self.tick = tick
@@ -529,17 +520,24 @@ class Simulator:
             self.diverged = True
             self.divergence_count += 1
 
+    def _noise_row(self) -> int:
+        """The row of the sensor-noise block for this reading (a new block is drawn when
+        this one is used up, and the tick table points to it)."""
+        i = self._noise_i
+        if i == len(self._noise):
+            self._noise = self._rng.standard_normal((_NOISE_BLOCK, 6))
+            self._tick_table[_A_NOISE : _A_NOISE + 2] = self._noise.ctypes.data, self._noise.size
+            i = 0
+        self._noise_i = i + 1
+        return i
+
     def _update_reading(self) -> None:
         rd = self._reading
         rd.time = self.tick * self.control_dt
+        noise = _NO_NOISE
         if self._gyro_std > 0:
-            if self._noise_i == len(self._noise):
-                self._noise = self._rng.standard_normal((_NOISE_BLOCK, 6))
-                self._noise_i = 0
-            noise = self._noise[self._noise_i]
-            self._noise_i += 1
-        else:
-            noise = _NO_NOISE
+            row = self._noise_row()
+            noise = self._noise[row]
         _read_sensors(self._sensors, noise, self._reading_out)
 
     # ------------------------------------------------------------------------------------
@@ -610,23 +608,47 @@ _DIVERGED = 1
 """``_physics_steps``' code: the tick diverged (the caller marks it)."""
 
 
+# ``_physics_steps``' table (``Simulator._build_tick_table``): MuJoCo's handles and the
+# sensors' addresses in sensordata, then (address, size) of each array.
+_T_MJ_STEP, _T_MODEL, _T_DATA, _T_SENSOR_BIT, _T_GYRO_ADR, _T_ACCEL_ADR = range(6)
+(
+    _A_QPOS, _A_QVEL, _A_ACT_FORCE, _A_CTRL, _A_SENSORDATA, _A_ACT, _A_DISABLEFLAGS,
+    _A_WARN_I, _A_WARN_J, _A_WARN_K,
+    _A_HIPS, _A_SIDES, _A_CONST, _A_TAU_MAX, _A_W_MAX, _A_W_CORNER, _A_GEARS,
+    _A_ENC_STATE, _A_Q_ENC, _A_QD_FILT, _A_CTRL_OUT, _A_ENERGY,
+    _A_GYRO_BIAS, _A_ACCEL_BIAS, _A_NOISE_STD, _A_NOISE,
+    _A_GYRO, _A_ACCEL, _A_Q, _A_QD, _A_TAU,
+) = range(6, 6 + 2 * 31, 2)  # fmt: skip
+
+
 @njit(cache=True)
-def _physics_steps(n, cmd, physics, leg_constants, leg_state, sensing, noise, warnings_seen):
+def _physics_steps(n, cmd, noise_row, table, warnings_seen):
     """One tick: ``n`` physics steps under ``cmd`` (packed LegCommand), then the sensors and
     the divergence test. Each step is the leg kernel, then ``mj_step`` through MuJoCo's C
     API (as the Python loop does, in the same order), with MuJoCo's sensors on for the last
-    step only; then :func:`_read_sensors` (``noise`` (6,) drawn by the caller) and the test
-    for new bad-state warnings from MuJoCo, |q̇| ≥ 1e3 or NaN, or a non-finite trunk height.
-    ``physics``: ``Simulator._physics``; ``leg_constants``, ``leg_state``:
-    :func:`leg_kernel`'s; ``sensing`` = (``_read_sensors``' sensors and reading, the
-    divergence inputs: MuJoCo's warning counters, the three bad-state warnings' indices,
-    qpos); ``warnings_seen``: their total when last checked. Returns (code, max |q̇| after
-    the last step): code 0, ``_DIVERGED``, or ``_REFUSED`` when ``cmd`` is not finite (then
-    nothing is done)."""
+    step only; then :func:`_read_sensors` (with row ``noise_row`` of the noise block, or
+    none when negative) and the test for new bad-state warnings from MuJoCo, |q̇| ≥ 1e3 or
+    NaN, or a non-finite trunk height. ``table``: ``Simulator._build_tick_table``'s (MuJoCo's
+    handles, the leg kernel's constants and state, the sensors' inputs and the reading);
+    ``warnings_seen``: the bad-state warnings' total when last checked. Returns (code, max
+    |q̇| after the last step): code 0, ``_DIVERGED``, or ``_REFUSED`` when ``cmd`` is not
+    finite (then nothing is done)."""
     if not _all_finite(cmd):
         return _REFUSED, 0.0
-    fn, m_addr, d_addr, qpos, qvel, act_force, d_ctrl, dflags, sensor_bit = physics
-    _, _, _, ctrl, _ = leg_state  # leg_kernel's ctrl_out
+    qpos, qvel, act_force = f64_at(table, _A_QPOS), f64_at(table, _A_QVEL), f64_at(table, _A_ACT_FORCE)
+    d_ctrl, dflags = f64_at(table, _A_CTRL), i32_at(table, _A_DISABLEFLAGS)
+    q_enc, qd_filt, ctrl = f64_at(table, _A_Q_ENC), f64_at(table, _A_QD_FILT), f64_at(table, _A_CTRL_OUT)
+    leg_constants = (
+        f64_at(table, _A_HIPS).reshape((4, table[_A_HIPS + 1] // 4)),  # hip positions, per leg
+        f64_at(table, _A_SIDES),
+        f64_at(table, _A_CONST),
+        f64_at(table, _A_TAU_MAX),
+        f64_at(table, _A_W_MAX),
+        f64_at(table, _A_W_CORNER),
+        f64_at(table, _A_GEARS),
+    )
+    leg_state = (f64_at(table, _A_ENC_STATE), q_enc, qd_filt, ctrl, f64_at(table, _A_ENERGY))
+    fn, m_addr, d_addr, sensor_bit = table[_T_MJ_STEP], table[_T_MODEL], table[_T_DATA], table[_T_SENSOR_BIT]
     flags = dflags[0]
     for i in range(n):
         leg_kernel(qpos, qvel, act_force, cmd, leg_constants, leg_state)
@@ -639,11 +661,31 @@ def _physics_steps(n, cmd, physics, leg_constants, leg_state, sensing, noise, wa
         v = abs(qvel[j])
         if not v <= vmax:  # NaN propagates
             vmax = v
-    sensors, reading, divergence = sensing
+    std = f64_at(table, _A_NOISE_STD)
+    sensors = (
+        f64_at(table, _A_SENSORDATA),
+        table[_T_GYRO_ADR],
+        table[_T_ACCEL_ADR],
+        f64_at(table, _A_GYRO_BIAS),
+        f64_at(table, _A_ACCEL_BIAS),
+        std[0],
+        std[1],
+        q_enc,
+        qd_filt,
+        f64_at(table, _A_ACT),
+    )
+    reading = (
+        f64_at(table, _A_GYRO),
+        f64_at(table, _A_ACCEL),
+        f64_at(table, _A_Q),
+        f64_at(table, _A_QD),
+        f64_at(table, _A_TAU),
+    )
+    block = f64_at(table, _A_NOISE)
+    noise = block[6 * noise_row : 6 * noise_row + 6] if noise_row >= 0 else block[:6]
     _read_sensors(sensors, noise, reading)
-    warnings, wi, wj, wk, qpos_ = divergence
-    total = warnings[wi] + warnings[wj] + warnings[wk]
-    if total != warnings_seen or not vmax < 1e3 or not math.isfinite(qpos_[2]):
+    total = i32_at(table, _A_WARN_I)[0] + i32_at(table, _A_WARN_J)[0] + i32_at(table, _A_WARN_K)[0]
+    if total != warnings_seen or not vmax < 1e3 or not math.isfinite(qpos[2]):
         return _DIVERGED, vmax
     return 0, vmax
 
