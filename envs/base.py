@@ -578,7 +578,7 @@ class Cheetah3Env(gym.Env):
         surface frame's arrays taken once a step (tasks update them in place), the
         ``StackCommand`` rebuilt only when the command or the gait changes (the
         controller then skips its checks), and the metrics with the trunk's contact test
-        in one compiled call."""
+        in one compiled call (the recorder's arrays bound once a step)."""
         sim, ctrl = self.sim, self.controller
         record = self._recorder.record
         sim_step, ctrl_step = sim.step, ctrl.step
@@ -594,7 +594,7 @@ class Cheetah3Env(gym.Env):
         command_fn, gait_fn = self._command, self._gait_command
         pre_tick = None if type(self)._pre_tick is Cheetah3Env._pre_tick else self._pre_tick
         offset, v_frame = self._frame_offset(), self._frame_velocity()
-        frame, shift = (offset, v_frame), (offset is not zero3, v_frame is not zero3)
+        self._recorder.bind(trunk, (offset, v_frame), (offset is not zero3, v_frame is not zero3), trunk_geom)
         needs_truth = self._needs_truth
         last_cmd, last_gait, stack_cmd = self._stack_command
         fell = False
@@ -617,7 +617,7 @@ class Cheetah3Env(gym.Env):
                 for fn in observers:
                     fn(reading, out)
             reading = sim_step(out.command)
-            if record(reading.time, trunk, frame, shift, cmd, data.contact.geom, trunk_geom):
+            if record(reading.time, cmd, data.contact.geom):
                 self._fell = fell = True
             if fell or sim.diverged:
                 break
