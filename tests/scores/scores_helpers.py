@@ -5,9 +5,6 @@ from __future__ import annotations
 import copy
 import hashlib
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -105,22 +102,3 @@ def tiny_protocol_data() -> dict:
     data["tasks"] = [rope, tread]
     data["bootstrap"]["reps"] = 500
     return data
-
-
-ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-
-
-def run_cli(*args, timeout=600, **popen):
-    """``python -m cheetah3_gym.app.cli ARGS`` in a fresh process from the repository root."""
-    env = dict(
-        os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""), OPENBLAS_NUM_THREADS="1"
-    )
-    return subprocess.run(
-        [sys.executable, "-m", "cheetah3_gym.app.cli", *args],
-        capture_output=True,
-        text=True,
-        env=env,
-        cwd=ROOT,
-        timeout=timeout,
-        **popen,
-    )

@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 import pytest
-from scores_helpers import ACT_DIM, OBS_DIM, onnx_model, run_cli, tiny_protocol_data, write_policy
+from scores_helpers import ACT_DIM, OBS_DIM, onnx_model, tiny_protocol_data, write_policy
 
 from cheetah3_gym.scores.card import build_card, comparable
 from cheetah3_gym.scores.entries import load_entry
@@ -20,10 +20,6 @@ from cheetah3_gym.scores.protocol import protocol_from_dict
 #: One test process for the whole module (pytest-xdist --dist loadgroup): one local Ray start
 #: (tests/conftest.py ray_local) and its module fixture once.
 pytestmark = pytest.mark.xdist_group("ray")
-
-
-def _cli(*args, timeout=600):
-    return run_cli(*args, timeout=timeout)
 
 
 def _main(capsys, *args) -> tuple[int, str, str]:
@@ -57,35 +53,38 @@ def _first_rope_pull(protocol):
 
 
 @pytest.fixture(scope="module")
-def reference_run(tmp_path_factory):
-    """(protocol, path of its JSON file, reference entry, episodes, run): the reference
-    controller scored once on the tiny protocol in this process."""
-    data = tiny_protocol_data()
-    path = tmp_path_factory.mktemp("tiny") / "tiny.json"
-    path.write_text(json.dumps(data))
-    protocol = protocol_from_dict(data)
+def reference_run():
+    """(protocol, reference entry, episodes, run): the reference controller scored once on
+    the tiny protocol in this process."""
+    protocol = protocol_from_dict(tiny_protocol_data())
     entry = load_entry("reference", protocol)
     eps, run = evaluate(protocol, entry, workers=1)
-    return protocol, path, entry, eps, run
+    return protocol, entry, eps, run
 
 
-def test_same_cards_across_runs_and_worker_counts(reference_run, capsys):
-    protocol, path, entry, eps1, run1 = reference_run
+def test_same_cards_across_runs_and_worker_counts(reference_run, capsys, tmp_path):
+    protocol, entry, eps1, run1 = reference_run
     assert run1["workers"] == 1 and len(eps1) == protocol.n_episodes
     # The same process, its environments reused: the first episode again, the same to the bit.
     eps1b, _ = evaluate(_first_rope_pull(protocol), entry, workers=1)
     assert [{k: v for k, v in e.items() if k != "timing"} for e in eps1b] == [
         {k: v for k, v in e.items() if k != "timing"} for e in eps1[:1]
     ]
-    card1 = build_card(protocol, entry, eps1, run1, eps1, {"source": "this run", "name": "reference"})
-    # Two worker processes, through the score command (run in this process: ``python -m``
-    # is test_score_command_stores_and_prints_the_card's).
-    rc, out, err = _main(capsys, "score", "reference", "--protocol", str(path), "--workers", "2", "--json")
+    # Two worker processes, one rope pull each, through the score command (run in this
+    # process: ``python -m`` is tests/scores/test_hostile.py's Ctrl-C test's).
+    rope = _part(protocol, "rope_pull")
+    rope_path = tmp_path / "rope_pull.json"
+    rope_path.write_text(json.dumps(rope.data))
+    eps_rope = eps1[:2]
+    prov = {"source": "this run", "name": "reference"}
+    card1 = build_card(rope, load_entry("reference", rope), eps_rope, run1, eps_rope, prov)
+    args = ("score", "reference", "--protocol", str(rope_path), "--workers", "2", "--json")
+    rc, out, err = _main(capsys, *args)
     assert rc == 0, err
     card2 = json.loads(out)
     assert card2["run"]["workers"] == 2
     assert json.dumps(comparable(card2), sort_keys=True) == json.dumps(comparable(card1), sort_keys=True)
-    assert [e["metrics"] for e in card2["episodes"]] == [e["metrics"] for e in eps1]
+    assert [e["metrics"] for e in card2["episodes"]] == [e["metrics"] for e in eps_rope]
     assert all("realtime_factor" not in e["metrics"] for e in eps1)
     # The seeds are the protocol's and the episodes differ from one another.
     assert [(e["task"], e["seed"]) for e in eps1] == [("rope_pull", 0), ("rope_pull", 1), ("treadmill", 0)]
@@ -94,7 +93,7 @@ def test_same_cards_across_runs_and_worker_counts(reference_run, capsys):
 
 def test_a_zero_onnx_residual_reproduces_the_reference(tmp_path, reference_run):
     """On the tiny protocol's first episode."""
-    tiny, _, _, ref, _ = reference_run
+    tiny, _, ref, _ = reference_run
     protocol = _first_rope_pull(tiny)
     for residual in ("joint_torques",):
         path = write_policy(tmp_path, name=f"zero_{residual}", sidecar_over={"residual": residual})
@@ -122,7 +121,7 @@ def test_a_nan_policy_fails_its_episodes_and_the_evaluation_goes_on(tmp_path, ti
 def test_an_acting_policy_changes_the_episodes(tmp_path, reference_run):
     """A constant residual force (+30 N forward on every stance foot) is applied: the
     rope-pull walk goes faster than the reference's (on the first rope-pull episode)."""
-    tiny, _, _, ref, _ = reference_run
+    tiny, _, ref, _ = reference_run
     protocol = _first_rope_pull(tiny)
     w = np.zeros((OBS_DIM, ACT_DIM))
     bias = np.zeros(ACT_DIM)
@@ -132,19 +131,20 @@ def test_an_acting_policy_changes_the_episodes(tmp_path, reference_run):
     assert eps["metrics"]["distance_m"] > ref[0]["metrics"]["distance_m"] + 0.05
 
 
-def test_score_command_stores_and_prints_the_card(tmp_path, reference_run):
-    """``python -m cheetah3_gym.app.cli score`` as a user runs it, on the tiny protocol's
-    file: the card on stdout (--json), in --out and in the --db store (--submit), with the
-    episodes of this module's in-process run (two workers: test_same_cards_...). On the
-    tiny protocol's treadmill task (one episode: the process and the card are the test, the
-    episodes test_same_cards_...'s)."""
-    tiny, _, _, ref, _ = reference_run
+def test_score_command_stores_and_prints_the_card(tmp_path, reference_run, capsys):
+    """``cheetah3 score`` on the tiny protocol's file: the card on stdout (--json), in --out
+    and in the --db store (--submit), with the episodes of this module's run. In this
+    process (a ``python -m cheetah3_gym.app.cli score`` process is tests/scores/
+    test_hostile.py's Ctrl-C test's), on the tiny protocol's treadmill task (one episode:
+    the command and the card are the test, the episodes test_same_cards_...'s)."""
+    tiny, _, ref, _ = reference_run
     protocol = _part(tiny, "treadmill")
     ref = [e for e in ref if e["task"] == "treadmill"]
     path = tmp_path / "treadmill.json"
     path.write_text(json.dumps(protocol.data))
     db = tmp_path / "scores.sqlite"
-    out = _cli(
+    rc, out, err = _main(
+        capsys,
         "score",
         "reference",
         "--protocol",
@@ -159,8 +159,8 @@ def test_score_command_stores_and_prints_the_card(tmp_path, reference_run):
         "--out",
         str(tmp_path / "card.json"),
     )
-    assert out.returncode == 0, out.stderr
-    card = json.loads(out.stdout)
+    assert rc == 0, err
+    card = json.loads(out)
     assert card["protocol"] == {"name": "tiny", "version": protocol.version, "hash": protocol.hash}
     assert card["entry"]["name"] == "reference" and card["entry"]["kind"] == "controller"
     o = card["overall"]
@@ -190,7 +190,7 @@ def test_probability_of_improvement_uses_the_stored_reference(tmp_path, referenc
     treadmill episode; the stored reference card is the module's run of that episode."""
     from cheetah3_gym.scores.store import Store
 
-    tiny, _, _, ref, run = reference_run
+    tiny, _, ref, run = reference_run
     data = {**tiny.data, "tasks": [t for t in tiny.data["tasks"] if t["name"] == "treadmill"]}
     path = tmp_path / "treadmill.json"
     path.write_text(json.dumps(data))
@@ -223,7 +223,7 @@ def test_score_command_errors(capsys):
 def test_ray_backend_gives_the_same_episodes(reference_run, ray_local):
     """Two actors on the tiny protocol's two rope pulls: the episodes, in the protocol's
     order, are the process backend's (the treadmill task runs the same way)."""
-    tiny, _, entry, ref, _ = reference_run
+    tiny, entry, ref, _ = reference_run
     protocol = _part(tiny, "rope_pull")
     ref = [e for e in ref if e["task"] == "rope_pull"]
     assert len(ref) == 2

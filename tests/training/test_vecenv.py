@@ -23,14 +23,15 @@ from cheetah3_gym.training.config import ConfigError, load_config  # noqa: E402
 from cheetah3_gym.training.environment import EnvFactory  # noqa: E402
 from cheetah3_gym.training.vecenv import MultiEnvSubprocVecEnv, RayVecEnv, make_vec_env  # noqa: E402
 
-#: 20-step episodes of the treadmill with foothold residuals: 60 steps hold three per env.
+#: 20-step episodes of the treadmill with foothold residuals: 40 steps hold two per env (the
+#: first's end, the reset and the whole second episode, ended on the last step).
 #: One test process for the whole module (pytest-xdist --dist loadgroup): one local Ray start
 #: (tests/conftest.py ray_local) and its module fixture once.
 pytestmark = pytest.mark.xdist_group("ray")
 
 
 FACTORY = EnvFactory("treadmill", {"residual": "footholds"}, max_episode_steps=20)
-STEPS = 60
+STEPS = 40
 #: Envs of each vector env: two, held by one worker process or one Ray actor (several envs
 #: per worker) against two ``SubprocVecEnv`` processes.
 N_ENVS = 2
@@ -66,7 +67,7 @@ def reference() -> dict:
         out = _rollout(venv)
     finally:
         venv.close()
-    assert np.array(out["done"]).sum() == N_ENVS * (STEPS // 20)  # every env ended three episodes
+    assert np.array(out["done"]).sum() == N_ENVS * (STEPS // 20)  # every env ended two episodes
     return out
 
 

@@ -65,14 +65,22 @@ def plan(s: Settings) -> list[tuple[str, str, dict]]:
             )
     jobs += ladder_jobs(s.ladders, s.seeds, s.hold_s)
     hold = RAMP_END_S + s.hold_s
+    # The commands and the transitions settle for 3 s; the smoke report's for its own
+    # shorter settle_s (0.2 s past the ramp, as its Fig. 5 runs).
+    settle = min(3.0, s.settle_s)
+    cmd_duration = max(hold, settle + 0.5)
     jobs.append(
-        ("command/lateral", "exp_flat", dict(gait="trot", lateral=1.0, settle_s=3.0, duration=max(hold, 3.5)))
+        (
+            "command/lateral",
+            "exp_flat",
+            dict(gait="trot", lateral=1.0, settle_s=settle, duration=cmd_duration),
+        )
     )
     jobs.append(
         (
             "command/yaw",
             "exp_flat",
-            dict(gait="trot", yaw_rate=math.pi, settle_s=3.0, duration=max(hold, 3.5)),
+            dict(gait="trot", yaw_rate=math.pi, settle_s=settle, duration=cmd_duration),
         )
     )
     kick_at = 6.0 if s.name != "smoke" else 2.5  # s; the smoke test's push right after the ramp
@@ -106,7 +114,7 @@ def plan(s: Settings) -> list[tuple[str, str, dict]]:
             v = transition_speed(g1, g2) if g1 != g2 else None
             if v is None:
                 continue
-            t_switch = 3.0 + s.transition_s
+            t_switch = settle + s.transition_s
             jobs.append(
                 (
                     f"transition/{g1}/{g2}",
@@ -115,7 +123,7 @@ def plan(s: Settings) -> list[tuple[str, str, dict]]:
                         gait=g1,
                         speed=v,
                         gait_schedule=((t_switch, g2),),
-                        settle_s=3.0,
+                        settle_s=settle,
                         duration=t_switch + s.transition_s,
                         watch_from=t_switch,
                     ),
@@ -153,7 +161,7 @@ def plan(s: Settings) -> list[tuple[str, str, dict]]:
                 speed=1.0,
                 knees="backward",
                 settle_s=2.5,
-                duration=4.0,
+                duration=4.0 if s.name != "smoke" else 3.2,
                 frames_at=(3.0, 3.15) if f else (),
             ),
         )
@@ -174,12 +182,21 @@ def plan(s: Settings) -> list[tuple[str, str, dict]]:
     # Fig. 6b/6c: standing manoeuvres on the balance QP (controllers.limb).
     from cheetah3_gym.controllers.limb import LEG_ABOVE_BODY_DURATIONS
 
-    wp_t = 2.5 + 1.0 + np.cumsum(LEG_ABOVE_BODY_DURATIONS)  # start + CoM shift + each waypoint
+    # Started at 2.5 s and the leg held 2 s after (exp_stand's defaults); the smoke report's
+    # at 1.5 s, the leg held 1 s (its tracking, tilt and return the same within 0.1 mrad and
+    # 0.06°, measured).
+    smoke = s.name == "smoke"
+    start = 1.5 if smoke else 2.5
+    wp_t = start + 1.0 + np.cumsum(LEG_ABOVE_BODY_DURATIONS)  # start + CoM shift + each waypoint
     jobs.append(
         (
             "posture/legs-above",
             "exp_stand",
-            dict(limb=True, frames_at=tuple(float(t) for t in wp_t[1:5]) if f else ()),
+            dict(
+                limb=True,
+                **(dict(start=start, hold_s=1.0) if smoke else {}),
+                frames_at=tuple(float(t) for t in wp_t[1:5]) if f else (),
+            ),
         )
     )
     for name, pose in FIG6B_POSES.items():
@@ -187,7 +204,12 @@ def plan(s: Settings) -> list[tuple[str, str, dict]]:
             (
                 f"posture/{name}",
                 "exp_stand",
-                dict(pose=pose, hold_s=2.0 if s.name != "smoke" else 0.5, frames_at=(5.0,) if f else ()),
+                dict(
+                    pose=pose,
+                    **(dict(start=start) if smoke else {}),
+                    hold_s=0.5 if smoke else 2.0,
+                    frames_at=(start + 2.5,) if f else (),
+                ),
             )
         )
     for seed in range(s.stairs_seeds):
