@@ -106,7 +106,15 @@ def test_balance_qp_stands_on_its_estimates():
     assert m.solver_failures == 0
 
 
-@pytest.mark.parametrize("controller,speed", [("mpc", 1.0), ("qp", 0.5)])
+@pytest.mark.parametrize(
+    "controller,speed",
+    [
+        # Slow: test_gaits_closed_loop.py::test_gait_holds_its_speed_on_the_blind_stack[trot]
+        # holds the MPC trot at 1 m/s to the same speed and tilt bounds.
+        pytest.param("mpc", 1.0, marks=pytest.mark.slow),
+        ("qp", 0.5),
+    ],
+)
 def test_trot_tracks_the_commanded_speed(controller, speed):
     m = run_flat(RunSpec(controller=controller, gait="trot", speed=speed, duration=6.0, settle_s=3.5, seed=2))
     assert not m.fell
