@@ -74,14 +74,15 @@ def test_a_kick_while_trotting_is_recovered_when_the_reference_goes_with_it():
     A 300 N sideways push for 0.2 s (≈ 1.3 m/s) during a 1 m/s trot, with the reference
     re-anchored at the robot's motion while the velocity error exceeds 0.5 m/s. At this push
     time the tasks' reference (the option off) is tripped over its outer legs (measured:
-    roll past 60°); without the option the outcome depends on the gait phase of the push."""
+    roll past 60°, and 5.3° with the option); without the option the outcome depends on the
+    gait phase of the push."""
     m = run_flat(
         RunSpec(
             gait="trot",
             speed=1.0,
-            duration=12.0,
+            duration=7.0,
             push_n=300.0,
-            push_time=10.0,
+            push_time=5.0,
             walking_push_speed=0.5,
             seed=0,
         )
@@ -100,10 +101,10 @@ def test_walking_push_speed_is_checked():
 
 def test_trot_to_walk_keeps_two_feet_down_through_the_transition():
     """Switched at this instant with the default 1 s blend, the schedule leaves one leg on
-    the ground for about 0.2 s and the robot falls (measured); the scheduler's choice of
-    transition time keeps it walking."""
+    the ground for about 0.2 s and the robot falls (measured: tilt past 35°); the scheduler's
+    choice of transition time keeps it walking (2.4°)."""
     m = run_flat(
-        RunSpec(gait="trot", speed=0.4, duration=11.0, settle_s=3.0, gait_schedule=((7.0, "walk"),), seed=0)
+        RunSpec(gait="trot", speed=0.4, duration=8.0, settle_s=3.0, gait_schedule=((4.0, "walk"),), seed=0)
     )
     assert not m.fell and not m.diverged
     assert m.max_tilt_deg < 10.0

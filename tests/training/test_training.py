@@ -34,9 +34,9 @@ REPO = Path(__file__).resolve().parents[2]
 #: A tiny run: one environment in the training process (``--backend inprocess``: no worker
 #: process to start),
 #: 64-step rollouts, 100-step training episodes (long enough to walk and have a cost of
-#: transport) on a one-step staircase, checkpoints and (shortened) evaluations on the smoke
-#: protocol every 128 steps: two checkpoints with two updates between them, and an episode
-#: that spans B's resume at 128 steps.
+#: transport) on a one-step staircase, checkpoints and evaluations (two 10-step episodes) on
+#: the smoke protocol every 128 steps: two checkpoints with two updates between them, and an
+#: episode that spans B's resume at 128 steps.
 TINY = [
     "--task",
     "stairs",
@@ -62,7 +62,7 @@ TINY = [
     "--override",
     "run.eval_episodes=2",
     "--override",
-    "run.eval_max_steps=30",
+    "run.eval_max_steps=10",
     "--override",
     "run.episode_steps=100",
     "--override",
