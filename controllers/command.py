@@ -373,12 +373,14 @@ class CommandFilter:
         r = o.copy()  # one fresh array per tick, its fields views into it
         return Reference(r[0:2], r[2:5], float(o[5]), float(o[6]), r[7:9], self._s[7:10].copy())
 
-    def update_tick(self, cmd_vx, cmd_vy, cmd_yaw_rate, dt, yaw_est, p_est) -> Reference:
-        """:meth:`update_trusted` whose arrays are views into the filter's own memory,
-        overwritten by the next update (the controller's tick, which copies them only for
-        a caller who asks for its ``reference``)."""
+    def update_tick(self, cmd_vx, cmd_vy, cmd_yaw_rate, dt, yaw_est, px, py) -> Reference:
+        """:meth:`update_trusted` for the estimated position's x and y as Python floats
+        (``px``, ``py``; numba takes those faster than numpy scalars), whose arrays are
+        views into the filter's own memory, overwritten by the next update (the
+        controller's tick, which copies them only for a caller who asks for its
+        ``reference``)."""
         o = self._out
-        _update_kernel(self._s, self.params, cmd_vx, cmd_vy, cmd_yaw_rate, dt, yaw_est, p_est[0], p_est[1], o)
+        _update_kernel(self._s, self.params, cmd_vx, cmd_vy, cmd_yaw_rate, dt, yaw_est, px, py, o)
         vb, vw, pxy, cmd = self._views
         return Reference(vb, vw, float(o[5]), float(o[6]), pxy, cmd)
 

@@ -70,8 +70,10 @@ __all__ = [
     "CONTACT_PARAMS",
     "ContactDetectorConfig",
     "ContactDetectorState",
+    "contact_detector_state",
     "contact_params",
     "contact_step",
+    "contact_views",
     "ContactEstimate",
     "ContactDetector",
     "estimate_foot_forces",
@@ -296,16 +298,37 @@ class ContactDetectorState(NamedTuple):
 
     @staticmethod
     def zeros(enabled: bool = True) -> ContactDetectorState:
-        return ContactDetectorState(
-            np.zeros(1, dtype=np.bool_),
-            np.full(1, bool(enabled)),
-            np.zeros(4, dtype=np.bool_),
-            np.zeros(4, dtype=np.int64),
-            np.zeros(4, dtype=np.bool_),
-            np.zeros(4, dtype=np.bool_),
-            np.zeros((4, 4)),
-            np.zeros((3, 4), dtype=np.bool_),
-        )
+        return contact_detector_state(enabled)[0]
+
+
+def contact_detector_state(
+    enabled: bool = True,
+) -> tuple[ContactDetectorState, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """A zero :class:`ContactDetectorState` (``enabled`` set) and the arrays it is views
+    of: the bool fields (initialised, enabled, ŝ, touched, s_φ at the last update, flags)
+    in one flat array, then ``counter`` and ``fused``: the plain tuple a compiled tick
+    takes (three arrays instead of eight; :func:`contact_views` restores the state)."""
+    raw = (np.zeros(1 + 1 + 4 + 4 + 4 + 12, dtype=np.bool_), np.zeros(4, dtype=np.int64), np.zeros((4, 4)))
+    state = contact_views(raw)
+    state.enabled[0] = bool(enabled)
+    return state, raw
+
+
+@njit(cache=True)
+def contact_views(raw):
+    """The :class:`ContactDetectorState` of :func:`contact_detector_state`'s arrays, as
+    views."""
+    bools, counter, fused = raw
+    return ContactDetectorState(
+        bools[0:1],
+        bools[1:2],
+        bools[2:6],
+        counter,
+        bools[6:10],
+        bools[10:14],
+        fused,
+        bools[14:26].reshape(3, 4),
+    )
 
 
 @njit(cache=True)
@@ -469,8 +492,9 @@ class ContactDetector:
             raise ValueError(f"config = {config!r}: expected a ContactDetectorConfig")
         self.params = contact_params(self.config)
         """The (1,) :data:`CONTACT_PARAMS` record the compiled step reads."""
-        self.state = ContactDetectorState.zeros(self.config.enabled)
-        """The :class:`ContactDetectorState` that :func:`contact_step` updates."""
+        self.state, self.kernel_state = contact_detector_state(self.config.enabled)
+        """The :class:`ContactDetectorState` that :func:`contact_step` updates, and the
+        arrays it views, as a compiled tick takes them (:func:`contact_views`)."""
 
     @property
     def posterior_variance(self) -> float:

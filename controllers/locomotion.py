@@ -69,10 +69,10 @@ from cheetah3_gym.controllers.limb import BodyPose, LimbMotionRun
 from cheetah3_gym.controllers.locomotion_config import LocomotionConfig
 from cheetah3_gym.controllers.locomotion_kernels import (
     TICK_PARAMS,
-    EstimatorInputs,
-    SenseBuffers,
     _contact_kernel,
     _sense_contact_kernel,
+    sense_buffers,
+    sense_views,
 )
 from cheetah3_gym.controllers.manoeuvres import StandingManoeuvres
 from cheetah3_gym.controllers.posture import fit_ground_plane_trusted, plane_posture_trusted
@@ -81,8 +81,8 @@ from cheetah3_gym.controllers.stair_mode import StairMode
 from cheetah3_gym.controllers.support_polygon import SupportPolygon
 from cheetah3_gym.controllers.swing import (
     LegDynamics,
-    SwingState,
     leg_command_params,
+    swing_state,
     tick_commands_kernel,
 )
 from cheetah3_gym.plant.kinematics import LegKinematics
@@ -126,20 +126,7 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
         self.mpc = self._mpc_for(cfg.gait)
         self.balance = BalanceController(cfg.balance, p)
         self._polygon = SupportPolygon(cfg.support_polygon)
-        self.swing_start = np.zeros((4, 3))
-        self._g_body = np.zeros(3)
-        self._trust = np.zeros(4)
-        self._p_rel = np.zeros((4, 3))  # leg kinematics of the compiled tick, body frame
-        self._jac = np.zeros((4, 3, 3))
-        self._h_buf = np.zeros(4)
-        self._ht_buf = np.zeros(4)
-        self.touchdown_positions = np.zeros((4, 3))
         self._R_prev = np.eye(3)
-        self._p_contact = np.zeros((4, 3))
-        self._v_rel = np.zeros((4, 3))
-        self._v_contact = np.zeros((4, 3))
-        self._foot_world = np.zeros((4, 3))
-        self._heights = np.zeros(4)
         self.command = LegCommand()
         self.stand_angles = nominal_joint_angles(p, cfg.height, cfg.knees)
         self.mass = p.total_mass
@@ -150,24 +137,10 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
         self._leg_params = leg_command_params(cfg.swing, cfg.height, p.foot_radius, cfg.stance_kd)
         self._residual = ZERO_RESIDUAL
         self._truth: GroundTruth | None = None
-        self._detector_raw = tuple(self.contact.state)  # the plain tuples the kernels take
         self._kin_raw = (self.kin.hips, self.kin.sides, self.kin.d, self.kin.l1, self.kin.l2)
-        self._inputs = tuple(
-            EstimatorInputs(
-                self._p_rel,
-                self._jac,
-                self._trust,
-                self._p_contact,
-                self._v_rel,
-                self._v_contact,
-                self._h_buf,
-                self._ht_buf,
-                self.touchdown_positions,
-            )
-        )
         self._gait_raw = self.gait.kernel_state
         self._gait_pair = (self._gait_raw, self.gait.params)
-        self._detector_pair = (self._detector_raw, self.contact.params)
+        self._detector_pair = (self.contact.kernel_state, self.contact.params)
         self._tick_params = np.zeros(1, dtype=TICK_PARAMS)
         self._tick_params[0]["foot_radius"] = p.foot_radius
         self._tick_params[0]["step_detect_height"] = cfg.step_detect_height
@@ -193,30 +166,29 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
         self.forces = np.zeros((4, 3))
         self._plan = None
         self._last_stance = np.ones(4, dtype=bool)
-        self._prev_swing = np.zeros(4, dtype=bool)
-        self._liftoff = np.zeros(4, dtype=bool)
         self._zero3 = np.zeros(3)
         self._ok_arrays = (None,) * 6
-        self._h_buf[:] = 0.0
-        self._ht_buf[:] = 0.0
-        self._late = np.zeros(4, dtype=bool)
-        self._late_time = np.zeros(4)
-        self._apex = np.zeros(4)
-        self._grf = np.zeros((4, 3))
-        self.footholds = np.zeros((4, 3))
-        self.touchdown_positions[:] = 0.0
+        # The swing state and the sensing buffers: fresh zero arrays every episode, a few
+        # flat ones that cross into the compiled tick (SWING_LAYOUT, SENSE_LAYOUT) with
+        # their fields as views.
+        swing, self._swing_raw = swing_state(self.nominal_feet)
+        self._g_body, self._late, self._late_time, self._apex = swing[:4]
+        self._prev_swing, self.swing_start, self.footholds = swing[4:7]
+        self._buffers = sense_buffers(self._prev_swing)
+        inputs, sense = sense_views(self._buffers)
+        self._p_rel, self._jac, self._trust, self._p_contact, self._v_rel, self._v_contact = inputs[:6]
+        self._h_buf, self._ht_buf, self.touchdown_positions = inputs[6:]
+        self._foot_world, self._heights, self._grf = sense[:3]
+        self._early_prev, self._late_prev, self._planted_prev, _, _, self._liftoff = sense[3:]
         self.plane = np.zeros(3)
         self._plane_coeffs = (0.0, 0.0, 0.0)  # the plane's (a0, a1, a2) as floats
         self.user_command = (0.0, 0.0, 0.0)
         self.requested_gait = cfg.gait
         self.limb: LimbMotionRun | None = None
         self.contact.set_enabled(self._use_events())
-        self._early_prev = np.zeros(4, dtype=bool)
-        self._late_prev = np.zeros(4, dtype=bool)
         self._posture_key = None
         self._posture_plane = None  # the plane coefficients and yaw interval of the key
         self._yaw_lo = self._yaw_hi = math.nan
-        self._planted_prev = np.zeros(4, dtype=bool)
         self._rough_until = 0
         self.recovering = False
         self._tracking_push = False
@@ -234,7 +206,6 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
         self._pose_active = False
         self._limb_control = np.ones(4, dtype=bool)
         self._limb_foothold = np.zeros(3)
-        self.swing_start[:] = 0.0
         self._plan_start = 0
         self._reference = None
         self._contact_ready = False
@@ -242,34 +213,8 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
         self._est_ready = False
         self._truth = truth
         self.estimate: StateEstimate | None = None
-        self._swing_raw = tuple(
-            SwingState(
-                self._g_body,
-                self._late,
-                self._late_time,
-                self._apex,
-                self._prev_swing,
-                self.swing_start,
-                self.footholds,
-                self.nominal_feet,
-            )
-        )
         self._tick_states = (self._gait_raw, self._swing_raw, self.dyn.kernel_state)
         """The components' states as ``tick_commands_kernel`` takes them."""
-        self._buffers = tuple(
-            SenseBuffers(
-                self._foot_world,
-                self._heights,
-                self._grf,
-                self._early_prev,
-                self._late_prev,
-                self._planted_prev,
-                self._prev_swing,
-                self.touchdown_positions,
-                self._liftoff,
-            )
-        )
-        self._sense_buffers = (self._inputs, self._buffers)
         standing = None
         if reading is not None:
             self._initialise(reading)
@@ -458,7 +403,8 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
         # --- 5. command and reference ----------------------------------------------------
         rough = self._rough()  # careful stair mode, fixed for the rest of the tick
         vx, vy, wz = self._stair_command(rough)
-        ref = self.command_filter.update_tick(vx, vy, wz, self.dt, float(yaw), est.position)
+        px, py, _ = est.position.tolist()
+        ref = self.command_filter.update_tick(vx, vy, wz, self.dt, float(yaw), px, py)
         self._reference = ref
         yaw_d = ref.yaw
         coeffs = self._plane_coeffs
@@ -480,7 +426,6 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
                     min(max(cfg.posture_gain * pitch_p, -lim), lim),
                 )
         roll_d, pitch_d = self.posture_des
-        px, py, _ = est.position.tolist()
         z_ground = a0 + a1 * px + a2 * py
         z_des = z_ground + (cfg.rough_height if rough else cfg.height)
         if self._pose_active:  # commanded standing pose (Fig. 6b), rate-limited
@@ -637,7 +582,7 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
                 self._kin_raw,
                 self._gait_pair,
                 g.control_contact if self.limb is None else g.control_contact & self._limb_control,
-                self._sense_buffers,
+                self._buffers,
                 (self._R_prev, self._zero3 if prev is None else prev.velocity),
                 self.plane,
                 self._estimator_state,
@@ -677,8 +622,6 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
             )
             c_bad, n_early, n_late, step, any_planted = _contact_kernel(
                 (est.position, est.rotation),
-                self._p_rel,
-                self._jac,
                 tau,
                 self.plane,
                 self._buffers,
@@ -694,10 +637,13 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
         return est, n_early, n_late, step, any_planted
 
 
-def _residual_raw(res: Residual) -> tuple:
-    """The residual's (forces, apex, torques, footholds) as the leg-commands kernel takes
-    them: built once per residual (frozen, its arrays read-only)."""
-    return (res.forces, res.apex, res.torques, res.footholds)
+def _residual_raw(res: Residual) -> np.ndarray:
+    """The residual's forces, apex, torques and footholds in one flat (36,) array, as the
+    leg-commands kernel takes them (one array crosses, not four): built once per residual
+    (frozen, its arrays read-only; so is this copy)."""
+    raw = np.concatenate([res.forces.ravel(), res.apex, res.torques, res.footholds.ravel()])
+    raw.flags.writeable = False
+    return raw
 
 
 def _round3_interval(r: float, yaw: float) -> tuple[float, float]:

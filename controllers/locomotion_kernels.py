@@ -13,8 +13,8 @@ import numpy as np
 from numba import njit
 
 from cheetah3_gym.controllers.contact import (
-    ContactDetectorState,
     contact_step,
+    contact_views,
     detected_contact,
     foot_forces_kernel,
 )
@@ -49,15 +49,15 @@ class EstimatorInputs(NamedTuple):
 
 
 @njit(cache=True)
-def _sense_kernel(reading, kin, gait, control, inputs, previous, plane, estimator, prm, flags, out):
+def _sense_kernel(reading, kin, gait, control, buffers, previous, plane, estimator, prm, flags, out):
     """Stage 2 of the tick: leg kinematics, the KF's foot trust, contact-point
     measurements (with the previous tick's orientation), the slip guard, the contact
     heights (flat ground, or the plane through the footholds in careful stair mode, weakly
     trusted), then both estimator stages (eq. 19-23, :func:`~controllers.estimation.
     estimator_step`). ``reading``: the sensors' (q, q̇, gyro, accel); ``kin``: the legs'
     (hips, sides, d, l1, l2); ``gait``: a ``GaitScheduler``'s ``kernel_state``;
-    ``inputs``: the plain tuple of an :class:`EstimatorInputs`; ``control``: the control-stance
-    flags; ``previous``: the previous estimate's (R, v_b world); ``estimator``: the
+    ``buffers``: the tick's flat buffers (:func:`sense_buffers`); ``control``: the
+    control-stance flags; ``previous``: the previous estimate's (R, v_b world); ``estimator``: the
     estimator's ``kernel_state``; ``prm``: a (1,) :data:`TICK_PARAMS` record; ``flags``:
     (a previous estimate exists, careful stair mode, a standing gait, the estimator steps
     here: its ``fused_ready``); ``out``: the estimate's (rpy, ω world) (3,) each, written
@@ -68,7 +68,7 @@ def _sense_kernel(reading, kin, gait, control, inputs, previous, plane, estimato
     R_prev, v_prev = previous
     rpy, omega_world = out
     hips, sides, d, l1, l2 = kin
-    b = EstimatorInputs(*inputs)
+    b = sense_views(buffers)[0]
     gs = gait_views(gait)
     p = prm[0]
     has_estimate, rough, standing, run_estimator = flags
@@ -129,7 +129,7 @@ def _sense_contact_kernel(
 
     ``reading``: the sensors' (q, q̇, gyro, accel, τ); ``kin``: as for
     :func:`_sense_kernel`; ``gait``: the gait clock's (state, params); ``buffers``: the
-    plain tuples of an :class:`EstimatorInputs` and a :class:`SenseBuffers`;
+    tick's flat buffers (:func:`sense_buffers`);
     ``detector``: the contact detector's (state, params); ``flags``: :func:`_sense_kernel`'s
     four and whether the gait reacts to detected contacts; ``record``: a fresh (43,)
     estimate record (``estimation.fused.ESTIMATE_RECORD_SIZE``), whose rpy and ω world
@@ -140,14 +140,13 @@ def _sense_contact_kernel(
     caller finishes the estimate and calls :func:`_contact_kernel`) and their results."""
     q, qd, gyro, accel, tau = reading
     gait_state, _ = gait
-    inputs, sense_buffers = buffers
     has_estimate, rough, standing, run_estimator, use_detection = flags
     bad, stage, code, rows, kappa = _sense_kernel(
         (q, qd, gyro, accel),
         kin,
         gait_state,
         control,
-        inputs,
+        buffers,
         previous,
         plane,
         estimator,
@@ -159,14 +158,11 @@ def _sense_contact_kernel(
         return bad, stage, code, rows, kappa, False, 0, 0, 0, False, False
     o_raw, kf_raw, _ = estimator
     write_estimate_record(OrientationState(*o_raw), kalman_views(kf_raw), gyro, record)
-    b = EstimatorInputs(*inputs)
     c_bad, n_early, n_late, step, any_planted = _contact_kernel(
         (record[0:3], record[6:15].reshape(3, 3)),
-        b.p_rel,
-        b.jac,
         tau,
         plane,
-        sense_buffers,
+        buffers,
         detector,
         gait,
         use_detection,
@@ -198,6 +194,72 @@ class SenseBuffers(NamedTuple):
     """(4,) bool: lift-off this tick (swing now, not at the last tick)."""
 
 
+SENSE_LAYOUT = (
+    (
+        ("p_rel", (4, 3)),
+        ("jac", (4, 3, 3)),
+        ("trust", (4,)),
+        ("p_contact", (4, 3)),
+        ("v_rel", (4, 3)),
+        ("v_contact", (4, 3)),
+        ("height", (4,)),
+        ("height_trust", (4,)),
+        ("touchdown", (4, 3)),
+        ("foot_world", (4, 3)),
+        ("heights", (4,)),
+        ("grf", (4, 3)),
+    ),
+    (("early_prev", (4,)), ("late_prev", (4,)), ("planted_prev", (4,)), ("liftoff", (4,))),
+)
+"""How the controller keeps the arrays of an :class:`EstimatorInputs` and a
+:class:`SenseBuffers`: the float64 fields in one flat array and the bool ones in another
+(row-major, in these orders; ``touchdown`` is both classes' field, ``prev_swing`` the
+swing state's, ``controllers.swing.SWING_LAYOUT``), so that they cross into the compiled
+tick as three arrays (:func:`sense_views`)."""
+
+
+def sense_buffers(prev_swing: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Zero flat buffers of :data:`SENSE_LAYOUT` and the swing state's ``prev_swing`` (4,)
+    bool: the plain tuple the compiled tick takes (:func:`sense_views` gives their
+    fields)."""
+    floats, bools = (
+        np.zeros(sum(int(np.prod(shape)) for _, shape in fields), dtype=dtype)
+        for fields, dtype in zip(SENSE_LAYOUT, (np.float64, np.bool_), strict=True)
+    )
+    return floats, bools, prev_swing
+
+
+@njit(cache=True)
+def sense_views(buffers):
+    """The :class:`EstimatorInputs` and the :class:`SenseBuffers` of
+    :func:`sense_buffers`' arrays (:data:`SENSE_LAYOUT`), as views."""
+    floats, bools, prev_swing = buffers
+    touchdown = floats[96:108].reshape(4, 3)
+    inputs = EstimatorInputs(
+        floats[0:12].reshape(4, 3),
+        floats[12:48].reshape(4, 3, 3),
+        floats[48:52],
+        floats[52:64].reshape(4, 3),
+        floats[64:76].reshape(4, 3),
+        floats[76:88].reshape(4, 3),
+        floats[88:92],
+        floats[92:96],
+        touchdown,
+    )
+    sense = SenseBuffers(
+        floats[108:120].reshape(4, 3),
+        floats[120:124],
+        floats[124:136].reshape(4, 3),
+        bools[0:4],
+        bools[4:8],
+        bools[8:12],
+        prev_swing,
+        touchdown,
+        bools[12:16],
+    )
+    return inputs, sense
+
+
 TICK_PARAMS = np.dtype(
     [
         ("foot_radius", np.float64),
@@ -215,31 +277,30 @@ gait scheduler's step (s), and ``LocomotionConfig.slip_speed`` (m/s) and
 
 
 @njit(cache=True)
-def _contact_kernel(pose, p_rel, jac, tau, plane, buffers, detector, gait, use_detection, prm):
+def _contact_kernel(pose, tau, plane, buffers, detector, gait, use_detection, prm):
     """Stages 3-4 of the tick: feet in the world and their heights, foot forces
     (−J⁻ᵀ τ), the contact detector's step (ref. [11], :func:`~controllers.contact.
     contact_step`), the gait scheduler's step with the detected contacts or none (the
     ablation; :func:`~controllers.gait.gait_step`, with the gait-timing residual its state
-    holds), and the contact events. ``pose``: the estimate's (p_b world, R); ``p_rel``,
-    ``jac``: the legs' kinematics (:class:`EstimatorInputs`); ``tau``: the joint torques;
-    ``buffers``: the plain tuple of a :class:`SenseBuffers`; ``detector``, ``gait``: the
-    contact detector's and the gait clock's (state, params), the states the plain tuple of
-    a ``ContactDetectorState`` and a ``GaitScheduler``'s ``kernel_state`` (numba unboxes
-    a plain tuple of few arrays faster than a NamedTuple of many; the names are restored
-    here); ``prm``: a (1,)
-    :data:`TICK_PARAMS` record.
+    holds), and the contact events. ``pose``: the estimate's (p_b world, R); ``tau``: the
+    joint torques; ``buffers``: the tick's flat buffers (:func:`sense_buffers`: the legs'
+    kinematics of :class:`EstimatorInputs` read, a :class:`SenseBuffers` written);
+    ``detector``, ``gait``: the contact detector's and the gait clock's (state, params),
+    the states a ``ContactDetector``'s and a ``GaitScheduler``'s ``kernel_state`` (numba
+    unboxes a plain tuple of few arrays faster than a NamedTuple of many; the names are
+    restored here); ``prm``: a (1,) :data:`TICK_PARAMS` record.
     Returns (bad, new early touchdowns, new late touchdowns, step detected, any foot
     planted); ``bad`` 1: torques not finite, 2: fusion inputs not finite (nothing after it
     done)."""
     position, R = pose
     detector_state, detector_params = detector
     gait_state, gait_params = gait
-    b = SenseBuffers(*buffers)
-    det = ContactDetectorState(*detector_state)
+    inputs, b = sense_views(buffers)
+    det = contact_views(detector_state)
     gs = gait_views(gait_state)
     p = prm[0]
-    _feet_in_world(position, R, p_rel, plane, p.foot_radius, b.foot_world, b.heights)
-    if foot_forces_kernel(jac, tau, R, _FORCE_DAMPING2, b.grf) != 0:
+    _feet_in_world(position, R, inputs.p_rel, plane, p.foot_radius, b.foot_world, b.heights)
+    if foot_forces_kernel(inputs.jac, tau, R, _FORCE_DAMPING2, b.grf) != 0:
         return 1, 0, 0, False, False
     scheduled, phase, stance_T, swing_T = detector_inputs(gs)
     if contact_step(det, detector_params, scheduled, phase, stance_T, swing_T, b.heights, b.grf[:, 2]):

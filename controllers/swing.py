@@ -414,13 +414,12 @@ class LegDynamics:
         from cheetah3_gym.plant.params import leg_link_frames
 
         p = params or Cheetah3Params()
-        self.jacobian = np.zeros((4, 3, 3))
-        self.jdot_qdot = np.zeros((4, 3))
-        self.lambda_ = np.zeros((4, 3, 3))
-        self.nle = np.zeros(12)
-        self.mass = np.zeros((12, 12))
+        # The outputs and work arrays in one flat array (LEG_WORK_LAYOUT), views into it.
+        self._work = work = np.zeros(_LEG_WORK_SIZE)
+        self.mass, self.nle, self._scratch, self._p, self.jacobian, self.jdot_qdot, self.lambda_ = (
+            work[a:b].reshape(shape) for a, b, shape in _LEG_WORK_SPANS
+        )
         self._kin = LegKinematics(p)
-        self._p = np.zeros((4, 3))
         # The constant model in one flat array (LEG_MODEL_LAYOUT), its parts views into it.
         self._model = model = np.zeros(_LEG_MODEL_SIZE)
         self._offsets, self._masses, self._coms, self._inertias, self._armature, hips, sides = (
@@ -434,26 +433,15 @@ class LegDynamics:
         self._masses[:] = [p.abad_link_mass, p.thigh_mass, p.shank_mass]
         self._inertias[:] = np.array([p.abad_link_inertia, p.thigh_inertia, p.shank_inertia], dtype=float)
         self._armature[:] = np.asarray(p.joint_armature, dtype=float)
-        self._scratch = np.zeros((36, 3))
         k = self._kin
         hips[:] = k.hips
         sides[:] = k.sides
         model[_LEG_MODEL_SIZE - 3 :] = (k.d, k.l1, k.l2)
-        self.kernel_state = (
-            model,
-            self._axes,
-            self.mass,
-            self.nle,
-            self._scratch,
-            self._p,
-            self.jacobian,
-            self.jdot_qdot,
-            self.lambda_,
-        )
+        self.kernel_state = (model, self._axes, work)
         """The plain tuple :func:`_leg_dynamics_update` and :func:`tick_commands_kernel`
-        take: the flat model (:data:`LEG_MODEL_LAYOUT`), the joint axes and the outputs and
-        work arrays of a :class:`LegDynamicsState` (:func:`_dynamics_views` restores it;
-        few arrays cross into the compiled call)."""
+        take: the flat model (:data:`LEG_MODEL_LAYOUT`), the joint axes and the flat
+        outputs and work arrays (:data:`LEG_WORK_LAYOUT`) of a :class:`LegDynamicsState`
+        (:func:`_dynamics_views` restores it; three arrays cross into the compiled call)."""
 
     def update(self, q: np.ndarray, qd: np.ndarray, gravity_body: np.ndarray) -> None:
         """M, C q̇ + G (eq. 7, closed-form RNEA), the foot Jacobians, J̇ q̇ and Λ of every
@@ -494,6 +482,19 @@ one flat float64 array of these fields (row-major, in this order; the last three
 scalars), so that it crosses into the compiled tick as one array."""
 
 
+LEG_WORK_LAYOUT = (
+    ("mass", (12, 12)),
+    ("nle", (12,)),
+    ("scratch", (36, 3)),
+    ("p", (4, 3)),
+    ("jacobian", (4, 3, 3)),
+    ("jdot_qdot", (4, 3)),
+    ("lambda_", (4, 3, 3)),
+)
+"""The outputs and work arrays of a :class:`LegDynamicsState` as :class:`LegDynamics`
+keeps them: one flat float64 array of these fields (row-major, in this order)."""
+
+
 def _layout(layout):
     spans, at = [], 0
     for _, shape in layout:
@@ -505,13 +506,15 @@ def _layout(layout):
 
 _LEG_MODEL_SPANS, _LEG_MODEL_SIZE = _layout(LEG_MODEL_LAYOUT)
 _LEG_MODEL_ARRAYS = _LEG_MODEL_SPANS[:7]
+_LEG_WORK_SPANS, _LEG_WORK_SIZE = _layout(LEG_WORK_LAYOUT)
 
 
 @njit(cache=True)
 def _dynamics_views(dynamics):
     """The :class:`LegDynamicsState` of a :class:`LegDynamics`' ``kernel_state``: the flat
-    model's parts as views (:data:`LEG_MODEL_LAYOUT`), then the axes, outputs and work."""
-    model, axes, mass, nle, scratch, p, jacobian, jdot_qdot, lambda_ = dynamics
+    model's parts as views (:data:`LEG_MODEL_LAYOUT`), then the axes, and the outputs and
+    work as views of the flat work array (:data:`LEG_WORK_LAYOUT`)."""
+    model, axes, work = dynamics
     return LegDynamicsState(
         model[0:36].reshape(4, 3, 3),
         axes,
@@ -524,13 +527,13 @@ def _dynamics_views(dynamics):
         model[103],
         model[104],
         model[105],
-        mass,
-        nle,
-        scratch,
-        p,
-        jacobian,
-        jdot_qdot,
-        lambda_,
+        work[0:144].reshape(12, 12),
+        work[144:156],
+        work[156:264].reshape(36, 3),
+        work[264:276].reshape(4, 3),
+        work[276:312].reshape(4, 3, 3),
+        work[312:324].reshape(4, 3),
+        work[324:360].reshape(4, 3, 3),
     )
 
 
@@ -684,6 +687,52 @@ class SwingState(NamedTuple):
     """(4, 3) the feet under the hips, body frame (constant)."""
 
 
+SWING_LAYOUT = (
+    (
+        ("g_body", (3,)),
+        ("late_time", (4,)),
+        ("apex", (4,)),
+        ("traj_start", (4, 3)),
+        ("footholds", (4, 3)),
+        ("nominal_feet", (4, 3)),
+    ),
+    (("late", (4,)), ("prev_swing", (4,))),
+)
+"""How the controller keeps its :class:`SwingState`: the float64 fields in one flat
+array and the bool ones in another (row-major, in these orders), so that the state
+crosses into the compiled tick as two arrays (:func:`swing_views`)."""
+
+
+def swing_state(nominal_feet: np.ndarray) -> tuple[SwingState, tuple[np.ndarray, np.ndarray]]:
+    """A zero :class:`SwingState` with ``nominal_feet`` (4, 3) copied in, and the arrays it
+    is views of (:data:`SWING_LAYOUT`): the plain tuple a compiled tick takes."""
+    floats, bools = (
+        np.zeros(sum(int(np.prod(shape)) for _, shape in fields), dtype=dtype)
+        for fields, dtype in zip(SWING_LAYOUT, (np.float64, np.bool_), strict=True)
+    )
+    raw = (floats, bools)
+    state = swing_views(raw)
+    state.nominal_feet[:] = nominal_feet
+    return state, raw
+
+
+@njit(cache=True)
+def swing_views(raw):
+    """The :class:`SwingState` of :func:`swing_state`'s flat arrays (:data:`SWING_LAYOUT`),
+    as views."""
+    floats, bools = raw
+    return SwingState(
+        floats[0:3],
+        bools[0:4],
+        floats[3:7],
+        floats[7:11],
+        bools[4:8],
+        floats[11:23].reshape(4, 3),
+        floats[23:35].reshape(4, 3),
+        floats[35:47].reshape(4, 3),
+    )
+
+
 @njit(cache=True)
 def leg_commands_kernel(
     feet, gait_times, trunk, reference, plane, res_footholds, swing, forces, dyn, shape, prm, cmd
@@ -835,20 +884,24 @@ def tick_commands_kernel(forces, joints, feet, plane, trunk, reference, residual
 
     ``forces``: (plan (4, 3), planned out (4, 3)); ``joints``: (q, q̇); ``feet``: (control
     stance, lift-off, p_rel body, foot centres world); ``trunk``: (R, p_b, v_b, ω_b, yaw);
-    ``reference``: (v_ref, yaw rate); ``residual``: a ``Residual``'s (forces, apex,
-    torques, footholds); ``states``: (gait, swing, dynamics): a ``GaitScheduler``'s
-    ``kernel_state``, the plain tuple of a :class:`SwingState` and a :class:`LegDynamics`'
-    ``kernel_state`` (numba unboxes plain tuples of arrays faster than NamedTuples; the
-    names are restored here), built once per episode; ``modes``: (plan masked, base apex, lift delay, rise
+    ``reference``: (v_ref, yaw rate); ``residual``: a ``Residual``'s forces (4, 3), apex
+    (4,), torques (12,) and footholds (4, 2) in one flat (36,) array, in this order;
+    ``states``: (gait, swing, dynamics): a ``GaitScheduler``'s ``kernel_state``, the
+    flat arrays of a :class:`SwingState` (:func:`swing_state`) and a :class:`LegDynamics`'
+    ``kernel_state`` (few arrays cross into the compiled call; the names are restored
+    here), built once per episode; ``modes``: (plan masked, base apex, lift delay, rise
     fraction); ``prm``: a (1,) :data:`LEG_COMMAND_PARAMS` record."""
     plan_forces, forces_out = forces
     q, qd = joints
     stance, _, _, _ = feet
     R = trunk[0]
-    res_forces, res_apex, res_torques, res_footholds = residual
+    res_forces = residual[0:12].reshape(4, 3)
+    res_apex = residual[12:16]
+    res_torques = residual[16:28]
+    res_footholds = residual[28:36].reshape(4, 2)
     gait, swing, dynamics = states
     gs = gait_views(gait)
-    sw = SwingState(*swing)
+    sw = swing_views(swing)
     dyn = _dynamics_views(dynamics)
     masked, apex_base, lift_delay, up = modes
     scheduled, stance_phase, swing_phase, swing_T, stance_T = swing_inputs(gs)

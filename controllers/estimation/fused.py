@@ -78,6 +78,12 @@ def write_estimate_record(orientation, kf, gyro, record):
         record[28 + i] = x[6 + i]
 
 
+# The estimate record's other fields, their slices built once (not every tick).
+_POS, _VEL, _ROT, _QUAT, _OMEGA_B, _FEET, _ACC = (
+    slice(a, b) for a, b in ((0, 3), (3, 6), (6, 15), (15, 19), (25, 28), (28, 40), (40, 43))
+)
+
+
 def estimate_from_record(record: np.ndarray) -> StateEstimate:
     """The :class:`StateEstimate` whose arrays are views into ``record``, a fresh (43,)
     array (:data:`ESTIMATE_RECORD_SIZE`): one allocation per tick instead of one per field.
@@ -85,15 +91,15 @@ def estimate_from_record(record: np.ndarray) -> StateEstimate:
     every tick): position, velocity, rotation, quaternion, rpy, ω world, ω body, feet,
     acceleration."""
     return StateEstimate(
-        record[0:3],
-        record[3:6],
-        record[6:15].reshape(3, 3),
-        record[15:19],
+        record[_POS],
+        record[_VEL],
+        record[_ROT].reshape(3, 3),
+        record[_QUAT],
         record[RPY_SLICE],
         record[OMEGA_WORLD_SLICE],
-        record[25:28],
-        record[28:40].reshape(4, 3),
-        record[40:43],
+        record[_OMEGA_B],
+        record[_FEET].reshape(4, 3),
+        record[_ACC],
     )
 
 

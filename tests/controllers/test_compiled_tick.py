@@ -262,3 +262,54 @@ def test_the_contact_estimate_is_none_before_the_first_tick_and_fresh_after():
     assert ctrl.reference.yaw == ctrl.command_filter.yaw
     ctrl.reset(reading)
     assert ctrl.contact_estimate is None and ctrl.reference is None
+
+
+def test_the_compiled_tick_views_the_sensing_buffers_where_the_controller_keeps_them():
+    """``sense_views`` of the controller's flat sensing buffers gives every field of
+    ``SENSE_LAYOUT`` in its place (the same memory as the controller's named arrays, no
+    two overlapping), ``touchdown`` shared by both views and ``prev_swing`` the swing
+    state's; a reset gives fresh buffers, zero but for the footholds under the feet (a
+    wrong span would have the estimator read the contact stage's arrays)."""
+    from cheetah3_gym.controllers.locomotion_kernels import SENSE_LAYOUT, sense_views
+
+    sim = Simulator()
+    ctrl = LocomotionController(LocomotionConfig(controller="mpc", gait="trot"))
+    reading = sim.reset(seed=1)
+    ctrl.reset(reading)
+    for _ in range(30):
+        reading = sim.step(ctrl.step(reading, StackCommand(0.5)).command)
+    floats, bools, prev_swing = ctrl._buffers
+    inputs, sense = sense_views(ctrl._buffers)
+    names = {f: v for views in (inputs, sense) for f, v in zip(type(views)._fields, views, strict=True)}
+    for fields, flat in zip(SENSE_LAYOUT, (floats, bools), strict=True):
+        at = 0
+        for name, shape in fields:
+            got = names[name]
+            assert got.shape == shape and got.dtype == flat.dtype, name
+            assert got.ctypes.data == flat.ctypes.data + at * flat.itemsize, name
+            at += int(np.prod(shape))
+        assert at == flat.size
+    assert inputs.touchdown.ctypes.data == sense.touchdown.ctypes.data
+    assert sense.prev_swing.ctypes.data == prev_swing.ctypes.data
+    for mine, view in (
+        (ctrl._p_rel, inputs.p_rel),
+        (ctrl._jac, inputs.jac),
+        (ctrl._trust, inputs.trust),
+        (ctrl._p_contact, inputs.p_contact),
+        (ctrl._v_contact, inputs.v_contact),
+        (ctrl._h_buf, inputs.height),
+        (ctrl._ht_buf, inputs.height_trust),
+        (ctrl.touchdown_positions, inputs.touchdown),
+        (ctrl._foot_world, sense.foot_world),
+        (ctrl._grf, sense.grf),
+        (ctrl._planted_prev, sense.planted_prev),
+        (ctrl._liftoff, sense.liftoff),
+    ):
+        assert mine.ctypes.data == view.ctypes.data
+    assert np.abs(ctrl._jac).max() > 0.0 and np.abs(ctrl._grf).max() > 0.0
+    old = floats
+    ctrl.reset(reading)  # fresh buffers: zero but for the footholds where the feet stand
+    inputs, sense = sense_views(ctrl._buffers)
+    assert ctrl._buffers[0] is not old and not ctrl._buffers[1].any()
+    assert np.count_nonzero(ctrl._buffers[0]) == np.count_nonzero(inputs.touchdown) > 0
+    assert not inputs.touchdown[:, 2].any()

@@ -10,7 +10,9 @@ import pytest
 from cheetah3_gym.controllers.contact import (
     ContactDetector,
     ContactDetectorConfig,
+    ContactDetectorState,
     ContactEstimate,
+    contact_views,
     estimate_foot_forces,
     phase_contact_prior,
 )
@@ -371,3 +373,27 @@ def test_foot_forces_stay_bounded_at_a_singular_leg():
         estimate_foot_forces(J, np.full(12, np.nan), np.eye(3))
     with pytest.raises(ValueError, match="R_body"):
         estimate_foot_forces(J, tau, np.eye(2))
+
+
+def test_the_compiled_tick_views_the_detector_state_where_the_detector_keeps_it():
+    """``contact_views`` of the detector's ``kernel_state`` (three arrays) gives every
+    field of its ``ContactDetectorState`` as the same memory in the same shape and dtype,
+    and an update the detector makes shows through them (a wrong span would mix up ŝ and
+    the touchdown flags)."""
+    det = ContactDetector()
+    views = contact_views(det.kernel_state)
+    for name in ContactDetectorState._fields:
+        mine, theirs = getattr(det.state, name), getattr(views, name)
+        assert theirs.shape == mine.shape and theirs.dtype == mine.dtype, name
+        assert theirs.ctypes.data == mine.ctypes.data, name
+    bools = det.kernel_state[0]
+    spans = [getattr(views, n) for n in ("initialised", "enabled", "shat", "touched", "prev_sched", "flags")]
+    assert sum(v.size for v in spans) == bools.size
+    assert len({v.ctypes.data for v in spans}) == len(spans)  # no two fields overlap
+    assert views.enabled[0] and not ContactDetector(ContactDetectorConfig(enabled=False)).enabled
+    est = det.update(
+        np.ones(4, bool), np.full(4, 0.5), np.full(4, 0.25), np.full(4, 0.25), np.zeros(4), np.full(4, 150.0)
+    )
+    assert views.initialised[0]
+    assert np.array_equal(views.fused[0], est.probability)
+    assert np.array_equal(views.flags[0], est.contact)

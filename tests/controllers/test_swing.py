@@ -8,6 +8,8 @@ import pytest
 
 from cheetah3_gym.controllers.swing import (
     LEG_MODEL_LAYOUT,
+    LEG_WORK_LAYOUT,
+    SWING_LAYOUT,
     LegDynamics,
     PinocchioLegDynamics,
     SwingConfig,
@@ -15,6 +17,8 @@ from cheetah3_gym.controllers.swing import (
     _dynamics_views,
     _swing_reference,
     raibert_foothold,
+    swing_state,
+    swing_views,
 )
 from cheetah3_gym.plant.params import nominal_joint_angles
 
@@ -115,6 +119,47 @@ def test_the_compiled_tick_reads_the_flat_leg_model_as_the_robots_numbers():
             assert np.array_equal(got, expected[name]), name
         assert views.l1 == p.thigh_length
         assert np.shares_memory(views.jacobian, d.jacobian) and np.shares_memory(views.lambda_, d.lambda_)
+
+
+def _assert_packed(views, raw, fields):
+    """Each of ``fields`` (name, shape) is the view of ``views`` at its place in the flat
+    array ``raw``: the same memory, in order, in its shape and dtype."""
+    at = 0
+    for name, shape in fields:
+        got = getattr(views, name)
+        assert got.shape == shape and got.dtype == raw.dtype, name
+        assert got.ctypes.data == raw.ctypes.data + at * raw.itemsize, name
+        at += int(np.prod(shape))
+    assert at == raw.size
+
+
+def test_the_compiled_tick_views_the_leg_dynamics_outputs_where_the_class_keeps_them():
+    """``_dynamics_views`` of the flat work array gives every field of
+    ``LEG_WORK_LAYOUT`` in its place, the same memory as ``LegDynamics``' outputs, and an
+    update written through the kernel shows in them (a wrong span would feed the leg
+    commands another leg's Jacobian)."""
+    d = LegDynamics()
+    work = d.kernel_state[2]
+    views = _dynamics_views(d.kernel_state)
+    _assert_packed(views, work, LEG_WORK_LAYOUT)
+    rng = np.random.default_rng(3)
+    d.update(rng.uniform(-0.5, 0.5, 12), rng.normal(0.0, 1.0, 12), np.array([0.0, 0.0, -9.81]))
+    for name in ("mass", "nle", "jacobian", "jdot_qdot", "lambda_"):
+        assert np.array_equal(getattr(views, name), getattr(d, name)), name
+    assert np.abs(d.jacobian).max() > 0.0 and np.abs(d.lambda_).max() > 0.0
+
+
+def test_the_compiled_tick_views_the_swing_state_where_the_controller_keeps_it():
+    """``swing_views`` of ``swing_state``'s two flat arrays gives every field of
+    ``SWING_LAYOUT`` in its place, zero but for the nominal feet copied in."""
+    nominal = np.arange(12.0).reshape(4, 3)
+    state, raw = swing_state(nominal)
+    views = swing_views(raw)
+    for fields, flat in zip(SWING_LAYOUT, raw, strict=True):
+        _assert_packed(views, flat, fields)
+        _assert_packed(state, flat, fields)
+    assert np.array_equal(state.nominal_feet, nominal) and state.nominal_feet is not nominal
+    assert not raw[1].any() and np.count_nonzero(raw[0]) == 11
 
 
 def test_closed_form_leg_dynamics_equal_pinocchio(dyn, ref):
