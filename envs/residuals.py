@@ -143,12 +143,16 @@ class ResidualInjection:
             f = a.reshape(4, 3) * self.force_scale
             return Residual(forces=f @ rot_z(yaw).T + 0.0)
         if self.mode == "footholds":
+            # In plain floats (the same IEEE operations as NumPy's elementwise ones, without
+            # a dozen small-array calls: about 15 µs a step).
             c, s = math.cos(yaw), math.sin(yaw)
-            xy = a[:8].reshape(4, 2) * self.foothold_scale
-            fh = np.empty((4, 2))
-            fh[:, 0] = c * xy[:, 0] - s * xy[:, 1] + 0.0
-            fh[:, 1] = s * xy[:, 0] + c * xy[:, 1] + 0.0
-            return Residual(footholds=fh, apex=a[8:] * self.apex_scale + 0.0)
+            k, h = self.foothold_scale, self.apex_scale
+            v = a.tolist()
+            fh = []
+            for i in range(0, 8, 2):
+                x, y = v[i] * k, v[i + 1] * k
+                fh.append((c * x - s * y + 0.0, s * x + c * y + 0.0))
+            return Residual(footholds=fh, apex=[u * h + 0.0 for u in v[8:]])
         if self.mode == "gait_timing":  # no frame: times and heights
             return Residual(
                 phase_offsets=a[:4] * self.offset_scale + 0.0,

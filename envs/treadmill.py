@@ -226,6 +226,8 @@ class TreadmillEnv(Cheetah3Env):
         # Per speed held: energy, distance relative to the belt, sum of speed errors, ticks.
         self._hold_acc = {v: [0.0, 0.0, 0.0, 0] for _, _, v in self._holds}
         self._hold_e0 = 0.0
+        # The hold being accounted: its accumulators and end, and the next hold's start.
+        self._acc, self._hold_end, self._next_hold_start = None, -math.inf, self._holds[0][0]
         self._start_xy = self.data.qpos[0:2].copy()
         self._start_x, self._start_y = float(self._start_xy[0]), float(self._start_xy[1])
         self._max_offset = 0.0
@@ -238,14 +240,16 @@ class TreadmillEnv(Cheetah3Env):
         self._belt_surfacevel[0] = -v
         self._belt_velocity[0] = -v
         self._belt_offset[0] += v * dt
-        # Per-speed accounting over each hold window.
-        k = self._hold_index
-        holds = self._holds
-        if k + 1 < len(holds) and t >= holds[k + 1][0]:
-            self._hold_index = k = k + 1
+        # Per-speed accounting over each hold window (one hold further at most a tick).
+        if t >= self._next_hold_start:
+            holds = self._holds
+            self._hold_index = k = self._hold_index + 1
+            self._hold_end, speed = holds[k][1], holds[k][2]
+            self._acc = self._hold_acc[speed]
+            self._next_hold_start = holds[k + 1][0] if k + 1 < len(holds) else math.inf
             self._hold_e0 = self.sim.energy_j
-        if k >= 0 and t < holds[k][1]:
-            acc = self._hold_acc[holds[k][2]]
+        if t < self._hold_end:
+            acc = self._acc
             v_rel = float(self._qvel[0]) + v
             e = self.sim.energy_j
             acc[0] += e - self._hold_e0
