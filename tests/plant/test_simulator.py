@@ -9,7 +9,7 @@ import pytest
 
 from cheetah3_gym.plant.params import Cheetah3Params, nominal_joint_angles
 from cheetah3_gym.plant.records import LegCommand
-from cheetah3_gym.plant.simulator import Randomization, SensorNoise, SimConfig, Simulator
+from cheetah3_gym.plant.simulator import _NOISE_BLOCK, Randomization, SensorNoise, SimConfig, Simulator
 
 
 @pytest.fixture(scope="module")
@@ -328,7 +328,8 @@ def test_divergence_is_reported_not_continued():
 
 def test_the_compiled_leg_loop_steps_exactly_as_the_python_loop():
     """The tick's leg loop in one compiled call (mj_step through MuJoCo's C API) gives the
-    same state and readings, bit for bit, as stepping from Python."""
+    same state and readings, bit for bit, as stepping from Python, past the first block of
+    sensor noise (the compiled tick then reads the next block by its new address)."""
     from cheetah3_gym.plant.mjc import MJ_STEP
     from cheetah3_gym.plant.records import LegCommand
 
@@ -341,7 +342,7 @@ def test_the_compiled_leg_loop_steps_exactly_as_the_python_loop():
         sim.reset(seed=3)
         q0 = sim.data.qpos[7:19].copy()
         readings = []
-        for k in range(300):
+        for k in range(_NOISE_BLOCK + 100):
             q = q0 + 0.2 * np.sin(0.02 * k + np.arange(12))
             r = sim.step(LegCommand.joint_pd(q, kp=300.0, kd=8.0))
             readings.append(np.concatenate([r.gyro, r.accel, r.q, r.qd, r.tau]))
