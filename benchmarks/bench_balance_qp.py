@@ -1,9 +1,10 @@
 """Balance QP (paper eq. 4) at 1 kHz: where its time goes, per backend.
 
-Records the ``compute_trusted`` inputs of 2 s of the blind QP trot (0.5 m/s, after 0.5 s),
-then replays them through fresh ``BalanceController``s ``--repeats`` times, the two backends
-interleaved: the whole call per tick with the active set (``controllers.qp.active_set_balance``,
-the default: eq. 4's assembly, solve and projection in one compiled call) and with OSQP
+Records the ``compute_trusted`` inputs of 2 s of the blind QP trot on OSQP (0.5 m/s, after
+0.5 s; the active set's trot calls ``tick_forces``, the whole stage compiled), then replays
+them through fresh ``BalanceController``s ``--repeats`` times, the two backends interleaved:
+the whole call per tick with the active set (``controllers.qp.active_set_balance``, the
+default: eq. 4's assembly, solve and projection in one compiled call) and with OSQP
 (``controllers.qp.osqp_balance``), OSQP's own three calls (``update_data_vec``,
 ``update_data_mat``, which re-scales the problem and refactors the KKT matrix, and
 ``solve``), and the active-set kernel alone (``solve_stance``) on OSQP's problems, with
@@ -31,9 +32,9 @@ from cheetah3_gym.plant.simulator import Simulator  # noqa: E402
 
 
 def record(ticks: int = 2000, warmup: int = 500) -> list[tuple]:
-    """The arguments of every ``compute_trusted`` call of a QP trot (copies)."""
+    """The arguments of every ``compute_trusted`` call of a QP trot on OSQP (copies)."""
     sim = Simulator()
-    ctrl = LocomotionController(LocomotionConfig(controller="qp", gait="trot"))
+    ctrl = LocomotionController(LocomotionConfig(controller="qp", gait="trot", balance_solver="osqp"))
     reading = sim.reset(seed=0)
     ctrl.reset(reading)
     calls = []

@@ -84,6 +84,7 @@ def _controller_stages(ctrl):
         (ctrl, "_solve_mpc", "MPC solve (30 Hz)"),
         (getattr(ctrl, "_polygon", None), "update", "support polygon (eq. 10-15)"),
         (ctrl.balance, "compute_trusted", "balance QP (eq. 2-4, OSQP)"),
+        (ctrl.balance, "tick_forces", "support polygon + balance QP (eq. 10-15, 2-4), compiled"),
         (getattr(ctrl, "dyn", None), "update", "leg dynamics (eq. 7: M, C qd + G, Lambda)"),
         (locmod, "leg_commands_kernel", "swing + leg commands kernel"),
         (locmod, "tick_commands_kernel", "forces + leg dynamics (eq. 7) + swing + leg commands, compiled"),

@@ -71,8 +71,12 @@ inside OSQP), ``solve`` returns ``success=False`` with the status, and the fallb
 
 Implementation: the assembly of ``A``, ``Px``, ``q`` and the projection are small numba
 kernels. With the active set, assembly, solve and projection are one compiled call
-(``_solve_active_set``). OSQP's backend calls its extension object directly and adapts ρ on
-a fixed iteration interval; either way equal inputs give bitwise-equal forces. Per tick of
+(``_solve_active_set``), and the controller's tick runs the support polygon's CoM target
+(eq. 10-15), the targets and eq. 2-4 as one compiled call on one flat array
+(``tick_forces``, ``_balance_tick_kernel``, :data:`BALANCE_TICK_LAYOUT`: numba's dispatch
+costs per argument, and the stage's inputs cross as about 20 arrays and numbers instead of
+45 in three calls). OSQP's backend calls its extension object directly and adapts ρ on a
+fixed iteration interval; either way equal inputs give bitwise-equal forces. Per tick of
 the QP trot, ``compute_trusted`` takes 18 µs with the active set against 100 µs with
 OSQP, whose own calls (the matrix update, which re-runs its scaling and refactors, and the
 solve) are most of it (benchmarks/bench_balance_qp.py, loaded 2-core machine).
@@ -92,6 +96,7 @@ from cheetah3_gym.controllers.linalg import all_finite
 from cheetah3_gym.controllers.qp.active_set_balance import STATUS_TEXT as _AS_STATUS
 from cheetah3_gym.controllers.qp.active_set_balance import ActiveSetBalance, solve_stance
 from cheetah3_gym.controllers.qp.osqp_balance import OSQPBalance
+from cheetah3_gym.controllers.support_polygon import polygon_tick
 from cheetah3_gym.plant.params import GRAVITY, Cheetah3Params
 from cheetah3_gym.plant.rotations import skew_unchecked
 
@@ -163,6 +168,24 @@ def _so3_exp_kernel(x, y, z, out):
     out[2, 0] = b * x * z - a * y
     out[2, 1] = b * y * z + a * x
     out[2, 2] = 1.0 - b * (x * x + y * y)
+
+
+@njit(cache=True)
+def _rotation_from_rpy_kernel(roll, pitch, yaw, out):
+    """``out`` ← R = Rz(yaw) Ry(pitch) Rx(roll) (3, 3): ``plant.rotations.rotation_from_rpy``
+    compiled, the same operations in the same order (the same matrix to the bit)."""
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    out[0, 0] = cy * cp
+    out[0, 1] = cy * sp * sr - sy * cr
+    out[0, 2] = cy * sp * cr + sy * sr
+    out[1, 0] = sy * cp
+    out[1, 1] = sy * sp * sr + cy * cr
+    out[1, 2] = sy * sp * cr - cy * sr
+    out[2, 0] = -sp
+    out[2, 1] = cp * sr
+    out[2, 2] = cp * cr
 
 
 @njit(cache=True)
@@ -560,6 +583,150 @@ def _desired_wrench_kernel(p_c, v_c, R, w, p_d, v_d, R_d, w_d, gains, prm, acc, 
     return 0
 
 
+BALANCE_TICK_LAYOUT = (
+    ("kp_com", (3,)),
+    ("kd_com", (3,)),
+    ("kp_base", (3,)),
+    ("kd_base", (3,)),
+    ("prm", (5,)),
+    ("S", (6,)),
+    ("qp_scalars", (6,)),
+    ("f_prev", (12,)),
+    ("A", (6, 12)),
+    ("Px", (78,)),
+    ("q", (12,)),
+    ("x", (12,)),
+    ("acc", (6,)),
+    ("b", (6,)),
+    ("forces", (4, 3)),
+    ("residual", (6,)),
+    ("r_feet", (4, 3)),
+    ("p_d", (3,)),
+    ("R_d", (3, 3)),
+    ("w_d", (3,)),
+)
+"""How a :class:`BalanceController` keeps its tick's arrays: one flat float64 array,
+row-major, in this order (:func:`_tick_views`): the constants (the PD gains of eq. 2; ``prm``
+= (m, |g|, Ixx, Iyy, Izz); the weights S; ``qp_scalars`` = (2 (α + β), β, μ, f_min, f_max,
+the iteration cap)), the QP's work arrays (F_prev, A, Px, q, the solution x, shared with the
+other entry points), and the compiled tick's outputs and scratch (the accelerations of
+eq. 2, b_d, the forces, the wrench residual, the lever arms and the targets p_c,d, R_d,
+ω_d), so that they cross into the compiled tick as one array."""
+
+BALANCE_TICK_SIZE = sum(math.prod(shape) for _, shape in BALANCE_TICK_LAYOUT)
+
+
+def _layout_views(flat: np.ndarray) -> list[np.ndarray]:
+    """The arrays of :data:`BALANCE_TICK_LAYOUT` in ``flat``, as views, in its order (for
+    Python: the controller's own views, without a compiled call at construction)."""
+    views, start = [], 0
+    for _, shape in BALANCE_TICK_LAYOUT:
+        n = math.prod(shape)
+        views.append(flat[start : start + n].reshape(shape))
+        start += n
+    return views
+
+
+@njit(cache=True)
+def _tick_views(flat):
+    """The arrays of :data:`BALANCE_TICK_LAYOUT` in ``flat``, as views, in its order (inside
+    the compiled tick; the same as :func:`_layout_views`)."""
+    return (
+        flat[0:3],
+        flat[3:6],
+        flat[6:9],
+        flat[9:12],
+        flat[12:17],
+        flat[17:23],
+        flat[23:29],
+        flat[29:41],
+        flat[41:113].reshape(6, 12),
+        flat[113:191],
+        flat[191:203],
+        flat[203:215],
+        flat[215:221],
+        flat[221:227],
+        flat[227:239].reshape(4, 3),
+        flat[239:245],
+        flat[245:257].reshape(4, 3),
+        flat[257:260],
+        flat[260:269].reshape(3, 3),
+        flat[269:272],
+    )
+
+
+@njit(cache=True)
+def _balance_tick_kernel(feet, schedule, state, target, polygon, flat):
+    """The balance-QP stage of the controller's tick with the active-set backend, in one
+    compiled call: the support polygon's CoM target (eq. 10-15, ``_polygon_kernel``), the
+    desired position, orientation and angular velocity, eq. (2)-(3) (``_desired_wrench_kernel``)
+    and eq. (4) assembled, solved and projected (``_solve_active_set``), in the order and with
+    the operations of the Python stage it replaces (the same forces to the bit).
+
+    ``feet`` = (the feet the polygon sees, the feet whose lever arms ``r_i = p_i − p_c``
+    enter eq. 1), (4, 3) each, world frame (the same array on the QP tick); ``schedule`` =
+    (phase, scheduled contact, stance), (4,) each; ``state`` = (p_c, v_c, R, ω_world) of the
+    estimate; ``target`` = (reference position_xy, velocity_world, ψ_d, ψ̇_d, roll_d,
+    pitch_d, z_des, moving): with ``moving`` (a velocity command) the desired CoM xy is the
+    mean of the reference's and the polygon's, else the polygon's (paper Sec. III-F);
+    ``polygon`` = ``SupportPolygon.kernel_args``; ``flat``: the :class:`BalanceController`'s
+    arrays (:data:`BALANCE_TICK_LAYOUT`).
+
+    Returns (code, status, changes): code 0, 1-9 as ``_desired_wrench_kernel``'s (nothing
+    solved), or 10 + ``_assemble_qp``'s; status and changes as ``_solve_active_set``'s."""
+    polygon_feet, foot_world = feet
+    phase, scheduled, stance = schedule
+    p_c, v_c, R, w = state
+    position_xy, v_d, yaw, yaw_rate, roll_d, pitch_d, z_des, moving = target
+    (
+        kp_com,
+        kd_com,
+        kp_base,
+        kd_base,
+        prm,
+        S,
+        sc,
+        f_prev,
+        A,
+        Px,
+        q,
+        x,
+        acc,
+        b,
+        forces,
+        residual,
+        r_feet,
+        p_d,
+        R_d,
+        w_d,
+    ) = _tick_views(flat)
+    com_xy = polygon_tick(polygon_feet, phase, scheduled, polygon)
+    p_d[0] = position_xy[0]
+    p_d[1] = position_xy[1]
+    p_d[2] = z_des
+    for i in range(2):
+        p_d[i] = 0.5 * (p_d[i] + com_xy[i]) if moving else com_xy[i]
+    _rotation_from_rpy_kernel(roll_d, pitch_d, yaw, R_d)
+    w_d[0] = 0.0
+    w_d[1] = 0.0
+    w_d[2] = yaw_rate
+    gains = (kp_com, kd_com, kp_base, kd_base)
+    code = _desired_wrench_kernel(p_c, v_c, R, w, p_d, v_d, R_d, w_d, gains, prm, acc, b)
+    if code:
+        return code, 0, 0
+    for i in range(4):
+        for j in range(3):
+            r_feet[i, j] = foot_world[i, j] - p_c[j]
+    weights = (S, sc[0], sc[1])
+    bounds = (sc[2], sc[3], sc[4], int(sc[5]))
+    code, status, changes = _solve_active_set(
+        r_feet, b, weights, bounds, stance, f_prev, A, Px, q, x, forces, residual
+    )
+    if code:
+        return 10 + code, 0, 0
+    return 0, status, changes
+
+
 # --------------------------------------------------------------------------------------------
 # Controller
 # --------------------------------------------------------------------------------------------
@@ -591,14 +758,38 @@ class BalanceController:
         self._beta = float(c.beta)
         self._mu, self._f_min, self._f_max = float(c.mu), float(c.f_min), float(c.f_max)
 
-        # Work buffers (no allocation in the hot path beyond the returned arrays).
-        self._A = np.zeros((6, 12))
+        # Work buffers (no allocation in the hot path beyond the returned arrays): views
+        # into one flat array of BALANCE_TICK_LAYOUT, which also holds the constants and
+        # outputs of the compiled tick (``tick_forces``), so that it crosses as one array.
+        self._tick_flat = np.zeros(BALANCE_TICK_SIZE)
+        views = _layout_views(self._tick_flat)
+        (
+            kp_com,
+            kd_com,
+            kp_base,
+            kd_base,
+            prm,
+            S,
+            scalars,
+            self._f_prev,
+            self._A,
+            self._Px,
+            self._q,
+            self._x,
+        ) = views[:12]
+        for view, value in (
+            (kp_com, c.kp_com),
+            (kd_com, c.kd_com),
+            (kp_base, c.kp_base),
+            (kd_base, c.kd_base),
+        ):
+            view[:] = value
+        prm[:] = self._prm
+        S[:] = self._S
+        scalars[:] = (self._reg2, self._beta, self._mu, self._f_min, self._f_max, c.max_iter)
+        self._tick_forces = views[14]  # the compiled tick's forces
         for i in range(4):
             self._A[0:3, 3 * i : 3 * i + 3] = np.eye(3)
-        self._Px = np.zeros(78)
-        self._q = np.zeros(12)
-        self._b = np.zeros(6)
-        self._f_prev = np.zeros(12)
 
         # Stance flags of each of the 16 contact patterns (bit i = foot i in stance).
         self._stance = [np.array([bool(mask >> i & 1) for i in range(4)]) for mask in range(16)]
@@ -617,12 +808,12 @@ class BalanceController:
             )
         )
         """The QP backend of ``config.solver`` (``controllers.qp``). The active set's is
-        called from the controller's compiled tick (``_solve_active_set``), OSQP's through
-        its ``solve``."""
-        # The active-set tick's kernel arguments, packed once (plain tuples unbox fast).
+        called from the compiled kernels (``_solve_active_set``, inside the controller's tick
+        ``_balance_tick_kernel``), OSQP's through its ``solve``."""
+        # ``_solve_active_set``'s arguments for ``solve_wrench``, packed once (plain tuples
+        # unbox fast).
         self._weights = (self._S, self._reg2, self._beta)
         self._bounds = (self._mu, self._f_min, self._f_max, int(c.max_iter))
-        self._x = np.zeros(12)
 
     # ---- eq. (2) -------------------------------------------------------------------------
     def desired_dynamics(
@@ -789,6 +980,28 @@ class BalanceController:
         a = contacts.tolist()
         mask = (1 if a[0] else 0) | (2 if a[1] else 0) | (4 if a[2] else 0) | (8 if a[3] else 0)
         return self._solve_arrays(b, r_feet, mask, b)
+
+    @property
+    def compiled_tick(self) -> bool:
+        """Whether :meth:`tick_forces` serves this backend (the active set's; OSQP's tick
+        goes through :meth:`compute_trusted`)."""
+        return self._compiled
+
+    def tick_forces(self, feet, schedule, state, target, polygon):
+        """The controller's balance-QP stage with the active-set backend in one compiled
+        call (``_balance_tick_kernel``: eq. 10-15, the targets, eq. 2-4; its arguments are
+        documented there): the forces :meth:`compute_trusted` gives for the same targets, to
+        the bit, without building the targets and a :class:`BalanceSolution` in Python.
+
+        Returns (forces (4, 3), status code of ``solve_stance``, 0 when solved; its text;
+        wall time of the call, s), or None when an input is non-finite (nothing solved:
+        the checked path, :meth:`compute_trusted`, gives the error). ``forces`` is reused
+        by the next call: copy it to keep it."""
+        t0 = time.perf_counter()
+        code, status, _ = _balance_tick_kernel(feet, schedule, state, target, polygon, self._tick_flat)
+        if code:
+            return None
+        return self._tick_forces, status, _AS_STATUS[status], time.perf_counter() - t0
 
     def reset(self) -> None:
         """Forget the previous solution (the β term's F_prev and the warm start)."""

@@ -54,7 +54,7 @@ class GroundForces:
         if self._plan is None or self.tick - self._plan_start > cfg.max_plan_age:
             if r_feet is None:
                 r_feet = foot_world - est.position
-            return self._fallback_qp(est, ref, r_feet, stance, roll_d, pitch_d, z_des), False
+            return self._fallback_qp(est, ref, r_feet, foot_world, stance, roll_d, pitch_d, z_des), False
         age = self.tick - self._plan_start
         if age >= cfg.mpc_interval:
             self.diagnostics.plan_reuses += 1
@@ -64,24 +64,66 @@ class GroundForces:
         k = min(int(age * self.dt / mcfg.dt), mcfg.horizon - 1)
         return self._plan[k], True
 
-    def _fallback_qp(self, est, ref, r_feet, stance, roll_d, pitch_d, z_des):
+    def _fallback_qp(self, est, ref, r_feet, foot_world, stance, roll_d, pitch_d, z_des):
         self.diagnostics.qp_fallbacks += 1
-        forces = self._qp_forces(est, ref, r_feet, stance, roll_d, pitch_d, z_des, est.position + r_feet)
+        # The polygon sees the feet as the CoM plus their lever arms (``r_feet``, the MPC's).
+        forces = self._qp_forces(
+            est, ref, (est.position + r_feet, foot_world), stance, roll_d, pitch_d, z_des
+        )
         self.diagnostics.force_source = "qp_fallback"
         return forces
 
-    def _qp_forces(self, est, ref, r_feet, stance, roll_d, pitch_d, z_des, foot_world):
+    def _qp_forces(self, est, ref, feet, stance, roll_d, pitch_d, z_des):
+        """The balance QP's forces (4, 3) (Sec. III-C, eq. 1-4) for the support polygon's CoM
+        target (Sec. III-F, eq. 10-15), or None when its solver failed with non-finite
+        forces. ``feet`` = (the feet the polygon sees, the feet whose lever arms enter eq. 1),
+        world frame. With the active set, one compiled call (``BalanceController.tick_forces``;
+        the forces are reused by the next tick); with OSQP, or for the error of a non-finite
+        input, the same steps through ``BalanceController.compute_trusted``."""
         gait = self.gait
         limb = self.limb
         if limb is None:
-            com_xy = self._polygon.update(foot_world, gait.phase, gait.scheduled_contact)  # eq. (10)-(15)
+            phase, scheduled = gait.phase, gait.scheduled_contact
         else:  # the free leg as the polygon sees it (controllers.limb)
-            com_xy = self._polygon.update(foot_world, limb.poly_phase, limb.poly_scheduled)
+            phase, scheduled = limb.poly_phase, limb.poly_scheduled
+        v = ref.velocity_world
         # The support polygon sets the CoM target in the direction of travel only when the
         # robot is not commanded to move; with a velocity command, the reference position
         # leads and the polygon biases it (paper Sec. III-F).
+        moving = math.hypot(v[0], v[1]) > 1e-3
+        balance = self.balance
+        tick = None
+        if balance.compiled_tick:
+            tick = balance.tick_forces(
+                feet,
+                (phase, scheduled, stance),
+                (est.position, est.velocity, est.rotation, est.omega_world),
+                (ref.position_xy, v, ref.yaw, ref.yaw_rate, roll_d, pitch_d, z_des, moving),
+                self._polygon.kernel_args,
+            )
+        if tick is None:
+            tick = self._qp_forces_checked(
+                est, ref, feet, phase, scheduled, stance, roll_d, pitch_d, z_des, moving
+            )
+        forces, status, text, elapsed = tick
+        d = self.diagnostics
+        d.qp_solves += 1
+        d.qp_solve_times_s.append(elapsed)
+        d.qp_status = text
+        d.force_source = "qp"
+        if status:
+            d.qp_failures += 1
+            if not np.isfinite(forces).all():
+                return None
+        return forces
+
+    def _qp_forces_checked(self, est, ref, feet, phase, scheduled, stance, roll_d, pitch_d, z_des, moving):
+        """``_qp_forces``' steps in Python around ``BalanceController.compute_trusted``
+        (OSQP's path; raises the error of a non-finite input): (forces, 0 when solved, the
+        status text, the solve's wall time)."""
+        polygon_feet, foot_world = feet
+        com_xy = self._polygon.update(polygon_feet, phase, scheduled)  # eq. (10)-(15)
         p_des = np.array([ref.position_xy[0], ref.position_xy[1], z_des])
-        moving = math.hypot(ref.velocity_world[0], ref.velocity_world[1]) > 1e-3
         p_des[:2] = 0.5 * (p_des[:2] + com_xy) if moving else com_xy
         R_des = rotation_from_rpy(roll_d, pitch_d, ref.yaw)
         omega_des = np.array([0.0, 0.0, ref.yaw_rate])
@@ -94,19 +136,10 @@ class GroundForces:
             ref.velocity_world,
             R_des,
             omega_des,
-            r_feet,
+            foot_world - est.position,
             stance,
         )
-        d = self.diagnostics
-        d.qp_solves += 1
-        d.qp_solve_times_s.append(sol.solve_time_s)
-        d.qp_status = sol.status
-        d.force_source = "qp"
-        if not sol.success:
-            d.qp_failures += 1
-            if not np.isfinite(sol.forces).all():
-                return None
-        return sol.forces
+        return sol.forces, 0 if sol.success else 1, sol.status, sol.solve_time_s
 
     def _safe_stand(self, reading: SensorReading) -> LegCommand:
         self.diagnostics.stand_fallbacks += 1

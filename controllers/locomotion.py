@@ -447,9 +447,8 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
         if limb is None and (cfg.controller == "mpc" or (self.recovering and cfg.recover_with_mpc)):
             forces, masked = self._mpc_forces(est, ref, foot_world, stance, roll_d, pitch_d, z_des)
         else:
-            r_feet = foot_world - est.position
             forces, masked = (
-                self._qp_forces(est, ref, r_feet, stance, roll_d, pitch_d, z_des, foot_world),
+                self._qp_forces(est, ref, (foot_world, foot_world), stance, roll_d, pitch_d, z_des),
                 False,
             )
         if forces is None:

@@ -198,10 +198,19 @@ class SupportPolygon:
             1.0 / (c.sigma_s1 * _SQRT2),
             c.weight_floor,
         )
+        # The ramp constants (kc0, kc1, ks0, ks1, floor), p_CoM,d (2,) and the vertices (4, 2)
+        # in one flat array (the layout ``polygon_tick`` reads), the neighbours (cw, ccw) in
+        # another: ``kernel_args``, what a compiled caller passes on (two arrays cross).
+        flat = np.zeros(15)
+        flat[0:5] = self._k
         self._cw = CW_NEXT.astype(np.int64)
         self._ccw = CCW_NEXT.astype(np.int64)
-        self.com_xy = np.zeros(2)
-        self.vertices = np.zeros((4, 2))
+        self.com_xy = flat[5:7]
+        self.vertices = flat[7:15].reshape(4, 2)
+        self.kernel_args = (flat, np.concatenate([self._cw, self._ccw]))
+        """(constants, p_CoM,d and vertices; the cw and ccw neighbours): the plain tuple a
+        compiled caller passes to :func:`polygon_tick` (the balance QP's tick,
+        ``controllers.balance_qp._balance_tick_kernel``), writing this polygon's outputs."""
 
     def update(self, foot_world: np.ndarray, phase: np.ndarray, scheduled_contact: np.ndarray) -> np.ndarray:
         """p_CoM,d (2,) of eq. (15) (the array is reused: copy it to keep it)."""
@@ -221,6 +230,29 @@ class SupportPolygon:
             self.vertices,
         )
         return self.com_xy
+
+
+@njit(cache=True)
+def polygon_tick(foot_world, phase, scheduled_contact, kernel_args):
+    """:meth:`SupportPolygon.update` inside a compiled caller, on the polygon's
+    ``kernel_args``: eq. (10)-(15) into its ``com_xy`` and ``vertices``; returns ``com_xy``."""
+    flat, neighbours = kernel_args
+    com_xy = flat[5:7]
+    _polygon_kernel(
+        foot_world,
+        phase,
+        scheduled_contact,
+        flat[0],
+        flat[1],
+        flat[2],
+        flat[3],
+        flat[4],
+        neighbours[0:4],
+        neighbours[4:8],
+        com_xy,
+        flat[7:15].reshape(4, 2),
+    )
+    return com_xy
 
 
 def predictive_support_polygon(

@@ -63,9 +63,13 @@ QP_KERNELS = (
 )
 
 #: (module, kernel) of the balance QP's active-set backend (eq. 4 assembled, solved and
-#: projected in one call): compiled by runs of ``controller="qp"`` whose
-#: ``BalanceConfig.solver`` is ``"active_set"`` (``balance_solver="auto"``'s choice).
-BALANCE_ACTIVE_SET_KERNELS = (("cheetah3_gym.controllers.balance_qp", "_solve_active_set"),)
+#: projected in one call; the tick's, with the support polygon and eq. 2-3 before it):
+#: compiled by runs of ``controller="qp"`` whose ``BalanceConfig.solver`` is
+#: ``"active_set"`` (``balance_solver="auto"``'s choice).
+BALANCE_ACTIVE_SET_KERNELS = (
+    ("cheetah3_gym.controllers.balance_qp", "_solve_active_set"),
+    ("cheetah3_gym.controllers.balance_qp", "_balance_tick_kernel"),
+)
 
 
 def run_kernels(config=None) -> tuple[tuple[str, str], ...]:

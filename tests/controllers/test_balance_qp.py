@@ -11,10 +11,14 @@ from scipy.optimize import minimize
 from scipy.spatial.transform import Rotation
 
 from cheetah3_gym.controllers.balance_qp import (
+    BALANCE_TICK_LAYOUT,
+    BALANCE_TICK_SIZE,
     SOLVERS,
     BalanceConfig,
     BalanceController,
     BalanceSolution,
+    _layout_views,
+    _tick_views,
     skew,
     so3_exp,
     so3_log,
@@ -23,6 +27,8 @@ from cheetah3_gym.controllers.balance_qp import (
 from cheetah3_gym.controllers.locomotion_config import LocomotionConfig
 from cheetah3_gym.controllers.qp.active_set_balance import ActiveSetBalance
 from cheetah3_gym.controllers.qp.osqp_balance import OSQPBalance
+from cheetah3_gym.controllers.support_polygon import SupportPolygon
+from cheetah3_gym.plant.rotations import rotation_from_rpy
 
 G = 9.81
 # Feet below the hips of a standing robot, CoM 0.45 m above the ground (legs FR, FL, HR, HL).
@@ -582,6 +588,83 @@ def test_controllers_compiled_tick_equals_the_backends_solve():
         twin._f_prev[:] = 0.0
         np.testing.assert_array_equal(a.forces, b.forces)
         np.testing.assert_array_equal(a.wrench_residual, b.wrench_residual)
+
+
+def test_the_compiled_tick_gives_the_python_stages_forces_bit_for_bit():
+    """``tick_forces`` (support polygon, targets, eq. 2-4 in one compiled call) gives, tick
+    after tick (F_prev carried), the forces, F_prev and polygon of the Python stages it
+    replaces: ``SupportPolygon.update``, the desired CoM (the polygon's, or its mean with
+    the reference when moving), ``rotation_from_rpy`` and ``compute_trusted``; with a
+    constraint binding, a capped solve's fallback, and a non-finite input refused (None,
+    nothing changed)."""
+    rng = np.random.default_rng(11)
+    for cfg in (BalanceConfig(), BalanceConfig(max_iter=1)):
+        fast, slow = BalanceController(cfg), BalanceController(cfg)
+        poly_fast, poly_slow = SupportPolygon(), SupportPolygon()
+        statuses = set()
+        for k in range(60):
+            position = rng.normal(size=3) * 0.02 + [0.0, 0.0, 0.45]
+            feet = np.column_stack([FEET_XY, np.zeros(4)]) + rng.normal(size=(4, 3)) * 0.02
+            polygon_feet = feet + rng.normal(size=(4, 3)) * 1e-3  # the MPC fallback's case
+            phase, scheduled = rng.uniform(0, 1, 4), rng.integers(0, 2, 4).astype(bool)
+            stance = scheduled if k % 3 else np.array([1, 0, 0, 1], bool)
+            state = (
+                position,
+                rng.normal(size=3) * 0.1,
+                so3_exp(rng.normal(size=3) * 0.1),
+                rng.normal(size=3),
+            )
+            v_d = rng.normal(size=3) * [0.5, 0.5, 0.0] * (k % 2)
+            xy = position[:2] + rng.normal(size=2) * 0.01
+            roll, pitch, yaw, yaw_rate, z_des = *(rng.normal(size=3) * 0.1), float(rng.normal()), 0.45
+            scale = 8.0 if k % 5 == 0 else 1.0  # far targets: the pyramid binds
+            xy = position[:2] + (xy - position[:2]) * scale
+            moving = bool(np.hypot(v_d[0], v_d[1]) > 1e-3)
+            target = (xy, v_d, yaw, yaw_rate, float(roll), float(pitch), z_des, moving)
+            forces, status, text, _ = fast.tick_forces(
+                (polygon_feet, feet), (phase, scheduled, stance), state, target, poly_fast.kernel_args
+            )
+            com = poly_slow.update(polygon_feet, phase, scheduled)
+            p_des = np.array([xy[0], xy[1], z_des])
+            p_des[:2] = 0.5 * (p_des[:2] + com) if moving else com
+            sol = slow.compute_trusted(
+                *state,
+                p_des,
+                v_d,
+                rotation_from_rpy(float(roll), float(pitch), yaw),
+                np.array([0.0, 0.0, yaw_rate]),
+                feet - position,
+                stance,
+            )
+            np.testing.assert_array_equal(forces, sol.forces)
+            np.testing.assert_array_equal(fast.previous_forces, slow.previous_forces)
+            np.testing.assert_array_equal(poly_fast.vertices, poly_slow.vertices)
+            np.testing.assert_array_equal(poly_fast.com_xy, poly_slow.com_xy)
+            assert (status == 0) == sol.success and text == sol.status
+            statuses.add(text)
+        assert statuses == ({"solved"} if cfg.max_iter > 1 else {"solved", "maximum iterations reached"})
+        before = fast.previous_forces
+        bad = (state[0], np.array([0.0, np.nan, 0.0]), state[2], state[3])
+        assert (
+            fast.tick_forces((feet, feet), (phase, scheduled, stance), bad, target, poly_fast.kernel_args)
+            is None
+        )
+        np.testing.assert_array_equal(fast.previous_forces, before)
+
+
+def test_the_tick_layout_views_tile_the_flat_array_alike_in_python_and_compiled():
+    """The controller's Python views of ``BALANCE_TICK_LAYOUT`` and the compiled tick's
+    (``_tick_views``) are the same memory, shapes and order, covering the array once."""
+    flat = np.zeros(BALANCE_TICK_SIZE)
+    py, jit = _layout_views(flat), _tick_views(flat)
+    assert len(py) == len(jit) == len(BALANCE_TICK_LAYOUT)
+    base = flat.ctypes.data
+    start = 0
+    for (name, shape), a, b in zip(BALANCE_TICK_LAYOUT, py, jit, strict=True):
+        assert a.shape == b.shape == shape, name
+        assert a.ctypes.data == b.ctypes.data == base + 8 * start, name
+        start += math.prod(shape)
+    assert start == flat.size
 
 
 def test_active_set_degrades_safely_on_nan_and_infeasible_problems():
