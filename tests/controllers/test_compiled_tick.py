@@ -58,6 +58,16 @@ def _run(controller: str, compiled: bool, ticks: int, seed: int = 4, estimator: 
     return np.array(log), counts
 
 
+def _mpc_trot(seed, config=None):
+    """A simulator (``config``: a ``SimConfig``) reset with ``seed`` and the blind MPC trot
+    controller reset on its reading."""
+    sim = Simulator() if config is None else Simulator(config=config)
+    reading = sim.reset(seed=seed)
+    ctrl = LocomotionController(LocomotionConfig(controller="mpc", gait="trot"))
+    ctrl.reset(reading)
+    return sim, ctrl, reading
+
+
 @pytest.mark.parametrize("controller", ["mpc", "qp"])
 def test_compiled_sensing_equals_the_reference_bit_for_bit(controller):
     """Stages 2-4 (kinematics, estimator, foot forces, contact fusion, gait clock, contact
@@ -101,10 +111,7 @@ def test_a_reading_of_lists_is_converted_at_the_boundary_and_gives_the_same_comm
 
 
 def test_a_non_finite_reading_still_raises_the_estimators_error():
-    sim = Simulator(config=SimConfig(sensor_noise=False))
-    reading = sim.reset(seed=0)
-    ctrl = LocomotionController(LocomotionConfig(controller="mpc", gait="trot"))
-    ctrl.reset(reading)
+    sim, ctrl, reading = _mpc_trot(0, SimConfig(sensor_noise=False))
     for _ in range(5):
         reading = sim.step(ctrl.step(reading, StackCommand(0.0)).command)
     bad = reading.copy()
@@ -116,10 +123,7 @@ def test_a_non_finite_reading_still_raises_the_estimators_error():
 def test_non_finite_torques_still_raise_the_foot_force_error_from_the_one_call_tick():
     """The common tick's single compiled call (sensing and contact) stops at bad torques
     and the checked foot-force function names them."""
-    sim = Simulator(config=SimConfig(sensor_noise=False))
-    reading = sim.reset(seed=0)
-    ctrl = LocomotionController(LocomotionConfig(controller="mpc", gait="trot"))
-    ctrl.reset(reading)
+    sim, ctrl, reading = _mpc_trot(0, SimConfig(sensor_noise=False))
     for _ in range(5):
         reading = sim.step(ctrl.step(reading, StackCommand(0.0)).command)
     bad = reading.copy()
@@ -132,10 +136,7 @@ def test_an_estimate_kept_by_a_caller_is_not_changed_by_later_ticks():
     """Each tick's estimate (one fresh record, its fields views into it), reference,
     contact estimate and contact probability are the caller's: later ticks write new
     arrays, never the ones handed out."""
-    sim = Simulator()
-    reading = sim.reset(seed=1)
-    ctrl = LocomotionController(LocomotionConfig(controller="mpc", gait="trot"))
-    ctrl.reset(reading)
+    sim, ctrl, reading = _mpc_trot(seed=1)
     kept = []
     for _ in range(40):
         out = ctrl.step(reading, StackCommand(0.8, 0.0, 0.3))
@@ -159,10 +160,7 @@ def test_an_estimate_kept_by_a_caller_is_not_changed_by_later_ticks():
 
 
 def test_a_reading_of_the_wrong_shape_is_refused_at_the_boundary_naming_the_field():
-    sim = Simulator(config=SimConfig(sensor_noise=False))
-    reading = sim.reset(seed=0)
-    ctrl = LocomotionController(LocomotionConfig(controller="mpc", gait="trot"))
-    ctrl.reset(reading)
+    sim, ctrl, reading = _mpc_trot(0, SimConfig(sensor_noise=False))
     bad = reading.copy()
     bad.q = bad.q[:9]
     with pytest.raises(ValueError, match=r"(?s)reading.q = .*: expected 12 joint values"):
@@ -233,10 +231,7 @@ def test_the_posture_keys_fast_path_gives_the_same_commands(monkeypatch):
     (ψ_d crossing many 1 mrad steps) against one that rounds every tick."""
 
     def run():
-        sim = Simulator()
-        reading = sim.reset(seed=2)
-        ctrl = LocomotionController(LocomotionConfig(controller="mpc", gait="trot"))
-        ctrl.reset(reading)
+        sim, ctrl, reading = _mpc_trot(seed=2)
         log = []
         for _ in range(400):
             out = ctrl.step(reading, StackCommand(0.6, 0.0, 0.8))
@@ -250,10 +245,7 @@ def test_the_posture_keys_fast_path_gives_the_same_commands(monkeypatch):
 
 
 def test_the_contact_estimate_is_none_before_the_first_tick_and_fresh_after():
-    sim = Simulator()
-    reading = sim.reset(seed=1)
-    ctrl = LocomotionController(LocomotionConfig(controller="mpc", gait="trot"))
-    ctrl.reset(reading)
+    sim, ctrl, reading = _mpc_trot(seed=1)
     assert ctrl.contact_estimate is None and ctrl.reference is None
     out = ctrl.step(reading, StackCommand(0.5))
     ce = ctrl.contact_estimate
