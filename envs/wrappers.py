@@ -1,10 +1,12 @@
-"""Wrappers that registration applies to every task."""
+"""Wrappers: the ones registration applies to every task, and the task one-hot that a
+protocol with ``observe_task`` (and multi-task training with ``observe_task``) appends."""
 
 from __future__ import annotations
 
 import math
 
 import gymnasium as gym
+import numpy as np
 
 
 def nominal_episode_steps(env: gym.Env) -> int:
@@ -45,3 +47,46 @@ class EpisodeMetricsInfo(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if (terminated or truncated) and "metrics" not in info:
             info["metrics"] = self.env.unwrapped.episode_metrics()
         return obs, reward, terminated, truncated, info
+
+
+class TaskObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
+    """Appends a one-hot of the task to the observation: ``count`` values, 1.0 at ``index``
+    and 0.0 elsewhere, after the environment's own values (which are left bit for bit as
+    they are, as are rewards, infos and the action space). The observation ``Box`` is
+    extended with bounds [0, 1] for the new entries, in the environment's dtype.
+
+    Why: one policy scored on several tasks gets no task identity from the proprioceptive
+    observation, and a multi-task residual then trades one task's gain against another's
+    loss (``training/RESULTS.md``). A protocol that sets ``observe_task`` (``v2``) gives the
+    policy the task through its observation, never a side channel: the scorer wraps task
+    ``i`` of the protocol's ``count`` tasks with ``TaskObservation(env, i, count)``, and
+    ``training.multitask.MultiTaskEnv(observe_task=True)`` builds the same layout."""
+
+    def __init__(self, env: gym.Env, index: int, count: int):
+        if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or count < 1:
+            raise ValueError(
+                f"TaskObservation: count = {count!r}: expected an int >= 1 (the number of tasks)"
+            )
+        if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or not 0 <= index < count:
+            raise ValueError(
+                f"TaskObservation: index = {index!r}: expected an int in [0, {count - 1}] (the task's "
+                f"place among {count} tasks)"
+            )
+        space = env.observation_space
+        if not isinstance(space, gym.spaces.Box) or len(space.shape) != 1:
+            raise ValueError(f"TaskObservation: observation space {space}: expected a one-dimensional Box")
+        gym.utils.RecordConstructorArgs.__init__(self, index=int(index), count=int(count))
+        gym.ObservationWrapper.__init__(self, env)
+        self.index = int(index)
+        self.count = int(count)
+        self.one_hot = np.zeros(self.count, dtype=space.dtype)
+        self.one_hot[self.index] = 1.0
+        self.observation_space = gym.spaces.Box(
+            low=np.concatenate([space.low, np.zeros(self.count, dtype=space.dtype)]),
+            high=np.concatenate([space.high, np.ones(self.count, dtype=space.dtype)]),
+            dtype=space.dtype,
+        )
+
+    def observation(self, observation):
+        # No cast: the env's values stay as they are (0 and 1 are exact in any float type).
+        return np.concatenate([np.asarray(observation), self.one_hot])

@@ -22,6 +22,9 @@ section        keys
                controller keywords (``controller``, ``gait``, ...), task keywords
                (``speeds``, ``terrain``, ...), and a ``[env.reward_weights]`` table
                (``envs.base.RewardWeights`` fields). The environment checks names and values.
+               ``multi`` takes the shared keywords, ``protocol``, ``tasks``,
+               ``task_weights`` and ``observe_task`` (a bool: the task's one-hot in the
+               observation, ``training.multitask``).
 ``[normalize]`` ``VecNormalize``: ``norm_obs``, ``norm_reward``, ``clip_obs``, ``clip_reward``
 ``[algo]``     keyword arguments of the stable-baselines3 algorithm (``PPO`` or ``SAC``),
                checked against its signature
@@ -246,7 +249,12 @@ def validate(cfg: dict) -> dict:
     if cfg["task"] == "multi":
         from cheetah3_gym.training.multitask import SHARED_KEYWORDS
 
-        _check_keys("env", env, (*SHARED_KEYWORDS, "protocol", "tasks", "task_weights"))
+        _check_keys("env", env, (*SHARED_KEYWORDS, "protocol", "tasks", "task_weights", "observe_task"))
+        if not isinstance(env.get("observe_task", False), bool):
+            raise ConfigError(
+                f"[env] observe_task = {env['observe_task']!r}: expected true or false (append the "
+                "task's one-hot to the observation, training.multitask)"
+            )
         if env.get("protocol", run["eval_protocol"]) != run["eval_protocol"]:
             raise ConfigError(
                 f"[env] protocol = {env['protocol']!r}: a multi-task run trains on the tasks of the "

@@ -130,7 +130,7 @@ def evaluation_tasks(task: str, env_kwargs: dict, protocol: str) -> tuple[list[s
     """(protocol task names, keywords of the evaluation env) for a training task: one task
     and the protocol's own env for it (``evaluation_env_kwargs``); for ``multi`` the tasks the
     run draws from and a ``MultiTaskEnv`` of the protocol (which builds each task's env with
-    the protocol's keywords)."""
+    the protocol's keywords, and appends the task's one-hot where the run observes it)."""
     if task != MULTI:
         name, kw = evaluation_env_kwargs(task, env_kwargs, protocol)
         return [name], kw
@@ -142,6 +142,8 @@ def evaluation_tasks(task: str, env_kwargs: dict, protocol: str) -> tuple[list[s
     kw["residual_scale"] = float(env_kwargs.get("residual_scale", 1.0))
     kw["protocol"] = protocol
     kw["tasks"] = names
+    if env_kwargs.get("observe_task"):
+        kw["observe_task"] = True
     return names, kw
 
 

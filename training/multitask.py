@@ -8,11 +8,19 @@ controller keywords and reward weights. Every ``reset`` draws the task of the ne
 from the environment's own random generator (seeded by ``reset(seed=...)``), so a seed
 fixes both the task and the episode.
 
-Task identity is **not observed**. The observation is the task environment's own (107
-proprioceptive values, the same layout on every task): a submission is scored as one policy
-on every task of a protocol, with the protocol's observation and nothing else, so a policy
+By default task identity is **not observed**. The observation is the task environment's own
+(the same proprioceptive layout on every task): a submission is scored as one policy on
+every task of a protocol, with the protocol's observation and nothing else, so a policy
 trained here never gets a task id that it would lack on the leaderboard. The task is only
 written into ``info["task"]`` (for logging and the protocol's per-episode score).
+
+``observe_task=True`` appends the task as a one-hot (``envs.wrappers.TaskObservation``):
+every task env is wrapped with ``TaskObservation(i, n)``, ``i`` the task's index in the
+protocol's task list and ``n`` the protocol's number of tasks (not the drawn subset's), so
+the observation is the one a protocol with ``observe_task`` (``v2``) gives the policy when
+it is scored. Without a task signal every multi-task recipe tried paid on rope pulls on the
+stairs what it gained on the treadmill and the stairs (``training/RESULTS.md``); a policy
+trained this way is scored on such a protocol only (its observation is longer than v1's).
 
 ``reset(seed=s, options={"task": name})`` runs the protocol episode of seed ``s`` on task
 ``name`` exactly as the score does (the evaluation uses this); without the option the task
@@ -59,7 +67,8 @@ class MultiTaskEnv(gym.Env):
 
     ``tasks``: the protocol task names to draw from (default all of them);
     ``task_weights``: their draw probabilities (default uniform); ``max_episode_steps``:
-    a time limit for every task (default: each task's own)."""
+    a time limit for every task (default: each task's own); ``observe_task``: append the
+    task's one-hot in the protocol's task order to the observation."""
 
     metadata = {"render_modes": []}
 
@@ -70,9 +79,11 @@ class MultiTaskEnv(gym.Env):
         tasks: tuple[str, ...] | list[str] | None = None,
         task_weights: tuple[float, ...] | list[float] | None = None,
         max_episode_steps: int | None = None,
+        observe_task: bool = False,
         **shared: Any,
     ):
         from cheetah3_gym.envs.runner import make_task_env
+        from cheetah3_gym.envs.wrappers import TaskObservation
         from cheetah3_gym.scores.protocol import load_protocol
 
         bad = sorted(set(shared) - set(SHARED_KEYWORDS))
@@ -83,6 +94,8 @@ class MultiTaskEnv(gym.Env):
             )
         if "residual" not in shared or shared["residual"] is None:
             raise ValueError("MultiTaskEnv: residual = None: expected a residual mode (the policy's action)")
+        if not isinstance(observe_task, bool):
+            raise ValueError(f"MultiTaskEnv: observe_task = {observe_task!r}: expected True or False")
         proto = load_protocol(protocol)
         by_name = {t.name: t for t in proto.tasks}
         names = list(by_name) if tasks is None else list(tasks)
@@ -101,6 +114,8 @@ class MultiTaskEnv(gym.Env):
         self.protocol = protocol
         self.task_names = tuple(names)
         self.task_weights = weights
+        self.observe_task = observe_task
+        order = list(by_name)
         shared = _tuples(dict(shared))
         reward_weights = shared.pop("reward_weights", None)
         entry = {k: v for k, v in shared.items()}
@@ -111,6 +126,8 @@ class MultiTaskEnv(gym.Env):
             if reward_weights:
                 kw["reward_weights"] = reward_weights
             env, _ = make_task_env(CLI_TASK[name], max_episode_steps=max_episode_steps, **kw)
+            if observe_task:
+                env = TaskObservation(env, order.index(name), len(order))
             self.envs.append(env)
             self.task_kwargs[name] = kw
         first = self.envs[0]

@@ -16,6 +16,7 @@ LAYERS = {
     "rope-pull-stairs_ppo_footholds.toml": ("rope-pull", "ppo"),
     "multi_ppo_weighted.toml": ("multi", "ppo"),
     "multi_ppo_half_scale.toml": ("multi", "ppo"),
+    "multi_ppo_task.toml": ("multi", "ppo"),
 }
 
 
