@@ -4,7 +4,9 @@ Every episode is an :class:`EpisodeJob`, plain data (the env id and keywords, th
 and for a learned entry the ONNX bytes and the sidecar's normalisation), so that any
 worker can run it and the result depends on nothing but the job: the environment is
 reset with the protocol's seed, and the policy (the reference controller alone, or the
-ONNX residual) is deterministic. The same entry therefore gives bit-identical
+ONNX residual) is deterministic. Under a protocol with ``observe_task`` each job also
+carries its task's one-hot (index, count), and the worker wraps that task's environment
+in ``envs.wrappers.TaskObservation``, whatever the backend. The same entry therefore gives bit-identical
 per-episode metrics whatever the backend and the number of workers
 (``tests/scores/test_evaluate.py`` holds it). Wall-clock figures (``realtime_factor``,
 per-episode wall time) are kept apart from the metrics.
@@ -72,6 +74,9 @@ class EpisodeJob:
     """The recipe's run (training seed) this episode scores; 0 for a single entry."""
     limits: Any = None
     """The protocol's ``Limits`` (``evaluate`` sets them; None: the defaults)."""
+    task_observation: tuple[int, int] | None = None
+    """(index, count) of the task's one-hot appended to the observation under a protocol
+    with ``observe_task`` (``envs.wrappers.TaskObservation``); None: the env's own."""
 
 
 def make_jobs(protocol, entry, seeds: dict[str, tuple[int, ...]] | None = None) -> list[EpisodeJob]:
@@ -87,6 +92,8 @@ def make_jobs(protocol, entry, seeds: dict[str, tuple[int, ...]] | None = None) 
                 raise ValueError(f"seeds for task {t.name!r}: {got}: expected {t.episodes} (the protocol's)")
     jobs = []
     most = max(t.episodes for t in protocol.tasks)
+    count = len(protocol.tasks)
+    one_hot = {t.name: (k, count) if protocol.observe_task else None for k, t in enumerate(protocol.tasks)}
     for r, sub in enumerate(subs):
         policy_bytes = sub.onnx_bytes if sub is not None else None  # the bytes validated and hashed
         norm = sub.sidecar.normalization if sub is not None else None
@@ -106,6 +113,7 @@ def make_jobs(protocol, entry, seeds: dict[str, tuple[int, ...]] | None = None) 
                         sub.sha256 if sub is not None else None,
                         norm,
                         r,
+                        task_observation=one_hot[t.name],
                     )
                 )
     return jobs
@@ -116,8 +124,12 @@ _ENVS: dict[tuple, Any] = {}
 _POLICIES: dict[str, Any] = {}
 
 
+def _env_key(job: EpisodeJob) -> tuple:
+    return (job.env_id, job.env_kwargs_json, job.task_observation)
+
+
 def _env_for(job: EpisodeJob):
-    key = (job.env_id, job.env_kwargs_json)
+    key = _env_key(job)
     env = _ENVS.get(key)
     if env is None:
         import gymnasium as gym
@@ -132,6 +144,10 @@ def _env_for(job: EpisodeJob):
         base = load_env_creator(gym.spec(job.env_id).entry_point)(**kwargs)
         steps = int(math.ceil(base.episode_duration_s * base.policy_rate - 1e-9))
         env = EpisodeMetricsInfo(gym.wrappers.TimeLimit(base, steps))
+        if job.task_observation is not None:
+            from cheetah3_gym.envs.wrappers import TaskObservation
+
+            env = TaskObservation(env, *job.task_observation)
         _ENVS[key] = env
     return env
 
@@ -226,7 +242,7 @@ def run_episode(job: EpisodeJob) -> dict[str, Any]:
             metrics = env.unwrapped.episode_metrics() if env is not None else {}
         except Exception:
             metrics = {}
-        _ENVS.pop((job.env_id, job.env_kwargs_json), None)
+        _ENVS.pop(_env_key(job), None)
     metrics = jsonable(dict(metrics))
     timing = {"wall_s": time.perf_counter() - t0}
     for k in TIMING_METRICS:
@@ -269,7 +285,7 @@ def check_tasks(protocol, entry, jobs: list[EpisodeJob]) -> None:
     check_task_keywords(protocol, entry.env_kwargs)
     seen = set()
     for job in jobs:
-        key = (job.env_id, job.env_kwargs_json)
+        key = _env_key(job)
         if key in seen:
             continue
         seen.add(key)

@@ -471,11 +471,13 @@ class Submission:
 
 
 def expected_dims(protocol, env_kwargs: dict[str, Any]) -> tuple[int, int]:
-    """(obs_dim, action_dim) of the protocol's environments with these keywords."""
+    """(obs_dim, action_dim) of the protocol's environments with these keywords (with the
+    task's one-hot, one value per task, under a protocol with ``observe_task``)."""
     from cheetah3_gym.envs.base import OBSERVATION_BLOCKS
 
     action_dim = 0 if env_kwargs.get("residual") is None else 12
-    return sum(n for _, n, _ in OBSERVATION_BLOCKS) + action_dim, action_dim
+    one_hot = len(protocol.tasks) if protocol.observe_task else 0
+    return sum(n for _, n, _ in OBSERVATION_BLOCKS) + action_dim + one_hot, action_dim
 
 
 def load_submission(path: str | Path, protocol) -> Submission:
@@ -505,8 +507,15 @@ def load_submission(path: str | Path, protocol) -> Submission:
     sub = Submission(path, sidecar_path, sidecar, digest, data, limits)
     obs_dim, action_dim = expected_dims(protocol, sub.env_kwargs)
     if sidecar.obs_dim != obs_dim:
+        one_hot = (
+            f" ({obs_dim - len(protocol.tasks)} and the task's one-hot of {len(protocol.tasks)}: protocol "
+            f"{protocol.name!r} observes the task)"
+            if protocol.observe_task
+            else ""
+        )
         _fail(
-            sidecar_path, f"obs_dim = {sidecar.obs_dim}: the environment's observation has {obs_dim} values"
+            sidecar_path,
+            f"obs_dim = {sidecar.obs_dim}: the environment's observation has {obs_dim} values{one_hot}",
         )
     if sidecar.action_dim != action_dim:
         _fail(

@@ -33,9 +33,22 @@ name      frozen    use
 ========  ========  ==============================================================
 ``v1``    yes       the benchmark: the four tasks at their calibrated defaults
                     (docs/envs.md), 64 episodes each (sizing below)
+``v2``    yes       ``v1``'s four tasks with the same keywords and episode counts,
+                    on fresh seeds (5000-5063), with the task observed and the
+                    ``gait_timing`` residual allowed
 ``smoke`` no        development and tests: short versions of the four tasks, two
                     episodes each (a few seconds per episode)
 ========  ========  ==============================================================
+
+Observed task
+=============
+``"observe_task": true`` (optional; absent means false, so the protocols written before it
+keep their hashes) appends the task to every observation: task ``i`` of the protocol's
+``n`` is wrapped in ``envs.wrappers.TaskObservation(i, n)``, a one-hot of ``n`` values
+after the environment's own, so a submission's ``obs_dim`` is the environment's plus ``n``
+(``scores.policy.expected_dims``). One policy scored on every task can then act per task,
+from the protocol's observation and nothing else; ``training.multitask`` trains with the
+same layout (``observe_task``).
 
 Sizing of ``v1``
 ================
@@ -149,6 +162,9 @@ class Protocol:
     hash: str
     data: dict[str, Any] = field(repr=False, compare=False, default_factory=dict)
     limits: Limits = field(compare=False, default_factory=Limits)
+    observe_task: bool = False
+    """Each task's observation ends with its one-hot in the task order (module docstring,
+    "Observed task")."""
 
     @property
     def task_names(self) -> tuple[str, ...]:
@@ -265,6 +281,7 @@ def protocol_from_dict(
         "bootstrap",
         "limits",
         "hash",
+        "observe_task",
     }
     unknown = sorted(set(data) - known)
     if unknown:
@@ -328,6 +345,9 @@ def protocol_from_dict(
     _number(bootstrap["seed"], where, "bootstrap.seed", 0, MAX_SEED - 1, integer=True)
     _number(bootstrap["confidence"], where, "bootstrap.confidence", 0.5, 0.999)
     limits = _limits(data.get("limits"), where)
+    observe_task = data.get("observe_task", False)
+    if not isinstance(observe_task, bool):
+        raise ProtocolError(f"{where}: observe_task = {observe_task!r:.80}: expected true or false")
     try:
         computed = protocol_hash(data)
     except ValueError as e:  # a value JSON cannot hold (NaN, infinity)
@@ -356,6 +376,7 @@ def protocol_from_dict(
         hash=computed,
         data=data,
         limits=limits,
+        observe_task=observe_task,
     )
 
 

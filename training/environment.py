@@ -94,12 +94,13 @@ def protocol_task(protocol: str, task_name: str):
     )
 
 
-def protocol_seeds(protocols=("smoke", "v1")) -> set[int]:
-    """Every scoring seed of the given protocols (evaluation seeds must avoid them)."""
-    from cheetah3_gym.scores.protocol import load_protocol
+def protocol_seeds(protocols: tuple[str, ...] | None = None) -> set[int]:
+    """Every scoring seed of the given protocols (default: every shipped one; evaluation
+    seeds must avoid them)."""
+    from cheetah3_gym.scores.protocol import available_protocols, load_protocol
 
     out: set[int] = set()
-    for name in protocols:
+    for name in available_protocols() if protocols is None else protocols:
         for t in load_protocol(name).tasks:
             out.update(int(s) for s in t.seeds)
     return out

@@ -121,7 +121,7 @@ def test_bad_protocols_are_refused_with_the_reason(change, message):
 
 
 def test_unknown_protocol_name():
-    with pytest.raises(ProtocolError, match="no such protocol: expected one of \\['smoke', 'v1'\\]"):
+    with pytest.raises(ProtocolError, match="no such protocol: expected one of \\['smoke', 'v1', 'v2'\\]"):
         load_protocol("v9")
 
 

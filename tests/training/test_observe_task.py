@@ -81,3 +81,9 @@ def test_the_training_evaluation_observes_the_task():
         assert len(ev.run(None)) == 1
     finally:
         ev.close()
+
+
+def test_training_evaluation_seeds_avoid_v2s_seeds():
+    from cheetah3_gym.training.environment import protocol_seeds
+
+    assert set(range(5000, 5064)) | set(range(1000, 1064)) <= protocol_seeds()
