@@ -298,6 +298,10 @@ class CommandFilter:
         self._out = np.zeros(10)
         self._views = (self._out[0:2], self._out[2:5], self._out[7:9], self._s[7:10])
         """The output's fields as :meth:`update_tick` hands them out."""
+        self.kernel_state = (self._s, self.params, self._out)
+        """(state (10,), the (1,) :data:`COMMAND_PARAMS` record, output (10,)): what a
+        compiled caller hands to ``_update_kernel`` (the controller's MPC tick, which
+        updates the filter inside its own call; :meth:`reference_views` reads the result)."""
         self.reset()
 
     def reset(self) -> None:
@@ -379,8 +383,14 @@ class CommandFilter:
         views into the filter's own memory, overwritten by the next update (the
         controller's tick, which copies them only for a caller who asks for its
         ``reference``)."""
+        _update_kernel(self._s, self.params, cmd_vx, cmd_vy, cmd_yaw_rate, dt, yaw_est, px, py, self._out)
+        return self.reference_views()
+
+    def reference_views(self) -> Reference:
+        """The last update's :class:`Reference` (by :meth:`update_tick`, or by a compiled
+        caller on :attr:`kernel_state`), its arrays views into the filter's own memory,
+        overwritten by the next update."""
         o = self._out
-        _update_kernel(self._s, self.params, cmd_vx, cmd_vy, cmd_yaw_rate, dt, yaw_est, px, py, o)
         vb, vw, pxy, cmd = self._views
         return Reference(vb, vw, float(o[5]), float(o[6]), pxy, cmd)
 

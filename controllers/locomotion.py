@@ -68,8 +68,10 @@ from cheetah3_gym.controllers.interface import ZERO_RESIDUAL, Diagnostics, Resid
 from cheetah3_gym.controllers.limb import BodyPose, LimbMotionRun
 from cheetah3_gym.controllers.locomotion_config import LocomotionConfig
 from cheetah3_gym.controllers.locomotion_kernels import (
+    MPC_TICK_PARAMS,
     TICK_PARAMS,
     _contact_kernel,
+    _mpc_tick_kernel,
     _sense_contact_kernel,
     sense_buffers,
     sense_views,
@@ -147,6 +149,20 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
         self._tick_params[0]["gait_dt"] = self.gait.dt
         self._tick_params[0]["slip_speed"] = cfg.slip_speed
         self._tick_params[0]["rough_height_trust"] = cfg.rough_height_trust
+        self._mpc_tick_params = mtp = np.zeros(1, dtype=MPC_TICK_PARAMS)
+        for name, value in (
+            ("tick_dt", self.dt),
+            ("mpc_dt", cfg.mpc.dt),
+            ("horizon", cfg.mpc.horizon),
+            ("mpc_interval", cfg.mpc_interval),
+            ("max_plan_age", cfg.max_plan_age),
+            ("replan_on_contact_change", cfg.replan_on_contact_change),
+            ("apex", cfg.swing.apex),
+            ("rough_apex", cfg.swing.rough_apex),
+            ("rough_lift_delay", cfg.swing.rough_lift_delay),
+            ("rough_up", cfg.swing.rough_up),
+        ):
+            mtp[0][name] = value
         self.reset()
 
     # ------------------------------------------------------------------------------------
@@ -184,6 +200,7 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
         self._plane_coeffs = (0.0, 0.0, 0.0)  # the plane's (a0, a1, a2) as floats
         self.user_command = (0.0, 0.0, 0.0)
         self.requested_gait = cfg.gait
+        self._mpc_walking = self._mpc_walks()
         self.limb: LimbMotionRun | None = None
         self.contact.set_enabled(self._use_events())
         self._posture_key = None
@@ -207,7 +224,7 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
         self._limb_control = np.ones(4, dtype=bool)
         self._limb_foothold = np.zeros(3)
         self._plan_start = 0
-        self._reference = None
+        self._reference_ready = False  # the command filter holds this episode's reference
         self._contact_ready = False
         self.command.clear()
         self._est_ready = False
@@ -291,6 +308,7 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
                 roll_rate=self.body_pose.roll_rate, height_rate=self.body_pose.height_rate
             )
         self.requested_gait = name
+        self._mpc_walking = self._mpc_walks()
         self.contact.set_enabled(self._use_events())
         self.recovering = False
         self.gait.set_gait(name, transition_time=self.gait.safe_transition_time(name))
@@ -309,6 +327,13 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
         if key not in self._mpcs:
             self._mpcs[key] = ConvexMPC(_replace(cfg.mpc, dt=dt, q_weights=tuple(q)), self.params)
         return self._mpcs[key]
+
+    def _mpc_walks(self) -> bool:
+        """The MPC sets the forces of the requested gait, a walking one (push recovery is
+        the walking kind then: it re-anchors the reference after the forces, never changes
+        the gait): the ticks between solves may run as one compiled call
+        (``_mpc_tick_kernel``)."""
+        return self.config.controller == "mpc" and not GAITS[self.requested_gait].is_standing
 
     def _use_events(self) -> bool:
         """The gait scheduler reacts to detected contacts this tick (``contact_detection``
@@ -376,7 +401,7 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
         cfg = self.config
         q = reading.q
         gait = self.gait
-        est, n_early, n_late, step, any_planted = self._sense(reading)
+        est, record, n_early, n_late, step, any_planted = self._sense(reading)
         p_rel = self._p_rel
         foot_world = self._foot_world
         R = est.rotation
@@ -403,28 +428,51 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
         # --- 5. command and reference ----------------------------------------------------
         rough = self._rough()  # careful stair mode, fixed for the rest of the tick
         vx, vy, wz = self._stair_command(rough)
-        px, py, _ = est.position.tolist()
-        ref = self.command_filter.update_tick(vx, vy, wz, self.dt, float(yaw), px, py)
-        self._reference = ref
-        yaw_d = ref.yaw
-        coeffs = self._plane_coeffs
-        if coeffs is not self._posture_plane or not self._yaw_lo <= yaw_d <= self._yaw_hi:
-            # The key (plane slopes, ψ_d to 1 mrad) may have changed: inside the interval
-            # of yaws that round alike, on the same plane, it has not. The interval is
-            # found when the key holds (while ψ_d turns through the steps it is not used).
-            key = (*coeffs[1:], round(yaw_d, 3))
-            self._posture_plane = coeffs
-            if key == self._posture_key:
-                self._yaw_lo, self._yaw_hi = _round3_interval(key[2], yaw_d)
-            else:  # eq. (16)–(18) posture, recomputed when it changes
-                self._yaw_lo = self._yaw_hi = math.nan
-                self._posture_key = key
-                roll_p, pitch_p = plane_posture_trusted(coeffs[1], coeffs[2], yaw_d)
-                lim, rlim = cfg.posture_max, cfg.posture_roll_max
-                self.posture_des = (
-                    min(max(cfg.posture_gain * roll_p, -rlim), rlim),
-                    min(max(cfg.posture_gain * pitch_p, -lim), lim),
-                )
+        cf = self.command_filter
+        self._reference_ready = True
+        plan = self._plan
+        if (
+            self._mpc_walking
+            and plan is not None
+            and record is not None
+            and self.limb is None
+            and not self._pose_active
+        ):
+            # 5, 7-9 between MPC solves: one compiled call; it tells a tick that re-plans
+            # or falls back, whose steps follow in Python with the filter updated.
+            planned = np.empty((4, 3))
+            used, age, dv = _mpc_tick_kernel(
+                (*cf.kernel_state, vx, vy, wz),
+                record,
+                (plan, self._plan_start, self.tick, rough),
+                (gait.control_contact, self._last_stance, liftoff, p_rel, foot_world),
+                self._joints_raw,
+                self.plane,
+                self._residual_raw,
+                self._tick_states,
+                self._mpc_tick_params,
+                self._leg_params,
+                (planned, self.command.data),
+            )
+            if used:
+                self.forces = planned
+                if age >= cfg.mpc_interval:
+                    d.plan_reuses += 1
+                    d.force_source = "mpc_reused"
+                else:
+                    d.force_source = "mpc"
+                self._update_posture(cf.yaw)  # ψ_d of this tick's update
+                self._posture_eff = self.posture_des
+                if cfg.walking_push_speed > 0.0:
+                    self._walking_push(dv, est)
+                self.tick += 1
+                return self.command
+            ref = cf.reference_views()
+            px, py, _ = est.position.tolist()
+        else:
+            px, py, _ = est.position.tolist()
+            ref = cf.update_tick(vx, vy, wz, self.dt, float(yaw), px, py)
+        self._update_posture(ref.yaw)
         roll_d, pitch_d = self.posture_des
         z_ground = a0 + a1 * px + a2 * py
         z_des = z_ground + (cfg.rough_height if rough else cfg.height)
@@ -489,13 +537,37 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
         self.tick += 1
         return cmd
 
+    def _update_posture(self, yaw_d: float) -> None:
+        """``posture_des``: the posture of eq. (16)–(18) for the ground plane and this tick's
+        ψ_d ``yaw_d``, clamped and scaled by ``posture_gain``, kept while the key (plane
+        slopes, ψ_d to 1 mrad) holds (the posture of the key's first tick)."""
+        cfg = self.config
+        coeffs = self._plane_coeffs
+        if coeffs is not self._posture_plane or not self._yaw_lo <= yaw_d <= self._yaw_hi:
+            # The key (plane slopes, ψ_d to 1 mrad) may have changed: inside the interval
+            # of yaws that round alike, on the same plane, it has not. The interval is
+            # found when the key holds (while ψ_d turns through the steps it is not used).
+            key = (*coeffs[1:], round(yaw_d, 3))
+            self._posture_plane = coeffs
+            if key == self._posture_key:
+                self._yaw_lo, self._yaw_hi = _round3_interval(key[2], yaw_d)
+            else:  # eq. (16)–(18) posture, recomputed when it changes
+                self._yaw_lo = self._yaw_hi = math.nan
+                self._posture_key = key
+                roll_p, pitch_p = plane_posture_trusted(coeffs[1], coeffs[2], yaw_d)
+                lim, rlim = cfg.posture_max, cfg.posture_roll_max
+                self.posture_des = (
+                    min(max(cfg.posture_gain * roll_p, -rlim), rlim),
+                    min(max(cfg.posture_gain * pitch_p, -lim), lim),
+                )
+
     @property
     def reference(self):
         """The last tick's command-filter ``Reference`` (fresh arrays, the caller's to
         keep), or None before the first tick."""
-        r = self._reference
-        if r is None:
+        if not self._reference_ready:
             return None
+        r = self.command_filter.reference_views()
         return r._replace(
             velocity_body=r.velocity_body.copy(),
             velocity_world=r.velocity_world.copy(),
@@ -564,7 +636,9 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
         (``_sense_contact_kernel``), two with Python between them when the estimator
         needs a recovery or is the ground-truth one (read between them).
         ``tests/controllers/reference_sense.py`` is the same stages called one by one, and
-        gives the same numbers to the bit."""
+        gives the same numbers to the bit. Returns (the estimate, the estimate record its
+        arrays are views into, or None when they are the estimator's own, new early
+        touchdowns, new late touchdowns, a step detected, any foot planted)."""
         g = self.gait
         est_obj = self.estimator
         kalman = self._kalman
@@ -619,6 +693,7 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
                 record[RPY_SLICE],
                 record[OMEGA_WORLD_SLICE],
             )
+            record = None  # the estimate's arrays are not the record's
             c_bad, n_early, n_late, step, any_planted = _contact_kernel(
                 (est.position, est.rotation),
                 tau,
@@ -633,7 +708,7 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
             estimate_foot_forces(self._jac, tau, est.rotation)
         if c_bad == 2:  # non-finite heights or forces: the checked fusion gives the error
             det.update_from_scheduler(g, self._heights, self._grf[:, 2])
-        return est, n_early, n_late, step, any_planted
+        return est, record, n_early, n_late, step, any_planted
 
 
 def _residual_raw(res: Residual) -> np.ndarray:

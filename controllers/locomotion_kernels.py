@@ -12,6 +12,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from cheetah3_gym.controllers.command import _update_kernel
 from cheetah3_gym.controllers.contact import (
     contact_step,
     contact_views,
@@ -22,6 +23,8 @@ from cheetah3_gym.controllers.estimation import OrientationState, _first_bad, es
 from cheetah3_gym.controllers.estimation.fused import write_estimate_record
 from cheetah3_gym.controllers.estimation.kalman import kalman_views
 from cheetah3_gym.controllers.gait import detector_inputs, gait_step, gait_views
+from cheetah3_gym.controllers.swing import tick_commands_kernel
+from cheetah3_gym.plant.fmath import hypot2
 from cheetah3_gym.plant.kinematics import all_legs_fk_jacobian, contact_point_measurements
 
 
@@ -397,3 +400,92 @@ def _foot_trust_kernel(standing, scheduled, control, phase, out):
         else:
             ph = phase[i]
             out[i] = min(1.0, max(0.0, min(ph, 1.0 - ph) / 0.2))
+
+
+MPC_TICK_PARAMS = np.dtype(
+    [
+        ("tick_dt", np.float64),
+        ("mpc_dt", np.float64),
+        ("horizon", np.int64),
+        ("mpc_interval", np.int64),
+        ("max_plan_age", np.int64),
+        ("replan_on_contact_change", np.bool_),
+        ("apex", np.float64),
+        ("rough_apex", np.float64),
+        ("rough_lift_delay", np.float64),
+        ("rough_up", np.float64),
+    ],
+    align=True,
+)
+"""The constants of the MPC tick between solves (:func:`_mpc_tick_kernel`; a record with
+named fields, built once per controller): the tick (s), ``LocomotionConfig.mpc.dt`` (s, the
+plan's step) and ``.horizon``, ``mpc_interval``, ``max_plan_age`` (ticks) and
+``replan_on_contact_change``, and the swing apex (m) of flat ground and of the careful stair
+mode with that mode's lift delay (s) and rise fraction (``SwingConfig``; 0 and 0.5 on flat
+ground)."""
+
+
+@njit(cache=True)
+def _mpc_tick_kernel(command, record, plan, feet, joints, plane, residual, states, prm, leg_prm, out):
+    """Stages 5, 7-9 of an MPC tick between solves, in one call: the command filter's
+    update (``controllers.command._update_kernel``, from the estimate's yaw and xy), then,
+    unless the tick re-plans (every ``mpc_interval`` ticks, or when the control stance
+    differs from the last tick's with ``replan_on_contact_change``) or the plan is older than
+    ``max_plan_age``, the plan's row for now (eq. 5's force at the plan step that the tick's
+    age falls in, masked by the stance flags) through
+    :func:`~controllers.swing.tick_commands_kernel` (residual forces, eq. 7, swing
+    trajectories and eq. 6-9): what ``GroundForces._mpc_forces`` and the leg stage do on
+    such a tick, to the bit, without the Python between them.
+
+    ``command``: the command filter's ``kernel_state`` (state, params, output) and the
+    operator's (vx, vy, yaw rate) after the stair mode; ``record``: this tick's estimate
+    record (``estimation.fused``, written by :func:`_sense_contact_kernel`); ``plan``: (force
+    plan (horizon, 4, 3), the tick it was solved at, this tick, careful stair mode);
+    ``feet``: (the gait's control stance, the last tick's stance (4,) bool, overwritten with
+    this tick's when the plan is used, lift-off, p_rel body, foot centres world);
+    ``joints``: (q, q̇); ``residual``, ``states``, ``leg_prm``: as
+    :func:`~controllers.swing.tick_commands_kernel` takes them; ``prm``: a (1,)
+    :data:`MPC_TICK_PARAMS` record; ``out``: (planned forces (4, 3), leg command data).
+
+    Returns (plan used, the plan's age in ticks, |v_b − ṗ_d| in xy, m/s: the walking push
+    test's speed, as ``math.hypot`` gives it); nothing but the filter is updated when the
+    plan is not used (the caller re-plans or falls back)."""
+    filter_state, filter_params, ref, vx, vy, wz = command
+    force_plan, plan_start, tick, rough = plan
+    control, stance, liftoff, p_rel, foot_world = feet
+    planned, cmd = out
+    p = prm[0]
+    yaw = record[21]  # RPY_SLICE's yaw
+    _update_kernel(filter_state, filter_params, vx, vy, wz, p.tick_dt, yaw, record[0], record[1], ref)
+    velocity = record[3:6]
+    dv = hypot2(velocity[0] - ref[2], velocity[1] - ref[3])
+    age = tick - plan_start
+    replan = tick % p.mpc_interval == 0
+    if p.replan_on_contact_change:
+        for i in range(4):
+            if control[i] != stance[i]:
+                replan = True
+    if replan or age > p.max_plan_age:
+        return False, age, dv
+    for i in range(4):
+        stance[i] = control[i]
+    k = min(int(age * p.tick_dt / p.mpc_dt), p.horizon - 1)
+    tick_commands_kernel(
+        (force_plan[k], planned),
+        joints,
+        (stance, liftoff, p_rel, foot_world),
+        plane,
+        (record[6:15].reshape(3, 3), record[0:3], velocity, record[25:28], yaw),
+        (ref[2:5], ref[6]),
+        residual,
+        states,
+        (
+            True,
+            p.rough_apex if rough else p.apex,
+            p.rough_lift_delay if rough else 0.0,
+            p.rough_up if rough else 0.5,
+        ),
+        leg_prm,
+        cmd,
+    )
+    return True, age, dv

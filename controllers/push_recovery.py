@@ -13,6 +13,18 @@ class PushRecovery:
     """Event-based reaction to pushes: standing, step out of them (capture-point footholds,
     eq. 6); walking, re-anchor the reference at the robot's motion."""
 
+    def _walking_push(self, dv: float, est: StateEstimate) -> None:
+        """Walking (``walking_push_speed`` > 0): while the body moves faster than that
+        relative to the reference (``dv``, m/s in xy), re-anchor the reference at the
+        robot's motion; each such push is counted once."""
+        if dv > self.config.walking_push_speed:
+            if not self._tracking_push:
+                self.diagnostics.push_recoveries += 1
+            self._tracking_push = True
+            self.command_filter.track(est.velocity, est.rpy[2], est.position)
+        else:
+            self._tracking_push = False
+
     def _push_recovery(self, est: StateEstimate, ref) -> None:
         """Event-based reaction to pushes while standing (see ``step_to_recover``)."""
         cfg = self.config
@@ -21,13 +33,7 @@ class PushRecovery:
                 dv = math.hypot(
                     est.velocity[0] - ref.velocity_world[0], est.velocity[1] - ref.velocity_world[1]
                 )
-                if dv > cfg.walking_push_speed:
-                    if not self._tracking_push:
-                        self.diagnostics.push_recoveries += 1
-                    self._tracking_push = True
-                    self.command_filter.track(est.velocity, est.rpy[2], est.position)
-                else:
-                    self._tracking_push = False
+                self._walking_push(dv, est)
             return
         if not cfg.step_to_recover:
             return

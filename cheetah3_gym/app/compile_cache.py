@@ -8,7 +8,8 @@ that it is compiling (and warms up before it times anything) only when it is.
 
 A kernel called from another compiled kernel is compiled, and cached, with its caller.
 Kernels that only some runs reach are listed apart: the convex MPC's (its QP's assembly,
-and its own QP solver, not used by the OSQP backend) and the balance QP's (with the support
+its ticks between solves in a walking gait, and its own QP solver, not used by the OSQP
+backend) and the balance QP's (with the support
 polygon of eq. 10-15, every tick of ``controller="qp"``; its own active-set solver, not used
 by the OSQP backend). An MPC run reaches the balance QP and the support polygon only in a
 fallback or when a standing manoeuvre begins, after the warm-up, so they are not listed for
@@ -19,6 +20,7 @@ from __future__ import annotations
 
 import importlib
 
+from cheetah3_gym.controllers.gait import GAITS
 from cheetah3_gym.controllers.locomotion_config import LocomotionConfig
 
 #: (module, kernel) that every run compiles at its first tick: one per compiled module of
@@ -51,6 +53,11 @@ MPC_KERNELS = (
     ("cheetah3_gym.controllers.command", "_trajectory_kernel"),
 )
 
+#: (module, kernel) that every run of ``controller="mpc"`` in a walking gait compiles from its
+#: second tick on: the ticks between MPC solves in one call (the command filter, the plan's
+#: row and the leg stage). A standing gait's ticks take the Python steps.
+MPC_WALKING_KERNELS = (("cheetah3_gym.controllers.locomotion_kernels", "_mpc_tick_kernel"),)
+
 #: (module, kernel) of the convex MPC's dense active-set QP solver: compiled by runs of
 #: ``controller="mpc"`` with ``MPCConfig.solver == "active_set"`` (the default).
 ACTIVE_SET_KERNELS = (("cheetah3_gym.controllers.qp.active_set", "solve_scaled"),)
@@ -78,7 +85,13 @@ def run_kernels(config=None) -> tuple[tuple[str, str], ...]:
     if config is None:
         config = LocomotionConfig()
     if config.controller == "mpc":
-        return KERNELS + MPC_KERNELS + (ACTIVE_SET_KERNELS if config.mpc.solver == "active_set" else ())
+        walking = () if GAITS[config.gait].is_standing else MPC_WALKING_KERNELS
+        return (
+            KERNELS
+            + MPC_KERNELS
+            + walking
+            + (ACTIVE_SET_KERNELS if config.mpc.solver == "active_set" else ())
+        )
     balance = BALANCE_ACTIVE_SET_KERNELS if config.balance.solver == "active_set" else ()
     return KERNELS + QP_KERNELS + balance
 

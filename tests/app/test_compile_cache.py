@@ -14,7 +14,12 @@ from cheetah3_gym.controllers.locomotion import LocomotionConfig
 
 @pytest.mark.parametrize(
     "module, name",
-    cc.KERNELS + cc.MPC_KERNELS + cc.ACTIVE_SET_KERNELS + cc.QP_KERNELS + cc.BALANCE_ACTIVE_SET_KERNELS,
+    cc.KERNELS
+    + cc.MPC_KERNELS
+    + cc.MPC_WALKING_KERNELS
+    + cc.ACTIVE_SET_KERNELS
+    + cc.QP_KERNELS
+    + cc.BALANCE_ACTIVE_SET_KERNELS,
 )
 def test_every_listed_kernel_is_a_disk_cached_numba_kernel(module, name):
     """A renamed or moved kernel left in the list would be "cold" forever, and every run
@@ -45,6 +50,16 @@ def test_the_balance_qps_kernels_count_only_for_the_qp_controller_and_its_own_so
     assert not set(cc.QP_KERNELS + cc.BALANCE_ACTIVE_SET_KERNELS) & set(cc.run_kernels(mpc))
     for config in (qp, qp_osqp):
         assert not set(cc.MPC_KERNELS) & set(cc.run_kernels(config))
+
+
+def test_the_mpc_tick_kernel_counts_only_for_the_mpc_in_a_walking_gait():
+    """A standing gait's MPC ticks and the balance QP's take the Python steps: naming the
+    kernel for them would make their every run say that it is compiling."""
+    walking = set(cc.MPC_WALKING_KERNELS)
+    assert walking <= set(cc.run_kernels(LocomotionConfig(gait="trot")))
+    assert walking <= set(cc.run_kernels(LocomotionConfig(gait="bound")))
+    assert not walking & set(cc.run_kernels(LocomotionConfig(gait="stand")))
+    assert not walking & set(cc.run_kernels(LocomotionConfig(controller="qp", gait="trot")))
 
 
 _FIRST_TICKS = """

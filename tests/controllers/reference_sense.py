@@ -7,8 +7,9 @@ estimator's recoveries) is tested against, bit for bit (``test_compiled_tick.py`
 the components' Python methods (leg kinematics, ``StateEstimator.update_trusted`` or the
 ground-truth estimator, ``estimate_foot_forces``, ``ContactDetector.update_trusted``,
 ``GaitScheduler.step``) and the small kernels of ``controllers.locomotion``, and returns the
-same (estimate, new early touchdowns, new late touchdowns, step detected, any foot
-planted), with the controller's buffers and contact detector written as the compiled tick
+same (estimate, None for its record: the estimate's arrays are the estimator's, so that the
+tick's later stages run in Python too, new early touchdowns, new late touchdowns, step
+detected, any foot planted), with the controller's buffers and contact detector written as the compiled tick
 writes them.
 """
 
@@ -105,4 +106,4 @@ def reference_sense(ctrl, reading):
         ctrl.plane,
         ctrl._tick_params,
     )
-    return est, n_early, n_late, step, any_planted
+    return est, None, n_early, n_late, step, any_planted

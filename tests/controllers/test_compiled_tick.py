@@ -305,3 +305,61 @@ def test_the_compiled_tick_views_the_sensing_buffers_where_the_controller_keeps_
     assert ctrl._buffers[0] is not old and not ctrl._buffers[1].any()
     assert np.count_nonzero(ctrl._buffers[0]) == np.count_nonzero(inputs.touchdown) > 0
     assert not inputs.touchdown[:, 2].any()
+
+
+class _PythonMPCTick(LocomotionController):
+    """The controller with its MPC ticks between solves in Python (``_mpc_forces`` and
+    ``tick_commands_kernel``), never through ``_mpc_tick_kernel``: the reference."""
+
+    def _mpc_walks(self) -> bool:
+        return False
+
+
+def _pushed_trot(cls, ticks=1500):
+    """An MPC trot turning at 0.8 m/s with a residual and the walking push recovery on,
+    pushed sideways at 0.6 s (300 N for 0.2 s) and switched to the pace at 1.0 s: per tick
+    the estimate, forces, leg commands and reference, and the diagnostics' counts."""
+    sim = Simulator()
+    ctrl = cls(LocomotionConfig(controller="mpc", gait="trot", walking_push_speed=0.3))
+    reading = sim.reset(seed=3)
+    ctrl.reset(reading)
+    residual = locomotion.Residual(
+        forces=np.full((4, 3), 2.0), footholds=np.full((4, 2), 0.01), apex=np.full(4, 0.01)
+    )
+    log = []
+    for t in range(ticks):
+        sim.data.xfrc_applied[sim.trunk_id, 1] = 300.0 if 600 <= t < 800 else 0.0
+        command = StackCommand(0.8, 0.0, 0.3, gait="pace" if t >= 1000 else None)
+        out = ctrl.step(reading, command, residual if t >= 200 else None)
+        ref = ctrl.reference
+        log.append(
+            np.concatenate(
+                [
+                    out.estimate.position,
+                    out.planned_forces.ravel(),
+                    out.command.data.ravel(),
+                    ref.velocity_world,
+                    ref.position_xy,
+                    [ref.yaw, ref.yaw_rate, *ctrl.posture_des],
+                ]
+            )
+        )
+        reading = sim.step(out.command)
+    d = ctrl.diagnostics
+    counts = (d.mpc_solves, d.plan_reuses, d.qp_fallbacks, d.push_recoveries, d.force_source)
+    return np.array(log), counts
+
+
+def test_the_compiled_mpc_tick_between_solves_equals_the_python_steps(monkeypatch):
+    """``_mpc_tick_kernel`` (the command filter, the plan's row and the leg stage in one
+    call) gives the Python steps' numbers to the bit, through a residual, a walking push
+    that the reference goes with, and a gait switch; and it is the path most ticks take."""
+    calls = []
+    kernel = locomotion._mpc_tick_kernel
+    monkeypatch.setattr(locomotion, "_mpc_tick_kernel", lambda *a: calls.append(1) or kernel(*a))
+    fast, fast_counts = _pushed_trot(LocomotionController)
+    slow, slow_counts = _pushed_trot(_PythonMPCTick)
+    assert len(calls) > 1300  # every tick with a plan: those that re-plan return early
+    assert fast_counts == slow_counts
+    assert fast_counts[3] >= 1  # the push was gone with
+    assert np.array_equal(fast, slow)
