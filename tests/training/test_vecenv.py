@@ -1,6 +1,9 @@
 """``training.vecenv``: several envs per worker process and Ray actors give the same
-observations, rewards, episode ends and training run as SB3's ``SubprocVecEnv`` for a seed,
-bit for bit; bad backends and sizes are refused with messages that name them."""
+observations, rewards, episode ends and training run as SB3's vector envs for a seed, bit for
+bit; bad backends and sizes are refused with messages that name them.
+
+The reference is SB3's ``DummyVecEnv`` in this process (no worker process to start); the
+worker processes' envs are held to it, and SB3's ``SubprocVecEnv`` to it too (slow)."""
 
 from __future__ import annotations
 
@@ -17,7 +20,7 @@ torch = pytest.importorskip("torch")
 pytest.importorskip("stable_baselines3")
 
 from stable_baselines3.common.monitor import Monitor  # noqa: E402
-from stable_baselines3.common.vec_env import SubprocVecEnv  # noqa: E402
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv  # noqa: E402
 
 from cheetah3_gym.training.config import ConfigError, load_config  # noqa: E402
 from cheetah3_gym.training.environment import EnvFactory  # noqa: E402
@@ -62,7 +65,11 @@ def _assert_same(a: dict, b: dict) -> None:
 
 @pytest.fixture(scope="module")
 def reference() -> dict:
-    venv = SubprocVecEnv([FACTORY] * N_ENVS)
+    """SB3's in-process ``DummyVecEnv``: the rollout every backend must give. Its reward
+    buffer is float64 here, as the rewards that ``SubprocVecEnv`` and the backends return
+    (``DummyVecEnv`` keeps float32)."""
+    venv = DummyVecEnv([FACTORY] * N_ENVS)
+    venv.buf_rews = np.zeros(N_ENVS, dtype=np.float64)
     try:
         out = _rollout(venv)
     finally:
@@ -71,7 +78,18 @@ def reference() -> dict:
     return out
 
 
-def test_several_envs_per_worker_match_subprocvecenv(reference):
+@pytest.mark.slow
+def test_subprocvecenv_matches_the_in_process_reference(reference):
+    """SB3's ``SubprocVecEnv`` (two worker processes) gives the in-process rollout. Slow: the
+    envs in a worker process are held to it by test_several_envs_per_worker_match_reference."""
+    venv = SubprocVecEnv([FACTORY] * N_ENVS)
+    try:
+        _assert_same(_rollout(venv), reference)
+    finally:
+        venv.close()
+
+
+def test_several_envs_per_worker_match_reference(reference):
     venv = make_vec_env(FACTORY, N_ENVS, envs_per_worker=2)
     try:
         assert isinstance(venv, MultiEnvSubprocVecEnv) and len(venv.processes) == 1
@@ -90,7 +108,7 @@ def test_several_envs_per_worker_match_subprocvecenv(reference):
         venv.close()
 
 
-def test_envs_in_process_match_subprocvecenv(reference):
+def test_envs_in_process_match_reference(reference):
     venv = make_vec_env(FACTORY, N_ENVS, backend="inprocess")
     try:
         _assert_same(_rollout(venv), reference)
@@ -98,7 +116,7 @@ def test_envs_in_process_match_subprocvecenv(reference):
         venv.close()
 
 
-def test_ray_actors_match_subprocvecenv(reference, ray_local):
+def test_ray_actors_match_reference(reference, ray_local):
     venv = make_vec_env(FACTORY, N_ENVS, backend="ray", envs_per_worker=2)
     try:
         assert isinstance(venv, RayVecEnv) and len(venv.actors) == 1
