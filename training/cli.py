@@ -150,7 +150,7 @@ def _env_overrides(args) -> dict:
 
 def cmd_train(args) -> int:
     from cheetah3_gym.errors import CommandError
-    from cheetah3_gym.training.config import ConfigError, load_config, parse_override
+    from cheetah3_gym.training.config import ConfigError, load_config, parse_override, read_toml
 
     argv = ["cheetah3", *getattr(args, "argv", sys.argv[1:])]
     try:
@@ -186,9 +186,15 @@ def cmd_train(args) -> int:
                 verbose=int(args.verbose),
             )
         else:
+            if args.config is not None and (args.task is None or args.algo is None):
+                # a config file that names its task and algorithm needs neither flag
+                user = read_toml(args.config)
+                args.task = args.task or user.get("task")
+                args.algo = args.algo or user.get("algorithm")
             missing = [o for o, v in (("--task", args.task), ("--algo", args.algo)) if v is None]
             if missing:
-                raise ConfigError(f"{' and '.join(missing)} required (or --resume DIR)")
+                where = " (the config file names neither)" if args.config is not None else ""
+                raise ConfigError(f"{' and '.join(missing)} required{where} (or --resume DIR)")
             over = [parse_override(o) for o in args.override]
             run: dict = {}
             for key, v in (

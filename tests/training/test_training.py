@@ -546,6 +546,19 @@ def test_bad_config_file_refused(tmp_path, capsys):
     assert "does not exist" in capsys.readouterr().err
 
 
+def test_a_config_file_that_names_its_task_and_algorithm_needs_neither_flag(tmp_path, capsys):
+    f = tmp_path / "c.toml"
+    f.write_text('task = "stairs"\nalgorithm = "ppo"\n[algo]\nn_step = 5\n')
+    assert main(["train", "--config", str(f)]) == 2  # past the flags, refused by the stairs PPO keys
+    assert "unknown key(s) ['n_step'] in [algo]" in capsys.readouterr().err
+    f.write_text('task = "moon"\nalgorithm = "ppo"\n')
+    assert main(["train", "--config", str(f)]) == 2
+    assert "'moon'" in capsys.readouterr().err
+    f.write_text("[algo]\nn_steps = 64\n")
+    assert main(["train", "--config", str(f)]) == 2
+    assert "--task and --algo required (the config file names neither)" in capsys.readouterr().err
+
+
 def test_resume_refusals(tmp_path, capsys):
     assert main(["train", "--resume", str(tmp_path)]) == 2
     assert "not a run directory (no config.toml)" in capsys.readouterr().err
