@@ -72,6 +72,7 @@ from cheetah3_gym.controllers.locomotion_kernels import (
     TICK_PARAMS,
     _contact_kernel,
     _mpc_tick_kernel,
+    _mpc_walk_kernel,
     _sense_contact_kernel,
     sense_buffers,
     sense_views,
@@ -161,6 +162,11 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
             ("rough_apex", cfg.swing.rough_apex),
             ("rough_lift_delay", cfg.swing.rough_lift_delay),
             ("rough_up", cfg.swing.rough_up),
+            ("plane_interval", cfg.plane_interval),
+            ("rough_hold_ticks", int(cfg.rough_hold / self.dt)),
+            ("rough_speed_gate", cfg.rough_speed_gate),
+            ("rough_speed_slope", cfg.rough_speed_slope),
+            ("rough_speed_max", cfg.rough_speed_max),
         ):
             mtp[0][name] = value
         self.reset()
@@ -401,7 +407,15 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
         cfg = self.config
         q = reading.q
         gait = self.gait
-        est, record, n_early, n_late, step, any_planted = self._sense(reading)
+        walking = (
+            self._mpc_walking
+            and self._plan is not None
+            and self.limb is None
+            and not self._pose_active
+            and self._kalman
+        )
+        planned = np.empty((4, 3)) if walking else None
+        est, record, n_early, n_late, step, any_planted, walk = self._sense(reading, walking, planned)
         p_rel = self._p_rel
         foot_world = self._foot_world
         R = est.rotation
@@ -421,40 +435,41 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
         if self.limb is not None:  # before the plane refit: a free foot is no foothold
             self._limb_tick(q)
         a0, a1, a2 = self._plane_coeffs  # z_ground below uses the plane before this tick's refit
-        if any_planted and self.tick % cfg.plane_interval == 0:
-            self.plane = fit_ground_plane_trusted(self.touchdown_positions)
-            self._plane_coeffs = tuple(self.plane.tolist())
-
-        # --- 5. command and reference ----------------------------------------------------
-        rough = self._rough()  # careful stair mode, fixed for the rest of the tick
-        vx, vy, wz = self._stair_command(rough)
         cf = self.command_filter
         self._reference_ready = True
-        plan = self._plan
-        if (
-            self._mpc_walking
-            and plan is not None
-            and record is not None
-            and self.limb is None
-            and not self._pose_active
-        ):
-            # 5, 7-9 between MPC solves: one compiled call; it tells a tick that re-plans
-            # or falls back, whose steps follow in Python with the filter updated.
-            planned = np.empty((4, 3))
-            used, age, dv = _mpc_tick_kernel(
-                (*cf.kernel_state, vx, vy, wz),
-                record,
-                (plan, self._plan_start, self.tick, rough),
-                (gait.control_contact, self._last_stance, liftoff, p_rel, foot_world),
-                self._joints_raw,
-                self.plane,
-                self._residual_raw,
-                self._tick_states,
-                self._mpc_tick_params,
-                self._leg_params,
-                (planned, self.command.data),
-            )
-            if used:
+        if walk is not None:  # the compiled walking tick went past stages 2-4
+            stage, refit, rough, age, dv, plane_next = walk
+            if refit:
+                self.plane = plane_next
+                self._plane_coeffs = tuple(plane_next.tolist())
+        else:
+            if any_planted and self.tick % cfg.plane_interval == 0:
+                self.plane = fit_ground_plane_trusted(self.touchdown_positions)
+                self._plane_coeffs = tuple(self.plane.tolist())
+            # --- 5. command and reference ------------------------------------------------
+            rough = self._rough()  # careful stair mode, fixed for the rest of the tick
+            vx, vy, wz = self._stair_command(rough)
+            stage = 0
+            if walking and record is not None:
+                # 5, 7-9 between MPC solves in one compiled call (stages 2-4 took the
+                # Python steps): it tells a tick that re-plans or falls back, whose steps
+                # follow in Python with the filter updated.
+                used, age, dv = _mpc_tick_kernel(
+                    (*cf.kernel_state, vx, vy, wz),
+                    record,
+                    (self._plan, self._plan_start, self.tick, rough),
+                    (gait.control_contact, self._last_stance, liftoff, p_rel, foot_world),
+                    self._joints_raw,
+                    self.plane,
+                    self._residual_raw,
+                    self._tick_states,
+                    self._mpc_tick_params,
+                    self._leg_params,
+                    (planned, self.command.data),
+                )
+                stage = 2 if used else 1
+        if stage:
+            if stage == 2:
                 self.forces = planned
                 if age >= cfg.mpc_interval:
                     d.plan_reuses += 1
@@ -469,7 +484,7 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
                 return self.command
             ref = cf.reference_views()
             px, py, _ = est.position.tolist()
-        else:
+        else:  # 5: the command filter in Python
             px, py, _ = est.position.tolist()
             ref = cf.update_tick(vx, vy, wz, self.dt, float(yaw), px, py)
         self._update_posture(ref.yaw)
@@ -630,7 +645,7 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
             t.position, t.velocity_world, t.quaternion, t.omega_body, foot_positions=t.foot_positions_world
         )
 
-    def _sense(self, reading: SensorReading):
+    def _sense(self, reading: SensorReading, walking: bool = False, planned: np.ndarray | None = None):
         """Stages 2-4 (kinematics, state estimation eq. 19-23, foot forces, contact fusion,
         gait scheduler, contact events): one compiled call on the common tick
         (``_sense_contact_kernel``), two with Python between them when the estimator
@@ -638,7 +653,13 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
         ``tests/controllers/reference_sense.py`` is the same stages called one by one, and
         gives the same numbers to the bit. Returns (the estimate, the estimate record its
         arrays are views into, or None when they are the estimator's own, new early
-        touchdowns, new late touchdowns, a step detected, any foot planted)."""
+        touchdowns, new late touchdowns, a step detected, any foot planted, ``walk``).
+
+        ``walking``: the MPC's walking tick between solves may run whole in this call
+        (``_mpc_walk_kernel``, with the planned forces into ``planned``); ``walk`` is then
+        (stage 1: re-plan or fall back, the filter updated; 2: the leg commands written, the
+        plane refit, the careful stair mode, the plan's age, the walking push speed, the
+        refit's plane) when it went past stages 2-4, else None (the Python steps follow)."""
         g = self.gait
         est_obj = self.estimator
         kalman = self._kalman
@@ -649,28 +670,57 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
         gyro, accel, tau = reading.gyro, reading.accel, reading.tau
         use_events = self._use_events()
         det = self.contact
-        bad, stage, code, rows, kappa, sensed, c_bad, n_early, n_late, step, any_planted = (
-            _sense_contact_kernel(
+        flags = (
+            prev is not None,
+            self._rough(),
+            g.gait.is_standing,
+            kalman and est_obj.fused_ready,
+            use_events,
+        )
+        previous = (self._R_prev, self._zero3 if prev is None else prev.velocity)
+        walk = None
+        if walking:  # the whole tick in one call (limb is None)
+            plane_next = np.empty(3) if self.tick % self.config.plane_interval == 0 else self.plane
+            sensed_out, *walk = _mpc_walk_kernel(
+                self._reading_raw,
+                (
+                    self._kin_raw,
+                    self._gait_pair,
+                    self._buffers,
+                    previous,
+                    self._estimator_state,
+                    self._detector_pair,
+                    self._tick_params,
+                ),
+                flags,
+                record,
+                (self.plane, plane_next),
+                (*self.command_filter.kernel_state, *self.user_command),
+                (self._plan, self._plan_start, self.tick, self._rough_until),
+                (self._last_stance, self._residual_raw, self._tick_states, self._leg_params),
+                self._mpc_tick_params,
+                (planned, self.command.data),
+            )
+            if walk[0]:
+                walk.append(plane_next)
+            else:
+                walk = None
+        else:
+            sensed_out = _sense_contact_kernel(
                 self._reading_raw,
                 self._kin_raw,
                 self._gait_pair,
                 g.control_contact if self.limb is None else g.control_contact & self._limb_control,
                 self._buffers,
-                (self._R_prev, self._zero3 if prev is None else prev.velocity),
+                previous,
                 self.plane,
                 self._estimator_state,
                 self._detector_pair,
                 self._tick_params,
-                (
-                    prev is not None,
-                    self._rough(),
-                    g.gait.is_standing,
-                    kalman and est_obj.fused_ready,
-                    use_events,
-                ),
+                flags,
                 record,
             )
-        )
+        bad, stage, code, rows, kappa, sensed, c_bad, n_early, n_late, step, any_planted = sensed_out
         if sensed:
             est = est_obj.finish_record(rows, kappa, record)
         else:
@@ -708,7 +758,7 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
             estimate_foot_forces(self._jac, tau, est.rotation)
         if c_bad == 2:  # non-finite heights or forces: the checked fusion gives the error
             det.update_from_scheduler(g, self._heights, self._grf[:, 2])
-        return est, record, n_early, n_late, step, any_planted
+        return est, record, n_early, n_late, step, any_planted, walk
 
 
 def _residual_raw(res: Residual) -> np.ndarray:

@@ -7,6 +7,7 @@ is their Python reference."""
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -23,6 +24,7 @@ from cheetah3_gym.controllers.estimation import OrientationState, _first_bad, es
 from cheetah3_gym.controllers.estimation.fused import write_estimate_record
 from cheetah3_gym.controllers.estimation.kalman import kalman_views
 from cheetah3_gym.controllers.gait import detector_inputs, gait_step, gait_views
+from cheetah3_gym.controllers.posture import _fit_plane_kernel
 from cheetah3_gym.controllers.swing import tick_commands_kernel
 from cheetah3_gym.plant.fmath import hypot2
 from cheetah3_gym.plant.kinematics import all_legs_fk_jacobian, contact_point_measurements
@@ -414,15 +416,22 @@ MPC_TICK_PARAMS = np.dtype(
         ("rough_apex", np.float64),
         ("rough_lift_delay", np.float64),
         ("rough_up", np.float64),
+        ("plane_interval", np.int64),
+        ("rough_hold_ticks", np.int64),
+        ("rough_speed_gate", np.float64),
+        ("rough_speed_slope", np.float64),
+        ("rough_speed_max", np.float64),
     ],
     align=True,
 )
 """The constants of the MPC tick between solves (:func:`_mpc_tick_kernel`; a record with
 named fields, built once per controller): the tick (s), ``LocomotionConfig.mpc.dt`` (s, the
 plan's step) and ``.horizon``, ``mpc_interval``, ``max_plan_age`` (ticks) and
-``replan_on_contact_change``, and the swing apex (m) of flat ground and of the careful stair
+``replan_on_contact_change``, the swing apex (m) of flat ground and of the careful stair
 mode with that mode's lift delay (s) and rise fraction (``SwingConfig``; 0 and 0.5 on flat
-ground)."""
+ground), and for :func:`_mpc_walk_kernel` ``LocomotionConfig.plane_interval`` (ticks),
+``rough_hold`` in ticks and ``rough_speed_gate``, ``rough_speed_slope`` and
+``rough_speed_max`` (the careful stair mode's, ``controllers.stair_mode``)."""
 
 
 @njit(cache=True)
@@ -489,3 +498,72 @@ def _mpc_tick_kernel(command, record, plan, feet, joints, plane, residual, state
         cmd,
     )
     return True, age, dv
+
+
+@njit(cache=True)
+def _mpc_walk_kernel(reading, sense, flags, record, plane, command, plan, mpc, prm, out):
+    """The whole tick of the MPC in a walking gait between solves, in one call: stages 2-4
+    (:func:`_sense_contact_kernel`), then, when they ran cleanly, the ground plane's refit
+    through the latest footholds every ``plane_interval`` ticks with a foot planted (eq. 17,
+    ``controllers.posture._fit_plane_kernel``), the careful stair mode and its command
+    (``StairMode._rough``, ``_stair_command``, a detected step holding the mode for
+    ``rough_hold``), and :func:`_mpc_tick_kernel`: what the controller's Python does
+    between those calls, to the bit.
+
+    ``reading``: the sensors' (q, q̇, gyro, accel, τ); ``sense``: (kin, gait, buffers,
+    previous, estimator, detector, tick params) as :func:`_sense_contact_kernel` takes
+    them; ``flags``: its five; ``record``: a fresh estimate record; ``plane``: (the ground
+    plane, a fresh (3,) array for its refit on a refit tick, else any (3,) array); ``command``:
+    the command filter's ``kernel_state`` and the operator's (vx, vy, yaw rate); ``plan``:
+    (force plan, the tick it was solved at, this tick, the tick the careful stair mode ends
+    before); ``mpc``: (the last tick's stance, the residual, the tick states, the leg
+    parameters) as :func:`_mpc_tick_kernel` takes them; ``prm``: a (1,)
+    :data:`MPC_TICK_PARAMS` record; ``out``: (planned forces, leg command data).
+
+    Returns (:func:`_sense_contact_kernel`'s eleven, stage, plane refit, careful stair
+    mode, the plan's age, the walking push speed): stage 0, stopped after stages 2-4 (not
+    run cleanly, or a non-finite plane: the caller's Python takes the tick from there); 1,
+    the filter updated but the tick re-plans or falls back; 2, the leg commands written."""
+    q, qd, gyro, accel, tau = reading
+    kin, gait, buffers, previous, estimator, detector, tick_prm = sense
+    ground, ground_next = plane
+    filter_state, filter_params, ref, ux, uy, uw = command
+    force_plan, plan_start, tick, rough_until = plan
+    stance, residual, states, leg_prm = mpc
+    p = prm[0]
+    control = gait_views(gait[0]).control
+    sensed = _sense_contact_kernel(
+        reading, kin, gait, control, buffers, previous, ground, estimator, detector, tick_prm, flags, record
+    )
+    step, any_planted = sensed[9], sensed[10]
+    if not sensed[5] or sensed[6] != 0:
+        return sensed, 0, False, False, 0, 0.0
+    refit = any_planted and tick % p.plane_interval == 0
+    if refit:
+        _fit_plane_kernel(sense_views(buffers)[0].touchdown, 1e-3, ground_next)
+        if not math.isfinite(ground_next[0] + ground_next[1] + ground_next[2]):
+            return sensed, 0, False, False, 0, 0.0  # the checked fit names the footholds
+        ground = ground_next
+    if step:
+        rough_until = tick + p.rough_hold_ticks
+    rough = tick < rough_until and hypot2(ux, uy) <= p.rough_speed_gate
+    vx, vy = ux, uy
+    if rough and hypot2(ground[1], ground[2]) > p.rough_speed_slope:
+        v = hypot2(ux, uy)
+        if p.rough_speed_max < v <= p.rough_speed_gate:
+            vx, vy = ux * p.rough_speed_max / v, uy * p.rough_speed_max / v
+    buf, sb = sense_views(buffers)
+    used, age, dv = _mpc_tick_kernel(
+        (filter_state, filter_params, ref, vx, vy, uw),
+        record,
+        (force_plan, plan_start, tick, rough),
+        (control, stance, sb.liftoff, buf.p_rel, sb.foot_world),
+        (q, qd),
+        ground,
+        residual,
+        states,
+        prm,
+        leg_prm,
+        out,
+    )
+    return sensed, 2 if used else 1, refit, rough, age, dv

@@ -54,9 +54,9 @@ MPC_KERNELS = (
 )
 
 #: (module, kernel) that every run of ``controller="mpc"`` in a walking gait compiles from its
-#: second tick on: the ticks between MPC solves in one call (the command filter, the plan's
-#: row and the leg stage). A standing gait's ticks take the Python steps.
-MPC_WALKING_KERNELS = (("cheetah3_gym.controllers.locomotion_kernels", "_mpc_tick_kernel"),)
+#: second tick on: the whole tick between MPC solves in one call. A standing gait's ticks
+#: take the Python steps.
+MPC_WALKING_KERNELS = (("cheetah3_gym.controllers.locomotion_kernels", "_mpc_walk_kernel"),)
 
 #: (module, kernel) of the convex MPC's dense active-set QP solver: compiled by runs of
 #: ``controller="mpc"`` with ``MPCConfig.solver == "active_set"`` (the default).

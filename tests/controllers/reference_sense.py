@@ -9,8 +9,8 @@ ground-truth estimator, ``estimate_foot_forces``, ``ContactDetector.update_trust
 ``GaitScheduler.step``) and the small kernels of ``controllers.locomotion``, and returns the
 same (estimate, None for its record: the estimate's arrays are the estimator's, so that the
 tick's later stages run in Python too, new early touchdowns, new late touchdowns, step
-detected, any foot planted), with the controller's buffers and contact detector written as the compiled tick
-writes them.
+detected, any foot planted, None: the tick's later stages not run), with the controller's
+buffers and contact detector written as the compiled tick writes them.
 """
 
 from __future__ import annotations
@@ -106,4 +106,4 @@ def reference_sense(ctrl, reading):
         ctrl.plane,
         ctrl._tick_params,
     )
-    return est, None, n_early, n_late, step, any_planted
+    return est, None, n_early, n_late, step, any_planted, None

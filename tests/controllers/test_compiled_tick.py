@@ -29,7 +29,7 @@ def _run(controller: str, compiled: bool, ticks: int, seed: int = 4, estimator: 
     sim = Simulator()
     ctrl = LocomotionController(LocomotionConfig(controller=controller, gait="trot", estimator=estimator))
     if not compiled:  # every tick through the reference: stages 2-4 one call at a time
-        ctrl._sense = lambda reading: reference_sense(ctrl, reading)
+        ctrl._sense = lambda reading, *_: reference_sense(ctrl, reading)
     reading = sim.reset(seed=seed)
     ctrl.reset(reading)
     log = []
@@ -309,18 +309,26 @@ def test_the_compiled_tick_views_the_sensing_buffers_where_the_controller_keeps_
 
 class _PythonMPCTick(LocomotionController):
     """The controller with its MPC ticks between solves in Python (``_mpc_forces`` and
-    ``tick_commands_kernel``), never through ``_mpc_tick_kernel``: the reference."""
+    ``tick_commands_kernel``), never through ``_mpc_walk_kernel`` or ``_mpc_tick_kernel``:
+    the reference."""
 
     def _mpc_walks(self) -> bool:
         return False
 
 
-def _pushed_trot(cls, ticks=1500):
-    """An MPC trot turning at 0.8 m/s with a residual and the walking push recovery on,
-    pushed sideways at 0.6 s (300 N for 0.2 s) and switched to the pace at 1.0 s: per tick
-    the estimate, forces, leg commands and reference, and the diagnostics' counts."""
+#: The careful stair mode on flat ground: every touchdown 2 mm off the plane reads as a
+#: step, and the mode's speed cap applies on any slope.
+_CAREFUL = {"step_detect_height": 0.002, "rough_speed_slope": 0.0}
+
+
+def _pushed_trot(cls, ticks=1500, speed=0.8, **options):
+    """An MPC trot turning at ``speed`` m/s with a residual and the walking push recovery
+    on, pushed sideways at 0.6 s (300 N for 0.2 s) and switched to the pace at 1.0 s: per
+    tick the estimate, forces, leg commands, reference and posture, and the diagnostics'
+    counts."""
     sim = Simulator()
-    ctrl = cls(LocomotionConfig(controller="mpc", gait="trot", walking_push_speed=0.3))
+    config = LocomotionConfig(controller="mpc", gait="trot", walking_push_speed=0.3, **options)
+    ctrl = cls(config)
     reading = sim.reset(seed=3)
     ctrl.reset(reading)
     residual = locomotion.Residual(
@@ -329,7 +337,7 @@ def _pushed_trot(cls, ticks=1500):
     log = []
     for t in range(ticks):
         sim.data.xfrc_applied[sim.trunk_id, 1] = 300.0 if 600 <= t < 800 else 0.0
-        command = StackCommand(0.8, 0.0, 0.3, gait="pace" if t >= 1000 else None)
+        command = StackCommand(speed, 0.0, 0.3, gait="pace" if t >= 1000 else None)
         out = ctrl.step(reading, command, residual if t >= 200 else None)
         ref = ctrl.reference
         log.append(
@@ -340,26 +348,45 @@ def _pushed_trot(cls, ticks=1500):
                     out.command.data.ravel(),
                     ref.velocity_world,
                     ref.position_xy,
+                    ctrl.plane,
                     [ref.yaw, ref.yaw_rate, *ctrl.posture_des],
                 ]
             )
         )
         reading = sim.step(out.command)
     d = ctrl.diagnostics
-    counts = (d.mpc_solves, d.plan_reuses, d.qp_fallbacks, d.push_recoveries, d.force_source)
+    counts = (
+        d.mpc_solves,
+        d.plan_reuses,
+        d.qp_fallbacks,
+        d.push_recoveries,
+        d.steps_detected,
+        d.force_source,
+    )
     return np.array(log), counts
 
 
-def test_the_compiled_mpc_tick_between_solves_equals_the_python_steps(monkeypatch):
-    """``_mpc_tick_kernel`` (the command filter, the plan's row and the leg stage in one
-    call) gives the Python steps' numbers to the bit, through a residual, a walking push
-    that the reference goes with, and a gait switch; and it is the path most ticks take."""
-    calls = []
-    kernel = locomotion._mpc_tick_kernel
-    monkeypatch.setattr(locomotion, "_mpc_tick_kernel", lambda *a: calls.append(1) or kernel(*a))
-    fast, fast_counts = _pushed_trot(LocomotionController)
-    slow, slow_counts = _pushed_trot(_PythonMPCTick)
-    assert len(calls) > 1300  # every tick with a plan: those that re-plan return early
+@pytest.mark.parametrize("speed, options", [(0.8, {}), (0.5, _CAREFUL)], ids=["trot", "careful"])
+def test_the_compiled_mpc_walking_tick_equals_the_python_steps(monkeypatch, speed, options):
+    """``_mpc_walk_kernel`` (stages 2-4, the plane refit, the careful stair mode, the
+    command filter, the plan's row and the leg stage in one call) gives the Python steps'
+    numbers to the bit, through a residual, a walking push that the reference goes with, a
+    gait switch, and (``careful``) the stair mode's steps and speed cap; and it is the
+    path most ticks take to their end."""
+    stages = []
+    kernel = locomotion._mpc_walk_kernel
+
+    def counted(*args):
+        result = kernel(*args)
+        stages.append(result[1])
+        return result
+
+    monkeypatch.setattr(locomotion, "_mpc_walk_kernel", counted)
+    fast, fast_counts = _pushed_trot(LocomotionController, speed=speed, **options)
+    slow, slow_counts = _pushed_trot(_PythonMPCTick, speed=speed, **options)
+    assert stages.count(2) > 1300  # the ticks that re-plan stop at stage 1
     assert fast_counts == slow_counts
     assert fast_counts[3] >= 1  # the push was gone with
+    if options:
+        assert fast_counts[4] >= 1  # the careful stair mode was on
     assert np.array_equal(fast, slow)

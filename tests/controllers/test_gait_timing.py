@@ -174,7 +174,7 @@ def _closed_loop(residual: Residual, compiled: bool, ticks: int = 1100) -> tuple
     sim = Simulator()
     ctrl = LocomotionController(LocomotionConfig(gait="trot"))
     if not compiled:  # stages 2-4 one call at a time (the compiled tick's reference)
-        ctrl._sense = lambda reading: reference_sense(ctrl, reading)
+        ctrl._sense = lambda reading, *_: reference_sense(ctrl, reading)
     reading = sim.reset(seed=2)
     ctrl.reset(reading)
     log, sched = [], []

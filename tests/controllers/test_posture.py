@@ -133,3 +133,18 @@ def test_the_trusted_fit_of_non_finite_footholds_raises_the_checked_error():
     feet[2, 1] = math.nan
     with pytest.raises(ValueError, match=r"(?s)footholds = .*: expected finite values"):
         fit_ground_plane_trusted(feet)
+
+
+def test_the_trusted_posture_takes_the_unit_normal_of_plane_normal_to_the_bit():
+    """``plane_posture_trusted`` spells out the unit normal's arithmetic: over random
+    slopes of many scales and yaws it gives the angles of the normal that ``plane_normal``
+    (``np.linalg.norm``) gives, bit for bit."""
+    rng = np.random.default_rng(5)
+    for _ in range(3000):
+        a1, a2 = (rng.normal(size=2) * 10.0 ** rng.uniform(-8.0, 1.0)).tolist()
+        yaw = float(rng.uniform(-7.0, 7.0))
+        n = plane_normal([0.0, a1, a2])
+        c, s = math.cos(yaw), math.sin(yaw)
+        nx, ny = c * n[0] + s * n[1], -s * n[0] + c * n[1]
+        expected = (math.atan2(-ny, math.hypot(nx, n[2])), math.atan2(nx, n[2]))
+        assert plane_posture_trusted(a1, a2, yaw) == expected
