@@ -2,7 +2,13 @@ import os
 
 import pytest
 
+# One thread per numerical library in every test process (and the processes they start):
+# the test processes share the cores, and torch's thread pool on the tests' small networks
+# spins more than it computes (tests/training/test_residual_sac.py: 7 CPU-s with one
+# thread, 14-18 with two on two cores). The trainer itself runs torch on one thread.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("MKL_NUM_THREADS", "1")
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 _ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
