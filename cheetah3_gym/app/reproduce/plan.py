@@ -84,13 +84,18 @@ def plan(s: Settings) -> list[tuple[str, str, dict]]:
         )
     )
     kick_at = 6.0 if s.name != "smoke" else 2.5  # s; the smoke test's push right after the ramp
-    for label, gait, v, push, track in (
+    kicks = (
         ("stand-300", "stand", 0.0, 300.0, 0.0),
         ("trot-1.0-200", "trot", 1.0, 200.0, 0.0),
         ("trot-1.0-300", "trot", 1.0, 300.0, 0.0),
         ("trot-1.0-300-tracked", "trot", 1.0, 300.0, KICK_TRACK_SPEED),
         ("trot-1.5-400-tracked", "trot", 1.5, 400.0, KICK_TRACK_SPEED),
-    ):
+    )
+    if s.name == "smoke":
+        # One case of each kind (standing, trotting, trotting tracked); the other two push
+        # sizes are the same experiment (the quick and full plans run them).
+        kicks = tuple(k for k in kicks if k[0] in ("stand-300", "trot-1.0-300", "trot-1.0-300-tracked"))
+    for label, gait, v, push, track in kicks:
         for seed in range(s.seeds):
             push_time = kick_at + 0.137 * seed  # a different gait phase per seed
             jobs.append(
