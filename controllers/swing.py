@@ -255,13 +255,15 @@ class RneaWork(NamedTuple):
 
 
 @njit(cache=True)
-def _leg_rnea(q, qd, qdd, base_acc, links, work, tau):
+def _leg_rnea(q, qd, qdd, base_acc, links, work, tau, rotate=True):
     """Recursive Newton–Euler for one 3-joint leg on a fixed trunk (eq. 7's C q̇ + G and
     M q̈), over the :class:`LegLinks` ``links``: joint i turns about ``axes[i]`` (0: x,
     1: y) at ``offsets[i]`` in its parent's frame; link i has mass ``masses[i]``, centre
     of mass ``coms[i]`` and diagonal inertia ``inertias[i]`` about it, in its own frame.
     ``base_acc`` is the trunk frame's linear acceleration (minus gravity, body frame);
-    ``work`` an :class:`RneaWork`. Writes ``tau`` (3,)."""
+    ``work`` an :class:`RneaWork`. Writes ``tau`` (3,). ``rotate`` False: ``work.R``
+    already holds the joint rotations of ``q`` (the last call's, for the same ``q``: the
+    mass matrix's columns reuse those of C q̇ + G, the same numbers)."""
     offsets, axes, masses = links.offsets, links.axes, links.masses
     coms, inertias = links.coms, links.inertias
     R, w, dw, acc, f, n, tmp = work.R, work.w, work.dw, work.acc, work.f, work.n, work.tmp
@@ -278,7 +280,8 @@ def _leg_rnea(q, qd, qdd, base_acc, links, work, tau):
         dw_p[k] = 0.0
         a_p[k] = base_acc[k]
     for i in range(3):
-        _rot_axis(axes[i], q[i], R[i])
+        if rotate:
+            _rot_axis(axes[i], q[i], R[i])
         t = offsets[i]
         # parent-frame acceleration of the joint origin
         _cross(w_p, t, t1)
@@ -368,7 +371,7 @@ def leg_dynamics_kernel(
             for k in range(3):
                 unit[k] = 0.0
             unit[j] = 1.0
-            _leg_rnea(ql, zero, unit, zero, links, work, tau)
+            _leg_rnea(ql, zero, unit, zero, links, work, tau, False)  # R of ql, just computed
             for i in range(3):
                 mass_out[b + i, b + j] = tau[i]
             mass_out[b + j, b + j] += armature[j]
