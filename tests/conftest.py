@@ -14,20 +14,46 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 _ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
-@pytest.fixture(scope="session")
+#: The nodeid of the last collected test that uses ``ray_local``: after it, Ray stops.
+_LAST_RAY_USER = pytest.StashKey[str]()
+
+
+def _stop_ray() -> None:
+    import sys
+
+    ray = sys.modules.get("ray")
+    if ray is not None and ray.is_initialized():
+        ray.shutdown()
+
+
+@pytest.fixture
 def ray_local():
     """One local Ray instance (2 CPUs, no dashboard, nothing listening beyond this machine)
-    for every test that needs one, shut down at the end of the session. The tests that use
-    it are in the ``ray`` xdist group, so that they share one test process and one start
-    (about 20 s here)."""
+    for every test that needs one, started by the first and stopped after the last of them
+    in this test process (its daemons take about 7 % of a core while it runs; a test that
+    came after the stop would start it again). The tests that use it are in the ``ray``
+    xdist group, so that they share one test process and one start (about 10 s here)."""
     ray = pytest.importorskip("ray")
-    ray.init(
-        num_cpus=2,
-        include_dashboard=False,
-        log_to_driver=False,
-        runtime_env={"env_vars": {"PYTHONPATH": _ROOT, "OPENBLAS_NUM_THREADS": "1"}},
-    )
-    try:
-        yield ray
-    finally:
-        ray.shutdown()
+    if not ray.is_initialized():
+        ray.init(
+            num_cpus=2,
+            include_dashboard=False,
+            log_to_driver=False,
+            runtime_env={"env_vars": {"PYTHONPATH": _ROOT, "OPENBLAS_NUM_THREADS": "1"}},
+        )
+    return ray
+
+
+def pytest_collection_finish(session):
+    users = [item.nodeid for item in session.items if "ray_local" in getattr(item, "fixturenames", ())]
+    if users:
+        session.config.stash[_LAST_RAY_USER] = users[-1]
+
+
+def pytest_runtest_teardown(item, nextitem):
+    if item.nodeid == item.config.stash.get(_LAST_RAY_USER, None):
+        _stop_ray()
+
+
+def pytest_sessionfinish(session):
+    _stop_ray()
