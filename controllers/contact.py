@@ -495,6 +495,7 @@ class ContactDetector:
         self.state, self.kernel_state = contact_detector_state(self.config.enabled)
         """The :class:`ContactDetectorState` that :func:`contact_step` updates, and the
         arrays it views, as a compiled tick takes them (:func:`contact_views`)."""
+        self._probability = self.state.fused[_X]  # the view :meth:`probability` copies
 
     @property
     def posterior_variance(self) -> float:
@@ -569,7 +570,7 @@ class ContactDetector:
     def probability(self) -> np.ndarray:
         """The last update's fused contact probability x (a fresh (4,) array): the one
         field of :meth:`estimate` the controller hands out every tick."""
-        return self.state.fused[_X].copy()
+        return self._probability.copy()
 
     def update_trusted(self, scheduler, foot_height: np.ndarray, normal_force: np.ndarray) -> ContactEstimate:
         """:meth:`update_from_scheduler` for the controller's own tick: the scheduler's

@@ -238,6 +238,16 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
         self.estimate: StateEstimate | None = None
         self._tick_states = (self._gait_raw, self._swing_raw, self.dyn.kernel_state)
         """The components' states as ``tick_commands_kernel`` takes them."""
+        self._walk_sense = (
+            self._kin_raw,
+            self._gait_pair,
+            self._buffers,
+            self._estimator_state,
+            self._detector_pair,
+            self._tick_params,
+        )
+        self._walk_legs = (self._swing_raw, self.dyn.kernel_state, self._leg_params)
+        """What ``_mpc_walk_kernel`` takes of the components' states (built once per episode)."""
         standing = None
         if reading is not None:
             self._initialise(reading)
@@ -683,21 +693,14 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
             plane_next = np.empty(3) if self.tick % self.config.plane_interval == 0 else self.plane
             sensed_out, *walk = _mpc_walk_kernel(
                 self._reading_raw,
-                (
-                    self._kin_raw,
-                    self._gait_pair,
-                    self._buffers,
-                    previous,
-                    self._estimator_state,
-                    self._detector_pair,
-                    self._tick_params,
-                ),
+                self._walk_sense,
+                previous,
                 flags,
                 record,
                 (self.plane, plane_next),
                 (*self.command_filter.kernel_state, *self.user_command),
                 (self._plan, self._plan_start, self.tick, self._rough_until),
-                (self._last_stance, self._residual_raw, self._tick_states, self._leg_params),
+                (self._last_stance, self._residual_raw, self._walk_legs),
                 self._mpc_tick_params,
                 (planned, self.command.data),
             )

@@ -501,7 +501,7 @@ def _mpc_tick_kernel(command, record, plan, feet, joints, plane, residual, state
 
 
 @njit(cache=True)
-def _mpc_walk_kernel(reading, sense, flags, record, plane, command, plan, mpc, prm, out):
+def _mpc_walk_kernel(reading, sense, previous, flags, record, plane, command, plan, mpc, prm, out):
     """The whole tick of the MPC in a walking gait between solves, in one call: stages 2-4
     (:func:`_sense_contact_kernel`), then, when they ran cleanly, the ground plane's refit
     through the latest footholds every ``plane_interval`` ticks with a foot planted (eq. 17,
@@ -511,13 +511,15 @@ def _mpc_walk_kernel(reading, sense, flags, record, plane, command, plan, mpc, p
     between those calls, to the bit.
 
     ``reading``: the sensors' (q, q̇, gyro, accel, τ); ``sense``: (kin, gait, buffers,
-    previous, estimator, detector, tick params) as :func:`_sense_contact_kernel` takes
-    them; ``flags``: its five; ``record``: a fresh estimate record; ``plane``: (the ground
-    plane, a fresh (3,) array for its refit on a refit tick, else any (3,) array); ``command``:
+    estimator, detector, tick params), built once per episode, and ``previous``, as
+    :func:`_sense_contact_kernel` takes them; ``flags``: its five; ``record``: a fresh
+    estimate record; ``plane``: (the ground plane, a fresh (3,) array for its refit on a
+    refit tick, else any (3,) array); ``command``:
     the command filter's ``kernel_state`` and the operator's (vx, vy, yaw rate); ``plan``:
     (force plan, the tick it was solved at, this tick, the tick the careful stair mode ends
-    before); ``mpc``: (the last tick's stance, the residual, the tick states, the leg
-    parameters) as :func:`_mpc_tick_kernel` takes them; ``prm``: a (1,)
+    before); ``mpc``: (the last tick's stance, the residual, (the swing state, the leg
+    dynamics' state, the leg parameters)), the states and parameters that
+    :func:`_mpc_tick_kernel` takes with the gait's (the tuple built once per episode); ``prm``: a (1,)
     :data:`MPC_TICK_PARAMS` record; ``out``: (planned forces, leg command data).
 
     Returns (:func:`_sense_contact_kernel`'s eleven, stage, plane refit, careful stair
@@ -525,11 +527,12 @@ def _mpc_walk_kernel(reading, sense, flags, record, plane, command, plan, mpc, p
     run cleanly, or a non-finite plane: the caller's Python takes the tick from there); 1,
     the filter updated but the tick re-plans or falls back; 2, the leg commands written."""
     q, qd, gyro, accel, tau = reading
-    kin, gait, buffers, previous, estimator, detector, tick_prm = sense
+    kin, gait, buffers, estimator, detector, tick_prm = sense
     ground, ground_next = plane
     filter_state, filter_params, ref, ux, uy, uw = command
     force_plan, plan_start, tick, rough_until = plan
-    stance, residual, states, leg_prm = mpc
+    stance, residual, legs = mpc
+    swing, dynamics, leg_prm = legs
     p = prm[0]
     control = gait_views(gait[0]).control
     sensed = _sense_contact_kernel(
@@ -561,7 +564,7 @@ def _mpc_walk_kernel(reading, sense, flags, record, plane, command, plan, mpc, p
         (q, qd),
         ground,
         residual,
-        states,
+        (gait[0], swing, dynamics),
         prm,
         leg_prm,
         out,
