@@ -74,6 +74,8 @@ def _controller_stages(ctrl):
         (ctrl.contact, "update_trusted", "contact fusion"),
         (locmod, "_contact_kernel", "feet + forces + contact fusion + gait clock + events, compiled"),
         (locmod, "_sense_contact_kernel", "stages 2-4 in one call (the two above fused), compiled"),
+        (locmod, "_mpc_walk_kernel", "MPC walking tick between solves (stages 2-9), compiled"),
+        (locmod, "_mpc_tick_kernel", "command filter + plan row + leg stage, compiled"),
         (ctrl.gait, "step", "gait scheduler"),
         (locmod, "fit_ground_plane_trusted", "ground plane (eq. 16-17)"),
         (ctrl.command_filter, "update", "command filter"),
