@@ -108,6 +108,12 @@ def add_parser(subparsers) -> None:
     )
     tr.add_argument("--out", default=None, help="run directory (default runs/<task>_<algo>_<time>)")
     tr.add_argument("--resume", default=None, metavar="DIR", help="continue the run in DIR exactly")
+    tr.add_argument(
+        "--reference-from",
+        default=None,
+        metavar="DIR",
+        help="the step-0 reference evaluation is the run in DIR's (same evaluation settings, versions)",
+    )
     tr.add_argument("--no-progress", action="store_true", help="no progress bar")
     tr.add_argument("--verbose", action="store_true", help="print SB3's training tables")
     # Controller and task options as for ``cheetah3 run`` (default: the config's / the task's).
@@ -168,6 +174,7 @@ def cmd_train(args) -> int:
                     ("--envs-per-worker", args.envs_per_worker),
                     ("--backend", args.backend),
                     ("--address", args.address),
+                    ("--reference-from", args.reference_from),
                 )
                 if v is not None
             ]
@@ -214,7 +221,14 @@ def cmd_train(args) -> int:
             out_dir = args.out or f"runs/{args.task}_{args.algo}_{time.strftime('%Y%m%d-%H%M%S')}"
             from cheetah3_gym.training.trainer import train
 
-            out = train(cfg, out_dir, argv=argv, progress=not args.no_progress, verbose=int(args.verbose))
+            out = train(
+                cfg,
+                out_dir,
+                argv=argv,
+                progress=not args.no_progress,
+                verbose=int(args.verbose),
+                reference_from=args.reference_from,
+            )
     except (ConfigError, ValueError) as exc:
         raise CommandError(str(exc)) from None
     from cheetah3_gym.training.trainer import run_summary

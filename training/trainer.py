@@ -215,8 +215,17 @@ def _zero_init(model, cfg: dict) -> None:
 class Trainer:
     """One training run (module docstring). Use ``train`` / ``resume``."""
 
-    def __init__(self, cfg: dict, run_dir: Path, *, progress: bool = True, verbose: int = 0):
+    def __init__(
+        self,
+        cfg: dict,
+        run_dir: Path,
+        *,
+        progress: bool = True,
+        verbose: int = 0,
+        reference_from: str | Path | None = None,
+    ):
         self.cfg = cfg
+        self.reference_from = None if reference_from is None else Path(reference_from)
         self.run_dir = Path(run_dir)
         self.progress = progress
         self.verbose = verbose
@@ -409,6 +418,92 @@ class Trainer:
             self._log_evaluation(out)
         return out
 
+    def _evaluation_env(self) -> dict:
+        """What decides the evaluation's episodes: protocol, tasks, env keywords, seeds."""
+        return {
+            "protocol": self.cfg["run"]["eval_protocol"],
+            "task": self.eval_task,
+            "tasks": self.eval_tasks,
+            "kwargs": self.eval_kwargs,
+            "seeds": self.eval_seeds,
+            "max_episode_steps": self.cfg["run"]["eval_max_steps"] or None,
+        }
+
+    def reference_source(self, other: Path) -> tuple[dict, list[dict]]:
+        """The step-0 reference evaluation of another run, where it is this run's too.
+
+        The reference's evaluation depends on the evaluation settings (protocol, tasks,
+        env keywords, seeds) and the simulator stack, not on the training seed or the
+        learner, so the runs of a recipe share one (each costs 8 episodes a task of the
+        reference controller). Refused, naming the first difference, unless the other
+        run's ``run.json`` records the same evaluation settings, package version and
+        versions of Python, gymnasium, MuJoCo and NumPy. Returns its ``reference.json``
+        and episodes; checked before the run starts its environments."""
+        import gymnasium
+        import mujoco
+
+        src = Path(other)
+        paths = [
+            src / "run.json",
+            src / "reference.json",
+            src / "evaluations" / "reference_step_0000000000.json",
+        ]
+        for p in paths:
+            if not p.exists():
+                raise ConfigError(
+                    f"--reference-from {str(src)!r}: no {p.name} there (a run with a step-0 evaluation?)"
+                )
+        info = json.loads(paths[0].read_text())
+        mine = json.loads(json.dumps(self._evaluation_env(), default=str))
+        theirs = info.get("evaluation_env") or {}
+        for key in mine:
+            if theirs.get(key) != mine[key]:
+                raise ConfigError(
+                    f"--reference-from {str(src)!r}: its evaluation {key} is {theirs.get(key)!r}, "
+                    f"this run's is {mine[key]!r}"
+                )
+        here = {
+            "version": package_version(),
+            "python": platform.python_version(),
+            "gymnasium": gymnasium.__version__,
+            "mujoco": mujoco.__version__,
+            "numpy": np.__version__,
+        }
+        recorded = dict(info.get("versions") or {}, version=info.get("version"))
+        for key, v in here.items():
+            if recorded.get(key) != v:
+                raise ConfigError(
+                    f"--reference-from {str(src)!r}: it ran with {key} {recorded.get(key)!r}, "
+                    f"this run has {v!r}"
+                )
+        return json.loads(paths[1].read_text()), json.loads(paths[2].read_text())
+
+    def reuse_reference(self, other: Path) -> dict:
+        """``reference_source``'s evaluation as this run's step-0 reference evaluation: its
+        rows appended to ``evaluations.csv`` at this run's wall time, its episodes copied,
+        and the result (written to ``reference.json``) naming where it came from."""
+        src = Path(other)
+        ref, records = self.reference_source(src)
+        wall = round(self.wall_s(), 3)
+        rows = [dict(r, wall_s=wall) for r in ref["tasks"]] + (
+            [dict(ref, wall_s=wall)] if len(ref["tasks"]) > 1 else []
+        )
+        for row in rows:
+            self._append("evaluations.csv", EVAL_FIELDS, {k: row[k] for k in EVAL_FIELDS})
+        ev_dir = self.run_dir / "evaluations"
+        ev_dir.mkdir(exist_ok=True)
+        write_atomic(ev_dir / "reference_step_0000000000.json", json.dumps(records, indent=1, default=str))
+        if self.progress:
+            print(f"cheetah3 train: the step-0 reference evaluation is {str(src)!r}'s", file=sys.stderr)
+        out = {k: v for k, v in ref.items() if k not in ("episodes", "tasks")}
+        return dict(
+            out,
+            wall_s=wall,
+            episodes=records,
+            tasks=rows[:-1] if len(rows) > 1 else rows,
+            reused_from=str(src),
+        )
+
     def _paired(self, records: list[dict]) -> list[dict] | None:
         """The evaluation against the reference's on the same (task, seed) episodes
         (``training.compare.paired_rows``), or None where the run has no reference
@@ -538,18 +633,7 @@ class Trainer:
                     f"{self.cfg['run']['backend']}, {self.cfg['run']['envs_per_worker']} env(s) per worker)"
                 ),
             },
-            "evaluation_env": (
-                {
-                    "protocol": self.cfg["run"]["eval_protocol"],
-                    "task": self.eval_task,
-                    "tasks": self.eval_tasks,
-                    "kwargs": self.eval_kwargs,
-                    "seeds": self.eval_seeds,
-                    "max_episode_steps": self.cfg["run"]["eval_max_steps"] or None,
-                }
-                if self.cfg["run"]["eval_every"]
-                else None
-            ),
+            "evaluation_env": self._evaluation_env() if self.cfg["run"]["eval_every"] else None,
             "versions": {
                 "python": platform.python_version(),
                 "torch": torch.__version__,
@@ -561,6 +645,8 @@ class Trainer:
             "torch_threads": torch.get_num_threads(),
             "cpu_count": os.cpu_count(),
         }
+        if self.reference_from is not None:
+            info["reference_from"] = str(self.reference_from)
         path = self.run_dir / "run.json"
         if path.exists():
             old = json.loads(path.read_text())
@@ -597,6 +683,10 @@ class Trainer:
             )
         if run["eval_every"]:
             self.setup_evaluation()
+        if self.reference_from is not None and not resume:
+            if not run["eval_every"]:
+                raise ConfigError("--reference-from: this run has no evaluations ([run] eval_every = 0)")
+            self.reference_source(self.reference_from)  # refused here, before the envs start
         self.callback = TrainingCallback(self)
         # Bad env keywords or values fail here, with the env's own message, not in a worker.
         EnvFactory(self.task, self.env_kwargs, monitor=False)().close()
@@ -639,7 +729,10 @@ class Trainer:
             self._configure()
             self._t0 = time.perf_counter()
             if not resume and run["eval_every"]:
-                ref = self.evaluate("reference")
+                if self.reference_from is None:
+                    ref = self.evaluate("reference")
+                else:
+                    ref = self.reuse_reference(self.reference_from)
                 (self.run_dir / "reference.json").write_text(json.dumps(ref, indent=1, default=str))
                 if cfg["policy"].get("zero_init_action", True):
                     # The zero residual is the reference controller, action for action.
@@ -782,9 +875,17 @@ def run_summary(run_dir: str | Path) -> str:
 
 
 def train(
-    cfg: dict, out_dir: str | Path, *, argv: list[str] | None = None, progress: bool = True, verbose: int = 0
+    cfg: dict,
+    out_dir: str | Path,
+    *,
+    argv: list[str] | None = None,
+    progress: bool = True,
+    verbose: int = 0,
+    reference_from: str | Path | None = None,
 ) -> Path:
-    """Train a new run into ``out_dir`` (which must not hold a run already)."""
+    """Train a new run into ``out_dir`` (which must not hold a run already); with
+    ``reference_from``, its step-0 reference evaluation is that run's
+    (``Trainer.reuse_reference``)."""
     out = Path(out_dir)
     if (out / "config.toml").exists():
         raise ConfigError(
@@ -792,7 +893,8 @@ def train(
             "it, or choose another directory"
         )
     validate(cfg)
-    return Trainer(cfg, out, progress=progress, verbose=verbose).run(argv, resume=False)
+    trainer = Trainer(cfg, out, progress=progress, verbose=verbose, reference_from=reference_from)
+    return trainer.run(argv, resume=False)
 
 
 def resume(

@@ -370,6 +370,30 @@ def test_resume_continues_exactly(runs):
     assert len(info["resumed"]) == 1
 
 
+def test_reference_from_another_run(runs, tmp_path, capsys):
+    """``--reference-from``: the step-0 reference evaluation is another run's (same
+    evaluation settings), and the run is otherwise the run it would have been; a run whose
+    evaluation differs is refused, naming the difference, before its envs start."""
+    a, _ = runs
+    c = tmp_path / "C"
+    assert main(["train", *TINY, "--timesteps", "128", "--out", str(c), "--reference-from", str(a)]) == 0
+    upto_128 = [r for r in _rows(a / "evaluations.csv") if int(r["env_steps"]) <= 128]
+    assert _rows(c / "evaluations.csv") == upto_128
+    ep = "evaluations/reference_step_0000000000.json"
+    assert json.loads((c / ep).read_text()) == json.loads((a / ep).read_text())
+    assert json.loads((c / "reference.json").read_text())["reused_from"] == str(a)
+    assert json.loads((c / "run.json").read_text())["reference_from"] == str(a)
+    ck = "checkpoints/step_0000000128/model.zip"
+    assert _same_weights(a / ck, c / ck)
+    capsys.readouterr()
+    d = tmp_path / "D"
+    other_seeds = ["--override", "run.eval_seed=2000000"]
+    assert main(["train", *TINY, "--out", str(d), "--reference-from", str(a), *other_seeds]) == 2
+    err = capsys.readouterr().err
+    assert "its evaluation seeds is [1000000, 1000001], this run's is [2000000, 2000001]" in err
+    assert not (d / "config.toml").exists()
+
+
 def test_weights_differ_from_the_start(runs):
     """The run learned something: the final weights are not the initial ones (a check
     that the equality tests above compare real updates)."""
