@@ -55,6 +55,17 @@ def _array(value, shape: tuple[int, ...], name: str) -> np.ndarray:
     return a
 
 
+_FIELD_SHAPES = (
+    ("forces", (4, 3)),
+    ("footholds", (4, 2)),
+    ("apex", (4,)),
+    ("torques", (12,)),
+    ("phase_offsets", (4,)),
+    ("swing_scale", (4,)),
+)
+"""Residual's fields and their shapes, in declaration order."""
+
+
 @dataclass(frozen=True)
 class Residual:
     """A learned correction to the reference stack, held until the next residual.
@@ -78,17 +89,36 @@ class Residual:
     period (``GaitScheduler.set_timing``; clamped to the scheduler's rules there)."""
 
     def __post_init__(self) -> None:
-        for name, shape in (
-            ("forces", (4, 3)),
-            ("footholds", (4, 2)),
-            ("apex", (4,)),
-            ("torques", (12,)),
-            ("phase_offsets", (4,)),
-            ("swing_scale", (4,)),
-        ):
+        for name, shape in _FIELD_SHAPES:
             a = _array(getattr(self, name), shape, name)
             a.setflags(write=False)
             object.__setattr__(self, name, a)
+
+    @classmethod
+    def from_checked(cls, **fields: np.ndarray) -> Residual:
+        """The residual of arrays whose values the caller has already checked finite (an
+        environment's clipped and scaled action): each a float64 array of its field's
+        shape, taken as it is and made read-only, the fields not given
+        ``ZERO_RESIDUAL``'s zeros; the same residual as ``Residual(**fields)`` without
+        its copies and finiteness tests (about 20 µs a step). A field of another name,
+        shape or dtype raises ``ValueError``."""
+        res = object.__new__(cls)
+        for name, shape in _FIELD_SHAPES:
+            a = fields.pop(name, None)
+            if a is None:
+                a = getattr(ZERO_RESIDUAL, name)
+            elif type(a) is not np.ndarray or a.shape != shape or a.dtype != np.float64:
+                raise ValueError(
+                    f"Residual.{name} = {a!r}: expected a float64 array of shape {shape} (from_checked)"
+                )
+            else:
+                a.setflags(write=False)
+            object.__setattr__(res, name, a)
+        if fields:
+            raise ValueError(
+                f"Residual.from_checked({', '.join(sorted(fields))}=...): expected fields of Residual"
+            )
+        return res
 
 
 ZERO_RESIDUAL = Residual()

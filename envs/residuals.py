@@ -57,11 +57,17 @@ from cheetah3_gym.envs.constants import (
     RESIDUAL_MODES,
     SWING_SCALE_FRACTION,
 )
-from cheetah3_gym.envs.observations import clip_ufunc
 from cheetah3_gym.envs.validation import check_choice, short_repr
 from cheetah3_gym.plant.rotations import rot_z
 
 __all__ = ["ResidualInjection"]
+
+try:
+    from numpy._core.umath import clip as clip_ufunc
+except ImportError:  # NumPy 1.x
+    from numpy.core.umath import clip as clip_ufunc
+"""The ufunc ``np.clip`` calls, the same results without its Python wrapper (about 8 µs a
+call, once a step for the action)."""
 
 _FAST_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
 
@@ -138,10 +144,12 @@ class ResidualInjection:
     def residual(self, a: np.ndarray, yaw: float) -> Residual:
         """The stack's ``Residual`` of a checked action ``a``, from the heading frame (the
         estimated ``yaw``, rad) to the controller's world frame. ``+ 0.0`` turns −0.0 into
-        0.0, so that a zero action is exactly the zero residual."""
+        0.0, so that a zero action is exactly the zero residual. The arrays are finite
+        (the action was checked) and built here: ``Residual.from_checked`` takes them
+        without copies or tests."""
         if self.mode == "forces":
             f = a.reshape(4, 3) * self.force_scale
-            return Residual(forces=f @ rot_z(yaw).T + 0.0)
+            return Residual.from_checked(forces=f @ rot_z(yaw).T + 0.0)
         if self.mode == "footholds":
             # In plain floats (the same IEEE operations as NumPy's elementwise ones, without
             # a dozen small-array calls: about 15 µs a step).
@@ -152,11 +160,11 @@ class ResidualInjection:
             for i in range(0, 8, 2):
                 x, y = v[i] * k, v[i + 1] * k
                 fh.append((c * x - s * y + 0.0, s * x + c * y + 0.0))
-            return Residual(footholds=fh, apex=[u * h + 0.0 for u in v[8:]])
+            return Residual.from_checked(footholds=np.array(fh), apex=np.array([u * h + 0.0 for u in v[8:]]))
         if self.mode == "gait_timing":  # no frame: times and heights
-            return Residual(
+            return Residual.from_checked(
                 phase_offsets=a[:4] * self.offset_scale + 0.0,
                 swing_scale=a[4:8] * self.swing_scale + 0.0,
                 apex=a[8:] * self.apex_scale + 0.0,
             )
-        return Residual(torques=a * self.torque_scale + 0.0)
+        return Residual.from_checked(torques=a * self.torque_scale + 0.0)
