@@ -45,17 +45,14 @@ import math
 
 import numpy as np
 from gymnasium import spaces
+from numba import njit
 
 from cheetah3_gym.envs.constants import OBSERVATION_BLOCKS, UNIT_BLOCKS
 
-try:
-    from numpy._core.umath import clip as clip_ufunc
-except ImportError:  # NumPy 1.x
-    from numpy.core.umath import clip as clip_ufunc
-"""The ufunc ``np.clip`` calls, the same results without its Python wrapper (about 8 µs a
-call; once a step for the observation, once for the action)."""
-
 __all__ = ["ObservationWriter", "observation_bounds", "observation_slices"]
+
+_KERNEL_BLOCKS_SIZE = 95
+"""The values before ``last_action`` in the layout :func:`_observation_kernel` writes."""
 
 
 def observation_slices(action_size: int = 0) -> dict[str, slice]:
@@ -87,14 +84,20 @@ class ObservationWriter:
         self.low, self.high = observation_bounds(action_size)
         self.space = spaces.Box(self.low, self.high, dtype=np.float64)
         self.size = self.high.shape[0]
-        self._finite = np.empty(self.size, dtype=bool)
+        if self.slices["last_action"].start != _KERNEL_BLOCKS_SIZE:
+            raise ValueError(
+                f"OBSERVATION_BLOCKS hold {self.slices['last_action'].start} values before the action: "
+                f"expected {_KERNEL_BLOCKS_SIZE}, the layout _observation_kernel writes"
+            )
+        self._bounds = (self.low, self.high)
         self._rz = np.eye(3)  # rot_z of the estimated yaw, refilled every step
 
     def write(self, reading, out, command, action: np.ndarray) -> np.ndarray:
         """A new observation vector (module docstring). Before the first tick the
-        controller's output holds the standing state the estimator starts from. The blocks
-        in one ``np.concatenate`` (in ``OBSERVATION_BLOCKS`` order), not a slice
-        assignment each."""
+        controller's output holds the standing state the estimator starts from. The three
+        small products with the rotations stay NumPy's (their bits are its BLAS's); the
+        blocks, the non-finite values' zeros and the bounds are one compiled call
+        (:func:`_observation_kernel`) into the new vector."""
         est = out.estimate
         R = est.rotation
         pos = est.position
@@ -104,31 +107,72 @@ class ObservationWriter:
         Rz = self._rz  # plant.rotations.rot_z(yaw), in place
         Rz[0, 0], Rz[0, 1], Rz[1, 0], Rz[1, 1] = c, -s, s, c
         target = np.where(stance[:, None], est.foot_positions, out.footholds)
-        obs = np.concatenate(
-            (
-                reading.gyro,
-                reading.accel,
-                reading.q,
-                reading.qd,
-                reading.tau,
-                pos[2:3],
-                R.T @ est.velocity,
-                -R[2, :],
-                est.omega_body,
-                out.gait_phase,
-                out.scheduled_contact,
-                stance,
-                out.contact_probability,
-                command,
-                (np.asarray(out.planned_forces) @ Rz).ravel(),
-                ((target - pos) @ Rz).ravel(),
-                action,
-            ),
-            dtype=np.float64,
+        obs = np.empty(self.size)
+        _observation_kernel(
+            obs,
+            (reading.gyro, reading.accel, reading.q, reading.qd, reading.tau),
+            (pos, R.T @ est.velocity, R, est.omega_body),
+            (out.gait_phase, out.scheduled_contact, stance, out.contact_probability),
+            command,
+            (np.asarray(out.planned_forces) @ Rz, (target - pos) @ Rz),
+            action,
+            self._bounds,
         )
-        # Non-finite values to 0 (as np.nan_to_num(nan=posinf=neginf=0), in two ufuncs),
-        # then the bounds.
-        np.isfinite(obs, out=self._finite)
-        np.copyto(obs, 0.0, where=np.logical_not(self._finite, out=self._finite))
-        clip_ufunc(obs, self.low, self.high, out=obs)
         return obs
+
+
+@njit(cache=True)
+def _observation_kernel(obs, sensors, estimate, gait, command, heading, action, bounds):
+    """The observation's blocks in ``OBSERVATION_BLOCKS`` order into ``obs``, then
+    non-finite values to 0 and every value into [low, high], as NumPy's ``isfinite``,
+    ``copyto`` and ``clip`` (``min(max(x, low), high)`` with its comparisons, so signed
+    zeros come out alike). ``sensors``: the reading's (gyro, accel, q, q̇, τ);
+    ``estimate``: (position, velocity in the body frame, rotation, ω body); ``gait``:
+    (phase, scheduled contact, control contact, contact probability); ``command``: (vx,
+    vy, yaw rate); ``heading``: the planned forces and the footholds relative to the
+    trunk, (4, 3) each in the heading frame; ``bounds``: (low, high)."""
+    gyro, accel, q, qd, tau = sensors
+    i = _put(obs, 0, gyro)
+    i = _put(obs, i, accel)
+    i = _put(obs, i, q)
+    i = _put(obs, i, qd)
+    i = _put(obs, i, tau)
+    position, velocity_body, rotation, omega_body = estimate
+    obs[i] = position[2]
+    i += 1
+    for k in range(3):
+        obs[i + k] = velocity_body[k]
+        obs[i + 3 + k] = -rotation[2, k]
+        obs[i + 6 + k] = omega_body[k]
+    i += 9
+    phase, scheduled, stance, probability = gait
+    for leg in range(4):
+        obs[i + leg] = phase[leg]
+        obs[i + 4 + leg] = scheduled[leg]
+        obs[i + 8 + leg] = stance[leg]
+        obs[i + 12 + leg] = probability[leg]
+    i += 16
+    vx, vy, yaw_rate = command
+    obs[i], obs[i + 1], obs[i + 2] = vx, vy, yaw_rate
+    i += 3
+    forces, footholds = heading
+    for leg in range(4):
+        for k in range(3):
+            obs[i + 3 * leg + k] = forces[leg, k]
+            obs[i + 12 + 3 * leg + k] = footholds[leg, k]
+    _put(obs, i + 24, action)
+    low, high = bounds
+    for k in range(obs.shape[0]):
+        x = obs[k]
+        if not math.isfinite(x):
+            x = 0.0
+        x = x if x > low[k] else low[k]
+        obs[k] = x if x < high[k] else high[k]
+
+
+@njit(cache=True)
+def _put(obs, i, block):
+    """``block`` (1-D) into ``obs`` from index ``i``; returns the index after it."""
+    for k in range(block.shape[0]):
+        obs[i + k] = block[k]
+    return i + block.shape[0]
