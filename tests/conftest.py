@@ -1,6 +1,15 @@
 import os
+import sys
 
 import pytest
+
+# Bytecode is cached even where PYTHONDONTWRITEBYTECODE is set (this host sets it): without
+# the cache every test process, and every process a test starts, compiles the package's
+# modules and pytest rewrites the asserts of every test module again (about 5 CPU-s a
+# process here; the caches are __pycache__ folders, which git ignores). Set before any test
+# module is collected: pytest's assertion rewriter reads the flag as it imports each one.
+sys.dont_write_bytecode = False
+os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
 
 # One thread per numerical library in every test process (and the processes they start):
 # the test processes share the cores, and torch's thread pool on the tests' small networks
