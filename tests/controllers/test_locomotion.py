@@ -174,13 +174,19 @@ def _trot(residual_fn, ticks=400, seed=3):
     return sim.data.qpos.copy()
 
 
+@pytest.fixture(scope="module")
+def trot_without_residual():
+    """The trot with no residual, once for every residual field below."""
+    return _trot(lambda k: None)
+
+
 @pytest.mark.parametrize(
     "name, shape", [("forces", (4, 3)), ("footholds", (4, 2)), ("apex", (4,)), ("torques", (12,))]
 )
-def test_a_zero_residual_changes_nothing_and_a_tiny_one_does(name, shape):
+def test_a_zero_residual_changes_nothing_and_a_tiny_one_does(name, shape, trot_without_residual):
     """A zero residual (fresh zero arrays every tick) reproduces no residual bit for bit,
     while a residual of 1e-6 in the same place changes the motion: the residual is used."""
-    ref = _trot(lambda k: None)
+    ref = trot_without_residual
     zero = _trot(lambda k: Residual(**{name: np.zeros(shape)}))
     tiny = _trot(lambda k: Residual(**{name: np.full(shape, 1e-6)}))
     np.testing.assert_array_equal(zero, ref)
