@@ -36,12 +36,17 @@ def _gymnasium_check(env):
     check_env(env.unwrapped, skip_render_check=not has_display())
 
 
-# The full checker (about 3 s a case here) on every id once, and on one residual mode: the
-# tasks share the spaces and the step of the base env, and the residual modes one action
-# space (a 12-box; residual=None an empty one). The other residual modes and the rope pull
-# on stairs run the full checker as slow tests; in the default run
-# test_every_residual_mode_passes_the_passive_checks checks their spaces, reset and step.
-_CASES = [(env_id, None) for env_id in ENV_IDS] + [
+# The full checker (about 3 s a case here) on every id once, the stairs with one residual
+# mode: the tasks share the spaces and the step of the base env, and the residual modes one
+# action space (a 12-box; residual=None an empty one, the other ids' case). The stairs
+# without a residual, the other residual modes and the rope pull on stairs run the full
+# checker as slow tests; in the default run test_every_residual_mode_passes_the_passive_checks
+# checks their spaces, reset and step (the stairs without a residual: [Stairs-v0-forces]'s
+# task, [Flat-v0-None]'s empty action space).
+_CASES = [
+    pytest.param(env_id, None, marks=pytest.mark.slow) if env_id == "Cheetah3/Stairs-v0" else (env_id, None)
+    for env_id in ENV_IDS
+] + [
     ("Cheetah3/Stairs-v0", "forces"),
     *(
         pytest.param("Cheetah3/Stairs-v0", residual, marks=pytest.mark.slow)
