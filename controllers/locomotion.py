@@ -76,6 +76,7 @@ from cheetah3_gym.controllers.locomotion_kernels import (
     _sense_contact_kernel,
     sense_buffers,
     sense_views,
+    walk_table,
 )
 from cheetah3_gym.controllers.manoeuvres import StandingManoeuvres
 from cheetah3_gym.controllers.posture import fit_ground_plane_trusted, plane_posture_trusted
@@ -247,7 +248,10 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
             self._tick_params,
         )
         self._walk_legs = (self._swing_raw, self.dyn.kernel_state, self._leg_params)
-        """What ``_mpc_walk_kernel`` takes of the components' states (built once per episode)."""
+        """What ``_mpc_walk_tuples`` takes of the components' states (built once per episode)."""
+        self._walk_table = None
+        """``walk_table``'s (table, held, arrays) of this episode's arrays and the reading's
+        (built at the first walking tick, again when the reading's arrays change)."""
         standing = None
         if reading is not None:
             self._initialise(reading)
@@ -637,6 +641,7 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
             arrays.append(value)
         g, a, q, qd, tau = arrays
         self._reading_raw = (q, qd, g, a, tau)  # the tuples the kernels take
+        self._walk_table = None  # its addresses are the old arrays'
         self._joints_raw = (q, qd)
         if all(
             v is getattr(reading, f) for v, f in zip(arrays, ("gyro", "accel", "q", "qd", "tau"), strict=True)
@@ -691,18 +696,27 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
         walk = None
         if walking:  # the whole tick in one call (limb is None)
             plane_next = np.empty(3) if self.tick % self.config.plane_interval == 0 else self.plane
+            walk_arrays = self._walk_table
+            if walk_arrays is None:  # kept while the table is used: it holds their addresses
+                walk_arrays = self._walk_table = walk_table(
+                    self._reading_raw,
+                    self._walk_sense,
+                    self.command_filter.kernel_state,
+                    self._walk_legs,
+                    self.command.data,
+                )
             sensed_out, *walk = _mpc_walk_kernel(
-                self._reading_raw,
-                self._walk_sense,
+                walk_arrays[0],
+                walk_arrays[1],
                 previous,
                 flags,
                 record,
                 (self.plane, plane_next),
-                (*self.command_filter.kernel_state, *self.user_command),
+                self.user_command,
                 (self._plan, self._plan_start, self.tick, self._rough_until),
-                (self._last_stance, self._residual_raw, self._walk_legs),
+                (self._last_stance, self._residual_raw),
                 self._mpc_tick_params,
-                (planned, self.command.data),
+                planned,
             )
             if walk[0]:
                 walk.append(plane_next)

@@ -26,6 +26,7 @@ from cheetah3_gym.controllers.estimation.kalman import kalman_views
 from cheetah3_gym.controllers.gait import detector_inputs, gait_step, gait_views
 from cheetah3_gym.controllers.posture import _fit_plane_kernel
 from cheetah3_gym.controllers.swing import tick_commands_kernel
+from cheetah3_gym.plant.addresses import array_table, f64_1d, f64_2d, f64_3d, i64_1d
 from cheetah3_gym.plant.fmath import hypot2
 from cheetah3_gym.plant.kinematics import all_legs_fk_jacobian, contact_point_measurements
 
@@ -500,8 +501,93 @@ def _mpc_tick_kernel(command, record, plan, feet, joints, plane, residual, state
     return True, age, dv
 
 
+def walk_table(reading, sense, command_filter, legs, command_data) -> tuple:
+    """What :func:`_mpc_walk_kernel` takes of an episode's arrays, built once (again when
+    the reading's arrays change): (the :func:`array_table` of its float and int arrays,
+    the rest of them (records, bool arrays, the leg lengths) as ``held``, the tabled arrays,
+    for the caller to keep while it uses the table). ``reading``, ``sense`` and ``legs``
+    as :func:`_mpc_walk_tuples` takes them, ``command_filter`` the filter's
+    ``kernel_state``, ``command_data`` the leg command's (11, 4, 3) array. The order here
+    is the one :func:`_mpc_walk_kernel` reads them back in."""
+    kin, gait, buffers, estimator, detector, tick_prm = sense
+    (gait_f, gait_b, gait_i), gait_prm = gait
+    floats, bools, prev_swing = buffers
+    (orient_q, orient_p), (kf_f, kf_i), est_prm = estimator
+    (det_b, det_i, det_f), det_prm = detector
+    filter_state, filter_prm, filter_out = command_filter
+    (swing_f, swing_b), (dyn_model, dyn_axes, dyn_work), leg_prm = legs
+    arrays = (
+        *reading,  # 0-4: q, q̇, gyro, accel, τ
+        kin[0],  # 5: hips (4, 3)
+        kin[1],  # 6: sides
+        gait_f,  # 7
+        gait_i,  # 8
+        floats,  # 9: SENSE_LAYOUT's floats
+        orient_q,  # 10
+        orient_p,  # 11: (3, 3)
+        kf_f,  # 12
+        kf_i,  # 13
+        det_i,  # 14
+        det_f,  # 15: (4, 4)
+        filter_state,  # 16
+        filter_out,  # 17
+        swing_f,  # 18
+        dyn_model,  # 19
+        dyn_axes,  # 20
+        dyn_work,  # 21
+        command_data,  # 22: (11, 4, 3)
+    )
+    held = (
+        kin[2:],
+        (gait_b, gait_prm),
+        (bools, prev_swing),
+        est_prm,
+        (det_b, det_prm),
+        tick_prm,
+        filter_prm,
+        swing_b,
+        leg_prm,
+    )
+    return array_table(arrays), held, arrays
+
+
 @njit(cache=True)
-def _mpc_walk_kernel(reading, sense, previous, flags, record, plane, command, plan, mpc, prm, out):
+def _mpc_walk_kernel(table, held, previous, flags, record, plane, command, plan, mpc, prm, planned):
+    """:func:`_mpc_walk_tuples` with the episode's float and int arrays read from
+    ``table`` and the rest from ``held`` (:func:`walk_table`: one array crosses for
+    twenty-three, about 2 µs a tick less of numba's unboxing); ``command``: the operator's
+    (vx, vy, yaw rate); ``mpc``: (the last tick's stance, the residual); ``planned``: the
+    planned forces' (4, 3) array. The rest and the results as :func:`_mpc_walk_tuples`'."""
+    lengths, gait_held, buffers_held, est_prm, det_held, tick_prm, filter_prm, swing_b, leg_prm = held
+    reading = (f64_1d(table, 0), f64_1d(table, 1), f64_1d(table, 2), f64_1d(table, 3), f64_1d(table, 4))
+    kin = (f64_2d(table, 5), f64_1d(table, 6), lengths[0], lengths[1], lengths[2])
+    gait = ((f64_1d(table, 7), gait_held[0], i64_1d(table, 8)), gait_held[1])
+    buffers = (f64_1d(table, 9), buffers_held[0], buffers_held[1])
+    estimator = ((f64_1d(table, 10), f64_2d(table, 11)), (f64_1d(table, 12), i64_1d(table, 13)), est_prm)
+    detector = ((det_held[0], i64_1d(table, 14), f64_2d(table, 15)), det_held[1])
+    ux, uy, uw = command
+    legs = (
+        (f64_1d(table, 18), swing_b),
+        (f64_1d(table, 19), i64_1d(table, 20), f64_1d(table, 21)),
+        leg_prm,
+    )
+    return _mpc_walk_tuples(
+        reading,
+        (kin, gait, buffers, estimator, detector, tick_prm),
+        previous,
+        flags,
+        record,
+        plane,
+        (f64_1d(table, 16), filter_prm, f64_1d(table, 17), ux, uy, uw),
+        plan,
+        (mpc[0], mpc[1], legs),
+        prm,
+        (planned, f64_3d(table, 22)),
+    )
+
+
+@njit(cache=True)
+def _mpc_walk_tuples(reading, sense, previous, flags, record, plane, command, plan, mpc, prm, out):
     """The whole tick of the MPC in a walking gait between solves, in one call: stages 2-4
     (:func:`_sense_contact_kernel`), then, when they ran cleanly, the ground plane's refit
     through the latest footholds every ``plane_interval`` ticks with a foot planted (eq. 17,

@@ -29,6 +29,8 @@ from llvmlite import ir
 from numba import carray, njit, types
 from numba.extending import intrinsic
 
+from cheetah3_gym.plant.addresses import pointer_intrinsic
+
 
 def _mj_step_address() -> int:
     here = os.path.dirname(mujoco.__file__)
@@ -82,22 +84,8 @@ def address_table(arrays) -> np.ndarray:
     return np.array(table, dtype=np.int64)
 
 
-def _pointer_intrinsic(dtype):
-    def impl(typingctx, address):
-        if not isinstance(address, types.Integer):
-            return None
-        sig = types.CPointer(dtype)(address)
-
-        def codegen(context, builder, signature, args):
-            return builder.inttoptr(args[0], context.get_value_type(signature.return_type))
-
-        return sig, codegen
-
-    return intrinsic(impl)
-
-
-_f64_pointer = _pointer_intrinsic(types.float64)
-_i32_pointer = _pointer_intrinsic(types.int32)
+_f64_pointer = pointer_intrinsic(types.float64)
+_i32_pointer = pointer_intrinsic(types.int32)
 
 
 @njit(cache=True)
