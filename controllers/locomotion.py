@@ -250,7 +250,7 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
         self._walk_legs = (self._swing_raw, self.dyn.kernel_state, self._leg_params)
         """What ``_mpc_walk_tuples`` takes of the components' states (built once per episode)."""
         self._walk_table = None
-        """``walk_table``'s (table, held, arrays) of this episode's arrays and the reading's
+        """``walk_table``'s (table, leg lengths, arrays) of this episode's arrays and the reading's
         (built at the first walking tick, again when the reading's arrays change)."""
         standing = None
         if reading is not None:
@@ -704,6 +704,7 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
                     self.command_filter.kernel_state,
                     self._walk_legs,
                     self.command.data,
+                    self._mpc_tick_params,
                 )
             sensed_out, *walk = _mpc_walk_kernel(
                 walk_arrays[0],
@@ -715,7 +716,6 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
                 self.user_command,
                 (self._plan, self._plan_start, self.tick, self._rough_until),
                 (self._last_stance, self._residual_raw),
-                self._mpc_tick_params,
                 planned,
             )
             if walk[0]:

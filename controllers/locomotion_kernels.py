@@ -11,22 +11,32 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
+from numba import carray, from_dtype, njit
 
-from cheetah3_gym.controllers.command import _update_kernel
+from cheetah3_gym.controllers.command import COMMAND_PARAMS, _update_kernel
 from cheetah3_gym.controllers.contact import (
+    CONTACT_PARAMS,
     contact_step,
     contact_views,
     detected_contact,
     foot_forces_kernel,
 )
-from cheetah3_gym.controllers.estimation import OrientationState, _first_bad, estimator_step
+from cheetah3_gym.controllers.estimation import ESTIMATOR_PARAMS, OrientationState, _first_bad, estimator_step
 from cheetah3_gym.controllers.estimation.fused import write_estimate_record
 from cheetah3_gym.controllers.estimation.kalman import kalman_views
-from cheetah3_gym.controllers.gait import detector_inputs, gait_step, gait_views
+from cheetah3_gym.controllers.gait import GAIT_PARAMS, detector_inputs, gait_step, gait_views
 from cheetah3_gym.controllers.posture import _fit_plane_kernel
-from cheetah3_gym.controllers.swing import tick_commands_kernel
-from cheetah3_gym.plant.addresses import array_table, f64_1d, f64_2d, f64_3d, i64_1d
+from cheetah3_gym.controllers.swing import LEG_COMMAND_PARAMS, tick_commands_kernel
+from cheetah3_gym.plant.addresses import (
+    address,
+    array_table,
+    bool_1d,
+    f64_1d,
+    f64_2d,
+    f64_3d,
+    i64_1d,
+    pointer_intrinsic,
+)
 from cheetah3_gym.plant.fmath import hypot2
 from cheetah3_gym.plant.kinematics import all_legs_fk_jacobian, contact_point_measurements
 
@@ -501,14 +511,13 @@ def _mpc_tick_kernel(command, record, plan, feet, joints, plane, residual, state
     return True, age, dv
 
 
-def walk_table(reading, sense, command_filter, legs, command_data) -> tuple:
+def walk_table(reading, sense, command_filter, legs, command_data, prm) -> tuple:
     """What :func:`_mpc_walk_kernel` takes of an episode's arrays, built once (again when
-    the reading's arrays change): (the :func:`array_table` of its float and int arrays,
-    the rest of them (records, bool arrays, the leg lengths) as ``held``, the tabled arrays,
-    for the caller to keep while it uses the table). ``reading``, ``sense`` and ``legs``
-    as :func:`_mpc_walk_tuples` takes them, ``command_filter`` the filter's
-    ``kernel_state``, ``command_data`` the leg command's (11, 4, 3) array. The order here
-    is the one :func:`_mpc_walk_kernel` reads them back in."""
+    the reading's arrays change): (their :func:`array_table`, the leg lengths (d, l1, l2),
+    the arrays, for the caller to keep while it uses the table). ``reading``, ``sense``,
+    ``legs`` and ``prm`` as :func:`_mpc_walk_tuples` takes them, ``command_filter`` the
+    filter's ``kernel_state``, ``command_data`` the leg command's (11, 4, 3) array. The
+    order here is the one :func:`_mpc_walk_kernel` reads them back in."""
     kin, gait, buffers, estimator, detector, tick_prm = sense
     (gait_f, gait_b, gait_i), gait_prm = gait
     floats, bools, prev_swing = buffers
@@ -536,40 +545,89 @@ def walk_table(reading, sense, command_filter, legs, command_data) -> tuple:
         dyn_axes,  # 20
         dyn_work,  # 21
         command_data,  # 22: (11, 4, 3)
+        gait_b,  # 23: bool
+        bools,  # 24: SENSE_LAYOUT's bools
+        prev_swing,  # 25: bool
+        det_b,  # 26: bool
+        swing_b,  # 27: bool
+        gait_prm,  # 28: the records, (1,) each
+        est_prm,  # 29
+        det_prm,  # 30
+        tick_prm,  # 31
+        filter_prm,  # 32
+        leg_prm,  # 33
+        prm,  # 34
     )
-    held = (
-        kin[2:],
-        (gait_b, gait_prm),
-        (bools, prev_swing),
-        est_prm,
-        (det_b, det_prm),
-        tick_prm,
-        filter_prm,
-        swing_b,
-        leg_prm,
+    for k, (a, (dtype, ndim)) in enumerate(zip(arrays, _WALK_LAYOUT, strict=True)):
+        if not isinstance(a, np.ndarray) or a.dtype != dtype or a.ndim != ndim:
+            raise ValueError(
+                f"walk_table array {k} = {a!r}: expected a {ndim}-D {dtype} array "
+                "(the layout _mpc_walk_kernel reads)"
+            )
+    return array_table(arrays), tuple(kin[2:]), arrays
+
+
+_F8, _I8, _B = np.dtype(np.float64), np.dtype(np.int64), np.dtype(np.bool_)
+_WALK_LAYOUT = (
+    ((_F8, 1),) * 5
+    + ((_F8, 2), (_F8, 1), (_F8, 1), (_I8, 1), (_F8, 1), (_F8, 1), (_F8, 2), (_F8, 1), (_I8, 1))
+    + ((_I8, 1), (_F8, 2), (_F8, 1), (_F8, 1), (_F8, 1), (_F8, 1), (_I8, 1), (_F8, 1), (_F8, 3))
+    + ((_B, 1),) * 5
+    + tuple(
+        (d, 1)
+        for d in (
+            GAIT_PARAMS,
+            ESTIMATOR_PARAMS,
+            CONTACT_PARAMS,
+            TICK_PARAMS,
+            COMMAND_PARAMS,
+            LEG_COMMAND_PARAMS,
+            MPC_TICK_PARAMS,
+        )
     )
-    return array_table(arrays), held, arrays
+)
+"""(dtype, dimensions) of each array of :func:`walk_table`, in its order."""
+
+
+_GAIT_PRM, _EST_PRM, _DET_PRM, _TICK_PRM, _FILTER_PRM, _LEG_PRM, _MPC_PRM = (
+    pointer_intrinsic(from_dtype(d))
+    for d in (
+        GAIT_PARAMS,
+        ESTIMATOR_PARAMS,
+        CONTACT_PARAMS,
+        TICK_PARAMS,
+        COMMAND_PARAMS,
+        LEG_COMMAND_PARAMS,
+        MPC_TICK_PARAMS,
+    )
+)
+"""Typed pointers of the records in :func:`walk_table` (numba's record types of their dtypes)."""
 
 
 @njit(cache=True)
-def _mpc_walk_kernel(table, held, previous, flags, record, plane, command, plan, mpc, prm, planned):
-    """:func:`_mpc_walk_tuples` with the episode's float and int arrays read from
-    ``table`` and the rest from ``held`` (:func:`walk_table`: one array crosses for
-    twenty-three, about 2 µs a tick less of numba's unboxing); ``command``: the operator's
-    (vx, vy, yaw rate); ``mpc``: (the last tick's stance, the residual); ``planned``: the
+def _mpc_walk_kernel(table, lengths, previous, flags, record, plane, command, plan, mpc, planned):
+    """:func:`_mpc_walk_tuples` with the episode's arrays read from ``table``
+    (:func:`walk_table`: one array crosses for thirty-five, about 4 µs a tick less of
+    numba's unboxing) and the leg lengths ``lengths``; ``command``: the operator's (vx,
+    vy, yaw rate); ``mpc``: (the last tick's stance, the residual); ``planned``: the
     planned forces' (4, 3) array. The rest and the results as :func:`_mpc_walk_tuples`'."""
-    lengths, gait_held, buffers_held, est_prm, det_held, tick_prm, filter_prm, swing_b, leg_prm = held
-    reading = (f64_1d(table, 0), f64_1d(table, 1), f64_1d(table, 2), f64_1d(table, 3), f64_1d(table, 4))
-    kin = (f64_2d(table, 5), f64_1d(table, 6), lengths[0], lengths[1], lengths[2])
-    gait = ((f64_1d(table, 7), gait_held[0], i64_1d(table, 8)), gait_held[1])
-    buffers = (f64_1d(table, 9), buffers_held[0], buffers_held[1])
-    estimator = ((f64_1d(table, 10), f64_2d(table, 11)), (f64_1d(table, 12), i64_1d(table, 13)), est_prm)
-    detector = ((det_held[0], i64_1d(table, 14), f64_2d(table, 15)), det_held[1])
+    t = table
+    reading = (f64_1d(t, 0), f64_1d(t, 1), f64_1d(t, 2), f64_1d(t, 3), f64_1d(t, 4))
+    kin = (f64_2d(t, 5), f64_1d(t, 6), lengths[0], lengths[1], lengths[2])
+    gait = ((f64_1d(t, 7), bool_1d(t, 23), i64_1d(t, 8)), carray(_GAIT_PRM(address(t, 28)), 1))
+    buffers = (f64_1d(t, 9), bool_1d(t, 24), bool_1d(t, 25))
+    estimator = (
+        (f64_1d(t, 10), f64_2d(t, 11)),
+        (f64_1d(t, 12), i64_1d(t, 13)),
+        carray(_EST_PRM(address(t, 29)), 1),
+    )
+    detector = ((bool_1d(t, 26), i64_1d(t, 14), f64_2d(t, 15)), carray(_DET_PRM(address(t, 30)), 1))
+    tick_prm = carray(_TICK_PRM(address(t, 31)), 1)
     ux, uy, uw = command
     legs = (
-        (f64_1d(table, 18), swing_b),
-        (f64_1d(table, 19), i64_1d(table, 20), f64_1d(table, 21)),
-        leg_prm,
+        (f64_1d(t, 18), bool_1d(t, 27)),
+        (f64_1d(t, 19), i64_1d(t, 20), f64_1d(t, 21)),
+        carray(_LEG_PRM(address(t, 33)), 1),
     )
     return _mpc_walk_tuples(
         reading,
@@ -578,11 +636,11 @@ def _mpc_walk_kernel(table, held, previous, flags, record, plane, command, plan,
         flags,
         record,
         plane,
-        (f64_1d(table, 16), filter_prm, f64_1d(table, 17), ux, uy, uw),
+        (f64_1d(t, 16), carray(_FILTER_PRM(address(t, 32)), 1), f64_1d(t, 17), ux, uy, uw),
         plan,
         (mpc[0], mpc[1], legs),
-        prm,
-        (planned, f64_3d(table, 22)),
+        carray(_MPC_PRM(address(t, 34)), 1),
+        (planned, f64_3d(t, 22)),
     )
 
 
