@@ -6,8 +6,8 @@ Each environment runs ``--steps`` steps (50 Hz: 20 controller ticks a step) afte
 and a warm-up; episodes that end are reset and the reset time is counted. "Physics alone"
 replays the same motion on bare ``mj_step`` (a second, identical run logs the controls,
 ``Simulator.control_log``; ``bench_stack.replay``), and the ratio is the env's real-time
-factor over physics alone's. Real-time factor = simulated
-seconds / wall seconds.
+factor over physics alone's, in wall time and in this process's CPU time. Real-time
+factor = simulated seconds / wall (or CPU) seconds.
 
 Run: python benchmarks/bench_envs.py [--steps 200] [--vector] [--json]
      python benchmarks/bench_envs.py --envs-only --steps 50 [--tasks treadmill,stairs]
@@ -95,7 +95,8 @@ def env_rate(module: str, cls: str, kwargs: dict, residual, steps: int) -> dict:
     """Env steps per second after a warm-up, and physics alone on the same motion: a
     second, identical run logs the controls of every physics step (and the applied forces
     and surface velocities of every tick) and bare ``mj_step`` replays them (up to the
-    first episode end, if any)."""
+    first episode end, if any). ``ratio`` in wall time, ``cpu_ratio`` in this process's
+    CPU time (less disturbed by other processes on a shared machine)."""
     from bench_stack import replay
 
     out = {}
@@ -112,6 +113,7 @@ def env_rate(module: str, cls: str, kwargs: dict, residual, steps: int) -> dict:
         if record:
             state = env.sim.physics_state()
             env.sim.control_log = []
+        c0 = time.process_time()
         t0 = time.perf_counter()
         for _ in range(steps):
             _, _, terminated, _, _ = env.step(act())
@@ -120,14 +122,18 @@ def env_rate(module: str, cls: str, kwargs: dict, residual, steps: int) -> dict:
                     log, env.sim.control_log = env.sim.control_log, None
                 env.reset()
         wall = time.perf_counter() - t0
+        cpu = time.process_time() - c0
         if record:
             log = env.sim.control_log if env.sim.control_log is not None else log
             out["physics_rtf"], _ = replay(env.model, state, log)
+            out["physics_cpu_rtf"], _ = replay(env.model, state, log, cpu=True)
         else:
             out["steps_per_s"] = steps / wall
             out["rtf"] = steps * env.dt / wall
+            out["cpu_rtf"] = steps * env.dt / cpu
         env.close()
     out["ratio"] = out["rtf"] / out["physics_rtf"]
+    out["cpu_ratio"] = out["cpu_rtf"] / out["physics_cpu_rtf"]
     return out
 
 
@@ -253,12 +259,19 @@ def main() -> None:
         )
     print(
         f"{'task':18s} {'residual':14s} {'env steps/s':>12s} {'x real time':>12s} "
-        f"{'physics alone x':>16s} {'ratio':>7s}"
+        f"{'physics alone x':>16s} {'ratio':>7s} {'CPU ratio':>10s}"
     )
     for r in envs:
         print(
             f"{r['task']:18s} {r['residual']:14s} {r['steps_per_s']:12.1f} {r['rtf']:12.2f} "
-            f"{r['physics_rtf']:16.2f} {r['ratio']:7.3f}"
+            f"{r['physics_rtf']:16.2f} {r['ratio']:7.3f} {r['cpu_ratio']:10.3f}"
+        )
+    if len(envs) > 1:
+        ratios, cpu = [r["ratio"] for r in envs], [r["cpu_ratio"] for r in envs]
+        print(
+            f"median ratio {np.median(ratios):.3f} (min {min(ratios):.3f}), CPU-time {np.median(cpu):.3f} "
+            f"(min {min(cpu):.3f}); at 0.5 or more: {sum(x >= 0.5 for x in ratios)} of {len(envs)} "
+            f"(CPU-time {sum(x >= 0.5 for x in cpu)})"
         )
 
 
