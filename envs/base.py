@@ -249,7 +249,9 @@ class Cheetah3Env(gym.Env):
         self.contact_detection, self.knees = contact_detection, knees
         self.residual = residual
         self.params = params or Cheetah3Params()
-        self.sim = Simulator(self.params, sim_cfg, spec_fn=self._build_world)
+        # reset() settles the robot before every episode; the constructor's settle would
+        # be thrown away.
+        self.sim = Simulator(self.params, sim_cfg, spec_fn=self._build_world, reset=False)
         self.model, self.data = self.sim.model, self.sim.data
         self._setup_rendering(render_mode, width, height)
         self.dt = self.ticks_per_step * self.sim.control_dt

@@ -164,9 +164,15 @@ class Simulator:
         spec_fn: Callable[[mujoco.MjSpec], None] | None = None,
         raise_on_divergence: bool = False,
         compiled_loop: bool = True,
+        reset: bool = True,
     ):
-        if not isinstance(compiled_loop, bool):
-            raise ValueError(f"compiled_loop = {compiled_loop!r}: expected True or False")
+        """``reset=False`` builds the model and leaves the episode to the caller's first
+        ``reset()`` (``step`` refuses to run before it): an owner that resets before every
+        episode, as an env does, saves the constructor's 0.6 s settle (about 0.1 s of CPU)."""
+        for name, flag in (("compiled_loop", compiled_loop), ("reset", reset)):
+            if not isinstance(flag, bool):
+                raise ValueError(f"{name} = {flag!r}: expected True or False")
+        self._reset_done = False
         self.params = params or Cheetah3Params()
         self.config = config or SimConfig()
         cfg = self.config
@@ -248,7 +254,9 @@ class Simulator:
         """Benchmarks: a list to append, every tick, the applied forces, surface velocities
         and every physics step's ``data.ctrl`` to (``replay_physics`` replays the same
         motion on bare physics), or None."""
-        self.reset()
+        self._reading: SensorReading | None = None
+        if reset:
+            self.reset()
 
     @property
     def compiled_loop(self) -> bool:
@@ -409,6 +417,7 @@ class Simulator:
         """The arrays of this episode's ``SensorReading`` that ``_read_sensors`` fills."""
         self._build_tick_table()
         self._update_reading()
+        self._reset_done = True
         return self._reading
 
     # ------------------------------------------------------------------------------------
@@ -416,6 +425,8 @@ class Simulator:
         """Advance one locomotion tick under ``command`` and return the sensor reading."""
         if not isinstance(command, LegCommand):
             raise TypeError(f"command is {type(command).__name__}: expected a LegCommand")
+        if not self._reset_done:
+            raise RuntimeError("Simulator(reset=False): call reset() before step()")
         cmd = command.data
         compiled = self._compiled and self.control_log is None
         if not compiled or self.link_delay or self.diverged:

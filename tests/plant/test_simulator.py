@@ -55,10 +55,17 @@ def test_ticks_alternate_four_and_five_physics_steps(sim):
 
 
 def test_same_seed_same_trajectory_bit_for_bit():
+    """Also: a simulator built with ``reset=False`` (an env's, which resets before every
+    episode) runs its first episode exactly as one whose constructor reset it, and refuses
+    to step before that reset."""
     cfg = SimConfig(
         randomization=Randomization(friction=(0.5, 1.0), torque_gain=(0.9, 1.1), payload_mass=(0.0, 5.0))
     )
-    a, b = Simulator(config=cfg), Simulator(config=cfg)
+    a, b = Simulator(config=cfg), Simulator(config=cfg, reset=False)
+    with pytest.raises(RuntimeError, match=r"Simulator\(reset=False\): call reset\(\) before step\(\)"):
+        b.step(_stand_command())
+    with pytest.raises(ValueError, match="reset = 'no': expected True or False"):
+        Simulator(config=cfg, reset="no")
     out = []
     for s in (a, b):
         s.reset(seed=42)
