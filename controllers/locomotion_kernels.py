@@ -567,39 +567,30 @@ def walk_table(reading, sense, command_filter, legs, command_data, prm) -> tuple
     return array_table(arrays), tuple(kin[2:]), arrays
 
 
+_WALK_RECORDS = (
+    GAIT_PARAMS,
+    ESTIMATOR_PARAMS,
+    CONTACT_PARAMS,
+    TICK_PARAMS,
+    COMMAND_PARAMS,
+    LEG_COMMAND_PARAMS,
+    MPC_TICK_PARAMS,
+)
+"""The record dtypes at the end of :func:`walk_table`, in its order."""
+
 _F8, _I8, _B = np.dtype(np.float64), np.dtype(np.int64), np.dtype(np.bool_)
 _WALK_LAYOUT = (
     ((_F8, 1),) * 5
     + ((_F8, 2), (_F8, 1), (_F8, 1), (_I8, 1), (_F8, 1), (_F8, 1), (_F8, 2), (_F8, 1), (_I8, 1))
     + ((_I8, 1), (_F8, 2), (_F8, 1), (_F8, 1), (_F8, 1), (_F8, 1), (_I8, 1), (_F8, 1), (_F8, 3))
     + ((_B, 1),) * 5
-    + tuple(
-        (d, 1)
-        for d in (
-            GAIT_PARAMS,
-            ESTIMATOR_PARAMS,
-            CONTACT_PARAMS,
-            TICK_PARAMS,
-            COMMAND_PARAMS,
-            LEG_COMMAND_PARAMS,
-            MPC_TICK_PARAMS,
-        )
-    )
+    + tuple((d, 1) for d in _WALK_RECORDS)
 )
 """(dtype, dimensions) of each array of :func:`walk_table`, in its order."""
 
 
 _GAIT_PRM, _EST_PRM, _DET_PRM, _TICK_PRM, _FILTER_PRM, _LEG_PRM, _MPC_PRM = (
-    pointer_intrinsic(from_dtype(d))
-    for d in (
-        GAIT_PARAMS,
-        ESTIMATOR_PARAMS,
-        CONTACT_PARAMS,
-        TICK_PARAMS,
-        COMMAND_PARAMS,
-        LEG_COMMAND_PARAMS,
-        MPC_TICK_PARAMS,
-    )
+    pointer_intrinsic(from_dtype(d)) for d in _WALK_RECORDS
 )
 """Typed pointers of the records in :func:`walk_table` (numba's record types of their dtypes)."""
 
