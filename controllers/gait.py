@@ -634,19 +634,148 @@ TIMING_OFFSET_MAX = 0.25
 places in the footfall order, which is a change of gait (:meth:`GaitScheduler.set_gait`)."""
 
 
-def _fewest_in_stance(offsets: np.ndarray, stance_fraction: np.ndarray, min_gap: float) -> int:
+@njit(cache=True)
+def _np_max(a, b):
+    """``np.maximum`` of finite floats: ``a`` where it is larger, else ``b`` (on a tie of
+    0.0 and -0.0, ``b``, as NumPy gives it)."""
+    return a if a > b else b
+
+
+@njit(cache=True)
+def _np_min(a, b):
+    """``np.minimum`` of finite floats: ``a`` where it is smaller, else ``b``."""
+    return a if a < b else b
+
+
+@njit(cache=True)
+def _np_clip(x, lo, hi):
+    """``np.clip`` of a finite float: ``x`` unless below ``lo`` (then ``lo``), then ``hi``
+    unless below it (on ties of 0.0 and -0.0 the same zeros as NumPy's)."""
+    x = lo if lo > x else x
+    return x if x < hi else hi
+
+
+@njit(cache=True)
+def _fewest_in_stance(offsets, stance_fraction, min_gap):
     """Fewest legs in stance over the cycle of the steady gait of these touchdown offsets
-    and stance fractions (cycles), exactly: the count between each pair of successive
-    touchdowns and lift-offs, gaps shorter than ``min_gap`` cycles left out."""
-    off = offsets % 1.0
-    sf = np.minimum(stance_fraction, 1.0)
-    b = np.sort(np.concatenate([off, (off + sf) % 1.0]))
-    gap = np.diff(np.append(b, b[0] + 1.0))
-    mid = (b + 0.5 * gap)[gap >= min_gap] % 1.0
-    if mid.size == 0:
-        mid = b[:1]
-    stance = ((mid[None, :] - off[:, None]) % 1.0) < sf[:, None]
-    return int(stance.sum(axis=0).min())
+    and stance fractions (cycles, (4,) each), exactly: the count between each pair of
+    successive touchdowns and lift-offs, gaps shorter than ``min_gap`` cycles left out
+    (when every gap is, at the first boundary)."""
+    off = np.empty(4)
+    sf = np.empty(4)
+    b = np.empty(8)
+    for i in range(4):
+        off[i] = offsets[i] % 1.0
+        sf[i] = _np_min(stance_fraction[i], 1.0)
+        b[i] = off[i]
+        b[4 + i] = (off[i] + sf[i]) % 1.0
+    b = np.sort(b)
+    fewest = 4
+    found = False
+    for j in range(8):
+        gap = (b[j + 1] if j < 7 else b[0] + 1.0) - b[j]
+        if gap >= min_gap:
+            found = True
+            fewest = min(fewest, _in_stance_at((b[j] + 0.5 * gap) % 1.0, off, sf))
+    return fewest if found else _in_stance_at(b[0], off, sf)
+
+
+@njit(cache=True)
+def _in_stance_at(theta, off, sf):
+    """Legs in stance at cycle phase ``theta`` of the steady gait (``off``, ``sf``)."""
+    n = 0
+    for i in range(4):
+        if (theta - off[i]) % 1.0 < sf[i]:
+            n += 1
+    return n
+
+
+@njit(cache=True)
+def _stance_min(horizon, dt, clock, fs, bs, st, params, off_res, swing_res):
+    """Fewest legs in control contact over ``contact_table(horizon, dt)`` (the scheduler's
+    own step, ``dt``) of the state with the timing residual (``off_res``, ``swing_res``)
+    in place of the held one; the state is not changed."""
+    fs = fs.copy()
+    fs[_OFF_RES] = off_res
+    fs[_SWING_RES] = swing_res
+    bs = bs.copy()
+    for i in range(4):
+        bs[_FORCED_LATE, i] = st[i] == _LATE
+    table = np.zeros((horizon, 4), dtype=np.bool_)
+    _predict(horizon, 1, dt, 0.0, clock.copy(), fs, bs, st.copy(), params, table)
+    fewest = 4
+    for k in range(horizon):
+        n = 0
+        for i in range(4):
+            n += table[k, i]
+        fewest = min(fewest, n)
+    return fewest
+
+
+@njit(cache=True)
+def _apply_timing_kernel(d_req, k_req, clock, fs, bs, st, params, dt, need):
+    """:meth:`GaitScheduler._apply_timing` in one compiled call: the request (Δφ
+    ``d_req``, k ``k_req``) clipped to ±:data:`TIMING_OFFSET_MAX` and the swing scale
+    limits (:meth:`GaitScheduler.swing_scale_limits`), then, where ``need`` (the gait's
+    fewest legs in stance) is not 0, shrunk (× 1, 1/2, 1/4, then 0) until the steady gait
+    (:func:`_fewest_in_stance`) and the predicted schedule over three periods (and the
+    blend left) keep ``need`` legs in stance, or as many as the schedule without it has
+    if that is fewer. Writes the residual in use into ``fs``; returns the clamps.
+
+    The schedule without the residual is only predicted when it decides: a residual
+    that keeps the gait's own ``need`` keeps every smaller one (the same result, one
+    1.5 s prediction less on most calls)."""
+    p = params[0]
+    lo_scale, hi_scale = p["min_segment_scale"] - 1.0, p["max_segment_scale"] - 1.0
+    d = np.empty(4)
+    k = np.empty(4)
+    clamps = 0
+    nonzero = False
+    for i in range(4):
+        sf = _np_min(fs[_SF_OLD, i], fs[_SF_NEW, i])
+        lo = hi = 0.0
+        if sf < 1.0:
+            r = sf / (1.0 - sf)
+            lo = _np_max(lo_scale, -hi_scale * r)
+            hi = _np_min(hi_scale, (1.0 - p["min_segment_scale"]) * r)
+        d[i] = _np_clip(d_req[i], -TIMING_OFFSET_MAX, TIMING_OFFSET_MAX)
+        k[i] = _np_clip(k_req[i], lo, hi)
+        clamps += (d[i] != d_req[i]) + (k[i] != k_req[i])
+        nonzero = nonzero or d[i] != 0.0 or k[i] != 0.0
+    if need == 0 or not nonzero:
+        fs[_OFF_RES] = d
+        fs[_SWING_RES] = k
+        return clamps
+    period = clock[_PER_NEW] if clock[_PER_NEW] > clock[_PER_OLD] else clock[_PER_OLD]
+    left = clock[_T0] + clock[_TAU] - clock[_T]
+    horizon = int(math.ceil((3.0 * period + (left if left > 0.0 else 0.0)) / dt))
+    zeros = np.zeros(4)
+    target_off = fs[_OFF_OLD] + fs[_OFF_DELTA]
+    target_sf = fs[_SF_NEW].copy()
+    min_gap = dt / period
+    need_gait = need
+    need = -1  # the schedule without the residual, not predicted yet
+    for alpha in (1.0, 0.5, 0.25):
+        off_res, swing_res = alpha * d, alpha * k
+        steady = _fewest_in_stance(target_off + off_res, target_sf - (1.0 - target_sf) * alpha * k, min_gap)
+        if need < 0 and steady >= need_gait:
+            fewest = _stance_min(horizon, dt, clock, fs, bs, st, params, off_res, swing_res)
+            if fewest < need_gait:
+                need = min(need_gait, _stance_min(horizon, dt, clock, fs, bs, st, params, zeros, zeros))
+            if fewest >= need_gait or fewest >= need:
+                fs[_OFF_RES] = off_res
+                fs[_SWING_RES] = swing_res
+                return clamps + (alpha < 1.0)
+            continue
+        if need < 0:
+            need = min(need_gait, _stance_min(horizon, dt, clock, fs, bs, st, params, zeros, zeros))
+        if steady >= need and _stance_min(horizon, dt, clock, fs, bs, st, params, off_res, swing_res) >= need:
+            fs[_OFF_RES] = off_res
+            fs[_SWING_RES] = swing_res
+            return clamps + (alpha < 1.0)
+    fs[_OFF_RES] = 0.0
+    fs[_SWING_RES] = 0.0
+    return clamps + 1
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
@@ -910,36 +1039,19 @@ class GaitScheduler:
 
     def _apply_timing(self) -> int:
         """Write the held request, clamped (:meth:`set_timing`), into the state; returns
-        the clamps."""
-        fs = self._fs
+        the clamps (one compiled call, ``_apply_timing_kernel``)."""
         d_req, k_req = self._timing_request
-        lo, hi = self.swing_scale_limits()
-        d = np.clip(d_req, -TIMING_OFFSET_MAX, TIMING_OFFSET_MAX)
-        k = np.clip(k_req, lo, hi)
-        clamps = int(np.count_nonzero(d != d_req) + np.count_nonzero(k != k_req))
-        need = self._gait.min_stance_legs
-        if need == 0 or not (d.any() or k.any()):
-            fs[_OFF_RES], fs[_SWING_RES] = d, k
-            return clamps
-        period = max(self._clock[_PER_OLD], self._clock[_PER_NEW])
-        blend_left = max(0.0, self._clock[_T0] + self._clock[_TAU] - self._clock[_T])
-        horizon = int(math.ceil((3.0 * period + blend_left) / self.dt))
-        fs[_OFF_RES] = 0.0
-        fs[_SWING_RES] = 0.0
-        need = min(need, int(self.contact_table(horizon, self.dt).sum(axis=1).min()))
-        target_off = fs[_OFF_OLD] + fs[_OFF_DELTA]
-        target_sf = fs[_SF_NEW]
-        min_gap = self.dt / period  # a dip shorter than one step is never executed
-        for alpha in (1.0, 0.5, 0.25):
-            fs[_OFF_RES], fs[_SWING_RES] = alpha * d, alpha * k
-            steady = _fewest_in_stance(
-                target_off + alpha * d, target_sf - (1.0 - target_sf) * alpha * k, min_gap
-            )
-            if steady >= need and int(self.contact_table(horizon, self.dt).sum(axis=1).min()) >= need:
-                return clamps + (alpha < 1.0)
-        fs[_OFF_RES] = 0.0
-        fs[_SWING_RES] = 0.0
-        return clamps + 1
+        return _apply_timing_kernel(
+            d_req,
+            k_req,
+            self._clock,
+            self._fs,
+            self._bs,
+            self._st,
+            self.params,
+            self.dt,
+            self._gait.min_stance_legs,
+        )
 
     # --- MPC contact table -----------------------------------------------------------------
     def contact_table(self, horizon: int, dt_mpc: float, out: np.ndarray | None = None) -> np.ndarray:
