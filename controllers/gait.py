@@ -187,6 +187,15 @@ def _four_floats(value, what: str) -> tuple[float, float, float, float]:
     return tuple(float(v) for v in arr)
 
 
+def _four_array(value, what: str) -> np.ndarray:
+    """:func:`_four_floats` as a new float64 (4,) array; a float64 array of that shape is
+    tested and copied without the round trip through floats (the same values)."""
+    if type(value) is np.ndarray and value.dtype == np.float64 and value.shape == (4,):
+        if np.isfinite(value).all():
+            return value.copy()
+    return np.asarray(_four_floats(value, what))
+
+
 def _gait(name, period, sf, offsets) -> Gait:
     if np.isscalar(sf):
         sf = (sf,) * 4
@@ -1008,8 +1017,8 @@ class GaitScheduler:
         clipped, one for a shrink; :attr:`timing_clamps` counts them since reset. Zeros
         leave the schedule bit for bit as without a residual. A gait change re-applies
         the held request under the new gait's limits."""
-        d = np.asarray(_four_floats(phase_offsets, "phase_offsets"))
-        k = np.asarray(_four_floats(swing_scale, "swing_scale"))
+        d = _four_array(phase_offsets, "phase_offsets")
+        k = _four_array(swing_scale, "swing_scale")
         self._timing_request = (d, k)
         if not (d.any() or k.any() or self._fs[_OFF_RES:].any()):
             return 0  # nothing held, nothing asked: the schedule is untouched

@@ -97,6 +97,7 @@ from cheetah3_gym.plant.rotations import rotation_from_up
 __all__ = ["CONTROLLERS", "ESTIMATORS", "KNEES", "LocomotionConfig", "LocomotionController"]
 
 _NO_COMMAND = StackCommand()
+_ZERO_OFFSETS, _ZERO_SCALES = ZERO_RESIDUAL.phase_offsets, ZERO_RESIDUAL.swing_scale
 
 
 class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundForces):
@@ -219,6 +220,7 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
         self._slow_ticks = 0
         self._residual = ZERO_RESIDUAL
         self._timing_from = ZERO_RESIDUAL  # the residual whose gait timing is held
+        self._timing_zero = True  # the scheduler holds ZERO_RESIDUAL's timing (none)
         self._residual_raw = _residual_raw(ZERO_RESIDUAL)
         self._command_gait = None
         self._last_command = None  # the StackCommand last checked
@@ -400,7 +402,13 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
         if residual is not self._timing_from:  # a new residual: its gait timing, checked
             self._timing_from = residual
             self._residual_raw = _residual_raw(residual)
-            self.gait.set_timing(residual.phase_offsets, residual.swing_scale)
+            d, k = residual.phase_offsets, residual.swing_scale
+            # ZERO_RESIDUAL's arrays (the other modes' residuals share them) once held
+            # hold again without a call: the schedule is untouched then.
+            zero = d is _ZERO_OFFSETS and k is _ZERO_SCALES
+            if not (zero and self._timing_zero):
+                self.gait.set_timing(d, k)
+            self._timing_zero = zero
         self.diagnostics.gait_timing_clamps = self.gait.timing_clamps
         if truth is not None:
             self._truth = truth
