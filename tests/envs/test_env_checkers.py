@@ -36,15 +36,15 @@ def _gymnasium_check(env):
     check_env(env.unwrapped, skip_render_check=not has_display())
 
 
-# The full checker (about 3 s a case here) on every id once, the stairs with one residual
-# mode: the tasks share the spaces and the step of the base env, and the residual modes one
-# action space (a 12-box; residual=None an empty one, the other ids' case). The stairs
-# without a residual, the other residual modes and the rope pull on stairs run the full
-# checker as slow tests; in the default run test_every_residual_mode_passes_the_passive_checks
-# checks their spaces, reset and step (the stairs without a residual: [Stairs-v0-forces]'s
-# task, [Flat-v0-None]'s empty action space).
+# The full checker (about 2 s a case here) in the default run on the flat task without a
+# residual (an empty action space) and on the stairs with one residual mode (a 12-box, the
+# other modes' space): the tasks share the spaces and the step of the base env. The other
+# ids, the other residual modes and the rope pull on stairs run the full checker as slow
+# tests; in the default run test_every_residual_mode_passes_the_passive_checks checks each
+# one's spaces, reset and step, and tests/envs/test_env_api.py their seeding
+# (test_same_seed_same_rollout_and_different_seed_differs, test_every_task_resets_without_leaks).
 _CASES = [
-    pytest.param(env_id, None, marks=pytest.mark.slow) if env_id == "Cheetah3/Stairs-v0" else (env_id, None)
+    (env_id, None) if env_id == "Cheetah3/Flat-v0" else pytest.param(env_id, None, marks=pytest.mark.slow)
     for env_id in ENV_IDS
 ] + [
     ("Cheetah3/Stairs-v0", "forces"),
@@ -83,6 +83,7 @@ def _passive_checks(env):
 @pytest.mark.parametrize(
     "env_id, kwargs",
     [("Cheetah3/Stairs-v0", {"residual": r}) for r in RESIDUAL_MODES]
+    + [(env_id, {}) for env_id in ENV_IDS if env_id not in ("Cheetah3/Flat-v0", "Cheetah3/Stairs-v0")]
     + [("Cheetah3/RopePull-v0", {"terrain": "stairs", "residual": "footholds"})],
 )
 def test_every_residual_mode_passes_the_passive_checks(env_id, kwargs):
