@@ -427,7 +427,6 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
         if not self._est_ready:
             self._initialise(reading)
         cfg = self.config
-        q = reading.q
         gait = self.gait
         walking = (
             self._mpc_walking
@@ -438,11 +437,7 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
         )
         planned = np.empty((4, 3)) if walking else None
         est, record, n_early, n_late, step, any_planted, walk = self._sense(reading, walking, planned)
-        p_rel = self._p_rel
-        foot_world = self._foot_world
         R = est.rotation
-        yaw = est.rpy[2]
-        liftoff = self._liftoff
         self._R_prev = R
         self.diagnostics.estimator_resets = self.estimator.numerical_resets
         self.estimate = est
@@ -455,7 +450,7 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
                 self.diagnostics.steps_detected += 1
             self._rough_until = self.tick + int(cfg.rough_hold / self.dt)
         if self.limb is not None:  # before the plane refit: a free foot is no foothold
-            self._limb_tick(q)
+            self._limb_tick(reading.q)
         a0, a1, a2 = self._plane_coeffs  # z_ground below uses the plane before this tick's refit
         cf = self.command_filter
         self._reference_ready = True
@@ -480,7 +475,7 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
                     (*cf.kernel_state, vx, vy, wz),
                     record,
                     (self._plan, self._plan_start, self.tick, rough),
-                    (gait.control_contact, self._last_stance, liftoff, p_rel, foot_world),
+                    (gait.control_contact, self._last_stance, self._liftoff, self._p_rel, self._foot_world),
                     self._joints_raw,
                     self.plane,
                     self._residual_raw,
@@ -508,7 +503,8 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
             px, py, _ = est.position.tolist()
         else:  # 5: the command filter in Python
             px, py, _ = est.position.tolist()
-            ref = cf.update_tick(vx, vy, wz, self.dt, float(yaw), px, py)
+            ref = cf.update_tick(vx, vy, wz, self.dt, float(est.rpy[2]), px, py)
+        p_rel, foot_world, liftoff, yaw = self._p_rel, self._foot_world, self._liftoff, est.rpy[2]
         self._update_posture(ref.yaw)
         roll_d, pitch_d = self.posture_des
         z_ground = a0 + a1 * px + a2 * py
@@ -695,7 +691,7 @@ class LocomotionController(PushRecovery, StandingManoeuvres, StairMode, GroundFo
         det = self.contact
         flags = (
             prev is not None,
-            self._rough(),
+            self.tick < self._rough_until and self._rough(),
             g.gait.is_standing,
             kalman and est_obj.fused_ready,
             use_events,
