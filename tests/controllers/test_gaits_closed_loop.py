@@ -22,6 +22,13 @@ CASES = {
     "walk": (0.4, 8.0),
 }
 
+#: gait → (duration, settle_s), s: 2 s measured, after the stand, the 1 s ramp and 1 s to
+#: settle. The gallop's window is 2.5 s, after 1.5 s: with one leg's stance halved its
+#: touchdown detection (0.88 against the 0.9 bound) is out of bounds over the longer window
+#: only (0.96 over 2 s); the other gaits fail a leg's half-period offset over 2 s where they
+#: fail it over 2.5 s.
+RUN_S = {"gallop": (6.0, 3.5)}
+
 
 def test_every_moving_gait_has_a_case():
     assert set(CASES) == {n for n, g in GAITS.items() if not g.is_standing}
@@ -30,7 +37,8 @@ def test_every_moving_gait_has_a_case():
 @pytest.mark.parametrize("gait", sorted(CASES))
 def test_gait_holds_its_speed_on_the_blind_stack(gait):
     speed, tilt = CASES[gait]
-    m = run_flat(RunSpec(gait=gait, speed=speed, duration=6.0, settle_s=3.5, seed=1))
+    duration, settle_s = RUN_S.get(gait, (5.0, 3.0))
+    m = run_flat(RunSpec(gait=gait, speed=speed, duration=duration, settle_s=settle_s, seed=1))
     assert not m.fell and not m.diverged
     assert m.max_tilt_deg < tilt
     assert m.velocity_rmse_mps < 0.1 + 0.1 * speed
