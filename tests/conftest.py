@@ -53,6 +53,21 @@ def ray_local():
     return ray
 
 
+@pytest.hookimpl(tryfirst=True)  # before pytest-xdist's hook reads the groups into the node ids
+def pytest_collection_modifyitems(config, items):
+    """Every test of a module that uses one of the module's own module-scoped fixtures runs
+    in one test process (an xdist group named after the module): split over the two
+    processes, --dist loadgroup would build the fixture in each (a closed-loop reference
+    run, a multi-task env: 0.5-1 CPU-s each). Tests already in a group keep theirs."""
+    for item in items:
+        if item.get_closest_marker("xdist_group") is not None:
+            continue
+        module = item.nodeid.split("::")[0]
+        defs = getattr(getattr(item, "_fixtureinfo", None), "name2fixturedefs", {})
+        if any(d and d[-1].scope == "module" and d[-1].baseid == module for d in defs.values()):
+            item.add_marker(pytest.mark.xdist_group(module))
+
+
 def pytest_collection_finish(session):
     users = [item.nodeid for item in session.items if "ray_local" in getattr(item, "fixturenames", ())]
     if users:
