@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 from cheetah3_gym.plant.params import GRAVITY
 from cheetah3_gym.plant.records import LegCommand, SensorReading
@@ -29,18 +30,16 @@ class GroundForces:
         )
         r_feet = None
         if replan:
-            r_feet = foot_world - est.position
-            x0 = np.concatenate([est.rpy, est.position, est.omega_world, est.velocity, [GRAVITY]])
             x_ref = self.command_filter.trajectory(mcfg.horizon, mcfg.dt, z_des, roll_d, pitch_d)
-            table = self.gait.contact_table(mcfg.horizon, mcfg.dt).astype(float)
-            table[0] = stance
-            # Lever arms per horizon step: stance feet where they stand, swing feet at their
-            # planned footholds, both relative to the CoM predicted from where it is now
-            # moving at the reference velocity (not to the reference position itself).
-            steps = (np.arange(mcfg.horizon) * mcfg.dt)[:, None]
-            com_pred = est.position[None, :] + steps * ref.velocity_world[None, :]
-            feet = np.where(stance[:, None], est.position + r_feet, self.footholds)
-            r_h = feet[None, :, :] - com_pred[:, None, :]
+            x0, r_feet, table, r_h = mpc_inputs(
+                (est.rpy, est.position, est.omega_world, est.velocity),
+                foot_world,
+                self.footholds,
+                stance,
+                ref.velocity_world,
+                self.gait.contact_table(mcfg.horizon, mcfg.dt),
+                mcfg.dt,
+            )
             sol = self.mpc.solve(x0, x_ref, r_h, table)
             d = self.diagnostics
             d.mpc_solves += 1
@@ -151,3 +150,40 @@ class GroundForces:
         cmd.kd_joint[:] = self.config.stand_kd
         self.tick += 1
         return cmd
+
+
+@njit(cache=True)
+def mpc_inputs(state, foot_world, footholds, stance, v_ref, contact_table, dt):
+    """The MPC's inputs of a re-plan (eq. 5) in one compiled call: (x0, r_feet, contacts,
+    r_h). ``state`` = (rpy, position, ω world, velocity) of the estimate; x0 (13,) is
+    them and the gravity state; r_feet (4, 3) the feet ``foot_world`` minus the CoM;
+    contacts (horizon, 4) the gait's predicted ``contact_table`` (bool) as 0.0/1.0 with
+    row 0 this tick's ``stance``; r_h (horizon, 4, 3) the lever arms per horizon step
+    ``dt`` apart: stance feet where they stand, swing feet at their planned
+    ``footholds``, both relative to the CoM predicted from where it is now moving at the
+    reference velocity ``v_ref`` (not to the reference position itself). Each element as
+    NumPy's broadcast operations give it (``tests/controllers/test_mpc_inputs.py``)."""
+    rpy, position, omega_world, velocity = state
+    horizon = contact_table.shape[0]
+    x0 = np.empty(13)
+    for j in range(3):
+        x0[j] = rpy[j]
+        x0[3 + j] = position[j]
+        x0[6 + j] = omega_world[j]
+        x0[9 + j] = velocity[j]
+    x0[12] = GRAVITY
+    r_feet = np.empty((4, 3))
+    feet = np.empty((4, 3))
+    for i in range(4):
+        for j in range(3):
+            r_feet[i, j] = foot_world[i, j] - position[j]
+            feet[i, j] = position[j] + r_feet[i, j] if stance[i] else footholds[i, j]
+    table = np.empty((horizon, 4))
+    r_h = np.empty((horizon, 4, 3))
+    for k in range(horizon):
+        step = k * dt
+        for i in range(4):
+            table[k, i] = 1.0 if (stance[i] if k == 0 else contact_table[k, i]) else 0.0
+            for j in range(3):
+                r_h[k, i, j] = feet[i, j] - (position[j] + step * v_ref[j])
+    return x0, r_feet, table, r_h
