@@ -110,9 +110,9 @@ def test_walking_push_speed_is_checked():
 def test_trot_to_walk_keeps_two_feet_down_through_the_transition():
     """Switched at this instant with the default 1 s blend, the schedule leaves one leg on
     the ground for about 0.2 s and the robot falls (measured: tilt past 35°); the scheduler's
-    choice of transition time keeps it walking (2.4°)."""
+    choice of transition time keeps it walking (2.4°). The fall is over by 6.5 s (28° at 6 s)."""
     m = run_flat(
-        RunSpec(gait="trot", speed=0.4, duration=8.0, settle_s=3.0, gait_schedule=((4.0, "walk"),), seed=0)
+        RunSpec(gait="trot", speed=0.4, duration=6.5, settle_s=3.0, gait_schedule=((4.0, "walk"),), seed=0)
     )
     assert not m.fell and not m.diverged
     assert m.max_tilt_deg < 10.0
