@@ -83,12 +83,13 @@ def test_a_kick_while_trotting_is_recovered_when_the_reference_goes_with_it():
     re-anchored at the robot's motion while the velocity error exceeds 0.5 m/s. At this push
     time the tasks' reference (the option off) is tripped over its outer legs (measured:
     roll past 60°, and 5.3° with the option); without the option the outcome depends on the
-    gait phase of the push."""
+    gait phase of the push. Without the option the robot is down by 5.6 s; the run ends a
+    second after the push."""
     m = run_flat(
         RunSpec(
             gait="trot",
             speed=1.0,
-            duration=7.0,
+            duration=6.0,
             push_n=300.0,
             push_time=5.0,
             walking_push_speed=0.5,
