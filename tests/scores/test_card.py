@@ -176,9 +176,10 @@ def test_a_recipe_scores_each_run_on_the_same_episodes(tmp_path, tiny_protocol):
     from cheetah3_gym.scores.protocol import protocol_from_dict
 
     p1 = protocol_from_dict(one)
-    episodes, _ = evaluate(p1, load_entry(tmp_path, p1), workers=1)
+    entry1 = load_entry(tmp_path, p1)  # once: each load checks the three policies in their sandboxes
+    episodes, _ = evaluate(p1, entry1, workers=1)
     assert [e["run"] for e in episodes] == [0, 1, 2]
-    card = build_card(p1, load_entry(tmp_path, p1), episodes, provenance=PROV)
+    card = build_card(p1, entry1, episodes, provenance=PROV)
     assert card["n_runs"] == 3 and len(card["runs"]["per_run"]) == 3
 
 
