@@ -433,6 +433,39 @@ class OnnxPolicy:
         return np.clip(a, self._low, self._high)
 
 
+class InProcessPolicy:
+    """A graph this process made itself (the trainer's own policy, never a submission),
+    run in this process the way :class:`OnnxPolicy` runs a submission: each observation
+    cast to float32 as one row (batch 1), the scorer's session options
+    (``scores.sandbox.session_options``), the action clipped in float64 to the action
+    space's bounds. For the same graph bytes and observations it gives :class:`OnnxPolicy`'s
+    actions bit for bit, so a training evaluation through it runs the episodes the scorer
+    runs for the exported policy (``training.trainer``). ``policy(obs_batch) -> actions``
+    takes ``(n, obs_dim)`` float64 observations (no normalisation here: the graph holds
+    it, as an exported graph does)."""
+
+    def __init__(self, model: bytes, low: np.ndarray, high: np.ndarray):
+        import onnxruntime as ort
+
+        from cheetah3_gym.scores.sandbox import PROVIDERS, session_options
+
+        ort.set_default_logger_severity(4)
+        self.sha256 = hashlib.sha256(model).hexdigest()
+        self._session = ort.InferenceSession(model, sess_options=session_options(ort), providers=PROVIDERS)
+        self._low, self._high = np.asarray(low, dtype=np.float64), np.asarray(high, dtype=np.float64)
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        x = np.asarray(obs, dtype=np.float64)
+        out = np.empty((x.shape[0], self._low.shape[0]))
+        run = self._session.run
+        for i in range(x.shape[0]):
+            a = run(["action"], {"obs": x[i].astype(np.float32).reshape(1, -1)})[0].reshape(-1)
+            a = a.astype(np.float64)
+            # Non-finite actions pass through, as OnnxPolicy passes them (the episode fails).
+            out[i] = np.clip(a, self._low, self._high) if np.isfinite(a).all() else a
+        return out
+
+
 @dataclass(frozen=True)
 class Submission:
     """A validated ONNX submission: its files, hash and the keywords it runs with."""

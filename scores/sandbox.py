@@ -227,6 +227,22 @@ def _read_exact(f, n: int) -> bytes:
     return bytes(buf)
 
 
+#: The execution providers every policy session uses.
+PROVIDERS = ["CPUExecutionProvider"]
+
+
+def session_options(ort):
+    """The session options of every policy session: one thread, sequential execution, no
+    log. The scorer's child and ``scores.policy.InProcessPolicy`` both use them, so that
+    one graph gives the same actions, bit for bit, in either."""
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = 1
+    opts.inter_op_num_threads = 1
+    opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    opts.log_severity_level = 4
+    return opts
+
+
 def child_main(parent_pid: int) -> None:
     """The child's loop (module docstring). Requests on stdin: a JSON header line and the
     graph's bytes, then frames of a 4-byte length and float32 observation bytes (length 0:
@@ -262,12 +278,7 @@ def child_main(parent_pid: int) -> None:
         pass
     ort.set_default_logger_severity(4)
     try:
-        opts = ort.SessionOptions()
-        opts.intra_op_num_threads = 1
-        opts.inter_op_num_threads = 1
-        opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
-        opts.log_severity_level = 4
-        session = ort.InferenceSession(model, sess_options=opts, providers=["CPUExecutionProvider"])
+        session = ort.InferenceSession(model, sess_options=session_options(ort), providers=PROVIDERS)
         del model
     except BaseException as e:
         kind = b"M" if _is_memory_error(e) else b"E"

@@ -1,12 +1,8 @@
 """Export a trained run as a leaderboard submission: ``NAME.onnx`` plus ``NAME.json``.
 
-ONNX (opset 17): one input ``obs`` (float32, [batch, obs_dim]), one output ``action``
-(float32, [batch, act_dim]): the policy's deterministic action in the env's Box(-1, 1)
-units (PPO: the Gaussian's mean, unclipped, the scorer clips; SAC: tanh of the mean).
-``VecNormalize``'s observation normalisation is folded in front of the network:
-``clip((obs - mean) / sqrt(var + eps), -clip_obs, clip_obs)``. The graph is written node
-by node from the policy's weights (``Gemm`` and the activation per layer), so it holds
-nothing but the arithmetic of the policy.
+The graph is ``training.onnx_graph.build_onnx``'s (its docstring gives the layout): the
+same bytes that the run's evaluations ran, so the exported policy plays the evaluated
+episodes again on the same seeds.
 
 Sidecar JSON (``cheetah3-policy/1``): ``residual``, ``residual_scale``, ``env_kwargs`` (the
 controller keywords), ``obs_dim``, ``action_dim``, ``observation_normalization`` (``null``:
@@ -30,10 +26,10 @@ import numpy as np
 from cheetah3_gym.files import write_atomic
 from cheetah3_gym.training.config import ConfigError, read_toml
 from cheetah3_gym.training.environment import ENV_IDS, MULTI, evaluation_tasks, submission_env_kwargs
+from cheetah3_gym.training.onnx_graph import build_onnx
 from cheetah3_gym.training.trainer import list_checkpoints, model_class
 
 FORMAT = "cheetah3-policy/1"
-OPSET = 17
 
 
 def policy_source(run_dir: str | Path, which: str = "best") -> Path:
@@ -64,87 +60,6 @@ def load_policy(run_dir: str | Path, which: str = "best"):
         with open(src / "vecnormalize.pkl", "rb") as fh:  # the run's own statistics, not a submission
             norm = pickle.load(fh)
     return model, norm, cfg, src
-
-
-def _layers(model, algorithm: str):
-    """[(weight, bias, activation or None)] of the deterministic actor, input first, and the
-    output nonlinearity (None or 'tanh')."""
-    import torch.nn as nn
-
-    if algorithm == "ppo":
-        seq, head, out_act = model.policy.mlp_extractor.policy_net, model.policy.action_net, None
-    else:
-        actor = model.policy.actor
-        seq, head, out_act = actor.latent_pi, actor.mu, "tanh"
-    names = {nn.Tanh: "tanh", nn.ReLU: "relu", nn.ELU: "elu", nn.Identity: None}
-    layers: list[list] = []
-    for m in seq:
-        if isinstance(m, nn.Linear):
-            layers.append([m.weight.detach().numpy(), m.bias.detach().numpy(), None])
-        elif type(m) in names:
-            if not layers:
-                raise ValueError(f"activation {m} before any linear layer")
-            if isinstance(m, nn.ELU) and m.alpha != 1.0:
-                raise ValueError(f"ELU with alpha {m.alpha}: expected 1.0")
-            layers[-1][2] = names[type(m)]
-        else:
-            raise ValueError(f"cannot export layer {m!r}: expected Linear, Tanh, ReLU or ELU")
-    layers.append([head.weight.detach().numpy(), head.bias.detach().numpy(), None])
-    return [tuple(x) for x in layers], out_act
-
-
-def build_onnx(model, norm, algorithm: str):
-    """The ONNX model of the deterministic policy with the normalisation folded in."""
-    import onnx
-    from onnx import TensorProto, helper, numpy_helper
-
-    obs_dim = int(model.observation_space.shape[0])
-    act_dim = int(model.action_space.shape[0])
-    inits, nodes = [], []
-
-    def const(name, arr):
-        inits.append(numpy_helper.from_array(np.asarray(arr, dtype=np.float32), name))
-        return name
-
-    x = "obs"
-    if norm is not None and norm.norm_obs:
-        mean = norm.obs_rms.mean
-        std = np.sqrt(norm.obs_rms.var + norm.epsilon)
-        nodes.append(helper.make_node("Sub", [x, const("obs_mean", mean)], ["obs_centred"]))
-        nodes.append(helper.make_node("Div", ["obs_centred", const("obs_std", std)], ["obs_scaled"]))
-        c = float(norm.clip_obs)
-        nodes.append(
-            helper.make_node(
-                "Clip", ["obs_scaled", const("clip_low", -c), const("clip_high", c)], ["obs_normalized"]
-            )
-        )
-        x = "obs_normalized"
-    layers, out_act = _layers(model, algorithm)
-    ops = {"tanh": "Tanh", "relu": "Relu", "elu": "Elu"}
-    for i, (w, b, act) in enumerate(layers):
-        last = i == len(layers) - 1
-        y = f"dense{i}"
-        nodes.append(helper.make_node("Gemm", [x, const(f"w{i}", w), const(f"b{i}", b)], [y], transB=1))
-        x = y
-        a = act if not last else out_act
-        if a is not None:
-            z = f"{ops[a].lower()}{i}"
-            nodes.append(helper.make_node(ops[a], [x], [z]))
-            x = z
-    nodes.append(helper.make_node("Identity", [x], ["action"]))
-    graph = helper.make_graph(
-        nodes,
-        "cheetah3_residual_policy",
-        [helper.make_tensor_value_info("obs", TensorProto.FLOAT, ["batch", obs_dim])],
-        [helper.make_tensor_value_info("action", TensorProto.FLOAT, ["batch", act_dim])],
-        initializer=inits,
-    )
-    m = helper.make_model(
-        graph, opset_imports=[helper.make_opsetid("", OPSET)], producer_name="cheetah3-gym training.export"
-    )
-    m.ir_version = 8
-    onnx.checker.check_model(m)
-    return m
 
 
 def torch_actions(model, norm, obs: np.ndarray) -> np.ndarray:

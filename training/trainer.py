@@ -354,22 +354,34 @@ class Trainer:
             )
         return self.evaluator
 
+    def evaluation_policy(self):
+        """The current policy as the scorer will run it once exported: the graph that
+        ``cheetah3 export`` writes for this model and normalisation (``training.onnx_graph.
+        build_onnx``), run by ``scores.policy.InProcessPolicy`` (float32 rows, the scorer's
+        session options, float64 clipping). A training evaluation then runs, bit for bit,
+        the episodes that ``cheetah3 score`` runs for the exported policy on the same seeds.
+        The torch policy (``model.predict``) gives the same actions only to about 1e-7, and
+        on these tasks that is enough to turn an episode's outcome: model selection must
+        see what the leaderboard will see."""
+        from cheetah3_gym.scores.policy import InProcessPolicy
+        from cheetah3_gym.training.onnx_graph import build_onnx
+
+        venv = self.model.get_env()
+        graph = build_onnx(self.model, venv, self.algorithm).SerializeToString()
+        space = self.model.action_space
+        return InProcessPolicy(graph, space.low, space.high)
+
     def evaluate(self, kind: str) -> dict:
         """Run the held-apart evaluation episodes; append one ``evaluations.csv`` row per
         task and, for several tasks, an ``all`` row (the mean of the task means, the
         protocol's equal weighting of tasks, with its 95 % interval from the per-task
         standard errors); return the overall row with the episodes."""
-        model = self.model
-        venv = model.get_env()
-        step = int(model.num_timesteps)
+        step = int(self.model.num_timesteps)
         label = f"evaluation ({'reference' if kind == 'reference' else 'policy'}, step {step:,})"
         if kind == "reference":
             records = self.evaluator_().run(None, label=label)
         else:
-
-            def act(obs):
-                return model.predict(venv.normalize_obs(obs), deterministic=True)[0]
-
+            act = self.evaluation_policy()
             records = self.evaluator_().run(act, label=label)
         rows = []
         for name in self.eval_tasks:
