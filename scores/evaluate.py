@@ -25,8 +25,10 @@ exception inside an episode fails that episode the same way. Neither stops the
 evaluation.
 
 Budgets (the protocol's ``limits``, ``scores.protocol.Limits``): an ONNX policy runs in its
-own process (``scores.sandbox``), and each call waits at most ``policy_call_s`` for its
-action; each episode has ``episode_wall_s`` of wall time from its reset. A call or an
+own process (``scores.sandbox``), and each call may use ``policy_call_s`` of that process's
+CPU time, and wait at most ``scores.sandbox.WALL_FACTOR`` times that in wall time (so that a
+loaded host, which makes a 0.1 ms call wait a quarter of a second for a core, fails no
+episode); each episode has ``episode_wall_s`` of wall time from its reset. A call or an
 episode over its budget fails that episode with that reason (the policy's process is
 killed and a fresh one serves the next episode), and the evaluation goes on. Before the
 first episode, every task's keywords are checked against its environment and each
@@ -185,7 +187,7 @@ def run_episode(job: EpisodeJob) -> dict[str, Any]:
     ``timing`` (``wall_s``, ``realtime_factor``)."""
     from cheetah3_gym.scores.protocol import Limits
     from cheetah3_gym.scores.safety import clean_text
-    from cheetah3_gym.scores.sandbox import PolicyError, PolicyTimeout
+    from cheetah3_gym.scores.sandbox import WALL_FACTOR, PolicyError, PolicyTimeout
     from cheetah3_gym.scores.scoring import episode_score
 
     limits = job.limits or Limits()
@@ -205,16 +207,21 @@ def run_episode(job: EpisodeJob) -> dict[str, Any]:
             if policy is None:
                 action = None
             else:
-                budget = min(limits.policy_call_s, deadline - time.monotonic())
+                wall = min(WALL_FACTOR * limits.policy_call_s, deadline - time.monotonic())
                 try:
-                    action = policy(obs, timeout=max(budget, 0.0))
-                except PolicyTimeout:
-                    if budget < limits.policy_call_s:
+                    action = policy(obs, timeout=limits.policy_call_s, wall_s=max(wall, 0.0))
+                except PolicyTimeout as e:
+                    if e.reason == "cpu":
+                        failure = (
+                            f"policy call over its budget of {limits.policy_call_s:g} s of CPU time "
+                            f"(limits.policy_call_s) at step {step}: the episode fails"
+                        )
+                    elif wall < WALL_FACTOR * limits.policy_call_s:
                         failure = _over_wall(limits, step)
                     else:
                         failure = (
-                            f"policy call over its budget of {limits.policy_call_s:g} s "
-                            f"(limits.policy_call_s) at step {step}: the episode fails"
+                            f"policy call waited over {WALL_FACTOR * limits.policy_call_s:g} s of wall time "
+                            f"({WALL_FACTOR:g} x limits.policy_call_s) at step {step}: the episode fails"
                         )
                     metrics = env.unwrapped.episode_metrics()
                     break

@@ -373,10 +373,11 @@ def check_onnx_model(path: Path, data: bytes, obs_dim: int, action_dim: int) -> 
 
 class OnnxPolicy:
     """A validated ONNX residual policy, run in a child process (``scores.sandbox``):
-    ``policy(obs_float64, timeout) -> action`` (float64, in the action space's bounds, or
-    non-finite values passed through for the caller to refuse). A call past ``timeout``
-    seconds raises ``scores.sandbox.PolicyTimeout`` and kills the process (:meth:`alive`
-    turns false); a failing graph raises ``scores.sandbox.PolicyError``."""
+    ``policy(obs_float64, timeout, wall_s) -> action`` (float64, in the action space's
+    bounds, or non-finite values passed through for the caller to refuse). A call past
+    ``timeout`` seconds of the process's CPU time, or past ``wall_s`` of wall time, raises
+    ``scores.sandbox.PolicyTimeout`` and kills the process (:meth:`alive` turns false); a
+    failing graph raises ``scores.sandbox.PolicyError``."""
 
     def __init__(
         self,
@@ -415,19 +416,22 @@ class OnnxPolicy:
     def set_bounds(self, low: np.ndarray, high: np.ndarray) -> None:
         self._low, self._high = np.asarray(low, dtype=np.float64), np.asarray(high, dtype=np.float64)
 
-    def raw(self, obs: np.ndarray, timeout: float | None = None) -> np.ndarray:
+    def raw(self, obs: np.ndarray, timeout: float | None = None, wall_s: float | None = None) -> np.ndarray:
         """The graph's output for one float64 observation (shape (action_dim,), float32),
-        within ``timeout`` seconds (default: the per-call budget)."""
+        within ``timeout`` seconds of the policy process's CPU time (default: the per-call
+        budget) and ``wall_s`` of wall time (``scores.sandbox.PolicyProcess.run``)."""
         x = np.asarray(obs, dtype=np.float64)
         if self._mean is not None:
             x = np.clip((x - self._mean) / self._std, -self._clip, self._clip)
         out = self.process.run(
-            x.astype(np.float32).reshape(1, -1), self.call_s if timeout is None else timeout
+            x.astype(np.float32).reshape(1, -1), self.call_s if timeout is None else timeout, wall_s
         )
         return np.asarray(out).reshape(-1)
 
-    def __call__(self, obs: np.ndarray, timeout: float | None = None) -> np.ndarray:
-        a = self.raw(obs, timeout).astype(np.float64)
+    def __call__(
+        self, obs: np.ndarray, timeout: float | None = None, wall_s: float | None = None
+    ) -> np.ndarray:
+        a = self.raw(obs, timeout, wall_s).astype(np.float64)
         if not np.isfinite(a).all():
             return a
         return np.clip(a, self._low, self._high)

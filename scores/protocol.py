@@ -13,7 +13,9 @@ Limits
 ======
 ``"limits": {"policy_call_s": 0.25, "episode_wall_s": 900, "policy_memory_mib": 1024}``
 (optional; :class:`Limits` gives these defaults) bound what a submission may cost the
-scorer: the wall time of one policy call, the wall time of one episode (from its reset to
+scorer: the CPU time of one policy call in the graph's process (the call may wait
+``scores.sandbox.WALL_FACTOR`` times that in wall time for a core, so that a loaded host
+fails no episode), the wall time of one episode (from its reset to
 its last step, environment included), and the address space of the process that runs an
 ONNX graph (``scores.sandbox``; about 180 MiB of it is the interpreter and onnxruntime). An
 episode over a budget fails with that reason and scores 0; a graph over the memory cap is

@@ -18,8 +18,14 @@ starts ``python -I`` with this module's :func:`child_main`, which
 * answers one float32 observation with one float32 action, over a pipe, in raw bytes
   (nothing is unpickled from it).
 
-The parent waits for each answer at most the call's budget (``select`` on the pipe, which
-Ctrl-C interrupts), then kills the child and raises :class:`PolicyTimeout`. The inputs and
+A call's budget is CPU time of the child, not wall time, so that a score never depends
+on how loaded the host is: on a shared machine a 0.1 ms call can wait a quarter of a second
+for a core. The parent waits on the pipe (``select``, which Ctrl-C interrupts) for the
+budget; when it passes, it reads the child's CPU time since the call began
+(``/proc/<pid>/stat``) and waits on while the child has used less than the budget, up to a
+wall limit (:data:`WALL_FACTOR` budgets, or the caller's ``wall_s``). A child over its CPU
+budget, or past the wall limit, is killed and :class:`PolicyTimeout` raised (its ``reason``
+says which). Where ``/proc`` is missing, the budget is wall time. The inputs and
 outputs are the same float32 arrays that an in-process session sees, through the same
 session options, so the actions, and the episodes, are bit-identical to running the graph
 in process. The cost is one pipe round trip per call (measured in ``scores.policy``'s
@@ -40,6 +46,10 @@ import time
 START_S = 60.0
 """Budget for starting a child: the interpreter, onnxruntime, and the session's creation
 (graph optimisation included); a graph whose session takes longer is refused."""
+WALL_FACTOR = 20.0
+"""A call whose child has not used its CPU budget may take this many budgets of wall time
+(a host too loaded to give it a core in that time fails the call as over its wall limit)."""
+_CLK_TCK = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
 _MAX_REPLY = 1 << 20
 _ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 _CHILD = (
@@ -57,7 +67,13 @@ class PolicyMemoryError(PolicyError):
 
 
 class PolicyTimeout(PolicyError):
-    """The graph did not answer within its budget; its process has been killed."""
+    """The graph did not answer within its budget; its process has been killed.
+    ``reason``: ``"cpu"`` (it used its CPU budget) or ``"wall"`` (it waited past the wall
+    limit, or no CPU time could be read)."""
+
+    def __init__(self, what: str = "", reason: str = "wall"):
+        super().__init__(what)
+        self.reason = reason
 
 
 def _signal_name(code: int) -> str:
@@ -149,12 +165,27 @@ class PolicyProcess:
         except Exception:
             pass
 
-    def _read(self, n: int, deadline: float, what: str) -> bytes:
+    def cpu_s(self) -> float | None:
+        """The child's CPU time (user + system) so far, from ``/proc``; None where it
+        cannot be read."""
+        try:
+            with open(f"/proc/{self.proc.pid}/stat", "rb") as fh:
+                fields = fh.read().rsplit(b")", 1)[1].split()
+            return (int(fields[11]) + int(fields[12])) / _CLK_TCK
+        except (OSError, IndexError, ValueError):
+            return None
+
+    def _read(self, n: int, deadline: float, what: str, more=None) -> bytes:
+        """``n`` bytes from the child by ``deadline``; when it passes, ``more()`` gives a
+        later deadline, or raises :class:`PolicyTimeout` (no ``more``: the timeout)."""
         buf = bytearray()
         while len(buf) < n:
             remaining = deadline - time.monotonic()
             if remaining <= 0 or not select.select([self._out], [], [], remaining)[0]:
-                raise PolicyTimeout(what)
+                if more is None:
+                    raise PolicyTimeout(what)
+                deadline = more()
+                continue
             chunk = os.read(self._out, n - len(buf))
             if not chunk:
                 try:
@@ -170,26 +201,40 @@ class PolicyProcess:
             buf += chunk
         return bytes(buf)
 
-    def _reply(self, deadline: float, what: str) -> tuple[bytes, bytes]:
-        head = self._read(5, deadline, what)
+    def _reply(self, deadline: float, what: str, more=None) -> tuple[bytes, bytes]:
+        head = self._read(5, deadline, what, more)
         kind, n = head[:1], struct.unpack(">I", head[1:])[0]
         if n > _MAX_REPLY:
             raise PolicyError(f"the policy's process answered {n} bytes: expected at most {_MAX_REPLY}")
-        return kind, self._read(n, deadline, what)
+        return kind, self._read(n, deadline, what, more)
 
-    def run(self, x, timeout: float):
+    def run(self, x, timeout: float, wall_s: float | None = None):
         """The graph's ``action`` for float32 ``x`` of shape ``(1, obs_dim)``: float32 of
-        shape ``(1, action_dim)``, within ``timeout`` seconds, else :class:`PolicyTimeout`
-        (and the child is killed)."""
+        shape ``(1, action_dim)``, within ``timeout`` seconds of the child's CPU time and
+        ``wall_s`` of wall time (default ``WALL_FACTOR × timeout``), else
+        :class:`PolicyTimeout` (and the child is killed)."""
         import numpy as np
 
         from cheetah3_gym.scores.safety import clean_text
 
         data = np.ascontiguousarray(x, dtype=np.float32).tobytes()
+        t0, c0 = time.monotonic(), self.cpu_s()
+        hard = t0 + (WALL_FACTOR * timeout if wall_s is None else max(wall_s, 0.0))
+
+        def more() -> float:
+            now, c1 = time.monotonic(), self.cpu_s()
+            if c0 is None or c1 is None or now >= hard:
+                raise PolicyTimeout("call", "wall")
+            used = c1 - c0
+            if used >= timeout:
+                raise PolicyTimeout("call", "cpu")
+            # Wait for the CPU time the child has left (at least one clock tick).
+            return min(hard, now + max(timeout - used, 1.0 / _CLK_TCK))
+
         try:
             self.proc.stdin.write(struct.pack(">I", len(data)) + data)
             self.proc.stdin.flush()
-            kind, payload = self._reply(time.monotonic() + timeout, "call")
+            kind, payload = self._reply(min(t0 + timeout, hard), "call", more)
         except BrokenPipeError:
             self.kill()
             raise PolicyError("the policy's process ended before the call") from None

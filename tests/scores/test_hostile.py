@@ -170,9 +170,50 @@ def test_a_hanging_graph_fails_each_episode_on_its_call_budget(tmp_path):
     assert len(eps) == protocol.n_episodes
     for e in eps:
         assert e["failure"] == (
-            "policy call over its budget of 0.5 s (limits.policy_call_s) at step 0: the episode fails"
+            "policy call over its budget of 0.5 s of CPU time (limits.policy_call_s) at step 0: "
+            "the episode fails"
         )
         assert e["score"] == 0.0 and not e["success"] and e["metrics"]["policy_failure"] == e["failure"]
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the CPU budget reads /proc")
+def test_the_call_budget_is_cpu_time_so_a_starved_policy_process_fails_nothing():
+    """A loaded host can keep a policy process off the cores for longer than its budget: a
+    call whose process is stopped (SIGSTOP) for 0.6 s, three budgets, still answers, where
+    a wall-time budget failed it. A graph that spins is still killed on its CPU budget, and
+    a process that never runs again on the wall limit."""
+    import threading
+
+    from cheetah3_gym.scores.sandbox import PolicyProcess, PolicyTimeout
+
+    weight = np.linspace(-1.0, 1.0, ACT_DIM * OBS_DIM, dtype=np.float32).reshape(OBS_DIM, ACT_DIM)
+    x = np.full((1, OBS_DIM), 0.5, np.float32)
+    proc = PolicyProcess(
+        onnx_model(weight).SerializeToString(), obs_dim=OBS_DIM, action_dim=ACT_DIM, memory_mib=1024
+    )
+    try:
+        want = proc.run(x, timeout=0.2)
+        os.kill(proc.proc.pid, signal.SIGSTOP)
+        threading.Timer(0.6, os.kill, (proc.proc.pid, signal.SIGCONT)).start()
+        t0 = time.monotonic()
+        got = proc.run(x, timeout=0.2)
+        assert time.monotonic() - t0 >= 0.55
+        assert np.array_equal(got, want)
+        os.kill(proc.proc.pid, signal.SIGSTOP)  # never continued: the wall limit ends it
+        with pytest.raises(PolicyTimeout) as info:
+            proc.run(x, timeout=0.2, wall_s=0.5)
+        assert info.value.reason == "wall" and not proc.alive()
+    finally:
+        proc.close()
+    spin = PolicyProcess(
+        loop_model(10**15).SerializeToString(), obs_dim=OBS_DIM, action_dim=ACT_DIM, memory_mib=1024
+    )
+    try:
+        with pytest.raises(PolicyTimeout) as info:
+            spin.run(x, timeout=0.3)
+        assert info.value.reason == "cpu" and not spin.alive()
+    finally:
+        spin.close()
 
 
 def test_a_slow_graph_fails_its_episode_on_the_wall_budget(tmp_path):
