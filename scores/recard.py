@@ -6,8 +6,9 @@ For every card in ``DIR`` (default: the committed ``scores/entries/cards/PROTOCO
 per-episode scores, successes and metrics stay as they were scored; the aggregates (the
 mean-of-task-means headline, per-task means, success intervals, the probability of
 improvement over the folder's ``reference`` card) are computed anew (``scores.card``),
-machine paths are dropped, and a controller entry's description follows its committed
-entry file where the keywords it ran with are unchanged. The reference card is rebuilt
+machine paths are dropped, a controller entry's description follows its committed
+entry file where the keywords it ran with are unchanged, and a recipe's description and
+sidecars follow its committed folder where its policies' bytes are unchanged. The reference card is rebuilt
 first so every other card is compared with the same reference episodes. ``--check``
 writes nothing and exits 1 when a card would change (a test holds the committed cards to
 it).
@@ -47,6 +48,8 @@ def _current_description(card: dict, protocol) -> dict:
     from cheetah3_gym.scores.entries import ENTRY_DIR, load_entry
 
     e = card["entry"]
+    if e.get("kind") == "recipe" and (ENTRY_DIR / e["name"] / "recipe.json").exists():
+        return _current_recipe(card, protocol)
     if e.get("kind") != "controller" or not (ENTRY_DIR / f"{e['name']}.json").exists():
         return card
     current = load_entry(e["name"], protocol)
@@ -54,6 +57,21 @@ def _current_description(card: dict, protocol) -> dict:
         return card
     entry = {**e, "description": current.description, "file_sha256": current.file_sha256}
     return {**card, "entry": entry}
+
+
+def _current_recipe(card: dict, protocol) -> dict:
+    """A recipe's card with the committed recipe's description and sidecars where its runs
+    are the same policies (the same names and ONNX bytes) that the episodes ran: metadata
+    corrected after scoring (a training command's paths) reaches the card, and a recipe
+    whose policies changed keeps the entry it was scored with."""
+    from cheetah3_gym.scores.entries import ENTRY_DIR, load_entry
+
+    e = card["entry"]
+    current = load_entry(str(ENTRY_DIR / e["name"]), protocol).as_dict()
+    runs = [(r["name"], r["file_sha256"]) for r in e.get("runs", [])]
+    if runs != [(r["name"], r["file_sha256"]) for r in current["runs"]]:
+        return card
+    return {**card, "entry": {**current, "name": e["name"]}}
 
 
 def recard(folder: Path, protocol) -> list[tuple[Path, dict, dict]]:

@@ -51,6 +51,7 @@ MPC_KERNELS = (
     ("cheetah3_gym.controllers.qp", "scatter_blocks"),
     ("cheetah3_gym.controllers.gait", "_predict"),
     ("cheetah3_gym.controllers.command", "_trajectory_kernel"),
+    ("cheetah3_gym.controllers.ground_forces", "mpc_inputs"),
 )
 
 #: (module, kernel) that every run of ``controller="mpc"`` in a walking gait compiles from its
