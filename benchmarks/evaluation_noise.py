@@ -97,7 +97,7 @@ def main() -> None:
         ap.error(f"--magnitude {args.magnitude}: expected a value in (0, 1]")
 
     from cheetah3_gym.app.cli import main as cli
-    from cheetah3_gym.scores.policy import expected_dims
+    from cheetah3_gym.scores.policy import POLICY_FORMAT, expected_dims
     from cheetah3_gym.scores.protocol import load_protocol
 
     base = load_protocol(args.protocol)
@@ -118,7 +118,7 @@ def main() -> None:
             path = out / f"constant_{s}.onnx"
             path.write_bytes(graph)
             side = {
-                "format": "cheetah3-policy/1",
+                "format": POLICY_FORMAT,
                 "residual": args.residual,
                 "residual_scale": 1.0,
                 "env_kwargs": {},

@@ -431,10 +431,14 @@ class OnnxPolicy:
     def __call__(
         self, obs: np.ndarray, timeout: float | None = None, wall_s: float | None = None
     ) -> np.ndarray:
-        a = self.raw(obs, timeout, wall_s).astype(np.float64)
-        if not np.isfinite(a).all():
-            return a
-        return np.clip(a, self._low, self._high)
+        return _bounded(self.raw(obs, timeout, wall_s), self._low, self._high)
+
+
+def _bounded(raw: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
+    """A graph's float32 action in float64, clipped to the action space's bounds; one with a
+    non-finite value passes through unclipped, for the caller to fail the episode."""
+    a = raw.astype(np.float64)
+    return np.clip(a, low, high) if np.isfinite(a).all() else a
 
 
 class InProcessPolicy:
@@ -464,9 +468,7 @@ class InProcessPolicy:
         run = self._session.run
         for i in range(x.shape[0]):
             a = run(["action"], {"obs": x[i].astype(np.float32).reshape(1, -1)})[0].reshape(-1)
-            a = a.astype(np.float64)
-            # Non-finite actions pass through, as OnnxPolicy passes them (the episode fails).
-            out[i] = np.clip(a, self._low, self._high) if np.isfinite(a).all() else a
+            out[i] = _bounded(a, self._low, self._high)
         return out
 
 

@@ -102,6 +102,7 @@ class PolicyProcess:
         from cheetah3_gym.scores.safety import clean_text
 
         self.obs_dim, self.action_dim, self.memory_mib = obs_dim, action_dim, memory_mib
+        self._stat: int | None = None
         env = dict(os.environ)
         env.update(OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
         self.proc = subprocess.Popen(
@@ -147,6 +148,9 @@ class PolicyProcess:
                 f.close()
             except OSError:
                 pass
+        if self._stat is not None:
+            os.close(self._stat)
+            self._stat = None
 
     def close(self) -> None:
         """Ask the child to exit, then make sure it has."""
@@ -166,11 +170,12 @@ class PolicyProcess:
             pass
 
     def cpu_s(self) -> float | None:
-        """The child's CPU time (user + system) so far, from ``/proc``; None where it
-        cannot be read."""
+        """The child's CPU time (user + system) so far, from ``/proc`` (its ``stat`` file kept
+        open: one ``pread`` a call); None where it cannot be read."""
         try:
-            with open(f"/proc/{self.proc.pid}/stat", "rb") as fh:
-                fields = fh.read().rsplit(b")", 1)[1].split()
+            if self._stat is None:
+                self._stat = os.open(f"/proc/{self.proc.pid}/stat", os.O_RDONLY)
+            fields = os.pread(self._stat, 1024, 0).rsplit(b")", 1)[1].split()
             return (int(fields[11]) + int(fields[12])) / _CLK_TCK
         except (OSError, IndexError, ValueError):
             return None

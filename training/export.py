@@ -24,12 +24,13 @@ from pathlib import Path
 import numpy as np
 
 from cheetah3_gym.files import write_atomic
+from cheetah3_gym.scores.policy import POLICY_FORMAT
 from cheetah3_gym.training.config import ConfigError, read_toml
 from cheetah3_gym.training.environment import ENV_IDS, MULTI, evaluation_tasks, submission_env_kwargs
 from cheetah3_gym.training.onnx_graph import build_onnx
 from cheetah3_gym.training.trainer import list_checkpoints, model_class
 
-FORMAT = "cheetah3-policy/1"
+FORMAT = POLICY_FORMAT
 
 
 def policy_source(run_dir: str | Path, which: str = "best") -> Path:
