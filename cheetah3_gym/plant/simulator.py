@@ -376,12 +376,22 @@ class Simulator:
         mujoco.mj_forward(m, d)
         self._enc_state[:] = d.qpos[7:19]
         self._qd_filt[:] = 0.0
+        rd = self._reading = SensorReading(
+            0.0, np.zeros(3), np.zeros(3), np.zeros(12), np.zeros(12), np.zeros(12)
+        )
+        self._build_tick_table()
         if settle > 0:
             hold = LegCommand.joint_pd(d.qpos[7:19].copy(), kp=1000.0, kd=25.0).data
-            for _ in range(int(round(settle / self.physics_dt))):
-                leg_kernel(d.qpos, d.qvel, d.actuator_force, hold, self._leg_constants, self._leg_state)
-                d.ctrl[:12] = self._ctrl
-                mujoco.mj_step(m, d)
+            n_settle = int(round(settle / self.physics_dt))
+            if self._compiled:
+                # The same steps in one compiled call (MuJoCo's sensors run on the last step
+                # only, as in a tick: nothing else reads them), its reading overwritten below.
+                _physics_steps(n_settle, hold, -1, self._tick_table, self._warning_total())
+            else:
+                for _ in range(n_settle):
+                    leg_kernel(d.qpos, d.qvel, d.actuator_force, hold, self._leg_constants, self._leg_state)
+                    d.ctrl[:12] = self._ctrl
+                    mujoco.mj_step(m, d)
             d.time = 0.0
         if settle <= 0:
             self._q_enc[:] = d.qpos[7:19]
@@ -397,9 +407,6 @@ class Simulator:
         self.distance_travelled = 0.0
         self._noise = np.zeros((0, 6))
         self._noise_i = 0
-        rd = self._reading = SensorReading(
-            0.0, np.zeros(3), np.zeros(3), np.zeros(12), np.zeros(12), np.zeros(12)
-        )
         self._sensors = (
             d.sensordata,
             int(self._gyro_adr),
@@ -415,7 +422,6 @@ class Simulator:
         """``_read_sensors``' inputs of this episode (its noise standard deviations)."""
         self._reading_out = (rd.gyro, rd.accel, rd.q, rd.qd, rd.tau)
         """The arrays of this episode's ``SensorReading`` that ``_read_sensors`` fills."""
-        self._build_tick_table()
         self._update_reading()
         self._reset_done = True
         return self._reading
