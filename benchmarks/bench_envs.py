@@ -9,7 +9,7 @@ replays the same motion on bare ``mj_step`` (a second, identical run logs the co
 factor over physics alone's, in wall time and in this process's CPU time. Real-time
 factor = simulated seconds / wall (or CPU) seconds.
 
-Run: python benchmarks/bench_envs.py [--steps 200] [--vector] [--json]
+Run: python benchmarks/bench_envs.py [--steps 200] [--repeats 3] [--vector] [--json]
      python benchmarks/bench_envs.py --envs-only --steps 50 [--tasks treadmill,stairs]
          [--residuals none,footholds]   (the env table alone, a short setting)
 """
@@ -91,16 +91,22 @@ def _make(module: str, cls: str, kwargs: dict, residual, **extra):
     return getattr(importlib.import_module(module), cls)(residual=residual, **kwargs, **extra)
 
 
-def env_rate(module: str, cls: str, kwargs: dict, residual, steps: int) -> dict:
+def env_rate(module: str, cls: str, kwargs: dict, residual, steps: int, repeats: int = 1) -> dict:
     """Env steps per second after a warm-up, and physics alone on the same motion: a
     second, identical run logs the controls of every physics step (and the applied forces
     and surface velocities of every tick) and bare ``mj_step`` replays them (up to the
     first episode end, if any). ``ratio`` in wall time, ``cpu_ratio`` in this process's
-    CPU time (less disturbed by other processes on a shared machine)."""
+    CPU time (less disturbed by other processes on a shared machine).
+
+    With ``repeats`` R > 1 the env run (a new env, the same seed: the same motion) and the
+    replay are each timed R times, alternating, and each side keeps its fastest run (the one
+    least disturbed by the host, as ``timeit`` reports): one 4 s sample of each side moved
+    physics alone by 2x between cases of one run on a shared machine."""
     from bench_stack import replay
 
-    out = {}
-    for record in (False, True):
+    out = {"steps_per_s": 0.0, "rtf": 0.0, "cpu_rtf": 0.0, "physics_rtf": 0.0, "physics_cpu_rtf": 0.0}
+    state = log = None
+    for record in [True] + [False] * repeats:
         env = _make(module, cls, kwargs, residual)
         rng = np.random.default_rng(0)
         env.reset(seed=0)
@@ -125,12 +131,13 @@ def env_rate(module: str, cls: str, kwargs: dict, residual, steps: int) -> dict:
         cpu = time.process_time() - c0
         if record:
             log = env.sim.control_log if env.sim.control_log is not None else log
-            out["physics_rtf"], _ = replay(env.model, state, log)
-            out["physics_cpu_rtf"], _ = replay(env.model, state, log, cpu=True)
+            model = env.model
         else:
-            out["steps_per_s"] = steps / wall
-            out["rtf"] = steps * env.dt / wall
-            out["cpu_rtf"] = steps * env.dt / cpu
+            out["steps_per_s"] = max(out["steps_per_s"], steps / wall)
+            out["rtf"] = max(out["rtf"], steps * env.dt / wall)
+            out["cpu_rtf"] = max(out["cpu_rtf"], steps * env.dt / cpu)
+            out["physics_rtf"] = max(out["physics_rtf"], replay(model, state, log)[0])
+            out["physics_cpu_rtf"] = max(out["physics_cpu_rtf"], replay(model, state, log, cpu=True)[0])
         env.close()
     out["ratio"] = out["rtf"] / out["physics_rtf"]
     out["cpu_ratio"] = out["cpu_rtf"] / out["physics_cpu_rtf"]
@@ -200,6 +207,9 @@ def _choices(flag: str, value: str, valid: list[str]) -> list[str]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--steps", type=int, default=200, help="env steps per measurement")
+    ap.add_argument(
+        "--repeats", type=int, default=3, help="timed runs of each env and of its replay (the fastest of each kept)"
+    )
     ap.add_argument("--seconds", type=float, default=3.0, help="simulated s for the plant baselines")
     ap.add_argument("--vector", action="store_true", help="also AsyncVectorEnv with 1 and 2 processes")
     ap.add_argument("--json", action="store_true")
@@ -212,6 +222,8 @@ def main() -> None:
     )
     args = ap.parse_args()
     tasks = _choices("--tasks", args.tasks, list(TASKS))
+    if args.repeats < 1:
+        raise SystemExit(f"--repeats = {args.repeats}: expected 1 or more")
     residuals = [
         None if r == "none" else r
         for r in _choices("--residuals", args.residuals, [r or "none" for r in RESIDUALS])
@@ -230,7 +242,7 @@ def main() -> None:
     for task in tasks:
         module, cls, kw = TASKS[task]
         for residual in residuals:
-            r = env_rate(module, cls, kw, residual, args.steps)
+            r = env_rate(module, cls, kw, residual, args.steps, args.repeats)
             envs.append({"task": task, "residual": residual or "none", **r})
     if args.vector:
         one = _vector_rate(1, args.steps)

@@ -17,6 +17,7 @@ LAYERS = {
     "multi_ppo_weighted.toml": ("multi", "ppo"),
     "multi_ppo_half_scale.toml": ("multi", "ppo"),
     "multi_ppo_task.toml": ("multi", "ppo"),
+    "multi_ppo_task_gait_timing.toml": ("multi", "ppo"),
 }
 
 
@@ -72,3 +73,14 @@ def test_the_multi_task_sac_config_carries_both_fixes_of_the_first_sac_run():
     cfg = load_config("multi", "sac")
     assert cfg["algo"]["action_penalty"] > 0 and 0 < cfg["algo"]["actor_lr_scale"] < 1
     assert cfg["env"]["residual"] == "footholds" and cfg["run"]["eval_episodes"] * 4 >= 32
+
+
+def test_the_gait_timing_layer_trains_and_evaluates_on_a_protocol_that_lists_the_mode():
+    pytest.importorskip("stable_baselines3")
+    from cheetah3_gym.scores.protocol import load_protocol
+
+    cfg = load_config("multi", "ppo", user_file=CONFIGS / "multi_ppo_task_gait_timing.toml")
+    assert cfg["env"]["residual"] == "gait_timing" and cfg["env"]["observe_task"] is True
+    protocol = load_protocol(cfg["run"]["eval_protocol"])
+    assert "gait_timing" in protocol.residual_modes and protocol.observe_task, protocol.residual_modes
+    assert cfg["run"]["eval_episodes"] >= 32  # an evaluation that can tell a model apart
