@@ -336,7 +336,8 @@ def test_divergence_is_reported_not_continued():
 def test_the_compiled_leg_loop_steps_exactly_as_the_python_loop():
     """The tick's leg loop in one compiled call (mj_step through MuJoCo's C API) gives the
     same state and readings, bit for bit, as stepping from Python, past the first block of
-    sensor noise (the compiled tick then reads the next block by its new address)."""
+    sensor noise (the compiled tick then reads the next block by its new address); so does
+    the reset's 0.6 s settle, one compiled call of 2,700 physics steps."""
     from cheetah3_gym.plant.mjc import MJ_STEP
     from cheetah3_gym.plant.records import LegCommand
 
@@ -346,15 +347,17 @@ def test_the_compiled_leg_loop_steps_exactly_as_the_python_loop():
     for compiled in (True, False):
         sim = Simulator(compiled_loop=compiled)
         assert sim.compiled_loop is compiled
-        sim.reset(seed=3)
+        r = sim.reset(seed=3)
+        settled = np.concatenate([sim.data.qpos, sim.data.qvel, r.gyro, r.accel, r.q, r.qd, r.tau])
         q0 = sim.data.qpos[7:19].copy()
         readings = []
         for k in range(_NOISE_BLOCK + 100):
             q = q0 + 0.2 * np.sin(0.02 * k + np.arange(12))
             r = sim.step(LegCommand.joint_pd(q, kp=300.0, kd=8.0))
             readings.append(np.concatenate([r.gyro, r.accel, r.q, r.qd, r.tau]))
-        runs.append((sim.data.qpos.copy(), sim.data.qvel.copy(), np.array(readings), sim.energy_j))
-    (qa, va, ra, ea), (qb, vb, rb, eb) = runs
+        runs.append((sim.data.qpos.copy(), sim.data.qvel.copy(), np.array(readings), sim.energy_j, settled))
+    (qa, va, ra, ea, sa), (qb, vb, rb, eb, sb) = runs
+    assert np.array_equal(sa, sb)  # the settled start
     assert np.array_equal(qa, qb) and np.array_equal(va, vb) and np.array_equal(ra, rb) and ea == eb
     assert np.abs(qa[7:19] - q0).max() > 0.05  # the legs moved
 
