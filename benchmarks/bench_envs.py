@@ -208,7 +208,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--steps", type=int, default=200, help="env steps per measurement")
     ap.add_argument(
-        "--repeats", type=int, default=3, help="timed runs of each env and of its replay (the fastest of each kept)"
+        "--repeats",
+        type=int,
+        default=3,
+        help="timed runs of each env and of its replay (the fastest of each kept)",
     )
     ap.add_argument("--seconds", type=float, default=3.0, help="simulated s for the plant baselines")
     ap.add_argument("--vector", action="store_true", help="also AsyncVectorEnv with 1 and 2 processes")

@@ -23,8 +23,10 @@ section        keys
                (``speeds``, ``terrain``, ...), and a ``[env.reward_weights]`` table
                (``envs.base.RewardWeights`` fields). The environment checks names and values.
                ``multi`` takes the shared keywords, ``protocol``, ``tasks``,
-               ``task_weights`` and ``observe_task`` (a bool: the task's one-hot in the
-               observation, ``training.multitask``).
+               ``task_weights``, ``observe_task`` (a bool: the task's one-hot in the
+               observation, ``training.multitask``) and ``[env.task_keywords.<task>]``
+               tables (a curriculum: keywords that replace the protocol's in that task's
+               training episodes, never in its evaluation).
 ``[normalize]`` ``VecNormalize``: ``norm_obs``, ``norm_reward``, ``clip_obs``, ``clip_reward``
 ``[algo]``     keyword arguments of the stable-baselines3 algorithm (``PPO`` or ``SAC``),
                checked against its signature
@@ -249,7 +251,17 @@ def validate(cfg: dict) -> dict:
     if cfg["task"] == "multi":
         from cheetah3_gym.training.multitask import SHARED_KEYWORDS
 
-        _check_keys("env", env, (*SHARED_KEYWORDS, "protocol", "tasks", "task_weights", "observe_task"))
+        _check_keys(
+            "env",
+            env,
+            (*SHARED_KEYWORDS, "protocol", "tasks", "task_weights", "observe_task", "task_keywords"),
+        )
+        curriculum = env.get("task_keywords", {})
+        if not isinstance(curriculum, dict) or not all(isinstance(v, dict) for v in curriculum.values()):
+            raise ConfigError(
+                f"[env.task_keywords] = {curriculum!r}: expected one table per task, e.g. "
+                "[env.task_keywords.treadmill] speeds = [2.0, 2.5]"
+            )
         if not isinstance(env.get("observe_task", False), bool):
             raise ConfigError(
                 f"[env] observe_task = {env['observe_task']!r}: expected true or false (append the "

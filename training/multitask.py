@@ -25,6 +25,13 @@ trained this way is scored on such a protocol only (its observation is longer th
 ``reset(seed=s, options={"task": name})`` runs the protocol episode of seed ``s`` on task
 ``name`` exactly as the score does (the evaluation uses this); without the option the task
 is drawn with probabilities ``task_weights`` (default: uniform over episodes).
+
+``task_keywords={"treadmill": {"speeds": (2.0, 2.5)}}`` is a training curriculum: those
+keywords replace the protocol's for that task's training episodes (here the treadmill's hard
+end, where the reference falls, instead of its whole 0.5-2.5 m/s sweep). Evaluation never
+takes them: the trainer's evaluation env is built from the protocol's keywords alone
+(``training.environment.evaluation_tasks``), so a curriculum changes what is trained on,
+never what is scored.
 """
 
 from __future__ import annotations
@@ -68,7 +75,9 @@ class MultiTaskEnv(gym.Env):
     ``tasks``: the protocol task names to draw from (default all of them);
     ``task_weights``: their draw probabilities (default uniform); ``max_episode_steps``:
     a time limit for every task (default: each task's own); ``observe_task``: append the
-    task's one-hot in the protocol's task order to the observation."""
+    task's one-hot in the protocol's task order to the observation; ``task_keywords``: per
+    task, keywords that replace the protocol's in that task's env (a training curriculum;
+    module docstring)."""
 
     metadata = {"render_modes": []}
 
@@ -80,6 +89,7 @@ class MultiTaskEnv(gym.Env):
         task_weights: tuple[float, ...] | list[float] | None = None,
         max_episode_steps: int | None = None,
         observe_task: bool = False,
+        task_keywords: dict[str, dict] | None = None,
         **shared: Any,
     ):
         from cheetah3_gym.envs.runner import make_task_env
@@ -111,6 +121,23 @@ class MultiTaskEnv(gym.Env):
                     f"task_weights = {task_weights!r}: expected {len(names)} non-negative weights, not all 0"
                 )
             weights = w / w.sum()
+        task_keywords = dict(task_keywords or {})
+        stray = sorted(set(task_keywords) - set(names))
+        if stray:
+            raise ValueError(f"task_keywords names {stray}: expected tasks from {names}")
+        for name, extra in task_keywords.items():
+            if not isinstance(extra, dict) or not extra:
+                raise ValueError(
+                    f"task_keywords[{name!r}] = {extra!r}: expected a non-empty table of the task's "
+                    "env keywords"
+                )
+            clash = sorted(set(extra) & {*SHARED_KEYWORDS, "policy_rate"})
+            if clash:
+                raise ValueError(
+                    f"task_keywords[{name!r}] sets {clash}: the residual, controller and policy rate "
+                    "are the run's, the same on every task (a curriculum changes the task, not the "
+                    "policy's interface)"
+                )
         self.protocol = protocol
         self.task_names = tuple(names)
         self.task_weights = weights
@@ -123,6 +150,7 @@ class MultiTaskEnv(gym.Env):
         self.task_kwargs: dict[str, dict] = {}
         for name in names:
             kw = dict(by_name[name].env_kwargs(entry, proto.policy_rate))
+            kw.update(_tuples(task_keywords.get(name, {})))
             if reward_weights:
                 kw["reward_weights"] = reward_weights
             env, _ = make_task_env(CLI_TASK[name], max_episode_steps=max_episode_steps, **kw)

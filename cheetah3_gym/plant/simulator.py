@@ -168,7 +168,8 @@ class Simulator:
     ):
         """``reset=False`` builds the model and leaves the episode to the caller's first
         ``reset()`` (``step`` refuses to run before it): an owner that resets before every
-        episode, as an env does, saves the constructor's 0.6 s settle (2,700 physics steps, about 0.06 s of CPU)."""
+        episode, as an env does, saves the constructor's 0.6 s settle (2,700 physics steps,
+        about 0.06 s of CPU)."""
         for name, flag in (("compiled_loop", compiled_loop), ("reset", reset)):
             if not isinstance(flag, bool):
                 raise ValueError(f"{name} = {flag!r}: expected True or False")

@@ -18,6 +18,7 @@ LAYERS = {
     "multi_ppo_half_scale.toml": ("multi", "ppo"),
     "multi_ppo_task.toml": ("multi", "ppo"),
     "multi_ppo_task_gait_timing.toml": ("multi", "ppo"),
+    "multi_ppo_task_hard_treadmill.toml": ("multi", "ppo"),
 }
 
 

@@ -61,6 +61,19 @@ def test_observation_is_the_tasks_own(env):
         ({"residual": None}, "residual = None"),
         ({"residual": "footholds", "tasks": ["stairs", "ice"]}, "tasks = ['stairs', 'ice']"),
         ({"residual": "footholds", "tasks": ["stairs"], "task_weights": [1.0, 2.0]}, "task_weights"),
+        (
+            {
+                "residual": "footholds",
+                "tasks": ["stairs"],
+                "task_keywords": {"treadmill": {"speeds": (2.0,)}},
+            },
+            "task_keywords names ['treadmill']",
+        ),
+        (
+            {"residual": "footholds", "task_keywords": {"treadmill": {"residual_scale": 2.0}}},
+            "sets ['residual_scale']",
+        ),
+        ({"residual": "footholds", "task_keywords": {"stairs": {}}}, "task_keywords['stairs'] = {}"),
     ],
 )
 def test_bad_keywords_refused(kwargs, message):
@@ -85,3 +98,27 @@ def test_evaluator_runs_every_seed_on_every_task():
         ("rope_pull", 4),
     ]
     assert all(np.isfinite(r["score"]) for r in records)
+
+
+def test_a_curriculum_changes_the_training_episodes_and_never_the_evaluation():
+    """``task_keywords`` replace the protocol's keywords of one task in training; the
+    evaluation env of the same run is built from the protocol's keywords alone."""
+    run_env = {
+        "residual": "footholds",
+        "tasks": ["treadmill"],
+        "task_keywords": {"treadmill": {"speeds": [2.0, 2.5]}},
+    }
+    train = MultiTaskEnv("smoke", **{k: (tuple(v) if isinstance(v, list) else v) for k, v in run_env.items()})
+    try:
+        assert train.task_kwargs["treadmill"]["speeds"] == (2.0, 2.5)
+        assert train.envs[0].unwrapped.speeds == (2.0, 2.5)
+    finally:
+        train.close()
+    names, kw = evaluation_tasks("multi", run_env, "smoke")
+    assert "task_keywords" not in kw
+    proto = next(t for t in load_protocol("smoke").tasks if t.name == "treadmill")
+    evaluation = MultiTaskEnv(**kw)
+    try:
+        assert evaluation.task_kwargs["treadmill"]["speeds"] == tuple(proto.kwargs["speeds"]) != (2.0, 2.5)
+    finally:
+        evaluation.close()
