@@ -11,6 +11,7 @@ says anything.
 
     python benchmarks/evaluation_noise.py                      # v2's tasks, seeds 1,000,000-1,000,007
     python benchmarks/evaluation_noise.py --seeds 1000000:1000016 --signs plus,minus --workers 2
+    python benchmarks/evaluation_noise.py --seeds 1000000:1000032 --tasks treadmill --signs plus,minus
 
 The default seeds are the training evaluation seeds (``training/configs``: ``eval_seed``),
 which selection may use; pass a protocol's public seeds only to score once, and never its
@@ -86,6 +87,7 @@ def main() -> None:
     ap.add_argument("--residual", default="footholds")
     ap.add_argument("--magnitude", type=float, default=1e-4)
     ap.add_argument("--signs", default="plus,minus,alt", help=f"comma-separated, of {sorted(SIGNS)}")
+    ap.add_argument("--tasks", default=None, help="comma-separated protocol task names (default: all)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", default=None, help="directory for entries, protocol, cards (default: temporary)")
     args = ap.parse_args()
@@ -104,6 +106,12 @@ def main() -> None:
     data = copy.deepcopy(base.data)
     data.pop("hash", None)
     data.update(name=f"{base.name}-noise", frozen=False, description="evaluation_noise.py: " + base.name)
+    if args.tasks:
+        wanted = args.tasks.split(",")
+        known = [t["name"] for t in data["tasks"]]
+        if not wanted or any(w not in known for w in wanted):
+            ap.error(f"--tasks {args.tasks!r}: expected comma-separated names from {known}")
+        data["tasks"] = [t for t in data["tasks"] if t["name"] in wanted]
     for task in data["tasks"]:
         task["seeds"], task["episodes"] = list(args.seeds), len(args.seeds)
     with contextlib.ExitStack() as stack:
