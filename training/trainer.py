@@ -48,6 +48,7 @@ configuration gives the same weights and the same ``episodes.csv`` (wall times a
 
 from __future__ import annotations
 
+import copy
 import csv
 import json
 import math
@@ -86,6 +87,9 @@ EVAL_FIELDS = (
     "score_ci_high",
     "success_rate",
 )
+REFERENCE_IGNORES = ("residual", "residual_scale")
+"""Evaluation keywords that ``--reference-from`` does not compare: the reference evaluation
+acts with the zero residual, the reference controller in every mode and at every scale."""
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -445,9 +449,10 @@ class Trainer:
         """The step-0 reference evaluation of another run, where it is this run's too.
 
         The reference's evaluation depends on the evaluation settings (protocol, tasks,
-        env keywords, seeds) and the simulator stack, not on the training seed or the
-        learner, so the runs of a recipe share one (each costs 8 episodes a task of the
-        reference controller). Refused, naming the first difference, unless the other
+        env keywords, seeds) and the simulator stack, not on the training seed, the learner
+        or the residual's mode and scale (``REFERENCE_IGNORES``), so the runs of a recipe, and
+        of recipes with the same evaluation, share one (each costs every evaluation episode
+        of the reference controller). Refused, naming the first difference, unless the other
         run's ``run.json`` records the same evaluation settings, package version and
         versions of Python, gymnasium, MuJoCo and NumPy. Returns its ``reference.json``
         and episodes; checked before the run starts its environments."""
@@ -467,7 +472,14 @@ class Trainer:
                 )
         info = json.loads(paths[0].read_text())
         mine = json.loads(json.dumps(self._evaluation_env(), default=str))
-        theirs = info.get("evaluation_env") or {}
+        theirs = copy.deepcopy(info.get("evaluation_env") or {})
+        # The reference evaluation acts with the zero residual, which is the reference
+        # controller bit for bit in every residual mode and scale (docs/envs.md): a run of
+        # another mode has the same reference episodes (a footholds and a gait_timing run
+        # here gave the same 128, every metric but the wall-clock real-time factor).
+        for env in (mine, theirs):
+            for key in REFERENCE_IGNORES:
+                (env.get("kwargs") or {}).pop(key, None)
         for key in mine:
             if theirs.get(key) != mine[key]:
                 raise ConfigError(

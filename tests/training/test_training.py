@@ -392,6 +392,17 @@ def test_reference_from_another_run(runs, tmp_path, capsys):
     err = capsys.readouterr().err
     assert "its evaluation seeds is [1000000, 1000001], this run's is [2000000, 2000001]" in err
     assert not (d / "config.toml").exists()
+    # Another residual mode and scale are not a difference (the reference acts with the zero
+    # residual): the first difference named is still the seeds, which come after the env's
+    # keywords; another controller keyword is one.
+    other_mode = ["--residual", "footholds", "--override", "env.residual_scale=0.5"]
+    assert main(["train", *TINY, "--out", str(d), "--reference-from", str(a), *other_mode, *other_seeds]) == 2
+    assert "its evaluation seeds is" in capsys.readouterr().err
+    assert (
+        main(["train", *TINY, "--out", str(d), "--reference-from", str(a), "--estimator", "ground-truth"])
+        == 2
+    )
+    assert "its evaluation kwargs is" in capsys.readouterr().err
 
 
 def test_weights_differ_from_the_start(runs):
