@@ -48,7 +48,6 @@ configuration gives the same weights and the same ``episodes.csv`` (wall times a
 
 from __future__ import annotations
 
-import copy
 import csv
 import json
 import math
@@ -472,12 +471,8 @@ class Trainer:
                 )
         info = json.loads(paths[0].read_text())
         mine = json.loads(json.dumps(self._evaluation_env(), default=str))
-        theirs = copy.deepcopy(info.get("evaluation_env") or {})
-        # The reference evaluation acts with the zero residual, which is the reference
-        # controller bit for bit in every residual mode and scale (docs/envs.md): a run of
-        # another mode has the same reference episodes (a footholds and a gait_timing run
-        # here gave the same 128, every metric but the wall-clock real-time factor).
-        for env in (mine, theirs):
+        theirs = info.get("evaluation_env") or {}  # both fresh from JSON: trimmed in place
+        for env in (mine, theirs):  # REFERENCE_IGNORES: the reference acts with the zero residual
             for key in REFERENCE_IGNORES:
                 (env.get("kwargs") or {}).pop(key, None)
         for key in mine:
